@@ -1,0 +1,379 @@
+//! Weighted k-means++ clustering of the attribute vectors (SPEC §7).
+//!
+//! Distance: d²(x, y) = Σ wⱼ (xⱼ − yⱼ)². Seeding: the first seed is always sample 0 (the default
+//! model), the others by D² sampling. Lloyd iterations run until no assignment changes (or
+//! `max_iterations`). Each restart seeds from its own ChaCha8 stream (`seed`, stream = restart
+//! index); the restart with the lowest inertia wins, ties to the lowest restart index. Restarts
+//! run in parallel, but each is sequential with f64 sums in sample order, so the result does not
+//! depend on the thread count.
+//!
+//! Clusters are finally sorted by size, largest first (ties keep their seed order).
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+
+/// Number of attributes per vector (a1, a2, a3, a4, a5', a6', a7, a8).
+pub const DIMENSIONS: usize = 8;
+
+/// An attribute vector, cluster variant (SPEC §6).
+pub type Vector = [f32; DIMENSIONS];
+
+/// SPEC §7's cluster weights for (a1, a2, a3, a4, a5', a6', a7, a8).
+pub const CLUSTER_WEIGHTS: [f32; DIMENSIONS] = [0.10, 0.25, 0.30, 0.02, 0.05, 0.03, 0.05, 0.20];
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct KMeansConfig {
+    /// Requested number of clusters; clamped to [1, number of distinct vectors].
+    pub k: usize,
+    /// Number of independently seeded runs (at least one runs).
+    pub restarts: usize,
+    pub seed: u64,
+    /// Upper bound on Lloyd iterations per restart.
+    pub max_iterations: usize,
+    pub weights: [f32; DIMENSIONS],
+}
+
+impl Default for KMeansConfig {
+    fn default() -> Self {
+        Self { k: 14, restarts: 8, seed: 0, max_iterations: 300, weights: CLUSTER_WEIGHTS }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Clustering {
+    /// Cluster of each sample.
+    pub assignment: Vec<usize>,
+    /// Centre of each cluster, in attribute space (not weighted).
+    pub centers: Vec<Vector>,
+    /// Σ over samples of d²(sample, its centre).
+    pub inertia: f64,
+    /// Number of members of each cluster; non-increasing.
+    pub sizes: Vec<usize>,
+    /// Members of each cluster, nearest to the centre first (ties to the lowest index).
+    pub members: Vec<Vec<usize>>,
+    /// Per cluster: sample 0 for the cluster that holds it, else the member nearest the centre.
+    pub representatives: Vec<usize>,
+    /// The cluster that holds sample 0.
+    pub default_cluster: usize,
+    /// The sample each cluster's centre was seeded from, in the winning restart.
+    pub seeds: Vec<usize>,
+    /// Which restart won.
+    pub best_restart: usize,
+    /// Final inertia of every restart, in restart order.
+    pub restart_inertias: Vec<f64>,
+    /// Inertia after each assignment step of the winning restart (the first entry is the
+    /// assignment to the seeds); never increases.
+    pub inertia_history: Vec<f64>,
+    /// Lloyd iterations (centre updates) the winning restart ran.
+    pub iterations: usize,
+    /// Whether the winning restart stopped because no assignment changed.
+    pub converged: bool,
+}
+
+impl Clustering {
+    pub fn k(&self) -> usize {
+        self.centers.len()
+    }
+}
+
+/// d²(a, b) = Σ wⱼ (aⱼ − bⱼ)², accumulated in f64.
+pub fn weighted_distance2(a: &Vector, b: &Vector, weights: &[f32; DIMENSIONS]) -> f64 {
+    let mut sum = 0.0f64;
+    for j in 0..DIMENSIONS {
+        let d = f64::from(a[j]) - f64::from(b[j]);
+        sum += f64::from(weights[j]) * d * d;
+    }
+    sum
+}
+
+/// Number of vectors that differ in some dimension of positive weight: two vectors that differ
+/// only where the weight is zero are at distance 0 and cannot seed different clusters.
+pub fn distinct_count(vectors: &[Vector], weights: &[f32; DIMENSIONS]) -> usize {
+    let mut keys: Vec<[u32; DIMENSIONS]> = vectors
+        .iter()
+        .map(|v| {
+            let mut key = [0u32; DIMENSIONS];
+            for j in 0..DIMENSIONS {
+                if weights[j] > 0.0 {
+                    // Adding 0.0 turns −0.0 into +0.0, so equal values get equal bits.
+                    key[j] = (v[j] + 0.0).to_bits();
+                }
+            }
+            key
+        })
+        .collect();
+    keys.sort_unstable();
+    keys.dedup();
+    keys.len()
+}
+
+/// The RNG of one restart: ChaCha8 keyed by `seed`, one stream per restart.
+pub fn restart_rng(seed: u64, restart: usize) -> ChaCha8Rng {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(restart as u64);
+    rng
+}
+
+/// k-means++ seeding: sample 0 first, then each further seed drawn with probability
+/// proportional to its d² to the nearest seed so far. Returns at most `k` distinct seeds (fewer
+/// only when fewer distinct vectors exist). Empty input gives no seeds.
+pub fn kmeans_pp_seeds(vectors: &[Vector], k: usize, weights: &[f32; DIMENSIONS], rng: &mut ChaCha8Rng) -> Vec<usize> {
+    if vectors.is_empty() || k == 0 {
+        return Vec::new();
+    }
+    let mut seeds = vec![0];
+    let mut nearest: Vec<f64> = vectors.iter().map(|v| weighted_distance2(v, &vectors[0], weights)).collect();
+    while seeds.len() < k {
+        let total: f64 = nearest.iter().sum();
+        if !(total > 0.0) {
+            break;
+        }
+        let target = rng.gen::<f64>() * total;
+        let mut cumulative = 0.0;
+        // Rounding may leave `target` just above the final cumulative sum; the last sample with
+        // positive weight is then the draw.
+        let mut chosen = nearest.iter().rposition(|&d| d > 0.0).unwrap_or(0);
+        for (i, &d) in nearest.iter().enumerate() {
+            cumulative += d;
+            if d > 0.0 && cumulative > target {
+                chosen = i;
+                break;
+            }
+        }
+        seeds.push(chosen);
+        let seed_vector = vectors[chosen];
+        for (d, v) in nearest.iter_mut().zip(vectors) {
+            *d = d.min(weighted_distance2(v, &seed_vector, weights));
+        }
+    }
+    seeds
+}
+
+/// The outcome of Lloyd iterations from given starting centres.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LloydRun {
+    pub assignment: Vec<usize>,
+    pub centers: Vec<Vector>,
+    /// Inertia after each assignment step, the first being the assignment to the initial centres.
+    pub inertia_history: Vec<f64>,
+    pub iterations: usize,
+    pub converged: bool,
+}
+
+impl LloydRun {
+    pub fn inertia(&self) -> f64 {
+        self.inertia_history.last().copied().unwrap_or(0.0)
+    }
+}
+
+/// Lloyd's algorithm: assign every sample to its nearest centre (ties to the lowest centre),
+/// move every centre to the mean of its members, repeat until no assignment changes or
+/// `max_iterations` updates ran. The run always ends on an assignment step, so every sample is
+/// assigned to its nearest final centre. A centre left without members moves to the sample
+/// farthest from its own centre (ties to the lowest index), which keeps all K clusters alive
+/// without raising the inertia.
+pub fn lloyd(vectors: &[Vector], initial_centers: &[Vector], weights: &[f32; DIMENSIONS], max_iterations: usize) -> LloydRun {
+    let k = initial_centers.len();
+    // f64 copies of f32 values, so the distances below are exactly those of weighted_distance2.
+    let mut centers: Vec<[f64; DIMENSIONS]> = initial_centers.iter().map(|c| c.map(f64::from)).collect();
+    let mut assignment = vec![0usize; vectors.len()];
+    let mut distances = vec![0.0f64; vectors.len()];
+    let mut inertia_history = Vec::new();
+    let weights64 = weights.map(f64::from);
+    let vectors64: Vec<[f64; DIMENSIONS]> = vectors.iter().map(|v| v.map(f64::from)).collect();
+
+    let assign = |centers: &[[f64; DIMENSIONS]], assignment: &mut [usize], distances: &mut [f64]| -> (bool, f64) {
+        let mut changed = false;
+        let mut inertia = 0.0f64;
+        for (i, v) in vectors64.iter().enumerate() {
+            let mut best = (0usize, f64::INFINITY);
+            for (c, center) in centers.iter().enumerate() {
+                let mut d = 0.0f64;
+                for j in 0..DIMENSIONS {
+                    let diff = v[j] - center[j];
+                    d += weights64[j] * diff * diff;
+                }
+                if d < best.1 {
+                    best = (c, d);
+                }
+            }
+            changed |= assignment[i] != best.0;
+            assignment[i] = best.0;
+            distances[i] = best.1;
+            inertia += best.1;
+        }
+        (changed, inertia)
+    };
+
+    let (_, inertia) = assign(&centers, &mut assignment, &mut distances);
+    inertia_history.push(inertia);
+    let mut iterations = 0;
+    let mut converged = false;
+    while iterations < max_iterations && k > 0 {
+        let mut sums = vec![[0.0f64; DIMENSIONS]; k];
+        let mut counts = vec![0usize; k];
+        for (v, &c) in vectors64.iter().zip(&assignment) {
+            counts[c] += 1;
+            for j in 0..DIMENSIONS {
+                sums[c][j] += v[j];
+            }
+        }
+        let mut taken = vec![false; vectors.len()];
+        for c in 0..k {
+            if counts[c] > 0 {
+                // Centres are reported as f32; rounding them here makes the final assignment
+                // exactly the nearest-centre assignment for the reported centres.
+                centers[c] = sums[c].map(|s| f64::from((s / counts[c] as f64) as f32));
+            } else {
+                let farthest = (0..vectors.len())
+                    .filter(|&i| !taken[i])
+                    .fold(None, |best: Option<usize>, i| match best {
+                        Some(b) if distances[b] >= distances[i] => Some(b),
+                        _ => Some(i),
+                    });
+                if let Some(i) = farthest {
+                    taken[i] = true;
+                    centers[c] = vectors64[i];
+                }
+            }
+        }
+        iterations += 1;
+        let (changed, inertia) = assign(&centers, &mut assignment, &mut distances);
+        inertia_history.push(inertia);
+        if !changed {
+            converged = true;
+            break;
+        }
+    }
+    LloydRun {
+        assignment,
+        centers: centers.iter().map(|c| c.map(|x| x as f32)).collect(),
+        inertia_history,
+        iterations,
+        converged,
+    }
+}
+
+struct RestartRun {
+    seeds: Vec<usize>,
+    run: LloydRun,
+}
+
+/// Clusters `vectors` (sample 0 is the default model) as SPEC §7 describes.
+pub fn cluster(vectors: &[Vector], config: &KMeansConfig) -> Clustering {
+    if vectors.is_empty() {
+        return Clustering {
+            assignment: Vec::new(),
+            centers: Vec::new(),
+            inertia: 0.0,
+            sizes: Vec::new(),
+            members: Vec::new(),
+            representatives: Vec::new(),
+            default_cluster: 0,
+            seeds: Vec::new(),
+            best_restart: 0,
+            restart_inertias: Vec::new(),
+            inertia_history: Vec::new(),
+            iterations: 0,
+            converged: true,
+        };
+    }
+    let weights = &config.weights;
+    let k = config.k.max(1).min(distinct_count(vectors, weights));
+    let runs: Vec<RestartRun> = (0..config.restarts.max(1))
+        .into_par_iter()
+        .map(|restart| {
+            let mut rng = restart_rng(config.seed, restart);
+            let seeds = kmeans_pp_seeds(vectors, k, weights, &mut rng);
+            let initial: Vec<Vector> = seeds.iter().map(|&s| vectors[s]).collect();
+            RestartRun { run: lloyd(vectors, &initial, weights, config.max_iterations), seeds }
+        })
+        .collect();
+    let restart_inertias: Vec<f64> = runs.iter().map(|r| r.run.inertia()).collect();
+    let best_restart = (0..runs.len())
+        .min_by(|&a, &b| restart_inertias[a].total_cmp(&restart_inertias[b]).then(a.cmp(&b)))
+        .unwrap_or(0);
+    let mut runs = runs;
+    let RestartRun { seeds, run } = runs.swap_remove(best_restart);
+
+    let k = run.centers.len();
+    let mut raw_sizes = vec![0usize; k];
+    for &c in &run.assignment {
+        raw_sizes[c] += 1;
+    }
+    // Stable sort: equal sizes keep seed order, so the default's seed cluster stays ahead of ties.
+    let mut order: Vec<usize> = (0..k).collect();
+    order.sort_by(|&a, &b| raw_sizes[b].cmp(&raw_sizes[a]));
+    let mut rank = vec![0usize; k];
+    for (new, &old) in order.iter().enumerate() {
+        rank[old] = new;
+    }
+    let assignment: Vec<usize> = run.assignment.iter().map(|&c| rank[c]).collect();
+    let centers: Vec<Vector> = order.iter().map(|&old| run.centers[old]).collect();
+    let sizes: Vec<usize> = order.iter().map(|&old| raw_sizes[old]).collect();
+    let seeds: Vec<usize> = order.iter().map(|&old| seeds[old]).collect();
+
+    let mut members: Vec<Vec<(f64, usize)>> = vec![Vec::new(); k];
+    for (i, (&c, v)) in assignment.iter().zip(vectors).enumerate() {
+        members[c].push((weighted_distance2(v, &centers[c], weights), i));
+    }
+    let members: Vec<Vec<usize>> = members
+        .into_iter()
+        .map(|mut m| {
+            m.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+            m.into_iter().map(|(_, i)| i).collect()
+        })
+        .collect();
+    let default_cluster = assignment[0];
+    let representatives: Vec<usize> =
+        members.iter().enumerate().map(|(c, m)| if c == default_cluster { 0 } else { m[0] }).collect();
+
+    Clustering {
+        assignment,
+        centers,
+        inertia: run.inertia(),
+        sizes,
+        members,
+        representatives,
+        default_cluster,
+        seeds,
+        best_restart,
+        restart_inertias,
+        inertia_history: run.inertia_history,
+        iterations: run.iterations,
+        converged: run.converged,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn distinct_count_ignores_zero_weight_dimensions_and_signed_zero() {
+        let mut w = [1.0; DIMENSIONS];
+        let a = [0.0; DIMENSIONS];
+        let mut b = a;
+        b[3] = -0.0;
+        assert_eq!(distinct_count(&[a, b], &w), 1);
+        b[3] = 0.5;
+        assert_eq!(distinct_count(&[a, b], &w), 2);
+        w[3] = 0.0;
+        assert_eq!(distinct_count(&[a, b], &w), 1);
+    }
+
+    #[test]
+    fn empty_clusters_are_refilled_by_the_farthest_sample() {
+        let vectors: Vec<Vector> = [0.0f32, 1.0, 10.0].iter().map(|&x| [x, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]).collect();
+        // The third centre starts far from everything and loses all members.
+        let initial = [vectors[0], vectors[1], [100.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]];
+        let run = lloyd(&vectors, &initial, &[1.0; DIMENSIONS], 10);
+        assert!(run.converged);
+        let mut used = run.assignment.clone();
+        used.sort_unstable();
+        used.dedup();
+        assert_eq!(used.len(), 3, "{run:?}");
+        assert_eq!(run.inertia(), 0.0);
+    }
+}
