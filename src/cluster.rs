@@ -167,50 +167,70 @@ impl LloydRun {
     }
 }
 
+/// Relative slack on the pruning bounds: distances carry rounding errors around 1e-16, so a
+/// sample is only spared the full scan when its centre is nearest by a clear margin.
+const BOUND_SLACK: f64 = 1e-9;
+
 /// Lloyd's algorithm: assign every sample to its nearest centre (ties to the lowest centre),
 /// move every centre to the mean of its members, repeat until no assignment changes or
 /// `max_iterations` updates ran. The run always ends on an assignment step, so every sample is
 /// assigned to its nearest final centre. A centre left without members moves to the sample
 /// farthest from its own centre (ties to the lowest index), which keeps all K clusters alive
 /// without raising the inertia.
+///
+/// The assignment step prunes with Hamerly's bounds (a lower bound on each sample's distance to
+/// its second-nearest centre, and half the distance from each centre to its nearest other
+/// centre); a sample is rescanned only when the bounds cannot prove its centre nearest, so the
+/// result equals a full scan's exactly.
 pub fn lloyd(vectors: &[Vector], initial_centers: &[Vector], weights: &[f32; DIMENSIONS], max_iterations: usize) -> LloydRun {
     let k = initial_centers.len();
+    let n = vectors.len();
     // f64 copies of f32 values, so the distances below are exactly those of weighted_distance2.
     let mut centers: Vec<[f64; DIMENSIONS]> = initial_centers.iter().map(|c| c.map(f64::from)).collect();
-    let mut assignment = vec![0usize; vectors.len()];
-    let mut distances = vec![0.0f64; vectors.len()];
-    let mut inertia_history = Vec::new();
     let weights64 = weights.map(f64::from);
     let vectors64: Vec<[f64; DIMENSIONS]> = vectors.iter().map(|v| v.map(f64::from)).collect();
-
-    let assign = |centers: &[[f64; DIMENSIONS]], assignment: &mut [usize], distances: &mut [f64]| -> (bool, f64) {
-        let mut changed = false;
-        let mut inertia = 0.0f64;
-        for (i, v) in vectors64.iter().enumerate() {
-            let mut best = (0usize, f64::INFINITY);
-            for (c, center) in centers.iter().enumerate() {
-                let mut d = 0.0f64;
-                for j in 0..DIMENSIONS {
-                    let diff = v[j] - center[j];
-                    d += weights64[j] * diff * diff;
-                }
-                if d < best.1 {
-                    best = (c, d);
-                }
-            }
-            changed |= assignment[i] != best.0;
-            assignment[i] = best.0;
-            distances[i] = best.1;
-            inertia += best.1;
+    let distance2 = |a: &[f64; DIMENSIONS], b: &[f64; DIMENSIONS]| -> f64 {
+        let mut d = 0.0f64;
+        for j in 0..DIMENSIONS {
+            let diff = a[j] - b[j];
+            d += weights64[j] * diff * diff;
         }
-        (changed, inertia)
+        d
+    };
+    // Nearest centre (ties to the lowest), its d², and the d² of the second nearest.
+    let scan = |v: &[f64; DIMENSIONS], centers: &[[f64; DIMENSIONS]]| -> (usize, f64, f64) {
+        let (mut best, mut best_d, mut second_d) = (0usize, f64::INFINITY, f64::INFINITY);
+        for (c, center) in centers.iter().enumerate() {
+            let d = distance2(v, center);
+            if d < best_d {
+                second_d = best_d;
+                best = c;
+                best_d = d;
+            } else if d < second_d {
+                second_d = d;
+            }
+        }
+        (best, best_d, second_d)
     };
 
-    let (_, inertia) = assign(&centers, &mut assignment, &mut distances);
-    inertia_history.push(inertia);
+    let mut assignment = vec![0usize; n];
+    // d² of each sample to its centre, and a lower bound on the distance (not squared) to any
+    // other centre.
+    let mut distances = vec![0.0f64; n];
+    let mut lower = vec![0.0f64; n];
+    let mut inertia = 0.0f64;
+    for (i, v) in vectors64.iter().enumerate() {
+        let (best, best_d, second_d) = scan(v, &centers);
+        assignment[i] = best;
+        distances[i] = best_d;
+        lower[i] = second_d.sqrt();
+        inertia += best_d;
+    }
+    let mut inertia_history = vec![inertia];
     let mut iterations = 0;
     let mut converged = false;
     while iterations < max_iterations && k > 0 {
+        let previous = centers.clone();
         let mut sums = vec![[0.0f64; DIMENSIONS]; k];
         let mut counts = vec![0usize; k];
         for (v, &c) in vectors64.iter().zip(&assignment) {
@@ -219,19 +239,17 @@ pub fn lloyd(vectors: &[Vector], initial_centers: &[Vector], weights: &[f32; DIM
                 sums[c][j] += v[j];
             }
         }
-        let mut taken = vec![false; vectors.len()];
+        let mut taken = vec![false; n];
         for c in 0..k {
             if counts[c] > 0 {
                 // Centres are reported as f32; rounding them here makes the final assignment
                 // exactly the nearest-centre assignment for the reported centres.
                 centers[c] = sums[c].map(|s| f64::from((s / counts[c] as f64) as f32));
             } else {
-                let farthest = (0..vectors.len())
-                    .filter(|&i| !taken[i])
-                    .fold(None, |best: Option<usize>, i| match best {
-                        Some(b) if distances[b] >= distances[i] => Some(b),
-                        _ => Some(i),
-                    });
+                let farthest = (0..n).filter(|&i| !taken[i]).fold(None, |best: Option<usize>, i| match best {
+                    Some(b) if distances[b] >= distances[i] => Some(b),
+                    _ => Some(i),
+                });
                 if let Some(i) = farthest {
                     taken[i] = true;
                     centers[c] = vectors64[i];
@@ -239,7 +257,47 @@ pub fn lloyd(vectors: &[Vector], initial_centers: &[Vector], weights: &[f32; DIM
             }
         }
         iterations += 1;
-        let (changed, inertia) = assign(&centers, &mut assignment, &mut distances);
+
+        let moved: Vec<f64> = previous.iter().zip(&centers).map(|(a, b)| distance2(a, b).sqrt()).collect();
+        // The largest and second-largest movement: a sample's other centres moved at most the
+        // largest movement among centres other than its own.
+        let (mut fastest, mut max_move, mut second_move) = (0usize, 0.0f64, 0.0f64);
+        for (c, &m) in moved.iter().enumerate() {
+            if m > max_move {
+                second_move = max_move;
+                max_move = m;
+                fastest = c;
+            } else if m > second_move {
+                second_move = m;
+            }
+        }
+        let half_gap: Vec<f64> = (0..k)
+            .map(|c| {
+                let nearest = (0..k).filter(|&o| o != c).map(|o| distance2(&centers[c], &centers[o])).fold(f64::INFINITY, f64::min);
+                0.5 * nearest.sqrt()
+            })
+            .collect();
+
+        let mut changed = false;
+        let mut inertia = 0.0f64;
+        for (i, v) in vectors64.iter().enumerate() {
+            let own = assignment[i];
+            let others_moved = if own == fastest { second_move } else { max_move };
+            lower[i] -= others_moved;
+            let d = distance2(v, &centers[own]);
+            let bound = lower[i].max(half_gap[own]);
+            if d.sqrt() * (1.0 + BOUND_SLACK) < bound * (1.0 - BOUND_SLACK) {
+                distances[i] = d;
+                inertia += d;
+                continue;
+            }
+            let (best, best_d, second_d) = scan(v, &centers);
+            changed |= own != best;
+            assignment[i] = best;
+            distances[i] = best_d;
+            lower[i] = second_d.sqrt();
+            inertia += best_d;
+        }
         inertia_history.push(inertia);
         if !changed {
             converged = true;
@@ -349,6 +407,7 @@ pub fn cluster(vectors: &[Vector], config: &KMeansConfig) -> Clustering {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rand::Rng;
 
     #[test]
     fn distinct_count_ignores_zero_weight_dimensions_and_signed_zero() {
@@ -361,6 +420,71 @@ mod tests {
         assert_eq!(distinct_count(&[a, b], &w), 2);
         w[3] = 0.0;
         assert_eq!(distinct_count(&[a, b], &w), 1);
+    }
+
+    /// Plain Lloyd without pruning, the definition the pruned version must match exactly.
+    fn brute_force_lloyd(vectors: &[Vector], initial: &[Vector], weights: &[f32; DIMENSIONS], max_iterations: usize) -> LloydRun {
+        let nearest = |v: &Vector, centers: &[Vector]| {
+            let mut best = (0usize, f64::INFINITY);
+            for (c, center) in centers.iter().enumerate() {
+                let d = weighted_distance2(v, center, weights);
+                if d < best.1 {
+                    best = (c, d);
+                }
+            }
+            best
+        };
+        let mut centers = initial.to_vec();
+        let assign = |centers: &[Vector]| -> (Vec<usize>, Vec<f64>) { vectors.iter().map(|v| nearest(v, centers)).unzip() };
+        let (mut assignment, mut distances) = assign(&centers);
+        let mut history = vec![distances.iter().sum::<f64>()];
+        let (mut iterations, mut converged) = (0, false);
+        while iterations < max_iterations {
+            let mut taken = vec![false; vectors.len()];
+            for c in 0..centers.len() {
+                let members: Vec<usize> = (0..vectors.len()).filter(|&i| assignment[i] == c).collect();
+                if members.is_empty() {
+                    let mut far: Option<usize> = None;
+                    for i in (0..vectors.len()).filter(|&i| !taken[i]) {
+                        if far.map_or(true, |b| distances[i] > distances[b]) {
+                            far = Some(i);
+                        }
+                    }
+                    if let Some(i) = far {
+                        taken[i] = true;
+                        centers[c] = vectors[i];
+                    }
+                } else {
+                    centers[c] = std::array::from_fn(|j| {
+                        let sum: f64 = members.iter().map(|&i| f64::from(vectors[i][j])).sum();
+                        (sum / members.len() as f64) as f32
+                    });
+                }
+            }
+            iterations += 1;
+            let (next, next_distances) = assign(&centers);
+            history.push(next_distances.iter().sum());
+            let changed = next != assignment;
+            (assignment, distances) = (next, next_distances);
+            if !changed {
+                converged = true;
+                break;
+            }
+        }
+        LloydRun { assignment, centers, inertia_history: history, iterations, converged }
+    }
+
+    #[test]
+    fn pruned_lloyd_equals_a_full_scan() {
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        for trial in 0..6 {
+            // Uniform noise has no structure and many near-ties, the hardest case for pruning.
+            let vectors: Vec<Vector> = (0..1500).map(|_| std::array::from_fn(|_| rng.gen::<f32>())).collect();
+            let k = [2, 5, 14, 14, 30, 1][trial];
+            let seeds = kmeans_pp_seeds(&vectors, k, &CLUSTER_WEIGHTS, &mut restart_rng(trial as u64, 0));
+            let initial: Vec<Vector> = seeds.iter().map(|&s| vectors[s]).collect();
+            assert_eq!(lloyd(&vectors, &initial, &CLUSTER_WEIGHTS, 300), brute_force_lloyd(&vectors, &initial, &CLUSTER_WEIGHTS, 300));
+        }
     }
 
     #[test]
