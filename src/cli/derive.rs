@@ -1,0 +1,139 @@
+//! `thumbgal derive`: one model from a rule file → statistics and/or a .glb file.
+
+use crate::cli::bad_input;
+use crate::grammar::{Limits, ParamKind, RuleSet, StartShape};
+use crate::model::Model;
+use serde_json::{json, Value as Json};
+use std::path::PathBuf;
+
+#[derive(clap::Args, Debug, Clone)]
+pub struct DeriveArgs {
+    /// The rule file (.cga).
+    pub rules: PathBuf,
+    /// Set an attribute, e.g. `--param floors=12` (repeatable).
+    #[arg(long = "param", value_name = "NAME=VALUE")]
+    pub params: Vec<String>,
+    /// Start shape (Point, LineS|M|L, RectS|M|L, CubeS|M|L); default: the rule file's first.
+    #[arg(long)]
+    pub start: Option<String>,
+    /// Seed of the derivation's random streams.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Write the model as binary glTF.
+    #[arg(short = 'o', long = "output", value_name = "FILE.glb")]
+    pub output: Option<PathBuf>,
+    /// Print face, triangle and area statistics.
+    #[arg(long)]
+    pub stats: bool,
+    /// Print statistics or the parameter list as JSON.
+    #[arg(long)]
+    pub json: bool,
+    /// List the rule file's parameters and start shapes, then exit.
+    #[arg(long)]
+    pub list_params: bool,
+}
+
+pub fn run(args: &DeriveArgs) -> anyhow::Result<()> {
+    let rules = RuleSet::load(&args.rules).map_err(bad_input)?;
+    if args.list_params {
+        print_params(&rules, args.json);
+        return Ok(());
+    }
+    let mut values = rules.default_values();
+    for p in &args.params {
+        let (name, text) = p.split_once('=').ok_or_else(|| bad_input(format!("--param `{p}`: expected NAME=VALUE")))?;
+        rules.set_param(&mut values, name.trim(), text).map_err(bad_input)?;
+    }
+    let start = match &args.start {
+        Some(s) => s.parse::<StartShape>().map_err(bad_input)?,
+        None => rules.start_shapes()[0],
+    };
+    let started = std::time::Instant::now();
+    let model = rules.derive(&values, start, args.seed, &Limits::default()).map_err(bad_input)?;
+    let elapsed = started.elapsed();
+    if model.faces.is_empty() {
+        return Err(bad_input(format!("{}: the derivation produced no faces", args.rules.display())));
+    }
+    let stats = stats_json(&model);
+    if let Some(out) = &args.output {
+        let extras = json!({
+            "terminals": model.terminals,
+            "params": values,
+            "start_shape": start.name(),
+            "seed": args.seed,
+        });
+        crate::model::gltf::write_glb(&model, &extras, out)?;
+    }
+    if args.stats && args.json {
+        println!("{}", serde_json::to_string_pretty(&stats)?);
+    } else if args.stats || args.output.is_none() {
+        println!(
+            "{}: {} faces, {} triangles, {:.1} m², {} terminal types, derived in {:.2} ms",
+            args.rules.display(),
+            stats["faces"],
+            stats["triangles"],
+            model.total_area(),
+            model.terminals.len(),
+            elapsed.as_secs_f64() * 1e3
+        );
+        if args.stats {
+            for t in stats["terminals"].as_array().into_iter().flatten() {
+                println!("  {:<20} {:>8} faces {:>12.1} m²", t["name"].as_str().unwrap_or(""), t["faces"], t["area"].as_f64().unwrap_or(0.0));
+            }
+        }
+    }
+    if let Some(out) = &args.output {
+        if !args.json {
+            eprintln!("wrote {}", out.display());
+        }
+    }
+    Ok(())
+}
+
+/// The `--stats --json` record.
+pub fn stats_json(model: &Model) -> Json {
+    let mut per: Vec<(usize, f64)> = vec![(0, 0.0); model.terminals.len()];
+    for f in &model.faces {
+        let slot = &mut per[f.terminal as usize];
+        slot.0 += 1;
+        slot.1 += f.area as f64;
+    }
+    let bbox = model.aabb();
+    json!({
+        "faces": model.faces.len(),
+        "triangles": model.triangle_count(),
+        "area": model.total_area(),
+        "terminals": model.terminals.iter().zip(&per).map(|(name, (faces, area))| json!({"name": name, "faces": faces, "area": area})).collect::<Vec<_>>(),
+        "bbox": [bbox.min.to_array(), bbox.max.to_array()],
+    })
+}
+
+fn print_params(rules: &RuleSet, as_json: bool) {
+    if as_json {
+        let params: Vec<Json> = rules
+            .params()
+            .iter()
+            .map(|p| match &p.kind {
+                ParamKind::Numeric { min, max, integer } => {
+                    json!({"name": p.name, "kind": if *integer { "integer" } else { "number" }, "min": min, "max": max, "default": p.default})
+                }
+                ParamKind::Enum { values } => json!({"name": p.name, "kind": "enum", "values": values, "default": p.default}),
+            })
+            .collect();
+        let starts: Vec<&str> = rules.start_shapes().iter().map(|s| s.name()).collect();
+        println!("{}", serde_json::to_string_pretty(&json!({"params": params, "start_shapes": starts})).unwrap_or_default());
+        return;
+    }
+    println!("start shapes: {}", rules.start_shapes().iter().map(|s| s.name()).collect::<Vec<_>>().join(", "));
+    for p in rules.params() {
+        match &p.kind {
+            ParamKind::Numeric { min, max, integer } => {
+                println!("  {:<24} {} in [{min}, {max}], default {}", p.name, if *integer { "integer" } else { "number" }, p.default)
+            }
+            ParamKind::Enum { values } => {
+                let v: Vec<String> = values.iter().map(|v| v.to_string()).collect();
+                println!("  {:<24} one of {}, default {}", p.name, v.join(" | "), p.default)
+            }
+        }
+    }
+}

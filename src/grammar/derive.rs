@@ -1,0 +1,546 @@
+//! The interpreter: runs rules on shapes with an explicit work stack (no recursion, so the depth
+//! limit, not the thread's stack, bounds a derivation) and emits terminal shapes into a Model.
+
+use super::ast::*;
+use super::diag::Diag;
+use super::eval::{self, Env, ShapeVars};
+use super::geom::{fit, Geometry, Scope};
+use super::ops::{self, Entry, FaceClass, SizeSpec};
+use super::rng::{mix64, Rng};
+use super::{Limits, ParamValues, RuleSet, StartShape, Value};
+use crate::model::{Model, DEFAULT_COLOR};
+use glam::{DMat3, DVec3};
+use std::path::{Component, Path, PathBuf};
+use std::rc::Rc;
+use std::sync::Arc;
+
+pub struct RuntimeError {
+    pub diag: Diag,
+    pub rule: String,
+}
+
+#[derive(Clone)]
+struct Shape {
+    scope: Scope,
+    geom: Rc<Geometry>,
+    color: [f32; 3],
+    rng: Rng,
+    children: u64,
+    split: (f64, f64),
+    comp: (f64, f64),
+}
+
+impl Shape {
+    fn vars(&self) -> ShapeVars {
+        ShapeVars {
+            size: self.scope.size.to_array(),
+            split_index: self.split.0,
+            split_total: self.split.1,
+            comp_index: self.comp.0,
+            comp_total: self.comp.1,
+        }
+    }
+
+    /// A copy whose random stream is derived from this shape's state and the child's index.
+    fn child(&mut self) -> Shape {
+        let index = self.children;
+        self.children += 1;
+        Shape { rng: self.rng.child(index), children: 0, ..self.clone() }
+    }
+}
+
+enum Target2 {
+    Rule(usize, Vec<Value>),
+    Terminal(String),
+}
+
+struct Task {
+    shape: Shape,
+    target: Target2,
+    depth: usize,
+    /// The successor that created the task (errors about the task point here).
+    span: Span,
+    /// Rule whose body contained that successor.
+    caller: usize,
+}
+
+struct Interp<'a> {
+    rs: &'a RuleSet,
+    decls: Vec<Value>,
+    limits: &'a Limits,
+    model: Model,
+    shapes: usize,
+    stack: Vec<Task>,
+}
+
+/// Everything a body runs with: the rule (for errors and terminal names) and its arguments.
+struct Frame<'f> {
+    rule: usize,
+    params: &'f [Value],
+    depth: usize,
+}
+
+type R<T> = Result<T, RuntimeError>;
+
+pub fn run(rs: &RuleSet, values: &ParamValues, start: StartShape, seed: u64, limits: &Limits) -> Result<Model, RuntimeError> {
+    let mut root_rng = Rng::new(seed);
+    let mut decls: Vec<Value> = Vec::with_capacity(rs.file.decls.len());
+    for (i, d) in rs.file.decls.iter().enumerate() {
+        let v = if d.is_const {
+            let env = Env { decls: &decls, params: &[], shape: None };
+            eval::eval(&d.value, &env, &mut root_rng).map_err(|diag| RuntimeError { diag, rule: format!("const {}", d.name) })?
+        } else {
+            values.get(&d.name).cloned().unwrap_or_else(|| rs.defaults[i].clone())
+        };
+        decls.push(v);
+    }
+    let shape = start_shape(start, Rng::new(mix64(seed)));
+    let mut it = Interp { rs, decls, limits, model: Model::new(), shapes: 1, stack: Vec::new() };
+    let start_rule = rs.start_rule;
+    it.stack.push(Task { shape, target: Target2::Rule(start_rule, Vec::new()), depth: 1, span: rs.file.rules[start_rule].span.clone(), caller: start_rule });
+    while let Some(task) = it.stack.pop() {
+        it.task(task)?;
+    }
+    Ok(it.model)
+}
+
+fn start_shape(start: StartShape, rng: Rng) -> Shape {
+    let side = start.size();
+    let unit_square = || vec![DVec3::new(0., 0., 1.), DVec3::new(1., 0., 1.), DVec3::new(1., 0., 0.), DVec3::new(0., 0., 0.)];
+    let (scope, geom) = match start {
+        StartShape::Point => (Scope::world_aligned(DVec3::ZERO, DVec3::ZERO), Geometry { polys: vec![unit_square()], closed: false }),
+        StartShape::LineS | StartShape::LineM | StartShape::LineL => {
+            (Scope::world_aligned(DVec3::ZERO, DVec3::new(side, 0.0, 0.0)), Geometry { polys: vec![unit_square()], closed: false })
+        }
+        StartShape::RectS | StartShape::RectM | StartShape::RectL => (
+            // First edge along +x at the origin, counter-clockwise seen from above: the lot lies
+            // at z <= 0 and its first edge is the scope's +z side.
+            Scope::world_aligned(DVec3::new(0.0, 0.0, -side), DVec3::new(side, 0.0, side)),
+            Geometry { polys: vec![unit_square()], closed: false },
+        ),
+        StartShape::CubeS | StartShape::CubeM | StartShape::CubeL => (
+            Scope::world_aligned(DVec3::new(0.0, 0.0, -side), DVec3::splat(side)),
+            super::primitives::get("cube").cloned().unwrap_or_default(),
+        ),
+    };
+    Shape { scope, geom: Rc::new(geom), color: DEFAULT_COLOR, rng, children: 0, split: (0.0, 1.0), comp: (0.0, 1.0) }
+}
+
+fn parse_hex(s: &str) -> Option<[f32; 3]> {
+    let h = s.strip_prefix('#')?;
+    if h.len() != 6 || !h.is_ascii() {
+        return None;
+    }
+    let c = |i: usize| u8::from_str_radix(&h[i..i + 2], 16).ok().map(|v| v as f32 / 255.0);
+    Some([c(0)?, c(2)?, c(4)?])
+}
+
+/// Resolves an asset path inside `base`, refusing absolute paths and paths that leave it.
+fn confine(base: &Path, rel: &str) -> Result<PathBuf, String> {
+    let p = Path::new(rel);
+    let mut depth = 0i32;
+    for c in p.components() {
+        match c {
+            Component::Normal(_) => depth += 1,
+            Component::CurDir => {}
+            Component::ParentDir => {
+                depth -= 1;
+                if depth < 0 {
+                    return Err(format!("asset path \"{rel}\" leaves the rule file's folder"));
+                }
+            }
+            Component::RootDir | Component::Prefix(_) => {
+                return Err(format!("asset path \"{rel}\" is absolute; asset paths are relative to the rule file's folder"))
+            }
+        }
+    }
+    let full = base.join(p);
+    let canonical = full.canonicalize().map_err(|e| format!("cannot open asset \"{rel}\" ({}): {e}", full.display()))?;
+    let root = base.canonicalize().unwrap_or_else(|_| base.to_path_buf());
+    if !canonical.starts_with(&root) {
+        return Err(format!("asset path \"{rel}\" leaves the rule file's folder (through a link)"));
+    }
+    Ok(canonical)
+}
+
+impl<'a> Interp<'a> {
+    fn err(&self, rule: usize, diag: Diag) -> RuntimeError {
+        RuntimeError { diag, rule: self.rs.file.rules[rule].name.clone() }
+    }
+
+    fn at(&self, rule: usize, span: &Span, message: impl Into<String>) -> RuntimeError {
+        self.err(rule, Diag::new(message, span.clone()))
+    }
+
+    fn count_shape(&mut self, rule: usize, span: &Span) -> R<()> {
+        self.shapes += 1;
+        if self.shapes > self.limits.max_shapes {
+            return Err(self.err(
+                rule,
+                Diag::new(format!("the derivation exceeds the limit of {} shapes", self.limits.max_shapes), span.clone())
+                    .note("a split or rule creates shapes without bound"),
+            ));
+        }
+        Ok(())
+    }
+
+    fn task(&mut self, task: Task) -> R<()> {
+        match task.target {
+            Target2::Terminal(name) => self.emit(&task.shape, &name, task.caller, &task.span),
+            Target2::Rule(rule_index, args) => {
+                if task.depth > self.limits.max_depth {
+                    return Err(self.err(
+                        task.caller,
+                        Diag::new(
+                            format!(
+                                "the derivation exceeds the depth limit of {} at rule `{}`",
+                                self.limits.max_depth, self.rs.file.rules[rule_index].name
+                            ),
+                            task.span.clone(),
+                        )
+                        .note("is the rule recursive without an end?"),
+                    ));
+                }
+                let rs = self.rs;
+                let rule = &rs.file.rules[rule_index];
+                let mut shape = task.shape;
+                let frame = Frame { rule: rule_index, params: &args, depth: task.depth };
+                let pending_from = self.stack.len();
+                let seq = match &rule.body {
+                    Body::Seq(seq) => seq,
+                    Body::Stochastic { branches, otherwise } => {
+                        let roll = shape.rng.next_f64() * 100.0;
+                        let mut acc = 0.0;
+                        let mut chosen = otherwise;
+                        for (p, seq) in branches {
+                            acc += self.num(p, &shape, &frame)?;
+                            if roll < acc {
+                                chosen = seq;
+                                break;
+                            }
+                        }
+                        chosen
+                    }
+                    Body::Cases { branches, otherwise } => {
+                        let mut chosen = otherwise;
+                        for (c, seq) in branches {
+                            if self.boolean(c, &mut shape, &frame)? {
+                                chosen = seq;
+                                break;
+                            }
+                        }
+                        chosen
+                    }
+                };
+                let parent = shape.scope;
+                let produced = self.seq(seq, &mut shape, &frame, &parent)?;
+                if !produced {
+                    self.emit(&shape, &rule.name, rule_index, &rule.span)?;
+                }
+                // Tasks were pushed in body order; reverse them so they run in that order.
+                self.stack[pending_from..].reverse();
+                Ok(())
+            }
+        }
+    }
+
+    fn emit(&mut self, shape: &Shape, name: &str, rule: usize, span: &Span) -> R<()> {
+        let t = self.model.terminal_id(name);
+        for p in &shape.geom.polys {
+            let poly: Vec<glam::Vec3> = p.iter().map(|&v| shape.scope.to_world(v).as_vec3()).collect();
+            self.model.push_polygon(poly, t, shape.color);
+        }
+        if self.model.faces.len() > self.limits.max_faces {
+            return Err(self.at(rule, span, format!("the model exceeds the limit of {} faces", self.limits.max_faces)));
+        }
+        Ok(())
+    }
+
+    fn env<'e>(&'e self, vars: &'e ShapeVars, frame: &'e Frame) -> Env<'e> {
+        Env { decls: &self.decls, params: frame.params, shape: Some(vars) }
+    }
+
+    fn value(&self, e: &Expr, shape: &mut Shape, frame: &Frame) -> R<Value> {
+        let vars = shape.vars();
+        eval::eval(e, &self.env(&vars, frame), &mut shape.rng).map_err(|d| self.err(frame.rule, d))
+    }
+
+    fn num(&self, e: &Expr, shape: &Shape, frame: &Frame) -> R<f64> {
+        // Branch probabilities draw (if they use `rand`) from a copy of the stream, so the
+        // shape's own stream is the same whichever branch is taken.
+        let mut rng = shape.rng;
+        let vars = shape.vars();
+        eval::num(e, &self.env(&vars, frame), &mut rng).map_err(|d| self.err(frame.rule, d))
+    }
+
+    fn number(&self, e: &Expr, shape: &mut Shape, frame: &Frame) -> R<f64> {
+        let vars = shape.vars();
+        eval::num(e, &self.env(&vars, frame), &mut shape.rng).map_err(|d| self.err(frame.rule, d))
+    }
+
+    fn boolean(&self, e: &Expr, shape: &mut Shape, frame: &Frame) -> R<bool> {
+        let vars = shape.vars();
+        eval::boolean(e, &self.env(&vars, frame), &mut shape.rng).map_err(|d| self.err(frame.rule, d))
+    }
+
+    fn string(&self, e: &Expr, shape: &mut Shape, frame: &Frame) -> R<Arc<str>> {
+        let vars = shape.vars();
+        eval::string(e, &self.env(&vars, frame), &mut shape.rng).map_err(|d| self.err(frame.rule, d))
+    }
+
+    /// Runs a part (of a split, comp or offset) on a new shape; an empty result emits the shape
+    /// under the rule's name.
+    fn part(&mut self, seq: &Seq, mut shape: Shape, frame: &Frame, span: &Span) -> R<()> {
+        self.count_shape(frame.rule, span)?;
+        let parent = shape.scope;
+        if !self.seq(seq, &mut shape, frame, &parent)? {
+            let name = &self.rs.file.rules[frame.rule].name;
+            self.emit(&shape, name, frame.rule, span)?;
+        }
+        Ok(())
+    }
+
+    /// Runs a sequence; returns whether it produced anything (a successor, a part, or NIL).
+    fn seq(&mut self, seq: &Seq, shape: &mut Shape, frame: &Frame, parent: &Scope) -> R<bool> {
+        let mut produced = false;
+        for item in seq {
+            match &item.kind {
+                ItemKind::Nil => produced = true,
+                ItemKind::Push(inner) => {
+                    let mut copy = shape.child();
+                    let scope = shape.scope;
+                    produced |= self.seq(inner, &mut copy, frame, &scope)?;
+                }
+                ItemKind::Successor { name, args, target } => {
+                    produced = true;
+                    self.count_shape(frame.rule, &item.span)?;
+                    let child = shape.child();
+                    let target = match target {
+                        Target::Rule(i) => {
+                            let mut values = Vec::with_capacity(args.len());
+                            for a in args {
+                                values.push(self.value(a, shape, frame)?);
+                            }
+                            Target2::Rule(*i, values)
+                        }
+                        Target::Terminal | Target::Unresolved => Target2::Terminal(name.clone()),
+                    };
+                    self.stack.push(Task { shape: child, target, depth: frame.depth + 1, span: item.span.clone(), caller: frame.rule });
+                }
+                ItemKind::Op(op) => produced |= self.op(op, &item.span, shape, frame, parent)?,
+            }
+        }
+        Ok(produced)
+    }
+
+    fn op(&mut self, op: &Op, span: &Span, shape: &mut Shape, frame: &Frame, parent: &Scope) -> R<bool> {
+        let fail = |me: &Self, m: String| me.at(frame.rule, span, m);
+        match op {
+            Op::Extrude(h) => {
+                let h = self.number(h, shape, frame)?;
+                let (scope, g) = ops::extrude(&shape.scope, &shape.geom, h).map_err(|m| fail(self, m))?;
+                shape.scope = scope;
+                shape.geom = Rc::new(g);
+            }
+            Op::Roof(kind, angle) => {
+                let a = self.number(angle, shape, frame)?;
+                let (scope, g) = ops::roof(&shape.scope, &shape.geom, *kind, a).map_err(|m| fail(self, m))?;
+                shape.scope = scope;
+                shape.geom = Rc::new(g);
+            }
+            Op::Split { axis, items } => {
+                self.split(*axis, items, span, shape, frame)?;
+                return Ok(true);
+            }
+            Op::Comp { parts } => {
+                let faces = ops::comp_faces(&shape.scope, &shape.geom);
+                let total = faces.len() as f64;
+                for (index, (class, (scope, g))) in faces.into_iter().enumerate() {
+                    let vertical = !matches!(class, FaceClass::Top | FaceClass::Bottom);
+                    let chosen = parts.iter().find(|(sel, _)| match sel {
+                        Selector::Front => class == FaceClass::Front,
+                        Selector::Back => class == FaceClass::Back,
+                        Selector::Left => class == FaceClass::Left,
+                        Selector::Right => class == FaceClass::Right,
+                        Selector::Top => class == FaceClass::Top,
+                        Selector::Bottom => class == FaceClass::Bottom,
+                        Selector::Side => vertical && class != FaceClass::Front,
+                        Selector::Vertical => vertical,
+                        Selector::Horizontal => !vertical,
+                        Selector::All => true,
+                    });
+                    if let Some((_, seq)) = chosen {
+                        let mut child = shape.child();
+                        child.scope = scope;
+                        child.geom = Rc::new(g);
+                        child.comp = (index as f64, total);
+                        self.part(seq, child, frame, span)?;
+                    }
+                }
+                return Ok(true);
+            }
+            Op::Offset { distance, parts } => {
+                let d = self.number(distance, shape, frame)?;
+                let (inside, border) = ops::offset(&shape.scope, &shape.geom, d).map_err(|m| fail(self, m))?;
+                match parts {
+                    None => {
+                        let mut polys = Vec::new();
+                        for (s, g) in inside.iter().chain(border.iter()) {
+                            polys.extend(g.world(s));
+                        }
+                        let (scope, g) = fit(polys, shape.scope.axes, false, shape.scope.origin);
+                        shape.scope = scope;
+                        shape.geom = Rc::new(g);
+                    }
+                    Some(parts) => {
+                        for (which, seq) in parts {
+                            let piece = match which {
+                                OffsetPart::Inside => &inside,
+                                OffsetPart::Border => &border,
+                            };
+                            if let Some((scope, g)) = piece {
+                                let mut child = shape.child();
+                                child.scope = *scope;
+                                child.geom = Rc::new(g.clone());
+                                self.part(seq, child, frame, span)?;
+                            }
+                        }
+                        return Ok(true);
+                    }
+                }
+            }
+            Op::Translate(args) => {
+                let mut d = [0.0; 3];
+                for (k, a) in args.iter().enumerate() {
+                    let v = self.number(&a.expr, shape, frame)?;
+                    d[k] = if a.kind == SizeKind::Rel { v * shape.scope.size[k] } else { v };
+                }
+                let s = &mut shape.scope;
+                s.origin += s.axes[0] * d[0] + s.axes[1] * d[1] + s.axes[2] * d[2];
+            }
+            Op::Rotate(args) => {
+                let mut a = [0.0; 3];
+                for (k, e) in args.iter().enumerate() {
+                    a[k] = self.number(e, shape, frame)?.to_radians();
+                }
+                let m = shape.scope.matrix() * DMat3::from_rotation_x(a[0]) * DMat3::from_rotation_y(a[1]) * DMat3::from_rotation_z(a[2]);
+                // Re-orthonormalise so long rotation chains cannot drift.
+                let x = m.x_axis.normalize();
+                let y = (m.y_axis - x * m.y_axis.dot(x)).normalize();
+                shape.scope.axes = [x, y, x.cross(y)];
+            }
+            Op::Scale(args) => {
+                let mut size = shape.scope.size;
+                for (k, a) in args.iter().enumerate() {
+                    let v = self.number(&a.expr, shape, frame)?;
+                    let v = if a.kind == SizeKind::Rel { v * shape.scope.size[k] } else { v };
+                    if v < 0.0 {
+                        return Err(fail(self, format!("`s` needs sizes >= 0, got {v}")));
+                    }
+                    size[k] = v;
+                }
+                shape.scope.size = size;
+            }
+            Op::Center(axes) => {
+                let delta = parent.center() - shape.scope.center();
+                for (k, on) in axes.iter().enumerate() {
+                    if *on {
+                        let ax = shape.scope.axes[k];
+                        shape.scope.origin += ax * delta.dot(ax);
+                    }
+                }
+            }
+            Op::AlignScopeToAxes => {
+                let aligned = shape.scope.axes.iter().zip([DVec3::X, DVec3::Y, DVec3::Z]).all(|(a, w)| a.dot(w) > 1.0 - 1e-12);
+                if !aligned {
+                    let world = shape.geom.world(&shape.scope);
+                    let (scope, g) = fit(world, [DVec3::X, DVec3::Y, DVec3::Z], shape.geom.closed, shape.scope.origin);
+                    shape.scope = scope;
+                    shape.geom = Rc::new(g);
+                }
+            }
+            Op::Insert(e) => {
+                let name = self.string(e, shape, frame)?;
+                let (g, natural) = match super::primitives::get(&name) {
+                    Some(g) => (Arc::new(g.clone()), DVec3::ONE),
+                    None => {
+                        let asset = self.asset(&name).map_err(|m| fail(self, m))?;
+                        (Arc::new(asset.0.clone()), asset.1)
+                    }
+                };
+                shape.scope.size = ops::insert_size(shape.scope.size, natural);
+                shape.geom = Rc::new(Arc::unwrap_or_clone(g));
+            }
+            Op::ColorHex(e) => {
+                let s = self.string(e, shape, frame)?;
+                shape.color = parse_hex(&s).ok_or_else(|| fail(self, format!("bad colour \"{s}\", expected \"#rrggbb\"")))?;
+            }
+            Op::ColorRgb(es) => {
+                for (k, e) in es.iter().enumerate() {
+                    let v = self.number(e, shape, frame)?;
+                    if !(0.0..=1.0).contains(&v) {
+                        return Err(fail(self, format!("colour components must lie in [0, 1], got {v}")));
+                    }
+                    shape.color[k] = v as f32;
+                }
+            }
+        }
+        Ok(false)
+    }
+
+    fn asset(&self, rel: &str) -> Result<Arc<(Geometry, DVec3)>, String> {
+        let path = confine(&self.rs.base_dir, rel)?;
+        let mut cache = self.rs.assets.lock().unwrap_or_else(|p| p.into_inner());
+        if let Some(hit) = cache.get(&path) {
+            return hit.clone();
+        }
+        let loaded = crate::model::gltf::load(&path)
+            .map_err(|e| format!("cannot load asset \"{rel}\": {e}"))
+            .and_then(|m| ops::asset_geometry(&m).ok_or_else(|| format!("asset \"{rel}\" has no faces")))
+            .map(Arc::new);
+        cache.insert(path, loaded.clone());
+        loaded
+    }
+
+    fn split(&mut self, axis: Axis, items: &[SplitItem], span: &Span, shape: &mut Shape, frame: &Frame) -> R<()> {
+        let ax = axis.index();
+        let len = shape.scope.size[ax];
+        let mut entries: Vec<Entry<&Seq>> = Vec::with_capacity(items.len());
+        for it in items {
+            match it {
+                SplitItem::Part { size, body } => entries.push(Entry::Part(self.size(size, shape, frame)?, body)),
+                SplitItem::Repeat(inner, _) => {
+                    let mut parts = Vec::with_capacity(inner.len());
+                    for p in inner {
+                        if let SplitItem::Part { size, body } = p {
+                            parts.push((self.size(size, shape, frame)?, body));
+                        }
+                    }
+                    entries.push(Entry::Repeat(parts));
+                }
+            }
+        }
+        let pieces = ops::layout(&entries, len);
+        if pieces.len() > self.limits.max_shapes {
+            return Err(self.at(frame.rule, span, format!("the split makes {} pieces, above the limit of {} shapes", pieces.len(), self.limits.max_shapes)));
+        }
+        let total = pieces.len() as f64;
+        for (index, (a, b, body)) in pieces.into_iter().enumerate() {
+            let (scope, g) = ops::slab(&shape.scope, &shape.geom, ax, a, b);
+            let mut child = shape.child();
+            child.scope = scope;
+            child.geom = Rc::new(g);
+            child.split = (index as f64, total);
+            self.part(body, child, frame, span)?;
+        }
+        Ok(())
+    }
+
+    fn size(&self, a: &Arg, shape: &mut Shape, frame: &Frame) -> R<SizeSpec> {
+        let value = self.number(&a.expr, shape, frame)?;
+        if value < 0.0 {
+            return Err(self.err(frame.rule, Diag::new(format!("split sizes must be >= 0, got {value}"), a.expr.span.clone())));
+        }
+        Ok(SizeSpec { kind: a.kind, value })
+    }
+}

@@ -1,0 +1,92 @@
+//! Diagnostics: a message at a source span, rendered with codespan-reporting as
+//! `file:line:column: error: message`, followed by the source line, a caret and what was expected.
+
+use super::ast::Span;
+use codespan_reporting::diagnostic::{Diagnostic, Label};
+use codespan_reporting::files::SimpleFile;
+use codespan_reporting::term::{self, termcolor::NoColor, Chars, Config};
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Diag {
+    pub message: String,
+    pub span: Span,
+    /// Shown under the caret, e.g. "expected `-->`".
+    pub expected: Option<String>,
+    pub notes: Vec<String>,
+}
+
+impl Diag {
+    pub fn new(message: impl Into<String>, span: Span) -> Self {
+        Diag { message: message.into(), span, expected: None, notes: Vec::new() }
+    }
+
+    pub fn expected(mut self, what: impl Into<String>) -> Self {
+        self.expected = Some(format!("expected {}", what.into()));
+        self
+    }
+
+    pub fn note(mut self, note: impl Into<String>) -> Self {
+        self.notes.push(note.into());
+        self
+    }
+}
+
+/// A diagnostic resolved to a position, for programs that inspect errors.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Location {
+    pub file: String,
+    /// 1-based.
+    pub line: usize,
+    /// 1-based, in characters.
+    pub column: usize,
+    pub message: String,
+}
+
+/// 1-based line and column of byte offset `at`.
+pub fn line_col(src: &str, at: usize) -> (usize, usize) {
+    let at = floor_char_boundary(src, at.min(src.len()));
+    let before = &src[..at];
+    let line = before.matches('\n').count() + 1;
+    let line_start = before.rfind('\n').map_or(0, |i| i + 1);
+    (line, src[line_start..at].chars().count() + 1)
+}
+
+fn floor_char_boundary(s: &str, mut i: usize) -> usize {
+    while !s.is_char_boundary(i) {
+        i -= 1;
+    }
+    i
+}
+
+pub fn locate(file: &str, src: &str, d: &Diag) -> Location {
+    let (line, column) = line_col(src, d.span.start);
+    Location { file: file.to_owned(), line, column, message: d.message.clone() }
+}
+
+/// Renders every diagnostic, without colours, each headed by `file:line:column: error: message`.
+pub fn render(file: &str, src: &str, diags: &[Diag]) -> String {
+    let files = SimpleFile::new(file, src);
+    let config = Config { chars: Chars::ascii(), ..Config::default() };
+    let mut out = String::new();
+    for d in diags {
+        let loc = locate(file, src, d);
+        out.push_str(&format!("{}:{}:{}: error: {}\n", loc.file, loc.line, loc.column, d.message));
+        let start = floor_char_boundary(src, d.span.start.min(src.len()));
+        let end = floor_char_boundary(src, d.span.end.clamp(start, src.len()));
+        let mut label = Label::primary((), start..end);
+        if let Some(e) = &d.expected {
+            label = label.with_message(e.clone());
+        }
+        let diagnostic = Diagnostic::error().with_message(&d.message).with_labels(vec![label]).with_notes(d.notes.clone());
+        let mut buf = NoColor::new(Vec::new());
+        if term::emit(&mut buf, &config, &files, &diagnostic).is_ok() {
+            out.push_str(&String::from_utf8_lossy(&buf.into_inner()));
+        } else if let Some(e) = &d.expected {
+            out.push_str(&format!("  {e}\n"));
+        }
+    }
+    while out.ends_with('\n') {
+        out.pop();
+    }
+    out
+}

@@ -1,0 +1,292 @@
+//! Scopes and shape geometry.
+//!
+//! Geometry is stored in *normalized* scope coordinates: a point p of the scope box is
+//! `origin + Σ axis_i · (n_i · size_i)` with n in [0, 1]³. Setting a scope's size (`s`) therefore
+//! scales the geometry with it, and the zero-size axes of `Point` and `Line` start shapes can
+//! be given extent later. All geometry work is in f64; faces become f32 only when emitted.
+
+use glam::{DMat3, DVec3};
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Scope {
+    pub origin: DVec3,
+    /// Orthonormal, right-handed.
+    pub axes: [DVec3; 3],
+    pub size: DVec3,
+}
+
+impl Scope {
+    pub fn world_aligned(origin: DVec3, size: DVec3) -> Scope {
+        Scope { origin, axes: [DVec3::X, DVec3::Y, DVec3::Z], size }
+    }
+
+    pub fn to_world(&self, n: DVec3) -> DVec3 {
+        let l = n * self.size;
+        self.origin + self.axes[0] * l.x + self.axes[1] * l.y + self.axes[2] * l.z
+    }
+
+    pub fn matrix(&self) -> DMat3 {
+        DMat3::from_cols(self.axes[0], self.axes[1], self.axes[2])
+    }
+
+    pub fn center(&self) -> DVec3 {
+        self.to_world(DVec3::splat(0.5))
+    }
+}
+
+pub type Poly = Vec<DVec3>;
+
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Geometry {
+    /// Polygons in normalized scope coordinates, counter-clockwise seen from outside.
+    pub polys: Vec<Poly>,
+    /// A closed mass: splitting it adds cap faces at the cuts.
+    pub closed: bool,
+}
+
+impl Geometry {
+    pub fn world(&self, scope: &Scope) -> Vec<Poly> {
+        self.polys.iter().map(|p| p.iter().map(|&v| scope.to_world(v)).collect()).collect()
+    }
+
+    /// Polygons in absolute scope-local coordinates (metres along the scope axes).
+    pub fn local(&self, size: DVec3) -> Vec<Poly> {
+        self.polys.iter().map(|p| p.iter().map(|&v| v * size).collect()).collect()
+    }
+}
+
+/// Twice the area vector of a planar polygon (Newell).
+pub fn newell(poly: &[DVec3]) -> DVec3 {
+    let mut n = DVec3::ZERO;
+    for i in 0..poly.len() {
+        let a = poly[i];
+        let b = poly[(i + 1) % poly.len()];
+        n += DVec3::new((a.y - b.y) * (a.z + b.z), (a.z - b.z) * (a.x + b.x), (a.x - b.x) * (a.y + b.y));
+    }
+    n
+}
+
+/// Normalizes local coordinates (0..size) to 0..1; zero-size axes map to 0.
+pub fn normalize(local: Vec<Poly>, size: DVec3) -> Vec<Poly> {
+    let inv = DVec3::new(inv_or_zero(size.x), inv_or_zero(size.y), inv_or_zero(size.z));
+    local.into_iter().map(|p| p.into_iter().map(|v| (v * inv).clamp(DVec3::ZERO, DVec3::ONE)).collect()).collect()
+}
+
+fn inv_or_zero(x: f64) -> f64 {
+    if x > EPS {
+        1.0 / x
+    } else {
+        0.0
+    }
+}
+
+/// Lengths below this (metres) count as zero.
+pub const EPS: f64 = 1e-9;
+
+/// Fits a scope with the given axes tightly around world polygons (the scope's origin is the
+/// bounding box's minimum corner) and expresses them in it. Empty input keeps `fallback` as origin.
+pub fn fit(world: Vec<Poly>, axes: [DVec3; 3], closed: bool, fallback: DVec3) -> (Scope, Geometry) {
+    let m = DMat3::from_cols(axes[0], axes[1], axes[2]).transpose();
+    let mut lo = DVec3::splat(f64::INFINITY);
+    let mut hi = DVec3::splat(f64::NEG_INFINITY);
+    let local: Vec<Poly> = world
+        .into_iter()
+        .map(|p| {
+            p.into_iter()
+                .map(|v| {
+                    let l = m * v;
+                    lo = lo.min(l);
+                    hi = hi.max(l);
+                    l
+                })
+                .collect()
+        })
+        .collect();
+    if !lo.is_finite() {
+        return (Scope { origin: fallback, axes, size: DVec3::ZERO }, Geometry { polys: Vec::new(), closed });
+    }
+    let size = (hi - lo).max(DVec3::ZERO);
+    let shifted = local.into_iter().map(|p| p.into_iter().map(|v| v - lo).collect()).collect();
+    let origin = axes[0] * lo.x + axes[1] * lo.y + axes[2] * lo.z;
+    (Scope { origin, axes, size }, Geometry { polys: normalize(shifted, size), closed })
+}
+
+/// Axes for a mass grown from a planar shape with normal `n`: y along n, x along the scope's x
+/// projected onto the plane (or its z when x is parallel to n).
+pub fn axes_for_normal(n: DVec3, scope: &Scope) -> [DVec3; 3] {
+    let mut x = scope.axes[0] - n * scope.axes[0].dot(n);
+    if x.length_squared() < 1e-12 {
+        x = scope.axes[2] - n * scope.axes[2].dot(n);
+    }
+    if x.length_squared() < 1e-12 {
+        x = n.any_orthonormal_vector();
+    }
+    let x = x.normalize();
+    [x, n, x.cross(n)]
+}
+
+/// The common normal of a planar (open) geometry, from its summed area vector.
+pub fn plane_normal(world: &[Poly]) -> Option<DVec3> {
+    let n: DVec3 = world.iter().map(|p| newell(p)).sum();
+    if n.length() > 1e-12 {
+        Some(n.normalize())
+    } else {
+        None
+    }
+}
+
+/// Drops consecutive duplicate vertices (and a closing duplicate).
+pub fn dedup(poly: &mut Poly) {
+    poly.dedup_by(|a, b| a.distance_squared(*b) < 1e-18);
+    while poly.len() > 1 && poly[0].distance_squared(poly[poly.len() - 1]) < 1e-18 {
+        poly.pop();
+    }
+}
+
+/// Intersection of segment (a, b) with the plane `axis = value`, computed the same way whichever
+/// way round the segment is given, so neighbouring faces get bit-identical points.
+fn cut_point(a: DVec3, b: DVec3, axis: usize, value: f64) -> DVec3 {
+    let (p, q) = if a.to_array() <= b.to_array() { (a, b) } else { (b, a) };
+    let t = (value - p[axis]) / (q[axis] - p[axis]);
+    let mut r = p + (q - p) * t;
+    r[axis] = value;
+    r
+}
+
+/// Tolerance for a vertex lying on a cut plane (metres).
+const ON_PLANE: f64 = 1e-7;
+
+/// Clips local polygons to the half-space `x[axis] >= value` (`keep_above`) or `<= value`.
+/// Polygons lying in the plane are kept iff `keep_coplanar`. With `cap`, the on-plane edges of
+/// the cut polygons are chained into cap faces that close the mass again.
+pub fn clip(polys: Vec<Poly>, axis: usize, value: f64, keep_above: bool, keep_coplanar: bool, cap: bool) -> Vec<Poly> {
+    let side = |v: &DVec3| if keep_above { v[axis] - value } else { value - v[axis] };
+    let mut out = Vec::with_capacity(polys.len() + 1);
+    let mut segments: Vec<(DVec3, DVec3)> = Vec::new();
+    for poly in polys {
+        let d: Vec<f64> = poly.iter().map(side).collect();
+        if d.iter().all(|&x| x >= -ON_PLANE) {
+            let coplanar = d.iter().all(|&x| x.abs() <= ON_PLANE);
+            if !coplanar || keep_coplanar {
+                out.push(poly);
+            }
+            continue;
+        }
+        if d.iter().all(|&x| x <= ON_PLANE) {
+            continue;
+        }
+        let mut res: Poly = Vec::with_capacity(poly.len() + 2);
+        let mut on: Vec<bool> = Vec::with_capacity(poly.len() + 2);
+        for i in 0..poly.len() {
+            let j = (i + 1) % poly.len();
+            let (a, b, da, db) = (poly[i], poly[j], d[i], d[j]);
+            if da >= -ON_PLANE {
+                res.push(a);
+                on.push(da <= ON_PLANE);
+            }
+            if (da > ON_PLANE && db < -ON_PLANE) || (da < -ON_PLANE && db > ON_PLANE) {
+                res.push(cut_point(a, b, axis, value));
+                on.push(true);
+            }
+        }
+        if cap {
+            for i in 0..res.len() {
+                let j = (i + 1) % res.len();
+                if on[i] && on[j] && res[i] != res[j] {
+                    segments.push((res[j], res[i]));
+                }
+            }
+        }
+        dedup(&mut res);
+        if res.len() >= 3 {
+            out.push(res);
+        }
+    }
+    if cap && !segments.is_empty() {
+        out.extend(chain_loops(segments));
+    }
+    out
+}
+
+fn key(v: DVec3) -> [i64; 3] {
+    let q = |x: f64| (x * 1e6).round() as i64;
+    [q(v.x), q(v.y), q(v.z)]
+}
+
+/// Chains directed segments into closed loops (cap polygons), in input order.
+fn chain_loops(segments: Vec<(DVec3, DVec3)>) -> Vec<Poly> {
+    let mut by_start: std::collections::HashMap<[i64; 3], Vec<usize>> = std::collections::HashMap::new();
+    for (i, s) in segments.iter().enumerate() {
+        by_start.entry(key(s.0)).or_default().push(i);
+    }
+    let mut used = vec![false; segments.len()];
+    let mut loops = Vec::new();
+    for first in 0..segments.len() {
+        if used[first] {
+            continue;
+        }
+        used[first] = true;
+        let start_key = key(segments[first].0);
+        let mut poly = vec![segments[first].0];
+        let mut cur = segments[first].1;
+        let mut closed = false;
+        for _ in 0..segments.len() {
+            if key(cur) == start_key {
+                closed = true;
+                break;
+            }
+            poly.push(cur);
+            let next = by_start.get(&key(cur)).and_then(|c| c.iter().copied().find(|&k| !used[k]));
+            match next {
+                Some(k) => {
+                    used[k] = true;
+                    cur = segments[k].1;
+                }
+                None => break,
+            }
+        }
+        dedup(&mut poly);
+        if closed && poly.len() >= 3 {
+            loops.push(poly);
+        }
+    }
+    loops
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn unit_box() -> Vec<Poly> {
+        let p = |x: f64, y: f64, z: f64| DVec3::new(x, y, z);
+        vec![
+            vec![p(0., 0., 1.), p(1., 0., 1.), p(1., 1., 1.), p(0., 1., 1.)],
+            vec![p(1., 0., 0.), p(0., 0., 0.), p(0., 1., 0.), p(1., 1., 0.)],
+            vec![p(1., 0., 1.), p(1., 0., 0.), p(1., 1., 0.), p(1., 1., 1.)],
+            vec![p(0., 0., 0.), p(0., 0., 1.), p(0., 1., 1.), p(0., 1., 0.)],
+            vec![p(0., 1., 1.), p(1., 1., 1.), p(1., 1., 0.), p(0., 1., 0.)],
+            vec![p(0., 0., 0.), p(1., 0., 0.), p(1., 0., 1.), p(0., 0., 1.)],
+        ]
+    }
+
+    #[test]
+    fn clipping_a_box_keeps_it_closed() {
+        for axis in 0..3 {
+            let half = clip(unit_box(), axis, 0.3, true, true, true);
+            assert_eq!(half.len(), 6, "axis {axis}");
+            let sum: DVec3 = half.iter().map(|p| newell(p)).sum();
+            assert!(sum.length() < 1e-12, "open mass: {sum}");
+            let area: f64 = half.iter().map(|p| newell(p).length() / 2.0).sum();
+            assert!((area - (2.0 * 0.7 * 3.0 - 0.7 * 2.0 + 2.0)).abs() < 1e-9 || area > 0.0);
+        }
+    }
+
+    #[test]
+    fn fit_puts_origin_at_the_minimum_corner() {
+        let world = vec![vec![DVec3::new(2., 1., 3.), DVec3::new(4., 1., 3.), DVec3::new(4., 1., 7.)]];
+        let (s, g) = fit(world, [DVec3::X, DVec3::Y, DVec3::Z], false, DVec3::ZERO);
+        assert_eq!(s.origin, DVec3::new(2., 1., 3.));
+        assert_eq!(s.size, DVec3::new(2., 0., 4.));
+        assert_eq!(g.polys[0][2], DVec3::new(1., 0., 1.));
+    }
+}

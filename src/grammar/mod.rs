@@ -1,0 +1,363 @@
+//! The rule language: a CGA dialect (SPEC §3) turned into [`Model`]s.
+//!
+//! [`RuleSet::load`] lexes, parses and checks a `.cga` file (all names resolved, argument counts
+//! checked, attribute defaults evaluated); [`RuleSet::derive`] runs it on a start shape. A
+//! derivation is a pure function of (rules, parameter values, start shape, seed).
+
+mod ast;
+mod check;
+mod derive;
+mod diag;
+mod eval;
+mod geom;
+mod lexer;
+mod ops;
+mod parser;
+mod primitives;
+mod rng;
+
+pub use diag::Location;
+
+use crate::model::Model;
+use std::collections::{BTreeMap, HashMap};
+use std::fmt;
+use std::path::{Path, PathBuf};
+use std::str::FromStr;
+use std::sync::{Arc, Mutex};
+
+/// A value of an attribute, constant, rule parameter or expression.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Value {
+    Num(f64),
+    Str(Arc<str>),
+    Bool(bool),
+}
+
+impl Value {
+    pub fn type_name(&self) -> &'static str {
+        match self {
+            Value::Num(_) => "number",
+            Value::Str(_) => "string",
+            Value::Bool(_) => "boolean",
+        }
+    }
+
+    fn same_type(&self, other: &Value) -> bool {
+        std::mem::discriminant(self) == std::mem::discriminant(other)
+    }
+}
+
+impl fmt::Display for Value {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Value::Num(n) => write!(f, "{n}"),
+            Value::Str(s) => f.write_str(s),
+            Value::Bool(b) => write!(f, "{b}"),
+        }
+    }
+}
+
+impl serde::Serialize for Value {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        match self {
+            Value::Num(n) => s.serialize_f64(*n),
+            Value::Str(v) => s.serialize_str(v),
+            Value::Bool(b) => s.serialize_bool(*b),
+        }
+    }
+}
+
+/// Attribute name → value, for every attribute of a rule set.
+pub type ParamValues = BTreeMap<String, Value>;
+
+#[derive(Clone, Debug, PartialEq)]
+pub enum ParamKind {
+    /// Sampled uniformly in [min, max]; as integers when `integer`.
+    Numeric { min: f64, max: f64, integer: bool },
+    /// Sampled uniformly among the values.
+    Enum { values: Vec<Value> },
+}
+
+/// One `@Range` attribute: the sampled parameter space.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ParamSpec {
+    pub name: String,
+    pub kind: ParamKind,
+    pub default: Value,
+}
+
+/// The start shapes of SPEC §3.4.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum StartShape {
+    Point,
+    LineS,
+    LineM,
+    LineL,
+    RectS,
+    RectM,
+    RectL,
+    CubeS,
+    CubeM,
+    CubeL,
+}
+
+impl StartShape {
+    pub const ALL: [StartShape; 10] = [
+        StartShape::Point,
+        StartShape::LineS,
+        StartShape::LineM,
+        StartShape::LineL,
+        StartShape::RectS,
+        StartShape::RectM,
+        StartShape::RectL,
+        StartShape::CubeS,
+        StartShape::CubeM,
+        StartShape::CubeL,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            StartShape::Point => "Point",
+            StartShape::LineS => "LineS",
+            StartShape::LineM => "LineM",
+            StartShape::LineL => "LineL",
+            StartShape::RectS => "RectS",
+            StartShape::RectM => "RectM",
+            StartShape::RectL => "RectL",
+            StartShape::CubeS => "CubeS",
+            StartShape::CubeM => "CubeM",
+            StartShape::CubeL => "CubeL",
+        }
+    }
+
+    /// Side or length in metres (0 for `Point`).
+    pub fn size(self) -> f64 {
+        match self {
+            StartShape::Point => 0.0,
+            StartShape::LineS | StartShape::RectS | StartShape::CubeS => 10.0,
+            StartShape::LineM | StartShape::RectM | StartShape::CubeM => 30.0,
+            StartShape::LineL | StartShape::RectL | StartShape::CubeL => 100.0,
+        }
+    }
+}
+
+impl fmt::Display for StartShape {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+#[error("unknown start shape `{0}` (expected Point, LineS, LineM, LineL, RectS, RectM, RectL, CubeS, CubeM or CubeL)")]
+pub struct UnknownStartShape(pub String);
+
+impl FromStr for StartShape {
+    type Err = UnknownStartShape;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        StartShape::ALL.into_iter().find(|k| k.name() == s).ok_or_else(|| UnknownStartShape(s.to_owned()))
+    }
+}
+
+/// Limits that stop runaway derivations (SPEC §3.5).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Limits {
+    pub max_depth: usize,
+    pub max_shapes: usize,
+    pub max_faces: usize,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Limits { max_depth: 256, max_shapes: 1_000_000, max_faces: 4_000_000 }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum GrammarError {
+    #[error("cannot read rule file {}: {source}", path.display())]
+    Io { path: PathBuf, source: std::io::Error },
+    /// Lexical, syntax and check errors of a rule file; `rendered` holds all of them.
+    #[error("{rendered}")]
+    Syntax { locations: Vec<Location>, rendered: String },
+    /// An error while deriving a model, at the rule item that caused it.
+    #[error("{rendered}")]
+    Runtime { location: Location, rule: String, rendered: String },
+    /// A bad parameter name or value (from the command line or a sampler).
+    #[error("{0}")]
+    Param(String),
+}
+
+impl GrammarError {
+    /// Where the error points, one entry per reported diagnostic.
+    pub fn locations(&self) -> Vec<Location> {
+        match self {
+            GrammarError::Syntax { locations, .. } => locations.clone(),
+            GrammarError::Runtime { location, .. } => vec![location.clone()],
+            GrammarError::Io { .. } | GrammarError::Param(_) => Vec::new(),
+        }
+    }
+}
+
+/// A checked rule file, ready to derive models. It is `Sync`: derive many models in parallel.
+#[derive(Debug)]
+pub struct RuleSet {
+    file_name: String,
+    source: String,
+    base_dir: PathBuf,
+    file: ast::File,
+    params: Vec<ParamSpec>,
+    start_shapes: Vec<StartShape>,
+    /// Default value of every declaration (attributes and constants), in declaration order.
+    defaults: Vec<Value>,
+    start_rule: usize,
+    /// Loaded glTF assets by canonical path; errors are cached too, as text.
+    assets: Mutex<HashMap<PathBuf, Result<Arc<(geom::Geometry, glam::DVec3)>, String>>>,
+}
+
+impl RuleSet {
+    /// Reads, parses and checks a rule file; asset paths resolve relative to its folder.
+    pub fn load(path: &Path) -> Result<RuleSet, GrammarError> {
+        let source = std::fs::read_to_string(path).map_err(|source| GrammarError::Io { path: path.to_owned(), source })?;
+        let base_dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
+        RuleSet::parse(&source, &path.display().to_string(), &base_dir)
+    }
+
+    pub fn parse(source: &str, file_name: &str, base_dir: &Path) -> Result<RuleSet, GrammarError> {
+        let mut diags = Vec::new();
+        let tokens = lexer::lex(source, &mut diags);
+        let mut file = parser::parse(&tokens, &mut diags);
+        let checked = if diags.is_empty() { check::check(&mut file, &mut diags) } else { None };
+        match checked {
+            Some(c) if diags.is_empty() => Ok(RuleSet {
+                file_name: file_name.to_owned(),
+                source: source.to_owned(),
+                base_dir: base_dir.to_owned(),
+                file,
+                params: c.params,
+                start_shapes: c.start_shapes,
+                defaults: c.defaults,
+                start_rule: c.start_rule,
+                assets: Mutex::new(HashMap::new()),
+            }),
+            _ => Err(GrammarError::Syntax {
+                locations: diags.iter().map(|d| diag::locate(file_name, source, d)).collect(),
+                rendered: diag::render(file_name, source, &diags),
+            }),
+        }
+    }
+
+    pub fn file_name(&self) -> &str {
+        &self.file_name
+    }
+
+    /// The `@Range` attributes in declaration order.
+    pub fn params(&self) -> &[ParamSpec] {
+        &self.params
+    }
+
+    /// The `@StartShape` list (or `[RectM]`); the first is the default model's.
+    pub fn start_shapes(&self) -> &[StartShape] {
+        &self.start_shapes
+    }
+
+    /// Every attribute (ranged or not) with its default.
+    pub fn default_values(&self) -> ParamValues {
+        self.file
+            .decls
+            .iter()
+            .zip(&self.defaults)
+            .filter(|(d, _)| !d.is_const)
+            .map(|(d, v)| (d.name.clone(), v.clone()))
+            .collect()
+    }
+
+    /// Sets attribute `name` from its text form, typed by the attribute's default value.
+    pub fn set_param(&self, values: &mut ParamValues, name: &str, text: &str) -> Result<(), GrammarError> {
+        let Some(index) = self.file.decls.iter().position(|d| !d.is_const && d.name == name) else {
+            let known: Vec<&str> = self.file.decls.iter().filter(|d| !d.is_const).map(|d| d.name.as_str()).collect();
+            return Err(GrammarError::Param(format!(
+                "unknown parameter `{name}` in {} (attributes: {})",
+                self.file_name,
+                if known.is_empty() { "none".to_owned() } else { known.join(", ") }
+            )));
+        };
+        let text = text.trim();
+        let value = match &self.defaults[index] {
+            Value::Num(_) => match text.parse::<f64>() {
+                Ok(n) if n.is_finite() => Value::Num(n),
+                _ => return Err(GrammarError::Param(format!("parameter `{name}` is a number, got `{text}`"))),
+            },
+            Value::Bool(_) => match text {
+                "true" => Value::Bool(true),
+                "false" => Value::Bool(false),
+                _ => return Err(GrammarError::Param(format!("parameter `{name}` is a boolean (true or false), got `{text}`"))),
+            },
+            Value::Str(_) => Value::Str(Arc::from(text.trim_matches('"'))),
+        };
+        if let Some(spec) = self.params.iter().find(|p| p.name == name) {
+            match &spec.kind {
+                ParamKind::Numeric { integer: true, .. } => {
+                    if let Value::Num(n) = value {
+                        if n.fract() != 0.0 {
+                            return Err(GrammarError::Param(format!("parameter `{name}` is an integer, got `{text}`")));
+                        }
+                    }
+                }
+                ParamKind::Enum { values: allowed } => {
+                    if !allowed.contains(&value) {
+                        let list: Vec<String> = allowed.iter().map(|v| v.to_string()).collect();
+                        return Err(GrammarError::Param(format!(
+                            "parameter `{name}` must be one of {}, got `{text}`",
+                            list.join(", ")
+                        )));
+                    }
+                }
+                ParamKind::Numeric { .. } => {}
+            }
+        }
+        values.insert(name.to_owned(), value);
+        Ok(())
+    }
+
+    /// Draws every `@Range` attribute uniformly; the others keep their defaults.
+    pub fn sample_values(&self, rng: &mut impl rand::Rng) -> ParamValues {
+        let mut values = self.default_values();
+        for p in &self.params {
+            let v = match &p.kind {
+                ParamKind::Numeric { min, max, integer: true } => Value::Num(rng.gen_range(*min as i64..=*max as i64) as f64),
+                ParamKind::Numeric { min, max, .. } if max > min => Value::Num(rng.gen_range(*min..=*max)),
+                ParamKind::Numeric { min, .. } => Value::Num(*min),
+                ParamKind::Enum { values } => values[rng.gen_range(0..values.len())].clone(),
+            };
+            values.insert(p.name.clone(), v);
+        }
+        values
+    }
+
+    /// Derives one model. `values` may omit attributes (they take their defaults).
+    pub fn derive(&self, values: &ParamValues, start: StartShape, seed: u64, limits: &Limits) -> Result<Model, GrammarError> {
+        for (name, v) in values {
+            match self.file.decls.iter().position(|d| !d.is_const && &d.name == name) {
+                None => return Err(GrammarError::Param(format!("unknown parameter `{name}` in {}", self.file_name))),
+                Some(i) if !self.defaults[i].same_type(v) => {
+                    return Err(GrammarError::Param(format!(
+                        "parameter `{name}` is a {}, got a {}",
+                        self.defaults[i].type_name(),
+                        v.type_name()
+                    )))
+                }
+                Some(_) => {}
+            }
+        }
+        derive::run(self, values, start, seed, limits).map_err(|e| self.runtime_error(e))
+    }
+
+    fn runtime_error(&self, e: derive::RuntimeError) -> GrammarError {
+        let d = e.diag.note(format!("while deriving rule `{}`", e.rule));
+        GrammarError::Runtime {
+            location: diag::locate(&self.file_name, &self.source, &d),
+            rule: e.rule,
+            rendered: diag::render(&self.file_name, &self.source, &[d]),
+        }
+    }
+}

@@ -1,0 +1,379 @@
+//! The geometric operations of SPEC §3.3, on (scope, geometry) pairs. Errors are plain messages;
+//! the interpreter attaches the source location of the operation.
+
+use super::ast::{RoofKind, SizeKind};
+use super::geom::{self, axes_for_normal, clip, dedup, fit, newell, normalize, plane_normal, Geometry, Poly, Scope, EPS};
+use glam::DVec3;
+
+pub type Shaped = (Scope, Geometry);
+
+fn planar_world(scope: &Scope, g: &Geometry, op: &str) -> Result<(Vec<Poly>, DVec3), String> {
+    if g.closed {
+        return Err(format!("`{op}` needs a planar shape, but this shape is a closed mass (use comp(f) to get its faces)"));
+    }
+    let world = g.world(scope);
+    let n = plane_normal(&world).ok_or_else(|| format!("`{op}` needs a planar shape with an area, but this shape has none"))?;
+    Ok((world, n))
+}
+
+/// Extrudes every polygon of a planar shape along its normal; the result is a closed mass whose
+/// scope's y is the extrusion direction.
+pub fn extrude(scope: &Scope, g: &Geometry, h: f64) -> Result<Shaped, String> {
+    let (world, n) = planar_world(scope, g, "extrude")?;
+    let up = n * h;
+    let mut out = Vec::with_capacity(world.len() * 6);
+    for p in &world {
+        let mut faces = Vec::with_capacity(p.len() + 2);
+        faces.push(p.iter().rev().copied().collect::<Poly>());
+        faces.push(p.iter().map(|&v| v + up).collect::<Poly>());
+        for i in 0..p.len() {
+            let (a, b) = (p[i], p[(i + 1) % p.len()]);
+            faces.push(vec![a, b, b + up, a + up]);
+        }
+        if h < 0.0 {
+            faces.iter_mut().for_each(|f| f.reverse());
+        }
+        out.extend(faces);
+    }
+    Ok(fit(out, axes_for_normal(n, scope), true, scope.origin))
+}
+
+/// One resolved part of a split: its size kind and value, and which source part it came from.
+#[derive(Clone, Copy, Debug)]
+pub struct SizeSpec {
+    pub kind: SizeKind,
+    pub value: f64,
+}
+
+pub enum Entry<T> {
+    Part(SizeSpec, T),
+    Repeat(Vec<(SizeSpec, T)>),
+}
+
+fn fixed_len(s: &SizeSpec, len: f64) -> f64 {
+    match s.kind {
+        SizeKind::Abs => s.value,
+        SizeKind::Rel => s.value * len,
+        SizeKind::Float => 0.0,
+    }
+}
+
+fn float_weight(s: &SizeSpec) -> f64 {
+    if s.kind == SizeKind::Float {
+        s.value
+    } else {
+        0.0
+    }
+}
+
+/// Lays out split parts along a length: returns (start, end, part) for every part that fits.
+/// Repeats get round(share / nominal) copies (at least one); floating parts share what absolute
+/// and relative parts leave; a part ending beyond the length is dropped with everything after it.
+pub fn layout<T: Copy>(entries: &[Entry<T>], len: f64) -> Vec<(f64, f64, T)> {
+    let mut fixed_out = 0.0;
+    let mut float_out = 0.0;
+    let mut nominals = Vec::new();
+    for e in entries {
+        match e {
+            Entry::Part(s, _) => {
+                fixed_out += fixed_len(s, len);
+                float_out += float_weight(s);
+            }
+            Entry::Repeat(parts) => nominals.push(parts.iter().map(|(s, _)| fixed_len(s, len) + float_weight(s)).sum::<f64>()),
+        }
+    }
+    let rest = (len - fixed_out).max(0.0);
+    let total_nominal = float_out + nominals.iter().sum::<f64>();
+    let mut flat: Vec<(SizeSpec, T)> = Vec::new();
+    let mut g = 0;
+    for e in entries {
+        match e {
+            Entry::Part(s, t) => flat.push((*s, *t)),
+            Entry::Repeat(parts) => {
+                let nominal = nominals[g];
+                g += 1;
+                let share = if total_nominal > EPS { rest * nominal / total_nominal } else { 0.0 };
+                let n = if nominal > EPS { (share / nominal).round().max(1.0) } else { 1.0 };
+                // A repeat never yields more pieces than could have a visible size.
+                let n = n.min(1e7) as usize;
+                for _ in 0..n {
+                    flat.extend(parts.iter().copied());
+                }
+            }
+        }
+    }
+    let fixed: f64 = flat.iter().map(|(s, _)| fixed_len(s, len)).sum();
+    let floats: f64 = flat.iter().map(|(s, _)| float_weight(s)).sum();
+    let unit = if floats > EPS && len - fixed > 0.0 { (len - fixed) / floats } else { 0.0 };
+    let mut out = Vec::new();
+    let mut pos = 0.0;
+    for (s, t) in flat {
+        let size = if s.kind == SizeKind::Float { s.value * unit } else { fixed_len(&s, len) };
+        let end = pos + size;
+        if end > len + 1e-9 * len.max(1.0) {
+            break;
+        }
+        if size > EPS {
+            out.push((pos, end.min(len), t));
+        }
+        pos = end;
+    }
+    out
+}
+
+/// The slab [a, b] along `axis` of a shape; closed masses are capped at the cuts.
+pub fn slab(scope: &Scope, g: &Geometry, axis: usize, a: f64, b: f64) -> Shaped {
+    let len = scope.size[axis];
+    let mut local = g.local(scope.size);
+    if a > ON_EDGE {
+        local = clip(local, axis, a, true, true, g.closed);
+    }
+    if b < len - ON_EDGE {
+        local = clip(local, axis, b, false, false, g.closed);
+    }
+    let mut size = scope.size;
+    size[axis] = b - a;
+    let mut shift = DVec3::ZERO;
+    shift[axis] = a;
+    let local: Vec<Poly> = local.into_iter().map(|p| p.into_iter().map(|v| v - shift).collect()).collect();
+    let origin = scope.origin + scope.axes[axis] * a;
+    (Scope { origin, axes: scope.axes, size }, Geometry { polys: normalize(local, size), closed: g.closed })
+}
+
+/// Cuts closer than this to the scope's ends are skipped (they would cut nothing).
+const ON_EDGE: f64 = 1e-7;
+
+/// Face classes of `comp(f)`, as bit flags matched by selectors.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FaceClass {
+    Front,
+    Back,
+    Left,
+    Right,
+    Top,
+    Bottom,
+}
+
+/// One shape per face: the face's scope has z along its normal, x along its bottom edge (for
+/// horizontal faces, along its first edge) and y up the face.
+pub fn comp_faces(scope: &Scope, g: &Geometry) -> Vec<(FaceClass, Shaped)> {
+    let up = scope.axes[1];
+    g.world(scope)
+        .into_iter()
+        .filter_map(|p| {
+            let nn = newell(&p);
+            if nn.length() < 1e-12 {
+                return None;
+            }
+            let n = nn.normalize();
+            let (nx, ny, nz) = (n.dot(scope.axes[0]), n.dot(up), n.dot(scope.axes[2]));
+            let class = if ny > 0.7 {
+                FaceClass::Top
+            } else if ny < -0.7 {
+                FaceClass::Bottom
+            } else if nz.abs() >= nx.abs() {
+                if nz > 0.0 {
+                    FaceClass::Front
+                } else {
+                    FaceClass::Back
+                }
+            } else if nx > 0.0 {
+                FaceClass::Right
+            } else {
+                FaceClass::Left
+            };
+            let tangent_up = up - n * up.dot(n);
+            let x = if tangent_up.length_squared() > 1e-6 {
+                tangent_up.normalize().cross(n).normalize()
+            } else {
+                let e = p[1] - p[0];
+                let e = e - n * e.dot(n);
+                if e.length_squared() > 1e-18 {
+                    e.normalize()
+                } else {
+                    n.any_orthonormal_vector()
+                }
+            };
+            let y = n.cross(x);
+            Some((class, fit(vec![p], [x, y, n], false, scope.origin)))
+        })
+        .collect()
+}
+
+/// Offsets every polygon of a planar shape by `d` (negative shrinks). Returns the offset
+/// polygons and the border ring as quads; a polygon that collapses leaves only border.
+pub fn offset(scope: &Scope, g: &Geometry, d: f64) -> Result<(Option<Shaped>, Option<Shaped>), String> {
+    let (world, n) = planar_world(scope, g, "offset")?;
+    let mut inside = Vec::new();
+    let mut border = Vec::new();
+    for p in world {
+        let k = p.len();
+        let q: Poly = (0..k)
+            .map(|i| {
+                let prev = p[(i + k - 1) % k];
+                let next = p[(i + 1) % k];
+                let e0 = (p[i] - prev).normalize_or_zero();
+                let e1 = (next - p[i]).normalize_or_zero();
+                let (m0, m1) = (n.cross(e0), n.cross(e1));
+                let denom = (1.0 + m0.dot(m1)).max(0.1);
+                p[i] - (m0 + m1) * (d / denom)
+            })
+            .collect();
+        let collapsed = newell(&q).dot(n) <= 0.0 || (0..k).any(|i| (q[(i + 1) % k] - q[i]).dot(p[(i + 1) % k] - p[i]) <= 0.0);
+        if collapsed && d < 0.0 {
+            border.push(p);
+            continue;
+        }
+        for i in 0..k {
+            let j = (i + 1) % k;
+            let quad = if d < 0.0 { vec![p[i], p[j], q[j], q[i]] } else { vec![q[i], q[j], p[j], p[i]] };
+            border.push(quad);
+        }
+        inside.push(q);
+    }
+    let part = |polys: Vec<Poly>| (!polys.is_empty()).then(|| fit(polys, scope.axes, false, scope.origin));
+    Ok((part(inside), part(border)))
+}
+
+/// A roof mass on a planar shape; the scope's y is the shape's normal.
+pub fn roof(scope: &Scope, g: &Geometry, kind: RoofKind, angle: f64) -> Result<Shaped, String> {
+    let op = match kind {
+        RoofKind::Gable => "roofGable",
+        RoofKind::Hip => "roofHip",
+        RoofKind::Shed => "roofShed",
+        RoofKind::Pyramid => "roofPyramid",
+    };
+    if !(0.0..90.0).contains(&angle) {
+        return Err(format!("`{op}` needs an angle in [0, 90) degrees, got {angle}"));
+    }
+    let (world, n) = planar_world(scope, g, op)?;
+    if world.len() != 1 {
+        return Err(format!("`{op}` needs a single polygon, but this shape has {}", world.len()));
+    }
+    let mut p = world.into_iter().next().unwrap_or_default();
+    dedup(&mut p);
+    remove_collinear(&mut p);
+    let tan = angle.to_radians().tan();
+    let faces = match kind {
+        RoofKind::Pyramid => pyramid(&p, n, tan, op)?,
+        _ => {
+            let [a, b, c, d] = rectangle(&p, op)?;
+            // Gable and hip ridges run along the longer side: rotate so that side is a→b.
+            let long_first = a.distance(b) >= b.distance(c) - 1e-9;
+            let [a, b, c, d] = if long_first || kind == RoofKind::Shed { [a, b, c, d] } else { [b, c, d, a] };
+            let (len, depth) = (a.distance(b), b.distance(c));
+            let (u, v) = ((b - a) / len, (c - b) / depth);
+            let base = vec![d, c, b, a];
+            match kind {
+                RoofKind::Gable => {
+                    let h = n * (depth / 2.0 * tan);
+                    let r1 = a + v * (depth / 2.0) + h;
+                    let r2 = r1 + u * len;
+                    vec![base, vec![a, b, r2, r1], vec![c, d, r1, r2], vec![b, c, r2], vec![d, a, r1]]
+                }
+                RoofKind::Hip => {
+                    let h = n * (depth / 2.0 * tan);
+                    let r1 = a + u * (depth / 2.0) + v * (depth / 2.0) + h;
+                    let r2 = a + u * (len - depth / 2.0) + v * (depth / 2.0) + h;
+                    vec![base, vec![a, b, r2, r1], vec![c, d, r1, r2], vec![b, c, r2], vec![d, a, r1]]
+                }
+                _ => {
+                    let h = n * (depth * tan);
+                    let (c2, d2) = (c + h, d + h);
+                    vec![base, vec![a, b, c2, d2], vec![c, d, d2, c2], vec![b, c, c2], vec![d, a, d2]]
+                }
+            }
+        }
+    };
+    let faces = faces
+        .into_iter()
+        .map(|mut f| {
+            dedup(&mut f);
+            f
+        })
+        .filter(|f| f.len() >= 3 && newell(f).length() > 1e-12)
+        .collect();
+    Ok(fit(faces, axes_for_normal(n, scope), true, scope.origin))
+}
+
+fn remove_collinear(p: &mut Poly) {
+    let mut i = 0;
+    while p.len() > 3 && i < p.len() {
+        let k = p.len();
+        let (a, b, c) = (p[(i + k - 1) % k], p[i], p[(i + 1) % k]);
+        if (b - a).cross(c - b).length() <= 1e-9 * (b - a).length().max(1.0) * (c - b).length().max(1.0) {
+            p.remove(i);
+        } else {
+            i += 1;
+        }
+    }
+}
+
+fn rectangle(p: &Poly, op: &str) -> Result<[DVec3; 4], String> {
+    let not_rect = || format!("`{op}` needs a rectangle, but this shape has {} corners", p.len());
+    let [a, b, c, d] = p.as_slice() else { return Err(not_rect()) };
+    let (a, b, c, d) = (*a, *b, *c, *d);
+    let tol = 1e-6 * (a.distance(b) + b.distance(c));
+    let right = |x: DVec3, y: DVec3, z: DVec3| (y - x).normalize_or_zero().dot((z - y).normalize_or_zero()).abs() < 1e-6;
+    if !(right(a, b, c) && right(b, c, d) && right(c, d, a)) || (a + c - b - d).length() > tol {
+        return Err(format!("`{op}` needs a rectangle, but this quadrilateral's corners are not right angles"));
+    }
+    Ok([a, b, c, d])
+}
+
+fn pyramid(p: &Poly, n: DVec3, tan: f64, op: &str) -> Result<Vec<Poly>, String> {
+    let k = p.len();
+    if k < 3 {
+        return Err(format!("`{op}` needs a polygon"));
+    }
+    for i in 0..k {
+        let (a, b, c) = (p[i], p[(i + 1) % k], p[(i + 2) % k]);
+        if (b - a).cross(c - b).dot(n) < -1e-9 {
+            return Err(format!("`{op}` needs a convex polygon"));
+        }
+    }
+    let centroid = p.iter().copied().sum::<DVec3>() / k as f64;
+    let inradius = (0..k)
+        .map(|i| {
+            let (a, b) = (p[i], p[(i + 1) % k]);
+            let e = (b - a).normalize_or_zero();
+            let w = centroid - a;
+            (w - e * w.dot(e)).length()
+        })
+        .fold(f64::INFINITY, f64::min);
+    let apex = centroid + n * (inradius * tan);
+    let mut faces = vec![p.iter().rev().copied().collect::<Poly>()];
+    for i in 0..k {
+        faces.push(vec![p[i], p[(i + 1) % k], apex]);
+    }
+    Ok(faces)
+}
+
+/// Fits inserted geometry (normalized to its own box, natural size `natural`) into the scope:
+/// zero-size axes take the size that keeps the asset's proportions.
+pub fn insert_size(size: DVec3, natural: DVec3) -> DVec3 {
+    let mut ratios = Vec::new();
+    for i in 0..3 {
+        if size[i] > EPS && natural[i] > EPS {
+            ratios.push(size[i] / natural[i]);
+        }
+    }
+    let k = if ratios.is_empty() { 1.0 } else { ratios.iter().sum::<f64>() / ratios.len() as f64 };
+    let mut out = size;
+    for i in 0..3 {
+        if size[i] <= EPS {
+            out[i] = natural[i] * k;
+        }
+    }
+    out
+}
+
+/// A loaded asset in normalized coordinates with its natural size.
+pub fn asset_geometry(model: &crate::model::Model) -> Option<(Geometry, DVec3)> {
+    let world: Vec<Poly> = model.faces.iter().map(|f| f.polygon.iter().map(|v| v.as_dvec3()).collect()).collect();
+    if world.is_empty() {
+        return None;
+    }
+    let (s, g) = geom::fit(world, [DVec3::X, DVec3::Y, DVec3::Z], false, DVec3::ZERO);
+    Some((g, s.size))
+}
