@@ -126,7 +126,8 @@ pub fn kmeans_pp_seeds(vectors: &[Vector], k: usize, weights: &[f32; DIMENSIONS]
     let mut nearest: Vec<f64> = vectors.iter().map(|v| weighted_distance2(v, &vectors[0], weights)).collect();
     while seeds.len() < k {
         let total: f64 = nearest.iter().sum();
-        if !(total > 0.0) {
+        // Every sample coincides with a seed (or the data are not finite): nothing to draw from.
+        if total.is_nan() || total <= 0.0 {
             break;
         }
         let target = rng.gen::<f64>() * total;
@@ -441,21 +442,21 @@ mod tests {
         let (mut iterations, mut converged) = (0, false);
         while iterations < max_iterations {
             let mut taken = vec![false; vectors.len()];
-            for c in 0..centers.len() {
+            for (c, center) in centers.iter_mut().enumerate() {
                 let members: Vec<usize> = (0..vectors.len()).filter(|&i| assignment[i] == c).collect();
                 if members.is_empty() {
                     let mut far: Option<usize> = None;
                     for i in (0..vectors.len()).filter(|&i| !taken[i]) {
-                        if far.map_or(true, |b| distances[i] > distances[b]) {
+                        if far.is_none_or(|b| distances[i] > distances[b]) {
                             far = Some(i);
                         }
                     }
                     if let Some(i) = far {
                         taken[i] = true;
-                        centers[c] = vectors[i];
+                        *center = vectors[i];
                     }
                 } else {
-                    centers[c] = std::array::from_fn(|j| {
+                    *center = std::array::from_fn(|j| {
                         let sum: f64 = members.iter().map(|&i| f64::from(vectors[i][j])).sum();
                         (sum / members.len() as f64) as f32
                     });
