@@ -2,6 +2,14 @@
 //!
 //! Data flows one way, one module per step:
 //! rules ([`grammar`]) → models ([`model`]) → GPU jobs ([`camera`], [`gpu`]) → attribute vectors
-//! ([`attributes`]) → best view and clusters ([`bestview`], [`cluster`], [`pca`]) → gallery.
+//! ([`attributes`]) → best view and clusters ([`bestview`]) → gallery.
 
+pub mod attributes;
+pub mod bestview;
+pub mod camera;
+pub mod cluster;
+pub mod cli;
+pub mod gpu;
+pub mod layout;
 pub mod model;
+pub mod pca;

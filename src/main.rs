@@ -1,1 +1,32 @@
-fn main() {}
+//! The `thumbgal` binary: parses the command line and maps errors to exit codes
+//! (2 for bad input, 1 for internal or device failures).
+
+use clap::{Parser, Subcommand};
+use thumbgal::cli;
+
+#[derive(Parser)]
+#[command(name = "thumbgal", version, about = "Thumbnail galleries for procedural models, on Vulkan")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Print the attribute vector of a model from one view.
+    Attrs(cli::attrs::AttrsArgs),
+    /// Find the best view of a model and print the per-view table.
+    Bestview(cli::bestview::BestviewArgs),
+}
+
+fn main() {
+    let args = Cli::parse();
+    let result = match &args.command {
+        Command::Attrs(a) => cli::attrs::run(a),
+        Command::Bestview(a) => cli::bestview::run(a),
+    };
+    if let Err(e) = result {
+        eprintln!("error: {e:#}");
+        std::process::exit(cli::exit_code(&e));
+    }
+}

@@ -23,3 +23,46 @@ pub fn exit_code(e: &anyhow::Error) -> i32 {
         1
     }
 }
+
+pub mod attrs;
+pub mod bestview;
+
+use std::path::Path;
+use std::sync::Arc;
+
+use crate::gpu::{AttributeEngine, DeviceSelector, EngineConfig, GpuContext, GpuError, GpuOptions};
+use crate::model::Model;
+
+/// Device flags shared by every command that uses the GPU.
+#[derive(clap::Args, Debug, Clone)]
+pub struct GpuArgs {
+    /// Vulkan device: a name substring, `discrete`, `integrated`, `cpu` or `auto`
+    /// (default: discrete, then integrated, then lavapipe).
+    #[arg(long, default_value = "auto")]
+    pub device: DeviceSelector,
+    /// Turn on the Khronos validation layer (also with THUMBGAL_VALIDATION=1).
+    #[arg(long)]
+    pub validation: bool,
+}
+
+impl GpuArgs {
+    pub fn open(&self) -> anyhow::Result<AttributeEngine> {
+        let validation = self.validation || std::env::var_os("THUMBGAL_VALIDATION").is_some_and(|v| v != "0");
+        let ctx = GpuContext::new(&GpuOptions { device: self.device.clone(), validation }).map_err(|e| match e {
+            GpuError::DeviceNotFound { .. } => bad_input(e),
+            other => anyhow::Error::new(other),
+        })?;
+        Ok(AttributeEngine::new(Arc::new(ctx), EngineConfig::default())?)
+    }
+}
+
+/// Loads a model file named on the command line (.glb or .gltf); every failure is bad input.
+pub fn load_model(path: &Path) -> anyhow::Result<Model> {
+    let ext = path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
+    let model = match ext.as_deref() {
+        Some("glb" | "gltf") => crate::model::gltf::load(path).map_err(bad_input)?,
+        _ => return Err(bad_input(format!("{}: expected a .glb or .gltf file", path.display()))),
+    };
+    model.validate().map_err(|e| bad_input(format!("{}: {e}", path.display())))?;
+    Ok(model)
+}

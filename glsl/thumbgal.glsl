@@ -1,0 +1,105 @@
+// Shared by every thumbgal shader: binding numbers, struct layouts and constants.
+// The Rust side mirrors each struct with a #[repr(C)] type in src/gpu/layout.rs and asserts
+// its size; change both together.
+#ifndef THUMBGAL_GLSL
+#define THUMBGAL_GLSL
+
+#extension GL_EXT_shader_explicit_arithmetic_types_int64 : require
+
+// Terminal types per model the counters have room for.
+#define MAX_TERMINALS 64
+#define LUMINANCE_BINS 256
+// Solid-angle pixel weights are fixed point with this many fractional bits (weight · f² ≤ 1, so
+// 4096 pixels of one workgroup still fit a u32 in shared memory).
+#define WEIGHT_FRACTION_BITS 19
+// Face areas are fixed point in 1/1024 m².
+#define AREA_FRACTION_BITS 10
+
+// Descriptor set 0.
+#define BINDING_JOBS 0
+#define BINDING_FACES 1
+#define BINDING_VISIBILITY 2
+#define BINDING_COUNTERS 3
+#define BINDING_VISIBLE_BITS 4
+#define BINDING_PIXEL_WEIGHTS 5
+#define BINDING_VECTORS 6
+
+// One job = one layer: a mesh seen by a camera.
+struct Job {
+    mat4 view_proj;       // world → clip (Vulkan clip space, y down)
+    vec4 view_rows[3];    // world → view rotation, one row per vec4 (w unused)
+    uint face_offset;     // first entry of this job's mesh in the face table
+    uint face_count;
+    uint visible_base;    // first word of this job's visible-face bits
+    uint terminal_count;  // terminal types of the mesh (≤ MAX_TERMINALS)
+};
+
+// One planar face of a mesh, as the reductions need it.
+struct Face {
+    vec3 normal;          // outward unit normal, world space
+    uint terminal;        // terminal type id within its model
+    vec3 color;           // sRGB base colour in [0, 1]
+    uint area_fixed;      // area in 1/1024 m², rounded
+};
+
+// Integer counters of one layer, written by reduce_pixels/reduce_faces, read by finalize.
+// The AABB is stored so that a zero-filled buffer means "empty": max + 1 and R − min.
+struct LayerCounters {
+    uint object_pixels;
+    uint silhouette_edges;
+    uint r_minus_min_x;
+    uint r_minus_min_y;
+    uint max_x_plus1;
+    uint max_y_plus1;
+    uint normal_left;
+    uint normal_right;
+    uint normal_up;
+    uint visible_faces;
+    uint64_t visible_area_fixed;
+    uint luminance_hist[LUMINANCE_BINS];
+    uint terminal_pixels[MAX_TERMINALS];
+    uint64_t terminal_weight[MAX_TERMINALS];
+};
+
+// Which form of a5/a6 the finalize pass writes (SPEC §6).
+#define VARIANT_BESTVIEW 0u
+#define VARIANT_CLUSTER 1u
+
+struct ReducePush {
+    uint resolution;
+    uint job_count;
+    uint variant;
+    float focal_px;
+};
+
+// Lights fixed in view space (SPEC §5): key, fill, back, then ambient.
+const vec3 LIGHT_DIR[3] = vec3[3](
+    normalize(vec3(-0.5, 0.6, 0.6)),
+    normalize(vec3(0.8, 0.2, 0.6)),
+    normalize(vec3(0.0, 0.5, -1.0)));
+const float LIGHT_INTENSITY[3] = float[3](0.8, 0.35, 0.5);
+const float AMBIENT = 0.1;
+
+vec3 view_normal(Job job, vec3 n) {
+    return vec3(dot(job.view_rows[0].xyz, n), dot(job.view_rows[1].xyz, n), dot(job.view_rows[2].xyz, n));
+}
+
+// View-space direction through the centre of pixel (x, y); the camera looks down −z, image y down.
+vec3 pixel_ray(uint x, uint y, uint resolution, float focal_px) {
+    float h = 0.5 * float(resolution);
+    return vec3((float(x) + 0.5 - h) / focal_px, -(float(y) + 0.5 - h) / focal_px, -1.0);
+}
+
+float shade(vec3 n) {
+    float s = AMBIENT;
+    for (int i = 0; i < 3; ++i) {
+        s += LIGHT_INTENSITY[i] * max(dot(n, LIGHT_DIR[i]), 0.0);
+    }
+    return s;
+}
+
+float luma(vec3 c) {
+    return 0.2126 * c.r + 0.7152 * c.g + 0.0722 * c.b;
+}
+
+#endif

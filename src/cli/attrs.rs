@@ -1,0 +1,68 @@
+//! `thumbgal attrs MODEL [--view AZ,EL] [--res R] [--json]`: the attribute vector of one model
+//! from one view, in both variants.
+
+use std::path::PathBuf;
+
+use serde_json::json;
+
+use super::{bad_input, load_model, GpuArgs};
+use crate::attributes::{Variant, ATTRIBUTE_NAMES};
+use crate::bestview::find_best_view;
+use crate::camera::{Camera, Viewpoint};
+use crate::gpu::{Job, PreparedMesh};
+
+#[derive(clap::Args, Debug)]
+pub struct AttrsArgs {
+    /// Model file (.glb, .gltf).
+    pub model: PathBuf,
+    /// Viewpoint as AZIMUTH,ELEVATION in degrees (default: the model's best view over 32x4).
+    #[arg(long)]
+    pub view: Option<String>,
+    /// Analysis resolution in pixels.
+    #[arg(long, default_value_t = 256)]
+    pub res: u32,
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    pub json: bool,
+    #[command(flatten)]
+    pub gpu: GpuArgs,
+}
+
+pub fn parse_view(text: &str) -> anyhow::Result<Viewpoint> {
+    let err = || bad_input(format!("--view expects AZIMUTH,ELEVATION in degrees such as 30,20, got {text:?}"));
+    let (a, e) = text.split_once(',').ok_or_else(err)?;
+    let (azimuth, elevation): (f32, f32) = (a.trim().parse().map_err(|_| err())?, e.trim().parse().map_err(|_| err())?);
+    if !azimuth.is_finite() || !(-89.0..=89.0).contains(&elevation) {
+        return Err(bad_input(format!("--view {text}: the elevation must lie in [-89, 89] degrees")));
+    }
+    Ok(Viewpoint { azimuth, elevation })
+}
+
+pub fn run(args: &AttrsArgs) -> anyhow::Result<()> {
+    let model = load_model(&args.model)?;
+    let view = args.view.as_deref().map(parse_view).transpose()?;
+    let mesh = PreparedMesh::new(&model).map_err(bad_input)?;
+    let mut engine = args.gpu.open()?;
+    let viewpoint = match view {
+        Some(v) => v,
+        None => find_best_view(&mut engine, &mesh, 32, 4, args.res)?.0.best().viewpoint,
+    };
+    let job = [Job { mesh: 0, camera: Camera::framing(mesh.sphere, viewpoint) }];
+    let best = engine.evaluate(&[&mesh], &job, args.res, Variant::BestView)?.0[0];
+    let cluster = engine.evaluate(&[&mesh], &job, args.res, Variant::Cluster)?.0[0];
+    if args.json {
+        let out = json!({
+            "view": {"azimuth": viewpoint.azimuth, "elevation": viewpoint.elevation},
+            "bestview": best.0,
+            "cluster": cluster.0,
+        });
+        println!("{}", serde_json::to_string(&out)?);
+    } else {
+        println!("view: azimuth {:.2}°, elevation {:.2}°, {}² pixels", viewpoint.azimuth, viewpoint.elevation, args.res);
+        println!("{:<4} {:<11} {:>9} {:>9}", "", "attribute", "bestview", "cluster");
+        for i in 0..8 {
+            println!("a{:<3} {:<11} {:>9.4} {:>9.4}", i + 1, ATTRIBUTE_NAMES[i], best.0[i], cluster.0[i]);
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,553 @@
+//! The analysis engine: batches of jobs rendered into one layered visibility target, reduced on
+//! the GPU, and only the 8-float vectors read back.
+
+use std::sync::Arc;
+
+use ash::vk;
+
+use super::layout::{
+    DrawCommand, FaceRecord, JobRecord, LayerCounters, ReducePush, VisibilityVertex, BINDING_COUNTERS, BINDING_FACES,
+    BINDING_JOBS, BINDING_PIXEL_WEIGHTS, BINDING_VECTORS, BINDING_VISIBLE_BITS, MAX_TERMINALS,
+};
+use super::pipelines::{AnalysisBindings, Pipeline, Submission, TimestampPool, DEPTH_FORMAT, VISIBILITY_FORMAT};
+use super::resources::{Buffer, LayeredImage, MemoryUse};
+use super::shader::ShaderCompiler;
+use super::{GpuContext, GpuError};
+use crate::attributes::{face_records, pixel_weights, AttributeVector, Variant};
+use crate::camera::{focal_px, Camera};
+use crate::model::{Model, Sphere};
+
+/// A model prepared for the visibility pass: triangles with mesh-local face ids and its face
+/// table. Built once per model, on any thread.
+#[derive(Clone, Debug)]
+pub struct PreparedMesh {
+    pub vertices: Vec<VisibilityVertex>,
+    pub indices: Vec<u32>,
+    pub faces: Vec<FaceRecord>,
+    pub terminal_count: u32,
+    pub sphere: Sphere,
+}
+
+impl PreparedMesh {
+    pub fn new(model: &Model) -> Result<Self, GpuError> {
+        model.validate().map_err(|e| GpuError::BadModel(e.to_string()))?;
+        if model.terminals.len() > MAX_TERMINALS {
+            return Err(GpuError::TooManyTerminals { found: model.terminals.len(), max: MAX_TERMINALS });
+        }
+        let tri = model.triangulate();
+        let vertices = tri
+            .positions
+            .iter()
+            .zip(&tri.vertex_face)
+            .map(|(p, &face)| VisibilityVertex { position: p.to_array(), face })
+            .collect();
+        Ok(PreparedMesh {
+            vertices,
+            indices: tri.indices,
+            faces: face_records(model),
+            terminal_count: model.terminals.len() as u32,
+            sphere: model.bounding_sphere(),
+        })
+    }
+
+    pub fn triangle_count(&self) -> usize {
+        self.indices.len() / 3
+    }
+}
+
+/// One layer of a batch: mesh `mesh` (an index into the batch's meshes) seen by `camera`.
+#[derive(Clone, Copy, Debug)]
+pub struct Job {
+    pub mesh: usize,
+    pub camera: Camera,
+}
+
+/// GPU time of each pass of a batch (timestamp queries), in milliseconds.
+#[derive(Clone, Copy, Debug, Default, serde::Serialize)]
+pub struct PassTimings {
+    pub raster_ms: f64,
+    pub reduce_ms: f64,
+    pub finalize_ms: f64,
+    pub readback_ms: f64,
+}
+
+impl std::ops::AddAssign for PassTimings {
+    fn add_assign(&mut self, o: Self) {
+        self.raster_ms += o.raster_ms;
+        self.reduce_ms += o.reduce_ms;
+        self.finalize_ms += o.finalize_ms;
+        self.readback_ms += o.readback_ms;
+    }
+}
+
+/// What a batch reads back besides the vectors.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Readback {
+    /// Only the attribute vectors (the analysis path).
+    Vectors,
+    /// Also every visibility layer and every layer's counters (CPU reference, tests).
+    Everything,
+}
+
+#[derive(Clone, Debug, Default)]
+pub struct BatchOutput {
+    pub vectors: Vec<AttributeVector>,
+    pub timings: PassTimings,
+    /// Per job, R×R visibility ids, row-major (with [`Readback::Everything`]).
+    pub visibility: Vec<Vec<u32>>,
+    /// Per job, the counters the finalize pass read (with [`Readback::Everything`]).
+    pub counters: Vec<LayerCounters>,
+    /// The batch's job and face tables as uploaded, for the CPU reference.
+    pub jobs: Vec<JobRecord>,
+    pub faces: Vec<FaceRecord>,
+    pub bytes_read_back: u64,
+}
+
+#[derive(Clone, Copy, Debug)]
+pub struct EngineConfig {
+    /// Device memory one batch may use for its layered targets and per-layer buffers.
+    pub memory_budget: u64,
+}
+
+impl Default for EngineConfig {
+    fn default() -> Self {
+        EngineConfig { memory_budget: 256 << 20 }
+    }
+}
+
+/// A host-visible buffer that is reallocated only when a batch needs more room.
+struct GrowableBuffer {
+    usage: vk::BufferUsageFlags,
+    memory_use: MemoryUse,
+    buffer: Option<Buffer>,
+}
+
+impl GrowableBuffer {
+    fn new(usage: vk::BufferUsageFlags, memory_use: MemoryUse) -> Self {
+        GrowableBuffer { usage, memory_use, buffer: None }
+    }
+
+    fn ensure(&mut self, ctx: &Arc<GpuContext>, size: u64) -> Result<&mut Buffer, GpuError> {
+        if self.buffer.as_ref().is_none_or(|b| b.size < size) {
+            // Grow by half again so a slowly growing workload does not reallocate every batch.
+            self.buffer = None;
+            self.buffer = Some(Buffer::new(ctx, size + size / 2, self.usage, self.memory_use)?);
+        }
+        self.buffer.as_mut().ok_or(GpuError::NoMemoryType)
+    }
+
+    fn upload<T: bytemuck::Pod>(&mut self, ctx: &Arc<GpuContext>, data: &[T]) -> Result<vk::Buffer, GpuError> {
+        let bytes: &[u8] = bytemuck::cast_slice(data);
+        let b = self.ensure(ctx, bytes.len() as u64)?;
+        b.write(0, bytes);
+        Ok(b.buffer)
+    }
+}
+
+/// The layered visibility target: ids and depth, one layer per job.
+struct VisibilityTarget {
+    ids: LayeredImage,
+    depth: LayeredImage,
+}
+
+impl VisibilityTarget {
+    fn new(ctx: &Arc<GpuContext>, side: u32, layers: u32) -> Result<Self, GpuError> {
+        let ids = LayeredImage::new(
+            ctx,
+            VISIBILITY_FORMAT,
+            side,
+            layers,
+            vk::ImageUsageFlags::COLOR_ATTACHMENT | vk::ImageUsageFlags::STORAGE | vk::ImageUsageFlags::TRANSFER_SRC,
+            vk::SampleCountFlags::TYPE_1,
+        )?;
+        let depth =
+            LayeredImage::new(ctx, DEPTH_FORMAT, side, layers, vk::ImageUsageFlags::DEPTH_STENCIL_ATTACHMENT, vk::SampleCountFlags::TYPE_1)?;
+        Ok(VisibilityTarget { ids, depth })
+    }
+}
+
+/// Timestamps written per batch: start, after raster, after reduce, after finalize, after readback.
+const TIMESTAMPS: u32 = 5;
+
+pub struct AttributeEngine {
+    config: EngineConfig,
+    // Per-batch resources, dropped before the pipelines and bindings that use them.
+    target: Option<VisibilityTarget>,
+    weights: Option<(u32, Buffer)>,
+    vertices: GrowableBuffer,
+    indices: GrowableBuffer,
+    draws: GrowableBuffer,
+    jobs: GrowableBuffer,
+    faces: GrowableBuffer,
+    counters: GrowableBuffer,
+    visible_bits: GrowableBuffer,
+    vectors: GrowableBuffer,
+    layers_readback: GrowableBuffer,
+    timestamps: TimestampPool,
+    submission: Submission,
+    finalize: Pipeline,
+    reduce_faces: Pipeline,
+    reduce_pixels: Pipeline,
+    visibility: Pipeline,
+    bindings: AnalysisBindings,
+    ctx: Arc<GpuContext>,
+}
+
+impl AttributeEngine {
+    pub fn new(ctx: Arc<GpuContext>, config: EngineConfig) -> Result<Self, GpuError> {
+        let compiler = ShaderCompiler::new()?;
+        let bindings = AnalysisBindings::new(&ctx)?;
+        let storage = vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_DST;
+        Ok(AttributeEngine {
+            config,
+            target: None,
+            weights: None,
+            vertices: GrowableBuffer::new(vk::BufferUsageFlags::VERTEX_BUFFER, MemoryUse::Upload),
+            indices: GrowableBuffer::new(vk::BufferUsageFlags::INDEX_BUFFER, MemoryUse::Upload),
+            draws: GrowableBuffer::new(vk::BufferUsageFlags::INDIRECT_BUFFER, MemoryUse::Upload),
+            jobs: GrowableBuffer::new(vk::BufferUsageFlags::STORAGE_BUFFER, MemoryUse::Upload),
+            faces: GrowableBuffer::new(vk::BufferUsageFlags::STORAGE_BUFFER, MemoryUse::Upload),
+            counters: GrowableBuffer::new(storage, MemoryUse::Readback),
+            visible_bits: GrowableBuffer::new(storage, MemoryUse::DeviceOnly),
+            vectors: GrowableBuffer::new(vk::BufferUsageFlags::STORAGE_BUFFER, MemoryUse::Readback),
+            layers_readback: GrowableBuffer::new(vk::BufferUsageFlags::TRANSFER_DST, MemoryUse::Readback),
+            timestamps: TimestampPool::new(&ctx, TIMESTAMPS)?,
+            submission: Submission::new(&ctx)?,
+            finalize: Pipeline::compute(&ctx, &compiler, &bindings, "finalize.comp")?,
+            reduce_faces: Pipeline::compute(&ctx, &compiler, &bindings, "reduce_faces.comp")?,
+            reduce_pixels: Pipeline::compute(&ctx, &compiler, &bindings, "reduce_pixels.comp")?,
+            visibility: Pipeline::visibility(&ctx, &compiler, &bindings)?,
+            bindings,
+            ctx,
+        })
+    }
+
+    pub fn context(&self) -> &Arc<GpuContext> {
+        &self.ctx
+    }
+
+    /// Bytes one layer costs at `resolution`: ids, depth, counters, vector (and a readback copy).
+    fn layer_bytes(resolution: u32, readback: Readback) -> u64 {
+        let pixels = resolution as u64 * resolution as u64;
+        let images = pixels * 8;
+        let copy = if readback == Readback::Everything { pixels * 4 } else { 0 };
+        images + copy + std::mem::size_of::<LayerCounters>() as u64 + 32 + 128 + 20
+    }
+
+    /// How many jobs fit one batch at `resolution`: the memory budget, the device's layer limit
+    /// and its dispatch limit, whichever is smallest.
+    pub fn batch_capacity(&self, resolution: u32, readback: Readback) -> usize {
+        let by_memory = (self.config.memory_budget / Self::layer_bytes(resolution, readback)).max(1);
+        by_memory.min(self.ctx.info.max_layers as u64).min(self.ctx.info.max_workgroups_z as u64) as usize
+    }
+
+    /// Evaluates any number of jobs, split into batches of [`Self::batch_capacity`]; each batch
+    /// uploads only the meshes its jobs use.
+    pub fn evaluate(
+        &mut self,
+        meshes: &[&PreparedMesh],
+        jobs: &[Job],
+        resolution: u32,
+        variant: Variant,
+    ) -> Result<(Vec<AttributeVector>, PassTimings), GpuError> {
+        let capacity = self.batch_capacity(resolution, Readback::Vectors);
+        let mut vectors = Vec::with_capacity(jobs.len());
+        let mut timings = PassTimings::default();
+        for chunk in jobs.chunks(capacity) {
+            let (batch_meshes, batch_jobs) = compact_meshes(meshes, chunk);
+            let out = self.run_batch(&batch_meshes, &batch_jobs, resolution, variant, Readback::Vectors)?;
+            vectors.extend(out.vectors);
+            timings += out.timings;
+        }
+        Ok((vectors, timings))
+    }
+
+    /// Renders and reduces one batch in a single submission.
+    pub fn run_batch(
+        &mut self,
+        meshes: &[&PreparedMesh],
+        jobs: &[Job],
+        resolution: u32,
+        variant: Variant,
+        readback: Readback,
+    ) -> Result<BatchOutput, GpuError> {
+        if jobs.is_empty() {
+            return Ok(BatchOutput::default());
+        }
+        if resolution == 0 || resolution > self.ctx.info.max_image_side {
+            return Err(GpuError::BadResolution { resolution, max: self.ctx.info.max_image_side });
+        }
+        let capacity = self.batch_capacity(resolution, readback);
+        if jobs.len() > capacity {
+            return Err(GpuError::BatchTooLarge { jobs: jobs.len(), capacity });
+        }
+        let ctx = self.ctx.clone();
+        let layers = jobs.len() as u32;
+
+        // Geometry and tables of all meshes in one vertex, index and face buffer.
+        let mut vertices = Vec::new();
+        let mut indices = Vec::new();
+        let mut faces = Vec::new();
+        let mut placement = Vec::with_capacity(meshes.len());
+        for m in meshes {
+            placement.push((indices.len() as u32, vertices.len() as i32, faces.len() as u32));
+            vertices.extend_from_slice(&m.vertices);
+            indices.extend_from_slice(&m.indices);
+            faces.extend_from_slice(&m.faces);
+        }
+        let mut records = Vec::with_capacity(jobs.len());
+        let mut draws = Vec::with_capacity(jobs.len());
+        let mut visible_words = 0u32;
+        for (i, job) in jobs.iter().enumerate() {
+            let mesh = meshes.get(job.mesh).ok_or(GpuError::BadJob { job: i, mesh: job.mesh })?;
+            let (first_index, vertex_offset, face_offset) = placement[job.mesh];
+            records.push(job_record(&job.camera, face_offset, mesh, visible_words));
+            visible_words += (mesh.faces.len() as u32).div_ceil(32);
+            draws.push(DrawCommand {
+                index_count: mesh.indices.len() as u32,
+                instance_count: 1,
+                first_index,
+                vertex_offset,
+                first_instance: i as u32,
+            });
+        }
+
+        if self.target.as_ref().is_none_or(|t| t.ids.side != resolution || t.ids.layers < layers) {
+            self.target = None;
+            // A batch that fills more than half the budget is likely followed by more like it:
+            // allocate the whole capacity once instead of growing layer by layer.
+            let want = if layers as usize * 2 > capacity { capacity as u32 } else { layers };
+            self.target = Some(VisibilityTarget::new(&ctx, resolution, want)?);
+        }
+        if self.weights.as_ref().is_none_or(|(r, _)| *r != resolution) {
+            self.weights = Some((resolution, Buffer::with_data(&ctx, &pixel_weights(resolution), vk::BufferUsageFlags::STORAGE_BUFFER)?));
+        }
+
+        let vertex_buffer = self.vertices.upload(&ctx, &vertices)?;
+        let index_buffer = self.indices.upload(&ctx, &indices)?;
+        let draw_buffer = self.draws.upload(&ctx, &draws)?;
+        let job_buffer = self.jobs.upload(&ctx, &records)?;
+        let face_buffer = self.faces.upload(&ctx, &faces)?;
+        let counter_bytes = (jobs.len() * std::mem::size_of::<LayerCounters>()) as u64;
+        let counter_buffer = self.counters.ensure(&ctx, counter_bytes)?.buffer;
+        let bits_bytes = visible_words.max(1) as u64 * 4;
+        let bits_buffer = self.visible_bits.ensure(&ctx, bits_bytes)?.buffer;
+        let vector_bytes = jobs.len() as u64 * 32;
+        let vector_buffer = self.vectors.ensure(&ctx, vector_bytes)?.buffer;
+        let layer_bytes = resolution as u64 * resolution as u64 * 4;
+        let readback_buffer = match readback {
+            Readback::Everything => Some(self.layers_readback.ensure(&ctx, layer_bytes * layers as u64)?.buffer),
+            Readback::Vectors => None,
+        };
+        let (weights_buffer, target) = match (&self.weights, &self.target) {
+            (Some((_, w)), Some(t)) => (w.buffer, t),
+            _ => return Err(GpuError::NoMemoryType),
+        };
+
+        self.bindings.update(
+            &[
+                (BINDING_JOBS, job_buffer),
+                (BINDING_FACES, face_buffer),
+                (BINDING_COUNTERS, counter_buffer),
+                (BINDING_VISIBLE_BITS, bits_buffer),
+                (BINDING_PIXEL_WEIGHTS, weights_buffer),
+                (BINDING_VECTORS, vector_buffer),
+            ],
+            target.ids.view,
+        );
+
+        let push = ReducePush { resolution, job_count: layers, variant: variant.code(), focal_px: focal_px(resolution) };
+        let cmd = self.submission.begin()?;
+        let d = &ctx.device;
+        let qp = self.timestamps.pool;
+        let layer_range = |img: &LayeredImage| vk::ImageSubresourceRange { layer_count: layers, ..img.range() };
+        // SAFETY: `cmd` is recording; every handle used is owned by `self` and stays alive until
+        // `submit_and_wait` returns; barriers order every write before its reads.
+        unsafe {
+            d.cmd_reset_query_pool(cmd, qp, 0, TIMESTAMPS);
+            d.cmd_write_timestamp2(cmd, vk::PipelineStageFlags2::ALL_COMMANDS, qp, 0);
+            d.cmd_fill_buffer(cmd, counter_buffer, 0, counter_bytes, 0);
+            d.cmd_fill_buffer(cmd, bits_buffer, 0, bits_bytes, 0);
+
+            let to_attachment = [
+                vk::ImageMemoryBarrier2::default()
+                    .src_stage_mask(vk::PipelineStageFlags2::COMPUTE_SHADER | vk::PipelineStageFlags2::COPY)
+                    .src_access_mask(vk::AccessFlags2::SHADER_STORAGE_READ | vk::AccessFlags2::TRANSFER_READ)
+                    .dst_stage_mask(vk::PipelineStageFlags2::COLOR_ATTACHMENT_OUTPUT)
+                    .dst_access_mask(vk::AccessFlags2::COLOR_ATTACHMENT_WRITE)
+                    .old_layout(vk::ImageLayout::UNDEFINED)
+                    .new_layout(vk::ImageLayout::COLOR_ATTACHMENT_OPTIMAL)
+                    .image(target.ids.image)
+                    .subresource_range(layer_range(&target.ids)),
+                vk::ImageMemoryBarrier2::default()
+                    .src_stage_mask(vk::PipelineStageFlags2::LATE_FRAGMENT_TESTS)
+                    .src_access_mask(vk::AccessFlags2::DEPTH_STENCIL_ATTACHMENT_WRITE)
+                    .dst_stage_mask(vk::PipelineStageFlags2::EARLY_FRAGMENT_TESTS | vk::PipelineStageFlags2::LATE_FRAGMENT_TESTS)
+                    .dst_access_mask(vk::AccessFlags2::DEPTH_STENCIL_ATTACHMENT_WRITE | vk::AccessFlags2::DEPTH_STENCIL_ATTACHMENT_READ)
+                    .old_layout(vk::ImageLayout::UNDEFINED)
+                    .new_layout(vk::ImageLayout::DEPTH_ATTACHMENT_OPTIMAL)
+                    .image(target.depth.image)
+                    .subresource_range(layer_range(&target.depth)),
+            ];
+            d.cmd_pipeline_barrier2(cmd, &vk::DependencyInfo::default().image_memory_barriers(&to_attachment));
+
+            let color = [vk::RenderingAttachmentInfo::default()
+                .image_view(target.ids.view)
+                .image_layout(vk::ImageLayout::COLOR_ATTACHMENT_OPTIMAL)
+                .load_op(vk::AttachmentLoadOp::CLEAR)
+                .store_op(vk::AttachmentStoreOp::STORE)
+                .clear_value(vk::ClearValue { color: vk::ClearColorValue { uint32: [0; 4] } })];
+            let depth = vk::RenderingAttachmentInfo::default()
+                .image_view(target.depth.view)
+                .image_layout(vk::ImageLayout::DEPTH_ATTACHMENT_OPTIMAL)
+                .load_op(vk::AttachmentLoadOp::CLEAR)
+                .store_op(vk::AttachmentStoreOp::DONT_CARE)
+                .clear_value(vk::ClearValue { depth_stencil: vk::ClearDepthStencilValue { depth: 1.0, stencil: 0 } });
+            let extent = vk::Extent2D { width: resolution, height: resolution };
+            let rendering = vk::RenderingInfo::default()
+                .render_area(vk::Rect2D { offset: vk::Offset2D::default(), extent })
+                .layer_count(layers)
+                .color_attachments(&color)
+                .depth_attachment(&depth);
+            d.cmd_begin_rendering(cmd, &rendering);
+            d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::GRAPHICS, self.visibility.pipeline);
+            d.cmd_set_viewport(
+                cmd,
+                0,
+                &[vk::Viewport { x: 0.0, y: 0.0, width: resolution as f32, height: resolution as f32, min_depth: 0.0, max_depth: 1.0 }],
+            );
+            d.cmd_set_scissor(cmd, 0, &[vk::Rect2D { offset: vk::Offset2D::default(), extent }]);
+            d.cmd_bind_descriptor_sets(cmd, vk::PipelineBindPoint::GRAPHICS, self.bindings.pipeline_layout, 0, &[self.bindings.set], &[]);
+            d.cmd_bind_vertex_buffers(cmd, 0, &[vertex_buffer], &[0]);
+            d.cmd_bind_index_buffer(cmd, index_buffer, 0, vk::IndexType::UINT32);
+            d.cmd_draw_indexed_indirect(cmd, draw_buffer, 0, layers, std::mem::size_of::<DrawCommand>() as u32);
+            d.cmd_end_rendering(cmd);
+            d.cmd_write_timestamp2(cmd, vk::PipelineStageFlags2::COLOR_ATTACHMENT_OUTPUT, qp, 1);
+
+            let to_compute = [vk::ImageMemoryBarrier2::default()
+                .src_stage_mask(vk::PipelineStageFlags2::COLOR_ATTACHMENT_OUTPUT)
+                .src_access_mask(vk::AccessFlags2::COLOR_ATTACHMENT_WRITE)
+                .dst_stage_mask(vk::PipelineStageFlags2::COMPUTE_SHADER)
+                .dst_access_mask(vk::AccessFlags2::SHADER_STORAGE_READ)
+                .old_layout(vk::ImageLayout::COLOR_ATTACHMENT_OPTIMAL)
+                .new_layout(vk::ImageLayout::GENERAL)
+                .image(target.ids.image)
+                .subresource_range(layer_range(&target.ids))];
+            let fills = [memory_barrier(
+                vk::PipelineStageFlags2::CLEAR,
+                vk::AccessFlags2::TRANSFER_WRITE,
+                vk::PipelineStageFlags2::COMPUTE_SHADER,
+                vk::AccessFlags2::SHADER_STORAGE_READ | vk::AccessFlags2::SHADER_STORAGE_WRITE,
+            )];
+            d.cmd_pipeline_barrier2(cmd, &vk::DependencyInfo::default().image_memory_barriers(&to_compute).memory_barriers(&fills));
+
+            d.cmd_bind_descriptor_sets(cmd, vk::PipelineBindPoint::COMPUTE, self.bindings.pipeline_layout, 0, &[self.bindings.set], &[]);
+            d.cmd_push_constants(cmd, self.bindings.pipeline_layout, vk::ShaderStageFlags::COMPUTE, 0, bytemuck::bytes_of(&push));
+            d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, self.reduce_pixels.pipeline);
+            let strips = resolution.div_ceil(64);
+            d.cmd_dispatch(cmd, strips, strips, layers);
+            let compute_to_compute = [memory_barrier(
+                vk::PipelineStageFlags2::COMPUTE_SHADER,
+                vk::AccessFlags2::SHADER_STORAGE_WRITE,
+                vk::PipelineStageFlags2::COMPUTE_SHADER,
+                vk::AccessFlags2::SHADER_STORAGE_READ | vk::AccessFlags2::SHADER_STORAGE_WRITE,
+            )];
+            d.cmd_pipeline_barrier2(cmd, &vk::DependencyInfo::default().memory_barriers(&compute_to_compute));
+            d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, self.reduce_faces.pipeline);
+            d.cmd_dispatch(cmd, layers, 1, 1);
+            d.cmd_write_timestamp2(cmd, vk::PipelineStageFlags2::COMPUTE_SHADER, qp, 2);
+            d.cmd_pipeline_barrier2(cmd, &vk::DependencyInfo::default().memory_barriers(&compute_to_compute));
+            d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, self.finalize.pipeline);
+            d.cmd_dispatch(cmd, layers.div_ceil(64), 1, 1);
+            d.cmd_write_timestamp2(cmd, vk::PipelineStageFlags2::COMPUTE_SHADER, qp, 3);
+
+            if let Some(dst) = readback_buffer {
+                let to_copy = [vk::ImageMemoryBarrier2::default()
+                    .src_stage_mask(vk::PipelineStageFlags2::COMPUTE_SHADER)
+                    .src_access_mask(vk::AccessFlags2::SHADER_STORAGE_READ)
+                    .dst_stage_mask(vk::PipelineStageFlags2::COPY)
+                    .dst_access_mask(vk::AccessFlags2::TRANSFER_READ)
+                    .old_layout(vk::ImageLayout::GENERAL)
+                    .new_layout(vk::ImageLayout::TRANSFER_SRC_OPTIMAL)
+                    .image(target.ids.image)
+                    .subresource_range(layer_range(&target.ids))];
+                d.cmd_pipeline_barrier2(cmd, &vk::DependencyInfo::default().image_memory_barriers(&to_copy));
+                let region = [vk::BufferImageCopy::default()
+                    .image_subresource(
+                        vk::ImageSubresourceLayers::default().aspect_mask(vk::ImageAspectFlags::COLOR).mip_level(0).base_array_layer(0).layer_count(layers),
+                    )
+                    .image_extent(vk::Extent3D { width: resolution, height: resolution, depth: 1 })];
+                d.cmd_copy_image_to_buffer(cmd, target.ids.image, vk::ImageLayout::TRANSFER_SRC_OPTIMAL, dst, &region);
+            }
+            d.cmd_write_timestamp2(cmd, vk::PipelineStageFlags2::ALL_COMMANDS, qp, 4);
+            let to_host = [memory_barrier(
+                vk::PipelineStageFlags2::COMPUTE_SHADER | vk::PipelineStageFlags2::COPY,
+                vk::AccessFlags2::SHADER_STORAGE_WRITE | vk::AccessFlags2::TRANSFER_WRITE,
+                vk::PipelineStageFlags2::HOST,
+                vk::AccessFlags2::HOST_READ,
+            )];
+            d.cmd_pipeline_barrier2(cmd, &vk::DependencyInfo::default().memory_barriers(&to_host));
+        }
+        self.submission.submit_and_wait()?;
+
+        let ms = self.timestamps.intervals_ms()?;
+        let timings = PassTimings { raster_ms: ms[0], reduce_ms: ms[1], finalize_ms: ms[2], readback_ms: ms[3] };
+        let vectors = self.vectors.buffer.as_ref().map(|b| b.read::<AttributeVector>(jobs.len())).unwrap_or_default();
+        let mut out = BatchOutput { vectors, timings, bytes_read_back: vector_bytes, ..Default::default() };
+        if readback == Readback::Everything {
+            let pixels = (resolution * resolution) as usize;
+            let all: Vec<u32> = self.layers_readback.buffer.as_ref().map(|b| b.read(pixels * jobs.len())).unwrap_or_default();
+            out.visibility = all.chunks(pixels).map(<[u32]>::to_vec).collect();
+            out.counters = self.counters.buffer.as_ref().map(|b| b.read(jobs.len())).unwrap_or_default();
+            out.bytes_read_back += layer_bytes * layers as u64 + counter_bytes;
+            out.jobs = records;
+            out.faces = faces;
+        }
+        Ok(out)
+    }
+}
+
+fn memory_barrier(
+    src_stage: vk::PipelineStageFlags2,
+    src_access: vk::AccessFlags2,
+    dst_stage: vk::PipelineStageFlags2,
+    dst_access: vk::AccessFlags2,
+) -> vk::MemoryBarrier2<'static> {
+    vk::MemoryBarrier2::default().src_stage_mask(src_stage).src_access_mask(src_access).dst_stage_mask(dst_stage).dst_access_mask(dst_access)
+}
+
+/// The job record the shaders read for `camera` looking at `mesh`.
+pub fn job_record(camera: &Camera, face_offset: u32, mesh: &PreparedMesh, visible_base: u32) -> JobRecord {
+    let v = camera.view;
+    let row = |r: usize| [v.col(0)[r], v.col(1)[r], v.col(2)[r], 0.0];
+    JobRecord {
+        view_proj: camera.view_proj().to_cols_array_2d(),
+        view_rows: [row(0), row(1), row(2)],
+        face_offset,
+        face_count: mesh.faces.len() as u32,
+        visible_base,
+        terminal_count: mesh.terminal_count,
+    }
+}
+
+/// The meshes a chunk of jobs uses, and the jobs renumbered to index into that subset.
+fn compact_meshes<'a>(meshes: &[&'a PreparedMesh], jobs: &[Job]) -> (Vec<&'a PreparedMesh>, Vec<Job>) {
+    let mut remap = vec![usize::MAX; meshes.len()];
+    let mut used = Vec::new();
+    let jobs = jobs
+        .iter()
+        .map(|j| {
+            if let Some(slot) = remap.get_mut(j.mesh) {
+                if *slot == usize::MAX {
+                    *slot = used.len();
+                    used.push(meshes[j.mesh]);
+                }
+                Job { mesh: *slot, ..*j }
+            } else {
+                // Out of range: left for run_batch to report as a bad job.
+                Job { mesh: usize::MAX, ..*j }
+            }
+        })
+        .collect();
+    (used, jobs)
+}

@@ -1,0 +1,344 @@
+//! Descriptor layout, pipelines and command submission of the analysis passes.
+
+use std::sync::Arc;
+
+use ash::vk;
+
+use super::layout::{
+    ReducePush, VisibilityVertex, BINDING_COUNTERS, BINDING_FACES, BINDING_JOBS, BINDING_PIXEL_WEIGHTS, BINDING_VECTORS,
+    BINDING_VISIBILITY, BINDING_VISIBLE_BITS,
+};
+use super::shader::ShaderCompiler;
+use super::{GpuContext, GpuError};
+
+pub const VISIBILITY_FORMAT: vk::Format = vk::Format::R32_UINT;
+pub const DEPTH_FORMAT: vk::Format = vk::Format::D32_SFLOAT;
+
+/// The one descriptor set every analysis pass binds (bindings from `glsl/thumbgal.glsl`), its
+/// pipeline layout, and the pool it comes from.
+pub struct AnalysisBindings {
+    ctx: Arc<GpuContext>,
+    pub(crate) set_layout: vk::DescriptorSetLayout,
+    pub(crate) pipeline_layout: vk::PipelineLayout,
+    pool: vk::DescriptorPool,
+    pub(crate) set: vk::DescriptorSet,
+}
+
+impl AnalysisBindings {
+    pub fn new(ctx: &Arc<GpuContext>) -> Result<Self, GpuError> {
+        let device = &ctx.device;
+        let buffer = |binding, stages| {
+            vk::DescriptorSetLayoutBinding::default()
+                .binding(binding)
+                .descriptor_type(vk::DescriptorType::STORAGE_BUFFER)
+                .descriptor_count(1)
+                .stage_flags(stages)
+        };
+        let compute = vk::ShaderStageFlags::COMPUTE;
+        let bindings = [
+            buffer(BINDING_JOBS, compute | vk::ShaderStageFlags::VERTEX),
+            buffer(BINDING_FACES, compute),
+            vk::DescriptorSetLayoutBinding::default()
+                .binding(BINDING_VISIBILITY)
+                .descriptor_type(vk::DescriptorType::STORAGE_IMAGE)
+                .descriptor_count(1)
+                .stage_flags(compute),
+            buffer(BINDING_COUNTERS, compute),
+            buffer(BINDING_VISIBLE_BITS, compute),
+            buffer(BINDING_PIXEL_WEIGHTS, compute),
+            buffer(BINDING_VECTORS, compute),
+        ];
+        // SAFETY: valid create infos; each object is destroyed in Drop, in reverse order, or here
+        // if a later step fails.
+        unsafe {
+            let set_layout = device.create_descriptor_set_layout(&vk::DescriptorSetLayoutCreateInfo::default().bindings(&bindings), None)?;
+            let push = [vk::PushConstantRange::default()
+                .stage_flags(compute)
+                .offset(0)
+                .size(std::mem::size_of::<ReducePush>() as u32)];
+            let set_layouts = [set_layout];
+            let pipeline_layout = match device
+                .create_pipeline_layout(&vk::PipelineLayoutCreateInfo::default().set_layouts(&set_layouts).push_constant_ranges(&push), None)
+            {
+                Ok(l) => l,
+                Err(e) => {
+                    device.destroy_descriptor_set_layout(set_layout, None);
+                    return Err(e.into());
+                }
+            };
+            let sizes = [
+                vk::DescriptorPoolSize { ty: vk::DescriptorType::STORAGE_BUFFER, descriptor_count: 6 },
+                vk::DescriptorPoolSize { ty: vk::DescriptorType::STORAGE_IMAGE, descriptor_count: 1 },
+            ];
+            let pool = match device.create_descriptor_pool(&vk::DescriptorPoolCreateInfo::default().max_sets(1).pool_sizes(&sizes), None) {
+                Ok(p) => p,
+                Err(e) => {
+                    device.destroy_pipeline_layout(pipeline_layout, None);
+                    device.destroy_descriptor_set_layout(set_layout, None);
+                    return Err(e.into());
+                }
+            };
+            let mut bindings = AnalysisBindings { ctx: ctx.clone(), set_layout, pipeline_layout, pool, set: vk::DescriptorSet::null() };
+            // On failure `bindings` drops and destroys what was created so far.
+            let sets = device.allocate_descriptor_sets(&vk::DescriptorSetAllocateInfo::default().descriptor_pool(pool).set_layouts(&set_layouts))?;
+            bindings.set = sets[0];
+            Ok(bindings)
+        }
+    }
+
+    /// Points the set at this batch's resources.
+    pub fn update(&self, buffers: &[(u32, vk::Buffer)], visibility_view: vk::ImageView) {
+        let infos: Vec<[vk::DescriptorBufferInfo; 1]> =
+            buffers.iter().map(|(_, b)| [vk::DescriptorBufferInfo { buffer: *b, offset: 0, range: vk::WHOLE_SIZE }]).collect();
+        let image = [vk::DescriptorImageInfo { sampler: vk::Sampler::null(), image_view: visibility_view, image_layout: vk::ImageLayout::GENERAL }];
+        let mut writes: Vec<vk::WriteDescriptorSet> = buffers
+            .iter()
+            .zip(&infos)
+            .map(|((binding, _), info)| {
+                vk::WriteDescriptorSet::default()
+                    .dst_set(self.set)
+                    .dst_binding(*binding)
+                    .descriptor_type(vk::DescriptorType::STORAGE_BUFFER)
+                    .buffer_info(info)
+            })
+            .collect();
+        writes.push(
+            vk::WriteDescriptorSet::default()
+                .dst_set(self.set)
+                .dst_binding(BINDING_VISIBILITY)
+                .descriptor_type(vk::DescriptorType::STORAGE_IMAGE)
+                .image_info(&image),
+        );
+        // SAFETY: the set is not in use by any pending submission (the engine waits for each
+        // batch), and every handle written is live.
+        unsafe { self.ctx.device.update_descriptor_sets(&writes, &[]) };
+    }
+}
+
+impl Drop for AnalysisBindings {
+    fn drop(&mut self) {
+        // SAFETY: no submission using these is pending; reverse creation order (the set goes
+        // with its pool).
+        unsafe {
+            self.ctx.device.destroy_descriptor_pool(self.pool, None);
+            self.ctx.device.destroy_pipeline_layout(self.pipeline_layout, None);
+            self.ctx.device.destroy_descriptor_set_layout(self.set_layout, None);
+        }
+    }
+}
+
+/// A shader module that lives only until its pipeline is built.
+struct ShaderModule<'a> {
+    device: &'a ash::Device,
+    module: vk::ShaderModule,
+}
+
+impl<'a> ShaderModule<'a> {
+    fn new(device: &'a ash::Device, spirv: &[u32]) -> Result<Self, GpuError> {
+        // SAFETY: shaderc produced valid SPIR-V words.
+        let module = unsafe { device.create_shader_module(&vk::ShaderModuleCreateInfo::default().code(spirv), None) }?;
+        Ok(ShaderModule { device, module })
+    }
+}
+
+impl Drop for ShaderModule<'_> {
+    fn drop(&mut self) {
+        // SAFETY: modules may be destroyed once the pipelines using them exist.
+        unsafe { self.device.destroy_shader_module(self.module, None) };
+    }
+}
+
+/// One graphics or compute pipeline.
+pub struct Pipeline {
+    ctx: Arc<GpuContext>,
+    pub(crate) pipeline: vk::Pipeline,
+}
+
+impl Pipeline {
+    /// A compute pipeline from the shipped shader `name`.
+    pub fn compute(ctx: &Arc<GpuContext>, compiler: &ShaderCompiler, bindings: &AnalysisBindings, name: &str) -> Result<Self, GpuError> {
+        let spirv = compiler.compile(name, &[])?;
+        let module = ShaderModule::new(&ctx.device, &spirv)?;
+        let stage = vk::PipelineShaderStageCreateInfo::default().stage(vk::ShaderStageFlags::COMPUTE).module(module.module).name(c"main");
+        let info = [vk::ComputePipelineCreateInfo::default().stage(stage).layout(bindings.pipeline_layout)];
+        // SAFETY: module and layout are live for the call.
+        let pipelines = unsafe { ctx.device.create_compute_pipelines(vk::PipelineCache::null(), &info, None) }
+            .map_err(|(_, e)| GpuError::Vulkan(e))?;
+        Ok(Pipeline { ctx: ctx.clone(), pipeline: pipelines[0] })
+    }
+
+    /// The layered visibility pass: face id + 1 into R32_UINT, depth-tested, no culling.
+    pub fn visibility(ctx: &Arc<GpuContext>, compiler: &ShaderCompiler, bindings: &AnalysisBindings) -> Result<Self, GpuError> {
+        let vert = ShaderModule::new(&ctx.device, &compiler.compile("visibility.vert", &[])?)?;
+        let frag = ShaderModule::new(&ctx.device, &compiler.compile("visibility.frag", &[])?)?;
+        let stages = [
+            vk::PipelineShaderStageCreateInfo::default().stage(vk::ShaderStageFlags::VERTEX).module(vert.module).name(c"main"),
+            vk::PipelineShaderStageCreateInfo::default().stage(vk::ShaderStageFlags::FRAGMENT).module(frag.module).name(c"main"),
+        ];
+        let vertex_bindings = [vk::VertexInputBindingDescription {
+            binding: 0,
+            stride: std::mem::size_of::<VisibilityVertex>() as u32,
+            input_rate: vk::VertexInputRate::VERTEX,
+        }];
+        let attributes = [
+            vk::VertexInputAttributeDescription { location: 0, binding: 0, format: vk::Format::R32G32B32_SFLOAT, offset: 0 },
+            vk::VertexInputAttributeDescription { location: 1, binding: 0, format: vk::Format::R32_UINT, offset: 12 },
+        ];
+        let vertex_input = vk::PipelineVertexInputStateCreateInfo::default()
+            .vertex_binding_descriptions(&vertex_bindings)
+            .vertex_attribute_descriptions(&attributes);
+        let assembly = vk::PipelineInputAssemblyStateCreateInfo::default().topology(vk::PrimitiveTopology::TRIANGLE_LIST);
+        let viewport = vk::PipelineViewportStateCreateInfo::default().viewport_count(1).scissor_count(1);
+        let raster = vk::PipelineRasterizationStateCreateInfo::default()
+            .polygon_mode(vk::PolygonMode::FILL)
+            .cull_mode(vk::CullModeFlags::NONE)
+            .front_face(vk::FrontFace::COUNTER_CLOCKWISE)
+            .line_width(1.0);
+        let multisample = vk::PipelineMultisampleStateCreateInfo::default().rasterization_samples(vk::SampleCountFlags::TYPE_1);
+        let depth = vk::PipelineDepthStencilStateCreateInfo::default()
+            .depth_test_enable(true)
+            .depth_write_enable(true)
+            .depth_compare_op(vk::CompareOp::LESS);
+        let blend_attachments = [vk::PipelineColorBlendAttachmentState::default().color_write_mask(vk::ColorComponentFlags::R)];
+        let blend = vk::PipelineColorBlendStateCreateInfo::default().attachments(&blend_attachments);
+        let dynamic_states = [vk::DynamicState::VIEWPORT, vk::DynamicState::SCISSOR];
+        let dynamic = vk::PipelineDynamicStateCreateInfo::default().dynamic_states(&dynamic_states);
+        let color_formats = [VISIBILITY_FORMAT];
+        let mut rendering =
+            vk::PipelineRenderingCreateInfo::default().color_attachment_formats(&color_formats).depth_attachment_format(DEPTH_FORMAT);
+        let info = [vk::GraphicsPipelineCreateInfo::default()
+            .stages(&stages)
+            .vertex_input_state(&vertex_input)
+            .input_assembly_state(&assembly)
+            .viewport_state(&viewport)
+            .rasterization_state(&raster)
+            .multisample_state(&multisample)
+            .depth_stencil_state(&depth)
+            .color_blend_state(&blend)
+            .dynamic_state(&dynamic)
+            .layout(bindings.pipeline_layout)
+            .push_next(&mut rendering)];
+        // SAFETY: all referenced state lives on this stack frame for the call.
+        let pipelines = unsafe { ctx.device.create_graphics_pipelines(vk::PipelineCache::null(), &info, None) }
+            .map_err(|(_, e)| GpuError::Vulkan(e))?;
+        Ok(Pipeline { ctx: ctx.clone(), pipeline: pipelines[0] })
+    }
+}
+
+impl Drop for Pipeline {
+    fn drop(&mut self) {
+        // SAFETY: no pending submission uses the pipeline.
+        unsafe { self.ctx.device.destroy_pipeline(self.pipeline, None) };
+    }
+}
+
+/// A command pool with one primary command buffer and a fence, for record → submit → wait.
+pub struct Submission {
+    ctx: Arc<GpuContext>,
+    pool: vk::CommandPool,
+    pub(crate) cmd: vk::CommandBuffer,
+    fence: vk::Fence,
+}
+
+impl Submission {
+    pub fn new(ctx: &Arc<GpuContext>) -> Result<Self, GpuError> {
+        let device = &ctx.device;
+        // SAFETY: valid create infos; cleaned up here on failure, in Drop otherwise.
+        unsafe {
+            let pool = device.create_command_pool(
+                &vk::CommandPoolCreateInfo::default()
+                    .queue_family_index(ctx.queue_family)
+                    .flags(vk::CommandPoolCreateFlags::RESET_COMMAND_BUFFER),
+                None,
+            )?;
+            let alloc = vk::CommandBufferAllocateInfo::default().command_pool(pool).level(vk::CommandBufferLevel::PRIMARY).command_buffer_count(1);
+            let cmd = match device.allocate_command_buffers(&alloc) {
+                Ok(c) => c[0],
+                Err(e) => {
+                    device.destroy_command_pool(pool, None);
+                    return Err(e.into());
+                }
+            };
+            let fence = match device.create_fence(&vk::FenceCreateInfo::default(), None) {
+                Ok(f) => f,
+                Err(e) => {
+                    device.destroy_command_pool(pool, None);
+                    return Err(e.into());
+                }
+            };
+            Ok(Submission { ctx: ctx.clone(), pool, cmd, fence })
+        }
+    }
+
+    /// Resets the command buffer and begins recording.
+    pub fn begin(&self) -> Result<vk::CommandBuffer, GpuError> {
+        // SAFETY: the previous submission of this buffer was waited for in `submit_and_wait`.
+        unsafe {
+            self.ctx.device.reset_command_buffer(self.cmd, vk::CommandBufferResetFlags::empty())?;
+            self.ctx.device.begin_command_buffer(
+                self.cmd,
+                &vk::CommandBufferBeginInfo::default().flags(vk::CommandBufferUsageFlags::ONE_TIME_SUBMIT),
+            )?;
+        }
+        Ok(self.cmd)
+    }
+
+    /// Ends recording, submits and blocks until the GPU is done.
+    pub fn submit_and_wait(&self) -> Result<(), GpuError> {
+        let cmds = [self.cmd];
+        let submit = [vk::SubmitInfo::default().command_buffers(&cmds)];
+        // SAFETY: the buffer is in the recording state (begin was called); the fence is
+        // unsignalled (reset after every wait) and the queue is only used from this thread.
+        unsafe {
+            self.ctx.device.end_command_buffer(self.cmd)?;
+            self.ctx.device.queue_submit(self.ctx.queue, &submit, self.fence)?;
+            self.ctx.device.wait_for_fences(&[self.fence], true, u64::MAX)?;
+            self.ctx.device.reset_fences(&[self.fence])?;
+        }
+        Ok(())
+    }
+}
+
+impl Drop for Submission {
+    fn drop(&mut self) {
+        // SAFETY: `submit_and_wait` never returns with work pending except on device loss, where
+        // waiting for idle first makes destruction safe.
+        unsafe {
+            let _ = self.ctx.device.device_wait_idle();
+            self.ctx.device.destroy_fence(self.fence, None);
+            self.ctx.device.destroy_command_pool(self.pool, None);
+        }
+    }
+}
+
+/// Timestamp queries around the passes of one batch.
+pub struct TimestampPool {
+    ctx: Arc<GpuContext>,
+    pub(crate) pool: vk::QueryPool,
+    pub count: u32,
+}
+
+impl TimestampPool {
+    pub fn new(ctx: &Arc<GpuContext>, count: u32) -> Result<Self, GpuError> {
+        let info = vk::QueryPoolCreateInfo::default().query_type(vk::QueryType::TIMESTAMP).query_count(count);
+        // SAFETY: valid create info; destroyed in Drop.
+        let pool = unsafe { ctx.device.create_query_pool(&info, None) }?;
+        Ok(TimestampPool { ctx: ctx.clone(), pool, count })
+    }
+
+    /// Milliseconds between consecutive timestamps, after the batch's fence was waited for.
+    pub fn intervals_ms(&self) -> Result<Vec<f64>, GpuError> {
+        let mut ticks = vec![0u64; self.count as usize];
+        // SAFETY: every query was written by the waited-for submission.
+        unsafe { self.ctx.device.get_query_pool_results(self.pool, 0, &mut ticks, vk::QueryResultFlags::TYPE_64 | vk::QueryResultFlags::WAIT) }?;
+        let period = self.ctx.info.timestamp_period_ns as f64 * 1e-6;
+        Ok(ticks.windows(2).map(|w| w[1].saturating_sub(w[0]) as f64 * period).collect())
+    }
+}
+
+impl Drop for TimestampPool {
+    fn drop(&mut self) {
+        // SAFETY: no pending submission uses the pool.
+        unsafe { self.ctx.device.destroy_query_pool(self.pool, None) };
+    }
+}

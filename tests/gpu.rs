@@ -1,0 +1,262 @@
+//! GPU reductions against the CPU reference and against analytic values, on lavapipe with the
+//! Khronos validation layer on: every test fails if the layer reports anything.
+
+use std::sync::Arc;
+
+use glam::{Quat, Vec3};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use thumbgal::attributes::{finalize, pixel_weights, reference_counters, AttributeVector, Variant};
+use thumbgal::camera::{Camera, Viewpoint};
+use thumbgal::gpu::layout::LayerCounters;
+use thumbgal::gpu::{AttributeEngine, EngineConfig, GpuContext, GpuOptions, Job, PreparedMesh, Readback};
+use thumbgal::model::{Model, Sphere, DEFAULT_COLOR};
+
+/// An engine on the CPU device with validation; `check` asserts the layer stayed silent.
+struct TestGpu {
+    engine: AttributeEngine,
+    ctx: Arc<GpuContext>,
+}
+
+impl TestGpu {
+    fn new() -> Self {
+        let ctx = Arc::new(
+            GpuContext::new(&GpuOptions { device: thumbgal::gpu::DeviceSelector::Auto, validation: true })
+                .expect("a Vulkan device with the validation layer (run ./scripts/setup)"),
+        );
+        let engine = AttributeEngine::new(ctx.clone(), EngineConfig::default()).expect("engine");
+        TestGpu { engine, ctx }
+    }
+
+    fn check(self) {
+        let TestGpu { engine, ctx } = self;
+        drop(engine);
+        let messages = ctx.validation_messages();
+        assert!(messages.is_empty(), "validation layer reported:\n{}", messages.join("\n"));
+    }
+}
+
+fn random_boxes(rng: &mut ChaCha8Rng, count: usize) -> Model {
+    let terminals = ["wall", "glass", "roof", "metal"];
+    let mut model = Model::new();
+    for _ in 0..count {
+        let size = Vec3::new(rng.gen_range(0.2..3.0), rng.gen_range(0.2..3.0), rng.gen_range(0.2..3.0));
+        let color = [rng.gen(), rng.gen(), rng.gen()];
+        let mut b = Model::new().with_box(-size / 2.0, size / 2.0, terminals[rng.gen_range(0..terminals.len())], color);
+        let rotation = Quat::from_euler(glam::EulerRot::XYZ, rng.gen_range(0.0..6.3), rng.gen_range(0.0..6.3), rng.gen_range(0.0..6.3));
+        let offset = Vec3::new(rng.gen_range(-5.0..5.0), rng.gen_range(-5.0..5.0), rng.gen_range(-5.0..5.0));
+        for f in &mut b.faces {
+            f.normal = rotation * f.normal;
+            for p in &mut f.polygon {
+                *p = rotation * *p + offset;
+            }
+        }
+        model.append(&b);
+    }
+    model
+}
+
+fn random_viewpoint(rng: &mut ChaCha8Rng) -> Viewpoint {
+    Viewpoint { azimuth: rng.gen_range(0.0..360.0), elevation: rng.gen_range(-60.0..60.0) }
+}
+
+/// Float-derived counters (normal classes, luminance bins) may differ where a pixel's value sits
+/// on a rounding boundary; everything that comes from face ids alone must match exactly.
+fn assert_counters_match(gpu: &LayerCounters, cpu: &LayerCounters, what: &str) {
+    assert_eq!(gpu.object_pixels, cpu.object_pixels, "{what}: object pixels");
+    assert_eq!(gpu.silhouette_edges, cpu.silhouette_edges, "{what}: silhouette");
+    assert_eq!(
+        (gpu.r_minus_min_x, gpu.r_minus_min_y, gpu.max_x_plus1, gpu.max_y_plus1),
+        (cpu.r_minus_min_x, cpu.r_minus_min_y, cpu.max_x_plus1, cpu.max_y_plus1),
+        "{what}: AABB"
+    );
+    assert_eq!(gpu.visible_faces, cpu.visible_faces, "{what}: visible faces");
+    assert_eq!(gpu.visible_area_fixed, cpu.visible_area_fixed, "{what}: visible area");
+    assert_eq!(gpu.terminal_pixels, cpu.terminal_pixels, "{what}: terminal pixels");
+    assert_eq!(gpu.terminal_weight, cpu.terminal_weight, "{what}: terminal weights");
+    let n = cpu.object_pixels.max(1) as i64;
+    let class_diff = (gpu.normal_left as i64 - cpu.normal_left as i64).abs()
+        + (gpu.normal_right as i64 - cpu.normal_right as i64).abs()
+        + (gpu.normal_up as i64 - cpu.normal_up as i64).abs();
+    assert!(class_diff * 10_000 <= 2 * n, "{what}: normal classes differ in {class_diff} of {n} pixels");
+    let bin_diff: i64 = gpu.luminance_hist.iter().zip(&cpu.luminance_hist).map(|(a, b)| (*a as i64 - *b as i64).abs()).sum();
+    assert!(bin_diff * 10_000 <= 2 * n, "{what}: luminance bins differ in {bin_diff} of {n} pixels");
+}
+
+fn assert_vectors_close(gpu: &AttributeVector, cpu: &AttributeVector, tol: f32, what: &str) {
+    for i in 0..8 {
+        assert!(gpu.0[i].is_finite(), "{what}: a{} is not finite", i + 1);
+        assert!((gpu.0[i] - cpu.0[i]).abs() <= tol, "{what}: a{} GPU {} vs CPU {}", i + 1, gpu.0[i], cpu.0[i]);
+    }
+}
+
+#[test]
+fn gpu_matches_cpu_reference_on_random_scenes() {
+    let mut gpu = TestGpu::new();
+    let mut rng = ChaCha8Rng::seed_from_u64(42);
+    for (round, resolution) in [64u32, 100, 256, 37].into_iter().enumerate() {
+        let models: Vec<Model> = (0..4)
+            .map(|_| {
+                let count = rng.gen_range(1..40);
+                random_boxes(&mut rng, count)
+            })
+            .collect();
+        let meshes: Vec<PreparedMesh> = models.iter().map(|m| PreparedMesh::new(m).expect("mesh")).collect();
+        let refs: Vec<&PreparedMesh> = meshes.iter().collect();
+        let jobs: Vec<Job> = (0..24)
+            .map(|i| {
+                let mesh = i % meshes.len();
+                Job { mesh, camera: Camera::framing(meshes[mesh].sphere, random_viewpoint(&mut rng)) }
+            })
+            .collect();
+        let weights = pixel_weights(resolution);
+        for variant in [Variant::BestView, Variant::Cluster] {
+            let out = gpu.engine.run_batch(&refs, &jobs, resolution, variant, Readback::Everything).expect("batch");
+            assert_eq!(out.vectors.len(), jobs.len());
+            for (j, record) in out.jobs.iter().enumerate() {
+                let what = format!("round {round}, {resolution}², job {j}, {variant:?}");
+                let cpu = reference_counters(&out.visibility[j], resolution, record, &out.faces, &weights);
+                assert!(cpu.object_pixels > 0, "{what}: the camera must see the model");
+                assert_counters_match(&out.counters[j], &cpu, &what);
+                // The finalize pass against the same formulas on the CPU, from the GPU counters…
+                assert_vectors_close(&out.vectors[j], &finalize(&out.counters[j], resolution, variant), 1e-4, &what);
+                // …and the whole GPU path against the whole CPU path.
+                assert_vectors_close(&out.vectors[j], &finalize(&cpu, resolution, variant), 1e-4, &what);
+            }
+        }
+    }
+    gpu.check();
+}
+
+fn unit_cube() -> Model {
+    Model::new().with_box(Vec3::splat(-0.5), Vec3::splat(0.5), "wall", DEFAULT_COLOR)
+}
+
+fn evaluate_one(gpu: &mut TestGpu, model: &Model, viewpoint: Viewpoint, resolution: u32, variant: Variant) -> (AttributeVector, LayerCounters) {
+    let mesh = PreparedMesh::new(model).expect("mesh");
+    let job = [Job { mesh: 0, camera: Camera::framing(mesh.sphere, viewpoint) }];
+    let out = gpu.engine.run_batch(&[&mesh], &job, resolution, variant, Readback::Everything).expect("batch");
+    (out.vectors[0], out.counters[0])
+}
+
+#[test]
+fn cube_face_on_is_one_unit_square() {
+    let mut gpu = TestGpu::new();
+    let cube = unit_cube();
+    let front = Viewpoint { azimuth: 0.0, elevation: 0.0 };
+    let (best, c) = evaluate_one(&mut gpu, &cube, front, 256, Variant::BestView);
+    let (cluster, _) = evaluate_one(&mut gpu, &cube, front, 256, Variant::Cluster);
+    assert_eq!(c.visible_faces, 1, "only the front face is visible");
+    let (w, h) = c.aabb_size(256);
+    assert_eq!(w, h, "a square");
+    assert_eq!(c.object_pixels, w * h, "a filled square");
+    assert_eq!(c.silhouette_edges, 2 * (w + h));
+    assert!((best.0[5] - 1.0).abs() < 1e-6, "a6 = {}", best.0[5]);
+    assert!((cluster.0[5] - 0.5).abs() < 1e-6, "a6' = {}", cluster.0[5]);
+    let a2 = 2f32.ln() / 1e6f32.ln();
+    assert!((best.0[1] - a2).abs() < 1e-4, "a2 = {} vs {a2}", best.0[1]);
+    assert!((best.0[6]).abs() < 1e-6, "one terminal type: a7 = log100(1) = 0");
+    gpu.check();
+}
+
+#[test]
+fn cube_from_the_diagonal_sees_three_equal_faces() {
+    let mut gpu = TestGpu::new();
+    let diagonal = Viewpoint { azimuth: 45.0, elevation: 35.26439 };
+    let (cluster, c) = evaluate_one(&mut gpu, &unit_cube(), diagonal, 256, Variant::Cluster);
+    assert_eq!(c.visible_faces, 3);
+    let a2 = 4f32.ln() / 1e6f32.ln();
+    assert!((cluster.0[1] - a2).abs() < 1e-4, "a2 = {} vs {a2}", cluster.0[1]);
+    assert!((cluster.0[4] - 0.5).abs() < 0.01, "a5' = {}", cluster.0[4]);
+    let up = c.normal_up as f32 / c.object_pixels as f32;
+    assert!((up - 1.0 / 3.0).abs() < 0.05, "the top face covers about a third: {up}");
+    gpu.check();
+}
+
+#[test]
+fn empty_view_gives_zeros() {
+    let mut gpu = TestGpu::new();
+    let mesh = PreparedMesh::new(&unit_cube()).expect("mesh");
+    // A camera framing a sphere far away from the model sees nothing.
+    let away = Sphere { center: Vec3::new(1000.0, 0.0, 0.0), radius: 1.0 };
+    let job = [Job { mesh: 0, camera: Camera::framing(away, Viewpoint { azimuth: 90.0, elevation: 0.0 }) }];
+    for variant in [Variant::BestView, Variant::Cluster] {
+        let out = gpu.engine.run_batch(&[&mesh], &job, 128, variant, Readback::Everything).expect("batch");
+        assert_eq!(out.counters[0].object_pixels, 0);
+        assert_eq!(out.vectors[0].0, [0.0; 8]);
+    }
+    gpu.check();
+}
+
+#[test]
+fn two_terminals_of_equal_solid_angle_have_entropy_log100_2() {
+    let mut gpu = TestGpu::new();
+    // A square facing +z, left half one terminal type and right half another: mirror images
+    // about the view axis, so their solid angles are equal.
+    let mut model = Model::new();
+    let (left, right) = (model.terminal_id("left"), model.terminal_id("right"));
+    let quad = |x0: f32, x1: f32| vec![Vec3::new(x0, -1.0, 0.0), Vec3::new(x1, -1.0, 0.0), Vec3::new(x1, 1.0, 0.0), Vec3::new(x0, 1.0, 0.0)];
+    model.push_polygon(quad(-1.0, 0.0), left, DEFAULT_COLOR);
+    model.push_polygon(quad(0.0, 1.0), right, [0.2, 0.4, 0.9]);
+    let (v, c) = evaluate_one(&mut gpu, &model, Viewpoint { azimuth: 0.0, elevation: 0.0 }, 128, Variant::Cluster);
+    assert_eq!(c.terminal_pixels[0], c.terminal_pixels[1]);
+    assert_eq!(c.terminal_weight[0], c.terminal_weight[1]);
+    let expected = 2f32.ln() / 100f32.ln();
+    assert!((v.0[7] - expected).abs() < 1e-6, "a8 = {} vs {expected}", v.0[7]);
+    assert!((v.0[6] - expected).abs() < 1e-6, "a7 = {} vs {expected}", v.0[6]);
+    gpu.check();
+}
+
+#[test]
+fn a_job_gives_the_same_vector_alone_first_or_last_in_a_batch_of_200() {
+    let mut gpu = TestGpu::new();
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let models: Vec<Model> = (0..5).map(|_| random_boxes(&mut rng, 12)).collect();
+    let meshes: Vec<PreparedMesh> = models.iter().map(|m| PreparedMesh::new(m).expect("mesh")).collect();
+    let refs: Vec<&PreparedMesh> = meshes.iter().collect();
+    let probe = Job { mesh: 2, camera: Camera::framing(meshes[2].sphere, Viewpoint { azimuth: 33.0, elevation: 21.0 }) };
+    let others: Vec<Job> = (0..199)
+        .map(|i| Job { mesh: i % 5, camera: Camera::framing(meshes[i % 5].sphere, random_viewpoint(&mut rng)) })
+        .collect();
+    let alone = gpu.engine.run_batch(&refs, &[probe], 96, Variant::Cluster, Readback::Vectors).expect("alone").vectors[0];
+    let first: Vec<Job> = std::iter::once(probe).chain(others.iter().copied()).collect();
+    let last: Vec<Job> = others.iter().copied().chain(std::iter::once(probe)).collect();
+    let v_first = gpu.engine.run_batch(&refs, &first, 96, Variant::Cluster, Readback::Vectors).expect("first").vectors[0];
+    let v_last = gpu.engine.run_batch(&refs, &last, 96, Variant::Cluster, Readback::Vectors).expect("last").vectors[199];
+    assert_eq!(alone, v_first);
+    assert_eq!(alone, v_last);
+    gpu.check();
+}
+
+#[test]
+fn evaluate_splits_work_beyond_one_batch() {
+    let ctx = Arc::new(GpuContext::new(&GpuOptions { validation: true, ..Default::default() }).expect("device"));
+    // A budget of a few layers forces several batches.
+    let mut engine = AttributeEngine::new(ctx.clone(), EngineConfig { memory_budget: 5 * 64 * 64 * 8 }).expect("engine");
+    assert!(engine.batch_capacity(64, Readback::Vectors) <= 5);
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let models: Vec<Model> = (0..3).map(|_| random_boxes(&mut rng, 6)).collect();
+    let meshes: Vec<PreparedMesh> = models.iter().map(|m| PreparedMesh::new(m).expect("mesh")).collect();
+    let refs: Vec<&PreparedMesh> = meshes.iter().collect();
+    let jobs: Vec<Job> =
+        (0..17).map(|i| Job { mesh: i % 3, camera: Camera::framing(meshes[i % 3].sphere, random_viewpoint(&mut rng)) }).collect();
+    let (split, _) = engine.evaluate(&refs, &jobs, 64, Variant::Cluster).expect("split");
+    let mut big = AttributeEngine::new(ctx.clone(), EngineConfig::default()).expect("engine");
+    let whole = big.run_batch(&refs, &jobs, 64, Variant::Cluster, Readback::Vectors).expect("whole").vectors;
+    assert_eq!(split, whole);
+    drop((engine, big));
+    assert!(ctx.validation_messages().is_empty(), "{:?}", ctx.validation_messages());
+}
+
+#[test]
+fn shader_errors_name_the_file_and_line() {
+    let compiler = thumbgal::gpu::ShaderCompiler::new().expect("shaderc");
+    let err = compiler
+        .compile_source("broken.comp", "#version 460\nlayout(local_size_x = 1) in;\nvoid main() { undefined_call(); }\n", &[])
+        .expect_err("must not compile");
+    let text = err.to_string();
+    assert!(text.contains("broken.comp:3"), "{text}");
+    for shipped in ["visibility.vert", "visibility.frag", "reduce_pixels.comp", "reduce_faces.comp", "finalize.comp"] {
+        compiler.compile(shipped, &[]).unwrap_or_else(|e| panic!("{shipped}: {e}"));
+    }
+}
