@@ -10,6 +10,7 @@ pub mod camera;
 pub mod cluster;
 pub mod cli;
 pub mod gpu;
+pub mod grammar;
 pub mod layout;
 pub mod model;
 pub mod pca;

@@ -17,6 +17,8 @@ enum Command {
     Attrs(cli::attrs::AttrsArgs),
     /// Find the best view of a model and print the per-view table.
     Bestview(cli::bestview::BestviewArgs),
+    /// Derive one model from a rule file: .glb output and statistics.
+    Derive(cli::derive::DeriveArgs),
 }
 
 fn main() {
@@ -24,6 +26,7 @@ fn main() {
     let result = match &args.command {
         Command::Attrs(a) => cli::attrs::run(a),
         Command::Bestview(a) => cli::bestview::run(a),
+        Command::Derive(a) => cli::derive::run(a),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

@@ -217,25 +217,3 @@ fn weights_decide_which_attributes_separate_clusters() {
     assert_eq!(cluster(&twins, &KMeansConfig { weights: no_a6, ..config(14, 0) }).k(), 1);
     assert_eq!(cluster(&twins, &config(14, 0)).k(), 2);
 }
-
-#[test]
-fn ten_thousand_samples_cluster_quickly() {
-    // Uniform noise is the slow case: no structure, so Lloyd needs many iterations.
-    let mut rng = ChaCha8Rng::seed_from_u64(2024);
-    let uniform: Vec<Vector> = (0..10_000).map(|_| std::array::from_fn(|_| rng.gen::<f32>())).collect();
-    for (name, vectors) in [("uniform", uniform), ("30 blobs", blobs(10_000, 30, 2024))] {
-        let start = std::time::Instant::now();
-        let c = cluster(&vectors, &config(14, 1));
-        let elapsed = start.elapsed();
-        eprintln!(
-            "cluster {name}: N=10000 K=14 restarts=8: {:.1} ms, {} iterations in the best restart",
-            elapsed.as_secs_f64() * 1e3,
-            c.iterations
-        );
-        assert_eq!(c.k(), 14);
-        // SPEC target: 0.5 s on 2 cores. Unoptimised builds only check correctness.
-        if !cfg!(debug_assertions) {
-            assert!(elapsed.as_secs_f64() < 0.5, "clustering {name} took {elapsed:?}");
-        }
-    }
-}

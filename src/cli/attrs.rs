@@ -13,13 +13,13 @@ use crate::gpu::{Job, PreparedMesh};
 
 #[derive(clap::Args, Debug)]
 pub struct AttrsArgs {
-    /// Model file (.glb, .gltf).
+    /// Model file (.glb, .gltf) or rule file (.cga, its default model).
     pub model: PathBuf,
     /// Viewpoint as AZIMUTH,ELEVATION in degrees (default: the model's best view over 32x4).
     #[arg(long)]
     pub view: Option<String>,
-    /// Analysis resolution in pixels.
-    #[arg(long, default_value_t = 256)]
+    /// Analysis resolution in pixels (the image is RES×RES).
+    #[arg(long, default_value_t = 256, value_parser = clap::value_parser!(u32).range(8..=4096))]
     pub res: u32,
     /// Print JSON instead of a table.
     #[arg(long)]

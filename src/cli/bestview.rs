@@ -13,13 +13,13 @@ use crate::gpu::PreparedMesh;
 
 #[derive(clap::Args, Debug)]
 pub struct BestviewArgs {
-    /// Model file (.glb, .gltf).
+    /// Model file (.glb, .gltf) or rule file (.cga, its default model).
     pub model: PathBuf,
     /// Viewpoints: AZIMUTHSxELEVATION_RINGS.
     #[arg(long, default_value = "32x4")]
     pub views: String,
-    /// Analysis resolution in pixels.
-    #[arg(long, default_value_t = 256)]
+    /// Analysis resolution in pixels (the image is RES×RES).
+    #[arg(long, default_value_t = 256, value_parser = clap::value_parser!(u32).range(8..=4096))]
     pub res: u32,
     /// Print JSON instead of a table.
     #[arg(long)]

@@ -4,6 +4,8 @@ use crate::cli::bad_input;
 use crate::grammar::{Limits, ParamKind, RuleSet, StartShape};
 use crate::model::Model;
 use serde_json::{json, Value as Json};
+use std::fmt::Write as _;
+use std::io::Write as _;
 use std::path::PathBuf;
 
 #[derive(clap::Args, Debug, Clone)]
@@ -36,8 +38,7 @@ pub struct DeriveArgs {
 pub fn run(args: &DeriveArgs) -> anyhow::Result<()> {
     let rules = RuleSet::load(&args.rules).map_err(bad_input)?;
     if args.list_params {
-        print_params(&rules, args.json);
-        return Ok(());
+        return emit(&params_text(&rules, args.json));
     }
     let mut values = rules.default_values();
     for p in &args.params {
@@ -64,10 +65,12 @@ pub fn run(args: &DeriveArgs) -> anyhow::Result<()> {
         });
         crate::model::gltf::write_glb(&model, &extras, out)?;
     }
+    let mut text = String::new();
     if args.stats && args.json {
-        println!("{}", serde_json::to_string_pretty(&stats)?);
+        writeln!(text, "{}", serde_json::to_string_pretty(&stats)?)?;
     } else if args.stats || args.output.is_none() {
-        println!(
+        writeln!(
+            text,
             "{}: {} faces, {} triangles, {:.1} m², {} terminal types, derived in {:.2} ms",
             args.rules.display(),
             stats["faces"],
@@ -75,19 +78,26 @@ pub fn run(args: &DeriveArgs) -> anyhow::Result<()> {
             model.total_area(),
             model.terminals.len(),
             elapsed.as_secs_f64() * 1e3
-        );
+        )?;
         if args.stats {
             for t in stats["terminals"].as_array().into_iter().flatten() {
-                println!("  {:<20} {:>8} faces {:>12.1} m²", t["name"].as_str().unwrap_or(""), t["faces"], t["area"].as_f64().unwrap_or(0.0));
+                let name = t["name"].as_str().unwrap_or("");
+                writeln!(text, "  {name:<20} {:>8} faces {:>12.1} m²", t["faces"], t["area"].as_f64().unwrap_or(0.0))?;
             }
         }
     }
-    if let Some(out) = &args.output {
-        if !args.json {
-            eprintln!("wrote {}", out.display());
-        }
+    if let (Some(out), false) = (&args.output, args.json) {
+        eprintln!("wrote {}", out.display());
     }
-    Ok(())
+    emit(&text)
+}
+
+/// Writes to stdout; a closed pipe (`| head`) is not an error.
+fn emit(text: &str) -> anyhow::Result<()> {
+    match std::io::stdout().lock().write_all(text.as_bytes()) {
+        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(e.into()),
+        _ => Ok(()),
+    }
 }
 
 /// The `--stats --json` record.
@@ -108,7 +118,8 @@ pub fn stats_json(model: &Model) -> Json {
     })
 }
 
-fn print_params(rules: &RuleSet, as_json: bool) {
+fn params_text(rules: &RuleSet, as_json: bool) -> String {
+    let starts: Vec<&str> = rules.start_shapes().iter().map(|s| s.name()).collect();
     if as_json {
         let params: Vec<Json> = rules
             .params()
@@ -120,20 +131,20 @@ fn print_params(rules: &RuleSet, as_json: bool) {
                 ParamKind::Enum { values } => json!({"name": p.name, "kind": "enum", "values": values, "default": p.default}),
             })
             .collect();
-        let starts: Vec<&str> = rules.start_shapes().iter().map(|s| s.name()).collect();
-        println!("{}", serde_json::to_string_pretty(&json!({"params": params, "start_shapes": starts})).unwrap_or_default());
-        return;
+        return format!("{:#}\n", json!({"params": params, "start_shapes": starts}));
     }
-    println!("start shapes: {}", rules.start_shapes().iter().map(|s| s.name()).collect::<Vec<_>>().join(", "));
+    let mut text = format!("start shapes: {}\n", starts.join(", "));
     for p in rules.params() {
-        match &p.kind {
+        let line = match &p.kind {
             ParamKind::Numeric { min, max, integer } => {
-                println!("  {:<24} {} in [{min}, {max}], default {}", p.name, if *integer { "integer" } else { "number" }, p.default)
+                format!("  {:<24} {} in [{min}, {max}], default {}\n", p.name, if *integer { "integer" } else { "number" }, p.default)
             }
             ParamKind::Enum { values } => {
                 let v: Vec<String> = values.iter().map(|v| v.to_string()).collect();
-                println!("  {:<24} one of {}, default {}", p.name, v.join(" | "), p.default)
+                format!("  {:<24} one of {}, default {}\n", p.name, v.join(" | "), p.default)
             }
-        }
+        };
+        text.push_str(&line);
     }
+    text
 }

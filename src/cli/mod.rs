@@ -26,10 +26,12 @@ pub fn exit_code(e: &anyhow::Error) -> i32 {
 
 pub mod attrs;
 pub mod bestview;
+pub mod derive;
 
 use std::path::Path;
 use std::sync::Arc;
 
+use crate::grammar::{Limits, RuleSet};
 use crate::gpu::{AttributeEngine, DeviceSelector, EngineConfig, GpuContext, GpuError, GpuOptions};
 use crate::model::Model;
 
@@ -56,12 +58,18 @@ impl GpuArgs {
     }
 }
 
-/// Loads a model file named on the command line (.glb or .gltf); every failure is bad input.
+/// Loads a model named on the command line: a .glb or .gltf file, or the default model of a
+/// .cga rule file. Every failure is bad input.
 pub fn load_model(path: &Path) -> anyhow::Result<Model> {
     let ext = path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
     let model = match ext.as_deref() {
         Some("glb" | "gltf") => crate::model::gltf::load(path).map_err(bad_input)?,
-        _ => return Err(bad_input(format!("{}: expected a .glb or .gltf file", path.display()))),
+        Some("cga") => {
+            let rules = RuleSet::load(path).map_err(bad_input)?;
+            let start = *rules.start_shapes().first().ok_or_else(|| bad_input(format!("{}: no start shape", path.display())))?;
+            rules.derive(&rules.default_values(), start, 0, &Limits::default()).map_err(bad_input)?
+        }
+        _ => return Err(bad_input(format!("{}: expected a .glb, .gltf or .cga file", path.display()))),
     };
     model.validate().map_err(|e| bad_input(format!("{}: {e}", path.display())))?;
     Ok(model)

@@ -24,6 +24,18 @@ pub enum DeviceSelector {
     Name(String),
 }
 
+impl std::fmt::Display for DeviceSelector {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            DeviceSelector::Auto => f.write_str("auto"),
+            DeviceSelector::Discrete => f.write_str("discrete"),
+            DeviceSelector::Integrated => f.write_str("integrated"),
+            DeviceSelector::Cpu => f.write_str("cpu"),
+            DeviceSelector::Name(n) => f.write_str(n),
+        }
+    }
+}
+
 impl FromStr for DeviceSelector {
     type Err = std::convert::Infallible;
     fn from_str(s: &str) -> Result<Self, Self::Err> {
@@ -301,7 +313,7 @@ impl GpuContext {
             .into_iter()
             .filter(wanted)
             .max_by_key(|c| kind_rank(c.kind))
-            .ok_or_else(|| GpuError::DeviceNotFound { wanted: format!("{selector:?}"), available })
+            .ok_or_else(|| GpuError::DeviceNotFound { wanted: selector.to_string(), available })
     }
 
     fn open_device(
