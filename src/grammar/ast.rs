@@ -277,10 +277,10 @@ pub type Seq = Vec<Item>;
 #[derive(Clone, Debug, PartialEq)]
 pub enum Body {
     Seq(Seq),
-    /// `p% : A  q% : B  else : C`; probabilities are percentages.
-    Stochastic { branches: Vec<(Expr, Seq)>, otherwise: Seq },
+    /// `p% : A  q% : B  else : C`; probabilities are percentages. Branches may nest choices.
+    Stochastic { branches: Vec<(Expr, Body)>, otherwise: Box<Body> },
     /// `case c : A  case d : B  else : C`.
-    Cases { branches: Vec<(Expr, Seq)>, otherwise: Seq },
+    Cases { branches: Vec<(Expr, Body)>, otherwise: Box<Body> },
 }
 
 #[derive(Clone, Debug, PartialEq)]

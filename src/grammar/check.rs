@@ -68,16 +68,7 @@ pub fn check(file: &mut File, diags: &mut Vec<Diag>) -> Option<Checked> {
     for r in file.rules.iter_mut() {
         let scope = Scope { params: &r.params, decls: &decl_index, in_rule: true };
         let mut ctx = RuleCtx { scope, rules: &rules_by_name, diags: &mut *diags };
-        match &mut r.body {
-            Body::Seq(seq) => ctx.seq(seq),
-            Body::Stochastic { branches, otherwise } | Body::Cases { branches, otherwise } => {
-                for (e, seq) in branches {
-                    resolve_expr(e, &ctx.scope, ctx.diags);
-                    ctx.seq(seq);
-                }
-                ctx.seq(otherwise);
-            }
-        }
+        ctx.body(&mut r.body);
     }
 
     let mut start_shapes = Vec::new();
@@ -214,6 +205,19 @@ struct RuleCtx<'a, 'd> {
 impl RuleCtx<'_, '_> {
     fn expr(&mut self, e: &mut Expr) {
         resolve_expr(e, &self.scope, self.diags);
+    }
+
+    fn body(&mut self, body: &mut Body) {
+        match body {
+            Body::Seq(seq) => self.seq(seq),
+            Body::Stochastic { branches, otherwise } | Body::Cases { branches, otherwise } => {
+                for (e, b) in branches {
+                    self.expr(e);
+                    self.body(b);
+                }
+                self.body(otherwise);
+            }
+        }
     }
 
     fn arg(&mut self, a: &mut Arg) {

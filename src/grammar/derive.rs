@@ -206,30 +206,31 @@ impl<'a> Interp<'a> {
                 let mut shape = task.shape;
                 let frame = Frame { rule: rule_index, params: &args, depth: task.depth };
                 let pending_from = self.stack.len();
-                let seq = match &rule.body {
-                    Body::Seq(seq) => seq,
-                    Body::Stochastic { branches, otherwise } => {
-                        let roll = shape.rng.next_f64() * 100.0;
-                        let mut acc = 0.0;
-                        let mut chosen = otherwise;
-                        for (p, seq) in branches {
-                            acc += self.num(p, &shape, &frame)?;
-                            if roll < acc {
-                                chosen = seq;
-                                break;
+                let mut body = &rule.body;
+                let seq = loop {
+                    match body {
+                        Body::Seq(seq) => break seq,
+                        Body::Stochastic { branches, otherwise } => {
+                            let roll = shape.rng.next_f64() * 100.0;
+                            let mut acc = 0.0;
+                            body = otherwise;
+                            for (p, b) in branches {
+                                acc += self.num(p, &shape, &frame)?;
+                                if roll < acc {
+                                    body = b;
+                                    break;
+                                }
                             }
                         }
-                        chosen
-                    }
-                    Body::Cases { branches, otherwise } => {
-                        let mut chosen = otherwise;
-                        for (c, seq) in branches {
-                            if self.boolean(c, &mut shape, &frame)? {
-                                chosen = seq;
-                                break;
+                        Body::Cases { branches, otherwise } => {
+                            body = otherwise;
+                            for (c, b) in branches {
+                                if self.boolean(c, &mut shape, &frame)? {
+                                    body = b;
+                                    break;
+                                }
                             }
                         }
-                        chosen
                     }
                 };
                 let parent = shape.scope;

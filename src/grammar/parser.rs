@@ -267,16 +267,33 @@ impl<'a> Parser<'a> {
     }
 
     fn body(&mut self) -> PResult<Body> {
+        let body = self.branch_body()?;
+        if let Body::Seq(seq) = &body {
+            if seq.is_empty() {
+                return Err(self.error_here("expected a rule body", "operations, successors or `NIL`"));
+            }
+        }
+        match self.peek() {
+            Tok::Eof | Tok::At => Ok(body),
+            Tok::Ident(s) if s == "attr" || s == "const" => Ok(body),
+            _ if self.is_rule_start() => Ok(body),
+            _ => Err(self.error_here("unexpected token in rule body", "an operation, a successor, `[`, `NIL` or the next rule")),
+        }
+    }
+
+    /// A sequence, or a stochastic or conditional choice whose branches are bodies themselves
+    /// (a nested choice takes the first `else` that follows it).
+    fn branch_body(&mut self) -> PResult<Body> {
         if self.at_percent_branch() {
             let mut branches = Vec::new();
             while self.at_percent_branch() {
                 let prob = self.primary()?;
                 self.bump();
                 self.bump();
-                branches.push((prob, self.seq()?));
+                branches.push((prob, self.branch_body()?));
             }
             self.expect_else("after the stochastic branches")?;
-            return Ok(Body::Stochastic { branches, otherwise: self.seq()? });
+            return Ok(Body::Stochastic { branches, otherwise: Box::new(self.branch_body()?) });
         }
         if self.at_ident("case") {
             let mut branches = Vec::new();
@@ -284,21 +301,12 @@ impl<'a> Parser<'a> {
                 self.bump();
                 let cond = self.expr()?;
                 self.expect(&Tok::Colon, "after the `case` condition")?;
-                branches.push((cond, self.seq()?));
+                branches.push((cond, self.branch_body()?));
             }
             self.expect_else("after the `case` branches")?;
-            return Ok(Body::Cases { branches, otherwise: self.seq()? });
+            return Ok(Body::Cases { branches, otherwise: Box::new(self.branch_body()?) });
         }
-        let seq = self.seq()?;
-        if seq.is_empty() {
-            return Err(self.error_here("expected a rule body", "operations, successors or `NIL`"));
-        }
-        match self.peek() {
-            Tok::Eof | Tok::At => Ok(Body::Seq(seq)),
-            Tok::Ident(s) if s == "attr" || s == "const" => Ok(Body::Seq(seq)),
-            _ if self.is_rule_start() => Ok(Body::Seq(seq)),
-            _ => Err(self.error_here("unexpected token in rule body", "an operation, a successor, `[`, `NIL` or the next rule")),
-        }
+        Ok(Body::Seq(self.seq()?))
     }
 
     fn expect_else(&mut self, context: &str) -> PResult<()> {

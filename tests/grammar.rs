@@ -1,0 +1,596 @@
+//! Integration tests of the rule language: exact geometry, determinism, the shipped rule sets and
+//! diagnostics for bad input.
+
+use glam::Vec3;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use std::path::{Path, PathBuf};
+use thumbgal::grammar::{GrammarError, Limits, RuleSet, StartShape};
+use thumbgal::model::Model;
+
+fn rules(src: &str) -> RuleSet {
+    RuleSet::parse(src, "test.cga", Path::new(".")).unwrap_or_else(|e| panic!("{e}"))
+}
+
+fn derive_with(src: &str, start: StartShape) -> Model {
+    let r = rules(src);
+    r.derive(&r.default_values(), start, 1, &Limits::default()).unwrap_or_else(|e| panic!("{e}"))
+}
+
+fn derive(src: &str) -> Model {
+    derive_with(src, StartShape::RectS)
+}
+
+fn area_of(m: &Model, terminal: &str) -> f64 {
+    let Some(t) = m.terminals.iter().position(|n| n == terminal) else { return 0.0 };
+    m.faces.iter().filter(|f| f.terminal as usize == t).map(|f| f.area as f64).sum()
+}
+
+fn faces_of<'m>(m: &'m Model, terminal: &str) -> Vec<&'m thumbgal::model::Face> {
+    let t = m.terminals.iter().position(|n| n == terminal);
+    m.faces.iter().filter(|f| Some(f.terminal as usize) == t).collect()
+}
+
+fn close(a: f64, b: f64) -> bool {
+    (a - b).abs() <= 1e-3 * b.abs().max(1.0)
+}
+
+macro_rules! assert_close {
+    ($a:expr, $b:expr) => {{
+        let (a, b) = ($a as f64, $b as f64);
+        assert!(close(a, b), "{} = {a}, expected {b}", stringify!($a));
+    }};
+}
+
+/// Sum of area-weighted normals: zero for a closed, consistently oriented surface.
+fn area_vector(faces: &[&thumbgal::model::Face]) -> Vec3 {
+    faces.iter().map(|f| f.normal * f.area).sum()
+}
+
+// ---------------------------------------------------------------- exact geometry
+
+#[test]
+fn lot_10_by_10_extruded_20_has_6_faces_and_1000_m2() {
+    let m = derive("Lot --> extrude(20) Mass");
+    assert_eq!(m.faces.len(), 6);
+    assert_close!(m.total_area(), 1000.0);
+    assert_eq!(m.terminals, vec!["Mass"]);
+    let b = m.aabb();
+    assert_eq!((b.min, b.max), (Vec3::new(0.0, 0.0, -10.0), Vec3::new(10.0, 20.0, 0.0)));
+    assert!(area_vector(&m.faces.iter().collect::<Vec<_>>()).length() < 1e-3);
+}
+
+#[test]
+fn split_sizes_absolute_relative_floating() {
+    let m = derive("Lot --> split(x) { 2 : A | '0.3 : B | ~1 : C | ~3 : D }");
+    assert_close!(area_of(&m, "A"), 20.0);
+    assert_close!(area_of(&m, "B"), 30.0);
+    assert_close!(area_of(&m, "C"), 12.5);
+    assert_close!(area_of(&m, "D"), 37.5);
+}
+
+#[test]
+fn split_drops_absolute_parts_that_do_not_fit() {
+    let m = derive("Lot --> split(x) { 4 : A | 4 : B | 4 : C }");
+    assert_close!(area_of(&m, "A"), 40.0);
+    assert_close!(area_of(&m, "B"), 40.0);
+    assert!(!m.terminals.contains(&"C".to_owned()), "{:?}", m.terminals);
+    assert_close!(m.total_area(), 80.0);
+}
+
+#[test]
+fn split_repeats_fit_round_length_over_nominal() {
+    // 10 m / 3 m → 3 tiles stretched to 3.33 m.
+    let m = derive("Lot --> split(x) { { ~3 : T }* }");
+    let t = faces_of(&m, "T");
+    assert_eq!(t.len(), 3);
+    for f in t {
+        assert_close!(f.area, 100.0 / 3.0);
+    }
+    // 1 m walls at both ends, the rest in ~2 m tiles: round(8 / 2) = 4 tiles of 2 m.
+    let m = derive("Lot --> split(x) { 1 : W | { ~2 : T | 0.5 : G }* | 1 : W }");
+    assert_eq!(faces_of(&m, "T").len(), round_half(8.0 / 2.5));
+    assert_eq!(faces_of(&m, "W").len(), 2);
+    assert_close!(area_of(&m, "G"), 0.5 * 10.0 * round_half(8.0 / 2.5) as f64);
+    assert_close!(m.total_area(), 100.0);
+    // An absolute-only repeat: round(10 / 3) = 3 copies, the last metre stays empty.
+    let m = derive("Lot --> split(x) { { 3 : T }* }");
+    assert_eq!(faces_of(&m, "T").len(), 3);
+    assert_close!(m.total_area(), 90.0);
+    // A repeat that would overshoot drops its last copy: round(10 / 4) = 3, only 2 fit.
+    let m = derive("Lot --> split(x) { { 4 : T }* }");
+    assert_eq!(faces_of(&m, "T").len(), 2);
+    // At least one copy, even when the nominal size is far larger than the scope.
+    let m = derive("Lot --> split(z) { { ~50 : T }* }");
+    assert_eq!(faces_of(&m, "T").len(), 1);
+    assert_close!(area_of(&m, "T"), 100.0);
+}
+
+fn round_half(x: f64) -> usize {
+    x.round() as usize
+}
+
+#[test]
+fn split_index_and_total_are_visible_to_parts() {
+    let m = derive(
+        "Lot --> split(x) { { ~1 : T }* }\n\
+         T --> case split.index == split.total - 1 : Last else : Other",
+    );
+    assert_eq!(faces_of(&m, "Last").len(), 1);
+    assert_eq!(faces_of(&m, "Other").len(), 9);
+}
+
+#[test]
+fn comp_selectors_pick_faces_by_normal() {
+    let m = derive("Lot --> extrude(20) comp(f) { front : F | back : B | left : L | right : R | top : T | bottom : Bo }");
+    let expect = [("F", Vec3::Z), ("B", -Vec3::Z), ("L", -Vec3::X), ("R", Vec3::X), ("T", Vec3::Y), ("Bo", -Vec3::Y)];
+    for (name, n) in expect {
+        let f = faces_of(&m, name);
+        assert_eq!(f.len(), 1, "{name}");
+        assert!(f[0].normal.dot(n) > 0.999, "{name}: {:?}", f[0].normal);
+    }
+    // The front face lies on the lot's first edge (z = 0).
+    assert!(faces_of(&m, "F")[0].polygon.iter().all(|v| v.z.abs() < 1e-5));
+    let m = derive("Lot --> extrude(20) comp(f) { front : F | side : S | top : T }");
+    assert_eq!((faces_of(&m, "F").len(), faces_of(&m, "S").len(), faces_of(&m, "T").len()), (1, 3, 1));
+    let m = derive("Lot --> extrude(20) comp(f) { horizontal : H | vertical : V }");
+    assert_eq!((faces_of(&m, "H").len(), faces_of(&m, "V").len()), (2, 4));
+    // First match wins: `all` after `top` gets the other five.
+    let m = derive("Lot --> extrude(20) comp(f) { top : T | all : A }");
+    assert_eq!((faces_of(&m, "T").len(), faces_of(&m, "A").len()), (1, 5));
+}
+
+#[test]
+fn comp_face_scopes_are_planar_with_x_along_the_bottom_edge() {
+    // Split each side face into 2 m columns: a 10 m wide face gives 5 columns.
+    let m = derive("Lot --> extrude(6) comp(f) { side : split(x) { { 2 : C }* } | front : split(y) { 2 : G | ~1 : U } }");
+    assert_eq!(faces_of(&m, "C").len(), 15);
+    assert_close!(area_of(&m, "G"), 20.0);
+    assert_close!(area_of(&m, "U"), 40.0);
+    // Ground stripe of the front is at the bottom.
+    assert!(faces_of(&m, "G")[0].polygon.iter().all(|v| v.y <= 2.0 + 1e-5));
+    assert_eq!(m.faces.iter().filter(|f| f.normal.dot(Vec3::Z) > 0.99).count(), 2);
+}
+
+#[test]
+fn comp_index_and_total() {
+    let m = derive("Lot --> extrude(3) comp(f) { all : F(comp.index, comp.total) }\nF(i, n) --> case i == n - 1 : Last else : Rest");
+    assert_eq!(faces_of(&m, "Last").len() + faces_of(&m, "Rest").len(), 6);
+    assert_eq!(faces_of(&m, "Last").len(), 1);
+}
+
+fn roof_model(op: &str) -> Model {
+    derive(&format!("Lot --> s(20, 0, 10) {op} comp(f) {{ bottom : Base | all : Roof }}"))
+}
+
+#[test]
+fn roof_areas_match_analytic_formulas() {
+    let (a, b) = (20.0f64, 10.0f64);
+    let t30 = 30f64.to_radians();
+    // Equal-pitch roofs cover footprint / cos(pitch).
+    let hip = roof_model("roofHip(30)");
+    assert_close!(area_of(&hip, "Roof"), a * b / t30.cos());
+    assert_close!(area_of(&hip, "Base"), a * b);
+    assert_close!(hip.aabb().max.y, b / 2.0 * t30.tan());
+    let gable = roof_model("roofGable(30)");
+    let h = b / 2.0 * t30.tan();
+    assert_close!(area_of(&gable, "Roof"), a * b / t30.cos() + 2.0 * (b * h / 2.0));
+    assert_close!(gable.aabb().max.y, h);
+    let t20 = 20f64.to_radians();
+    let shed = roof_model("roofShed(20)");
+    let hs = b * t20.tan();
+    assert_close!(area_of(&shed, "Roof"), a * b / t20.cos() + a * hs + 2.0 * (b * hs / 2.0));
+    let pyr = derive("Lot --> roofPyramid(45) comp(f) { bottom : Base | all : Roof }");
+    assert_close!(area_of(&pyr, "Roof"), 100.0 / 45f64.to_radians().cos());
+    assert_close!(pyr.aabb().max.y, 5.0);
+    for m in [&hip, &gable, &shed, &pyr] {
+        assert!(area_vector(&m.faces.iter().collect::<Vec<_>>()).length() < 1e-2, "roof mass is not closed");
+    }
+}
+
+#[test]
+fn gable_and_hip_need_a_rectangle() {
+    let r = rules("Lot --> offset(-1) { border : roofGable(30) R }");
+    let e = r.derive(&r.default_values(), StartShape::RectS, 0, &Limits::default()).unwrap_err();
+    assert!(e.to_string().contains("needs a single polygon"), "{e}");
+}
+
+#[test]
+fn split_through_a_closed_mass_stays_closed() {
+    let m = derive("Lot --> extrude(20) split(x) { 3 : A | ~1 : B }");
+    let a = faces_of(&m, "A");
+    assert_eq!(a.len(), 6);
+    assert_close!(area_of(&m, "A"), 2.0 * (3.0 * 20.0 + 3.0 * 10.0 + 20.0 * 10.0));
+    assert!(area_vector(&a).length() < 1e-3);
+    assert!(area_vector(&faces_of(&m, "B")).length() < 1e-3);
+    // Ten floors: every slab is capped top and bottom.
+    let star = derive("Lot --> extrude(30) split(y) { { ~3 : Floor }* }");
+    assert_eq!(faces_of(&star, "Floor").len(), 10 * 6);
+    let floors = faces_of(&star, "Floor");
+    assert!(area_vector(&floors).length() < 1e-2);
+    assert_close!(area_of(&star, "Floor"), 10.0 * (2.0 * 100.0 + 4.0 * 30.0));
+}
+
+#[test]
+fn offsets_inset_and_ring() {
+    let m = derive("Lot --> offset(-1) { inside : I | border : B }");
+    assert_close!(area_of(&m, "I"), 64.0);
+    assert_close!(area_of(&m, "B"), 36.0);
+    assert_eq!(faces_of(&m, "B").len(), 4);
+    assert_eq!(faces_of(&m, "I").len(), 1);
+    for f in &m.faces {
+        assert!(f.normal.dot(Vec3::Y) > 0.999, "offset faces keep the lot's normal");
+    }
+    let m = derive("Lot --> offset(2) { inside : I | border : B }");
+    assert_close!(area_of(&m, "I"), 196.0);
+    assert_close!(area_of(&m, "B"), 96.0);
+    // An inset past the middle leaves only border.
+    let m = derive("Lot --> offset(-6) { inside : I | border : B }");
+    assert_close!(area_of(&m, "B"), 100.0);
+    assert_close!(area_of(&m, "I"), 0.0);
+}
+
+#[test]
+fn inserted_primitives_fit_their_scope() {
+    for prim in ["cube", "cylinder", "sphere", "cone"] {
+        let m = derive(&format!("Lot --> t(1, 2, 1) s(4, 6, 2) i(\"{prim}\") P"));
+        let b = m.aabb();
+        assert!((b.min - Vec3::new(1.0, 2.0, -9.0)).length() < 1e-4, "{prim}: {b:?}");
+        assert!((b.max - Vec3::new(5.0, 8.0, -7.0)).length() < 1e-4, "{prim}: {b:?}");
+        assert!(area_vector(&m.faces.iter().collect::<Vec<_>>()).length() < 1e-3, "{prim} is not closed");
+    }
+    let cube = derive("Lot --> s(4, 6, 2) i(\"cube\") P");
+    assert_close!(cube.total_area(), 2.0 * (4.0 * 6.0 + 4.0 * 2.0 + 6.0 * 2.0));
+    // A zero scope size (the lot's height) keeps the cube's proportions.
+    let m = derive("Lot --> i(\"cube\") P");
+    assert_close!(m.aabb().size().y, 10.0);
+}
+
+#[test]
+fn transforms_center_and_align() {
+    let m = derive("Lot --> s(2, 2, 2) center(xz) i(\"cube\") P");
+    let b = m.aabb();
+    assert!((b.min - Vec3::new(4.0, 0.0, -6.0)).length() < 1e-4, "{b:?}");
+    // A 90° turn about y: x now runs along world -z.
+    let m = derive("Lot --> r(0, 90, 0) s(4, 1, 1) i(\"cube\") P");
+    let s = m.aabb().size();
+    assert!((s - Vec3::new(1.0, 1.0, 4.0)).length() < 1e-4, "{s:?}");
+    let m = derive("Lot --> r(0, 30, 0) alignScopeToAxes(y) i(\"cube\") P");
+    let s = m.aabb().size();
+    assert!((s.x - s.z).abs() < 1e-3 && s.x > 10.0, "{s:?}");
+    // Line start shapes gain width from s().
+    let m = derive_with("Street --> s('1, 0, 12) Road", StartShape::LineM);
+    assert_close!(m.total_area(), 30.0 * 12.0);
+    let m = derive_with("P --> s(2, 3, 4) i(\"cube\") Box", StartShape::Point);
+    assert_close!(m.total_area(), 2.0 * (6.0 + 8.0 + 12.0));
+}
+
+#[test]
+fn colours_push_pop_nil_and_stochastic_rules() {
+    let m = derive("Lot --> color(\"#ff0000\") [ color(0, 0, 1) t(0, 5, 0) Blue ] Red\nNothing --> NIL");
+    assert_eq!(faces_of(&m, "Red")[0].color, [1.0, 0.0, 0.0]);
+    assert_eq!(faces_of(&m, "Blue")[0].color, [0.0, 0.0, 1.0]);
+    assert_close!(faces_of(&m, "Blue")[0].polygon[0].y, 5.0);
+    let m = derive("Lot --> split(x) { { ~0.1 : T }* }\nT --> 30% : A 20% : NIL else : B");
+    let (a, b) = (faces_of(&m, "A").len(), faces_of(&m, "B").len());
+    assert!(a + b < 100 && a > 10 && b > 30, "a {a} b {b}");
+}
+
+#[test]
+fn parameters_can_be_set_sampled_and_checked() {
+    let r = rules(
+        "@Range(1, 40)\nattr floors = 8\n@Range(\"flat\", \"hip\")\nattr roof = \"hip\"\n@Range(2.5, 4)\nattr h = 3\nattr shown = true\nconst total = floors * h\n\
+         Lot --> extrude(total) M",
+    );
+    assert_eq!(r.params().len(), 3);
+    let mut v = r.default_values();
+    assert_eq!(v.len(), 4);
+    r.set_param(&mut v, "floors", "10").unwrap();
+    assert!(r.set_param(&mut v, "floors", "ten").is_err());
+    assert!(r.set_param(&mut v, "floors", "2.5").is_err());
+    assert!(r.set_param(&mut v, "roof", "gable").is_err());
+    assert!(r.set_param(&mut v, "nope", "1").is_err());
+    assert!(r.set_param(&mut v, "total", "1").is_err(), "constants are not parameters");
+    r.set_param(&mut v, "shown", "false").unwrap();
+    let m = r.derive(&v, StartShape::RectS, 0, &Limits::default()).unwrap();
+    assert_close!(m.aabb().max.y, 30.0);
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    for _ in 0..100 {
+        let s = r.sample_values(&mut rng);
+        let thumbgal::grammar::Value::Num(f) = s["floors"] else { panic!() };
+        assert!(f.fract() == 0.0 && (1.0..=40.0).contains(&f));
+        let thumbgal::grammar::Value::Num(h) = s["h"] else { panic!() };
+        assert!((2.5..=4.0).contains(&h));
+    }
+}
+
+// ---------------------------------------------------------------- determinism
+
+fn rules_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("rules")
+}
+
+fn shipped() -> Vec<PathBuf> {
+    let dir = if rules_dir().is_dir() { rules_dir() } else { PathBuf::from("/work/main/rules") };
+    let mut v: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .expect("rules/ exists")
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|e| e == "cga"))
+        .collect();
+    v.sort();
+    v
+}
+
+fn shipped_rule(name: &str) -> RuleSet {
+    let path = shipped().into_iter().find(|p| p.file_stem().is_some_and(|s| s == name)).expect("shipped rule set");
+    RuleSet::load(&path).unwrap_or_else(|e| panic!("{e}"))
+}
+
+fn bits(m: &Model) -> Vec<u32> {
+    let mut out = Vec::new();
+    for f in &m.faces {
+        out.extend(f.polygon.iter().flat_map(|v| v.to_array()).map(f32::to_bits));
+        out.extend(f.normal.to_array().map(f32::to_bits));
+        out.push(f.area.to_bits());
+        out.push(f.terminal);
+        out.extend(f.color.map(f32::to_bits));
+    }
+    out
+}
+
+#[test]
+fn same_inputs_give_bit_identical_models() {
+    let r = shipped_rule("petronas");
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let v = r.sample_values(&mut rng);
+    let a = r.derive(&v, r.start_shapes()[0], 42, &Limits::default()).unwrap();
+    let b = r.derive(&v, r.start_shapes()[0], 42, &Limits::default()).unwrap();
+    assert_eq!(bits(&a), bits(&b));
+    assert_eq!(a.terminals, b.terminals);
+    let c = r.derive(&v, r.start_shapes()[0], 43, &Limits::default()).unwrap();
+    assert!(!a.faces.is_empty() && !c.faces.is_empty());
+}
+
+#[test]
+fn parallel_derivation_matches_on_one_and_two_threads() {
+    let r = shipped_rule("philadelphia");
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let jobs: Vec<_> = (0..24u64).map(|i| (r.sample_values(&mut rng), r.start_shapes()[i as usize % r.start_shapes().len()], i)).collect();
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        pool.install(|| jobs.par_iter().map(|(v, s, seed)| bits(&r.derive(v, *s, *seed, &Limits::default()).unwrap())).collect::<Vec<_>>())
+    };
+    assert_eq!(run(1), run(2));
+}
+
+// ---------------------------------------------------------------- shipped rule sets
+
+#[test]
+fn every_shipped_rule_set_derives_default_and_50_samples() {
+    let files = shipped();
+    assert!(files.len() >= 6, "{files:?}");
+    let out = tempfile::tempdir().unwrap();
+    for path in files {
+        let r = RuleSet::load(&path).unwrap_or_else(|e| panic!("{e}"));
+        assert!(r.params().len() >= 3, "{}: too few @Range attributes", path.display());
+        let limits = Limits::default();
+        let default = r.derive(&r.default_values(), r.start_shapes()[0], 0, &limits).unwrap_or_else(|e| panic!("{e}"));
+        default.validate().unwrap();
+        assert!(default.faces.len() <= 40_000, "{}: {} faces", path.display(), default.faces.len());
+        let glb = out.path().join(path.with_extension("glb").file_name().unwrap());
+        thumbgal::model::gltf::write_glb(&default, &serde_json::json!({"terminals": default.terminals}), &glb).unwrap();
+        assert!(std::fs::metadata(&glb).unwrap().len() > 100);
+        let back = thumbgal::model::gltf::load(&glb).unwrap();
+        assert_eq!(back.triangle_count(), default.triangle_count());
+        let mut rng = ChaCha8Rng::seed_from_u64(2024);
+        let mut distinct = std::collections::HashSet::new();
+        for i in 0..50u64 {
+            let v = r.sample_values(&mut rng);
+            let start = r.start_shapes()[(i as usize) % r.start_shapes().len()];
+            let m = r.derive(&v, start, i, &limits).unwrap_or_else(|e| panic!("{} sample {i} {v:?}: {e}", path.display()));
+            m.validate().unwrap_or_else(|e| panic!("{} sample {i}: {e}", path.display()));
+            assert!(m.faces.len() < limits.max_faces);
+            distinct.insert((m.faces.len(), (m.total_area() * 10.0) as u64));
+        }
+        assert!(distinct.len() >= 25, "{}: only {} distinct samples", path.display(), distinct.len());
+    }
+}
+
+// ---------------------------------------------------------------- bad input
+
+/// 1-based line and column of the first occurrence of `needle`.
+fn pos(src: &str, needle: &str) -> (usize, usize) {
+    let at = src.find(needle).unwrap_or_else(|| panic!("{needle} not in source"));
+    let before = &src[..at];
+    (before.matches('\n').count() + 1, at - before.rfind('\n').map_or(0, |i| i + 1) + 1)
+}
+
+fn parse_err(src: &str) -> GrammarError {
+    match RuleSet::parse(src, "bad.cga", Path::new(".")) {
+        Ok(_) => panic!("expected an error for:\n{src}"),
+        Err(e) => e,
+    }
+}
+
+fn derive_err_in(src: &str, dir: &Path) -> GrammarError {
+    let r = RuleSet::parse(src, "bad.cga", dir).unwrap_or_else(|e| panic!("{e}"));
+    match r.derive(&r.default_values(), StartShape::RectS, 0, &Limits::default()) {
+        Ok(_) => panic!("expected a derivation error for:\n{src}"),
+        Err(e) => e,
+    }
+}
+
+fn derive_err(src: &str) -> GrammarError {
+    derive_err_in(src, Path::new("."))
+}
+
+fn assert_at(e: &GrammarError, src: &str, needle: &str, what: &str) {
+    let (line, col) = pos(src, needle);
+    let locs = e.locations();
+    assert!(!locs.is_empty(), "{e}");
+    assert_eq!((locs[0].line, locs[0].column), (line, col), "wrong location for {what}:\n{e}");
+    let text = e.to_string();
+    assert!(text.starts_with(&format!("bad.cga:{line}:{col}: error: ")), "{text}");
+    assert!(text.contains(what), "message should mention {what:?}:\n{text}");
+    assert!(text.contains('^'), "no caret:\n{text}");
+}
+
+#[test]
+fn syntax_errors_point_at_the_token() {
+    let src = "attr h = 10\nLot --> extrude(h Mass\n";
+    let e = parse_err(src);
+    assert_at(&e, src, "Mass", "expected `)`");
+    let src = "attr = 3\nLot --> X";
+    assert_at(&parse_err(src), src, "= 3", "expected a name");
+    let src = "Lot --> split(x) { 1 : A | 2 B }";
+    assert_at(&parse_err(src), src, "B }", "expected `:`");
+    let src = "Lot --> extrude(3) $ A";
+    assert_at(&parse_err(src), src, "$", "unexpected character");
+    let src = "@Range(5, 1)\nattr a = 3\nLot --> X";
+    assert_at(&parse_err(src), src, "@Range", "minimum above its maximum");
+    let src = "Lot --> T\nT --> 30% : A";
+    let e = parse_err(src);
+    assert_eq!((e.locations()[0].line, e.locations()[0].column), (2, 14), "{e}");
+    assert!(e.to_string().contains("expected `else`"), "{e}");
+}
+
+#[test]
+fn several_syntax_errors_are_reported_at_once() {
+    let src = "Lot --> extrude(3 A\nattr = 5\nB --> split(q) { 1 : C }\nGood --> X\n";
+    let e = parse_err(src);
+    let locs = e.locations();
+    assert_eq!(locs.len(), 3, "{e}");
+    assert_eq!((locs[0].line, locs[1].line, locs[2].line), (1, 2, 3), "{e}");
+}
+
+#[test]
+fn unknown_rule_and_attribute() {
+    let src = "Lot --> extrude(3) Window(2)";
+    assert_at(&parse_err(src), src, "Window", "unknown rule `Window`");
+    let src = "attr a = 1\nLot --> extrude(height * a) M";
+    assert_at(&parse_err(src), src, "height", "unknown attribute or name `height`");
+    let src = "Lot --> extrude(frobnicate(2)) M";
+    assert_at(&parse_err(src), src, "frobnicate", "unknown function");
+}
+
+#[test]
+fn wrong_argument_counts() {
+    let src = "Lot --> extrude(3, 4) M";
+    assert_at(&parse_err(src), src, "extrude", "wrong argument count");
+    let src = "Lot --> M(1)\nM(a, b) --> X";
+    assert_at(&parse_err(src), src, "M(1)", "wrong argument count");
+    let src = "Lot --> extrude(min(3)) M";
+    assert_at(&parse_err(src), src, "min(3)", "wrong argument count");
+}
+
+#[test]
+fn division_by_zero_and_nan_point_at_the_expression() {
+    let src = "attr z = 0\nLot --> extrude(10 / z) M";
+    assert_at(&derive_err(src), src, "z)", "division by zero");
+    let src = "Lot --> M(0)\nM(d) --> extrude(4 % d) X";
+    assert_at(&derive_err(src), src, "d) X", "division by zero");
+    let src = "Lot --> extrude(sqrt(0 - 1)) M";
+    assert_at(&derive_err(src), src, "sqrt", "not a finite number");
+    let src = "attr a = 1 / 0\nLot --> X";
+    assert_at(&parse_err(src), src, "0\n", "division by zero");
+}
+
+#[test]
+fn infinite_recursion_hits_the_depth_limit() {
+    let src = "Lot --> A\nA --> t(0, 1, 0) B\nB --> A";
+    let e = derive_err(src);
+    assert!(e.to_string().contains("depth limit of 256"), "{e}");
+    let loc = &e.locations()[0];
+    assert!(loc.line == 2 || loc.line == 3, "{e}");
+}
+
+#[test]
+fn shape_explosion_hits_the_shape_limit() {
+    let src = "Lot --> split(x) { { ~0.001 : A }* }\nA --> split(z) { { ~0.001 : B }* }";
+    let e = derive_err(src);
+    assert_at(&e, src, "B }", "limit of 1000000 shapes");
+}
+
+#[test]
+fn face_limit_is_enforced() {
+    let r = rules("Lot --> split(x) { { ~0.1 : A }* }");
+    let e = r.derive(&r.default_values(), StartShape::RectS, 0, &Limits { max_faces: 50, ..Limits::default() }).unwrap_err();
+    assert!(e.to_string().contains("limit of 50 faces"), "{e}");
+}
+
+#[test]
+fn assets_must_stay_in_the_rule_folder_and_exist() {
+    let dir = tempfile::tempdir().unwrap();
+    let src = "Lot --> i(\"../secret.glb\") X";
+    assert_at(&derive_err_in(src, dir.path()), src, "i(", "leaves the rule file's folder");
+    let src = "Lot --> i(\"/etc/passwd\") X";
+    assert_at(&derive_err_in(src, dir.path()), src, "i(", "absolute");
+    let src = "Lot --> i(\"assets/missing.glb\") X";
+    assert_at(&derive_err_in(src, dir.path()), src, "i(", "cannot open asset");
+    // A real asset next to the rules loads and fits the scope.
+    let asset = Model::new().with_box(Vec3::ZERO, Vec3::new(1.0, 2.0, 1.0), "a", [1.0, 1.0, 1.0]);
+    thumbgal::model::gltf::write_glb(&asset, &serde_json::json!({}), &dir.path().join("box.glb")).unwrap();
+    let r = RuleSet::parse("Lot --> s(3, 0, 3) i(\"box.glb\") X", "ok.cga", dir.path()).unwrap();
+    let m = r.derive(&r.default_values(), StartShape::RectS, 0, &Limits::default()).unwrap();
+    let s = m.aabb().size();
+    assert!((s - Vec3::new(3.0, 6.0, 3.0)).length() < 1e-3, "{s:?}");
+}
+
+#[test]
+fn derive_command_exits_2_on_bad_rules() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("bad.cga");
+    std::fs::write(&path, "Lot --> extrude(1 / 0) M\n").unwrap();
+    let args = thumbgal::cli::derive::DeriveArgs {
+        rules: path.clone(),
+        params: vec![],
+        start: None,
+        seed: 0,
+        output: None,
+        stats: true,
+        json: true,
+        list_params: false,
+    };
+    let e = thumbgal::cli::derive::run(&args).unwrap_err();
+    assert_eq!(thumbgal::cli::exit_code(&e), 2);
+    assert!(e.to_string().contains(":1:21: error: division by zero"), "{e}");
+    let missing = thumbgal::cli::derive::DeriveArgs { rules: dir.path().join("nope.cga"), ..args.clone() };
+    assert_eq!(thumbgal::cli::exit_code(&thumbgal::cli::derive::run(&missing).unwrap_err()), 2);
+    std::fs::write(&path, "Lot --> extrude(1) M\n").unwrap();
+    let bad_param = thumbgal::cli::derive::DeriveArgs { params: vec!["nope=1".into()], ..args.clone() };
+    assert_eq!(thumbgal::cli::exit_code(&thumbgal::cli::derive::run(&bad_param).unwrap_err()), 2);
+    let out = dir.path().join("m.glb");
+    let ok = thumbgal::cli::derive::DeriveArgs { output: Some(out.clone()), ..args };
+    thumbgal::cli::derive::run(&ok).unwrap();
+    assert!(out.is_file());
+}
+
+#[test]
+fn mangled_rule_files_never_panic() {
+    let base = std::fs::read_to_string(shipped().into_iter().next().unwrap()).unwrap();
+    let bytes = base.as_bytes();
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    use rand::Rng;
+    for _ in 0..300 {
+        let mut b = bytes.to_vec();
+        for _ in 0..rng.gen_range(1..6) {
+            let i = rng.gen_range(0..b.len());
+            match rng.gen_range(0..3) {
+                0 => {
+                    let table = b"(){}[]|:~'%*-+/\"#0a .,=\n@";
+                    b[i] = table[rng.gen_range(0..table.len())];
+                }
+                1 => {
+                    b.remove(i);
+                }
+                _ => b.insert(i, b[rng.gen_range(0..b.len())]),
+            }
+        }
+        let src = String::from_utf8_lossy(&b);
+        if let Ok(r) = RuleSet::parse(&src, "m.cga", Path::new(".")) {
+            let limits = Limits { max_depth: 64, max_shapes: 20_000, max_faces: 50_000 };
+            let _ = r.derive(&r.default_values(), r.start_shapes()[0], 0, &limits);
+        }
+    }
+}
