@@ -154,6 +154,24 @@ pub fn reference_counters(
     c
 }
 
+/// The CPU reference path over read-back layers: counters and vector of every job, layers in
+/// parallel on all threads.
+pub fn reference_vectors(
+    visibility: &[Vec<u32>],
+    resolution: u32,
+    jobs: &[JobRecord],
+    faces: &[FaceRecord],
+    variant: Variant,
+) -> Vec<AttributeVector> {
+    use rayon::prelude::*;
+    let weights = pixel_weights(resolution);
+    visibility
+        .par_iter()
+        .zip(jobs)
+        .map(|(layer, job)| finalize(&reference_counters(layer, resolution, job, faces, &weights), resolution, variant))
+        .collect()
+}
+
 impl LayerCounters {
     pub fn zeroed_counters() -> Self {
         bytemuck::Zeroable::zeroed()

@@ -17,6 +17,8 @@ enum Command {
     Attrs(cli::attrs::AttrsArgs),
     /// Find the best view of a model and print the per-view table.
     Bestview(cli::bestview::BestviewArgs),
+    /// Time the analysis paths (GPU reductions against the CPU reference).
+    Bench(cli::bench::BenchArgs),
     /// Derive one model from a rule file: .glb output and statistics.
     Derive(cli::derive::DeriveArgs),
 }
@@ -27,6 +29,7 @@ fn main() {
         Command::Attrs(a) => cli::attrs::run(a),
         Command::Bestview(a) => cli::bestview::run(a),
         Command::Derive(a) => cli::derive::run(a),
+        Command::Bench(a) => cli::bench::run(a),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

@@ -25,6 +25,7 @@ pub fn exit_code(e: &anyhow::Error) -> i32 {
 }
 
 pub mod attrs;
+pub mod bench;
 pub mod bestview;
 pub mod derive;
 

@@ -87,13 +87,16 @@ pub enum Readback {
     Vectors,
     /// Also every visibility layer and every layer's counters (CPU reference, tests).
     Everything,
+    /// Only the visibility layers, with no GPU reduction at all: the input of the CPU
+    /// reference path that benchmarks compare against.
+    LayersOnly,
 }
 
 #[derive(Clone, Debug, Default)]
 pub struct BatchOutput {
     pub vectors: Vec<AttributeVector>,
     pub timings: PassTimings,
-    /// Per job, R×R visibility ids, row-major (with [`Readback::Everything`]).
+    /// Per job, R×R visibility ids, row-major (unless [`Readback::Vectors`]).
     pub visibility: Vec<Vec<u32>>,
     /// Per job, the counters the finalize pass read (with [`Readback::Everything`]).
     pub counters: Vec<LayerCounters>,
@@ -230,7 +233,7 @@ impl AttributeEngine {
     fn layer_bytes(resolution: u32, readback: Readback) -> u64 {
         let pixels = resolution as u64 * resolution as u64;
         let images = pixels * 8;
-        let copy = if readback == Readback::Everything { pixels * 4 } else { 0 };
+        let copy = if readback == Readback::Vectors { 0 } else { pixels * 4 };
         images + copy + std::mem::size_of::<LayerCounters>() as u64 + 32 + 128 + 20
     }
 
@@ -336,9 +339,10 @@ impl AttributeEngine {
         let vector_buffer = self.vectors.ensure(&ctx, vector_bytes)?.buffer;
         let layer_bytes = resolution as u64 * resolution as u64 * 4;
         let readback_buffer = match readback {
-            Readback::Everything => Some(self.layers_readback.ensure(&ctx, layer_bytes * layers as u64)?.buffer),
+            Readback::Everything | Readback::LayersOnly => Some(self.layers_readback.ensure(&ctx, layer_bytes * layers as u64)?.buffer),
             Readback::Vectors => None,
         };
+        let reduce_on_gpu = readback != Readback::LayersOnly;
         let (weights_buffer, target) = match (&self.weights, &self.target) {
             (Some((_, w)), Some(t)) => (w.buffer, t),
             _ => return Err(GpuError::NoMemoryType),
@@ -441,24 +445,28 @@ impl AttributeEngine {
             )];
             d.cmd_pipeline_barrier2(cmd, &vk::DependencyInfo::default().image_memory_barriers(&to_compute).memory_barriers(&fills));
 
-            d.cmd_bind_descriptor_sets(cmd, vk::PipelineBindPoint::COMPUTE, self.bindings.pipeline_layout, 0, &[self.bindings.set], &[]);
-            d.cmd_push_constants(cmd, self.bindings.pipeline_layout, vk::ShaderStageFlags::COMPUTE, 0, bytemuck::bytes_of(&push));
-            d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, self.reduce_pixels.pipeline);
-            let strips = resolution.div_ceil(64);
-            d.cmd_dispatch(cmd, strips, strips, layers);
             let compute_to_compute = [memory_barrier(
                 vk::PipelineStageFlags2::COMPUTE_SHADER,
                 vk::AccessFlags2::SHADER_STORAGE_WRITE,
                 vk::PipelineStageFlags2::COMPUTE_SHADER,
                 vk::AccessFlags2::SHADER_STORAGE_READ | vk::AccessFlags2::SHADER_STORAGE_WRITE,
             )];
-            d.cmd_pipeline_barrier2(cmd, &vk::DependencyInfo::default().memory_barriers(&compute_to_compute));
-            d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, self.reduce_faces.pipeline);
-            d.cmd_dispatch(cmd, layers, 1, 1);
+            if reduce_on_gpu {
+                d.cmd_bind_descriptor_sets(cmd, vk::PipelineBindPoint::COMPUTE, self.bindings.pipeline_layout, 0, &[self.bindings.set], &[]);
+                d.cmd_push_constants(cmd, self.bindings.pipeline_layout, vk::ShaderStageFlags::COMPUTE, 0, bytemuck::bytes_of(&push));
+                d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, self.reduce_pixels.pipeline);
+                let strips = resolution.div_ceil(64);
+                d.cmd_dispatch(cmd, strips, strips, layers);
+                d.cmd_pipeline_barrier2(cmd, &vk::DependencyInfo::default().memory_barriers(&compute_to_compute));
+                d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, self.reduce_faces.pipeline);
+                d.cmd_dispatch(cmd, layers, 1, 1);
+            }
             d.cmd_write_timestamp2(cmd, vk::PipelineStageFlags2::COMPUTE_SHADER, qp, 2);
-            d.cmd_pipeline_barrier2(cmd, &vk::DependencyInfo::default().memory_barriers(&compute_to_compute));
-            d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, self.finalize.pipeline);
-            d.cmd_dispatch(cmd, layers.div_ceil(64), 1, 1);
+            if reduce_on_gpu {
+                d.cmd_pipeline_barrier2(cmd, &vk::DependencyInfo::default().memory_barriers(&compute_to_compute));
+                d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, self.finalize.pipeline);
+                d.cmd_dispatch(cmd, layers.div_ceil(64), 1, 1);
+            }
             d.cmd_write_timestamp2(cmd, vk::PipelineStageFlags2::COMPUTE_SHADER, qp, 3);
 
             if let Some(dst) = readback_buffer {
@@ -492,14 +500,20 @@ impl AttributeEngine {
 
         let ms = self.timestamps.intervals_ms()?;
         let timings = PassTimings { raster_ms: ms[0], reduce_ms: ms[1], finalize_ms: ms[2], readback_ms: ms[3] };
-        let vectors = self.vectors.buffer.as_ref().map(|b| b.read::<AttributeVector>(jobs.len())).unwrap_or_default();
-        let mut out = BatchOutput { vectors, timings, bytes_read_back: vector_bytes, ..Default::default() };
+        let mut out = BatchOutput { timings, ..Default::default() };
+        if reduce_on_gpu {
+            out.vectors = self.vectors.buffer.as_ref().map(|b| b.read::<AttributeVector>(jobs.len())).unwrap_or_default();
+            out.bytes_read_back += vector_bytes;
+        }
         if readback == Readback::Everything {
+            out.counters = self.counters.buffer.as_ref().map(|b| b.read(jobs.len())).unwrap_or_default();
+            out.bytes_read_back += counter_bytes;
+        }
+        if readback != Readback::Vectors {
             let pixels = (resolution * resolution) as usize;
             let all: Vec<u32> = self.layers_readback.buffer.as_ref().map(|b| b.read(pixels * jobs.len())).unwrap_or_default();
             out.visibility = all.chunks(pixels).map(<[u32]>::to_vec).collect();
-            out.counters = self.counters.buffer.as_ref().map(|b| b.read(jobs.len())).unwrap_or_default();
-            out.bytes_read_back += layer_bytes * layers as u64 + counter_bytes;
+            out.bytes_read_back += layer_bytes * layers as u64;
             out.jobs = records;
             out.faces = faces;
         }
