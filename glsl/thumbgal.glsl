@@ -23,6 +23,8 @@
 #define BINDING_VISIBLE_BITS 4
 #define BINDING_PIXEL_WEIGHTS 5
 #define BINDING_VECTORS 6
+#define BINDING_FACE_PLANES 7
+#define BINDING_THUMBNAILS 8
 
 // One job = one layer: a mesh seen by a camera.
 struct Job {

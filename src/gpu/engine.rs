@@ -7,7 +7,8 @@ use ash::vk;
 
 use super::layout::{
     DrawCommand, FaceRecord, JobRecord, LayerCounters, ReducePush, VisibilityVertex, BINDING_COUNTERS, BINDING_FACES,
-    BINDING_JOBS, BINDING_PIXEL_WEIGHTS, BINDING_VECTORS, BINDING_VISIBLE_BITS, MAX_TERMINALS,
+    BINDING_FACE_PLANES, BINDING_JOBS, BINDING_PIXEL_WEIGHTS, BINDING_THUMBNAILS, BINDING_VECTORS, BINDING_VISIBLE_BITS,
+    MAX_TERMINALS,
 };
 use super::pipelines::{AnalysisBindings, Pipeline, Submission, TimestampPool, DEPTH_FORMAT, VISIBILITY_FORMAT};
 use super::resources::{Buffer, LayeredImage, MemoryUse};
@@ -15,7 +16,7 @@ use super::shader::ShaderCompiler;
 use super::{GpuContext, GpuError};
 use crate::attributes::{face_records, pixel_weights, AttributeVector, Variant};
 use crate::camera::{focal_px, Camera};
-use crate::model::{Model, Sphere};
+use crate::model::{Model, ModelError, Sphere};
 
 /// A model prepared for the visibility pass: triangles with mesh-local face ids and its face
 /// table. Built once per model, on any thread.
@@ -24,13 +25,20 @@ pub struct PreparedMesh {
     pub vertices: Vec<VisibilityVertex>,
     pub indices: Vec<u32>,
     pub faces: Vec<FaceRecord>,
+    /// Plane offset n·p of each face, so thumbnails can tell creases from coplanar neighbours.
+    pub planes: Vec<f32>,
     pub terminal_count: u32,
     pub sphere: Sphere,
 }
 
 impl PreparedMesh {
     pub fn new(model: &Model) -> Result<Self, GpuError> {
-        model.validate().map_err(|e| GpuError::BadModel(e.to_string()))?;
+        // An empty model is a valid sample (a rule set may derive nothing): it renders as an
+        // empty image. Non-finite coordinates are not.
+        match model.validate() {
+            Ok(()) | Err(ModelError::Empty) => {}
+            Err(e) => return Err(GpuError::BadModel(e.to_string())),
+        }
         if model.terminals.len() > MAX_TERMINALS {
             return Err(GpuError::TooManyTerminals { found: model.terminals.len(), max: MAX_TERMINALS });
         }
@@ -45,6 +53,7 @@ impl PreparedMesh {
             vertices,
             indices: tri.indices,
             faces: face_records(model),
+            planes: model.faces.iter().map(|f| f.normal.dot(f.polygon[0])).collect(),
             terminal_count: model.terminals.len() as u32,
             sphere: model.bounding_sphere(),
         })
@@ -169,6 +178,22 @@ impl VisibilityTarget {
     }
 }
 
+/// Handles and sizes of one uploaded batch.
+struct UploadedBatch {
+    vertex_buffer: vk::Buffer,
+    index_buffer: vk::Buffer,
+    draw_buffer: vk::Buffer,
+    counter_buffer: vk::Buffer,
+    counter_bytes: u64,
+    bits_buffer: vk::Buffer,
+    bits_bytes: u64,
+    vector_bytes: u64,
+    layer_bytes: u64,
+    readback_buffer: Option<vk::Buffer>,
+    records: Vec<JobRecord>,
+    faces: Vec<FaceRecord>,
+}
+
 /// Timestamps written per batch: start, after raster, after reduce, after finalize, after readback.
 const TIMESTAMPS: u32 = 5;
 
@@ -186,6 +211,8 @@ pub struct AttributeEngine {
     visible_bits: GrowableBuffer,
     vectors: GrowableBuffer,
     layers_readback: GrowableBuffer,
+    planes: GrowableBuffer,
+    thumbnail_pixels: GrowableBuffer,
     timestamps: TimestampPool,
     submission: Submission,
     finalize: Pipeline,
@@ -214,6 +241,8 @@ impl AttributeEngine {
             visible_bits: GrowableBuffer::new(storage, MemoryUse::DeviceOnly),
             vectors: GrowableBuffer::new(vk::BufferUsageFlags::STORAGE_BUFFER, MemoryUse::Readback),
             layers_readback: GrowableBuffer::new(vk::BufferUsageFlags::TRANSFER_DST, MemoryUse::Readback),
+            planes: GrowableBuffer::new(vk::BufferUsageFlags::STORAGE_BUFFER, MemoryUse::Upload),
+            thumbnail_pixels: GrowableBuffer::new(vk::BufferUsageFlags::STORAGE_BUFFER, MemoryUse::Readback),
             timestamps: TimestampPool::new(&ctx, TIMESTAMPS)?,
             submission: Submission::new(&ctx)?,
             finalize: Pipeline::compute(&ctx, &compiler, &bindings, "finalize.comp")?,
@@ -265,25 +294,17 @@ impl AttributeEngine {
         Ok((vectors, timings))
     }
 
-    /// Renders and reduces one batch in a single submission.
-    pub fn run_batch(
+    /// Uploads the geometry and tables of one batch, makes sure every per-batch buffer and the
+    /// target are large enough, and points the descriptor set at them.
+    fn upload_batch(
         &mut self,
         meshes: &[&PreparedMesh],
         jobs: &[Job],
         resolution: u32,
-        variant: Variant,
-        readback: Readback,
-    ) -> Result<BatchOutput, GpuError> {
-        if jobs.is_empty() {
-            return Ok(BatchOutput::default());
-        }
-        if resolution == 0 || resolution > self.ctx.info.max_image_side {
-            return Err(GpuError::BadResolution { resolution, max: self.ctx.info.max_image_side });
-        }
-        let capacity = self.batch_capacity(resolution, readback);
-        if jobs.len() > capacity {
-            return Err(GpuError::BatchTooLarge { jobs: jobs.len(), capacity });
-        }
+        capacity: usize,
+        layer_copy: bool,
+        thumbnail_bytes: u64,
+    ) -> Result<UploadedBatch, GpuError> {
         let ctx = self.ctx.clone();
         let layers = jobs.len() as u32;
 
@@ -291,12 +312,14 @@ impl AttributeEngine {
         let mut vertices = Vec::new();
         let mut indices = Vec::new();
         let mut faces = Vec::new();
+        let mut planes = Vec::new();
         let mut placement = Vec::with_capacity(meshes.len());
         for m in meshes {
             placement.push((indices.len() as u32, vertices.len() as i32, faces.len() as u32));
             vertices.extend_from_slice(&m.vertices);
             indices.extend_from_slice(&m.indices);
             faces.extend_from_slice(&m.faces);
+            planes.extend_from_slice(&m.planes);
         }
         let mut records = Vec::with_capacity(jobs.len());
         let mut draws = Vec::with_capacity(jobs.len());
@@ -338,11 +361,10 @@ impl AttributeEngine {
         let vector_bytes = jobs.len() as u64 * 32;
         let vector_buffer = self.vectors.ensure(&ctx, vector_bytes)?.buffer;
         let layer_bytes = resolution as u64 * resolution as u64 * 4;
-        let readback_buffer = match readback {
-            Readback::Everything | Readback::LayersOnly => Some(self.layers_readback.ensure(&ctx, layer_bytes * layers as u64)?.buffer),
-            Readback::Vectors => None,
-        };
-        let reduce_on_gpu = readback != Readback::LayersOnly;
+        let readback_buffer =
+            if layer_copy { Some(self.layers_readback.ensure(&ctx, layer_bytes * layers as u64)?.buffer) } else { None };
+        let plane_buffer = self.planes.upload(&ctx, &planes)?;
+        let thumbnail_buffer = self.thumbnail_pixels.ensure(&ctx, thumbnail_bytes.max(16))?.buffer;
         let (weights_buffer, target) = match (&self.weights, &self.target) {
             (Some((_, w)), Some(t)) => (w.buffer, t),
             _ => return Err(GpuError::NoMemoryType),
@@ -356,10 +378,120 @@ impl AttributeEngine {
                 (BINDING_VISIBLE_BITS, bits_buffer),
                 (BINDING_PIXEL_WEIGHTS, weights_buffer),
                 (BINDING_VECTORS, vector_buffer),
+                (BINDING_FACE_PLANES, plane_buffer),
+                (BINDING_THUMBNAILS, thumbnail_buffer),
             ],
             target.ids.view,
         );
+        Ok(UploadedBatch {
+            vertex_buffer,
+            index_buffer,
+            draw_buffer,
+            counter_buffer,
+            counter_bytes,
+            bits_buffer,
+            bits_bytes,
+            vector_bytes,
+            layer_bytes,
+            readback_buffer,
+            records,
+            faces,
+        })
+    }
 
+    /// Records the layered visibility pass of an uploaded batch: clear, one indirect
+    /// multi-draw over all jobs (instance index = job = layer), depth-tested.
+    fn record_visibility(&self, cmd: vk::CommandBuffer, up: &UploadedBatch, layers: u32, resolution: u32) {
+        let Some(target) = self.target.as_ref() else { return };
+        let d = &self.ctx.device;
+        let layer_range = |img: &LayeredImage| vk::ImageSubresourceRange { layer_count: layers, ..img.range() };
+        // SAFETY: `cmd` is recording; the target and every buffer in `up` are owned by `self`
+        // and outlive the submission; the barrier orders earlier reads of the target before
+        // the clear.
+        unsafe {
+        let to_attachment = [
+            vk::ImageMemoryBarrier2::default()
+                .src_stage_mask(vk::PipelineStageFlags2::COMPUTE_SHADER | vk::PipelineStageFlags2::COPY)
+                .src_access_mask(vk::AccessFlags2::SHADER_STORAGE_READ | vk::AccessFlags2::TRANSFER_READ)
+                .dst_stage_mask(vk::PipelineStageFlags2::COLOR_ATTACHMENT_OUTPUT)
+                .dst_access_mask(vk::AccessFlags2::COLOR_ATTACHMENT_WRITE)
+                .old_layout(vk::ImageLayout::UNDEFINED)
+                .new_layout(vk::ImageLayout::COLOR_ATTACHMENT_OPTIMAL)
+                .image(target.ids.image)
+                .subresource_range(layer_range(&target.ids)),
+            vk::ImageMemoryBarrier2::default()
+                .src_stage_mask(vk::PipelineStageFlags2::LATE_FRAGMENT_TESTS)
+                .src_access_mask(vk::AccessFlags2::DEPTH_STENCIL_ATTACHMENT_WRITE)
+                .dst_stage_mask(vk::PipelineStageFlags2::EARLY_FRAGMENT_TESTS | vk::PipelineStageFlags2::LATE_FRAGMENT_TESTS)
+                .dst_access_mask(vk::AccessFlags2::DEPTH_STENCIL_ATTACHMENT_WRITE | vk::AccessFlags2::DEPTH_STENCIL_ATTACHMENT_READ)
+                .old_layout(vk::ImageLayout::UNDEFINED)
+                .new_layout(vk::ImageLayout::DEPTH_ATTACHMENT_OPTIMAL)
+                .image(target.depth.image)
+                .subresource_range(layer_range(&target.depth)),
+        ];
+        d.cmd_pipeline_barrier2(cmd, &vk::DependencyInfo::default().image_memory_barriers(&to_attachment));
+
+        let color = [vk::RenderingAttachmentInfo::default()
+            .image_view(target.ids.view)
+            .image_layout(vk::ImageLayout::COLOR_ATTACHMENT_OPTIMAL)
+            .load_op(vk::AttachmentLoadOp::CLEAR)
+            .store_op(vk::AttachmentStoreOp::STORE)
+            .clear_value(vk::ClearValue { color: vk::ClearColorValue { uint32: [0; 4] } })];
+        let depth = vk::RenderingAttachmentInfo::default()
+            .image_view(target.depth.view)
+            .image_layout(vk::ImageLayout::DEPTH_ATTACHMENT_OPTIMAL)
+            .load_op(vk::AttachmentLoadOp::CLEAR)
+            .store_op(vk::AttachmentStoreOp::DONT_CARE)
+            .clear_value(vk::ClearValue { depth_stencil: vk::ClearDepthStencilValue { depth: 1.0, stencil: 0 } });
+        let extent = vk::Extent2D { width: resolution, height: resolution };
+        let rendering = vk::RenderingInfo::default()
+            .render_area(vk::Rect2D { offset: vk::Offset2D::default(), extent })
+            .layer_count(layers)
+            .color_attachments(&color)
+            .depth_attachment(&depth);
+        d.cmd_begin_rendering(cmd, &rendering);
+        d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::GRAPHICS, self.visibility.pipeline);
+        d.cmd_set_viewport(
+            cmd,
+            0,
+            &[vk::Viewport { x: 0.0, y: 0.0, width: resolution as f32, height: resolution as f32, min_depth: 0.0, max_depth: 1.0 }],
+        );
+        d.cmd_set_scissor(cmd, 0, &[vk::Rect2D { offset: vk::Offset2D::default(), extent }]);
+        d.cmd_bind_descriptor_sets(cmd, vk::PipelineBindPoint::GRAPHICS, self.bindings.pipeline_layout, 0, &[self.bindings.set], &[]);
+        d.cmd_bind_vertex_buffers(cmd, 0, &[up.vertex_buffer], &[0]);
+        d.cmd_bind_index_buffer(cmd, up.index_buffer, 0, vk::IndexType::UINT32);
+        d.cmd_draw_indexed_indirect(cmd, up.draw_buffer, 0, layers, std::mem::size_of::<DrawCommand>() as u32);
+        d.cmd_end_rendering(cmd);
+        }
+    }
+
+    /// Renders and reduces one batch in a single submission.
+    pub fn run_batch(
+        &mut self,
+        meshes: &[&PreparedMesh],
+        jobs: &[Job],
+        resolution: u32,
+        variant: Variant,
+        readback: Readback,
+    ) -> Result<BatchOutput, GpuError> {
+        if jobs.is_empty() {
+            return Ok(BatchOutput::default());
+        }
+        if resolution == 0 || resolution > self.ctx.info.max_image_side {
+            return Err(GpuError::BadResolution { resolution, max: self.ctx.info.max_image_side });
+        }
+        let capacity = self.batch_capacity(resolution, readback);
+        if jobs.len() > capacity {
+            return Err(GpuError::BatchTooLarge { jobs: jobs.len(), capacity });
+        }
+        let ctx = self.ctx.clone();
+        let layers = jobs.len() as u32;
+        let layer_copy = readback != Readback::Vectors;
+        let up = self.upload_batch(meshes, jobs, resolution, capacity, layer_copy, 0)?;
+        let reduce_on_gpu = readback != Readback::LayersOnly;
+        let (counter_buffer, counter_bytes, bits_buffer, bits_bytes) = (up.counter_buffer, up.counter_bytes, up.bits_buffer, up.bits_bytes);
+        let (vector_bytes, layer_bytes, readback_buffer) = (up.vector_bytes, up.layer_bytes, up.readback_buffer);
+        let target = self.target.as_ref().ok_or(GpuError::NoMemoryType)?;
         let push = ReducePush { resolution, job_count: layers, variant: variant.code(), focal_px: focal_px(resolution) };
         let cmd = self.submission.begin()?;
         let d = &ctx.device;
@@ -373,59 +505,7 @@ impl AttributeEngine {
             d.cmd_fill_buffer(cmd, counter_buffer, 0, counter_bytes, 0);
             d.cmd_fill_buffer(cmd, bits_buffer, 0, bits_bytes, 0);
 
-            let to_attachment = [
-                vk::ImageMemoryBarrier2::default()
-                    .src_stage_mask(vk::PipelineStageFlags2::COMPUTE_SHADER | vk::PipelineStageFlags2::COPY)
-                    .src_access_mask(vk::AccessFlags2::SHADER_STORAGE_READ | vk::AccessFlags2::TRANSFER_READ)
-                    .dst_stage_mask(vk::PipelineStageFlags2::COLOR_ATTACHMENT_OUTPUT)
-                    .dst_access_mask(vk::AccessFlags2::COLOR_ATTACHMENT_WRITE)
-                    .old_layout(vk::ImageLayout::UNDEFINED)
-                    .new_layout(vk::ImageLayout::COLOR_ATTACHMENT_OPTIMAL)
-                    .image(target.ids.image)
-                    .subresource_range(layer_range(&target.ids)),
-                vk::ImageMemoryBarrier2::default()
-                    .src_stage_mask(vk::PipelineStageFlags2::LATE_FRAGMENT_TESTS)
-                    .src_access_mask(vk::AccessFlags2::DEPTH_STENCIL_ATTACHMENT_WRITE)
-                    .dst_stage_mask(vk::PipelineStageFlags2::EARLY_FRAGMENT_TESTS | vk::PipelineStageFlags2::LATE_FRAGMENT_TESTS)
-                    .dst_access_mask(vk::AccessFlags2::DEPTH_STENCIL_ATTACHMENT_WRITE | vk::AccessFlags2::DEPTH_STENCIL_ATTACHMENT_READ)
-                    .old_layout(vk::ImageLayout::UNDEFINED)
-                    .new_layout(vk::ImageLayout::DEPTH_ATTACHMENT_OPTIMAL)
-                    .image(target.depth.image)
-                    .subresource_range(layer_range(&target.depth)),
-            ];
-            d.cmd_pipeline_barrier2(cmd, &vk::DependencyInfo::default().image_memory_barriers(&to_attachment));
-
-            let color = [vk::RenderingAttachmentInfo::default()
-                .image_view(target.ids.view)
-                .image_layout(vk::ImageLayout::COLOR_ATTACHMENT_OPTIMAL)
-                .load_op(vk::AttachmentLoadOp::CLEAR)
-                .store_op(vk::AttachmentStoreOp::STORE)
-                .clear_value(vk::ClearValue { color: vk::ClearColorValue { uint32: [0; 4] } })];
-            let depth = vk::RenderingAttachmentInfo::default()
-                .image_view(target.depth.view)
-                .image_layout(vk::ImageLayout::DEPTH_ATTACHMENT_OPTIMAL)
-                .load_op(vk::AttachmentLoadOp::CLEAR)
-                .store_op(vk::AttachmentStoreOp::DONT_CARE)
-                .clear_value(vk::ClearValue { depth_stencil: vk::ClearDepthStencilValue { depth: 1.0, stencil: 0 } });
-            let extent = vk::Extent2D { width: resolution, height: resolution };
-            let rendering = vk::RenderingInfo::default()
-                .render_area(vk::Rect2D { offset: vk::Offset2D::default(), extent })
-                .layer_count(layers)
-                .color_attachments(&color)
-                .depth_attachment(&depth);
-            d.cmd_begin_rendering(cmd, &rendering);
-            d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::GRAPHICS, self.visibility.pipeline);
-            d.cmd_set_viewport(
-                cmd,
-                0,
-                &[vk::Viewport { x: 0.0, y: 0.0, width: resolution as f32, height: resolution as f32, min_depth: 0.0, max_depth: 1.0 }],
-            );
-            d.cmd_set_scissor(cmd, 0, &[vk::Rect2D { offset: vk::Offset2D::default(), extent }]);
-            d.cmd_bind_descriptor_sets(cmd, vk::PipelineBindPoint::GRAPHICS, self.bindings.pipeline_layout, 0, &[self.bindings.set], &[]);
-            d.cmd_bind_vertex_buffers(cmd, 0, &[vertex_buffer], &[0]);
-            d.cmd_bind_index_buffer(cmd, index_buffer, 0, vk::IndexType::UINT32);
-            d.cmd_draw_indexed_indirect(cmd, draw_buffer, 0, layers, std::mem::size_of::<DrawCommand>() as u32);
-            d.cmd_end_rendering(cmd);
+            self.record_visibility(cmd, &up, layers, resolution);
             d.cmd_write_timestamp2(cmd, vk::PipelineStageFlags2::COLOR_ATTACHMENT_OUTPUT, qp, 1);
 
             let to_compute = [vk::ImageMemoryBarrier2::default()
@@ -514,8 +594,8 @@ impl AttributeEngine {
             let all: Vec<u32> = self.layers_readback.buffer.as_ref().map(|b| b.read(pixels * jobs.len())).unwrap_or_default();
             out.visibility = all.chunks(pixels).map(<[u32]>::to_vec).collect();
             out.bytes_read_back += layer_bytes * layers as u64;
-            out.jobs = records;
-            out.faces = faces;
+            out.jobs = up.records;
+            out.faces = up.faces;
         }
         Ok(out)
     }

@@ -15,6 +15,8 @@ pub const BINDING_COUNTERS: u32 = 3;
 pub const BINDING_VISIBLE_BITS: u32 = 4;
 pub const BINDING_PIXEL_WEIGHTS: u32 = 5;
 pub const BINDING_VECTORS: u32 = 6;
+pub const BINDING_FACE_PLANES: u32 = 7;
+pub const BINDING_THUMBNAILS: u32 = 8;
 
 pub const VARIANT_BESTVIEW: u32 = 0;
 pub const VARIANT_CLUSTER: u32 = 1;
@@ -71,6 +73,16 @@ pub struct ReducePush {
     pub focal_px: f32,
 }
 
+/// GLSL `ThumbnailPush`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Pod, Zeroable)]
+pub struct ThumbnailPush {
+    pub size: u32,
+    pub supersample: u32,
+    pub job_count: u32,
+    pub focal_px: f32,
+}
+
 /// One vertex of the visibility pass: position and mesh-local face index.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Pod, Zeroable)]
@@ -84,6 +96,7 @@ const _: () = assert!(std::mem::size_of::<FaceRecord>() == 32);
 const _: () = assert!(std::mem::size_of::<LayerCounters>() == 1840);
 const _: () = assert!(std::mem::size_of::<ReducePush>() == 16);
 const _: () = assert!(std::mem::size_of::<VisibilityVertex>() == 16);
+const _: () = assert!(std::mem::size_of::<ThumbnailPush>() == 16);
 
 /// `VkDrawIndexedIndirectCommand`, one per job; `first_instance` is the job (and layer) index.
 #[repr(C)]

@@ -6,7 +6,7 @@ use ash::vk;
 
 use super::layout::{
     ReducePush, VisibilityVertex, BINDING_COUNTERS, BINDING_FACES, BINDING_JOBS, BINDING_PIXEL_WEIGHTS, BINDING_VECTORS,
-    BINDING_VISIBILITY, BINDING_VISIBLE_BITS,
+    BINDING_VISIBILITY, BINDING_VISIBLE_BITS, BINDING_FACE_PLANES, BINDING_THUMBNAILS,
 };
 use super::shader::ShaderCompiler;
 use super::{GpuContext, GpuError};
@@ -47,6 +47,8 @@ impl AnalysisBindings {
             buffer(BINDING_VISIBLE_BITS, compute),
             buffer(BINDING_PIXEL_WEIGHTS, compute),
             buffer(BINDING_VECTORS, compute),
+            buffer(BINDING_FACE_PLANES, compute),
+            buffer(BINDING_THUMBNAILS, compute),
         ];
         // SAFETY: valid create infos; each object is destroyed in Drop, in reverse order, or here
         // if a later step fails.
@@ -67,7 +69,7 @@ impl AnalysisBindings {
                 }
             };
             let sizes = [
-                vk::DescriptorPoolSize { ty: vk::DescriptorType::STORAGE_BUFFER, descriptor_count: 6 },
+                vk::DescriptorPoolSize { ty: vk::DescriptorType::STORAGE_BUFFER, descriptor_count: 8 },
                 vk::DescriptorPoolSize { ty: vk::DescriptorType::STORAGE_IMAGE, descriptor_count: 1 },
             ];
             let pool = match device.create_descriptor_pool(&vk::DescriptorPoolCreateInfo::default().max_sets(1).pool_sizes(&sizes), None) {
