@@ -248,7 +248,7 @@ impl<'a> Interp<'a> {
     fn emit(&mut self, shape: &Shape, name: &str, rule: usize, span: &Span) -> R<()> {
         let t = self.model.terminal_id(name);
         for p in &shape.geom.polys {
-            let poly: Vec<glam::Vec3> = p.iter().map(|&v| shape.scope.to_world(v).as_vec3()).collect();
+            let poly: Vec<glam::Vec3> = p.iter().map(|&v| shape.scope.world_point(v).as_vec3()).collect();
             self.model.push_polygon(poly, t, shape.color);
         }
         if self.model.faces.len() > self.limits.max_faces {

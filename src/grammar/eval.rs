@@ -140,7 +140,7 @@ fn binary(op: BinOp, x: Value, y: Value, e: &Expr, rhs: &Expr) -> Result<Value, 
     Ok(match (op, x, y) {
         (BinOp::Add, Str(a), b) => Str(Arc::from(format!("{a}{b}"))),
         (BinOp::Add, a, Str(b)) => Str(Arc::from(format!("{a}{b}"))),
-        (BinOp::Div | BinOp::Rem, Num(_), Num(b)) if b == 0.0 => {
+        (BinOp::Div | BinOp::Rem, Num(_), Num(0.0)) => {
             return Err(Diag::new("division by zero", rhs.span.clone()).expected("a non-zero divisor"))
         }
         (BinOp::Add, Num(a), Num(b)) => Num(finite(a + b, e)?),

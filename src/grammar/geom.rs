@@ -20,7 +20,7 @@ impl Scope {
         Scope { origin, axes: [DVec3::X, DVec3::Y, DVec3::Z], size }
     }
 
-    pub fn to_world(&self, n: DVec3) -> DVec3 {
+    pub fn world_point(&self, n: DVec3) -> DVec3 {
         let l = n * self.size;
         self.origin + self.axes[0] * l.x + self.axes[1] * l.y + self.axes[2] * l.z
     }
@@ -30,7 +30,7 @@ impl Scope {
     }
 
     pub fn center(&self) -> DVec3 {
-        self.to_world(DVec3::splat(0.5))
+        self.world_point(DVec3::splat(0.5))
     }
 }
 
@@ -46,7 +46,7 @@ pub struct Geometry {
 
 impl Geometry {
     pub fn world(&self, scope: &Scope) -> Vec<Poly> {
-        self.polys.iter().map(|p| p.iter().map(|&v| scope.to_world(v)).collect()).collect()
+        self.polys.iter().map(|p| p.iter().map(|&v| scope.world_point(v)).collect()).collect()
     }
 
     /// Polygons in absolute scope-local coordinates (metres along the scope axes).

@@ -198,6 +198,10 @@ impl GrammarError {
     }
 }
 
+/// Loaded assets (normalized geometry and natural size) by canonical path; failures are kept as
+/// their message so a missing asset is reported the same way every time.
+type AssetCache = Mutex<HashMap<PathBuf, Result<Arc<(geom::Geometry, glam::DVec3)>, String>>>;
+
 /// A checked rule file, ready to derive models. It is `Sync`: derive many models in parallel.
 #[derive(Debug)]
 pub struct RuleSet {
@@ -210,8 +214,7 @@ pub struct RuleSet {
     /// Default value of every declaration (attributes and constants), in declaration order.
     defaults: Vec<Value>,
     start_rule: usize,
-    /// Loaded glTF assets by canonical path; errors are cached too, as text.
-    assets: Mutex<HashMap<PathBuf, Result<Arc<(geom::Geometry, glam::DVec3)>, String>>>,
+    assets: AssetCache,
 }
 
 impl RuleSet {

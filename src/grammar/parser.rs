@@ -480,9 +480,9 @@ impl<'a> Parser<'a> {
                 let mut axes = [false; 3];
                 let valid = !word.is_empty()
                     && word.chars().all(|c| match c {
-                        'x' => std::mem::replace(&mut axes[0], true) == false,
-                        'y' => std::mem::replace(&mut axes[1], true) == false,
-                        'z' => std::mem::replace(&mut axes[2], true) == false,
+                        'x' => !std::mem::replace(&mut axes[0], true),
+                        'y' => !std::mem::replace(&mut axes[1], true),
+                        'z' => !std::mem::replace(&mut axes[2], true),
                         _ => false,
                     });
                 if !valid {

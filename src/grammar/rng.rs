@@ -16,7 +16,7 @@ pub fn mix64(mut z: u64) -> u64 {
 
 impl Rng {
     pub fn new(seed: u64) -> Rng {
-        Rng(mix64(seed ^ 0x5EED_0F_C6A0))
+        Rng(mix64(seed ^ 0x005E_ED0F_C6A0))
     }
 
     pub fn next_u64(&mut self) -> u64 {
