@@ -74,6 +74,13 @@ struct ReducePush {
     float focal_px;
 };
 
+struct ThumbnailPush {
+    uint size;            // output side in pixels
+    uint supersample;     // visibility samples per output pixel along each axis
+    uint job_count;
+    float focal_px;       // focal length of the supersampled image
+};
+
 // Lights fixed in view space (SPEC §5): key, fill, back, then ambient.
 const vec3 LIGHT_DIR[3] = vec3[3](
     normalize(vec3(-0.5, 0.6, 0.6)),

@@ -14,3 +14,4 @@ pub mod grammar;
 pub mod layout;
 pub mod model;
 pub mod pca;
+pub mod thumbnail;

@@ -260,3 +260,41 @@ fn shader_errors_name_the_file_and_line() {
         compiler.compile(shipped, &[]).unwrap_or_else(|e| panic!("{shipped}: {e}"));
     }
 }
+
+#[test]
+fn thumbnails_match_the_cpu_reference() {
+    let mut gpu = TestGpu::new();
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let models = [unit_cube(), random_boxes(&mut rng, 15)];
+    let meshes: Vec<PreparedMesh> = models.iter().map(|m| PreparedMesh::new(m).expect("mesh")).collect();
+    let refs: Vec<&PreparedMesh> = meshes.iter().collect();
+    let jobs: Vec<Job> = (0..4)
+        .map(|i| Job { mesh: i % 2, camera: Camera::framing(meshes[i % 2].sphere, Viewpoint { azimuth: 40.0 * i as f32 + 20.0, elevation: 25.0 }) })
+        .collect();
+    let size = 80;
+    let images = gpu.engine.render_thumbnails(&refs, &jobs, size).expect("thumbnails");
+    assert_eq!(images.len(), jobs.len());
+    let ss = thumbgal::gpu::THUMBNAIL_SUPERSAMPLE;
+    let layers = gpu.engine.run_batch(&refs, &jobs, size * ss, Variant::Cluster, Readback::LayersOnly).expect("layers");
+    let planes: Vec<f32> = meshes.iter().flat_map(|m| m.planes.iter().copied()).collect();
+    let out = std::env::temp_dir().join("thumbgal-thumbnail-test");
+    std::fs::create_dir_all(&out).expect("temp dir");
+    for (j, image) in images.iter().enumerate() {
+        image.save(out.join(format!("thumb{j}.png"))).expect("save");
+        let cpu = thumbgal::thumbnail::reference_thumbnail(&layers.visibility[j], size, ss, &layers.jobs[j], &layers.faces, &planes);
+        let mut off = 0;
+        for (a, b) in image.pixels().zip(cpu.pixels()) {
+            if a.0.iter().zip(b.0).any(|(x, y)| x.abs_diff(y) > 2) {
+                off += 1;
+            }
+        }
+        assert!(off * 1000 <= size * size, "thumbnail {j}: {off} pixels differ from the CPU reference");
+        // White corners, dark outline pixels, shaded interior.
+        assert_eq!(image.get_pixel(0, 0).0, [255, 255, 255, 255]);
+        let dark = image.pixels().filter(|p| p.0[0] < 80).count();
+        assert!(dark > 0, "thumbnail {j} has no outline");
+        let distinct: std::collections::HashSet<[u8; 4]> = image.pixels().map(|p| p.0).collect();
+        assert!(distinct.len() > 10, "thumbnail {j} is nearly uniform");
+    }
+    gpu.check();
+}

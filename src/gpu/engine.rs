@@ -4,9 +4,10 @@
 use std::sync::Arc;
 
 use ash::vk;
+use image::RgbaImage;
 
 use super::layout::{
-    DrawCommand, FaceRecord, JobRecord, LayerCounters, ReducePush, VisibilityVertex, BINDING_COUNTERS, BINDING_FACES,
+    DrawCommand, FaceRecord, JobRecord, LayerCounters, ReducePush, ThumbnailPush, VisibilityVertex, BINDING_COUNTERS, BINDING_FACES,
     BINDING_FACE_PLANES, BINDING_JOBS, BINDING_PIXEL_WEIGHTS, BINDING_THUMBNAILS, BINDING_VECTORS, BINDING_VISIBLE_BITS,
     MAX_TERMINALS,
 };
@@ -194,6 +195,10 @@ struct UploadedBatch {
     faces: Vec<FaceRecord>,
 }
 
+/// Thumbnails average THUMBNAIL_SUPERSAMPLE² visibility samples per pixel (9: SPEC §5 asks
+/// for at least 4).
+pub const THUMBNAIL_SUPERSAMPLE: u32 = 3;
+
 /// Timestamps written per batch: start, after raster, after reduce, after finalize, after readback.
 const TIMESTAMPS: u32 = 5;
 
@@ -215,6 +220,7 @@ pub struct AttributeEngine {
     thumbnail_pixels: GrowableBuffer,
     timestamps: TimestampPool,
     submission: Submission,
+    thumbnail: Pipeline,
     finalize: Pipeline,
     reduce_faces: Pipeline,
     reduce_pixels: Pipeline,
@@ -245,6 +251,7 @@ impl AttributeEngine {
             thumbnail_pixels: GrowableBuffer::new(vk::BufferUsageFlags::STORAGE_BUFFER, MemoryUse::Readback),
             timestamps: TimestampPool::new(&ctx, TIMESTAMPS)?,
             submission: Submission::new(&ctx)?,
+            thumbnail: Pipeline::compute(&ctx, &compiler, &bindings, "thumbnail.comp")?,
             finalize: Pipeline::compute(&ctx, &compiler, &bindings, "finalize.comp")?,
             reduce_faces: Pipeline::compute(&ctx, &compiler, &bindings, "reduce_faces.comp")?,
             reduce_pixels: Pipeline::compute(&ctx, &compiler, &bindings, "reduce_pixels.comp")?,
@@ -465,6 +472,57 @@ impl AttributeEngine {
         }
     }
 
+    /// Renders shaded, anti-aliased, outlined `size`×`size` thumbnails of `jobs` (SPEC §5),
+    /// batched in layers; only these images are read back.
+    pub fn render_thumbnails(&mut self, meshes: &[&PreparedMesh], jobs: &[Job], size: u32) -> Result<Vec<RgbaImage>, GpuError> {
+        let resolution = size * THUMBNAIL_SUPERSAMPLE;
+        if size == 0 || resolution > self.ctx.info.max_image_side {
+            return Err(GpuError::BadResolution { resolution: size, max: self.ctx.info.max_image_side / THUMBNAIL_SUPERSAMPLE });
+        }
+        let pixel_bytes = size as u64 * size as u64 * 4;
+        let capacity = (self.config.memory_budget / (Self::layer_bytes(resolution, Readback::Vectors) + pixel_bytes))
+            .clamp(1, self.batch_capacity(resolution, Readback::Vectors) as u64) as usize;
+        let mut images = Vec::with_capacity(jobs.len());
+        for chunk in jobs.chunks(capacity) {
+            let (batch_meshes, batch_jobs) = compact_meshes(meshes, chunk);
+            let layers = batch_jobs.len() as u32;
+            let up = self.upload_batch(&batch_meshes, &batch_jobs, resolution, capacity, false, pixel_bytes * layers as u64)?;
+            let target = self.target.as_ref().ok_or(GpuError::NoMemoryType)?;
+            let push = ThumbnailPush { size, supersample: THUMBNAIL_SUPERSAMPLE, job_count: layers, focal_px: focal_px(resolution) };
+            let cmd = self.submission.begin()?;
+            self.record_visibility(cmd, &up, layers, resolution);
+            let d = &self.ctx.device;
+            let range = vk::ImageSubresourceRange { layer_count: layers, ..target.ids.range() };
+            // SAFETY: `cmd` is recording; every handle is owned by `self` and outlives the
+            // submission, which is waited for before the pixels are read.
+            unsafe {
+                d.cmd_pipeline_barrier2(cmd, &vk::DependencyInfo::default().image_memory_barriers(&[ids_for_compute(target.ids.image, range)]));
+                d.cmd_bind_descriptor_sets(cmd, vk::PipelineBindPoint::COMPUTE, self.bindings.pipeline_layout, 0, &[self.bindings.set], &[]);
+                d.cmd_push_constants(cmd, self.bindings.pipeline_layout, vk::ShaderStageFlags::COMPUTE, 0, bytemuck::bytes_of(&push));
+                d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, self.thumbnail.pipeline);
+                d.cmd_dispatch(cmd, size.div_ceil(8), size.div_ceil(8), layers);
+                let to_host = [memory_barrier(
+                    vk::PipelineStageFlags2::COMPUTE_SHADER,
+                    vk::AccessFlags2::SHADER_STORAGE_WRITE,
+                    vk::PipelineStageFlags2::HOST,
+                    vk::AccessFlags2::HOST_READ,
+                )];
+                d.cmd_pipeline_barrier2(cmd, &vk::DependencyInfo::default().memory_barriers(&to_host));
+            }
+            self.submission.submit_and_wait()?;
+            let pixels: Vec<u8> = self
+                .thumbnail_pixels
+                .buffer
+                .as_ref()
+                .map(|b| b.read::<u8>((pixel_bytes * layers as u64) as usize))
+                .unwrap_or_default();
+            for layer in pixels.chunks(pixel_bytes as usize) {
+                images.push(RgbaImage::from_raw(size, size, layer.to_vec()).ok_or(GpuError::NoMemoryType)?);
+            }
+        }
+        Ok(images)
+    }
+
     /// Renders and reduces one batch in a single submission.
     pub fn run_batch(
         &mut self,
@@ -508,15 +566,7 @@ impl AttributeEngine {
             self.record_visibility(cmd, &up, layers, resolution);
             d.cmd_write_timestamp2(cmd, vk::PipelineStageFlags2::COLOR_ATTACHMENT_OUTPUT, qp, 1);
 
-            let to_compute = [vk::ImageMemoryBarrier2::default()
-                .src_stage_mask(vk::PipelineStageFlags2::COLOR_ATTACHMENT_OUTPUT)
-                .src_access_mask(vk::AccessFlags2::COLOR_ATTACHMENT_WRITE)
-                .dst_stage_mask(vk::PipelineStageFlags2::COMPUTE_SHADER)
-                .dst_access_mask(vk::AccessFlags2::SHADER_STORAGE_READ)
-                .old_layout(vk::ImageLayout::COLOR_ATTACHMENT_OPTIMAL)
-                .new_layout(vk::ImageLayout::GENERAL)
-                .image(target.ids.image)
-                .subresource_range(layer_range(&target.ids))];
+            let to_compute = [ids_for_compute(target.ids.image, layer_range(&target.ids))];
             let fills = [memory_barrier(
                 vk::PipelineStageFlags2::CLEAR,
                 vk::AccessFlags2::TRANSFER_WRITE,
@@ -599,6 +649,19 @@ impl AttributeEngine {
         }
         Ok(out)
     }
+}
+
+/// The visibility ids, written by the raster pass, made readable by compute shaders.
+fn ids_for_compute(image: vk::Image, range: vk::ImageSubresourceRange) -> vk::ImageMemoryBarrier2<'static> {
+    vk::ImageMemoryBarrier2::default()
+        .src_stage_mask(vk::PipelineStageFlags2::COLOR_ATTACHMENT_OUTPUT)
+        .src_access_mask(vk::AccessFlags2::COLOR_ATTACHMENT_WRITE)
+        .dst_stage_mask(vk::PipelineStageFlags2::COMPUTE_SHADER)
+        .dst_access_mask(vk::AccessFlags2::SHADER_STORAGE_READ)
+        .old_layout(vk::ImageLayout::COLOR_ATTACHMENT_OPTIMAL)
+        .new_layout(vk::ImageLayout::GENERAL)
+        .image(image)
+        .subresource_range(range)
 }
 
 fn memory_barrier(

@@ -9,7 +9,9 @@ mod resources;
 mod shader;
 
 pub use context::{DeviceInfo, DeviceSelector, GpuContext, GpuOptions};
-pub use engine::{job_record, AttributeEngine, BatchOutput, EngineConfig, Job, PassTimings, PreparedMesh, Readback};
+pub use engine::{
+    job_record, AttributeEngine, BatchOutput, EngineConfig, Job, PassTimings, PreparedMesh, Readback, THUMBNAIL_SUPERSAMPLE,
+};
 pub use shader::ShaderCompiler;
 
 use ash::vk;

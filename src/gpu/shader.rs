@@ -12,6 +12,7 @@ const SOURCES: &[(&str, &str)] = &[
     ("reduce_pixels.comp", include_str!("../../glsl/reduce_pixels.comp")),
     ("reduce_faces.comp", include_str!("../../glsl/reduce_faces.comp")),
     ("finalize.comp", include_str!("../../glsl/finalize.comp")),
+    ("thumbnail.comp", include_str!("../../glsl/thumbnail.comp")),
 ];
 
 fn source(name: &str) -> Option<&'static str> {

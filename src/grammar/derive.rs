@@ -521,7 +521,7 @@ impl<'a> Interp<'a> {
                 }
             }
         }
-        let pieces = ops::layout(&entries, len);
+        let pieces = ops::layout(&entries, len, self.limits.max_shapes);
         if pieces.len() > self.limits.max_shapes {
             return Err(self.at(frame.rule, span, format!("the split makes {} pieces, above the limit of {} shapes", pieces.len(), self.limits.max_shapes)));
         }

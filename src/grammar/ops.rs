@@ -69,7 +69,9 @@ fn float_weight(s: &SizeSpec) -> f64 {
 /// Lays out split parts along a length: returns (start, end, part) for every part that fits.
 /// Repeats get round(share / nominal) copies (at least one); floating parts share what absolute
 /// and relative parts leave; a part ending beyond the length is dropped with everything after it.
-pub fn layout<T: Copy>(entries: &[Entry<T>], len: f64) -> Vec<(f64, f64, T)> {
+/// At most `max_pieces + 1` pieces are produced, so the caller can report a shape explosion
+/// without first allocating it.
+pub fn layout<T: Copy>(entries: &[Entry<T>], len: f64, max_pieces: usize) -> Vec<(f64, f64, T)> {
     let mut fixed_out = 0.0;
     let mut float_out = 0.0;
     let mut nominals = Vec::new();
@@ -94,10 +96,12 @@ pub fn layout<T: Copy>(entries: &[Entry<T>], len: f64) -> Vec<(f64, f64, T)> {
                 g += 1;
                 let share = if total_nominal > EPS { rest * nominal / total_nominal } else { 0.0 };
                 let n = if nominal > EPS { (share / nominal).round().max(1.0) } else { 1.0 };
-                // A repeat never yields more pieces than could have a visible size.
-                let n = n.min(1e7) as usize;
+                let n = n.min((max_pieces + 1) as f64) as usize;
                 for _ in 0..n {
                     flat.extend(parts.iter().copied());
+                    if flat.len() > max_pieces {
+                        break;
+                    }
                 }
             }
         }

@@ -8,10 +8,14 @@ use super::lexer::{Tok, Token};
 /// Stop collecting after this many errors: later ones are usually follow-ups.
 const MAX_ERRORS: usize = 30;
 
+/// Deepest nesting of expressions, brackets and blocks; deeper input is rejected rather than
+/// risking the parser's (and the evaluator's) stack.
+const MAX_NESTING: usize = 200;
+
 type PResult<T> = Result<T, Diag>;
 
 pub fn parse(tokens: &[Token], diags: &mut Vec<Diag>) -> File {
-    let mut p = Parser { toks: tokens, pos: 0, file: File::default(), pending_range: None, pending_start: None };
+    let mut p = Parser { toks: tokens, pos: 0, depth: 0, file: File::default(), pending_range: None, pending_start: None };
     while !p.at(&Tok::Eof) && diags.len() < MAX_ERRORS {
         if let Err(d) = p.item() {
             diags.push(d);
@@ -30,6 +34,8 @@ pub fn parse(tokens: &[Token], diags: &mut Vec<Diag>) -> File {
 struct Parser<'a> {
     toks: &'a [Token],
     pos: usize,
+    /// Current nesting depth (see `MAX_NESTING`).
+    depth: usize,
     file: File,
     pending_range: Option<(RangeSpec, Span)>,
     pending_start: Option<Span>,
@@ -46,6 +52,14 @@ impl<'a> Parser<'a> {
 
     fn span(&self) -> Span {
         self.toks[self.pos].span.clone()
+    }
+
+    fn enter(&mut self) -> PResult<()> {
+        self.depth += 1;
+        if self.depth > MAX_NESTING {
+            return Err(Diag::new("nested too deeply", self.span()).expected(format!("at most {MAX_NESTING} levels of nesting")));
+        }
+        Ok(())
     }
 
     fn at(&self, t: &Tok) -> bool {
@@ -98,6 +112,7 @@ impl<'a> Parser<'a> {
 
     /// Skips to the next token that can start a top-level item.
     fn sync(&mut self) {
+        self.depth = 0;
         self.bump();
         while !self.at(&Tok::Eof) {
             if self.at(&Tok::At) || self.at_ident("attr") || self.at_ident("const") || self.is_rule_start() {
@@ -284,6 +299,13 @@ impl<'a> Parser<'a> {
     /// A sequence, or a stochastic or conditional choice whose branches are bodies themselves
     /// (a nested choice takes the first `else` that follows it).
     fn branch_body(&mut self) -> PResult<Body> {
+        self.enter()?;
+        let body = self.branch_body_inner();
+        self.depth -= 1;
+        body
+    }
+
+    fn branch_body_inner(&mut self) -> PResult<Body> {
         if self.at_percent_branch() {
             let mut branches = Vec::new();
             while self.at_percent_branch() {
@@ -320,6 +342,13 @@ impl<'a> Parser<'a> {
 
     /// A sequence of operations and successors; stops at anything that cannot continue it.
     fn seq(&mut self) -> PResult<Seq> {
+        self.enter()?;
+        let items = self.seq_items();
+        self.depth -= 1;
+        items
+    }
+
+    fn seq_items(&mut self) -> PResult<Seq> {
         let mut items = Vec::new();
         loop {
             let start = self.span().start;
@@ -509,12 +538,19 @@ impl<'a> Parser<'a> {
                         .expected("`color(\"#rrggbb\")` or `color(r, g, b)`"));
                 }
             }
-            _ => unreachable!("op_arity lists exactly these operations"),
+            _ => return Err(Diag::new(format!("unknown operation `{name}`"), call_span)),
         };
         Ok(Item { kind: ItemKind::Op(op), span: call_span })
     }
 
     fn split_items(&mut self) -> PResult<Vec<SplitItem>> {
+        self.enter()?;
+        let items = self.split_items_inner();
+        self.depth -= 1;
+        items
+    }
+
+    fn split_items_inner(&mut self) -> PResult<Vec<SplitItem>> {
         let mut items = Vec::new();
         loop {
             if self.at(&Tok::LBrace) {
@@ -573,6 +609,13 @@ impl<'a> Parser<'a> {
 
     /// Precedence climbing; all binary operators are left-associative.
     fn binary(&mut self, min_prec: u8) -> PResult<Expr> {
+        self.enter()?;
+        let e = self.binary_inner(min_prec);
+        self.depth -= 1;
+        e
+    }
+
+    fn binary_inner(&mut self, min_prec: u8) -> PResult<Expr> {
         let mut lhs = self.unary()?;
         while let Some((op, prec)) = self.binop() {
             if prec <= min_prec {
@@ -597,7 +640,10 @@ impl<'a> Parser<'a> {
         match op {
             Some(op) => {
                 self.bump();
-                let inner = self.unary()?;
+                self.enter()?;
+                let inner = self.unary();
+                self.depth -= 1;
+                let inner = inner?;
                 let span = start..inner.span.end;
                 Ok(Expr { kind: ExprKind::Unary(op, Box::new(inner)), span })
             }

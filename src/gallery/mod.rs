@@ -1,0 +1,65 @@
+//! The gallery: what one run of `thumbgal gallery` produced, and the report written from it.
+//!
+//! [`GalleryData`] is the whole run record, assembled by the pipeline (sampling → attributes →
+//! clustering → layout → thumbnails); [`report::write_report`] turns it into the files of
+//! SPEC §8 and nothing reaches back upstream.
+
+pub mod report;
+
+use image::RgbaImage;
+
+use crate::attributes::AttributeVector;
+use crate::bestview::BestView;
+use crate::cluster::Clustering;
+use crate::layout::GalleryLayout;
+
+/// One sampled model (sample 0 is the default model).
+#[derive(Clone, Debug)]
+pub struct SampleRecord {
+    pub index: usize,
+    pub start_shape: String,
+    /// Parameter values as text, in the order of [`GalleryData::param_names`].
+    pub params: Vec<String>,
+    /// Cluster-variant attribute vector from the best view direction.
+    pub vector: AttributeVector,
+    pub faces: usize,
+}
+
+/// A rendered thumbnail of one sample.
+#[derive(Clone, Debug)]
+pub struct Thumbnail {
+    pub sample: usize,
+    pub image: RgbaImage,
+}
+
+#[derive(Clone, Debug)]
+pub struct Thumbnails {
+    /// The default model at the centre size.
+    pub center: Thumbnail,
+    /// Ring thumbnails in the order of `GalleryLayout::ring`.
+    pub ring: Vec<Thumbnail>,
+    /// Per cluster (largest first), its first members by distance to the centre, small.
+    pub cluster_rows: Vec<Vec<Thumbnail>>,
+}
+
+/// Everything a run produced; the report needs nothing else.
+#[derive(Clone, Debug)]
+pub struct GalleryData {
+    /// The rule file or variant folder the run sampled.
+    pub source: String,
+    pub device: String,
+    pub seed: u64,
+    pub resolution: u32,
+    pub param_names: Vec<String>,
+    pub samples: Vec<SampleRecord>,
+    pub best_view: BestView,
+    pub clustering: Clustering,
+    /// 2D PCA coordinates of every sample (+y up).
+    pub pca_points: Vec<[f64; 2]>,
+    /// Sample index of each ring representative, in `GalleryLayout::ring` order (radial order).
+    pub order: Vec<usize>,
+    pub layout: GalleryLayout,
+    pub thumbnails: Thumbnails,
+    /// Wall time per stage, in pipeline order.
+    pub timings_ms: Vec<(String, f64)>,
+}
