@@ -262,6 +262,9 @@ fn transforms_center_and_align() {
     // Line start shapes gain width from s().
     let m = derive_with("Street --> s('1, 0, 12) Road", StartShape::LineM);
     assert_close!(m.total_area(), 30.0 * 12.0);
+    let m = derive_with("C --> comp(f) { top : T | all : A }", StartShape::CubeS);
+    assert_eq!((faces_of(&m, "T").len(), faces_of(&m, "A").len()), (1, 5));
+    assert_close!(area_of(&m, "T"), 100.0);
     let m = derive_with("P --> s(2, 3, 4) i(\"cube\") Box", StartShape::Point);
     assert_close!(m.total_area(), 2.0 * (6.0 + 8.0 + 12.0));
 }
@@ -499,10 +502,8 @@ fn division_by_zero_and_nan_point_at_the_expression() {
 #[test]
 fn infinite_recursion_hits_the_depth_limit() {
     let src = "Lot --> A\nA --> t(0, 1, 0) B\nB --> A";
-    let e = derive_err(src);
-    assert!(e.to_string().contains("depth limit of 256"), "{e}");
-    let loc = &e.locations()[0];
-    assert!(loc.line == 2 || loc.line == 3, "{e}");
+    // Depth 257 is reached by a `B` (Lot is depth 1, every A even, every B odd), created in A.
+    assert_at(&derive_err(src), src, "B\n", "depth limit of 256");
 }
 
 #[test]
@@ -564,6 +565,20 @@ fn derive_command_exits_2_on_bad_rules() {
     let ok = thumbgal::cli::derive::DeriveArgs { output: Some(out.clone()), ..args };
     thumbgal::cli::derive::run(&ok).unwrap();
     assert!(out.is_file());
+}
+
+#[test]
+fn deep_nesting_is_an_error_not_a_stack_overflow() {
+    for src in [
+        format!("A --> extrude({}1{}) M", "(".repeat(100_000), ")".repeat(100_000)),
+        format!("A --> extrude({}1) M", "-".repeat(100_000)),
+        format!("A --> {}X{}", "[ ".repeat(100_000), " ]".repeat(100_000)),
+        format!("A --> {}X{}", "case true : ".repeat(50_000), " else : Y".repeat(50_000)),
+        format!("A --> split(x) {{ {}1 : X{} }}", "1 : split(x) { ".repeat(50_000), " }".repeat(50_000)),
+    ] {
+        let e = parse_err(&src);
+        assert!(e.to_string().contains("nested too deeply"), "{}", &e.to_string()[..200.min(e.to_string().len())]);
+    }
 }
 
 #[test]
