@@ -3,7 +3,10 @@
 //! All files are rendered in memory first, then each is written to a temporary file in the
 //! output folder and only when every one of them is on disk are they renamed over the old
 //! ones. A failure at any point removes the temporary files, so the folder never holds a
-//! half-written file; a rerun into the same folder replaces the previous report.
+//! half-written file; a rerun into the same folder replaces the previous report. A rename that
+//! fails part way (rare: a folder in a file's place is caught before any rename) leaves whole new
+//! files next to whole old ones; `index.html` is renamed last, so the page is never newer than
+//! what it shows.
 
 use std::borrow::Cow;
 use std::fmt::Write as _;
@@ -48,8 +51,8 @@ pub enum ReportError {
 pub fn write_report(data: &GalleryData, out_dir: &Path) -> Result<Vec<PathBuf>, ReportError> {
     let at = |name: &str| out_dir.join(name);
     let files: Vec<(&str, Vec<u8>)> = vec![
-        (GALLERY_PNG, encode_png(&gallery_image(data, &at(GALLERY_PNG))?, &at(GALLERY_PNG))?),
-        (CLUSTERS_PNG, encode_png(&clusters_image(data, &at(CLUSTERS_PNG))?, &at(CLUSTERS_PNG))?),
+        (GALLERY_PNG, encode_canvas(gallery_image(data, &at(GALLERY_PNG))?, &at(GALLERY_PNG))?),
+        (CLUSTERS_PNG, encode_canvas(clusters_image(data, &at(CLUSTERS_PNG))?, &at(CLUSTERS_PNG))?),
         (PCA_SVG, pca_svg(data, &at(PCA_SVG))?.into_bytes()),
         (BESTVIEW_SVG, bestview_svg(data, &at(BESTVIEW_SVG))?.into_bytes()),
         (SAMPLES_CSV, samples_csv(data, &at(SAMPLES_CSV))?.into_bytes()),
@@ -75,6 +78,14 @@ fn write_and_replace(
     files: &[(&str, Vec<u8>)],
     temporaries: &mut Vec<PathBuf>,
 ) -> Result<Vec<PathBuf>, ReportError> {
+    // A folder where a file goes would fail its rename after others succeeded: refuse up front.
+    for (name, _) in files {
+        let path = out_dir.join(name);
+        if path.is_dir() {
+            let source = io::Error::new(io::ErrorKind::IsADirectory, "a folder is in the way");
+            return Err(ReportError::Write { path, source });
+        }
+    }
     for (name, bytes) in files {
         let temporary = out_dir.join(format!(".{name}.{}.tmp", std::process::id()));
         temporaries.push(temporary.clone());
@@ -146,14 +157,24 @@ const RING_GREY: [u8; 3] = [205, 205, 205];
 // ------------------------------------------------------------------------------------------
 // PNG images
 
-/// Opaque RGB: both canvases are on white, so an alpha channel would only add bytes.
-fn encode_png(image: &RgbaImage, path: &Path) -> Result<Vec<u8>, ReportError> {
-    let rgb = DynamicImage::ImageRgba8(image.clone()).into_rgb8();
+fn encode_png(
+    raw: &[u8],
+    width: u32,
+    height: u32,
+    colour: ExtendedColorType,
+    path: &Path,
+) -> Result<Vec<u8>, ReportError> {
     let mut bytes = Vec::new();
     PngEncoder::new(&mut bytes)
-        .write_image(rgb.as_raw(), rgb.width(), rgb.height(), ExtendedColorType::Rgb8)
+        .write_image(raw, width, height, colour)
         .map_err(|source| ReportError::Png { path: path.to_path_buf(), source })?;
     Ok(bytes)
+}
+
+/// Opaque RGB: both canvases are on white, so an alpha channel would only add bytes.
+fn encode_canvas(canvas: RgbaImage, path: &Path) -> Result<Vec<u8>, ReportError> {
+    let rgb = DynamicImage::ImageRgba8(canvas).into_rgb8();
+    encode_png(rgb.as_raw(), rgb.width(), rgb.height(), ExtendedColorType::Rgb8, path)
 }
 
 /// Draws `thumbnail` into `rect`, resized when its size differs, blended over what is there.
@@ -287,7 +308,7 @@ fn svg_open(out: &mut String, width: u32, height: u32, title: &str) {
     );
 }
 
-const PCA_W: u32 = 820;
+const PCA_W: u32 = 880;
 const PCA_H: u32 = 640;
 const PCA_X0: f64 = 70.0;
 const PCA_Y0: f64 = 30.0;
@@ -301,7 +322,12 @@ fn pca_svg(data: &GalleryData, path: &Path) -> Result<String, ReportError> {
     if points.len() != data.samples.len() || assignment.len() != data.samples.len() {
         return Err(inconsistent(
             path,
-            format!("{} PCA points and {} assignments for {} samples", points.len(), assignment.len(), data.samples.len()),
+            format!(
+                "{} PCA points and {} assignments for {} samples",
+                points.len(),
+                assignment.len(),
+                data.samples.len()
+            ),
         ));
     }
     let finite: Vec<&[f64; 2]> = points.iter().filter(|p| p[0].is_finite() && p[1].is_finite()).collect();
@@ -464,15 +490,8 @@ fn bestview_svg(data: &GalleryData, path: &Path) -> Result<String, ReportError> 
     if best >= views.len() {
         return Err(inconsistent(path, format!("best view {best} of {} viewpoints", views.len())));
     }
-    let mut png = Vec::new();
-    PngEncoder::new(&mut png)
-        .write_image(
-            data.thumbnails.center.image.as_raw(),
-            data.thumbnails.center.image.width(),
-            data.thumbnails.center.image.height(),
-            ExtendedColorType::Rgba8,
-        )
-        .map_err(|source| ReportError::Png { path: path.to_path_buf(), source })?;
+    let thumbnail = &data.thumbnails.center.image;
+    let png = encode_png(thumbnail.as_raw(), thumbnail.width(), thumbnail.height(), ExtendedColorType::Rgba8, path)?;
 
     // Band centres, so that a single viewpoint still sits inside the plot.
     let x = |i: usize| BV_X0 + BV_PLOT_W * (i as f64 + 0.5) / views.len() as f64;
@@ -646,7 +665,12 @@ fn samples_csv(data: &GalleryData, path: &Path) -> Result<String, ReportError> {
         if sample.params.len() != data.param_names.len() {
             return Err(inconsistent(
                 path,
-                format!("sample {} has {} parameter values for {} names", sample.index, sample.params.len(), data.param_names.len()),
+                format!(
+                    "sample {} has {} parameter values for {} names",
+                    sample.index,
+                    sample.params.len(),
+                    data.param_names.len()
+                ),
             ));
         }
         let _ = write!(out, "{},{}", sample.index, csv_field(&sample.start_shape));
@@ -746,11 +770,15 @@ fn gallery_json(data: &GalleryData, path: &Path) -> Result<Vec<u8>, ReportError>
     let best = data.best_view.views.get(data.best_view.index).ok_or_else(|| {
         inconsistent(path, format!("best view {} of {} viewpoints", data.best_view.index, data.best_view.views.len()))
     })?;
-    if c.representatives.len() != c.sizes.len() || c.members.len() != c.sizes.len() || c.centers.len() != c.sizes.len() {
+    if c.representatives.len() != c.sizes.len() || c.members.len() != c.sizes.len() || c.centers.len() != c.sizes.len()
+    {
         return Err(inconsistent(path, format!("cluster tables of different lengths ({} clusters)", c.sizes.len())));
     }
     if data.order.len() != data.layout.ring.len() {
-        return Err(inconsistent(path, format!("{} ordered representatives for {} ring slots", data.order.len(), data.layout.ring.len())));
+        return Err(inconsistent(
+            path,
+            format!("{} ordered representatives for {} ring slots", data.order.len(), data.layout.ring.len()),
+        ));
     }
     let record = RunRecord {
         source: &data.source,
@@ -770,7 +798,12 @@ fn gallery_json(data: &GalleryData, path: &Path) -> Result<Vec<u8>, ReportError>
         default_cluster: c.default_cluster,
         inertia: c.inertia,
         clusters: (0..c.sizes.len())
-            .map(|k| ClusterRecord { size: c.sizes[k], representative: c.representatives[k], center: c.centers[k], members: &c.members[k] })
+            .map(|k| ClusterRecord {
+                size: c.sizes[k],
+                representative: c.representatives[k],
+                center: c.centers[k],
+                members: &c.members[k],
+            })
             .collect(),
         order: &data.order,
         layout: LayoutRecord {
@@ -789,7 +822,8 @@ fn gallery_json(data: &GalleryData, path: &Path) -> Result<Vec<u8>, ReportError>
         pca_points: &data.pca_points,
         timings_ms: Timings(&data.timings_ms),
     };
-    let mut bytes = serde_json::to_vec_pretty(&record).map_err(|source| ReportError::Json { path: path.to_path_buf(), source })?;
+    let mut bytes =
+        serde_json::to_vec_pretty(&record).map_err(|source| ReportError::Json { path: path.to_path_buf(), source })?;
     bytes.push(b'\n');
     Ok(bytes)
 }
@@ -870,7 +904,8 @@ fn index_html(data: &GalleryData, path: &Path) -> Result<String, ReportError> {
     let mut columns = vec!["ring slot", "sample", "cluster", "cluster size", "start shape"];
     columns.extend(data.param_names.iter().map(String::as_str));
     header(&mut out, &columns);
-    let shown = std::iter::once(("centre".to_string(), 0)).chain(data.order.iter().enumerate().map(|(slot, &s)| ((slot + 1).to_string(), s)));
+    let shown = std::iter::once(("centre".to_string(), 0))
+        .chain(data.order.iter().enumerate().map(|(slot, &s)| ((slot + 1).to_string(), s)));
     for (slot, sample_index) in shown {
         let sample = data.samples.get(sample_index).ok_or_else(|| {
             inconsistent(path, format!("representative {sample_index} of {} samples", data.samples.len()))
@@ -878,9 +913,12 @@ fn index_html(data: &GalleryData, path: &Path) -> Result<String, ReportError> {
         let cluster = c.assignment.get(sample_index).copied().ok_or_else(|| {
             inconsistent(path, format!("sample {sample_index} has no cluster ({} assignments)", c.assignment.len()))
         })?;
-        let size = c.sizes.get(cluster).copied().unwrap_or(0);
+        let size = c.sizes.get(cluster).copied().ok_or_else(|| {
+            inconsistent(path, format!("sample {sample_index} is in cluster {cluster} of {}", c.sizes.len()))
+        })?;
         let (index, cluster, size) = (sample.index.to_string(), cluster.to_string(), size.to_string());
-        let mut cells = vec![(slot.as_str(), false), (&index, true), (&cluster, true), (&size, true), (&sample.start_shape, false)];
+        let mut cells =
+            vec![(slot.as_str(), false), (&index, true), (&cluster, true), (&size, true), (&sample.start_shape, false)];
         cells.extend(sample.params.iter().map(|p| (p.as_str(), true)));
         row(&mut out, &cells);
     }
