@@ -13,6 +13,8 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Sample a rule set (or a folder of variants) and write its thumbnail gallery.
+    Gallery(cli::gallery::GalleryArgs),
     /// Print the attribute vector of a model from one view.
     Attrs(cli::attrs::AttrsArgs),
     /// Find the best view of a model and print the per-view table.
@@ -26,6 +28,7 @@ enum Command {
 fn main() {
     let args = Cli::parse();
     let result = match &args.command {
+        Command::Gallery(a) => cli::gallery::run(a),
         Command::Attrs(a) => cli::attrs::run(a),
         Command::Bestview(a) => cli::bestview::run(a),
         Command::Derive(a) => cli::derive::run(a),

@@ -28,6 +28,7 @@ pub mod attrs;
 pub mod bench;
 pub mod bestview;
 pub mod derive;
+pub mod gallery;
 
 use std::path::Path;
 use std::sync::Arc;

@@ -4,6 +4,7 @@
 //! clustering → layout → thumbnails); [`report::write_report`] turns it into the files of
 //! SPEC §8 and nothing reaches back upstream.
 
+pub mod pipeline;
 pub mod report;
 
 use image::RgbaImage;

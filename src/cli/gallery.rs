@@ -1,0 +1,160 @@
+//! `thumbgal gallery [RULES.cga | VARIANTS_DIR]`: the whole pipeline, with progress bars and a
+//! one-paragraph summary (SPEC §8).
+
+use std::io::IsTerminal;
+use std::path::PathBuf;
+use std::sync::Mutex;
+
+use indicatif::{ProgressBar, ProgressStyle};
+
+use super::{bad_input, GpuArgs};
+use crate::bestview::parse_views;
+use crate::gallery::pipeline::{run_gallery, GalleryConfig, ProgressEvent};
+use crate::gallery::report::write_report;
+use crate::grammar::RuleSet;
+use crate::sampling::{SampleError, SampleSource};
+
+#[derive(clap::Args, Debug)]
+pub struct GalleryArgs {
+    /// A rule file (.cga) or a folder of .glb/.gltf variants.
+    #[arg(default_value = "rules/petronas.cga")]
+    pub source: PathBuf,
+    /// Random samples besides the default model (rule sets only).
+    #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u64).range(0..=1_000_000))]
+    pub samples: u64,
+    /// Number of clusters K (at most the number of distinct vectors).
+    #[arg(long, default_value_t = 14, value_parser = clap::value_parser!(u64).range(1..=1000))]
+    pub clusters: u64,
+    /// k-means++ restarts; the lowest inertia wins.
+    #[arg(long, default_value_t = 8, value_parser = clap::value_parser!(u64).range(1..=1000))]
+    pub restarts: u64,
+    /// Seed of sampling and clustering.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Best-view viewpoints: AZIMUTHSxELEVATION_RINGS.
+    #[arg(long, default_value = "32x4")]
+    pub views: String,
+    /// Analysis resolution in pixels (RES×RES).
+    #[arg(long, default_value_t = 256, value_parser = clap::value_parser!(u32).range(8..=4096))]
+    pub res: u32,
+    /// Centre thumbnail side in pixels; ring thumbnails are a third of it.
+    #[arg(long, default_value_t = 480, value_parser = clap::value_parser!(u32).range(48..=2048))]
+    pub thumb_res: u32,
+    /// Pin an attribute in every sample, e.g. `--param floors=40` (repeatable).
+    #[arg(long = "param", value_name = "NAME=VALUE")]
+    pub params: Vec<String>,
+    /// Output folder.
+    #[arg(long, short = 'o', default_value = "out")]
+    pub out: PathBuf,
+    /// No progress bars.
+    #[arg(long, short = 'q')]
+    pub quiet: bool,
+    #[command(flatten)]
+    pub gpu: GpuArgs,
+}
+
+/// Errors of the input (rules, variants, parameters) are the user's; GPU failures are not.
+fn classify(e: SampleError) -> anyhow::Error {
+    match e {
+        SampleError::Gpu(g) => anyhow::Error::new(g),
+        SampleError::WorkerPanicked => anyhow::Error::new(e),
+        other => bad_input(other),
+    }
+}
+
+fn open_source(args: &GalleryArgs) -> anyhow::Result<SampleSource> {
+    let pins: Vec<(String, String)> = args
+        .params
+        .iter()
+        .map(|p| {
+            p.split_once('=')
+                .map(|(k, v)| (k.trim().to_owned(), v.trim().to_owned()))
+                .ok_or_else(|| bad_input(format!("--param expects NAME=VALUE, got {p:?}")))
+        })
+        .collect::<anyhow::Result<_>>()?;
+    if args.source.is_dir() {
+        if !pins.is_empty() {
+            return Err(bad_input("--param applies to rule files, not to variant folders"));
+        }
+        return SampleSource::from_variants(&args.source).map_err(classify);
+    }
+    let rules = RuleSet::load(&args.source).map_err(bad_input)?;
+    SampleSource::from_rules(rules, args.samples as usize, args.seed, &pins).map_err(classify)
+}
+
+pub fn run(args: &GalleryArgs) -> anyhow::Result<()> {
+    let views = parse_views(&args.views).map_err(bad_input)?;
+    let source = open_source(args)?;
+    if !source.varies() {
+        eprintln!(
+            "note: {} has no @Range attribute and one start shape (or one variant): every sample equals the default, so the gallery shows one model",
+            source.name()
+        );
+    }
+    let mut engine = args.gpu.open()?;
+    let config = GalleryConfig {
+        views,
+        resolution: args.res,
+        clusters: args.clusters as usize,
+        restarts: args.restarts as usize,
+        seed: args.seed,
+        thumb_size: args.thumb_res,
+    };
+    let show = !args.quiet && std::io::stderr().is_terminal();
+    let bar: Mutex<Option<ProgressBar>> = Mutex::new(None);
+    let progress = |event: ProgressEvent| {
+        if !show {
+            return;
+        }
+        let Ok(mut bar) = bar.lock() else { return };
+        match event {
+            ProgressEvent::Start { stage, total } => {
+                let b = ProgressBar::new(total as u64);
+                if let Ok(style) = ProgressStyle::with_template("{prefix:>20} [{bar:40}] {pos}/{len} {elapsed}") {
+                    b.set_style(style.progress_chars("=> "));
+                }
+                b.set_prefix(stage);
+                *bar = Some(b);
+            }
+            ProgressEvent::Advance { done } => {
+                if let Some(b) = bar.as_ref() {
+                    b.set_position(done as u64);
+                }
+            }
+            ProgressEvent::Finish => {
+                if let Some(b) = bar.take() {
+                    b.finish();
+                }
+            }
+        }
+    };
+    let data = run_gallery(&mut engine, &source, &config, &progress).map_err(classify)?;
+    let report_start = std::time::Instant::now();
+    let files = write_report(&data, &args.out).map_err(bad_input)?;
+    let report_ms = report_start.elapsed().as_secs_f64() * 1e3;
+
+    let best = data.best_view.best();
+    let sizes: Vec<String> = data.clustering.sizes.iter().map(|s| s.to_string()).collect();
+    let stages: Vec<String> = data.timings_ms.iter().map(|(s, ms)| format!("{s} {ms:.0} ms")).collect();
+    let index = files.iter().find(|f| f.ends_with("index.html")).unwrap_or(&args.out);
+    println!(
+        "{}: {} models analysed at {}² on {}. Best view: azimuth {:.2}°, elevation {:.2}° (view {} of {}, score {:.3}). \
+         {} clusters, sizes {}; {} representatives around the default. Times: {}, report {:.0} ms. Report: {}",
+        data.source,
+        data.samples.len(),
+        data.resolution,
+        data.device,
+        best.viewpoint.azimuth,
+        best.viewpoint.elevation,
+        data.best_view.index,
+        data.best_view.views.len(),
+        best.score,
+        data.clustering.k(),
+        sizes.join(" "),
+        data.order.len(),
+        stages.join(", "),
+        report_ms,
+        index.display()
+    );
+    Ok(())
+}

@@ -1,0 +1,144 @@
+//! The paper's Algorithm 1, whole: best view of the default model, every sample's attribute
+//! vector from that direction, weighted k-means++, PCA layout, thumbnails of the shown models.
+
+use std::time::Instant;
+
+use super::{GalleryData, SampleRecord, Thumbnail, Thumbnails};
+use crate::bestview::find_best_view;
+use crate::camera::Camera;
+use crate::cluster::{cluster, KMeansConfig, CLUSTER_WEIGHTS};
+use crate::gpu::{AttributeEngine, Job, PreparedMesh};
+use crate::layout::{layout, LayoutConfig};
+use crate::pca::Pca;
+use crate::sampling::{analyze_samples, SampleError, SampleSource};
+
+#[derive(Clone, Debug)]
+pub struct GalleryConfig {
+    /// Best-view grid: azimuths × elevation rings.
+    pub views: (u32, u32),
+    /// Analysis resolution (R×R).
+    pub resolution: u32,
+    pub clusters: usize,
+    pub restarts: usize,
+    pub seed: u64,
+    /// Side of the centre thumbnail; ring thumbnails are a third of it.
+    pub thumb_size: u32,
+}
+
+impl Default for GalleryConfig {
+    fn default() -> Self {
+        GalleryConfig { views: (32, 4), resolution: 256, clusters: 14, restarts: 8, seed: 0, thumb_size: 480 }
+    }
+}
+
+/// Members shown per cluster row of `clusters.png`.
+pub const CLUSTER_ROW_MEMBERS: usize = 8;
+
+/// Progress of a run, for progress bars.
+#[derive(Clone, Copy, Debug)]
+pub enum ProgressEvent {
+    /// A stage starts; `total` is its number of steps.
+    Start { stage: &'static str, total: usize },
+    /// `done` steps of the current stage are finished.
+    Advance { done: usize },
+    Finish,
+}
+
+fn ms(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
+}
+
+/// Runs the whole analysis on `source` and returns the run record the report is written from.
+pub fn run_gallery(
+    engine: &mut AttributeEngine,
+    source: &SampleSource,
+    config: &GalleryConfig,
+    progress: &dyn Fn(ProgressEvent),
+) -> Result<GalleryData, SampleError> {
+    let total = Instant::now();
+    let mut timings: Vec<(String, f64)> = Vec::new();
+
+    progress(ProgressEvent::Start { stage: "best view", total: 1 });
+    let t = Instant::now();
+    let default_mesh = source.prepare(&[0])?.pop().ok_or(SampleError::EmptyVariantSet(source.name().into()))?;
+    let (best_view, _) = find_best_view(engine, &default_mesh, config.views.0, config.views.1, config.resolution)?;
+    let viewpoint = best_view.best().viewpoint;
+    timings.push(("best_view".into(), ms(t)));
+    progress(ProgressEvent::Finish);
+
+    progress(ProgressEvent::Start { stage: "derive + attributes", total: source.len() });
+    let analysis = analyze_samples(engine, source, viewpoint, config.resolution, &|done| progress(ProgressEvent::Advance { done }))?;
+    timings.push(("derive".into(), analysis.timings.derive_ms));
+    timings.push(("raster".into(), analysis.timings.gpu.raster_ms));
+    timings.push(("reduce".into(), analysis.timings.gpu.reduce_ms + analysis.timings.gpu.finalize_ms));
+    timings.push(("attributes".into(), analysis.timings.wall_ms));
+    progress(ProgressEvent::Finish);
+
+    progress(ProgressEvent::Start { stage: "cluster", total: 1 });
+    let t = Instant::now();
+    let vectors: Vec<[f32; 8]> = analysis.vectors.iter().map(|v| v.0).collect();
+    let kmeans = KMeansConfig { k: config.clusters, restarts: config.restarts, seed: config.seed, ..KMeansConfig::default() };
+    let clustering = cluster(&vectors, &kmeans);
+    let pca = Pca::fit(&vectors, &CLUSTER_WEIGHTS);
+    let pca_points = pca.project_all(&vectors);
+    let ring_reps: Vec<usize> =
+        (0..clustering.k()).filter(|&c| c != clustering.default_cluster).map(|c| clustering.representatives[c]).collect();
+    let ring_points: Vec<[f64; 2]> = ring_reps.iter().map(|&i| pca_points[i]).collect();
+    let gallery_layout = layout(pca_points[0], &ring_points, &LayoutConfig::new(config.thumb_size));
+    let order: Vec<usize> = gallery_layout.ring.iter().map(|slot| ring_reps[slot.representative]).collect();
+    timings.push(("cluster".into(), ms(t)));
+    progress(ProgressEvent::Finish);
+
+    // Only the shown models are derived again and rendered: the centre, the ring and the first
+    // members of every cluster row.
+    let rows: Vec<Vec<usize>> = clustering.members.iter().map(|m| m.iter().take(CLUSTER_ROW_MEMBERS).copied().collect()).collect();
+    let mut shown: Vec<usize> = std::iter::once(0).chain(order.iter().copied()).chain(rows.iter().flatten().copied()).collect();
+    shown.sort_unstable();
+    shown.dedup();
+    progress(ProgressEvent::Start { stage: "thumbnails", total: 3 });
+    let t = Instant::now();
+    let meshes: Vec<PreparedMesh> = source.prepare(&shown)?;
+    let refs: Vec<&PreparedMesh> = meshes.iter().collect();
+    let slot = |sample: usize| shown.binary_search(&sample).unwrap_or(0);
+    let mut render = |samples: &[usize], size: u32| -> Result<Vec<Thumbnail>, SampleError> {
+        let jobs: Vec<Job> =
+            samples.iter().map(|&s| Job { mesh: slot(s), camera: Camera::framing(meshes[slot(s)].sphere, viewpoint) }).collect();
+        let images = engine.render_thumbnails(&refs, &jobs, size)?;
+        Ok(samples.iter().zip(images).map(|(&sample, image)| Thumbnail { sample, image }).collect())
+    };
+    let ring_size = gallery_layout.ring.first().map_or(config.thumb_size / 3, |s| s.rect.width);
+    let center = render(&[0], gallery_layout.center.width)?.pop();
+    progress(ProgressEvent::Advance { done: 1 });
+    let ring = render(&order, ring_size)?;
+    progress(ProgressEvent::Advance { done: 2 });
+    let row_size = (config.thumb_size / 5).max(16);
+    let flat_rows: Vec<usize> = rows.iter().flatten().copied().collect();
+    let mut row_images = render(&flat_rows, row_size)?.into_iter();
+    let cluster_rows: Vec<Vec<Thumbnail>> = rows.iter().map(|r| row_images.by_ref().take(r.len()).collect()).collect();
+    timings.push(("thumbnails".into(), ms(t)));
+    progress(ProgressEvent::Finish);
+
+    let param_names = source.param_names();
+    let samples = (0..source.len())
+        .map(|i| {
+            let (start_shape, params) = source.describe(i);
+            SampleRecord { index: i, start_shape, params, vector: analysis.vectors[i], faces: analysis.face_counts[i] }
+        })
+        .collect();
+    timings.push(("total".into(), ms(total)));
+    Ok(GalleryData {
+        source: source.name(),
+        device: engine.context().info.name.clone(),
+        seed: config.seed,
+        resolution: config.resolution,
+        param_names,
+        samples,
+        best_view,
+        clustering,
+        pca_points,
+        order,
+        layout: gallery_layout,
+        thumbnails: Thumbnails { center: center.ok_or(SampleError::EmptyVariantSet(source.name().into()))?, ring, cluster_rows },
+        timings_ms: timings,
+    })
+}

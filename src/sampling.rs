@@ -1,0 +1,311 @@
+//! Sampling (SPEC §7): the models a gallery analyses, and the pipelined analysis that derives
+//! them on the CPU while the GPU renders and reduces the previous batch.
+//!
+//! Sample 0 is the default model. Samples 1..=N draw every `@Range` attribute uniformly and one
+//! start shape uniformly from a ChaCha8 stream seeded with splitmix64(seed ⊕ i); that value is
+//! also the derivation seed. A variant set (a folder of .glb files from another tool) takes the
+//! place of a rule set: each file is one sample, `default.glb` (or the first in sorted order) is
+//! sample 0.
+
+use std::ops::Range;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+
+use crate::attributes::{AttributeVector, Variant};
+use crate::camera::{Camera, Viewpoint};
+use crate::gpu::{AttributeEngine, GpuError, Job, PassTimings, PreparedMesh, Readback};
+use crate::grammar::{GrammarError, Limits, ParamValues, RuleSet, StartShape};
+use crate::model::gltf::{load_with_extras, GltfError};
+use crate::model::Model;
+
+#[derive(Debug, thiserror::Error)]
+pub enum SampleError {
+    #[error("{0}")]
+    Grammar(#[from] GrammarError),
+    #[error("{0}")]
+    Gltf(#[from] GltfError),
+    #[error("sample {index} ({description}): {source}")]
+    Derive { index: usize, description: String, source: GrammarError },
+    #[error("sample {index}: {source}")]
+    Model { index: usize, source: GpuError },
+    #[error("{0}")]
+    Gpu(#[from] GpuError),
+    #[error("{}: no .glb or .gltf files in this folder", .0.display())]
+    EmptyVariantSet(PathBuf),
+    #[error("cannot read the variant folder {}: {source}", path.display())]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("the derivation thread of a batch panicked")]
+    WorkerPanicked,
+}
+
+/// splitmix64: the per-sample seed mixer (SPEC §7).
+pub fn splitmix64(x: u64) -> u64 {
+    let mut z = x.wrapping_add(0x9e37_79b9_7f4a_7c15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
+}
+
+/// One sample of a rule set: its parameter values, start shape and derivation seed.
+#[derive(Clone, Debug)]
+pub struct SampleSpec {
+    pub values: ParamValues,
+    pub start: StartShape,
+    pub seed: u64,
+}
+
+/// Where the samples come from.
+pub enum SampleSource {
+    Rules { rules: RuleSet, specs: Vec<SampleSpec>, limits: Limits },
+    Variants { root: PathBuf, files: Vec<PathBuf>, param_names: Vec<String>, params: Vec<Vec<String>> },
+}
+
+impl SampleSource {
+    /// The default model plus `samples` random samples of `rules`, with `pins` (NAME=VALUE)
+    /// fixed in all of them.
+    pub fn from_rules(rules: RuleSet, samples: usize, seed: u64, pins: &[(String, String)]) -> Result<Self, SampleError> {
+        let mut pinned = rules.default_values();
+        for (name, value) in pins {
+            rules.set_param(&mut pinned, name, value)?;
+        }
+        let starts = rules.start_shapes().to_vec();
+        let default_start = starts.first().copied().unwrap_or(StartShape::RectM);
+        let mut specs = vec![SampleSpec { values: pinned.clone(), start: default_start, seed: splitmix64(seed) }];
+        for i in 1..=samples as u64 {
+            let sample_seed = splitmix64(seed ^ i);
+            let mut rng = ChaCha8Rng::seed_from_u64(sample_seed);
+            let mut values = rules.sample_values(&mut rng);
+            for (name, _) in pins {
+                if let Some(v) = pinned.get(name) {
+                    values.insert(name.clone(), v.clone());
+                }
+            }
+            let start = if starts.is_empty() { default_start } else { starts[rng.gen_range(0..starts.len())] };
+            specs.push(SampleSpec { values, start, seed: sample_seed });
+        }
+        Ok(SampleSource::Rules { rules, specs, limits: Limits::default() })
+    }
+
+    /// Every .glb/.gltf file of `dir`; parameters from each file's `extras.params` (or the
+    /// extras object's scalar fields).
+    pub fn from_variants(dir: &Path) -> Result<Self, SampleError> {
+        let io = |source| SampleError::Io { path: dir.to_owned(), source };
+        let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+            .map_err(io)?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.extension().and_then(|e| e.to_str()).is_some_and(|e| e.eq_ignore_ascii_case("glb") || e.eq_ignore_ascii_case("gltf")))
+            .collect();
+        files.sort();
+        if files.is_empty() {
+            return Err(SampleError::EmptyVariantSet(dir.to_owned()));
+        }
+        if let Some(i) = files.iter().position(|p| p.file_stem().is_some_and(|s| s == "default")) {
+            let default = files.remove(i);
+            files.insert(0, default);
+        }
+        let extras: Vec<serde_json::Map<String, serde_json::Value>> = files
+            .par_iter()
+            .map(|f| {
+                let (_, extras) = load_with_extras(f)?;
+                let params = extras.get("params").cloned().unwrap_or(extras);
+                Ok(params.as_object().cloned().unwrap_or_default())
+            })
+            .collect::<Result<_, GltfError>>()?;
+        let mut param_names: Vec<String> = Vec::new();
+        for e in &extras {
+            for (k, v) in e {
+                if !v.is_object() && !v.is_array() && !param_names.contains(k) {
+                    param_names.push(k.clone());
+                }
+            }
+        }
+        let params = extras
+            .iter()
+            .map(|e| {
+                param_names
+                    .iter()
+                    .map(|n| match e.get(n) {
+                        Some(serde_json::Value::String(s)) => s.clone(),
+                        Some(v) => v.to_string(),
+                        None => String::new(),
+                    })
+                    .collect()
+            })
+            .collect();
+        Ok(SampleSource::Variants { root: dir.to_owned(), files, param_names, params })
+    }
+
+    /// Number of samples, the default included.
+    pub fn len(&self) -> usize {
+        match self {
+            SampleSource::Rules { specs, .. } => specs.len(),
+            SampleSource::Variants { files, .. } => files.len(),
+        }
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// The rule file or variant folder, for reports.
+    pub fn name(&self) -> String {
+        match self {
+            SampleSource::Rules { rules, .. } => rules.file_name().to_owned(),
+            SampleSource::Variants { root, .. } => root.display().to_string(),
+        }
+    }
+
+    /// Whether any sample can differ from the default (a rule set with no `@Range` and one
+    /// start shape cannot).
+    pub fn varies(&self) -> bool {
+        match self {
+            SampleSource::Rules { rules, .. } => !rules.params().is_empty() || rules.start_shapes().len() > 1,
+            SampleSource::Variants { files, .. } => files.len() > 1,
+        }
+    }
+
+    pub fn param_names(&self) -> Vec<String> {
+        match self {
+            SampleSource::Rules { rules, .. } => rules.params().iter().map(|p| p.name.clone()).collect(),
+            SampleSource::Variants { param_names, .. } => param_names.clone(),
+        }
+    }
+
+    /// Start shape (or file name) and parameter values of sample `index`, as text.
+    pub fn describe(&self, index: usize) -> (String, Vec<String>) {
+        match self {
+            SampleSource::Rules { rules, specs, .. } => {
+                let spec = &specs[index];
+                let values = rules.params().iter().map(|p| spec.values.get(&p.name).map(|v| v.to_string()).unwrap_or_default()).collect();
+                (spec.start.name().to_owned(), values)
+            }
+            SampleSource::Variants { files, params, .. } => {
+                let name = files[index].file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+                (name, params[index].clone())
+            }
+        }
+    }
+
+    /// Derives (or loads) sample `index`.
+    pub fn model(&self, index: usize) -> Result<Model, SampleError> {
+        match self {
+            SampleSource::Rules { rules, specs, limits } => {
+                let spec = &specs[index];
+                rules.derive(&spec.values, spec.start, spec.seed, limits).map_err(|source| {
+                    let (start, values) = self.describe(index);
+                    let names = self.param_names();
+                    let params: Vec<String> = names.iter().zip(values).map(|(n, v)| format!("{n}={v}")).collect();
+                    SampleError::Derive { index, description: format!("{start}, {}", params.join(" ")), source }
+                })
+            }
+            SampleSource::Variants { files, .. } => Ok(load_with_extras(&files[index])?.0),
+        }
+    }
+
+    /// Derives and prepares the samples `indices` in parallel, in that order.
+    pub fn prepare(&self, indices: &[usize]) -> Result<Vec<PreparedMesh>, SampleError> {
+        indices
+            .par_iter()
+            .map(|&i| PreparedMesh::new(&self.model(i)?).map_err(|source| SampleError::Model { index: i, source }))
+            .collect()
+    }
+}
+
+/// Where the analysis of all samples spent its time.
+#[derive(Clone, Copy, Debug, Default, serde::Serialize)]
+pub struct AnalysisTimings {
+    /// Derivation + preparation on the CPU, summed over batches (mostly hidden behind the GPU).
+    pub derive_ms: f64,
+    /// Derivation time not hidden behind GPU work (the first batch).
+    pub derive_exposed_ms: f64,
+    /// Host wall time of the GPU submissions.
+    pub gpu_wall_ms: f64,
+    pub gpu: PassTimings,
+    pub wall_ms: f64,
+    pub batches: usize,
+    pub triangles: u64,
+}
+
+#[derive(Clone, Debug, Default)]
+pub struct SampleAnalysis {
+    /// Cluster-variant vector of every sample.
+    pub vectors: Vec<AttributeVector>,
+    pub face_counts: Vec<usize>,
+    pub timings: AnalysisTimings,
+}
+
+/// Largest batch of samples analysed at once: bounds the meshes held in memory (two batches:
+/// the one on the GPU and the one being derived) independently of N.
+pub const MAX_SAMPLE_BATCH: usize = 128;
+
+/// Renders every sample from `viewpoint` (each framed by its own bounding sphere) and reads back
+/// its cluster-variant vector. Batch k+1 is derived on the rayon pool while batch k is on the
+/// GPU. `progress` is called with the number of samples done.
+pub fn analyze_samples(
+    engine: &mut AttributeEngine,
+    source: &SampleSource,
+    viewpoint: Viewpoint,
+    resolution: u32,
+    progress: &dyn Fn(usize),
+) -> Result<SampleAnalysis, SampleError> {
+    let start = Instant::now();
+    let n = source.len();
+    let batch = engine.batch_capacity(resolution, Readback::Vectors).clamp(1, MAX_SAMPLE_BATCH);
+    let ranges: Vec<Range<usize>> = (0..n).step_by(batch).map(|s| s..(s + batch).min(n)).collect();
+    let mut out = SampleAnalysis::default();
+    let timed_prepare = |r: Range<usize>| {
+        let t = Instant::now();
+        source.prepare(&r.collect::<Vec<_>>()).map(|m| (m, t.elapsed().as_secs_f64() * 1e3))
+    };
+    let mut next = ranges.first().map(|r| timed_prepare(r.clone()));
+    if let Some(Ok((_, ms))) = &next {
+        out.timings.derive_exposed_ms = *ms;
+    }
+    for k in 0..ranges.len() {
+        let (meshes, derive_ms) = match next.take() {
+            Some(r) => r?,
+            None => break,
+        };
+        out.timings.derive_ms += derive_ms;
+        let jobs: Vec<Job> = meshes.iter().enumerate().map(|(i, m)| Job { mesh: i, camera: Camera::framing(m.sphere, viewpoint) }).collect();
+        let refs: Vec<&PreparedMesh> = meshes.iter().collect();
+        let following = ranges.get(k + 1).cloned();
+        let (gpu, derived) = std::thread::scope(|s| {
+            let worker = following.map(|r| s.spawn(move || timed_prepare(r)));
+            let t = Instant::now();
+            let gpu = engine.evaluate(&refs, &jobs, resolution, Variant::Cluster).map(|r| (r, t.elapsed().as_secs_f64() * 1e3));
+            (gpu, worker.map(|w| w.join()))
+        });
+        let ((vectors, timings), gpu_wall_ms) = gpu?;
+        next = match derived {
+            Some(Ok(r)) => Some(r),
+            Some(Err(_)) => return Err(SampleError::WorkerPanicked),
+            None => None,
+        };
+        out.timings.gpu += timings;
+        out.timings.gpu_wall_ms += gpu_wall_ms;
+        out.timings.batches += 1;
+        out.timings.triangles += meshes.iter().map(|m| m.triangle_count() as u64).sum::<u64>();
+        out.vectors.extend(vectors);
+        out.face_counts.extend(meshes.iter().map(|m| m.faces.len()));
+        progress(out.vectors.len());
+    }
+    out.timings.wall_ms = start.elapsed().as_secs_f64() * 1e3;
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn splitmix_matches_the_reference_stream() {
+        // First outputs of the reference splitmix64 generator seeded with 0.
+        assert_eq!(splitmix64(0), 0xe220a8397b1dcdaf);
+        assert_ne!(splitmix64(1), splitmix64(2));
+    }
+}
