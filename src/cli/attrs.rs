@@ -1,11 +1,10 @@
 //! `thumbgal attrs MODEL [--view AZ,EL] [--res R] [--json]`: the attribute vector of one model
 //! from one view, in both variants.
 
-use std::path::PathBuf;
 
 use serde_json::json;
 
-use super::{bad_input, load_model, GpuArgs};
+use super::{bad_input, GpuArgs, ModelArgs};
 use crate::attributes::{Variant, ATTRIBUTE_NAMES};
 use crate::bestview::find_best_view;
 use crate::camera::{Camera, Viewpoint};
@@ -13,8 +12,8 @@ use crate::gpu::{Job, PreparedMesh};
 
 #[derive(clap::Args, Debug)]
 pub struct AttrsArgs {
-    /// Model file (.glb, .gltf) or rule file (.cga, its default model).
-    pub model: PathBuf,
+    #[command(flatten)]
+    pub model: ModelArgs,
     /// Viewpoint as AZIMUTH,ELEVATION in degrees (default: the model's best view over 32x4).
     #[arg(long)]
     pub view: Option<String>,
@@ -39,7 +38,7 @@ pub fn parse_view(text: &str) -> anyhow::Result<Viewpoint> {
 }
 
 pub fn run(args: &AttrsArgs) -> anyhow::Result<()> {
-    let model = load_model(&args.model)?;
+    let model = args.model.load()?;
     let view = args.view.as_deref().map(parse_view).transpose()?;
     let mesh = PreparedMesh::new(&model).map_err(bad_input)?;
     let mut engine = args.gpu.open()?;

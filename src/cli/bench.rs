@@ -4,12 +4,11 @@
 //! finalize, vectors read back) against the CPU reference path (raster, every layer read back,
 //! reductions on the CPU), in the same run on the same jobs.
 
-use std::path::PathBuf;
 use std::time::Instant;
 
 use serde_json::json;
 
-use super::{bad_input, load_model, GpuArgs};
+use super::{bad_input, GpuArgs, ModelArgs};
 use crate::attributes::{reference_vectors, Variant};
 use crate::bestview::parse_views;
 use crate::camera::{viewpoint_grid, Camera};
@@ -17,9 +16,8 @@ use crate::gpu::{Job, PassTimings, PreparedMesh, Readback};
 
 #[derive(clap::Args, Debug)]
 pub struct BenchArgs {
-    /// Model file (.glb, .gltf) or rule file (.cga, its default model).
-    #[arg(default_value = "rules/petronas.cga")]
-    pub source: PathBuf,
+    #[command(flatten)]
+    pub model: ModelArgs,
     /// Viewpoints of the best-view pass: AZIMUTHSxELEVATION_RINGS.
     #[arg(long, default_value = "32x4")]
     pub views: String,
@@ -46,7 +44,7 @@ struct PathTiming {
 
 pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     let (azimuths, elevations) = parse_views(&args.views).map_err(bad_input)?;
-    let model = load_model(&args.source)?;
+    let model = args.model.load()?;
     let mesh = PreparedMesh::new(&model).map_err(bad_input)?;
     let mut engine = args.gpu.open()?;
     let viewpoints = viewpoint_grid(azimuths, elevations);
@@ -109,7 +107,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     let record = json!({
         "mode": "bestview",
         "device": engine.context().info,
-        "source": args.source.display().to_string(),
+        "source": args.model.model.display().to_string(),
         "triangles": mesh.triangle_count(),
         "faces": mesh.faces.len(),
         "views": jobs.len(),

@@ -1,20 +1,19 @@
 //! `thumbgal bestview MODEL [--views 32x4] [--json]`: the best view, its score and the table of
 //! every viewpoint (SPEC §7).
 
-use std::path::PathBuf;
 use std::time::Instant;
 
 use serde_json::json;
 
-use super::{bad_input, load_model, GpuArgs};
+use super::{bad_input, GpuArgs, ModelArgs};
 use crate::attributes::ATTRIBUTE_NAMES;
 use crate::bestview::{find_best_view, parse_views};
 use crate::gpu::PreparedMesh;
 
 #[derive(clap::Args, Debug)]
 pub struct BestviewArgs {
-    /// Model file (.glb, .gltf) or rule file (.cga, its default model).
-    pub model: PathBuf,
+    #[command(flatten)]
+    pub model: ModelArgs,
     /// Viewpoints: AZIMUTHSxELEVATION_RINGS.
     #[arg(long, default_value = "32x4")]
     pub views: String,
@@ -30,7 +29,7 @@ pub struct BestviewArgs {
 
 pub fn run(args: &BestviewArgs) -> anyhow::Result<()> {
     let (azimuths, elevations) = parse_views(&args.views).map_err(bad_input)?;
-    let model = load_model(&args.model)?;
+    let model = args.model.load()?;
     let mesh = PreparedMesh::new(&model).map_err(bad_input)?;
     let mut engine = args.gpu.open()?;
     let start = Instant::now();

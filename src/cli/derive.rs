@@ -1,7 +1,7 @@
 //! `thumbgal derive`: one model from a rule file → statistics and/or a .glb file.
 
-use crate::cli::bad_input;
-use crate::grammar::{Limits, ParamKind, RuleSet, StartShape};
+use crate::cli::{bad_input, DerivationArgs};
+use crate::grammar::{Limits, ParamKind, RuleSet};
 use crate::model::Model;
 use serde_json::{json, Value as Json};
 use std::fmt::Write as _;
@@ -12,15 +12,8 @@ use std::path::PathBuf;
 pub struct DeriveArgs {
     /// The rule file (.cga).
     pub rules: PathBuf,
-    /// Set an attribute, e.g. `--param floors=12` (repeatable).
-    #[arg(long = "param", value_name = "NAME=VALUE")]
-    pub params: Vec<String>,
-    /// Start shape (Point, LineS|M|L, RectS|M|L, CubeS|M|L); default: the rule file's first.
-    #[arg(long)]
-    pub start: Option<String>,
-    /// Seed of the derivation's random streams.
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
+    #[command(flatten)]
+    pub derivation: DerivationArgs,
     /// Write the model as binary glTF.
     #[arg(short = 'o', long = "output", value_name = "FILE.glb")]
     pub output: Option<PathBuf>,
@@ -40,17 +33,9 @@ pub fn run(args: &DeriveArgs) -> anyhow::Result<()> {
     if args.list_params {
         return emit(&params_text(&rules, args.json));
     }
-    let mut values = rules.default_values();
-    for p in &args.params {
-        let (name, text) = p.split_once('=').ok_or_else(|| bad_input(format!("--param `{p}`: expected NAME=VALUE")))?;
-        rules.set_param(&mut values, name.trim(), text).map_err(bad_input)?;
-    }
-    let start = match &args.start {
-        Some(s) => s.parse::<StartShape>().map_err(bad_input)?,
-        None => rules.start_shapes()[0],
-    };
+    let (values, start) = args.derivation.inputs(&rules)?;
     let started = std::time::Instant::now();
-    let model = rules.derive(&values, start, args.seed, &Limits::default()).map_err(bad_input)?;
+    let model = rules.derive(&values, start, args.derivation.seed, &Limits::default()).map_err(bad_input)?;
     let elapsed = started.elapsed();
     if model.faces.is_empty() {
         return Err(bad_input(format!("{}: the derivation produced no faces", args.rules.display())));
@@ -61,7 +46,7 @@ pub fn run(args: &DeriveArgs) -> anyhow::Result<()> {
             "terminals": model.terminals,
             "params": values,
             "start_shape": start.name(),
-            "seed": args.seed,
+            "seed": args.derivation.seed,
         });
         crate::model::gltf::write_glb(&model, &extras, out)?;
     }

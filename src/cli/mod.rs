@@ -30,10 +30,10 @@ pub mod bestview;
 pub mod derive;
 pub mod gallery;
 
-use std::path::Path;
+use std::path::PathBuf;
 use std::sync::Arc;
 
-use crate::grammar::{Limits, RuleSet};
+use crate::grammar::{Limits, ParamValues, RuleSet, StartShape};
 use crate::gpu::{AttributeEngine, DeviceSelector, EngineConfig, GpuContext, GpuError, GpuOptions};
 use crate::model::Model;
 
@@ -60,19 +60,67 @@ impl GpuArgs {
     }
 }
 
-/// Loads a model named on the command line: a .glb or .gltf file, or the default model of a
-/// .cga rule file. Every failure is bad input.
-pub fn load_model(path: &Path) -> anyhow::Result<Model> {
-    let ext = path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
-    let model = match ext.as_deref() {
-        Some("glb" | "gltf") => crate::model::gltf::load(path).map_err(bad_input)?,
-        Some("cga") => {
-            let rules = RuleSet::load(path).map_err(bad_input)?;
-            let start = *rules.start_shapes().first().ok_or_else(|| bad_input(format!("{}: no start shape", path.display())))?;
-            rules.derive(&rules.default_values(), start, 0, &Limits::default()).map_err(bad_input)?
+/// How to derive a model from a rule file: `--param`, `--start`, `--seed`.
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct DerivationArgs {
+    /// Set an attribute, e.g. `--param floors=12` (repeatable).
+    #[arg(long = "param", value_name = "NAME=VALUE")]
+    pub params: Vec<String>,
+    /// Start shape (Point, LineS|M|L, RectS|M|L, CubeS|M|L); default: the rule file's first.
+    #[arg(long)]
+    pub start: Option<String>,
+    /// Seed of the derivation's random streams.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+}
+
+impl DerivationArgs {
+    /// The parameter values and start shape these flags select in `rules`.
+    pub fn inputs(&self, rules: &RuleSet) -> anyhow::Result<(ParamValues, StartShape)> {
+        let mut values = rules.default_values();
+        for p in &self.params {
+            let (name, text) = p.split_once('=').ok_or_else(|| bad_input(format!("--param `{p}`: expected NAME=VALUE")))?;
+            rules.set_param(&mut values, name.trim(), text).map_err(bad_input)?;
         }
-        _ => return Err(bad_input(format!("{}: expected a .glb, .gltf or .cga file", path.display()))),
-    };
-    model.validate().map_err(|e| bad_input(format!("{}: {e}", path.display())))?;
-    Ok(model)
+        let start = match &self.start {
+            Some(s) => s.parse::<StartShape>().map_err(bad_input)?,
+            None => *rules.start_shapes().first().ok_or_else(|| bad_input(format!("{}: no start shape", rules.file_name())))?,
+        };
+        Ok((values, start))
+    }
+}
+
+/// A model named on the command line: a .glb or .gltf file, or a .cga rule file derived with
+/// the derivation flags (which only rule files take).
+#[derive(clap::Args, Debug, Clone)]
+pub struct ModelArgs {
+    /// Model file (.glb, .gltf) or rule file (.cga; its default model unless --param/--start/--seed).
+    pub model: PathBuf,
+    #[command(flatten)]
+    pub derivation: DerivationArgs,
+}
+
+impl ModelArgs {
+    /// Loads or derives the model; every failure is bad input.
+    pub fn load(&self) -> anyhow::Result<Model> {
+        let path = &self.model;
+        let ext = path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
+        let model = match ext.as_deref() {
+            Some("glb" | "gltf") => {
+                let d = &self.derivation;
+                if !d.params.is_empty() || d.start.is_some() || d.seed != 0 {
+                    return Err(bad_input(format!("{}: --param, --start and --seed apply to .cga rule files only", path.display())));
+                }
+                crate::model::gltf::load(path).map_err(bad_input)?
+            }
+            Some("cga") => {
+                let rules = RuleSet::load(path).map_err(bad_input)?;
+                let (values, start) = self.derivation.inputs(&rules)?;
+                rules.derive(&values, start, self.derivation.seed, &Limits::default()).map_err(bad_input)?
+            }
+            _ => return Err(bad_input(format!("{}: expected a .glb, .gltf or .cga file", path.display()))),
+        };
+        model.validate().map_err(|e| bad_input(format!("{}: {e}", path.display())))?;
+        Ok(model)
+    }
 }
