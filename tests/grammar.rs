@@ -315,8 +315,7 @@ fn rules_dir() -> PathBuf {
 }
 
 fn shipped() -> Vec<PathBuf> {
-    let dir = if rules_dir().is_dir() { rules_dir() } else { PathBuf::from("/work/main/rules") };
-    let mut v: Vec<PathBuf> = std::fs::read_dir(&dir)
+    let mut v: Vec<PathBuf> = std::fs::read_dir(rules_dir())
         .expect("rules/ exists")
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| p.extension().is_some_and(|e| e == "cga"))
@@ -545,9 +544,7 @@ fn derive_command_exits_2_on_bad_rules() {
     std::fs::write(&path, "Lot --> extrude(1 / 0) M\n").unwrap();
     let args = thumbgal::cli::derive::DeriveArgs {
         rules: path.clone(),
-        params: vec![],
-        start: None,
-        seed: 0,
+        derivation: thumbgal::cli::DerivationArgs { params: vec![], start: None, seed: 0 },
         output: None,
         stats: true,
         json: true,
@@ -559,7 +556,10 @@ fn derive_command_exits_2_on_bad_rules() {
     let missing = thumbgal::cli::derive::DeriveArgs { rules: dir.path().join("nope.cga"), ..args.clone() };
     assert_eq!(thumbgal::cli::exit_code(&thumbgal::cli::derive::run(&missing).unwrap_err()), 2);
     std::fs::write(&path, "Lot --> extrude(1) M\n").unwrap();
-    let bad_param = thumbgal::cli::derive::DeriveArgs { params: vec!["nope=1".into()], ..args.clone() };
+    let bad_param = thumbgal::cli::derive::DeriveArgs {
+        derivation: thumbgal::cli::DerivationArgs { params: vec!["nope=1".into()], start: None, seed: 0 },
+        ..args.clone()
+    };
     assert_eq!(thumbgal::cli::exit_code(&thumbgal::cli::derive::run(&bad_param).unwrap_err()), 2);
     let out = dir.path().join("m.glb");
     let ok = thumbgal::cli::derive::DeriveArgs { output: Some(out.clone()), ..args };
