@@ -1,15 +1,26 @@
 #version 460
 // Per-pixel reduction of the visibility buffer into integer counters (SPEC §6).
 //
-// Shape chosen for lavapipe (see ../BENCHMARKS.md): 64 invocations per workgroup, each walks a
-// column strip of STRIP_ROWS rows keeping the rows above and below in registers; histograms go to
-// shared memory, scalar counters are reduced with subgroup operations, and only one invocation
-// per subgroup (and one per shared bin) touches global memory.
+// Every strategy uses the same shape (64 invocations per workgroup, each walking a column strip
+// of STRIP_ROWS rows with the rows above and below kept in registers) and differs only in how
+// counts reach the per-layer counters, selected with -DSTRATEGY=... (see ../BENCHMARKS.md):
+//   STRATEGY_GLOBAL    every pixel updates every counter with global atomics;
+//   STRATEGY_SHARED    scalar counters and histograms in shared memory, merged once per group;
+//   STRATEGY_SUBGROUP  scalar counters in registers reduced with subgroup operations, histograms
+//                      in shared memory, one global atomic per subgroup / non-empty bin.
+// STRATEGY_FACE_RUNS lives in reduce_face_runs.comp.
 #extension GL_KHR_shader_subgroup_arithmetic : require
 #extension GL_KHR_shader_subgroup_basic : require
 #extension GL_KHR_shader_subgroup_vote : require
 #extension GL_EXT_shader_atomic_int64 : require
 #include "thumbgal.glsl"
+
+#define STRATEGY_GLOBAL 0
+#define STRATEGY_SHARED 1
+#define STRATEGY_SUBGROUP 2
+#ifndef STRATEGY
+#define STRATEGY STRATEGY_SUBGROUP
+#endif
 
 #define GROUP_WIDTH 64
 #define STRIP_ROWS 64
@@ -23,9 +34,15 @@ layout(std430, set = 0, binding = BINDING_VISIBLE_BITS) buffer VisibleBits { uin
 layout(std430, set = 0, binding = BINDING_PIXEL_WEIGHTS) readonly buffer PixelWeights { uint pixel_weights[]; };
 layout(push_constant) uniform Push { ReducePush pc; };
 
+#if STRATEGY != STRATEGY_GLOBAL
 shared uint s_luminance[LUMINANCE_BINS];
 shared uint s_terminal_pixels[MAX_TERMINALS];
 shared uint s_terminal_weight[MAX_TERMINALS];
+#endif
+#if STRATEGY == STRATEGY_SHARED
+// pixels, edges, left, right, up, R − min x, R − min y, max x + 1, max y + 1
+shared uint s_scalars[9];
+#endif
 
 uint load_id(int x, int y, int layer) {
     int r = int(pc.resolution);
@@ -37,6 +54,8 @@ uint load_id(int x, int y, int layer) {
 
 void main() {
     uint lid = gl_LocalInvocationID.x;
+    int layer = int(gl_WorkGroupID.z);
+#if STRATEGY != STRATEGY_GLOBAL
     for (uint i = lid; i < LUMINANCE_BINS; i += GROUP_WIDTH) {
         s_luminance[i] = 0u;
     }
@@ -44,9 +63,16 @@ void main() {
         s_terminal_pixels[i] = 0u;
         s_terminal_weight[i] = 0u;
     }
+#endif
+#if STRATEGY == STRATEGY_SHARED
+    if (lid < 9u) {
+        s_scalars[lid] = 0u;
+    }
+#endif
+#if STRATEGY != STRATEGY_GLOBAL
     barrier();
+#endif
 
-    int layer = int(gl_WorkGroupID.z);
     Job job = jobs[layer];
     int x = int(gl_WorkGroupID.x * GROUP_WIDTH + lid);
     int y0 = int(gl_WorkGroupID.y * STRIP_ROWS);
@@ -54,7 +80,6 @@ void main() {
 
     uint pixels = 0u, edges = 0u, left = 0u, right = 0u, up = 0u;
     uint min_x = 0xffffffffu, min_y = 0xffffffffu, max_x = 0u, max_y = 0u;
-    bool any = false;
 
     if (x < int(pc.resolution)) {
         uint above = load_id(x, y0 - 1, layer);
@@ -72,47 +97,74 @@ void main() {
                     atomicOr(visible_bits[word], bit);
                 }
 
-                pixels += 1u;
-                any = true;
-                min_x = min(min_x, uint(x));
-                max_x = max(max_x, uint(x));
-                min_y = min(min_y, uint(y));
-                max_y = max(max_y, uint(y));
-                edges += uint(above == 0u) + uint(below == 0u)
-                       + uint(load_id(x - 1, y, layer) == 0u) + uint(load_id(x + 1, y, layer) == 0u);
-
+                uint pixel_edges = uint(above == 0u) + uint(below == 0u)
+                                 + uint(load_id(x - 1, y, layer) == 0u) + uint(load_id(x + 1, y, layer) == 0u);
                 vec3 n = view_normal(job, face.normal);
                 if (dot(n, pixel_ray(uint(x), uint(y), pc.resolution, pc.focal_px)) > 0.0) {
                     n = -n;
                 }
-                if (n.y >= abs(n.x)) {
-                    up += 1u;
-                } else if (n.x < 0.0) {
-                    left += 1u;
-                } else {
-                    right += 1u;
-                }
-                float lum = clamp(luma(face.color) * shade(n), 0.0, 1.0);
-                atomicAdd(s_luminance[uint(round(lum * 255.0))], 1u);
+                uint is_up = uint(n.y >= abs(n.x));
+                uint is_left = (1u - is_up) * uint(n.x < 0.0);
+                uint is_right = 1u - is_up - is_left;
+                uint bin = uint(round(clamp(luma(face.color) * shade(n), 0.0, 1.0) * 255.0));
+                uint weight = pixel_weights[uint(y) * pc.resolution + uint(x)];
+#if STRATEGY == STRATEGY_GLOBAL
+                atomicAdd(counters[layer].object_pixels, 1u);
+                atomicAdd(counters[layer].silhouette_edges, pixel_edges);
+                atomicAdd(counters[layer].normal_left, is_left);
+                atomicAdd(counters[layer].normal_right, is_right);
+                atomicAdd(counters[layer].normal_up, is_up);
+                atomicMax(counters[layer].r_minus_min_x, pc.resolution - uint(x));
+                atomicMax(counters[layer].r_minus_min_y, pc.resolution - uint(y));
+                atomicMax(counters[layer].max_x_plus1, uint(x) + 1u);
+                atomicMax(counters[layer].max_y_plus1, uint(y) + 1u);
+                atomicAdd(counters[layer].luminance_hist[bin], 1u);
+                atomicAdd(counters[layer].terminal_pixels[face.terminal], 1u);
+                atomicAdd(counters[layer].terminal_weight[face.terminal], uint64_t(weight));
+#else
+#if STRATEGY == STRATEGY_SHARED
+                atomicAdd(s_scalars[0], 1u);
+                atomicAdd(s_scalars[1], pixel_edges);
+                atomicAdd(s_scalars[2], is_left);
+                atomicAdd(s_scalars[3], is_right);
+                atomicAdd(s_scalars[4], is_up);
+                atomicMax(s_scalars[5], pc.resolution - uint(x));
+                atomicMax(s_scalars[6], pc.resolution - uint(y));
+                atomicMax(s_scalars[7], uint(x) + 1u);
+                atomicMax(s_scalars[8], uint(y) + 1u);
+#else
+                pixels += 1u;
+                edges += pixel_edges;
+                left += is_left;
+                right += is_right;
+                up += is_up;
+                min_x = min(min_x, uint(x));
+                max_x = max(max_x, uint(x));
+                min_y = min(min_y, uint(y));
+                max_y = max(max_y, uint(y));
+#endif
+                atomicAdd(s_luminance[bin], 1u);
                 atomicAdd(s_terminal_pixels[face.terminal], 1u);
-                atomicAdd(s_terminal_weight[face.terminal], pixel_weights[uint(y) * pc.resolution + uint(x)]);
+                atomicAdd(s_terminal_weight[face.terminal], weight);
+#endif
             }
             above = here;
             here = below;
         }
     }
 
+#if STRATEGY == STRATEGY_SUBGROUP
+    bool any_pixels = subgroupAny(pixels != 0u);
     pixels = subgroupAdd(pixels);
     edges = subgroupAdd(edges);
     left = subgroupAdd(left);
     right = subgroupAdd(right);
     up = subgroupAdd(up);
-    bool group_any = subgroupAny(any);
     min_x = subgroupMin(min_x);
     min_y = subgroupMin(min_y);
     max_x = subgroupMax(max_x);
     max_y = subgroupMax(max_y);
-    if (subgroupElect() && group_any) {
+    if (subgroupElect() && any_pixels) {
         atomicAdd(counters[layer].object_pixels, pixels);
         atomicAdd(counters[layer].silhouette_edges, edges);
         atomicAdd(counters[layer].normal_left, left);
@@ -123,8 +175,24 @@ void main() {
         atomicMax(counters[layer].max_x_plus1, max_x + 1u);
         atomicMax(counters[layer].max_y_plus1, max_y + 1u);
     }
-
+#endif
+#if STRATEGY != STRATEGY_GLOBAL
     barrier();
+#endif
+#if STRATEGY == STRATEGY_SHARED
+    if (lid == 0u && s_scalars[0] != 0u) {
+        atomicAdd(counters[layer].object_pixels, s_scalars[0]);
+        atomicAdd(counters[layer].silhouette_edges, s_scalars[1]);
+        atomicAdd(counters[layer].normal_left, s_scalars[2]);
+        atomicAdd(counters[layer].normal_right, s_scalars[3]);
+        atomicAdd(counters[layer].normal_up, s_scalars[4]);
+        atomicMax(counters[layer].r_minus_min_x, s_scalars[5]);
+        atomicMax(counters[layer].r_minus_min_y, s_scalars[6]);
+        atomicMax(counters[layer].max_x_plus1, s_scalars[7]);
+        atomicMax(counters[layer].max_y_plus1, s_scalars[8]);
+    }
+#endif
+#if STRATEGY != STRATEGY_GLOBAL
     for (uint i = lid; i < LUMINANCE_BINS; i += GROUP_WIDTH) {
         if (s_luminance[i] != 0u) {
             atomicAdd(counters[layer].luminance_hist[i], s_luminance[i]);
@@ -136,4 +204,5 @@ void main() {
             atomicAdd(counters[layer].terminal_weight[i], uint64_t(s_terminal_weight[i]));
         }
     }
+#endif
 }

@@ -25,11 +25,12 @@
 #define BINDING_VECTORS 6
 #define BINDING_FACE_PLANES 7
 #define BINDING_THUMBNAILS 8
+#define BINDING_FACE_TALLIES 9
 
 // One job = one layer: a mesh seen by a camera.
 struct Job {
     mat4 view_proj;       // world → clip (Vulkan clip space, y down)
-    vec4 view_rows[3];    // world → view rotation, one row per vec4 (w unused)
+    vec4 view_rows[3];    // world → view: rotation rows in xyz, translation in w
     uint face_offset;     // first entry of this job's mesh in the face table
     uint face_count;
     uint visible_base;    // first word of this job's visible-face bits
@@ -42,6 +43,14 @@ struct Face {
     uint terminal;        // terminal type id within its model
     vec3 color;           // sRGB base colour in [0, 1]
     uint area_fixed;      // area in 1/1024 m², rounded
+};
+
+// Pixels and solid-angle weight of one face in one job (STRATEGY_FACE_RUNS); slot
+// job.visible_base · 32 + local face.
+struct FaceTally {
+    uint64_t weight;
+    uint pixels;
+    uint reserved;        // keeps the std430 stride at 16 bytes
 };
 
 // Integer counters of one layer, written by reduce_pixels/reduce_faces, read by finalize.

@@ -9,7 +9,7 @@ use rand_chacha::ChaCha8Rng;
 use thumbgal::attributes::{finalize, pixel_weights, reference_counters, AttributeVector, Variant};
 use thumbgal::camera::{Camera, Viewpoint};
 use thumbgal::gpu::layout::LayerCounters;
-use thumbgal::gpu::{AttributeEngine, EngineConfig, GpuContext, GpuOptions, Job, PreparedMesh, Readback};
+use thumbgal::gpu::{AttributeEngine, EngineConfig, GpuContext, GpuOptions, Job, PreparedMesh, Readback, ReductionStrategy};
 use thumbgal::model::{Model, Sphere, DEFAULT_COLOR};
 
 /// An engine on the CPU device with validation; `check` asserts the layer stayed silent.
@@ -20,11 +20,15 @@ struct TestGpu {
 
 impl TestGpu {
     fn new() -> Self {
+        Self::with_strategy(ReductionStrategy::default())
+    }
+
+    fn with_strategy(strategy: ReductionStrategy) -> Self {
         let ctx = Arc::new(
             GpuContext::new(&GpuOptions { device: thumbgal::gpu::DeviceSelector::Auto, validation: true })
                 .expect("a Vulkan device with the validation layer (run ./scripts/setup)"),
         );
-        let engine = AttributeEngine::new(ctx.clone(), EngineConfig::default()).expect("engine");
+        let engine = AttributeEngine::new(ctx.clone(), EngineConfig { strategy, ..EngineConfig::default() }).expect("engine");
         TestGpu { engine, ctx }
     }
 
@@ -92,7 +96,13 @@ fn assert_vectors_close(gpu: &AttributeVector, cpu: &AttributeVector, tol: f32, 
 
 #[test]
 fn gpu_matches_cpu_reference_on_random_scenes() {
-    let mut gpu = TestGpu::new();
+    for strategy in ReductionStrategy::ALL {
+        random_scenes_match(strategy);
+    }
+}
+
+fn random_scenes_match(strategy: ReductionStrategy) {
+    let mut gpu = TestGpu::with_strategy(strategy);
     let mut rng = ChaCha8Rng::seed_from_u64(42);
     for (round, resolution) in [64u32, 100, 256, 37].into_iter().enumerate() {
         let models: Vec<Model> = (0..4)
@@ -114,7 +124,7 @@ fn gpu_matches_cpu_reference_on_random_scenes() {
             let out = gpu.engine.run_batch(&refs, &jobs, resolution, variant, Readback::Everything).expect("batch");
             assert_eq!(out.vectors.len(), jobs.len());
             for (j, record) in out.jobs.iter().enumerate() {
-                let what = format!("round {round}, {resolution}², job {j}, {variant:?}");
+                let what = format!("{}: round {round}, {resolution}², job {j}, {variant:?}", strategy.name());
                 let cpu = reference_counters(&out.visibility[j], resolution, record, &out.faces, &weights);
                 assert!(cpu.object_pixels > 0, "{what}: the camera must see the model");
                 assert_counters_match(&out.counters[j], &cpu, &what);
@@ -232,7 +242,7 @@ fn a_job_gives_the_same_vector_alone_first_or_last_in_a_batch_of_200() {
 fn evaluate_splits_work_beyond_one_batch() {
     let ctx = Arc::new(GpuContext::new(&GpuOptions { validation: true, ..Default::default() }).expect("device"));
     // A budget of a few layers forces several batches.
-    let mut engine = AttributeEngine::new(ctx.clone(), EngineConfig { memory_budget: 5 * 64 * 64 * 8 }).expect("engine");
+    let mut engine = AttributeEngine::new(ctx.clone(), EngineConfig { memory_budget: 5 * 64 * 64 * 8, ..EngineConfig::default() }).expect("engine");
     assert!(engine.batch_capacity(64, Readback::Vectors) <= 5);
     let mut rng = ChaCha8Rng::seed_from_u64(3);
     let models: Vec<Model> = (0..3).map(|_| random_boxes(&mut rng, 6)).collect();

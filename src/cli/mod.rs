@@ -34,7 +34,7 @@ use std::path::PathBuf;
 use std::sync::Arc;
 
 use crate::grammar::{Limits, ParamValues, RuleSet, StartShape};
-use crate::gpu::{AttributeEngine, DeviceSelector, EngineConfig, GpuContext, GpuError, GpuOptions};
+use crate::gpu::{AttributeEngine, DeviceSelector, EngineConfig, GpuContext, GpuError, GpuOptions, ReductionStrategy};
 use crate::model::Model;
 
 /// Device flags shared by every command that uses the GPU.
@@ -47,6 +47,9 @@ pub struct GpuArgs {
     /// Turn on the Khronos validation layer (also with THUMBGAL_VALIDATION=1).
     #[arg(long)]
     pub validation: bool,
+    /// How the GPU reduction accumulates its counters (all give the same result).
+    #[arg(long, value_enum, default_value_t = ReductionStrategy::default())]
+    pub strategy: ReductionStrategy,
 }
 
 impl GpuArgs {
@@ -56,7 +59,7 @@ impl GpuArgs {
             GpuError::DeviceNotFound { .. } => bad_input(e),
             other => anyhow::Error::new(other),
         })?;
-        Ok(AttributeEngine::new(Arc::new(ctx), EngineConfig::default())?)
+        Ok(AttributeEngine::new(Arc::new(ctx), EngineConfig { strategy: self.strategy, ..EngineConfig::default() })?)
     }
 }
 

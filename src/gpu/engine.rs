@@ -7,8 +7,8 @@ use ash::vk;
 use image::RgbaImage;
 
 use super::layout::{
-    DrawCommand, FaceRecord, JobRecord, LayerCounters, ReducePush, ThumbnailPush, VisibilityVertex, BINDING_COUNTERS, BINDING_FACES,
-    BINDING_FACE_PLANES, BINDING_JOBS, BINDING_PIXEL_WEIGHTS, BINDING_THUMBNAILS, BINDING_VECTORS, BINDING_VISIBLE_BITS,
+    DrawCommand, FaceRecord, FaceTally, JobRecord, LayerCounters, ReducePush, ThumbnailPush, VisibilityVertex, BINDING_COUNTERS, BINDING_FACES,
+    BINDING_FACE_PLANES, BINDING_FACE_TALLIES, BINDING_JOBS, BINDING_PIXEL_WEIGHTS, BINDING_THUMBNAILS, BINDING_VECTORS, BINDING_VISIBLE_BITS,
     MAX_TERMINALS,
 };
 use super::pipelines::{AnalysisBindings, Pipeline, Submission, TimestampPool, DEPTH_FORMAT, VISIBILITY_FORMAT};
@@ -116,15 +116,56 @@ pub struct BatchOutput {
     pub bytes_read_back: u64,
 }
 
+/// How the per-pixel reduction gets its counts into the per-layer counters (the strategies
+/// are compared in BENCHMARKS.md; all give the same counters).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ReductionStrategy {
+    /// Every pixel updates every counter with global atomics.
+    GlobalAtomics,
+    /// Workgroup shared-memory accumulation, merged once per workgroup.
+    Shared,
+    /// Subgroup arithmetic for scalar counters before the shared/global atomics.
+    Subgroup,
+    /// Per-face pixel runs counted in registers; histograms built per face afterwards.
+    #[default]
+    FaceRuns,
+}
+
+impl ReductionStrategy {
+    pub const ALL: [ReductionStrategy; 4] =
+        [ReductionStrategy::GlobalAtomics, ReductionStrategy::Shared, ReductionStrategy::Subgroup, ReductionStrategy::FaceRuns];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            ReductionStrategy::GlobalAtomics => "global-atomics",
+            ReductionStrategy::Shared => "shared",
+            ReductionStrategy::Subgroup => "subgroup",
+            ReductionStrategy::FaceRuns => "face-runs",
+        }
+    }
+
+    /// The shader and defines of the pixel pass and of the face pass.
+    fn shaders(self) -> ((&'static str, &'static [(&'static str, &'static str)]), &'static [(&'static str, &'static str)]) {
+        match self {
+            ReductionStrategy::GlobalAtomics => (("reduce_pixels.comp", &[("STRATEGY", "STRATEGY_GLOBAL")]), &[]),
+            ReductionStrategy::Shared => (("reduce_pixels.comp", &[("STRATEGY", "STRATEGY_SHARED")]), &[]),
+            ReductionStrategy::Subgroup => (("reduce_pixels.comp", &[("STRATEGY", "STRATEGY_SUBGROUP")]), &[]),
+            ReductionStrategy::FaceRuns => (("reduce_face_runs.comp", &[]), &[("FACE_RUNS", "1")]),
+        }
+    }
+}
+
 #[derive(Clone, Copy, Debug)]
 pub struct EngineConfig {
     /// Device memory one batch may use for its layered targets and per-layer buffers.
     pub memory_budget: u64,
+    pub strategy: ReductionStrategy,
 }
 
 impl Default for EngineConfig {
     fn default() -> Self {
-        EngineConfig { memory_budget: 256 << 20 }
+        EngineConfig { memory_budget: 256 << 20, strategy: ReductionStrategy::default() }
     }
 }
 
@@ -188,6 +229,8 @@ struct UploadedBatch {
     counter_bytes: u64,
     bits_buffer: vk::Buffer,
     bits_bytes: u64,
+    tally_buffer: vk::Buffer,
+    tally_bytes: u64,
     vector_bytes: u64,
     layer_bytes: u64,
     readback_buffer: Option<vk::Buffer>,
@@ -217,6 +260,7 @@ pub struct AttributeEngine {
     vectors: GrowableBuffer,
     layers_readback: GrowableBuffer,
     planes: GrowableBuffer,
+    tallies: GrowableBuffer,
     thumbnail_pixels: GrowableBuffer,
     timestamps: TimestampPool,
     submission: Submission,
@@ -234,6 +278,7 @@ impl AttributeEngine {
         let compiler = ShaderCompiler::new()?;
         let bindings = AnalysisBindings::new(&ctx)?;
         let storage = vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_DST;
+        let ((pixel_shader, pixel_defines), face_defines) = config.strategy.shaders();
         Ok(AttributeEngine {
             config,
             target: None,
@@ -248,13 +293,14 @@ impl AttributeEngine {
             vectors: GrowableBuffer::new(vk::BufferUsageFlags::STORAGE_BUFFER, MemoryUse::Readback),
             layers_readback: GrowableBuffer::new(vk::BufferUsageFlags::TRANSFER_DST, MemoryUse::Readback),
             planes: GrowableBuffer::new(vk::BufferUsageFlags::STORAGE_BUFFER, MemoryUse::Upload),
+            tallies: GrowableBuffer::new(storage, MemoryUse::DeviceOnly),
             thumbnail_pixels: GrowableBuffer::new(vk::BufferUsageFlags::STORAGE_BUFFER, MemoryUse::Readback),
             timestamps: TimestampPool::new(&ctx, TIMESTAMPS)?,
             submission: Submission::new(&ctx)?,
-            thumbnail: Pipeline::compute(&ctx, &compiler, &bindings, "thumbnail.comp")?,
-            finalize: Pipeline::compute(&ctx, &compiler, &bindings, "finalize.comp")?,
-            reduce_faces: Pipeline::compute(&ctx, &compiler, &bindings, "reduce_faces.comp")?,
-            reduce_pixels: Pipeline::compute(&ctx, &compiler, &bindings, "reduce_pixels.comp")?,
+            thumbnail: Pipeline::compute(&ctx, &compiler, &bindings, "thumbnail.comp", &[])?,
+            finalize: Pipeline::compute(&ctx, &compiler, &bindings, "finalize.comp", &[])?,
+            reduce_faces: Pipeline::compute(&ctx, &compiler, &bindings, "reduce_faces.comp", face_defines)?,
+            reduce_pixels: Pipeline::compute(&ctx, &compiler, &bindings, pixel_shader, pixel_defines)?,
             visibility: Pipeline::visibility(&ctx, &compiler, &bindings)?,
             bindings,
             ctx,
@@ -371,6 +417,13 @@ impl AttributeEngine {
         let readback_buffer =
             if layer_copy { Some(self.layers_readback.ensure(&ctx, layer_bytes * layers as u64)?.buffer) } else { None };
         let plane_buffer = self.planes.upload(&ctx, &planes)?;
+        // Face tallies share the visible bits' numbering: 32 slots per word.
+        let tally_bytes = if self.config.strategy == ReductionStrategy::FaceRuns {
+            visible_words.max(1) as u64 * 32 * std::mem::size_of::<FaceTally>() as u64
+        } else {
+            16
+        };
+        let tally_buffer = self.tallies.ensure(&ctx, tally_bytes)?.buffer;
         let thumbnail_buffer = self.thumbnail_pixels.ensure(&ctx, thumbnail_bytes.max(16))?.buffer;
         let (weights_buffer, target) = match (&self.weights, &self.target) {
             (Some((_, w)), Some(t)) => (w.buffer, t),
@@ -387,6 +440,7 @@ impl AttributeEngine {
                 (BINDING_VECTORS, vector_buffer),
                 (BINDING_FACE_PLANES, plane_buffer),
                 (BINDING_THUMBNAILS, thumbnail_buffer),
+                (BINDING_FACE_TALLIES, tally_buffer),
             ],
             target.ids.view,
         );
@@ -398,6 +452,8 @@ impl AttributeEngine {
             counter_bytes,
             bits_buffer,
             bits_bytes,
+            tally_buffer,
+            tally_bytes,
             vector_bytes,
             layer_bytes,
             readback_buffer,
@@ -562,6 +618,7 @@ impl AttributeEngine {
             d.cmd_write_timestamp2(cmd, vk::PipelineStageFlags2::ALL_COMMANDS, qp, 0);
             d.cmd_fill_buffer(cmd, counter_buffer, 0, counter_bytes, 0);
             d.cmd_fill_buffer(cmd, bits_buffer, 0, bits_bytes, 0);
+            d.cmd_fill_buffer(cmd, up.tally_buffer, 0, up.tally_bytes, 0);
 
             self.record_visibility(cmd, &up, layers, resolution);
             d.cmd_write_timestamp2(cmd, vk::PipelineStageFlags2::COLOR_ATTACHMENT_OUTPUT, qp, 1);
@@ -676,7 +733,7 @@ fn memory_barrier(
 /// The job record the shaders read for `camera` looking at `mesh`.
 pub fn job_record(camera: &Camera, face_offset: u32, mesh: &PreparedMesh, visible_base: u32) -> JobRecord {
     let v = camera.view;
-    let row = |r: usize| [v.col(0)[r], v.col(1)[r], v.col(2)[r], 0.0];
+    let row = |r: usize| [v.col(0)[r], v.col(1)[r], v.col(2)[r], v.col(3)[r]];
     JobRecord {
         view_proj: camera.view_proj().to_cols_array_2d(),
         view_rows: [row(0), row(1), row(2)],

@@ -17,6 +17,7 @@ pub const BINDING_PIXEL_WEIGHTS: u32 = 5;
 pub const BINDING_VECTORS: u32 = 6;
 pub const BINDING_FACE_PLANES: u32 = 7;
 pub const BINDING_THUMBNAILS: u32 = 8;
+pub const BINDING_FACE_TALLIES: u32 = 9;
 
 pub const VARIANT_BESTVIEW: u32 = 0;
 pub const VARIANT_CLUSTER: u32 = 1;
@@ -41,6 +42,15 @@ pub struct FaceRecord {
     pub terminal: u32,
     pub color: [f32; 3],
     pub area_fixed: u32,
+}
+
+/// GLSL `FaceTally` (the face-runs strategy's per-face pixel and weight counts).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Pod, Zeroable)]
+pub struct FaceTally {
+    pub weight: u64,
+    pub pixels: u32,
+    pub reserved: u32,
 }
 
 /// GLSL `LayerCounters`.
@@ -93,6 +103,7 @@ pub struct VisibilityVertex {
 
 const _: () = assert!(std::mem::size_of::<JobRecord>() == 128);
 const _: () = assert!(std::mem::size_of::<FaceRecord>() == 32);
+const _: () = assert!(std::mem::size_of::<FaceTally>() == 16);
 const _: () = assert!(std::mem::size_of::<LayerCounters>() == 1840);
 const _: () = assert!(std::mem::size_of::<ReducePush>() == 16);
 const _: () = assert!(std::mem::size_of::<VisibilityVertex>() == 16);

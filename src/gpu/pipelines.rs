@@ -6,7 +6,7 @@ use ash::vk;
 
 use super::layout::{
     ReducePush, VisibilityVertex, BINDING_COUNTERS, BINDING_FACES, BINDING_JOBS, BINDING_PIXEL_WEIGHTS, BINDING_VECTORS,
-    BINDING_VISIBILITY, BINDING_VISIBLE_BITS, BINDING_FACE_PLANES, BINDING_THUMBNAILS,
+    BINDING_VISIBILITY, BINDING_VISIBLE_BITS, BINDING_FACE_PLANES, BINDING_FACE_TALLIES, BINDING_THUMBNAILS,
 };
 use super::shader::ShaderCompiler;
 use super::{GpuContext, GpuError};
@@ -49,6 +49,7 @@ impl AnalysisBindings {
             buffer(BINDING_VECTORS, compute),
             buffer(BINDING_FACE_PLANES, compute),
             buffer(BINDING_THUMBNAILS, compute),
+            buffer(BINDING_FACE_TALLIES, compute),
         ];
         // SAFETY: valid create infos; each object is destroyed in Drop, in reverse order, or here
         // if a later step fails.
@@ -69,7 +70,7 @@ impl AnalysisBindings {
                 }
             };
             let sizes = [
-                vk::DescriptorPoolSize { ty: vk::DescriptorType::STORAGE_BUFFER, descriptor_count: 8 },
+                vk::DescriptorPoolSize { ty: vk::DescriptorType::STORAGE_BUFFER, descriptor_count: 9 },
                 vk::DescriptorPoolSize { ty: vk::DescriptorType::STORAGE_IMAGE, descriptor_count: 1 },
             ];
             let pool = match device.create_descriptor_pool(&vk::DescriptorPoolCreateInfo::default().max_sets(1).pool_sizes(&sizes), None) {
@@ -157,9 +158,15 @@ pub struct Pipeline {
 }
 
 impl Pipeline {
-    /// A compute pipeline from the shipped shader `name`.
-    pub fn compute(ctx: &Arc<GpuContext>, compiler: &ShaderCompiler, bindings: &AnalysisBindings, name: &str) -> Result<Self, GpuError> {
-        let spirv = compiler.compile(name, &[])?;
+    /// A compute pipeline from the shipped shader `name`, built with `defines`.
+    pub fn compute(
+        ctx: &Arc<GpuContext>,
+        compiler: &ShaderCompiler,
+        bindings: &AnalysisBindings,
+        name: &str,
+        defines: &[(&str, &str)],
+    ) -> Result<Self, GpuError> {
+        let spirv = compiler.compile(name, defines)?;
         let module = ShaderModule::new(&ctx.device, &spirv)?;
         let stage = vk::PipelineShaderStageCreateInfo::default().stage(vk::ShaderStageFlags::COMPUTE).module(module.module).name(c"main");
         let info = [vk::ComputePipelineCreateInfo::default().stage(stage).layout(bindings.pipeline_layout)];
