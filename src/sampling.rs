@@ -15,7 +15,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
-use crate::attributes::{AttributeVector, Variant};
+use crate::attributes::{reference_vectors, AttributeVector, Variant};
 use crate::camera::{Camera, Viewpoint};
 use crate::gpu::{AttributeEngine, GpuError, Job, PassTimings, PreparedMesh, Readback};
 use crate::grammar::{GrammarError, Limits, ParamValues, RuleSet, StartShape};
@@ -215,6 +215,19 @@ impl SampleSource {
     }
 }
 
+/// Which path turns the samples' visibility layers into vectors.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ReducePath {
+    /// GPU reductions; only the vectors are read back (the analysis path).
+    #[default]
+    Gpu,
+    /// Every layer read back and reduced by the CPU reference.
+    Cpu,
+    /// Raster only, no reduction and no vectors: the floor of the other two (benchmarks).
+    RasterOnly,
+}
+
 /// Where the analysis of all samples spent its time.
 #[derive(Clone, Copy, Debug, Default, serde::Serialize)]
 pub struct AnalysisTimings {
@@ -225,6 +238,9 @@ pub struct AnalysisTimings {
     /// Host wall time of the GPU submissions.
     pub gpu_wall_ms: f64,
     pub gpu: PassTimings,
+    /// CPU reference reduction over read-back layers ([`ReducePath::Cpu`]).
+    pub cpu_reduce_ms: f64,
+    pub bytes_read_back: u64,
     pub wall_ms: f64,
     pub batches: usize,
     pub triangles: u64,
@@ -250,11 +266,17 @@ pub fn analyze_samples(
     source: &SampleSource,
     viewpoint: Viewpoint,
     resolution: u32,
+    reduce: ReducePath,
     progress: &dyn Fn(usize),
 ) -> Result<SampleAnalysis, SampleError> {
     let start = Instant::now();
     let n = source.len();
-    let batch = engine.batch_capacity(resolution, Readback::Vectors).clamp(1, MAX_SAMPLE_BATCH);
+    let readback = match reduce {
+        ReducePath::Gpu => Readback::Vectors,
+        ReducePath::Cpu => Readback::LayersOnly,
+        ReducePath::RasterOnly => Readback::RasterOnly,
+    };
+    let batch = engine.batch_capacity(resolution, readback).clamp(1, MAX_SAMPLE_BATCH);
     let ranges: Vec<Range<usize>> = (0..n).step_by(batch).map(|s| s..(s + batch).min(n)).collect();
     let mut out = SampleAnalysis::default();
     let timed_prepare = |r: Range<usize>| {
@@ -277,16 +299,25 @@ pub fn analyze_samples(
         let (gpu, derived) = std::thread::scope(|s| {
             let worker = following.map(|r| s.spawn(move || timed_prepare(r)));
             let t = Instant::now();
-            let gpu = engine.evaluate(&refs, &jobs, resolution, Variant::Cluster).map(|r| (r, t.elapsed().as_secs_f64() * 1e3));
+            let gpu = engine.run_batch(&refs, &jobs, resolution, Variant::Cluster, readback).map(|r| (r, t.elapsed().as_secs_f64() * 1e3));
             (gpu, worker.map(|w| w.join()))
         });
-        let ((vectors, timings), gpu_wall_ms) = gpu?;
+        let (batch_out, gpu_wall_ms) = gpu?;
         next = match derived {
             Some(Ok(r)) => Some(r),
             Some(Err(_)) => return Err(SampleError::WorkerPanicked),
             None => None,
         };
-        out.timings.gpu += timings;
+        out.timings.gpu += batch_out.timings;
+        out.timings.bytes_read_back += batch_out.bytes_read_back;
+        let vectors = if reduce == ReducePath::Cpu {
+            let t = Instant::now();
+            let v = reference_vectors(&batch_out.visibility, resolution, &batch_out.jobs, &batch_out.faces, Variant::Cluster);
+            out.timings.cpu_reduce_ms += t.elapsed().as_secs_f64() * 1e3;
+            v
+        } else {
+            batch_out.vectors
+        };
         out.timings.gpu_wall_ms += gpu_wall_ms;
         out.timings.batches += 1;
         out.timings.triangles += meshes.iter().map(|m| m.triangle_count() as u64).sum::<u64>();

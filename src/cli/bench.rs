@@ -1,26 +1,41 @@
 //! `thumbgal bench`: timing records of the analysis paths, as JSON for scripts and tables.
 //!
-//! `--views AxE` times the best-view pass of one model: the GPU path (raster + reductions +
+//! Default (sampling) mode: N samples of a rule set derived, rendered from the default model's
+//! best view and reduced along each `--reduce` path (gpu, cpu, raster-only), in one run on the
+//! same samples, then clustered.
+//!
+//! `--views AxE` mode times the best-view pass of one model: the GPU path (raster + reductions +
 //! finalize, vectors read back) against the CPU reference path (raster, every layer read back,
 //! reductions on the CPU), in the same run on the same jobs.
 
 use std::time::Instant;
 
+use clap::ValueEnum;
 use serde_json::json;
 
 use super::{bad_input, GpuArgs, ModelArgs};
 use crate::attributes::{reference_vectors, Variant};
 use crate::bestview::parse_views;
 use crate::camera::{viewpoint_grid, Camera};
+use crate::cluster::{cluster, KMeansConfig};
 use crate::gpu::{Job, PassTimings, PreparedMesh, Readback};
+use crate::grammar::RuleSet;
+use crate::sampling::{analyze_samples, ReducePath, SampleError, SampleSource};
 
 #[derive(clap::Args, Debug)]
 pub struct BenchArgs {
     #[command(flatten)]
     pub model: ModelArgs,
-    /// Viewpoints of the best-view pass: AZIMUTHSxELEVATION_RINGS.
-    #[arg(long, default_value = "32x4")]
-    pub views: String,
+    /// Time the best-view pass of the model over these viewpoints (AZIMUTHSxELEVATION_RINGS)
+    /// instead of sampling.
+    #[arg(long)]
+    pub views: Option<String>,
+    /// Random samples besides the default model (sampling mode).
+    #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..=10_000_000))]
+    pub samples: u64,
+    /// Reduction paths to run on the same samples, comma-separated (sampling mode).
+    #[arg(long, value_enum, value_delimiter = ',', default_value = "gpu")]
+    pub reduce: Vec<ReducePath>,
     /// Analysis resolution in pixels.
     #[arg(long, default_value_t = 256, value_parser = clap::value_parser!(u32).range(8..=4096))]
     pub res: u32,
@@ -43,7 +58,125 @@ struct PathTiming {
 }
 
 pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
-    let (azimuths, elevations) = parse_views(&args.views).map_err(bad_input)?;
+    match &args.views {
+        Some(views) => run_bestview(args, views),
+        None => run_sampling(args),
+    }
+}
+
+/// Peak resident memory of this process so far, from /proc (0 where that is unavailable).
+fn peak_host_bytes() -> u64 {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| s.lines().find(|l| l.starts_with("VmHWM:")).and_then(|l| l.split_whitespace().nth(1)?.parse::<u64>().ok()))
+        .map_or(0, |kib| kib * 1024)
+}
+
+fn run_sampling(args: &BenchArgs) -> anyhow::Result<()> {
+    let path = &args.model.model;
+    if path.extension().and_then(|e| e.to_str()) != Some("cga") {
+        return Err(bad_input(format!("{}: sampling mode needs a .cga rule file (or pass --views for a model)", path.display())));
+    }
+    let rules = RuleSet::load(path).map_err(bad_input)?;
+    let pins: Vec<(String, String)> = args
+        .model
+        .derivation
+        .params
+        .iter()
+        .map(|p| p.split_once('=').map(|(k, v)| (k.to_owned(), v.to_owned())).ok_or_else(|| bad_input(format!("--param {p}: expected NAME=VALUE"))))
+        .collect::<anyhow::Result<_>>()?;
+    // In sampling mode --seed seeds the sampling (as in `thumbgal gallery`).
+    let source = SampleSource::from_rules(rules, args.samples as usize, args.model.derivation.seed, &pins).map_err(bad_input)?;
+    let mut engine = args.gpu.open()?;
+
+    let t = Instant::now();
+    let default_mesh = source.prepare(&[0]).map_err(bad_input)?.pop().ok_or_else(|| bad_input("no default model"))?;
+    let (best, _) = crate::bestview::find_best_view(&mut engine, &default_mesh, 32, 4, args.res)?;
+    let bestview_ms = t.elapsed().as_secs_f64() * 1e3;
+    let viewpoint = best.best().viewpoint;
+
+    let mut runs = Vec::new();
+    let mut walls = Vec::new();
+    for &reduce in &args.reduce {
+        let analysis = analyze_samples(&mut engine, &source, viewpoint, args.res, reduce, &|_| {}).map_err(|e| match e {
+            SampleError::Gpu(g) => anyhow::Error::new(g),
+            other => bad_input(other),
+        })?;
+        let t = Instant::now();
+        let clusters = if reduce == ReducePath::RasterOnly {
+            None
+        } else {
+            let vectors: Vec<[f32; 8]> = analysis.vectors.iter().map(|v| v.0).collect();
+            Some(cluster(&vectors, &KMeansConfig::default()))
+        };
+        let cluster_ms = t.elapsed().as_secs_f64() * 1e3;
+        let a = &analysis.timings;
+        let n = source.len() as f64;
+        walls.push((reduce, a.wall_ms));
+        runs.push(json!({
+            "reduce": reduce,
+            "samples": source.len(),
+            "batches": a.batches,
+            "triangles": a.triangles,
+            "wall_ms": {
+                "analysis": a.wall_ms,
+                "derive_total": a.derive_ms,
+                "derive_exposed": a.derive_exposed_ms,
+                "upload": a.gpu.upload_ms,
+                "gpu_submissions": a.gpu_wall_ms,
+                "cpu_reduce": a.cpu_reduce_ms,
+                "cluster": cluster_ms,
+            },
+            "gpu_ms": {
+                "raster": a.gpu.raster_ms,
+                "reduce": a.gpu.reduce_ms,
+                "finalize": a.gpu.finalize_ms,
+                "readback_copy": a.gpu.readback_ms,
+            },
+            "samples_per_s": n / (a.wall_ms * 1e-3),
+            "bytes_read_back": a.bytes_read_back,
+            "peak_host_bytes_so_far": peak_host_bytes(),
+            "clusters": clusters.map(|c| c.sizes),
+        }));
+    }
+    let raster_only = walls.iter().find(|(r, _)| *r == ReducePath::RasterOnly).map(|(_, w)| *w);
+    let record = json!({
+        "mode": "sampling",
+        "device": engine.context().info,
+        "strategy": args.gpu.strategy,
+        "source": path.display().to_string(),
+        "resolution": args.res,
+        "cpu_threads": rayon::current_num_threads(),
+        "bestview_ms": bestview_ms,
+        "runs": runs,
+        "wall_over_raster_only": raster_only.map(|r| walls.iter().map(|(p, w)| (p.to_possible_value().map(|v| v.get_name().to_owned()).unwrap_or_default(), w / r)).collect::<std::collections::BTreeMap<_, _>>()),
+        "peak_host_bytes": peak_host_bytes(),
+    });
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&record)?);
+    } else {
+        println!("{} samples of {} at {}² on {} ({} strategy):", source.len(), path.display(), args.res, engine.context().info.name, args.gpu.strategy.name());
+        for (run, (reduce, wall)) in runs.iter().zip(&walls) {
+            println!(
+                "  {:<12} {:8.0} ms  {:7.1} samples/s  raster {:.0} ms, reduce {:.0} ms, cpu reduce {:.0} ms, derive {:.0} ms ({:.0} exposed), {} bytes read back",
+                format!("{reduce:?}"),
+                wall,
+                run["samples_per_s"].as_f64().unwrap_or(0.0),
+                run["gpu_ms"]["raster"].as_f64().unwrap_or(0.0),
+                run["gpu_ms"]["reduce"].as_f64().unwrap_or(0.0) + run["gpu_ms"]["finalize"].as_f64().unwrap_or(0.0),
+                run["wall_ms"]["cpu_reduce"].as_f64().unwrap_or(0.0),
+                run["wall_ms"]["derive_total"].as_f64().unwrap_or(0.0),
+                run["wall_ms"]["derive_exposed"].as_f64().unwrap_or(0.0),
+                run["bytes_read_back"],
+            );
+        }
+        println!("  peak host memory {:.1} MiB", peak_host_bytes() as f64 / (1 << 20) as f64);
+    }
+    Ok(())
+}
+
+fn run_bestview(args: &BenchArgs, views: &str) -> anyhow::Result<()> {
+    let (azimuths, elevations) = parse_views(views).map_err(bad_input)?;
     let model = args.model.load()?;
     let mesh = PreparedMesh::new(&model).map_err(bad_input)?;
     let mut engine = args.gpu.open()?;

@@ -10,7 +10,7 @@ use crate::cluster::{cluster, KMeansConfig, CLUSTER_WEIGHTS};
 use crate::gpu::{AttributeEngine, Job, PreparedMesh};
 use crate::layout::{layout, LayoutConfig};
 use crate::pca::Pca;
-use crate::sampling::{analyze_samples, SampleError, SampleSource};
+use crate::sampling::{analyze_samples, ReducePath, SampleError, SampleSource};
 
 #[derive(Clone, Debug)]
 pub struct GalleryConfig {
@@ -67,7 +67,7 @@ pub fn run_gallery(
     progress(ProgressEvent::Finish);
 
     progress(ProgressEvent::Start { stage: "derive + attributes", total: source.len() });
-    let analysis = analyze_samples(engine, source, viewpoint, config.resolution, &|done| progress(ProgressEvent::Advance { done }))?;
+    let analysis = analyze_samples(engine, source, viewpoint, config.resolution, ReducePath::Gpu, &|done| progress(ProgressEvent::Advance { done }))?;
     timings.push(("derive".into(), analysis.timings.derive_ms));
     timings.push(("raster".into(), analysis.timings.gpu.raster_ms));
     timings.push(("reduce".into(), analysis.timings.gpu.reduce_ms + analysis.timings.gpu.finalize_ms));

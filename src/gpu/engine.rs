@@ -75,6 +75,8 @@ pub struct Job {
 /// GPU time of each pass of a batch (timestamp queries), in milliseconds.
 #[derive(Clone, Copy, Debug, Default, serde::Serialize)]
 pub struct PassTimings {
+    /// Host time writing geometry and tables into mapped buffers.
+    pub upload_ms: f64,
     pub raster_ms: f64,
     pub reduce_ms: f64,
     pub finalize_ms: f64,
@@ -83,6 +85,7 @@ pub struct PassTimings {
 
 impl std::ops::AddAssign for PassTimings {
     fn add_assign(&mut self, o: Self) {
+        self.upload_ms += o.upload_ms;
         self.raster_ms += o.raster_ms;
         self.reduce_ms += o.reduce_ms;
         self.finalize_ms += o.finalize_ms;
@@ -100,6 +103,18 @@ pub enum Readback {
     /// Only the visibility layers, with no GPU reduction at all: the input of the CPU
     /// reference path that benchmarks compare against.
     LayersOnly,
+    /// Nothing: raster only, the floor benchmarks compare whole runs against.
+    RasterOnly,
+}
+
+impl Readback {
+    fn copies_layers(self) -> bool {
+        matches!(self, Readback::Everything | Readback::LayersOnly)
+    }
+
+    fn reduces_on_gpu(self) -> bool {
+        matches!(self, Readback::Vectors | Readback::Everything)
+    }
 }
 
 #[derive(Clone, Debug, Default)]
@@ -315,7 +330,7 @@ impl AttributeEngine {
     fn layer_bytes(resolution: u32, readback: Readback) -> u64 {
         let pixels = resolution as u64 * resolution as u64;
         let images = pixels * 8;
-        let copy = if readback == Readback::Vectors { 0 } else { pixels * 4 };
+        let copy = if readback.copies_layers() { pixels * 4 } else { 0 };
         images + copy + std::mem::size_of::<LayerCounters>() as u64 + 32 + 128 + 20
     }
 
@@ -600,9 +615,10 @@ impl AttributeEngine {
         }
         let ctx = self.ctx.clone();
         let layers = jobs.len() as u32;
-        let layer_copy = readback != Readback::Vectors;
-        let up = self.upload_batch(meshes, jobs, resolution, capacity, layer_copy, 0)?;
-        let reduce_on_gpu = readback != Readback::LayersOnly;
+        let upload_start = std::time::Instant::now();
+        let up = self.upload_batch(meshes, jobs, resolution, capacity, readback.copies_layers(), 0)?;
+        let upload_ms = upload_start.elapsed().as_secs_f64() * 1e3;
+        let reduce_on_gpu = readback.reduces_on_gpu();
         let (counter_buffer, counter_bytes, bits_buffer, bits_bytes) = (up.counter_buffer, up.counter_bytes, up.bits_buffer, up.bits_bytes);
         let (vector_bytes, layer_bytes, readback_buffer) = (up.vector_bytes, up.layer_bytes, up.readback_buffer);
         let target = self.target.as_ref().ok_or(GpuError::NoMemoryType)?;
@@ -686,7 +702,7 @@ impl AttributeEngine {
         self.submission.submit_and_wait()?;
 
         let ms = self.timestamps.intervals_ms()?;
-        let timings = PassTimings { raster_ms: ms[0], reduce_ms: ms[1], finalize_ms: ms[2], readback_ms: ms[3] };
+        let timings = PassTimings { upload_ms, raster_ms: ms[0], reduce_ms: ms[1], finalize_ms: ms[2], readback_ms: ms[3] };
         let mut out = BatchOutput { timings, ..Default::default() };
         if reduce_on_gpu {
             out.vectors = self.vectors.buffer.as_ref().map(|b| b.read::<AttributeVector>(jobs.len())).unwrap_or_default();
@@ -696,7 +712,7 @@ impl AttributeEngine {
             out.counters = self.counters.buffer.as_ref().map(|b| b.read(jobs.len())).unwrap_or_default();
             out.bytes_read_back += counter_bytes;
         }
-        if readback != Readback::Vectors {
+        if readback.copies_layers() {
             let pixels = (resolution * resolution) as usize;
             let all: Vec<u32> = self.layers_readback.buffer.as_ref().map(|b| b.read(pixels * jobs.len())).unwrap_or_default();
             out.visibility = all.chunks(pixels).map(<[u32]>::to_vec).collect();
