@@ -21,6 +21,8 @@ enum Command {
     Bestview(cli::bestview::BestviewArgs),
     /// Time the analysis paths (GPU reductions against the CPU reference).
     Bench(cli::bench::BenchArgs),
+    /// List the Vulkan devices thumbgal can use.
+    Devices(cli::devices::DevicesArgs),
     /// Derive one model from a rule file: .glb output and statistics.
     Derive(cli::derive::DeriveArgs),
 }
@@ -33,6 +35,7 @@ fn main() {
         Command::Bestview(a) => cli::bestview::run(a),
         Command::Derive(a) => cli::derive::run(a),
         Command::Bench(a) => cli::bench::run(a),
+        Command::Devices(a) => cli::devices::run(a),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

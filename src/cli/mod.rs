@@ -28,6 +28,7 @@ pub mod attrs;
 pub mod bench;
 pub mod bestview;
 pub mod derive;
+pub mod devices;
 pub mod gallery;
 
 use std::path::PathBuf;
