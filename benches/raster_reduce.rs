@@ -21,7 +21,12 @@ fn box_field(triangles: usize) -> Model {
     for i in 0..boxes {
         let (x, z) = ((i % side) as f32 * 1.5, (i / side) as f32 * 1.5);
         let h = 1.0 + ((i * 7919) % 13) as f32 * 0.3;
-        m = m.with_box(Vec3::new(x, 0.0, z), Vec3::new(x + 1.0, h, z + 1.0), if i % 3 == 0 { "glass" } else { "wall" }, DEFAULT_COLOR);
+        m = m.with_box(
+            Vec3::new(x, 0.0, z),
+            Vec3::new(x + 1.0, h, z + 1.0),
+            if i % 3 == 0 { "glass" } else { "wall" },
+            DEFAULT_COLOR,
+        );
     }
     m
 }
@@ -36,14 +41,20 @@ fn bench_raster_reduce(c: &mut Criterion) {
     group.sample_size(10);
     for triangles in [1_000usize, 10_000, 100_000] {
         let mesh = PreparedMesh::new(&box_field(triangles)).expect("mesh");
-        let jobs: Vec<Job> =
-            viewpoint_grid(16, 2).into_iter().map(|vp| Job { mesh: 0, camera: Camera::framing(mesh.sphere, vp) }).collect();
+        let jobs: Vec<Job> = viewpoint_grid(16, 2)
+            .into_iter()
+            .map(|vp| Job { mesh: 0, camera: Camera::framing(mesh.sphere, vp) })
+            .collect();
         assert_eq!(jobs.len(), LAYERS);
         for resolution in [128u32, 256, 512] {
             group.throughput(Throughput::Elements((LAYERS as u64) * resolution as u64 * resolution as u64));
-            group.bench_with_input(BenchmarkId::new(format!("{}k_triangles", triangles / 1000), format!("{resolution}px")), &resolution, |b, &r| {
-                b.iter(|| engine.run_batch(&[&mesh], &jobs, r, Variant::Cluster, Readback::Vectors).expect("batch"))
-            });
+            group.bench_with_input(
+                BenchmarkId::new(format!("{}k_triangles", triangles / 1000), format!("{resolution}px")),
+                &resolution,
+                |b, &r| {
+                    b.iter(|| engine.run_batch(&[&mesh], &jobs, r, Variant::Cluster, Readback::Vectors).expect("batch"))
+                },
+            );
         }
     }
     group.finish();

@@ -5,8 +5,7 @@ use glam::{Mat3, Vec3};
 
 use crate::camera::focal_px;
 use crate::gpu::layout::{
-    FaceRecord, JobRecord, LayerCounters, AREA_FRACTION_BITS, VARIANT_BESTVIEW, VARIANT_CLUSTER,
-    WEIGHT_FRACTION_BITS,
+    FaceRecord, JobRecord, LayerCounters, AREA_FRACTION_BITS, VARIANT_BESTVIEW, VARIANT_CLUSTER, WEIGHT_FRACTION_BITS,
 };
 use crate::model::Model;
 
@@ -249,9 +248,15 @@ mod tests {
 
     #[test]
     fn table1_surface_values() {
-        for (area, expected) in
-            [(1.0, 0.05), (10.0, 0.17), (200.0, 0.38), (1000.0, 0.5), (10_000.0, 0.67), (60_000.0, 0.8), (300_000.0, 0.91)]
-        {
+        for (area, expected) in [
+            (1.0, 0.05),
+            (10.0, 0.17),
+            (200.0, 0.38),
+            (1000.0, 0.5),
+            (10_000.0, 0.67),
+            (60_000.0, 0.8),
+            (300_000.0, 0.91),
+        ] {
             let mut c = LayerCounters::zeroed_counters();
             c.object_pixels = 1;
             c.visible_area_fixed = (area * 1024.0) as u64;

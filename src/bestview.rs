@@ -74,7 +74,8 @@ pub fn find_best_view(
     resolution: u32,
 ) -> Result<(BestView, PassTimings), GpuError> {
     let viewpoints = viewpoint_grid(azimuths, elevations);
-    let jobs: Vec<Job> = viewpoints.iter().map(|&vp| Job { mesh: 0, camera: Camera::framing(mesh.sphere, vp) }).collect();
+    let jobs: Vec<Job> =
+        viewpoints.iter().map(|&vp| Job { mesh: 0, camera: Camera::framing(mesh.sphere, vp) }).collect();
     let (vectors, timings) = engine.evaluate(&[mesh], &jobs, resolution, Variant::BestView)?;
     Ok((choose_best_view(&viewpoints, &vectors), timings))
 }

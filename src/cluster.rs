@@ -183,7 +183,12 @@ const BOUND_SLACK: f64 = 1e-9;
 /// its second-nearest centre, and half the distance from each centre to its nearest other
 /// centre); a sample is rescanned only when the bounds cannot prove its centre nearest, so the
 /// result equals a full scan's exactly.
-pub fn lloyd(vectors: &[Vector], initial_centers: &[Vector], weights: &[f32; DIMENSIONS], max_iterations: usize) -> LloydRun {
+pub fn lloyd(
+    vectors: &[Vector],
+    initial_centers: &[Vector],
+    weights: &[f32; DIMENSIONS],
+    max_iterations: usize,
+) -> LloydRun {
     let k = initial_centers.len();
     let n = vectors.len();
     // f64 copies of f32 values, so the distances below are exactly those of weighted_distance2.
@@ -274,7 +279,10 @@ pub fn lloyd(vectors: &[Vector], initial_centers: &[Vector], weights: &[f32; DIM
         }
         let half_gap: Vec<f64> = (0..k)
             .map(|c| {
-                let nearest = (0..k).filter(|&o| o != c).map(|o| distance2(&centers[c], &centers[o])).fold(f64::INFINITY, f64::min);
+                let nearest = (0..k)
+                    .filter(|&o| o != c)
+                    .map(|o| distance2(&centers[c], &centers[o]))
+                    .fold(f64::INFINITY, f64::min);
                 0.5 * nearest.sqrt()
             })
             .collect();
@@ -424,7 +432,12 @@ mod tests {
     }
 
     /// Plain Lloyd without pruning, the definition the pruned version must match exactly.
-    fn brute_force_lloyd(vectors: &[Vector], initial: &[Vector], weights: &[f32; DIMENSIONS], max_iterations: usize) -> LloydRun {
+    fn brute_force_lloyd(
+        vectors: &[Vector],
+        initial: &[Vector],
+        weights: &[f32; DIMENSIONS],
+        max_iterations: usize,
+    ) -> LloydRun {
         let nearest = |v: &Vector, centers: &[Vector]| {
             let mut best = (0usize, f64::INFINITY);
             for (c, center) in centers.iter().enumerate() {
@@ -436,7 +449,8 @@ mod tests {
             best
         };
         let mut centers = initial.to_vec();
-        let assign = |centers: &[Vector]| -> (Vec<usize>, Vec<f64>) { vectors.iter().map(|v| nearest(v, centers)).unzip() };
+        let assign =
+            |centers: &[Vector]| -> (Vec<usize>, Vec<f64>) { vectors.iter().map(|v| nearest(v, centers)).unzip() };
         let (mut assignment, mut distances) = assign(&centers);
         let mut history = vec![distances.iter().sum::<f64>()];
         let (mut iterations, mut converged) = (0, false);
@@ -484,13 +498,17 @@ mod tests {
             let k = [2, 5, 14, 14, 30, 1][trial];
             let seeds = kmeans_pp_seeds(&vectors, k, &CLUSTER_WEIGHTS, &mut restart_rng(trial as u64, 0));
             let initial: Vec<Vector> = seeds.iter().map(|&s| vectors[s]).collect();
-            assert_eq!(lloyd(&vectors, &initial, &CLUSTER_WEIGHTS, 300), brute_force_lloyd(&vectors, &initial, &CLUSTER_WEIGHTS, 300));
+            assert_eq!(
+                lloyd(&vectors, &initial, &CLUSTER_WEIGHTS, 300),
+                brute_force_lloyd(&vectors, &initial, &CLUSTER_WEIGHTS, 300)
+            );
         }
     }
 
     #[test]
     fn empty_clusters_are_refilled_by_the_farthest_sample() {
-        let vectors: Vec<Vector> = [0.0f32, 1.0, 10.0].iter().map(|&x| [x, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]).collect();
+        let vectors: Vec<Vector> =
+            [0.0f32, 1.0, 10.0].iter().map(|&x| [x, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]).collect();
         // The third centre starts far from everything and loses all members.
         let initial = [vectors[0], vectors[1], [100.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]];
         let run = lloyd(&vectors, &initial, &[1.0; DIMENSIONS], 10);

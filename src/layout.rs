@@ -197,20 +197,23 @@ mod tests {
     #[test]
     fn no_overlaps_for_one_to_twenty_representatives() {
         let mut rng = ChaCha8Rng::seed_from_u64(1);
-        for config in [LayoutConfig::default(), LayoutConfig::new(100), LayoutConfig::new(31), LayoutConfig {
-            center_size: 200,
-            ring_size: 150,
-            gap: 0,
-            margin: 0,
-        }] {
+        for config in [
+            LayoutConfig::default(),
+            LayoutConfig::new(100),
+            LayoutConfig::new(31),
+            LayoutConfig { center_size: 200, ring_size: 150, gap: 0, margin: 0 },
+        ] {
             for n in 1..=20 {
-                let points: Vec<[f64; 2]> = (0..n).map(|_| [rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0)]).collect();
+                let points: Vec<[f64; 2]> =
+                    (0..n).map(|_| [rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0)]).collect();
                 let l = layout([0.1, -0.2], &points, &config);
                 let context = format!("{n} around {config:?}");
                 assert_disjoint_and_inside(&l, &context);
                 assert_eq!(l.ring.len(), n);
                 let c = l.center.center();
-                assert!((c[0] - f64::from(l.width) / 2.0).abs() <= 0.5 && (c[1] - f64::from(l.height) / 2.0).abs() <= 0.5);
+                assert!(
+                    (c[0] - f64::from(l.width) / 2.0).abs() <= 0.5 && (c[1] - f64::from(l.height) / 2.0).abs() <= 0.5
+                );
                 let mut shown: Vec<usize> = l.ring.iter().map(|s| s.representative).collect();
                 shown.sort_unstable();
                 assert_eq!(shown, (0..n).collect::<Vec<_>>(), "{context}");

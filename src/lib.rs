@@ -7,9 +7,9 @@
 pub mod attributes;
 pub mod bestview;
 pub mod camera;
+pub mod cli;
 pub mod cluster;
 pub mod gallery;
-pub mod cli;
 pub mod gpu;
 pub mod grammar;
 pub mod layout;

@@ -71,7 +71,8 @@ impl Pca {
 
     /// The 2D coordinates of `v`: its scaled offset from the mean along the two components.
     pub fn project(&self, v: &Vector) -> [f64; 2] {
-        self.components.map(|axis| (0..DIMENSIONS).map(|j| (f64::from(v[j]) * self.scale[j] - self.mean[j]) * axis[j]).sum())
+        self.components
+            .map(|axis| (0..DIMENSIONS).map(|j| (f64::from(v[j]) * self.scale[j] - self.mean[j]) * axis[j]).sum())
     }
 
     pub fn project_all(&self, vectors: &[Vector]) -> Vec<[f64; 2]> {

@@ -67,7 +67,12 @@ pub enum SampleSource {
 impl SampleSource {
     /// The default model plus `samples` random samples of `rules`, with `pins` (NAME=VALUE)
     /// fixed in all of them.
-    pub fn from_rules(rules: RuleSet, samples: usize, seed: u64, pins: &[(String, String)]) -> Result<Self, SampleError> {
+    pub fn from_rules(
+        rules: RuleSet,
+        samples: usize,
+        seed: u64,
+        pins: &[(String, String)],
+    ) -> Result<Self, SampleError> {
         let mut pinned = rules.default_values();
         for (name, value) in pins {
             rules.set_param(&mut pinned, name, value)?;
@@ -97,7 +102,11 @@ impl SampleSource {
         let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
             .map_err(io)?
             .filter_map(|e| e.ok().map(|e| e.path()))
-            .filter(|p| p.extension().and_then(|e| e.to_str()).is_some_and(|e| e.eq_ignore_ascii_case("glb") || e.eq_ignore_ascii_case("gltf")))
+            .filter(|p| {
+                p.extension()
+                    .and_then(|e| e.to_str())
+                    .is_some_and(|e| e.eq_ignore_ascii_case("glb") || e.eq_ignore_ascii_case("gltf"))
+            })
             .collect();
         files.sort();
         if files.is_empty() {
@@ -180,7 +189,11 @@ impl SampleSource {
         match self {
             SampleSource::Rules { rules, specs, .. } => {
                 let spec = &specs[index];
-                let values = rules.params().iter().map(|p| spec.values.get(&p.name).map(|v| v.to_string()).unwrap_or_default()).collect();
+                let values = rules
+                    .params()
+                    .iter()
+                    .map(|p| spec.values.get(&p.name).map(|v| v.to_string()).unwrap_or_default())
+                    .collect();
                 (spec.start.name().to_owned(), values)
             }
             SampleSource::Variants { files, params, .. } => {
@@ -293,13 +306,19 @@ pub fn analyze_samples(
             None => break,
         };
         out.timings.derive_ms += derive_ms;
-        let jobs: Vec<Job> = meshes.iter().enumerate().map(|(i, m)| Job { mesh: i, camera: Camera::framing(m.sphere, viewpoint) }).collect();
+        let jobs: Vec<Job> = meshes
+            .iter()
+            .enumerate()
+            .map(|(i, m)| Job { mesh: i, camera: Camera::framing(m.sphere, viewpoint) })
+            .collect();
         let refs: Vec<&PreparedMesh> = meshes.iter().collect();
         let following = ranges.get(k + 1).cloned();
         let (gpu, derived) = std::thread::scope(|s| {
             let worker = following.map(|r| s.spawn(move || timed_prepare(r)));
             let t = Instant::now();
-            let gpu = engine.run_batch(&refs, &jobs, resolution, Variant::Cluster, readback).map(|r| (r, t.elapsed().as_secs_f64() * 1e3));
+            let gpu = engine
+                .run_batch(&refs, &jobs, resolution, Variant::Cluster, readback)
+                .map(|r| (r, t.elapsed().as_secs_f64() * 1e3));
             (gpu, worker.map(|w| w.join()))
         });
         let (batch_out, gpu_wall_ms) = gpu?;
@@ -312,7 +331,13 @@ pub fn analyze_samples(
         out.timings.bytes_read_back += batch_out.bytes_read_back;
         let vectors = if reduce == ReducePath::Cpu {
             let t = Instant::now();
-            let v = reference_vectors(&batch_out.visibility, resolution, &batch_out.jobs, &batch_out.faces, Variant::Cluster);
+            let v = reference_vectors(
+                &batch_out.visibility,
+                resolution,
+                &batch_out.jobs,
+                &batch_out.faces,
+                Variant::Cluster,
+            );
             out.timings.cpu_reduce_ms += t.elapsed().as_secs_f64() * 1e3;
             v
         } else {

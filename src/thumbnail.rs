@@ -15,7 +15,8 @@ fn coplanar(faces: &[FaceRecord], planes: &[f32], a: usize, b: usize) -> bool {
         return true;
     }
     let tolerance = 1e-3 * planes[a].abs().max(planes[b].abs()).max(1.0);
-    Vec3::from_array(faces[a].normal).dot(Vec3::from_array(faces[b].normal)) > 0.9995 && (planes[a] - planes[b]).abs() <= tolerance
+    Vec3::from_array(faces[a].normal).dot(Vec3::from_array(faces[b].normal)) > 0.9995
+        && (planes[a] - planes[b]).abs() <= tolerance
 }
 
 /// `visibility` is the (size·supersample)² layer of `job`; `faces`/`planes` the batch tables.
@@ -35,8 +36,10 @@ pub fn reference_thumbnail(
         Vec3::from_slice(&job.view_rows[2][..3]),
     )
     .transpose();
-    let id = |x: i64, y: i64| if x < 0 || y < 0 || x >= side || y >= side { 0 } else { visibility[(y * side + x) as usize] };
-    let outline = |a: u32, b: u32| a != b && (a == 0 || b == 0 || !coplanar(faces, planes, a as usize - 1, b as usize - 1));
+    let id =
+        |x: i64, y: i64| if x < 0 || y < 0 || x >= side || y >= side { 0 } else { visibility[(y * side + x) as usize] };
+    let outline =
+        |a: u32, b: u32| a != b && (a == 0 || b == 0 || !coplanar(faces, planes, a as usize - 1, b as usize - 1));
     RgbaImage::from_fn(size, size, |x, y| {
         let mut sum = Vec3::ZERO;
         for sy in 0..supersample {

@@ -7,17 +7,8 @@ use std::process::{Command, Output};
 use glam::Vec3;
 use thumbgal::model::{gltf::write_glb, Model, DEFAULT_COLOR};
 
-fn thumbgal(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_thumbgal"))
-        .args(args)
-        .env("THUMBGAL_VALIDATION", "1")
-        .output()
-        .expect("run thumbgal")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
+mod common;
+use common::{stderr, thumbgal};
 
 /// Exit code 2, no panic, no validation message, and a message containing `needle`.
 fn assert_bad_input(o: &Output, needle: &str) {

@@ -129,7 +129,8 @@ fn clusters_are_sorted_by_size_and_members_by_distance() {
     for (k, members) in c.members.iter().enumerate() {
         assert_eq!(members.len(), c.sizes[k]);
         assert!(members.iter().all(|&i| c.assignment[i] == k));
-        let d: Vec<f64> = members.iter().map(|&i| weighted_distance2(&vectors[i], &c.centers[k], &CLUSTER_WEIGHTS)).collect();
+        let d: Vec<f64> =
+            members.iter().map(|&i| weighted_distance2(&vectors[i], &c.centers[k], &CLUSTER_WEIGHTS)).collect();
         assert!(d.windows(2).all(|w| w[0] <= w[1]));
         if k != c.default_cluster {
             assert_eq!(c.representatives[k], members[0]);

@@ -9,6 +9,9 @@ use std::process::{Command, Output};
 
 use thumbgal::sampling::splitmix64;
 
+mod common;
+use common::{stderr, thumbgal};
+
 /// A quick shipped rule set (9 `@Range` attributes, two start shapes).
 const RULES: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/rules/paris.cga");
 const OUTPUTS: [&str; 7] =
@@ -16,18 +19,6 @@ const OUTPUTS: [&str; 7] =
 /// The small run of the issue: 40 samples, 6 clusters, 128² analysis.
 const SMALL: [&str; 11] =
     ["--samples", "40", "--clusters", "6", "--res", "128", "--views", "8x2", "--thumb-res", "120", "-q"];
-
-fn thumbgal<S: AsRef<std::ffi::OsStr>>(args: &[S]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_thumbgal"))
-        .args(args)
-        .env("THUMBGAL_VALIDATION", "1")
-        .output()
-        .expect("run thumbgal")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
 
 fn stdout(o: &Output) -> String {
     String::from_utf8_lossy(&o.stdout).into_owned()

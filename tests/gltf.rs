@@ -62,7 +62,9 @@ fn gltf_document(geometries: &[Geometry], nodes: Value, materials: Value, primit
                 bin.extend_from_slice(&i.to_le_bytes());
             }
             views.push(json!({"buffer": 0, "byteOffset": offset, "byteLength": bin.len() - offset}));
-            accessors.push(json!({"bufferView": views.len() - 1, "componentType": 5125, "count": indices.len(), "type": "SCALAR"}));
+            accessors.push(
+                json!({"bufferView": views.len() - 1, "componentType": 5125, "count": indices.len(), "type": "SCALAR"}),
+            );
             primitive["indices"] = json!(accessors.len() - 1);
         }
         if let (Value::Object(p), Value::Object(extra)) = (&mut primitive, &primitive_extra) {
@@ -88,14 +90,17 @@ fn gltf_document(geometries: &[Geometry], nodes: Value, materials: Value, primit
 }
 
 fn is_child(nodes: &Value, index: usize) -> bool {
-    nodes.as_array().into_iter().flatten().any(|n| {
-        n["children"].as_array().is_some_and(|c| c.iter().any(|v| v.as_u64() == Some(index as u64)))
-    })
+    nodes
+        .as_array()
+        .into_iter()
+        .flatten()
+        .any(|n| n["children"].as_array().is_some_and(|c| c.iter().any(|v| v.as_u64() == Some(index as u64))))
 }
 
 fn write_json(dir: &Path, name: &str, document: &Value) -> PathBuf {
     let path = dir.join(name);
-    std::fs::write(&path, serde_json::to_vec_pretty(document).expect("serialise test document")).expect("write test file");
+    std::fs::write(&path, serde_json::to_vec_pretty(document).expect("serialise test document"))
+        .expect("write test file");
     path
 }
 
@@ -131,7 +136,12 @@ fn glb_round_trip_keeps_area_terminals_triangles_colours_and_extras() {
     let (loaded, loaded_extras) = load_with_extras(&path).expect("load written glb");
     assert_eq!(loaded.terminals, model.terminals);
     assert_eq!(loaded.triangle_count(), model.triangle_count());
-    assert!((loaded.total_area() - model.total_area()).abs() < 1e-4, "{} vs {}", loaded.total_area(), model.total_area());
+    assert!(
+        (loaded.total_area() - model.total_area()).abs() < 1e-4,
+        "{} vs {}",
+        loaded.total_area(),
+        model.total_area()
+    );
     assert_eq!(loaded_extras["params"], extras["params"]);
     assert_eq!(loaded_extras["terminals"], json!(["Wall", "Glass"]));
 
@@ -219,15 +229,21 @@ fn mirroring_transform_keeps_normals_outward() {
 fn terminal_names_come_from_material_then_mesh_then_default() {
     let dir = tempfile::tempdir().expect("tempdir");
     let nodes = json!([{"mesh": 0}]);
-    let materials = json!([{"name": "Glass", "pbrMetallicRoughness": {"baseColorFactor": [1.0, 0.0, 0.214_041_14, 1.0]}}]);
-    let path = write_json(dir.path(), "a.gltf", &gltf_document(&[unit_triangle()], nodes.clone(), materials, json!({"material": 0})));
+    let materials =
+        json!([{"name": "Glass", "pbrMetallicRoughness": {"baseColorFactor": [1.0, 0.0, 0.214_041_14, 1.0]}}]);
+    let path = write_json(
+        dir.path(),
+        "a.gltf",
+        &gltf_document(&[unit_triangle()], nodes.clone(), materials, json!({"material": 0})),
+    );
     let model = load(&path).expect("load");
     assert_eq!(model.terminals, vec!["Glass"]);
     // Base colour factors are linear; the model stores sRGB (linear 0.214 is sRGB 0.5).
     let c = model.faces[0].color;
     assert!((c[0] - 1.0).abs() < 1e-4 && c[1].abs() < 1e-4 && (c[2] - 0.5).abs() < 1e-3, "{c:?}");
 
-    let path = write_json(dir.path(), "b.gltf", &gltf_document(&[unit_triangle()], nodes.clone(), json!([]), json!({})));
+    let path =
+        write_json(dir.path(), "b.gltf", &gltf_document(&[unit_triangle()], nodes.clone(), json!([]), json!({})));
     assert_eq!(load(&path).expect("load").terminals, vec!["mesh0"]);
 
     let mut document = gltf_document(&[unit_triangle()], nodes, json!([]), json!({}));
@@ -245,7 +261,11 @@ fn degenerate_triangles_are_skipped_and_strips_are_read() {
         positions: vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [1.0, 1.0, 0.0]],
         indices: Some(vec![0, 1, 2, 3]),
     };
-    let path = write_json(dir.path(), "strip.gltf", &gltf_document(&[quad_strip], json!([{"mesh": 0}]), json!([]), json!({"mode": 5})));
+    let path = write_json(
+        dir.path(),
+        "strip.gltf",
+        &gltf_document(&[quad_strip], json!([{"mesh": 0}]), json!([]), json!({"mode": 5})),
+    );
     let model = load(&path).expect("load");
     assert_eq!(model.faces.len(), 2);
     assert!((model.total_area() - 1.0).abs() < 1e-6);
@@ -255,14 +275,19 @@ fn degenerate_triangles_are_skipped_and_strips_are_read() {
         positions: vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [2.0, 0.0, 0.0]],
         indices: Some(vec![0, 1, 2, 0, 1, 3]),
     };
-    let path = write_json(dir.path(), "deg.gltf", &gltf_document(&[with_degenerate], json!([{"mesh": 0}]), json!([]), json!({})));
+    let path = write_json(
+        dir.path(),
+        "deg.gltf",
+        &gltf_document(&[with_degenerate], json!([{"mesh": 0}]), json!([]), json!({})),
+    );
     assert_eq!(load(&path).expect("load").faces.len(), 1);
 }
 
 #[test]
 fn extras_fall_back_from_scene_to_asset_to_first_node() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let mut document = gltf_document(&[unit_triangle()], json!([{"mesh": 0, "extras": {"from": "node"}}]), json!([]), json!({}));
+    let mut document =
+        gltf_document(&[unit_triangle()], json!([{"mesh": 0, "extras": {"from": "node"}}]), json!([]), json!({}));
     let path = write_json(dir.path(), "n.gltf", &document);
     assert_eq!(load_with_extras(&path).expect("load").1, json!({"from": "node"}));
     document["asset"]["extras"] = json!({"from": "asset"});
@@ -336,15 +361,24 @@ fn bad_content_is_rejected() {
     assert!(err.to_string().contains("nan.gltf"), "{err}");
 
     let out_of_range = Geometry { positions: unit_triangle().positions, indices: Some(vec![0, 1, 7]) };
-    let err = load(&write_json(dir.path(), "range.gltf", &gltf_document(&[out_of_range], nodes.clone(), json!([]), json!({}))))
-        .expect_err("index out of range");
+    let err = load(&write_json(
+        dir.path(),
+        "range.gltf",
+        &gltf_document(&[out_of_range], nodes.clone(), json!([]), json!({})),
+    ))
+    .expect_err("index out of range");
     assert!(matches!(err, GltfError::Invalid { .. }), "{err}");
 
     let mut vec2 = gltf_document(&[unit_triangle()], nodes.clone(), json!([]), json!({}));
     vec2["accessors"][0]["type"] = json!("VEC2");
     assert!(load(&write_json(dir.path(), "vec2.gltf", &vec2)).is_err());
 
-    let mut cyclic = gltf_document(&[unit_triangle()], json!([{"mesh": 0, "children": [1]}, {"children": [0]}]), json!([]), json!({}));
+    let mut cyclic = gltf_document(
+        &[unit_triangle()],
+        json!([{"mesh": 0, "children": [1]}, {"children": [0]}]),
+        json!([]),
+        json!({}),
+    );
     cyclic["scenes"][0]["nodes"] = json!([0]);
     let err = load(&write_json(dir.path(), "cycle.gltf", &cyclic)).expect_err("node cycle");
     assert!(matches!(err, GltfError::Invalid { .. } | GltfError::Parse { .. }), "{err}");

@@ -9,7 +9,9 @@ use rand_chacha::ChaCha8Rng;
 use thumbgal::attributes::{finalize, pixel_weights, reference_counters, AttributeVector, Variant};
 use thumbgal::camera::{Camera, Viewpoint};
 use thumbgal::gpu::layout::LayerCounters;
-use thumbgal::gpu::{AttributeEngine, EngineConfig, GpuContext, GpuOptions, Job, PreparedMesh, Readback, ReductionStrategy};
+use thumbgal::gpu::{
+    AttributeEngine, EngineConfig, GpuContext, GpuOptions, Job, PreparedMesh, Readback, ReductionStrategy,
+};
 use thumbgal::model::{Model, Sphere, DEFAULT_COLOR};
 
 /// An engine on the CPU device with validation; `check` asserts the layer stayed silent.
@@ -28,7 +30,8 @@ impl TestGpu {
             GpuContext::new(&GpuOptions { device: thumbgal::gpu::DeviceSelector::Auto, validation: true })
                 .expect("a Vulkan device with the validation layer (run ./scripts/setup)"),
         );
-        let engine = AttributeEngine::new(ctx.clone(), EngineConfig { strategy, ..EngineConfig::default() }).expect("engine");
+        let engine =
+            AttributeEngine::new(ctx.clone(), EngineConfig { strategy, ..EngineConfig::default() }).expect("engine");
         TestGpu { engine, ctx }
     }
 
@@ -47,7 +50,12 @@ fn random_boxes(rng: &mut ChaCha8Rng, count: usize) -> Model {
         let size = Vec3::new(rng.gen_range(0.2..3.0), rng.gen_range(0.2..3.0), rng.gen_range(0.2..3.0));
         let color = [rng.gen(), rng.gen(), rng.gen()];
         let mut b = Model::new().with_box(-size / 2.0, size / 2.0, terminals[rng.gen_range(0..terminals.len())], color);
-        let rotation = Quat::from_euler(glam::EulerRot::XYZ, rng.gen_range(0.0..6.3), rng.gen_range(0.0..6.3), rng.gen_range(0.0..6.3));
+        let rotation = Quat::from_euler(
+            glam::EulerRot::XYZ,
+            rng.gen_range(0.0..6.3),
+            rng.gen_range(0.0..6.3),
+            rng.gen_range(0.0..6.3),
+        );
         let offset = Vec3::new(rng.gen_range(-5.0..5.0), rng.gen_range(-5.0..5.0), rng.gen_range(-5.0..5.0));
         for f in &mut b.faces {
             f.normal = rotation * f.normal;
@@ -83,7 +91,8 @@ fn assert_counters_match(gpu: &LayerCounters, cpu: &LayerCounters, what: &str) {
         + (gpu.normal_right as i64 - cpu.normal_right as i64).abs()
         + (gpu.normal_up as i64 - cpu.normal_up as i64).abs();
     assert!(class_diff * 10_000 <= 2 * n, "{what}: normal classes differ in {class_diff} of {n} pixels");
-    let bin_diff: i64 = gpu.luminance_hist.iter().zip(&cpu.luminance_hist).map(|(a, b)| (*a as i64 - *b as i64).abs()).sum();
+    let bin_diff: i64 =
+        gpu.luminance_hist.iter().zip(&cpu.luminance_hist).map(|(a, b)| (*a as i64 - *b as i64).abs()).sum();
     assert!(bin_diff * 10_000 <= 2 * n, "{what}: luminance bins differ in {bin_diff} of {n} pixels");
 }
 
@@ -142,7 +151,13 @@ fn unit_cube() -> Model {
     Model::new().with_box(Vec3::splat(-0.5), Vec3::splat(0.5), "wall", DEFAULT_COLOR)
 }
 
-fn evaluate_one(gpu: &mut TestGpu, model: &Model, viewpoint: Viewpoint, resolution: u32, variant: Variant) -> (AttributeVector, LayerCounters) {
+fn evaluate_one(
+    gpu: &mut TestGpu,
+    model: &Model,
+    viewpoint: Viewpoint,
+    resolution: u32,
+    variant: Variant,
+) -> (AttributeVector, LayerCounters) {
     let mesh = PreparedMesh::new(model).expect("mesh");
     let job = [Job { mesh: 0, camera: Camera::framing(mesh.sphere, viewpoint) }];
     let out = gpu.engine.run_batch(&[&mesh], &job, resolution, variant, Readback::Everything).expect("batch");
@@ -205,7 +220,9 @@ fn two_terminals_of_equal_solid_angle_have_entropy_log100_2() {
     // about the view axis, so their solid angles are equal.
     let mut model = Model::new();
     let (left, right) = (model.terminal_id("left"), model.terminal_id("right"));
-    let quad = |x0: f32, x1: f32| vec![Vec3::new(x0, -1.0, 0.0), Vec3::new(x1, -1.0, 0.0), Vec3::new(x1, 1.0, 0.0), Vec3::new(x0, 1.0, 0.0)];
+    let quad = |x0: f32, x1: f32| {
+        vec![Vec3::new(x0, -1.0, 0.0), Vec3::new(x1, -1.0, 0.0), Vec3::new(x1, 1.0, 0.0), Vec3::new(x0, 1.0, 0.0)]
+    };
     model.push_polygon(quad(-1.0, 0.0), left, DEFAULT_COLOR);
     model.push_polygon(quad(0.0, 1.0), right, [0.2, 0.4, 0.9]);
     let (v, c) = evaluate_one(&mut gpu, &model, Viewpoint { azimuth: 0.0, elevation: 0.0 }, 128, Variant::Cluster);
@@ -224,15 +241,19 @@ fn a_job_gives_the_same_vector_alone_first_or_last_in_a_batch_of_200() {
     let models: Vec<Model> = (0..5).map(|_| random_boxes(&mut rng, 12)).collect();
     let meshes: Vec<PreparedMesh> = models.iter().map(|m| PreparedMesh::new(m).expect("mesh")).collect();
     let refs: Vec<&PreparedMesh> = meshes.iter().collect();
-    let probe = Job { mesh: 2, camera: Camera::framing(meshes[2].sphere, Viewpoint { azimuth: 33.0, elevation: 21.0 }) };
+    let probe =
+        Job { mesh: 2, camera: Camera::framing(meshes[2].sphere, Viewpoint { azimuth: 33.0, elevation: 21.0 }) };
     let others: Vec<Job> = (0..199)
         .map(|i| Job { mesh: i % 5, camera: Camera::framing(meshes[i % 5].sphere, random_viewpoint(&mut rng)) })
         .collect();
-    let alone = gpu.engine.run_batch(&refs, &[probe], 96, Variant::Cluster, Readback::Vectors).expect("alone").vectors[0];
+    let alone =
+        gpu.engine.run_batch(&refs, &[probe], 96, Variant::Cluster, Readback::Vectors).expect("alone").vectors[0];
     let first: Vec<Job> = std::iter::once(probe).chain(others.iter().copied()).collect();
     let last: Vec<Job> = others.iter().copied().chain(std::iter::once(probe)).collect();
-    let v_first = gpu.engine.run_batch(&refs, &first, 96, Variant::Cluster, Readback::Vectors).expect("first").vectors[0];
-    let v_last = gpu.engine.run_batch(&refs, &last, 96, Variant::Cluster, Readback::Vectors).expect("last").vectors[199];
+    let v_first =
+        gpu.engine.run_batch(&refs, &first, 96, Variant::Cluster, Readback::Vectors).expect("first").vectors[0];
+    let v_last =
+        gpu.engine.run_batch(&refs, &last, 96, Variant::Cluster, Readback::Vectors).expect("last").vectors[199];
     assert_eq!(alone, v_first);
     assert_eq!(alone, v_last);
     gpu.check();
@@ -242,14 +263,17 @@ fn a_job_gives_the_same_vector_alone_first_or_last_in_a_batch_of_200() {
 fn evaluate_splits_work_beyond_one_batch() {
     let ctx = Arc::new(GpuContext::new(&GpuOptions { validation: true, ..Default::default() }).expect("device"));
     // A budget of a few layers forces several batches.
-    let mut engine = AttributeEngine::new(ctx.clone(), EngineConfig { memory_budget: 5 * 64 * 64 * 8, ..EngineConfig::default() }).expect("engine");
+    let mut engine =
+        AttributeEngine::new(ctx.clone(), EngineConfig { memory_budget: 5 * 64 * 64 * 8, ..EngineConfig::default() })
+            .expect("engine");
     assert!(engine.batch_capacity(64, Readback::Vectors) <= 5);
     let mut rng = ChaCha8Rng::seed_from_u64(3);
     let models: Vec<Model> = (0..3).map(|_| random_boxes(&mut rng, 6)).collect();
     let meshes: Vec<PreparedMesh> = models.iter().map(|m| PreparedMesh::new(m).expect("mesh")).collect();
     let refs: Vec<&PreparedMesh> = meshes.iter().collect();
-    let jobs: Vec<Job> =
-        (0..17).map(|i| Job { mesh: i % 3, camera: Camera::framing(meshes[i % 3].sphere, random_viewpoint(&mut rng)) }).collect();
+    let jobs: Vec<Job> = (0..17)
+        .map(|i| Job { mesh: i % 3, camera: Camera::framing(meshes[i % 3].sphere, random_viewpoint(&mut rng)) })
+        .collect();
     let (split, _) = engine.evaluate(&refs, &jobs, 64, Variant::Cluster).expect("split");
     let mut big = AttributeEngine::new(ctx.clone(), EngineConfig::default()).expect("engine");
     let whole = big.run_batch(&refs, &jobs, 64, Variant::Cluster, Readback::Vectors).expect("whole").vectors;
@@ -262,7 +286,11 @@ fn evaluate_splits_work_beyond_one_batch() {
 fn shader_errors_name_the_file_and_line() {
     let compiler = thumbgal::gpu::ShaderCompiler::new().expect("shaderc");
     let err = compiler
-        .compile_source("broken.comp", "#version 460\nlayout(local_size_x = 1) in;\nvoid main() { undefined_call(); }\n", &[])
+        .compile_source(
+            "broken.comp",
+            "#version 460\nlayout(local_size_x = 1) in;\nvoid main() { undefined_call(); }\n",
+            &[],
+        )
         .expect_err("must not compile");
     let text = err.to_string();
     assert!(text.contains("broken.comp:3"), "{text}");
@@ -279,7 +307,13 @@ fn thumbnails_match_the_cpu_reference() {
     let meshes: Vec<PreparedMesh> = models.iter().map(|m| PreparedMesh::new(m).expect("mesh")).collect();
     let refs: Vec<&PreparedMesh> = meshes.iter().collect();
     let jobs: Vec<Job> = (0..4)
-        .map(|i| Job { mesh: i % 2, camera: Camera::framing(meshes[i % 2].sphere, Viewpoint { azimuth: 40.0 * i as f32 + 20.0, elevation: 25.0 }) })
+        .map(|i| Job {
+            mesh: i % 2,
+            camera: Camera::framing(
+                meshes[i % 2].sphere,
+                Viewpoint { azimuth: 40.0 * i as f32 + 20.0, elevation: 25.0 },
+            ),
+        })
         .collect();
     let size = 80;
     let images = gpu.engine.render_thumbnails(&refs, &jobs, size).expect("thumbnails");
@@ -291,7 +325,14 @@ fn thumbnails_match_the_cpu_reference() {
     std::fs::create_dir_all(&out).expect("temp dir");
     for (j, image) in images.iter().enumerate() {
         image.save(out.join(format!("thumb{j}.png"))).expect("save");
-        let cpu = thumbgal::thumbnail::reference_thumbnail(&layers.visibility[j], size, ss, &layers.jobs[j], &layers.faces, &planes);
+        let cpu = thumbgal::thumbnail::reference_thumbnail(
+            &layers.visibility[j],
+            size,
+            ss,
+            &layers.jobs[j],
+            &layers.faces,
+            &planes,
+        );
         let mut off = 0;
         for (a, b) in image.pixels().zip(cpu.pixels()) {
             if a.0.iter().zip(b.0).any(|(x, y)| x.abs_diff(y) > 2) {

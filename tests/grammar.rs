@@ -123,7 +123,8 @@ fn split_index_and_total_are_visible_to_parts() {
 
 #[test]
 fn comp_selectors_pick_faces_by_normal() {
-    let m = derive("Lot --> extrude(20) comp(f) { front : F | back : B | left : L | right : R | top : T | bottom : Bo }");
+    let m =
+        derive("Lot --> extrude(20) comp(f) { front : F | back : B | left : L | right : R | top : T | bottom : Bo }");
     let expect = [("F", Vec3::Z), ("B", -Vec3::Z), ("L", -Vec3::X), ("R", Vec3::X), ("T", Vec3::Y), ("Bo", -Vec3::Y)];
     for (name, n) in expect {
         let f = faces_of(&m, name);
@@ -144,7 +145,8 @@ fn comp_selectors_pick_faces_by_normal() {
 #[test]
 fn comp_face_scopes_are_planar_with_x_along_the_bottom_edge() {
     // Split each side face into 2 m columns: a 10 m wide face gives 5 columns.
-    let m = derive("Lot --> extrude(6) comp(f) { side : split(x) { { 2 : C }* } | front : split(y) { 2 : G | ~1 : U } }");
+    let m =
+        derive("Lot --> extrude(6) comp(f) { side : split(x) { { 2 : C }* } | front : split(y) { 2 : G | ~1 : U } }");
     assert_eq!(faces_of(&m, "C").len(), 15);
     assert_close!(area_of(&m, "G"), 20.0);
     assert_close!(area_of(&m, "U"), 40.0);
@@ -358,10 +360,16 @@ fn same_inputs_give_bit_identical_models() {
 fn parallel_derivation_matches_on_one_and_two_threads() {
     let r = shipped_rule("philadelphia");
     let mut rng = ChaCha8Rng::seed_from_u64(5);
-    let jobs: Vec<_> = (0..24u64).map(|i| (r.sample_values(&mut rng), r.start_shapes()[i as usize % r.start_shapes().len()], i)).collect();
+    let jobs: Vec<_> = (0..24u64)
+        .map(|i| (r.sample_values(&mut rng), r.start_shapes()[i as usize % r.start_shapes().len()], i))
+        .collect();
     let run = |threads: usize| {
         let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
-        pool.install(|| jobs.par_iter().map(|(v, s, seed)| bits(&r.derive(v, *s, *seed, &Limits::default()).unwrap())).collect::<Vec<_>>())
+        pool.install(|| {
+            jobs.par_iter()
+                .map(|(v, s, seed)| bits(&r.derive(v, *s, *seed, &Limits::default()).unwrap()))
+                .collect::<Vec<_>>()
+        })
     };
     assert_eq!(run(1), run(2));
 }
@@ -390,7 +398,8 @@ fn every_shipped_rule_set_derives_default_and_50_samples() {
         for i in 0..50u64 {
             let v = r.sample_values(&mut rng);
             let start = r.start_shapes()[(i as usize) % r.start_shapes().len()];
-            let m = r.derive(&v, start, i, &limits).unwrap_or_else(|e| panic!("{} sample {i} {v:?}: {e}", path.display()));
+            let m =
+                r.derive(&v, start, i, &limits).unwrap_or_else(|e| panic!("{} sample {i} {v:?}: {e}", path.display()));
             m.validate().unwrap_or_else(|e| panic!("{} sample {i}: {e}", path.display()));
             assert!(m.faces.len() < limits.max_faces);
             distinct.insert((m.faces.len(), (m.total_area() * 10.0) as u64));
@@ -515,7 +524,9 @@ fn shape_explosion_hits_the_shape_limit() {
 #[test]
 fn face_limit_is_enforced() {
     let r = rules("Lot --> split(x) { { ~0.1 : A }* }");
-    let e = r.derive(&r.default_values(), StartShape::RectS, 0, &Limits { max_faces: 50, ..Limits::default() }).unwrap_err();
+    let e = r
+        .derive(&r.default_values(), StartShape::RectS, 0, &Limits { max_faces: 50, ..Limits::default() })
+        .unwrap_err();
     assert!(e.to_string().contains("limit of 50 faces"), "{e}");
 }
 

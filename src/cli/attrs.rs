@@ -1,10 +1,9 @@
 //! `thumbgal attrs MODEL [--view AZ,EL] [--res R] [--json]`: the attribute vector of one model
 //! from one view, in both variants.
 
-
 use serde_json::json;
 
-use super::{bad_input, GpuArgs, ModelArgs};
+use super::{bad_input, GpuArgs, ModelArgs, ResolutionArgs};
 use crate::attributes::{Variant, ATTRIBUTE_NAMES};
 use crate::bestview::find_best_view;
 use crate::camera::{Camera, Viewpoint};
@@ -17,9 +16,8 @@ pub struct AttrsArgs {
     /// Viewpoint as AZIMUTH,ELEVATION in degrees (default: the model's best view over 32x4).
     #[arg(long)]
     pub view: Option<String>,
-    /// Analysis resolution in pixels (the image is RES×RES).
-    #[arg(long, default_value_t = 256, value_parser = clap::value_parser!(u32).range(8..=4096))]
-    pub res: u32,
+    #[command(flatten)]
+    pub resolution: ResolutionArgs,
     /// Print JSON instead of a table.
     #[arg(long)]
     pub json: bool,
@@ -44,11 +42,11 @@ pub fn run(args: &AttrsArgs) -> anyhow::Result<()> {
     let mut engine = args.gpu.open()?;
     let viewpoint = match view {
         Some(v) => v,
-        None => find_best_view(&mut engine, &mesh, 32, 4, args.res)?.0.best().viewpoint,
+        None => find_best_view(&mut engine, &mesh, 32, 4, args.resolution.res)?.0.best().viewpoint,
     };
     let job = [Job { mesh: 0, camera: Camera::framing(mesh.sphere, viewpoint) }];
-    let best = engine.evaluate(&[&mesh], &job, args.res, Variant::BestView)?.0[0];
-    let cluster = engine.evaluate(&[&mesh], &job, args.res, Variant::Cluster)?.0[0];
+    let best = engine.evaluate(&[&mesh], &job, args.resolution.res, Variant::BestView)?.0[0];
+    let cluster = engine.evaluate(&[&mesh], &job, args.resolution.res, Variant::Cluster)?.0[0];
     if args.json {
         let out = json!({
             "view": {"azimuth": viewpoint.azimuth, "elevation": viewpoint.elevation},
@@ -57,7 +55,10 @@ pub fn run(args: &AttrsArgs) -> anyhow::Result<()> {
         });
         println!("{}", serde_json::to_string(&out)?);
     } else {
-        println!("view: azimuth {:.2}°, elevation {:.2}°, {}² pixels", viewpoint.azimuth, viewpoint.elevation, args.res);
+        println!(
+            "view: azimuth {:.2}°, elevation {:.2}°, {}² pixels",
+            viewpoint.azimuth, viewpoint.elevation, args.resolution.res
+        );
         println!("{:<4} {:<11} {:>9} {:>9}", "", "attribute", "bestview", "cluster");
         for i in 0..8 {
             println!("a{:<3} {:<11} {:>9.4} {:>9.4}", i + 1, ATTRIBUTE_NAMES[i], best.0[i], cluster.0[i]);

@@ -13,7 +13,7 @@ use std::time::Instant;
 use clap::ValueEnum;
 use serde_json::json;
 
-use super::{bad_input, GpuArgs, ModelArgs};
+use super::{bad_input, GpuArgs, ModelArgs, ResolutionArgs};
 use crate::attributes::{reference_vectors, Variant};
 use crate::bestview::parse_views;
 use crate::camera::{viewpoint_grid, Camera};
@@ -36,9 +36,8 @@ pub struct BenchArgs {
     /// Reduction paths to run on the same samples, comma-separated (sampling mode).
     #[arg(long, value_enum, value_delimiter = ',', default_value = "gpu")]
     pub reduce: Vec<ReducePath>,
-    /// Analysis resolution in pixels.
-    #[arg(long, default_value_t = 256, value_parser = clap::value_parser!(u32).range(8..=4096))]
-    pub res: u32,
+    #[command(flatten)]
+    pub resolution: ResolutionArgs,
     /// Timed repetitions of each path (the fastest is reported; one warm-up run precedes them).
     #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u32).range(1..=1000))]
     pub repeat: u32,
@@ -68,14 +67,19 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
 fn peak_host_bytes() -> u64 {
     std::fs::read_to_string("/proc/self/status")
         .ok()
-        .and_then(|s| s.lines().find(|l| l.starts_with("VmHWM:")).and_then(|l| l.split_whitespace().nth(1)?.parse::<u64>().ok()))
+        .and_then(|s| {
+            s.lines().find(|l| l.starts_with("VmHWM:")).and_then(|l| l.split_whitespace().nth(1)?.parse::<u64>().ok())
+        })
         .map_or(0, |kib| kib * 1024)
 }
 
 fn run_sampling(args: &BenchArgs) -> anyhow::Result<()> {
     let path = &args.model.model;
     if path.extension().and_then(|e| e.to_str()) != Some("cga") {
-        return Err(bad_input(format!("{}: sampling mode needs a .cga rule file (or pass --views for a model)", path.display())));
+        return Err(bad_input(format!(
+            "{}: sampling mode needs a .cga rule file (or pass --views for a model)",
+            path.display()
+        )));
     }
     let rules = RuleSet::load(path).map_err(bad_input)?;
     let pins: Vec<(String, String)> = args
@@ -83,25 +87,32 @@ fn run_sampling(args: &BenchArgs) -> anyhow::Result<()> {
         .derivation
         .params
         .iter()
-        .map(|p| p.split_once('=').map(|(k, v)| (k.to_owned(), v.to_owned())).ok_or_else(|| bad_input(format!("--param {p}: expected NAME=VALUE"))))
+        .map(|p| {
+            p.split_once('=')
+                .map(|(k, v)| (k.to_owned(), v.to_owned()))
+                .ok_or_else(|| bad_input(format!("--param {p}: expected NAME=VALUE")))
+        })
         .collect::<anyhow::Result<_>>()?;
     // In sampling mode --seed seeds the sampling (as in `thumbgal gallery`).
-    let source = SampleSource::from_rules(rules, args.samples as usize, args.model.derivation.seed, &pins).map_err(bad_input)?;
+    let source =
+        SampleSource::from_rules(rules, args.samples as usize, args.model.derivation.seed, &pins).map_err(bad_input)?;
     let mut engine = args.gpu.open()?;
 
     let t = Instant::now();
     let default_mesh = source.prepare(&[0]).map_err(bad_input)?.pop().ok_or_else(|| bad_input("no default model"))?;
-    let (best, _) = crate::bestview::find_best_view(&mut engine, &default_mesh, 32, 4, args.res)?;
+    let (best, _) = crate::bestview::find_best_view(&mut engine, &default_mesh, 32, 4, args.resolution.res)?;
     let bestview_ms = t.elapsed().as_secs_f64() * 1e3;
     let viewpoint = best.best().viewpoint;
 
     let mut runs = Vec::new();
     let mut walls = Vec::new();
     for &reduce in &args.reduce {
-        let analysis = analyze_samples(&mut engine, &source, viewpoint, args.res, reduce, &|_| {}).map_err(|e| match e {
-            SampleError::Gpu(g) => anyhow::Error::new(g),
-            other => bad_input(other),
-        })?;
+        let analysis = analyze_samples(&mut engine, &source, viewpoint, args.resolution.res, reduce, &|_| {}).map_err(
+            |e| match e {
+                SampleError::Gpu(g) => anyhow::Error::new(g),
+                other => bad_input(other),
+            },
+        )?;
         let t = Instant::now();
         let clusters = if reduce == ReducePath::RasterOnly {
             None
@@ -145,7 +156,7 @@ fn run_sampling(args: &BenchArgs) -> anyhow::Result<()> {
         "device": engine.context().info,
         "strategy": args.gpu.strategy,
         "source": path.display().to_string(),
-        "resolution": args.res,
+        "resolution": args.resolution.res,
         "cpu_threads": rayon::current_num_threads(),
         "bestview_ms": bestview_ms,
         "runs": runs,
@@ -155,7 +166,14 @@ fn run_sampling(args: &BenchArgs) -> anyhow::Result<()> {
     if args.json {
         println!("{}", serde_json::to_string_pretty(&record)?);
     } else {
-        println!("{} samples of {} at {}² on {} ({} strategy):", source.len(), path.display(), args.res, engine.context().info.name, args.gpu.strategy.name());
+        println!(
+            "{} samples of {} at {}² on {} ({} strategy):",
+            source.len(),
+            path.display(),
+            args.resolution.res,
+            engine.context().info.name,
+            args.gpu.strategy.name()
+        );
         for (run, (reduce, wall)) in runs.iter().zip(&walls) {
             println!(
                 "  {:<12} {:8.0} ms  {:7.1} samples/s  raster {:.0} ms, reduce {:.0} ms, cpu reduce {:.0} ms, derive {:.0} ms ({:.0} exposed), {} bytes read back",
@@ -181,10 +199,15 @@ fn run_bestview(args: &BenchArgs, views: &str) -> anyhow::Result<()> {
     let mesh = PreparedMesh::new(&model).map_err(bad_input)?;
     let mut engine = args.gpu.open()?;
     let viewpoints = viewpoint_grid(azimuths, elevations);
-    let jobs: Vec<Job> = viewpoints.iter().map(|&vp| Job { mesh: 0, camera: Camera::framing(mesh.sphere, vp) }).collect();
-    let capacity = engine.batch_capacity(args.res, Readback::LayersOnly);
+    let jobs: Vec<Job> =
+        viewpoints.iter().map(|&vp| Job { mesh: 0, camera: Camera::framing(mesh.sphere, vp) }).collect();
+    let capacity = engine.batch_capacity(args.resolution.res, Readback::LayersOnly);
     if jobs.len() > capacity {
-        return Err(bad_input(format!("{} views do not fit one batch of {capacity} layers at {}²", jobs.len(), args.res)));
+        return Err(bad_input(format!(
+            "{} views do not fit one batch of {capacity} layers at {}²",
+            jobs.len(),
+            args.resolution.res
+        )));
     }
 
     let mut gpu_best: Option<PathTiming> = None;
@@ -192,7 +215,7 @@ fn run_bestview(args: &BenchArgs, views: &str) -> anyhow::Result<()> {
     let mut max_difference = 0.0f32;
     for round in 0..=args.repeat {
         let start = Instant::now();
-        let gpu_out = engine.run_batch(&[&mesh], &jobs, args.res, Variant::BestView, Readback::Vectors)?;
+        let gpu_out = engine.run_batch(&[&mesh], &jobs, args.resolution.res, Variant::BestView, Readback::Vectors)?;
         let gpu = PathTiming {
             wall_ms: start.elapsed().as_secs_f64() * 1e3,
             gpu: gpu_out.timings,
@@ -201,9 +224,10 @@ fn run_bestview(args: &BenchArgs, views: &str) -> anyhow::Result<()> {
         };
 
         let start = Instant::now();
-        let layers = engine.run_batch(&[&mesh], &jobs, args.res, Variant::BestView, Readback::LayersOnly)?;
+        let layers = engine.run_batch(&[&mesh], &jobs, args.resolution.res, Variant::BestView, Readback::LayersOnly)?;
         let reduce_start = Instant::now();
-        let cpu_vectors = reference_vectors(&layers.visibility, args.res, &layers.jobs, &layers.faces, Variant::BestView);
+        let cpu_vectors =
+            reference_vectors(&layers.visibility, args.resolution.res, &layers.jobs, &layers.faces, Variant::BestView);
         let cpu = PathTiming {
             wall_ms: start.elapsed().as_secs_f64() * 1e3,
             gpu: layers.timings,
@@ -244,7 +268,7 @@ fn run_bestview(args: &BenchArgs, views: &str) -> anyhow::Result<()> {
         "triangles": mesh.triangle_count(),
         "faces": mesh.faces.len(),
         "views": jobs.len(),
-        "resolution": args.res,
+        "resolution": args.resolution.res,
         "repeat": args.repeat,
         "cpu_threads": rayon::current_num_threads(),
         "gpu_path": path_json(&gpu),
@@ -259,7 +283,7 @@ fn run_bestview(args: &BenchArgs, views: &str) -> anyhow::Result<()> {
             "{} views of {} triangles at {}² on {} (best of {}):",
             jobs.len(),
             mesh.triangle_count(),
-            args.res,
+            args.resolution.res,
             engine.context().info.name,
             args.repeat
         );
@@ -276,7 +300,11 @@ fn run_bestview(args: &BenchArgs, views: &str) -> anyhow::Result<()> {
             rayon::current_num_threads(),
             cpu.bytes_read_back
         );
-        println!("  CPU path / GPU path: {:.2}×; largest vector difference {:.2e}", cpu.wall_ms / gpu.wall_ms, max_difference);
+        println!(
+            "  CPU path / GPU path: {:.2}×; largest vector difference {:.2e}",
+            cpu.wall_ms / gpu.wall_ms,
+            max_difference
+        );
     }
     Ok(())
 }

@@ -5,7 +5,7 @@ use std::time::Instant;
 
 use serde_json::json;
 
-use super::{bad_input, GpuArgs, ModelArgs};
+use super::{bad_input, GpuArgs, ModelArgs, ResolutionArgs};
 use crate::attributes::ATTRIBUTE_NAMES;
 use crate::bestview::{find_best_view, parse_views};
 use crate::gpu::PreparedMesh;
@@ -17,9 +17,8 @@ pub struct BestviewArgs {
     /// Viewpoints: AZIMUTHSxELEVATION_RINGS.
     #[arg(long, default_value = "32x4")]
     pub views: String,
-    /// Analysis resolution in pixels (the image is RES×RES).
-    #[arg(long, default_value_t = 256, value_parser = clap::value_parser!(u32).range(8..=4096))]
-    pub res: u32,
+    #[command(flatten)]
+    pub resolution: ResolutionArgs,
     /// Print JSON instead of a table.
     #[arg(long)]
     pub json: bool,
@@ -33,7 +32,7 @@ pub fn run(args: &BestviewArgs) -> anyhow::Result<()> {
     let mesh = PreparedMesh::new(&model).map_err(bad_input)?;
     let mut engine = args.gpu.open()?;
     let start = Instant::now();
-    let (best, timings) = find_best_view(&mut engine, &mesh, azimuths, elevations, args.res)?;
+    let (best, timings) = find_best_view(&mut engine, &mesh, azimuths, elevations, args.resolution.res)?;
     let wall_ms = start.elapsed().as_secs_f64() * 1e3;
     let b = best.best();
     if args.json {
@@ -53,7 +52,7 @@ pub fn run(args: &BestviewArgs) -> anyhow::Result<()> {
         b.viewpoint.elevation,
         b.score,
         best.views.len(),
-        args.res,
+        args.resolution.res,
         mesh.triangle_count(),
         wall_ms,
         engine.context().info.name

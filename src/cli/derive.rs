@@ -122,7 +122,12 @@ fn params_text(rules: &RuleSet, as_json: bool) -> String {
     for p in rules.params() {
         let line = match &p.kind {
             ParamKind::Numeric { min, max, integer } => {
-                format!("  {:<24} {} in [{min}, {max}], default {}\n", p.name, if *integer { "integer" } else { "number" }, p.default)
+                format!(
+                    "  {:<24} {} in [{min}, {max}], default {}\n",
+                    p.name,
+                    if *integer { "integer" } else { "number" },
+                    p.default
+                )
             }
             ParamKind::Enum { values } => {
                 let v: Vec<String> = values.iter().map(|v| v.to_string()).collect();

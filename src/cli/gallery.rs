@@ -7,7 +7,7 @@ use std::sync::Mutex;
 
 use indicatif::{ProgressBar, ProgressStyle};
 
-use super::{bad_input, GpuArgs};
+use super::{bad_input, GpuArgs, ResolutionArgs};
 use crate::bestview::parse_views;
 use crate::gallery::pipeline::{run_gallery, GalleryConfig, ProgressEvent};
 use crate::gallery::report::write_report;
@@ -34,9 +34,8 @@ pub struct GalleryArgs {
     /// Best-view viewpoints: AZIMUTHSxELEVATION_RINGS.
     #[arg(long, default_value = "32x4")]
     pub views: String,
-    /// Analysis resolution in pixels (RES×RES).
-    #[arg(long, default_value_t = 256, value_parser = clap::value_parser!(u32).range(8..=4096))]
-    pub res: u32,
+    #[command(flatten)]
+    pub resolution: ResolutionArgs,
     /// Centre thumbnail side in pixels; ring thumbnails are a third of it.
     #[arg(long, default_value_t = 480, value_parser = clap::value_parser!(u32).range(48..=2048))]
     pub thumb_res: u32,
@@ -94,7 +93,7 @@ pub fn run(args: &GalleryArgs) -> anyhow::Result<()> {
     let mut engine = args.gpu.open()?;
     let config = GalleryConfig {
         views,
-        resolution: args.res,
+        resolution: args.resolution.res,
         clusters: args.clusters as usize,
         restarts: args.restarts as usize,
         seed: args.seed,

@@ -34,8 +34,8 @@ pub mod gallery;
 use std::path::PathBuf;
 use std::sync::Arc;
 
-use crate::grammar::{Limits, ParamValues, RuleSet, StartShape};
 use crate::gpu::{AttributeEngine, DeviceSelector, EngineConfig, GpuContext, GpuError, GpuOptions, ReductionStrategy};
+use crate::grammar::{Limits, ParamValues, RuleSet, StartShape};
 use crate::model::Model;
 
 /// Device flags shared by every command that uses the GPU.
@@ -64,6 +64,14 @@ impl GpuArgs {
     }
 }
 
+/// `--res`: the analysis image is RES×RES pixels.
+#[derive(clap::Args, Debug, Clone)]
+pub struct ResolutionArgs {
+    /// Analysis resolution in pixels (the image is RES×RES).
+    #[arg(long, default_value_t = 256, value_parser = clap::value_parser!(u32).range(8..=4096))]
+    pub res: u32,
+}
+
 /// How to derive a model from a rule file: `--param`, `--start`, `--seed`.
 #[derive(clap::Args, Debug, Clone, Default)]
 pub struct DerivationArgs {
@@ -83,12 +91,16 @@ impl DerivationArgs {
     pub fn inputs(&self, rules: &RuleSet) -> anyhow::Result<(ParamValues, StartShape)> {
         let mut values = rules.default_values();
         for p in &self.params {
-            let (name, text) = p.split_once('=').ok_or_else(|| bad_input(format!("--param `{p}`: expected NAME=VALUE")))?;
+            let (name, text) =
+                p.split_once('=').ok_or_else(|| bad_input(format!("--param `{p}`: expected NAME=VALUE")))?;
             rules.set_param(&mut values, name.trim(), text).map_err(bad_input)?;
         }
         let start = match &self.start {
             Some(s) => s.parse::<StartShape>().map_err(bad_input)?,
-            None => *rules.start_shapes().first().ok_or_else(|| bad_input(format!("{}: no start shape", rules.file_name())))?,
+            None => *rules
+                .start_shapes()
+                .first()
+                .ok_or_else(|| bad_input(format!("{}: no start shape", rules.file_name())))?,
         };
         Ok((values, start))
     }
@@ -113,7 +125,10 @@ impl ModelArgs {
             Some("glb" | "gltf") => {
                 let d = &self.derivation;
                 if !d.params.is_empty() || d.start.is_some() || d.seed != 0 {
-                    return Err(bad_input(format!("{}: --param, --start and --seed apply to .cga rule files only", path.display())));
+                    return Err(bad_input(format!(
+                        "{}: --param, --start and --seed apply to .cga rule files only",
+                        path.display()
+                    )));
                 }
                 crate::model::gltf::load(path).map_err(bad_input)?
             }

@@ -38,9 +38,14 @@ pub const CLUSTER_ROW_MEMBERS: usize = 8;
 #[derive(Clone, Copy, Debug)]
 pub enum ProgressEvent {
     /// A stage starts; `total` is its number of steps.
-    Start { stage: &'static str, total: usize },
+    Start {
+        stage: &'static str,
+        total: usize,
+    },
     /// `done` steps of the current stage are finished.
-    Advance { done: usize },
+    Advance {
+        done: usize,
+    },
     Finish,
 }
 
@@ -67,7 +72,9 @@ pub fn run_gallery(
     progress(ProgressEvent::Finish);
 
     progress(ProgressEvent::Start { stage: "derive + attributes", total: source.len() });
-    let analysis = analyze_samples(engine, source, viewpoint, config.resolution, ReducePath::Gpu, &|done| progress(ProgressEvent::Advance { done }))?;
+    let analysis = analyze_samples(engine, source, viewpoint, config.resolution, ReducePath::Gpu, &|done| {
+        progress(ProgressEvent::Advance { done })
+    })?;
     timings.push(("derive".into(), analysis.timings.derive_ms));
     timings.push(("raster".into(), analysis.timings.gpu.raster_ms));
     timings.push(("reduce".into(), analysis.timings.gpu.reduce_ms + analysis.timings.gpu.finalize_ms));
@@ -77,12 +84,15 @@ pub fn run_gallery(
     progress(ProgressEvent::Start { stage: "cluster", total: 1 });
     let t = Instant::now();
     let vectors: Vec<[f32; 8]> = analysis.vectors.iter().map(|v| v.0).collect();
-    let kmeans = KMeansConfig { k: config.clusters, restarts: config.restarts, seed: config.seed, ..KMeansConfig::default() };
+    let kmeans =
+        KMeansConfig { k: config.clusters, restarts: config.restarts, seed: config.seed, ..KMeansConfig::default() };
     let clustering = cluster(&vectors, &kmeans);
     let pca = Pca::fit(&vectors, &CLUSTER_WEIGHTS);
     let pca_points = pca.project_all(&vectors);
-    let ring_reps: Vec<usize> =
-        (0..clustering.k()).filter(|&c| c != clustering.default_cluster).map(|c| clustering.representatives[c]).collect();
+    let ring_reps: Vec<usize> = (0..clustering.k())
+        .filter(|&c| c != clustering.default_cluster)
+        .map(|c| clustering.representatives[c])
+        .collect();
     let ring_points: Vec<[f64; 2]> = ring_reps.iter().map(|&i| pca_points[i]).collect();
     let gallery_layout = layout(pca_points[0], &ring_points, &LayoutConfig::new(config.thumb_size));
     let order: Vec<usize> = gallery_layout.ring.iter().map(|slot| ring_reps[slot.representative]).collect();
@@ -91,8 +101,10 @@ pub fn run_gallery(
 
     // Only the shown models are derived again and rendered: the centre, the ring and the first
     // members of every cluster row.
-    let rows: Vec<Vec<usize>> = clustering.members.iter().map(|m| m.iter().take(CLUSTER_ROW_MEMBERS).copied().collect()).collect();
-    let mut shown: Vec<usize> = std::iter::once(0).chain(order.iter().copied()).chain(rows.iter().flatten().copied()).collect();
+    let rows: Vec<Vec<usize>> =
+        clustering.members.iter().map(|m| m.iter().take(CLUSTER_ROW_MEMBERS).copied().collect()).collect();
+    let mut shown: Vec<usize> =
+        std::iter::once(0).chain(order.iter().copied()).chain(rows.iter().flatten().copied()).collect();
     shown.sort_unstable();
     shown.dedup();
     progress(ProgressEvent::Start { stage: "thumbnails", total: 3 });
@@ -101,8 +113,10 @@ pub fn run_gallery(
     let refs: Vec<&PreparedMesh> = meshes.iter().collect();
     let slot = |sample: usize| shown.binary_search(&sample).unwrap_or(0);
     let mut render = |samples: &[usize], size: u32| -> Result<Vec<Thumbnail>, SampleError> {
-        let jobs: Vec<Job> =
-            samples.iter().map(|&s| Job { mesh: slot(s), camera: Camera::framing(meshes[slot(s)].sphere, viewpoint) }).collect();
+        let jobs: Vec<Job> = samples
+            .iter()
+            .map(|&s| Job { mesh: slot(s), camera: Camera::framing(meshes[slot(s)].sphere, viewpoint) })
+            .collect();
         let images = engine.render_thumbnails(&refs, &jobs, size)?;
         Ok(samples.iter().zip(images).map(|(&sample, image)| Thumbnail { sample, image }).collect())
     };
@@ -138,7 +152,11 @@ pub fn run_gallery(
         pca_points,
         order,
         layout: gallery_layout,
-        thumbnails: Thumbnails { center: center.ok_or(SampleError::EmptyVariantSet(source.name().into()))?, ring, cluster_rows },
+        thumbnails: Thumbnails {
+            center: center.ok_or(SampleError::EmptyVariantSet(source.name().into()))?,
+            ring,
+            cluster_rows,
+        },
         timings_ms: timings,
     })
 }

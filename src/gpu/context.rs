@@ -172,7 +172,9 @@ impl GpuContext {
             .engine_name(c"thumbgal")
             .api_version(vk::API_VERSION_1_3);
         let mut messenger_info = vk::DebugUtilsMessengerCreateInfoEXT::default()
-            .message_severity(vk::DebugUtilsMessageSeverityFlagsEXT::WARNING | vk::DebugUtilsMessageSeverityFlagsEXT::ERROR)
+            .message_severity(
+                vk::DebugUtilsMessageSeverityFlagsEXT::WARNING | vk::DebugUtilsMessageSeverityFlagsEXT::ERROR,
+            )
             .message_type(
                 vk::DebugUtilsMessageTypeFlagsEXT::GENERAL
                     | vk::DebugUtilsMessageTypeFlagsEXT::VALIDATION
@@ -180,8 +182,10 @@ impl GpuContext {
             )
             .pfn_user_callback(Some(record_message))
             .user_data(&*log as *const ValidationLog as *mut c_void);
-        let mut instance_info =
-            vk::InstanceCreateInfo::default().application_info(&app).enabled_layer_names(&layers).enabled_extension_names(&extensions);
+        let mut instance_info = vk::InstanceCreateInfo::default()
+            .application_info(&app)
+            .enabled_layer_names(&layers)
+            .enabled_extension_names(&extensions);
         if options.validation {
             // Chained so that messages from instance creation itself are caught too.
             instance_info = instance_info.push_next(&mut messenger_info);
@@ -242,8 +246,10 @@ impl GpuContext {
         let entry = unsafe { ash::Entry::load() }.map_err(|e| GpuError::NoLoader(e.to_string()))?;
         let app = vk::ApplicationInfo::default().api_version(vk::API_VERSION_1_3);
         // SAFETY: the create info refers to a local that outlives the call.
-        let instance = unsafe { entry.create_instance(&vk::InstanceCreateInfo::default().application_info(&app), None) }?;
-        let result = Self::candidates(&instance).map(|c| c.iter().map(|c| (c.name.clone(), kind_name(c.kind).to_owned())).collect());
+        let instance =
+            unsafe { entry.create_instance(&vk::InstanceCreateInfo::default().application_info(&app), None) }?;
+        let result = Self::candidates(&instance)
+            .map(|c| c.iter().map(|c| (c.name.clone(), kind_name(c.kind).to_owned())).collect());
         // SAFETY: no child objects were created.
         unsafe { instance.destroy_instance(None) };
         result
@@ -283,7 +289,8 @@ impl GpuContext {
         let mut props = vk::PhysicalDeviceProperties2::default().push_next(&mut subgroup);
         // SAFETY: as above.
         unsafe { instance.get_physical_device_properties2(physical, &mut props) };
-        let ops = vk::SubgroupFeatureFlags::BASIC | vk::SubgroupFeatureFlags::ARITHMETIC | vk::SubgroupFeatureFlags::VOTE;
+        let ops =
+            vk::SubgroupFeatureFlags::BASIC | vk::SubgroupFeatureFlags::ARITHMETIC | vk::SubgroupFeatureFlags::VOTE;
         f.multi_draw_indirect == vk::TRUE
             && f.draw_indirect_first_instance == vk::TRUE
             && f.shader_int64 == vk::TRUE
@@ -297,7 +304,8 @@ impl GpuContext {
     }
 
     fn choose(candidates: Vec<Candidate>, selector: &DeviceSelector) -> Result<Candidate, GpuError> {
-        let names = || candidates.iter().map(|c| format!("{} ({})", c.name, kind_name(c.kind))).collect::<Vec<_>>().join(", ");
+        let names =
+            || candidates.iter().map(|c| format!("{} ({})", c.name, kind_name(c.kind))).collect::<Vec<_>>().join(", ");
         if candidates.is_empty() {
             return Err(GpuError::NoDevice);
         }
@@ -333,7 +341,12 @@ impl GpuContext {
         let info = DeviceInfo {
             name: candidate.name.clone(),
             kind: kind_name(candidate.kind).to_owned(),
-            api_version: format!("{}.{}.{}", vk::api_version_major(api), vk::api_version_minor(api), vk::api_version_patch(api)),
+            api_version: format!(
+                "{}.{}.{}",
+                vk::api_version_major(api),
+                vk::api_version_minor(api),
+                vk::api_version_patch(api)
+            ),
             driver: driver.driver_info_as_c_str().map(|d| d.to_string_lossy().into_owned()).unwrap_or_default(),
             timestamp_period_ns: limits.timestamp_period,
             max_layers: limits.max_framebuffer_layers.min(limits.max_image_array_layers),
@@ -345,7 +358,9 @@ impl GpuContext {
         let memory_properties = unsafe { instance.get_physical_device_memory_properties(physical) };
 
         let priorities = [1.0f32];
-        let queues = [vk::DeviceQueueCreateInfo::default().queue_family_index(candidate.queue_family).queue_priorities(&priorities)];
+        let queues = [vk::DeviceQueueCreateInfo::default()
+            .queue_family_index(candidate.queue_family)
+            .queue_priorities(&priorities)];
         let base = vk::PhysicalDeviceFeatures::default()
             .multi_draw_indirect(true)
             .draw_indirect_first_instance(true)
@@ -355,7 +370,8 @@ impl GpuContext {
             .shader_buffer_int64_atomics(true)
             .host_query_reset(true);
         let mut v13 = vk::PhysicalDeviceVulkan13Features::default().dynamic_rendering(true).synchronization2(true);
-        let mut features = vk::PhysicalDeviceFeatures2::default().features(base).push_next(&mut v12).push_next(&mut v13);
+        let mut features =
+            vk::PhysicalDeviceFeatures2::default().features(base).push_next(&mut v12).push_next(&mut v13);
         let create = vk::DeviceCreateInfo::default().queue_create_infos(&queues).push_next(&mut features);
         // SAFETY: every feature enabled was checked in `supports_features`; pointers are locals.
         let device = unsafe { instance.create_device(physical, &create, None) }?;
@@ -375,7 +391,9 @@ impl GpuContext {
         preferred: vk::MemoryPropertyFlags,
     ) -> Option<u32> {
         let types = &self.memory_properties.memory_types[..self.memory_properties.memory_type_count as usize];
-        let allowed = |i: usize, flags: vk::MemoryPropertyFlags| type_bits & (1 << i) != 0 && types[i].property_flags.contains(flags);
+        let allowed = |i: usize, flags: vk::MemoryPropertyFlags| {
+            type_bits & (1 << i) != 0 && types[i].property_flags.contains(flags)
+        };
         (0..types.len())
             .find(|&i| allowed(i, required | preferred))
             .or_else(|| (0..types.len()).find(|&i| allowed(i, required)))

@@ -7,9 +7,9 @@ use ash::vk;
 use image::RgbaImage;
 
 use super::layout::{
-    DrawCommand, FaceRecord, FaceTally, JobRecord, LayerCounters, ReducePush, ThumbnailPush, VisibilityVertex, BINDING_COUNTERS, BINDING_FACES,
-    BINDING_FACE_PLANES, BINDING_FACE_TALLIES, BINDING_JOBS, BINDING_PIXEL_WEIGHTS, BINDING_THUMBNAILS, BINDING_VECTORS, BINDING_VISIBLE_BITS,
-    MAX_TERMINALS,
+    DrawCommand, FaceRecord, FaceTally, JobRecord, LayerCounters, ReducePush, ThumbnailPush, VisibilityVertex,
+    BINDING_COUNTERS, BINDING_FACES, BINDING_FACE_PLANES, BINDING_FACE_TALLIES, BINDING_JOBS, BINDING_PIXEL_WEIGHTS,
+    BINDING_THUMBNAILS, BINDING_VECTORS, BINDING_VISIBLE_BITS, MAX_TERMINALS,
 };
 use super::pipelines::{AnalysisBindings, Pipeline, Submission, TimestampPool, DEPTH_FORMAT, VISIBILITY_FORMAT};
 use super::resources::{Buffer, LayeredImage, MemoryUse};
@@ -148,8 +148,12 @@ pub enum ReductionStrategy {
 }
 
 impl ReductionStrategy {
-    pub const ALL: [ReductionStrategy; 4] =
-        [ReductionStrategy::GlobalAtomics, ReductionStrategy::Shared, ReductionStrategy::Subgroup, ReductionStrategy::FaceRuns];
+    pub const ALL: [ReductionStrategy; 4] = [
+        ReductionStrategy::GlobalAtomics,
+        ReductionStrategy::Shared,
+        ReductionStrategy::Subgroup,
+        ReductionStrategy::FaceRuns,
+    ];
 
     pub fn name(self) -> &'static str {
         match self {
@@ -161,7 +165,9 @@ impl ReductionStrategy {
     }
 
     /// The shader and defines of the pixel pass and of the face pass.
-    fn shaders(self) -> ((&'static str, &'static [(&'static str, &'static str)]), &'static [(&'static str, &'static str)]) {
+    fn shaders(
+        self,
+    ) -> ((&'static str, &'static [(&'static str, &'static str)]), &'static [(&'static str, &'static str)]) {
         match self {
             ReductionStrategy::GlobalAtomics => (("reduce_pixels.comp", &[("STRATEGY", "STRATEGY_GLOBAL")]), &[]),
             ReductionStrategy::Shared => (("reduce_pixels.comp", &[("STRATEGY", "STRATEGY_SHARED")]), &[]),
@@ -229,8 +235,14 @@ impl VisibilityTarget {
             vk::ImageUsageFlags::COLOR_ATTACHMENT | vk::ImageUsageFlags::STORAGE | vk::ImageUsageFlags::TRANSFER_SRC,
             vk::SampleCountFlags::TYPE_1,
         )?;
-        let depth =
-            LayeredImage::new(ctx, DEPTH_FORMAT, side, layers, vk::ImageUsageFlags::DEPTH_STENCIL_ATTACHMENT, vk::SampleCountFlags::TYPE_1)?;
+        let depth = LayeredImage::new(
+            ctx,
+            DEPTH_FORMAT,
+            side,
+            layers,
+            vk::ImageUsageFlags::DEPTH_STENCIL_ATTACHMENT,
+            vk::SampleCountFlags::TYPE_1,
+        )?;
         Ok(VisibilityTarget { ids, depth })
     }
 }
@@ -414,7 +426,10 @@ impl AttributeEngine {
             self.target = Some(VisibilityTarget::new(&ctx, resolution, want)?);
         }
         if self.weights.as_ref().is_none_or(|(r, _)| *r != resolution) {
-            self.weights = Some((resolution, Buffer::with_data(&ctx, &pixel_weights(resolution), vk::BufferUsageFlags::STORAGE_BUFFER)?));
+            self.weights = Some((
+                resolution,
+                Buffer::with_data(&ctx, &pixel_weights(resolution), vk::BufferUsageFlags::STORAGE_BUFFER)?,
+            ));
         }
 
         let vertex_buffer = self.vertices.upload(&ctx, &vertices)?;
@@ -429,8 +444,11 @@ impl AttributeEngine {
         let vector_bytes = jobs.len() as u64 * 32;
         let vector_buffer = self.vectors.ensure(&ctx, vector_bytes)?.buffer;
         let layer_bytes = resolution as u64 * resolution as u64 * 4;
-        let readback_buffer =
-            if layer_copy { Some(self.layers_readback.ensure(&ctx, layer_bytes * layers as u64)?.buffer) } else { None };
+        let readback_buffer = if layer_copy {
+            Some(self.layers_readback.ensure(&ctx, layer_bytes * layers as u64)?.buffer)
+        } else {
+            None
+        };
         let plane_buffer = self.planes.upload(&ctx, &planes)?;
         // Face tallies share the visible bits' numbering: 32 slots per word.
         let tally_bytes = if self.config.strategy == ReductionStrategy::FaceRuns {
@@ -487,68 +505,95 @@ impl AttributeEngine {
         // and outlive the submission; the barrier orders earlier reads of the target before
         // the clear.
         unsafe {
-        let to_attachment = [
-            vk::ImageMemoryBarrier2::default()
-                .src_stage_mask(vk::PipelineStageFlags2::COMPUTE_SHADER | vk::PipelineStageFlags2::COPY)
-                .src_access_mask(vk::AccessFlags2::SHADER_STORAGE_READ | vk::AccessFlags2::TRANSFER_READ)
-                .dst_stage_mask(vk::PipelineStageFlags2::COLOR_ATTACHMENT_OUTPUT)
-                .dst_access_mask(vk::AccessFlags2::COLOR_ATTACHMENT_WRITE)
-                .old_layout(vk::ImageLayout::UNDEFINED)
-                .new_layout(vk::ImageLayout::COLOR_ATTACHMENT_OPTIMAL)
-                .image(target.ids.image)
-                .subresource_range(layer_range(&target.ids)),
-            vk::ImageMemoryBarrier2::default()
-                .src_stage_mask(vk::PipelineStageFlags2::LATE_FRAGMENT_TESTS)
-                .src_access_mask(vk::AccessFlags2::DEPTH_STENCIL_ATTACHMENT_WRITE)
-                .dst_stage_mask(vk::PipelineStageFlags2::EARLY_FRAGMENT_TESTS | vk::PipelineStageFlags2::LATE_FRAGMENT_TESTS)
-                .dst_access_mask(vk::AccessFlags2::DEPTH_STENCIL_ATTACHMENT_WRITE | vk::AccessFlags2::DEPTH_STENCIL_ATTACHMENT_READ)
-                .old_layout(vk::ImageLayout::UNDEFINED)
-                .new_layout(vk::ImageLayout::DEPTH_ATTACHMENT_OPTIMAL)
-                .image(target.depth.image)
-                .subresource_range(layer_range(&target.depth)),
-        ];
-        d.cmd_pipeline_barrier2(cmd, &vk::DependencyInfo::default().image_memory_barriers(&to_attachment));
+            let to_attachment = [
+                vk::ImageMemoryBarrier2::default()
+                    .src_stage_mask(vk::PipelineStageFlags2::COMPUTE_SHADER | vk::PipelineStageFlags2::COPY)
+                    .src_access_mask(vk::AccessFlags2::SHADER_STORAGE_READ | vk::AccessFlags2::TRANSFER_READ)
+                    .dst_stage_mask(vk::PipelineStageFlags2::COLOR_ATTACHMENT_OUTPUT)
+                    .dst_access_mask(vk::AccessFlags2::COLOR_ATTACHMENT_WRITE)
+                    .old_layout(vk::ImageLayout::UNDEFINED)
+                    .new_layout(vk::ImageLayout::COLOR_ATTACHMENT_OPTIMAL)
+                    .image(target.ids.image)
+                    .subresource_range(layer_range(&target.ids)),
+                vk::ImageMemoryBarrier2::default()
+                    .src_stage_mask(vk::PipelineStageFlags2::LATE_FRAGMENT_TESTS)
+                    .src_access_mask(vk::AccessFlags2::DEPTH_STENCIL_ATTACHMENT_WRITE)
+                    .dst_stage_mask(
+                        vk::PipelineStageFlags2::EARLY_FRAGMENT_TESTS | vk::PipelineStageFlags2::LATE_FRAGMENT_TESTS,
+                    )
+                    .dst_access_mask(
+                        vk::AccessFlags2::DEPTH_STENCIL_ATTACHMENT_WRITE
+                            | vk::AccessFlags2::DEPTH_STENCIL_ATTACHMENT_READ,
+                    )
+                    .old_layout(vk::ImageLayout::UNDEFINED)
+                    .new_layout(vk::ImageLayout::DEPTH_ATTACHMENT_OPTIMAL)
+                    .image(target.depth.image)
+                    .subresource_range(layer_range(&target.depth)),
+            ];
+            d.cmd_pipeline_barrier2(cmd, &vk::DependencyInfo::default().image_memory_barriers(&to_attachment));
 
-        let color = [vk::RenderingAttachmentInfo::default()
-            .image_view(target.ids.view)
-            .image_layout(vk::ImageLayout::COLOR_ATTACHMENT_OPTIMAL)
-            .load_op(vk::AttachmentLoadOp::CLEAR)
-            .store_op(vk::AttachmentStoreOp::STORE)
-            .clear_value(vk::ClearValue { color: vk::ClearColorValue { uint32: [0; 4] } })];
-        let depth = vk::RenderingAttachmentInfo::default()
-            .image_view(target.depth.view)
-            .image_layout(vk::ImageLayout::DEPTH_ATTACHMENT_OPTIMAL)
-            .load_op(vk::AttachmentLoadOp::CLEAR)
-            .store_op(vk::AttachmentStoreOp::DONT_CARE)
-            .clear_value(vk::ClearValue { depth_stencil: vk::ClearDepthStencilValue { depth: 1.0, stencil: 0 } });
-        let extent = vk::Extent2D { width: resolution, height: resolution };
-        let rendering = vk::RenderingInfo::default()
-            .render_area(vk::Rect2D { offset: vk::Offset2D::default(), extent })
-            .layer_count(layers)
-            .color_attachments(&color)
-            .depth_attachment(&depth);
-        d.cmd_begin_rendering(cmd, &rendering);
-        d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::GRAPHICS, self.visibility.pipeline);
-        d.cmd_set_viewport(
-            cmd,
-            0,
-            &[vk::Viewport { x: 0.0, y: 0.0, width: resolution as f32, height: resolution as f32, min_depth: 0.0, max_depth: 1.0 }],
-        );
-        d.cmd_set_scissor(cmd, 0, &[vk::Rect2D { offset: vk::Offset2D::default(), extent }]);
-        d.cmd_bind_descriptor_sets(cmd, vk::PipelineBindPoint::GRAPHICS, self.bindings.pipeline_layout, 0, &[self.bindings.set], &[]);
-        d.cmd_bind_vertex_buffers(cmd, 0, &[up.vertex_buffer], &[0]);
-        d.cmd_bind_index_buffer(cmd, up.index_buffer, 0, vk::IndexType::UINT32);
-        d.cmd_draw_indexed_indirect(cmd, up.draw_buffer, 0, layers, std::mem::size_of::<DrawCommand>() as u32);
-        d.cmd_end_rendering(cmd);
+            let color = [vk::RenderingAttachmentInfo::default()
+                .image_view(target.ids.view)
+                .image_layout(vk::ImageLayout::COLOR_ATTACHMENT_OPTIMAL)
+                .load_op(vk::AttachmentLoadOp::CLEAR)
+                .store_op(vk::AttachmentStoreOp::STORE)
+                .clear_value(vk::ClearValue { color: vk::ClearColorValue { uint32: [0; 4] } })];
+            let depth = vk::RenderingAttachmentInfo::default()
+                .image_view(target.depth.view)
+                .image_layout(vk::ImageLayout::DEPTH_ATTACHMENT_OPTIMAL)
+                .load_op(vk::AttachmentLoadOp::CLEAR)
+                .store_op(vk::AttachmentStoreOp::DONT_CARE)
+                .clear_value(vk::ClearValue { depth_stencil: vk::ClearDepthStencilValue { depth: 1.0, stencil: 0 } });
+            let extent = vk::Extent2D { width: resolution, height: resolution };
+            let rendering = vk::RenderingInfo::default()
+                .render_area(vk::Rect2D { offset: vk::Offset2D::default(), extent })
+                .layer_count(layers)
+                .color_attachments(&color)
+                .depth_attachment(&depth);
+            d.cmd_begin_rendering(cmd, &rendering);
+            d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::GRAPHICS, self.visibility.pipeline);
+            d.cmd_set_viewport(
+                cmd,
+                0,
+                &[vk::Viewport {
+                    x: 0.0,
+                    y: 0.0,
+                    width: resolution as f32,
+                    height: resolution as f32,
+                    min_depth: 0.0,
+                    max_depth: 1.0,
+                }],
+            );
+            d.cmd_set_scissor(cmd, 0, &[vk::Rect2D { offset: vk::Offset2D::default(), extent }]);
+            d.cmd_bind_descriptor_sets(
+                cmd,
+                vk::PipelineBindPoint::GRAPHICS,
+                self.bindings.pipeline_layout,
+                0,
+                &[self.bindings.set],
+                &[],
+            );
+            d.cmd_bind_vertex_buffers(cmd, 0, &[up.vertex_buffer], &[0]);
+            d.cmd_bind_index_buffer(cmd, up.index_buffer, 0, vk::IndexType::UINT32);
+            d.cmd_draw_indexed_indirect(cmd, up.draw_buffer, 0, layers, std::mem::size_of::<DrawCommand>() as u32);
+            d.cmd_end_rendering(cmd);
         }
     }
 
     /// Renders shaded, anti-aliased, outlined `size`×`size` thumbnails of `jobs` (SPEC §5),
     /// batched in layers; only these images are read back.
-    pub fn render_thumbnails(&mut self, meshes: &[&PreparedMesh], jobs: &[Job], size: u32) -> Result<Vec<RgbaImage>, GpuError> {
+    pub fn render_thumbnails(
+        &mut self,
+        meshes: &[&PreparedMesh],
+        jobs: &[Job],
+        size: u32,
+    ) -> Result<Vec<RgbaImage>, GpuError> {
         let resolution = size * THUMBNAIL_SUPERSAMPLE;
         if size == 0 || resolution > self.ctx.info.max_image_side {
-            return Err(GpuError::BadResolution { resolution: size, max: self.ctx.info.max_image_side / THUMBNAIL_SUPERSAMPLE });
+            return Err(GpuError::BadResolution {
+                resolution: size,
+                max: self.ctx.info.max_image_side / THUMBNAIL_SUPERSAMPLE,
+            });
         }
         let pixel_bytes = size as u64 * size as u64 * 4;
         let capacity = (self.config.memory_budget / (Self::layer_bytes(resolution, Readback::Vectors) + pixel_bytes))
@@ -557,9 +602,21 @@ impl AttributeEngine {
         for chunk in jobs.chunks(capacity) {
             let (batch_meshes, batch_jobs) = compact_meshes(meshes, chunk);
             let layers = batch_jobs.len() as u32;
-            let up = self.upload_batch(&batch_meshes, &batch_jobs, resolution, capacity, false, pixel_bytes * layers as u64)?;
+            let up = self.upload_batch(
+                &batch_meshes,
+                &batch_jobs,
+                resolution,
+                capacity,
+                false,
+                pixel_bytes * layers as u64,
+            )?;
             let target = self.target.as_ref().ok_or(GpuError::NoMemoryType)?;
-            let push = ThumbnailPush { size, supersample: THUMBNAIL_SUPERSAMPLE, job_count: layers, focal_px: focal_px(resolution) };
+            let push = ThumbnailPush {
+                size,
+                supersample: THUMBNAIL_SUPERSAMPLE,
+                job_count: layers,
+                focal_px: focal_px(resolution),
+            };
             let cmd = self.submission.begin()?;
             self.record_visibility(cmd, &up, layers, resolution);
             let d = &self.ctx.device;
@@ -567,9 +624,25 @@ impl AttributeEngine {
             // SAFETY: `cmd` is recording; every handle is owned by `self` and outlives the
             // submission, which is waited for before the pixels are read.
             unsafe {
-                d.cmd_pipeline_barrier2(cmd, &vk::DependencyInfo::default().image_memory_barriers(&[ids_for_compute(target.ids.image, range)]));
-                d.cmd_bind_descriptor_sets(cmd, vk::PipelineBindPoint::COMPUTE, self.bindings.pipeline_layout, 0, &[self.bindings.set], &[]);
-                d.cmd_push_constants(cmd, self.bindings.pipeline_layout, vk::ShaderStageFlags::COMPUTE, 0, bytemuck::bytes_of(&push));
+                d.cmd_pipeline_barrier2(
+                    cmd,
+                    &vk::DependencyInfo::default().image_memory_barriers(&[ids_for_compute(target.ids.image, range)]),
+                );
+                d.cmd_bind_descriptor_sets(
+                    cmd,
+                    vk::PipelineBindPoint::COMPUTE,
+                    self.bindings.pipeline_layout,
+                    0,
+                    &[self.bindings.set],
+                    &[],
+                );
+                d.cmd_push_constants(
+                    cmd,
+                    self.bindings.pipeline_layout,
+                    vk::ShaderStageFlags::COMPUTE,
+                    0,
+                    bytemuck::bytes_of(&push),
+                );
                 d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, self.thumbnail.pipeline);
                 d.cmd_dispatch(cmd, size.div_ceil(8), size.div_ceil(8), layers);
                 let to_host = [memory_barrier(
@@ -619,10 +692,12 @@ impl AttributeEngine {
         let up = self.upload_batch(meshes, jobs, resolution, capacity, readback.copies_layers(), 0)?;
         let upload_ms = upload_start.elapsed().as_secs_f64() * 1e3;
         let reduce_on_gpu = readback.reduces_on_gpu();
-        let (counter_buffer, counter_bytes, bits_buffer, bits_bytes) = (up.counter_buffer, up.counter_bytes, up.bits_buffer, up.bits_bytes);
+        let (counter_buffer, counter_bytes, bits_buffer, bits_bytes) =
+            (up.counter_buffer, up.counter_bytes, up.bits_buffer, up.bits_bytes);
         let (vector_bytes, layer_bytes, readback_buffer) = (up.vector_bytes, up.layer_bytes, up.readback_buffer);
         let target = self.target.as_ref().ok_or(GpuError::NoMemoryType)?;
-        let push = ReducePush { resolution, job_count: layers, variant: variant.code(), focal_px: focal_px(resolution) };
+        let push =
+            ReducePush { resolution, job_count: layers, variant: variant.code(), focal_px: focal_px(resolution) };
         let cmd = self.submission.begin()?;
         let d = &ctx.device;
         let qp = self.timestamps.pool;
@@ -646,7 +721,10 @@ impl AttributeEngine {
                 vk::PipelineStageFlags2::COMPUTE_SHADER,
                 vk::AccessFlags2::SHADER_STORAGE_READ | vk::AccessFlags2::SHADER_STORAGE_WRITE,
             )];
-            d.cmd_pipeline_barrier2(cmd, &vk::DependencyInfo::default().image_memory_barriers(&to_compute).memory_barriers(&fills));
+            d.cmd_pipeline_barrier2(
+                cmd,
+                &vk::DependencyInfo::default().image_memory_barriers(&to_compute).memory_barriers(&fills),
+            );
 
             let compute_to_compute = [memory_barrier(
                 vk::PipelineStageFlags2::COMPUTE_SHADER,
@@ -655,8 +733,21 @@ impl AttributeEngine {
                 vk::AccessFlags2::SHADER_STORAGE_READ | vk::AccessFlags2::SHADER_STORAGE_WRITE,
             )];
             if reduce_on_gpu {
-                d.cmd_bind_descriptor_sets(cmd, vk::PipelineBindPoint::COMPUTE, self.bindings.pipeline_layout, 0, &[self.bindings.set], &[]);
-                d.cmd_push_constants(cmd, self.bindings.pipeline_layout, vk::ShaderStageFlags::COMPUTE, 0, bytemuck::bytes_of(&push));
+                d.cmd_bind_descriptor_sets(
+                    cmd,
+                    vk::PipelineBindPoint::COMPUTE,
+                    self.bindings.pipeline_layout,
+                    0,
+                    &[self.bindings.set],
+                    &[],
+                );
+                d.cmd_push_constants(
+                    cmd,
+                    self.bindings.pipeline_layout,
+                    vk::ShaderStageFlags::COMPUTE,
+                    0,
+                    bytemuck::bytes_of(&push),
+                );
                 d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, self.reduce_pixels.pipeline);
                 let strips = resolution.div_ceil(64);
                 d.cmd_dispatch(cmd, strips, strips, layers);
@@ -685,7 +776,11 @@ impl AttributeEngine {
                 d.cmd_pipeline_barrier2(cmd, &vk::DependencyInfo::default().image_memory_barriers(&to_copy));
                 let region = [vk::BufferImageCopy::default()
                     .image_subresource(
-                        vk::ImageSubresourceLayers::default().aspect_mask(vk::ImageAspectFlags::COLOR).mip_level(0).base_array_layer(0).layer_count(layers),
+                        vk::ImageSubresourceLayers::default()
+                            .aspect_mask(vk::ImageAspectFlags::COLOR)
+                            .mip_level(0)
+                            .base_array_layer(0)
+                            .layer_count(layers),
                     )
                     .image_extent(vk::Extent3D { width: resolution, height: resolution, depth: 1 })];
                 d.cmd_copy_image_to_buffer(cmd, target.ids.image, vk::ImageLayout::TRANSFER_SRC_OPTIMAL, dst, &region);
@@ -702,10 +797,12 @@ impl AttributeEngine {
         self.submission.submit_and_wait()?;
 
         let ms = self.timestamps.intervals_ms()?;
-        let timings = PassTimings { upload_ms, raster_ms: ms[0], reduce_ms: ms[1], finalize_ms: ms[2], readback_ms: ms[3] };
+        let timings =
+            PassTimings { upload_ms, raster_ms: ms[0], reduce_ms: ms[1], finalize_ms: ms[2], readback_ms: ms[3] };
         let mut out = BatchOutput { timings, ..Default::default() };
         if reduce_on_gpu {
-            out.vectors = self.vectors.buffer.as_ref().map(|b| b.read::<AttributeVector>(jobs.len())).unwrap_or_default();
+            out.vectors =
+                self.vectors.buffer.as_ref().map(|b| b.read::<AttributeVector>(jobs.len())).unwrap_or_default();
             out.bytes_read_back += vector_bytes;
         }
         if readback == Readback::Everything {
@@ -714,7 +811,8 @@ impl AttributeEngine {
         }
         if readback.copies_layers() {
             let pixels = (resolution * resolution) as usize;
-            let all: Vec<u32> = self.layers_readback.buffer.as_ref().map(|b| b.read(pixels * jobs.len())).unwrap_or_default();
+            let all: Vec<u32> =
+                self.layers_readback.buffer.as_ref().map(|b| b.read(pixels * jobs.len())).unwrap_or_default();
             out.visibility = all.chunks(pixels).map(<[u32]>::to_vec).collect();
             out.bytes_read_back += layer_bytes * layers as u64;
             out.jobs = up.records;
@@ -743,7 +841,11 @@ fn memory_barrier(
     dst_stage: vk::PipelineStageFlags2,
     dst_access: vk::AccessFlags2,
 ) -> vk::MemoryBarrier2<'static> {
-    vk::MemoryBarrier2::default().src_stage_mask(src_stage).src_access_mask(src_access).dst_stage_mask(dst_stage).dst_access_mask(dst_access)
+    vk::MemoryBarrier2::default()
+        .src_stage_mask(src_stage)
+        .src_access_mask(src_access)
+        .dst_stage_mask(dst_stage)
+        .dst_access_mask(dst_access)
 }
 
 /// The job record the shaders read for `camera` looking at `mesh`.

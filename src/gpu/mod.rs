@@ -10,8 +10,8 @@ mod shader;
 
 pub use context::{DeviceInfo, DeviceSelector, GpuContext, GpuOptions};
 pub use engine::{
-    job_record, AttributeEngine, BatchOutput, EngineConfig, Job, PassTimings, PreparedMesh, Readback, ReductionStrategy,
-    THUMBNAIL_SUPERSAMPLE,
+    job_record, AttributeEngine, BatchOutput, EngineConfig, Job, PassTimings, PreparedMesh, Readback,
+    ReductionStrategy, THUMBNAIL_SUPERSAMPLE,
 };
 pub use shader::ShaderCompiler;
 

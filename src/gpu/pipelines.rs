@@ -5,8 +5,8 @@ use std::sync::Arc;
 use ash::vk;
 
 use super::layout::{
-    ReducePush, VisibilityVertex, BINDING_COUNTERS, BINDING_FACES, BINDING_JOBS, BINDING_PIXEL_WEIGHTS, BINDING_VECTORS,
-    BINDING_VISIBILITY, BINDING_VISIBLE_BITS, BINDING_FACE_PLANES, BINDING_FACE_TALLIES, BINDING_THUMBNAILS,
+    ReducePush, VisibilityVertex, BINDING_COUNTERS, BINDING_FACES, BINDING_FACE_PLANES, BINDING_FACE_TALLIES,
+    BINDING_JOBS, BINDING_PIXEL_WEIGHTS, BINDING_THUMBNAILS, BINDING_VECTORS, BINDING_VISIBILITY, BINDING_VISIBLE_BITS,
 };
 use super::shader::ShaderCompiler;
 use super::{GpuContext, GpuError};
@@ -54,15 +54,19 @@ impl AnalysisBindings {
         // SAFETY: valid create infos; each object is destroyed in Drop, in reverse order, or here
         // if a later step fails.
         unsafe {
-            let set_layout = device.create_descriptor_set_layout(&vk::DescriptorSetLayoutCreateInfo::default().bindings(&bindings), None)?;
+            let set_layout = device.create_descriptor_set_layout(
+                &vk::DescriptorSetLayoutCreateInfo::default().bindings(&bindings),
+                None,
+            )?;
             let push = [vk::PushConstantRange::default()
                 .stage_flags(compute)
                 .offset(0)
                 .size(std::mem::size_of::<ReducePush>() as u32)];
             let set_layouts = [set_layout];
-            let pipeline_layout = match device
-                .create_pipeline_layout(&vk::PipelineLayoutCreateInfo::default().set_layouts(&set_layouts).push_constant_ranges(&push), None)
-            {
+            let pipeline_layout = match device.create_pipeline_layout(
+                &vk::PipelineLayoutCreateInfo::default().set_layouts(&set_layouts).push_constant_ranges(&push),
+                None,
+            ) {
                 Ok(l) => l,
                 Err(e) => {
                     device.destroy_descriptor_set_layout(set_layout, None);
@@ -73,7 +77,9 @@ impl AnalysisBindings {
                 vk::DescriptorPoolSize { ty: vk::DescriptorType::STORAGE_BUFFER, descriptor_count: 9 },
                 vk::DescriptorPoolSize { ty: vk::DescriptorType::STORAGE_IMAGE, descriptor_count: 1 },
             ];
-            let pool = match device.create_descriptor_pool(&vk::DescriptorPoolCreateInfo::default().max_sets(1).pool_sizes(&sizes), None) {
+            let pool = match device
+                .create_descriptor_pool(&vk::DescriptorPoolCreateInfo::default().max_sets(1).pool_sizes(&sizes), None)
+            {
                 Ok(p) => p,
                 Err(e) => {
                     device.destroy_pipeline_layout(pipeline_layout, None);
@@ -81,9 +87,17 @@ impl AnalysisBindings {
                     return Err(e.into());
                 }
             };
-            let mut bindings = AnalysisBindings { ctx: ctx.clone(), set_layout, pipeline_layout, pool, set: vk::DescriptorSet::null() };
+            let mut bindings = AnalysisBindings {
+                ctx: ctx.clone(),
+                set_layout,
+                pipeline_layout,
+                pool,
+                set: vk::DescriptorSet::null(),
+            };
             // On failure `bindings` drops and destroys what was created so far.
-            let sets = device.allocate_descriptor_sets(&vk::DescriptorSetAllocateInfo::default().descriptor_pool(pool).set_layouts(&set_layouts))?;
+            let sets = device.allocate_descriptor_sets(
+                &vk::DescriptorSetAllocateInfo::default().descriptor_pool(pool).set_layouts(&set_layouts),
+            )?;
             bindings.set = sets[0];
             Ok(bindings)
         }
@@ -91,9 +105,15 @@ impl AnalysisBindings {
 
     /// Points the set at this batch's resources.
     pub fn update(&self, buffers: &[(u32, vk::Buffer)], visibility_view: vk::ImageView) {
-        let infos: Vec<[vk::DescriptorBufferInfo; 1]> =
-            buffers.iter().map(|(_, b)| [vk::DescriptorBufferInfo { buffer: *b, offset: 0, range: vk::WHOLE_SIZE }]).collect();
-        let image = [vk::DescriptorImageInfo { sampler: vk::Sampler::null(), image_view: visibility_view, image_layout: vk::ImageLayout::GENERAL }];
+        let infos: Vec<[vk::DescriptorBufferInfo; 1]> = buffers
+            .iter()
+            .map(|(_, b)| [vk::DescriptorBufferInfo { buffer: *b, offset: 0, range: vk::WHOLE_SIZE }])
+            .collect();
+        let image = [vk::DescriptorImageInfo {
+            sampler: vk::Sampler::null(),
+            image_view: visibility_view,
+            image_layout: vk::ImageLayout::GENERAL,
+        }];
         let mut writes: Vec<vk::WriteDescriptorSet> = buffers
             .iter()
             .zip(&infos)
@@ -168,7 +188,10 @@ impl Pipeline {
     ) -> Result<Self, GpuError> {
         let spirv = compiler.compile(name, defines)?;
         let module = ShaderModule::new(&ctx.device, &spirv)?;
-        let stage = vk::PipelineShaderStageCreateInfo::default().stage(vk::ShaderStageFlags::COMPUTE).module(module.module).name(c"main");
+        let stage = vk::PipelineShaderStageCreateInfo::default()
+            .stage(vk::ShaderStageFlags::COMPUTE)
+            .module(module.module)
+            .name(c"main");
         let info = [vk::ComputePipelineCreateInfo::default().stage(stage).layout(bindings.pipeline_layout)];
         // SAFETY: module and layout are live for the call.
         let pipelines = unsafe { ctx.device.create_compute_pipelines(vk::PipelineCache::null(), &info, None) }
@@ -177,12 +200,22 @@ impl Pipeline {
     }
 
     /// The layered visibility pass: face id + 1 into R32_UINT, depth-tested, no culling.
-    pub fn visibility(ctx: &Arc<GpuContext>, compiler: &ShaderCompiler, bindings: &AnalysisBindings) -> Result<Self, GpuError> {
+    pub fn visibility(
+        ctx: &Arc<GpuContext>,
+        compiler: &ShaderCompiler,
+        bindings: &AnalysisBindings,
+    ) -> Result<Self, GpuError> {
         let vert = ShaderModule::new(&ctx.device, &compiler.compile("visibility.vert", &[])?)?;
         let frag = ShaderModule::new(&ctx.device, &compiler.compile("visibility.frag", &[])?)?;
         let stages = [
-            vk::PipelineShaderStageCreateInfo::default().stage(vk::ShaderStageFlags::VERTEX).module(vert.module).name(c"main"),
-            vk::PipelineShaderStageCreateInfo::default().stage(vk::ShaderStageFlags::FRAGMENT).module(frag.module).name(c"main"),
+            vk::PipelineShaderStageCreateInfo::default()
+                .stage(vk::ShaderStageFlags::VERTEX)
+                .module(vert.module)
+                .name(c"main"),
+            vk::PipelineShaderStageCreateInfo::default()
+                .stage(vk::ShaderStageFlags::FRAGMENT)
+                .module(frag.module)
+                .name(c"main"),
         ];
         let vertex_bindings = [vk::VertexInputBindingDescription {
             binding: 0,
@@ -190,31 +223,40 @@ impl Pipeline {
             input_rate: vk::VertexInputRate::VERTEX,
         }];
         let attributes = [
-            vk::VertexInputAttributeDescription { location: 0, binding: 0, format: vk::Format::R32G32B32_SFLOAT, offset: 0 },
+            vk::VertexInputAttributeDescription {
+                location: 0,
+                binding: 0,
+                format: vk::Format::R32G32B32_SFLOAT,
+                offset: 0,
+            },
             vk::VertexInputAttributeDescription { location: 1, binding: 0, format: vk::Format::R32_UINT, offset: 12 },
         ];
         let vertex_input = vk::PipelineVertexInputStateCreateInfo::default()
             .vertex_binding_descriptions(&vertex_bindings)
             .vertex_attribute_descriptions(&attributes);
-        let assembly = vk::PipelineInputAssemblyStateCreateInfo::default().topology(vk::PrimitiveTopology::TRIANGLE_LIST);
+        let assembly =
+            vk::PipelineInputAssemblyStateCreateInfo::default().topology(vk::PrimitiveTopology::TRIANGLE_LIST);
         let viewport = vk::PipelineViewportStateCreateInfo::default().viewport_count(1).scissor_count(1);
         let raster = vk::PipelineRasterizationStateCreateInfo::default()
             .polygon_mode(vk::PolygonMode::FILL)
             .cull_mode(vk::CullModeFlags::NONE)
             .front_face(vk::FrontFace::COUNTER_CLOCKWISE)
             .line_width(1.0);
-        let multisample = vk::PipelineMultisampleStateCreateInfo::default().rasterization_samples(vk::SampleCountFlags::TYPE_1);
+        let multisample =
+            vk::PipelineMultisampleStateCreateInfo::default().rasterization_samples(vk::SampleCountFlags::TYPE_1);
         let depth = vk::PipelineDepthStencilStateCreateInfo::default()
             .depth_test_enable(true)
             .depth_write_enable(true)
             .depth_compare_op(vk::CompareOp::LESS);
-        let blend_attachments = [vk::PipelineColorBlendAttachmentState::default().color_write_mask(vk::ColorComponentFlags::R)];
+        let blend_attachments =
+            [vk::PipelineColorBlendAttachmentState::default().color_write_mask(vk::ColorComponentFlags::R)];
         let blend = vk::PipelineColorBlendStateCreateInfo::default().attachments(&blend_attachments);
         let dynamic_states = [vk::DynamicState::VIEWPORT, vk::DynamicState::SCISSOR];
         let dynamic = vk::PipelineDynamicStateCreateInfo::default().dynamic_states(&dynamic_states);
         let color_formats = [VISIBILITY_FORMAT];
-        let mut rendering =
-            vk::PipelineRenderingCreateInfo::default().color_attachment_formats(&color_formats).depth_attachment_format(DEPTH_FORMAT);
+        let mut rendering = vk::PipelineRenderingCreateInfo::default()
+            .color_attachment_formats(&color_formats)
+            .depth_attachment_format(DEPTH_FORMAT);
         let info = [vk::GraphicsPipelineCreateInfo::default()
             .stages(&stages)
             .vertex_input_state(&vertex_input)
@@ -260,7 +302,10 @@ impl Submission {
                     .flags(vk::CommandPoolCreateFlags::RESET_COMMAND_BUFFER),
                 None,
             )?;
-            let alloc = vk::CommandBufferAllocateInfo::default().command_pool(pool).level(vk::CommandBufferLevel::PRIMARY).command_buffer_count(1);
+            let alloc = vk::CommandBufferAllocateInfo::default()
+                .command_pool(pool)
+                .level(vk::CommandBufferLevel::PRIMARY)
+                .command_buffer_count(1);
             let cmd = match device.allocate_command_buffers(&alloc) {
                 Ok(c) => c[0],
                 Err(e) => {
@@ -339,7 +384,14 @@ impl TimestampPool {
     pub fn intervals_ms(&self) -> Result<Vec<f64>, GpuError> {
         let mut ticks = vec![0u64; self.count as usize];
         // SAFETY: every query was written by the waited-for submission.
-        unsafe { self.ctx.device.get_query_pool_results(self.pool, 0, &mut ticks, vk::QueryResultFlags::TYPE_64 | vk::QueryResultFlags::WAIT) }?;
+        unsafe {
+            self.ctx.device.get_query_pool_results(
+                self.pool,
+                0,
+                &mut ticks,
+                vk::QueryResultFlags::TYPE_64 | vk::QueryResultFlags::WAIT,
+            )
+        }?;
         let period = self.ctx.info.timestamp_period_ns as f64 * 1e-6;
         Ok(ticks.windows(2).map(|w| w[1].saturating_sub(w[0]) as f64 * period).collect())
     }

@@ -32,7 +32,12 @@ pub struct Buffer {
 unsafe impl Send for Buffer {}
 
 impl Buffer {
-    pub fn new(ctx: &Arc<GpuContext>, size: u64, usage: vk::BufferUsageFlags, memory_use: MemoryUse) -> Result<Self, GpuError> {
+    pub fn new(
+        ctx: &Arc<GpuContext>,
+        size: u64,
+        usage: vk::BufferUsageFlags,
+        memory_use: MemoryUse,
+    ) -> Result<Self, GpuError> {
         let size = size.max(16);
         let info = vk::BufferCreateInfo::default().size(size).usage(usage).sharing_mode(vk::SharingMode::EXCLUSIVE);
         let device = &ctx.device;
@@ -54,7 +59,8 @@ impl Buffer {
         let allocate = || -> Result<(vk::DeviceMemory, *mut u8), GpuError> {
             let type_index =
                 ctx.memory_type(requirements.memory_type_bits, required, preferred).ok_or(GpuError::NoMemoryType)?;
-            let alloc = vk::MemoryAllocateInfo::default().allocation_size(requirements.size).memory_type_index(type_index);
+            let alloc =
+                vk::MemoryAllocateInfo::default().allocation_size(requirements.size).memory_type_index(type_index);
             // SAFETY: the allocation info matches the buffer's requirements.
             let memory = unsafe { device.allocate_memory(&alloc, None) }?;
             // SAFETY: fresh memory of a type the buffer allows, at offset 0.
@@ -62,7 +68,8 @@ impl Buffer {
             let mapped = bound.and_then(|_| {
                 if required.contains(vk::MemoryPropertyFlags::HOST_VISIBLE) {
                     // SAFETY: host-visible memory, mapped once for the buffer's lifetime.
-                    unsafe { device.map_memory(memory, 0, vk::WHOLE_SIZE, vk::MemoryMapFlags::empty()) }.map(|p| p as *mut u8)
+                    unsafe { device.map_memory(memory, 0, vk::WHOLE_SIZE, vk::MemoryMapFlags::empty()) }
+                        .map(|p| p as *mut u8)
                 } else {
                     Ok(std::ptr::null_mut())
                 }
@@ -87,7 +94,11 @@ impl Buffer {
     }
 
     /// A host-visible buffer filled with `data`.
-    pub fn with_data<T: bytemuck::Pod>(ctx: &Arc<GpuContext>, data: &[T], usage: vk::BufferUsageFlags) -> Result<Self, GpuError> {
+    pub fn with_data<T: bytemuck::Pod>(
+        ctx: &Arc<GpuContext>,
+        data: &[T],
+        usage: vk::BufferUsageFlags,
+    ) -> Result<Self, GpuError> {
         let bytes: &[u8] = bytemuck::cast_slice(data);
         let mut b = Buffer::new(ctx, bytes.len() as u64, usage, MemoryUse::Upload)?;
         b.write(0, bytes);
@@ -148,7 +159,8 @@ impl LayeredImage {
         usage: vk::ImageUsageFlags,
         samples: vk::SampleCountFlags,
     ) -> Result<Self, GpuError> {
-        let aspect = if format == vk::Format::D32_SFLOAT { vk::ImageAspectFlags::DEPTH } else { vk::ImageAspectFlags::COLOR };
+        let aspect =
+            if format == vk::Format::D32_SFLOAT { vk::ImageAspectFlags::DEPTH } else { vk::ImageAspectFlags::COLOR };
         let info = vk::ImageCreateInfo::default()
             .image_type(vk::ImageType::TYPE_2D)
             .format(format)
@@ -166,9 +178,14 @@ impl LayeredImage {
         let requirements = unsafe { device.get_image_memory_requirements(image) };
         let result = (|| -> Result<(vk::DeviceMemory, vk::ImageView), GpuError> {
             let type_index = ctx
-                .memory_type(requirements.memory_type_bits, vk::MemoryPropertyFlags::empty(), vk::MemoryPropertyFlags::DEVICE_LOCAL)
+                .memory_type(
+                    requirements.memory_type_bits,
+                    vk::MemoryPropertyFlags::empty(),
+                    vk::MemoryPropertyFlags::DEVICE_LOCAL,
+                )
                 .ok_or(GpuError::NoMemoryType)?;
-            let alloc = vk::MemoryAllocateInfo::default().allocation_size(requirements.size).memory_type_index(type_index);
+            let alloc =
+                vk::MemoryAllocateInfo::default().allocation_size(requirements.size).memory_type_index(type_index);
             // SAFETY: matches the image's requirements.
             let memory = unsafe { device.allocate_memory(&alloc, None) }?;
             let view_info = vk::ImageViewCreateInfo::default()
@@ -177,7 +194,9 @@ impl LayeredImage {
                 .format(format)
                 .subresource_range(full_range(aspect, layers));
             // SAFETY: fresh memory bound at offset 0, then a view over the whole image.
-            let view = unsafe { device.bind_image_memory(image, memory, 0).and_then(|_| device.create_image_view(&view_info, None)) };
+            let view = unsafe {
+                device.bind_image_memory(image, memory, 0).and_then(|_| device.create_image_view(&view_info, None))
+            };
             match view {
                 Ok(v) => Ok((memory, v)),
                 Err(e) => {
@@ -211,7 +230,12 @@ impl LayeredImage {
 }
 
 pub fn full_range(aspect: vk::ImageAspectFlags, layers: u32) -> vk::ImageSubresourceRange {
-    vk::ImageSubresourceRange::default().aspect_mask(aspect).base_mip_level(0).level_count(1).base_array_layer(0).layer_count(layers)
+    vk::ImageSubresourceRange::default()
+        .aspect_mask(aspect)
+        .base_mip_level(0)
+        .level_count(1)
+        .base_array_layer(0)
+        .layer_count(layers)
 }
 
 impl Drop for LayeredImage {

@@ -26,7 +26,8 @@ pub struct ShaderCompiler {
 
 impl ShaderCompiler {
     pub fn new() -> Result<Self, GpuError> {
-        let compiler = shaderc::Compiler::new().map_err(|e| GpuError::Shader(format!("shaderc failed to initialise: {e}")))?;
+        let compiler =
+            shaderc::Compiler::new().map_err(|e| GpuError::Shader(format!("shaderc failed to initialise: {e}")))?;
         Ok(ShaderCompiler { compiler })
     }
 
@@ -44,7 +45,8 @@ impl ShaderCompiler {
             Some("comp") => shaderc::ShaderKind::Compute,
             _ => return Err(GpuError::Shader(format!("{name}: unknown shader stage"))),
         };
-        let mut options = shaderc::CompileOptions::new().map_err(|e| GpuError::Shader(format!("shaderc options: {e}")))?;
+        let mut options =
+            shaderc::CompileOptions::new().map_err(|e| GpuError::Shader(format!("shaderc options: {e}")))?;
         options.set_target_env(shaderc::TargetEnv::Vulkan, shaderc::EnvVersion::Vulkan1_3 as u32);
         options.set_optimization_level(shaderc::OptimizationLevel::Performance);
         options.set_generate_debug_info();
@@ -53,14 +55,17 @@ impl ShaderCompiler {
         }
         options.set_include_callback(|requested, _kind, _from, _depth| {
             source(requested)
-                .map(|content| shaderc::ResolvedInclude { resolved_name: requested.to_owned(), content: content.to_owned() })
+                .map(|content| shaderc::ResolvedInclude {
+                    resolved_name: requested.to_owned(),
+                    content: content.to_owned(),
+                })
                 .ok_or_else(|| format!("no such include in glsl/: {requested}"))
         });
-        let artifact = self
-            .compiler
-            .compile_into_spirv(text, kind, name, "main", Some(&options))
-            .map_err(|e| match e {
-                shaderc::Error::CompilationError(_, log) => GpuError::Shader(format!("compiling glsl/{name} failed:\n{log}")),
+        let artifact =
+            self.compiler.compile_into_spirv(text, kind, name, "main", Some(&options)).map_err(|e| match e {
+                shaderc::Error::CompilationError(_, log) => {
+                    GpuError::Shader(format!("compiling glsl/{name} failed:\n{log}"))
+                }
                 other => GpuError::Shader(format!("compiling glsl/{name}: {other}")),
             })?;
         Ok(artifact.as_binary().to_vec())

@@ -234,10 +234,18 @@ pub enum SplitItem {
 #[derive(Clone, Debug, PartialEq)]
 pub enum Op {
     Extrude(Expr),
-    Split { axis: Axis, items: Vec<SplitItem> },
-    Comp { parts: Vec<(Selector, Seq)> },
+    Split {
+        axis: Axis,
+        items: Vec<SplitItem>,
+    },
+    Comp {
+        parts: Vec<(Selector, Seq)>,
+    },
     /// `parts` is `None` for a bare `offset(d)`, which keeps inside and border together.
-    Offset { distance: Expr, parts: Option<Vec<(OffsetPart, Seq)>> },
+    Offset {
+        distance: Expr,
+        parts: Option<Vec<(OffsetPart, Seq)>>,
+    },
     Roof(RoofKind, Expr),
     Translate([Arg; 3]),
     Rotate([Expr; 3]),
@@ -278,9 +286,15 @@ pub type Seq = Vec<Item>;
 pub enum Body {
     Seq(Seq),
     /// `p% : A  q% : B  else : C`; probabilities are percentages. Branches may nest choices.
-    Stochastic { branches: Vec<(Expr, Body)>, otherwise: Box<Body> },
+    Stochastic {
+        branches: Vec<(Expr, Body)>,
+        otherwise: Box<Body>,
+    },
     /// `case c : A  case d : B  else : C`.
-    Cases { branches: Vec<(Expr, Body)>, otherwise: Box<Body> },
+    Cases {
+        branches: Vec<(Expr, Body)>,
+        otherwise: Box<Body>,
+    },
 }
 
 #[derive(Clone, Debug, PartialEq)]

@@ -59,8 +59,11 @@ pub fn check(file: &mut File, diags: &mut Vec<Diag>) -> Option<Checked> {
         let overloads = rules_by_name.entry(r.name.clone()).or_default();
         if overloads.iter().any(|&(arity, _)| arity == r.params.len()) {
             diags.push(
-                Diag::new(format!("rule `{}` with {} parameter(s) is defined twice", r.name, r.params.len()), r.span.clone())
-                    .expected("overloads that differ in their number of parameters"),
+                Diag::new(
+                    format!("rule `{}` with {} parameter(s) is defined twice", r.name, r.params.len()),
+                    r.span.clone(),
+                )
+                .expected("overloads that differ in their number of parameters"),
             );
         }
         overloads.push((r.params.len(), i));
@@ -92,7 +95,8 @@ pub fn check(file: &mut File, diags: &mut Vec<Diag>) -> Option<Checked> {
     let rule = &file.rules[start_rule];
     if !rule.params.is_empty() {
         diags.push(
-            Diag::new(format!("start rule `{}` takes parameters", rule.name), rule.span.clone()).expected("a start rule without parameters"),
+            Diag::new(format!("start rule `{}` takes parameters", rule.name), rule.span.clone())
+                .expected("a start rule without parameters"),
         );
     }
     if diags.is_empty() {
@@ -110,20 +114,29 @@ fn range_spec(name: &str, range: &RangeSpec, default: &Value, span: &Span) -> Re
     match range {
         RangeSpec::Numeric(min, max) => {
             let Value::Num(d) = default else {
-                return Err(Diag::new(format!("numeric `@Range` on `{name}`, whose default is a {}", default.type_name()), span.clone())
-                    .expected("a numeric default"));
+                return Err(Diag::new(
+                    format!("numeric `@Range` on `{name}`, whose default is a {}", default.type_name()),
+                    span.clone(),
+                )
+                .expected("a numeric default"));
             };
             if d < min || d > max {
-                return Err(Diag::new(format!("default {d} of `{name}` lies outside @Range({min}, {max})"), span.clone())
-                    .expected("a default inside the range"));
+                return Err(Diag::new(
+                    format!("default {d} of `{name}` lies outside @Range({min}, {max})"),
+                    span.clone(),
+                )
+                .expected("a default inside the range"));
             }
             Ok(ParamKind::Numeric { min: *min, max: *max, integer: is_int(*min) && is_int(*max) && is_int(*d) })
         }
         RangeSpec::Values(lits) => {
             let values: Vec<Value> = lits.iter().map(eval::lit_value).collect();
             if !values.contains(default) {
-                return Err(Diag::new(format!("default `{default}` of `{name}` is not one of the @Range values"), span.clone())
-                    .expected("a default among the values"));
+                return Err(Diag::new(
+                    format!("default `{default}` of `{name}` is not one of the @Range values"),
+                    span.clone(),
+                )
+                .expected("a default among the values"));
             }
             Ok(ParamKind::Enum { values })
         }
@@ -183,8 +196,14 @@ fn resolve_expr(e: &mut Expr, scope: &Scope, diags: &mut Vec<Diag>) -> bool {
                     if args.len() < lo || args.len() > hi {
                         let want = if lo == hi { format!("{lo}") } else { format!("{lo} to {hi}") };
                         diags.push(
-                            Diag::new(format!("wrong argument count: `{name}` takes {want} argument(s), found {}", args.len()), e.span.clone())
-                                .expected(format!("{want} argument(s)")),
+                            Diag::new(
+                                format!(
+                                    "wrong argument count: `{name}` takes {want} argument(s), found {}",
+                                    args.len()
+                                ),
+                                e.span.clone(),
+                            )
+                            .expected(format!("{want} argument(s)")),
                         );
                         return false;
                     }

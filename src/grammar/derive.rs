@@ -82,13 +82,20 @@ struct Frame<'f> {
 
 type R<T> = Result<T, RuntimeError>;
 
-pub fn run(rs: &RuleSet, values: &ParamValues, start: StartShape, seed: u64, limits: &Limits) -> Result<Model, RuntimeError> {
+pub fn run(
+    rs: &RuleSet,
+    values: &ParamValues,
+    start: StartShape,
+    seed: u64,
+    limits: &Limits,
+) -> Result<Model, RuntimeError> {
     let mut root_rng = Rng::new(seed);
     let mut decls: Vec<Value> = Vec::with_capacity(rs.file.decls.len());
     for (i, d) in rs.file.decls.iter().enumerate() {
         let v = if d.is_const {
             let env = Env { decls: &decls, params: &[], shape: None };
-            eval::eval(&d.value, &env, &mut root_rng).map_err(|diag| RuntimeError { diag, rule: format!("const {}", d.name) })?
+            eval::eval(&d.value, &env, &mut root_rng)
+                .map_err(|diag| RuntimeError { diag, rule: format!("const {}", d.name) })?
         } else {
             values.get(&d.name).cloned().unwrap_or_else(|| rs.defaults[i].clone())
         };
@@ -97,7 +104,13 @@ pub fn run(rs: &RuleSet, values: &ParamValues, start: StartShape, seed: u64, lim
     let shape = start_shape(start, Rng::new(mix64(seed)));
     let mut it = Interp { rs, decls, limits, model: Model::new(), shapes: 1, stack: Vec::new() };
     let start_rule = rs.start_rule;
-    it.stack.push(Task { shape, target: Target2::Rule(start_rule, Vec::new()), depth: 1, span: rs.file.rules[start_rule].span.clone(), caller: start_rule });
+    it.stack.push(Task {
+        shape,
+        target: Target2::Rule(start_rule, Vec::new()),
+        depth: 1,
+        span: rs.file.rules[start_rule].span.clone(),
+        caller: start_rule,
+    });
     while let Some(task) = it.stack.pop() {
         it.task(task)?;
     }
@@ -106,12 +119,16 @@ pub fn run(rs: &RuleSet, values: &ParamValues, start: StartShape, seed: u64, lim
 
 fn start_shape(start: StartShape, rng: Rng) -> Shape {
     let side = start.size();
-    let unit_square = || vec![DVec3::new(0., 0., 1.), DVec3::new(1., 0., 1.), DVec3::new(1., 0., 0.), DVec3::new(0., 0., 0.)];
+    let unit_square =
+        || vec![DVec3::new(0., 0., 1.), DVec3::new(1., 0., 1.), DVec3::new(1., 0., 0.), DVec3::new(0., 0., 0.)];
     let (scope, geom) = match start {
-        StartShape::Point => (Scope::world_aligned(DVec3::ZERO, DVec3::ZERO), Geometry { polys: vec![unit_square()], closed: false }),
-        StartShape::LineS | StartShape::LineM | StartShape::LineL => {
-            (Scope::world_aligned(DVec3::ZERO, DVec3::new(side, 0.0, 0.0)), Geometry { polys: vec![unit_square()], closed: false })
+        StartShape::Point => {
+            (Scope::world_aligned(DVec3::ZERO, DVec3::ZERO), Geometry { polys: vec![unit_square()], closed: false })
         }
+        StartShape::LineS | StartShape::LineM | StartShape::LineL => (
+            Scope::world_aligned(DVec3::ZERO, DVec3::new(side, 0.0, 0.0)),
+            Geometry { polys: vec![unit_square()], closed: false },
+        ),
         StartShape::RectS | StartShape::RectM | StartShape::RectL => (
             // First edge along +x at the origin, counter-clockwise seen from above: the lot lies
             // at z <= 0 and its first edge is the scope's +z side.
@@ -150,12 +167,15 @@ fn confine(base: &Path, rel: &str) -> Result<PathBuf, String> {
                 }
             }
             Component::RootDir | Component::Prefix(_) => {
-                return Err(format!("asset path \"{rel}\" is absolute; asset paths are relative to the rule file's folder"))
+                return Err(format!(
+                    "asset path \"{rel}\" is absolute; asset paths are relative to the rule file's folder"
+                ))
             }
         }
     }
     let full = base.join(p);
-    let canonical = full.canonicalize().map_err(|e| format!("cannot open asset \"{rel}\" ({}): {e}", full.display()))?;
+    let canonical =
+        full.canonicalize().map_err(|e| format!("cannot open asset \"{rel}\" ({}): {e}", full.display()))?;
     let root = base.canonicalize().unwrap_or_else(|_| base.to_path_buf());
     if !canonical.starts_with(&root) {
         return Err(format!("asset path \"{rel}\" leaves the rule file's folder (through a link)"));
@@ -177,8 +197,11 @@ impl<'a> Interp<'a> {
         if self.shapes > self.limits.max_shapes {
             return Err(self.err(
                 rule,
-                Diag::new(format!("the derivation exceeds the limit of {} shapes", self.limits.max_shapes), span.clone())
-                    .note("a split or rule creates shapes without bound"),
+                Diag::new(
+                    format!("the derivation exceeds the limit of {} shapes", self.limits.max_shapes),
+                    span.clone(),
+                )
+                .note("a split or rule creates shapes without bound"),
             ));
         }
         Ok(())
@@ -326,7 +349,13 @@ impl<'a> Interp<'a> {
                         }
                         Target::Terminal | Target::Unresolved => Target2::Terminal(name.clone()),
                     };
-                    self.stack.push(Task { shape: child, target, depth: frame.depth + 1, span: item.span.clone(), caller: frame.rule });
+                    self.stack.push(Task {
+                        shape: child,
+                        target,
+                        depth: frame.depth + 1,
+                        span: item.span.clone(),
+                        caller: frame.rule,
+                    });
                 }
                 ItemKind::Op(op) => produced |= self.op(op, &item.span, shape, frame, parent)?,
             }
@@ -424,7 +453,10 @@ impl<'a> Interp<'a> {
                 for (k, e) in args.iter().enumerate() {
                     a[k] = self.number(e, shape, frame)?.to_radians();
                 }
-                let m = shape.scope.matrix() * DMat3::from_rotation_x(a[0]) * DMat3::from_rotation_y(a[1]) * DMat3::from_rotation_z(a[2]);
+                let m = shape.scope.matrix()
+                    * DMat3::from_rotation_x(a[0])
+                    * DMat3::from_rotation_y(a[1])
+                    * DMat3::from_rotation_z(a[2]);
                 // Re-orthonormalise so long rotation chains cannot drift.
                 let x = m.x_axis.normalize();
                 let y = (m.y_axis - x * m.y_axis.dot(x)).normalize();
@@ -452,7 +484,8 @@ impl<'a> Interp<'a> {
                 }
             }
             Op::AlignScopeToAxes => {
-                let aligned = shape.scope.axes.iter().zip([DVec3::X, DVec3::Y, DVec3::Z]).all(|(a, w)| a.dot(w) > 1.0 - 1e-12);
+                let aligned =
+                    shape.scope.axes.iter().zip([DVec3::X, DVec3::Y, DVec3::Z]).all(|(a, w)| a.dot(w) > 1.0 - 1e-12);
                 if !aligned {
                     let world = shape.geom.world(&shape.scope);
                     let (scope, g) = fit(world, [DVec3::X, DVec3::Y, DVec3::Z], shape.geom.closed, shape.scope.origin);
@@ -474,7 +507,8 @@ impl<'a> Interp<'a> {
             }
             Op::ColorHex(e) => {
                 let s = self.string(e, shape, frame)?;
-                shape.color = parse_hex(&s).ok_or_else(|| fail(self, format!("bad colour \"{s}\", expected \"#rrggbb\"")))?;
+                shape.color =
+                    parse_hex(&s).ok_or_else(|| fail(self, format!("bad colour \"{s}\", expected \"#rrggbb\"")))?;
             }
             Op::ColorRgb(es) => {
                 for (k, e) in es.iter().enumerate() {
@@ -523,7 +557,15 @@ impl<'a> Interp<'a> {
         }
         let pieces = ops::layout(&entries, len, self.limits.max_shapes);
         if pieces.len() > self.limits.max_shapes {
-            return Err(self.at(frame.rule, span, format!("the split makes {} pieces, above the limit of {} shapes", pieces.len(), self.limits.max_shapes)));
+            return Err(self.at(
+                frame.rule,
+                span,
+                format!(
+                    "the split makes {} pieces, above the limit of {} shapes",
+                    pieces.len(),
+                    self.limits.max_shapes
+                ),
+            ));
         }
         let total = pieces.len() as f64;
         for (index, (a, b, body)) in pieces.into_iter().enumerate() {
@@ -540,7 +582,9 @@ impl<'a> Interp<'a> {
     fn size(&self, a: &Arg, shape: &mut Shape, frame: &Frame) -> R<SizeSpec> {
         let value = self.number(&a.expr, shape, frame)?;
         if value < 0.0 {
-            return Err(self.err(frame.rule, Diag::new(format!("split sizes must be >= 0, got {value}"), a.expr.span.clone())));
+            return Err(
+                self.err(frame.rule, Diag::new(format!("split sizes must be >= 0, got {value}"), a.expr.span.clone()))
+            );
         }
         Ok(SizeSpec { kind: a.kind, value })
     }

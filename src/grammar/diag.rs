@@ -77,7 +77,8 @@ pub fn render(file: &str, src: &str, diags: &[Diag]) -> String {
         if let Some(e) = &d.expected {
             label = label.with_message(e.clone());
         }
-        let diagnostic = Diagnostic::error().with_message(&d.message).with_labels(vec![label]).with_notes(d.notes.clone());
+        let diagnostic =
+            Diagnostic::error().with_message(&d.message).with_labels(vec![label]).with_notes(d.notes.clone());
         let mut buf = NoColor::new(Vec::new());
         if term::emit(&mut buf, &config, &files, &diagnostic).is_ok() {
             out.push_str(&String::from_utf8_lossy(&buf.into_inner()));

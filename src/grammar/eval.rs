@@ -37,7 +37,8 @@ fn finite(x: f64, e: &Expr) -> Result<f64, Diag> {
     if x.is_finite() {
         Ok(x)
     } else {
-        Err(Diag::new(format!("expression evaluates to {x}, not a finite number"), e.span.clone()).expected("a finite number"))
+        Err(Diag::new(format!("expression evaluates to {x}, not a finite number"), e.span.clone())
+            .expected("a finite number"))
     }
 }
 
@@ -63,7 +64,8 @@ pub fn string(e: &Expr, env: &Env, rng: &mut Rng) -> Result<Arc<str>, Diag> {
 }
 
 fn type_error(e: &Expr, want: &str, got: &Value) -> Diag {
-    Diag::new(format!("expected a {want}, found a {} (`{got}`)", got.type_name()), e.span.clone()).expected(format!("a {want}"))
+    Diag::new(format!("expected a {want}, found a {} (`{got}`)", got.type_name()), e.span.clone())
+        .expected(format!("a {want}"))
 }
 
 pub fn eval(e: &Expr, env: &Env, rng: &mut Rng) -> Result<Value, Diag> {
@@ -71,7 +73,8 @@ pub fn eval(e: &Expr, env: &Env, rng: &mut Rng) -> Result<Value, Diag> {
         ExprKind::Lit(l) => Ok(lit_value(l)),
         ExprKind::Name(name, var) => match var {
             Var::Attr(i) | Var::Const(i) => env.decls.get(*i).cloned().ok_or_else(|| {
-                Diag::new(format!("`{name}` is used before it is declared"), e.span.clone()).expected("a declared attribute")
+                Diag::new(format!("`{name}` is used before it is declared"), e.span.clone())
+                    .expected("a declared attribute")
             }),
             Var::Param(i) => env
                 .params

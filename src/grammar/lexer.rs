@@ -108,7 +108,10 @@ pub fn lex(src: &str, diags: &mut Vec<Diag>) -> Vec<Token> {
             b'/' if bytes.get(i + 1) == Some(&b'*') => match src[i + 2..].find("*/") {
                 Some(end) => i = i + 2 + end + 2,
                 None => {
-                    diags.push(Diag::new("unterminated block comment", start..start + 2).expected("`*/` before the end of the file"));
+                    diags.push(
+                        Diag::new("unterminated block comment", start..start + 2)
+                            .expected("`*/` before the end of the file"),
+                    );
                     i = bytes.len();
                 }
             },

@@ -220,7 +220,8 @@ pub struct RuleSet {
 impl RuleSet {
     /// Reads, parses and checks a rule file; asset paths resolve relative to its folder.
     pub fn load(path: &Path) -> Result<RuleSet, GrammarError> {
-        let source = std::fs::read_to_string(path).map_err(|source| GrammarError::Io { path: path.to_owned(), source })?;
+        let source =
+            std::fs::read_to_string(path).map_err(|source| GrammarError::Io { path: path.to_owned(), source })?;
         let base_dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
         RuleSet::parse(&source, &path.display().to_string(), &base_dir)
     }
@@ -293,7 +294,11 @@ impl RuleSet {
             Value::Bool(_) => match text {
                 "true" => Value::Bool(true),
                 "false" => Value::Bool(false),
-                _ => return Err(GrammarError::Param(format!("parameter `{name}` is a boolean (true or false), got `{text}`"))),
+                _ => {
+                    return Err(GrammarError::Param(format!(
+                        "parameter `{name}` is a boolean (true or false), got `{text}`"
+                    )))
+                }
             },
             Value::Str(_) => Value::Str(Arc::from(text.trim_matches('"'))),
         };
@@ -327,7 +332,9 @@ impl RuleSet {
         let mut values = self.default_values();
         for p in &self.params {
             let v = match &p.kind {
-                ParamKind::Numeric { min, max, integer: true } => Value::Num(rng.gen_range(*min as i64..=*max as i64) as f64),
+                ParamKind::Numeric { min, max, integer: true } => {
+                    Value::Num(rng.gen_range(*min as i64..=*max as i64) as f64)
+                }
                 ParamKind::Numeric { min, max, .. } if max > min => Value::Num(rng.gen_range(*min..=*max)),
                 ParamKind::Numeric { min, .. } => Value::Num(*min),
                 ParamKind::Enum { values } => values[rng.gen_range(0..values.len())].clone(),
@@ -338,7 +345,13 @@ impl RuleSet {
     }
 
     /// Derives one model. `values` may omit attributes (they take their defaults).
-    pub fn derive(&self, values: &ParamValues, start: StartShape, seed: u64, limits: &Limits) -> Result<Model, GrammarError> {
+    pub fn derive(
+        &self,
+        values: &ParamValues,
+        start: StartShape,
+        seed: u64,
+        limits: &Limits,
+    ) -> Result<Model, GrammarError> {
         for (name, v) in values {
             match self.file.decls.iter().position(|d| !d.is_const && &d.name == name) {
                 None => return Err(GrammarError::Param(format!("unknown parameter `{name}` in {}", self.file_name))),

@@ -2,17 +2,22 @@
 //! the interpreter attaches the source location of the operation.
 
 use super::ast::{RoofKind, SizeKind};
-use super::geom::{self, axes_for_normal, clip, dedup, fit, newell, normalize, plane_normal, Geometry, Poly, Scope, EPS};
+use super::geom::{
+    self, axes_for_normal, clip, dedup, fit, newell, normalize, plane_normal, Geometry, Poly, Scope, EPS,
+};
 use glam::DVec3;
 
 pub type Shaped = (Scope, Geometry);
 
 fn planar_world(scope: &Scope, g: &Geometry, op: &str) -> Result<(Vec<Poly>, DVec3), String> {
     if g.closed {
-        return Err(format!("`{op}` needs a planar shape, but this shape is a closed mass (use comp(f) to get its faces)"));
+        return Err(format!(
+            "`{op}` needs a planar shape, but this shape is a closed mass (use comp(f) to get its faces)"
+        ));
     }
     let world = g.world(scope);
-    let n = plane_normal(&world).ok_or_else(|| format!("`{op}` needs a planar shape with an area, but this shape has none"))?;
+    let n = plane_normal(&world)
+        .ok_or_else(|| format!("`{op}` needs a planar shape with an area, but this shape has none"))?;
     Ok((world, n))
 }
 
@@ -81,7 +86,9 @@ pub fn layout<T: Copy>(entries: &[Entry<T>], len: f64, max_pieces: usize) -> Vec
                 fixed_out += fixed_len(s, len);
                 float_out += float_weight(s);
             }
-            Entry::Repeat(parts) => nominals.push(parts.iter().map(|(s, _)| fixed_len(s, len) + float_weight(s)).sum::<f64>()),
+            Entry::Repeat(parts) => {
+                nominals.push(parts.iter().map(|(s, _)| fixed_len(s, len) + float_weight(s)).sum::<f64>())
+            }
         }
     }
     let rest = (len - fixed_out).max(0.0);
@@ -223,7 +230,8 @@ pub fn offset(scope: &Scope, g: &Geometry, d: f64) -> Result<(Option<Shaped>, Op
                 p[i] - (m0 + m1) * (d / denom)
             })
             .collect();
-        let collapsed = newell(&q).dot(n) <= 0.0 || (0..k).any(|i| (q[(i + 1) % k] - q[i]).dot(p[(i + 1) % k] - p[i]) <= 0.0);
+        let collapsed =
+            newell(&q).dot(n) <= 0.0 || (0..k).any(|i| (q[(i + 1) % k] - q[i]).dot(p[(i + 1) % k] - p[i]) <= 0.0);
         if collapsed && d < 0.0 {
             border.push(p);
             continue;
@@ -318,7 +326,8 @@ fn rectangle(p: &Poly, op: &str) -> Result<[DVec3; 4], String> {
     let [a, b, c, d] = p.as_slice() else { return Err(not_rect()) };
     let (a, b, c, d) = (*a, *b, *c, *d);
     let tol = 1e-6 * (a.distance(b) + b.distance(c));
-    let right = |x: DVec3, y: DVec3, z: DVec3| (y - x).normalize_or_zero().dot((z - y).normalize_or_zero()).abs() < 1e-6;
+    let right =
+        |x: DVec3, y: DVec3, z: DVec3| (y - x).normalize_or_zero().dot((z - y).normalize_or_zero()).abs() < 1e-6;
     if !(right(a, b, c) && right(b, c, d) && right(c, d, a)) || (a + c - b - d).length() > tol {
         return Err(format!("`{op}` needs a rectangle, but this quadrilateral's corners are not right angles"));
     }

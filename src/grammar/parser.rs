@@ -15,7 +15,8 @@ const MAX_NESTING: usize = 200;
 type PResult<T> = Result<T, Diag>;
 
 pub fn parse(tokens: &[Token], diags: &mut Vec<Diag>) -> File {
-    let mut p = Parser { toks: tokens, pos: 0, depth: 0, file: File::default(), pending_range: None, pending_start: None };
+    let mut p =
+        Parser { toks: tokens, pos: 0, depth: 0, file: File::default(), pending_range: None, pending_start: None };
     while !p.at(&Tok::Eof) && diags.len() < MAX_ERRORS {
         if let Err(d) = p.item() {
             diags.push(d);
@@ -23,10 +24,12 @@ pub fn parse(tokens: &[Token], diags: &mut Vec<Diag>) -> File {
         }
     }
     if let Some((_, span)) = p.pending_range.take() {
-        diags.push(Diag::new("`@Range` is not followed by an attribute", span).expected("`attr NAME = VALUE` after it"));
+        diags
+            .push(Diag::new("`@Range` is not followed by an attribute", span).expected("`attr NAME = VALUE` after it"));
     }
     if let Some(span) = p.pending_start.take() {
-        diags.push(Diag::new("`@StartRule` is not followed by a rule", span).expected("a rule `NAME --> ...` after it"));
+        diags
+            .push(Diag::new("`@StartRule` is not followed by a rule", span).expected("a rule `NAME --> ...` after it"));
     }
     p.file
 }
@@ -57,7 +60,8 @@ impl<'a> Parser<'a> {
     fn enter(&mut self) -> PResult<()> {
         self.depth += 1;
         if self.depth > MAX_NESTING {
-            return Err(Diag::new("nested too deeply", self.span()).expected(format!("at most {MAX_NESTING} levels of nesting")));
+            return Err(Diag::new("nested too deeply", self.span())
+                .expected(format!("at most {MAX_NESTING} levels of nesting")));
         }
         Ok(())
     }
@@ -161,7 +165,8 @@ impl<'a> Parser<'a> {
         if self.is_rule_start() {
             return self.rule();
         }
-        Err(self.error_here("expected an attribute, constant, annotation or rule", "`attr`, `const`, `@...` or `Name -->`"))
+        Err(self
+            .error_here("expected an attribute, constant, annotation or rule", "`attr`, `const`, `@...` or `Name -->`"))
     }
 
     fn annotation(&mut self) -> PResult<()> {
@@ -183,8 +188,11 @@ impl<'a> Parser<'a> {
                 let spec = match lits.as_slice() {
                     [Lit::Num(a), Lit::Num(b)] => {
                         if a > b {
-                            return Err(Diag::new(format!("`@Range({a}, {b})` has its minimum above its maximum"), span)
-                                .expected("`@Range(min, max)` with min <= max"));
+                            return Err(Diag::new(
+                                format!("`@Range({a}, {b})` has its minimum above its maximum"),
+                                span,
+                            )
+                            .expected("`@Range(min, max)` with min <= max"));
                         }
                         RangeSpec::Numeric(*a, *b)
                     }
@@ -265,7 +273,8 @@ impl<'a> Parser<'a> {
         let body = self.body()?;
         if self.pending_range.is_some() {
             let (_, s) = self.pending_range.take().expect("checked above");
-            return Err(Diag::new("`@Range` is followed by a rule, not an attribute", s).expected("`attr NAME = VALUE` after it"));
+            return Err(Diag::new("`@Range` is followed by a rule, not an attribute", s)
+                .expected("`attr NAME = VALUE` after it"));
         }
         if let Some(s) = self.pending_start.take() {
             if self.file.start_rule.is_some() {
@@ -278,7 +287,9 @@ impl<'a> Parser<'a> {
     }
 
     fn at_percent_branch(&self) -> bool {
-        matches!(self.peek(), Tok::Num(_) | Tok::Ident(_)) && matches!(self.peek_at(1), Tok::Percent) && matches!(self.peek_at(2), Tok::Colon)
+        matches!(self.peek(), Tok::Num(_) | Tok::Ident(_))
+            && matches!(self.peek_at(1), Tok::Percent)
+            && matches!(self.peek_at(2), Tok::Colon)
     }
 
     fn body(&mut self) -> PResult<Body> {
@@ -292,7 +303,8 @@ impl<'a> Parser<'a> {
             Tok::Eof | Tok::At => Ok(body),
             Tok::Ident(s) if s == "attr" || s == "const" => Ok(body),
             _ if self.is_rule_start() => Ok(body),
-            _ => Err(self.error_here("unexpected token in rule body", "an operation, a successor, `[`, `NIL` or the next rule")),
+            _ => Err(self
+                .error_here("unexpected token in rule body", "an operation, a successor, `[`, `NIL` or the next rule")),
         }
     }
 
@@ -413,19 +425,26 @@ impl<'a> Parser<'a> {
                 }
                 exprs.push(a.expr);
             }
-            return Ok(Item { kind: ItemKind::Successor { name, args: exprs, target: Target::Unresolved }, span: call_span });
+            return Ok(Item {
+                kind: ItemKind::Successor { name, args: exprs, target: Target::Unresolved },
+                span: call_span,
+            });
         };
         if !arity.contains(&args.len()) {
             let (lo, hi) = (arity.start(), arity.end());
             let want = if lo == hi { format!("{lo}") } else { format!("{lo} to {hi}") };
-            return Err(Diag::new(format!("wrong argument count: `{name}` takes {want} argument(s), found {}", args.len()), call_span)
-                .expected(format!("{want} argument(s)")));
+            return Err(Diag::new(
+                format!("wrong argument count: `{name}` takes {want} argument(s), found {}", args.len()),
+                call_span,
+            )
+            .expected(format!("{want} argument(s)")));
         }
         let abs = |a: &Arg, what: &str| -> PResult<Expr> {
             if a.kind == SizeKind::Abs {
                 Ok(a.expr.clone())
             } else {
-                Err(Diag::new(format!("`{name}` takes no relative or floating {what}"), a.expr.span.clone()).expected("a plain expression"))
+                Err(Diag::new(format!("`{name}` takes no relative or floating {what}"), a.expr.span.clone())
+                    .expected("a plain expression"))
             }
         };
         let op = match name.as_str() {
@@ -444,7 +463,9 @@ impl<'a> Parser<'a> {
             }
             "comp" => {
                 if word_arg(&args[0]).as_deref() != Some("f") {
-                    return Err(Diag::new("unsupported component type", args[0].expr.span.clone()).expected("`f` (faces)"));
+                    return Err(
+                        Diag::new("unsupported component type", args[0].expr.span.clone()).expected("`f` (faces)")
+                    );
                 }
                 self.expect(&Tok::LBrace, "after `comp(f)`")?;
                 let mut parts = Vec::new();
@@ -472,7 +493,10 @@ impl<'a> Parser<'a> {
                         let part = match sel.as_str() {
                             "inside" => OffsetPart::Inside,
                             "border" => OffsetPart::Border,
-                            _ => return Err(Diag::new(format!("unknown offset selector `{sel}`"), sel_span).expected("`inside` or `border`")),
+                            _ => {
+                                return Err(Diag::new(format!("unknown offset selector `{sel}`"), sel_span)
+                                    .expected("`inside` or `border`"))
+                            }
                         };
                         self.expect(&Tok::Colon, "after the selector")?;
                         parts.push((part, self.seq()?));
@@ -499,7 +523,8 @@ impl<'a> Parser<'a> {
             "t" => Op::Translate([args[0].clone(), args[1].clone(), args[2].clone()]),
             "s" => {
                 if let Some(a) = args.iter().find(|a| a.kind == SizeKind::Float) {
-                    return Err(Diag::new("`s` takes no floating size", a.expr.span.clone()).expected("an absolute or `'` relative size"));
+                    return Err(Diag::new("`s` takes no floating size", a.expr.span.clone())
+                        .expected("an absolute or `'` relative size"));
                 }
                 Op::Scale([args[0].clone(), args[1].clone(), args[2].clone()])
             }
@@ -515,14 +540,17 @@ impl<'a> Parser<'a> {
                         _ => false,
                     });
                 if !valid {
-                    return Err(Diag::new("bad axes for `center`", args[0].expr.span.clone()).expected("a combination of x, y and z such as `xz`"));
+                    return Err(Diag::new("bad axes for `center`", args[0].expr.span.clone())
+                        .expected("a combination of x, y and z such as `xz`"));
                 }
                 Op::Center(axes)
             }
             "alignScopeToAxes" => {
                 if let Some(a) = args.first() {
                     if word_arg(a).as_deref() != Some("y") {
-                        return Err(Diag::new("unsupported axis for `alignScopeToAxes`", a.expr.span.clone()).expected("`y`"));
+                        return Err(
+                            Diag::new("unsupported axis for `alignScopeToAxes`", a.expr.span.clone()).expected("`y`")
+                        );
                     }
                 }
                 Op::AlignScopeToAxes
@@ -532,10 +560,17 @@ impl<'a> Parser<'a> {
                 if args.len() == 1 {
                     Op::ColorHex(abs(&args[0], "argument")?)
                 } else if args.len() == 3 {
-                    Op::ColorRgb([abs(&args[0], "component")?, abs(&args[1], "component")?, abs(&args[2], "component")?])
+                    Op::ColorRgb([
+                        abs(&args[0], "component")?,
+                        abs(&args[1], "component")?,
+                        abs(&args[2], "component")?,
+                    ])
                 } else {
-                    return Err(Diag::new(format!("wrong argument count: `color` takes 1 or 3 arguments, found {}", args.len()), call_span)
-                        .expected("`color(\"#rrggbb\")` or `color(r, g, b)`"));
+                    return Err(Diag::new(
+                        format!("wrong argument count: `color` takes 1 or 3 arguments, found {}", args.len()),
+                        call_span,
+                    )
+                    .expected("`color(\"#rrggbb\")` or `color(r, g, b)`"));
                 }
             }
             _ => return Err(Diag::new(format!("unknown operation `{name}`"), call_span)),
@@ -559,7 +594,9 @@ impl<'a> Parser<'a> {
                 self.expect(&Tok::RBrace, "to close the repeat group")?;
                 let star = self.expect(&Tok::Star, "after a repeat group `{ ... }`")?;
                 if inner.iter().any(|i| matches!(i, SplitItem::Repeat(..))) {
-                    return Err(Diag::new("nested repeat groups", open.start..star.end).expected("one level of `{ ... }*`"));
+                    return Err(
+                        Diag::new("nested repeat groups", open.start..star.end).expected("one level of `{ ... }*`")
+                    );
                 }
                 items.push(SplitItem::Repeat(inner, open.start..star.end));
             } else {
@@ -668,7 +705,9 @@ impl<'a> Parser<'a> {
                 let close = self.expect(&Tok::RParen, "to close `(`")?;
                 return Ok(Expr { kind: inner.kind, span: span.start..close.end });
             }
-            Tok::Ident(name) if !matches!(name.as_str(), "case" | "else" | "attr" | "const" | "NIL" | "and" | "or" | "not") => {
+            Tok::Ident(name)
+                if !matches!(name.as_str(), "case" | "else" | "attr" | "const" | "NIL" | "and" | "or" | "not") =>
+            {
                 self.bump();
                 match name.as_str() {
                     "true" => ExprKind::Lit(Lit::Bool(true)),
@@ -699,7 +738,8 @@ impl<'a> Parser<'a> {
 /// Argument counts of the built-in operations; `None` for anything else (a successor).
 pub fn op_arity(name: &str) -> Option<std::ops::RangeInclusive<usize>> {
     Some(match name {
-        "extrude" | "split" | "comp" | "offset" | "roofGable" | "roofHip" | "roofShed" | "roofPyramid" | "center" | "i" => 1..=1,
+        "extrude" | "split" | "comp" | "offset" | "roofGable" | "roofHip" | "roofShed" | "roofPyramid" | "center"
+        | "i" => 1..=1,
         "t" | "r" | "s" => 3..=3,
         "alignScopeToAxes" => 0..=1,
         "color" => 1..=3,

@@ -127,7 +127,8 @@ fn ball4(a: DVec3, b: DVec3, c: DVec3, d: DVec3) -> Ball {
             .min_by(|x, y| x.r2.total_cmp(&y.r2))
             .unwrap_or_else(|| ball3(a, b, c));
     }
-    let off = (v.cross(w) * u.length_squared() + w.cross(u) * v.length_squared() + u.cross(v) * w.length_squared()) / det;
+    let off =
+        (v.cross(w) * u.length_squared() + w.cross(u) * v.length_squared() + u.cross(v) * w.length_squared()) / det;
     Ball { c: a + off, r2: off.length_squared() }
 }
 

@@ -174,15 +174,24 @@ impl Loader<'_> {
         let vertex_colors: Option<Vec<[f32; 3]>> = match primitive.get(&gltf::Semantic::Colors(0)) {
             None => None,
             Some(accessor) => {
-                check_accessor(&accessor, &[Dimensions::Vec3, Dimensions::Vec4], &[DataType::U8, DataType::U16, DataType::F32])
-                    .map_err(|m| self.invalid(format!("{}: {m}", what("COLOR_0"))))?;
+                check_accessor(
+                    &accessor,
+                    &[Dimensions::Vec3, Dimensions::Vec4],
+                    &[DataType::U8, DataType::U16, DataType::F32],
+                )
+                .map_err(|m| self.invalid(format!("{}: {m}", what("COLOR_0"))))?;
                 let colors: Vec<[f32; 3]> = reader
                     .read_colors(0)
                     .ok_or_else(|| self.invalid(format!("{}: accessor lies outside its buffer", what("COLOR_0"))))?
                     .into_rgb_f32()
                     .collect();
                 if colors.len() != positions.len() {
-                    return Err(self.invalid(format!("{}: {} colours for {} vertices", what("COLOR_0"), colors.len(), positions.len())));
+                    return Err(self.invalid(format!(
+                        "{}: {} colours for {} vertices",
+                        what("COLOR_0"),
+                        colors.len(),
+                        positions.len()
+                    )));
                 }
                 Some(colors)
             }
