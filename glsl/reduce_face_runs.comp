@@ -4,9 +4,10 @@
 // A flat face's normal class and luminance do not change across its pixels (a plane is seen
 // from one side by every ray of one eye), so the pixel pass only counts pixels and solid-angle
 // weight per (job, face). Walking a column strip, consecutive pixels usually show the same
-// face: counts run up in registers and reach memory once per run, not once per pixel.
-// reduce_faces.comp (built with FACE_RUNS) then turns the per-face tallies into the layer's
-// histograms. Silhouette and AABB are reduced as in STRATEGY_SUBGROUP; the left and right
+// face: counts run up in registers and reach memory once per run, not once per pixel, with the
+// face's visible bit. reduce_faces.comp (built with FACE_RUNS) then visits only the visible
+// faces, turns their tallies into the layer's histograms and zeroes them again, so the tally
+// buffer never needs clearing between batches. Silhouette and AABB are reduced as in STRATEGY_SUBGROUP; the left and right
 // neighbours come from the adjacent lanes by subgroup shuffles, so only lanes at a subgroup's
 // edge load them from the image.
 #extension GL_KHR_shader_subgroup_arithmetic : require
@@ -25,6 +26,7 @@ layout(set = 0, binding = BINDING_VISIBILITY, r32ui) uniform readonly uimage2DAr
 layout(std430, set = 0, binding = BINDING_COUNTERS) buffer Counters { LayerCounters counters[]; };
 layout(std430, set = 0, binding = BINDING_PIXEL_WEIGHTS) readonly buffer PixelWeights { uint pixel_weights[]; };
 layout(std430, set = 0, binding = BINDING_FACE_TALLIES) buffer FaceTallies { FaceTally tallies[]; };
+layout(std430, set = 0, binding = BINDING_VISIBLE_BITS) buffer VisibleBits { uint visible_bits[]; };
 layout(push_constant) uniform Push { ReducePush pc; };
 
 uint load_id(int x, int y, int layer) {
@@ -37,9 +39,15 @@ uint load_id(int x, int y, int layer) {
 
 void flush_run(Job job, uint id, uint count, uint weight) {
     if (count != 0u) {
-        uint slot = job.visible_base * 32u + (id - 1u - job.face_offset);
+        uint local_face = id - 1u - job.face_offset;
+        uint slot = job.visible_base * 32u + local_face;
         atomicAdd(tallies[slot].pixels, count);
         atomicAdd(tallies[slot].weight, uint64_t(weight));
+        uint word = job.visible_base + (local_face >> 5);
+        uint bit = 1u << (local_face & 31u);
+        if ((visible_bits[word] & bit) == 0u) {
+            atomicOr(visible_bits[word], bit);
+        }
     }
 }
 

@@ -3,9 +3,9 @@
 //
 // Default build: counts the faces with at least one visible pixel (from the visible-face bits
 // reduce_pixels.comp set) and sums their areas.
-// FACE_RUNS build: reads the per-face pixel tallies of reduce_face_runs.comp instead, and also
-// adds each visible face's pixels to the layer's normal classes, luminance histogram and
-// terminal counters (its class and luminance hold for all its pixels).
+// FACE_RUNS build: also reads each visible face's pixel tally from reduce_face_runs.comp, adds
+// its pixels to the layer's normal classes, luminance histogram and terminal counters (its
+// class and luminance hold for all its pixels) and zeroes the tally for the next batch.
 #extension GL_KHR_shader_subgroup_arithmetic : require
 #extension GL_EXT_shader_atomic_int64 : require
 #include "thumbgal.glsl"
@@ -17,15 +17,14 @@ layout(std430, set = 0, binding = BINDING_JOBS) readonly buffer Jobs { Job jobs[
 layout(std430, set = 0, binding = BINDING_FACES) readonly buffer Faces { Face faces[]; };
 layout(std430, set = 0, binding = BINDING_COUNTERS) buffer Counters { LayerCounters counters[]; };
 #ifdef FACE_RUNS
-layout(std430, set = 0, binding = BINDING_FACE_TALLIES) readonly buffer FaceTallies { FaceTally tallies[]; };
+layout(std430, set = 0, binding = BINDING_FACE_TALLIES) buffer FaceTallies { FaceTally tallies[]; };
 layout(std430, set = 0, binding = BINDING_FACE_PLANES) readonly buffer FacePlanes { float planes[]; };
 
 shared uint s_luminance[LUMINANCE_BINS];
 shared uint s_terminal_pixels[MAX_TERMINALS];
 shared uint s_classes[3];
-#else
-layout(std430, set = 0, binding = BINDING_VISIBLE_BITS) readonly buffer VisibleBits { uint visible_bits[]; };
 #endif
+layout(std430, set = 0, binding = BINDING_VISIBLE_BITS) readonly buffer VisibleBits { uint visible_bits[]; };
 
 void main() {
     uint layer = gl_WorkGroupID.x;
@@ -46,25 +45,31 @@ void main() {
     barrier();
     vec3 t = vec3(job.view_rows[0].w, job.view_rows[1].w, job.view_rows[2].w);
     vec3 eye = -(t.x * job.view_rows[0].xyz + t.y * job.view_rows[1].xyz + t.z * job.view_rows[2].xyz);
-    for (uint f = lid; f < job.face_count; f += GROUP_WIDTH) {
-        FaceTally tally = tallies[job.visible_base * 32u + f];
-        if (tally.pixels == 0u) {
-            continue;
+    uint words = (job.face_count + 31u) / 32u;
+    for (uint w = lid; w < words; w += GROUP_WIDTH) {
+        uint bits = visible_bits[job.visible_base + w];
+        visible += bitCount(bits);
+        while (bits != 0u) {
+            uint f = w * 32u + uint(findLSB(bits));
+            bits &= bits - 1u;
+            uint slot = job.visible_base * 32u + f;
+            FaceTally tally = tallies[slot];
+            tallies[slot].pixels = 0u;
+            tallies[slot].weight = 0ul;
+            uint index = job.face_offset + f;
+            Face face = faces[index];
+            area += uint64_t(face.area_fixed);
+            // The eye on the back side of the plane sees the face flipped (SPEC §5).
+            vec3 n = view_normal(job, face.normal);
+            if (planes[index] - dot(face.normal, eye) > 0.0) {
+                n = -n;
+            }
+            uint class_index = n.y >= abs(n.x) ? 2u : (n.x < 0.0 ? 0u : 1u);
+            atomicAdd(s_classes[class_index], tally.pixels);
+            atomicAdd(s_luminance[uint(round(clamp(luma(face.color) * shade(n), 0.0, 1.0) * 255.0))], tally.pixels);
+            atomicAdd(s_terminal_pixels[face.terminal], tally.pixels);
+            atomicAdd(counters[layer].terminal_weight[face.terminal], tally.weight);
         }
-        uint index = job.face_offset + f;
-        Face face = faces[index];
-        visible += 1u;
-        area += uint64_t(face.area_fixed);
-        // The eye on the back side of the plane sees the face flipped (SPEC §5).
-        vec3 n = view_normal(job, face.normal);
-        if (planes[index] - dot(face.normal, eye) > 0.0) {
-            n = -n;
-        }
-        uint class_index = n.y >= abs(n.x) ? 2u : (n.x < 0.0 ? 0u : 1u);
-        atomicAdd(s_classes[class_index], tally.pixels);
-        atomicAdd(s_luminance[uint(round(clamp(luma(face.color) * shade(n), 0.0, 1.0) * 255.0))], tally.pixels);
-        atomicAdd(s_terminal_pixels[face.terminal], tally.pixels);
-        atomicAdd(counters[layer].terminal_weight[face.terminal], tally.weight);
     }
 #else
     uint words = (job.face_count + 31u) / 32u;

@@ -2,7 +2,7 @@
 //! never a panic). GPU commands run on lavapipe with the validation layer on.
 
 use std::path::Path;
-use std::process::{Command, Output};
+use std::process::Output;
 
 use glam::Vec3;
 use thumbgal::model::{gltf::write_glb, Model, DEFAULT_COLOR};

@@ -202,8 +202,13 @@ impl GrowableBuffer {
         GrowableBuffer { usage, memory_use, buffer: None }
     }
 
+    /// Whether `ensure(size)` will allocate a new buffer.
+    fn needs_growth(&self, size: u64) -> bool {
+        self.buffer.as_ref().is_none_or(|b| b.size < size)
+    }
+
     fn ensure(&mut self, ctx: &Arc<GpuContext>, size: u64) -> Result<&mut Buffer, GpuError> {
-        if self.buffer.as_ref().is_none_or(|b| b.size < size) {
+        if self.needs_growth(size) {
             // Grow by half again so a slowly growing workload does not reallocate every batch.
             self.buffer = None;
             self.buffer = Some(Buffer::new(ctx, size + size / 2, self.usage, self.memory_use)?);
@@ -212,9 +217,23 @@ impl GrowableBuffer {
     }
 
     fn upload<T: bytemuck::Pod>(&mut self, ctx: &Arc<GpuContext>, data: &[T]) -> Result<vk::Buffer, GpuError> {
-        let bytes: &[u8] = bytemuck::cast_slice(data);
-        let b = self.ensure(ctx, bytes.len() as u64)?;
-        b.write(0, bytes);
+        self.upload_parts(ctx, std::iter::once(data))
+    }
+
+    /// Writes the parts back to back, without gathering them in host memory first.
+    fn upload_parts<'a, T: bytemuck::Pod>(
+        &mut self,
+        ctx: &Arc<GpuContext>,
+        parts: impl Iterator<Item = &'a [T]> + Clone,
+    ) -> Result<vk::Buffer, GpuError> {
+        let total: usize = parts.clone().map(std::mem::size_of_val).sum();
+        let b = self.ensure(ctx, total as u64)?;
+        let mut offset = 0u64;
+        for part in parts {
+            let bytes: &[u8] = bytemuck::cast_slice(part);
+            b.write(offset, bytes);
+            offset += bytes.len() as u64;
+        }
         Ok(b.buffer)
     }
 }
@@ -257,7 +276,8 @@ struct UploadedBatch {
     bits_buffer: vk::Buffer,
     bits_bytes: u64,
     tally_buffer: vk::Buffer,
-    tally_bytes: u64,
+    /// Whether the tally buffer was just allocated and must be zeroed once.
+    tallies_fresh: bool,
     vector_bytes: u64,
     layer_bytes: u64,
     readback_buffer: Option<vk::Buffer>,
@@ -388,18 +408,15 @@ impl AttributeEngine {
         let ctx = self.ctx.clone();
         let layers = jobs.len() as u32;
 
-        // Geometry and tables of all meshes in one vertex, index and face buffer.
-        let mut vertices = Vec::new();
-        let mut indices = Vec::new();
-        let mut faces = Vec::new();
-        let mut planes = Vec::new();
+        // Geometry and tables of all meshes in one vertex, index and face buffer each, written
+        // straight into the mapped memory.
         let mut placement = Vec::with_capacity(meshes.len());
+        let (mut first_index, mut first_vertex, mut first_face) = (0u32, 0i32, 0u32);
         for m in meshes {
-            placement.push((indices.len() as u32, vertices.len() as i32, faces.len() as u32));
-            vertices.extend_from_slice(&m.vertices);
-            indices.extend_from_slice(&m.indices);
-            faces.extend_from_slice(&m.faces);
-            planes.extend_from_slice(&m.planes);
+            placement.push((first_index, first_vertex, first_face));
+            first_index += m.indices.len() as u32;
+            first_vertex += m.vertices.len() as i32;
+            first_face += m.faces.len() as u32;
         }
         let mut records = Vec::with_capacity(jobs.len());
         let mut draws = Vec::with_capacity(jobs.len());
@@ -432,11 +449,11 @@ impl AttributeEngine {
             ));
         }
 
-        let vertex_buffer = self.vertices.upload(&ctx, &vertices)?;
-        let index_buffer = self.indices.upload(&ctx, &indices)?;
+        let vertex_buffer = self.vertices.upload_parts(&ctx, meshes.iter().map(|m| m.vertices.as_slice()))?;
+        let index_buffer = self.indices.upload_parts(&ctx, meshes.iter().map(|m| m.indices.as_slice()))?;
         let draw_buffer = self.draws.upload(&ctx, &draws)?;
         let job_buffer = self.jobs.upload(&ctx, &records)?;
-        let face_buffer = self.faces.upload(&ctx, &faces)?;
+        let face_buffer = self.faces.upload_parts(&ctx, meshes.iter().map(|m| m.faces.as_slice()))?;
         let counter_bytes = (jobs.len() * std::mem::size_of::<LayerCounters>()) as u64;
         let counter_buffer = self.counters.ensure(&ctx, counter_bytes)?.buffer;
         let bits_bytes = visible_words.max(1) as u64 * 4;
@@ -449,13 +466,14 @@ impl AttributeEngine {
         } else {
             None
         };
-        let plane_buffer = self.planes.upload(&ctx, &planes)?;
+        let plane_buffer = self.planes.upload_parts(&ctx, meshes.iter().map(|m| m.planes.as_slice()))?;
         // Face tallies share the visible bits' numbering: 32 slots per word.
         let tally_bytes = if self.config.strategy == ReductionStrategy::FaceRuns {
             visible_words.max(1) as u64 * 32 * std::mem::size_of::<FaceTally>() as u64
         } else {
             16
         };
+        let tallies_fresh = self.tallies.needs_growth(tally_bytes);
         let tally_buffer = self.tallies.ensure(&ctx, tally_bytes)?.buffer;
         let thumbnail_buffer = self.thumbnail_pixels.ensure(&ctx, thumbnail_bytes.max(16))?.buffer;
         let (weights_buffer, target) = match (&self.weights, &self.target) {
@@ -486,12 +504,13 @@ impl AttributeEngine {
             bits_buffer,
             bits_bytes,
             tally_buffer,
-            tally_bytes,
+            tallies_fresh,
             vector_bytes,
             layer_bytes,
             readback_buffer,
             records,
-            faces,
+            // Only the CPU reference needs the face table on the host.
+            faces: if layer_copy { meshes.iter().flat_map(|m| m.faces.iter().copied()).collect() } else { Vec::new() },
         })
     }
 
@@ -709,7 +728,10 @@ impl AttributeEngine {
             d.cmd_write_timestamp2(cmd, vk::PipelineStageFlags2::ALL_COMMANDS, qp, 0);
             d.cmd_fill_buffer(cmd, counter_buffer, 0, counter_bytes, 0);
             d.cmd_fill_buffer(cmd, bits_buffer, 0, bits_bytes, 0);
-            d.cmd_fill_buffer(cmd, up.tally_buffer, 0, up.tally_bytes, 0);
+            if up.tallies_fresh {
+                // Freshly allocated: zero once; afterwards reduce_faces leaves them zeroed.
+                d.cmd_fill_buffer(cmd, up.tally_buffer, 0, vk::WHOLE_SIZE, 0);
+            }
 
             self.record_visibility(cmd, &up, layers, resolution);
             d.cmd_write_timestamp2(cmd, vk::PipelineStageFlags2::COLOR_ATTACHMENT_OUTPUT, qp, 1);
