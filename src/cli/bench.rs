@@ -13,14 +13,14 @@ use std::time::Instant;
 use clap::ValueEnum;
 use serde_json::json;
 
-use super::{bad_input, GpuArgs, ModelArgs, ResolutionArgs};
+use super::{bad_input, sample_error, GpuArgs, ModelArgs, ResolutionArgs};
 use crate::attributes::{reference_vectors, Variant};
 use crate::bestview::parse_views;
 use crate::camera::{viewpoint_grid, Camera};
 use crate::cluster::{cluster, KMeansConfig};
 use crate::gpu::{Job, PassTimings, PreparedMesh, Readback};
 use crate::grammar::RuleSet;
-use crate::sampling::{analyze_samples, ReducePath, SampleError, SampleSource};
+use crate::sampling::{analyze_samples, ReducePath, SampleSource};
 
 #[derive(clap::Args, Debug)]
 pub struct BenchArgs {
@@ -107,12 +107,7 @@ fn run_sampling(args: &BenchArgs) -> anyhow::Result<()> {
     let mut runs = Vec::new();
     let mut walls = Vec::new();
     for &reduce in &args.reduce {
-        let analysis = analyze_samples(&mut engine, &source, viewpoint, args.resolution.res, reduce, &|_| {}).map_err(
-            |e| match e {
-                SampleError::Gpu(g) => anyhow::Error::new(g),
-                other => bad_input(other),
-            },
-        )?;
+        let analysis = analyze_samples(&mut engine, &source, viewpoint, args.resolution.res, reduce, &|_| {}).map_err(sample_error)?;
         let t = Instant::now();
         let clusters = if reduce == ReducePath::RasterOnly {
             None

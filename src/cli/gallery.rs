@@ -7,12 +7,12 @@ use std::sync::Mutex;
 
 use indicatif::{ProgressBar, ProgressStyle};
 
-use super::{bad_input, GpuArgs, ResolutionArgs};
+use super::{bad_input, sample_error, GpuArgs, ResolutionArgs};
 use crate::bestview::parse_views;
 use crate::gallery::pipeline::{run_gallery, GalleryConfig, ProgressEvent};
 use crate::gallery::report::write_report;
 use crate::grammar::RuleSet;
-use crate::sampling::{SampleError, SampleSource};
+use crate::sampling::SampleSource;
 
 #[derive(clap::Args, Debug)]
 pub struct GalleryArgs {
@@ -52,15 +52,6 @@ pub struct GalleryArgs {
     pub gpu: GpuArgs,
 }
 
-/// Errors of the input (rules, variants, parameters) are the user's; GPU failures are not.
-fn classify(e: SampleError) -> anyhow::Error {
-    match e {
-        SampleError::Gpu(g) => anyhow::Error::new(g),
-        SampleError::WorkerPanicked => anyhow::Error::new(e),
-        other => bad_input(other),
-    }
-}
-
 fn open_source(args: &GalleryArgs) -> anyhow::Result<SampleSource> {
     let pins: Vec<(String, String)> = args
         .params
@@ -75,10 +66,10 @@ fn open_source(args: &GalleryArgs) -> anyhow::Result<SampleSource> {
         if !pins.is_empty() {
             return Err(bad_input("--param applies to rule files, not to variant folders"));
         }
-        return SampleSource::from_variants(&args.source).map_err(classify);
+        return SampleSource::from_variants(&args.source).map_err(sample_error);
     }
     let rules = RuleSet::load(&args.source).map_err(bad_input)?;
-    SampleSource::from_rules(rules, args.samples as usize, args.seed, &pins).map_err(classify)
+    SampleSource::from_rules(rules, args.samples as usize, args.seed, &pins).map_err(sample_error)
 }
 
 pub fn run(args: &GalleryArgs) -> anyhow::Result<()> {
@@ -127,7 +118,7 @@ pub fn run(args: &GalleryArgs) -> anyhow::Result<()> {
             }
         }
     };
-    let data = run_gallery(&mut engine, &source, &config, &progress).map_err(classify)?;
+    let data = run_gallery(&mut engine, &source, &config, &progress).map_err(sample_error)?;
     let report_start = std::time::Instant::now();
     let files = write_report(&data, &args.out).map_err(bad_input)?;
     let report_ms = report_start.elapsed().as_secs_f64() * 1e3;

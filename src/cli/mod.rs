@@ -3,7 +3,21 @@
 //! Commands return `anyhow::Result`; an error whose chain holds a [`BadInput`] is the user's
 //! (exit code 2), anything else is internal or a device failure (exit code 1).
 
+pub mod attrs;
+pub mod bench;
+pub mod bestview;
+pub mod derive;
+pub mod devices;
+pub mod gallery;
+
 use std::fmt::Display;
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use crate::gpu::{AttributeEngine, DeviceSelector, EngineConfig, GpuContext, GpuError, GpuOptions, ReductionStrategy};
+use crate::grammar::{Limits, ParamValues, RuleSet, StartShape};
+use crate::model::Model;
+use crate::sampling::SampleError;
 
 /// Marks an error as caused by user input (rule files, glTF files, flags): exit code 2.
 #[derive(Debug, thiserror::Error)]
@@ -24,19 +38,15 @@ pub fn exit_code(e: &anyhow::Error) -> i32 {
     }
 }
 
-pub mod attrs;
-pub mod bench;
-pub mod bestview;
-pub mod derive;
-pub mod devices;
-pub mod gallery;
-
-use std::path::PathBuf;
-use std::sync::Arc;
-
-use crate::gpu::{AttributeEngine, DeviceSelector, EngineConfig, GpuContext, GpuError, GpuOptions, ReductionStrategy};
-use crate::grammar::{Limits, ParamValues, RuleSet, StartShape};
-use crate::model::Model;
+/// A sampling failure at the binary's edge: rules, variants and parameters are the user's;
+/// GPU failures and a panicked worker are not.
+pub fn sample_error(e: SampleError) -> anyhow::Error {
+    match e {
+        SampleError::Gpu(g) => anyhow::Error::new(g),
+        SampleError::WorkerPanicked => anyhow::Error::new(e),
+        other => bad_input(other),
+    }
+}
 
 /// Device flags shared by every command that uses the GPU.
 #[derive(clap::Args, Debug, Clone)]
