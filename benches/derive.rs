@@ -42,7 +42,9 @@ fn bench_derive(c: &mut Criterion) {
             b.iter(|| (0..source.len()).map(|i| source.model(i).expect("derive").faces.len()).sum::<usize>())
         });
         group.bench_function(format!("{name}/all_threads"), |b| {
-            b.iter(|| (0..source.len()).into_par_iter().map(|i| source.model(i).expect("derive").faces.len()).sum::<usize>())
+            b.iter(|| {
+                (0..source.len()).into_par_iter().map(|i| source.model(i).expect("derive").faces.len()).sum::<usize>()
+            })
         });
     }
     group.finish();

@@ -17,7 +17,7 @@ use rayon::prelude::*;
 
 use crate::attributes::{reference_vectors, AttributeVector, Variant};
 use crate::camera::{Camera, Viewpoint};
-use crate::gpu::{AttributeEngine, GpuError, Job, PassTimings, PreparedMesh, Readback};
+use crate::gpu::{AttributeEngine, BatchOutput, BatchTicket, GpuError, Job, PassTimings, PreparedMesh, Readback};
 use crate::grammar::{GrammarError, Limits, ParamValues, RuleSet, StartShape};
 use crate::model::gltf::{load_with_extras, GltfError};
 use crate::model::Model;
@@ -248,7 +248,7 @@ pub struct AnalysisTimings {
     pub derive_ms: f64,
     /// Derivation time not hidden behind GPU work (the first batch).
     pub derive_exposed_ms: f64,
-    /// Host wall time of the GPU submissions.
+    /// Host wall time spent submitting batches (uploads included) and waiting for them.
     pub gpu_wall_ms: f64,
     pub gpu: PassTimings,
     /// CPU reference reduction over read-back layers ([`ReducePath::Cpu`]).
@@ -272,8 +272,8 @@ pub struct SampleAnalysis {
 pub const MAX_SAMPLE_BATCH: usize = 128;
 
 /// Renders every sample from `viewpoint` (each framed by its own bounding sphere) and reads back
-/// its cluster-variant vector. Batch k+1 is derived on the rayon pool while batch k is on the
-/// GPU. `progress` is called with the number of samples done.
+/// its cluster-variant vector. Batch k+1 is derived on the rayon pool and batch k-1 is read
+/// back while batch k is on the GPU. `progress` is called with the number of samples done.
 pub fn analyze_samples(
     engine: &mut AttributeEngine,
     source: &SampleSource,
@@ -300,6 +300,10 @@ pub fn analyze_samples(
     if let Some(Ok((_, ms))) = &next {
         out.timings.derive_exposed_ms = *ms;
     }
+    // Batch k is submitted as soon as it is derived; while the GPU works on it, the main thread
+    // collects batch k-1 and a worker derives batch k+1. The engine's two batch slots keep the
+    // uploads of one batch apart from the reads of the other.
+    let mut in_flight: Option<(BatchTicket, Vec<usize>)> = None;
     for k in 0..ranges.len() {
         let (meshes, derive_ms) = match next.take() {
             Some(r) => r?,
@@ -312,46 +316,62 @@ pub fn analyze_samples(
             .map(|(i, m)| Job { mesh: i, camera: Camera::framing(m.sphere, viewpoint) })
             .collect();
         let refs: Vec<&PreparedMesh> = meshes.iter().collect();
+        let t = Instant::now();
+        let ticket = engine.submit_batch(&refs, &jobs, resolution, Variant::Cluster, readback)?;
+        out.timings.gpu_wall_ms += t.elapsed().as_secs_f64() * 1e3;
+        out.timings.triangles += meshes.iter().map(|m| m.triangle_count() as u64).sum::<u64>();
+        let face_counts: Vec<usize> = meshes.iter().map(|m| m.faces.len()).collect();
+        // The batch's geometry now lives in the slot's buffers.
+        drop(refs);
+        drop(meshes);
+
         let following = ranges.get(k + 1).cloned();
-        let (gpu, derived) = std::thread::scope(|s| {
+        let previous = in_flight.replace((ticket, face_counts));
+        let (collected, derived) = std::thread::scope(|s| {
             let worker = following.map(|r| s.spawn(move || timed_prepare(r)));
-            let t = Instant::now();
-            let gpu = engine
-                .run_batch(&refs, &jobs, resolution, Variant::Cluster, readback)
-                .map(|r| (r, t.elapsed().as_secs_f64() * 1e3));
-            (gpu, worker.map(|w| w.join()))
+            let collected = previous.map(|(t, counts)| {
+                let start = Instant::now();
+                engine.collect_batch(t).map(|o| (o, counts, start.elapsed().as_secs_f64() * 1e3))
+            });
+            (collected, worker.map(|w| w.join()))
         });
-        let (batch_out, gpu_wall_ms) = gpu?;
+        if let Some(c) = collected {
+            absorb(&mut out, c?, reduce, resolution);
+            progress(out.vectors.len());
+        }
         next = match derived {
             Some(Ok(r)) => Some(r),
             Some(Err(_)) => return Err(SampleError::WorkerPanicked),
             None => None,
         };
-        out.timings.gpu += batch_out.timings;
-        out.timings.bytes_read_back += batch_out.bytes_read_back;
-        let vectors = if reduce == ReducePath::Cpu {
-            let t = Instant::now();
-            let v = reference_vectors(
-                &batch_out.visibility,
-                resolution,
-                &batch_out.jobs,
-                &batch_out.faces,
-                Variant::Cluster,
-            );
-            out.timings.cpu_reduce_ms += t.elapsed().as_secs_f64() * 1e3;
-            v
-        } else {
-            batch_out.vectors
-        };
-        out.timings.gpu_wall_ms += gpu_wall_ms;
-        out.timings.batches += 1;
-        out.timings.triangles += meshes.iter().map(|m| m.triangle_count() as u64).sum::<u64>();
-        out.vectors.extend(vectors);
-        out.face_counts.extend(meshes.iter().map(|m| m.faces.len()));
+    }
+    if let Some((ticket, counts)) = in_flight.take() {
+        let start = Instant::now();
+        let o = engine.collect_batch(ticket)?;
+        absorb(&mut out, (o, counts, start.elapsed().as_secs_f64() * 1e3), reduce, resolution);
         progress(out.vectors.len());
     }
     out.timings.wall_ms = start.elapsed().as_secs_f64() * 1e3;
     Ok(out)
+}
+
+/// Adds one collected batch (output, face counts, collect wall ms) to the analysis.
+fn absorb(out: &mut SampleAnalysis, collected: (BatchOutput, Vec<usize>, f64), reduce: ReducePath, resolution: u32) {
+    let (batch, face_counts, collect_ms) = collected;
+    out.timings.gpu += batch.timings;
+    out.timings.gpu_wall_ms += collect_ms;
+    out.timings.bytes_read_back += batch.bytes_read_back;
+    out.timings.batches += 1;
+    let vectors = if reduce == ReducePath::Cpu {
+        let t = Instant::now();
+        let v = reference_vectors(&batch.visibility, resolution, &batch.jobs, &batch.faces, Variant::Cluster);
+        out.timings.cpu_reduce_ms += t.elapsed().as_secs_f64() * 1e3;
+        v
+    } else {
+        batch.vectors
+    };
+    out.vectors.extend(vectors);
+    out.face_counts.extend(face_counts);
 }
 
 #[cfg(test)]

@@ -349,3 +349,27 @@ fn thumbnails_match_the_cpu_reference() {
     }
     gpu.check();
 }
+
+#[test]
+fn two_batches_in_flight_give_the_same_vectors_as_one_at_a_time() {
+    let mut gpu = TestGpu::new();
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let models: Vec<Model> = (0..4).map(|_| random_boxes(&mut rng, 10)).collect();
+    let meshes: Vec<PreparedMesh> = models.iter().map(|m| PreparedMesh::new(m).expect("mesh")).collect();
+    let refs: Vec<&PreparedMesh> = meshes.iter().collect();
+    let jobs = |rng: &mut ChaCha8Rng| -> Vec<Job> {
+        (0..12)
+            .map(|i| Job { mesh: i % 4, camera: Camera::framing(meshes[i % 4].sphere, random_viewpoint(rng)) })
+            .collect()
+    };
+    let (a, b) = (jobs(&mut rng), jobs(&mut rng));
+    let alone_a = gpu.engine.run_batch(&refs, &a, 80, Variant::Cluster, Readback::Vectors).expect("a").vectors;
+    let alone_b = gpu.engine.run_batch(&refs, &b, 80, Variant::Cluster, Readback::Vectors).expect("b").vectors;
+    let ta = gpu.engine.submit_batch(&refs, &a, 80, Variant::Cluster, Readback::Vectors).expect("submit a");
+    let tb = gpu.engine.submit_batch(&refs, &b, 80, Variant::Cluster, Readback::Vectors).expect("submit b");
+    let third = gpu.engine.submit_batch(&refs, &a, 80, Variant::Cluster, Readback::Vectors);
+    assert!(matches!(third, Err(thumbgal::gpu::GpuError::BatchSlotBusy)), "only two batches fit in flight");
+    assert_eq!(gpu.engine.collect_batch(ta).expect("collect a").vectors, alone_a);
+    assert_eq!(gpu.engine.collect_batch(tb).expect("collect b").vectors, alone_b);
+    gpu.check();
+}

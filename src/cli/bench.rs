@@ -107,7 +107,8 @@ fn run_sampling(args: &BenchArgs) -> anyhow::Result<()> {
     let mut runs = Vec::new();
     let mut walls = Vec::new();
     for &reduce in &args.reduce {
-        let analysis = analyze_samples(&mut engine, &source, viewpoint, args.resolution.res, reduce, &|_| {}).map_err(sample_error)?;
+        let analysis = analyze_samples(&mut engine, &source, viewpoint, args.resolution.res, reduce, &|_| {})
+            .map_err(sample_error)?;
         let t = Instant::now();
         let clusters = if reduce == ReducePath::RasterOnly {
             None

@@ -292,9 +292,14 @@ pub const THUMBNAIL_SUPERSAMPLE: u32 = 3;
 /// Timestamps written per batch: start, after raster, after reduce, after finalize, after readback.
 const TIMESTAMPS: u32 = 5;
 
-pub struct AttributeEngine {
-    config: EngineConfig,
-    // Per-batch resources, dropped before the pipelines and bindings that use them.
+/// Batches in flight at once: one on the GPU while the next is uploaded.
+const SLOTS: usize = 2;
+
+/// One batch's worth of GPU resources: its descriptor set, target, buffers, timestamps and
+/// command buffer, and what its submission needs read back.
+struct BatchSlot {
+    set: vk::DescriptorSet,
+    pending: Option<PendingBatch>,
     target: Option<VisibilityTarget>,
     weights: Option<(u32, Buffer)>,
     vertices: GrowableBuffer,
@@ -311,23 +316,14 @@ pub struct AttributeEngine {
     thumbnail_pixels: GrowableBuffer,
     timestamps: TimestampPool,
     submission: Submission,
-    thumbnail: Pipeline,
-    finalize: Pipeline,
-    reduce_faces: Pipeline,
-    reduce_pixels: Pipeline,
-    visibility: Pipeline,
-    bindings: AnalysisBindings,
-    ctx: Arc<GpuContext>,
 }
 
-impl AttributeEngine {
-    pub fn new(ctx: Arc<GpuContext>, config: EngineConfig) -> Result<Self, GpuError> {
-        let compiler = ShaderCompiler::new()?;
-        let bindings = AnalysisBindings::new(&ctx)?;
+impl BatchSlot {
+    fn new(ctx: &Arc<GpuContext>, set: vk::DescriptorSet) -> Result<Self, GpuError> {
         let storage = vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_DST;
-        let ((pixel_shader, pixel_defines), face_defines) = config.strategy.shaders();
-        Ok(AttributeEngine {
-            config,
+        Ok(BatchSlot {
+            set,
+            pending: None,
             target: None,
             weights: None,
             vertices: GrowableBuffer::new(vk::BufferUsageFlags::VERTEX_BUFFER, MemoryUse::Upload),
@@ -342,8 +338,52 @@ impl AttributeEngine {
             planes: GrowableBuffer::new(vk::BufferUsageFlags::STORAGE_BUFFER, MemoryUse::Upload),
             tallies: GrowableBuffer::new(storage, MemoryUse::DeviceOnly),
             thumbnail_pixels: GrowableBuffer::new(vk::BufferUsageFlags::STORAGE_BUFFER, MemoryUse::Readback),
-            timestamps: TimestampPool::new(&ctx, TIMESTAMPS)?,
-            submission: Submission::new(&ctx)?,
+            timestamps: TimestampPool::new(ctx, TIMESTAMPS)?,
+            submission: Submission::new(ctx)?,
+        })
+    }
+}
+
+/// What a submitted batch needs to be read back.
+struct PendingBatch {
+    up: UploadedBatch,
+    jobs: usize,
+    resolution: u32,
+    readback: Readback,
+    upload_ms: f64,
+}
+
+/// A submitted batch; [`AttributeEngine::collect_batch`] waits for it and reads it back.
+#[must_use = "a submitted batch holds its slot until it is collected"]
+#[derive(Debug)]
+pub struct BatchTicket(usize);
+
+pub struct AttributeEngine {
+    config: EngineConfig,
+    // Two sets of per-batch resources, so one batch can be uploaded (and the previous one read
+    // back) while the GPU works on another; dropped before the pipelines and bindings.
+    slots: Vec<BatchSlot>,
+    /// The slot the next batch goes into.
+    next_slot: usize,
+    thumbnail: Pipeline,
+    finalize: Pipeline,
+    reduce_faces: Pipeline,
+    reduce_pixels: Pipeline,
+    visibility: Pipeline,
+    bindings: AnalysisBindings,
+    ctx: Arc<GpuContext>,
+}
+
+impl AttributeEngine {
+    pub fn new(ctx: Arc<GpuContext>, config: EngineConfig) -> Result<Self, GpuError> {
+        let compiler = ShaderCompiler::new()?;
+        let bindings = AnalysisBindings::new(&ctx)?;
+        let ((pixel_shader, pixel_defines), face_defines) = config.strategy.shaders();
+        let slots = bindings.sets.iter().map(|&set| BatchSlot::new(&ctx, set)).collect::<Result<Vec<_>, _>>()?;
+        Ok(AttributeEngine {
+            config,
+            slots,
+            next_slot: 0,
             thumbnail: Pipeline::compute(&ctx, &compiler, &bindings, "thumbnail.comp", &[])?,
             finalize: Pipeline::compute(&ctx, &compiler, &bindings, "finalize.comp", &[])?,
             reduce_faces: Pipeline::compute(&ctx, &compiler, &bindings, "reduce_faces.comp", face_defines)?,
@@ -366,10 +406,10 @@ impl AttributeEngine {
         images + copy + std::mem::size_of::<LayerCounters>() as u64 + 32 + 128 + 20
     }
 
-    /// How many jobs fit one batch at `resolution`: the memory budget, the device's layer limit
-    /// and its dispatch limit, whichever is smallest.
+    /// How many jobs fit one batch at `resolution`: the memory budget (shared by the batches in
+    /// flight), the device's layer limit and its dispatch limit, whichever is smallest.
     pub fn batch_capacity(&self, resolution: u32, readback: Readback) -> usize {
-        let by_memory = (self.config.memory_budget / Self::layer_bytes(resolution, readback)).max(1);
+        let by_memory = (self.config.memory_budget / SLOTS as u64 / Self::layer_bytes(resolution, readback)).max(1);
         by_memory.min(self.ctx.info.max_layers as u64).min(self.ctx.info.max_workgroups_z as u64) as usize
     }
 
@@ -398,6 +438,7 @@ impl AttributeEngine {
     /// target are large enough, and points the descriptor set at them.
     fn upload_batch(
         &mut self,
+        slot: usize,
         meshes: &[&PreparedMesh],
         jobs: &[Job],
         resolution: u32,
@@ -407,6 +448,8 @@ impl AttributeEngine {
     ) -> Result<UploadedBatch, GpuError> {
         let ctx = self.ctx.clone();
         let layers = jobs.len() as u32;
+        let strategy = self.config.strategy;
+        let slot = &mut self.slots[slot];
 
         // Geometry and tables of all meshes in one vertex, index and face buffer each, written
         // straight into the mapped memory.
@@ -435,53 +478,54 @@ impl AttributeEngine {
             });
         }
 
-        if self.target.as_ref().is_none_or(|t| t.ids.side != resolution || t.ids.layers < layers) {
-            self.target = None;
+        if slot.target.as_ref().is_none_or(|t| t.ids.side != resolution || t.ids.layers < layers) {
+            slot.target = None;
             // A batch that fills more than half the budget is likely followed by more like it:
             // allocate the whole capacity once instead of growing layer by layer.
             let want = if layers as usize * 2 > capacity { capacity as u32 } else { layers };
-            self.target = Some(VisibilityTarget::new(&ctx, resolution, want)?);
+            slot.target = Some(VisibilityTarget::new(&ctx, resolution, want)?);
         }
-        if self.weights.as_ref().is_none_or(|(r, _)| *r != resolution) {
-            self.weights = Some((
+        if slot.weights.as_ref().is_none_or(|(r, _)| *r != resolution) {
+            slot.weights = Some((
                 resolution,
                 Buffer::with_data(&ctx, &pixel_weights(resolution), vk::BufferUsageFlags::STORAGE_BUFFER)?,
             ));
         }
 
-        let vertex_buffer = self.vertices.upload_parts(&ctx, meshes.iter().map(|m| m.vertices.as_slice()))?;
-        let index_buffer = self.indices.upload_parts(&ctx, meshes.iter().map(|m| m.indices.as_slice()))?;
-        let draw_buffer = self.draws.upload(&ctx, &draws)?;
-        let job_buffer = self.jobs.upload(&ctx, &records)?;
-        let face_buffer = self.faces.upload_parts(&ctx, meshes.iter().map(|m| m.faces.as_slice()))?;
+        let vertex_buffer = slot.vertices.upload_parts(&ctx, meshes.iter().map(|m| m.vertices.as_slice()))?;
+        let index_buffer = slot.indices.upload_parts(&ctx, meshes.iter().map(|m| m.indices.as_slice()))?;
+        let draw_buffer = slot.draws.upload(&ctx, &draws)?;
+        let job_buffer = slot.jobs.upload(&ctx, &records)?;
+        let face_buffer = slot.faces.upload_parts(&ctx, meshes.iter().map(|m| m.faces.as_slice()))?;
         let counter_bytes = (jobs.len() * std::mem::size_of::<LayerCounters>()) as u64;
-        let counter_buffer = self.counters.ensure(&ctx, counter_bytes)?.buffer;
+        let counter_buffer = slot.counters.ensure(&ctx, counter_bytes)?.buffer;
         let bits_bytes = visible_words.max(1) as u64 * 4;
-        let bits_buffer = self.visible_bits.ensure(&ctx, bits_bytes)?.buffer;
+        let bits_buffer = slot.visible_bits.ensure(&ctx, bits_bytes)?.buffer;
         let vector_bytes = jobs.len() as u64 * 32;
-        let vector_buffer = self.vectors.ensure(&ctx, vector_bytes)?.buffer;
+        let vector_buffer = slot.vectors.ensure(&ctx, vector_bytes)?.buffer;
         let layer_bytes = resolution as u64 * resolution as u64 * 4;
         let readback_buffer = if layer_copy {
-            Some(self.layers_readback.ensure(&ctx, layer_bytes * layers as u64)?.buffer)
+            Some(slot.layers_readback.ensure(&ctx, layer_bytes * layers as u64)?.buffer)
         } else {
             None
         };
-        let plane_buffer = self.planes.upload_parts(&ctx, meshes.iter().map(|m| m.planes.as_slice()))?;
+        let plane_buffer = slot.planes.upload_parts(&ctx, meshes.iter().map(|m| m.planes.as_slice()))?;
         // Face tallies share the visible bits' numbering: 32 slots per word.
-        let tally_bytes = if self.config.strategy == ReductionStrategy::FaceRuns {
+        let tally_bytes = if strategy == ReductionStrategy::FaceRuns {
             visible_words.max(1) as u64 * 32 * std::mem::size_of::<FaceTally>() as u64
         } else {
             16
         };
-        let tallies_fresh = self.tallies.needs_growth(tally_bytes);
-        let tally_buffer = self.tallies.ensure(&ctx, tally_bytes)?.buffer;
-        let thumbnail_buffer = self.thumbnail_pixels.ensure(&ctx, thumbnail_bytes.max(16))?.buffer;
-        let (weights_buffer, target) = match (&self.weights, &self.target) {
+        let tallies_fresh = slot.tallies.needs_growth(tally_bytes);
+        let tally_buffer = slot.tallies.ensure(&ctx, tally_bytes)?.buffer;
+        let thumbnail_buffer = slot.thumbnail_pixels.ensure(&ctx, thumbnail_bytes.max(16))?.buffer;
+        let (weights_buffer, target) = match (&slot.weights, &slot.target) {
             (Some((_, w)), Some(t)) => (w.buffer, t),
             _ => return Err(GpuError::NoMemoryType),
         };
 
         self.bindings.update(
+            slot.set,
             &[
                 (BINDING_JOBS, job_buffer),
                 (BINDING_FACES, face_buffer),
@@ -516,8 +560,9 @@ impl AttributeEngine {
 
     /// Records the layered visibility pass of an uploaded batch: clear, one indirect
     /// multi-draw over all jobs (instance index = job = layer), depth-tested.
-    fn record_visibility(&self, cmd: vk::CommandBuffer, up: &UploadedBatch, layers: u32, resolution: u32) {
-        let Some(target) = self.target.as_ref() else { return };
+    fn record_visibility(&self, slot: usize, cmd: vk::CommandBuffer, up: &UploadedBatch, layers: u32, resolution: u32) {
+        let set = self.slots[slot].set;
+        let Some(target) = self.slots[slot].target.as_ref() else { return };
         let d = &self.ctx.device;
         let layer_range = |img: &LayeredImage| vk::ImageSubresourceRange { layer_count: layers, ..img.range() };
         // SAFETY: `cmd` is recording; the target and every buffer in `up` are owned by `self`
@@ -589,7 +634,7 @@ impl AttributeEngine {
                 vk::PipelineBindPoint::GRAPHICS,
                 self.bindings.pipeline_layout,
                 0,
-                &[self.bindings.set],
+                &[set],
                 &[],
             );
             d.cmd_bind_vertex_buffers(cmd, 0, &[up.vertex_buffer], &[0]);
@@ -617,11 +662,17 @@ impl AttributeEngine {
         let pixel_bytes = size as u64 * size as u64 * 4;
         let capacity = (self.config.memory_budget / (Self::layer_bytes(resolution, Readback::Vectors) + pixel_bytes))
             .clamp(1, self.batch_capacity(resolution, Readback::Vectors) as u64) as usize;
+        // Thumbnails are rendered one batch at a time in a free slot.
+        let slot = self.next_slot;
+        if self.slots[slot].pending.is_some() {
+            return Err(GpuError::BatchSlotBusy);
+        }
         let mut images = Vec::with_capacity(jobs.len());
         for chunk in jobs.chunks(capacity) {
             let (batch_meshes, batch_jobs) = compact_meshes(meshes, chunk);
             let layers = batch_jobs.len() as u32;
             let up = self.upload_batch(
+                slot,
                 &batch_meshes,
                 &batch_jobs,
                 resolution,
@@ -629,15 +680,16 @@ impl AttributeEngine {
                 false,
                 pixel_bytes * layers as u64,
             )?;
-            let target = self.target.as_ref().ok_or(GpuError::NoMemoryType)?;
+            let s = &self.slots[slot];
+            let target = s.target.as_ref().ok_or(GpuError::NoMemoryType)?;
             let push = ThumbnailPush {
                 size,
                 supersample: THUMBNAIL_SUPERSAMPLE,
                 job_count: layers,
                 focal_px: focal_px(resolution),
             };
-            let cmd = self.submission.begin()?;
-            self.record_visibility(cmd, &up, layers, resolution);
+            let cmd = s.submission.begin()?;
+            self.record_visibility(slot, cmd, &up, layers, resolution);
             let d = &self.ctx.device;
             let range = vk::ImageSubresourceRange { layer_count: layers, ..target.ids.range() };
             // SAFETY: `cmd` is recording; every handle is owned by `self` and outlives the
@@ -652,7 +704,7 @@ impl AttributeEngine {
                     vk::PipelineBindPoint::COMPUTE,
                     self.bindings.pipeline_layout,
                     0,
-                    &[self.bindings.set],
+                    &[s.set],
                     &[],
                 );
                 d.cmd_push_constants(
@@ -672,8 +724,9 @@ impl AttributeEngine {
                 )];
                 d.cmd_pipeline_barrier2(cmd, &vk::DependencyInfo::default().memory_barriers(&to_host));
             }
-            self.submission.submit_and_wait()?;
-            let pixels: Vec<u8> = self
+            s.submission.submit()?;
+            s.submission.wait()?;
+            let pixels: Vec<u8> = s
                 .thumbnail_pixels
                 .buffer
                 .as_ref()
@@ -686,7 +739,7 @@ impl AttributeEngine {
         Ok(images)
     }
 
-    /// Renders and reduces one batch in a single submission.
+    /// Renders and reduces one batch in a single submission and waits for it.
     pub fn run_batch(
         &mut self,
         meshes: &[&PreparedMesh],
@@ -698,6 +751,28 @@ impl AttributeEngine {
         if jobs.is_empty() {
             return Ok(BatchOutput::default());
         }
+        let ticket = self.submit_batch(meshes, jobs, resolution, variant, readback)?;
+        self.collect_batch(ticket)
+    }
+
+    /// Uploads one batch into the next free slot and submits it without waiting: the caller can
+    /// upload and submit another batch (or do CPU work) while the GPU runs this one. At most
+    /// two batches are in flight; collect them in any order.
+    pub fn submit_batch(
+        &mut self,
+        meshes: &[&PreparedMesh],
+        jobs: &[Job],
+        resolution: u32,
+        variant: Variant,
+        readback: Readback,
+    ) -> Result<BatchTicket, GpuError> {
+        let slot = self.next_slot;
+        if self.slots[slot].pending.is_some() {
+            return Err(GpuError::BatchSlotBusy);
+        }
+        if jobs.is_empty() {
+            return Err(GpuError::EmptyBatch);
+        }
         if resolution == 0 || resolution > self.ctx.info.max_image_side {
             return Err(GpuError::BadResolution { resolution, max: self.ctx.info.max_image_side });
         }
@@ -708,21 +783,23 @@ impl AttributeEngine {
         let ctx = self.ctx.clone();
         let layers = jobs.len() as u32;
         let upload_start = std::time::Instant::now();
-        let up = self.upload_batch(meshes, jobs, resolution, capacity, readback.copies_layers(), 0)?;
+        let up = self.upload_batch(slot, meshes, jobs, resolution, capacity, readback.copies_layers(), 0)?;
         let upload_ms = upload_start.elapsed().as_secs_f64() * 1e3;
         let reduce_on_gpu = readback.reduces_on_gpu();
         let (counter_buffer, counter_bytes, bits_buffer, bits_bytes) =
             (up.counter_buffer, up.counter_bytes, up.bits_buffer, up.bits_bytes);
-        let (vector_bytes, layer_bytes, readback_buffer) = (up.vector_bytes, up.layer_bytes, up.readback_buffer);
-        let target = self.target.as_ref().ok_or(GpuError::NoMemoryType)?;
+        let readback_buffer = up.readback_buffer;
+        let s = &self.slots[slot];
+        let target = s.target.as_ref().ok_or(GpuError::NoMemoryType)?;
         let push =
             ReducePush { resolution, job_count: layers, variant: variant.code(), focal_px: focal_px(resolution) };
-        let cmd = self.submission.begin()?;
+        let cmd = s.submission.begin()?;
         let d = &ctx.device;
-        let qp = self.timestamps.pool;
+        let qp = s.timestamps.pool;
         let layer_range = |img: &LayeredImage| vk::ImageSubresourceRange { layer_count: layers, ..img.range() };
         // SAFETY: `cmd` is recording; every handle used is owned by `self` and stays alive until
-        // `submit_and_wait` returns; barriers order every write before its reads.
+        // the slot is collected (which waits for the submission); barriers order every write before
+        // its reads.
         unsafe {
             d.cmd_reset_query_pool(cmd, qp, 0, TIMESTAMPS);
             d.cmd_write_timestamp2(cmd, vk::PipelineStageFlags2::ALL_COMMANDS, qp, 0);
@@ -733,7 +810,7 @@ impl AttributeEngine {
                 d.cmd_fill_buffer(cmd, up.tally_buffer, 0, vk::WHOLE_SIZE, 0);
             }
 
-            self.record_visibility(cmd, &up, layers, resolution);
+            self.record_visibility(slot, cmd, &up, layers, resolution);
             d.cmd_write_timestamp2(cmd, vk::PipelineStageFlags2::COLOR_ATTACHMENT_OUTPUT, qp, 1);
 
             let to_compute = [ids_for_compute(target.ids.image, layer_range(&target.ids))];
@@ -760,7 +837,7 @@ impl AttributeEngine {
                     vk::PipelineBindPoint::COMPUTE,
                     self.bindings.pipeline_layout,
                     0,
-                    &[self.bindings.set],
+                    &[s.set],
                     &[],
                 );
                 d.cmd_push_constants(
@@ -816,27 +893,35 @@ impl AttributeEngine {
             )];
             d.cmd_pipeline_barrier2(cmd, &vk::DependencyInfo::default().memory_barriers(&to_host));
         }
-        self.submission.submit_and_wait()?;
+        s.submission.submit()?;
+        self.slots[slot].pending = Some(PendingBatch { up, jobs: jobs.len(), resolution, readback, upload_ms });
+        self.next_slot = (slot + 1) % SLOTS;
+        Ok(BatchTicket(slot))
+    }
 
-        let ms = self.timestamps.intervals_ms()?;
+    /// Waits for a submitted batch and reads back what its [`Readback`] asked for.
+    pub fn collect_batch(&mut self, ticket: BatchTicket) -> Result<BatchOutput, GpuError> {
+        let s = &mut self.slots[ticket.0];
+        let PendingBatch { up, jobs, resolution, readback, upload_ms } =
+            s.pending.take().ok_or(GpuError::NoBatchInFlight)?;
+        s.submission.wait()?;
+        let ms = s.timestamps.intervals_ms()?;
         let timings =
             PassTimings { upload_ms, raster_ms: ms[0], reduce_ms: ms[1], finalize_ms: ms[2], readback_ms: ms[3] };
         let mut out = BatchOutput { timings, ..Default::default() };
-        if reduce_on_gpu {
-            out.vectors =
-                self.vectors.buffer.as_ref().map(|b| b.read::<AttributeVector>(jobs.len())).unwrap_or_default();
-            out.bytes_read_back += vector_bytes;
+        if readback.reduces_on_gpu() {
+            out.vectors = s.vectors.buffer.as_ref().map(|b| b.read::<AttributeVector>(jobs)).unwrap_or_default();
+            out.bytes_read_back += up.vector_bytes;
         }
         if readback == Readback::Everything {
-            out.counters = self.counters.buffer.as_ref().map(|b| b.read(jobs.len())).unwrap_or_default();
-            out.bytes_read_back += counter_bytes;
+            out.counters = s.counters.buffer.as_ref().map(|b| b.read(jobs)).unwrap_or_default();
+            out.bytes_read_back += up.counter_bytes;
         }
         if readback.copies_layers() {
             let pixels = (resolution * resolution) as usize;
-            let all: Vec<u32> =
-                self.layers_readback.buffer.as_ref().map(|b| b.read(pixels * jobs.len())).unwrap_or_default();
+            let all: Vec<u32> = s.layers_readback.buffer.as_ref().map(|b| b.read(pixels * jobs)).unwrap_or_default();
             out.visibility = all.chunks(pixels).map(<[u32]>::to_vec).collect();
-            out.bytes_read_back += layer_bytes * layers as u64;
+            out.bytes_read_back += up.layer_bytes * jobs as u64;
             out.jobs = up.records;
             out.faces = up.faces;
         }

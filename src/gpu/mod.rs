@@ -10,7 +10,7 @@ mod shader;
 
 pub use context::{DeviceInfo, DeviceSelector, GpuContext, GpuOptions};
 pub use engine::{
-    job_record, AttributeEngine, BatchOutput, EngineConfig, Job, PassTimings, PreparedMesh, Readback,
+    job_record, AttributeEngine, BatchOutput, BatchTicket, EngineConfig, Job, PassTimings, PreparedMesh, Readback,
     ReductionStrategy, THUMBNAIL_SUPERSAMPLE,
 };
 pub use shader::ShaderCompiler;
@@ -43,4 +43,10 @@ pub enum GpuError {
     TooManyTerminals { found: usize, max: usize },
     #[error("invalid model: {0}")]
     BadModel(String),
+    #[error("both batch slots are in flight: collect a batch before submitting another")]
+    BatchSlotBusy,
+    #[error("a batch needs at least one job")]
+    EmptyBatch,
+    #[error("no batch is in flight in this slot")]
+    NoBatchInFlight,
 }

@@ -14,6 +14,9 @@ use super::{GpuContext, GpuError};
 pub const VISIBILITY_FORMAT: vk::Format = vk::Format::R32_UINT;
 pub const DEPTH_FORMAT: vk::Format = vk::Format::D32_SFLOAT;
 
+/// Descriptor sets allocated: one per batch in flight.
+pub const SETS: usize = 2;
+
 /// The one descriptor set every analysis pass binds (bindings from `glsl/thumbgal.glsl`), its
 /// pipeline layout, and the pool it comes from.
 pub struct AnalysisBindings {
@@ -21,7 +24,8 @@ pub struct AnalysisBindings {
     pub(crate) set_layout: vk::DescriptorSetLayout,
     pub(crate) pipeline_layout: vk::PipelineLayout,
     pool: vk::DescriptorPool,
-    pub(crate) set: vk::DescriptorSet,
+    /// One set per batch slot in flight.
+    pub(crate) sets: Vec<vk::DescriptorSet>,
 }
 
 impl AnalysisBindings {
@@ -74,12 +78,13 @@ impl AnalysisBindings {
                 }
             };
             let sizes = [
-                vk::DescriptorPoolSize { ty: vk::DescriptorType::STORAGE_BUFFER, descriptor_count: 9 },
-                vk::DescriptorPoolSize { ty: vk::DescriptorType::STORAGE_IMAGE, descriptor_count: 1 },
+                vk::DescriptorPoolSize { ty: vk::DescriptorType::STORAGE_BUFFER, descriptor_count: 9 * SETS as u32 },
+                vk::DescriptorPoolSize { ty: vk::DescriptorType::STORAGE_IMAGE, descriptor_count: SETS as u32 },
             ];
-            let pool = match device
-                .create_descriptor_pool(&vk::DescriptorPoolCreateInfo::default().max_sets(1).pool_sizes(&sizes), None)
-            {
+            let pool = match device.create_descriptor_pool(
+                &vk::DescriptorPoolCreateInfo::default().max_sets(SETS as u32).pool_sizes(&sizes),
+                None,
+            ) {
                 Ok(p) => p,
                 Err(e) => {
                     device.destroy_pipeline_layout(pipeline_layout, None);
@@ -87,24 +92,19 @@ impl AnalysisBindings {
                     return Err(e.into());
                 }
             };
-            let mut bindings = AnalysisBindings {
-                ctx: ctx.clone(),
-                set_layout,
-                pipeline_layout,
-                pool,
-                set: vk::DescriptorSet::null(),
-            };
+            let mut bindings =
+                AnalysisBindings { ctx: ctx.clone(), set_layout, pipeline_layout, pool, sets: Vec::new() };
             // On failure `bindings` drops and destroys what was created so far.
-            let sets = device.allocate_descriptor_sets(
-                &vk::DescriptorSetAllocateInfo::default().descriptor_pool(pool).set_layouts(&set_layouts),
+            let layouts = [set_layout; SETS];
+            bindings.sets = device.allocate_descriptor_sets(
+                &vk::DescriptorSetAllocateInfo::default().descriptor_pool(pool).set_layouts(&layouts),
             )?;
-            bindings.set = sets[0];
             Ok(bindings)
         }
     }
 
-    /// Points the set at this batch's resources.
-    pub fn update(&self, buffers: &[(u32, vk::Buffer)], visibility_view: vk::ImageView) {
+    /// Points `set` at a batch's resources.
+    pub fn update(&self, set: vk::DescriptorSet, buffers: &[(u32, vk::Buffer)], visibility_view: vk::ImageView) {
         let infos: Vec<[vk::DescriptorBufferInfo; 1]> = buffers
             .iter()
             .map(|(_, b)| [vk::DescriptorBufferInfo { buffer: *b, offset: 0, range: vk::WHOLE_SIZE }])
@@ -119,7 +119,7 @@ impl AnalysisBindings {
             .zip(&infos)
             .map(|((binding, _), info)| {
                 vk::WriteDescriptorSet::default()
-                    .dst_set(self.set)
+                    .dst_set(set)
                     .dst_binding(*binding)
                     .descriptor_type(vk::DescriptorType::STORAGE_BUFFER)
                     .buffer_info(info)
@@ -127,7 +127,7 @@ impl AnalysisBindings {
             .collect();
         writes.push(
             vk::WriteDescriptorSet::default()
-                .dst_set(self.set)
+                .dst_set(set)
                 .dst_binding(BINDING_VISIBILITY)
                 .descriptor_type(vk::DescriptorType::STORAGE_IMAGE)
                 .image_info(&image),
@@ -326,7 +326,7 @@ impl Submission {
 
     /// Resets the command buffer and begins recording.
     pub fn begin(&self) -> Result<vk::CommandBuffer, GpuError> {
-        // SAFETY: the previous submission of this buffer was waited for in `submit_and_wait`.
+        // SAFETY: the previous submission of this buffer was waited for (`wait`) before reuse.
         unsafe {
             self.ctx.device.reset_command_buffer(self.cmd, vk::CommandBufferResetFlags::empty())?;
             self.ctx.device.begin_command_buffer(
@@ -337,15 +337,24 @@ impl Submission {
         Ok(self.cmd)
     }
 
-    /// Ends recording, submits and blocks until the GPU is done.
-    pub fn submit_and_wait(&self) -> Result<(), GpuError> {
+    /// Ends recording and submits; the fence signals when the GPU is done.
+    pub fn submit(&self) -> Result<(), GpuError> {
         let cmds = [self.cmd];
         let submit = [vk::SubmitInfo::default().command_buffers(&cmds)];
         // SAFETY: the buffer is in the recording state (begin was called); the fence is
-        // unsignalled (reset after every wait) and the queue is only used from this thread.
+        // unsignalled (reset after every wait) and the queue is only used from the thread that
+        // owns the engine.
         unsafe {
             self.ctx.device.end_command_buffer(self.cmd)?;
             self.ctx.device.queue_submit(self.ctx.queue, &submit, self.fence)?;
+        }
+        Ok(())
+    }
+
+    /// Blocks until the last submission is done and re-arms the fence.
+    pub fn wait(&self) -> Result<(), GpuError> {
+        // SAFETY: the fence belongs to this device and was passed to the last `submit`.
+        unsafe {
             self.ctx.device.wait_for_fences(&[self.fence], true, u64::MAX)?;
             self.ctx.device.reset_fences(&[self.fence])?;
         }
@@ -355,8 +364,8 @@ impl Submission {
 
 impl Drop for Submission {
     fn drop(&mut self) {
-        // SAFETY: `submit_and_wait` never returns with work pending except on device loss, where
-        // waiting for idle first makes destruction safe.
+        // SAFETY: a submission may still be pending (never collected, or device loss): waiting
+        // for idle first makes destruction safe.
         unsafe {
             let _ = self.ctx.device.device_wait_idle();
             self.ctx.device.destroy_fence(self.fence, None);
