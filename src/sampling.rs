@@ -300,9 +300,10 @@ pub fn analyze_samples(
     if let Some(Ok((_, ms))) = &next {
         out.timings.derive_exposed_ms = *ms;
     }
-    // Batch k is submitted as soon as it is derived; while the GPU works on it, the main thread
-    // collects batch k-1 and a worker derives batch k+1. The engine's two batch slots keep the
-    // uploads of one batch apart from the reads of the other.
+    // Batch k is submitted as soon as it is derived; while the GPU works on it a worker derives
+    // batch k+1 and the main thread collects batch k-1 (two batches in flight, so the upload of
+    // k overlaps the GPU work of k-1) or, where that does not pay off, batch k itself.
+    let overlap = engine.overlaps_batches();
     let mut in_flight: Option<(BatchTicket, Vec<usize>)> = None;
     for k in 0..ranges.len() {
         let (meshes, derive_ms) = match next.take() {
@@ -326,7 +327,7 @@ pub fn analyze_samples(
         drop(meshes);
 
         let following = ranges.get(k + 1).cloned();
-        let previous = in_flight.replace((ticket, face_counts));
+        let previous = if overlap { in_flight.replace((ticket, face_counts)) } else { Some((ticket, face_counts)) };
         let (collected, derived) = std::thread::scope(|s| {
             let worker = following.map(|r| s.spawn(move || timed_prepare(r)));
             let collected = previous.map(|(t, counts)| {

@@ -363,8 +363,6 @@ pub struct AttributeEngine {
     // Two sets of per-batch resources, so one batch can be uploaded (and the previous one read
     // back) while the GPU works on another; dropped before the pipelines and bindings.
     slots: Vec<BatchSlot>,
-    /// The slot the next batch goes into.
-    next_slot: usize,
     thumbnail: Pipeline,
     finalize: Pipeline,
     reduce_faces: Pipeline,
@@ -383,7 +381,6 @@ impl AttributeEngine {
         Ok(AttributeEngine {
             config,
             slots,
-            next_slot: 0,
             thumbnail: Pipeline::compute(&ctx, &compiler, &bindings, "thumbnail.comp", &[])?,
             finalize: Pipeline::compute(&ctx, &compiler, &bindings, "finalize.comp", &[])?,
             reduce_faces: Pipeline::compute(&ctx, &compiler, &bindings, "reduce_faces.comp", face_defines)?,
@@ -396,6 +393,19 @@ impl AttributeEngine {
 
     pub fn context(&self) -> &Arc<GpuContext> {
         &self.ctx
+    }
+
+    /// Whether keeping a second batch in flight (uploading it while the GPU renders the first)
+    /// pays off on this device. Not on a CPU device: there the "GPU" runs on the same cores as
+    /// the upload and the derivation, and the overlap measured slower (243 against 274 samples/s
+    /// on lavapipe, BENCHMARKS.md §3).
+    pub fn overlaps_batches(&self) -> bool {
+        self.ctx.info.kind != "cpu"
+    }
+
+    /// The lowest slot with no batch in flight, so a caller that never overlaps uses one slot.
+    fn free_slot(&self) -> Result<usize, GpuError> {
+        self.slots.iter().position(|s| s.pending.is_none()).ok_or(GpuError::BatchSlotBusy)
     }
 
     /// Bytes one layer costs at `resolution`: ids, depth, counters, vector (and a readback copy).
@@ -663,10 +673,7 @@ impl AttributeEngine {
         let capacity = (self.config.memory_budget / (Self::layer_bytes(resolution, Readback::Vectors) + pixel_bytes))
             .clamp(1, self.batch_capacity(resolution, Readback::Vectors) as u64) as usize;
         // Thumbnails are rendered one batch at a time in a free slot.
-        let slot = self.next_slot;
-        if self.slots[slot].pending.is_some() {
-            return Err(GpuError::BatchSlotBusy);
-        }
+        let slot = self.free_slot()?;
         let mut images = Vec::with_capacity(jobs.len());
         for chunk in jobs.chunks(capacity) {
             let (batch_meshes, batch_jobs) = compact_meshes(meshes, chunk);
@@ -766,10 +773,7 @@ impl AttributeEngine {
         variant: Variant,
         readback: Readback,
     ) -> Result<BatchTicket, GpuError> {
-        let slot = self.next_slot;
-        if self.slots[slot].pending.is_some() {
-            return Err(GpuError::BatchSlotBusy);
-        }
+        let slot = self.free_slot()?;
         if jobs.is_empty() {
             return Err(GpuError::EmptyBatch);
         }
@@ -895,7 +899,6 @@ impl AttributeEngine {
         }
         s.submission.submit()?;
         self.slots[slot].pending = Some(PendingBatch { up, jobs: jobs.len(), resolution, readback, upload_ms });
-        self.next_slot = (slot + 1) % SLOTS;
         Ok(BatchTicket(slot))
     }
 
