@@ -41,4 +41,10 @@ fn main() {
         eprintln!("error: {e:#}");
         std::process::exit(cli::exit_code(&e));
     }
+    // With --validation (or THUMBGAL_VALIDATION=1) any message of the layer is a failure.
+    let messages = thumbgal::gpu::validation_message_count();
+    if messages > 0 {
+        eprintln!("error: the Vulkan validation layer reported {messages} message(s) (above, prefixed `vulkan:`)");
+        std::process::exit(1);
+    }
 }

@@ -71,6 +71,15 @@ pub struct DeviceInfo {
     pub subgroup_size: u32,
 }
 
+/// Validation messages reported in this process by any context (the binary fails when this is
+/// non-zero, so tests that run it fail on any message too).
+static VALIDATION_MESSAGES: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+
+/// How many warnings and errors the validation layer has reported in this process.
+pub fn validation_message_count() -> usize {
+    VALIDATION_MESSAGES.load(std::sync::atomic::Ordering::Relaxed)
+}
+
 /// Messages the validation layer reported, kept for tests to assert on.
 #[derive(Default)]
 struct ValidationLog {
@@ -111,6 +120,7 @@ unsafe extern "system" fn record_message(
     };
     let line = format!("{severity:?}: {text}");
     eprintln!("vulkan: {line}");
+    VALIDATION_MESSAGES.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
     // SAFETY: see the function comment.
     if let Some(log) = unsafe { (user as *const ValidationLog).as_ref() } {
         if let Ok(mut m) = log.messages.lock() {

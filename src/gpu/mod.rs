@@ -8,7 +8,7 @@ mod pipelines;
 mod resources;
 mod shader;
 
-pub use context::{DeviceInfo, DeviceSelector, GpuContext, GpuOptions};
+pub use context::{validation_message_count, DeviceInfo, DeviceSelector, GpuContext, GpuOptions};
 pub use engine::{
     job_record, AttributeEngine, BatchOutput, BatchTicket, EngineConfig, Job, PassTimings, PreparedMesh, Readback,
     ReductionStrategy, THUMBNAIL_SUPERSAMPLE,
