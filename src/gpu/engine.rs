@@ -403,6 +403,24 @@ impl AttributeEngine {
         self.ctx.info.kind != "cpu"
     }
 
+    /// Binds `set` and the push constants for the compute passes that follow on `cmd`.
+    fn bind_compute(&self, cmd: vk::CommandBuffer, set: vk::DescriptorSet, push: &[u8]) {
+        let d = &self.ctx.device;
+        // SAFETY: `cmd` is recording; the set and layout are owned by `self`; `push` fits the
+        // layout's one push-constant range (both push structs are 16 bytes, asserted in layout.rs).
+        unsafe {
+            d.cmd_bind_descriptor_sets(
+                cmd,
+                vk::PipelineBindPoint::COMPUTE,
+                self.bindings.pipeline_layout,
+                0,
+                &[set],
+                &[],
+            );
+            d.cmd_push_constants(cmd, self.bindings.pipeline_layout, vk::ShaderStageFlags::COMPUTE, 0, push);
+        }
+    }
+
     /// The lowest slot with no batch in flight, so a caller that never overlaps uses one slot.
     fn free_slot(&self) -> Result<usize, GpuError> {
         self.slots.iter().position(|s| s.pending.is_none()).ok_or(GpuError::BatchSlotBusy)
@@ -706,21 +724,7 @@ impl AttributeEngine {
                     cmd,
                     &vk::DependencyInfo::default().image_memory_barriers(&[ids_for_compute(target.ids.image, range)]),
                 );
-                d.cmd_bind_descriptor_sets(
-                    cmd,
-                    vk::PipelineBindPoint::COMPUTE,
-                    self.bindings.pipeline_layout,
-                    0,
-                    &[s.set],
-                    &[],
-                );
-                d.cmd_push_constants(
-                    cmd,
-                    self.bindings.pipeline_layout,
-                    vk::ShaderStageFlags::COMPUTE,
-                    0,
-                    bytemuck::bytes_of(&push),
-                );
+                self.bind_compute(cmd, s.set, bytemuck::bytes_of(&push));
                 d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, self.thumbnail.pipeline);
                 d.cmd_dispatch(cmd, size.div_ceil(8), size.div_ceil(8), layers);
                 let to_host = [memory_barrier(
@@ -836,21 +840,7 @@ impl AttributeEngine {
                 vk::AccessFlags2::SHADER_STORAGE_READ | vk::AccessFlags2::SHADER_STORAGE_WRITE,
             )];
             if reduce_on_gpu {
-                d.cmd_bind_descriptor_sets(
-                    cmd,
-                    vk::PipelineBindPoint::COMPUTE,
-                    self.bindings.pipeline_layout,
-                    0,
-                    &[s.set],
-                    &[],
-                );
-                d.cmd_push_constants(
-                    cmd,
-                    self.bindings.pipeline_layout,
-                    vk::ShaderStageFlags::COMPUTE,
-                    0,
-                    bytemuck::bytes_of(&push),
-                );
+                self.bind_compute(cmd, s.set, bytemuck::bytes_of(&push));
                 d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, self.reduce_pixels.pipeline);
                 let strips = resolution.div_ceil(64);
                 d.cmd_dispatch(cmd, strips, strips, layers);
