@@ -7,7 +7,7 @@ use std::sync::Arc;
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use glam::Vec3;
 use thumbgal::attributes::Variant;
-use thumbgal::camera::{viewpoint_grid, Camera};
+use thumbgal::camera::viewpoint_grid;
 use thumbgal::gpu::{AttributeEngine, EngineConfig, GpuContext, GpuOptions, Job, PreparedMesh, Readback};
 use thumbgal::model::{Model, DEFAULT_COLOR};
 
@@ -41,10 +41,7 @@ fn bench_raster_reduce(c: &mut Criterion) {
     group.sample_size(10);
     for triangles in [1_000usize, 10_000, 100_000] {
         let mesh = PreparedMesh::new(&box_field(triangles)).expect("mesh");
-        let jobs: Vec<Job> = viewpoint_grid(16, 2)
-            .into_iter()
-            .map(|vp| Job { mesh: 0, camera: Camera::framing(mesh.sphere, vp) })
-            .collect();
+        let jobs: Vec<Job> = viewpoint_grid(16, 2).into_iter().map(|vp| Job::framing(0, mesh.sphere, vp)).collect();
         assert_eq!(jobs.len(), LAYERS);
         for resolution in [128u32, 256, 512] {
             group.throughput(Throughput::Elements((LAYERS as u64) * resolution as u64 * resolution as u64));

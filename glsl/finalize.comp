@@ -4,7 +4,7 @@
 #extension GL_EXT_shader_atomic_int64 : require
 #include "thumbgal.glsl"
 
-layout(local_size_x = 64) in;
+layout(local_size_x = GROUP_WIDTH) in;
 
 layout(std430, set = 0, binding = BINDING_JOBS) readonly buffer Jobs { Job jobs[]; };
 layout(std430, set = 0, binding = BINDING_COUNTERS) readonly buffer Counters { LayerCounters counters[]; };

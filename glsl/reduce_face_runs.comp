@@ -17,8 +17,6 @@
 #extension GL_EXT_shader_atomic_int64 : require
 #include "thumbgal.glsl"
 
-#define GROUP_WIDTH 64
-#define STRIP_ROWS 64
 layout(local_size_x = GROUP_WIDTH) in;
 
 layout(std430, set = 0, binding = BINDING_JOBS) readonly buffer Jobs { Job jobs[]; };

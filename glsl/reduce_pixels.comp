@@ -22,8 +22,6 @@
 #define STRATEGY STRATEGY_SUBGROUP
 #endif
 
-#define GROUP_WIDTH 64
-#define STRIP_ROWS 64
 layout(local_size_x = GROUP_WIDTH) in;
 
 layout(std430, set = 0, binding = BINDING_JOBS) readonly buffer Jobs { Job jobs[]; };
@@ -100,7 +98,7 @@ void main() {
                 uint pixel_edges = uint(above == 0u) + uint(below == 0u)
                                  + uint(load_id(x - 1, y, layer) == 0u) + uint(load_id(x + 1, y, layer) == 0u);
                 vec3 n = view_normal(job, face.normal);
-                if (dot(n, pixel_ray(uint(x), uint(y), pc.resolution, pc.focal_px)) > 0.0) {
+                if (dot(n, pixel_ray(uint(x), uint(y), pc.resolution, job.focal_px)) > 0.0) {
                     n = -n;
                 }
                 uint is_up = uint(n.y >= abs(n.x));

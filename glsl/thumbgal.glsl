@@ -1,31 +1,20 @@
 // Shared by every thumbgal shader: binding numbers, struct layouts and constants.
-// The Rust side mirrors each struct with a #[repr(C)] type in src/gpu/layout.rs and asserts
-// its size; change both together.
+// The Rust side mirrors each struct with a #[repr(C)] type in src/abi.rs and asserts its size and
+// field offsets; change both together.
 #ifndef THUMBGAL_GLSL
 #define THUMBGAL_GLSL
 
 #extension GL_EXT_shader_explicit_arithmetic_types_int64 : require
 
-// Terminal types per model the counters have room for.
-#define MAX_TERMINALS 64
-#define LUMINANCE_BINS 256
-// Solid-angle pixel weights are fixed point with this many fractional bits (weight · f² ≤ 1, so
-// 4096 pixels of one workgroup still fit a u32 in shared memory).
-#define WEIGHT_FRACTION_BITS 19
-// Face areas are fixed point in 1/1024 m².
-#define AREA_FRACTION_BITS 10
-
-// Descriptor set 0.
-#define BINDING_JOBS 0
-#define BINDING_FACES 1
-#define BINDING_VISIBILITY 2
-#define BINDING_COUNTERS 3
-#define BINDING_VISIBLE_BITS 4
-#define BINDING_PIXEL_WEIGHTS 5
-#define BINDING_VECTORS 6
-#define BINDING_FACE_PLANES 7
-#define BINDING_THUMBNAILS 8
-#define BINDING_FACE_TALLIES 9
+// The ABI constants (MAX_TERMINALS, LUMINANCE_BINS, WEIGHT_FRACTION_BITS, AREA_FRACTION_BITS,
+// BINDING_*, VARIANT_*, GROUP_WIDTH, STRIP_ROWS, THUMBNAIL_GROUP) come from src/abi.rs as
+// #defines on every compile, so host and shaders cannot disagree. Solid-angle pixel weights are
+// fixed point with WEIGHT_FRACTION_BITS fractional bits (weight · f² ≤ 1, so 4096 pixels of one
+// workgroup still fit a u32 in shared memory); face areas are fixed point in
+// 2^-AREA_FRACTION_BITS m².
+#ifndef BINDING_JOBS
+#error "compile thumbgal shaders through ShaderCompiler, which defines the ABI constants of src/abi.rs"
+#endif
 
 // One job = one layer: a mesh seen by a camera.
 struct Job {
@@ -35,6 +24,8 @@ struct Job {
     uint face_count;
     uint visible_base;    // first word of this job's visible-face bits
     uint terminal_count;  // terminal types of the mesh (≤ MAX_TERMINALS)
+    float focal_px;       // focal length in pixels of this job's projection
+    uint reserved[3];
 };
 
 // One planar face of a mesh, as the reductions need it.
@@ -72,22 +63,18 @@ struct LayerCounters {
     uint64_t terminal_weight[MAX_TERMINALS];
 };
 
-// Which form of a5/a6 the finalize pass writes (SPEC §6).
-#define VARIANT_BESTVIEW 0u
-#define VARIANT_CLUSTER 1u
-
 struct ReducePush {
     uint resolution;
     uint job_count;
-    uint variant;
-    float focal_px;
+    uint variant;         // VARIANT_BESTVIEW or VARIANT_CLUSTER: which form of a5/a6 finalize writes
+    uint reserved;
 };
 
 struct ThumbnailPush {
     uint size;            // output side in pixels
     uint supersample;     // visibility samples per output pixel along each axis
     uint job_count;
-    float focal_px;       // focal length of the supersampled image
+    uint reserved;
 };
 
 // Lights fixed in view space (SPEC §5): key, fill, back, then ambient.

@@ -5,7 +5,7 @@
 // face that is not coplanar with its own (silhouettes and creases, not seams inside a plane).
 #include "thumbgal.glsl"
 
-layout(local_size_x = 8, local_size_y = 8) in;
+layout(local_size_x = THUMBNAIL_GROUP, local_size_y = THUMBNAIL_GROUP) in;
 
 layout(std430, set = 0, binding = BINDING_JOBS) readonly buffer Jobs { Job jobs[]; };
 layout(std430, set = 0, binding = BINDING_FACES) readonly buffer Faces { Face faces[]; };
@@ -66,7 +66,7 @@ void main() {
             } else if (id != 0u) {
                 Face face = faces[id - 1u];
                 vec3 n = view_normal(job, face.normal);
-                if (dot(n, pixel_ray(uint(p.x), uint(p.y), uint(side), pc.focal_px)) > 0.0) {
+                if (dot(n, pixel_ray(uint(p.x), uint(p.y), uint(side), job.focal_px)) > 0.0) {
                     n = -n;
                 }
                 c = clamp(face.color * shade(n), 0.0, 1.0);

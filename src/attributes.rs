@@ -3,8 +3,7 @@
 
 use glam::{Mat3, Vec3};
 
-use crate::camera::focal_px;
-use crate::gpu::layout::{
+use crate::abi::{
     FaceRecord, JobRecord, LayerCounters, AREA_FRACTION_BITS, VARIANT_BESTVIEW, VARIANT_CLUSTER, WEIGHT_FRACTION_BITS,
 };
 use crate::model::Model;
@@ -49,10 +48,11 @@ pub fn face_records(model: &Model) -> Vec<FaceRecord> {
         .collect()
 }
 
-/// Per-pixel solid-angle weights f/(x²+y²+f²)^{3/2}, scaled by f² (so the centre weighs 1) and
-/// stored as fixed point. Computed once on the CPU so GPU and CPU sum exactly the same integers.
-pub fn pixel_weights(resolution: u32) -> Vec<u32> {
-    let f = focal_px(resolution) as f64;
+/// Per-pixel solid-angle weights f/(x²+y²+f²)^{3/2} of an R×R image with focal length
+/// `focal_px`, scaled by f² (so the centre weighs 1) and stored as fixed point. Computed once on
+/// the CPU so GPU and CPU sum exactly the same integers.
+pub fn pixel_weights(resolution: u32, focal_px: f32) -> Vec<u32> {
+    let f = focal_px as f64;
     let half = 0.5 * resolution as f64;
     let scale = (1u64 << WEIGHT_FRACTION_BITS) as f64;
     let mut out = Vec::with_capacity((resolution * resolution) as usize);
@@ -98,7 +98,7 @@ pub fn reference_counters(
     weights: &[u32],
 ) -> LayerCounters {
     let r = resolution as i64;
-    let f = focal_px(resolution);
+    let f = job.focal_px;
     let rotation = view_rotation(job);
     let id = |x: i64, y: i64| if x < 0 || y < 0 || x >= r || y >= r { 0 } else { visibility[(y * r + x) as usize] };
     let mut c = LayerCounters::zeroed_counters();
@@ -163,11 +163,21 @@ pub fn reference_vectors(
     variant: Variant,
 ) -> Vec<AttributeVector> {
     use rayon::prelude::*;
-    let weights = pixel_weights(resolution);
+    // One weight table per focal length (a batch usually has one).
+    let mut tables: Vec<(u32, Vec<u32>)> = Vec::new();
+    for job in jobs {
+        if !tables.iter().any(|(f, _)| *f == job.focal_px.to_bits()) {
+            tables.push((job.focal_px.to_bits(), pixel_weights(resolution, job.focal_px)));
+        }
+    }
     visibility
         .par_iter()
         .zip(jobs)
-        .map(|(layer, job)| finalize(&reference_counters(layer, resolution, job, faces, &weights), resolution, variant))
+        .map(|(layer, job)| {
+            let weights = tables.iter().find(|(f, _)| *f == job.focal_px.to_bits()).map(|(_, w)| w.as_slice());
+            let counters = reference_counters(layer, resolution, job, faces, weights.unwrap_or_default());
+            finalize(&counters, resolution, variant)
+        })
         .collect()
 }
 
@@ -299,7 +309,7 @@ mod tests {
 
     #[test]
     fn centre_pixel_weighs_most() {
-        let w = pixel_weights(64);
+        let w = pixel_weights(64, crate::camera::focal_px(64));
         let centre = w[32 * 64 + 32];
         assert!(centre > (1 << WEIGHT_FRACTION_BITS) - 200 && centre <= 1 << WEIGHT_FRACTION_BITS);
         // The corner of a 30° view is 1/cos³ of its angle off-axis: about 0.82 of the centre.

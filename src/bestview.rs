@@ -2,7 +2,7 @@
 //! take the argmax of the weighted sum.
 
 use crate::attributes::{AttributeVector, Variant};
-use crate::camera::{viewpoint_grid, Camera, Viewpoint};
+use crate::camera::{viewpoint_grid, Viewpoint};
 use crate::gpu::{AttributeEngine, GpuError, Job, PassTimings, PreparedMesh};
 
 pub const BESTVIEW_WEIGHTS: [f32; 8] = [0.15, 0.20, 0.05, 0.02, 0.10, 0.03, 0.25, 0.20];
@@ -74,8 +74,7 @@ pub fn find_best_view(
     resolution: u32,
 ) -> Result<(BestView, PassTimings), GpuError> {
     let viewpoints = viewpoint_grid(azimuths, elevations);
-    let jobs: Vec<Job> =
-        viewpoints.iter().map(|&vp| Job { mesh: 0, camera: Camera::framing(mesh.sphere, vp) }).collect();
+    let jobs: Vec<Job> = viewpoints.iter().map(|&vp| Job::framing(0, mesh.sphere, vp)).collect();
     let (vectors, timings) = engine.evaluate(&[mesh], &jobs, resolution, Variant::BestView)?;
     Ok((choose_best_view(&viewpoints, &vectors), timings))
 }

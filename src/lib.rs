@@ -4,6 +4,7 @@
 //! rules ([`grammar`]) → models ([`model`]) → GPU jobs ([`camera`], [`gpu`]) → attribute vectors
 //! ([`attributes`]) → best view and clusters ([`bestview`]) → gallery.
 
+pub mod abi;
 pub mod attributes;
 pub mod bestview;
 pub mod camera;

@@ -16,8 +16,10 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
 use crate::attributes::{reference_vectors, AttributeVector, Variant};
-use crate::camera::{Camera, Viewpoint};
-use crate::gpu::{AttributeEngine, BatchOutput, BatchTicket, GpuError, Job, PassTimings, PreparedMesh, Readback};
+use crate::camera::Viewpoint;
+use crate::gpu::{
+    compact_meshes, AttributeEngine, BatchOutput, BatchTicket, GpuError, Job, PassTimings, PreparedMesh, Readback,
+};
 use crate::grammar::{GrammarError, Limits, ParamValues, RuleSet, StartShape};
 use crate::model::gltf::{load_with_extras, GltfError};
 use crate::model::Model;
@@ -282,6 +284,23 @@ pub fn analyze_samples(
     reduce: ReducePath,
     progress: &dyn Fn(usize),
 ) -> Result<SampleAnalysis, SampleError> {
+    let result = analyze_in_batches(engine, source, viewpoint, resolution, reduce, progress);
+    if result.is_err() {
+        // A failure may leave a batch in flight: wait for it so the engine can be used again
+        // (and nothing it uses is freed under the GPU). The first error is the one reported.
+        let _ = engine.drain();
+    }
+    result
+}
+
+fn analyze_in_batches(
+    engine: &mut AttributeEngine,
+    source: &SampleSource,
+    viewpoint: Viewpoint,
+    resolution: u32,
+    reduce: ReducePath,
+    progress: &dyn Fn(usize),
+) -> Result<SampleAnalysis, SampleError> {
     let start = Instant::now();
     let n = source.len();
     let readback = match reduce {
@@ -311,17 +330,35 @@ pub fn analyze_samples(
             None => break,
         };
         out.timings.derive_ms += derive_ms;
-        let jobs: Vec<Job> = meshes
-            .iter()
-            .enumerate()
-            .map(|(i, m)| Job { mesh: i, camera: Camera::framing(m.sphere, viewpoint) })
-            .collect();
+        let jobs: Vec<Job> = meshes.iter().enumerate().map(|(i, m)| Job::framing(i, m.sphere, viewpoint)).collect();
         let refs: Vec<&PreparedMesh> = meshes.iter().collect();
+        out.timings.triangles += meshes.iter().map(|m| m.triangle_count() as u64).sum::<u64>();
+        let face_counts: Vec<usize> = meshes.iter().map(|m| m.faces.len()).collect();
+        let plan = engine.plan_batches(&refs, &jobs, resolution, readback)?;
+        if plan.len() > 1 {
+            // Models too large for one batch together (their face state or geometry exceeds the
+            // budget): analysed in smaller batches, one at a time, after the batch in flight.
+            if let Some((t, counts)) = in_flight.take() {
+                let start = Instant::now();
+                let o = engine.collect_batch(t)?;
+                absorb(&mut out, (o, counts, start.elapsed().as_secs_f64() * 1e3), reduce, resolution);
+            }
+            for range in plan {
+                let (sub_meshes, sub_jobs) = compact_meshes(&refs, &jobs[range.clone()]);
+                let start = Instant::now();
+                let o = engine.run_batch(&sub_meshes, &sub_jobs, resolution, Variant::Cluster, readback)?;
+                let counts = face_counts[range].to_vec();
+                absorb(&mut out, (o, counts, start.elapsed().as_secs_f64() * 1e3), reduce, resolution);
+            }
+            progress(out.vectors.len());
+            drop(refs);
+            drop(meshes);
+            next = ranges.get(k + 1).cloned().map(timed_prepare);
+            continue;
+        }
         let t = Instant::now();
         let ticket = engine.submit_batch(&refs, &jobs, resolution, Variant::Cluster, readback)?;
         out.timings.gpu_wall_ms += t.elapsed().as_secs_f64() * 1e3;
-        out.timings.triangles += meshes.iter().map(|m| m.triangle_count() as u64).sum::<u64>();
-        let face_counts: Vec<usize> = meshes.iter().map(|m| m.faces.len()).collect();
         // The batch's geometry now lives in the slot's buffers.
         drop(refs);
         drop(meshes);

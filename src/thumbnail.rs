@@ -4,9 +4,8 @@
 use glam::{Mat3, Vec3};
 use image::{Rgba, RgbaImage};
 
+use crate::abi::{FaceRecord, JobRecord};
 use crate::attributes::shade;
-use crate::camera::focal_px;
-use crate::gpu::layout::{FaceRecord, JobRecord};
 
 const OUTLINE: f32 = 0.12;
 
@@ -29,7 +28,7 @@ pub fn reference_thumbnail(
     planes: &[f32],
 ) -> RgbaImage {
     let side = (size * supersample) as i64;
-    let f = focal_px(side as u32);
+    let f = job.focal_px;
     let rotation = Mat3::from_cols(
         Vec3::from_slice(&job.view_rows[0][..3]),
         Vec3::from_slice(&job.view_rows[1][..3]),

@@ -6,13 +6,20 @@ use std::sync::Arc;
 use glam::{Quat, Vec3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use thumbgal::abi::LayerCounters;
 use thumbgal::attributes::{finalize, pixel_weights, reference_counters, AttributeVector, Variant};
-use thumbgal::camera::{Camera, Viewpoint};
-use thumbgal::gpu::layout::LayerCounters;
+use thumbgal::camera::Viewpoint;
 use thumbgal::gpu::{
-    AttributeEngine, EngineConfig, GpuContext, GpuOptions, Job, PreparedMesh, Readback, ReductionStrategy,
+    AttributeEngine, EngineConfig, GpuContext, GpuOptions, Job, MemoryModel, PreparedMesh, Readback, ReductionStrategy,
 };
 use thumbgal::model::{Model, Sphere, DEFAULT_COLOR};
+
+/// Validation on, and the memory model `THUMBGAL_MEMORY` asks for (scripts/test runs this file
+/// in both).
+fn gpu_options() -> GpuOptions {
+    let memory = MemoryModel::from_env().expect("THUMBGAL_MEMORY is native or discrete");
+    GpuOptions { validation: true, memory, ..Default::default() }
+}
 
 /// An engine on the CPU device with validation; `check` asserts the layer stayed silent.
 struct TestGpu {
@@ -27,8 +34,7 @@ impl TestGpu {
 
     fn with_strategy(strategy: ReductionStrategy) -> Self {
         let ctx = Arc::new(
-            GpuContext::new(&GpuOptions { device: thumbgal::gpu::DeviceSelector::Auto, validation: true })
-                .expect("a Vulkan device with the validation layer (run ./scripts/setup)"),
+            GpuContext::new(&gpu_options()).expect("a Vulkan device with the validation layer (run ./scripts/setup)"),
         );
         let engine =
             AttributeEngine::new(ctx.clone(), EngineConfig { strategy, ..EngineConfig::default() }).expect("engine");
@@ -125,16 +131,21 @@ fn random_scenes_match(strategy: ReductionStrategy) {
         let jobs: Vec<Job> = (0..24)
             .map(|i| {
                 let mesh = i % meshes.len();
-                Job { mesh, camera: Camera::framing(meshes[mesh].sphere, random_viewpoint(&mut rng)) }
+                Job::framing(mesh, meshes[mesh].sphere, random_viewpoint(&mut rng))
             })
             .collect();
-        let weights = pixel_weights(resolution);
         for variant in [Variant::BestView, Variant::Cluster] {
             let out = gpu.engine.run_batch(&refs, &jobs, resolution, variant, Readback::Everything).expect("batch");
             assert_eq!(out.vectors.len(), jobs.len());
             for (j, record) in out.jobs.iter().enumerate() {
                 let what = format!("{}: round {round}, {resolution}², job {j}, {variant:?}", strategy.name());
-                let cpu = reference_counters(&out.visibility[j], resolution, record, &out.faces, &weights);
+                let cpu = reference_counters(
+                    &out.visibility[j],
+                    resolution,
+                    record,
+                    &out.faces,
+                    &pixel_weights(resolution, record.focal_px),
+                );
                 assert!(cpu.object_pixels > 0, "{what}: the camera must see the model");
                 assert_counters_match(&out.counters[j], &cpu, &what);
                 // The finalize pass against the same formulas on the CPU, from the GPU counters…
@@ -159,7 +170,7 @@ fn evaluate_one(
     variant: Variant,
 ) -> (AttributeVector, LayerCounters) {
     let mesh = PreparedMesh::new(model).expect("mesh");
-    let job = [Job { mesh: 0, camera: Camera::framing(mesh.sphere, viewpoint) }];
+    let job = [Job::framing(0, mesh.sphere, viewpoint)];
     let out = gpu.engine.run_batch(&[&mesh], &job, resolution, variant, Readback::Everything).expect("batch");
     (out.vectors[0], out.counters[0])
 }
@@ -204,7 +215,7 @@ fn empty_view_gives_zeros() {
     let mesh = PreparedMesh::new(&unit_cube()).expect("mesh");
     // A camera framing a sphere far away from the model sees nothing.
     let away = Sphere { center: Vec3::new(1000.0, 0.0, 0.0), radius: 1.0 };
-    let job = [Job { mesh: 0, camera: Camera::framing(away, Viewpoint { azimuth: 90.0, elevation: 0.0 }) }];
+    let job = [Job::framing(0, away, Viewpoint { azimuth: 90.0, elevation: 0.0 })];
     for variant in [Variant::BestView, Variant::Cluster] {
         let out = gpu.engine.run_batch(&[&mesh], &job, 128, variant, Readback::Everything).expect("batch");
         assert_eq!(out.counters[0].object_pixels, 0);
@@ -241,11 +252,9 @@ fn a_job_gives_the_same_vector_alone_first_or_last_in_a_batch_of_200() {
     let models: Vec<Model> = (0..5).map(|_| random_boxes(&mut rng, 12)).collect();
     let meshes: Vec<PreparedMesh> = models.iter().map(|m| PreparedMesh::new(m).expect("mesh")).collect();
     let refs: Vec<&PreparedMesh> = meshes.iter().collect();
-    let probe =
-        Job { mesh: 2, camera: Camera::framing(meshes[2].sphere, Viewpoint { azimuth: 33.0, elevation: 21.0 }) };
-    let others: Vec<Job> = (0..199)
-        .map(|i| Job { mesh: i % 5, camera: Camera::framing(meshes[i % 5].sphere, random_viewpoint(&mut rng)) })
-        .collect();
+    let probe = Job::framing(2, meshes[2].sphere, Viewpoint { azimuth: 33.0, elevation: 21.0 });
+    let others: Vec<Job> =
+        (0..199).map(|i| Job::framing(i % 5, meshes[i % 5].sphere, random_viewpoint(&mut rng))).collect();
     let alone =
         gpu.engine.run_batch(&refs, &[probe], 96, Variant::Cluster, Readback::Vectors).expect("alone").vectors[0];
     let first: Vec<Job> = std::iter::once(probe).chain(others.iter().copied()).collect();
@@ -261,7 +270,7 @@ fn a_job_gives_the_same_vector_alone_first_or_last_in_a_batch_of_200() {
 
 #[test]
 fn evaluate_splits_work_beyond_one_batch() {
-    let ctx = Arc::new(GpuContext::new(&GpuOptions { validation: true, ..Default::default() }).expect("device"));
+    let ctx = Arc::new(GpuContext::new(&gpu_options()).expect("device"));
     // A budget of a few layers forces several batches.
     let mut engine =
         AttributeEngine::new(ctx.clone(), EngineConfig { memory_budget: 5 * 64 * 64 * 8, ..EngineConfig::default() })
@@ -271,9 +280,8 @@ fn evaluate_splits_work_beyond_one_batch() {
     let models: Vec<Model> = (0..3).map(|_| random_boxes(&mut rng, 6)).collect();
     let meshes: Vec<PreparedMesh> = models.iter().map(|m| PreparedMesh::new(m).expect("mesh")).collect();
     let refs: Vec<&PreparedMesh> = meshes.iter().collect();
-    let jobs: Vec<Job> = (0..17)
-        .map(|i| Job { mesh: i % 3, camera: Camera::framing(meshes[i % 3].sphere, random_viewpoint(&mut rng)) })
-        .collect();
+    let jobs: Vec<Job> =
+        (0..17).map(|i| Job::framing(i % 3, meshes[i % 3].sphere, random_viewpoint(&mut rng))).collect();
     let (split, _) = engine.evaluate(&refs, &jobs, 64, Variant::Cluster).expect("split");
     let mut big = AttributeEngine::new(ctx.clone(), EngineConfig::default()).expect("engine");
     let whole = big.run_batch(&refs, &jobs, 64, Variant::Cluster, Readback::Vectors).expect("whole").vectors;
@@ -307,12 +315,8 @@ fn thumbnails_match_the_cpu_reference() {
     let meshes: Vec<PreparedMesh> = models.iter().map(|m| PreparedMesh::new(m).expect("mesh")).collect();
     let refs: Vec<&PreparedMesh> = meshes.iter().collect();
     let jobs: Vec<Job> = (0..4)
-        .map(|i| Job {
-            mesh: i % 2,
-            camera: Camera::framing(
-                meshes[i % 2].sphere,
-                Viewpoint { azimuth: 40.0 * i as f32 + 20.0, elevation: 25.0 },
-            ),
+        .map(|i| {
+            Job::framing(i % 2, meshes[i % 2].sphere, Viewpoint { azimuth: 40.0 * i as f32 + 20.0, elevation: 25.0 })
         })
         .collect();
     let size = 80;
@@ -358,9 +362,7 @@ fn two_batches_in_flight_give_the_same_vectors_as_one_at_a_time() {
     let meshes: Vec<PreparedMesh> = models.iter().map(|m| PreparedMesh::new(m).expect("mesh")).collect();
     let refs: Vec<&PreparedMesh> = meshes.iter().collect();
     let jobs = |rng: &mut ChaCha8Rng| -> Vec<Job> {
-        (0..12)
-            .map(|i| Job { mesh: i % 4, camera: Camera::framing(meshes[i % 4].sphere, random_viewpoint(rng)) })
-            .collect()
+        (0..12).map(|i| Job::framing(i % 4, meshes[i % 4].sphere, random_viewpoint(rng))).collect()
     };
     let (a, b) = (jobs(&mut rng), jobs(&mut rng));
     let alone_a = gpu.engine.run_batch(&refs, &a, 80, Variant::Cluster, Readback::Vectors).expect("a").vectors;

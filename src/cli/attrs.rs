@@ -6,7 +6,7 @@ use serde_json::json;
 use super::{bad_input, GpuArgs, ModelArgs, ResolutionArgs};
 use crate::attributes::{Variant, ATTRIBUTE_NAMES};
 use crate::bestview::find_best_view;
-use crate::camera::{Camera, Viewpoint};
+use crate::camera::Viewpoint;
 use crate::gpu::{Job, PreparedMesh};
 
 #[derive(clap::Args, Debug)]
@@ -44,7 +44,7 @@ pub fn run(args: &AttrsArgs) -> anyhow::Result<()> {
         Some(v) => v,
         None => find_best_view(&mut engine, &mesh, 32, 4, args.resolution.res)?.0.best().viewpoint,
     };
-    let job = [Job { mesh: 0, camera: Camera::framing(mesh.sphere, viewpoint) }];
+    let job = [Job::framing(0, mesh.sphere, viewpoint)];
     let best = engine.evaluate(&[&mesh], &job, args.resolution.res, Variant::BestView)?.0[0];
     let cluster = engine.evaluate(&[&mesh], &job, args.resolution.res, Variant::Cluster)?.0[0];
     if args.json {

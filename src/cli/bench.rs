@@ -16,7 +16,7 @@ use serde_json::json;
 use super::{bad_input, sample_error, GpuArgs, ModelArgs, ResolutionArgs};
 use crate::attributes::{reference_vectors, Variant};
 use crate::bestview::parse_views;
-use crate::camera::{viewpoint_grid, Camera};
+use crate::camera::viewpoint_grid;
 use crate::cluster::{cluster, KMeansConfig};
 use crate::gpu::{Job, PassTimings, PreparedMesh, Readback};
 use crate::grammar::RuleSet;
@@ -195,8 +195,7 @@ fn run_bestview(args: &BenchArgs, views: &str) -> anyhow::Result<()> {
     let mesh = PreparedMesh::new(&model).map_err(bad_input)?;
     let mut engine = args.gpu.open()?;
     let viewpoints = viewpoint_grid(azimuths, elevations);
-    let jobs: Vec<Job> =
-        viewpoints.iter().map(|&vp| Job { mesh: 0, camera: Camera::framing(mesh.sphere, vp) }).collect();
+    let jobs: Vec<Job> = viewpoints.iter().map(|&vp| Job::framing(0, mesh.sphere, vp)).collect();
     let capacity = engine.batch_capacity(args.resolution.res, Readback::LayersOnly);
     if jobs.len() > capacity {
         return Err(bad_input(format!(

@@ -9,12 +9,15 @@ pub struct DevicesArgs {
     pub names: bool,
 }
 
+/// Lists every device the loader reports; a device thumbgal cannot use is marked with what it
+/// lacks (and left out with `--names`, whose output feeds `--device`).
 pub fn run(args: &DevicesArgs) -> anyhow::Result<()> {
-    for (name, kind) in GpuContext::list_devices()? {
-        if args.names {
-            println!("{name}");
-        } else {
-            println!("{name} ({kind})");
+    for d in GpuContext::list_devices()? {
+        match (args.names, d.missing.is_empty()) {
+            (true, true) => println!("{}", d.name),
+            (true, false) => {}
+            (false, true) => println!("{} ({})", d.name, d.kind),
+            (false, false) => println!("{} ({}): passed over, lacks {}", d.name, d.kind, d.missing.join(", ")),
         }
     }
     Ok(())

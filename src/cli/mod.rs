@@ -14,7 +14,9 @@ use std::fmt::Display;
 use std::path::PathBuf;
 use std::sync::Arc;
 
-use crate::gpu::{AttributeEngine, DeviceSelector, EngineConfig, GpuContext, GpuError, GpuOptions, ReductionStrategy};
+use crate::gpu::{
+    AttributeEngine, DeviceSelector, EngineConfig, GpuContext, GpuError, GpuOptions, MemoryModel, ReductionStrategy,
+};
 use crate::grammar::{Limits, ParamValues, RuleSet, StartShape};
 use crate::model::Model;
 use crate::sampling::SampleError;
@@ -29,9 +31,13 @@ pub fn bad_input(e: impl Display) -> anyhow::Error {
     anyhow::Error::new(BadInput(e.to_string()))
 }
 
-/// The exit code for an error returned by a command.
+/// The exit code for an error returned by a command: 2 for the user's input (flags, files, a
+/// model too large for the device), 1 for everything else.
 pub fn exit_code(e: &anyhow::Error) -> i32 {
-    if e.chain().any(|c| c.is::<BadInput>()) {
+    let bad = |c: &(dyn std::error::Error + 'static)| {
+        c.is::<BadInput>() || c.downcast_ref::<GpuError>().is_some_and(GpuError::is_bad_input)
+    };
+    if e.chain().any(bad) {
         2
     } else {
         1
@@ -42,7 +48,7 @@ pub fn exit_code(e: &anyhow::Error) -> i32 {
 /// GPU failures and a panicked worker are not.
 pub fn sample_error(e: SampleError) -> anyhow::Error {
     match e {
-        SampleError::Gpu(g) => anyhow::Error::new(g),
+        SampleError::Gpu(g) if !g.is_bad_input() => anyhow::Error::new(g),
         SampleError::WorkerPanicked => anyhow::Error::new(e),
         other => bad_input(other),
     }
@@ -59,18 +65,39 @@ pub struct GpuArgs {
     #[arg(long)]
     pub validation: bool,
     /// How the GPU reduction accumulates its counters (all give the same result).
-    #[arg(long, value_enum, default_value_t = ReductionStrategy::default())]
+    #[arg(long, default_value = "face-runs", value_parser = strategy_parser())]
     pub strategy: ReductionStrategy,
+}
+
+/// `--strategy`: the engine's strategy names, parsed here so the engine does not depend on clap.
+fn strategy_parser() -> impl clap::builder::TypedValueParser<Value = ReductionStrategy> {
+    use clap::builder::TypedValueParser;
+    clap::builder::PossibleValuesParser::new(ReductionStrategy::ALL.map(ReductionStrategy::name))
+        .try_map(|s| s.parse::<ReductionStrategy>())
+}
+
+/// `THUMBGAL_GPU_TIMEOUT`: seconds to wait for one batch before the GPU counts as hung.
+fn gpu_timeout() -> anyhow::Result<std::time::Duration> {
+    match std::env::var("THUMBGAL_GPU_TIMEOUT") {
+        Err(_) => Ok(EngineConfig::default().gpu_timeout),
+        Ok(text) => text
+            .trim()
+            .parse::<f64>()
+            .ok()
+            .filter(|s| s.is_finite() && *s > 0.0 && *s < 1e9)
+            .map(std::time::Duration::from_secs_f64)
+            .ok_or_else(|| bad_input(format!("THUMBGAL_GPU_TIMEOUT={text}: expected a positive number of seconds"))),
+    }
 }
 
 impl GpuArgs {
     pub fn open(&self) -> anyhow::Result<AttributeEngine> {
         let validation = self.validation || std::env::var_os("THUMBGAL_VALIDATION").is_some_and(|v| v != "0");
-        let ctx = GpuContext::new(&GpuOptions { device: self.device.clone(), validation }).map_err(|e| match e {
-            GpuError::DeviceNotFound { .. } => bad_input(e),
-            other => anyhow::Error::new(other),
-        })?;
-        Ok(AttributeEngine::new(Arc::new(ctx), EngineConfig { strategy: self.strategy, ..EngineConfig::default() })?)
+        let memory = MemoryModel::from_env().map_err(bad_input)?;
+        let gpu_timeout = gpu_timeout()?;
+        let ctx = GpuContext::new(&GpuOptions { device: self.device.clone(), validation, memory })?;
+        let config = EngineConfig { strategy: self.strategy, gpu_timeout, ..EngineConfig::default() };
+        Ok(AttributeEngine::new(Arc::new(ctx), config)?)
     }
 }
 

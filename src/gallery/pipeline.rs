@@ -5,7 +5,6 @@ use std::time::Instant;
 
 use super::{GalleryData, SampleRecord, Thumbnail, Thumbnails};
 use crate::bestview::find_best_view;
-use crate::camera::Camera;
 use crate::cluster::{cluster, KMeansConfig, CLUSTER_WEIGHTS};
 use crate::gpu::{AttributeEngine, Job, PreparedMesh};
 use crate::layout::{layout, LayoutConfig};
@@ -113,10 +112,8 @@ pub fn run_gallery(
     let refs: Vec<&PreparedMesh> = meshes.iter().collect();
     let slot = |sample: usize| shown.binary_search(&sample).unwrap_or(0);
     let mut render = |samples: &[usize], size: u32| -> Result<Vec<Thumbnail>, SampleError> {
-        let jobs: Vec<Job> = samples
-            .iter()
-            .map(|&s| Job { mesh: slot(s), camera: Camera::framing(meshes[slot(s)].sphere, viewpoint) })
-            .collect();
+        let jobs: Vec<Job> =
+            samples.iter().map(|&s| Job::framing(slot(s), meshes[slot(s)].sphere, viewpoint)).collect();
         let images = engine.render_thumbnails(&refs, &jobs, size)?;
         Ok(samples.iter().zip(images).map(|(&sample, image)| Thumbnail { sample, image }).collect())
     };

@@ -2,12 +2,14 @@
 
 use std::ffi::{c_void, CStr};
 use std::str::FromStr;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Mutex;
 
 use ash::ext::debug_utils;
 use ash::vk;
 
-use super::GpuError;
+use super::memory::{place, MemoryModel, MemoryTable, MemoryUse, Placement, Transfer};
+use super::{GpuError, VkCall};
 
 const VALIDATION_LAYER: &CStr = c"VK_LAYER_KHRONOS_validation";
 
@@ -54,6 +56,9 @@ pub struct GpuOptions {
     pub device: DeviceSelector,
     /// Turn on the Khronos validation layer and record every warning and error it reports.
     pub validation: bool,
+    /// How buffers reach the host: the device's own memory model, or the discrete-GPU one
+    /// forced on any device (`THUMBGAL_MEMORY=discrete`).
+    pub memory: MemoryModel,
 }
 
 /// What the rest of the engine needs to know about the chosen device.
@@ -69,6 +74,14 @@ pub struct DeviceInfo {
     pub max_image_side: u32,
     pub max_workgroups_z: u32,
     pub subgroup_size: u32,
+    /// Largest range one storage-buffer binding may cover.
+    pub max_storage_buffer_range: u64,
+    /// Alignment of flushes and invalidations of non-coherent mapped memory.
+    pub non_coherent_atom_size: u64,
+    /// Largest single allocation the driver accepts.
+    pub max_allocation_size: u64,
+    /// Largest draw count of one indirect multi-draw.
+    pub max_draw_indirect_count: u32,
 }
 
 /// Validation messages reported in this process by any context (the binary fails when this is
@@ -90,9 +103,15 @@ struct ValidationLog {
 /// holds an `Arc<GpuContext>` so this is destroyed last.
 pub struct GpuContext {
     pub(crate) device: ash::Device,
-    pub(crate) queue: vk::Queue,
+    /// The one queue. Vulkan requires external synchronisation of a queue across threads, and
+    /// engines sharing this context may live on different threads: every submit and every
+    /// wait-idle takes this lock.
+    pub(crate) queue: Mutex<vk::Queue>,
     pub(crate) queue_family: u32,
-    pub(crate) memory_properties: vk::PhysicalDeviceMemoryProperties,
+    pub(crate) memory: MemoryTable,
+    pub(crate) memory_model: MemoryModel,
+    /// Bytes of device memory this context has allocated and not yet freed.
+    allocated: AtomicU64,
     pub info: DeviceInfo,
     debug: Option<(debug_utils::Instance, vk::DebugUtilsMessengerEXT)>,
     instance: ash::Instance,
@@ -128,6 +147,81 @@ unsafe extern "system" fn record_message(
         }
     }
     vk::FALSE
+}
+
+/// One physical device as `thumbgal devices` shows it.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct DeviceReport {
+    pub name: String,
+    pub kind: String,
+    /// What thumbgal needs and the device lacks; empty when it is usable.
+    pub missing: Vec<String>,
+}
+
+/// The formats the passes render into, with the uses they need.
+const FORMAT_NEEDS: [(vk::Format, &str, vk::FormatFeatureFlags); 2] = [
+    (
+        super::pipelines::VISIBILITY_FORMAT,
+        "R32_UINT colour attachment + storage image + transfer source",
+        vk::FormatFeatureFlags::from_raw(
+            vk::FormatFeatureFlags::COLOR_ATTACHMENT.as_raw()
+                | vk::FormatFeatureFlags::STORAGE_IMAGE.as_raw()
+                | vk::FormatFeatureFlags::TRANSFER_SRC.as_raw(),
+        ),
+    ),
+    (super::pipelines::DEPTH_FORMAT, "D32_SFLOAT depth attachment", vk::FormatFeatureFlags::DEPTH_STENCIL_ATTACHMENT),
+];
+
+/// Everything the shaders and passes use that Vulkan 1.3 does not guarantee, each named as
+/// `thumbgal devices` reports it; empty when the device has all of it.
+fn missing_requirements(instance: &ash::Instance, physical: vk::PhysicalDevice) -> Vec<String> {
+    let mut v12 = vk::PhysicalDeviceVulkan12Features::default();
+    let mut v13 = vk::PhysicalDeviceVulkan13Features::default();
+    let mut features = vk::PhysicalDeviceFeatures2::default().push_next(&mut v12).push_next(&mut v13);
+    // SAFETY: the chain points at locals that outlive the call.
+    unsafe { instance.get_physical_device_features2(physical, &mut features) };
+    let f = features.features;
+    let mut subgroup = vk::PhysicalDeviceSubgroupProperties::default();
+    let mut props = vk::PhysicalDeviceProperties2::default().push_next(&mut subgroup);
+    // SAFETY: as above.
+    unsafe { instance.get_physical_device_properties2(physical, &mut props) };
+    let limits = props.properties.limits;
+    let on = |b: vk::Bool32| b == vk::TRUE;
+    let mut missing: Vec<String> = [
+        (on(f.multi_draw_indirect), "multiDrawIndirect"),
+        (on(f.draw_indirect_first_instance), "drawIndirectFirstInstance"),
+        (on(f.shader_int64), "shaderInt64"),
+        (on(v12.shader_output_layer), "shaderOutputLayer"),
+        (on(v12.shader_buffer_int64_atomics), "shaderBufferInt64Atomics"),
+        (on(v13.dynamic_rendering), "dynamicRendering"),
+        (on(v13.synchronization2), "synchronization2"),
+        (subgroup.supported_stages.contains(vk::ShaderStageFlags::COMPUTE), "subgroup operations in compute shaders"),
+    ]
+    .into_iter()
+    .filter(|(ok, _)| !ok)
+    .map(|(_, name)| name.to_owned())
+    .collect();
+    for (op, name) in [
+        (vk::SubgroupFeatureFlags::BASIC, "BASIC"),
+        (vk::SubgroupFeatureFlags::ARITHMETIC, "ARITHMETIC"),
+        (vk::SubgroupFeatureFlags::VOTE, "VOTE"),
+        (vk::SubgroupFeatureFlags::SHUFFLE_RELATIVE, "SHUFFLE_RELATIVE"),
+    ] {
+        if !subgroup.supported_operations.contains(op) {
+            missing.push(format!("subgroup operations {name}"));
+        }
+    }
+    for (format, what, needed) in FORMAT_NEEDS {
+        // SAFETY: plain query on a live physical device.
+        let props = unsafe { instance.get_physical_device_format_properties(physical, format) };
+        if !props.optimal_tiling_features.contains(needed) {
+            missing.push(what.to_owned());
+        }
+    }
+    if limits.max_compute_work_group_invocations < crate::abi::GROUP_WIDTH {
+        missing.push(format!("{} invocations per workgroup", crate::abi::GROUP_WIDTH));
+    }
+    missing
 }
 
 struct Candidate {
@@ -168,7 +262,8 @@ impl GpuContext {
         let mut extensions = Vec::new();
         if options.validation {
             // SAFETY: plain query on a loaded entry.
-            let available = unsafe { entry.enumerate_instance_layer_properties() }?;
+            let available =
+                unsafe { entry.enumerate_instance_layer_properties() }.call("vkEnumerateInstanceLayerProperties")?;
             let found = available.iter().any(|l| l.layer_name_as_c_str().is_ok_and(|n| n == VALIDATION_LAYER));
             if !found {
                 return Err(GpuError::NoValidationLayer);
@@ -201,7 +296,7 @@ impl GpuContext {
             instance_info = instance_info.push_next(&mut messenger_info);
         }
         // SAFETY: every pointer in the create info refers to locals that outlive the call.
-        let instance = unsafe { entry.create_instance(&instance_info, None) }?;
+        let instance = unsafe { entry.create_instance(&instance_info, None) }.call("vkCreateInstance")?;
 
         let debug = if options.validation {
             let loader = debug_utils::Instance::new(&entry, &instance);
@@ -211,7 +306,7 @@ impl GpuContext {
                 Err(e) => {
                     // SAFETY: nothing was created from the instance yet.
                     unsafe { instance.destroy_instance(None) };
-                    return Err(e.into());
+                    return Err(GpuError::from_vk("vkCreateDebugUtilsMessengerEXT", e, 0));
                 }
             }
         } else {
@@ -219,14 +314,16 @@ impl GpuContext {
         };
 
         match Self::open_device(&instance, &options.device) {
-            Ok((device, candidate, info, memory_properties)) => {
+            Ok((device, candidate, info, memory)) => {
                 // SAFETY: the queue family was requested with one queue at device creation.
                 let queue = unsafe { device.get_device_queue(candidate.queue_family, 0) };
                 Ok(GpuContext {
                     device,
-                    queue,
+                    queue: Mutex::new(queue),
                     queue_family: candidate.queue_family,
-                    memory_properties,
+                    memory,
+                    memory_model: options.memory,
+                    allocated: AtomicU64::new(0),
                     info,
                     debug,
                     instance,
@@ -247,9 +344,9 @@ impl GpuContext {
         }
     }
 
-    /// Every physical device that can run thumbgal, as (name, kind), for `--device` errors and
-    /// for `scripts/profile`.
-    pub fn list_devices() -> Result<Vec<(String, String)>, GpuError> {
+    /// Every physical device the loader reports, as [`DeviceReport`]s: usable ones and, for
+    /// the others, why thumbgal passes them over (for `thumbgal devices` and `--device` errors).
+    pub fn list_devices() -> Result<Vec<DeviceReport>, GpuError> {
         // Enumeration needs an instance; a throwaway one keeps this independent of any device
         // opened elsewhere.
         // SAFETY: see `new`.
@@ -257,67 +354,62 @@ impl GpuContext {
         let app = vk::ApplicationInfo::default().api_version(vk::API_VERSION_1_3);
         // SAFETY: the create info refers to a local that outlives the call.
         let instance =
-            unsafe { entry.create_instance(&vk::InstanceCreateInfo::default().application_info(&app), None) }?;
-        let result = Self::candidates(&instance)
-            .map(|c| c.iter().map(|c| (c.name.clone(), kind_name(c.kind).to_owned())).collect());
+            unsafe { entry.create_instance(&vk::InstanceCreateInfo::default().application_info(&app), None) }
+                .call("vkCreateInstance")?;
+        let result = Self::survey(&instance).map(|all| {
+            all.into_iter()
+                .map(|(c, missing)| DeviceReport { name: c.name, kind: kind_name(c.kind).to_owned(), missing })
+                .collect()
+        });
         // SAFETY: no child objects were created.
         unsafe { instance.destroy_instance(None) };
         result
     }
 
-    fn candidates(instance: &ash::Instance) -> Result<Vec<Candidate>, GpuError> {
+    /// Every physical device with what it lacks (empty: usable).
+    fn survey(instance: &ash::Instance) -> Result<Vec<(Candidate, Vec<String>)>, GpuError> {
         // SAFETY: plain queries on a live instance.
-        let physicals = unsafe { instance.enumerate_physical_devices() }?;
+        let physicals = unsafe { instance.enumerate_physical_devices() }.call("vkEnumeratePhysicalDevices")?;
         let mut out = Vec::new();
         for physical in physicals {
             // SAFETY: `physical` came from this instance.
             let props = unsafe { instance.get_physical_device_properties(physical) };
             let name = props.device_name_as_c_str().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-            if props.api_version < vk::API_VERSION_1_3 || !Self::supports_features(instance, physical) {
-                continue;
-            }
             // SAFETY: as above.
             let families = unsafe { instance.get_physical_device_queue_family_properties(physical) };
-            let Some(queue_family) = families.iter().position(|f| {
+            let queue_family = families.iter().position(|f| {
                 f.queue_flags.contains(vk::QueueFlags::GRAPHICS | vk::QueueFlags::COMPUTE) && f.timestamp_valid_bits > 0
-            }) else {
-                continue;
+            });
+            let mut missing = if props.api_version < vk::API_VERSION_1_3 {
+                vec![format!(
+                    "Vulkan 1.3 (it has {}.{})",
+                    vk::api_version_major(props.api_version),
+                    vk::api_version_minor(props.api_version)
+                )]
+            } else {
+                missing_requirements(instance, physical)
             };
-            out.push(Candidate { physical, name, kind: props.device_type, queue_family: queue_family as u32 });
+            if queue_family.is_none() {
+                missing.push("a graphics + compute queue with timestamps".to_owned());
+            }
+            let candidate =
+                Candidate { physical, name, kind: props.device_type, queue_family: queue_family.unwrap_or(0) as u32 };
+            out.push((candidate, missing));
         }
         Ok(out)
     }
 
-    fn supports_features(instance: &ash::Instance, physical: vk::PhysicalDevice) -> bool {
-        let mut v12 = vk::PhysicalDeviceVulkan12Features::default();
-        let mut v13 = vk::PhysicalDeviceVulkan13Features::default();
-        let mut features = vk::PhysicalDeviceFeatures2::default().push_next(&mut v12).push_next(&mut v13);
-        // SAFETY: the chain points at locals that outlive the call.
-        unsafe { instance.get_physical_device_features2(physical, &mut features) };
-        let f = features.features;
-        let mut subgroup = vk::PhysicalDeviceSubgroupProperties::default();
-        let mut props = vk::PhysicalDeviceProperties2::default().push_next(&mut subgroup);
-        // SAFETY: as above.
-        unsafe { instance.get_physical_device_properties2(physical, &mut props) };
-        let ops =
-            vk::SubgroupFeatureFlags::BASIC | vk::SubgroupFeatureFlags::ARITHMETIC | vk::SubgroupFeatureFlags::VOTE;
-        f.multi_draw_indirect == vk::TRUE
-            && f.draw_indirect_first_instance == vk::TRUE
-            && f.shader_int64 == vk::TRUE
-            && v12.shader_output_layer == vk::TRUE
-            && v12.shader_buffer_int64_atomics == vk::TRUE
-            && v12.host_query_reset == vk::TRUE
-            && v13.dynamic_rendering == vk::TRUE
-            && v13.synchronization2 == vk::TRUE
-            && subgroup.supported_stages.contains(vk::ShaderStageFlags::COMPUTE)
-            && subgroup.supported_operations.contains(ops)
-    }
-
-    fn choose(candidates: Vec<Candidate>, selector: &DeviceSelector) -> Result<Candidate, GpuError> {
-        let names =
-            || candidates.iter().map(|c| format!("{} ({})", c.name, kind_name(c.kind))).collect::<Vec<_>>().join(", ");
-        if candidates.is_empty() {
-            return Err(GpuError::NoDevice);
+    fn choose(survey: Vec<(Candidate, Vec<String>)>, selector: &DeviceSelector) -> Result<Candidate, GpuError> {
+        let describe = |c: &Candidate, missing: &[String]| {
+            if missing.is_empty() {
+                format!("{} ({})", c.name, kind_name(c.kind))
+            } else {
+                format!("{} ({}; passed over: lacks {})", c.name, kind_name(c.kind), missing.join(", "))
+            }
+        };
+        let available = survey.iter().map(|(c, m)| describe(c, m)).collect::<Vec<_>>().join("; ");
+        if !survey.iter().any(|(_, missing)| missing.is_empty()) {
+            return Err(if survey.is_empty() { GpuError::NoDevice } else { GpuError::NoUsableDevice { available } });
         }
         let wanted = |c: &Candidate| match selector {
             DeviceSelector::Auto => true,
@@ -326,10 +418,10 @@ impl GpuContext {
             DeviceSelector::Cpu => c.kind == vk::PhysicalDeviceType::CPU,
             DeviceSelector::Name(n) => c.name.to_lowercase().contains(&n.to_lowercase()),
         };
-        let available = names();
-        candidates
+        survey
             .into_iter()
-            .filter(wanted)
+            .filter(|(c, missing)| missing.is_empty() && wanted(c))
+            .map(|(c, _)| c)
             .max_by_key(|c| kind_rank(c.kind))
             .ok_or_else(|| GpuError::DeviceNotFound { wanted: selector.to_string(), available })
     }
@@ -337,12 +429,16 @@ impl GpuContext {
     fn open_device(
         instance: &ash::Instance,
         selector: &DeviceSelector,
-    ) -> Result<(ash::Device, Candidate, DeviceInfo, vk::PhysicalDeviceMemoryProperties), GpuError> {
-        let candidate = Self::choose(Self::candidates(instance)?, selector)?;
+    ) -> Result<(ash::Device, Candidate, DeviceInfo, MemoryTable), GpuError> {
+        let candidate = Self::choose(Self::survey(instance)?, selector)?;
         let physical = candidate.physical;
         let mut subgroup = vk::PhysicalDeviceSubgroupProperties::default();
         let mut driver = vk::PhysicalDeviceDriverProperties::default();
-        let mut props2 = vk::PhysicalDeviceProperties2::default().push_next(&mut subgroup).push_next(&mut driver);
+        let mut maintenance3 = vk::PhysicalDeviceMaintenance3Properties::default();
+        let mut props2 = vk::PhysicalDeviceProperties2::default()
+            .push_next(&mut subgroup)
+            .push_next(&mut driver)
+            .push_next(&mut maintenance3);
         // SAFETY: the chain points at locals that outlive the call.
         unsafe { instance.get_physical_device_properties2(physical, &mut props2) };
         let props = props2.properties;
@@ -363,9 +459,25 @@ impl GpuContext {
             max_image_side: limits.max_image_dimension2_d.min(limits.max_framebuffer_width),
             max_workgroups_z: limits.max_compute_work_group_count[2],
             subgroup_size: subgroup.subgroup_size,
+            max_storage_buffer_range: limits.max_storage_buffer_range as u64,
+            non_coherent_atom_size: limits.non_coherent_atom_size.max(1),
+            max_allocation_size: maintenance3.max_memory_allocation_size,
+            max_draw_indirect_count: limits.max_draw_indirect_count,
         };
-        // SAFETY: plain query.
-        let memory_properties = unsafe { instance.get_physical_device_memory_properties(physical) };
+        // SAFETY: plain query on a live physical device.
+        let extensions = unsafe { instance.enumerate_device_extension_properties(physical) }
+            .call("vkEnumerateDeviceExtensionProperties")?;
+        let has_budget = extensions.iter().any(|e| e.extension_name_as_c_str() == Ok(ash::ext::memory_budget::NAME));
+        let mut budget = vk::PhysicalDeviceMemoryBudgetPropertiesEXT::default();
+        let mut memory2 = vk::PhysicalDeviceMemoryProperties2::default();
+        if has_budget {
+            memory2 = memory2.push_next(&mut budget);
+        }
+        // SAFETY: the chain points at locals that outlive the call; the budget structure is only
+        // chained when the device reports VK_EXT_memory_budget.
+        unsafe { instance.get_physical_device_memory_properties2(physical, &mut memory2) };
+        let memory = MemoryTable::from_vk(&memory2.memory_properties, has_budget.then_some(&budget));
+        let device_extensions = if has_budget { vec![ash::ext::memory_budget::NAME.as_ptr()] } else { Vec::new() };
 
         let priorities = [1.0f32];
         let queues = [vk::DeviceQueueCreateInfo::default()
@@ -375,17 +487,18 @@ impl GpuContext {
             .multi_draw_indirect(true)
             .draw_indirect_first_instance(true)
             .shader_int64(true);
-        let mut v12 = vk::PhysicalDeviceVulkan12Features::default()
-            .shader_output_layer(true)
-            .shader_buffer_int64_atomics(true)
-            .host_query_reset(true);
+        let mut v12 =
+            vk::PhysicalDeviceVulkan12Features::default().shader_output_layer(true).shader_buffer_int64_atomics(true);
         let mut v13 = vk::PhysicalDeviceVulkan13Features::default().dynamic_rendering(true).synchronization2(true);
         let mut features =
             vk::PhysicalDeviceFeatures2::default().features(base).push_next(&mut v12).push_next(&mut v13);
-        let create = vk::DeviceCreateInfo::default().queue_create_infos(&queues).push_next(&mut features);
-        // SAFETY: every feature enabled was checked in `supports_features`; pointers are locals.
-        let device = unsafe { instance.create_device(physical, &create, None) }?;
-        Ok((device, candidate, info, memory_properties))
+        let create = vk::DeviceCreateInfo::default()
+            .queue_create_infos(&queues)
+            .enabled_extension_names(&device_extensions)
+            .push_next(&mut features);
+        // SAFETY: every feature enabled was checked in `missing_requirements`; pointers are locals.
+        let device = unsafe { instance.create_device(physical, &create, None) }.call("vkCreateDevice")?;
+        Ok((device, candidate, info, memory))
     }
 
     /// The validation layer's warnings and errors so far (empty without validation).
@@ -393,21 +506,61 @@ impl GpuContext {
         self.log.messages.lock().map(|m| m.clone()).unwrap_or_default()
     }
 
-    /// A memory type index allowed by `type_bits` with `required` flags, preferring `preferred`.
-    pub(crate) fn memory_type(
-        &self,
-        type_bits: u32,
-        required: vk::MemoryPropertyFlags,
-        preferred: vk::MemoryPropertyFlags,
-    ) -> Option<u32> {
-        let types = &self.memory_properties.memory_types[..self.memory_properties.memory_type_count as usize];
-        let allowed = |i: usize, flags: vk::MemoryPropertyFlags| {
-            type_bits & (1 << i) != 0 && types[i].property_flags.contains(flags)
-        };
-        (0..types.len())
-            .find(|&i| allowed(i, required | preferred))
-            .or_else(|| (0..types.len()).find(|&i| allowed(i, required)))
-            .map(|i| i as u32)
+    /// Submits `submits` to the one queue, holding its lock.
+    pub(crate) fn submit(&self, submits: &[vk::SubmitInfo], fence: vk::Fence) -> Result<(), GpuError> {
+        let queue = self.queue.lock().map_err(|_| GpuError::QueuePoisoned)?;
+        // SAFETY: the lock gives this thread the external synchronisation the queue needs; the
+        // caller guarantees the command buffers are recorded and the fence is unsignalled.
+        unsafe { self.device.queue_submit(*queue, submits, fence) }.call("vkQueueSubmit")
+    }
+
+    /// Waits until the device has finished all submitted work (for destruction paths).
+    pub(crate) fn wait_idle(&self) -> Result<(), GpuError> {
+        // Waiting for the device idle needs the queue externally synchronised as well.
+        let _queue = self.queue.lock().map_err(|_| GpuError::QueuePoisoned)?;
+        // SAFETY: the device is live; the lock excludes concurrent submits.
+        unsafe { self.device.device_wait_idle() }.call("vkDeviceWaitIdle")
+    }
+
+    /// Where memory for `use_` of `size` bytes goes on this device (`type_bits` from the
+    /// object's memory requirements).
+    pub(crate) fn place(&self, use_: MemoryUse, size: u64, type_bits: u32) -> Result<Placement, GpuError> {
+        place(use_, size, type_bits, &self.memory, self.memory_model).map_err(|e| GpuError::Placement(e.to_string()))
+    }
+
+    /// Whether a buffer for `use_` is mapped itself or reached through a staging twin.
+    pub(crate) fn place_transfer(&self, use_: MemoryUse, size: u64) -> Result<Transfer, GpuError> {
+        self.place(use_, size, u32::MAX).map(|p| p.transfer)
+    }
+
+    /// Device memory the engine may plan to use (VK_EXT_memory_budget where present).
+    pub fn device_budget(&self) -> u64 {
+        self.memory.device_budget()
+    }
+
+    /// Bytes this context has allocated and not freed.
+    pub fn allocated_bytes(&self) -> u64 {
+        self.allocated.load(Ordering::Relaxed)
+    }
+
+    /// Allocates `size` bytes of memory type `memory_type`; out-of-memory names the size.
+    pub(crate) fn allocate(&self, size: u64, memory_type: u32) -> Result<vk::DeviceMemory, GpuError> {
+        if size > self.info.max_allocation_size {
+            return Err(GpuError::OutOfMemory { call: "vkAllocateMemory", kind: "device", needed: size });
+        }
+        let info = vk::MemoryAllocateInfo::default().allocation_size(size).memory_type_index(memory_type);
+        // SAFETY: the size and type come from the object's memory requirements and placement.
+        let memory = unsafe { self.device.allocate_memory(&info, None) }
+            .map_err(|r| GpuError::from_vk("vkAllocateMemory", r, size))?;
+        self.allocated.fetch_add(size, Ordering::Relaxed);
+        Ok(memory)
+    }
+
+    /// Frees memory from [`Self::allocate`] (its objects already destroyed).
+    pub(crate) fn free(&self, memory: vk::DeviceMemory, size: u64) {
+        // SAFETY: the caller destroyed every object bound to `memory` and waited for the GPU.
+        unsafe { self.device.free_memory(memory, None) };
+        self.allocated.fetch_sub(size, Ordering::Relaxed);
     }
 }
 
@@ -416,7 +569,8 @@ impl Drop for GpuContext {
         // SAFETY: every object created from the device holds an Arc to this context, so none is
         // alive any more; waiting for idle makes sure no submitted work still runs.
         unsafe {
-            let _ = self.device.device_wait_idle();
+            // A lost device cannot be waited for any more; destruction is still allowed.
+            let _ = self.wait_idle();
             self.device.destroy_device(None);
             if let Some((loader, messenger)) = &self.debug {
                 loader.destroy_debug_utils_messenger(*messenger, None);

@@ -1,21 +1,71 @@
 //! The Vulkan engine: context, shaders, resources, the layered visibility pass and the
-//! attribute reductions.
+//! attribute reductions, behind the [`AttributeEngine`] façade.
+//!
+//! Seams: [`context`](GpuContext) (instance, device choice with reasons, the queue behind a
+//! lock, memory table), `memory` (placement: a pure function of use, size and memory table),
+//! `resources` (buffers with staging twins, images), `prepare` (meshes, jobs, job records),
+//! `batch` (budgets, batch plans, per-slot resources), `passes` (recording of visibility,
+//! reduction, thumbnails, readback) and `sync` (submission, fences with timeouts, barriers).
 
+mod batch;
 mod context;
 mod engine;
-pub mod layout;
+pub mod memory;
+mod passes;
 mod pipelines;
+mod prepare;
 mod resources;
 mod shader;
+mod sync;
 
-pub use context::{validation_message_count, DeviceInfo, DeviceSelector, GpuContext, GpuOptions};
+pub use batch::Readback;
+pub use context::{validation_message_count, DeviceInfo, DeviceReport, DeviceSelector, GpuContext, GpuOptions};
 pub use engine::{
-    job_record, AttributeEngine, BatchOutput, BatchTicket, EngineConfig, Job, PassTimings, PreparedMesh, Readback,
-    ReductionStrategy, THUMBNAIL_SUPERSAMPLE,
+    AttributeEngine, BatchOutput, BatchTicket, EngineConfig, PassTimings, ReductionStrategy, THUMBNAIL_SUPERSAMPLE,
 };
+pub use memory::MemoryModel;
+pub use prepare::{compact_meshes, job_record, Job, PreparedMesh};
 pub use shader::ShaderCompiler;
 
 use ash::vk;
+
+/// Names the Vulkan call a failed result came from, so every error says what failed.
+pub(crate) trait VkCall<T> {
+    fn call(self, call: &'static str) -> Result<T, GpuError>;
+}
+
+impl<T> VkCall<T> for Result<T, vk::Result> {
+    fn call(self, call: &'static str) -> Result<T, GpuError> {
+        self.map_err(|result| GpuError::from_vk(call, result, 0))
+    }
+}
+
+impl GpuError {
+    /// The error for `result` returned by `call`; `needed` is the allocation size, if any.
+    pub(crate) fn from_vk(call: &'static str, result: vk::Result, needed: u64) -> GpuError {
+        match result {
+            vk::Result::ERROR_DEVICE_LOST => GpuError::DeviceLost { call },
+            vk::Result::ERROR_OUT_OF_DEVICE_MEMORY => GpuError::OutOfMemory { call, kind: "device", needed },
+            vk::Result::ERROR_OUT_OF_HOST_MEMORY => GpuError::OutOfMemory { call, kind: "host", needed },
+            result => GpuError::Vulkan { call, result },
+        }
+    }
+}
+
+impl GpuError {
+    /// Whether the error is caused by the input (a model too large for the device, bad
+    /// geometry, an impossible resolution) rather than by the device or the engine.
+    pub fn is_bad_input(&self) -> bool {
+        matches!(
+            self,
+            GpuError::BadModel(_)
+                | GpuError::TooManyTerminals { .. }
+                | GpuError::ModelTooLarge { .. }
+                | GpuError::BadResolution { .. }
+                | GpuError::DeviceNotFound { .. }
+        )
+    }
+}
 
 #[derive(Debug, thiserror::Error)]
 pub enum GpuError {
@@ -23,20 +73,36 @@ pub enum GpuError {
     NoLoader(String),
     #[error("no Vulkan 1.3 device with the features thumbgal needs; for the CPU driver install mesa-vulkan-drivers (lavapipe), e.g. with ./scripts/setup")]
     NoDevice,
+    #[error("no Vulkan device has what thumbgal needs: {available}")]
+    NoUsableDevice { available: String },
+    #[error("another thread panicked while it held the GPU queue")]
+    QueuePoisoned,
     #[error("no Vulkan device matches --device {wanted}; available: {available}")]
     DeviceNotFound { wanted: String, available: String },
     #[error("the Khronos validation layer is not installed; install vulkan-validationlayers (./scripts/setup)")]
     NoValidationLayer,
-    #[error("Vulkan call failed: {0}")]
-    Vulkan(#[from] vk::Result),
+    #[error("{call} failed: {result}")]
+    Vulkan { call: &'static str, result: vk::Result },
+    #[error("the GPU was lost during {call} (VK_ERROR_DEVICE_LOST: a driver reset, a hang or a crash); this run's results are discarded")]
+    DeviceLost { call: &'static str },
+    #[error("the GPU did not finish a batch within {seconds} s (set THUMBGAL_GPU_TIMEOUT to wait longer); this run's results are discarded")]
+    Timeout { seconds: f64 },
+    #[error("out of {kind} memory in {call}: {needed} bytes; lower --res, --thumb-res or the number of views, or use a smaller model")]
+    OutOfMemory { call: &'static str, kind: &'static str, needed: u64 },
     #[error("no suitable memory type for a buffer or image")]
     NoMemoryType,
+    #[error("memory placement: {0}")]
+    Placement(String),
     #[error("{0}")]
     Shader(String),
     #[error("resolution {resolution} is outside 1..={max} for this device")]
     BadResolution { resolution: u32, max: u32 },
     #[error("a batch of {jobs} jobs exceeds its capacity of {capacity}")]
     BatchTooLarge { jobs: usize, capacity: usize },
+    #[error("the model has {faces} faces: one view of it needs a {needed}-byte buffer binding, more than this device's maxStorageBufferRange of {limit} bytes")]
+    ModelTooLarge { faces: usize, needed: u64, limit: u64 },
+    #[error("job {job} has another focal length than job 0; a batch shares one pixel-weight table")]
+    MixedFocalLengths { job: usize },
     #[error("job {job} refers to mesh {mesh}, which is not in the batch")]
     BadJob { job: usize, mesh: usize },
     #[error("the model has {found} terminal types; at most {max} are supported")]

@@ -4,12 +4,12 @@ use std::sync::Arc;
 
 use ash::vk;
 
-use super::layout::{
+use super::shader::ShaderCompiler;
+use super::{GpuContext, GpuError, VkCall};
+use crate::abi::{
     ReducePush, VisibilityVertex, BINDING_COUNTERS, BINDING_FACES, BINDING_FACE_PLANES, BINDING_FACE_TALLIES,
     BINDING_JOBS, BINDING_PIXEL_WEIGHTS, BINDING_THUMBNAILS, BINDING_VECTORS, BINDING_VISIBILITY, BINDING_VISIBLE_BITS,
 };
-use super::shader::ShaderCompiler;
-use super::{GpuContext, GpuError};
 
 pub const VISIBILITY_FORMAT: vk::Format = vk::Format::R32_UINT;
 pub const DEPTH_FORMAT: vk::Format = vk::Format::D32_SFLOAT;
@@ -58,10 +58,9 @@ impl AnalysisBindings {
         // SAFETY: valid create infos; each object is destroyed in Drop, in reverse order, or here
         // if a later step fails.
         unsafe {
-            let set_layout = device.create_descriptor_set_layout(
-                &vk::DescriptorSetLayoutCreateInfo::default().bindings(&bindings),
-                None,
-            )?;
+            let set_layout = device
+                .create_descriptor_set_layout(&vk::DescriptorSetLayoutCreateInfo::default().bindings(&bindings), None)
+                .call("vkCreateDescriptorSetLayout")?;
             let push = [vk::PushConstantRange::default()
                 .stage_flags(compute)
                 .offset(0)
@@ -74,7 +73,7 @@ impl AnalysisBindings {
                 Ok(l) => l,
                 Err(e) => {
                     device.destroy_descriptor_set_layout(set_layout, None);
-                    return Err(e.into());
+                    return Err(GpuError::from_vk("vkCreatePipelineLayout", e, 0));
                 }
             };
             let sizes = [
@@ -89,25 +88,29 @@ impl AnalysisBindings {
                 Err(e) => {
                     device.destroy_pipeline_layout(pipeline_layout, None);
                     device.destroy_descriptor_set_layout(set_layout, None);
-                    return Err(e.into());
+                    return Err(GpuError::from_vk("vkCreateDescriptorPool", e, 0));
                 }
             };
             let mut bindings =
                 AnalysisBindings { ctx: ctx.clone(), set_layout, pipeline_layout, pool, sets: Vec::new() };
             // On failure `bindings` drops and destroys what was created so far.
             let layouts = [set_layout; SETS];
-            bindings.sets = device.allocate_descriptor_sets(
-                &vk::DescriptorSetAllocateInfo::default().descriptor_pool(pool).set_layouts(&layouts),
-            )?;
+            bindings.sets = device
+                .allocate_descriptor_sets(
+                    &vk::DescriptorSetAllocateInfo::default().descriptor_pool(pool).set_layouts(&layouts),
+                )
+                .call("vkAllocateDescriptorSets")?;
             Ok(bindings)
         }
     }
 
-    /// Points `set` at a batch's resources.
-    pub fn update(&self, set: vk::DescriptorSet, buffers: &[(u32, vk::Buffer)], visibility_view: vk::ImageView) {
+    /// Points `set` at a batch's resources: (binding, buffer, bytes used). Each binding covers
+    /// exactly the bytes the batch uses, not the whole (possibly larger, reused) buffer, so no
+    /// range exceeds `maxStorageBufferRange` when the batch itself fits it.
+    pub fn update(&self, set: vk::DescriptorSet, buffers: &[(u32, vk::Buffer, u64)], visibility_view: vk::ImageView) {
         let infos: Vec<[vk::DescriptorBufferInfo; 1]> = buffers
             .iter()
-            .map(|(_, b)| [vk::DescriptorBufferInfo { buffer: *b, offset: 0, range: vk::WHOLE_SIZE }])
+            .map(|(_, b, bytes)| [vk::DescriptorBufferInfo { buffer: *b, offset: 0, range: (*bytes).max(16) }])
             .collect();
         let image = [vk::DescriptorImageInfo {
             sampler: vk::Sampler::null(),
@@ -117,7 +120,7 @@ impl AnalysisBindings {
         let mut writes: Vec<vk::WriteDescriptorSet> = buffers
             .iter()
             .zip(&infos)
-            .map(|((binding, _), info)| {
+            .map(|((binding, _, _), info)| {
                 vk::WriteDescriptorSet::default()
                     .dst_set(set)
                     .dst_binding(*binding)
@@ -132,8 +135,8 @@ impl AnalysisBindings {
                 .descriptor_type(vk::DescriptorType::STORAGE_IMAGE)
                 .image_info(&image),
         );
-        // SAFETY: the set is not in use by any pending submission (the engine waits for each
-        // batch), and every handle written is live.
+        // SAFETY: the set is not in use by any pending submission (a slot's set is only updated
+        // once its previous batch was waited for), and every handle written is live.
         unsafe { self.ctx.device.update_descriptor_sets(&writes, &[]) };
     }
 }
@@ -159,7 +162,8 @@ struct ShaderModule<'a> {
 impl<'a> ShaderModule<'a> {
     fn new(device: &'a ash::Device, spirv: &[u32]) -> Result<Self, GpuError> {
         // SAFETY: shaderc produced valid SPIR-V words.
-        let module = unsafe { device.create_shader_module(&vk::ShaderModuleCreateInfo::default().code(spirv), None) }?;
+        let module = unsafe { device.create_shader_module(&vk::ShaderModuleCreateInfo::default().code(spirv), None) }
+            .call("vkCreateShaderModule")?;
         Ok(ShaderModule { device, module })
     }
 }
@@ -195,7 +199,7 @@ impl Pipeline {
         let info = [vk::ComputePipelineCreateInfo::default().stage(stage).layout(bindings.pipeline_layout)];
         // SAFETY: module and layout are live for the call.
         let pipelines = unsafe { ctx.device.create_compute_pipelines(vk::PipelineCache::null(), &info, None) }
-            .map_err(|(_, e)| GpuError::Vulkan(e))?;
+            .map_err(|(_, e)| GpuError::from_vk("vkCreateComputePipelines", e, 0))?;
         Ok(Pipeline { ctx: ctx.clone(), pipeline: pipelines[0] })
     }
 
@@ -271,7 +275,7 @@ impl Pipeline {
             .push_next(&mut rendering)];
         // SAFETY: all referenced state lives on this stack frame for the call.
         let pipelines = unsafe { ctx.device.create_graphics_pipelines(vk::PipelineCache::null(), &info, None) }
-            .map_err(|(_, e)| GpuError::Vulkan(e))?;
+            .map_err(|(_, e)| GpuError::from_vk("vkCreateGraphicsPipelines", e, 0))?;
         Ok(Pipeline { ctx: ctx.clone(), pipeline: pipelines[0] })
     }
 }
@@ -280,97 +284,6 @@ impl Drop for Pipeline {
     fn drop(&mut self) {
         // SAFETY: no pending submission uses the pipeline.
         unsafe { self.ctx.device.destroy_pipeline(self.pipeline, None) };
-    }
-}
-
-/// A command pool with one primary command buffer and a fence, for record → submit → wait.
-pub struct Submission {
-    ctx: Arc<GpuContext>,
-    pool: vk::CommandPool,
-    pub(crate) cmd: vk::CommandBuffer,
-    fence: vk::Fence,
-}
-
-impl Submission {
-    pub fn new(ctx: &Arc<GpuContext>) -> Result<Self, GpuError> {
-        let device = &ctx.device;
-        // SAFETY: valid create infos; cleaned up here on failure, in Drop otherwise.
-        unsafe {
-            let pool = device.create_command_pool(
-                &vk::CommandPoolCreateInfo::default()
-                    .queue_family_index(ctx.queue_family)
-                    .flags(vk::CommandPoolCreateFlags::RESET_COMMAND_BUFFER),
-                None,
-            )?;
-            let alloc = vk::CommandBufferAllocateInfo::default()
-                .command_pool(pool)
-                .level(vk::CommandBufferLevel::PRIMARY)
-                .command_buffer_count(1);
-            let cmd = match device.allocate_command_buffers(&alloc) {
-                Ok(c) => c[0],
-                Err(e) => {
-                    device.destroy_command_pool(pool, None);
-                    return Err(e.into());
-                }
-            };
-            let fence = match device.create_fence(&vk::FenceCreateInfo::default(), None) {
-                Ok(f) => f,
-                Err(e) => {
-                    device.destroy_command_pool(pool, None);
-                    return Err(e.into());
-                }
-            };
-            Ok(Submission { ctx: ctx.clone(), pool, cmd, fence })
-        }
-    }
-
-    /// Resets the command buffer and begins recording.
-    pub fn begin(&self) -> Result<vk::CommandBuffer, GpuError> {
-        // SAFETY: the previous submission of this buffer was waited for (`wait`) before reuse.
-        unsafe {
-            self.ctx.device.reset_command_buffer(self.cmd, vk::CommandBufferResetFlags::empty())?;
-            self.ctx.device.begin_command_buffer(
-                self.cmd,
-                &vk::CommandBufferBeginInfo::default().flags(vk::CommandBufferUsageFlags::ONE_TIME_SUBMIT),
-            )?;
-        }
-        Ok(self.cmd)
-    }
-
-    /// Ends recording and submits; the fence signals when the GPU is done.
-    pub fn submit(&self) -> Result<(), GpuError> {
-        let cmds = [self.cmd];
-        let submit = [vk::SubmitInfo::default().command_buffers(&cmds)];
-        // SAFETY: the buffer is in the recording state (begin was called); the fence is
-        // unsignalled (reset after every wait) and the queue is only used from the thread that
-        // owns the engine.
-        unsafe {
-            self.ctx.device.end_command_buffer(self.cmd)?;
-            self.ctx.device.queue_submit(self.ctx.queue, &submit, self.fence)?;
-        }
-        Ok(())
-    }
-
-    /// Blocks until the last submission is done and re-arms the fence.
-    pub fn wait(&self) -> Result<(), GpuError> {
-        // SAFETY: the fence belongs to this device and was passed to the last `submit`.
-        unsafe {
-            self.ctx.device.wait_for_fences(&[self.fence], true, u64::MAX)?;
-            self.ctx.device.reset_fences(&[self.fence])?;
-        }
-        Ok(())
-    }
-}
-
-impl Drop for Submission {
-    fn drop(&mut self) {
-        // SAFETY: a submission may still be pending (never collected, or device loss): waiting
-        // for idle first makes destruction safe.
-        unsafe {
-            let _ = self.ctx.device.device_wait_idle();
-            self.ctx.device.destroy_fence(self.fence, None);
-            self.ctx.device.destroy_command_pool(self.pool, None);
-        }
     }
 }
 
@@ -385,7 +298,7 @@ impl TimestampPool {
     pub fn new(ctx: &Arc<GpuContext>, count: u32) -> Result<Self, GpuError> {
         let info = vk::QueryPoolCreateInfo::default().query_type(vk::QueryType::TIMESTAMP).query_count(count);
         // SAFETY: valid create info; destroyed in Drop.
-        let pool = unsafe { ctx.device.create_query_pool(&info, None) }?;
+        let pool = unsafe { ctx.device.create_query_pool(&info, None) }.call("vkCreateQueryPool")?;
         Ok(TimestampPool { ctx: ctx.clone(), pool, count })
     }
 
@@ -400,7 +313,8 @@ impl TimestampPool {
                 &mut ticks,
                 vk::QueryResultFlags::TYPE_64 | vk::QueryResultFlags::WAIT,
             )
-        }?;
+        }
+        .call("vkGetQueryPoolResults")?;
         let period = self.ctx.info.timestamp_period_ns as f64 * 1e-6;
         Ok(ticks.windows(2).map(|w| w[1].saturating_sub(w[0]) as f64 * period).collect())
     }

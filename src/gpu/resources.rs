@@ -1,90 +1,72 @@
 //! Owners of buffers and images with their memory. Each holds an `Arc<GpuContext>` so the device
-//! outlives it, and destroys its objects in `Drop`.
+//! outlives it, and destroys its objects in `Drop`, in reverse creation order.
+//!
+//! Where a buffer's memory lives is decided by [`super::memory::place`] from what the buffer is
+//! for ([`MemoryUse`]) and the device's memory table. A buffer the host writes or reads is
+//! either mapped itself (lavapipe, integrated GPUs, resizable BAR) or a device-local buffer with
+//! a host-side staging twin: the caller records the copy between them into the batch's command
+//! buffer ([`Buffer::record_upload`], [`Buffer::record_readback`]).
 
 use std::sync::Arc;
 
 use ash::vk;
 
-use super::{GpuContext, GpuError};
+use super::memory::{MemoryUse, Transfer};
+use super::{GpuContext, GpuError, VkCall};
 
-/// Where a buffer's memory should live.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum MemoryUse {
-    /// Written by the host, read by the GPU (device-local when the device offers it mapped).
-    Upload,
-    /// Written by the GPU, read by the host (cached host memory when available).
-    Readback,
-    /// Only the GPU touches it.
-    DeviceOnly,
-}
-
-/// A buffer and its dedicated memory, mapped for the whole lifetime when host-visible.
-pub struct Buffer {
+/// One `VkBuffer` with its own memory, mapped for its whole lifetime when the placement says so.
+struct RawBuffer {
     ctx: Arc<GpuContext>,
-    pub(crate) buffer: vk::Buffer,
+    buffer: vk::Buffer,
     memory: vk::DeviceMemory,
     mapped: *mut u8,
-    pub size: u64,
+    coherent: bool,
+    allocation_size: u64,
+    size: u64,
 }
 
-// SAFETY: the mapped pointer is only dereferenced through `&mut self` / `&self` methods, so the
-// usual borrow rules serialise host access; Vulkan handles may move between threads.
-unsafe impl Send for Buffer {}
-
-impl Buffer {
-    pub fn new(
-        ctx: &Arc<GpuContext>,
-        size: u64,
-        usage: vk::BufferUsageFlags,
-        memory_use: MemoryUse,
-    ) -> Result<Self, GpuError> {
-        let size = size.max(16);
+impl RawBuffer {
+    fn new(ctx: &Arc<GpuContext>, size: u64, usage: vk::BufferUsageFlags, use_: MemoryUse) -> Result<Self, GpuError> {
         let info = vk::BufferCreateInfo::default().size(size).usage(usage).sharing_mode(vk::SharingMode::EXCLUSIVE);
         let device = &ctx.device;
         // SAFETY: valid create info; the buffer is destroyed in Drop (or below on failure).
-        let buffer = unsafe { device.create_buffer(&info, None) }?;
+        let buffer = unsafe { device.create_buffer(&info, None) }.call("vkCreateBuffer")?;
         // SAFETY: `buffer` is a live buffer of this device.
         let requirements = unsafe { device.get_buffer_memory_requirements(buffer) };
-        let (required, preferred) = match memory_use {
-            MemoryUse::Upload => (
-                vk::MemoryPropertyFlags::HOST_VISIBLE | vk::MemoryPropertyFlags::HOST_COHERENT,
-                vk::MemoryPropertyFlags::DEVICE_LOCAL,
-            ),
-            MemoryUse::Readback => (
-                vk::MemoryPropertyFlags::HOST_VISIBLE | vk::MemoryPropertyFlags::HOST_COHERENT,
-                vk::MemoryPropertyFlags::HOST_CACHED,
-            ),
-            MemoryUse::DeviceOnly => (vk::MemoryPropertyFlags::empty(), vk::MemoryPropertyFlags::DEVICE_LOCAL),
-        };
-        let allocate = || -> Result<(vk::DeviceMemory, *mut u8), GpuError> {
-            let type_index =
-                ctx.memory_type(requirements.memory_type_bits, required, preferred).ok_or(GpuError::NoMemoryType)?;
-            let alloc =
-                vk::MemoryAllocateInfo::default().allocation_size(requirements.size).memory_type_index(type_index);
-            // SAFETY: the allocation info matches the buffer's requirements.
-            let memory = unsafe { device.allocate_memory(&alloc, None) }?;
+        let allocate = || -> Result<(vk::DeviceMemory, *mut u8, bool), GpuError> {
+            let placement = ctx.place(use_, requirements.size, requirements.memory_type_bits)?;
+            let memory = ctx.allocate(requirements.size, placement.memory_type)?;
             // SAFETY: fresh memory of a type the buffer allows, at offset 0.
-            let bound = unsafe { device.bind_buffer_memory(buffer, memory, 0) };
+            let bound = unsafe { device.bind_buffer_memory(buffer, memory, 0) }.call("vkBindBufferMemory");
             let mapped = bound.and_then(|_| {
-                if required.contains(vk::MemoryPropertyFlags::HOST_VISIBLE) {
-                    // SAFETY: host-visible memory, mapped once for the buffer's lifetime.
+                if placement.mapped {
+                    // SAFETY: host-visible memory (the placement checked), mapped once for the
+                    // buffer's lifetime and unmapped implicitly when it is freed.
                     unsafe { device.map_memory(memory, 0, vk::WHOLE_SIZE, vk::MemoryMapFlags::empty()) }
+                        .call("vkMapMemory")
                         .map(|p| p as *mut u8)
                 } else {
                     Ok(std::ptr::null_mut())
                 }
             });
             match mapped {
-                Ok(p) => Ok((memory, p)),
+                Ok(p) => Ok((memory, p, placement.coherent)),
                 Err(e) => {
-                    // SAFETY: the memory is not in use by anything.
-                    unsafe { device.free_memory(memory, None) };
-                    Err(e.into())
+                    ctx.free(memory, requirements.size);
+                    Err(e)
                 }
             }
         };
         match allocate() {
-            Ok((memory, mapped)) => Ok(Buffer { ctx: ctx.clone(), buffer, memory, mapped, size }),
+            Ok((memory, mapped, coherent)) => Ok(RawBuffer {
+                ctx: ctx.clone(),
+                buffer,
+                memory,
+                mapped,
+                coherent,
+                allocation_size: requirements.size,
+                size,
+            }),
             Err(e) => {
                 // SAFETY: the buffer was never used.
                 unsafe { device.destroy_buffer(buffer, None) };
@@ -93,57 +75,152 @@ impl Buffer {
         }
     }
 
-    /// A host-visible buffer filled with `data`.
-    pub fn with_data<T: bytemuck::Pod>(
-        ctx: &Arc<GpuContext>,
-        data: &[T],
-        usage: vk::BufferUsageFlags,
-    ) -> Result<Self, GpuError> {
-        let bytes: &[u8] = bytemuck::cast_slice(data);
-        let mut b = Buffer::new(ctx, bytes.len() as u64, usage, MemoryUse::Upload)?;
-        b.write(0, bytes);
-        Ok(b)
+    /// The mapped range of bytes [offset, offset + len) as Vulkan needs it for flushes and
+    /// invalidations of non-coherent memory.
+    fn mapped_range(&self, offset: u64, len: u64) -> vk::MappedMemoryRange<'static> {
+        let (offset, size) =
+            super::memory::non_coherent_range(offset, len, self.allocation_size, self.ctx.info.non_coherent_atom_size);
+        vk::MappedMemoryRange::default().memory(self.memory).offset(offset).size(size)
     }
 
-    /// Copies `bytes` into the mapped memory at `offset`. Panics only on a programming error
-    /// (unmapped buffer or out-of-range write), never on user input.
-    pub fn write(&mut self, offset: u64, bytes: &[u8]) {
+    fn write(&mut self, offset: u64, bytes: &[u8]) -> Result<(), GpuError> {
         assert!(!self.mapped.is_null(), "write to a buffer that is not host-visible");
         assert!(offset + bytes.len() as u64 <= self.size, "write past the end of a buffer");
-        // SAFETY: the range lies inside the mapping (checked above), coherent memory needs no
-        // flush, and `&mut self` excludes other host access.
+        // SAFETY: the range lies inside the mapping (checked above) and `&mut self` excludes
+        // other host access; the GPU does not use the buffer (its last batch was waited for).
         unsafe { std::ptr::copy_nonoverlapping(bytes.as_ptr(), self.mapped.add(offset as usize), bytes.len()) };
+        if !self.coherent && !bytes.is_empty() {
+            // SAFETY: the range is inside the mapped allocation and aligned by `mapped_range`.
+            unsafe { self.ctx.device.flush_mapped_memory_ranges(&[self.mapped_range(offset, bytes.len() as u64)]) }
+                .call("vkFlushMappedMemoryRanges")?;
+        }
+        Ok(())
     }
 
-    /// The mapped contents as a typed slice of `len` elements.
-    pub fn read<T: bytemuck::Pod>(&self, len: usize) -> Vec<T> {
+    fn read<T: bytemuck::Pod>(&self, len: usize) -> Result<Vec<T>, GpuError> {
         let bytes = len * std::mem::size_of::<T>();
         assert!(!self.mapped.is_null(), "read from a buffer that is not host-visible");
         assert!(bytes as u64 <= self.size, "read past the end of a buffer");
+        if !self.coherent && bytes != 0 {
+            // SAFETY: the range is inside the mapped allocation and aligned by `mapped_range`.
+            unsafe { self.ctx.device.invalidate_mapped_memory_ranges(&[self.mapped_range(0, bytes as u64)]) }
+                .call("vkInvalidateMappedMemoryRanges")?;
+        }
         let mut out = vec![T::zeroed(); len];
         // SAFETY: the range lies inside the mapping; the GPU finished writing it before the fence
-        // the caller waited on, and coherent memory needs no invalidate.
+        // the caller waited on, and the invalidate above made non-coherent writes visible.
         unsafe { std::ptr::copy_nonoverlapping(self.mapped, out.as_mut_ptr() as *mut u8, bytes) };
-        out
+        Ok(out)
     }
 }
 
-impl Drop for Buffer {
+impl Drop for RawBuffer {
     fn drop(&mut self) {
         // SAFETY: the owner waited for all work using this buffer; the buffer goes before the
         // memory bound to it.
-        unsafe {
-            self.ctx.device.destroy_buffer(self.buffer, None);
-            self.ctx.device.free_memory(self.memory, None);
-        }
+        unsafe { self.ctx.device.destroy_buffer(self.buffer, None) };
+        self.ctx.free(self.memory, self.allocation_size);
     }
 }
 
-/// A 2D-array image with dedicated device memory and one view over all its layers.
+/// A buffer as the passes see it: one `VkBuffer` the GPU uses, and, where the device's memory
+/// model needs it, a staging twin the host writes or reads.
+pub struct Buffer {
+    // The staging twin goes first: it is the younger of the two.
+    staging: Option<RawBuffer>,
+    device: RawBuffer,
+    pub size: u64,
+}
+
+// SAFETY: the mapped pointers are only dereferenced through `&mut self` / `&self` methods, so the
+// usual borrow rules serialise host access; Vulkan handles may move between threads.
+unsafe impl Send for Buffer {}
+
+impl Buffer {
+    pub fn new(
+        ctx: &Arc<GpuContext>,
+        size: u64,
+        usage: vk::BufferUsageFlags,
+        use_: MemoryUse,
+    ) -> Result<Self, GpuError> {
+        let size = size.max(16);
+        let staged = ctx.place_transfer(use_, size)? == Transfer::Staged;
+        let (device_usage, staging_use, staging_usage) = match use_ {
+            MemoryUse::Upload => (
+                usage | vk::BufferUsageFlags::TRANSFER_DST,
+                MemoryUse::StagingUpload,
+                vk::BufferUsageFlags::TRANSFER_SRC,
+            ),
+            MemoryUse::Readback => (
+                usage | vk::BufferUsageFlags::TRANSFER_SRC,
+                MemoryUse::StagingReadback,
+                vk::BufferUsageFlags::TRANSFER_DST,
+            ),
+            _ => (usage, use_, usage),
+        };
+        let device = RawBuffer::new(ctx, size, if staged { device_usage } else { usage }, use_)?;
+        let staging = if staged { Some(RawBuffer::new(ctx, size, staging_usage, staging_use)?) } else { None };
+        Ok(Buffer { staging, device, size })
+    }
+
+    /// The buffer shaders, draws and copies on the GPU use.
+    pub fn handle(&self) -> vk::Buffer {
+        self.device.buffer
+    }
+
+    /// The buffer the host writes or reads: the staging twin, or the buffer itself.
+    fn host_side(&self) -> &RawBuffer {
+        self.staging.as_ref().unwrap_or(&self.device)
+    }
+
+    /// Writes `bytes` at `offset` for the GPU: into the mapped buffer, or into its staging twin
+    /// (then [`Self::record_upload`] must copy it over before the GPU reads it).
+    pub fn write(&mut self, offset: u64, bytes: &[u8]) -> Result<(), GpuError> {
+        match &mut self.staging {
+            Some(s) => s.write(offset, bytes),
+            None => self.device.write(offset, bytes),
+        }
+    }
+
+    /// Reads `len` elements the GPU wrote (through the staging twin when there is one, after
+    /// [`Self::record_readback`] copied them and the submission was waited for).
+    pub fn read<T: bytemuck::Pod>(&self, len: usize) -> Result<Vec<T>, GpuError> {
+        self.host_side().read(len)
+    }
+
+    /// Records the staging → device copy of the first `bytes` bytes (nothing when mapped).
+    /// The caller orders it before the GPU's reads with [`super::sync::uploads_to_readers`].
+    pub fn record_upload(&self, cmd: vk::CommandBuffer, bytes: u64) {
+        if let Some(s) = &self.staging {
+            self.copy(cmd, s.buffer, self.device.buffer, bytes);
+        }
+    }
+
+    /// Records the device → staging copy of the first `bytes` bytes (nothing when mapped).
+    /// The caller orders the GPU's writes before it and it before the host read.
+    pub fn record_readback(&self, cmd: vk::CommandBuffer, bytes: u64) {
+        if let Some(s) = &self.staging {
+            self.copy(cmd, self.device.buffer, s.buffer, bytes);
+        }
+    }
+
+    fn copy(&self, cmd: vk::CommandBuffer, src: vk::Buffer, dst: vk::Buffer, bytes: u64) {
+        if bytes == 0 {
+            return;
+        }
+        let region = [vk::BufferCopy { src_offset: 0, dst_offset: 0, size: bytes.min(self.size) }];
+        // SAFETY: `cmd` is recording; both buffers are owned by `self`, hold at least `size`
+        // bytes and were created with the transfer usage their role needs.
+        unsafe { self.device.ctx.device.cmd_copy_buffer(cmd, src, dst, &region) };
+    }
+}
+
+/// A 2D-array image with its own device memory and one view over all its layers.
 pub struct LayeredImage {
     ctx: Arc<GpuContext>,
     pub(crate) image: vk::Image,
     memory: vk::DeviceMemory,
+    allocation_size: u64,
     pub(crate) view: vk::ImageView,
     pub format: vk::Format,
     pub side: u32,
@@ -157,57 +234,56 @@ impl LayeredImage {
         side: u32,
         layers: u32,
         usage: vk::ImageUsageFlags,
-        samples: vk::SampleCountFlags,
     ) -> Result<Self, GpuError> {
-        let aspect =
-            if format == vk::Format::D32_SFLOAT { vk::ImageAspectFlags::DEPTH } else { vk::ImageAspectFlags::COLOR };
         let info = vk::ImageCreateInfo::default()
             .image_type(vk::ImageType::TYPE_2D)
             .format(format)
             .extent(vk::Extent3D { width: side, height: side, depth: 1 })
             .mip_levels(1)
             .array_layers(layers)
-            .samples(samples)
+            .samples(vk::SampleCountFlags::TYPE_1)
             .tiling(vk::ImageTiling::OPTIMAL)
             .usage(usage)
             .initial_layout(vk::ImageLayout::UNDEFINED);
         let device = &ctx.device;
         // SAFETY: valid create info; destroyed in Drop or below on failure.
-        let image = unsafe { device.create_image(&info, None) }?;
+        let image = unsafe { device.create_image(&info, None) }.call("vkCreateImage")?;
         // SAFETY: `image` is live.
         let requirements = unsafe { device.get_image_memory_requirements(image) };
         let result = (|| -> Result<(vk::DeviceMemory, vk::ImageView), GpuError> {
-            let type_index = ctx
-                .memory_type(
-                    requirements.memory_type_bits,
-                    vk::MemoryPropertyFlags::empty(),
-                    vk::MemoryPropertyFlags::DEVICE_LOCAL,
-                )
-                .ok_or(GpuError::NoMemoryType)?;
-            let alloc =
-                vk::MemoryAllocateInfo::default().allocation_size(requirements.size).memory_type_index(type_index);
-            // SAFETY: matches the image's requirements.
-            let memory = unsafe { device.allocate_memory(&alloc, None) }?;
+            let placement = ctx.place(MemoryUse::DeviceOnly, requirements.size, requirements.memory_type_bits)?;
+            let memory = ctx.allocate(requirements.size, placement.memory_type)?;
             let view_info = vk::ImageViewCreateInfo::default()
                 .image(image)
                 .view_type(vk::ImageViewType::TYPE_2D_ARRAY)
                 .format(format)
-                .subresource_range(full_range(aspect, layers));
+                .subresource_range(full_range(aspect_of(format), layers));
             // SAFETY: fresh memory bound at offset 0, then a view over the whole image.
             let view = unsafe {
-                device.bind_image_memory(image, memory, 0).and_then(|_| device.create_image_view(&view_info, None))
+                device
+                    .bind_image_memory(image, memory, 0)
+                    .call("vkBindImageMemory")
+                    .and_then(|_| device.create_image_view(&view_info, None).call("vkCreateImageView"))
             };
             match view {
                 Ok(v) => Ok((memory, v)),
                 Err(e) => {
-                    // SAFETY: unused memory.
-                    unsafe { device.free_memory(memory, None) };
-                    Err(e.into())
+                    ctx.free(memory, requirements.size);
+                    Err(e)
                 }
             }
         })();
         match result {
-            Ok((memory, view)) => Ok(LayeredImage { ctx: ctx.clone(), image, memory, view, format, side, layers }),
+            Ok((memory, view)) => Ok(LayeredImage {
+                ctx: ctx.clone(),
+                image,
+                memory,
+                allocation_size: requirements.size,
+                view,
+                format,
+                side,
+                layers,
+            }),
             Err(e) => {
                 // SAFETY: unused image.
                 unsafe { device.destroy_image(image, None) };
@@ -216,20 +292,22 @@ impl LayeredImage {
         }
     }
 
-    pub fn aspect(&self) -> vk::ImageAspectFlags {
-        if self.format == vk::Format::D32_SFLOAT {
-            vk::ImageAspectFlags::DEPTH
-        } else {
-            vk::ImageAspectFlags::COLOR
-        }
-    }
-
+    /// Every layer of the image: barriers always cover all of them, so no layer of the view a
+    /// pass binds is ever left in another layout than the pass declares.
     pub fn range(&self) -> vk::ImageSubresourceRange {
-        full_range(self.aspect(), self.layers)
+        full_range(aspect_of(self.format), self.layers)
     }
 }
 
-pub fn full_range(aspect: vk::ImageAspectFlags, layers: u32) -> vk::ImageSubresourceRange {
+fn aspect_of(format: vk::Format) -> vk::ImageAspectFlags {
+    if format == vk::Format::D32_SFLOAT {
+        vk::ImageAspectFlags::DEPTH
+    } else {
+        vk::ImageAspectFlags::COLOR
+    }
+}
+
+fn full_range(aspect: vk::ImageAspectFlags, layers: u32) -> vk::ImageSubresourceRange {
     vk::ImageSubresourceRange::default()
         .aspect_mask(aspect)
         .base_mip_level(0)
@@ -245,7 +323,7 @@ impl Drop for LayeredImage {
         unsafe {
             self.ctx.device.destroy_image_view(self.view, None);
             self.ctx.device.destroy_image(self.image, None);
-            self.ctx.device.free_memory(self.memory, None);
         }
+        self.ctx.free(self.memory, self.allocation_size);
     }
 }

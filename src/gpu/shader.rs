@@ -50,6 +50,9 @@ impl ShaderCompiler {
         options.set_target_env(shaderc::TargetEnv::Vulkan, shaderc::EnvVersion::Vulkan1_3 as u32);
         options.set_optimization_level(shaderc::OptimizationLevel::Performance);
         options.set_generate_debug_info();
+        for (k, v) in crate::abi::glsl_defines() {
+            options.add_macro_definition(k, Some(&v));
+        }
         for (k, v) in defines {
             options.add_macro_definition(k, Some(v));
         }

@@ -1,0 +1,183 @@
+//! The shader ABI: every constant and struct layout the host and the shaders share.
+//!
+//! The constants are the single source: [`glsl_defines`] hands them to every shader compile as
+//! `#define`s (glsl/thumbgal.glsl refuses to compile without them), and the host sizes its
+//! buffers and dispatches from the same values. The structs are `#[repr(C)]` mirrors of the
+//! std430 structs in glsl/thumbgal.glsl; sizes and field offsets are asserted at compile time.
+
+use std::mem::{offset_of, size_of};
+
+use bytemuck::{Pod, Zeroable};
+
+pub const MAX_TERMINALS: usize = 64;
+pub const LUMINANCE_BINS: usize = 256;
+pub const WEIGHT_FRACTION_BITS: u32 = 19;
+pub const AREA_FRACTION_BITS: u32 = 10;
+
+pub const BINDING_JOBS: u32 = 0;
+pub const BINDING_FACES: u32 = 1;
+pub const BINDING_VISIBILITY: u32 = 2;
+pub const BINDING_COUNTERS: u32 = 3;
+pub const BINDING_VISIBLE_BITS: u32 = 4;
+pub const BINDING_PIXEL_WEIGHTS: u32 = 5;
+pub const BINDING_VECTORS: u32 = 6;
+pub const BINDING_FACE_PLANES: u32 = 7;
+pub const BINDING_THUMBNAILS: u32 = 8;
+pub const BINDING_FACE_TALLIES: u32 = 9;
+
+pub const VARIANT_BESTVIEW: u32 = 0;
+pub const VARIANT_CLUSTER: u32 = 1;
+
+/// Invocations of the 1D reduction and finalize workgroups.
+pub const GROUP_WIDTH: u32 = 64;
+/// Rows one reduction workgroup walks down its column strip.
+pub const STRIP_ROWS: u32 = 64;
+/// Side of the 2D thumbnail workgroup.
+pub const THUMBNAIL_GROUP: u32 = 8;
+
+/// The ABI constants as GLSL `#define`s, for every shader compile.
+pub fn glsl_defines() -> Vec<(&'static str, String)> {
+    let u = |v: u32| format!("{v}u");
+    vec![
+        ("MAX_TERMINALS", MAX_TERMINALS.to_string()),
+        ("LUMINANCE_BINS", LUMINANCE_BINS.to_string()),
+        ("WEIGHT_FRACTION_BITS", WEIGHT_FRACTION_BITS.to_string()),
+        ("AREA_FRACTION_BITS", AREA_FRACTION_BITS.to_string()),
+        ("BINDING_JOBS", BINDING_JOBS.to_string()),
+        ("BINDING_FACES", BINDING_FACES.to_string()),
+        ("BINDING_VISIBILITY", BINDING_VISIBILITY.to_string()),
+        ("BINDING_COUNTERS", BINDING_COUNTERS.to_string()),
+        ("BINDING_VISIBLE_BITS", BINDING_VISIBLE_BITS.to_string()),
+        ("BINDING_PIXEL_WEIGHTS", BINDING_PIXEL_WEIGHTS.to_string()),
+        ("BINDING_VECTORS", BINDING_VECTORS.to_string()),
+        ("BINDING_FACE_PLANES", BINDING_FACE_PLANES.to_string()),
+        ("BINDING_THUMBNAILS", BINDING_THUMBNAILS.to_string()),
+        ("BINDING_FACE_TALLIES", BINDING_FACE_TALLIES.to_string()),
+        ("VARIANT_BESTVIEW", u(VARIANT_BESTVIEW)),
+        ("VARIANT_CLUSTER", u(VARIANT_CLUSTER)),
+        // Used in `layout(local_size_x = ...)`, which takes a plain integer literal.
+        ("GROUP_WIDTH", GROUP_WIDTH.to_string()),
+        ("STRIP_ROWS", STRIP_ROWS.to_string()),
+        ("THUMBNAIL_GROUP", THUMBNAIL_GROUP.to_string()),
+    ]
+}
+
+/// GLSL `Job`: one layer, a mesh seen by a camera.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Pod, Zeroable)]
+pub struct JobRecord {
+    pub view_proj: [[f32; 4]; 4],
+    pub view_rows: [[f32; 4]; 3],
+    pub face_offset: u32,
+    pub face_count: u32,
+    pub visible_base: u32,
+    pub terminal_count: u32,
+    /// Focal length in pixels of this job's projection at the batch's resolution.
+    pub focal_px: f32,
+    pub reserved: [u32; 3],
+}
+
+/// GLSL `Face`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Pod, Zeroable, PartialEq)]
+pub struct FaceRecord {
+    pub normal: [f32; 3],
+    pub terminal: u32,
+    pub color: [f32; 3],
+    pub area_fixed: u32,
+}
+
+/// GLSL `FaceTally` (the face-runs strategy's per-face pixel and weight counts).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Pod, Zeroable)]
+pub struct FaceTally {
+    pub weight: u64,
+    pub pixels: u32,
+    pub reserved: u32,
+}
+
+/// GLSL `LayerCounters`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Pod, Zeroable, PartialEq, Eq)]
+pub struct LayerCounters {
+    pub object_pixels: u32,
+    pub silhouette_edges: u32,
+    pub r_minus_min_x: u32,
+    pub r_minus_min_y: u32,
+    pub max_x_plus1: u32,
+    pub max_y_plus1: u32,
+    pub normal_left: u32,
+    pub normal_right: u32,
+    pub normal_up: u32,
+    pub visible_faces: u32,
+    pub visible_area_fixed: u64,
+    pub luminance_hist: [u32; LUMINANCE_BINS],
+    pub terminal_pixels: [u32; MAX_TERMINALS],
+    pub terminal_weight: [u64; MAX_TERMINALS],
+}
+
+/// GLSL `ReducePush`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Pod, Zeroable)]
+pub struct ReducePush {
+    pub resolution: u32,
+    pub job_count: u32,
+    pub variant: u32,
+    pub reserved: u32,
+}
+
+/// GLSL `ThumbnailPush`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Pod, Zeroable)]
+pub struct ThumbnailPush {
+    pub size: u32,
+    pub supersample: u32,
+    pub job_count: u32,
+    pub reserved: u32,
+}
+
+/// One vertex of the visibility pass: position and mesh-local face index.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Pod, Zeroable)]
+pub struct VisibilityVertex {
+    pub position: [f32; 3],
+    pub face: u32,
+}
+
+// std430 sizes and offsets, as glslang lays out the GLSL structs.
+const _: () = {
+    assert!(size_of::<JobRecord>() == 144);
+    assert!(offset_of!(JobRecord, view_rows) == 64);
+    assert!(offset_of!(JobRecord, face_offset) == 112);
+    assert!(offset_of!(JobRecord, terminal_count) == 124);
+    assert!(offset_of!(JobRecord, focal_px) == 128);
+    assert!(size_of::<FaceRecord>() == 32);
+    assert!(offset_of!(FaceRecord, terminal) == 12);
+    assert!(offset_of!(FaceRecord, color) == 16);
+    assert!(offset_of!(FaceRecord, area_fixed) == 28);
+    assert!(size_of::<FaceTally>() == 16);
+    assert!(offset_of!(FaceTally, pixels) == 8);
+    assert!(size_of::<LayerCounters>() == 1840);
+    assert!(offset_of!(LayerCounters, visible_faces) == 36);
+    assert!(offset_of!(LayerCounters, visible_area_fixed) == 40);
+    assert!(offset_of!(LayerCounters, luminance_hist) == 48);
+    assert!(offset_of!(LayerCounters, terminal_pixels) == 48 + 4 * LUMINANCE_BINS);
+    assert!(offset_of!(LayerCounters, terminal_weight) == 48 + 4 * LUMINANCE_BINS + 4 * MAX_TERMINALS);
+    assert!(size_of::<ReducePush>() == 16);
+    assert!(size_of::<ThumbnailPush>() == 16);
+    assert!(size_of::<VisibilityVertex>() == 16);
+    assert!(offset_of!(VisibilityVertex, face) == 12);
+};
+
+/// `VkDrawIndexedIndirectCommand`, one per job; `first_instance` is the job (and layer) index.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Pod, Zeroable)]
+pub struct DrawCommand {
+    pub index_count: u32,
+    pub instance_count: u32,
+    pub first_index: u32,
+    pub vertex_offset: i32,
+    pub first_instance: u32,
+}
+
+const _: () = assert!(size_of::<DrawCommand>() == 20);

@@ -1,0 +1,513 @@
+//! Batches and their slots: what one batch costs in memory, how a list of jobs is split into
+//! batches that fit, and the per-batch resources (target, buffers, descriptor set, command
+//! buffer) a slot keeps and reuses.
+
+use std::ops::Range;
+use std::sync::Arc;
+
+use ash::vk;
+
+use super::memory::MemoryUse;
+use super::pipelines::{TimestampPool, DEPTH_FORMAT, VISIBILITY_FORMAT};
+use super::prepare::{job_record, Job, PreparedMesh};
+use super::resources::{Buffer, LayeredImage};
+use super::sync::Submission;
+use super::{GpuContext, GpuError};
+use crate::abi::{DrawCommand, FaceRecord, FaceTally, JobRecord, LayerCounters};
+use crate::attributes::pixel_weights;
+
+/// Timestamps written per batch: start, after raster, after reduce, after finalize, after readback.
+pub const TIMESTAMPS: u32 = 5;
+
+/// What a batch reads back besides the vectors.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Readback {
+    /// Only the attribute vectors (the analysis path).
+    Vectors,
+    /// Also every visibility layer and every layer's counters (CPU reference, tests).
+    Everything,
+    /// Only the visibility layers, with no GPU reduction at all: the input of the CPU
+    /// reference path that benchmarks compare against.
+    LayersOnly,
+    /// Nothing: raster only, the floor benchmarks compare whole runs against.
+    RasterOnly,
+}
+
+impl Readback {
+    pub fn copies_layers(self) -> bool {
+        matches!(self, Readback::Everything | Readback::LayersOnly)
+    }
+
+    pub fn reduces_on_gpu(self) -> bool {
+        matches!(self, Readback::Vectors | Readback::Everything)
+    }
+}
+
+/// The memory one batch may take and the device limits it must respect.
+#[derive(Clone, Copy, Debug)]
+pub struct BatchLimits {
+    /// Bytes of one slot's share of the memory budget (a soft limit: a single job may exceed it).
+    pub slot_budget: u64,
+    /// Largest range of one storage-buffer binding.
+    pub max_binding: u64,
+    /// Most layers of one target (framebuffer layers, image layers, dispatch depth, draws).
+    pub max_layers: u32,
+    /// Whether jobs need per-face tallies (the face-runs strategy).
+    pub face_tallies: bool,
+}
+
+impl BatchLimits {
+    /// Bytes one layer costs at `resolution` apart from its mesh: ids and depth, the layer
+    /// readback copy, counters (and their readback copy), vector (and its staging twin), job
+    /// record and draw command.
+    pub fn layer_bytes(resolution: u32, readback: Readback) -> u64 {
+        let pixels = resolution as u64 * resolution as u64;
+        let copy = if readback.copies_layers() { pixels * 4 } else { 0 };
+        let counters = std::mem::size_of::<LayerCounters>() as u64 * 2;
+        pixels * 8
+            + copy
+            + counters
+            + 2 * 32
+            + std::mem::size_of::<JobRecord>() as u64
+            + std::mem::size_of::<DrawCommand>() as u64
+    }
+
+    /// Bytes of per-face state one job of `mesh` needs: visible bits and, for face runs, tallies.
+    pub fn face_state_bytes(&self, mesh: &PreparedMesh) -> u64 {
+        let words = mesh.visible_words() as u64;
+        words * 4 + if self.face_tallies { words * 32 * std::mem::size_of::<FaceTally>() as u64 } else { 0 }
+    }
+
+    /// The most jobs one batch at `resolution` holds whatever their meshes: the budget over the
+    /// layer cost, and the device's layer limit.
+    pub fn capacity(&self, resolution: u32, readback: Readback) -> usize {
+        let by_memory = (self.slot_budget / Self::layer_bytes(resolution, readback)).max(1);
+        by_memory.min(self.max_layers as u64) as usize
+    }
+
+    /// Splits `jobs` into consecutive ranges that each fit one batch: the job count, the memory
+    /// budget (meshes counted once per batch) and every storage binding's range. A job that
+    /// alone breaks a hard device limit is an error naming it.
+    pub fn plan(
+        &self,
+        meshes: &[&PreparedMesh],
+        jobs: &[Job],
+        resolution: u32,
+        readback: Readback,
+    ) -> Result<Vec<Range<usize>>, GpuError> {
+        let capacity = self.capacity(resolution, readback);
+        let layer = Self::layer_bytes(resolution, readback);
+        let mut ranges = Vec::new();
+        let mut start = 0;
+        let mut cost = BatchCost::default();
+        let mut seen = vec![false; meshes.len()];
+        for (i, job) in jobs.iter().enumerate() {
+            let mesh = meshes.get(job.mesh).ok_or(GpuError::BadJob { job: i, mesh: job.mesh })?;
+            let mut next = cost;
+            next.add_job(self, mesh, !seen[job.mesh], layer);
+            let fits = i - start < capacity && next.bytes <= self.slot_budget && next.fits_bindings(self.max_binding);
+            if !fits && i > start {
+                ranges.push(start..i);
+                start = i;
+                seen.iter_mut().for_each(|s| *s = false);
+                next = BatchCost::default();
+                next.add_job(self, mesh, true, layer);
+            }
+            if !next.fits_bindings(self.max_binding) {
+                return Err(GpuError::ModelTooLarge {
+                    faces: mesh.faces.len(),
+                    needed: next.largest_binding(),
+                    limit: self.max_binding,
+                });
+            }
+            seen[job.mesh] = true;
+            cost = next;
+        }
+        if start < jobs.len() {
+            ranges.push(start..jobs.len());
+        }
+        Ok(ranges)
+    }
+}
+
+/// Running totals of one batch being planned.
+#[derive(Clone, Copy, Debug, Default)]
+struct BatchCost {
+    bytes: u64,
+    faces: u64,
+    visible_words: u64,
+    jobs: u64,
+}
+
+impl BatchCost {
+    fn add_job(&mut self, limits: &BatchLimits, mesh: &PreparedMesh, new_mesh: bool, layer_bytes: u64) {
+        self.jobs += 1;
+        self.bytes += layer_bytes + limits.face_state_bytes(mesh);
+        self.visible_words += mesh.visible_words() as u64;
+        if new_mesh {
+            self.bytes += mesh.gpu_bytes();
+            self.faces += mesh.faces.len() as u64;
+        }
+    }
+
+    /// The largest storage binding this batch needs: faces, tallies, counters or job records.
+    fn largest_binding(&self) -> u64 {
+        [
+            self.faces * std::mem::size_of::<FaceRecord>() as u64,
+            self.visible_words * 32 * std::mem::size_of::<FaceTally>() as u64,
+            self.jobs * std::mem::size_of::<LayerCounters>() as u64,
+        ]
+        .into_iter()
+        .max()
+        .unwrap_or(0)
+    }
+
+    fn fits_bindings(&self, max_binding: u64) -> bool {
+        self.largest_binding() <= max_binding
+    }
+}
+
+/// A buffer that is reallocated only when a batch needs more room.
+pub struct GrowableBuffer {
+    usage: vk::BufferUsageFlags,
+    use_: MemoryUse,
+    pub buffer: Option<Buffer>,
+    /// Set when the buffer was (re)allocated: its contents are undefined until someone who
+    /// needs them initialised (the face tallies are zero-filled once, then kept zero).
+    pub fresh: bool,
+}
+
+impl GrowableBuffer {
+    pub fn new(usage: vk::BufferUsageFlags, use_: MemoryUse) -> Self {
+        GrowableBuffer { usage, use_, buffer: None, fresh: false }
+    }
+
+    pub fn ensure(&mut self, ctx: &Arc<GpuContext>, size: u64) -> Result<&mut Buffer, GpuError> {
+        if self.buffer.as_ref().is_none_or(|b| b.size < size) {
+            // Grow by half again so a slowly growing workload does not reallocate every batch.
+            self.buffer = None;
+            self.buffer = Some(Buffer::new(ctx, size + size / 2, self.usage, self.use_)?);
+            self.fresh = true;
+        }
+        self.buffer.as_mut().ok_or(GpuError::NoMemoryType)
+    }
+
+    /// Writes the parts back to back, without gathering them in host memory first; returns the
+    /// buffer and the bytes written.
+    pub fn upload_parts<'a, T: bytemuck::Pod>(
+        &mut self,
+        ctx: &Arc<GpuContext>,
+        parts: impl Iterator<Item = &'a [T]> + Clone,
+    ) -> Result<(vk::Buffer, u64), GpuError> {
+        let total: u64 = parts.clone().map(|p| std::mem::size_of_val(p) as u64).sum();
+        let b = self.ensure(ctx, total)?;
+        let mut offset = 0u64;
+        for part in parts {
+            let bytes: &[u8] = bytemuck::cast_slice(part);
+            b.write(offset, bytes)?;
+            offset += bytes.len() as u64;
+        }
+        Ok((b.handle(), total))
+    }
+
+    pub fn upload<T: bytemuck::Pod>(
+        &mut self,
+        ctx: &Arc<GpuContext>,
+        data: &[T],
+    ) -> Result<(vk::Buffer, u64), GpuError> {
+        self.upload_parts(ctx, std::iter::once(data))
+    }
+
+    /// Records the staging copy of the first `bytes` bytes, if this buffer is staged.
+    pub fn record_upload(&self, cmd: vk::CommandBuffer, bytes: u64) {
+        if let Some(b) = &self.buffer {
+            b.record_upload(cmd, bytes);
+        }
+    }
+
+    pub fn record_readback(&self, cmd: vk::CommandBuffer, bytes: u64) {
+        if let Some(b) = &self.buffer {
+            b.record_readback(cmd, bytes);
+        }
+    }
+
+    pub fn read<T: bytemuck::Pod>(&self, len: usize) -> Result<Vec<T>, GpuError> {
+        match &self.buffer {
+            Some(b) => b.read(len),
+            None => Ok(Vec::new()),
+        }
+    }
+}
+
+/// The layered visibility target: ids and depth, one layer per job.
+pub struct VisibilityTarget {
+    pub ids: LayeredImage,
+    pub depth: LayeredImage,
+}
+
+impl VisibilityTarget {
+    fn new(ctx: &Arc<GpuContext>, side: u32, layers: u32) -> Result<Self, GpuError> {
+        let ids = LayeredImage::new(
+            ctx,
+            VISIBILITY_FORMAT,
+            side,
+            layers,
+            vk::ImageUsageFlags::COLOR_ATTACHMENT | vk::ImageUsageFlags::STORAGE | vk::ImageUsageFlags::TRANSFER_SRC,
+        )?;
+        let depth = LayeredImage::new(ctx, DEPTH_FORMAT, side, layers, vk::ImageUsageFlags::DEPTH_STENCIL_ATTACHMENT)?;
+        Ok(VisibilityTarget { ids, depth })
+    }
+}
+
+/// What one uploaded batch binds and copies, with the bytes each part uses.
+pub struct UploadedBatch {
+    pub layers: u32,
+    pub resolution: u32,
+    pub vertex_buffer: vk::Buffer,
+    pub index_buffer: vk::Buffer,
+    pub draw_buffer: vk::Buffer,
+    /// Bytes written into each upload buffer, for their staging copies.
+    pub upload_bytes: UploadBytes,
+    pub counter_buffer: vk::Buffer,
+    pub counter_bytes: u64,
+    pub bits_buffer: vk::Buffer,
+    pub bits_bytes: u64,
+    pub tally_buffer: vk::Buffer,
+    /// The tally buffer is new and must be zeroed once (reduce_faces keeps it zero after).
+    pub zero_tallies: bool,
+    pub vector_bytes: u64,
+    pub layer_bytes: u64,
+    pub thumbnail_bytes: u64,
+    /// (binding, buffer, bytes used) of every storage buffer the passes bind.
+    pub bindings: [(u32, vk::Buffer, u64); 9],
+    pub records: Vec<JobRecord>,
+    pub faces: Vec<FaceRecord>,
+}
+
+#[derive(Clone, Copy, Debug, Default)]
+pub struct UploadBytes {
+    pub vertices: u64,
+    pub indices: u64,
+    pub draws: u64,
+    pub jobs: u64,
+    pub faces: u64,
+    pub planes: u64,
+    pub weights: u64,
+}
+
+/// What a submitted batch needs to be read back.
+pub struct PendingBatch {
+    pub up: UploadedBatch,
+    pub readback: Readback,
+    pub upload_ms: f64,
+}
+
+/// One batch's worth of GPU resources: its command buffer, descriptor set, target, buffers and
+/// timestamps, and what its submission needs read back. The submission is the first field, so
+/// it is dropped (and, if still in flight, waited for) before the resources it uses.
+pub struct BatchSlot {
+    pub submission: Submission,
+    pub set: vk::DescriptorSet,
+    pub pending: Option<PendingBatch>,
+    pub target: Option<VisibilityTarget>,
+    /// The pixel weights uploaded for (resolution, focal length bits).
+    pub weights_key: Option<(u32, u32)>,
+    pub weights: GrowableBuffer,
+    pub vertices: GrowableBuffer,
+    pub indices: GrowableBuffer,
+    pub draws: GrowableBuffer,
+    pub jobs: GrowableBuffer,
+    pub faces: GrowableBuffer,
+    pub planes: GrowableBuffer,
+    pub counters: GrowableBuffer,
+    pub counters_readback: GrowableBuffer,
+    pub visible_bits: GrowableBuffer,
+    pub tallies: GrowableBuffer,
+    pub vectors: GrowableBuffer,
+    pub layers_readback: GrowableBuffer,
+    pub thumbnail_pixels: GrowableBuffer,
+    pub timestamps: TimestampPool,
+}
+
+impl BatchSlot {
+    pub fn new(ctx: &Arc<GpuContext>, set: vk::DescriptorSet) -> Result<Self, GpuError> {
+        use vk::BufferUsageFlags as U;
+        let device_storage = U::STORAGE_BUFFER | U::TRANSFER_DST | U::TRANSFER_SRC;
+        Ok(BatchSlot {
+            submission: Submission::new(ctx)?,
+            set,
+            pending: None,
+            target: None,
+            weights_key: None,
+            weights: GrowableBuffer::new(U::STORAGE_BUFFER, MemoryUse::Upload),
+            vertices: GrowableBuffer::new(U::VERTEX_BUFFER, MemoryUse::Upload),
+            indices: GrowableBuffer::new(U::INDEX_BUFFER, MemoryUse::Upload),
+            draws: GrowableBuffer::new(U::INDIRECT_BUFFER, MemoryUse::Upload),
+            jobs: GrowableBuffer::new(U::STORAGE_BUFFER, MemoryUse::Upload),
+            faces: GrowableBuffer::new(U::STORAGE_BUFFER, MemoryUse::Upload),
+            planes: GrowableBuffer::new(U::STORAGE_BUFFER, MemoryUse::Upload),
+            counters: GrowableBuffer::new(device_storage, MemoryUse::DeviceOnly),
+            counters_readback: GrowableBuffer::new(U::TRANSFER_DST, MemoryUse::StagingReadback),
+            visible_bits: GrowableBuffer::new(device_storage, MemoryUse::DeviceOnly),
+            tallies: GrowableBuffer::new(device_storage, MemoryUse::DeviceOnly),
+            vectors: GrowableBuffer::new(U::STORAGE_BUFFER, MemoryUse::Readback),
+            layers_readback: GrowableBuffer::new(U::TRANSFER_DST, MemoryUse::StagingReadback),
+            thumbnail_pixels: GrowableBuffer::new(U::STORAGE_BUFFER, MemoryUse::Readback),
+            timestamps: TimestampPool::new(ctx, TIMESTAMPS)?,
+        })
+    }
+
+    /// Uploads the geometry and tables of one batch (all jobs must share one focal length),
+    /// makes sure every buffer and the target are large enough, and returns what the passes
+    /// bind. `capacity` sizes a new target; `thumbnail_bytes` is the thumbnail output, if any.
+    #[allow(clippy::too_many_arguments)]
+    pub fn upload(
+        &mut self,
+        ctx: &Arc<GpuContext>,
+        meshes: &[&PreparedMesh],
+        jobs: &[Job],
+        resolution: u32,
+        capacity: usize,
+        readback: Readback,
+        face_tallies: bool,
+        thumbnail_bytes: u64,
+    ) -> Result<UploadedBatch, GpuError> {
+        let layers = jobs.len() as u32;
+        // Geometry and tables of all meshes in one vertex, index and face buffer each.
+        let mut placement = Vec::with_capacity(meshes.len());
+        let (mut first_index, mut first_vertex, mut first_face) = (0u32, 0i32, 0u32);
+        for m in meshes {
+            placement.push((first_index, first_vertex, first_face));
+            first_index += m.indices.len() as u32;
+            first_vertex += m.vertices.len() as i32;
+            first_face += m.faces.len() as u32;
+        }
+        let mut records = Vec::with_capacity(jobs.len());
+        let mut draws = Vec::with_capacity(jobs.len());
+        let mut visible_words = 0u32;
+        for (i, job) in jobs.iter().enumerate() {
+            let mesh = meshes.get(job.mesh).ok_or(GpuError::BadJob { job: i, mesh: job.mesh })?;
+            let (first_index, vertex_offset, face_offset) = placement[job.mesh];
+            records.push(job_record(job, resolution, face_offset, mesh, visible_words));
+            visible_words += mesh.visible_words();
+            draws.push(DrawCommand {
+                index_count: mesh.indices.len() as u32,
+                instance_count: 1,
+                first_index,
+                vertex_offset,
+                first_instance: i as u32,
+            });
+        }
+        let focal = records.first().map_or(0.0, |r| r.focal_px);
+        if let Some(i) = records.iter().position(|r| r.focal_px.to_bits() != focal.to_bits()) {
+            return Err(GpuError::MixedFocalLengths { job: i });
+        }
+
+        if self.target.as_ref().is_none_or(|t| t.ids.side != resolution || t.ids.layers < layers) {
+            self.target = None;
+            // A batch that fills more than half the capacity is likely followed by more like
+            // it: allocate the whole capacity once instead of growing layer by layer.
+            let want = if layers as usize * 2 > capacity { capacity as u32 } else { layers };
+            self.target = Some(VisibilityTarget::new(ctx, resolution, want.max(layers))?);
+        }
+        let weights_key = (resolution, focal.to_bits());
+        let weights_bytes = if readback.reduces_on_gpu() {
+            if self.weights_key != Some(weights_key) {
+                self.weights_key = None;
+                self.weights.upload(ctx, &pixel_weights(resolution, focal))?;
+                self.weights_key = Some(weights_key);
+            }
+            resolution as u64 * resolution as u64 * 4
+        } else {
+            // Thumbnails and the raster-only paths never read the weights.
+            self.weights.ensure(ctx, 16)?;
+            16
+        };
+
+        let (vertex_buffer, vertices) =
+            self.vertices.upload_parts(ctx, meshes.iter().map(|m| m.vertices.as_slice()))?;
+        let (index_buffer, indices) = self.indices.upload_parts(ctx, meshes.iter().map(|m| m.indices.as_slice()))?;
+        let (draw_buffer, draw_bytes) = self.draws.upload(ctx, &draws)?;
+        let (job_buffer, job_bytes) = self.jobs.upload(ctx, &records)?;
+        let (face_buffer, face_bytes) = self.faces.upload_parts(ctx, meshes.iter().map(|m| m.faces.as_slice()))?;
+        let (plane_buffer, plane_bytes) = self.planes.upload_parts(ctx, meshes.iter().map(|m| m.planes.as_slice()))?;
+        let counter_bytes = (jobs.len() * std::mem::size_of::<LayerCounters>()) as u64;
+        let counter_buffer = self.counters.ensure(ctx, counter_bytes)?.handle();
+        if readback == Readback::Everything {
+            self.counters_readback.ensure(ctx, counter_bytes)?;
+        }
+        let bits_bytes = visible_words.max(1) as u64 * 4;
+        let bits_buffer = self.visible_bits.ensure(ctx, bits_bytes)?.handle();
+        let vector_bytes = jobs.len() as u64 * 32;
+        let vector_buffer = self.vectors.ensure(ctx, vector_bytes)?.handle();
+        let layer_bytes = resolution as u64 * resolution as u64 * 4;
+        if readback.copies_layers() {
+            self.layers_readback.ensure(ctx, layer_bytes * layers as u64)?;
+        }
+        // Face tallies share the visible bits' numbering: 32 slots per word.
+        let tally_bytes = if face_tallies && readback.reduces_on_gpu() {
+            visible_words.max(1) as u64 * 32 * std::mem::size_of::<FaceTally>() as u64
+        } else {
+            16
+        };
+        let tally_buffer = self.tallies.ensure(ctx, tally_bytes)?.handle();
+        // Zeroed once after each allocation; reduce_faces zeroes what it read after that.
+        let zero_tallies = std::mem::take(&mut self.tallies.fresh);
+        let thumbnail_buffer = self.thumbnail_pixels.ensure(ctx, thumbnail_bytes.max(16))?.handle();
+        let weights_buffer = self.weights.buffer.as_ref().map(Buffer::handle).ok_or(GpuError::NoMemoryType)?;
+        Ok(UploadedBatch {
+            layers,
+            resolution,
+            vertex_buffer,
+            index_buffer,
+            draw_buffer,
+            upload_bytes: UploadBytes {
+                vertices,
+                indices,
+                draws: draw_bytes,
+                jobs: job_bytes,
+                faces: face_bytes,
+                planes: plane_bytes,
+                weights: weights_bytes,
+            },
+            counter_buffer,
+            counter_bytes,
+            bits_buffer,
+            bits_bytes,
+            tally_buffer,
+            zero_tallies,
+            vector_bytes,
+            layer_bytes,
+            thumbnail_bytes,
+            bindings: [
+                (crate::abi::BINDING_JOBS, job_buffer, job_bytes),
+                (crate::abi::BINDING_FACES, face_buffer, face_bytes),
+                (crate::abi::BINDING_COUNTERS, counter_buffer, counter_bytes),
+                (crate::abi::BINDING_VISIBLE_BITS, bits_buffer, bits_bytes),
+                (crate::abi::BINDING_PIXEL_WEIGHTS, weights_buffer, weights_bytes),
+                (crate::abi::BINDING_VECTORS, vector_buffer, vector_bytes),
+                (crate::abi::BINDING_FACE_PLANES, plane_buffer, plane_bytes),
+                (crate::abi::BINDING_THUMBNAILS, thumbnail_buffer, thumbnail_bytes),
+                (crate::abi::BINDING_FACE_TALLIES, tally_buffer, tally_bytes),
+            ],
+            records,
+            // Only the CPU reference needs the face table on the host.
+            faces: if readback.copies_layers() {
+                meshes.iter().flat_map(|m| m.faces.iter().copied()).collect()
+            } else {
+                Vec::new()
+            },
+        })
+    }
+
+    /// Records the staging copies of every upload buffer (nothing where they are mapped).
+    pub fn record_uploads(&self, cmd: vk::CommandBuffer, bytes: &UploadBytes) {
+        self.vertices.record_upload(cmd, bytes.vertices);
+        self.indices.record_upload(cmd, bytes.indices);
+        self.draws.record_upload(cmd, bytes.draws);
+        self.jobs.record_upload(cmd, bytes.jobs);
+        self.faces.record_upload(cmd, bytes.faces);
+        self.planes.record_upload(cmd, bytes.planes);
+        self.weights.record_upload(cmd, bytes.weights);
+    }
+}

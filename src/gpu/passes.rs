@@ -1,0 +1,269 @@
+//! The passes of a batch, recorded into its command buffer: uploads, the layered visibility
+//! pass, the reduction (pixel pass, face pass, finalize), thumbnails, and the readback copies,
+//! with the barriers between them.
+
+use std::sync::Arc;
+
+use ash::vk;
+use vk::{AccessFlags2 as A, ImageLayout as L, PipelineStageFlags2 as S};
+
+use super::batch::{BatchSlot, Readback, UploadedBatch, VisibilityTarget, TIMESTAMPS};
+use super::pipelines::{AnalysisBindings, Pipeline};
+use super::shader::ShaderCompiler;
+use super::sync::{
+    compute_to_compute, compute_to_copy, gpu_to_host, image_transition, record_barriers, transfers_to_readers,
+};
+use super::{GpuContext, GpuError, ReductionStrategy};
+use crate::abi::{DrawCommand, ReducePush, ThumbnailPush, GROUP_WIDTH, STRIP_ROWS, THUMBNAIL_GROUP};
+use crate::attributes::Variant;
+
+/// The pipelines of every pass and the one descriptor layout they share.
+pub struct Passes {
+    // Pipelines go before the layout they were built with.
+    thumbnail: Pipeline,
+    finalize: Pipeline,
+    reduce_faces: Pipeline,
+    reduce_pixels: Pipeline,
+    visibility: Pipeline,
+    pub bindings: AnalysisBindings,
+    ctx: Arc<GpuContext>,
+}
+
+impl Passes {
+    pub fn new(ctx: &Arc<GpuContext>, strategy: ReductionStrategy) -> Result<Self, GpuError> {
+        let compiler = ShaderCompiler::new()?;
+        let bindings = AnalysisBindings::new(ctx)?;
+        let ((pixel_shader, pixel_defines), face_defines) = strategy.shaders();
+        Ok(Passes {
+            thumbnail: Pipeline::compute(ctx, &compiler, &bindings, "thumbnail.comp", &[])?,
+            finalize: Pipeline::compute(ctx, &compiler, &bindings, "finalize.comp", &[])?,
+            reduce_faces: Pipeline::compute(ctx, &compiler, &bindings, "reduce_faces.comp", face_defines)?,
+            reduce_pixels: Pipeline::compute(ctx, &compiler, &bindings, pixel_shader, pixel_defines)?,
+            visibility: Pipeline::visibility(ctx, &compiler, &bindings)?,
+            bindings,
+            ctx: ctx.clone(),
+        })
+    }
+
+    /// Points the slot's descriptor set at an uploaded batch.
+    pub fn bind(&self, slot: &BatchSlot, up: &UploadedBatch) -> Result<(), GpuError> {
+        let target = slot.target.as_ref().ok_or(GpuError::NoMemoryType)?;
+        self.bindings.update(slot.set, &up.bindings, target.ids.view);
+        Ok(())
+    }
+
+    /// Records a whole analysis batch: uploads and zero fills, raster, reduction (unless the
+    /// readback skips it), finalize, the readback copies, with timestamps between the passes.
+    pub fn record_analysis(
+        &self,
+        slot: &BatchSlot,
+        cmd: vk::CommandBuffer,
+        up: &UploadedBatch,
+        variant: Variant,
+        readback: Readback,
+    ) -> Result<(), GpuError> {
+        let d = &self.ctx.device;
+        let target = slot.target.as_ref().ok_or(GpuError::NoMemoryType)?;
+        let qp = slot.timestamps.pool;
+        let push = ReducePush { resolution: up.resolution, job_count: up.layers, variant: variant.code(), reserved: 0 };
+        // SAFETY: `cmd` is recording; every handle used belongs to the slot, which keeps it
+        // alive until the submission was waited for; the barriers order every write before its
+        // reads (checked by the synchronisation validation the tests run under).
+        unsafe {
+            d.cmd_reset_query_pool(cmd, qp, 0, TIMESTAMPS);
+            d.cmd_write_timestamp2(cmd, S::ALL_COMMANDS, qp, 0);
+            slot.record_uploads(cmd, &up.upload_bytes);
+            d.cmd_fill_buffer(cmd, up.counter_buffer, 0, up.counter_bytes, 0);
+            d.cmd_fill_buffer(cmd, up.bits_buffer, 0, up.bits_bytes, 0);
+            if up.zero_tallies {
+                d.cmd_fill_buffer(cmd, up.tally_buffer, 0, vk::WHOLE_SIZE, 0);
+            }
+        }
+        self.record_visibility(slot, target, cmd, up);
+        let reduce = readback.reduces_on_gpu();
+        // SAFETY: as above.
+        unsafe {
+            d.cmd_write_timestamp2(cmd, S::COLOR_ATTACHMENT_OUTPUT, qp, 1);
+            record_barriers(d, cmd, &[], &[ids_for_compute(target)]);
+            if reduce {
+                self.bind_compute(cmd, slot.set, bytemuck::bytes_of(&push));
+                d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, self.reduce_pixels.pipeline);
+                d.cmd_dispatch(cmd, up.resolution.div_ceil(GROUP_WIDTH), up.resolution.div_ceil(STRIP_ROWS), up.layers);
+                record_barriers(d, cmd, &[compute_to_compute()], &[]);
+                d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, self.reduce_faces.pipeline);
+                d.cmd_dispatch(cmd, up.layers, 1, 1);
+            }
+            d.cmd_write_timestamp2(cmd, S::COMPUTE_SHADER, qp, 2);
+            if reduce {
+                record_barriers(d, cmd, &[compute_to_compute()], &[]);
+                d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, self.finalize.pipeline);
+                d.cmd_dispatch(cmd, up.layers.div_ceil(GROUP_WIDTH), 1, 1);
+            }
+            d.cmd_write_timestamp2(cmd, S::COMPUTE_SHADER, qp, 3);
+
+            let layer_copy = readback.copies_layers().then(|| {
+                image_transition(
+                    target.ids.image,
+                    target.ids.range(),
+                    (S::COMPUTE_SHADER, A::SHADER_STORAGE_READ, L::GENERAL),
+                    (S::COPY, A::TRANSFER_READ, L::TRANSFER_SRC_OPTIMAL),
+                )
+            });
+            record_barriers(d, cmd, &[compute_to_copy()], layer_copy.as_slice());
+            if reduce {
+                slot.vectors.record_readback(cmd, up.vector_bytes);
+            }
+            if readback == Readback::Everything {
+                if let Some(copy) = &slot.counters_readback.buffer {
+                    let region = [vk::BufferCopy { src_offset: 0, dst_offset: 0, size: up.counter_bytes }];
+                    d.cmd_copy_buffer(cmd, up.counter_buffer, copy.handle(), &region);
+                }
+            }
+            if let (true, Some(dst)) = (readback.copies_layers(), &slot.layers_readback.buffer) {
+                let region = [vk::BufferImageCopy::default()
+                    .image_subresource(
+                        vk::ImageSubresourceLayers::default()
+                            .aspect_mask(vk::ImageAspectFlags::COLOR)
+                            .mip_level(0)
+                            .base_array_layer(0)
+                            .layer_count(up.layers),
+                    )
+                    .image_extent(vk::Extent3D { width: up.resolution, height: up.resolution, depth: 1 })];
+                d.cmd_copy_image_to_buffer(cmd, target.ids.image, L::TRANSFER_SRC_OPTIMAL, dst.handle(), &region);
+            }
+            d.cmd_write_timestamp2(cmd, S::ALL_COMMANDS, qp, 4);
+            record_barriers(d, cmd, &[gpu_to_host()], &[]);
+        }
+        Ok(())
+    }
+
+    /// Records a thumbnail batch: uploads, raster at the supersampled size, the shading pass
+    /// and the pixels' readback copy.
+    pub fn record_thumbnails(
+        &self,
+        slot: &BatchSlot,
+        cmd: vk::CommandBuffer,
+        up: &UploadedBatch,
+        push: ThumbnailPush,
+    ) -> Result<(), GpuError> {
+        let d = &self.ctx.device;
+        let target = slot.target.as_ref().ok_or(GpuError::NoMemoryType)?;
+        slot.record_uploads(cmd, &up.upload_bytes);
+        self.record_visibility(slot, target, cmd, up);
+        // SAFETY: as in `record_analysis`.
+        unsafe {
+            record_barriers(d, cmd, &[], &[ids_for_compute(target)]);
+            self.bind_compute(cmd, slot.set, bytemuck::bytes_of(&push));
+            d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, self.thumbnail.pipeline);
+            d.cmd_dispatch(cmd, push.size.div_ceil(THUMBNAIL_GROUP), push.size.div_ceil(THUMBNAIL_GROUP), up.layers);
+            record_barriers(d, cmd, &[compute_to_copy()], &[]);
+            slot.thumbnail_pixels.record_readback(cmd, up.thumbnail_bytes);
+            record_barriers(d, cmd, &[gpu_to_host()], &[]);
+        }
+        Ok(())
+    }
+
+    /// Binds `set` and the push constants for the compute passes that follow on `cmd`.
+    fn bind_compute(&self, cmd: vk::CommandBuffer, set: vk::DescriptorSet, push: &[u8]) {
+        let d = &self.ctx.device;
+        let layout = self.bindings.pipeline_layout;
+        // SAFETY: `cmd` is recording; the set and layout are live; `push` fits the layout's one
+        // push-constant range (both push structs are 16 bytes, asserted in abi.rs).
+        unsafe {
+            d.cmd_bind_descriptor_sets(cmd, vk::PipelineBindPoint::COMPUTE, layout, 0, &[set], &[]);
+            d.cmd_push_constants(cmd, layout, vk::ShaderStageFlags::COMPUTE, 0, push);
+        }
+    }
+
+    /// The layered visibility pass of an uploaded batch: the copies and fills recorded before
+    /// it made visible to its reads, every layer cleared, one indirect multi-draw over all
+    /// jobs (instance index = job = layer), depth-tested.
+    fn record_visibility(
+        &self,
+        slot: &BatchSlot,
+        target: &VisibilityTarget,
+        cmd: vk::CommandBuffer,
+        up: &UploadedBatch,
+    ) {
+        let d = &self.ctx.device;
+        // The previous batch of this slot finished before its fence was waited for, so the old
+        // contents are discarded (UNDEFINED) and only an execution dependency is needed.
+        let to_attachments = [
+            image_transition(
+                target.ids.image,
+                target.ids.range(),
+                (S::COMPUTE_SHADER | S::COPY, A::NONE, L::UNDEFINED),
+                (S::COLOR_ATTACHMENT_OUTPUT, A::COLOR_ATTACHMENT_WRITE, L::COLOR_ATTACHMENT_OPTIMAL),
+            ),
+            image_transition(
+                target.depth.image,
+                target.depth.range(),
+                (S::LATE_FRAGMENT_TESTS, A::NONE, L::UNDEFINED),
+                (
+                    S::EARLY_FRAGMENT_TESTS | S::LATE_FRAGMENT_TESTS,
+                    A::DEPTH_STENCIL_ATTACHMENT_WRITE | A::DEPTH_STENCIL_ATTACHMENT_READ,
+                    L::DEPTH_ATTACHMENT_OPTIMAL,
+                ),
+            ),
+        ];
+        record_barriers(d, cmd, &[transfers_to_readers()], &to_attachments);
+        let color = [vk::RenderingAttachmentInfo::default()
+            .image_view(target.ids.view)
+            .image_layout(L::COLOR_ATTACHMENT_OPTIMAL)
+            .load_op(vk::AttachmentLoadOp::CLEAR)
+            .store_op(vk::AttachmentStoreOp::STORE)
+            .clear_value(vk::ClearValue { color: vk::ClearColorValue { uint32: [0; 4] } })];
+        let depth = vk::RenderingAttachmentInfo::default()
+            .image_view(target.depth.view)
+            .image_layout(L::DEPTH_ATTACHMENT_OPTIMAL)
+            .load_op(vk::AttachmentLoadOp::CLEAR)
+            .store_op(vk::AttachmentStoreOp::DONT_CARE)
+            .clear_value(vk::ClearValue { depth_stencil: vk::ClearDepthStencilValue { depth: 1.0, stencil: 0 } });
+        let extent = vk::Extent2D { width: up.resolution, height: up.resolution };
+        // Only this batch's layers are rendered; the barriers above and below still move every
+        // layer of the target, so the whole view the reduction binds is in one layout.
+        let rendering = vk::RenderingInfo::default()
+            .render_area(vk::Rect2D { offset: vk::Offset2D::default(), extent })
+            .layer_count(up.layers)
+            .color_attachments(&color)
+            .depth_attachment(&depth);
+        let viewport = vk::Viewport {
+            x: 0.0,
+            y: 0.0,
+            width: up.resolution as f32,
+            height: up.resolution as f32,
+            min_depth: 0.0,
+            max_depth: 1.0,
+        };
+        // SAFETY: `cmd` is recording; the target, set and buffers are owned by the slot and
+        // outlive the submission.
+        unsafe {
+            d.cmd_begin_rendering(cmd, &rendering);
+            d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::GRAPHICS, self.visibility.pipeline);
+            d.cmd_set_viewport(cmd, 0, &[viewport]);
+            d.cmd_set_scissor(cmd, 0, &[vk::Rect2D { offset: vk::Offset2D::default(), extent }]);
+            d.cmd_bind_descriptor_sets(
+                cmd,
+                vk::PipelineBindPoint::GRAPHICS,
+                self.bindings.pipeline_layout,
+                0,
+                &[slot.set],
+                &[],
+            );
+            d.cmd_bind_vertex_buffers(cmd, 0, &[up.vertex_buffer], &[0]);
+            d.cmd_bind_index_buffer(cmd, up.index_buffer, 0, vk::IndexType::UINT32);
+            d.cmd_draw_indexed_indirect(cmd, up.draw_buffer, 0, up.layers, std::mem::size_of::<DrawCommand>() as u32);
+            d.cmd_end_rendering(cmd);
+        }
+    }
+}
+
+/// The visibility ids, written by the raster pass, made readable by compute shaders.
+fn ids_for_compute(target: &VisibilityTarget) -> vk::ImageMemoryBarrier2<'static> {
+    image_transition(
+        target.ids.image,
+        target.ids.range(),
+        (S::COLOR_ATTACHMENT_OUTPUT, A::COLOR_ATTACHMENT_WRITE, L::COLOR_ATTACHMENT_OPTIMAL),
+        (S::COMPUTE_SHADER, A::SHADER_STORAGE_READ, L::GENERAL),
+    )
+}

@@ -1,0 +1,134 @@
+//! Preparation, on any thread: models become [`PreparedMesh`]es (triangles with face ids and
+//! the face tables), cameras become [`Job`]s, and a batch's jobs become the records the shaders
+//! read.
+
+use glam::Mat4;
+
+use super::GpuError;
+use crate::abi::{FaceRecord, JobRecord, VisibilityVertex, MAX_TERMINALS};
+use crate::attributes::face_records;
+use crate::camera::{Camera, Viewpoint};
+use crate::model::{Model, ModelError, Sphere};
+
+/// A model prepared for the visibility pass: triangles with mesh-local face ids and its face
+/// table. Built once per model, on any thread.
+#[derive(Clone, Debug)]
+pub struct PreparedMesh {
+    pub vertices: Vec<VisibilityVertex>,
+    pub indices: Vec<u32>,
+    pub faces: Vec<FaceRecord>,
+    /// Plane offset n·p of each face, so thumbnails can tell creases from coplanar neighbours.
+    pub planes: Vec<f32>,
+    pub terminal_count: u32,
+    pub sphere: Sphere,
+}
+
+impl PreparedMesh {
+    pub fn new(model: &Model) -> Result<Self, GpuError> {
+        // An empty model is a valid sample (a rule set may derive nothing): it renders as an
+        // empty image. Non-finite coordinates are not.
+        match model.validate() {
+            Ok(()) | Err(ModelError::Empty) => {}
+            Err(e) => return Err(GpuError::BadModel(e.to_string())),
+        }
+        if model.terminals.len() > MAX_TERMINALS {
+            return Err(GpuError::TooManyTerminals { found: model.terminals.len(), max: MAX_TERMINALS });
+        }
+        let tri = model.triangulate();
+        let vertices = tri
+            .positions
+            .iter()
+            .zip(&tri.vertex_face)
+            .map(|(p, &face)| VisibilityVertex { position: p.to_array(), face })
+            .collect();
+        Ok(PreparedMesh {
+            vertices,
+            indices: tri.indices,
+            faces: face_records(model),
+            planes: model.faces.iter().map(|f| f.normal.dot(f.polygon[0])).collect(),
+            terminal_count: model.terminals.len() as u32,
+            sphere: model.bounding_sphere(),
+        })
+    }
+
+    pub fn triangle_count(&self) -> usize {
+        self.indices.len() / 3
+    }
+
+    /// Bytes of GPU memory the mesh's geometry and tables take in a batch.
+    pub fn gpu_bytes(&self) -> u64 {
+        (std::mem::size_of_val(self.vertices.as_slice())
+            + std::mem::size_of_val(self.indices.as_slice())
+            + std::mem::size_of_val(self.faces.as_slice())
+            + std::mem::size_of_val(self.planes.as_slice())) as u64
+    }
+
+    /// Words of visible-face bits one job of this mesh needs (32 faces a word).
+    pub fn visible_words(&self) -> u32 {
+        (self.faces.len() as u32).div_ceil(32)
+    }
+}
+
+/// One layer of a batch: mesh `mesh` (an index into the batch's meshes) seen through `view`
+/// (world → view, camera looking down −z) and `projection` (view → Vulkan clip space). The
+/// shaders get both, and the focal length in pixels that the projection implies.
+#[derive(Clone, Copy, Debug)]
+pub struct Job {
+    pub mesh: usize,
+    pub view: Mat4,
+    pub projection: Mat4,
+}
+
+impl Job {
+    pub fn new(mesh: usize, camera: &Camera) -> Job {
+        Job { mesh, view: camera.view, projection: camera.projection }
+    }
+
+    /// The analysis camera for `sphere` from `viewpoint` (SPEC §5 framing).
+    pub fn framing(mesh: usize, sphere: Sphere, viewpoint: Viewpoint) -> Job {
+        Job::new(mesh, &Camera::framing(sphere, viewpoint))
+    }
+
+    /// Focal length in pixels of an R×R image through this projection (|P₁₁| · R/2).
+    pub fn focal_px(&self, resolution: u32) -> f32 {
+        self.projection.y_axis.y.abs() * 0.5 * resolution as f32
+    }
+}
+
+/// The job record the shaders read for `job` looking at `mesh`.
+pub fn job_record(job: &Job, resolution: u32, face_offset: u32, mesh: &PreparedMesh, visible_base: u32) -> JobRecord {
+    let v = job.view;
+    let row = |r: usize| [v.col(0)[r], v.col(1)[r], v.col(2)[r], v.col(3)[r]];
+    JobRecord {
+        view_proj: (job.projection * job.view).to_cols_array_2d(),
+        view_rows: [row(0), row(1), row(2)],
+        face_offset,
+        face_count: mesh.faces.len() as u32,
+        visible_base,
+        terminal_count: mesh.terminal_count,
+        focal_px: job.focal_px(resolution),
+        reserved: [0; 3],
+    }
+}
+
+/// The meshes a chunk of jobs uses, and the jobs renumbered to index into that subset.
+pub fn compact_meshes<'a>(meshes: &[&'a PreparedMesh], jobs: &[Job]) -> (Vec<&'a PreparedMesh>, Vec<Job>) {
+    let mut remap = vec![usize::MAX; meshes.len()];
+    let mut used = Vec::new();
+    let jobs = jobs
+        .iter()
+        .map(|j| {
+            if let Some(slot) = remap.get_mut(j.mesh) {
+                if *slot == usize::MAX {
+                    *slot = used.len();
+                    used.push(meshes[j.mesh]);
+                }
+                Job { mesh: *slot, ..*j }
+            } else {
+                // Out of range: left for the batch upload to report as a bad job.
+                Job { mesh: usize::MAX, ..*j }
+            }
+        })
+        .collect();
+    (used, jobs)
+}
