@@ -375,3 +375,35 @@ fn two_batches_in_flight_give_the_same_vectors_as_one_at_a_time() {
     assert_eq!(gpu.engine.collect_batch(tb).expect("collect b").vectors, alone_b);
     gpu.check();
 }
+
+/// The reduction shaders combine lanes with subgroup operations; their results must not
+/// depend on the subgroup size (scripts/test runs this file at 8 and at 4 lanes).
+#[test]
+fn every_strategy_gives_the_reference_counters_at_this_subgroup_size() {
+    let mut rng = ChaCha8Rng::seed_from_u64(8);
+    let models: Vec<Model> = (0..3).map(|i| random_boxes(&mut rng, 4 + 6 * i)).collect();
+    let meshes: Vec<PreparedMesh> = models.iter().map(|m| PreparedMesh::new(m).expect("mesh")).collect();
+    let refs: Vec<&PreparedMesh> = meshes.iter().collect();
+    let jobs: Vec<Job> =
+        (0..6).map(|i| Job::framing(i % 3, meshes[i % 3].sphere, random_viewpoint(&mut rng))).collect();
+    for strategy in ReductionStrategy::ALL {
+        let mut gpu = TestGpu::with_strategy(strategy);
+        let subgroup = gpu.ctx.info.subgroup_size;
+        // scripts/test names the lane count it asked the driver for, so a driver that ignores
+        // the request cannot make the 4-lane run silently repeat the 8-lane one.
+        if let Ok(expected) = std::env::var("THUMBGAL_EXPECT_SUBGROUP") {
+            assert_eq!(subgroup.to_string(), expected, "subgroup size");
+        }
+        for resolution in [48u32, 71] {
+            let out =
+                gpu.engine.run_batch(&refs, &jobs, resolution, Variant::Cluster, Readback::Everything).expect("batch");
+            for (j, record) in out.jobs.iter().enumerate() {
+                let weights = pixel_weights(resolution, record.focal_px);
+                let cpu = reference_counters(&out.visibility[j], resolution, record, &out.faces, &weights);
+                let what = format!("{} at {subgroup} lanes, {resolution}², job {j}", strategy.name());
+                assert_counters_match(&out.counters[j], &cpu, &what);
+            }
+        }
+        gpu.check();
+    }
+}

@@ -136,6 +136,9 @@ pub const THUMBNAIL_SUPERSAMPLE: u32 = 3;
 /// Batches in flight at once: one on the GPU while the next is uploaded.
 const SLOTS: usize = 2;
 
+/// The least time dropping an engine waits for its batches in flight.
+const DROP_GRACE: Duration = Duration::from_secs(10);
+
 /// A submitted batch; [`AttributeEngine::collect_batch`] waits for it and reads it back.
 #[must_use = "a submitted batch holds its slot until it is collected"]
 #[derive(Debug)]
@@ -170,6 +173,11 @@ impl AttributeEngine {
 
     pub fn context(&self) -> &Arc<GpuContext> {
         &self.ctx
+    }
+
+    /// How long later waits for a batch may take before the GPU counts as hung.
+    pub fn set_gpu_timeout(&mut self, timeout: Duration) {
+        self.config.gpu_timeout = timeout;
     }
 
     /// Whether keeping a second batch in flight (uploading it while the GPU renders the first)
@@ -377,9 +385,11 @@ impl AttributeEngine {
 impl Drop for AttributeEngine {
     fn drop(&mut self) {
         // Nothing a submitted batch uses may be destroyed before the GPU is done with it. A
-        // slot that cannot be waited for (a hung GPU) is leaked rather than freed under it.
+        // slot that cannot be waited for (a hung GPU) is leaked rather than freed under it. A
+        // caller that gave up early (a short timeout) still gets a few seconds of grace here.
+        let timeout = self.config.gpu_timeout.max(DROP_GRACE);
         for mut slot in std::mem::take(&mut self.slots) {
-            if slot.submission.wait(self.config.gpu_timeout).is_err() {
+            if slot.submission.wait(timeout).is_err() {
                 std::mem::forget(slot);
             }
         }
