@@ -1,5 +1,5 @@
 #version 460
-// Turns each layer's counters into its 8-float attribute vector (SPEC §6). Mirrors
+// Turns each layer's counters into its 8-float attribute vector (formulas in docs/attributes.md). Mirrors
 // attributes::finalize in src/attributes.rs; change both together.
 #extension GL_EXT_shader_atomic_int64 : require
 #include "thumbgal.glsl"

@@ -58,7 +58,7 @@ void main() {
             uint index = job.face_offset + f;
             Face face = faces[index];
             area += uint64_t(face.area_fixed);
-            // The eye on the back side of the plane sees the face flipped (SPEC §5).
+            // The eye on the back side of the plane sees the face flipped: the normal is flipped to face the camera.
             vec3 n = view_normal(job, face.normal);
             if (planes[index] - dot(face.normal, eye) > 0.0) {
                 n = -n;

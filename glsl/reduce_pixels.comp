@@ -1,5 +1,5 @@
 #version 460
-// Per-pixel reduction of the visibility buffer into integer counters (SPEC §6).
+// Per-pixel reduction of the visibility buffer into integer counters.
 //
 // Every strategy uses the same shape (64 invocations per workgroup, each walking a column strip
 // of STRIP_ROWS rows with the rows above and below kept in registers) and differs only in how

@@ -77,7 +77,7 @@ struct ThumbnailPush {
     uint reserved;
 };
 
-// Lights fixed in view space (SPEC §5): key, fill, back, then ambient.
+// Lights fixed in view space: key, fill, back, then ambient.
 const vec3 LIGHT_DIR[3] = vec3[3](
     normalize(vec3(-0.5, 0.6, 0.6)),
     normalize(vec3(0.8, 0.2, 0.6)),

@@ -1,5 +1,5 @@
 #version 460
-// Shaded, anti-aliased, outlined thumbnails from a supersampled visibility buffer (SPEC §5):
+// Shaded, anti-aliased, outlined thumbnails from a supersampled visibility buffer:
 // each output pixel averages supersample² visibility samples, shaded with the analysis lights
 // and the face colours on white; a sample is outline when a 4-neighbour shows background or a
 // face that is not coplanar with its own (silhouettes and creases, not seams inside a plane).

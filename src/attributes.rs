@@ -1,4 +1,4 @@
-//! The eight view attributes (SPEC §6): the tables the reductions read, the CPU reference of the
+//! The eight view attributes (docs/attributes.md): the tables the reductions read, the CPU reference of the
 //! per-pixel reduction, and the finalize formulas shared with `glsl/finalize.comp`.
 
 use glam::{Mat3, Vec3};
@@ -11,7 +11,7 @@ use crate::model::Model;
 pub const ATTRIBUTE_NAMES: [&str; 8] =
     ["pixels", "surface", "silhouette", "contrast", "normals", "form", "terminals", "entropy"];
 
-/// Which form of a5 and a6 a vector holds (SPEC §6).
+/// Which form of a5 and a6 a vector holds.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Variant {
     /// a5 = 1 − |1 − 1.5·a5'|, a6 = 1 − |q|: peaked at the preferred view.
@@ -69,7 +69,7 @@ pub fn pixel_weights(resolution: u32, focal_px: f32) -> Vec<u32> {
 const LIGHTS: [([f32; 3], f32); 3] = [([-0.5, 0.6, 0.6], 0.8), ([0.8, 0.2, 0.6], 0.35), ([0.0, 0.5, -1.0], 0.5)];
 const AMBIENT: f32 = 0.1;
 
-/// Lambert shading with the three camera-fixed lights (SPEC §5); `n` is a view-space normal.
+/// Lambert shading with the three camera-fixed lights; `n` is a view-space normal.
 pub fn shade(n: Vec3) -> f32 {
     LIGHTS.iter().fold(AMBIENT, |s, (d, i)| s + i * n.dot(Vec3::from_array(*d).normalize()).max(0.0))
 }

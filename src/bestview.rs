@@ -1,4 +1,4 @@
-//! Best view selection (SPEC §7): min–max normalise each attribute across the viewpoints and
+//! Best view selection: min–max normalise each attribute across the viewpoints and
 //! take the argmax of the weighted sum.
 
 use crate::attributes::{AttributeVector, Variant};

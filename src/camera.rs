@@ -1,4 +1,4 @@
-//! The analysis camera (SPEC §5): a square perspective view with a 30° vertical field of view
+//! The analysis camera: a square perspective view with a 30° vertical field of view
 //! that frames a model's minimal bounding sphere tightly.
 
 use glam::{Mat4, Vec3, Vec4};

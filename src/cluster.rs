@@ -1,4 +1,4 @@
-//! Weighted k-means++ clustering of the attribute vectors (SPEC §7).
+//! Weighted k-means++ clustering of the attribute vectors.
 //!
 //! Distance: d²(x, y) = Σ wⱼ (xⱼ − yⱼ)². Seeding: the first seed is always sample 0 (the default
 //! model), the others by D² sampling. Lloyd iterations run until no assignment changes (or
@@ -16,10 +16,10 @@ use rayon::prelude::*;
 /// Number of attributes per vector (a1, a2, a3, a4, a5', a6', a7, a8).
 pub const DIMENSIONS: usize = 8;
 
-/// An attribute vector, cluster variant (SPEC §6).
+/// An attribute vector, cluster variant.
 pub type Vector = [f32; DIMENSIONS];
 
-/// SPEC §7's cluster weights for (a1, a2, a3, a4, a5', a6', a7, a8).
+/// The paper's cluster weights for (a1, a2, a3, a4, a5', a6', a7, a8).
 pub const CLUSTER_WEIGHTS: [f32; DIMENSIONS] = [0.10, 0.25, 0.30, 0.02, 0.05, 0.03, 0.05, 0.20];
 
 #[derive(Clone, Debug, PartialEq)]
@@ -327,7 +327,7 @@ struct RestartRun {
     run: LloydRun,
 }
 
-/// Clusters `vectors` (sample 0 is the default model) as SPEC §7 describes.
+/// Clusters `vectors` (sample 0 is the default model) as docs/attributes.md describes.
 pub fn cluster(vectors: &[Vector], config: &KMeansConfig) -> Clustering {
     if vectors.is_empty() {
         return Clustering {

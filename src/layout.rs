@@ -1,4 +1,4 @@
-//! Gallery layout (SPEC §7): the default model's thumbnail in the centre, the representatives'
+//! Gallery layout: the default model's thumbnail in the centre, the representatives'
 //! thumbnails evenly on a circle around it, in the order of their PCA position around the
 //! default's.
 //!
@@ -47,7 +47,7 @@ pub struct LayoutConfig {
 }
 
 impl LayoutConfig {
-    /// Ring thumbnails at a third of the centre's size (SPEC §5: 480 and 160 px), gaps of a
+    /// Ring thumbnails at a third of the centre's size (480 and 160 px), gaps of a
     /// sixteenth of a ring thumbnail.
     pub fn new(center_size: u32) -> Self {
         let ring_size = ((f64::from(center_size) / 3.0).round() as u32).max(1);

@@ -1,4 +1,4 @@
-//! Principal component analysis of the attribute vectors for the gallery layout (SPEC §7).
+//! Principal component analysis of the attribute vectors for the gallery layout.
 //!
 //! The vectors are scaled by √w per attribute first, so Euclidean distance in the PCA space is
 //! the clustering distance d²(x, y) = Σ wⱼ (xⱼ − yⱼ)². The two components of largest variance

@@ -1,4 +1,4 @@
-//! Sampling (SPEC §7): the models a gallery analyses, and the pipelined analysis that derives
+//! Sampling: the models a gallery analyses, and the pipelined analysis that derives
 //! them on the CPU while the GPU renders and reduces the previous batch.
 //!
 //! Sample 0 is the default model. Samples 1..=N draw every `@Range` attribute uniformly and one
@@ -44,7 +44,7 @@ pub enum SampleError {
     WorkerPanicked,
 }
 
-/// splitmix64: the per-sample seed mixer (SPEC §7).
+/// splitmix64: the per-sample seed mixer: sample i's seed is splitmix64(seed ⊕ i).
 pub fn splitmix64(x: u64) -> u64 {
     let mut z = x.wrapping_add(0x9e37_79b9_7f4a_7c15);
     z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);

@@ -251,3 +251,22 @@ fn a_two_million_face_model_is_analysed_in_batches_the_budget_allows() {
     drop(engine);
     assert_silent(&ctx);
 }
+
+#[test]
+fn a_gpu_timeout_is_a_clear_error_with_nothing_written() {
+    let out = tempfile::tempdir().expect("tempdir");
+    let dir = out.path().join("gallery");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_thumbgal"))
+        .args(["gallery", "--samples", "20", "-q", "--out"])
+        .arg(&dir)
+        .env("THUMBGAL_VALIDATION", "1")
+        .env("THUMBGAL_GPU_TIMEOUT", "0.000001")
+        .output()
+        .expect("run thumbgal");
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "a hung GPU is a device failure, not bad input: {stderr}");
+    assert!(stderr.contains("did not finish a batch") && stderr.contains("THUMBGAL_GPU_TIMEOUT"), "{stderr}");
+    let written: Vec<_> =
+        std::fs::read_dir(&dir).map(|d| d.flatten().map(|e| e.file_name()).collect()).unwrap_or_default();
+    assert!(written.is_empty(), "nothing may be written after a GPU failure: {written:?}");
+}

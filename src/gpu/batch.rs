@@ -511,3 +511,69 @@ impl BatchSlot {
         self.weights.record_upload(cmd, bytes.weights);
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::{Model, DEFAULT_COLOR};
+    use glam::Vec3;
+
+    fn boxes(n: usize) -> PreparedMesh {
+        let mut model = Model::new();
+        for i in 0..n {
+            let x = i as f32 * 2.0;
+            model = model.with_box(Vec3::new(x, 0.0, 0.0), Vec3::new(x + 1.0, 1.0, 1.0), "wall", DEFAULT_COLOR);
+        }
+        PreparedMesh::new(&model).expect("mesh")
+    }
+
+    fn limits(slot_budget: u64, max_binding: u64) -> BatchLimits {
+        BatchLimits { slot_budget, max_binding, max_layers: 2048, face_tallies: true }
+    }
+
+    fn jobs(meshes: &[&PreparedMesh], n: usize) -> Vec<Job> {
+        (0..n)
+            .map(|i| {
+                let m = i % meshes.len();
+                Job::framing(m, meshes[m].sphere, crate::camera::Viewpoint { azimuth: i as f32, elevation: 20.0 })
+            })
+            .collect()
+    }
+
+    #[test]
+    fn plans_cover_every_job_once_in_order() {
+        let (a, b) = (boxes(3), boxes(40));
+        let meshes = [&a, &b];
+        let jobs = jobs(&meshes, 300);
+        let l = limits(64 << 20, 128 << 20);
+        let plan = l.plan(&meshes, &jobs, 256, Readback::Vectors).expect("plan");
+        assert_eq!(plan.first().map(|r| r.start), Some(0));
+        assert_eq!(plan.last().map(|r| r.end), Some(300));
+        assert!(plan.windows(2).all(|w| w[0].end == w[1].start));
+        let capacity = l.capacity(256, Readback::Vectors);
+        assert!(plan.iter().all(|r| r.len() <= capacity), "{plan:?} with capacity {capacity}");
+    }
+
+    #[test]
+    fn large_meshes_get_fewer_jobs_per_batch() {
+        let big = boxes(4000);
+        let meshes = [&big];
+        let jobs = jobs(&meshes, 16);
+        // 24,000 faces: 750 words of visible bits, 384,000 bytes of tallies a job.
+        let l = limits(2 << 20, 128 << 20);
+        let plan = l.plan(&meshes, &jobs, 64, Readback::Vectors).expect("plan");
+        assert!(plan.len() > 1 && plan.iter().all(|r| r.len() < 16), "{plan:?}");
+    }
+
+    #[test]
+    fn a_job_that_breaks_a_binding_limit_is_an_error_naming_it() {
+        let big = boxes(4000);
+        let meshes = [&big];
+        let jobs = jobs(&meshes, 2);
+        let l = limits(64 << 20, 256 << 10);
+        let err = l.plan(&meshes, &jobs, 64, Readback::Vectors).expect_err("24,000 faces need 768 KB of face records");
+        assert!(matches!(err, GpuError::ModelTooLarge { faces: 24000, .. }), "{err}");
+        assert!(err.is_bad_input());
+        assert!(err.to_string().contains("maxStorageBufferRange"), "{err}");
+    }
+}

@@ -129,8 +129,8 @@ impl Default for EngineConfig {
     }
 }
 
-/// Thumbnails average THUMBNAIL_SUPERSAMPLE² visibility samples per pixel (9: SPEC §5 asks
-/// for at least 4).
+/// Thumbnails average THUMBNAIL_SUPERSAMPLE² visibility samples per pixel (9; at least 4 are needed for
+/// smooth edges).
 pub const THUMBNAIL_SUPERSAMPLE: u32 = 3;
 
 /// Batches in flight at once: one on the GPU while the next is uploaded.
@@ -231,7 +231,7 @@ impl AttributeEngine {
         Ok((vectors, timings))
     }
 
-    /// Renders shaded, anti-aliased, outlined `size`×`size` thumbnails of `jobs` (SPEC §5),
+    /// Renders shaded, anti-aliased, outlined `size`×`size` thumbnails of `jobs`,
     /// batched in layers; only these images are read back.
     pub fn render_thumbnails(
         &mut self,

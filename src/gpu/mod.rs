@@ -116,3 +116,20 @@ pub enum GpuError {
     #[error("no batch is in flight in this slot")]
     NoBatchInFlight,
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn vulkan_errors_name_the_call_and_lost_devices_are_their_own_error() {
+        let e = Err::<(), _>(vk::Result::ERROR_INITIALIZATION_FAILED).call("vkQueueSubmit").unwrap_err();
+        assert!(e.to_string().starts_with("vkQueueSubmit failed"), "{e}");
+        let lost = Err::<(), _>(vk::Result::ERROR_DEVICE_LOST).call("vkWaitForFences").unwrap_err();
+        assert!(matches!(lost, GpuError::DeviceLost { call: "vkWaitForFences" }));
+        assert!(lost.to_string().contains("VK_ERROR_DEVICE_LOST"), "{lost}");
+        assert!(!lost.is_bad_input(), "a lost device is not the user's fault");
+        let oom = GpuError::from_vk("vkAllocateMemory", vk::Result::ERROR_OUT_OF_DEVICE_MEMORY, 1 << 30);
+        assert!(oom.to_string().contains("1073741824 bytes"), "{oom}");
+    }
+}

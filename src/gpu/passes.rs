@@ -71,7 +71,8 @@ impl Passes {
         // reads (checked by the synchronisation validation the tests run under).
         unsafe {
             d.cmd_reset_query_pool(cmd, qp, 0, TIMESTAMPS);
-            d.cmd_write_timestamp2(cmd, S::ALL_COMMANDS, qp, 0);
+            // NONE: written as soon as the command is reached, before any of the batch's work.
+            d.cmd_write_timestamp2(cmd, S::NONE, qp, 0);
             slot.record_uploads(cmd, &up.upload_bytes);
             d.cmd_fill_buffer(cmd, up.counter_buffer, 0, up.counter_bytes, 0);
             d.cmd_fill_buffer(cmd, up.bits_buffer, 0, up.bits_bytes, 0);
@@ -131,7 +132,7 @@ impl Passes {
                     .image_extent(vk::Extent3D { width: up.resolution, height: up.resolution, depth: 1 })];
                 d.cmd_copy_image_to_buffer(cmd, target.ids.image, L::TRANSFER_SRC_OPTIMAL, dst.handle(), &region);
             }
-            d.cmd_write_timestamp2(cmd, S::ALL_COMMANDS, qp, 4);
+            d.cmd_write_timestamp2(cmd, S::COPY, qp, 4);
             record_barriers(d, cmd, &[gpu_to_host()], &[]);
         }
         Ok(())

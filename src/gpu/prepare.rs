@@ -84,7 +84,7 @@ impl Job {
         Job { mesh, view: camera.view, projection: camera.projection }
     }
 
-    /// The analysis camera for `sphere` from `viewpoint` (SPEC §5 framing).
+    /// The analysis camera for `sphere` from `viewpoint`: the bounding sphere fits the 30° frustum tightly.
     pub fn framing(mesh: usize, sphere: Sphere, viewpoint: Viewpoint) -> Job {
         Job::new(mesh, &Camera::framing(sphere, viewpoint))
     }

@@ -31,7 +31,7 @@ impl Submission {
                 .create_command_pool(
                     &vk::CommandPoolCreateInfo::default()
                         .queue_family_index(ctx.queue_family)
-                        .flags(vk::CommandPoolCreateFlags::RESET_COMMAND_BUFFER),
+                        .flags(vk::CommandPoolCreateFlags::TRANSIENT),
                     None,
                 )
                 .call("vkCreateCommandPool")?;
@@ -62,15 +62,15 @@ impl Submission {
         self.in_flight
     }
 
-    /// Resets the command buffer and begins recording.
+    /// Resets the pool (its one command buffer with it) and begins recording.
     pub fn begin(&mut self) -> Result<vk::CommandBuffer, GpuError> {
         assert!(!self.in_flight, "a command buffer was re-recorded while the GPU may still run it");
         // SAFETY: the previous submission of this buffer was waited for (checked above).
         unsafe {
             self.ctx
                 .device
-                .reset_command_buffer(self.cmd, vk::CommandBufferResetFlags::empty())
-                .call("vkResetCommandBuffer")?;
+                .reset_command_pool(self.pool, vk::CommandPoolResetFlags::empty())
+                .call("vkResetCommandPool")?;
             self.ctx
                 .device
                 .begin_command_buffer(
