@@ -20,20 +20,13 @@
 layout(local_size_x = GROUP_WIDTH) in;
 
 layout(std430, set = 0, binding = BINDING_JOBS) readonly buffer Jobs { Job jobs[]; };
-layout(set = 0, binding = BINDING_VISIBILITY, r32ui) uniform readonly uimage2DArray visibility;
 layout(std430, set = 0, binding = BINDING_COUNTERS) buffer Counters { LayerCounters counters[]; };
 layout(std430, set = 0, binding = BINDING_PIXEL_WEIGHTS) readonly buffer PixelWeights { uint pixel_weights[]; };
 layout(std430, set = 0, binding = BINDING_FACE_TALLIES) buffer FaceTallies { FaceTally tallies[]; };
 layout(std430, set = 0, binding = BINDING_VISIBLE_BITS) buffer VisibleBits { uint visible_bits[]; };
 layout(push_constant) uniform Push { ReducePush pc; };
 
-uint load_id(int x, int y, int layer) {
-    int r = int(pc.resolution);
-    if (x < 0 || y < 0 || x >= r || y >= r) {
-        return 0u;
-    }
-    return imageLoad(visibility, ivec3(x, y, layer)).r;
-}
+#include "visibility_ids.glsl"
 
 void flush_run(Job job, uint id, uint count, uint weight) {
     if (count != 0u) {

@@ -26,7 +26,6 @@ layout(local_size_x = GROUP_WIDTH) in;
 
 layout(std430, set = 0, binding = BINDING_JOBS) readonly buffer Jobs { Job jobs[]; };
 layout(std430, set = 0, binding = BINDING_FACES) readonly buffer Faces { Face faces[]; };
-layout(set = 0, binding = BINDING_VISIBILITY, r32ui) uniform readonly uimage2DArray visibility;
 layout(std430, set = 0, binding = BINDING_COUNTERS) buffer Counters { LayerCounters counters[]; };
 layout(std430, set = 0, binding = BINDING_VISIBLE_BITS) buffer VisibleBits { uint visible_bits[]; };
 layout(std430, set = 0, binding = BINDING_PIXEL_WEIGHTS) readonly buffer PixelWeights { uint pixel_weights[]; };
@@ -42,13 +41,7 @@ shared uint s_terminal_weight[MAX_TERMINALS];
 shared uint s_scalars[9];
 #endif
 
-uint load_id(int x, int y, int layer) {
-    int r = int(pc.resolution);
-    if (x < 0 || y < 0 || x >= r || y >= r) {
-        return 0u;
-    }
-    return imageLoad(visibility, ivec3(x, y, layer)).r;
-}
+#include "visibility_ids.glsl"
 
 void main() {
     uint lid = gl_LocalInvocationID.x;

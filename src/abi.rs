@@ -24,6 +24,8 @@ pub const BINDING_VECTORS: u32 = 6;
 pub const BINDING_FACE_PLANES: u32 = 7;
 pub const BINDING_THUMBNAILS: u32 = 8;
 pub const BINDING_FACE_TALLIES: u32 = 9;
+/// A linear copy of the visibility ids, for the strategies that read a buffer, not the image.
+pub const BINDING_IDS: u32 = 10;
 
 pub const VARIANT_BESTVIEW: u32 = 0;
 pub const VARIANT_CLUSTER: u32 = 1;
@@ -53,6 +55,7 @@ pub fn glsl_defines() -> Vec<(&'static str, String)> {
         ("BINDING_FACE_PLANES", BINDING_FACE_PLANES.to_string()),
         ("BINDING_THUMBNAILS", BINDING_THUMBNAILS.to_string()),
         ("BINDING_FACE_TALLIES", BINDING_FACE_TALLIES.to_string()),
+        ("BINDING_IDS", BINDING_IDS.to_string()),
         ("VARIANT_BESTVIEW", u(VARIANT_BESTVIEW)),
         ("VARIANT_CLUSTER", u(VARIANT_CLUSTER)),
         // Used in `layout(local_size_x = ...)`, which takes a plain integer literal.

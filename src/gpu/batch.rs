@@ -8,7 +8,7 @@ use std::sync::Arc;
 use ash::vk;
 
 use super::memory::MemoryUse;
-use super::pipelines::{TimestampPool, DEPTH_FORMAT, VISIBILITY_FORMAT};
+use super::pipelines::{TimestampPool, DEPTH_FORMAT, STORAGE_BUFFERS, VISIBILITY_FORMAT};
 use super::prepare::{job_record, Job, PreparedMesh};
 use super::resources::{Buffer, LayeredImage};
 use super::sync::Submission;
@@ -52,17 +52,19 @@ pub struct BatchLimits {
     pub max_binding: u64,
     /// Most layers of one target (framebuffer layers, image layers, dispatch depth, draws).
     pub max_layers: u32,
-    /// Whether jobs need per-face tallies (the face-runs strategy).
+    /// Whether jobs need per-face tallies (the face-runs strategies).
     pub face_tallies: bool,
+    /// Whether the reduction reads a linear copy of the ids (R² · 4 bytes more a layer).
+    pub ids_copy: bool,
 }
 
 impl BatchLimits {
-    /// Bytes one layer costs at `resolution` apart from its mesh: ids and depth, the layer
-    /// readback copy, counters (and their readback copy), vector (and its staging twin), job
-    /// record and draw command.
-    pub fn layer_bytes(resolution: u32, readback: Readback) -> u64 {
+    /// Bytes one layer costs at `resolution` apart from its mesh: ids and depth, the linear id
+    /// copy of the buffer strategies, the layer readback copy, counters (and their readback
+    /// copy), vector (and its staging twin), job record and draw command.
+    pub fn layer_bytes(&self, resolution: u32, readback: Readback) -> u64 {
         let pixels = resolution as u64 * resolution as u64;
-        let copy = if readback.copies_layers() { pixels * 4 } else { 0 };
+        let copy = if readback.copies_layers() { pixels * 4 } else { 0 } + self.ids_bytes(resolution, readback);
         let counters = std::mem::size_of::<LayerCounters>() as u64 * 2;
         pixels * 8
             + copy
@@ -70,6 +72,15 @@ impl BatchLimits {
             + 2 * 32
             + std::mem::size_of::<JobRecord>() as u64
             + std::mem::size_of::<DrawCommand>() as u64
+    }
+
+    /// Bytes of the linear id copy one layer needs (none unless a buffer strategy reduces).
+    pub fn ids_bytes(&self, resolution: u32, readback: Readback) -> u64 {
+        if self.ids_copy && readback.reduces_on_gpu() {
+            resolution as u64 * resolution as u64 * 4
+        } else {
+            0
+        }
     }
 
     /// Bytes of per-face state one job of `mesh` needs: visible bits and, for face runs, tallies.
@@ -81,8 +92,13 @@ impl BatchLimits {
     /// The most jobs one batch at `resolution` holds whatever their meshes: the budget over the
     /// layer cost, and the device's layer limit.
     pub fn capacity(&self, resolution: u32, readback: Readback) -> usize {
-        let by_memory = (self.slot_budget / Self::layer_bytes(resolution, readback)).max(1);
-        by_memory.min(self.max_layers as u64) as usize
+        let by_memory = (self.slot_budget / self.layer_bytes(resolution, readback)).max(1);
+        // The linear id copy of a batch is one storage binding.
+        let by_binding = match self.ids_bytes(resolution, readback) {
+            0 => u64::MAX,
+            per_layer => (self.max_binding / per_layer).max(1),
+        };
+        by_memory.min(by_binding).min(self.max_layers as u64) as usize
     }
 
     /// Splits `jobs` into consecutive ranges that each fit one batch: the job count, the memory
@@ -96,7 +112,7 @@ impl BatchLimits {
         readback: Readback,
     ) -> Result<Vec<Range<usize>>, GpuError> {
         let capacity = self.capacity(resolution, readback);
-        let layer = Self::layer_bytes(resolution, readback);
+        let layer = self.layer_bytes(resolution, readback);
         let mut ranges = Vec::new();
         let mut start = 0;
         let mut cost = BatchCost::default();
@@ -275,11 +291,13 @@ pub struct UploadedBatch {
     pub tally_buffer: vk::Buffer,
     /// The tally buffer is new and must be zeroed once (reduce_faces keeps it zero after).
     pub zero_tallies: bool,
+    /// The linear copy of the ids the reduction reads, when the strategy reads a buffer.
+    pub ids_buffer: Option<vk::Buffer>,
     pub vector_bytes: u64,
     pub layer_bytes: u64,
     pub thumbnail_bytes: u64,
     /// (binding, buffer, bytes used) of every storage buffer the passes bind.
-    pub bindings: [(u32, vk::Buffer, u64); 9],
+    pub bindings: [(u32, vk::Buffer, u64); STORAGE_BUFFERS as usize],
     pub records: Vec<JobRecord>,
     pub faces: Vec<FaceRecord>,
 }
@@ -323,6 +341,7 @@ pub struct BatchSlot {
     pub counters_readback: GrowableBuffer,
     pub visible_bits: GrowableBuffer,
     pub tallies: GrowableBuffer,
+    pub ids: GrowableBuffer,
     pub vectors: GrowableBuffer,
     pub layers_readback: GrowableBuffer,
     pub thumbnail_pixels: GrowableBuffer,
@@ -350,6 +369,7 @@ impl BatchSlot {
             counters_readback: GrowableBuffer::new(U::TRANSFER_DST, MemoryUse::StagingReadback),
             visible_bits: GrowableBuffer::new(device_storage, MemoryUse::DeviceOnly),
             tallies: GrowableBuffer::new(device_storage, MemoryUse::DeviceOnly),
+            ids: GrowableBuffer::new(device_storage, MemoryUse::DeviceOnly),
             vectors: GrowableBuffer::new(U::STORAGE_BUFFER, MemoryUse::Readback),
             layers_readback: GrowableBuffer::new(U::TRANSFER_DST, MemoryUse::StagingReadback),
             thumbnail_pixels: GrowableBuffer::new(U::STORAGE_BUFFER, MemoryUse::Readback),
@@ -369,7 +389,7 @@ impl BatchSlot {
         resolution: u32,
         capacity: usize,
         readback: Readback,
-        face_tallies: bool,
+        limits: &BatchLimits,
         thumbnail_bytes: u64,
     ) -> Result<UploadedBatch, GpuError> {
         let layers = jobs.len() as u32;
@@ -445,7 +465,7 @@ impl BatchSlot {
             self.layers_readback.ensure(ctx, layer_bytes * layers as u64)?;
         }
         // Face tallies share the visible bits' numbering: 32 slots per word.
-        let tally_bytes = if face_tallies && readback.reduces_on_gpu() {
+        let tally_bytes = if limits.face_tallies && readback.reduces_on_gpu() {
             visible_words.max(1) as u64 * 32 * std::mem::size_of::<FaceTally>() as u64
         } else {
             16
@@ -454,6 +474,8 @@ impl BatchSlot {
         // Zeroed once after each allocation; reduce_faces zeroes what it read after that.
         let zero_tallies = std::mem::take(&mut self.tallies.fresh);
         let thumbnail_buffer = self.thumbnail_pixels.ensure(ctx, thumbnail_bytes.max(16))?.handle();
+        let ids_bytes = limits.ids_bytes(resolution, readback) * layers as u64;
+        let ids_buffer = self.ids.ensure(ctx, ids_bytes.max(16))?.handle();
         let weights_buffer = self.weights.buffer.as_ref().map(Buffer::handle).ok_or(GpuError::NoMemoryType)?;
         Ok(UploadedBatch {
             layers,
@@ -476,6 +498,7 @@ impl BatchSlot {
             bits_bytes,
             tally_buffer,
             zero_tallies,
+            ids_buffer: (ids_bytes != 0).then_some(ids_buffer),
             vector_bytes,
             layer_bytes,
             thumbnail_bytes,
@@ -489,6 +512,7 @@ impl BatchSlot {
                 (crate::abi::BINDING_FACE_PLANES, plane_buffer, plane_bytes),
                 (crate::abi::BINDING_THUMBNAILS, thumbnail_buffer, thumbnail_bytes),
                 (crate::abi::BINDING_FACE_TALLIES, tally_buffer, tally_bytes),
+                (crate::abi::BINDING_IDS, ids_buffer, ids_bytes),
             ],
             records,
             // Only the CPU reference needs the face table on the host.
@@ -528,7 +552,7 @@ mod tests {
     }
 
     fn limits(slot_budget: u64, max_binding: u64) -> BatchLimits {
-        BatchLimits { slot_budget, max_binding, max_layers: 2048, face_tallies: true }
+        BatchLimits { slot_budget, max_binding, max_layers: 2048, face_tallies: true, ids_copy: false }
     }
 
     fn jobs(meshes: &[&PreparedMesh], n: usize) -> Vec<Job> {

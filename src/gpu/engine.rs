@@ -66,14 +66,17 @@ pub enum ReductionStrategy {
     /// Per-face pixel runs counted in registers; histograms built per face afterwards.
     #[default]
     FaceRuns,
+    /// Face runs over a linear copy of the ids in a storage buffer instead of the image.
+    FaceRunsBuffer,
 }
 
 impl ReductionStrategy {
-    pub const ALL: [ReductionStrategy; 4] = [
+    pub const ALL: [ReductionStrategy; 5] = [
         ReductionStrategy::GlobalAtomics,
         ReductionStrategy::Shared,
         ReductionStrategy::Subgroup,
         ReductionStrategy::FaceRuns,
+        ReductionStrategy::FaceRunsBuffer,
     ];
 
     pub fn name(self) -> &'static str {
@@ -82,7 +85,18 @@ impl ReductionStrategy {
             ReductionStrategy::Shared => "shared",
             ReductionStrategy::Subgroup => "subgroup",
             ReductionStrategy::FaceRuns => "face-runs",
+            ReductionStrategy::FaceRunsBuffer => "face-runs-buffer",
         }
+    }
+
+    /// Whether the pixel pass reads a linear copy of the ids (made after the raster pass).
+    pub fn reads_ids_from_buffer(self) -> bool {
+        self == ReductionStrategy::FaceRunsBuffer
+    }
+
+    /// Whether jobs need per-face tallies.
+    pub fn uses_face_tallies(self) -> bool {
+        matches!(self, ReductionStrategy::FaceRuns | ReductionStrategy::FaceRunsBuffer)
     }
 
     /// The shader and defines of the pixel pass, and the defines of the face pass.
@@ -92,6 +106,9 @@ impl ReductionStrategy {
             ReductionStrategy::Shared => (("reduce_pixels.comp", &[("STRATEGY", "STRATEGY_SHARED")]), &[]),
             ReductionStrategy::Subgroup => (("reduce_pixels.comp", &[("STRATEGY", "STRATEGY_SUBGROUP")]), &[]),
             ReductionStrategy::FaceRuns => (("reduce_face_runs.comp", &[]), &[("FACE_RUNS", "1")]),
+            ReductionStrategy::FaceRunsBuffer => {
+                (("reduce_face_runs.comp", &[("IDS_FROM_BUFFER", "1")]), &[("FACE_RUNS", "1")])
+            }
         }
     }
 }
@@ -166,7 +183,8 @@ impl AttributeEngine {
             slot_budget: budget / SLOTS as u64,
             max_binding: info.max_storage_buffer_range,
             max_layers: info.max_layers.min(info.max_workgroups_z).min(info.max_draw_indirect_count),
-            face_tallies: config.strategy == ReductionStrategy::FaceRuns,
+            face_tallies: config.strategy.uses_face_tallies(),
+            ids_copy: config.strategy.reads_ids_from_buffer(),
         };
         Ok(AttributeEngine { config, limits, slots, passes, ctx })
     }
@@ -266,7 +284,7 @@ impl AttributeEngine {
                     resolution,
                     capacity,
                     Readback::RasterOnly,
-                    false,
+                    &self.limits,
                     thumbnail_bytes,
                 )?;
                 self.passes.bind(s, &up)?;
@@ -327,7 +345,7 @@ impl AttributeEngine {
         let ctx = self.ctx.clone();
         let upload_start = std::time::Instant::now();
         let s = &mut self.slots[slot];
-        let up = s.upload(&ctx, meshes, jobs, resolution, capacity, readback, self.limits.face_tallies, 0)?;
+        let up = s.upload(&ctx, meshes, jobs, resolution, capacity, readback, &self.limits, 0)?;
         let upload_ms = upload_start.elapsed().as_secs_f64() * 1e3;
         self.passes.bind(s, &up)?;
         let cmd = s.submission.begin()?;

@@ -11,7 +11,8 @@ use super::batch::{BatchSlot, Readback, UploadedBatch, VisibilityTarget, TIMESTA
 use super::pipelines::{AnalysisBindings, Pipeline};
 use super::shader::ShaderCompiler;
 use super::sync::{
-    compute_to_compute, compute_to_copy, gpu_to_host, image_transition, record_barriers, transfers_to_readers,
+    compute_to_compute, compute_to_copy, gpu_to_host, image_transition, memory_barrier, record_barriers,
+    transfers_to_readers,
 };
 use super::{GpuContext, GpuError, ReductionStrategy};
 use crate::abi::{DrawCommand, ReducePush, ThumbnailPush, GROUP_WIDTH, STRIP_ROWS, THUMBNAIL_GROUP};
@@ -85,7 +86,15 @@ impl Passes {
         // SAFETY: as above.
         unsafe {
             d.cmd_write_timestamp2(cmd, S::COLOR_ATTACHMENT_OUTPUT, qp, 1);
-            record_barriers(d, cmd, &[], &[ids_for_compute(target)]);
+            // Where the ids are when the readback copies start: in GENERAL for the compute
+            // passes, or already a transfer source after the linear copy.
+            let ids_are_transfer_source = if let Some(ids) = up.ids_buffer {
+                record_ids_copy(d, cmd, target, ids, up);
+                true
+            } else {
+                record_barriers(d, cmd, &[], &[ids_for_compute(target)]);
+                false
+            };
             if reduce {
                 self.bind_compute(cmd, slot.set, bytemuck::bytes_of(&push));
                 d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, self.reduce_pixels.pipeline);
@@ -102,7 +111,7 @@ impl Passes {
             }
             d.cmd_write_timestamp2(cmd, S::COMPUTE_SHADER, qp, 3);
 
-            let layer_copy = readback.copies_layers().then(|| {
+            let layer_copy = (readback.copies_layers() && !ids_are_transfer_source).then(|| {
                 image_transition(
                     target.ids.image,
                     target.ids.range(),
@@ -121,15 +130,7 @@ impl Passes {
                 }
             }
             if let (true, Some(dst)) = (readback.copies_layers(), &slot.layers_readback.buffer) {
-                let region = [vk::BufferImageCopy::default()
-                    .image_subresource(
-                        vk::ImageSubresourceLayers::default()
-                            .aspect_mask(vk::ImageAspectFlags::COLOR)
-                            .mip_level(0)
-                            .base_array_layer(0)
-                            .layer_count(up.layers),
-                    )
-                    .image_extent(vk::Extent3D { width: up.resolution, height: up.resolution, depth: 1 })];
+                let region = [layers_region(up)];
                 d.cmd_copy_image_to_buffer(cmd, target.ids.image, L::TRANSFER_SRC_OPTIMAL, dst.handle(), &region);
             }
             d.cmd_write_timestamp2(cmd, S::COPY, qp, 4);
@@ -257,6 +258,43 @@ impl Passes {
             d.cmd_end_rendering(cmd);
         }
     }
+}
+
+/// Copies every layer of the batch's ids into the linear buffer the buffer strategies read,
+/// leaving the image as a transfer source.
+fn record_ids_copy(
+    d: &ash::Device,
+    cmd: vk::CommandBuffer,
+    target: &VisibilityTarget,
+    ids: vk::Buffer,
+    up: &UploadedBatch,
+) {
+    let to_copy = image_transition(
+        target.ids.image,
+        target.ids.range(),
+        (S::COLOR_ATTACHMENT_OUTPUT, A::COLOR_ATTACHMENT_WRITE, L::COLOR_ATTACHMENT_OPTIMAL),
+        (S::COPY, A::TRANSFER_READ, L::TRANSFER_SRC_OPTIMAL),
+    );
+    record_barriers(d, cmd, &[], &[to_copy]);
+    let region = [layers_region(up)];
+    // SAFETY: `cmd` is recording; the image is a transfer source (barrier above) and the buffer
+    // holds `up.layers` layers of R² ids (sized by the batch upload).
+    unsafe { d.cmd_copy_image_to_buffer(cmd, target.ids.image, L::TRANSFER_SRC_OPTIMAL, ids, &region) };
+    let to_compute = memory_barrier(S::COPY, A::TRANSFER_WRITE, S::COMPUTE_SHADER, A::SHADER_STORAGE_READ);
+    record_barriers(d, cmd, &[to_compute], &[]);
+}
+
+/// The first `up.layers` layers of the ids as one tightly packed buffer region.
+fn layers_region(up: &UploadedBatch) -> vk::BufferImageCopy {
+    vk::BufferImageCopy::default()
+        .image_subresource(
+            vk::ImageSubresourceLayers::default()
+                .aspect_mask(vk::ImageAspectFlags::COLOR)
+                .mip_level(0)
+                .base_array_layer(0)
+                .layer_count(up.layers),
+        )
+        .image_extent(vk::Extent3D { width: up.resolution, height: up.resolution, depth: 1 })
 }
 
 /// The visibility ids, written by the raster pass, made readable by compute shaders.

@@ -8,7 +8,8 @@ use super::shader::ShaderCompiler;
 use super::{GpuContext, GpuError, VkCall};
 use crate::abi::{
     ReducePush, VisibilityVertex, BINDING_COUNTERS, BINDING_FACES, BINDING_FACE_PLANES, BINDING_FACE_TALLIES,
-    BINDING_JOBS, BINDING_PIXEL_WEIGHTS, BINDING_THUMBNAILS, BINDING_VECTORS, BINDING_VISIBILITY, BINDING_VISIBLE_BITS,
+    BINDING_IDS, BINDING_JOBS, BINDING_PIXEL_WEIGHTS, BINDING_THUMBNAILS, BINDING_VECTORS, BINDING_VISIBILITY,
+    BINDING_VISIBLE_BITS,
 };
 
 pub const VISIBILITY_FORMAT: vk::Format = vk::Format::R32_UINT;
@@ -16,6 +17,9 @@ pub const DEPTH_FORMAT: vk::Format = vk::Format::D32_SFLOAT;
 
 /// Descriptor sets allocated: one per batch in flight.
 pub const SETS: usize = 2;
+
+/// Storage-buffer bindings of the analysis set (every binding but the visibility image).
+pub const STORAGE_BUFFERS: u32 = 10;
 
 /// The one descriptor set every analysis pass binds (bindings from `glsl/thumbgal.glsl`), its
 /// pipeline layout, and the pool it comes from.
@@ -54,6 +58,7 @@ impl AnalysisBindings {
             buffer(BINDING_FACE_PLANES, compute),
             buffer(BINDING_THUMBNAILS, compute),
             buffer(BINDING_FACE_TALLIES, compute),
+            buffer(BINDING_IDS, compute),
         ];
         // SAFETY: valid create infos; each object is destroyed in Drop, in reverse order, or here
         // if a later step fails.
@@ -77,7 +82,10 @@ impl AnalysisBindings {
                 }
             };
             let sizes = [
-                vk::DescriptorPoolSize { ty: vk::DescriptorType::STORAGE_BUFFER, descriptor_count: 9 * SETS as u32 },
+                vk::DescriptorPoolSize {
+                    ty: vk::DescriptorType::STORAGE_BUFFER,
+                    descriptor_count: STORAGE_BUFFERS * SETS as u32,
+                },
                 vk::DescriptorPoolSize { ty: vk::DescriptorType::STORAGE_IMAGE, descriptor_count: SETS as u32 },
             ];
             let pool = match device.create_descriptor_pool(

@@ -7,6 +7,7 @@ use super::GpuError;
 /// Every shader source under `glsl/`, by file name.
 const SOURCES: &[(&str, &str)] = &[
     ("thumbgal.glsl", include_str!("../../glsl/thumbgal.glsl")),
+    ("visibility_ids.glsl", include_str!("../../glsl/visibility_ids.glsl")),
     ("visibility.vert", include_str!("../../glsl/visibility.vert")),
     ("visibility.frag", include_str!("../../glsl/visibility.frag")),
     ("reduce_pixels.comp", include_str!("../../glsl/reduce_pixels.comp")),
