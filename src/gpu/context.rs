@@ -579,3 +579,35 @@ impl Drop for GpuContext {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn candidate(name: &str, kind: vk::PhysicalDeviceType) -> Candidate {
+        Candidate { physical: vk::PhysicalDevice::null(), name: name.to_owned(), kind, queue_family: 0 }
+    }
+
+    #[test]
+    fn auto_prefers_a_usable_discrete_gpu_and_errors_say_what_a_device_lacks() {
+        let survey = || {
+            vec![
+                (candidate("llvmpipe", vk::PhysicalDeviceType::CPU), vec![]),
+                (
+                    candidate("Old GPU", vk::PhysicalDeviceType::DISCRETE_GPU),
+                    vec!["subgroup operations SHUFFLE_RELATIVE".into()],
+                ),
+                (candidate("iGPU", vk::PhysicalDeviceType::INTEGRATED_GPU), vec![]),
+            ]
+        };
+        // The discrete GPU lacks a feature: auto takes the integrated one, never the broken one.
+        assert_eq!(GpuContext::choose(survey(), &DeviceSelector::Auto).map(|c| c.name).ok(), Some("iGPU".into()));
+        let err = GpuContext::choose(survey(), &DeviceSelector::Discrete).map(|c| c.name).expect_err("passed over");
+        let text = err.to_string();
+        assert!(text.contains("Old GPU (discrete; passed over: lacks subgroup operations SHUFFLE_RELATIVE)"), "{text}");
+        let none =
+            vec![(candidate("Old GPU", vk::PhysicalDeviceType::DISCRETE_GPU), vec!["Vulkan 1.3 (it has 1.1)".into()])];
+        let err = GpuContext::choose(none, &DeviceSelector::Auto).map(|c| c.name).expect_err("nothing usable");
+        assert!(matches!(err, GpuError::NoUsableDevice { .. }) && err.to_string().contains("Vulkan 1.3"), "{err}");
+    }
+}
