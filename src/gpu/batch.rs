@@ -471,8 +471,9 @@ impl BatchSlot {
             16
         };
         let tally_buffer = self.tallies.ensure(ctx, tally_bytes)?.handle();
-        // Zeroed once after each allocation; reduce_faces zeroes what it read after that.
-        let zero_tallies = std::mem::take(&mut self.tallies.fresh);
+        // Zeroed once after each allocation by the first batch that reduces with them;
+        // reduce_faces zeroes what it read after that.
+        let zero_tallies = limits.face_tallies && readback.reduces_on_gpu() && std::mem::take(&mut self.tallies.fresh);
         let thumbnail_buffer = self.thumbnail_pixels.ensure(ctx, thumbnail_bytes.max(16))?.handle();
         let ids_bytes = limits.ids_bytes(resolution, readback) * layers as u64;
         let ids_buffer = self.ids.ensure(ctx, ids_bytes.max(16))?.handle();

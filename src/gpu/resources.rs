@@ -144,22 +144,28 @@ impl Buffer {
         use_: MemoryUse,
     ) -> Result<Self, GpuError> {
         let size = size.max(16);
-        let staged = ctx.place_transfer(use_, size)? == Transfer::Staged;
-        let (device_usage, staging_use, staging_usage) = match use_ {
-            MemoryUse::Upload => (
-                usage | vk::BufferUsageFlags::TRANSFER_DST,
-                MemoryUse::StagingUpload,
+        // Only buffers the host reaches can need a staging twin.
+        let twin = match use_ {
+            MemoryUse::Upload => {
+                Some((vk::BufferUsageFlags::TRANSFER_DST, MemoryUse::StagingUpload, vk::BufferUsageFlags::TRANSFER_SRC))
+            }
+            MemoryUse::Readback => Some((
                 vk::BufferUsageFlags::TRANSFER_SRC,
-            ),
-            MemoryUse::Readback => (
-                usage | vk::BufferUsageFlags::TRANSFER_SRC,
                 MemoryUse::StagingReadback,
                 vk::BufferUsageFlags::TRANSFER_DST,
-            ),
-            _ => (usage, use_, usage),
+            )),
+            MemoryUse::DeviceOnly | MemoryUse::StagingUpload | MemoryUse::StagingReadback => None,
         };
-        let device = RawBuffer::new(ctx, size, if staged { device_usage } else { usage }, use_)?;
-        let staging = if staged { Some(RawBuffer::new(ctx, size, staging_usage, staging_use)?) } else { None };
+        let twin = match twin {
+            Some(t) if ctx.place_transfer(use_, size)? == Transfer::Staged => Some(t),
+            _ => None,
+        };
+        let device_usage = twin.map_or(usage, |(extra, _, _)| usage | extra);
+        let device = RawBuffer::new(ctx, size, device_usage, use_)?;
+        let staging = match twin {
+            Some((_, staging_use, staging_usage)) => Some(RawBuffer::new(ctx, size, staging_usage, staging_use)?),
+            None => None,
+        };
         Ok(Buffer { staging, device, size })
     }
 
