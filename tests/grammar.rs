@@ -487,7 +487,7 @@ fn unknown_rule_and_attribute() {
 
 #[test]
 fn wrong_argument_counts() {
-    let src = "Lot --> extrude(3, 4) M";
+    let src = "Lot --> extrude(3, 4, 5) M";
     assert_at(&parse_err(src), src, "extrude", "wrong argument count");
     let src = "Lot --> M(1)\nM(a, b) --> X";
     assert_at(&parse_err(src), src, "M(1)", "wrong argument count");
@@ -535,10 +535,14 @@ fn assets_must_stay_in_the_rule_folder_and_exist() {
     let dir = tempfile::tempdir().unwrap();
     let src = "Lot --> i(\"../secret.glb\") X";
     assert_at(&derive_err_in(src, dir.path()), src, "i(", "leaves the rule file's folder");
-    let src = "Lot --> i(\"/etc/passwd\") X";
-    assert_at(&derive_err_in(src, dir.path()), src, "i(", "absolute");
-    let src = "Lot --> i(\"assets/missing.glb\") X";
-    assert_at(&derive_err_in(src, dir.path()), src, "i(", "cannot open asset");
+    // Missing assets (and CityEngine workspace paths) insert nothing, with one warning each.
+    let r = RuleSet::parse("Lot --> i(\"/etc/passwd\") X\nX --> i(\"assets/missing.glb\") Y", "w.cga", dir.path())
+        .unwrap();
+    let m = r.derive(&r.default_values(), StartShape::RectS, 0, &Limits::default()).unwrap();
+    assert!(m.faces.is_empty());
+    let w = r.warnings();
+    assert_eq!(w.len(), 2, "{w:?}");
+    assert!(w.iter().any(|m| m.contains("workspace path")) && w.iter().any(|m| m.contains("cannot open asset")), "{w:?}");
     // A real asset next to the rules loads and fits the scope.
     let asset = Model::new().with_box(Vec3::ZERO, Vec3::new(1.0, 2.0, 1.0), "a", [1.0, 1.0, 1.0]);
     thumbgal::model::gltf::write_glb(&asset, &serde_json::json!({}), &dir.path().join("box.glb")).unwrap();
@@ -619,4 +623,42 @@ fn mangled_rule_files_never_panic() {
             let _ = r.derive(&r.default_values(), r.start_shapes()[0], 0, &limits);
         }
     }
+}
+
+/// Derives every public rule file of tests/cga/SOURCES (its default model) and checks the outcome
+/// the list expects: `derives`, or `fails: TEXT` with TEXT in the error.
+#[test]
+fn public_cga_corpus() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/cga");
+    let sources = std::fs::read_to_string(dir.join("SOURCES")).unwrap();
+    let (mut derived, mut total, mut wrong) = (0, 0, Vec::new());
+    for line in sources.lines().filter(|l| !l.starts_with('#') && !l.trim().is_empty()) {
+        let cols: Vec<&str> = line.split('\t').collect();
+        assert_eq!(cols.len(), 6, "bad SOURCES line: {line}");
+        let (repo, path, expect) = (cols[0], cols[1], cols[5]);
+        let file = dir.join("files").join(repo).join(path);
+        assert!(file.is_file(), "{} is missing: run tests/cga/fetch (see tests/cga/SOURCES)", file.display());
+        total += 1;
+        let outcome = RuleSet::load(&file).and_then(|r| {
+            let start = r.start_shapes()[0];
+            r.derive(&r.default_values(), start, 0, &Limits::default())
+        });
+        let ok = match (&outcome, expect.strip_prefix("fails: ")) {
+            (Ok(_), None) => {
+                derived += 1;
+                true
+            }
+            (Err(e), Some(text)) => e.to_string().contains(text),
+            _ => false,
+        };
+        if !ok {
+            let got = match &outcome {
+                Ok(m) => format!("derived {} faces", m.faces.len()),
+                Err(e) => e.to_string(),
+            };
+            wrong.push(format!("{repo}/{path}: expected {expect}, got:\n{got}"));
+        }
+    }
+    println!("{derived} of {total} public files derive");
+    assert!(wrong.is_empty(), "{}", wrong.join("\n\n"));
 }

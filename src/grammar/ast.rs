@@ -1,5 +1,6 @@
 //! The syntax tree of a rule file, after name resolution (see `check.rs`).
 
+use super::diag::Diag;
 use std::ops::Range;
 
 /// Byte range in the source file.
@@ -55,16 +56,39 @@ pub enum UnOp {
     Not,
 }
 
-/// Values a rule can read from the shape it runs on.
+/// Values a rule can read from the shape it runs on (or, for `initialShape.*`, from the start shape).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Builtin {
     ScopeSx,
     ScopeSy,
     ScopeSz,
+    ScopeTx,
+    ScopeTy,
+    ScopeTz,
+    ScopeRx,
+    ScopeRy,
+    ScopeRz,
+    ScopeElevation,
     SplitIndex,
     SplitTotal,
     CompIndex,
     CompTotal,
+    GeometryArea,
+    GeometryHeight,
+    GeometryVertices,
+    GeometryEdges,
+    GeometryFaces,
+    GeometryConcave,
+    InitialOriginX,
+    InitialOriginY,
+    InitialOriginZ,
+    InitialName,
+    ColorR,
+    ColorG,
+    ColorB,
+    ColorHex,
+    Opacity,
+    Seedian,
 }
 
 impl Builtin {
@@ -73,10 +97,33 @@ impl Builtin {
             "scope.sx" => Builtin::ScopeSx,
             "scope.sy" => Builtin::ScopeSy,
             "scope.sz" => Builtin::ScopeSz,
+            "scope.tx" => Builtin::ScopeTx,
+            "scope.ty" => Builtin::ScopeTy,
+            "scope.tz" => Builtin::ScopeTz,
+            "scope.rx" => Builtin::ScopeRx,
+            "scope.ry" => Builtin::ScopeRy,
+            "scope.rz" => Builtin::ScopeRz,
+            "scope.elevation" => Builtin::ScopeElevation,
             "split.index" => Builtin::SplitIndex,
             "split.total" => Builtin::SplitTotal,
             "comp.index" => Builtin::CompIndex,
             "comp.total" => Builtin::CompTotal,
+            "geometry.area" => Builtin::GeometryArea,
+            "geometry.height" => Builtin::GeometryHeight,
+            "geometry.nVertices" => Builtin::GeometryVertices,
+            "geometry.nEdges" => Builtin::GeometryEdges,
+            "geometry.nFaces" => Builtin::GeometryFaces,
+            "geometry.isConcave" => Builtin::GeometryConcave,
+            "initialShape.origin.px" | "initialShape.origin.ox" => Builtin::InitialOriginX,
+            "initialShape.origin.py" | "initialShape.origin.oy" => Builtin::InitialOriginY,
+            "initialShape.origin.pz" | "initialShape.origin.oz" => Builtin::InitialOriginZ,
+            "initialShape.name" | "initialShape.startRule" => Builtin::InitialName,
+            "material.color.r" => Builtin::ColorR,
+            "material.color.g" => Builtin::ColorG,
+            "material.color.b" => Builtin::ColorB,
+            "material.color.rgb" => Builtin::ColorHex,
+            "material.opacity" => Builtin::Opacity,
+            "seedian" => Builtin::Seedian,
             _ => return None,
         })
     }
@@ -88,14 +135,47 @@ pub enum Func {
     Floor,
     Ceil,
     Round,
+    Rint,
     Min,
     Max,
     Abs,
     Sqrt,
     Pow,
+    Exp,
+    Ln,
+    Log10,
     Sin,
     Cos,
     Tan,
+    Asin,
+    Acos,
+    Atan,
+    Atan2,
+    Fract,
+    Sign,
+    IsNan,
+    IsInf,
+    /// `p(x)`: true with probability x.
+    P,
+    Str,
+    Float,
+    Bool,
+    Len,
+    Find,
+    Substring,
+    Count,
+    ListSize,
+    ListItem,
+    ListRandom,
+    ColorRamp,
+    FileRandom,
+    FileExists,
+    /// `geometry.area(selector)`: area of the faces the component selector picks.
+    AreaOf,
+    /// `geometry.isRectangular(tolerance)`.
+    IsRectangular,
+    /// `touches`, `inside`, `overlaps`: occlusion queries against other shapes.
+    Occlusion,
 }
 
 impl Func {
@@ -105,14 +185,43 @@ impl Func {
             "floor" => Func::Floor,
             "ceil" => Func::Ceil,
             "round" => Func::Round,
+            "rint" => Func::Rint,
             "min" => Func::Min,
             "max" => Func::Max,
             "abs" => Func::Abs,
             "sqrt" => Func::Sqrt,
             "pow" => Func::Pow,
+            "exp" => Func::Exp,
+            "ln" => Func::Ln,
+            "log10" => Func::Log10,
             "sin" => Func::Sin,
             "cos" => Func::Cos,
             "tan" => Func::Tan,
+            "asin" => Func::Asin,
+            "acos" => Func::Acos,
+            "atan" => Func::Atan,
+            "atan2" => Func::Atan2,
+            "fract" => Func::Fract,
+            "sign" => Func::Sign,
+            "isnan" => Func::IsNan,
+            "isinf" => Func::IsInf,
+            "p" => Func::P,
+            "str" => Func::Str,
+            "float" => Func::Float,
+            "bool" => Func::Bool,
+            "len" => Func::Len,
+            "find" => Func::Find,
+            "substring" => Func::Substring,
+            "count" => Func::Count,
+            "listSize" => Func::ListSize,
+            "listItem" => Func::ListItem,
+            "listRandom" => Func::ListRandom,
+            "colorRamp" => Func::ColorRamp,
+            "fileRandom" => Func::FileRandom,
+            "fileExists" => Func::FileExists,
+            "geometry.area" => Func::AreaOf,
+            "geometry.isRectangular" => Func::IsRectangular,
+            "touches" | "inside" | "overlaps" => Func::Occlusion,
             _ => return None,
         })
     }
@@ -121,10 +230,28 @@ impl Func {
     pub fn arity(self) -> (usize, usize) {
         match self {
             Func::Rand => (0, 2),
-            Func::Min | Func::Max | Func::Pow => (2, 2),
+            Func::Min | Func::Max | Func::Pow | Func::Atan2 | Func::Count | Func::ListItem | Func::ColorRamp => (2, 2),
+            Func::Find => (2, 3),
+            Func::Substring => (3, 3),
+            Func::AreaOf | Func::Occlusion => (0, 2),
+            Func::IsRectangular => (0, 1),
             _ => (1, 1),
         }
     }
+
+    /// Functions whose bare-word arguments (`geometry.area(bottom)`, `touches(intra)`) are words, not names.
+    pub fn takes_words(self) -> bool {
+        matches!(self, Func::AreaOf | Func::Occlusion)
+    }
+}
+
+/// What a call refers to; filled in by the checker.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Callee {
+    Unresolved,
+    Builtin(Func),
+    /// A user function, by index into `File::funcs`.
+    User(usize),
 }
 
 /// What a name in an expression refers to; filled in by the checker.
@@ -135,6 +262,8 @@ pub enum Var {
     Const(usize),
     Param(usize),
     Builtin(Builtin),
+    /// A user function without parameters (`getHeight = ...`), called each time it is read.
+    Func(usize),
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -143,7 +272,11 @@ pub enum ExprKind {
     Name(String, Var),
     Unary(UnOp, Box<Expr>),
     Binary(BinOp, Box<Expr>, Box<Expr>),
-    Call(String, Option<Func>, Vec<Expr>),
+    Call(String, Callee, Vec<Expr>),
+    /// `case c : a ... else : b` as a value.
+    Cases(Vec<(Expr, Expr)>, Box<Expr>),
+    /// `p% : a ... else : b` as a value; percentages.
+    Stochastic(Vec<(Expr, Expr)>, Box<Expr>),
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -190,12 +323,23 @@ pub enum Selector {
     Side,
     Vertical,
     Horizontal,
+    /// Faces neither horizontal nor vertical.
+    Aslant,
+    /// Faces pointing downwards but not horizontal (`nutant`).
+    Nutant,
     All,
+    /// The faces an `offset` made from its inset polygon, and its ring.
+    Inside,
+    Border,
+    /// Face number n.
+    Index(usize),
 }
 
 impl Selector {
+    /// Esri's selectors; `object.` and `world.` variants classify by the same axes (see rules/README.md).
     pub fn from_name(name: &str) -> Option<Selector> {
-        Some(match name {
+        let bare = name.strip_prefix("object.").or_else(|| name.strip_prefix("world.")).unwrap_or(name);
+        Some(match bare {
             "front" => Selector::Front,
             "back" => Selector::Back,
             "left" => Selector::Left,
@@ -205,7 +349,11 @@ impl Selector {
             "side" => Selector::Side,
             "vertical" => Selector::Vertical,
             "horizontal" => Selector::Horizontal,
+            "aslant" => Selector::Aslant,
+            "nutant" => Selector::Nutant,
             "all" => Selector::All,
+            "inside" => Selector::Inside,
+            "border" => Selector::Border,
             _ => return None,
         })
     }
@@ -231,9 +379,78 @@ pub enum SplitItem {
     Repeat(Vec<SplitItem>, Span),
 }
 
+/// Which way `extrude` grows: along the shape's normal, or along a world axis.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ExtrudeAxis {
+    Normal,
+    World(Axis),
+}
+
+/// The coordinate system of `translate` and `rotate`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Frame {
+    Scope,
+    World,
+}
+
+/// The point `r` rotates about.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Pivot {
+    ScopeOrigin,
+    ScopeCenter,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Primitive {
+    Cube,
+    Quad,
+    Disk,
+    Cylinder,
+    Cone,
+    Sphere,
+}
+
+/// How `alignScopeToGeometry` picks the edge its x-axis follows.
+#[derive(Clone, Debug, PartialEq)]
+pub enum EdgeChoice {
+    Index(Expr),
+    Longest,
+    Shortest,
+}
+
+/// The edges `setback` measures from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SetbackSel {
+    Front,
+    Back,
+    Left,
+    Right,
+    Side,
+    All,
+    Remainder,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Footprint {
+    L,
+    U,
+    O,
+}
+
+/// The part of a shape `set` writes.
+#[derive(Clone, Debug, PartialEq)]
+pub enum SetTarget {
+    /// An attribute, resolved by the checker to its declaration.
+    Attr(String, Var),
+    /// `material.color.r|g|b`: one channel of the shape's colour.
+    ColorChannel(usize),
+    /// `material.color.rgb`, or `material.color`: the whole colour as `#rrggbb`.
+    ColorHex,
+}
+
 #[derive(Clone, Debug, PartialEq)]
 pub enum Op {
-    Extrude(Expr),
+    Extrude(ExtrudeAxis, Expr),
     Split {
         axis: Axis,
         items: Vec<SplitItem>,
@@ -241,20 +458,60 @@ pub enum Op {
     Comp {
         parts: Vec<(Selector, Seq)>,
     },
-    /// `parts` is `None` for a bare `offset(d)`, which keeps inside and border together.
+    /// `comp(e)`: one shape per edge; `comp(v)`: one per vertex.
+    CompEdges {
+        vertices: bool,
+        parts: Vec<(Selector, Seq)>,
+    },
+    /// `parts` is `None` for a bare `offset(d)`, which keeps inside and border together;
+    /// `keep` is the part `offset(d, inside|border)` keeps.
     Offset {
         distance: Expr,
+        keep: Option<OffsetPart>,
         parts: Option<Vec<(OffsetPart, Seq)>>,
     },
-    Roof(RoofKind, Expr),
-    Translate([Arg; 3]),
-    Rotate([Expr; 3]),
+    Setback {
+        distance: Expr,
+        parts: Vec<(SetbackSel, Seq)>,
+    },
+    /// `shapeL(front, left)`, `shapeU(front, right, left)`, `shapeO(front, right, back, left)`:
+    /// `parts` pairs each selector (`true` for `shape`, `false` for `remainder`) with its body.
+    FootprintShape {
+        kind: Footprint,
+        widths: Vec<Expr>,
+        parts: Vec<(bool, Seq)>,
+    },
+    /// Angle, then the overhang arguments Esri's roof operations take.
+    Roof(RoofKind, Expr, Vec<Expr>),
+    Translate {
+        abs: bool,
+        frame: Frame,
+        args: [Arg; 3],
+    },
+    Rotate {
+        abs: bool,
+        frame: Frame,
+        pivot: Pivot,
+        args: [Expr; 3],
+    },
     Scale([Arg; 3]),
     Center([bool; 3]),
     AlignScopeToAxes,
+    AlignScopeToGeometry {
+        face: Option<Expr>,
+        edge: EdgeChoice,
+    },
+    RotateScope([Expr; 3]),
     Insert(Expr),
+    Primitive(Primitive, Vec<Expr>),
     ColorHex(Expr),
     ColorRgb([Expr; 3]),
+    Set(SetTarget, Expr),
+    /// `print`, `report`: the arguments are evaluated (so their errors show) and dropped.
+    Report(Vec<Expr>),
+    /// An operation that only changes appearance or topology (textures, UVs, normals, clean-up):
+    /// parsed and skipped, with one note per kind.
+    Ignored(&'static str),
 }
 
 /// Reference from a successor to the rule it invokes; filled in by the checker.
@@ -312,12 +569,39 @@ pub enum RangeSpec {
     Values(Vec<Lit>),
 }
 
+/// The user-interface annotations CityEngine shows in its inspector, kept for parameter lists.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct UiInfo {
+    pub hidden: bool,
+    pub group: Option<String>,
+    pub order: Option<f64>,
+    pub description: Option<String>,
+}
+
 #[derive(Clone, Debug, PartialEq)]
 pub struct AttrDecl {
     pub name: String,
     pub value: Expr,
     pub range: Option<(RangeSpec, Span)>,
     pub is_const: bool,
+    pub ui: UiInfo,
+    pub span: Span,
+}
+
+/// A user function `name(params) = expr` (or `name = expr`), evaluated at each call.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FuncDecl {
+    pub name: String,
+    pub params: Vec<String>,
+    pub body: Expr,
+    pub span: Span,
+}
+
+/// `import prefix : "file.cga"`; the prefix is `None` for `import "file.cga"`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Import {
+    pub prefix: Option<String>,
+    pub path: String,
     pub span: Span,
 }
 
@@ -325,8 +609,12 @@ pub struct AttrDecl {
 pub struct File {
     /// Attributes and constants in declaration order.
     pub decls: Vec<AttrDecl>,
+    pub funcs: Vec<FuncDecl>,
+    pub imports: Vec<Import>,
     pub rules: Vec<Rule>,
     pub start_shapes: Vec<(String, Span)>,
     /// Index into `rules` of the rule marked `@StartRule`.
     pub start_rule: Option<usize>,
+    /// Things CityEngine accepts that this engine skips or approximates, one per kind.
+    pub notes: Vec<Diag>,
 }

@@ -1,57 +1,108 @@
-//! Static checks after parsing: names resolve (attributes, constants, rule parameters, built-ins,
-//! functions), successors find their rules with the right argument count, attribute defaults
-//! evaluate and fit their `@Range`, start shapes and the start rule exist.
+//! Static checks after parsing: names resolve (attributes, constants, functions, rule parameters,
+//! built-ins), successors find their rules with the right argument count, declarations are put in
+//! dependency order, attribute defaults evaluate (on the default start shape) and fit their
+//! `@Range`, start shapes and the start rule exist.
 
 use super::ast::*;
 use super::diag::Diag;
-use super::eval::{self, Env};
+use super::eval::{self, Env, ShapeVars};
+use super::geom::Geometry;
 use super::rng::Rng;
 use super::{ParamKind, ParamSpec, StartShape, Value};
+use std::cell::Cell;
 use std::collections::HashMap;
 
 pub struct Checked {
     pub params: Vec<ParamSpec>,
     pub start_shapes: Vec<StartShape>,
     pub defaults: Vec<Value>,
+    /// Declarations in an order where each comes after everything it reads.
+    pub order: Vec<usize>,
     pub start_rule: usize,
 }
 
+/// Names visible at file level: declarations and functions (by name, then by parameter count).
+struct Names {
+    decls: HashMap<String, (usize, bool)>,
+    funcs: HashMap<String, Vec<(usize, usize)>>,
+}
+
 pub fn check(file: &mut File, diags: &mut Vec<Diag>) -> Option<Checked> {
-    let mut decl_index: HashMap<String, (usize, bool)> = HashMap::new();
-    let mut defaults = Vec::new();
-    let mut params = Vec::new();
-    // Attribute defaults are evaluated with a fixed stream so `rand` in a default is reproducible.
-    let mut rng = Rng::new(0);
-    for (i, d) in file.decls.iter_mut().enumerate() {
-        if decl_index.contains_key(&d.name) {
+    let mut names = Names { decls: HashMap::new(), funcs: HashMap::new() };
+    for (i, d) in file.decls.iter().enumerate() {
+        if names.decls.insert(d.name.clone(), (i, d.is_const)).is_some() {
             diags.push(Diag::new(format!("`{}` is declared twice", d.name), d.span.clone()).expected("a new name"));
         }
-        let scope = Scope { params: &[], decls: &decl_index, in_rule: false };
-        let ok = resolve_expr(&mut d.value, &scope, diags);
-        let value = if ok {
-            match eval::eval(&d.value, &Env { decls: &defaults, params: &[], shape: None }, &mut rng) {
-                Ok(v) => Some(v),
-                Err(e) => {
-                    diags.push(e);
-                    None
-                }
-            }
-        } else {
-            None
-        };
-        decl_index.insert(d.name.clone(), (i, d.is_const));
-        let Some(value) = value else {
-            // Keep indices aligned for later declarations.
-            defaults.push(Value::Num(0.0));
+    }
+    for (i, f) in file.funcs.iter().enumerate() {
+        let overloads = names.funcs.entry(f.name.clone()).or_default();
+        if overloads.iter().any(|&(arity, _)| arity == f.params.len()) {
+            diags.push(
+                Diag::new(
+                    format!("function `{}` with {} parameter(s) is defined twice", f.name, f.params.len()),
+                    f.span.clone(),
+                )
+                .expected("overloads that differ in their number of parameters"),
+            );
+        }
+        overloads.push((f.params.len(), i));
+    }
+    let mut decls_ok = vec![true; file.decls.len()];
+    for (i, d) in file.decls.iter_mut().enumerate() {
+        decls_ok[i] = resolve_expr(&mut d.value, &Scope { params: &[], names: &names }, diags);
+    }
+    for f in file.funcs.iter_mut() {
+        let params = f.params.clone();
+        resolve_expr(&mut f.body, &Scope { params: &params, names: &names }, diags);
+    }
+
+    let order = match dependency_order(file) {
+        Ok(order) => order,
+        Err(d) => {
+            diags.push(d);
+            return None;
+        }
+    };
+
+    let mut start_shapes = Vec::new();
+    for (name, span) in &file.start_shapes {
+        match name.parse::<StartShape>() {
+            Ok(s) => start_shapes.push(s),
+            Err(e) => diags.push(Diag::new(e.to_string(), span.clone()).expected("a start shape name")),
+        }
+    }
+    if start_shapes.is_empty() {
+        start_shapes.push(StartShape::RectM);
+    }
+
+    // Defaults are evaluated once, on the default start shape, with a fixed stream so `rand` in a
+    // default is reproducible.
+    let mut rng = Rng::new(0);
+    let start = super::derive::start_geometry(start_shapes[0]);
+    let mut defaults = vec![Value::Num(0.0); file.decls.len()];
+    let mut params = Vec::new();
+    let calls = Cell::new(0);
+    for &i in &order {
+        if !decls_ok[i] {
             continue;
-        };
+        }
+        let vars = start_vars(&start, start_shapes[0]);
+        let env = Env { decls: &defaults, funcs: &file.funcs, params: &[], shape: &vars, calls: &calls };
+        match eval::eval(&file.decls[i].value, &env, &mut rng) {
+            Ok(v) => defaults[i] = v,
+            Err(e) => {
+                diags.push(e);
+                continue;
+            }
+        }
+    }
+    for (i, d) in file.decls.iter().enumerate() {
         if let Some((range, span)) = &d.range {
-            match range_spec(&d.name, range, &value, span) {
-                Ok(kind) => params.push(ParamSpec { name: d.name.clone(), kind, default: value.clone() }),
+            match range_spec(&d.name, range, &defaults[i], span) {
+                Ok(kind) => params.push(ParamSpec { name: d.name.clone(), kind, default: defaults[i].clone() }),
                 Err(e) => diags.push(e),
             }
         }
-        defaults.push(value);
     }
 
     let mut rules_by_name: HashMap<String, Vec<(usize, usize)>> = HashMap::new();
@@ -68,22 +119,13 @@ pub fn check(file: &mut File, diags: &mut Vec<Diag>) -> Option<Checked> {
         }
         overloads.push((r.params.len(), i));
     }
+    let mut notes = std::mem::take(&mut file.notes);
     for r in file.rules.iter_mut() {
-        let scope = Scope { params: &r.params, decls: &decl_index, in_rule: true };
-        let mut ctx = RuleCtx { scope, rules: &rules_by_name, diags: &mut *diags };
+        let scope = Scope { params: &r.params, names: &names };
+        let mut ctx = RuleCtx { scope, rules: &rules_by_name, diags: &mut *diags, notes: &mut notes };
         ctx.body(&mut r.body);
     }
-
-    let mut start_shapes = Vec::new();
-    for (name, span) in &file.start_shapes {
-        match name.parse::<StartShape>() {
-            Ok(s) => start_shapes.push(s),
-            Err(e) => diags.push(Diag::new(e.to_string(), span.clone()).expected("a start shape name")),
-        }
-    }
-    if start_shapes.is_empty() {
-        start_shapes.push(StartShape::RectM);
-    }
+    file.notes = notes;
 
     let start_rule = match file.start_rule.or(if file.rules.is_empty() { None } else { Some(0) }) {
         None => {
@@ -100,10 +142,98 @@ pub fn check(file: &mut File, diags: &mut Vec<Diag>) -> Option<Checked> {
         );
     }
     if diags.is_empty() {
-        Some(Checked { params, start_shapes, defaults, start_rule })
+        Some(Checked { params, start_shapes, defaults, order, start_rule })
     } else {
         None
     }
+}
+
+/// The built-ins of a start shape, for attribute defaults and constants.
+pub fn start_vars<'a>(start: &'a (super::geom::Scope, Geometry), shape: StartShape) -> ShapeVars<'a> {
+    ShapeVars {
+        scope: &start.0,
+        geom: &start.1,
+        split_index: 0.0,
+        split_total: 1.0,
+        comp_index: 0.0,
+        comp_total: 1.0,
+        color: crate::model::DEFAULT_COLOR,
+        initial_origin: start.0.origin.to_array(),
+        initial_name: shape.name(),
+    }
+}
+
+/// Declarations ordered so that each follows the declarations it reads (directly or through
+/// functions); a cycle is an error at its first declaration.
+fn dependency_order(file: &File) -> Result<Vec<usize>, Diag> {
+    fn collect(e: &Expr, file: &File, out: &mut Vec<usize>, seen_funcs: &mut Vec<bool>) {
+        match &e.kind {
+            ExprKind::Lit(_) => {}
+            ExprKind::Name(_, Var::Attr(i) | Var::Const(i)) => out.push(*i),
+            ExprKind::Name(_, Var::Func(f)) | ExprKind::Call(_, Callee::User(f), _) if !seen_funcs[*f] => {
+                seen_funcs[*f] = true;
+                collect(&file.funcs[*f].body, file, out, seen_funcs);
+                if let ExprKind::Call(_, _, args) = &e.kind {
+                    args.iter().for_each(|a| collect(a, file, out, seen_funcs));
+                }
+            }
+            ExprKind::Name(..) => {}
+            ExprKind::Unary(_, a) => collect(a, file, out, seen_funcs),
+            ExprKind::Binary(_, a, b) => {
+                collect(a, file, out, seen_funcs);
+                collect(b, file, out, seen_funcs);
+            }
+            ExprKind::Call(_, _, args) => args.iter().for_each(|a| collect(a, file, out, seen_funcs)),
+            ExprKind::Cases(branches, otherwise) | ExprKind::Stochastic(branches, otherwise) => {
+                for (c, v) in branches {
+                    collect(c, file, out, seen_funcs);
+                    collect(v, file, out, seen_funcs);
+                }
+                collect(otherwise, file, out, seen_funcs);
+            }
+        }
+    }
+    let deps: Vec<Vec<usize>> = file
+        .decls
+        .iter()
+        .map(|d| {
+            let mut out = Vec::new();
+            collect(&d.value, file, &mut out, &mut vec![false; file.funcs.len()]);
+            out
+        })
+        .collect();
+    // Depth-first topological sort; state 1 = on the stack, 2 = done.
+    let mut state = vec![0u8; file.decls.len()];
+    let mut order = Vec::with_capacity(file.decls.len());
+    for root in 0..file.decls.len() {
+        if state[root] != 0 {
+            continue;
+        }
+        let mut stack = vec![(root, 0usize)];
+        state[root] = 1;
+        while let Some(&mut (node, ref mut next)) = stack.last_mut() {
+            if let Some(&dep) = deps[node].get(*next) {
+                *next += 1;
+                match state[dep] {
+                    0 => {
+                        state[dep] = 1;
+                        stack.push((dep, 0));
+                    }
+                    1 => {
+                        let d = &file.decls[dep];
+                        return Err(Diag::new(format!("`{}` depends on itself", d.name), d.span.clone())
+                            .expected("declarations without a cycle"));
+                    }
+                    _ => {}
+                }
+            } else {
+                state[node] = 2;
+                order.push(node);
+                stack.pop();
+            }
+        }
+    }
+    Ok(order)
 }
 
 fn is_int(x: f64) -> bool {
@@ -145,8 +275,7 @@ fn range_spec(name: &str, range: &RangeSpec, default: &Value, span: &Span) -> Re
 
 struct Scope<'a> {
     params: &'a [String],
-    decls: &'a HashMap<String, (usize, bool)>,
-    in_rule: bool,
+    names: &'a Names,
 }
 
 /// Resolves names and functions in `e`; returns false (with diagnostics) if any is unknown.
@@ -156,18 +285,19 @@ fn resolve_expr(e: &mut Expr, scope: &Scope, diags: &mut Vec<Diag>) -> bool {
         ExprKind::Name(name, var) => {
             if let Some(i) = scope.params.iter().position(|p| p == name) {
                 *var = Var::Param(i);
-            } else if let Some(&(i, is_const)) = scope.decls.get(name.as_str()) {
+            } else if let Some(&(i, is_const)) = scope.names.decls.get(name.as_str()) {
                 *var = if is_const { Var::Const(i) } else { Var::Attr(i) };
+            } else if let Some(&(_, f)) =
+                scope.names.funcs.get(name.as_str()).and_then(|o| o.iter().find(|(arity, _)| *arity == 0))
+            {
+                *var = Var::Func(f);
             } else if let Some(b) = Builtin::from_name(name) {
-                if !scope.in_rule {
-                    diags.push(Diag::new(format!("`{name}` is only available inside rules"), e.span.clone()));
-                    return false;
-                }
                 *var = Var::Builtin(b);
             } else {
                 diags.push(
-                    Diag::new(format!("unknown attribute or name `{name}`"), e.span.clone())
-                        .expected("a declared attribute, constant, rule parameter or built-in such as scope.sx"),
+                    Diag::new(format!("unknown attribute or name `{name}`"), e.span.clone()).expected(
+                        "a declared attribute, constant, function, rule parameter or built-in such as scope.sx",
+                    ),
                 );
                 return false;
             }
@@ -178,39 +308,61 @@ fn resolve_expr(e: &mut Expr, scope: &Scope, diags: &mut Vec<Diag>) -> bool {
             let ok_a = resolve_expr(a, scope, diags);
             resolve_expr(b, scope, diags) && ok_a
         }
-        ExprKind::Call(name, func, args) => {
+        ExprKind::Cases(branches, otherwise) | ExprKind::Stochastic(branches, otherwise) => {
+            let mut ok = true;
+            for (c, v) in branches.iter_mut() {
+                ok &= resolve_expr(c, scope, diags);
+                ok &= resolve_expr(v, scope, diags);
+            }
+            resolve_expr(otherwise, scope, diags) && ok
+        }
+        ExprKind::Call(name, callee, args) => {
+            if let Some(&(_, f)) =
+                scope.names.funcs.get(name.as_str()).and_then(|o| o.iter().find(|(arity, _)| *arity == args.len()))
+            {
+                let mut ok = true;
+                for a in args.iter_mut() {
+                    ok &= resolve_expr(a, scope, diags);
+                }
+                *callee = Callee::User(f);
+                return ok;
+            }
+            let Some(f) = Func::from_name(name) else {
+                let message = match scope.names.funcs.get(name.as_str()) {
+                    Some(o) => format!(
+                        "wrong argument count: function `{name}` takes {} argument(s), found {}",
+                        o.iter().map(|(a, _)| a.to_string()).collect::<Vec<_>>().join(" or "),
+                        args.len()
+                    ),
+                    None => format!("unknown function `{name}`"),
+                };
+                diags.push(Diag::new(message, e.span.clone()).expected("a defined or built-in function"));
+                return false;
+            };
             let mut ok = true;
             for a in args.iter_mut() {
+                if f.takes_words() {
+                    if let ExprKind::Name(word, _) = &a.kind {
+                        a.kind = ExprKind::Lit(Lit::Str(word.clone()));
+                        continue;
+                    }
+                }
                 ok &= resolve_expr(a, scope, diags);
             }
-            match Func::from_name(name) {
-                None => {
-                    diags.push(
-                        Diag::new(format!("unknown function `{name}`"), e.span.clone())
-                            .expected("rand, floor, ceil, round, min, max, abs, sqrt, pow, sin, cos or tan"),
-                    );
-                    false
-                }
-                Some(f) => {
-                    let (lo, hi) = f.arity();
-                    if args.len() < lo || args.len() > hi {
-                        let want = if lo == hi { format!("{lo}") } else { format!("{lo} to {hi}") };
-                        diags.push(
-                            Diag::new(
-                                format!(
-                                    "wrong argument count: `{name}` takes {want} argument(s), found {}",
-                                    args.len()
-                                ),
-                                e.span.clone(),
-                            )
-                            .expected(format!("{want} argument(s)")),
-                        );
-                        return false;
-                    }
-                    *func = Some(f);
-                    ok
-                }
+            let (lo, hi) = f.arity();
+            if args.len() < lo || args.len() > hi {
+                let want = if lo == hi { format!("{lo}") } else { format!("{lo} to {hi}") };
+                diags.push(
+                    Diag::new(
+                        format!("wrong argument count: `{name}` takes {want} argument(s), found {}", args.len()),
+                        e.span.clone(),
+                    )
+                    .expected(format!("{want} argument(s)")),
+                );
+                return false;
             }
+            *callee = Callee::Builtin(f);
+            ok
         }
     }
 }
@@ -219,6 +371,7 @@ struct RuleCtx<'a, 'd> {
     scope: Scope<'a>,
     rules: &'a HashMap<String, Vec<(usize, usize)>>,
     diags: &'d mut Vec<Diag>,
+    notes: &'d mut Vec<Diag>,
 }
 
 impl RuleCtx<'_, '_> {
@@ -252,8 +405,17 @@ impl RuleCtx<'_, '_> {
                     for a in args.iter_mut() {
                         self.expr(a);
                     }
+                    if *target == Target::Terminal {
+                        continue;
+                    }
                     *target = match self.rules.get(name.as_str()) {
-                        None if args.is_empty() => Target::Terminal,
+                        None if args.is_empty() => {
+                            let message = format!("undefined rule `{name}`: a leaf shape (`{name}.` says so)");
+                            if !self.notes.iter().any(|n| n.message == message) {
+                                self.notes.push(Diag::new(message, item.span.clone()));
+                            }
+                            Target::Terminal
+                        }
                         None => {
                             self.diags.push(
                                 Diag::new(format!("unknown rule `{name}`"), item.span.clone())
@@ -281,7 +443,7 @@ impl RuleCtx<'_, '_> {
                         },
                     };
                 }
-                ItemKind::Op(op) => self.op(op),
+                ItemKind::Op(op) => self.op(op, &item.span),
             }
         }
     }
@@ -298,24 +460,67 @@ impl RuleCtx<'_, '_> {
         }
     }
 
-    fn op(&mut self, op: &mut Op) {
+    fn op(&mut self, op: &mut Op, span: &Span) {
         match op {
-            Op::Extrude(e) | Op::Roof(_, e) | Op::Insert(e) | Op::ColorHex(e) => self.expr(e),
+            Op::Extrude(_, e) | Op::Insert(e) | Op::ColorHex(e) => self.expr(e),
+            Op::Roof(_, e, rest) => {
+                self.expr(e);
+                rest.iter_mut().for_each(|e| self.expr(e));
+            }
             Op::Split { items, .. } => self.split_items(items),
-            Op::Comp { parts } => {
+            Op::Comp { parts } | Op::CompEdges { parts, .. } => {
                 for (_, seq) in parts {
                     self.seq(seq);
                 }
             }
-            Op::Offset { distance, parts } => {
+            Op::Offset { distance, parts, .. } => {
                 self.expr(distance);
                 for (_, seq) in parts.iter_mut().flatten() {
                     self.seq(seq);
                 }
             }
-            Op::Translate(args) | Op::Scale(args) => args.iter_mut().for_each(|a| self.arg(a)),
-            Op::Rotate(es) | Op::ColorRgb(es) => es.iter_mut().for_each(|e| self.expr(e)),
-            Op::Center(_) | Op::AlignScopeToAxes => {}
+            Op::Setback { distance, parts } => {
+                self.expr(distance);
+                for (_, seq) in parts {
+                    self.seq(seq);
+                }
+            }
+            Op::FootprintShape { widths, parts, .. } => {
+                widths.iter_mut().for_each(|e| self.expr(e));
+                for (_, seq) in parts {
+                    self.seq(seq);
+                }
+            }
+            Op::Translate { args, .. } | Op::Scale(args) => args.iter_mut().for_each(|a| self.arg(a)),
+            Op::Rotate { args, .. } | Op::ColorRgb(args) | Op::RotateScope(args) => {
+                args.iter_mut().for_each(|e| self.expr(e))
+            }
+            Op::Primitive(_, args) | Op::Report(args) => args.iter_mut().for_each(|e| self.expr(e)),
+            Op::AlignScopeToGeometry { face, edge } => {
+                if let Some(f) = face {
+                    self.expr(f);
+                }
+                if let EdgeChoice::Index(e) = edge {
+                    self.expr(e);
+                }
+            }
+            Op::Set(target, value) => {
+                self.expr(value);
+                if let SetTarget::Attr(name, var) = target {
+                    match self.scope.names.decls.get(name.as_str()) {
+                        Some(&(i, false)) => *var = Var::Attr(i),
+                        Some(&(_, true)) => self.diags.push(
+                            Diag::new(format!("`set` cannot change constant `{name}`"), span.clone())
+                                .expected("an attribute"),
+                        ),
+                        None => self.diags.push(
+                            Diag::new(format!("`set` of unknown attribute `{name}`"), span.clone())
+                                .expected("a declared attribute"),
+                        ),
+                    }
+                }
+            }
+            Op::Center(_) | Op::AlignScopeToAxes | Op::Ignored(_) => {}
         }
     }
 }

@@ -28,16 +28,22 @@ struct Shape {
     children: u64,
     split: (f64, f64),
     comp: (f64, f64),
+    /// Values of every declaration as this shape sees them (`set` changes them for its subtree).
+    attrs: Rc<Vec<Value>>,
 }
 
 impl Shape {
-    fn vars(&self) -> ShapeVars {
+    fn vars<'s>(&'s self, initial: &'s Initial) -> ShapeVars<'s> {
         ShapeVars {
-            size: self.scope.size.to_array(),
+            scope: &self.scope,
+            geom: &self.geom,
             split_index: self.split.0,
             split_total: self.split.1,
             comp_index: self.comp.0,
             comp_total: self.comp.1,
+            color: self.color,
+            initial_origin: initial.origin,
+            initial_name: initial.name,
         }
     }
 
@@ -64,9 +70,15 @@ struct Task {
     caller: usize,
 }
 
+/// What `initialShape.*` reads.
+struct Initial {
+    origin: [f64; 3],
+    name: &'static str,
+}
+
 struct Interp<'a> {
     rs: &'a RuleSet,
-    decls: Vec<Value>,
+    initial: Initial,
     limits: &'a Limits,
     model: Model,
     shapes: usize,
@@ -90,19 +102,36 @@ pub fn run(
     limits: &Limits,
 ) -> Result<Model, RuntimeError> {
     let mut root_rng = Rng::new(seed);
-    let mut decls: Vec<Value> = Vec::with_capacity(rs.file.decls.len());
-    for (i, d) in rs.file.decls.iter().enumerate() {
-        let v = if d.is_const {
-            let env = Env { decls: &decls, params: &[], shape: None };
-            eval::eval(&d.value, &env, &mut root_rng)
-                .map_err(|diag| RuntimeError { diag, rule: format!("const {}", d.name) })?
-        } else {
-            values.get(&d.name).cloned().unwrap_or_else(|| rs.defaults[i].clone())
-        };
-        decls.push(v);
+    let start_geom = start_geometry(start);
+    let mut decls: Vec<Value> = rs.defaults.clone();
+    for (d, v) in rs.file.decls.iter().zip(decls.iter_mut()) {
+        if let Some(given) = values.get(&d.name) {
+            *v = given.clone();
+        }
     }
-    let shape = start_shape(start, Rng::new(mix64(seed)));
-    let mut it = Interp { rs, decls, limits, model: Model::new(), shapes: 1, stack: Vec::new() };
+    // Constants follow the actual attribute values: evaluated per derivation, in dependency order.
+    let calls = std::cell::Cell::new(0);
+    for &i in &rs.order {
+        let d = &rs.file.decls[i];
+        if d.is_const {
+            let vars = super::check::start_vars(&start_geom, start);
+            let env = Env { decls: &decls, funcs: &rs.file.funcs, params: &[], shape: &vars, calls: &calls };
+            decls[i] = eval::eval(&d.value, &env, &mut root_rng)
+                .map_err(|diag| RuntimeError { diag, rule: format!("const {}", d.name) })?;
+        }
+    }
+    let initial = Initial { origin: start_geom.0.origin.to_array(), name: start.name() };
+    let shape = Shape {
+        scope: start_geom.0,
+        geom: Rc::new(start_geom.1),
+        color: DEFAULT_COLOR,
+        rng: Rng::new(mix64(seed)),
+        children: 0,
+        split: (0.0, 1.0),
+        comp: (0.0, 1.0),
+        attrs: Rc::new(decls),
+    };
+    let mut it = Interp { rs, initial, limits, model: Model::new(), shapes: 1, stack: Vec::new() };
     let start_rule = rs.start_rule;
     it.stack.push(Task {
         shape,
@@ -117,11 +146,12 @@ pub fn run(
     Ok(it.model)
 }
 
-fn start_shape(start: StartShape, rng: Rng) -> Shape {
+/// The scope and geometry of a start shape.
+pub fn start_geometry(start: StartShape) -> (Scope, Geometry) {
     let side = start.size();
     let unit_square =
         || vec![DVec3::new(0., 0., 1.), DVec3::new(1., 0., 1.), DVec3::new(1., 0., 0.), DVec3::new(0., 0., 0.)];
-    let (scope, geom) = match start {
+    match start {
         StartShape::Point => {
             (Scope::world_aligned(DVec3::ZERO, DVec3::ZERO), Geometry { polys: vec![unit_square()], closed: false })
         }
@@ -139,8 +169,7 @@ fn start_shape(start: StartShape, rng: Rng) -> Shape {
             Scope::world_aligned(DVec3::new(0.0, 0.0, -side), DVec3::splat(side)),
             super::primitives::get("cube").cloned().unwrap_or_default(),
         ),
-    };
-    Shape { scope, geom: Rc::new(geom), color: DEFAULT_COLOR, rng, children: 0, split: (0.0, 1.0), comp: (0.0, 1.0) }
+    }
 }
 
 fn parse_hex(s: &str) -> Option<[f32; 3]> {
@@ -152,8 +181,16 @@ fn parse_hex(s: &str) -> Option<[f32; 3]> {
     Some([c(0)?, c(2)?, c(4)?])
 }
 
-/// Resolves an asset path inside `base`, refusing absolute paths and paths that leave it.
-fn confine(base: &Path, rel: &str) -> Result<PathBuf, String> {
+/// Why an asset inserts nothing: a path that would leave the rule file's folder is refused (an
+/// error); one that is absent or unreadable is missing (a warning, as in CityEngine).
+enum AssetError {
+    Refused(String),
+    Missing(String),
+}
+
+/// Resolves an asset path inside `base`, refusing paths that leave it. Absolute paths name
+/// CityEngine workspace files, which this engine has no workspace to resolve: they are missing.
+fn confine(base: &Path, rel: &str) -> Result<PathBuf, AssetError> {
     let p = Path::new(rel);
     let mut depth = 0i32;
     for c in p.components() {
@@ -163,22 +200,23 @@ fn confine(base: &Path, rel: &str) -> Result<PathBuf, String> {
             Component::ParentDir => {
                 depth -= 1;
                 if depth < 0 {
-                    return Err(format!("asset path \"{rel}\" leaves the rule file's folder"));
+                    return Err(AssetError::Refused(format!("asset path \"{rel}\" leaves the rule file's folder")));
                 }
             }
             Component::RootDir | Component::Prefix(_) => {
-                return Err(format!(
-                    "asset path \"{rel}\" is absolute; asset paths are relative to the rule file's folder"
-                ))
+                return Err(AssetError::Missing(format!(
+                    "asset \"{rel}\" is a workspace path; asset paths are relative to the rule file's folder: nothing inserted"
+                )))
             }
         }
     }
     let full = base.join(p);
-    let canonical =
-        full.canonicalize().map_err(|e| format!("cannot open asset \"{rel}\" ({}): {e}", full.display()))?;
+    let canonical = full.canonicalize().map_err(|e| {
+        AssetError::Missing(format!("cannot open asset \"{rel}\" ({}): {e}; nothing inserted", full.display()))
+    })?;
     let root = base.canonicalize().unwrap_or_else(|_| base.to_path_buf());
     if !canonical.starts_with(&root) {
-        return Err(format!("asset path \"{rel}\" leaves the rule file's folder (through a link)"));
+        return Err(AssetError::Refused(format!("asset path \"{rel}\" leaves the rule file's folder (through a link)")));
     }
     Ok(canonical)
 }
@@ -280,36 +318,47 @@ impl<'a> Interp<'a> {
         Ok(())
     }
 
-    fn env<'e>(&'e self, vars: &'e ShapeVars, frame: &'e Frame) -> Env<'e> {
-        Env { decls: &self.decls, params: frame.params, shape: Some(vars) }
+    /// Evaluates `e` on `shape` with a copy of its stream (`advance` stores the stream back).
+    fn eval_on<T>(
+        &self,
+        e: &Expr,
+        shape: &mut Shape,
+        frame: &Frame,
+        advance: bool,
+        f: fn(&Expr, &Env, &mut Rng) -> Result<T, Diag>,
+    ) -> R<T> {
+        let mut rng = shape.rng;
+        let calls = std::cell::Cell::new(0);
+        let vars = shape.vars(&self.initial);
+        let env = Env { decls: &shape.attrs, funcs: &self.rs.file.funcs, params: frame.params, shape: &vars, calls: &calls };
+        let v = f(e, &env, &mut rng).map_err(|d| self.err(frame.rule, d))?;
+        if advance {
+            shape.rng = rng;
+        }
+        Ok(v)
     }
 
     fn value(&self, e: &Expr, shape: &mut Shape, frame: &Frame) -> R<Value> {
-        let vars = shape.vars();
-        eval::eval(e, &self.env(&vars, frame), &mut shape.rng).map_err(|d| self.err(frame.rule, d))
+        self.eval_on(e, shape, frame, true, eval::eval)
     }
 
     fn num(&self, e: &Expr, shape: &Shape, frame: &Frame) -> R<f64> {
         // Branch probabilities draw (if they use `rand`) from a copy of the stream, so the
         // shape's own stream is the same whichever branch is taken.
-        let mut rng = shape.rng;
-        let vars = shape.vars();
-        eval::num(e, &self.env(&vars, frame), &mut rng).map_err(|d| self.err(frame.rule, d))
+        let mut copy = shape.clone();
+        self.eval_on(e, &mut copy, frame, false, eval::num)
     }
 
     fn number(&self, e: &Expr, shape: &mut Shape, frame: &Frame) -> R<f64> {
-        let vars = shape.vars();
-        eval::num(e, &self.env(&vars, frame), &mut shape.rng).map_err(|d| self.err(frame.rule, d))
+        self.eval_on(e, shape, frame, true, eval::num)
     }
 
     fn boolean(&self, e: &Expr, shape: &mut Shape, frame: &Frame) -> R<bool> {
-        let vars = shape.vars();
-        eval::boolean(e, &self.env(&vars, frame), &mut shape.rng).map_err(|d| self.err(frame.rule, d))
+        self.eval_on(e, shape, frame, true, eval::boolean)
     }
 
     fn string(&self, e: &Expr, shape: &mut Shape, frame: &Frame) -> R<Arc<str>> {
-        let vars = shape.vars();
-        eval::string(e, &self.env(&vars, frame), &mut shape.rng).map_err(|d| self.err(frame.rule, d))
+        self.eval_on(e, shape, frame, true, eval::string)
     }
 
     /// Runs a part (of a split, comp or offset) on a new shape; an empty result emits the shape
@@ -366,15 +415,24 @@ impl<'a> Interp<'a> {
     fn op(&mut self, op: &Op, span: &Span, shape: &mut Shape, frame: &Frame, parent: &Scope) -> R<bool> {
         let fail = |me: &Self, m: String| me.at(frame.rule, span, m);
         match op {
-            Op::Extrude(h) => {
+            Op::Extrude(axis, h) => {
                 let h = self.number(h, shape, frame)?;
-                let (scope, g) = ops::extrude(&shape.scope, &shape.geom, h).map_err(|m| fail(self, m))?;
+                let dir = match axis {
+                    ExtrudeAxis::Normal => None,
+                    ExtrudeAxis::World(a) => Some([DVec3::X, DVec3::Y, DVec3::Z][a.index()]),
+                };
+                let (scope, g) = ops::extrude(&shape.scope, &shape.geom, dir, h).map_err(|m| fail(self, m))?;
                 shape.scope = scope;
                 shape.geom = Rc::new(g);
             }
-            Op::Roof(kind, angle) => {
+            Op::Roof(kind, angle, rest) => {
                 let a = self.number(angle, shape, frame)?;
-                let (scope, g) = ops::roof(&shape.scope, &shape.geom, *kind, a).map_err(|m| fail(self, m))?;
+                let overhang = match (kind, rest.first()) {
+                    (RoofKind::Gable | RoofKind::Hip, Some(e)) => self.number(e, shape, frame)?,
+                    _ => 0.0,
+                };
+                let (scope, g) =
+                    ops::roof(&shape.scope, &shape.geom, *kind, a, overhang).map_err(|m| fail(self, m))?;
                 shape.scope = scope;
                 shape.geom = Rc::new(g);
             }
@@ -386,15 +444,19 @@ impl<'a> Interp<'a> {
                 let faces = ops::comp_faces(&shape.scope, &shape.geom);
                 let total = faces.len() as f64;
                 for (index, (class, (scope, g))) in faces.into_iter().enumerate() {
-                    let vertical = !matches!(class, FaceClass::Top | FaceClass::Bottom);
+                    let vertical = !matches!(class.kind, FaceClass::Top | FaceClass::Bottom);
                     let chosen = parts.iter().find(|(sel, _)| match sel {
-                        Selector::Front => class == FaceClass::Front,
-                        Selector::Back => class == FaceClass::Back,
-                        Selector::Left => class == FaceClass::Left,
-                        Selector::Right => class == FaceClass::Right,
-                        Selector::Top => class == FaceClass::Top,
-                        Selector::Bottom => class == FaceClass::Bottom,
-                        Selector::Side => vertical && class != FaceClass::Front,
+                        Selector::Index(i) => *i == index,
+                        Selector::Aslant => class.aslant,
+                        Selector::Nutant => class.aslant && class.kind == FaceClass::Bottom,
+                        Selector::Inside | Selector::Border => false,
+                        Selector::Front => class.kind == FaceClass::Front,
+                        Selector::Back => class.kind == FaceClass::Back,
+                        Selector::Left => class.kind == FaceClass::Left,
+                        Selector::Right => class.kind == FaceClass::Right,
+                        Selector::Top => class.kind == FaceClass::Top,
+                        Selector::Bottom => class.kind == FaceClass::Bottom,
+                        Selector::Side => vertical && class.kind != FaceClass::Front,
                         Selector::Vertical => vertical,
                         Selector::Horizontal => !vertical,
                         Selector::All => true,
@@ -409,10 +471,18 @@ impl<'a> Interp<'a> {
                 }
                 return Ok(true);
             }
-            Op::Offset { distance, parts } => {
+            Op::Offset { distance, keep, parts } => {
                 let d = self.number(distance, shape, frame)?;
                 let (inside, border) = ops::offset(&shape.scope, &shape.geom, d).map_err(|m| fail(self, m))?;
                 match parts {
+                    None if keep.is_some() => {
+                        let piece = if *keep == Some(OffsetPart::Inside) { inside } else { border };
+                        let (scope, g) = piece.unwrap_or_else(|| {
+                            (shape.scope, Geometry { polys: Vec::new(), closed: false })
+                        });
+                        shape.scope = scope;
+                        shape.geom = Rc::new(g);
+                    }
                     None => {
                         let mut polys = Vec::new();
                         for (s, g) in inside.iter().chain(border.iter()) {
@@ -439,16 +509,50 @@ impl<'a> Interp<'a> {
                     }
                 }
             }
-            Op::Translate(args) => {
+            Op::Translate { abs, frame: coords, args } => {
                 let mut d = [0.0; 3];
                 for (k, a) in args.iter().enumerate() {
                     let v = self.number(&a.expr, shape, frame)?;
                     d[k] = if a.kind == SizeKind::Rel { v * shape.scope.size[k] } else { v };
                 }
                 let s = &mut shape.scope;
-                s.origin += s.axes[0] * d[0] + s.axes[1] * d[1] + s.axes[2] * d[2];
+                let v = DVec3::from_array(d);
+                let world = match coords {
+                    super::ast::Frame::Scope => s.axes[0] * v.x + s.axes[1] * v.y + s.axes[2] * v.z,
+                    super::ast::Frame::World => v,
+                };
+                if *abs {
+                    s.origin = match coords {
+                        super::ast::Frame::Scope => s.origin + world,
+                        super::ast::Frame::World => world,
+                    };
+                } else {
+                    s.origin += world;
+                }
             }
-            Op::Rotate(args) => {
+            Op::Rotate { abs, frame: coords, pivot, args } => {
+                let mut a = [0.0; 3];
+                for (k, e) in args.iter().enumerate() {
+                    a[k] = self.number(e, shape, frame)?.to_radians();
+                }
+                let r = DMat3::from_rotation_x(a[0]) * DMat3::from_rotation_y(a[1]) * DMat3::from_rotation_z(a[2]);
+                let before = shape.scope;
+                let m = match (abs, coords) {
+                    (false, super::ast::Frame::Scope) => before.matrix() * r,
+                    (false, super::ast::Frame::World) => r * before.matrix(),
+                    (true, _) => r,
+                };
+                // Re-orthonormalise so long rotation chains cannot drift.
+                let x = m.x_axis.normalize();
+                let y = (m.y_axis - x * m.y_axis.dot(x)).normalize();
+                shape.scope.axes = [x, y, x.cross(y)];
+                if *pivot == Pivot::ScopeCenter {
+                    let c = before.center();
+                    let turn = shape.scope.matrix() * before.matrix().transpose();
+                    shape.scope.origin = c + turn * (before.origin - c);
+                }
+            }
+            Op::RotateScope(args) => {
                 let mut a = [0.0; 3];
                 for (k, e) in args.iter().enumerate() {
                     a[k] = self.number(e, shape, frame)?.to_radians();
@@ -457,10 +561,76 @@ impl<'a> Interp<'a> {
                     * DMat3::from_rotation_x(a[0])
                     * DMat3::from_rotation_y(a[1])
                     * DMat3::from_rotation_z(a[2]);
-                // Re-orthonormalise so long rotation chains cannot drift.
                 let x = m.x_axis.normalize();
                 let y = (m.y_axis - x * m.y_axis.dot(x)).normalize();
-                shape.scope.axes = [x, y, x.cross(y)];
+                let world = shape.geom.world(&shape.scope);
+                let (scope, g) = fit(world, [x, y, x.cross(y)], shape.geom.closed, shape.scope.origin);
+                shape.scope = scope;
+                shape.geom = Rc::new(g);
+            }
+            Op::AlignScopeToGeometry { face, edge } => {
+                let face = match face {
+                    Some(e) => Some(self.number(e, shape, frame)?),
+                    None => None,
+                };
+                let edge = match edge {
+                    EdgeChoice::Index(e) => ops::EdgePick::Index(self.number(e, shape, frame)?),
+                    EdgeChoice::Longest => ops::EdgePick::Longest,
+                    EdgeChoice::Shortest => ops::EdgePick::Shortest,
+                };
+                let (scope, g) =
+                    ops::align_to_geometry(&shape.scope, &shape.geom, face, edge).map_err(|m| fail(self, m))?;
+                shape.scope = scope;
+                shape.geom = Rc::new(g);
+            }
+            Op::Primitive(kind, args) => {
+                let mut v = Vec::with_capacity(args.len());
+                for e in args {
+                    v.push(self.number(e, shape, frame)?);
+                }
+                let (size, g) = ops::primitive(*kind, &v, shape.scope.size).map_err(|m| fail(self, m))?;
+                shape.scope.size = size;
+                shape.geom = Rc::new(g);
+            }
+            Op::Set(target, e) => {
+                let v = self.value(e, shape, frame)?;
+                match target {
+                    SetTarget::Attr(name, Var::Attr(i)) => {
+                        let current = &shape.attrs[*i];
+                        if !current.same_type(&v) {
+                            return Err(fail(
+                                self,
+                                format!("`set` gives `{name}` (a {}) a {}", current.type_name(), v.type_name()),
+                            ));
+                        }
+                        Rc::make_mut(&mut shape.attrs)[*i] = v;
+                    }
+                    SetTarget::Attr(name, _) => return Err(fail(self, format!("`set` of unknown attribute `{name}`"))),
+                    SetTarget::ColorChannel(k) => match v {
+                        Value::Num(x) if (0.0..=1.0).contains(&x) => shape.color[*k] = x as f32,
+                        other => return Err(fail(self, format!("colour components must lie in [0, 1], got {other}"))),
+                    },
+                    SetTarget::ColorHex => {
+                        let text = v.to_string();
+                        shape.color = parse_hex(&text)
+                            .ok_or_else(|| fail(self, format!("bad colour \"{text}\", expected \"#rrggbb\"")))?;
+                    }
+                }
+            }
+            Op::Report(args) => {
+                for e in args {
+                    self.value(e, shape, frame)?;
+                }
+            }
+            Op::Ignored(_) => {}
+            Op::CompEdges { .. } | Op::Setback { .. } | Op::FootprintShape { .. } => {
+                let what = match op {
+                    Op::CompEdges { vertices: true, .. } => "comp(v)",
+                    Op::CompEdges { .. } => "comp(e)",
+                    Op::Setback { .. } => "setback",
+                    _ => "shapeL/shapeU/shapeO",
+                };
+                return Err(fail(self, format!("`{what}` is not implemented in this engine yet")));
             }
             Op::Scale(args) => {
                 let mut size = shape.scope.size;
@@ -497,10 +667,16 @@ impl<'a> Interp<'a> {
                 let name = self.string(e, shape, frame)?;
                 let (g, natural) = match super::primitives::get(&name) {
                     Some(g) => (Arc::new(g.clone()), DVec3::ONE),
-                    None => {
-                        let asset = self.asset(&name).map_err(|m| fail(self, m))?;
-                        (Arc::new(asset.0.clone()), asset.1)
-                    }
+                    None => match self.asset(&name) {
+                        Ok(asset) => (Arc::new(asset.0.clone()), asset.1),
+                        Err(AssetError::Refused(m)) => return Err(fail(self, m)),
+                        Err(AssetError::Missing(m)) => {
+                            // CityEngine warns and inserts nothing; so does this engine.
+                            self.rs.warn(m);
+                            shape.geom = Rc::new(Geometry { polys: Vec::new(), closed: false });
+                            return Ok(false);
+                        }
+                    },
                 };
                 shape.scope.size = ops::insert_size(shape.scope.size, natural);
                 shape.geom = Rc::new(Arc::unwrap_or_clone(g));
@@ -523,18 +699,18 @@ impl<'a> Interp<'a> {
         Ok(false)
     }
 
-    fn asset(&self, rel: &str) -> Result<Arc<(Geometry, DVec3)>, String> {
+    fn asset(&self, rel: &str) -> Result<Arc<(Geometry, DVec3)>, AssetError> {
         let path = confine(&self.rs.base_dir, rel)?;
         let mut cache = self.rs.assets.lock().unwrap_or_else(|p| p.into_inner());
         if let Some(hit) = cache.get(&path) {
-            return hit.clone();
+            return hit.clone().map_err(AssetError::Missing);
         }
         let loaded = crate::model::gltf::load(&path)
-            .map_err(|e| format!("cannot load asset \"{rel}\": {e}"))
+            .map_err(|e| format!("cannot load asset \"{rel}\" (glTF assets only): {e}; nothing inserted"))
             .and_then(|m| ops::asset_geometry(&m).ok_or_else(|| format!("asset \"{rel}\" has no faces")))
             .map(Arc::new);
         cache.insert(path, loaded.clone());
-        loaded
+        loaded.map_err(AssetError::Missing)
     }
 
     fn split(&mut self, axis: Axis, items: &[SplitItem], span: &Span, shape: &mut Shape, frame: &Frame) -> R<()> {

@@ -1,28 +1,39 @@
 //! Expression evaluation. Every numeric result is checked: division by zero, NaN and infinities
 //! are errors at the expression that produced them.
 
-use super::ast::{BinOp, Builtin, Expr, ExprKind, Func, Lit, UnOp, Var};
+use super::ast::{BinOp, Builtin, Callee, Expr, ExprKind, Func, FuncDecl, Lit, UnOp, Var};
 use super::diag::Diag;
+use super::geom::{newell, Geometry, Scope};
 use super::rng::Rng;
 use super::Value;
+use std::cell::Cell;
 use std::sync::Arc;
 
-/// The built-in values of the shape a rule runs on.
-#[derive(Clone, Copy, Debug, Default)]
-pub struct ShapeVars {
-    pub size: [f64; 3],
+/// Deepest chain of user-function calls (a recursive function without an end stops here).
+const MAX_CALL_DEPTH: usize = 64;
+
+/// The shape a rule (or an attribute default, on the start shape) reads its built-ins from.
+#[derive(Clone, Copy, Debug)]
+pub struct ShapeVars<'a> {
+    pub scope: &'a Scope,
+    pub geom: &'a Geometry,
     pub split_index: f64,
     pub split_total: f64,
     pub comp_index: f64,
     pub comp_total: f64,
+    pub color: [f32; 3],
+    pub initial_origin: [f64; 3],
+    pub initial_name: &'a str,
 }
 
 pub struct Env<'a> {
-    /// Values of all declarations (attributes and constants) evaluated so far.
+    /// Values of all declarations (attributes and constants).
     pub decls: &'a [Value],
+    pub funcs: &'a [FuncDecl],
     pub params: &'a [Value],
-    /// `None` outside rules (attribute defaults, constants).
-    pub shape: Option<&'a ShapeVars>,
+    pub shape: &'a ShapeVars<'a>,
+    /// Current depth of user-function calls.
+    pub calls: &'a Cell<usize>,
 }
 
 pub fn lit_value(l: &Lit) -> Value {
@@ -81,20 +92,8 @@ pub fn eval(e: &Expr, env: &Env, rng: &mut Rng) -> Result<Value, Diag> {
                 .get(*i)
                 .cloned()
                 .ok_or_else(|| Diag::new(format!("rule parameter `{name}` has no value"), e.span.clone())),
-            Var::Builtin(b) => {
-                let Some(s) = env.shape else {
-                    return Err(Diag::new(format!("`{name}` is only available inside rules"), e.span.clone()));
-                };
-                Ok(Value::Num(match b {
-                    Builtin::ScopeSx => s.size[0],
-                    Builtin::ScopeSy => s.size[1],
-                    Builtin::ScopeSz => s.size[2],
-                    Builtin::SplitIndex => s.split_index,
-                    Builtin::SplitTotal => s.split_total,
-                    Builtin::CompIndex => s.comp_index,
-                    Builtin::CompTotal => s.comp_total,
-                }))
-            }
+            Var::Builtin(b) => Ok(builtin(*b, env.shape)),
+            Var::Func(f) => call_user(*f, &[], e, env, rng),
             Var::Unresolved => Err(Diag::new(format!("unknown name `{name}`"), e.span.clone())),
         },
         ExprKind::Unary(UnOp::Neg, inner) => Ok(Value::Num(-num(inner, env, rng)?)),
@@ -106,36 +105,309 @@ pub fn eval(e: &Expr, env: &Env, rng: &mut Rng) -> Result<Value, Diag> {
             let y = eval(b, env, rng)?;
             binary(*op, x, y, e, b)
         }
-        ExprKind::Call(name, func, args) => {
-            let Some(func) = func else {
-                return Err(Diag::new(format!("unknown function `{name}`"), e.span.clone()));
-            };
-            let mut v = [0.0f64; 2];
-            for (slot, a) in v.iter_mut().zip(args) {
-                *slot = num(a, env, rng)?;
+        ExprKind::Cases(branches, otherwise) => {
+            for (c, v) in branches {
+                if boolean(c, env, rng)? {
+                    return eval(v, env, rng);
+                }
             }
-            let x = v[0];
-            let r = match func {
-                Func::Rand => match args.len() {
-                    0 => rng.next_f64(),
-                    1 => rng.next_f64() * x,
-                    _ => x + rng.next_f64() * (v[1] - x),
-                },
-                Func::Floor => x.floor(),
-                Func::Ceil => x.ceil(),
-                Func::Round => x.round(),
-                Func::Min => x.min(v[1]),
-                Func::Max => x.max(v[1]),
-                Func::Abs => x.abs(),
-                Func::Sqrt => x.sqrt(),
-                Func::Pow => x.powf(v[1]),
-                Func::Sin => x.to_radians().sin(),
-                Func::Cos => x.to_radians().cos(),
-                Func::Tan => x.to_radians().tan(),
-            };
-            Ok(Value::Num(finite(r, e)?))
+            eval(otherwise, env, rng)
         }
+        ExprKind::Stochastic(branches, otherwise) => {
+            let roll = rng.next_f64() * 100.0;
+            let mut acc = 0.0;
+            for (p, v) in branches {
+                acc += num(p, env, rng)?;
+                if roll < acc {
+                    return eval(v, env, rng);
+                }
+            }
+            eval(otherwise, env, rng)
+        }
+        ExprKind::Call(name, callee, args) => match callee {
+            Callee::User(f) => {
+                let mut values = Vec::with_capacity(args.len());
+                for a in args {
+                    values.push(eval(a, env, rng)?);
+                }
+                call_user(*f, &values, e, env, rng)
+            }
+            Callee::Builtin(func) => call_builtin(*func, args, e, env, rng),
+            Callee::Unresolved => Err(Diag::new(format!("unknown function `{name}`"), e.span.clone())),
+        },
     }
+}
+
+fn call_user(f: usize, args: &[Value], e: &Expr, env: &Env, rng: &mut Rng) -> Result<Value, Diag> {
+    let decl = &env.funcs[f];
+    let depth = env.calls.get() + 1;
+    if depth > MAX_CALL_DEPTH {
+        return Err(Diag::new(
+            format!("function `{}` calls itself more than {MAX_CALL_DEPTH} levels deep", decl.name),
+            e.span.clone(),
+        )
+        .note("is the function recursive without an end?"));
+    }
+    env.calls.set(depth);
+    let inner = Env { decls: env.decls, funcs: env.funcs, params: args, shape: env.shape, calls: env.calls };
+    let v = eval(&decl.body, &inner, rng);
+    env.calls.set(depth - 1);
+    v
+}
+
+fn builtin(b: Builtin, s: &ShapeVars) -> Value {
+    let sc = s.scope;
+    let euler = || {
+        // Scope rotation as CityEngine reports it: x, then y, then z (degrees).
+        let m = glam::DMat3::from_cols(sc.axes[0], sc.axes[1], sc.axes[2]);
+        let (x, y, z) = glam::DQuat::from_mat3(&m).to_euler(glam::EulerRot::XYZ);
+        [x.to_degrees(), y.to_degrees(), z.to_degrees()]
+    };
+    Value::Num(match b {
+        Builtin::ScopeSx => sc.size.x,
+        Builtin::ScopeSy => sc.size.y,
+        Builtin::ScopeSz => sc.size.z,
+        Builtin::ScopeTx => sc.origin.x,
+        Builtin::ScopeTy => sc.origin.y,
+        Builtin::ScopeTz => sc.origin.z,
+        Builtin::ScopeRx => euler()[0],
+        Builtin::ScopeRy => euler()[1],
+        Builtin::ScopeRz => euler()[2],
+        Builtin::ScopeElevation => sc.origin.y,
+        Builtin::SplitIndex => s.split_index,
+        Builtin::SplitTotal => s.split_total,
+        Builtin::CompIndex => s.comp_index,
+        Builtin::CompTotal => s.comp_total,
+        Builtin::GeometryArea => area(s, None),
+        Builtin::GeometryHeight => {
+            let ys = s.geom.world(sc).into_iter().flatten().map(|v| v.y);
+            let (lo, hi) = ys.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), y| (lo.min(y), hi.max(y)));
+            if hi >= lo {
+                hi - lo
+            } else {
+                0.0
+            }
+        }
+        Builtin::GeometryVertices => s.geom.polys.iter().map(Vec::len).sum::<usize>() as f64,
+        Builtin::GeometryEdges => s.geom.polys.iter().map(Vec::len).sum::<usize>() as f64,
+        Builtin::GeometryFaces => s.geom.polys.len() as f64,
+        Builtin::GeometryConcave => return Value::Bool(s.geom.world(sc).iter().any(|p| concave(p))),
+        Builtin::InitialOriginX => s.initial_origin[0],
+        Builtin::InitialOriginY => s.initial_origin[1],
+        Builtin::InitialOriginZ => s.initial_origin[2],
+        Builtin::InitialName => return Value::Str(Arc::from(s.initial_name)),
+        Builtin::ColorR => s.color[0] as f64,
+        Builtin::ColorG => s.color[1] as f64,
+        Builtin::ColorB => s.color[2] as f64,
+        Builtin::ColorHex => {
+            let c = |v: f32| (v.clamp(0.0, 1.0) * 255.0).round() as u8;
+            return Value::Str(Arc::from(format!("#{:02x}{:02x}{:02x}", c(s.color[0]), c(s.color[1]), c(s.color[2]))));
+        }
+        Builtin::Opacity => 1.0,
+        Builtin::Seedian => 0.0,
+    })
+}
+
+fn concave(p: &[glam::DVec3]) -> bool {
+    let n = newell(p);
+    let k = p.len();
+    (0..k).any(|i| {
+        let (a, b, c) = (p[i], p[(i + 1) % k], p[(i + 2) % k]);
+        (b - a).cross(c - b).dot(n) < -1e-9
+    })
+}
+
+/// Area of the faces `selector` picks (all faces without one), classified by world y like `comp(f)`.
+fn area(s: &ShapeVars, selector: Option<&str>) -> f64 {
+    s.geom
+        .world(s.scope)
+        .iter()
+        .map(|p| {
+            let n = newell(p);
+            let len = n.length();
+            let ny = if len > 0.0 { n.y / len } else { 0.0 };
+            let keep = match selector {
+                None | Some("all") => true,
+                Some("top") => ny > 0.7,
+                Some("bottom") => ny < -0.7,
+                Some("side" | "vertical") => ny.abs() <= 0.7,
+                Some("horizontal") => ny.abs() > 0.7,
+                Some(_) => true,
+            };
+            if keep {
+                0.5 * len
+            } else {
+                0.0
+            }
+        })
+        .sum()
+}
+
+/// Items of a CGA string list: `"a;b;c;"`.
+fn list_items(s: &str) -> Vec<&str> {
+    s.split(';').filter(|x| !x.is_empty()).collect()
+}
+
+fn call_builtin(func: Func, args: &[Expr], e: &Expr, env: &Env, rng: &mut Rng) -> Result<Value, Diag> {
+    let word = |i: usize| -> Option<&str> {
+        match args.get(i).map(|a| &a.kind) {
+            Some(ExprKind::Lit(Lit::Str(w))) => Some(w.as_str()),
+            _ => None,
+        }
+    };
+    let text = |i: usize, rng: &mut Rng| string(&args[i], env, rng);
+    let number = |i: usize, rng: &mut Rng| num(&args[i], env, rng);
+    let str_value = |s: String| Ok(Value::Str(Arc::from(s)));
+    match func {
+        Func::AreaOf => return Ok(Value::Num(area(env.shape, word(0)))),
+        Func::IsRectangular => {
+            let tol = if args.is_empty() { 15.0 } else { number(0, rng)? };
+            let world = env.shape.geom.world(env.shape.scope);
+            let rect = world.len() == 1 && {
+                let p = &world[0];
+                p.len() == 4
+                    && (0..4).all(|i| {
+                        let a = (p[(i + 1) % 4] - p[i]).normalize_or_zero();
+                        let b = (p[(i + 2) % 4] - p[(i + 1) % 4]).normalize_or_zero();
+                        a.dot(b).abs() <= tol.to_radians().sin()
+                    })
+            };
+            return Ok(Value::Bool(rect));
+        }
+        Func::Occlusion => return Ok(Value::Bool(false)),
+        Func::P => {
+            let x = number(0, rng)?;
+            return Ok(Value::Bool(rng.next_f64() < x));
+        }
+        Func::Str => {
+            let v = eval(&args[0], env, rng)?;
+            return str_value(v.to_string());
+        }
+        Func::Float => {
+            return Ok(Value::Num(match eval(&args[0], env, rng)? {
+                Value::Num(n) => n,
+                Value::Bool(b) => b as u8 as f64,
+                Value::Str(s) => s.trim().parse::<f64>().ok().filter(|x| x.is_finite()).unwrap_or(f64::NAN),
+            }))
+            .and_then(|v| match v {
+                Value::Num(n) if n.is_nan() => Err(Diag::new("`float` of a string that is no number", e.span.clone())),
+                v => Ok(v),
+            });
+        }
+        Func::Bool => {
+            return Ok(Value::Bool(match eval(&args[0], env, rng)? {
+                Value::Num(n) => n != 0.0,
+                Value::Bool(b) => b,
+                Value::Str(s) => !s.is_empty() && &*s != "false",
+            }))
+        }
+        Func::Len => return Ok(Value::Num(text(0, rng)?.chars().count() as f64)),
+        Func::Find => {
+            let (hay, needle) = (text(0, rng)?, text(1, rng)?);
+            let from = if args.len() == 3 { number(2, rng)?.max(0.0) as usize } else { 0 };
+            let pos = hay.get(from..).and_then(|h| h.find(&*needle)).map_or(-1.0, |p| (p + from) as f64);
+            return Ok(Value::Num(pos));
+        }
+        Func::Substring => {
+            let s = text(0, rng)?;
+            let (a, b) = (number(1, rng)?.max(0.0) as usize, number(2, rng)?.max(0.0) as usize);
+            return str_value(s.chars().skip(a).take(b.saturating_sub(a)).collect());
+        }
+        Func::Count => {
+            let (hay, needle) = (text(0, rng)?, text(1, rng)?);
+            return Ok(Value::Num(if needle.is_empty() { 0.0 } else { hay.matches(&*needle).count() as f64 }));
+        }
+        Func::ListSize => return Ok(Value::Num(list_items(&text(0, rng)?).len() as f64)),
+        Func::ListItem => {
+            let list = text(0, rng)?;
+            let i = number(1, rng)?;
+            let items = list_items(&list);
+            return match items.get(i as usize).filter(|_| i >= 0.0) {
+                Some(item) => str_value((*item).to_owned()),
+                None => Err(Diag::new(format!("list index {i} outside a list of {}", items.len()), e.span.clone())),
+            };
+        }
+        Func::ListRandom => {
+            let list = text(0, rng)?;
+            let items = list_items(&list);
+            if items.is_empty() {
+                return str_value(String::new());
+            }
+            let i = ((rng.next_f64() * items.len() as f64) as usize).min(items.len() - 1);
+            return str_value(items[i].to_owned());
+        }
+        Func::ColorRamp => {
+            let name = text(0, rng)?;
+            let t = number(1, rng)?.clamp(0.0, 1.0);
+            let (a, b): ([f64; 3], [f64; 3]) = match &*name {
+                "whiteToBlack" => ([1.0; 3], [0.0; 3]),
+                "blackToWhite" => ([0.0; 3], [1.0; 3]),
+                "redToBlue" | "spectrum" | "rainbow" => ([1.0, 0.0, 0.0], [0.0, 0.0, 1.0]),
+                "greenToRed" => ([0.0, 1.0, 0.0], [1.0, 0.0, 0.0]),
+                "yellowToRed" => ([1.0, 1.0, 0.0], [1.0, 0.0, 0.0]),
+                _ => ([0.0, 0.0, 1.0], [1.0, 0.0, 0.0]),
+            };
+            let c = |k: usize| ((a[k] + (b[k] - a[k]) * t) * 255.0).round() as u8;
+            return str_value(format!("#{:02x}{:02x}{:02x}", c(0), c(1), c(2)));
+        }
+        // No asset library is searched: a file pattern matches nothing, so `i` of it inserts nothing.
+        Func::FileRandom => {
+            text(0, rng)?;
+            return str_value(String::new());
+        }
+        Func::FileExists => {
+            text(0, rng)?;
+            return Ok(Value::Bool(false));
+        }
+        Func::IsNan | Func::IsInf => {
+            number(0, rng)?;
+            return Ok(Value::Bool(false));
+        }
+        _ => {}
+    }
+    let mut v = [0.0f64; 2];
+    for (slot, a) in v.iter_mut().zip(args) {
+        *slot = num(a, env, rng)?;
+    }
+    let x = v[0];
+    let r = match func {
+        Func::Rand => match args.len() {
+            0 => rng.next_f64(),
+            1 => rng.next_f64() * x,
+            _ => x + rng.next_f64() * (v[1] - x),
+        },
+        Func::Floor => x.floor(),
+        Func::Ceil => x.ceil(),
+        Func::Round => x.round(),
+        Func::Rint => x.round_ties_even(),
+        Func::Min => x.min(v[1]),
+        Func::Max => x.max(v[1]),
+        Func::Abs => x.abs(),
+        Func::Sqrt => x.sqrt(),
+        Func::Pow => x.powf(v[1]),
+        Func::Exp => x.exp(),
+        Func::Ln => x.ln(),
+        Func::Log10 => x.log10(),
+        Func::Sin => x.to_radians().sin(),
+        Func::Cos => x.to_radians().cos(),
+        Func::Tan => x.to_radians().tan(),
+        Func::Asin => x.asin().to_degrees(),
+        Func::Acos => x.acos().to_degrees(),
+        Func::Atan => x.atan().to_degrees(),
+        Func::Atan2 => x.atan2(v[1]).to_degrees(),
+        Func::Fract => x.fract(),
+        Func::Sign => {
+            if x > 0.0 {
+                1.0
+            } else if x < 0.0 {
+                -1.0
+            } else {
+                0.0
+            }
+        }
+        _ => unreachable!("handled above"),
+    };
+    Ok(Value::Num(finite(r, e)?))
 }
 
 fn binary(op: BinOp, x: Value, y: Value, e: &Expr, rhs: &Expr) -> Result<Value, Diag> {

@@ -36,6 +36,9 @@ pub enum Tok {
     OrOr,
     Bang,
     At,
+    /// A lone `.`: the end of a leaf successor `Name.`.
+    Dot,
+    Question,
     Eof,
 }
 
@@ -81,6 +84,8 @@ impl Tok {
             Tok::OrOr => "||",
             Tok::Bang => "!",
             Tok::At => "@",
+            Tok::Dot => ".",
+            Tok::Question => "?",
             Tok::Ident(_) | Tok::Num(_) | Tok::Str(_) | Tok::Eof => "",
         }
     }
@@ -97,7 +102,8 @@ pub struct Token {
 pub fn lex(src: &str, diags: &mut Vec<Diag>) -> Vec<Token> {
     let bytes = src.as_bytes();
     let mut out = Vec::new();
-    let mut i = 0;
+    // Files saved by Windows editors may start with a byte-order mark.
+    let mut i = if src.starts_with('\u{feff}') { 3 } else { 0 };
     while i < bytes.len() {
         let c = bytes[i];
         let start = i;
@@ -201,6 +207,8 @@ pub fn lex(src: &str, diags: &mut Vec<Diag>) -> Vec<Token> {
                     (b'>', ..) => (Some(Tok::Gt), 1),
                     (b'!', ..) => (Some(Tok::Bang), 1),
                     (b'@', ..) => (Some(Tok::At), 1),
+                    (b'.', ..) => (Some(Tok::Dot), 1),
+                    (b'?', ..) => (Some(Tok::Question), 1),
                     _ => (None, 1),
                 };
                 match tok {

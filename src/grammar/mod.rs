@@ -67,6 +67,35 @@ impl serde::Serialize for Value {
     }
 }
 
+/// How CityEngine's inspector shows an attribute, from its annotations.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct AttrUi {
+    pub name: String,
+    pub hidden: bool,
+    pub group: Option<String>,
+    pub order: Option<f64>,
+    pub description: Option<String>,
+}
+
+/// Imports are resolved against the rule file's folder (a leading `/` names a CityEngine
+/// workspace path, tried against every folder above it). A missing import is an error naming the
+/// file; merging an imported file's rules is not implemented, so a present one is an error too.
+fn check_imports(file: &ast::File, base_dir: &Path, diags: &mut Vec<diag::Diag>) {
+    for import in &file.imports {
+        let rel = import.path.trim_start_matches('/');
+        let found = if import.path.starts_with('/') {
+            base_dir.ancestors().map(|a| a.join(rel)).find(|p| p.is_file())
+        } else {
+            Some(base_dir.join(rel)).filter(|p| p.is_file())
+        };
+        let message = match found {
+            None => format!("cannot import \"{}\": no such file next to this rule file", import.path),
+            Some(p) => format!("importing rule files is not implemented yet (\"{}\")", p.display()),
+        };
+        diags.push(diag::Diag::new(message, import.span.clone()).expected("a rule file without imports"));
+    }
+}
+
 /// Attribute name → value, for every attribute of a rule set.
 pub type ParamValues = BTreeMap<String, Value>;
 
@@ -213,8 +242,12 @@ pub struct RuleSet {
     start_shapes: Vec<StartShape>,
     /// Default value of every declaration (attributes and constants), in declaration order.
     defaults: Vec<Value>,
+    /// Declarations in dependency order (constants are evaluated in it).
+    order: Vec<usize>,
     start_rule: usize,
     assets: AssetCache,
+    /// Warnings raised while deriving (a missing asset), each once.
+    warnings: Mutex<std::collections::BTreeSet<String>>,
 }
 
 impl RuleSet {
@@ -230,6 +263,9 @@ impl RuleSet {
         let mut diags = Vec::new();
         let tokens = lexer::lex(source, &mut diags);
         let mut file = parser::parse(&tokens, &mut diags);
+        if diags.is_empty() {
+            check_imports(&file, base_dir, &mut diags);
+        }
         let checked = if diags.is_empty() { check::check(&mut file, &mut diags) } else { None };
         match checked {
             Some(c) if diags.is_empty() => Ok(RuleSet {
@@ -240,8 +276,10 @@ impl RuleSet {
                 params: c.params,
                 start_shapes: c.start_shapes,
                 defaults: c.defaults,
+                order: c.order,
                 start_rule: c.start_rule,
                 assets: Mutex::new(HashMap::new()),
+                warnings: Mutex::new(Default::default()),
             }),
             _ => Err(GrammarError::Syntax {
                 locations: diags.iter().map(|d| diag::locate(file_name, source, d)).collect(),
@@ -252,6 +290,44 @@ impl RuleSet {
 
     pub fn file_name(&self) -> &str {
         &self.file_name
+    }
+
+    /// What the file uses that this engine skips or approximates, and undefined rules read as leaf
+    /// shapes: one `file:line:column: note: ...` line per kind.
+    pub fn notes(&self) -> Vec<String> {
+        self.file
+            .notes
+            .iter()
+            .map(|d| {
+                let loc = diag::locate(&self.file_name, &self.source, d);
+                format!("{}:{}:{}: note: {}", loc.file, loc.line, loc.column, d.message)
+            })
+            .collect()
+    }
+
+    /// Warnings from derivations so far (missing assets), each once, sorted.
+    pub fn warnings(&self) -> Vec<String> {
+        self.warnings.lock().unwrap_or_else(|p| p.into_inner()).iter().cloned().collect()
+    }
+
+    fn warn(&self, message: String) {
+        self.warnings.lock().unwrap_or_else(|p| p.into_inner()).insert(message);
+    }
+
+    /// The inspector annotations (`@Hidden`, `@Group`, `@Order`, `@Description`) of every attribute.
+    pub fn attr_ui(&self) -> Vec<AttrUi> {
+        self.file
+            .decls
+            .iter()
+            .filter(|d| !d.is_const)
+            .map(|d| AttrUi {
+                name: d.name.clone(),
+                hidden: d.ui.hidden,
+                group: d.ui.group.clone(),
+                order: d.ui.order,
+                description: d.ui.description.clone(),
+            })
+            .collect()
     }
 
     /// The `@Range` attributes in declaration order.

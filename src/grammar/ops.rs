@@ -1,7 +1,7 @@
 //! The geometric operations of SPEC §3.3, on (scope, geometry) pairs. Errors are plain messages;
 //! the interpreter attaches the source location of the operation.
 
-use super::ast::{RoofKind, SizeKind};
+use super::ast::{Primitive, RoofKind, SizeKind};
 use super::geom::{
     self, axes_for_normal, clip, dedup, fit, newell, normalize, plane_normal, Geometry, Poly, Scope, EPS,
 };
@@ -21,10 +21,16 @@ fn planar_world(scope: &Scope, g: &Geometry, op: &str) -> Result<(Vec<Poly>, DVe
     Ok((world, n))
 }
 
-/// Extrudes every polygon of a planar shape along its normal; the result is a closed mass whose
-/// scope's y is the extrusion direction.
-pub fn extrude(scope: &Scope, g: &Geometry, h: f64) -> Result<Shaped, String> {
-    let (world, n) = planar_world(scope, g, "extrude")?;
+/// Extrudes every polygon of a planar shape along its normal (or along `dir`, a unit world
+/// axis); the result is a closed mass whose scope's y is the extrusion direction.
+pub fn extrude(scope: &Scope, g: &Geometry, dir: Option<DVec3>, h: f64) -> Result<Shaped, String> {
+    let (world, normal) = planar_world(scope, g, "extrude")?;
+    let n = dir.unwrap_or(normal);
+    if n.dot(normal).abs() < 1e-9 {
+        return Err("`extrude` along an axis that lies in the shape's plane makes no volume".to_owned());
+    }
+    // Growing against the face normal turns the mass inside out unless the winding flips.
+    let h_signed = if n.dot(normal) < 0.0 { -h } else { h };
     let up = n * h;
     let mut out = Vec::with_capacity(world.len() * 6);
     for p in &world {
@@ -35,7 +41,7 @@ pub fn extrude(scope: &Scope, g: &Geometry, h: f64) -> Result<Shaped, String> {
             let (a, b) = (p[i], p[(i + 1) % p.len()]);
             faces.push(vec![a, b, b + up, a + up]);
         }
-        if h < 0.0 {
+        if h_signed < 0.0 {
             faces.iter_mut().for_each(|f| f.reverse());
         }
         out.extend(faces);
@@ -154,7 +160,15 @@ pub fn slab(scope: &Scope, g: &Geometry, axis: usize, a: f64, b: f64) -> Shaped 
 /// Cuts closer than this to the scope's ends are skipped (they would cut nothing).
 const ON_EDGE: f64 = 1e-7;
 
-/// Face classes of `comp(f)`, as bit flags matched by selectors.
+/// A face's class for `comp(f)` selectors: its main direction, and whether it is aslant (neither
+/// horizontal nor vertical).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct FaceKind {
+    pub kind: FaceClass,
+    pub aslant: bool,
+}
+
+/// Main directions of faces in their parent's scope.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum FaceClass {
     Front,
@@ -167,7 +181,7 @@ pub enum FaceClass {
 
 /// One shape per face: the face's scope has z along its normal, x along its bottom edge (for
 /// horizontal faces, along its first edge) and y up the face.
-pub fn comp_faces(scope: &Scope, g: &Geometry) -> Vec<(FaceClass, Shaped)> {
+pub fn comp_faces(scope: &Scope, g: &Geometry) -> Vec<(FaceKind, Shaped)> {
     let up = scope.axes[1];
     g.world(scope)
         .into_iter()
@@ -206,18 +220,24 @@ pub fn comp_faces(scope: &Scope, g: &Geometry) -> Vec<(FaceClass, Shaped)> {
                 }
             };
             let y = n.cross(x);
-            Some((class, fit(vec![p], [x, y, n], false, scope.origin)))
+            let aslant = ny.abs() > 0.01 && ny.abs() < 0.99;
+            Some((FaceKind { kind: class, aslant }, fit(vec![p], [x, y, n], false, scope.origin)))
         })
         .collect()
 }
 
-/// Offsets every polygon of a planar shape by `d` (negative shrinks). Returns the offset
-/// polygons and the border ring as quads; a polygon that collapses leaves only border.
+/// Offsets every polygon of a shape by `d` (negative shrinks), each in its own plane (a mass is
+/// offset face by face, as in CityEngine). Returns the offset polygons and the border ring as
+/// quads; a polygon that collapses leaves only border.
 pub fn offset(scope: &Scope, g: &Geometry, d: f64) -> Result<(Option<Shaped>, Option<Shaped>), String> {
-    let (world, n) = planar_world(scope, g, "offset")?;
     let mut inside = Vec::new();
     let mut border = Vec::new();
-    for p in world {
+    for p in g.world(scope) {
+        let n = newell(&p);
+        if n.length() < 1e-12 {
+            continue;
+        }
+        let n = n.normalize();
         let k = p.len();
         let q: Poly = (0..k)
             .map(|i| {
@@ -247,8 +267,17 @@ pub fn offset(scope: &Scope, g: &Geometry, d: f64) -> Result<(Option<Shaped>, Op
     Ok((part(inside), part(border)))
 }
 
-/// A roof mass on a planar shape; the scope's y is the shape's normal.
-pub fn roof(scope: &Scope, g: &Geometry, kind: RoofKind, angle: f64) -> Result<Shaped, String> {
+/// A roof mass on a planar shape; the scope's y is the shape's normal. An overhang grows the
+/// footprint by that much on every side and lowers it so the roof planes run on to the new eaves.
+pub fn roof(scope: &Scope, g: &Geometry, kind: RoofKind, angle: f64, overhang: f64) -> Result<Shaped, String> {
+    if overhang > EPS && angle < 90.0 {
+        let (grown, _) = offset(scope, g, overhang)?;
+        if let Some((s, grown)) = grown {
+            let n = plane_normal(&grown.world(&s)).unwrap_or(scope.axes[1]);
+            let lowered = Scope { origin: s.origin - n * overhang * angle.to_radians().tan(), ..s };
+            return roof(&lowered, &grown, kind, angle, 0.0);
+        }
+    }
     let op = match kind {
         RoofKind::Gable => "roofGable",
         RoofKind::Hip => "roofHip",
@@ -389,4 +418,79 @@ pub fn asset_geometry(model: &crate::model::Model) -> Option<(Geometry, DVec3)> 
     }
     let (s, g) = geom::fit(world, [DVec3::X, DVec3::Y, DVec3::Z], false, DVec3::ZERO);
     Some((g, s.size))
+}
+
+/// How `alignScopeToGeometry` picks its edge.
+pub enum EdgePick {
+    Index(f64),
+    Longest,
+    Shortest,
+}
+
+/// Turns the scope so its x runs along an edge of a face and its y along the face's normal; the
+/// geometry stays where it is. `face` `None` picks the largest face.
+pub fn align_to_geometry(scope: &Scope, g: &Geometry, face: Option<f64>, edge: EdgePick) -> Result<Shaped, String> {
+    let world = g.world(scope);
+    if world.is_empty() {
+        return Ok((*scope, g.clone()));
+    }
+    let wrap = |i: f64, n: usize| (i.round() as i64).rem_euclid(n as i64) as usize;
+    let f = match face {
+        Some(i) => wrap(i, world.len()),
+        None => (0..world.len())
+            .max_by(|&a, &b| newell(&world[a]).length().total_cmp(&newell(&world[b]).length()))
+            .unwrap_or(0),
+    };
+    let p = &world[f];
+    let n = newell(p);
+    if n.length() < 1e-12 || p.len() < 2 {
+        return Err("`alignScopeToGeometry` needs a face with an area".to_owned());
+    }
+    let n = n.normalize();
+    let len = |i: usize| p[(i + 1) % p.len()].distance(p[i]);
+    let e = match edge {
+        EdgePick::Index(i) => wrap(i, p.len()),
+        EdgePick::Longest => (0..p.len()).max_by(|&a, &b| len(a).total_cmp(&len(b))).unwrap_or(0),
+        EdgePick::Shortest => (0..p.len()).min_by(|&a, &b| len(a).total_cmp(&len(b))).unwrap_or(0),
+    };
+    let d = p[(e + 1) % p.len()] - p[e];
+    let x = (d - n * d.dot(n)).normalize_or_zero();
+    if x == DVec3::ZERO {
+        return Err("`alignScopeToGeometry` needs an edge with a length".to_owned());
+    }
+    Ok(fit(world, [x, n, x.cross(n)], g.closed, scope.origin))
+}
+
+/// The geometry and scope size of `primitiveCube(w, h, d)`, `primitiveQuad(w, l)`,
+/// `primitiveDisk(n, r)`, `primitiveCylinder(n, r, h)`, `primitiveCone(n, r, h)`,
+/// `primitiveSphere(nx, ny, r)`; without sizes the primitive fills the current scope.
+pub fn primitive(kind: Primitive, args: &[f64], size: DVec3) -> Result<(DVec3, Geometry), String> {
+    if args.iter().any(|a| *a < 0.0) {
+        return Err(format!("primitive sizes must be >= 0, got {args:?}"));
+    }
+    let unit_square =
+        || vec![DVec3::new(0., 0., 1.), DVec3::new(1., 0., 1.), DVec3::new(1., 0., 0.), DVec3::new(0., 0., 0.)];
+    let solid = |name: &str| super::primitives::get(name).cloned().unwrap_or_default();
+    let (given, g) = match kind {
+        Primitive::Cube => (args.get(..3).map(|a| DVec3::new(a[0], a[1], a[2])), solid("cube")),
+        Primitive::Quad => {
+            (args.get(..2).map(|a| DVec3::new(a[0], 0.0, a[1])), Geometry { polys: vec![unit_square()], closed: false })
+        }
+        Primitive::Disk => {
+            let sides = args.first().map_or(16, |n| (n.round() as usize).clamp(3, 256));
+            let ring = (0..sides)
+                .map(|k| {
+                    let a = -std::f64::consts::TAU * k as f64 / sides as f64;
+                    DVec3::new(0.5 + 0.5 * a.cos(), 0.0, 0.5 + 0.5 * a.sin())
+                })
+                .collect();
+            (args.get(1).map(|r| DVec3::new(2.0 * r, 0.0, 2.0 * r)), Geometry { polys: vec![ring], closed: false })
+        }
+        Primitive::Cylinder | Primitive::Cone => {
+            let name = if kind == Primitive::Cylinder { "cylinder" } else { "cone" };
+            (args.get(1..3).map(|a| DVec3::new(2.0 * a[0], a[1], 2.0 * a[0])), solid(name))
+        }
+        Primitive::Sphere => (args.get(2).map(|r| DVec3::splat(2.0 * r)), solid("sphere")),
+    };
+    Ok((given.unwrap_or(size), g))
 }

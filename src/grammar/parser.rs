@@ -1,5 +1,6 @@
-//! Recursive-descent parser for SPEC §3.1. Errors inside one declaration or rule are reported and
-//! the parser skips to the next top-level item, so one run reports several errors.
+//! Recursive-descent parser for CityEngine's CGA (the dialect in rules/README.md). Errors inside
+//! one declaration or rule are reported and the parser skips to the next top-level item, so one
+//! run reports several errors.
 
 use super::ast::*;
 use super::diag::Diag;
@@ -15,8 +16,16 @@ const MAX_NESTING: usize = 200;
 type PResult<T> = Result<T, Diag>;
 
 pub fn parse(tokens: &[Token], diags: &mut Vec<Diag>) -> File {
-    let mut p =
-        Parser { toks: tokens, pos: 0, depth: 0, file: File::default(), pending_range: None, pending_start: None };
+    let mut p = Parser {
+        toks: tokens,
+        pos: 0,
+        depth: 0,
+        file: File::default(),
+        pending_range: None,
+        pending_start: None,
+        pending_ui: UiInfo::default(),
+        style: None,
+    };
     while !p.at(&Tok::Eof) && diags.len() < MAX_ERRORS {
         if let Err(d) = p.item() {
             diags.push(d);
@@ -42,6 +51,15 @@ struct Parser<'a> {
     file: File,
     pending_range: Option<(RangeSpec, Span)>,
     pending_start: Option<Span>,
+    pending_ui: UiInfo,
+    /// Set after `style Name`: what follows belongs to that style and is parsed, then dropped.
+    style: Option<String>,
+}
+
+/// A positional or `key=value` argument of an annotation.
+struct AnnotationArg {
+    key: Option<String>,
+    value: Lit,
 }
 
 impl<'a> Parser<'a> {
@@ -114,25 +132,36 @@ impl<'a> Parser<'a> {
         }
     }
 
+    /// Records a note once per distinct message (the first place it applies).
+    fn note(&mut self, message: String, span: Span) {
+        if !self.file.notes.iter().any(|n| n.message == message) {
+            self.file.notes.push(Diag::new(message, span));
+        }
+    }
+
     /// Skips to the next token that can start a top-level item.
     fn sync(&mut self) {
         self.depth = 0;
         self.bump();
         while !self.at(&Tok::Eof) {
-            if self.at(&Tok::At) || self.at_ident("attr") || self.at_ident("const") || self.is_rule_start() {
+            if self.at(&Tok::At) || self.at_top_keyword() || self.is_rule_start() || self.is_func_start() {
                 return;
             }
             self.bump();
         }
     }
 
-    /// Whether the tokens at the cursor are `Name -->` or `Name(params) -->`.
-    fn is_rule_start(&self) -> bool {
+    fn at_top_keyword(&self) -> bool {
+        ["attr", "const", "import", "style"].iter().any(|k| self.at_ident(k))
+            || (self.at_ident("version") && matches!(self.peek_at(1), Tok::Str(_)))
+    }
+
+    /// The token after `Name` or `Name(...)` at the cursor, if the cursor is at a name.
+    fn after_head(&self) -> Option<&Tok> {
         if !matches!(self.peek(), Tok::Ident(_)) {
-            return false;
+            return None;
         }
         match self.peek_at(1) {
-            Tok::Arrow => true,
             Tok::LParen => {
                 let mut depth = 0usize;
                 let mut k = 1;
@@ -142,22 +171,55 @@ impl<'a> Parser<'a> {
                         Tok::RParen => {
                             depth -= 1;
                             if depth == 0 {
-                                return matches!(self.peek_at(k + 1), Tok::Arrow);
+                                return Some(self.peek_at(k + 1));
                             }
                         }
-                        Tok::Eof | Tok::LBrace | Tok::RBrace | Tok::Colon => return false,
+                        Tok::Eof | Tok::LBrace | Tok::RBrace | Tok::Colon | Tok::Arrow => return None,
                         _ => {}
                     }
                     k += 1;
                 }
             }
-            _ => false,
+            other => Some(other),
         }
+    }
+
+    /// Whether the tokens at the cursor are `Name -->` or `Name(params) -->`.
+    fn is_rule_start(&self) -> bool {
+        matches!(self.after_head(), Some(Tok::Arrow))
+    }
+
+    /// Whether the tokens at the cursor are `name =` or `name(params) =` (a user function).
+    fn is_func_start(&self) -> bool {
+        !matches!(self.peek(), Tok::Ident(s) if s == "attr" || s == "const")
+            && matches!(self.after_head(), Some(Tok::Assign))
     }
 
     fn item(&mut self) -> PResult<()> {
         if self.at(&Tok::At) {
             return self.annotation();
+        }
+        if self.at_ident("version") && matches!(self.peek_at(1), Tok::Str(_)) {
+            self.bump();
+            self.bump();
+            return Ok(());
+        }
+        if self.at_ident("import") {
+            return self.import();
+        }
+        if self.at_ident("style") {
+            let kw = self.bump().span;
+            let (name, span) = self.ident("a style name")?;
+            if self.at_ident("extends") {
+                self.bump();
+                self.ident("the name of the style it extends")?;
+            }
+            self.note(
+                format!("style `{name}` is parsed and skipped: models derive with the Default style"),
+                kw.start..span.end,
+            );
+            self.style = Some(name);
+            return Ok(());
         }
         if self.at_ident("attr") || self.at_ident("const") {
             return self.decl();
@@ -165,28 +227,101 @@ impl<'a> Parser<'a> {
         if self.is_rule_start() {
             return self.rule();
         }
-        Err(self
-            .error_here("expected an attribute, constant, annotation or rule", "`attr`, `const`, `@...` or `Name -->`"))
+        if self.is_func_start() {
+            let (name, span) = self.ident("a function name")?;
+            return self.func(name, span);
+        }
+        Err(self.error_here(
+            "expected an attribute, constant, function, annotation, import or rule",
+            "`attr`, `const`, `name = ...`, `@...`, `import` or `Name -->`",
+        ))
+    }
+
+    fn import(&mut self) -> PResult<()> {
+        let kw = self.bump().span;
+        let prefix = if matches!(self.peek(), Tok::Ident(_)) {
+            let (name, _) = self.ident("an import prefix")?;
+            self.expect(&Tok::Colon, "after the import prefix")?;
+            Some(name)
+        } else {
+            None
+        };
+        let Tok::Str(path) = self.peek().clone() else {
+            return Err(self.error_here("expected the imported file as a string", "\"path/file.cga\""));
+        };
+        let end = self.bump().span.end;
+        if self.at(&Tok::LParen) {
+            // `import P : "f.cga" (attr, ...)`: the attributes that do not propagate from here.
+            self.args()?;
+        }
+        self.pending_ui = UiInfo::default();
+        if self.style.is_none() {
+            self.file.imports.push(Import { prefix, path, span: kw.start..end });
+        }
+        Ok(())
+    }
+
+    fn annotation_args(&mut self) -> PResult<(Vec<AnnotationArg>, Span)> {
+        let open = self.span();
+        let mut args = Vec::new();
+        if !self.eat(&Tok::LParen) {
+            return Ok((args, open.start..open.start));
+        }
+        if !self.at(&Tok::RParen) {
+            loop {
+                let key = if matches!(self.peek(), Tok::Ident(_)) && matches!(self.peek_at(1), Tok::Assign) {
+                    let (k, _) = self.ident("a key")?;
+                    self.bump();
+                    Some(k)
+                } else {
+                    None
+                };
+                let value = match self.peek().clone() {
+                    Tok::Ident(s) if s != "true" && s != "false" => {
+                        self.bump();
+                        Lit::Str(s)
+                    }
+                    _ => self.literal()?,
+                };
+                args.push(AnnotationArg { key, value });
+                if !self.eat(&Tok::Comma) {
+                    break;
+                }
+            }
+        }
+        let close = self.expect(&Tok::RParen, "to close the annotation's arguments")?;
+        Ok((args, open.start..close.end))
     }
 
     fn annotation(&mut self) -> PResult<()> {
         let at = self.bump().span;
         let (name, name_span) = self.ident("an annotation name")?;
-        let span = at.start..name_span.end;
+        let (args, args_span) = self.annotation_args()?;
+        let span = at.start..args_span.end.max(name_span.end);
+        let positional: Vec<Lit> = args.iter().filter(|a| a.key.is_none()).map(|a| a.value.clone()).collect();
+        let keyed = |key: &str| args.iter().find(|a| a.key.as_deref() == Some(key)).map(|a| a.value.clone());
         match name.as_str() {
-            "Range" => {
-                self.expect(&Tok::LParen, "after `@Range`")?;
-                let mut lits = Vec::new();
-                loop {
-                    lits.push(self.literal()?);
-                    if !self.eat(&Tok::Comma) {
-                        break;
+            "Range" | "Enum" => {
+                let spec = match (keyed("min"), keyed("max")) {
+                    (Some(Lit::Num(a)), Some(Lit::Num(b))) => Some([Lit::Num(a), Lit::Num(b)].to_vec()),
+                    (None, None) => None,
+                    _ => {
+                        return Err(Diag::new(format!("`@{name}` needs both `min` and `max` as numbers"), span)
+                            .expected("`@Range(min=1, max=10)`"))
                     }
+                };
+                let is_enum = name == "Enum";
+                let lits = spec.unwrap_or(positional);
+                if lits.is_empty() {
+                    if keyed("valuesAttr").is_some() {
+                        self.note(format!("`@{name}(valuesAttr=...)` is not sampled: its values come from an attribute"), span);
+                        return Ok(());
+                    }
+                    return Err(Diag::new(format!("`@{name}` lists no values"), span)
+                        .expected("`@Range(min, max)` or a list of values"));
                 }
-                let close = self.expect(&Tok::RParen, "to close `@Range(`")?;
-                let span = span.start..close.end;
                 let spec = match lits.as_slice() {
-                    [Lit::Num(a), Lit::Num(b)] => {
+                    [Lit::Num(a), Lit::Num(b)] if !is_enum => {
                         if a > b {
                             return Err(Diag::new(
                                 format!("`@Range({a}, {b})` has its minimum above its maximum"),
@@ -196,11 +331,10 @@ impl<'a> Parser<'a> {
                         }
                         RangeSpec::Numeric(*a, *b)
                     }
-                    [only] => RangeSpec::Values(vec![only.clone()]),
                     many => {
                         let first = std::mem::discriminant(&many[0]);
                         if many.iter().any(|l| std::mem::discriminant(l) != first) {
-                            return Err(Diag::new("`@Range` mixes values of different types", span)
+                            return Err(Diag::new(format!("`@{name}` mixes values of different types"), span)
                                 .expected("two numbers (a numeric range) or values of one type (an enumeration)"));
                         }
                         RangeSpec::Values(many.to_vec())
@@ -209,21 +343,37 @@ impl<'a> Parser<'a> {
                 self.pending_range = Some((spec, span));
             }
             "StartShape" => {
-                self.expect(&Tok::LParen, "after `@StartShape`")?;
-                loop {
-                    let (shape, s) = self.ident("a start shape name")?;
-                    self.file.start_shapes.push((shape, s));
-                    if !self.eat(&Tok::Comma) {
-                        break;
+                for a in &args {
+                    match &a.value {
+                        Lit::Str(shape) => self.file.start_shapes.push((shape.clone(), args_span.clone())),
+                        _ => {
+                            return Err(Diag::new("expected a start shape name", args_span)
+                                .expected("`@StartShape(RectM, ...)`"))
+                        }
                     }
                 }
-                self.expect(&Tok::RParen, "to close `@StartShape(`")?;
             }
             "StartRule" => self.pending_start = Some(span),
-            _ => {
-                return Err(Diag::new(format!("unknown annotation `@{name}`"), span)
-                    .expected("`@Range`, `@StartShape` or `@StartRule`"))
+            "Hidden" => self.pending_ui.hidden = true,
+            "Group" => {
+                if let Some(Lit::Str(g)) = positional.first() {
+                    self.pending_ui.group = Some(g.clone());
+                }
             }
+            "Order" => {
+                if let Some(Lit::Num(n)) = positional.first() {
+                    self.pending_ui.order = Some(*n);
+                }
+            }
+            "Description" => {
+                if let Some(Lit::Str(d)) = positional.first() {
+                    self.pending_ui.description = Some(d.clone());
+                }
+            }
+            // Inspector hints (how a value is edited or shown) that change nothing in a model.
+            "Distance" | "Angle" | "Color" | "File" | "Directory" | "Percent" | "Handle" | "InPoint" | "OutPoint"
+            | "Location" | "Area" | "Volume" | "ValueLabel" | "Label" | "Hiddenl" | "Night" => {}
+            _ => self.note(format!("unknown annotation `@{name}` is ignored"), span),
         }
         Ok(())
     }
@@ -245,18 +395,24 @@ impl<'a> Parser<'a> {
         let kw = self.bump();
         let is_const = matches!(&kw.tok, Tok::Ident(s) if s == "const");
         let (name, name_span) = self.ident("a name")?;
+        if is_const && self.at(&Tok::LParen) {
+            // `const f(x) = ...`: a function whose results CityEngine caches; the value is the same.
+            return self.func(name, name_span);
+        }
         self.expect(&Tok::Assign, &format!("after `{name}`"))?;
         let value = self.expr()?;
         let range = self.pending_range.take();
         if let (true, Some((_, span))) = (is_const, &range) {
             return Err(Diag::new("`@Range` cannot annotate a `const`", span.clone()).expected("`attr` after `@Range`"));
         }
-        self.file.decls.push(AttrDecl { name, value, range, is_const, span: name_span });
+        let ui = std::mem::take(&mut self.pending_ui);
+        if self.style.is_none() {
+            self.file.decls.push(AttrDecl { name, value, range, is_const, ui, span: name_span });
+        }
         Ok(())
     }
 
-    fn rule(&mut self) -> PResult<()> {
-        let (name, span) = self.ident("a rule name")?;
+    fn params(&mut self) -> PResult<Vec<String>> {
         let mut params = Vec::new();
         if self.eat(&Tok::LParen) {
             if !self.at(&Tok::RParen) {
@@ -269,12 +425,38 @@ impl<'a> Parser<'a> {
             }
             self.expect(&Tok::RParen, "to close the parameter list")?;
         }
+        Ok(params)
+    }
+
+    fn func(&mut self, name: String, span: Span) -> PResult<()> {
+        let params = self.params()?;
+        self.expect(&Tok::Assign, &format!("after function `{name}`"))?;
+        let body = self.expr()?;
+        if let Some((_, s)) = self.pending_range.take() {
+            return Err(Diag::new("`@Range` is followed by a function, not an attribute", s)
+                .expected("`attr NAME = VALUE` after it"));
+        }
+        self.pending_ui = UiInfo::default();
+        if self.style.is_none() {
+            self.file.funcs.push(FuncDecl { name, params, body, span });
+        }
+        Ok(())
+    }
+
+    fn rule(&mut self) -> PResult<()> {
+        let (name, span) = self.ident("a rule name")?;
+        let params = self.params()?;
         self.expect(&Tok::Arrow, &format!("after rule `{name}`"))?;
         let body = self.body()?;
         if self.pending_range.is_some() {
             let (_, s) = self.pending_range.take().expect("checked above");
             return Err(Diag::new("`@Range` is followed by a rule, not an attribute", s)
                 .expected("`attr NAME = VALUE` after it"));
+        }
+        self.pending_ui = UiInfo::default();
+        if self.style.is_some() {
+            self.pending_start = None;
+            return Ok(());
         }
         if let Some(s) = self.pending_start.take() {
             if self.file.start_rule.is_some() {
@@ -301,8 +483,7 @@ impl<'a> Parser<'a> {
         }
         match self.peek() {
             Tok::Eof | Tok::At => Ok(body),
-            Tok::Ident(s) if s == "attr" || s == "const" => Ok(body),
-            _ if self.is_rule_start() => Ok(body),
+            _ if self.at_top_keyword() || self.is_rule_start() || self.is_func_start() => Ok(body),
             _ => Err(self
                 .error_here("unexpected token in rule body", "an operation, a successor, `[`, `NIL` or the next rule")),
         }
@@ -372,11 +553,12 @@ impl<'a> Parser<'a> {
                     items.push(Item { kind: ItemKind::Push(inner), span: start..close.end });
                 }
                 Tok::Ident(name) => {
-                    if self.is_rule_start() || self.at_percent_branch() {
+                    if self.is_rule_start() || self.at_percent_branch() || self.is_func_start() || self.at_top_keyword()
+                    {
                         break;
                     }
                     match name.as_str() {
-                        "case" | "else" | "attr" | "const" => break,
+                        "case" | "else" => break,
                         "NIL" => {
                             let span = self.bump().span;
                             items.push(Item { kind: ItemKind::Nil, span });
@@ -417,6 +599,14 @@ impl<'a> Parser<'a> {
         let (args, args_span) = if self.at(&Tok::LParen) { self.args()? } else { (Vec::new(), name_span.clone()) };
         let call_span = name_span.start..args_span.end.max(name_span.end);
         let Some(arity) = op_arity(&name) else {
+            if let Some(kind) = ignored_op(&name) {
+                self.note(kind.note(&name), call_span.clone());
+                return Ok(Item { kind: ItemKind::Op(Op::Ignored(kind.label())), span: call_span });
+            }
+            if UNSUPPORTED_OPS.contains(&name.as_str()) {
+                return Err(Diag::new(format!("`{name}` is a CGA operation this engine does not implement"), call_span)
+                    .note("see rules/README.md for the operations it implements"));
+            }
             let mut exprs = Vec::new();
             for a in args {
                 if a.kind != SizeKind::Abs {
@@ -425,10 +615,14 @@ impl<'a> Parser<'a> {
                 }
                 exprs.push(a.expr);
             }
-            return Ok(Item {
-                kind: ItemKind::Successor { name, args: exprs, target: Target::Unresolved },
-                span: call_span,
-            });
+            // `Name.` marks a leaf: the shape is emitted as terminal `Name`, whatever rules exist.
+            let (target, span) = if self.at(&Tok::Dot) {
+                let dot = self.bump().span;
+                (Target::Terminal, call_span.start..dot.end)
+            } else {
+                (Target::Unresolved, call_span)
+            };
+            return Ok(Item { kind: ItemKind::Successor { name, args: exprs, target }, span });
         };
         if !arity.contains(&args.len()) {
             let (lo, hi) = (arity.start(), arity.end());
@@ -447,45 +641,101 @@ impl<'a> Parser<'a> {
                     .expected("a plain expression"))
             }
         };
+        let abs_all = |args: &[Arg], what: &str| -> PResult<Vec<Expr>> { args.iter().map(|a| abs(a, what)).collect() };
+        let three = |v: Vec<Expr>| -> [Expr; 3] {
+            let mut it = v.into_iter();
+            [it.next().expect("3 args"), it.next().expect("3 args"), it.next().expect("3 args")]
+        };
         let op = match name.as_str() {
-            "extrude" => Op::Extrude(abs(&args[0], "height")?),
+            "extrude" => match args.len() {
+                1 => Op::Extrude(ExtrudeAxis::Normal, abs(&args[0], "height")?),
+                _ => {
+                    let axis = match word_arg(&args[0]).as_deref() {
+                        Some("world.x") => ExtrudeAxis::World(Axis::X),
+                        Some("world.y" | "world.up") => ExtrudeAxis::World(Axis::Y),
+                        Some("world.up.flatTop") => {
+                            self.note(
+                                "`extrude(world.up.flatTop, h)` extrudes along world y without flattening the top"
+                                    .to_owned(),
+                                call_span.clone(),
+                            );
+                            ExtrudeAxis::World(Axis::Y)
+                        }
+                        Some("world.z") => ExtrudeAxis::World(Axis::Z),
+                        Some("face.normal" | "vertex.normal" | "vertex.normal.withoutComponent") => ExtrudeAxis::Normal,
+                        _ => {
+                            return Err(Diag::new("bad extrusion axis", args[0].expr.span.clone())
+                                .expected("world.x, world.y, world.z, world.up or face.normal"))
+                        }
+                    };
+                    Op::Extrude(axis, abs(&args[1], "height")?)
+                }
+            },
             "split" => {
                 let axis = match word_arg(&args[0]).as_deref() {
                     Some("x") => Axis::X,
                     Some("y") => Axis::Y,
                     Some("z") => Axis::Z,
+                    Some("u" | "v") => {
+                        return Err(Diag::new("`split(u|v)` splits in texture space, which this engine does not have", args[0].expr.span.clone())
+                            .expected("`x`, `y` or `z`"))
+                    }
                     _ => return Err(Diag::new("bad split axis", args[0].expr.span.clone()).expected("`x`, `y` or `z`")),
                 };
-                self.expect(&Tok::LBrace, "after `split(...)`")?;
-                let items = self.split_items()?;
-                self.expect(&Tok::RBrace, "to close the split")?;
+                for a in &args[1..] {
+                    match word_arg(a).as_deref() {
+                        Some("unitSpace" | "adjust") => {}
+                        Some("noAdjust") => self.note(
+                            "`split(..., noAdjust)` is read as `adjust`: every part's scope fits its geometry".to_owned(),
+                            a.expr.span.clone(),
+                        ),
+                        _ => {
+                            return Err(Diag::new("bad split option", a.expr.span.clone())
+                                .expected("`unitSpace`, `adjust` or `noAdjust`"))
+                        }
+                    }
+                }
+                let open = self.expect(&Tok::LBrace, "after `split(...)`")?;
+                let mut items = self.split_items()?;
+                let close = self.expect(&Tok::RBrace, "to close the split")?;
+                if self.at(&Tok::Star) {
+                    // `split(x){ ... }*`: the whole list repeats.
+                    let star = self.bump().span;
+                    if items.iter().any(|i| matches!(i, SplitItem::Repeat(..))) {
+                        return Err(Diag::new("nested repeat groups", open.start..star.end)
+                            .expected("one level of `{ ... }*`"));
+                    }
+                    items = vec![SplitItem::Repeat(items, open.start..star.end)];
+                }
+                let _ = close;
                 Op::Split { axis, items }
             }
             "comp" => {
-                if word_arg(&args[0]).as_deref() != Some("f") {
-                    return Err(
-                        Diag::new("unsupported component type", args[0].expr.span.clone()).expected("`f` (faces)")
-                    );
-                }
-                self.expect(&Tok::LBrace, "after `comp(f)`")?;
-                let mut parts = Vec::new();
-                loop {
-                    let (sel, sel_span) = self.ident("a component selector")?;
-                    let Some(sel) = Selector::from_name(&sel) else {
-                        return Err(Diag::new(format!("unknown selector `{sel}`"), sel_span)
-                            .expected("front, back, left, right, top, bottom, side, vertical, horizontal or all"));
-                    };
-                    self.expect(&Tok::Colon, "after the selector")?;
-                    parts.push((sel, self.seq()?));
-                    if !self.eat(&Tok::Pipe) {
-                        break;
+                let kind = word_arg(&args[0]);
+                match kind.as_deref() {
+                    Some("f") => Op::Comp { parts: self.comp_parts()? },
+                    Some("e") => Op::CompEdges { vertices: false, parts: self.comp_parts()? },
+                    Some("v") => Op::CompEdges { vertices: true, parts: self.comp_parts()? },
+                    _ => {
+                        return Err(Diag::new("unsupported component type", args[0].expr.span.clone())
+                            .expected("`f` (faces), `e` (edges) or `v` (vertices)"))
                     }
                 }
-                self.expect(&Tok::RBrace, "to close the component split")?;
-                Op::Comp { parts }
             }
             "offset" => {
                 let distance = abs(&args[0], "distance")?;
+                let keep = match args.get(1).map(word_arg) {
+                    None => None,
+                    Some(w) => match w.as_deref() {
+                        Some("inside") => Some(OffsetPart::Inside),
+                        Some("border") => Some(OffsetPart::Border),
+                        Some("all") => None,
+                        _ => {
+                            return Err(Diag::new("bad offset selector", args[1].expr.span.clone())
+                                .expected("`inside`, `border` or `all`"))
+                        }
+                    },
+                };
                 let parts = if self.eat(&Tok::LBrace) {
                     let mut parts = Vec::new();
                     loop {
@@ -498,7 +748,7 @@ impl<'a> Parser<'a> {
                                     .expected("`inside` or `border`"))
                             }
                         };
-                        self.expect(&Tok::Colon, "after the selector")?;
+                        self.part_separator()?;
                         parts.push((part, self.seq()?));
                         if !self.eat(&Tok::Pipe) {
                             break;
@@ -509,7 +759,64 @@ impl<'a> Parser<'a> {
                 } else {
                     None
                 };
-                Op::Offset { distance, parts }
+                Op::Offset { distance, keep, parts }
+            }
+            "setback" => {
+                let distance = abs(&args[0], "distance")?;
+                self.expect(&Tok::LBrace, "after `setback(...)`")?;
+                let mut parts = Vec::new();
+                loop {
+                    let (sel, sel_span) = self.ident("a setback selector")?;
+                    let bare = sel.strip_prefix("object.").or_else(|| sel.strip_prefix("world.")).unwrap_or(&sel);
+                    let part = match bare {
+                        "front" | "streetSide" | "street.front" => SetbackSel::Front,
+                        "back" | "street.back" => SetbackSel::Back,
+                        "left" => SetbackSel::Left,
+                        "right" => SetbackSel::Right,
+                        "side" | "street.side" => SetbackSel::Side,
+                        "all" => SetbackSel::All,
+                        "remainder" => SetbackSel::Remainder,
+                        _ => {
+                            return Err(Diag::new(format!("unknown setback selector `{sel}`"), sel_span)
+                                .expected("front, back, left, right, side, all, streetSide or remainder"))
+                        }
+                    };
+                    self.part_separator()?;
+                    parts.push((part, self.seq()?));
+                    if !self.eat(&Tok::Pipe) {
+                        break;
+                    }
+                }
+                self.expect(&Tok::RBrace, "to close the setback")?;
+                Op::Setback { distance, parts }
+            }
+            "shapeL" | "shapeU" | "shapeO" => {
+                let kind = match name.as_str() {
+                    "shapeL" => Footprint::L,
+                    "shapeU" => Footprint::U,
+                    _ => Footprint::O,
+                };
+                let widths = abs_all(&args, "width")?;
+                self.expect(&Tok::LBrace, &format!("after `{name}(...)`"))?;
+                let mut parts = Vec::new();
+                loop {
+                    let (sel, sel_span) = self.ident("`shape` or `remainder`")?;
+                    let part = match sel.as_str() {
+                        "shape" => true,
+                        "remainder" => false,
+                        _ => {
+                            return Err(Diag::new(format!("unknown selector `{sel}`"), sel_span)
+                                .expected("`shape` or `remainder`"))
+                        }
+                    };
+                    self.part_separator()?;
+                    parts.push((part, self.seq()?));
+                    if !self.eat(&Tok::Pipe) {
+                        break;
+                    }
+                }
+                self.expect(&Tok::RBrace, &format!("to close `{name}`"))?;
+                Op::FootprintShape { kind, widths, parts }
             }
             "roofGable" | "roofHip" | "roofShed" | "roofPyramid" => {
                 let kind = match name.as_str() {
@@ -518,9 +825,47 @@ impl<'a> Parser<'a> {
                     "roofShed" => RoofKind::Shed,
                     _ => RoofKind::Pyramid,
                 };
-                Op::Roof(kind, abs(&args[0], "angle")?)
+                let mut rest = &args[..];
+                if let Some(w) = word_arg(&args[0]) {
+                    match w.as_str() {
+                        "byAngle" => rest = &args[1..],
+                        "byHeight" => {
+                            return Err(Diag::new(format!("`{name}(byHeight, ...)` is not implemented"), call_span)
+                                .expected("an angle"))
+                        }
+                        _ => {}
+                    }
+                }
+                let Some(first) = rest.first() else {
+                    return Err(Diag::new(format!("`{name}` needs an angle"), call_span).expected("an angle"));
+                };
+                Op::Roof(kind, abs(first, "angle")?, abs_all(&rest[1..], "argument")?)
             }
-            "t" => Op::Translate([args[0].clone(), args[1].clone(), args[2].clone()]),
+            "t" => {
+                let [x, y, z] = [args[0].clone(), args[1].clone(), args[2].clone()];
+                Op::Translate { abs: false, frame: Frame::Scope, args: [x, y, z] }
+            }
+            "translate" | "rotate" => {
+                let abs_mode = match word_arg(&args[0]).as_deref() {
+                    Some("rel") => false,
+                    Some("abs") => true,
+                    _ => return Err(Diag::new("bad mode", args[0].expr.span.clone()).expected("`rel` or `abs`")),
+                };
+                let frame = match word_arg(&args[1]).as_deref() {
+                    Some("scope") => Frame::Scope,
+                    Some("world" | "object") => Frame::World,
+                    _ => {
+                        return Err(Diag::new("bad coordinate system", args[1].expr.span.clone())
+                            .expected("`scope`, `object` or `world`"))
+                    }
+                };
+                if name == "translate" {
+                    Op::Translate { abs: abs_mode, frame, args: [args[2].clone(), args[3].clone(), args[4].clone()] }
+                } else {
+                    let angles = three(abs_all(&args[2..], "angle")?);
+                    Op::Rotate { abs: abs_mode, frame, pivot: Pivot::ScopeOrigin, args: angles }
+                }
+            }
             "s" => {
                 if let Some(a) = args.iter().find(|a| a.kind == SizeKind::Float) {
                     return Err(Diag::new("`s` takes no floating size", a.expr.span.clone())
@@ -528,7 +873,23 @@ impl<'a> Parser<'a> {
                 }
                 Op::Scale([args[0].clone(), args[1].clone(), args[2].clone()])
             }
-            "r" => Op::Rotate([abs(&args[0], "angle")?, abs(&args[1], "angle")?, abs(&args[2], "angle")?]),
+            "r" => {
+                let (pivot, angles) = if args.len() == 4 {
+                    let pivot = match word_arg(&args[0]).as_deref() {
+                        Some("scopeOrigin") => Pivot::ScopeOrigin,
+                        Some("scopeCenter") => Pivot::ScopeCenter,
+                        _ => {
+                            return Err(Diag::new("bad rotation centre", args[0].expr.span.clone())
+                                .expected("`scopeOrigin` or `scopeCenter`"))
+                        }
+                    };
+                    (pivot, &args[1..])
+                } else {
+                    (Pivot::ScopeOrigin, &args[..])
+                };
+                Op::Rotate { abs: false, frame: Frame::Scope, pivot, args: three(abs_all(angles, "angle")?) }
+            }
+            "rotateScope" => Op::RotateScope(three(abs_all(&args, "angle")?)),
             "center" => {
                 let word = word_arg(&args[0]).unwrap_or_default();
                 let mut axes = [false; 3];
@@ -547,35 +908,149 @@ impl<'a> Parser<'a> {
             }
             "alignScopeToAxes" => {
                 if let Some(a) = args.first() {
-                    if word_arg(a).as_deref() != Some("y") {
-                        return Err(
-                            Diag::new("unsupported axis for `alignScopeToAxes`", a.expr.span.clone()).expected("`y`")
-                        );
+                    if !matches!(word_arg(a).as_deref(), Some("x" | "y" | "z")) {
+                        return Err(Diag::new("unsupported axis for `alignScopeToAxes`", a.expr.span.clone())
+                            .expected("`x`, `y` or `z`"));
                     }
                 }
                 Op::AlignScopeToAxes
             }
-            "i" => Op::Insert(abs(&args[0], "argument")?),
-            "color" => {
-                if args.len() == 1 {
-                    Op::ColorHex(abs(&args[0], "argument")?)
-                } else if args.len() == 3 {
-                    Op::ColorRgb([
-                        abs(&args[0], "component")?,
-                        abs(&args[1], "component")?,
-                        abs(&args[2], "component")?,
-                    ])
-                } else {
+            "alignScopeToGeometry" => {
+                if !matches!(word_arg(&args[0]).as_deref(), Some("yUp" | "zUp")) {
+                    return Err(Diag::new("bad up axis", args[0].expr.span.clone()).expected("`yUp` or `zUp`"));
+                }
+                if word_arg(&args[0]).as_deref() == Some("zUp") {
+                    self.note("`alignScopeToGeometry(zUp, ...)` aligns like `yUp`".to_owned(), call_span.clone());
+                }
+                let face = match word_arg(&args[1]).as_deref() {
+                    Some("any" | "largest" | "world.lowest") => None,
+                    _ => Some(abs(&args[1], "face")?),
+                };
+                let edge = match args.get(2).map(word_arg) {
+                    None => EdgeChoice::Index(Expr { kind: ExprKind::Lit(Lit::Num(0.0)), span: call_span.clone() }),
+                    Some(w) => match w.as_deref() {
+                        Some("longest") => EdgeChoice::Longest,
+                        Some("shortest") => EdgeChoice::Shortest,
+                        Some("world.lowest") => EdgeChoice::Index(Expr {
+                            kind: ExprKind::Lit(Lit::Num(0.0)),
+                            span: call_span.clone(),
+                        }),
+                        _ => EdgeChoice::Index(abs(&args[2], "edge")?),
+                    },
+                };
+                Op::AlignScopeToGeometry { face, edge }
+            }
+            "i" | "insert" => {
+                if args.len() > 1 {
+                    self.note(
+                        "`i(asset, upAxis, mode)` fits the asset into the scope; the other arguments are ignored"
+                            .to_owned(),
+                        call_span.clone(),
+                    );
+                }
+                Op::Insert(abs(&args[0], "argument")?)
+            }
+            "primitiveCube" | "primitiveQuad" | "primitiveDisk" | "primitiveCylinder" | "primitiveCone"
+            | "primitiveSphere" => {
+                let kind = match name.as_str() {
+                    "primitiveCube" => Primitive::Cube,
+                    "primitiveQuad" => Primitive::Quad,
+                    "primitiveDisk" => Primitive::Disk,
+                    "primitiveCylinder" => Primitive::Cylinder,
+                    "primitiveCone" => Primitive::Cone,
+                    _ => Primitive::Sphere,
+                };
+                Op::Primitive(kind, abs_all(&args, "argument")?)
+            }
+            "color" => match args.len() {
+                1 => Op::ColorHex(abs(&args[0], "argument")?),
+                3 | 4 => {
+                    if args.len() == 4 {
+                        self.note("the opacity of `color(r, g, b, a)` is ignored".to_owned(), call_span.clone());
+                    }
+                    Op::ColorRgb(three(abs_all(&args[..3], "component")?))
+                }
+                n => {
                     return Err(Diag::new(
-                        format!("wrong argument count: `color` takes 1 or 3 arguments, found {}", args.len()),
+                        format!("wrong argument count: `color` takes 1, 3 or 4 arguments, found {n}"),
                         call_span,
                     )
-                    .expected("`color(\"#rrggbb\")` or `color(r, g, b)`"));
+                    .expected("`color(\"#rrggbb\")` or `color(r, g, b)`"))
                 }
+            },
+            "set" => {
+                let Some(target) = word_arg(&args[0]) else {
+                    return Err(Diag::new("`set` needs an attribute name", args[0].expr.span.clone())
+                        .expected("`set(attr, value)`"));
+                };
+                let value = abs(&args[1], "value")?;
+                let target = match target.as_str() {
+                    "material.color.r" => SetTarget::ColorChannel(0),
+                    "material.color.g" => SetTarget::ColorChannel(1),
+                    "material.color.b" => SetTarget::ColorChannel(2),
+                    "material.color.rgb" | "material.color" => SetTarget::ColorHex,
+                    t if t.starts_with("material.") || t.starts_with("trim.") || t.starts_with("comp.") => {
+                        let kind = if t.starts_with("material.") { "material" } else { "set" };
+                        self.note(
+                            format!("`set({t}, ...)` and other {kind} settings only change appearance: skipped"),
+                            call_span.clone(),
+                        );
+                        return Ok(Item { kind: ItemKind::Op(Op::Ignored("set(material.*)")), span: call_span });
+                    }
+                    _ => SetTarget::Attr(target, Var::Unresolved),
+                };
+                Op::Set(target, value)
+            }
+            "print" | "report" => {
+                self.note(format!("`{name}` output is not shown; its arguments are still evaluated"), call_span.clone());
+                Op::Report(abs_all(&args, "argument")?)
             }
             _ => return Err(Diag::new(format!("unknown operation `{name}`"), call_span)),
         };
         Ok(Item { kind: ItemKind::Op(op), span: call_span })
+    }
+
+    /// `:` between a selector and its body; `=` (one shape for all selected parts) reads the same.
+    fn part_separator(&mut self) -> PResult<()> {
+        if self.eat(&Tok::Assign) {
+            return Ok(());
+        }
+        self.expect(&Tok::Colon, "after the selector").map(|_| ())
+    }
+
+    fn comp_parts(&mut self) -> PResult<Vec<(Selector, Seq)>> {
+        self.expect(&Tok::LBrace, "after `comp(...)`")?;
+        let mut parts = Vec::new();
+        loop {
+            let sel = match self.peek().clone() {
+                Tok::Num(n) if n >= 0.0 && n.fract() == 0.0 => {
+                    self.bump();
+                    Selector::Index(n as usize)
+                }
+                _ => {
+                    let (sel, sel_span) = self.ident("a component selector")?;
+                    match Selector::from_name(&sel) {
+                        Some(s) => s,
+                        None => {
+                            return Err(Diag::new(format!("unknown selector `{sel}`"), sel_span).expected(
+                                "front, back, left, right, top, bottom, side, vertical, horizontal, aslant, nutant, all, inside, border or a face index",
+                            ))
+                        }
+                    }
+                }
+            };
+            if self.at(&Tok::Assign) {
+                let span = self.span();
+                self.note("`comp(f){ sel = ... }` makes one shape per selected face here".to_owned(), span);
+            }
+            self.part_separator()?;
+            parts.push((sel, self.seq()?));
+            if !self.eat(&Tok::Pipe) {
+                break;
+            }
+        }
+        self.expect(&Tok::RBrace, "to close the component split")?;
+        Ok(parts)
     }
 
     fn split_items(&mut self) -> PResult<Vec<SplitItem>> {
@@ -620,7 +1095,53 @@ impl<'a> Parser<'a> {
     }
 
     pub fn expr(&mut self) -> PResult<Expr> {
-        self.binary(0)
+        self.enter()?;
+        let e = self.choice_expr();
+        self.depth -= 1;
+        e
+    }
+
+    /// `case c : a ... else : b`, `p% : a ... else : b`, `c ? a : b`, or a plain expression.
+    fn choice_expr(&mut self) -> PResult<Expr> {
+        let start = self.span().start;
+        if self.at_ident("case") || self.at_percent_branch() {
+            let stochastic = !self.at_ident("case");
+            let mut branches = Vec::new();
+            loop {
+                let cond = if stochastic {
+                    let p = self.primary()?;
+                    self.bump();
+                    self.bump();
+                    p
+                } else if self.at_ident("case") {
+                    self.bump();
+                    let c = self.expr()?;
+                    self.expect(&Tok::Colon, "after the `case` condition")?;
+                    c
+                } else {
+                    break;
+                };
+                branches.push((cond, self.expr()?));
+                if stochastic && !self.at_percent_branch() {
+                    break;
+                }
+            }
+            self.expect_else(if stochastic { "after the stochastic branches" } else { "after the `case` branches" })?;
+            let otherwise = Box::new(self.expr()?);
+            let span = start..otherwise.span.end;
+            let kind =
+                if stochastic { ExprKind::Stochastic(branches, otherwise) } else { ExprKind::Cases(branches, otherwise) };
+            return Ok(Expr { kind, span });
+        }
+        let cond = self.binary(0)?;
+        if !self.eat(&Tok::Question) {
+            return Ok(cond);
+        }
+        let then = self.expr()?;
+        self.expect(&Tok::Colon, "in `cond ? a : b`")?;
+        let otherwise = Box::new(self.expr()?);
+        let span = start..otherwise.span.end;
+        Ok(Expr { kind: ExprKind::Cases(vec![(cond, then)], otherwise), span })
     }
 
     fn binop(&self) -> Option<(BinOp, u8)> {
@@ -724,7 +1245,10 @@ impl<'a> Parser<'a> {
                             }
                         }
                         let close = self.expect(&Tok::RParen, "to close the function call")?;
-                        return Ok(Expr { kind: ExprKind::Call(name, None, args), span: span.start..close.end });
+                        return Ok(Expr {
+                            kind: ExprKind::Call(name, Callee::Unresolved, args),
+                            span: span.start..close.end,
+                        });
                     }
                     _ => ExprKind::Name(name, Var::Unresolved),
                 }
@@ -738,14 +1262,99 @@ impl<'a> Parser<'a> {
 /// Argument counts of the built-in operations; `None` for anything else (a successor).
 pub fn op_arity(name: &str) -> Option<std::ops::RangeInclusive<usize>> {
     Some(match name {
-        "extrude" | "split" | "comp" | "offset" | "roofGable" | "roofHip" | "roofShed" | "roofPyramid" | "center"
-        | "i" => 1..=1,
-        "t" | "r" | "s" => 3..=3,
+        "split" | "comp" => 1..=3,
+        "center" | "setback" => 1..=1,
+        "extrude" | "offset" => 1..=2,
+        "roofGable" => 1..=6,
+        "roofHip" => 1..=4,
+        "roofShed" => 1..=3,
+        "roofPyramid" => 1..=2,
+        "t" | "s" | "rotateScope" => 3..=3,
+        "r" => 3..=4,
+        "translate" | "rotate" => 5..=5,
         "alignScopeToAxes" => 0..=1,
-        "color" => 1..=3,
+        "alignScopeToGeometry" => 2..=3,
+        "i" | "insert" => 1..=3,
+        "primitiveCube" => 0..=3,
+        "primitiveQuad" => 0..=2,
+        "primitiveDisk" => 0..=2,
+        "primitiveCylinder" | "primitiveCone" | "primitiveSphere" => 0..=3,
+        "shapeL" => 2..=2,
+        "shapeU" => 3..=3,
+        "shapeO" => 4..=4,
+        "color" => 1..=4,
+        "set" => 2..=2,
+        "print" => 1..=1,
+        "report" => 2..=2,
         _ => return None,
     })
 }
+
+/// Why an operation is parsed and skipped.
+#[derive(Clone, Copy)]
+enum IgnoredKind {
+    /// Textures, UVs, normals and materials: appearance only.
+    Appearance(&'static str),
+    /// Operations that change topology or bookkeeping but not the surfaces a gallery shows.
+    Neutral(&'static str),
+}
+
+impl IgnoredKind {
+    fn label(self) -> &'static str {
+        match self {
+            IgnoredKind::Appearance(l) | IgnoredKind::Neutral(l) => l,
+        }
+    }
+
+    fn note(self, name: &str) -> String {
+        match self {
+            IgnoredKind::Appearance(_) => format!("`{name}` only changes appearance (textures, UVs, normals): skipped"),
+            IgnoredKind::Neutral(_) => format!("`{name}` leaves the surfaces unchanged here: skipped"),
+        }
+    }
+}
+
+fn ignored_op(name: &str) -> Option<IgnoredKind> {
+    let appearance = [
+        "texture",
+        "setupProjection",
+        "projectUV",
+        "tileUV",
+        "scaleUV",
+        "translateUV",
+        "rotateUV",
+        "deleteUV",
+        "normalizeUV",
+        "setNormals",
+        "softenNormals",
+        "resetMaterial",
+    ];
+    let neutral = ["cleanupGeometry", "convexify", "deleteHoles", "trim", "label", "setPivot", "reverseNormals"];
+    if let Some(l) = appearance.iter().find(|n| **n == name) {
+        return Some(IgnoredKind::Appearance(l));
+    }
+    neutral.iter().find(|n| **n == name).map(|l| IgnoredKind::Neutral(l))
+}
+
+/// CGA operations this engine does not implement: using one is an error, never a leaf shape.
+const UNSUPPORTED_OPS: &[&str] = &[
+    "scatter",
+    "innerRect",
+    "innerRectangle",
+    "insertAlongUV",
+    "splitArea",
+    "envelope",
+    "taper",
+    "roofRidge",
+    "footprint",
+    "mirror",
+    "mirrorScope",
+    "modify",
+    "resetGeometry",
+    "splitAndSetbackPerimeter",
+    "scale",
+    "primitiveTorus",
+];
 
 /// The bare word of an argument such as the `x` of `split(x)`.
 fn word_arg(a: &Arg) -> Option<String> {
