@@ -625,24 +625,123 @@ fn mangled_rule_files_never_panic() {
     }
 }
 
-/// Derives every public rule file of tests/cga/SOURCES (its default model) and checks the outcome
-/// the list expects: `derives`, or `fails: TEXT` with TEXT in the error.
+fn corpus_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/cga")
+}
+
+fn cga_files(dir: &Path, out: &mut Vec<PathBuf>) {
+    let mut entries: Vec<PathBuf> = std::fs::read_dir(dir).unwrap().map(|e| e.unwrap().path()).collect();
+    entries.sort();
+    for p in entries {
+        if p.is_dir() {
+            cga_files(&p, out);
+        } else if p.extension().is_some_and(|e| e == "cga") {
+            out.push(p);
+        }
+    }
+}
+
+fn derive_default(r: &RuleSet) -> Result<Model, GrammarError> {
+    r.derive(&r.default_values(), r.start_shapes()[0], 0, &Limits::default())
+}
+
+/// The committed corpus (tests/cga/own, CityEngine CGA written for these tests): every file
+/// derives a non-empty default model, twice the same.
+#[test]
+fn own_cga_corpus_derives() {
+    let mut files = Vec::new();
+    cga_files(&corpus_dir().join("own"), &mut files);
+    assert!(files.len() >= 6, "tests/cga/own holds {} rule files", files.len());
+    for f in &files {
+        let r = RuleSet::load(f).unwrap_or_else(|e| panic!("{}: {e}", f.display()));
+        let a = derive_default(&r).unwrap_or_else(|e| panic!("{}: {e}", f.display()));
+        assert!(!a.faces.is_empty(), "{} derived no faces", f.display());
+        assert_eq!(a, derive_default(&r).unwrap(), "{} is not deterministic", f.display());
+    }
+}
+
+fn own(name: &str) -> RuleSet {
+    RuleSet::load(&corpus_dir().join("own").join(name)).unwrap()
+}
+
+#[test]
+fn imported_attributes_propagate_unless_protected_or_set() {
+    let r = own("city.cga");
+    let values = r.default_values();
+    // structure.cga's `height` takes city.cga's: no `st.height` of its own.
+    assert!(!values.contains_key("st.height"));
+    // facade.cga's is protected by `()`: it keeps its own value.
+    assert_eq!(values.get("fa.height"), Some(&thumbgal::grammar::Value::Num(3.0)));
+    // `depth = height / 10` makes st.depth a constant of city.cga, not a parameter.
+    assert!(!values.contains_key("st.depth"));
+    let params: Vec<&str> = r.params().iter().map(|p| p.name.as_str()).collect();
+    assert_eq!(params, ["height", "st.overhang", "fa.floorH", "fa.windowKind"]);
+    // Four 30 m facades of city.cga's 20 m, each through st.Facade (replacing structure.cga's).
+    let m = derive_default(&r).unwrap();
+    assert!(close(area_of(&m, "Plaster") + area_of(&m, "Glass"), 4.0 * 30.0 * 20.0));
+    assert_eq!(area_of(&m, "Wall"), 0.0);
+    let mut values = r.default_values();
+    r.set_param(&mut values, "height", "10").unwrap();
+    let m = r.derive(&values, StartShape::RectM, 0, &Limits::default()).unwrap();
+    assert!(close(area_of(&m, "Plaster") + area_of(&m, "Glass"), 4.0 * 30.0 * 10.0));
+}
+
+#[test]
+fn import_without_prefix_merges_and_the_importing_file_wins() {
+    let r = own("merged.cga");
+    assert_eq!(r.params().len(), 1, "palette.cga's `accent` is merged into merged.cga's");
+    let m = derive_default(&r).unwrap();
+    let wall = faces_of(&m, "Wall");
+    assert!(!wall.is_empty());
+    let blue = [0x22 as f32 / 255.0, 0x44 as f32 / 255.0, 0xaa as f32 / 255.0];
+    assert!(wall.iter().all(|f| f.color.iter().zip(blue).all(|(a, b)| (a - b).abs() < 1e-4)));
+    // palette.cga's `paint` and `Base` are visible without a prefix.
+    assert!(close(area_of(&m, "Plinth"), 3.0 * 30.0));
+}
+
+fn import_error(files: &[(&str, &str)]) -> String {
+    let dir = tempfile::tempdir().unwrap();
+    for (name, text) in files {
+        std::fs::write(dir.path().join(name), text).unwrap();
+    }
+    match RuleSet::load(&dir.path().join(files[0].0)) {
+        Ok(_) => panic!("{} loaded", files[0].0),
+        Err(e) => e.to_string().replace(&dir.path().display().to_string(), "DIR"),
+    }
+}
+
+#[test]
+fn import_errors_name_the_file_and_point_into_it() {
+    let e = import_error(&[("main.cga", "import x : \"nope.cga\"\nLot --> X")]);
+    assert!(e.contains("main.cga:1:1") && e.contains("cannot import \"nope.cga\""), "{e}");
+    let e = import_error(&[("a.cga", "import b : \"b.cga\"\nA --> b.B"), ("b.cga", "import a : \"a.cga\"\nB --> X")]);
+    assert!(e.contains("DIR/b.cga:1:1") && e.contains("import cycle"), "{e}");
+    let e = import_error(&[("a.cga", "import b : \"b.cga\"\nA --> b.B"), ("b.cga", "\nB --> extrude(nope) X")]);
+    assert!(e.contains("DIR/b.cga:2:15") && e.contains("unknown attribute or name `nope`"), "{e}");
+    let e = import_error(&[("a.cga", "import b : \"b.cga\"\nA --> b.B(1)"), ("b.cga", "B --> X")]);
+    assert!(e.contains("a.cga:2:7"), "{e}");
+}
+
+/// Derives the public rule files of tests/cga/SOURCES that `tests/cga/fetch` has downloaded
+/// (they are not committed: their repositories state no licence) and checks the outcome the list
+/// expects: `derives`, or `fails: TEXT` with TEXT in the error.
 #[test]
 fn public_cga_corpus() {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/cga");
+    let dir = corpus_dir();
     let sources = std::fs::read_to_string(dir.join("SOURCES")).unwrap();
-    let (mut derived, mut total, mut wrong) = (0, 0, Vec::new());
+    let (mut derived, mut present, mut listed, mut wrong) = (0, 0, 0, Vec::new());
     for line in sources.lines().filter(|l| !l.starts_with('#') && !l.trim().is_empty()) {
         let cols: Vec<&str> = line.split('\t').collect();
         assert_eq!(cols.len(), 6, "bad SOURCES line: {line}");
         let (repo, path, expect) = (cols[0], cols[1], cols[5]);
+        assert!(expect == "derives" || expect.starts_with("fails: "), "bad expectation: {line}");
+        listed += 1;
         let file = dir.join("files").join(repo).join(path);
-        assert!(file.is_file(), "{} is missing: run tests/cga/fetch (see tests/cga/SOURCES)", file.display());
-        total += 1;
-        let outcome = RuleSet::load(&file).and_then(|r| {
-            let start = r.start_shapes()[0];
-            r.derive(&r.default_values(), start, 0, &Limits::default())
-        });
+        if !file.is_file() {
+            continue;
+        }
+        present += 1;
+        let outcome = RuleSet::load(&file).and_then(|r| derive_default(&r));
         let ok = match (&outcome, expect.strip_prefix("fails: ")) {
             (Ok(_), None) => {
                 derived += 1;
@@ -659,6 +758,6 @@ fn public_cga_corpus() {
             wrong.push(format!("{repo}/{path}: expected {expect}, got:\n{got}"));
         }
     }
-    println!("{derived} of {total} public files derive");
+    println!("{present} of {listed} public files present (tests/cga/fetch downloads them); {derived} of {present} derive");
     assert!(wrong.is_empty(), "{}", wrong.join("\n\n"));
 }

@@ -1,6 +1,7 @@
 //! The syntax tree of a rule file, after name resolution (see `check.rs`).
 
 use super::diag::Diag;
+use std::collections::HashMap;
 use std::ops::Range;
 
 /// Byte range in the source file.
@@ -561,6 +562,8 @@ pub struct Rule {
     pub body: Body,
     /// The rule's name in the source (diagnostics point here).
     pub span: Span,
+    /// The [`Unit`] (rule file) whose names the rule sees.
+    pub unit: usize,
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -586,6 +589,8 @@ pub struct AttrDecl {
     pub is_const: bool,
     pub ui: UiInfo,
     pub span: Span,
+    /// The [`Unit`] (rule file) whose names the value sees.
+    pub unit: usize,
 }
 
 /// A user function `name(params) = expr` (or `name = expr`), evaluated at each call.
@@ -595,6 +600,8 @@ pub struct FuncDecl {
     pub params: Vec<String>,
     pub body: Expr,
     pub span: Span,
+    /// The [`Unit`] (rule file) whose names the body sees.
+    pub unit: usize,
 }
 
 /// `import prefix : "file.cga"`; the prefix is `None` for `import "file.cga"`.
@@ -602,12 +609,28 @@ pub struct FuncDecl {
 pub struct Import {
     pub prefix: Option<String>,
     pub path: String,
+    /// `None` without parentheses: every attribute the importing file also declares propagates.
+    /// `(a, b = expr)`: `a` is protected (keeps its own value), `b` takes `expr`, evaluated in
+    /// the importing file; `()` protects them all.
+    pub attrs: Option<Vec<(String, Option<Expr>)>>,
     pub span: Span,
+}
+
+/// The names one rule file sees, by index into [`File`]'s lists: its own attributes, constants,
+/// functions and rules, then those of the files it imports (as `prefix.name`, or merged without
+/// a prefix). Functions and rules map a name to its overloads (parameter count, index).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Unit {
+    pub decls: HashMap<String, (usize, bool)>,
+    pub funcs: HashMap<String, Vec<(usize, usize)>>,
+    pub rules: HashMap<String, Vec<(usize, usize)>>,
+    /// Import prefix → the imported file's unit.
+    pub prefixes: Vec<(String, usize)>,
 }
 
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct File {
-    /// Attributes and constants in declaration order.
+    /// Attributes and constants in declaration order (the rule file's, then its imports').
     pub decls: Vec<AttrDecl>,
     pub funcs: Vec<FuncDecl>,
     pub imports: Vec<Import>,
@@ -617,4 +640,6 @@ pub struct File {
     pub start_rule: Option<usize>,
     /// Things CityEngine accepts that this engine skips or approximates, one per kind.
     pub notes: Vec<Diag>,
+    /// Unit 0 is the rule file, the others the files it imports (see `imports.rs`).
+    pub units: Vec<Unit>,
 }

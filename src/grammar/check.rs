@@ -21,39 +21,16 @@ pub struct Checked {
     pub start_rule: usize,
 }
 
-/// Names visible at file level: declarations and functions (by name, then by parameter count).
-struct Names {
-    decls: HashMap<String, (usize, bool)>,
-    funcs: HashMap<String, Vec<(usize, usize)>>,
-}
-
 pub fn check(file: &mut File, diags: &mut Vec<Diag>) -> Option<Checked> {
-    let mut names = Names { decls: HashMap::new(), funcs: HashMap::new() };
-    for (i, d) in file.decls.iter().enumerate() {
-        if names.decls.insert(d.name.clone(), (i, d.is_const)).is_some() {
-            diags.push(Diag::new(format!("`{}` is declared twice", d.name), d.span.clone()).expected("a new name"));
-        }
-    }
-    for (i, f) in file.funcs.iter().enumerate() {
-        let overloads = names.funcs.entry(f.name.clone()).or_default();
-        if overloads.iter().any(|&(arity, _)| arity == f.params.len()) {
-            diags.push(
-                Diag::new(
-                    format!("function `{}` with {} parameter(s) is defined twice", f.name, f.params.len()),
-                    f.span.clone(),
-                )
-                .expected("overloads that differ in their number of parameters"),
-            );
-        }
-        overloads.push((f.params.len(), i));
-    }
+    // The names each rule file sees (built by `imports::resolve`, duplicates reported there).
+    let units = std::mem::take(&mut file.units);
     let mut decls_ok = vec![true; file.decls.len()];
     for (i, d) in file.decls.iter_mut().enumerate() {
-        decls_ok[i] = resolve_expr(&mut d.value, &Scope { params: &[], names: &names }, diags);
+        decls_ok[i] = resolve_expr(&mut d.value, &Scope { params: &[], names: &units[d.unit] }, diags);
     }
     for f in file.funcs.iter_mut() {
         let params = f.params.clone();
-        resolve_expr(&mut f.body, &Scope { params: &params, names: &names }, diags);
+        resolve_expr(&mut f.body, &Scope { params: &params, names: &units[f.unit] }, diags);
     }
 
     let order = match dependency_order(file) {
@@ -105,27 +82,15 @@ pub fn check(file: &mut File, diags: &mut Vec<Diag>) -> Option<Checked> {
         }
     }
 
-    let mut rules_by_name: HashMap<String, Vec<(usize, usize)>> = HashMap::new();
-    for (i, r) in file.rules.iter().enumerate() {
-        let overloads = rules_by_name.entry(r.name.clone()).or_default();
-        if overloads.iter().any(|&(arity, _)| arity == r.params.len()) {
-            diags.push(
-                Diag::new(
-                    format!("rule `{}` with {} parameter(s) is defined twice", r.name, r.params.len()),
-                    r.span.clone(),
-                )
-                .expected("overloads that differ in their number of parameters"),
-            );
-        }
-        overloads.push((r.params.len(), i));
-    }
     let mut notes = std::mem::take(&mut file.notes);
     for r in file.rules.iter_mut() {
-        let scope = Scope { params: &r.params, names: &names };
-        let mut ctx = RuleCtx { scope, rules: &rules_by_name, diags: &mut *diags, notes: &mut notes };
+        let names = &units[r.unit];
+        let scope = Scope { params: &r.params, names };
+        let mut ctx = RuleCtx { scope, rules: &names.rules, diags: &mut *diags, notes: &mut notes };
         ctx.body(&mut r.body);
     }
     file.notes = notes;
+    file.units = units;
 
     let start_rule = match file.start_rule.or(if file.rules.is_empty() { None } else { Some(0) }) {
         None => {
@@ -275,7 +240,7 @@ fn range_spec(name: &str, range: &RangeSpec, default: &Value, span: &Span) -> Re
 
 struct Scope<'a> {
     params: &'a [String],
-    names: &'a Names,
+    names: &'a Unit,
 }
 
 /// Resolves names and functions in `e`; returns false (with diagnostics) if any is unknown.

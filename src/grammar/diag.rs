@@ -58,21 +58,58 @@ fn floor_char_boundary(s: &str, mut i: usize) -> usize {
     i
 }
 
-pub fn locate(file: &str, src: &str, d: &Diag) -> Location {
-    let (line, column) = line_col(src, d.span.start);
-    Location { file: file.to_owned(), line, column, message: d.message.clone() }
+/// The rule file and the files it imports, as one space of byte offsets: each file's spans start
+/// at its `base`, so a span says which file it belongs to.
+#[derive(Clone, Debug)]
+pub struct Sources {
+    files: Vec<SourceFile>,
+}
+
+#[derive(Clone, Debug)]
+struct SourceFile {
+    name: String,
+    base: usize,
+    text: String,
+}
+
+impl Sources {
+    pub fn new(name: &str, text: &str) -> Sources {
+        Sources { files: vec![SourceFile { name: name.to_owned(), base: 0, text: text.to_owned() }] }
+    }
+
+    /// Adds an imported file; returns the offset its spans start at.
+    pub fn add(&mut self, name: &str, text: &str) -> usize {
+        let last = self.files.last().expect("Sources holds the rule file");
+        let base = last.base + last.text.len() + 1;
+        self.files.push(SourceFile { name: name.to_owned(), base, text: text.to_owned() });
+        base
+    }
+
+    /// The file holding offset `at`, and `at` within it.
+    fn file_at(&self, at: usize) -> (&SourceFile, usize) {
+        let i = self.files.partition_point(|f| f.base <= at).saturating_sub(1);
+        let f = &self.files[i];
+        (f, at - f.base.min(at))
+    }
+}
+
+pub fn locate(sources: &Sources, d: &Diag) -> Location {
+    let (f, at) = sources.file_at(d.span.start);
+    let (line, column) = line_col(&f.text, at);
+    Location { file: f.name.clone(), line, column, message: d.message.clone() }
 }
 
 /// Renders every diagnostic, without colours, each headed by `file:line:column: error: message`.
-pub fn render(file: &str, src: &str, diags: &[Diag]) -> String {
-    let files = SimpleFile::new(file, src);
+pub fn render(sources: &Sources, diags: &[Diag]) -> String {
     let config = Config { chars: Chars::ascii(), ..Config::default() };
     let mut out = String::new();
     for d in diags {
-        let loc = locate(file, src, d);
+        let loc = locate(sources, d);
         out.push_str(&format!("{}:{}:{}: error: {}\n", loc.file, loc.line, loc.column, d.message));
-        let start = floor_char_boundary(src, d.span.start.min(src.len()));
-        let end = floor_char_boundary(src, d.span.end.clamp(start, src.len()));
+        let (f, at) = sources.file_at(d.span.start);
+        let (src, files) = (&f.text, SimpleFile::new(&f.name, &f.text));
+        let start = floor_char_boundary(src, at.min(src.len()));
+        let end = floor_char_boundary(src, (d.span.end - f.base.min(d.span.end)).clamp(start, src.len()));
         let mut label = Label::primary((), start..end);
         if let Some(e) = &d.expected {
             label = label.with_message(e.clone());

@@ -10,6 +10,7 @@ mod derive;
 mod diag;
 mod eval;
 mod geom;
+mod imports;
 mod lexer;
 mod ops;
 mod parser;
@@ -75,25 +76,6 @@ pub struct AttrUi {
     pub group: Option<String>,
     pub order: Option<f64>,
     pub description: Option<String>,
-}
-
-/// Imports are resolved against the rule file's folder (a leading `/` names a CityEngine
-/// workspace path, tried against every folder above it). A missing import is an error naming the
-/// file; merging an imported file's rules is not implemented, so a present one is an error too.
-fn check_imports(file: &ast::File, base_dir: &Path, diags: &mut Vec<diag::Diag>) {
-    for import in &file.imports {
-        let rel = import.path.trim_start_matches('/');
-        let found = if import.path.starts_with('/') {
-            base_dir.ancestors().map(|a| a.join(rel)).find(|p| p.is_file())
-        } else {
-            Some(base_dir.join(rel)).filter(|p| p.is_file())
-        };
-        let message = match found {
-            None => format!("cannot import \"{}\": no such file next to this rule file", import.path),
-            Some(p) => format!("importing rule files is not implemented yet (\"{}\")", p.display()),
-        };
-        diags.push(diag::Diag::new(message, import.span.clone()).expected("a rule file without imports"));
-    }
 }
 
 /// Attribute name → value, for every attribute of a rule set.
@@ -235,7 +217,8 @@ type AssetCache = Mutex<HashMap<PathBuf, Result<Arc<(geom::Geometry, glam::DVec3
 #[derive(Debug)]
 pub struct RuleSet {
     file_name: String,
-    source: String,
+    /// The rule file and the files it imports, for diagnostics.
+    sources: diag::Sources,
     base_dir: PathBuf,
     file: ast::File,
     params: Vec<ParamSpec>,
@@ -261,16 +244,18 @@ impl RuleSet {
 
     pub fn parse(source: &str, file_name: &str, base_dir: &Path) -> Result<RuleSet, GrammarError> {
         let mut diags = Vec::new();
+        let mut sources = diag::Sources::new(file_name, source);
         let tokens = lexer::lex(source, &mut diags);
         let mut file = parser::parse(&tokens, &mut diags);
         if diags.is_empty() {
-            check_imports(&file, base_dir, &mut diags);
+            let path = base_dir.join(Path::new(file_name).file_name().unwrap_or_default());
+            file = imports::resolve(file, &path, base_dir, &mut sources, &mut diags);
         }
         let checked = if diags.is_empty() { check::check(&mut file, &mut diags) } else { None };
         match checked {
             Some(c) if diags.is_empty() => Ok(RuleSet {
                 file_name: file_name.to_owned(),
-                source: source.to_owned(),
+                sources,
                 base_dir: base_dir.to_owned(),
                 file,
                 params: c.params,
@@ -282,8 +267,8 @@ impl RuleSet {
                 warnings: Mutex::new(Default::default()),
             }),
             _ => Err(GrammarError::Syntax {
-                locations: diags.iter().map(|d| diag::locate(file_name, source, d)).collect(),
-                rendered: diag::render(file_name, source, &diags),
+                locations: diags.iter().map(|d| diag::locate(&sources, d)).collect(),
+                rendered: diag::render(&sources, &diags),
             }),
         }
     }
@@ -299,7 +284,7 @@ impl RuleSet {
             .notes
             .iter()
             .map(|d| {
-                let loc = diag::locate(&self.file_name, &self.source, d);
+                let loc = diag::locate(&self.sources, d);
                 format!("{}:{}:{}: note: {}", loc.file, loc.line, loc.column, d.message)
             })
             .collect()
@@ -447,9 +432,9 @@ impl RuleSet {
     fn runtime_error(&self, e: derive::RuntimeError) -> GrammarError {
         let d = e.diag.note(format!("while deriving rule `{}`", e.rule));
         GrammarError::Runtime {
-            location: diag::locate(&self.file_name, &self.source, &d),
+            location: diag::locate(&self.sources, &d),
             rule: e.rule,
-            rendered: diag::render(&self.file_name, &self.source, &[d]),
+            rendered: diag::render(&self.sources, &[d]),
         }
     }
 }

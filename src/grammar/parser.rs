@@ -241,6 +241,10 @@ impl<'a> Parser<'a> {
         let kw = self.bump().span;
         let prefix = if matches!(self.peek(), Tok::Ident(_)) {
             let (name, _) = self.ident("an import prefix")?;
+            if self.at(&Tok::LParen) {
+                // `import P (style, ...) : "f.cga"`: the styles to import; models use Default.
+                self.params()?;
+            }
             self.expect(&Tok::Colon, "after the import prefix")?;
             Some(name)
         } else {
@@ -250,13 +254,24 @@ impl<'a> Parser<'a> {
             return Err(self.error_here("expected the imported file as a string", "\"path/file.cga\""));
         };
         let end = self.bump().span.end;
-        if self.at(&Tok::LParen) {
-            // `import P : "f.cga" (attr, ...)`: the attributes that do not propagate from here.
-            self.args()?;
+        let mut attrs = None;
+        if self.eat(&Tok::LParen) {
+            // `(a, b = expr)`: `a` keeps its own value, `b` takes `expr`; `()` protects all.
+            let mut list = Vec::new();
+            while !self.at(&Tok::RParen) {
+                let (name, _) = self.ident("an attribute of the imported file")?;
+                let value = if self.eat(&Tok::Assign) { Some(self.expr()?) } else { None };
+                list.push((name, value));
+                if !self.eat(&Tok::Comma) {
+                    break;
+                }
+            }
+            self.expect(&Tok::RParen, "to close the import's attribute list")?;
+            attrs = Some(list);
         }
         self.pending_ui = UiInfo::default();
         if self.style.is_none() {
-            self.file.imports.push(Import { prefix, path, span: kw.start..end });
+            self.file.imports.push(Import { prefix, path, attrs, span: kw.start..end });
         }
         Ok(())
     }
@@ -407,7 +422,7 @@ impl<'a> Parser<'a> {
         }
         let ui = std::mem::take(&mut self.pending_ui);
         if self.style.is_none() {
-            self.file.decls.push(AttrDecl { name, value, range, is_const, ui, span: name_span });
+            self.file.decls.push(AttrDecl { name, value, range, is_const, ui, span: name_span, unit: 0 });
         }
         Ok(())
     }
@@ -438,7 +453,7 @@ impl<'a> Parser<'a> {
         }
         self.pending_ui = UiInfo::default();
         if self.style.is_none() {
-            self.file.funcs.push(FuncDecl { name, params, body, span });
+            self.file.funcs.push(FuncDecl { name, params, body, span, unit: 0 });
         }
         Ok(())
     }
@@ -464,7 +479,7 @@ impl<'a> Parser<'a> {
             }
             self.file.start_rule = Some(self.file.rules.len());
         }
-        self.file.rules.push(Rule { name, params, body, span });
+        self.file.rules.push(Rule { name, params, body, span, unit: 0 });
         Ok(())
     }
 
