@@ -132,3 +132,12 @@ fn bad_flags_are_bad_input() {
     assert_bad_input(&thumbgal(&["attrs", glb, "--res", "0"]), "--res");
     assert_bad_input(&thumbgal(&["attrs", "model.obj"]), "model.obj");
 }
+
+#[test]
+fn derive_prints_notes_and_warnings() {
+    let o = thumbgal(&["derive", "tests/cga/own/tower.cga"]);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(0), "{err}");
+    assert!(err.contains("tests/cga/own/tower.cga:33:22: note: `setupProjection` only changes appearance"), "{err}");
+    assert!(err.contains("tests/cga/own/tower.cga: warning: cannot open asset \"assets/antenna.obj\""), "{err}");
+}

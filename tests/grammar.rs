@@ -761,3 +761,16 @@ fn public_cga_corpus() {
     println!("{present} of {listed} public files present (tests/cga/fetch downloads them); {derived} of {present} derive");
     assert!(wrong.is_empty(), "{}", wrong.join("\n\n"));
 }
+
+#[test]
+fn unsupported_cga_operations_are_located_errors() {
+    for (src, what) in [
+        ("Lot --> setback(3) { front : A | remainder : B }", "`setback`"),
+        ("Lot --> shapeL(3, 4) { shape : A | remainder : B }", "`shapeL`"),
+        ("Lot --> extrude(3) comp(e) { all : E }", "`comp(e)`"),
+        ("Lot --> extrude(3) comp(v) { all : V }", "`comp(v)`"),
+    ] {
+        let e = RuleSet::parse(src, "u.cga", Path::new(".")).unwrap_err().to_string();
+        assert!(e.contains("u.cga:1:") && e.contains(what) && e.contains("this engine does not"), "{e}");
+    }
+}

@@ -37,6 +37,13 @@ pub fn run(args: &DeriveArgs) -> anyhow::Result<()> {
     let started = std::time::Instant::now();
     let model = rules.derive(&values, start, args.derivation.seed, &Limits::default()).map_err(bad_input)?;
     let elapsed = started.elapsed();
+    // What the rule file uses that is skipped or approximated, and assets that were not found.
+    for note in rules.notes() {
+        eprintln!("{note}");
+    }
+    for warning in rules.warnings() {
+        eprintln!("{}: warning: {warning}", args.rules.display());
+    }
     if model.faces.is_empty() {
         return Err(bad_input(format!("{}: the derivation produced no faces", args.rules.display())));
     }

@@ -419,25 +419,6 @@ pub enum EdgeChoice {
     Shortest,
 }
 
-/// The edges `setback` measures from.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum SetbackSel {
-    Front,
-    Back,
-    Left,
-    Right,
-    Side,
-    All,
-    Remainder,
-}
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Footprint {
-    L,
-    U,
-    O,
-}
-
 /// The part of a shape `set` writes.
 #[derive(Clone, Debug, PartialEq)]
 pub enum SetTarget {
@@ -459,28 +440,12 @@ pub enum Op {
     Comp {
         parts: Vec<(Selector, Seq)>,
     },
-    /// `comp(e)`: one shape per edge; `comp(v)`: one per vertex.
-    CompEdges {
-        vertices: bool,
-        parts: Vec<(Selector, Seq)>,
-    },
     /// `parts` is `None` for a bare `offset(d)`, which keeps inside and border together;
     /// `keep` is the part `offset(d, inside|border)` keeps.
     Offset {
         distance: Expr,
         keep: Option<OffsetPart>,
         parts: Option<Vec<(OffsetPart, Seq)>>,
-    },
-    Setback {
-        distance: Expr,
-        parts: Vec<(SetbackSel, Seq)>,
-    },
-    /// `shapeL(front, left)`, `shapeU(front, right, left)`, `shapeO(front, right, back, left)`:
-    /// `parts` pairs each selector (`true` for `shape`, `false` for `remainder`) with its body.
-    FootprintShape {
-        kind: Footprint,
-        widths: Vec<Expr>,
-        parts: Vec<(bool, Seq)>,
     },
     /// Angle, then the overhang arguments Esri's roof operations take.
     Roof(RoofKind, Expr, Vec<Expr>),

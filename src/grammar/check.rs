@@ -433,7 +433,7 @@ impl RuleCtx<'_, '_> {
                 rest.iter_mut().for_each(|e| self.expr(e));
             }
             Op::Split { items, .. } => self.split_items(items),
-            Op::Comp { parts } | Op::CompEdges { parts, .. } => {
+            Op::Comp { parts } => {
                 for (_, seq) in parts {
                     self.seq(seq);
                 }
@@ -441,18 +441,6 @@ impl RuleCtx<'_, '_> {
             Op::Offset { distance, parts, .. } => {
                 self.expr(distance);
                 for (_, seq) in parts.iter_mut().flatten() {
-                    self.seq(seq);
-                }
-            }
-            Op::Setback { distance, parts } => {
-                self.expr(distance);
-                for (_, seq) in parts {
-                    self.seq(seq);
-                }
-            }
-            Op::FootprintShape { widths, parts, .. } => {
-                widths.iter_mut().for_each(|e| self.expr(e));
-                for (_, seq) in parts {
                     self.seq(seq);
                 }
             }

@@ -623,15 +623,6 @@ impl<'a> Interp<'a> {
                 }
             }
             Op::Ignored(_) => {}
-            Op::CompEdges { .. } | Op::Setback { .. } | Op::FootprintShape { .. } => {
-                let what = match op {
-                    Op::CompEdges { vertices: true, .. } => "comp(v)",
-                    Op::CompEdges { .. } => "comp(e)",
-                    Op::Setback { .. } => "setback",
-                    _ => "shapeL/shapeU/shapeO",
-                };
-                return Err(fail(self, format!("`{what}` is not implemented in this engine yet")));
-            }
             Op::Scale(args) => {
                 let mut size = shape.scope.size;
                 for (k, a) in args.iter().enumerate() {

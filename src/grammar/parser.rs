@@ -729,8 +729,14 @@ impl<'a> Parser<'a> {
                 let kind = word_arg(&args[0]);
                 match kind.as_deref() {
                     Some("f") => Op::Comp { parts: self.comp_parts()? },
-                    Some("e") => Op::CompEdges { vertices: false, parts: self.comp_parts()? },
-                    Some("v") => Op::CompEdges { vertices: true, parts: self.comp_parts()? },
+                    Some(k @ ("e" | "v")) => {
+                        let what = if k == "e" { "edges" } else { "vertices" };
+                        return Err(Diag::new(
+                            format!("`comp({k})` ({what}) is a CGA operation this engine does not support"),
+                            call_span,
+                        )
+                        .expected("`comp(f)`: this engine models faces only"));
+                    }
                     _ => {
                         return Err(Diag::new("unsupported component type", args[0].expr.span.clone())
                             .expected("`f` (faces), `e` (edges) or `v` (vertices)"))
@@ -775,63 +781,6 @@ impl<'a> Parser<'a> {
                     None
                 };
                 Op::Offset { distance, keep, parts }
-            }
-            "setback" => {
-                let distance = abs(&args[0], "distance")?;
-                self.expect(&Tok::LBrace, "after `setback(...)`")?;
-                let mut parts = Vec::new();
-                loop {
-                    let (sel, sel_span) = self.ident("a setback selector")?;
-                    let bare = sel.strip_prefix("object.").or_else(|| sel.strip_prefix("world.")).unwrap_or(&sel);
-                    let part = match bare {
-                        "front" | "streetSide" | "street.front" => SetbackSel::Front,
-                        "back" | "street.back" => SetbackSel::Back,
-                        "left" => SetbackSel::Left,
-                        "right" => SetbackSel::Right,
-                        "side" | "street.side" => SetbackSel::Side,
-                        "all" => SetbackSel::All,
-                        "remainder" => SetbackSel::Remainder,
-                        _ => {
-                            return Err(Diag::new(format!("unknown setback selector `{sel}`"), sel_span)
-                                .expected("front, back, left, right, side, all, streetSide or remainder"))
-                        }
-                    };
-                    self.part_separator()?;
-                    parts.push((part, self.seq()?));
-                    if !self.eat(&Tok::Pipe) {
-                        break;
-                    }
-                }
-                self.expect(&Tok::RBrace, "to close the setback")?;
-                Op::Setback { distance, parts }
-            }
-            "shapeL" | "shapeU" | "shapeO" => {
-                let kind = match name.as_str() {
-                    "shapeL" => Footprint::L,
-                    "shapeU" => Footprint::U,
-                    _ => Footprint::O,
-                };
-                let widths = abs_all(&args, "width")?;
-                self.expect(&Tok::LBrace, &format!("after `{name}(...)`"))?;
-                let mut parts = Vec::new();
-                loop {
-                    let (sel, sel_span) = self.ident("`shape` or `remainder`")?;
-                    let part = match sel.as_str() {
-                        "shape" => true,
-                        "remainder" => false,
-                        _ => {
-                            return Err(Diag::new(format!("unknown selector `{sel}`"), sel_span)
-                                .expected("`shape` or `remainder`"))
-                        }
-                    };
-                    self.part_separator()?;
-                    parts.push((part, self.seq()?));
-                    if !self.eat(&Tok::Pipe) {
-                        break;
-                    }
-                }
-                self.expect(&Tok::RBrace, &format!("to close `{name}`"))?;
-                Op::FootprintShape { kind, widths, parts }
             }
             "roofGable" | "roofHip" | "roofShed" | "roofPyramid" => {
                 let kind = match name.as_str() {
@@ -1278,7 +1227,7 @@ impl<'a> Parser<'a> {
 pub fn op_arity(name: &str) -> Option<std::ops::RangeInclusive<usize>> {
     Some(match name {
         "split" | "comp" => 1..=3,
-        "center" | "setback" => 1..=1,
+        "center" => 1..=1,
         "extrude" | "offset" => 1..=2,
         "roofGable" => 1..=6,
         "roofHip" => 1..=4,
@@ -1294,9 +1243,6 @@ pub fn op_arity(name: &str) -> Option<std::ops::RangeInclusive<usize>> {
         "primitiveQuad" => 0..=2,
         "primitiveDisk" => 0..=2,
         "primitiveCylinder" | "primitiveCone" | "primitiveSphere" => 0..=3,
-        "shapeL" => 2..=2,
-        "shapeU" => 3..=3,
-        "shapeO" => 4..=4,
         "color" => 1..=4,
         "set" => 2..=2,
         "print" => 1..=1,
@@ -1367,6 +1313,12 @@ const UNSUPPORTED_OPS: &[&str] = &[
     "modify",
     "resetGeometry",
     "splitAndSetbackPerimeter",
+    "setback",
+    "setbackPerimeter",
+    "setbackToArea",
+    "shapeL",
+    "shapeU",
+    "shapeO",
     "scale",
     "primitiveTorus",
 ];
