@@ -10,6 +10,7 @@ mod derive;
 mod diag;
 mod eval;
 mod geom;
+mod imports;
 mod lexer;
 mod ops;
 mod parser;
@@ -65,6 +66,16 @@ impl serde::Serialize for Value {
             Value::Bool(b) => s.serialize_bool(*b),
         }
     }
+}
+
+/// How CityEngine's inspector shows an attribute, from its annotations.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct AttrUi {
+    pub name: String,
+    pub hidden: bool,
+    pub group: Option<String>,
+    pub order: Option<f64>,
+    pub description: Option<String>,
 }
 
 /// Attribute name → value, for every attribute of a rule set.
@@ -206,15 +217,20 @@ type AssetCache = Mutex<HashMap<PathBuf, Result<Arc<(geom::Geometry, glam::DVec3
 #[derive(Debug)]
 pub struct RuleSet {
     file_name: String,
-    source: String,
+    /// The rule file and the files it imports, for diagnostics.
+    sources: diag::Sources,
     base_dir: PathBuf,
     file: ast::File,
     params: Vec<ParamSpec>,
     start_shapes: Vec<StartShape>,
     /// Default value of every declaration (attributes and constants), in declaration order.
     defaults: Vec<Value>,
+    /// Declarations in dependency order (constants are evaluated in it).
+    order: Vec<usize>,
     start_rule: usize,
     assets: AssetCache,
+    /// Warnings raised while deriving (a missing asset), each once.
+    warnings: Mutex<std::collections::BTreeSet<String>>,
 }
 
 impl RuleSet {
@@ -228,30 +244,75 @@ impl RuleSet {
 
     pub fn parse(source: &str, file_name: &str, base_dir: &Path) -> Result<RuleSet, GrammarError> {
         let mut diags = Vec::new();
+        let mut sources = diag::Sources::new(file_name, source);
         let tokens = lexer::lex(source, &mut diags);
         let mut file = parser::parse(&tokens, &mut diags);
+        if diags.is_empty() {
+            let path = base_dir.join(Path::new(file_name).file_name().unwrap_or_default());
+            file = imports::resolve(file, &path, base_dir, &mut sources, &mut diags);
+        }
         let checked = if diags.is_empty() { check::check(&mut file, &mut diags) } else { None };
         match checked {
             Some(c) if diags.is_empty() => Ok(RuleSet {
                 file_name: file_name.to_owned(),
-                source: source.to_owned(),
+                sources,
                 base_dir: base_dir.to_owned(),
                 file,
                 params: c.params,
                 start_shapes: c.start_shapes,
                 defaults: c.defaults,
+                order: c.order,
                 start_rule: c.start_rule,
                 assets: Mutex::new(HashMap::new()),
+                warnings: Mutex::new(Default::default()),
             }),
             _ => Err(GrammarError::Syntax {
-                locations: diags.iter().map(|d| diag::locate(file_name, source, d)).collect(),
-                rendered: diag::render(file_name, source, &diags),
+                locations: diags.iter().map(|d| diag::locate(&sources, d)).collect(),
+                rendered: diag::render(&sources, &diags),
             }),
         }
     }
 
     pub fn file_name(&self) -> &str {
         &self.file_name
+    }
+
+    /// What the file uses that this engine skips or approximates, and undefined rules read as leaf
+    /// shapes: one `file:line:column: note: ...` line per kind.
+    pub fn notes(&self) -> Vec<String> {
+        self.file
+            .notes
+            .iter()
+            .map(|d| {
+                let loc = diag::locate(&self.sources, d);
+                format!("{}:{}:{}: note: {}", loc.file, loc.line, loc.column, d.message)
+            })
+            .collect()
+    }
+
+    /// Warnings from derivations so far (missing assets), each once, sorted.
+    pub fn warnings(&self) -> Vec<String> {
+        self.warnings.lock().unwrap_or_else(|p| p.into_inner()).iter().cloned().collect()
+    }
+
+    fn warn(&self, message: String) {
+        self.warnings.lock().unwrap_or_else(|p| p.into_inner()).insert(message);
+    }
+
+    /// The inspector annotations (`@Hidden`, `@Group`, `@Order`, `@Description`) of every attribute.
+    pub fn attr_ui(&self) -> Vec<AttrUi> {
+        self.file
+            .decls
+            .iter()
+            .filter(|d| !d.is_const)
+            .map(|d| AttrUi {
+                name: d.name.clone(),
+                hidden: d.ui.hidden,
+                group: d.ui.group.clone(),
+                order: d.ui.order,
+                description: d.ui.description.clone(),
+            })
+            .collect()
     }
 
     /// The `@Range` attributes in declaration order.
@@ -371,9 +432,9 @@ impl RuleSet {
     fn runtime_error(&self, e: derive::RuntimeError) -> GrammarError {
         let d = e.diag.note(format!("while deriving rule `{}`", e.rule));
         GrammarError::Runtime {
-            location: diag::locate(&self.file_name, &self.source, &d),
+            location: diag::locate(&self.sources, &d),
             rule: e.rule,
-            rendered: diag::render(&self.file_name, &self.source, &[d]),
+            rendered: diag::render(&self.sources, &[d]),
         }
     }
 }
