@@ -536,13 +536,16 @@ fn assets_must_stay_in_the_rule_folder_and_exist() {
     let src = "Lot --> i(\"../secret.glb\") X";
     assert_at(&derive_err_in(src, dir.path()), src, "i(", "leaves the rule file's folder");
     // Missing assets (and CityEngine workspace paths) insert nothing, with one warning each.
-    let r = RuleSet::parse("Lot --> i(\"/etc/passwd\") X\nX --> i(\"assets/missing.glb\") Y", "w.cga", dir.path())
-        .unwrap();
+    let r =
+        RuleSet::parse("Lot --> i(\"/etc/passwd\") X\nX --> i(\"assets/missing.glb\") Y", "w.cga", dir.path()).unwrap();
     let m = r.derive(&r.default_values(), StartShape::RectS, 0, &Limits::default()).unwrap();
     assert!(m.faces.is_empty());
     let w = r.warnings();
     assert_eq!(w.len(), 2, "{w:?}");
-    assert!(w.iter().any(|m| m.contains("workspace path")) && w.iter().any(|m| m.contains("cannot open asset")), "{w:?}");
+    assert!(
+        w.iter().any(|m| m.contains("workspace path")) && w.iter().any(|m| m.contains("cannot open asset")),
+        "{w:?}"
+    );
     // A real asset next to the rules loads and fits the scope.
     let asset = Model::new().with_box(Vec3::ZERO, Vec3::new(1.0, 2.0, 1.0), "a", [1.0, 1.0, 1.0]);
     thumbgal::model::gltf::write_glb(&asset, &serde_json::json!({}), &dir.path().join("box.glb")).unwrap();
@@ -758,7 +761,9 @@ fn public_cga_corpus() {
             wrong.push(format!("{repo}/{path}: expected {expect}, got:\n{got}"));
         }
     }
-    println!("{present} of {listed} public files present (tests/cga/fetch downloads them); {derived} of {present} derive");
+    println!(
+        "{present} of {listed} public files present (tests/cga/fetch downloads them); {derived} of {present} derive"
+    );
     assert!(wrong.is_empty(), "{}", wrong.join("\n\n"));
 }
 

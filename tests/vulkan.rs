@@ -270,3 +270,27 @@ fn a_gpu_timeout_is_a_clear_error_with_nothing_written() {
         std::fs::read_dir(&dir).map(|d| d.flatten().map(|e| e.file_name()).collect()).unwrap_or_default();
     assert!(written.is_empty(), "nothing may be written after a GPU failure: {written:?}");
 }
+
+#[test]
+fn sampling_splits_batches_that_outgrow_the_budget_and_gives_the_same_vectors() {
+    let ctx = env_context();
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("rules/petronas.cga");
+    let source = thumbgal::sampling::SampleSource::from_rules(RuleSet::load(&path).expect("rules"), 24, 7, &[])
+        .expect("samples");
+    let view = thumbgal::camera::Viewpoint { azimuth: 11.25, elevation: 39.375 };
+    let analyse = |budget: u64| {
+        let mut engine =
+            AttributeEngine::new(ctx.clone(), EngineConfig { memory_budget: budget, ..Default::default() })
+                .expect("engine");
+        let path = thumbgal::sampling::ReducePath::Gpu;
+        let out = thumbgal::sampling::analyze_samples(&mut engine, &source, view, 64, path, &|_| {}).expect("analysis");
+        (out.vectors, out.timings.batches)
+    };
+    let (whole, whole_batches) = analyse(EngineConfig::default().memory_budget);
+    // Petronas samples carry ~1 MB of geometry and tables each: 8 MiB (4 a slot) holds a few.
+    let (split, split_batches) = analyse(8 << 20);
+    assert_eq!(whole_batches, 1);
+    assert!(split_batches > 2, "the small budget must split the batch: {split_batches} batches");
+    assert_eq!(split, whole);
+    assert_silent(&ctx);
+}

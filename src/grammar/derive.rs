@@ -216,7 +216,9 @@ fn confine(base: &Path, rel: &str) -> Result<PathBuf, AssetError> {
     })?;
     let root = base.canonicalize().unwrap_or_else(|_| base.to_path_buf());
     if !canonical.starts_with(&root) {
-        return Err(AssetError::Refused(format!("asset path \"{rel}\" leaves the rule file's folder (through a link)")));
+        return Err(AssetError::Refused(format!(
+            "asset path \"{rel}\" leaves the rule file's folder (through a link)"
+        )));
     }
     Ok(canonical)
 }
@@ -330,7 +332,8 @@ impl<'a> Interp<'a> {
         let mut rng = shape.rng;
         let calls = std::cell::Cell::new(0);
         let vars = shape.vars(&self.initial);
-        let env = Env { decls: &shape.attrs, funcs: &self.rs.file.funcs, params: frame.params, shape: &vars, calls: &calls };
+        let env =
+            Env { decls: &shape.attrs, funcs: &self.rs.file.funcs, params: frame.params, shape: &vars, calls: &calls };
         let v = f(e, &env, &mut rng).map_err(|d| self.err(frame.rule, d))?;
         if advance {
             shape.rng = rng;
@@ -431,8 +434,7 @@ impl<'a> Interp<'a> {
                     (RoofKind::Gable | RoofKind::Hip, Some(e)) => self.number(e, shape, frame)?,
                     _ => 0.0,
                 };
-                let (scope, g) =
-                    ops::roof(&shape.scope, &shape.geom, *kind, a, overhang).map_err(|m| fail(self, m))?;
+                let (scope, g) = ops::roof(&shape.scope, &shape.geom, *kind, a, overhang).map_err(|m| fail(self, m))?;
                 shape.scope = scope;
                 shape.geom = Rc::new(g);
             }
@@ -477,9 +479,8 @@ impl<'a> Interp<'a> {
                 match parts {
                     None if keep.is_some() => {
                         let piece = if *keep == Some(OffsetPart::Inside) { inside } else { border };
-                        let (scope, g) = piece.unwrap_or_else(|| {
-                            (shape.scope, Geometry { polys: Vec::new(), closed: false })
-                        });
+                        let (scope, g) =
+                            piece.unwrap_or_else(|| (shape.scope, Geometry { polys: Vec::new(), closed: false }));
                         shape.scope = scope;
                         shape.geom = Rc::new(g);
                     }

@@ -329,7 +329,10 @@ impl<'a> Parser<'a> {
                 let lits = spec.unwrap_or(positional);
                 if lits.is_empty() {
                     if keyed("valuesAttr").is_some() {
-                        self.note(format!("`@{name}(valuesAttr=...)` is not sampled: its values come from an attribute"), span);
+                        self.note(
+                            format!("`@{name}(valuesAttr=...)` is not sampled: its values come from an attribute"),
+                            span,
+                        );
                         return Ok(());
                     }
                     return Err(Diag::new(format!("`@{name}` lists no values"), span)
@@ -619,8 +622,11 @@ impl<'a> Parser<'a> {
                 return Ok(Item { kind: ItemKind::Op(Op::Ignored(kind.label())), span: call_span });
             }
             if UNSUPPORTED_OPS.contains(&name.as_str()) {
-                return Err(Diag::new(format!("`{name}` is a CGA operation this engine does not implement"), call_span)
-                    .note("see rules/README.md for the operations it implements"));
+                return Err(Diag::new(
+                    format!("`{name}` is a CGA operation this engine does not implement"),
+                    call_span,
+                )
+                .note("see rules/README.md for the operations it implements"));
             }
             let mut exprs = Vec::new();
             for a in args {
@@ -692,8 +698,11 @@ impl<'a> Parser<'a> {
                     Some("y") => Axis::Y,
                     Some("z") => Axis::Z,
                     Some("u" | "v") => {
-                        return Err(Diag::new("`split(u|v)` splits in texture space, which this engine does not have", args[0].expr.span.clone())
-                            .expected("`x`, `y` or `z`"))
+                        return Err(Diag::new(
+                            "`split(u|v)` splits in texture space, which this engine does not have",
+                            args[0].expr.span.clone(),
+                        )
+                        .expected("`x`, `y` or `z`"))
                     }
                     _ => return Err(Diag::new("bad split axis", args[0].expr.span.clone()).expected("`x`, `y` or `z`")),
                 };
@@ -701,7 +710,8 @@ impl<'a> Parser<'a> {
                     match word_arg(a).as_deref() {
                         Some("unitSpace" | "adjust") => {}
                         Some("noAdjust") => self.note(
-                            "`split(..., noAdjust)` is read as `adjust`: every part's scope fits its geometry".to_owned(),
+                            "`split(..., noAdjust)` is read as `adjust`: every part's scope fits its geometry"
+                                .to_owned(),
                             a.expr.span.clone(),
                         ),
                         _ => {
@@ -717,8 +727,9 @@ impl<'a> Parser<'a> {
                     // `split(x){ ... }*`: the whole list repeats.
                     let star = self.bump().span;
                     if items.iter().any(|i| matches!(i, SplitItem::Repeat(..))) {
-                        return Err(Diag::new("nested repeat groups", open.start..star.end)
-                            .expected("one level of `{ ... }*`"));
+                        return Err(
+                            Diag::new("nested repeat groups", open.start..star.end).expected("one level of `{ ... }*`")
+                        );
                     }
                     items = vec![SplitItem::Repeat(items, open.start..star.end)];
                 }
@@ -895,10 +906,9 @@ impl<'a> Parser<'a> {
                     Some(w) => match w.as_deref() {
                         Some("longest") => EdgeChoice::Longest,
                         Some("shortest") => EdgeChoice::Shortest,
-                        Some("world.lowest") => EdgeChoice::Index(Expr {
-                            kind: ExprKind::Lit(Lit::Num(0.0)),
-                            span: call_span.clone(),
-                        }),
+                        Some("world.lowest") => {
+                            EdgeChoice::Index(Expr { kind: ExprKind::Lit(Lit::Num(0.0)), span: call_span.clone() })
+                        }
                         _ => EdgeChoice::Index(abs(&args[2], "edge")?),
                     },
                 };
@@ -966,7 +976,10 @@ impl<'a> Parser<'a> {
                 Op::Set(target, value)
             }
             "print" | "report" => {
-                self.note(format!("`{name}` output is not shown; its arguments are still evaluated"), call_span.clone());
+                self.note(
+                    format!("`{name}` output is not shown; its arguments are still evaluated"),
+                    call_span.clone(),
+                );
                 Op::Report(abs_all(&args, "argument")?)
             }
             _ => return Err(Diag::new(format!("unknown operation `{name}`"), call_span)),
@@ -1093,8 +1106,11 @@ impl<'a> Parser<'a> {
             self.expect_else(if stochastic { "after the stochastic branches" } else { "after the `case` branches" })?;
             let otherwise = Box::new(self.expr()?);
             let span = start..otherwise.span.end;
-            let kind =
-                if stochastic { ExprKind::Stochastic(branches, otherwise) } else { ExprKind::Cases(branches, otherwise) };
+            let kind = if stochastic {
+                ExprKind::Stochastic(branches, otherwise)
+            } else {
+                ExprKind::Cases(branches, otherwise)
+            };
             return Ok(Expr { kind, span });
         }
         let cond = self.binary(0)?;
