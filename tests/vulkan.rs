@@ -294,3 +294,18 @@ fn sampling_splits_batches_that_outgrow_the_budget_and_gives_the_same_vectors() 
     assert_eq!(split, whole);
     assert_silent(&ctx);
 }
+
+#[test]
+fn small_buffers_share_memory_blocks_that_go_with_their_last_buffer() {
+    let ctx = env_context();
+    let mut engine = engine(&ctx);
+    let mesh = petronas();
+    let jobs = default_views(&mesh);
+    engine.run_batch(&[&mesh], &jobs[..16], 128, Variant::Cluster, Readback::Everything).expect("batch");
+    // About twenty small buffers (tables, counters, vectors, staging twins) in a few blocks.
+    let blocks = ctx.shared_blocks();
+    assert!((1..=4).contains(&blocks), "{blocks} shared blocks");
+    drop(engine);
+    assert_eq!(ctx.shared_blocks(), 0, "a block is freed with its last buffer");
+    assert_silent(&ctx);
+}

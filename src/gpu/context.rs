@@ -8,6 +8,7 @@ use std::sync::Mutex;
 use ash::ext::debug_utils;
 use ash::vk;
 
+use super::allocator::{Allocation, BlockAllocator};
 use super::memory::{place, MemoryModel, MemoryTable, MemoryUse, Placement, Transfer};
 use super::{GpuError, VkCall};
 
@@ -112,6 +113,8 @@ pub struct GpuContext {
     pub(crate) memory_model: MemoryModel,
     /// Bytes of device memory this context has allocated and not yet freed.
     allocated: AtomicU64,
+    /// The shared blocks small buffers are sub-allocated from.
+    blocks: BlockAllocator,
     pub info: DeviceInfo,
     debug: Option<(debug_utils::Instance, vk::DebugUtilsMessengerEXT)>,
     instance: ash::Instance,
@@ -324,6 +327,7 @@ impl GpuContext {
                     memory,
                     memory_model: options.memory,
                     allocated: AtomicU64::new(0),
+                    blocks: BlockAllocator::default(),
                     info,
                     debug,
                     instance,
@@ -554,6 +558,35 @@ impl GpuContext {
             .map_err(|r| GpuError::from_vk("vkAllocateMemory", r, size))?;
         self.allocated.fetch_add(size, Ordering::Relaxed);
         Ok(memory)
+    }
+
+    /// Memory for a buffer: a range of a shared block of `memory_type` (mapped whole when
+    /// `mapped`) or, for large buffers, memory of its own.
+    pub(crate) fn allocate_buffer_memory(
+        &self,
+        requirements: vk::MemoryRequirements,
+        memory_type: u32,
+        mapped: bool,
+    ) -> Result<Allocation, GpuError> {
+        self.blocks.allocate(
+            &self.device,
+            requirements,
+            memory_type,
+            mapped,
+            self.info.non_coherent_atom_size,
+            |size| self.allocate(size, memory_type),
+            |memory, size| self.free(memory, size),
+        )
+    }
+
+    /// Gives back memory from [`Self::allocate_buffer_memory`] (its buffer already destroyed).
+    pub(crate) fn release_buffer_memory(&self, allocation: &Allocation) {
+        self.blocks.release(allocation, |memory, size| self.free(memory, size));
+    }
+
+    /// Shared memory blocks in use (tests check that small buffers share them).
+    pub fn shared_blocks(&self) -> usize {
+        self.blocks.block_count()
     }
 
     /// Frees memory from [`Self::allocate`] (its objects already destroyed).

@@ -7,6 +7,7 @@
 //! `batch` (budgets, batch plans, per-slot resources), `passes` (recording of visibility,
 //! reduction, thumbnails, readback) and `sync` (submission, fences with timeouts, barriers).
 
+mod allocator;
 mod batch;
 mod context;
 mod engine;

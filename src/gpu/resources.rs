@@ -11,6 +11,7 @@ use std::sync::Arc;
 
 use ash::vk;
 
+use super::allocator::Allocation;
 use super::memory::{MemoryUse, Transfer};
 use super::{GpuContext, GpuError, VkCall};
 
@@ -18,10 +19,9 @@ use super::{GpuContext, GpuError, VkCall};
 struct RawBuffer {
     ctx: Arc<GpuContext>,
     buffer: vk::Buffer,
-    memory: vk::DeviceMemory,
-    mapped: *mut u8,
+    /// Its memory: a range of a shared block or memory of its own (see `allocator`).
+    memory: Allocation,
     coherent: bool,
-    allocation_size: u64,
     size: u64,
 }
 
@@ -33,40 +33,22 @@ impl RawBuffer {
         let buffer = unsafe { device.create_buffer(&info, None) }.call("vkCreateBuffer")?;
         // SAFETY: `buffer` is a live buffer of this device.
         let requirements = unsafe { device.get_buffer_memory_requirements(buffer) };
-        let allocate = || -> Result<(vk::DeviceMemory, *mut u8, bool), GpuError> {
+        let allocate = || -> Result<(Allocation, bool), GpuError> {
             let placement = ctx.place(use_, requirements.size, requirements.memory_type_bits)?;
-            let memory = ctx.allocate(requirements.size, placement.memory_type)?;
-            // SAFETY: fresh memory of a type the buffer allows, at offset 0.
-            let bound = unsafe { device.bind_buffer_memory(buffer, memory, 0) }.call("vkBindBufferMemory");
-            let mapped = bound.and_then(|_| {
-                if placement.mapped {
-                    // SAFETY: host-visible memory (the placement checked), mapped once for the
-                    // buffer's lifetime and unmapped implicitly when it is freed.
-                    unsafe { device.map_memory(memory, 0, vk::WHOLE_SIZE, vk::MemoryMapFlags::empty()) }
-                        .call("vkMapMemory")
-                        .map(|p| p as *mut u8)
-                } else {
-                    Ok(std::ptr::null_mut())
-                }
-            });
-            match mapped {
-                Ok(p) => Ok((memory, p, placement.coherent)),
+            let memory = ctx.allocate_buffer_memory(requirements, placement.memory_type, placement.mapped)?;
+            // SAFETY: memory of a type the buffer allows, at an offset aligned to its
+            // requirements, not bound to anything else.
+            match unsafe { device.bind_buffer_memory(buffer, memory.memory, memory.offset) }.call("vkBindBufferMemory")
+            {
+                Ok(()) => Ok((memory, placement.coherent)),
                 Err(e) => {
-                    ctx.free(memory, requirements.size);
+                    ctx.release_buffer_memory(&memory);
                     Err(e)
                 }
             }
         };
         match allocate() {
-            Ok((memory, mapped, coherent)) => Ok(RawBuffer {
-                ctx: ctx.clone(),
-                buffer,
-                memory,
-                mapped,
-                coherent,
-                allocation_size: requirements.size,
-                size,
-            }),
+            Ok((memory, coherent)) => Ok(RawBuffer { ctx: ctx.clone(), buffer, memory, coherent, size }),
             Err(e) => {
                 // SAFETY: the buffer was never used.
                 unsafe { device.destroy_buffer(buffer, None) };
@@ -78,17 +60,24 @@ impl RawBuffer {
     /// The mapped range of bytes [offset, offset + len) as Vulkan needs it for flushes and
     /// invalidations of non-coherent memory.
     fn mapped_range(&self, offset: u64, len: u64) -> vk::MappedMemoryRange<'static> {
-        let (offset, size) =
-            super::memory::non_coherent_range(offset, len, self.allocation_size, self.ctx.info.non_coherent_atom_size);
-        vk::MappedMemoryRange::default().memory(self.memory).offset(offset).size(size)
+        // Offsets are the memory object's: the buffer's own offset in its block added. The
+        // allocator aligns sub-allocations in mapped blocks to the atom, so the rounded range
+        // stays inside this buffer's share of the block.
+        let (offset, size) = super::memory::non_coherent_range(
+            self.memory.offset + offset,
+            len,
+            self.memory.memory_size,
+            self.ctx.info.non_coherent_atom_size,
+        );
+        vk::MappedMemoryRange::default().memory(self.memory.memory).offset(offset).size(size)
     }
 
     fn write(&mut self, offset: u64, bytes: &[u8]) -> Result<(), GpuError> {
-        assert!(!self.mapped.is_null(), "write to a buffer that is not host-visible");
+        assert!(!self.memory.mapped.is_null(), "write to a buffer that is not host-visible");
         assert!(offset + bytes.len() as u64 <= self.size, "write past the end of a buffer");
         // SAFETY: the range lies inside the mapping (checked above) and `&mut self` excludes
         // other host access; the GPU does not use the buffer (its last batch was waited for).
-        unsafe { std::ptr::copy_nonoverlapping(bytes.as_ptr(), self.mapped.add(offset as usize), bytes.len()) };
+        unsafe { std::ptr::copy_nonoverlapping(bytes.as_ptr(), self.memory.mapped.add(offset as usize), bytes.len()) };
         if !self.coherent && !bytes.is_empty() {
             // SAFETY: the range is inside the mapped allocation and aligned by `mapped_range`.
             unsafe { self.ctx.device.flush_mapped_memory_ranges(&[self.mapped_range(offset, bytes.len() as u64)]) }
@@ -99,7 +88,7 @@ impl RawBuffer {
 
     fn read<T: bytemuck::Pod>(&self, len: usize) -> Result<Vec<T>, GpuError> {
         let bytes = len * std::mem::size_of::<T>();
-        assert!(!self.mapped.is_null(), "read from a buffer that is not host-visible");
+        assert!(!self.memory.mapped.is_null(), "read from a buffer that is not host-visible");
         assert!(bytes as u64 <= self.size, "read past the end of a buffer");
         if !self.coherent && bytes != 0 {
             // SAFETY: the range is inside the mapped allocation and aligned by `mapped_range`.
@@ -109,7 +98,7 @@ impl RawBuffer {
         let mut out = vec![T::zeroed(); len];
         // SAFETY: the range lies inside the mapping; the GPU finished writing it before the fence
         // the caller waited on, and the invalidate above made non-coherent writes visible.
-        unsafe { std::ptr::copy_nonoverlapping(self.mapped, out.as_mut_ptr() as *mut u8, bytes) };
+        unsafe { std::ptr::copy_nonoverlapping(self.memory.mapped, out.as_mut_ptr() as *mut u8, bytes) };
         Ok(out)
     }
 }
@@ -119,7 +108,7 @@ impl Drop for RawBuffer {
         // SAFETY: the owner waited for all work using this buffer; the buffer goes before the
         // memory bound to it.
         unsafe { self.ctx.device.destroy_buffer(self.buffer, None) };
-        self.ctx.free(self.memory, self.allocation_size);
+        self.ctx.release_buffer_memory(&self.memory);
     }
 }
 
