@@ -10,6 +10,7 @@ pub mod bestview;
 pub mod camera;
 pub mod cli;
 pub mod cluster;
+pub mod files;
 pub mod gallery;
 pub mod gpu;
 pub mod grammar;

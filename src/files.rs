@@ -1,0 +1,353 @@
+//! Reading inputs and writing outputs without surprises.
+//!
+//! Inputs are read only from regular files and never past a size limit, so a FIFO, a device or
+//! a huge file cannot hang or exhaust a run. Outputs replace only regular files (or, for a report
+//! folder, a folder that holds a previous report), through a temporary beside the target that is
+//! renamed into place, so a target appears whole or not at all. Temporaries are named
+//! `.NAME.thumbgal-PID.tmp`: an interrupt (SIGINT, SIGTERM) removes this process's, and
+//! [`remove_stale_temporaries`] those of processes that died without cleaning up (SIGKILL).
+
+use std::fs::{self, File, OpenOptions};
+use std::io::{self, Read, Write};
+use std::os::unix::fs::{FileTypeExt, OpenOptionsExt};
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+
+/// Exit status after an interrupt: 128 + SIGINT, as shells report it.
+pub const INTERRUPTED_EXIT_CODE: i32 = 130;
+
+/// Marker between a temporary's target name and the PID of the process that made it.
+const TEMPORARY_TAG: &str = ".thumbgal-";
+const TEMPORARY_SUFFIX: &str = ".tmp";
+
+/// Temporaries this process is writing; an interrupt removes them before the process exits.
+static IN_PROGRESS: Mutex<Vec<PathBuf>> = Mutex::new(Vec::new());
+
+#[derive(Debug, thiserror::Error)]
+pub enum InputError {
+    #[error("{}: {source}", path.display())]
+    Io { path: PathBuf, source: io::Error },
+    #[error("{}: not a regular file (it is {kind}); thumbgal reads only regular files", path.display())]
+    NotRegular { path: PathBuf, kind: &'static str },
+    #[error("{}: {size} bytes, more than the limit of {limit} bytes", path.display())]
+    TooLarge { path: PathBuf, size: u64, limit: u64 },
+}
+
+/// Reads a whole regular file of at most `limit` bytes. The file is opened without blocking (a
+/// FIFO would otherwise wait for a writer) and checked before anything is read.
+pub fn read_regular(path: &Path, limit: u64) -> Result<Vec<u8>, InputError> {
+    let io_error = |source| InputError::Io { path: path.to_owned(), source };
+    let file = OpenOptions::new().read(true).custom_flags(libc::O_NONBLOCK).open(path).map_err(io_error)?;
+    let meta = file.metadata().map_err(io_error)?;
+    if !meta.is_file() {
+        return Err(InputError::NotRegular { path: path.to_owned(), kind: file_kind(&meta.file_type()) });
+    }
+    if meta.len() > limit {
+        return Err(InputError::TooLarge { path: path.to_owned(), size: meta.len(), limit });
+    }
+    read_prefix(file, path, limit)
+}
+
+/// Reads at most `limit` bytes of a regular file (a glTF buffer's `byteLength`), however long the
+/// file is.
+pub fn read_regular_prefix(path: &Path, limit: u64) -> Result<Vec<u8>, InputError> {
+    let io_error = |source| InputError::Io { path: path.to_owned(), source };
+    let file = OpenOptions::new().read(true).custom_flags(libc::O_NONBLOCK).open(path).map_err(io_error)?;
+    let meta = file.metadata().map_err(io_error)?;
+    if !meta.is_file() {
+        return Err(InputError::NotRegular { path: path.to_owned(), kind: file_kind(&meta.file_type()) });
+    }
+    read_prefix(file, path, limit)
+}
+
+fn read_prefix(file: File, path: &Path, limit: u64) -> Result<Vec<u8>, InputError> {
+    let mut bytes = Vec::new();
+    // The file may grow between the check and the read: `take` holds the limit regardless.
+    file.take(limit).read_to_end(&mut bytes).map_err(|source| InputError::Io { path: path.to_owned(), source })?;
+    Ok(bytes)
+}
+
+fn file_kind(t: &fs::FileType) -> &'static str {
+    if t.is_dir() {
+        "a folder"
+    } else if t.is_fifo() {
+        "a FIFO"
+    } else if t.is_char_device() {
+        "a character device"
+    } else if t.is_block_device() {
+        "a block device"
+    } else if t.is_socket() {
+        "a socket"
+    } else {
+        "not a file"
+    }
+}
+
+/// Fails unless `path` is absent or a regular file (a symbolic link counts as what it points
+/// to): writing over a device node or FIFO would replace it with a file.
+pub fn check_replaceable_file(path: &Path) -> io::Result<()> {
+    match fs::metadata(path) {
+        Err(e) if e.kind() == io::ErrorKind::NotFound => Ok(()),
+        Err(e) => Err(e),
+        Ok(meta) if meta.is_file() => Ok(()),
+        Ok(meta) => Err(io::Error::new(
+            io::ErrorKind::InvalidInput,
+            format!("{} is {}; only a regular file is replaced", path.display(), file_kind(&meta.file_type())),
+        )),
+    }
+}
+
+/// The temporary that stands in for `target` while it is written: hidden, beside it, so the
+/// final rename stays within one file system.
+pub fn temporary_for(target: &Path) -> PathBuf {
+    let name = target.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    target.with_file_name(format!(".{name}{TEMPORARY_TAG}{}{TEMPORARY_SUFFIX}", std::process::id()))
+}
+
+/// Writes `bytes` to `path` atomically: into a synced temporary, then renamed over `path`.
+/// Anything at `path` that is not a regular file is refused.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> io::Result<()> {
+    check_replaceable_file(path)?;
+    let temporary = temporary_for(path);
+    register(&temporary);
+    let written = write_synced(&temporary, bytes).and_then(|()| fs::rename(&temporary, path));
+    if written.is_err() {
+        // The error worth reporting is the one that stopped the write.
+        let _ = fs::remove_file(&temporary);
+    }
+    unregister(&temporary);
+    written
+}
+
+/// Flushed to disk before any rename, so that a crash cannot leave a renamed but empty file.
+pub fn write_synced(path: &Path, bytes: &[u8]) -> io::Result<()> {
+    let mut file = File::create(path)?;
+    file.write_all(bytes)?;
+    file.sync_all()
+}
+
+/// Marks a temporary as this process's: an interrupt removes it.
+pub fn register(temporary: &Path) {
+    lock_in_progress().push(temporary.to_owned());
+}
+
+/// The temporary is gone or has become its target.
+pub fn unregister(temporary: &Path) {
+    lock_in_progress().retain(|p| p != temporary);
+}
+
+/// Holds back interrupt clean-up while a temporary becomes its target, so the two never race.
+fn lock_in_progress() -> std::sync::MutexGuard<'static, Vec<PathBuf>> {
+    IN_PROGRESS.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+fn remove_any(path: &Path) -> io::Result<()> {
+    match fs::symlink_metadata(path) {
+        Ok(meta) if meta.is_dir() => fs::remove_dir_all(path),
+        Ok(_) => fs::remove_file(path),
+        Err(e) if e.kind() == io::ErrorKind::NotFound => Ok(()),
+        Err(e) => Err(e),
+    }
+}
+
+/// Removes a temporary (file or folder) and forgets it.
+pub fn discard(temporary: &Path) -> io::Result<()> {
+    let removed = remove_any(temporary);
+    unregister(temporary);
+    removed
+}
+
+/// On SIGINT or SIGTERM: remove this process's temporaries and exit with
+/// [`INTERRUPTED_EXIT_CODE`]. Call once, from the binary.
+pub fn remove_temporaries_on_interrupt() -> Result<(), ctrlc::Error> {
+    ctrlc::set_handler(|| {
+        let in_progress = lock_in_progress();
+        for temporary in in_progress.iter() {
+            // Exiting either way; a temporary that cannot be removed is cleaned by a later run.
+            let _ = remove_any(temporary);
+        }
+        eprintln!("interrupted: nothing was written");
+        std::process::exit(INTERRUPTED_EXIT_CODE);
+    })
+}
+
+/// A folder filled beside `target` that then takes its place whole ([`StagingDir::commit`]).
+/// Dropped uncommitted, it is removed.
+pub struct StagingDir {
+    path: PathBuf,
+    target: PathBuf,
+    committed: bool,
+}
+
+impl StagingDir {
+    /// Creates the staging folder for `target` (and `target`'s parent folders when missing),
+    /// after removing the temporaries that dead runs left there.
+    pub fn create(target: &Path) -> io::Result<StagingDir> {
+        let path = temporary_for(target);
+        let parent = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+        fs::create_dir_all(parent)?;
+        remove_stale_temporaries(parent);
+        // One of this PID's own can only be left from an earlier run that had the same PID.
+        remove_any(&path)?;
+        register(&path);
+        if let Err(e) = fs::create_dir(&path) {
+            unregister(&path);
+            return Err(e);
+        }
+        Ok(StagingDir { path, target: target.to_owned(), committed: false })
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Puts the staging folder in `target`'s place: a rename onto an absent target, else an
+    /// atomic exchange of the two folders, after which the previous one is deleted.
+    pub fn commit(mut self) -> io::Result<()> {
+        let in_progress = lock_in_progress();
+        let target_exists = fs::symlink_metadata(&self.target).is_ok();
+        if !target_exists {
+            fs::rename(&self.path, &self.target)?;
+            drop(in_progress);
+            self.committed = true;
+            unregister(&self.path);
+            return Ok(());
+        }
+        let previous = match exchange(&self.path, &self.target) {
+            Ok(()) => self.path.clone(),
+            // File systems without the exchange: move the old folder aside, then the new one in.
+            Err(e) if matches!(e.raw_os_error(), Some(libc::EINVAL | libc::ENOSYS)) => {
+                let aside = temporary_for(&self.target.with_file_name(format!(
+                    "{}-previous",
+                    self.target.file_name().map(|n| n.to_string_lossy()).unwrap_or_default()
+                )));
+                fs::rename(&self.target, &aside)?;
+                if let Err(e) = fs::rename(&self.path, &self.target) {
+                    // Best effort to put the previous report back; the error to report is `e`.
+                    let _ = fs::rename(&aside, &self.target);
+                    return Err(e);
+                }
+                aside
+            }
+            Err(e) => return Err(e),
+        };
+        drop(in_progress);
+        self.committed = true;
+        unregister(&self.path);
+        // The previous report, registered until it is gone, so that an interrupt removes it too
+        // (one that comes before is cleaned by the next run: its name is a temporary's).
+        register(&previous);
+        remove_any(&previous)?;
+        unregister(&previous);
+        Ok(())
+    }
+}
+
+impl Drop for StagingDir {
+    fn drop(&mut self) {
+        if !self.committed {
+            // Best effort: a staging folder that cannot be removed is stale for the next run.
+            let _ = discard(&self.path);
+        }
+    }
+}
+
+/// Swaps two paths in one step (Linux `renameat2` with `RENAME_EXCHANGE`).
+fn exchange(a: &Path, b: &Path) -> io::Result<()> {
+    use std::os::unix::ffi::OsStrExt;
+    let c = |p: &Path| {
+        std::ffi::CString::new(p.as_os_str().as_bytes()).map_err(|e| io::Error::new(io::ErrorKind::InvalidInput, e))
+    };
+    let (a, b) = (c(a)?, c(b)?);
+    // SAFETY: both are valid NUL-terminated paths; AT_FDCWD resolves them like open(2).
+    let rc = unsafe { libc::renameat2(libc::AT_FDCWD, a.as_ptr(), libc::AT_FDCWD, b.as_ptr(), libc::RENAME_EXCHANGE) };
+    if rc == 0 {
+        Ok(())
+    } else {
+        Err(io::Error::last_os_error())
+    }
+}
+
+/// Whether a file name is that of a temporary made by [`temporary_for`], or by the report
+/// writer of earlier versions (`.NAME.PID.tmp`).
+pub fn is_temporary_name(name: &str) -> bool {
+    temporary_owner(name).is_some() || legacy_temporary_owner(name).is_some()
+}
+
+fn legacy_temporary_owner(name: &str) -> Option<i32> {
+    let rest = name.strip_prefix('.')?.strip_suffix(TEMPORARY_SUFFIX)?;
+    let (_, pid) = rest.rsplit_once('.')?;
+    pid.parse().ok()
+}
+
+/// The PID in a temporary's name made by [`temporary_for`] (with any target name).
+fn temporary_owner(name: &str) -> Option<i32> {
+    let rest = name.strip_prefix('.')?.strip_suffix(TEMPORARY_SUFFIX)?;
+    let (_, pid) = rest.rsplit_once(TEMPORARY_TAG)?;
+    pid.parse().ok()
+}
+
+fn process_alive(pid: i32) -> bool {
+    // kill with signal 0 checks for existence only; EPERM means it exists but is not ours.
+    // SAFETY: signal 0 delivers nothing.
+    pid > 0 && (unsafe { libc::kill(pid, 0) } == 0 || io::Error::last_os_error().raw_os_error() == Some(libc::EPERM))
+}
+
+/// Removes the temporaries in `dir` whose process is no longer running, and returns them.
+/// A folder that cannot be listed has nothing to clean.
+pub fn remove_stale_temporaries(dir: &Path) -> Vec<PathBuf> {
+    let Ok(entries) = fs::read_dir(dir) else { return Vec::new() };
+    let mut removed = Vec::new();
+    for entry in entries.flatten() {
+        let name = entry.file_name();
+        let Some(pid) = temporary_owner(&name.to_string_lossy()) else { continue };
+        if !process_alive(pid) && remove_any(&entry.path()).is_ok() {
+            removed.push(entry.path());
+        }
+    }
+    removed
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn temporary_names_carry_their_pid() {
+        let t = temporary_for(Path::new("/x/out"));
+        assert_eq!(t, PathBuf::from(format!("/x/.out.thumbgal-{}.tmp", std::process::id())));
+        assert_eq!(temporary_owner(&t.file_name().unwrap().to_string_lossy()), Some(std::process::id() as i32));
+        assert_eq!(temporary_owner(".a.thumbgal-b.thumbgal-42.tmp"), Some(42));
+        assert_eq!(temporary_owner("a.thumbgal-42.tmp"), None);
+        assert_eq!(temporary_owner(".a.thumbgal-x.tmp"), None);
+        assert!(is_temporary_name(".gallery.png.1234.tmp") && !is_temporary_name("gallery.png"));
+        assert!(process_alive(std::process::id() as i32));
+    }
+
+    #[test]
+    fn fifo_and_device_are_refused_without_blocking() {
+        let dir = tempfile::tempdir().unwrap();
+        let fifo = dir.path().join("x.glb");
+        let c = std::ffi::CString::new(fifo.as_os_str().as_encoded_bytes()).unwrap();
+        // SAFETY: a valid NUL-terminated path.
+        assert_eq!(unsafe { libc::mkfifo(c.as_ptr(), 0o600) }, 0);
+        assert!(matches!(read_regular(&fifo, 10), Err(InputError::NotRegular { kind: "a FIFO", .. })));
+        assert!(matches!(
+            read_regular(Path::new("/dev/zero"), 10),
+            Err(InputError::NotRegular { kind: "a character device", .. })
+        ));
+        assert!(check_replaceable_file(Path::new("/dev/null")).is_err());
+        assert!(write_atomic(&fifo, b"x").is_err());
+        assert!(fs::metadata(&fifo).unwrap().file_type().is_fifo());
+    }
+
+    #[test]
+    fn limits_hold_before_reading() {
+        let dir = tempfile::tempdir().unwrap();
+        let f = dir.path().join("f");
+        fs::write(&f, b"0123456789").unwrap();
+        assert!(matches!(read_regular(&f, 9), Err(InputError::TooLarge { size: 10, limit: 9, .. })));
+        assert_eq!(read_regular(&f, 10).unwrap(), b"0123456789");
+        assert_eq!(read_regular_prefix(&f, 4).unwrap(), b"0123");
+    }
+}
