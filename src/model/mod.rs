@@ -18,10 +18,21 @@ pub const DEFAULT_COLOR: [f32; 3] = [200.0 / 255.0, 200.0 / 255.0, 200.0 / 255.0
 /// Faces below this area (m²) carry no visible surface and are dropped when pushed.
 const MIN_FACE_AREA: f32 = 1e-9;
 
+/// Largest coordinate (m, either sign) a model may have. Vertices are f32 on the GPU: at 10⁶ m
+/// they are still resolved to about 6 cm, and squared distances (bounding spheres, cameras) stay
+/// far from f32's overflow. Beyond it a model collapses into degenerate faces or overflows, so
+/// a derivation or import that goes further is an error.
+pub const MAX_COORDINATE: f64 = 1e6;
+
+/// Whether a point is finite and within [`MAX_COORDINATE`] on every axis.
+pub fn coordinate_in_range(p: glam::DVec3) -> bool {
+    p.is_finite() && p.abs().max_element() <= MAX_COORDINATE
+}
+
 #[derive(Debug, thiserror::Error)]
 pub enum ModelError {
-    #[error("face {face} has a non-finite vertex ({vertex:?})")]
-    NonFiniteVertex { face: usize, vertex: [f32; 3] },
+    #[error("face {face} has a vertex at {vertex:?}, not finite or outside ±{MAX_COORDINATE} m")]
+    VertexOutOfRange { face: usize, vertex: [f32; 3] },
     #[error("the model has no faces")]
     Empty,
 }
@@ -111,14 +122,15 @@ impl Model {
         self.faces.iter().map(|f| f.area as f64).sum()
     }
 
-    /// Checks what the renderer relies on: at least one face and only finite coordinates.
+    /// Checks what the renderer relies on: at least one face and only coordinates within
+    /// [`MAX_COORDINATE`].
     pub fn validate(&self) -> Result<(), ModelError> {
         if self.faces.is_empty() {
             return Err(ModelError::Empty);
         }
         for (i, f) in self.faces.iter().enumerate() {
-            if let Some(v) = f.polygon.iter().find(|v| !v.is_finite()) {
-                return Err(ModelError::NonFiniteVertex { face: i, vertex: v.to_array() });
+            if let Some(v) = f.polygon.iter().find(|v| !coordinate_in_range(v.as_dvec3())) {
+                return Err(ModelError::VertexOutOfRange { face: i, vertex: v.to_array() });
             }
         }
         Ok(())
@@ -243,6 +255,6 @@ mod tests {
         assert!(matches!(Model::new().validate(), Err(ModelError::Empty)));
         let mut m = Model::new().with_box(Vec3::ZERO, Vec3::ONE, "a", DEFAULT_COLOR);
         m.faces[2].polygon[1].y = f32::NAN;
-        assert!(matches!(m.validate(), Err(ModelError::NonFiniteVertex { face: 2, .. })));
+        assert!(matches!(m.validate(), Err(ModelError::VertexOutOfRange { face: 2, .. })));
     }
 }
