@@ -10,8 +10,10 @@ use super::lexer::{Tok, Token};
 const MAX_ERRORS: usize = 30;
 
 /// Deepest nesting of expressions, brackets and blocks; deeper input is rejected rather than
-/// risking the parser's (and the evaluator's) stack.
-const MAX_NESTING: usize = 200;
+/// risking the parser's (and the evaluator's) stack. Each binary operator of a chain counts as a
+/// level too: `1+1+…` builds a tree one level deeper per operator, and evaluating, checking or
+/// dropping that tree recurses once per level.
+const MAX_NESTING: usize = 500;
 
 type PResult<T> = Result<T, Diag>;
 
@@ -79,7 +81,9 @@ impl<'a> Parser<'a> {
         self.depth += 1;
         if self.depth > MAX_NESTING {
             return Err(Diag::new("nested too deeply", self.span())
-                .expected(format!("at most {MAX_NESTING} levels of nesting")));
+                .expected(format!(
+                "at most {MAX_NESTING} levels of nesting (each bracket, block and operator of an expression is one)"
+            )));
         }
         Ok(())
     }
@@ -1147,9 +1151,9 @@ impl<'a> Parser<'a> {
 
     /// Precedence climbing; all binary operators are left-associative.
     fn binary(&mut self, min_prec: u8) -> PResult<Expr> {
-        self.enter()?;
-        let e = self.binary_inner(min_prec);
-        self.depth -= 1;
+        let depth = self.depth;
+        let e = self.enter().and_then(|()| self.binary_inner(min_prec));
+        self.depth = depth;
         e
     }
 
@@ -1159,6 +1163,7 @@ impl<'a> Parser<'a> {
             if prec <= min_prec {
                 break;
             }
+            self.enter()?;
             self.bump();
             let rhs = self.binary(prec)?;
             let span = lhs.span.start..rhs.span.end;
