@@ -118,7 +118,11 @@ pub fn render(sources: &Sources, diags: &[Diag]) -> String {
             Diagnostic::error().with_message(&d.message).with_labels(vec![label]).with_notes(d.notes.clone());
         let mut buf = NoColor::new(Vec::new());
         if term::emit(&mut buf, &config, &files, &diagnostic).is_ok() {
-            out.push_str(&String::from_utf8_lossy(&buf.into_inner()));
+            // codespan repeats the header as `error: message` and ` --> file:line:column`; the
+            // line above already says both, so only the source excerpt is kept.
+            let rendered = String::from_utf8_lossy(&buf.into_inner()).into_owned();
+            let excerpt = rendered.split_once("-->").and_then(|(_, rest)| rest.split_once('\n')).map_or("", |(_, e)| e);
+            out.push_str(excerpt);
         } else if let Some(e) = &d.expected {
             out.push_str(&format!("  {e}\n"));
         }
