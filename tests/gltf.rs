@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 
 use glam::Vec3;
 use serde_json::{json, Value};
-use thumbgal::model::gltf::{load, load_with_extras, write_glb, GltfError};
+use thumbgal::model::gltf::{load, load_within, load_with_extras, write_glb, GltfError, MAX_TRIANGLES};
 use thumbgal::model::{Model, DEFAULT_COLOR};
 
 fn base64(bytes: &[u8]) -> String {
@@ -307,7 +307,7 @@ fn missing_and_corrupt_files_are_errors_naming_the_file() {
     let dir = tempfile::tempdir().expect("tempdir");
     let missing = dir.path().join("missing.glb");
     let err = load(&missing).expect_err("missing file");
-    assert!(matches!(err, GltfError::Io { .. }), "{err}");
+    assert!(matches!(err, GltfError::Input(_)), "{err}");
     assert!(err.to_string().contains("missing.glb"), "{err}");
 
     let garbage = dir.path().join("garbage.gltf");
@@ -357,7 +357,7 @@ fn bad_content_is_rejected() {
     let nan = Geometry { positions: vec![[0.0, 0.0, 0.0], [f32::NAN, 0.0, 0.0], [0.0, 1.0, 0.0]], indices: None };
     let err = load(&write_json(dir.path(), "nan.gltf", &gltf_document(&[nan], nodes.clone(), json!([]), json!({}))))
         .expect_err("NaN vertex");
-    assert!(matches!(err, GltfError::NonFinite { .. }), "{err}");
+    assert!(matches!(err, GltfError::OutOfRange { .. }), "{err}");
     assert!(err.to_string().contains("nan.gltf"), "{err}");
 
     let out_of_range = Geometry { positions: unit_triangle().positions, indices: Some(vec![0, 1, 7]) };
@@ -382,4 +382,145 @@ fn bad_content_is_rejected() {
     cyclic["scenes"][0]["nodes"] = json!([0]);
     let err = load(&write_json(dir.path(), "cycle.gltf", &cyclic)).expect_err("node cycle");
     assert!(matches!(err, GltfError::Invalid { .. } | GltfError::Parse { .. }), "{err}");
+}
+
+// ------------------------------------------------------------------------------------------
+// Hostile files: each ends in an error naming what is wrong, fast and without large allocations.
+
+/// A document whose buffer 0 is the external file `uri` instead of a data URI.
+fn with_buffer_uri(uri: &str, byte_length: usize) -> Value {
+    let mut document = gltf_document(&[unit_triangle()], json!([{"mesh": 0}]), json!([]), json!({}));
+    document["buffers"][0] = json!({"byteLength": byte_length, "uri": uri});
+    document
+}
+
+fn triangle_bytes() -> Vec<u8> {
+    unit_triangle().positions.iter().flatten().flat_map(|c| c.to_le_bytes()).collect()
+}
+
+#[test]
+fn a_sparse_accessor_without_a_buffer_view_and_a_huge_count_is_refused_before_allocating() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    for count in [2_000_000_000u64, 300_000_000] {
+        let mut document = gltf_document(&[unit_triangle()], json!([{"mesh": 0}]), json!([]), json!({}));
+        document["accessors"][0] = json!({
+            "componentType": 5126, "count": count, "type": "VEC3", "min": [0, 0, 0], "max": [1, 1, 0],
+            "sparse": {"count": 1, "indices": {"bufferView": 0, "componentType": 5125},
+                       "values": {"bufferView": 0}},
+        });
+        let started = std::time::Instant::now();
+        let err = load(&write_json(dir.path(), "sparse.gltf", &document)).expect_err("huge sparse accessor");
+        assert!(err.to_string().contains("limit"), "{err}");
+        assert!(started.elapsed().as_secs() < 2, "took {:?}", started.elapsed());
+    }
+}
+
+#[test]
+fn a_node_graph_that_reuses_children_is_counted_before_it_is_expanded() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    // Node i lists node i+1 twice: 2^24 instances of one triangle from 25 nodes.
+    let mut nodes: Vec<Value> = (0..24).map(|i| json!({"children": [i + 1, i + 1]})).collect();
+    nodes.push(json!({"mesh": 0}));
+    let mut document = gltf_document(&[unit_triangle()], Value::Array(nodes), json!([]), json!({}));
+    document["scenes"][0]["nodes"] = json!([0]);
+    let started = std::time::Instant::now();
+    let err = load(&write_json(dir.path(), "dag.gltf", &document)).expect_err("2^24 instances");
+    assert!(err.to_string().contains(&format!("16777216 triangles")), "{err}");
+    assert!(err.to_string().contains(&MAX_TRIANGLES.to_string()), "{err}");
+    assert!(started.elapsed().as_secs() < 2, "took {:?}", started.elapsed());
+
+    // A small DAG is a correct result: every instance is there.
+    let mut small: Vec<Value> = (0..3).map(|i| json!({"children": [i + 1, i + 1]})).collect();
+    small.push(json!({"mesh": 0}));
+    let mut document = gltf_document(&[unit_triangle()], Value::Array(small), json!([]), json!({}));
+    document["scenes"][0]["nodes"] = json!([0]);
+    assert_eq!(load(&write_json(dir.path(), "dag8.gltf", &document)).expect("8 instances").faces.len(), 8);
+
+    let deep: Vec<Value> = (0..400).map(|i| if i < 399 { json!({"children": [i + 1]}) } else { json!({"mesh": 0}) }).collect();
+    let mut document = gltf_document(&[unit_triangle()], Value::Array(deep), json!([]), json!({}));
+    document["scenes"][0]["nodes"] = json!([0]);
+    let err = load(&write_json(dir.path(), "deep.gltf", &document)).expect_err("400 levels");
+    assert!(err.to_string().contains("deeper than 256"), "{err}");
+}
+
+#[test]
+fn buffer_uris_stay_inside_the_folder_and_read_only_regular_files() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let outside = dir.path().join("secret.bin");
+    std::fs::write(&outside, triangle_bytes()).expect("write");
+    let assets = dir.path().join("rules/assets");
+    std::fs::create_dir_all(&assets).expect("mkdir");
+    let n = triangle_bytes().len();
+    let refused = [
+        ("../../secret.bin", "outside"),
+        ("../../rules/../../secret.bin", "outside"),
+        ("../../no-such-file.bin", "outside"),
+        (outside.to_str().expect("utf-8"), "absolute"),
+        ("file:///etc/passwd", "scheme"),
+        ("http://example.com/x.bin", "scheme"),
+        ("/proc/self/environ", "absolute"),
+        ("/dev/zero", "absolute"),
+        ("%2e%2e/%2e%2e/secret.bin", "outside"),
+    ];
+    for (uri, why) in refused {
+        let path = write_json(&assets, "a.gltf", &with_buffer_uri(uri, n));
+        let err = load(&path).expect_err(uri);
+        assert!(err.to_string().contains(why), "{uri}: {err}");
+    }
+    // A link inside the folder that leads out of it is refused too.
+    std::os::unix::fs::symlink(&outside, assets.join("link.bin")).expect("symlink");
+    let err = load(&write_json(&assets, "a.gltf", &with_buffer_uri("link.bin", n))).expect_err("link out");
+    assert!(err.to_string().contains("outside"), "{err}");
+    // A device reached through a link inside the folder: the root check stops it first.
+    std::os::unix::fs::symlink("/dev/zero", assets.join("zero.bin")).expect("symlink");
+    assert!(load(&write_json(&assets, "a.gltf", &with_buffer_uri("zero.bin", n))).is_err());
+
+    // A relative file inside the folder works, also percent-encoded, read up to byteLength only.
+    let mut long = triangle_bytes();
+    long.extend_from_slice(&[0xAB; 1000]);
+    std::fs::write(assets.join("tri angle.bin"), &long).expect("write");
+    let model = load(&write_json(&assets, "a.gltf", &with_buffer_uri("tri%20angle.bin", n))).expect("relative URI");
+    assert_eq!(model.faces.len(), 1);
+    // Shorter than its byteLength is an error.
+    let err = load(&write_json(&assets, "a.gltf", &with_buffer_uri("tri%20angle.bin", long.len() + 1))).expect_err("short");
+    assert!(err.to_string().contains("byteLength"), "{err}");
+
+    // An i() asset's buffers must stay inside the rule folder: `../` out of assets/ is fine
+    // there, out of rules/ is not.
+    std::fs::write(dir.path().join("rules/tri.bin"), triangle_bytes()).expect("write");
+    let path = write_json(&assets, "a.gltf", &with_buffer_uri("../tri.bin", n));
+    assert!(load(&path).is_err(), "outside the asset's own folder");
+    assert_eq!(load_within(&path, &dir.path().join("rules")).expect("inside the rule folder").faces.len(), 1);
+    let path = write_json(&assets, "a.gltf", &with_buffer_uri("../../secret.bin", n));
+    assert!(load_within(&path, &dir.path().join("rules")).is_err());
+}
+
+#[test]
+fn fifos_and_devices_are_refused_without_blocking() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let fifo = dir.path().join("x.glb");
+    assert!(std::process::Command::new("mkfifo").arg(&fifo).status().expect("mkfifo").success());
+    let err = load(&fifo).expect_err("a FIFO");
+    assert!(err.to_string().contains("FIFO"), "{err}");
+    let err = load(Path::new("/dev/zero")).expect_err("a device");
+    assert!(err.to_string().contains("character device"), "{err}");
+    // A buffer file that is a FIFO inside the folder.
+    let buffer_fifo = dir.path().join("b.bin");
+    assert!(std::process::Command::new("mkfifo").arg(&buffer_fifo).status().expect("mkfifo").success());
+    let err = load(&write_json(dir.path(), "a.gltf", &with_buffer_uri("b.bin", 36))).expect_err("FIFO buffer");
+    assert!(err.to_string().contains("FIFO"), "{err}");
+}
+
+#[test]
+fn transforms_that_overflow_name_the_node() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    for (node, what) in [
+        (json!({"mesh": 0, "name": "huge", "scale": [1e19, 1e19, 1e19]}), "huge"),
+        (json!({"mesh": 0, "name": "far", "translation": [1e10, 0, 0]}), "far"),
+        (json!({"mesh": 0, "matrix": [1e30, 0, 0, 0, 0, 1e30, 0, 0, 0, 0, 1e30, 0, 0, 0, 0, 1]}), "node 0"),
+    ] {
+        let document = gltf_document(&[unit_triangle()], json!([node]), json!([]), json!({}));
+        let err = load(&write_json(dir.path(), "t.gltf", &document)).expect_err(what);
+        assert!(matches!(err, GltfError::OutOfRange { .. }) && err.to_string().contains(what), "{err}");
+    }
 }

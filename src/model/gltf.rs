@@ -11,16 +11,35 @@
 //! Export writes one mesh with one primitive per terminal type, each with a material named after
 //! the terminal type (white, so the per-vertex `COLOR_0` alone gives every face its own colour).
 //! The scene's `extras` carry the caller's extras plus `"terminals"`, the terminal names.
+//!
+//! Hostile files: the file and every buffer are read only from regular files, never past
+//! [`MAX_FILE_BYTES`] or a buffer's `byteLength`; buffer URIs are `data:` URIs or relative paths
+//! that stay inside the folder given as the root (the file's own folder, or the rule folder for
+//! `i()` assets); image URIs are never read. Accessor sizes, the node hierarchy's depth and the
+//! number of triangles after instancing are checked against their limits before anything is
+//! allocated for them.
 
-use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::{Component, Path, PathBuf};
 
+use base64::Engine as _;
 use glam::{DMat4, DVec3, Vec3};
 use gltf::accessor::{DataType, Dimensions};
 use gltf::mesh::Mode;
 use serde_json::{json, Value};
 
-use super::Model;
+use super::{coordinate_in_range, Model, MAX_COORDINATE};
+use crate::files::{read_regular, read_regular_prefix, InputError};
+
+/// Largest `.gltf`/`.glb` file, and largest buffer, that an import reads.
+pub const MAX_FILE_BYTES: u64 = 1 << 30;
+/// Most elements an accessor may have; an accessor without a buffer view (all zeros, perhaps
+/// with sparse substitutions) would otherwise allocate `count` elements from a tiny file.
+pub const MAX_ACCESSOR_ELEMENTS: usize = 1 << 24;
+/// Most triangles a scene may have, counted with every instance of a mesh (a node graph that
+/// reuses nodes multiplies them); the grammar's face limit.
+pub const MAX_TRIANGLES: u64 = 4_000_000;
+/// Deepest node hierarchy an import follows.
+pub const MAX_NODE_DEPTH: usize = 256;
 
 /// Material and mesh names that are missing fall back to this terminal type.
 const DEFAULT_TERMINAL: &str = "default";
@@ -29,37 +48,66 @@ const DEFAULT_TERMINAL: &str = "default";
 pub enum GltfError {
     #[error("{}: {source}", path.display())]
     Io { path: PathBuf, source: std::io::Error },
+    #[error(transparent)]
+    Input(#[from] InputError),
     #[error("{}: not a valid glTF file: {message}", path.display())]
     Parse { path: PathBuf, message: String },
     #[error("{}: invalid glTF content: {message}", path.display())]
     Invalid { path: PathBuf, message: String },
     #[error("{}: the scene contains no triangles", path.display())]
     NoTriangles { path: PathBuf },
-    #[error("{}: a vertex position is not finite (NaN or infinite)", path.display())]
-    NonFinite { path: PathBuf },
+    #[error("{}: {node}: a vertex lies at ({}, {}, {}), outside the ±{MAX_COORDINATE} m a model may span", path.display(), at[0], at[1], at[2])]
+    OutOfRange { path: PathBuf, node: String, at: [f64; 3] },
     #[error("{}: extras to write must be a JSON object or null, got {kind}", path.display())]
     ExtrasNotObject { path: PathBuf, kind: &'static str },
     #[error("{}: the model is too large for a .glb file (its binary chunk exceeds 4 GiB)", path.display())]
     TooLarge { path: PathBuf },
 }
 
-/// Loads a `.gltf` or `.glb` file into a model.
+/// Loads a `.gltf` or `.glb` file into a model; its buffers may not leave its folder.
 pub fn load(path: &Path) -> Result<Model, GltfError> {
     load_with_extras(path).map(|(model, _)| model)
+}
+
+/// Loads a model whose buffer files must lie inside `root` (an `i()` asset inside its rule
+/// file's folder).
+pub fn load_within(path: &Path, root: &Path) -> Result<Model, GltfError> {
+    load_from(path, root).map(|(model, _)| model)
 }
 
 /// Loads a model and the extras that describe it: those of the loaded scene, else of the asset,
 /// else of the scene's first root node; `Value::Null` when none has any.
 pub fn load_with_extras(path: &Path) -> Result<(Model, Value), GltfError> {
-    let bytes = std::fs::read(path).map_err(|source| GltfError::Io { path: path.to_owned(), source })?;
-    let parse_error = |e: gltf::Error| GltfError::Parse { path: path.to_owned(), message: e.to_string() };
-    let gltf::Gltf { document, blob } = gltf::Gltf::from_slice(&bytes).map_err(parse_error)?;
-    let buffers = gltf::import_buffers(&document, path.parent(), blob).map_err(parse_error)?;
+    load_from(path, folder_of(path))
+}
 
+/// The folder a file lies in (`.` for a bare file name).
+fn folder_of(path: &Path) -> &Path {
+    path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."))
+}
+
+fn load_from(path: &Path, root: &Path) -> Result<(Model, Value), GltfError> {
+    let bytes = read_regular(path, MAX_FILE_BYTES)?;
+    load_bytes(&bytes, path, root)
+}
+
+/// Imports the bytes of a `.gltf`/`.glb` file that was read from `path`.
+pub fn load_bytes(bytes: &[u8], path: &Path, root: &Path) -> Result<(Model, Value), GltfError> {
+    let parse_error = |e: gltf::Error| GltfError::Parse { path: path.to_owned(), message: e.to_string() };
+    let gltf::Gltf { document, blob } = gltf::Gltf::from_slice(bytes).map_err(parse_error)?;
     let roots = scene_roots(&document);
-    let mut loader = Loader { path, buffers: &buffers, node_count: document.nodes().count(), model: Model::new() };
+    let invalid = |message: String| GltfError::Invalid { path: path.to_owned(), message };
+    let triangles = count_triangles(&document, &roots).map_err(invalid)?;
+    if triangles > MAX_TRIANGLES {
+        return Err(invalid(format!(
+            "the scene has {triangles} triangles with every instance counted, more than the limit of {MAX_TRIANGLES}"
+        )));
+    }
+    let buffers = load_buffers(&document, blob, path, root)?;
+
+    let mut loader = Loader { path, buffers: &buffers, model: Model::new() };
     for node in &roots {
-        loader.visit(node, DMat4::IDENTITY, 0)?;
+        loader.visit(node, DMat4::IDENTITY)?;
     }
     if loader.model.faces.is_empty() {
         return Err(GltfError::NoTriangles { path: path.to_owned() });
@@ -96,10 +144,164 @@ fn scene_extras(document: &gltf::Document, roots: &[gltf::Node<'_>], path: &Path
     }
 }
 
+/// The triangles of the scene, every instance counted, before anything is read: a node graph
+/// that lists a child twice per level doubles them per level. Fails on cycles and on
+/// hierarchies deeper than [`MAX_NODE_DEPTH`].
+fn count_triangles(document: &gltf::Document, roots: &[gltf::Node<'_>]) -> Result<u64, String> {
+    let mesh_triangles: Vec<u64> = document
+        .meshes()
+        .map(|mesh| {
+            mesh.primitives()
+                .map(|p| {
+                    let Some(positions) = p.get(&gltf::Semantic::Positions) else { return 0 };
+                    let n = p.indices().map_or(positions.count(), |i| i.count()) as u64;
+                    match p.mode() {
+                        Mode::Triangles => n / 3,
+                        Mode::TriangleStrip | Mode::TriangleFan => n.saturating_sub(2),
+                        _ => 0,
+                    }
+                })
+                .sum()
+        })
+        .collect();
+    // None: not counted yet; Some(None): on the current path (a second visit is a cycle).
+    let mut totals: Vec<Option<Option<u64>>> = vec![None; document.nodes().count()];
+    fn node_total(
+        node: &gltf::Node<'_>,
+        depth: usize,
+        mesh_triangles: &[u64],
+        totals: &mut [Option<Option<u64>>],
+    ) -> Result<u64, String> {
+        match totals[node.index()] {
+            Some(Some(total)) => return Ok(total),
+            Some(None) => return Err(format!("node {} is part of a cycle in the node hierarchy", node.index())),
+            None => {}
+        }
+        if depth >= MAX_NODE_DEPTH {
+            return Err(format!("the node hierarchy is deeper than {MAX_NODE_DEPTH} levels (at node {})", node.index()));
+        }
+        totals[node.index()] = Some(None);
+        let mut total = node.mesh().map_or(0, |m| mesh_triangles[m.index()]);
+        for child in node.children() {
+            total = total.saturating_add(node_total(&child, depth + 1, mesh_triangles, totals)?);
+        }
+        totals[node.index()] = Some(Some(total));
+        Ok(total)
+    }
+    let mut total = 0u64;
+    for root in roots {
+        total = total.saturating_add(node_total(root, 0, &mesh_triangles, &mut totals)?);
+    }
+    Ok(total)
+}
+
+/// Every buffer's bytes, exactly `byteLength` of them: the GLB's binary chunk, a `data:` URI, or
+/// a file named by a relative URI that stays inside `root`.
+fn load_buffers(
+    document: &gltf::Document,
+    mut blob: Option<Vec<u8>>,
+    path: &Path,
+    root: &Path,
+) -> Result<Vec<Vec<u8>>, GltfError> {
+    let invalid = |message: String| GltfError::Invalid { path: path.to_owned(), message };
+    let dir = folder_of(path);
+    document
+        .buffers()
+        .map(|buffer| {
+            let index = buffer.index();
+            let length = buffer.length();
+            if length as u64 > MAX_FILE_BYTES {
+                return Err(invalid(format!("buffer {index}: byteLength {length} is over the limit of {MAX_FILE_BYTES}")));
+            }
+            let mut data = match buffer.source() {
+                gltf::buffer::Source::Bin => {
+                    blob.take().ok_or_else(|| invalid(format!("buffer {index}: the file has no binary chunk")))?
+                }
+                gltf::buffer::Source::Uri(uri) => match uri.strip_prefix("data:") {
+                    Some(data) => decode_data_uri(data).map_err(|m| invalid(format!("buffer {index}: {m}")))?,
+                    None => {
+                        let file = confine_uri(uri, dir, root).map_err(|m| invalid(format!("buffer {index}: {m}")))?;
+                        read_regular_prefix(&file, length as u64)?
+                    }
+                },
+            };
+            if data.len() < length {
+                return Err(invalid(format!("buffer {index}: {} bytes of data for a byteLength of {length}", data.len())));
+            }
+            data.truncate(length);
+            Ok(data)
+        })
+        .collect()
+}
+
+/// The bytes of a base64 `data:` URI (the part after `data:`).
+fn decode_data_uri(data: &str) -> Result<Vec<u8>, String> {
+    let (header, payload) = data.split_once(',').ok_or("a data: URI without a `,`")?;
+    if !header.ends_with(";base64") {
+        return Err("only base64 data: URIs are read".to_owned());
+    }
+    base64::engine::general_purpose::STANDARD.decode(payload).map_err(|e| format!("data: URI: {e}"))
+}
+
+/// The file a relative buffer URI names, resolved in `dir` (the glTF file's folder), which must
+/// lie inside `root`, through links too. URIs with a scheme, absolute paths and paths that climb
+/// out of `root` are refused.
+fn confine_uri(uri: &str, dir: &Path, root: &Path) -> Result<PathBuf, String> {
+    let scheme_end = uri.find(':');
+    if scheme_end.is_some_and(|colon| uri.find('/').is_none_or(|slash| colon < slash)) {
+        return Err(format!("URI `{uri}` has a scheme; only relative paths and data: URIs are read"));
+    }
+    let decoded = percent_decode(uri).ok_or_else(|| format!("URI `{uri}` is not valid percent-encoded UTF-8"))?;
+    let relative = Path::new(&decoded);
+    if relative.components().any(|c| matches!(c, Component::RootDir | Component::Prefix(_))) || decoded.contains('\\')
+    {
+        return Err(format!("URI `{uri}` is absolute; buffer URIs are relative to the glTF file"));
+    }
+    let root = root.canonicalize().map_err(|e| format!("cannot resolve the folder `{}`: {e}", root.display()))?;
+    let dir = dir.canonicalize().map_err(|e| format!("cannot resolve the folder `{}`: {e}", dir.display()))?;
+    let outside = || format!("URI `{uri}` leads outside the folder {}", root.display());
+    // First by its text (nothing outside is touched), then with links followed.
+    let mut lexical = dir.clone();
+    for component in relative.components() {
+        match component {
+            Component::ParentDir => {
+                lexical.pop();
+            }
+            Component::Normal(part) => lexical.push(part),
+            _ => {}
+        }
+    }
+    if !lexical.starts_with(&root) {
+        return Err(outside());
+    }
+    let canonical = lexical.canonicalize().map_err(|e| format!("cannot open `{}`: {e}", lexical.display()))?;
+    if !canonical.starts_with(&root) {
+        return Err(outside());
+    }
+    Ok(canonical)
+}
+
+/// Decodes `%XX` escapes (RFC 3986); `None` for a bad escape or bytes that are not UTF-8.
+fn percent_decode(text: &str) -> Option<String> {
+    let bytes = text.as_bytes();
+    let mut out = Vec::with_capacity(bytes.len());
+    let mut i = 0;
+    while i < bytes.len() {
+        if bytes[i] == b'%' {
+            let hex = std::str::from_utf8(bytes.get(i + 1..i + 3)?).ok()?;
+            out.push(u8::from_str_radix(hex, 16).ok()?);
+            i += 3;
+        } else {
+            out.push(bytes[i]);
+            i += 1;
+        }
+    }
+    String::from_utf8(out).ok()
+}
+
 struct Loader<'a> {
     path: &'a Path,
-    buffers: &'a [gltf::buffer::Data],
-    node_count: usize,
+    buffers: &'a [Vec<u8>],
     model: Model,
 }
 
@@ -108,27 +310,25 @@ impl Loader<'_> {
         GltfError::Invalid { path: self.path.to_owned(), message }
     }
 
-    fn visit(&mut self, node: &gltf::Node<'_>, parent: DMat4, depth: usize) -> Result<(), GltfError> {
-        // A path from a root longer than the number of nodes must revisit one: the file's node
-        // graph has a cycle, which would otherwise recurse forever.
-        if depth > self.node_count {
-            return Err(self.invalid(format!("node {} is part of a cycle in the node hierarchy", node.index())));
-        }
+    /// Adds a node's meshes and its children's; `count_triangles` has ruled out cycles and
+    /// bounded the depth.
+    fn visit(&mut self, node: &gltf::Node<'_>, parent: DMat4) -> Result<(), GltfError> {
         let local = node.transform().matrix().map(|col| col.map(f64::from));
         let world = parent * DMat4::from_cols_array_2d(&local);
         if let Some(mesh) = node.mesh() {
             for primitive in mesh.primitives() {
-                self.add_primitive(&mesh, &primitive, &world)?;
+                self.add_primitive(node, &mesh, &primitive, &world)?;
             }
         }
         for child in node.children() {
-            self.visit(&child, world, depth + 1)?;
+            self.visit(&child, world)?;
         }
         Ok(())
     }
 
     fn add_primitive(
         &mut self,
+        node: &gltf::Node<'_>,
         mesh: &gltf::Mesh<'_>,
         primitive: &gltf::Primitive<'_>,
         world: &DMat4,
@@ -139,21 +339,26 @@ impl Loader<'_> {
         }
         let what = |attribute: &str| format!("mesh {} primitive {}: {attribute}", mesh.index(), primitive.index());
         let buffers = self.buffers;
-        let reader = primitive.reader(|buffer| buffers.get(buffer.index()).map(|data| data.0.as_slice()));
+        let reader = primitive.reader(|buffer| buffers.get(buffer.index()).map(|data| data.as_slice()));
 
         let Some(position_accessor) = primitive.get(&gltf::Semantic::Positions) else {
             return Ok(());
         };
         check_accessor(&position_accessor, &[Dimensions::Vec3], &[DataType::F32])
             .map_err(|m| self.invalid(format!("{}: {m}", what("POSITION"))))?;
-        let positions: Vec<Vec3> = reader
+        let world_positions: Vec<DVec3> = reader
             .read_positions()
             .ok_or_else(|| self.invalid(format!("{}: accessor lies outside its buffer", what("POSITION"))))?
-            .map(|p| world.transform_point3(DVec3::from(p.map(f64::from))).as_vec3())
+            .map(|p| world.transform_point3(DVec3::from(p.map(f64::from))))
             .collect();
-        if positions.iter().any(|p| !p.is_finite()) {
-            return Err(GltfError::NonFinite { path: self.path.to_owned() });
+        if let Some(p) = world_positions.iter().find(|p| !coordinate_in_range(**p)) {
+            let node = match node.name() {
+                Some(name) => format!("node {} ({name:?})", node.index()),
+                None => format!("node {}", node.index()),
+            };
+            return Err(GltfError::OutOfRange { path: self.path.to_owned(), node, at: p.to_array() });
         }
+        let positions: Vec<Vec3> = world_positions.iter().map(|p| p.as_vec3()).collect();
 
         let indices: Vec<u32> = match primitive.indices() {
             None => (0..positions.len() as u32).collect(),
@@ -231,6 +436,9 @@ fn check_accessor(accessor: &gltf::Accessor<'_>, dimensions: &[Dimensions], type
     if accessor.count() == 0 {
         return Err("accessor has no elements".to_owned());
     }
+    if accessor.count() > MAX_ACCESSOR_ELEMENTS {
+        return Err(format!("{} elements, more than the limit of {MAX_ACCESSOR_ELEMENTS}", accessor.count()));
+    }
     if let Some(stride) = accessor.view().and_then(|v| v.stride()) {
         if stride < accessor.size() {
             return Err(format!("byte stride {stride} is smaller than the element size {}", accessor.size()));
@@ -282,25 +490,13 @@ const TARGET_ELEMENT_ARRAY_BUFFER: u32 = 34963;
 const COMPONENT_FLOAT: u32 = 5126;
 const COMPONENT_UNSIGNED_INT: u32 = 5125;
 
-/// Writes `model` as a `.glb` file, atomically: the bytes go to `<path>.tmp` in the same folder,
-/// which is then renamed over `path`. `extras` (an object, or null) gets a `"terminals"` entry
+/// Writes `model` as a `.glb` file, atomically ([`crate::files::write_atomic`]; only a regular
+/// file is replaced). `extras` (an object, or null) gets a `"terminals"` entry
 /// listing the terminal names and becomes the scene's extras.
 pub fn write_glb(model: &Model, extras: &Value, path: &Path) -> Result<(), GltfError> {
+    crate::files::check_replaceable_file(path).map_err(|source| GltfError::Io { path: path.to_owned(), source })?;
     let bytes = encode_glb(model, extras, path)?;
-    let mut tmp_name = path.file_name().unwrap_or_default().to_owned();
-    tmp_name.push(".tmp");
-    let tmp = path.with_file_name(tmp_name);
-    let io_error = |source| GltfError::Io { path: path.to_owned(), source };
-    let written = std::fs::File::create(&tmp).and_then(|mut file| {
-        file.write_all(&bytes)?;
-        file.sync_all()
-    });
-    if let Err(source) = written.and_then(|()| std::fs::rename(&tmp, path)) {
-        // The temporary file is all that a failed write leaves behind; removing it is best effort.
-        let _ = std::fs::remove_file(&tmp);
-        return Err(io_error(source));
-    }
-    Ok(())
+    crate::files::write_atomic(path, &bytes).map_err(|source| GltfError::Io { path: path.to_owned(), source })
 }
 
 /// Grows the BIN chunk, each accessor's data starting at a 4-byte boundary.
