@@ -311,8 +311,21 @@ impl<'a> Interp<'a> {
     fn emit(&mut self, shape: &Shape, name: &str, rule: usize, span: &Span) -> R<()> {
         let t = self.model.terminal_id(name);
         for p in &shape.geom.polys {
-            let poly: Vec<glam::Vec3> = p.iter().map(|&v| shape.scope.world_point(v).as_vec3()).collect();
-            self.model.push_polygon(poly, t, shape.color);
+            let world: Vec<DVec3> = p.iter().map(|&v| shape.scope.world_point(v)).collect();
+            if let Some(v) = world.iter().find(|v| !crate::model::coordinate_in_range(**v)) {
+                return Err(self.at(
+                    rule,
+                    span,
+                    format!(
+                        "terminal `{name}` has a vertex at ({}, {}, {}), outside the ±{} m a model may span",
+                        v.x,
+                        v.y,
+                        v.z,
+                        crate::model::MAX_COORDINATE
+                    ),
+                ));
+            }
+            self.model.push_polygon(world.iter().map(|v| v.as_vec3()).collect(), t, shape.color);
         }
         if self.model.faces.len() > self.limits.max_faces {
             return Err(self.at(rule, span, format!("the model exceeds the limit of {} faces", self.limits.max_faces)));
@@ -697,7 +710,7 @@ impl<'a> Interp<'a> {
         if let Some(hit) = cache.get(&path) {
             return hit.clone().map_err(AssetError::Missing);
         }
-        let loaded = crate::model::gltf::load(&path)
+        let loaded = crate::model::gltf::load_within(&path, &self.rs.base_dir)
             .map_err(|e| format!("cannot load asset \"{rel}\" (glTF assets only): {e}; nothing inserted"))
             .and_then(|m| ops::asset_geometry(&m).ok_or_else(|| format!("asset \"{rel}\" has no faces")))
             .map(Arc::new);

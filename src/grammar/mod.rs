@@ -169,6 +169,10 @@ impl FromStr for StartShape {
     }
 }
 
+/// Largest rule file that is read. Parsing holds the tokens and the syntax tree of the whole
+/// file, a few dozen bytes per input byte, so the limit keeps a rule file's memory bounded.
+pub const MAX_RULE_FILE_BYTES: u64 = 16 << 20;
+
 /// Limits that stop runaway derivations (SPEC §3.5).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Limits {
@@ -187,6 +191,8 @@ impl Default for Limits {
 pub enum GrammarError {
     #[error("cannot read rule file {}: {source}", path.display())]
     Io { path: PathBuf, source: std::io::Error },
+    #[error("cannot read rule file {0}")]
+    Read(crate::files::InputError),
     /// Lexical, syntax and check errors of a rule file; `rendered` holds all of them.
     #[error("{rendered}")]
     Syntax { locations: Vec<Location>, rendered: String },
@@ -204,7 +210,7 @@ impl GrammarError {
         match self {
             GrammarError::Syntax { locations, .. } => locations.clone(),
             GrammarError::Runtime { location, .. } => vec![location.clone()],
-            GrammarError::Io { .. } | GrammarError::Param(_) => Vec::new(),
+            GrammarError::Io { .. } | GrammarError::Read(_) | GrammarError::Param(_) => Vec::new(),
         }
     }
 }
@@ -234,10 +240,14 @@ pub struct RuleSet {
 }
 
 impl RuleSet {
-    /// Reads, parses and checks a rule file; asset paths resolve relative to its folder.
+    /// Reads, parses and checks a rule file (a regular file of at most [`MAX_RULE_FILE_BYTES`]);
+    /// asset paths resolve relative to its folder.
     pub fn load(path: &Path) -> Result<RuleSet, GrammarError> {
-        let source =
-            std::fs::read_to_string(path).map_err(|source| GrammarError::Io { path: path.to_owned(), source })?;
+        let bytes = crate::files::read_regular(path, MAX_RULE_FILE_BYTES).map_err(GrammarError::Read)?;
+        let source = String::from_utf8(bytes).map_err(|e| GrammarError::Io {
+            path: path.to_owned(),
+            source: std::io::Error::new(std::io::ErrorKind::InvalidData, e.utf8_error()),
+        })?;
         let base_dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
         RuleSet::parse(&source, &path.display().to_string(), &base_dir)
     }
