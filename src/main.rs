@@ -29,6 +29,10 @@ enum Command {
 
 fn main() {
     let args = Cli::parse();
+    if let Err(e) = thumbgal::files::remove_temporaries_on_interrupt() {
+        eprintln!("error: cannot handle interrupts: {e}");
+        std::process::exit(1);
+    }
     let result = match &args.command {
         Command::Gallery(a) => cli::gallery::run(a),
         Command::Attrs(a) => cli::attrs::run(a),
@@ -38,7 +42,7 @@ fn main() {
         Command::Devices(a) => cli::devices::run(a),
     };
     if let Err(e) = result {
-        eprintln!("error: {e:#}");
+        eprintln!("error: {}", cli::error_message(&e));
         std::process::exit(cli::exit_code(&e));
     }
     // With --validation (or THUMBGAL_VALIDATION=1) any message of the layer is a failure.

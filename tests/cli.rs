@@ -141,3 +141,198 @@ fn derive_prints_notes_and_warnings() {
     assert!(err.contains("tests/cga/own/tower.cga:33:22: note: `setupProjection` only changes appearance"), "{err}");
     assert!(err.contains("tests/cga/own/tower.cga: warning: cannot open asset \"assets/antenna.obj\""), "{err}");
 }
+
+// ------------------------------------------------------------------------------------------
+// Hostile input and interrupted runs
+
+const PARIS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/rules/paris.cga");
+/// A quick gallery: 40 samples at 128².
+const QUICK: [&str; 11] =
+    ["--samples", "40", "--clusters", "6", "--res", "128", "--views", "8x2", "--thumb-res", "120", "-q"];
+
+fn mkfifo(path: &Path) {
+    assert!(std::process::Command::new("mkfifo").arg(path).status().expect("mkfifo").success());
+}
+
+fn names(dir: &Path) -> Vec<String> {
+    let mut names: Vec<String> = std::fs::read_dir(dir)
+        .expect("read dir")
+        .map(|e| e.expect("entry").file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    names
+}
+
+/// A PID that no process has (one that just exited).
+fn dead_pid() -> u32 {
+    let mut child = std::process::Command::new("true").spawn().expect("spawn true");
+    child.wait().expect("wait");
+    child.id()
+}
+
+#[test]
+fn derive_refuses_to_replace_anything_but_a_regular_file() {
+    use std::os::unix::fs::FileTypeExt;
+    let dir = tempfile::tempdir().expect("tempdir");
+    let fifo = dir.path().join("model.glb");
+    mkfifo(&fifo);
+    assert_bad_input(&thumbgal(&["derive", PARIS, "-o", fifo.to_str().expect("utf-8")]), "FIFO");
+    assert!(std::fs::metadata(&fifo).expect("still there").file_type().is_fifo());
+    // A link to a device node counts as the device: /dev/null must stay what it is.
+    let link = dir.path().join("null.glb");
+    std::os::unix::fs::symlink("/dev/null", &link).expect("symlink");
+    assert_bad_input(&thumbgal(&["derive", PARIS, "-o", link.to_str().expect("utf-8")]), "character device");
+    assert!(std::fs::metadata("/dev/null").expect("/dev/null").file_type().is_char_device());
+    assert!(std::fs::symlink_metadata(&link).expect("link").file_type().is_symlink());
+    // A folder in the way, and a folder that does not exist: bad input (exit 2), like gallery's.
+    assert_bad_input(&thumbgal(&["derive", PARIS, "-o", dir.path().to_str().expect("utf-8")]), "folder");
+    let missing = dir.path().join("no/such/folder/m.glb");
+    assert_bad_input(&thumbgal(&["derive", PARIS, "-o", missing.to_str().expect("utf-8")]), "m.glb");
+    assert_eq!(names(dir.path()), ["model.glb", "null.glb"], "no temporary left behind");
+}
+
+#[test]
+fn diagnostics_are_printed_once() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let rules = dir.path().join("broken.cga");
+    std::fs::write(&rules, "Lot --> extrude(10 Mass\n").expect("write");
+    let o = thumbgal(&["derive", rules.to_str().expect("utf-8")]);
+    assert_bad_input(&o, "broken.cga:1:");
+    assert_eq!(stderr(&o).matches("broken.cga:1:").count(), 1, "{}", stderr(&o));
+    let missing = dir.path().join("missing/m.glb");
+    let o = thumbgal(&["derive", PARIS, "-o", missing.to_str().expect("utf-8")]);
+    assert_eq!(stderr(&o).matches("No such file or directory").count(), 1, "{}", stderr(&o));
+    let o = thumbgal(&["derive", dir.path().join("nope.cga").to_str().expect("utf-8")]);
+    assert_bad_input(&o, "nope.cga");
+    assert_eq!(stderr(&o).matches("No such file or directory").count(), 1, "{}", stderr(&o));
+}
+
+#[test]
+fn view_messages_blame_the_right_angle() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let glb = tower_glb(dir.path());
+    let glb = glb.to_str().expect("utf-8");
+    for view in ["NaN,10", "inf,10"] {
+        let o = thumbgal(&["attrs", glb, "--view", view]);
+        assert_bad_input(&o, "azimuth");
+        assert!(!stderr(&o).contains("elevation"), "{}", stderr(&o));
+    }
+    assert_bad_input(&thumbgal(&["attrs", glb, "--view", "10,NaN"]), "elevation");
+}
+
+#[test]
+fn rule_inputs_that_are_not_regular_files_are_refused_without_blocking() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let fifo = dir.path().join("rules.cga");
+    mkfifo(&fifo);
+    assert_bad_input(&thumbgal(&["derive", fifo.to_str().expect("utf-8")]), "FIFO");
+    assert_bad_input(&thumbgal(&["derive", "/dev/zero"]), "character device");
+    let glb_fifo = dir.path().join("model.glb");
+    mkfifo(&glb_fifo);
+    assert_bad_input(&thumbgal(&["attrs", glb_fifo.to_str().expect("utf-8")]), "FIFO");
+}
+
+#[test]
+fn a_fifo_in_a_variant_folder_is_bad_input_not_a_hang() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let variants = dir.path().join("variants");
+    std::fs::create_dir(&variants).expect("mkdir");
+    tower_glb(&variants);
+    mkfifo(&variants.join("x.glb"));
+    let out = dir.path().join("out");
+    let o = thumbgal(&["gallery", variants.to_str().expect("utf-8"), "--out", out.to_str().expect("utf-8"), "-q"]);
+    assert_bad_input(&o, "x.glb");
+    assert!(stderr(&o).contains("FIFO"), "{}", stderr(&o));
+    assert!(!out.exists());
+    assert_eq!(names(dir.path()), ["variants"], "no staging folder left");
+}
+
+#[test]
+fn output_folder_problems_are_found_before_the_work() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    // A folder holding anything but a previous report is never replaced.
+    let out = dir.path().join("mine");
+    std::fs::create_dir(&out).expect("mkdir");
+    std::fs::write(out.join("thesis.tex"), "keep me").expect("write");
+    let started = std::time::Instant::now();
+    // 100,000 samples would take minutes: the refusal must come first.
+    let o = thumbgal(&["gallery", PARIS, "--out", out.to_str().expect("utf-8"), "--samples", "100000", "-q"]);
+    assert_bad_input(&o, "thesis.tex");
+    assert!(started.elapsed().as_secs() < 20, "found after {:?}", started.elapsed());
+    assert_eq!(names(&out), ["thesis.tex"]);
+    // A regular file, and a link, where the folder goes.
+    let file = dir.path().join("file");
+    std::fs::write(&file, "keep").expect("write");
+    assert_bad_input(&thumbgal(&["gallery", PARIS, "--out", file.to_str().expect("utf-8"), "-q"]), "not a folder");
+    let link = dir.path().join("link");
+    std::os::unix::fs::symlink(&out, &link).expect("symlink");
+    assert_bad_input(&thumbgal(&["gallery", PARIS, "--out", link.to_str().expect("utf-8"), "-q"]), "symbolic link");
+    assert_eq!(names(dir.path()), ["file", "link", "mine"]);
+}
+
+/// Starts a long gallery run and waits until its staging folder (`.out.thumbgal-PID.tmp`)
+/// exists, so that the signal comes while the run is under way.
+fn start_long_gallery(dir: &Path) -> (std::process::Child, std::path::PathBuf) {
+    let out = dir.join("out");
+    let child = std::process::Command::new(env!("CARGO_BIN_EXE_thumbgal"))
+        .args(["gallery", PARIS, "--out", out.to_str().expect("utf-8"), "--samples", "100000", "-q"])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("spawn");
+    let staging = dir.join(format!(".out.thumbgal-{}.tmp", child.id()));
+    let started = std::time::Instant::now();
+    while !staging.exists() {
+        assert!(started.elapsed().as_secs() < 30, "no staging folder {}", staging.display());
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    // Well into the sampling.
+    std::thread::sleep(std::time::Duration::from_millis(500));
+    (child, staging)
+}
+
+#[test]
+fn sigint_removes_the_staging_folder_and_keeps_the_previous_report() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("out");
+    let o = thumbgal(&[&["gallery", PARIS, "--out", out.to_str().expect("utf-8")], &QUICK[..]].concat());
+    assert!(o.status.success(), "{}", stderr(&o));
+    let before = std::fs::read(out.join("gallery.json")).expect("report");
+
+    let (child, staging) = start_long_gallery(dir.path());
+    // SAFETY: signalling our own child.
+    assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGINT) }, 0);
+    let o = child.wait_with_output().expect("wait");
+    assert_eq!(o.status.code(), Some(130), "{}", stderr(&o));
+    assert!(!staging.exists(), "the staging folder is left");
+    assert_eq!(std::fs::read(out.join("gallery.json")).expect("report"), before, "the previous report changed");
+    assert_eq!(names(dir.path()), ["out"]);
+}
+
+#[test]
+fn sigkill_leaves_the_previous_report_and_the_next_run_removes_the_stale_temporaries() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("out");
+    let (mut child, staging) = start_long_gallery(dir.path());
+    child.kill().expect("SIGKILL");
+    child.wait().expect("wait");
+    assert!(staging.exists() && !out.exists(), "no report appears from a killed run");
+
+    // Stale temporaries of dead runs: a staging folder beside the output folder, and the
+    // per-file temporaries that earlier versions left inside it.
+    let dead = dead_pid();
+    let stale = dir.path().join(format!(".out.thumbgal-{dead}.tmp"));
+    std::fs::create_dir_all(stale.join("x")).expect("mkdir");
+    std::fs::create_dir(&out).expect("mkdir");
+    std::fs::write(out.join(format!(".gallery.png.{dead}.tmp")), b"half").expect("write");
+    // Someone else's file of the same shape beside the folder is not ours to remove.
+    std::fs::write(dir.path().join(format!(".notes.{dead}.tmp")), b"keep").expect("write");
+
+    let o = thumbgal(&[&["gallery", PARIS, "--out", out.to_str().expect("utf-8")], &QUICK[..]].concat());
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(names(dir.path()), [format!(".notes.{dead}.tmp"), "out".to_owned()]);
+    assert_eq!(
+        names(&out),
+        ["bestview.svg", "clusters.png", "gallery.json", "gallery.png", "index.html", "pca.svg", "samples.csv"]
+    );
+}

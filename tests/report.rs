@@ -15,7 +15,7 @@ use thumbgal::attributes::AttributeVector;
 use thumbgal::bestview::choose_best_view;
 use thumbgal::camera::viewpoint_grid;
 use thumbgal::cluster::{cluster, KMeansConfig, CLUSTER_WEIGHTS};
-use thumbgal::gallery::report::{write_report, ReportError};
+use thumbgal::gallery::report::{write_report, ReportError, ReportFolder};
 use thumbgal::gallery::{GalleryData, SampleRecord, Thumbnail, Thumbnails};
 use thumbgal::layout::{layout, LayoutConfig};
 use thumbgal::pca::Pca;
@@ -292,18 +292,51 @@ fn a_folder_in_a_files_place_fails_before_anything_is_replaced() {
     }
 }
 
-/// Blocks the temporary file of gallery.json (named `.NAME.PID.tmp` in the output folder) with
-/// a folder, so that writing it fails after the image temporaries were written: those must go.
-/// Works as root too, where read-only permissions would not stop anything.
+/// Blocks gallery.json inside the staging folder, so that writing fails after the images were
+/// written: the staging folder goes and the previous report stays as it was. Works as root too,
+/// where read-only permissions would not stop anything.
 #[test]
-fn a_failed_temporary_write_removes_the_temporaries_already_written() {
+fn a_failed_write_removes_the_staging_folder_and_keeps_the_previous_report() {
     let dir = tempfile::tempdir().expect("tempdir");
     let out = dir.path().join("out");
-    let blocker = format!(".gallery.json.{}.tmp", std::process::id());
-    fs::create_dir_all(out.join(&blocker).join("keep")).expect("mkdir");
-    let err = write_report(&synthetic(20, 4, 3), &out).expect_err("the temporary is blocked");
-    assert!(matches!(err, ReportError::Write { .. }) && err.to_string().contains(&blocker), "{err}");
-    assert_eq!(entries(&out), [blocker], "only the blocking folder remains");
+    write_report(&synthetic(30, 4, 9), &out).expect("first run");
+    let before = fs::read(out.join("gallery.json")).expect("read");
+    let folder = ReportFolder::prepare(&out).expect("prepare");
+    let staging = thumbgal::files::temporary_for(&out);
+    fs::create_dir_all(staging.join("gallery.json/keep")).expect("mkdir");
+    let err = folder.write(&synthetic(20, 4, 3)).expect_err("gallery.json is blocked");
+    assert!(matches!(err, ReportError::Write { .. }) && err.to_string().contains("gallery.json"), "{err}");
+    assert!(!staging.exists(), "the staging folder is left");
+    assert_eq!(entries(dir.path()), ["out"]);
+    assert_eq!(fs::read(out.join("gallery.json")).expect("read"), before);
+}
+
+#[test]
+fn a_folder_holding_other_files_is_never_replaced() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("out");
+    fs::create_dir(&out).expect("mkdir");
+    fs::write(out.join("notes.txt"), b"mine").expect("write");
+    let err = write_report(&synthetic(20, 4, 3), &out).expect_err("not a report folder");
+    assert!(matches!(err, ReportError::NotAReport { .. }) && err.to_string().contains("notes.txt"), "{err}");
+    assert_eq!(entries(&out), ["notes.txt"]);
+    assert_eq!(entries(dir.path()), ["out"], "no staging folder left");
+}
+
+#[test]
+fn csv_fields_that_a_spreadsheet_would_run_are_made_text() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut data = synthetic(6, 2, 4);
+    let hostile = ["=HYPERLINK(\"http://x\")", "+1+cmd", "-2+3", "@SUM(A1)", "\tx", "-5", "+7", "-1e3"];
+    for (sample, value) in data.samples.iter_mut().zip(hostile.iter().cycle()) {
+        sample.params[1] = value.to_string();
+    }
+    data.samples[0].start_shape = "=cmd|' /C calc'!A0".into();
+    write_report(&data, &dir.path().join("out")).expect("report");
+    let rows = parse_csv(&read(&dir.path().join("out/samples.csv")));
+    let column: Vec<&str> = rows[1..].iter().map(|r| r[3].as_str()).collect();
+    assert_eq!(column, ["'=HYPERLINK(\"http://x\")", "'+1+cmd", "'-2+3", "'@SUM(A1)", "'\tx", "-5"]);
+    assert_eq!(rows[1][1], "'=cmd|' /C calc'!A0");
 }
 
 #[test]

@@ -29,7 +29,10 @@ pub fn parse_view(text: &str) -> anyhow::Result<Viewpoint> {
     let err = || bad_input(format!("--view expects AZIMUTH,ELEVATION in degrees such as 30,20, got {text:?}"));
     let (a, e) = text.split_once(',').ok_or_else(err)?;
     let (azimuth, elevation): (f32, f32) = (a.trim().parse().map_err(|_| err())?, e.trim().parse().map_err(|_| err())?);
-    if !azimuth.is_finite() || !(-89.0..=89.0).contains(&elevation) {
+    if !azimuth.is_finite() {
+        return Err(bad_input(format!("--view {text}: the azimuth must be a finite number of degrees")));
+    }
+    if !(-89.0..=89.0).contains(&elevation) {
         return Err(bad_input(format!("--view {text}: the elevation must lie in [-89, 89] degrees")));
     }
     Ok(Viewpoint { azimuth, elevation })

@@ -34,6 +34,9 @@ pub fn run(args: &DeriveArgs) -> anyhow::Result<()> {
         return emit(&params_text(&rules, args.json));
     }
     let (values, start) = args.derivation.inputs(&rules)?;
+    if let Some(out) = &args.output {
+        crate::files::check_replaceable_file(out).map_err(|e| bad_input(format!("-o: {e}")))?;
+    }
     let started = std::time::Instant::now();
     let model = rules.derive(&values, start, args.derivation.seed, &Limits::default()).map_err(bad_input)?;
     let elapsed = started.elapsed();
@@ -55,7 +58,7 @@ pub fn run(args: &DeriveArgs) -> anyhow::Result<()> {
             "start_shape": start.name(),
             "seed": args.derivation.seed,
         });
-        crate::model::gltf::write_glb(&model, &extras, out)?;
+        crate::model::gltf::write_glb(&model, &extras, out).map_err(bad_input)?;
     }
     let mut text = String::new();
     if args.stats && args.json {

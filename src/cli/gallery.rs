@@ -10,7 +10,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use super::{bad_input, sample_error, GpuArgs, ResolutionArgs};
 use crate::bestview::parse_views;
 use crate::gallery::pipeline::{run_gallery, GalleryConfig, ProgressEvent};
-use crate::gallery::report::write_report;
+use crate::gallery::report::ReportFolder;
 use crate::grammar::RuleSet;
 use crate::sampling::SampleSource;
 
@@ -74,6 +74,8 @@ fn open_source(args: &GalleryArgs) -> anyhow::Result<SampleSource> {
 
 pub fn run(args: &GalleryArgs) -> anyhow::Result<()> {
     let views = parse_views(&args.views).map_err(bad_input)?;
+    // Before the work: a folder that cannot take the report fails now, not after the run.
+    let report_folder = ReportFolder::prepare(&args.out).map_err(bad_input)?;
     let source = open_source(args)?;
     if !source.varies() {
         eprintln!(
@@ -120,7 +122,7 @@ pub fn run(args: &GalleryArgs) -> anyhow::Result<()> {
     };
     let data = run_gallery(&mut engine, &source, &config, &progress).map_err(sample_error)?;
     let report_start = std::time::Instant::now();
-    let files = write_report(&data, &args.out).map_err(bad_input)?;
+    let files = report_folder.write(&data).map_err(bad_input)?;
     let report_ms = report_start.elapsed().as_secs_f64() * 1e3;
 
     let best = data.best_view.best();

@@ -44,6 +44,20 @@ pub fn exit_code(e: &anyhow::Error) -> i32 {
     }
 }
 
+/// The error and its causes on one line, each cause once: an error whose message already
+/// includes its source's (as most do) would otherwise print it twice.
+pub fn error_message(e: &anyhow::Error) -> String {
+    let mut message = e.to_string();
+    for cause in e.chain().skip(1) {
+        let text = cause.to_string();
+        if !message.contains(&text) {
+            message.push_str(": ");
+            message.push_str(&text);
+        }
+    }
+    message
+}
+
 /// A sampling failure at the binary's edge: rules, variants and parameters are the user's;
 /// GPU failures and a panicked worker are not.
 pub fn sample_error(e: SampleError) -> anyhow::Error {

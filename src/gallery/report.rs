@@ -1,17 +1,17 @@
-//! The report of SPEC §8: every output file of a gallery run, made from a [`GalleryData`] alone.
+//! The report: every output file of a gallery run, made from a [`GalleryData`] alone.
 //!
-//! All files are rendered in memory first, then each is written to a temporary file in the
-//! output folder and only when every one of them is on disk are they renamed over the old
-//! ones. A failure at any point removes the temporary files, so the folder never holds a
-//! half-written file; a rerun into the same folder replaces the previous report. A rename that
-//! fails part way (rare: a folder in a file's place is caught before any rename) leaves whole new
-//! files next to whole old ones; `index.html` is renamed last, so the page is never newer than
-//! what it shows.
+//! A report appears whole or not at all. [`ReportFolder::prepare`] checks the output folder
+//! before the work starts (it must be absent or hold a previous report and nothing else),
+//! removes temporaries that dead runs left beside it, and creates a fresh staging folder next to
+//! it. [`ReportFolder::write`] renders every file in memory, writes them into the staging folder
+//! and swaps that folder with the output folder in one rename; the previous report is then
+//! deleted. A failure, an interrupt or a dropped [`ReportFolder`] removes the staging folder, and
+//! the output folder keeps its previous report.
 
 use std::borrow::Cow;
 use std::fmt::Write as _;
-use std::fs::{self, File};
-use std::io::{self, Write as _};
+use std::fs;
+use std::io;
 use std::path::{Path, PathBuf};
 
 use base64::Engine as _;
@@ -21,6 +21,7 @@ use serde::ser::{Serialize, Serializer};
 
 use super::GalleryData;
 use crate::attributes::ATTRIBUTE_NAMES;
+use crate::files::{self, StagingDir};
 use crate::layout::Rect;
 
 pub const GALLERY_PNG: &str = "gallery.png";
@@ -31,14 +32,21 @@ pub const INDEX_HTML: &str = "index.html";
 pub const SAMPLES_CSV: &str = "samples.csv";
 pub const GALLERY_JSON: &str = "gallery.json";
 
+/// The files of a report: an existing folder holding only these (and temporaries) is a previous
+/// report that a new run may replace.
+pub const REPORT_FILES: [&str; 7] =
+    [GALLERY_PNG, CLUSTERS_PNG, PCA_SVG, BESTVIEW_SVG, INDEX_HTML, SAMPLES_CSV, GALLERY_JSON];
+
 #[derive(Debug, thiserror::Error)]
 pub enum ReportError {
     #[error("cannot create the output folder {path}: {source}")]
     CreateDir { path: PathBuf, source: io::Error },
+    #[error("the output folder {path} {reason}; name a new or empty folder, or one that holds only a previous report")]
+    NotAReport { path: PathBuf, reason: String },
     #[error("cannot write {path}: {source}")]
     Write { path: PathBuf, source: io::Error },
-    #[error("cannot move {from} to {path}: {source}")]
-    Replace { from: PathBuf, path: PathBuf, source: io::Error },
+    #[error("cannot move the new report into {path}: {source}")]
+    Replace { path: PathBuf, source: io::Error },
     #[error("cannot encode {path}: {source}")]
     Png { path: PathBuf, source: image::ImageError },
     #[error("cannot serialise {path}: {source}")]
@@ -47,68 +55,77 @@ pub enum ReportError {
     Inconsistent { path: PathBuf, reason: String },
 }
 
+/// An output folder checked and ready to receive a report.
+pub struct ReportFolder {
+    out_dir: PathBuf,
+    staging: StagingDir,
+}
+
+impl ReportFolder {
+    /// Checks `out_dir`, cleans up after dead runs and creates the staging folder beside it
+    /// (creating the parent folders when missing).
+    pub fn prepare(out_dir: &Path) -> Result<ReportFolder, ReportError> {
+        check_out_dir(out_dir)?;
+        let staging = StagingDir::create(out_dir)
+            .map_err(|source| ReportError::CreateDir { path: out_dir.to_path_buf(), source })?;
+        Ok(ReportFolder { out_dir: out_dir.to_path_buf(), staging })
+    }
+
+    /// Writes the report and puts it in place of the output folder; returns the files' final
+    /// paths.
+    pub fn write(self, data: &GalleryData) -> Result<Vec<PathBuf>, ReportError> {
+        let at = |name: &str| self.out_dir.join(name);
+        let files: Vec<(&str, Vec<u8>)> = vec![
+            (GALLERY_PNG, encode_canvas(gallery_image(data, &at(GALLERY_PNG))?, &at(GALLERY_PNG))?),
+            (CLUSTERS_PNG, encode_canvas(clusters_image(data, &at(CLUSTERS_PNG))?, &at(CLUSTERS_PNG))?),
+            (PCA_SVG, pca_svg(data, &at(PCA_SVG))?.into_bytes()),
+            (BESTVIEW_SVG, bestview_svg(data, &at(BESTVIEW_SVG))?.into_bytes()),
+            (SAMPLES_CSV, samples_csv(data, &at(SAMPLES_CSV))?.into_bytes()),
+            (GALLERY_JSON, gallery_json(data, &at(GALLERY_JSON))?),
+            (INDEX_HTML, index_html(data, &at(INDEX_HTML))?.into_bytes()),
+        ];
+        for (name, bytes) in &files {
+            let path = self.staging.path().join(name);
+            files::write_synced(&path, bytes).map_err(|source| ReportError::Write { path: at(name), source })?;
+        }
+        // The folder is still checked: it may have changed during the run.
+        check_out_dir(&self.out_dir)?;
+        self.staging.commit().map_err(|source| ReportError::Replace { path: self.out_dir.clone(), source })?;
+        Ok(files.iter().map(|(name, _)| at(name)).collect())
+    }
+}
+
 /// Writes the report files into `out_dir` (created when missing) and returns their paths.
 pub fn write_report(data: &GalleryData, out_dir: &Path) -> Result<Vec<PathBuf>, ReportError> {
-    let at = |name: &str| out_dir.join(name);
-    let files: Vec<(&str, Vec<u8>)> = vec![
-        (GALLERY_PNG, encode_canvas(gallery_image(data, &at(GALLERY_PNG))?, &at(GALLERY_PNG))?),
-        (CLUSTERS_PNG, encode_canvas(clusters_image(data, &at(CLUSTERS_PNG))?, &at(CLUSTERS_PNG))?),
-        (PCA_SVG, pca_svg(data, &at(PCA_SVG))?.into_bytes()),
-        (BESTVIEW_SVG, bestview_svg(data, &at(BESTVIEW_SVG))?.into_bytes()),
-        (SAMPLES_CSV, samples_csv(data, &at(SAMPLES_CSV))?.into_bytes()),
-        (GALLERY_JSON, gallery_json(data, &at(GALLERY_JSON))?),
-        // Last, so that a page is never replaced before the files it shows.
-        (INDEX_HTML, index_html(data, &at(INDEX_HTML))?.into_bytes()),
-    ];
-    fs::create_dir_all(out_dir).map_err(|source| ReportError::CreateDir { path: out_dir.to_path_buf(), source })?;
-    let mut temporaries = Vec::with_capacity(files.len());
-    let written = write_and_replace(out_dir, &files, &mut temporaries);
-    if written.is_err() {
-        for temporary in &temporaries {
-            // Those already renamed are gone, so failing here is expected; the error worth
-            // reporting is the one that stopped the writing.
-            let _ = fs::remove_file(temporary);
-        }
-    }
-    written
+    ReportFolder::prepare(out_dir)?.write(data)
 }
 
-fn write_and_replace(
-    out_dir: &Path,
-    files: &[(&str, Vec<u8>)],
-    temporaries: &mut Vec<PathBuf>,
-) -> Result<Vec<PathBuf>, ReportError> {
-    // A folder where a file goes would fail its rename after others succeeded: refuse up front.
-    for (name, _) in files {
-        let path = out_dir.join(name);
-        if path.is_dir() {
-            let source = io::Error::new(io::ErrorKind::IsADirectory, "a folder is in the way");
-            return Err(ReportError::Write { path, source });
+/// The output folder must be absent, or a folder (not a link to one) whose entries are all
+/// report files or temporaries: replacing it must never delete anything else.
+fn check_out_dir(out_dir: &Path) -> Result<(), ReportError> {
+    let not_a_report = |reason: String| ReportError::NotAReport { path: out_dir.to_path_buf(), reason };
+    let meta = match fs::symlink_metadata(out_dir) {
+        Err(e) if e.kind() == io::ErrorKind::NotFound => return Ok(()),
+        Err(source) => return Err(ReportError::CreateDir { path: out_dir.to_path_buf(), source }),
+        Ok(meta) => meta,
+    };
+    if meta.file_type().is_symlink() {
+        return Err(not_a_report("is a symbolic link".to_owned()));
+    }
+    if !meta.is_dir() {
+        return Err(not_a_report("is not a folder".to_owned()));
+    }
+    let entries =
+        fs::read_dir(out_dir).map_err(|source| ReportError::CreateDir { path: out_dir.to_path_buf(), source })?;
+    for entry in entries {
+        let entry = entry.map_err(|source| ReportError::CreateDir { path: out_dir.to_path_buf(), source })?;
+        let name = entry.file_name().to_string_lossy().into_owned();
+        let is_file = entry.file_type().is_ok_and(|t| t.is_file());
+        if !(is_file && (REPORT_FILES.contains(&name.as_str()) || files::is_temporary_name(&name))) {
+            return Err(not_a_report(format!("holds `{name}`, which is not a report file")));
         }
     }
-    for (name, bytes) in files {
-        let temporary = out_dir.join(format!(".{name}.{}.tmp", std::process::id()));
-        temporaries.push(temporary.clone());
-        write_synced(&temporary, bytes).map_err(|source| ReportError::Write { path: temporary.clone(), source })?;
-    }
-    let mut paths = Vec::with_capacity(files.len());
-    for ((name, _), temporary) in files.iter().zip(temporaries.iter()) {
-        let path = out_dir.join(name);
-        fs::rename(temporary, &path).map_err(|source| ReportError::Replace {
-            from: temporary.clone(),
-            path: path.clone(),
-            source,
-        })?;
-        paths.push(path);
-    }
-    Ok(paths)
-}
-
-/// Flushed to disk before the rename, so that a crash cannot leave a renamed but empty file.
-fn write_synced(path: &Path, bytes: &[u8]) -> io::Result<()> {
-    let mut file = File::create(path)?;
-    file.write_all(bytes)?;
-    file.sync_all()
+    Ok(())
 }
 
 fn inconsistent(path: &Path, reason: String) -> ReportError {
@@ -635,12 +652,16 @@ fn bestview_svg(data: &GalleryData, path: &Path) -> Result<String, ReportError> 
 // ------------------------------------------------------------------------------------------
 // Tables
 
-/// A CSV field, quoted when it holds a separator, a quote or a line break (RFC 4180).
+/// A CSV field, quoted when it holds a separator, a quote or a line break (RFC 4180). A field
+/// that a spreadsheet would run as a formula (it starts with `=`, `+`, `-`, `@`, a tab or a
+/// carriage return and is not a number) gets a leading `'`, which makes it text.
 fn csv_field(text: &str) -> Cow<'_, str> {
+    let formula = text.starts_with(['=', '+', '-', '@', '\t', '\r']) && text.parse::<f64>().is_err();
+    let text = if formula { Cow::Owned(format!("'{text}")) } else { Cow::Borrowed(text) };
     if text.contains([',', '"', '\n', '\r']) {
         Cow::Owned(format!("\"{}\"", text.replace('"', "\"\"")))
     } else {
-        Cow::Borrowed(text)
+        text
     }
 }
 

@@ -1,0 +1,92 @@
+//! Hostile rule files: each limit of docs/limits.md holds with a located error (never a stack
+//! overflow, a hang or memory out of proportion to the file), and non-finite geometry is an
+//! error naming the rule that made it.
+
+use std::path::Path;
+
+use thumbgal::grammar::{GrammarError, Limits, RuleSet, MAX_RULE_FILE_BYTES};
+
+fn parse(src: &str) -> Result<RuleSet, GrammarError> {
+    RuleSet::parse(src, "hostile.cga", Path::new("."))
+}
+
+fn derive(rules: &RuleSet) -> Result<thumbgal::model::Model, GrammarError> {
+    rules.derive(&rules.default_values(), rules.start_shapes()[0], 0, &Limits::default())
+}
+
+/// Runs `f` on a thread with the 2 MiB stack that gallery workers get.
+fn on_worker_stack<T: Send + 'static>(f: impl FnOnce() -> T + Send + 'static) -> T {
+    std::thread::Builder::new().stack_size(2 << 20).spawn(f).expect("spawn").join().expect("no overflow")
+}
+
+fn chain(terms: usize) -> String {
+    vec!["1"; terms].join("+")
+}
+
+#[test]
+fn a_long_operator_chain_is_a_located_error_not_a_stack_overflow() {
+    // 50,000 terms in a rule that is never used, and 5,000 in the start rule on a worker stack.
+    let unused = format!("A --> extrude(10) X\nB --> extrude({}) Y\n", chain(50_000));
+    let e = parse(&unused).expect_err("too deep");
+    let text = e.to_string();
+    assert!(text.contains("nested too deeply") && text.contains("hostile.cga:2:"), "{}", &text[..300.min(text.len())]);
+
+    let used = format!("A --> extrude({}) X\n", chain(5_000));
+    let text = on_worker_stack(move || parse(&used).map(|_| ()).expect_err("too deep").to_string());
+    assert!(text.contains("hostile.cga:1:"), "{}", &text[..300.min(text.len())]);
+}
+
+#[test]
+fn chains_within_the_limit_evaluate_on_a_worker_stack() {
+    // 400 operators, and 300 inside brackets nested 50 deep: both within 500 levels.
+    let flat = format!("A --> extrude({}) X\n", chain(400));
+    let nested = format!("A --> extrude({}{}{})  X\n", "(1+".repeat(50), chain(300), ")".repeat(50));
+    for (src, height) in [(flat, 400.0), (nested, 350.0)] {
+        let bbox = on_worker_stack(move || {
+            let rules = parse(&src).expect("parses");
+            derive(&rules).expect("derives").aabb()
+        });
+        assert!((bbox.max.y - bbox.min.y - height).abs() < 1e-3, "{bbox:?}");
+    }
+}
+
+#[test]
+fn non_finite_or_overflowing_geometry_names_the_rule() {
+    for (src, rule) in [
+        ("Lot --> extrude(1e30) Mass\n", "Lot"),
+        ("Lot --> extrude(1e308) Mass\n", "Lot"),
+        ("Lot --> Up\nUp --> t(0, 1e200, 0) s('1e200, '1, '1) Far\n", "Up"),
+        ("Lot --> extrude(10) Big\nBig --> s('1e300, '1e300, '1e300) Huge\n", "Big"),
+    ] {
+        let rules = parse(src).expect("parses");
+        let e = derive(&rules).expect_err(src);
+        let text = e.to_string();
+        assert!(text.contains(&format!("`{rule}`")) && text.contains("outside"), "{src}: {text}");
+        assert!(matches!(e, GrammarError::Runtime { .. }));
+    }
+    // Large but representable models still derive.
+    let rules = parse("Lot --> extrude(900000) Mass\n").expect("parses");
+    assert!(derive(&rules).expect("within the limit").faces.len() == 6);
+}
+
+#[test]
+fn rule_files_must_be_regular_and_within_the_size_limit() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let big = dir.path().join("big.cga");
+    let file = std::fs::File::create(&big).expect("create");
+    file.set_len(MAX_RULE_FILE_BYTES + 1).expect("sparse file");
+    let e = RuleSet::load(&big).expect_err("too large");
+    assert!(e.to_string().contains("limit") && e.to_string().contains("big.cga"), "{e}");
+
+    let e = RuleSet::load(Path::new("/dev/zero")).expect_err("a device");
+    assert!(e.to_string().contains("character device"), "{e}");
+
+    let fifo = dir.path().join("fifo.cga");
+    assert!(std::process::Command::new("mkfifo").arg(&fifo).status().expect("mkfifo").success());
+    let e = RuleSet::load(&fifo).expect_err("a FIFO");
+    assert!(e.to_string().contains("FIFO"), "{e}");
+
+    std::fs::write(dir.path().join("latin1.cga"), b"attr a = \"\xe9\"\n").expect("write");
+    let e = RuleSet::load(&dir.path().join("latin1.cga")).expect_err("not UTF-8");
+    assert!(e.to_string().contains("latin1.cga"), "{e}");
+}
