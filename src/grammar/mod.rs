@@ -171,7 +171,7 @@ impl FromStr for StartShape {
 
 /// Largest rule file that is read. Parsing holds the tokens and the syntax tree of the whole
 /// file, a few dozen bytes per input byte, so the limit keeps a rule file's memory bounded.
-pub const MAX_RULE_FILE_BYTES: u64 = 16 << 20;
+pub const MAX_RULE_FILE_BYTES: u64 = 8 << 20;
 
 /// Limits that stop runaway derivations (SPEC §3.5).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -276,10 +276,15 @@ impl RuleSet {
                 assets: Mutex::new(HashMap::new()),
                 warnings: Mutex::new(Default::default()),
             }),
-            _ => Err(GrammarError::Syntax {
-                locations: diags.iter().map(|d| diag::locate(&sources, d)).collect(),
-                rendered: diag::render(&sources, &diags),
-            }),
+            _ => {
+                // The checks may find many more (a rule defined a million times); locating each
+                // costs a pass over the source, so only the first ones are reported.
+                diags.truncate(parser::MAX_ERRORS);
+                Err(GrammarError::Syntax {
+                    locations: diags.iter().map(|d| diag::locate(&sources, d)).collect(),
+                    rendered: diag::render(&sources, &diags),
+                })
+            }
         }
     }
 

@@ -6,8 +6,8 @@ use super::ast::*;
 use super::diag::Diag;
 use super::lexer::{Tok, Token};
 
-/// Stop collecting after this many errors: later ones are usually follow-ups.
-const MAX_ERRORS: usize = 30;
+/// Stop collecting (and reporting) after this many errors: later ones are usually follow-ups.
+pub const MAX_ERRORS: usize = 30;
 
 /// Deepest nesting of expressions, brackets and blocks; deeper input is rejected rather than
 /// risking the parser's (and the evaluator's) stack. Each binary operator of a chain counts as a
