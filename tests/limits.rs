@@ -90,3 +90,16 @@ fn rule_files_must_be_regular_and_within_the_size_limit() {
     let e = RuleSet::load(&dir.path().join("latin1.cga")).expect_err("not UTF-8");
     assert!(e.to_string().contains("latin1.cga"), "{e}");
 }
+
+#[test]
+fn many_errors_are_reported_quickly() {
+    // 200,000 definitions of one rule: each is an error, but checking and reporting stay linear
+    // (this took minutes when every duplicate was compared with every other).
+    let src = "A --> X\n".repeat(200_000);
+    let started = std::time::Instant::now();
+    let e = parse(&src).expect_err("duplicates");
+    assert!(started.elapsed().as_secs() < 5, "took {:?}", started.elapsed());
+    let GrammarError::Syntax { locations, .. } = e else { panic!("{e}") };
+    assert_eq!(locations.len(), 30);
+    assert_eq!(locations[0].line, 2);
+}
