@@ -28,18 +28,6 @@ impl BestView {
     }
 }
 
-/// Parses `--views AxE`.
-pub fn parse_views(text: &str) -> Result<(u32, u32), String> {
-    let err = || format!("--views expects AZIMUTHSxELEVATIONS such as 32x4, got {text:?}");
-    let (a, e) = text.split_once(['x', 'X']).ok_or_else(err)?;
-    let (a, e): (u32, u32) = (a.trim().parse().map_err(|_| err())?, e.trim().parse().map_err(|_| err())?);
-    // In u64: a u32 product can wrap (65536x65536 → 0) past the limit.
-    if a == 0 || e == 0 || u64::from(a) * u64::from(e) > 4096 {
-        return Err(format!("--views {text}: both counts must be at least 1 and their product at most 4096"));
-    }
-    Ok((a, e))
-}
-
 /// Scores viewpoints from their best-view attribute vectors.
 pub fn choose_best_view(viewpoints: &[Viewpoint], vectors: &[AttributeVector]) -> BestView {
     let mut lo = [f32::INFINITY; 8];
@@ -91,12 +79,5 @@ mod tests {
         assert_eq!(best.index, 1);
         assert_eq!(best.views[0].normalized, [0.0; 8]);
         assert!((best.views[1].score - (0.15 + 0.25)).abs() < 1e-6);
-    }
-
-    #[test]
-    fn views_flag() {
-        assert_eq!(parse_views("32x4"), Ok((32, 4)));
-        assert!(parse_views("32").is_err() && parse_views("0x4").is_err() && parse_views("ax4").is_err());
-        assert!(parse_views("65536x65536").is_err(), "the product must not wrap past the limit");
     }
 }

@@ -3,19 +3,30 @@
 //! Data flows one way, one module per step:
 //! rules ([`grammar`]) → models ([`model`]) → GPU jobs ([`camera`], [`gpu`]) → attribute vectors
 //! ([`attributes`]) → best view and clusters ([`bestview`]) → gallery.
+//!
+//! The `gpu` feature (on by default) builds the Vulkan engine and everything that needs it;
+//! without it the crate is the rule language, glTF import and the device-free commands, which is
+//! what the fuzz targets build (no shaderc, no Vulkan).
 
+#[cfg(feature = "gpu")]
 pub mod abi;
+#[cfg(feature = "gpu")]
 pub mod attributes;
+#[cfg(feature = "gpu")]
 pub mod bestview;
 pub mod camera;
 pub mod cli;
 pub mod cluster;
 pub mod files;
+#[cfg(feature = "gpu")]
 pub mod gallery;
+#[cfg(feature = "gpu")]
 pub mod gpu;
 pub mod grammar;
 pub mod layout;
 pub mod model;
 pub mod pca;
+#[cfg(feature = "gpu")]
 pub mod sampling;
+#[cfg(feature = "gpu")]
 pub mod thumbnail;

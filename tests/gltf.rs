@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 
 use glam::Vec3;
 use serde_json::{json, Value};
-use thumbgal::model::gltf::{load, load_within, load_with_extras, write_glb, GltfError, MAX_TRIANGLES};
+use thumbgal::model::gltf::{load, load_with_extras, load_within, write_glb, GltfError, MAX_TRIANGLES};
 use thumbgal::model::{Model, DEFAULT_COLOR};
 
 fn base64(bytes: &[u8]) -> String {
@@ -436,7 +436,8 @@ fn a_node_graph_that_reuses_children_is_counted_before_it_is_expanded() {
     document["scenes"][0]["nodes"] = json!([0]);
     assert_eq!(load(&write_json(dir.path(), "dag8.gltf", &document)).expect("8 instances").faces.len(), 8);
 
-    let deep: Vec<Value> = (0..400).map(|i| if i < 399 { json!({"children": [i + 1]}) } else { json!({"mesh": 0}) }).collect();
+    let deep: Vec<Value> =
+        (0..400).map(|i| if i < 399 { json!({"children": [i + 1]}) } else { json!({"mesh": 0}) }).collect();
     let mut document = gltf_document(&[unit_triangle()], Value::Array(deep), json!([]), json!({}));
     document["scenes"][0]["nodes"] = json!([0]);
     let err = load(&write_json(dir.path(), "deep.gltf", &document)).expect_err("400 levels");
@@ -482,7 +483,8 @@ fn buffer_uris_stay_inside_the_folder_and_read_only_regular_files() {
     let model = load(&write_json(&assets, "a.gltf", &with_buffer_uri("tri%20angle.bin", n))).expect("relative URI");
     assert_eq!(model.faces.len(), 1);
     // Shorter than its byteLength is an error.
-    let err = load(&write_json(&assets, "a.gltf", &with_buffer_uri("tri%20angle.bin", long.len() + 1))).expect_err("short");
+    let err =
+        load(&write_json(&assets, "a.gltf", &with_buffer_uri("tri%20angle.bin", long.len() + 1))).expect_err("short");
     assert!(err.to_string().contains("byteLength"), "{err}");
 
     // An i() asset's buffers must stay inside the rule folder: `../` out of assets/ is fine

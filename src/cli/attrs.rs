@@ -3,10 +3,9 @@
 
 use serde_json::json;
 
-use super::{bad_input, GpuArgs, ModelArgs, ResolutionArgs};
+use super::{bad_input, parse_view, GpuArgs, ModelArgs, ResolutionArgs};
 use crate::attributes::{Variant, ATTRIBUTE_NAMES};
 use crate::bestview::find_best_view;
-use crate::camera::Viewpoint;
 use crate::gpu::{Job, PreparedMesh};
 
 #[derive(clap::Args, Debug)]
@@ -23,19 +22,6 @@ pub struct AttrsArgs {
     pub json: bool,
     #[command(flatten)]
     pub gpu: GpuArgs,
-}
-
-pub fn parse_view(text: &str) -> anyhow::Result<Viewpoint> {
-    let err = || bad_input(format!("--view expects AZIMUTH,ELEVATION in degrees such as 30,20, got {text:?}"));
-    let (a, e) = text.split_once(',').ok_or_else(err)?;
-    let (azimuth, elevation): (f32, f32) = (a.trim().parse().map_err(|_| err())?, e.trim().parse().map_err(|_| err())?);
-    if !azimuth.is_finite() {
-        return Err(bad_input(format!("--view {text}: the azimuth must be a finite number of degrees")));
-    }
-    if !(-89.0..=89.0).contains(&elevation) {
-        return Err(bad_input(format!("--view {text}: the elevation must lie in [-89, 89] degrees")));
-    }
-    Ok(Viewpoint { azimuth, elevation })
 }
 
 pub fn run(args: &AttrsArgs) -> anyhow::Result<()> {

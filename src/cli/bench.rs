@@ -13,9 +13,8 @@ use std::time::Instant;
 use clap::ValueEnum;
 use serde_json::json;
 
-use super::{bad_input, sample_error, GpuArgs, ModelArgs, ResolutionArgs};
+use super::{bad_input, parse_views, sample_error, GpuArgs, ModelArgs, ResolutionArgs};
 use crate::attributes::{reference_vectors, Variant};
-use crate::bestview::parse_views;
 use crate::camera::viewpoint_grid;
 use crate::cluster::{cluster, KMeansConfig};
 use crate::gpu::{Job, PassTimings, PreparedMesh, Readback};

@@ -7,7 +7,8 @@ use serde_json::json;
 
 use super::{bad_input, GpuArgs, ModelArgs, ResolutionArgs};
 use crate::attributes::ATTRIBUTE_NAMES;
-use crate::bestview::{find_best_view, parse_views};
+use crate::bestview::find_best_view;
+use crate::cli::parse_views;
 use crate::gpu::PreparedMesh;
 
 #[derive(clap::Args, Debug)]

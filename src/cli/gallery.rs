@@ -7,8 +7,7 @@ use std::sync::Mutex;
 
 use indicatif::{ProgressBar, ProgressStyle};
 
-use super::{bad_input, sample_error, GpuArgs, ResolutionArgs};
-use crate::bestview::parse_views;
+use super::{bad_input, parse_views, sample_error, GpuArgs, ResolutionArgs};
 use crate::gallery::pipeline::{run_gallery, GalleryConfig, ProgressEvent};
 use crate::gallery::report::ReportFolder;
 use crate::grammar::RuleSet;

@@ -3,23 +3,35 @@
 //! Commands return `anyhow::Result`; an error whose chain holds a [`BadInput`] is the user's
 //! (exit code 2), anything else is internal or a device failure (exit code 1).
 
+//!
+//! Without the `gpu` feature only what needs no device is built: `derive` and the flag parsers
+//! (what the fuzz targets exercise).
+
+#[cfg(feature = "gpu")]
 pub mod attrs;
+#[cfg(feature = "gpu")]
 pub mod bench;
+#[cfg(feature = "gpu")]
 pub mod bestview;
 pub mod derive;
+#[cfg(feature = "gpu")]
 pub mod devices;
+#[cfg(feature = "gpu")]
 pub mod gallery;
 
 use std::fmt::Display;
 use std::path::PathBuf;
-use std::sync::Arc;
 
-use crate::gpu::{
-    AttributeEngine, DeviceSelector, EngineConfig, GpuContext, GpuError, GpuOptions, MemoryModel, ReductionStrategy,
-};
+use crate::camera::Viewpoint;
 use crate::grammar::{Limits, ParamValues, RuleSet, StartShape};
 use crate::model::Model;
-use crate::sampling::SampleError;
+#[cfg(feature = "gpu")]
+use crate::{
+    gpu::{
+        AttributeEngine, DeviceSelector, EngineConfig, GpuContext, GpuError, GpuOptions, MemoryModel, ReductionStrategy,
+    },
+    sampling::SampleError,
+};
 
 /// Marks an error as caused by user input (rule files, glTF files, flags): exit code 2.
 #[derive(Debug, thiserror::Error)]
@@ -33,6 +45,7 @@ pub fn bad_input(e: impl Display) -> anyhow::Error {
 
 /// The exit code for an error returned by a command: 2 for the user's input (flags, files, a
 /// model too large for the device), 1 for everything else.
+#[cfg(feature = "gpu")]
 pub fn exit_code(e: &anyhow::Error) -> i32 {
     let bad = |c: &(dyn std::error::Error + 'static)| {
         c.is::<BadInput>() || c.downcast_ref::<GpuError>().is_some_and(GpuError::is_bad_input)
@@ -60,6 +73,7 @@ pub fn error_message(e: &anyhow::Error) -> String {
 
 /// A sampling failure at the binary's edge: rules, variants and parameters are the user's;
 /// GPU failures and a panicked worker are not.
+#[cfg(feature = "gpu")]
 pub fn sample_error(e: SampleError) -> anyhow::Error {
     match e {
         SampleError::Gpu(g) if !g.is_bad_input() => anyhow::Error::new(g),
@@ -69,6 +83,7 @@ pub fn sample_error(e: SampleError) -> anyhow::Error {
 }
 
 /// Device flags shared by every command that uses the GPU.
+#[cfg(feature = "gpu")]
 #[derive(clap::Args, Debug, Clone)]
 pub struct GpuArgs {
     /// Vulkan device: a name substring, `discrete`, `integrated`, `cpu` or `auto`
@@ -84,6 +99,7 @@ pub struct GpuArgs {
 }
 
 /// `--strategy`: the engine's strategy names, parsed here so the engine does not depend on clap.
+#[cfg(feature = "gpu")]
 fn strategy_parser() -> impl clap::builder::TypedValueParser<Value = ReductionStrategy> {
     use clap::builder::TypedValueParser;
     clap::builder::PossibleValuesParser::new(ReductionStrategy::ALL.map(ReductionStrategy::name))
@@ -91,6 +107,7 @@ fn strategy_parser() -> impl clap::builder::TypedValueParser<Value = ReductionSt
 }
 
 /// `THUMBGAL_GPU_TIMEOUT`: seconds to wait for one batch before the GPU counts as hung.
+#[cfg(feature = "gpu")]
 fn gpu_timeout() -> anyhow::Result<std::time::Duration> {
     match std::env::var("THUMBGAL_GPU_TIMEOUT") {
         Err(_) => Ok(EngineConfig::default().gpu_timeout),
@@ -104,6 +121,7 @@ fn gpu_timeout() -> anyhow::Result<std::time::Duration> {
     }
 }
 
+#[cfg(feature = "gpu")]
 impl GpuArgs {
     pub fn open(&self) -> anyhow::Result<AttributeEngine> {
         let validation = self.validation || std::env::var_os("THUMBGAL_VALIDATION").is_some_and(|v| v != "0");
@@ -111,8 +129,34 @@ impl GpuArgs {
         let gpu_timeout = gpu_timeout()?;
         let ctx = GpuContext::new(&GpuOptions { device: self.device.clone(), validation, memory })?;
         let config = EngineConfig { strategy: self.strategy, gpu_timeout, ..EngineConfig::default() };
-        Ok(AttributeEngine::new(Arc::new(ctx), config)?)
+        Ok(AttributeEngine::new(std::sync::Arc::new(ctx), config)?)
     }
+}
+
+/// Parses `--views AxE`.
+pub fn parse_views(text: &str) -> Result<(u32, u32), String> {
+    let err = || format!("--views expects AZIMUTHSxELEVATIONS such as 32x4, got {text:?}");
+    let (a, e) = text.split_once(['x', 'X']).ok_or_else(err)?;
+    let (a, e): (u32, u32) = (a.trim().parse().map_err(|_| err())?, e.trim().parse().map_err(|_| err())?);
+    // In u64: a u32 product can wrap (65536x65536 → 0) past the limit.
+    if a == 0 || e == 0 || u64::from(a) * u64::from(e) > 4096 {
+        return Err(format!("--views {text}: both counts must be at least 1 and their product at most 4096"));
+    }
+    Ok((a, e))
+}
+
+/// Parses `--view AZIMUTH,ELEVATION` (degrees).
+pub fn parse_view(text: &str) -> anyhow::Result<Viewpoint> {
+    let err = || bad_input(format!("--view expects AZIMUTH,ELEVATION in degrees such as 30,20, got {text:?}"));
+    let (a, e) = text.split_once(',').ok_or_else(err)?;
+    let (azimuth, elevation): (f32, f32) = (a.trim().parse().map_err(|_| err())?, e.trim().parse().map_err(|_| err())?);
+    if !azimuth.is_finite() {
+        return Err(bad_input(format!("--view {text}: the azimuth must be a finite number of degrees")));
+    }
+    if !(-89.0..=89.0).contains(&elevation) {
+        return Err(bad_input(format!("--view {text}: the elevation must lie in [-89, 89] degrees")));
+    }
+    Ok(Viewpoint { azimuth, elevation })
 }
 
 /// `--res`: the analysis image is RES×RES pixels.
@@ -192,5 +236,17 @@ impl ModelArgs {
         };
         model.validate().map_err(|e| bad_input(format!("{}: {e}", path.display())))?;
         Ok(model)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn views_flag() {
+        assert_eq!(parse_views("32x4"), Ok((32, 4)));
+        assert!(parse_views("32").is_err() && parse_views("0x4").is_err() && parse_views("ax4").is_err());
+        assert!(parse_views("65536x65536").is_err(), "the product must not wrap past the limit");
     }
 }

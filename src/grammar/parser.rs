@@ -80,8 +80,7 @@ impl<'a> Parser<'a> {
     fn enter(&mut self) -> PResult<()> {
         self.depth += 1;
         if self.depth > MAX_NESTING {
-            return Err(Diag::new("nested too deeply", self.span())
-                .expected(format!(
+            return Err(Diag::new("nested too deeply", self.span()).expected(format!(
                 "at most {MAX_NESTING} levels of nesting (each bracket, block and operator of an expression is one)"
             )));
         }

@@ -178,7 +178,10 @@ fn count_triangles(document: &gltf::Document, roots: &[gltf::Node<'_>]) -> Resul
             None => {}
         }
         if depth >= MAX_NODE_DEPTH {
-            return Err(format!("the node hierarchy is deeper than {MAX_NODE_DEPTH} levels (at node {})", node.index()));
+            return Err(format!(
+                "the node hierarchy is deeper than {MAX_NODE_DEPTH} levels (at node {})",
+                node.index()
+            ));
         }
         totals[node.index()] = Some(None);
         let mut total = node.mesh().map_or(0, |m| mesh_triangles[m.index()]);
@@ -211,7 +214,9 @@ fn load_buffers(
             let index = buffer.index();
             let length = buffer.length();
             if length as u64 > MAX_FILE_BYTES {
-                return Err(invalid(format!("buffer {index}: byteLength {length} is over the limit of {MAX_FILE_BYTES}")));
+                return Err(invalid(format!(
+                    "buffer {index}: byteLength {length} is over the limit of {MAX_FILE_BYTES}"
+                )));
             }
             let mut data = match buffer.source() {
                 gltf::buffer::Source::Bin => {
@@ -226,7 +231,10 @@ fn load_buffers(
                 },
             };
             if data.len() < length {
-                return Err(invalid(format!("buffer {index}: {} bytes of data for a byteLength of {length}", data.len())));
+                return Err(invalid(format!(
+                    "buffer {index}: {} bytes of data for a byteLength of {length}",
+                    data.len()
+                )));
             }
             data.truncate(length);
             Ok(data)
@@ -253,8 +261,7 @@ fn confine_uri(uri: &str, dir: &Path, root: &Path) -> Result<PathBuf, String> {
     }
     let decoded = percent_decode(uri).ok_or_else(|| format!("URI `{uri}` is not valid percent-encoded UTF-8"))?;
     let relative = Path::new(&decoded);
-    if relative.components().any(|c| matches!(c, Component::RootDir | Component::Prefix(_))) || decoded.contains('\\')
-    {
+    if relative.components().any(|c| matches!(c, Component::RootDir | Component::Prefix(_))) || decoded.contains('\\') {
         return Err(format!("URI `{uri}` is absolute; buffer URIs are relative to the glTF file"));
     }
     let root = root.canonicalize().map_err(|e| format!("cannot resolve the folder `{}`: {e}", root.display()))?;
