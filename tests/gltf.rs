@@ -401,7 +401,8 @@ fn triangle_bytes() -> Vec<u8> {
 #[test]
 fn a_sparse_accessor_without_a_buffer_view_and_a_huge_count_is_refused_before_allocating() {
     let dir = tempfile::tempdir().expect("tempdir");
-    for count in [2_000_000_000u64, 300_000_000] {
+    // Counts under the triangle limit too: 3·10⁵ zeros would be 3.6 MB from a 500-byte file.
+    for count in [2_000_000_000u64, 300_000_000, 300_000] {
         let mut document = gltf_document(&[unit_triangle()], json!([{"mesh": 0}]), json!([]), json!({}));
         document["accessors"][0] = json!({
             "componentType": 5126, "count": count, "type": "VEC3", "min": [0, 0, 0], "max": [1, 1, 0],

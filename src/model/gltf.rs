@@ -32,9 +32,12 @@ use crate::files::{read_regular, read_regular_prefix, InputError};
 
 /// Largest `.gltf`/`.glb` file, and largest buffer, that an import reads.
 pub const MAX_FILE_BYTES: u64 = 1 << 30;
-/// Most elements an accessor may have; an accessor without a buffer view (all zeros, perhaps
-/// with sparse substitutions) would otherwise allocate `count` elements from a tiny file.
+/// Most elements an accessor may have.
 pub const MAX_ACCESSOR_ELEMENTS: usize = 1 << 24;
+/// Most elements of an accessor without a buffer view: it is all zeros but for its sparse
+/// substitutions, so its size is not backed by any data and a few bytes of JSON could otherwise
+/// ask for gigabytes.
+pub const MAX_UNBACKED_ACCESSOR_ELEMENTS: usize = 1 << 16;
 /// Most triangles a scene may have, counted with every instance of a mesh (a node graph that
 /// reuses nodes multiplies them); the grammar's face limit.
 pub const MAX_TRIANGLES: u64 = 4_000_000;
@@ -445,6 +448,12 @@ fn check_accessor(accessor: &gltf::Accessor<'_>, dimensions: &[Dimensions], type
     }
     if accessor.count() > MAX_ACCESSOR_ELEMENTS {
         return Err(format!("{} elements, more than the limit of {MAX_ACCESSOR_ELEMENTS}", accessor.count()));
+    }
+    if accessor.view().is_none() && accessor.count() > MAX_UNBACKED_ACCESSOR_ELEMENTS {
+        return Err(format!(
+            "{} elements without a buffer view, more than the limit of {MAX_UNBACKED_ACCESSOR_ELEMENTS}",
+            accessor.count()
+        ));
     }
     if let Some(stride) = accessor.view().and_then(|v| v.stride()) {
         if stride < accessor.size() {
