@@ -527,3 +527,18 @@ fn transforms_that_overflow_name_the_node() {
         assert!(matches!(err, GltfError::OutOfRange { .. }) && err.to_string().contains(what), "{err}");
     }
 }
+
+/// Inputs the fuzz target `gltf` found (tests/regressions/gltf/): each is an error, not a panic.
+#[test]
+fn fuzz_regressions_are_errors() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/regressions/gltf");
+    let mut count = 0;
+    for entry in std::fs::read_dir(&dir).expect("regressions folder") {
+        let path = entry.expect("entry").path();
+        let bytes = std::fs::read(&path).expect("read");
+        let result = thumbgal::model::gltf::load_bytes(&bytes, &path, &dir);
+        assert!(result.is_err(), "{} loaded", path.display());
+        count += 1;
+    }
+    assert!(count > 0, "no regression inputs in {}", dir.display());
+}

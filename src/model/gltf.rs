@@ -97,7 +97,23 @@ fn load_from(path: &Path, root: &Path) -> Result<(Model, Value), GltfError> {
 /// Imports the bytes of a `.gltf`/`.glb` file that was read from `path`.
 pub fn load_bytes(bytes: &[u8], path: &Path, root: &Path) -> Result<(Model, Value), GltfError> {
     let parse_error = |e: gltf::Error| GltfError::Parse { path: path.to_owned(), message: e.to_string() };
-    let gltf::Gltf { document, blob } = gltf::Gltf::from_slice(bytes).map_err(parse_error)?;
+    let gltf::Gltf { document, blob } = gltf::Gltf::from_slice_without_validation(bytes).map_err(parse_error)?;
+    let json = document.into_json();
+    // gltf-json's validation indexes the accessors that primitives name before checking the
+    // indices (it panics on a POSITION beyond the accessor list): those are checked first.
+    let accessor_count = json.accessors.len();
+    for (m, mesh) in json.meshes.iter().enumerate() {
+        for (p, primitive) in mesh.primitives.iter().enumerate() {
+            let named = primitive.attributes.values().chain(primitive.indices.as_ref());
+            if let Some(bad) = named.map(|a| a.value()).find(|&a| a >= accessor_count) {
+                return Err(GltfError::Parse {
+                    path: path.to_owned(),
+                    message: format!("mesh {m} primitive {p} names accessor {bad}, but there are {accessor_count}"),
+                });
+            }
+        }
+    }
+    let document = gltf::Document::from_json(json).map_err(parse_error)?;
     let roots = scene_roots(&document);
     let invalid = |message: String| GltfError::Invalid { path: path.to_owned(), message };
     let triangles = count_triangles(&document, &roots).map_err(invalid)?;
