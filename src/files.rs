@@ -4,8 +4,8 @@
 //! a huge file cannot hang or exhaust a run. Outputs replace only regular files (or, for a report
 //! folder, a folder that holds a previous report), through a temporary beside the target that is
 //! renamed into place, so a target appears whole or not at all. Temporaries are named
-//! `.NAME.thumbgal-PID.tmp`: an interrupt (SIGINT, SIGTERM) removes this process's, and
-//! [`remove_stale_temporaries`] those of processes that died without cleaning up (SIGKILL).
+//! `.NAME.thumbgal-PID.tmp`: an interrupt (SIGINT, SIGTERM) removes this process's, and every
+//! [`StagingDir::create`] those beside it of processes that died without cleaning up (SIGKILL).
 
 use std::fs::{self, File, OpenOptions};
 use std::io::{self, Read, Write};
@@ -36,14 +36,9 @@ pub enum InputError {
 /// Reads a whole regular file of at most `limit` bytes. The file is opened without blocking (a
 /// FIFO would otherwise wait for a writer) and checked before anything is read.
 pub fn read_regular(path: &Path, limit: u64) -> Result<Vec<u8>, InputError> {
-    let io_error = |source| InputError::Io { path: path.to_owned(), source };
-    let file = OpenOptions::new().read(true).custom_flags(libc::O_NONBLOCK).open(path).map_err(io_error)?;
-    let meta = file.metadata().map_err(io_error)?;
-    if !meta.is_file() {
-        return Err(InputError::NotRegular { path: path.to_owned(), kind: file_kind(&meta.file_type()) });
-    }
-    if meta.len() > limit {
-        return Err(InputError::TooLarge { path: path.to_owned(), size: meta.len(), limit });
+    let (file, size) = open_regular(path)?;
+    if size > limit {
+        return Err(InputError::TooLarge { path: path.to_owned(), size, limit });
     }
     read_prefix(file, path, limit)
 }
@@ -51,13 +46,19 @@ pub fn read_regular(path: &Path, limit: u64) -> Result<Vec<u8>, InputError> {
 /// Reads at most `limit` bytes of a regular file (a glTF buffer's `byteLength`), however long the
 /// file is.
 pub fn read_regular_prefix(path: &Path, limit: u64) -> Result<Vec<u8>, InputError> {
+    let (file, _) = open_regular(path)?;
+    read_prefix(file, path, limit)
+}
+
+/// Opens a regular file and returns it with its size; anything else is refused.
+fn open_regular(path: &Path) -> Result<(File, u64), InputError> {
     let io_error = |source| InputError::Io { path: path.to_owned(), source };
     let file = OpenOptions::new().read(true).custom_flags(libc::O_NONBLOCK).open(path).map_err(io_error)?;
     let meta = file.metadata().map_err(io_error)?;
     if !meta.is_file() {
         return Err(InputError::NotRegular { path: path.to_owned(), kind: file_kind(&meta.file_type()) });
     }
-    read_prefix(file, path, limit)
+    Ok((file, meta.len()))
 }
 
 fn read_prefix(file: File, path: &Path, limit: u64) -> Result<Vec<u8>, InputError> {
@@ -105,10 +106,11 @@ pub fn temporary_for(target: &Path) -> PathBuf {
 }
 
 /// Writes `bytes` to `path` atomically: into a synced temporary, then renamed over `path`.
-/// Anything at `path` that is not a regular file is refused.
+/// Anything at `path` that is not a regular file is refused. Stale temporaries beside it go.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> io::Result<()> {
     check_replaceable_file(path)?;
     let temporary = temporary_for(path);
+    remove_stale_temporaries(folder_of(&temporary));
     register(&temporary);
     let written = write_synced(&temporary, bytes).and_then(|()| fs::rename(&temporary, path));
     if written.is_err() {
@@ -119,6 +121,11 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> io::Result<()> {
     written
 }
 
+/// The folder a path lies in (`.` for a bare name).
+pub fn folder_of(path: &Path) -> &Path {
+    path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."))
+}
+
 /// Flushed to disk before any rename, so that a crash cannot leave a renamed but empty file.
 pub fn write_synced(path: &Path, bytes: &[u8]) -> io::Result<()> {
     let mut file = File::create(path)?;
@@ -127,12 +134,12 @@ pub fn write_synced(path: &Path, bytes: &[u8]) -> io::Result<()> {
 }
 
 /// Marks a temporary as this process's: an interrupt removes it.
-pub fn register(temporary: &Path) {
+fn register(temporary: &Path) {
     lock_in_progress().push(temporary.to_owned());
 }
 
 /// The temporary is gone or has become its target.
-pub fn unregister(temporary: &Path) {
+fn unregister(temporary: &Path) {
     lock_in_progress().retain(|p| p != temporary);
 }
 
@@ -151,7 +158,7 @@ fn remove_any(path: &Path) -> io::Result<()> {
 }
 
 /// Removes a temporary (file or folder) and forgets it.
-pub fn discard(temporary: &Path) -> io::Result<()> {
+fn discard(temporary: &Path) -> io::Result<()> {
     let removed = remove_any(temporary);
     unregister(temporary);
     removed
@@ -184,7 +191,7 @@ impl StagingDir {
     /// after removing the temporaries that dead runs left there.
     pub fn create(target: &Path) -> io::Result<StagingDir> {
         let path = temporary_for(target);
-        let parent = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+        let parent = folder_of(&path);
         fs::create_dir_all(parent)?;
         remove_stale_temporaries(parent);
         // One of this PID's own can only be left from an earlier run that had the same PID.
@@ -293,19 +300,16 @@ fn process_alive(pid: i32) -> bool {
     pid > 0 && (unsafe { libc::kill(pid, 0) } == 0 || io::Error::last_os_error().raw_os_error() == Some(libc::EPERM))
 }
 
-/// Removes the temporaries in `dir` whose process is no longer running, and returns them.
-/// A folder that cannot be listed has nothing to clean.
-pub fn remove_stale_temporaries(dir: &Path) -> Vec<PathBuf> {
-    let Ok(entries) = fs::read_dir(dir) else { return Vec::new() };
-    let mut removed = Vec::new();
+/// Removes the temporaries in `dir` whose process is no longer running. A folder that cannot
+/// be listed has nothing to clean, and one that cannot be removed is tried again next time.
+fn remove_stale_temporaries(dir: &Path) {
+    let Ok(entries) = fs::read_dir(dir) else { return };
     for entry in entries.flatten() {
-        let name = entry.file_name();
-        let Some(pid) = temporary_owner(&name.to_string_lossy()) else { continue };
-        if !process_alive(pid) && remove_any(&entry.path()).is_ok() {
-            removed.push(entry.path());
+        let Some(pid) = temporary_owner(&entry.file_name().to_string_lossy()) else { continue };
+        if !process_alive(pid) {
+            let _ = remove_any(&entry.path());
         }
     }
-    removed
 }
 
 #[cfg(test)]

@@ -336,3 +336,15 @@ fn sigkill_leaves_the_previous_report_and_the_next_run_removes_the_stale_tempora
         ["bestview.svg", "clusters.png", "gallery.json", "gallery.png", "index.html", "pca.svg", "samples.csv"]
     );
 }
+
+#[test]
+fn derive_removes_the_temporaries_of_killed_runs_beside_its_output() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let dead = dead_pid();
+    let stale = dir.path().join(format!(".m.glb.thumbgal-{dead}.tmp"));
+    std::fs::write(&stale, b"half a model").expect("write");
+    let out = dir.path().join("m.glb");
+    let o = thumbgal(&["derive", PARIS, "-o", out.to_str().expect("utf-8")]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(names(dir.path()), ["m.glb"]);
+}

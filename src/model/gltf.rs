@@ -28,7 +28,7 @@ use gltf::mesh::Mode;
 use serde_json::{json, Value};
 
 use super::{coordinate_in_range, Model, MAX_COORDINATE};
-use crate::files::{read_regular, read_regular_prefix, InputError};
+use crate::files::{folder_of, read_regular, read_regular_prefix, InputError};
 
 /// Largest `.gltf`/`.glb` file, and largest buffer, that an import reads.
 pub const MAX_FILE_BYTES: u64 = 1 << 30;
@@ -84,10 +84,6 @@ pub fn load_with_extras(path: &Path) -> Result<(Model, Value), GltfError> {
     load_from(path, folder_of(path))
 }
 
-/// The folder a file lies in (`.` for a bare file name).
-fn folder_of(path: &Path) -> &Path {
-    path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."))
-}
 
 fn load_from(path: &Path, root: &Path) -> Result<(Model, Value), GltfError> {
     let bytes = read_regular(path, MAX_FILE_BYTES)?;
