@@ -103,3 +103,29 @@ fn many_errors_are_reported_quickly() {
     assert_eq!(locations.len(), 30);
     assert_eq!(locations[0].line, 2);
 }
+
+#[test]
+fn an_i_asset_cannot_read_buffers_outside_the_rule_folder() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let rules = dir.path().join("rules");
+    std::fs::create_dir_all(rules.join("assets")).expect("mkdir");
+    let triangle: Vec<u8> = [0.0f32, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0].iter().flat_map(|c| c.to_le_bytes()).collect();
+    std::fs::write(dir.path().join("secret.bin"), &triangle).expect("write");
+    std::fs::write(rules.join("shared.bin"), &triangle).expect("write");
+    let asset = |uri: &str| {
+        format!(
+            r#"{{"asset":{{"version":"2.0"}},"scene":0,"scenes":[{{"nodes":[0]}}],"nodes":[{{"mesh":0}}],
+            "meshes":[{{"primitives":[{{"attributes":{{"POSITION":0}}}}]}}],
+            "accessors":[{{"bufferView":0,"componentType":5126,"count":3,"type":"VEC3","min":[0,0,0],"max":[1,1,0]}}],
+            "bufferViews":[{{"buffer":0,"byteLength":36}}],"buffers":[{{"byteLength":36,"uri":"{uri}"}}]}}"#
+        )
+    };
+    let rule_file = rules.join("r.cga");
+    std::fs::write(&rule_file, "Lot --> s(1, 1, 1) i(\"assets/a.gltf\") X\n").expect("write");
+    std::fs::write(rules.join("assets/a.gltf"), asset("../../secret.bin")).expect("write");
+    let e = derive(&RuleSet::load(&rule_file).expect("parses")).expect_err("reads outside the rule folder");
+    assert!(e.to_string().contains("outside") && e.to_string().contains("r.cga:1:"), "{e}");
+    // Inside the rule folder, `../` out of the asset's own folder is fine.
+    std::fs::write(rules.join("assets/a.gltf"), asset("../shared.bin")).expect("write");
+    assert!(!derive(&RuleSet::load(&rule_file).expect("parses")).expect("inside").faces.is_empty());
+}
