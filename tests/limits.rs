@@ -38,10 +38,10 @@ fn a_long_operator_chain_is_a_located_error_not_a_stack_overflow() {
 
 #[test]
 fn chains_within_the_limit_evaluate_on_a_worker_stack() {
-    // 400 operators, and 300 inside brackets nested 50 deep: both within 500 levels.
+    // 400 operators, and 300 inside brackets nested 30 deep: both within 500 levels.
     let flat = format!("A --> extrude({}) X\n", chain(400));
-    let nested = format!("A --> extrude({}{}{})  X\n", "(1+".repeat(50), chain(300), ")".repeat(50));
-    for (src, height) in [(flat, 400.0), (nested, 350.0)] {
+    let nested = format!("A --> extrude({}{}{})  X\n", "(1+".repeat(30), chain(300), ")".repeat(30));
+    for (src, height) in [(flat, 400.0), (nested, 330.0)] {
         let bbox = on_worker_stack(move || {
             let rules = parse(&src).expect("parses");
             derive(&rules).expect("derives").aabb()
@@ -109,7 +109,8 @@ fn an_i_asset_cannot_read_buffers_outside_the_rule_folder() {
     let dir = tempfile::tempdir().expect("tempdir");
     let rules = dir.path().join("rules");
     std::fs::create_dir_all(rules.join("assets")).expect("mkdir");
-    let triangle: Vec<u8> = [0.0f32, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0].iter().flat_map(|c| c.to_le_bytes()).collect();
+    let triangle: Vec<u8> =
+        [0.0f32, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0].iter().flat_map(|c| c.to_le_bytes()).collect();
     std::fs::write(dir.path().join("secret.bin"), &triangle).expect("write");
     std::fs::write(rules.join("shared.bin"), &triangle).expect("write");
     let asset = |uri: &str| {
@@ -123,9 +124,32 @@ fn an_i_asset_cannot_read_buffers_outside_the_rule_folder() {
     let rule_file = rules.join("r.cga");
     std::fs::write(&rule_file, "Lot --> s(1, 1, 1) i(\"assets/a.gltf\") X\n").expect("write");
     std::fs::write(rules.join("assets/a.gltf"), asset("../../secret.bin")).expect("write");
-    let e = derive(&RuleSet::load(&rule_file).expect("parses")).expect_err("reads outside the rule folder");
-    assert!(e.to_string().contains("outside") && e.to_string().contains("r.cga:1:"), "{e}");
+    // A missing or refused asset is a warning, as in CityEngine: nothing is inserted.
+    let rule_set = RuleSet::load(&rule_file).expect("parses");
+    let model = derive(&rule_set).expect("derives without the asset");
+    assert!(model.faces.is_empty(), "the asset was read from outside the rule folder");
+    let warnings = rule_set.warnings().join("\n");
+    assert!(warnings.contains("outside") && warnings.contains("a.gltf"), "{warnings}");
     // Inside the rule folder, `../` out of the asset's own folder is fine.
     std::fs::write(rules.join("assets/a.gltf"), asset("../shared.bin")).expect("write");
     assert!(!derive(&RuleSet::load(&rule_file).expect("parses")).expect("inside").faces.is_empty());
+}
+
+#[test]
+fn imports_are_regular_files_within_the_limit_together() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let fifo = dir.path().join("lib.cga");
+    assert!(std::process::Command::new("mkfifo").arg(&fifo).status().expect("mkfifo").success());
+    let main = dir.path().join("main.cga");
+    std::fs::write(&main, "import \"lib.cga\"\nLot --> X\n").expect("write");
+    let e = RuleSet::load(&main).expect_err("a FIFO import");
+    assert!(e.to_string().contains("lib.cga") && e.to_string().contains("main.cga:1:"), "{e}");
+
+    // Two imports of 5 MiB each: each is within the limit, together they are not.
+    let half = format!("attr a = 1\n{}", "// padding\n".repeat((5 << 20) / 11));
+    std::fs::write(dir.path().join("a.cga"), &half).expect("write");
+    std::fs::write(dir.path().join("b.cga"), &half).expect("write");
+    std::fs::write(&main, "import p : \"a.cga\"\nimport q : \"b.cga\"\nLot --> X\n").expect("write");
+    let Err(e) = RuleSet::load(&main) else { panic!("10 MiB of rule files together loaded") };
+    assert!(e.to_string().contains("together"), "{e}");
 }

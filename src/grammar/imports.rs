@@ -123,14 +123,24 @@ impl Merger<'_> {
             self.diags.push(error(format!("more than {MAX_IMPORTS} imported files")));
             return;
         }
-        let text = match std::fs::read_to_string(&path) {
+        // As the importing file: a regular file within the size limit (not a FIFO or /dev/zero).
+        let text = crate::files::read_regular(&path, super::MAX_RULE_FILE_BYTES)
+            .map_err(|e| e.to_string())
+            .and_then(|bytes| String::from_utf8(bytes).map_err(|e| format!("{}: {e}", path.display())));
+        let text = match text {
             Ok(t) => t,
             Err(e) => {
-                self.diags.push(error(format!("cannot read imported file {}: {e}", path.display())));
+                self.diags.push(error(format!("cannot read imported file {e}")));
                 return;
             }
         };
         let base = self.sources.add(&path.display().to_string(), &text);
+        // The limit holds for all files together: 256 imports of 8 MiB would parse 2 GiB.
+        if base + text.len() > super::MAX_RULE_FILE_BYTES as usize {
+            let limit = super::MAX_RULE_FILE_BYTES;
+            self.diags.push(error(format!("the rule file and its imports exceed {limit} bytes together")));
+            return;
+        }
         let mut file_diags = Vec::new();
         let mut tokens = lexer::lex(&text, &mut file_diags);
         for d in &mut file_diags {

@@ -84,7 +84,6 @@ pub fn load_with_extras(path: &Path) -> Result<(Model, Value), GltfError> {
     load_from(path, folder_of(path))
 }
 
-
 fn load_from(path: &Path, root: &Path) -> Result<(Model, Value), GltfError> {
     let bytes = read_regular(path, MAX_FILE_BYTES)?;
     load_bytes(&bytes, path, root)
