@@ -142,6 +142,8 @@ fn run_sampling(args: &BenchArgs) -> anyhow::Result<()> {
             "samples_per_s": n / (a.wall_ms * 1e-3),
             "bytes_read_back": a.bytes_read_back,
             "peak_host_bytes_so_far": peak_host_bytes(),
+            // Device memory the engine holds after the run: targets, buffers and their blocks.
+            "device_memory_bytes": engine.context().allocated_bytes(),
             "clusters": clusters.map(|c| c.sizes),
         }));
     }
