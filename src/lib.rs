@@ -2,7 +2,8 @@
 //!
 //! Data flows one way, one module per step:
 //! rules ([`grammar`]) → models ([`model`]) → GPU jobs ([`camera`], [`gpu`]) → attribute vectors
-//! ([`attributes`]) → best view and clusters ([`bestview`]) → gallery.
+//! ([`attributes`]) → best view and clusters ([`bestview`]) → gallery ([`gallery`]), which the
+//! explorer ([`explore`]) serves and extends.
 //!
 //! The `gpu` feature (on by default) builds the Vulkan engine and everything that needs it;
 //! without it the crate is the rule language, glTF import and the device-free commands, which is
@@ -17,6 +18,8 @@ pub mod bestview;
 pub mod camera;
 pub mod cli;
 pub mod cluster;
+#[cfg(feature = "gpu")]
+pub mod explore;
 pub mod files;
 #[cfg(feature = "gpu")]
 pub mod gallery;

@@ -25,6 +25,8 @@ enum Command {
     Devices(cli::devices::DevicesArgs),
     /// Derive one model from a rule file: .glb output and statistics.
     Derive(cli::derive::DeriveArgs),
+    /// Explore a rule set in the browser: galleries, "more like this", live renders.
+    Explore(cli::explore::ExploreArgs),
 }
 
 fn main() {
@@ -40,6 +42,7 @@ fn main() {
         Command::Derive(a) => cli::derive::run(a),
         Command::Bench(a) => cli::bench::run(a),
         Command::Devices(a) => cli::devices::run(a),
+        Command::Explore(a) => cli::explore::run(a),
     };
     if let Err(e) = result {
         eprintln!("error: {}", cli::error_message(&e));

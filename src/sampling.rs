@@ -9,6 +9,7 @@
 
 use std::ops::Range;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::time::Instant;
 
 use rand::{Rng, SeedableRng};
@@ -20,7 +21,7 @@ use crate::camera::Viewpoint;
 use crate::gpu::{
     compact_meshes, AttributeEngine, BatchOutput, BatchTicket, GpuError, Job, PassTimings, PreparedMesh, Readback,
 };
-use crate::grammar::{GrammarError, Limits, ParamValues, RuleSet, StartShape};
+use crate::grammar::{GrammarError, Limits, ParamKind, ParamValues, RuleSet, StartShape, Value};
 use crate::model::gltf::{load_with_extras, GltfError};
 use crate::model::Model;
 
@@ -62,19 +63,30 @@ pub struct SampleSpec {
 
 /// Where the samples come from.
 pub enum SampleSource {
-    Rules { rules: RuleSet, specs: Vec<SampleSpec>, limits: Limits },
-    Variants { root: PathBuf, files: Vec<PathBuf>, param_names: Vec<String>, params: Vec<Vec<String>> },
+    /// The rule set is shared: galleries around a sample of this one sample the same rules.
+    Rules {
+        rules: Arc<RuleSet>,
+        specs: Vec<SampleSpec>,
+        limits: Limits,
+    },
+    Variants {
+        root: PathBuf,
+        files: Vec<PathBuf>,
+        param_names: Vec<String>,
+        params: Vec<Vec<String>>,
+    },
 }
 
 impl SampleSource {
     /// The default model plus `samples` random samples of `rules`, with `pins` (NAME=VALUE)
     /// fixed in all of them.
     pub fn from_rules(
-        rules: RuleSet,
+        rules: impl Into<Arc<RuleSet>>,
         samples: usize,
         seed: u64,
         pins: &[(String, String)],
     ) -> Result<Self, SampleError> {
+        let rules = rules.into();
         let mut pinned = rules.default_values();
         for (name, value) in pins {
             rules.set_param(&mut pinned, name, value)?;
@@ -92,6 +104,61 @@ impl SampleSource {
                 }
             }
             let start = if starts.is_empty() { default_start } else { starts[rng.gen_range(0..starts.len())] };
+            specs.push(SampleSpec { values, start, seed: sample_seed });
+        }
+        Ok(SampleSource::Rules { rules, specs, limits: Limits::default() })
+    }
+
+    /// `base` itself (sample 0) and `samples` models near it: every numeric `@Range` attribute
+    /// is drawn uniformly within ± `spread` × its range width of `base`'s value (clamped to the
+    /// range; integers rounded), enums and the start shape keep `base`'s value with probability
+    /// 1 − `spread` (else one is drawn uniformly), and `pins` (NAME=VALUE) are fixed in samples
+    /// 1..=N. Sample i's stream and derivation seed are splitmix64(seed ⊕ i), as in [`Self::from_rules`].
+    pub fn around(
+        rules: Arc<RuleSet>,
+        base: &SampleSpec,
+        spread: f64,
+        samples: usize,
+        seed: u64,
+        pins: &[(String, String)],
+    ) -> Result<Self, SampleError> {
+        let mut pinned = base.values.clone();
+        for (name, value) in pins {
+            rules.set_param(&mut pinned, name, value)?;
+        }
+        let spread = spread.clamp(0.0, 1.0);
+        let starts = rules.start_shapes().to_vec();
+        let mut specs = vec![base.clone()];
+        for i in 1..=samples as u64 {
+            let sample_seed = splitmix64(seed ^ i);
+            let mut rng = ChaCha8Rng::seed_from_u64(sample_seed);
+            let mut values = base.values.clone();
+            for p in rules.params() {
+                let Some(current) = base.values.get(&p.name) else { continue };
+                let v = match (&p.kind, current) {
+                    (ParamKind::Numeric { min, max, integer }, Value::Num(x)) => {
+                        let reach = spread * (max - min);
+                        let (lo, hi) = ((x - reach).max(*min), (x + reach).min(*max));
+                        let drawn = if hi > lo { rng.gen_range(lo..=hi) } else { lo };
+                        Value::Num(if *integer { drawn.round().clamp(*min, *max) } else { drawn })
+                    }
+                    (ParamKind::Enum { values: choices }, _) if !choices.is_empty() && rng.gen_bool(spread) => {
+                        choices[rng.gen_range(0..choices.len())].clone()
+                    }
+                    _ => current.clone(),
+                };
+                values.insert(p.name.clone(), v);
+            }
+            for (name, _) in pins {
+                if let Some(v) = pinned.get(name) {
+                    values.insert(name.clone(), v.clone());
+                }
+            }
+            let start = if !starts.is_empty() && rng.gen_bool(spread) {
+                starts[rng.gen_range(0..starts.len())]
+            } else {
+                base.start
+            };
             specs.push(SampleSpec { values, start, seed: sample_seed });
         }
         Ok(SampleSource::Rules { rules, specs, limits: Limits::default() })

@@ -5,9 +5,13 @@
 use std::fs;
 use std::io::Read;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
+use std::process::Stdio;
 use std::time::{Duration, Instant};
 
+#[path = "common/browser.rs"]
+mod browser;
+
+use browser::{headless, CHROMIUM};
 use image::{Rgba, RgbaImage};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -364,30 +368,12 @@ fn a_gallery_of_one() {
 // ------------------------------------------------------------------------------------------
 // The page in a real browser
 
-const CHROMIUM: &str = "/usr/bin/chromium";
-
 /// Runs headless Chromium with a fresh profile and returns its stdout; fails the test after
 /// `limit` rather than hang.
 fn chromium(args: &[String], profile: &Path, log: &Path, limit: Duration) -> String {
-    assert!(
-        Path::new(CHROMIUM).exists(),
-        "{CHROMIUM} is missing: the headless browser test of the report needs Debian's chromium; run ./scripts/setup"
-    );
-    let mut child = Command::new(CHROMIUM)
-        .args([
-            "--headless",
-            "--no-sandbox",
-            "--disable-gpu",
-            "--disable-quic",
-            "--no-first-run",
-            "--disable-background-networking",
-            "--disable-component-update",
-            "--disable-sync",
-            "--virtual-time-budget=5000",
-        ])
-        .arg(format!("--user-data-dir={}", profile.display()))
+    let mut child = headless(profile)
+        .arg("--virtual-time-budget=5000")
         .args(args)
-        .stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(fs::File::create(log).expect("log file"))
         .spawn()

@@ -116,17 +116,7 @@ pub fn stats_json(model: &Model) -> Json {
 fn params_text(rules: &RuleSet, as_json: bool) -> String {
     let starts: Vec<&str> = rules.start_shapes().iter().map(|s| s.name()).collect();
     if as_json {
-        let params: Vec<Json> = rules
-            .params()
-            .iter()
-            .map(|p| match &p.kind {
-                ParamKind::Numeric { min, max, integer } => {
-                    json!({"name": p.name, "kind": if *integer { "integer" } else { "number" }, "min": min, "max": max, "default": p.default})
-                }
-                ParamKind::Enum { values } => json!({"name": p.name, "kind": "enum", "values": values, "default": p.default}),
-            })
-            .collect();
-        return format!("{:#}\n", json!({"params": params, "start_shapes": starts}));
+        return format!("{:#}\n", crate::grammar::parameter_space(rules));
     }
     let mut text = format!("start shapes: {}\n", starts.join(", "));
     for p in rules.params() {

@@ -2,7 +2,7 @@
 //! one-paragraph summary (SPEC §8).
 
 use std::io::IsTerminal;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
 use indicatif::{ProgressBar, ProgressStyle};
@@ -18,6 +18,21 @@ pub struct GalleryArgs {
     /// A rule file (.cga) or a folder of .glb/.gltf variants.
     #[arg(default_value = "rules/petronas.cga")]
     pub source: PathBuf,
+    #[command(flatten)]
+    pub analysis: AnalysisArgs,
+    /// Output folder.
+    #[arg(long, short = 'o', default_value = "out")]
+    pub out: PathBuf,
+    /// No progress bars.
+    #[arg(long, short = 'q')]
+    pub quiet: bool,
+    #[command(flatten)]
+    pub gpu: GpuArgs,
+}
+
+/// What is sampled and how it is analysed: the flags `gallery` and `explore` share.
+#[derive(clap::Args, Debug, Clone)]
+pub struct AnalysisArgs {
     /// Random samples besides the default model (rule sets only).
     #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u64).range(0..=1_000_000))]
     pub samples: u64,
@@ -41,41 +56,51 @@ pub struct GalleryArgs {
     /// Pin an attribute in every sample, e.g. `--param floors=40` (repeatable).
     #[arg(long = "param", value_name = "NAME=VALUE")]
     pub params: Vec<String>,
-    /// Output folder.
-    #[arg(long, short = 'o', default_value = "out")]
-    pub out: PathBuf,
-    /// No progress bars.
-    #[arg(long, short = 'q')]
-    pub quiet: bool,
-    #[command(flatten)]
-    pub gpu: GpuArgs,
 }
 
-fn open_source(args: &GalleryArgs) -> anyhow::Result<SampleSource> {
-    let pins: Vec<(String, String)> = args
-        .params
-        .iter()
-        .map(|p| {
-            p.split_once('=')
-                .map(|(k, v)| (k.trim().to_owned(), v.trim().to_owned()))
-                .ok_or_else(|| bad_input(format!("--param expects NAME=VALUE, got {p:?}")))
-        })
-        .collect::<anyhow::Result<_>>()?;
-    if args.source.is_dir() {
-        if !pins.is_empty() {
-            return Err(bad_input("--param applies to rule files, not to variant folders"));
-        }
-        return SampleSource::from_variants(&args.source).map_err(sample_error);
+impl AnalysisArgs {
+    /// `--param` as (NAME, VALUE) pairs.
+    pub fn pins(&self) -> anyhow::Result<Vec<(String, String)>> {
+        self.params
+            .iter()
+            .map(|p| {
+                p.split_once('=')
+                    .map(|(k, v)| (k.trim().to_owned(), v.trim().to_owned()))
+                    .ok_or_else(|| bad_input(format!("--param expects NAME=VALUE, got {p:?}")))
+            })
+            .collect()
     }
-    let rules = RuleSet::load(&args.source).map_err(bad_input)?;
-    SampleSource::from_rules(rules, args.samples as usize, args.seed, &pins).map_err(sample_error)
+
+    pub fn config(&self) -> anyhow::Result<GalleryConfig> {
+        Ok(GalleryConfig {
+            views: parse_views(&self.views).map_err(bad_input)?,
+            resolution: self.resolution.res,
+            clusters: self.clusters as usize,
+            restarts: self.restarts as usize,
+            seed: self.seed,
+            thumb_size: self.thumb_res,
+        })
+    }
+
+    /// The samples of `source` (a rule file or a variant folder) these flags select.
+    pub fn open_source(&self, source: &Path) -> anyhow::Result<SampleSource> {
+        let pins = self.pins()?;
+        if source.is_dir() {
+            if !pins.is_empty() {
+                return Err(bad_input("--param applies to rule files, not to variant folders"));
+            }
+            return SampleSource::from_variants(source).map_err(sample_error);
+        }
+        let rules = RuleSet::load(source).map_err(bad_input)?;
+        SampleSource::from_rules(rules, self.samples as usize, self.seed, &pins).map_err(sample_error)
+    }
 }
 
 pub fn run(args: &GalleryArgs) -> anyhow::Result<()> {
-    let views = parse_views(&args.views).map_err(bad_input)?;
+    let config = args.analysis.config()?;
     // Before the work: a folder that cannot take the report fails now, not after the run.
     let report_folder = ReportFolder::prepare(&args.out).map_err(bad_input)?;
-    let source = open_source(args)?;
+    let source = args.analysis.open_source(&args.source)?;
     if !source.varies() {
         eprintln!(
             "note: {} has no @Range attribute and one start shape (or one variant): every sample equals the default, so the gallery shows one model",
@@ -83,14 +108,6 @@ pub fn run(args: &GalleryArgs) -> anyhow::Result<()> {
         );
     }
     let mut engine = args.gpu.open()?;
-    let config = GalleryConfig {
-        views,
-        resolution: args.resolution.res,
-        clusters: args.clusters as usize,
-        restarts: args.restarts as usize,
-        seed: args.seed,
-        thumb_size: args.thumb_res,
-    };
     let show = !args.quiet && std::io::stderr().is_terminal();
     let bar: Mutex<Option<ProgressBar>> = Mutex::new(None);
     let progress = |event: ProgressEvent| {

@@ -17,6 +17,8 @@ pub mod derive;
 #[cfg(feature = "gpu")]
 pub mod devices;
 #[cfg(feature = "gpu")]
+pub mod explore;
+#[cfg(feature = "gpu")]
 pub mod gallery;
 
 use std::fmt::Display;

@@ -48,6 +48,11 @@ pub enum ProgressEvent {
     Finish,
 }
 
+/// Side of the cluster-row thumbnails.
+pub fn row_thumbnail_size(config: &GalleryConfig) -> u32 {
+    (config.thumb_size / 5).max(16)
+}
+
 fn ms(t: Instant) -> f64 {
     t.elapsed().as_secs_f64() * 1e3
 }
@@ -122,7 +127,7 @@ pub fn run_gallery(
     progress(ProgressEvent::Advance { done: 1 });
     let ring = render(&order, ring_size)?;
     progress(ProgressEvent::Advance { done: 2 });
-    let row_size = (config.thumb_size / 5).max(16);
+    let row_size = row_thumbnail_size(config);
     let flat_rows: Vec<usize> = rows.iter().flatten().copied().collect();
     let mut row_images = render(&flat_rows, row_size)?.into_iter();
     let cluster_rows: Vec<Vec<Thumbnail>> = rows.iter().map(|r| row_images.by_ref().take(r.len()).collect()).collect();

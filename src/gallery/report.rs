@@ -786,7 +786,8 @@ struct RunRecord<'a> {
     timings_ms: Timings<'a>,
 }
 
-fn gallery_json(data: &GalleryData, path: &Path) -> Result<Vec<u8>, ReportError> {
+/// The bytes of `gallery.json` (the explorer's gallery records extend it); `path` names the file in errors.
+pub fn gallery_json(data: &GalleryData, path: &Path) -> Result<Vec<u8>, ReportError> {
     let c = &data.clustering;
     let best = data.best_view.views.get(data.best_view.index).ok_or_else(|| {
         inconsistent(path, format!("best view {} of {} viewpoints", data.best_view.index, data.best_view.views.len()))

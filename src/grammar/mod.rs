@@ -453,3 +453,33 @@ impl RuleSet {
         }
     }
 }
+
+/// The sampled parameter space of `rules` as JSON: `params` (name, kind, range or values,
+/// default) and `start_shapes`.
+pub fn parameter_space(rules: &RuleSet) -> serde_json::Value {
+    let params: Vec<serde_json::Value> = rules
+        .params()
+        .iter()
+        .map(|p| match &p.kind {
+            ParamKind::Numeric { min, max, integer } => serde_json::json!({
+                "name": p.name, "kind": if *integer { "integer" } else { "number" },
+                "min": min, "max": max, "default": p.default,
+            }),
+            ParamKind::Enum { values } => {
+                serde_json::json!({"name": p.name, "kind": "enum", "values": values, "default": p.default})
+            }
+        })
+        .collect();
+    let starts: Vec<&str> = rules.start_shapes().iter().map(|s| s.name()).collect();
+    serde_json::json!({"params": params, "start_shapes": starts})
+}
+
+/// Decimals that show a value of a numeric range to about a hundredth of its width: a range
+/// 20..80 gets 1 (`42.3`), 0.7..0.95 gets 3 (`0.844`); integer ranges get 0.
+pub fn range_decimals(min: f64, max: f64, integer: bool) -> usize {
+    let width = max - min;
+    if integer || !width.is_finite() || width <= 0.0 {
+        return 0;
+    }
+    (2.0 - width.log10().floor()).clamp(0.0, 12.0) as usize
+}

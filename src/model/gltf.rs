@@ -576,7 +576,9 @@ impl BinBuilder {
     }
 }
 
-fn encode_glb(model: &Model, extras: &Value, path: &Path) -> Result<Vec<u8>, GltfError> {
+/// The `.glb` bytes of `model` with `extras` as the scene's extras (see [`write_glb`]); `path` names
+/// the file in errors.
+pub fn encode_glb(model: &Model, extras: &Value, path: &Path) -> Result<Vec<u8>, GltfError> {
     let mut scene_extras = match extras {
         Value::Null => serde_json::Map::new(),
         Value::Object(map) => map.clone(),

@@ -1,0 +1,54 @@
+//! `thumbgal explore [RULES.cga | VARIANTS_DIR]`: the explorer web app on one warm engine.
+//! The first gallery is computed as `thumbgal gallery` computes it; then the first line on
+//! stdout is `listening on http://HOST:PORT/`.
+
+use std::path::PathBuf;
+
+use super::gallery::AnalysisArgs;
+use super::{bad_input, GpuArgs};
+use crate::explore::routes::{allowed_hosts, router};
+use crate::explore::{ExploreError, Explorer};
+
+#[derive(clap::Args, Debug)]
+pub struct ExploreArgs {
+    /// A rule file (.cga) or a folder of .glb/.gltf variants; fixed for the session.
+    #[arg(default_value = "rules/petronas.cga")]
+    pub source: PathBuf,
+    #[command(flatten)]
+    pub analysis: AnalysisArgs,
+    /// Address to listen on (only this address and `localhost` are accepted as Host).
+    #[arg(long, default_value = "127.0.0.1")]
+    pub host: String,
+    /// Port to listen on; 0 lets the system choose.
+    #[arg(long, default_value_t = 8470)]
+    pub port: u16,
+    #[command(flatten)]
+    pub gpu: GpuArgs,
+}
+
+fn explore_error(e: ExploreError) -> anyhow::Error {
+    if e.is_bad_input() {
+        bad_input(e)
+    } else {
+        anyhow::Error::new(e)
+    }
+}
+
+pub fn run(args: &ExploreArgs) -> anyhow::Result<()> {
+    let config = args.analysis.config()?;
+    let source = args.analysis.open_source(&args.source)?;
+    let engine = args.gpu.open()?;
+    let runtime = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
+    runtime.block_on(async {
+        let listener = tokio::net::TcpListener::bind((args.host.as_str(), args.port))
+            .await
+            .map_err(|e| bad_input(format!("cannot listen on {}:{}: {e}", args.host, args.port)))?;
+        let address = listener.local_addr()?;
+        let explorer =
+            Explorer::start(engine, source, config, args.analysis.samples as usize).await.map_err(explore_error)?;
+        let host = if address.is_ipv6() { format!("[{}]", address.ip()) } else { address.ip().to_string() };
+        println!("listening on http://{host}:{}/", address.port());
+        axum::serve(listener, router(explorer, allowed_hosts(&args.host, address.port()))).await?;
+        Ok(())
+    })
+}

@@ -1,0 +1,162 @@
+//! The one thread that owns the engine. Every GPU task of the explorer is queued here, so the
+//! engine is used from one place at a time; a task that a newer one of its lane replaces, or
+//! whose requester went away, is answered without running.
+
+use std::sync::mpsc;
+use std::sync::Arc;
+
+use image::RgbaImage;
+use tokio::sync::{broadcast, oneshot};
+
+use super::ExploreError;
+use crate::camera::Viewpoint;
+use crate::gallery::pipeline::{run_gallery, GalleryConfig, ProgressEvent};
+use crate::gallery::GalleryData;
+use crate::gpu::{AttributeEngine, Job, PreparedMesh};
+use crate::sampling::SampleSource;
+
+/// Which requests replace each other: a queued gallery or live render is cancelled by a newer
+/// one of its lane; thumbnails of gallery samples are independent of each other.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Lane {
+    Gallery,
+    LiveRender,
+    Sample,
+}
+
+pub struct ThumbnailTask {
+    pub source: Arc<SampleSource>,
+    pub index: usize,
+    pub viewpoint: Viewpoint,
+    pub size: u32,
+    pub lane: Lane,
+    pub reply: oneshot::Sender<Result<RgbaImage, ExploreError>>,
+}
+
+pub struct GalleryTask {
+    pub source: Arc<SampleSource>,
+    pub reply: oneshot::Sender<Result<GalleryData, ExploreError>>,
+}
+
+pub enum EngineTask {
+    Gallery(GalleryTask),
+    Thumbnail(ThumbnailTask),
+}
+
+impl EngineTask {
+    fn lane(&self) -> Lane {
+        match self {
+            EngineTask::Gallery(_) => Lane::Gallery,
+            EngineTask::Thumbnail(t) => t.lane,
+        }
+    }
+
+    fn abandoned(&self) -> bool {
+        match self {
+            EngineTask::Gallery(t) => t.reply.is_closed(),
+            EngineTask::Thumbnail(t) => t.reply.is_closed(),
+        }
+    }
+
+    fn cancel(self) {
+        // The requester may be gone already; then nobody waits for the answer.
+        let _ = match self {
+            EngineTask::Gallery(t) => t.reply.send(Err(ExploreError::Cancelled)).is_ok(),
+            EngineTask::Thumbnail(t) => t.reply.send(Err(ExploreError::Cancelled)).is_ok(),
+        };
+    }
+}
+
+/// Runs tasks until every sender is dropped. `events` receives one JSON line per progress step.
+pub fn serve(
+    mut engine: AttributeEngine,
+    config: GalleryConfig,
+    tasks: mpsc::Receiver<EngineTask>,
+    events: broadcast::Sender<String>,
+) {
+    let progress = |event: ProgressEvent| {
+        let line = match event {
+            ProgressEvent::Start { stage, total } => {
+                serde_json::json!({"task": "gallery", "stage": stage, "done": 0, "total": total})
+            }
+            ProgressEvent::Advance { done } => serde_json::json!({"task": "gallery", "done": done}),
+            ProgressEvent::Finish => serde_json::json!({"task": "gallery", "stage_done": true}),
+        };
+        // Progress is for whoever watches: no subscriber is not an error.
+        let _ = events.send(line.to_string());
+    };
+    while let Ok(first) = tasks.recv() {
+        let mut queue: Vec<EngineTask> = std::iter::once(first).chain(tasks.try_iter()).collect();
+        for lane in [Lane::Gallery, Lane::LiveRender] {
+            let Some(last) = queue.iter().rposition(|t| t.lane() == lane) else { continue };
+            let mut kept = Vec::with_capacity(queue.len());
+            for (i, task) in queue.into_iter().enumerate() {
+                if task.lane() == lane && i != last {
+                    task.cancel();
+                } else {
+                    kept.push(task);
+                }
+            }
+            queue = kept;
+        }
+        let (mut galleries, mut thumbnails) = (Vec::new(), Vec::new());
+        for task in queue.into_iter().filter(|t| !t.abandoned()) {
+            match task {
+                EngineTask::Gallery(t) => galleries.push(t),
+                EngineTask::Thumbnail(t) => thumbnails.push(t),
+            }
+        }
+        render_all(&mut engine, thumbnails);
+        for task in galleries {
+            let result = run_gallery(&mut engine, &task.source, &config, &progress).map_err(ExploreError::from);
+            let _ = task.reply.send(result);
+        }
+    }
+}
+
+/// Renders the thumbnail tasks, one engine call per thumbnail size.
+fn render_all(engine: &mut AttributeEngine, mut tasks: Vec<ThumbnailTask>) {
+    tasks.sort_by_key(|t| t.size);
+    while !tasks.is_empty() {
+        let size = tasks[0].size;
+        let split = tasks.iter().position(|t| t.size != size).unwrap_or(tasks.len());
+        let rest = tasks.split_off(split);
+        let mut ready: Vec<(ThumbnailTask, PreparedMesh)> = Vec::with_capacity(tasks.len());
+        for task in tasks {
+            match task.source.prepare(&[task.index]).map(|mut m| m.pop()) {
+                Ok(Some(mesh)) => ready.push((task, mesh)),
+                Ok(None) => {
+                    let _ = task.reply.send(Err(ExploreError::NotFound(format!("no sample {}", task.index))));
+                }
+                Err(e) => {
+                    let _ = task.reply.send(Err(e.into()));
+                }
+            }
+        }
+        let refs: Vec<&PreparedMesh> = ready.iter().map(|(_, m)| m).collect();
+        let jobs: Vec<Job> =
+            ready.iter().enumerate().map(|(i, (t, m))| Job::framing(i, m.sphere, t.viewpoint)).collect();
+        let rendered = engine.render_thumbnails(&refs, &jobs, size);
+        drop(refs);
+        match rendered {
+            Ok(images) => {
+                for ((task, _), image) in ready.into_iter().zip(images) {
+                    let _ = task.reply.send(Ok(image));
+                }
+            }
+            Err(e) => {
+                let message = e.to_string();
+                let bad_input = e.is_bad_input();
+                for (task, _) in ready {
+                    let error = if bad_input {
+                        ExploreError::BadRequest(message.clone())
+                    } else {
+                        ExploreError::Engine(message.clone())
+                    };
+                    let _ = task.reply.send(Err(error));
+                }
+            }
+        }
+        tasks = rest;
+    }
+}

@@ -1,0 +1,502 @@
+//! `thumbgal explore` over HTTP: every route's success and each of its errors, progress events,
+//! a newer live render replacing a queued one, a variant folder, and the app in headless
+//! Chromium (click a representative, more like this, a slider's live render, brushing).
+
+#[path = "common/browser.rs"]
+mod browser;
+#[path = "common/devtools.rs"]
+mod devtools;
+
+use std::collections::BTreeMap;
+use std::fs;
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::Duration;
+
+use serde_json::{json, Value};
+use thumbgal::grammar::range_decimals;
+
+/// A running `thumbgal explore`; killed (and its log checked for validation messages) on stop.
+struct Server {
+    child: Child,
+    base: String,
+    port: u16,
+    log: PathBuf,
+    _dir: tempfile::TempDir,
+}
+
+/// Small, fast settings: 8×1 best views at 64², 240 px centre thumbnails.
+const FAST: [&str; 10] = ["--views", "8x1", "--res", "64", "--thumb-res", "240", "--clusters", "5", "--port", "0"];
+
+impl Server {
+    fn start(source: &str, extra: &[&str]) -> Server {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let log = dir.path().join("explore.log");
+        let mut child = Command::new(env!("CARGO_BIN_EXE_thumbgal"))
+            .arg("explore")
+            .arg(source)
+            .args(FAST)
+            .args(extra)
+            .env("THUMBGAL_VALIDATION", "1")
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(fs::File::create(&log).expect("log"))
+            .spawn()
+            .expect("start thumbgal explore");
+        let mut line = String::new();
+        BufReader::new(child.stdout.take().expect("stdout")).read_line(&mut line).expect("first line");
+        let base = line
+            .trim()
+            .strip_prefix("listening on ")
+            .unwrap_or_else(|| {
+                let _ = child.kill();
+                panic!("first stdout line {line:?}; log: {}", fs::read_to_string(&log).unwrap_or_default())
+            })
+            .trim_end_matches('/')
+            .to_owned();
+        let port = base.rsplit(':').next().and_then(|p| p.parse().ok()).expect("port in the URL");
+        assert!(base.starts_with("http://127.0.0.1:"), "{base}");
+        Server { child, base, port, log, _dir: dir }
+    }
+
+    fn url(&self, path: &str) -> String {
+        format!("{}{path}", self.base)
+    }
+
+    fn get(&self, path: &str) -> Answer {
+        send(ureq::get(&self.url(path)), None)
+    }
+
+    fn post(&self, body: &str) -> Answer {
+        send(ureq::post(&self.url("/api/galleries")).set("Content-Type", "application/json"), Some(body))
+    }
+
+    fn record(&self, id: usize) -> Value {
+        let answer = self.get(&format!("/api/galleries/{id}"));
+        assert_eq!(answer.status, 200, "{}", answer.text());
+        answer.json()
+    }
+
+    /// Stops the server; fails if the validation layer reported anything.
+    fn stop(mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+        let log = fs::read_to_string(&self.log).unwrap_or_default();
+        assert!(!log.contains("vulkan:"), "validation messages:\n{log}");
+    }
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+struct Answer {
+    status: u16,
+    content_type: String,
+    body: Vec<u8>,
+}
+
+impl Answer {
+    fn text(&self) -> String {
+        String::from_utf8_lossy(&self.body).into_owned()
+    }
+
+    fn json(&self) -> Value {
+        serde_json::from_slice(&self.body).unwrap_or_else(|e| panic!("not JSON ({e}): {}", self.text()))
+    }
+
+    fn image(&self) -> image::RgbaImage {
+        assert_eq!((self.status, self.content_type.as_str()), (200, "image/png"), "{}", self.text());
+        image::load_from_memory(&self.body).expect("PNG").to_rgba8()
+    }
+}
+
+fn send(request: ureq::Request, body: Option<&str>) -> Answer {
+    let response = match body.map_or_else(|| request.clone().call(), |b| request.clone().send_string(b)) {
+        Ok(r) | Err(ureq::Error::Status(_, r)) => r,
+        Err(e) => panic!("{} {}: {e}", request.method(), request.url()),
+    };
+    let status = response.status();
+    let content_type = response.content_type().to_owned();
+    let mut body = Vec::new();
+    std::io::Read::read_to_end(&mut response.into_reader(), &mut body).expect("body");
+    Answer { status, content_type, body }
+}
+
+/// The error answer of a failed request: `status`, JSON with a non-empty `error`.
+fn assert_error(answer: &Answer, status: u16, what: &str) {
+    assert_eq!(answer.status, status, "{what}: {}", answer.text());
+    let error = answer.json()["error"].as_str().map(str::to_owned).unwrap_or_default();
+    assert!(!error.is_empty(), "{what}: no error message in {}", answer.text());
+}
+
+fn petronas() -> String {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("rules/petronas.cga").display().to_string()
+}
+
+#[test]
+fn every_route_answers() {
+    let server = Server::start(&petronas(), &["--samples", "30"]);
+
+    let page = server.get("/");
+    assert_eq!(page.status, 200);
+    assert!(page.content_type.starts_with("text/html"), "{}", page.content_type);
+    let html = page.text();
+    assert!(html.contains("src=\"/app.js\"") && html.contains("href=\"/app.css\""), "{html}");
+    assert!(!html.contains("src=\"http") && !html.contains("href=\"http"), "the app loads nothing from elsewhere");
+    for (path, kind) in [("/app.js", "text/javascript"), ("/app.css", "text/css")] {
+        let file = server.get(path);
+        assert_eq!(file.status, 200);
+        assert!(file.content_type.starts_with(kind), "{path}: {}", file.content_type);
+        assert!(!file.text().contains("https://"), "{path} fetches from the internet");
+    }
+
+    let first = server.record(0);
+    for field in ["source", "best_view", "clusters", "order", "layout", "pca_points", "param_names", "samples"] {
+        assert!(first.get(field).is_some(), "gallery.json field {field} missing");
+    }
+    assert_eq!(
+        (first["id"].clone(), first["parent"].clone(), first["around"].clone()),
+        (json!(0), Value::Null, Value::Null)
+    );
+    assert_eq!(first["spread"], Value::Null);
+    assert_eq!(first["samples"], json!(31));
+    let entries = first["sample_params"].as_array().expect("sample_params");
+    assert_eq!(entries.len(), 31);
+    for (i, e) in entries.iter().enumerate() {
+        assert_eq!(e["index"], json!(i));
+        assert!(e["start_shape"].is_string());
+        assert_eq!(e["params"].as_object().map(|p| p.len()), Some(12), "{e}");
+        let cluster = e["cluster"].as_u64().expect("cluster") as usize;
+        assert!(first["clusters"][cluster]["members"].as_array().expect("members").contains(&json!(i)));
+    }
+    assert_eq!(entries[0]["params"]["floors"], json!(44.0));
+    assert_eq!(entries[0]["params"]["footprint"], json!("star"));
+
+    let glb = server.get("/api/galleries/0/samples/3.glb");
+    assert_eq!((glb.status, glb.content_type.as_str()), (200, "model/gltf-binary"));
+    let dir = tempfile::tempdir().expect("tempdir");
+    fs::write(dir.path().join("3.glb"), &glb.body).expect("write glb");
+    let (model, extras) = thumbgal::model::gltf::load_with_extras(&dir.path().join("3.glb")).expect("a valid .glb");
+    assert!(!model.faces.is_empty());
+    assert_eq!(
+        extras["params"]["floors"].as_str().and_then(|f| f.parse::<f64>().ok()),
+        entries[3]["params"]["floors"].as_f64()
+    );
+
+    let best = server.get("/api/galleries/0/samples/3.png").image();
+    assert_eq!(best.dimensions(), (256, 256));
+    let side = server.get("/api/galleries/0/samples/3.png?size=64&azimuth=90&elevation=10").image();
+    let front = server.get("/api/galleries/0/samples/3.png?size=64&azimuth=0&elevation=10").image();
+    assert_eq!(side.dimensions(), (64, 64));
+    assert!(side != front, "another azimuth is another picture");
+    let centre = first["layout"]["center"]["width"].as_u64().expect("centre width");
+    assert_eq!(server.get(&format!("/api/galleries/0/samples/0.png?size={centre}")).image().width() as u64, centre);
+
+    // The defaults render as gallery 0's sample 0; a parameter changes the picture.
+    let defaults = server.get("/api/render.png").image();
+    assert_eq!(defaults, server.get("/api/galleries/0/samples/0.png").image());
+    let round = server.get("/api/render.png?footprint=round&start=RectM&size=128&azimuth=30&elevation=20").image();
+    assert_eq!(round.dimensions(), (128, 128));
+    let square = server.get("/api/render.png?footprint=square&start=RectM&size=128&azimuth=30&elevation=20").image();
+    assert!(round != square, "another footprint is another picture");
+    assert!(defaults != server.get("/api/render.png?tiers=2&spire_h=0").image(), "parameters change the model");
+
+    // More like sample 5 with floors pinned; same request, same gallery.
+    let body = r#"{"parent": 0, "around": 5, "spread": 0.1, "samples": 12, "pins": {"floors": 33}}"#;
+    let created = server.post(body);
+    assert_eq!(created.status, 201, "{}", created.text());
+    let near = created.json();
+    assert_eq!((near["id"].clone(), near["parent"].clone(), near["around"].clone()), (json!(1), json!(0), json!(5)));
+    assert_eq!(near["spread"], json!(0.1));
+    assert_eq!(near["samples"], json!(13));
+    let base = &entries[5];
+    let samples = near["sample_params"].as_array().expect("sample_params");
+    assert_eq!(samples[0]["params"], base["params"], "sample 0 is the sample asked about");
+    assert_eq!(samples[0]["start_shape"], base["start_shape"]);
+    let widths = BTreeMap::from([("setback", 0.25), ("spire_h", 40.0), ("mullion", 3.5), ("tiers", 5.0)]);
+    for s in &samples[1..] {
+        assert_eq!(s["params"]["floors"], json!(33.0), "pinned");
+        for (name, width) in &widths {
+            let (v, b) = (s["params"][name].as_f64().expect("number"), base["params"][name].as_f64().expect("number"));
+            assert!((v - b).abs() <= 0.1 * width + 0.5 * (*name == "tiers") as u8 as f64 + 1e-9, "{name}: {v} vs {b}");
+        }
+    }
+    assert_eq!(server.record(1), near, "GET returns what POST answered");
+    let again = server.post(body).json();
+    assert_eq!(again["id"], json!(2));
+    assert_eq!(again["sample_params"], near["sample_params"], "deterministic");
+    assert_eq!(again["order"], near["order"]);
+    server.stop();
+}
+
+#[test]
+fn bad_input_is_a_400_unknown_ids_a_404_foreign_hosts_a_403() {
+    let server = Server::start(&petronas(), &["--samples", "10"]);
+    for (path, status) in [
+        ("/api/galleries/7", 404),
+        ("/api/galleries/abc", 404),
+        ("/api/galleries/-1", 404),
+        ("/api/galleries/7/samples/0.png", 404),
+        ("/api/galleries/0/samples/11.png", 404),
+        ("/api/galleries/0/samples/11.glb", 404),
+        ("/api/galleries/0/samples/x.png", 404),
+        ("/api/galleries/0/samples/1.jpg", 404),
+        ("/api/galleries/0/samples/1", 404),
+        ("/no/such/route", 404),
+        ("/api/galleries/0/samples/1.png?size=0", 400),
+        ("/api/galleries/0/samples/1.png?size=abc", 400),
+        ("/api/galleries/0/samples/1.png?size=5000", 400),
+        ("/api/galleries/0/samples/1.png?size=-3", 400),
+        ("/api/galleries/0/samples/1.png?elevation=95", 400),
+        ("/api/galleries/0/samples/1.png?azimuth=nan", 400),
+        ("/api/galleries/0/samples/1.png?azimuth=1e30", 400),
+        ("/api/galleries/0/samples/1.png?colour=red", 400),
+        ("/api/galleries/0/samples/1.glb?size=3", 400),
+        ("/api/render.png?nosuch=1", 400),
+        ("/api/render.png?floors=abc", 400),
+        ("/api/render.png?floors=21.5", 400),
+        ("/api/render.png?footprint=hexagon", 400),
+        ("/api/render.png?skybridge=maybe", 400),
+        ("/api/render.png?start=Blob", 400),
+        ("/api/render.png?start=CubeL", 400),
+        ("/api/render.png?size=99999", 400),
+        ("/api/render.png?%FF%FE=1", 400),
+    ] {
+        assert_error(&server.get(path), status, path);
+    }
+    let long = format!("/api/render.png?floors={}", "1".repeat(10_000));
+    assert_error(&server.get(&long), 400, "a long query");
+
+    for (body, status) in [
+        ("", 400),
+        ("not json", 400),
+        ("[1, 2]", 400),
+        (r#"{"around": 1}"#, 400),
+        (r#"{"parent": 0}"#, 400),
+        (r#"{"parent": -1, "around": 0}"#, 400),
+        (r#"{"parent": 0, "around": 1, "colour": 3}"#, 400),
+        (r#"{"parent": 0, "around": 1, "spread": 2}"#, 400),
+        (r#"{"parent": 0, "around": 1, "spread": -0.1}"#, 400),
+        (r#"{"parent": 0, "around": 1, "spread": "wide"}"#, 400),
+        (r#"{"parent": 0, "around": 1, "samples": 0}"#, 400),
+        (r#"{"parent": 0, "around": 1, "samples": 100000000}"#, 400),
+        (r#"{"parent": 0, "around": 1, "pins": {"nosuch": 1}}"#, 400),
+        (r#"{"parent": 0, "around": 1, "pins": {"floors": "tall"}}"#, 400),
+        (r#"{"parent": 0, "around": 1, "pins": {"floors": [1]}}"#, 400),
+        (r#"{"parent": 0, "around": 1, "pins": {"footprint": "hexagon"}}"#, 400),
+        (r#"{"parent": 9, "around": 1}"#, 404),
+        (r#"{"parent": 0, "around": 11}"#, 404),
+    ] {
+        assert_error(&server.post(body), status, body);
+    }
+    let huge = format!(r#"{{"parent": 0, "around": 1, "pins": {{"floors": "{}"}}}}"#, "4".repeat(100_000));
+    assert_error(&server.post(&huge), 413, "a huge body");
+
+    // DNS rebinding: only the bound address and localhost name this server.
+    let with_host = |host: &str| send(ureq::get(&server.url("/api/galleries/0")).set("Host", host), None);
+    for host in ["evil.example", "evil.example:80", &format!("127.0.0.2:{}", server.port), "127.0.0.1:1"] {
+        assert_error(&with_host(host), 403, host);
+    }
+    assert_error(&send(ureq::get(&server.url("/")).set("Host", "evil.example"), None), 403, "the page too");
+    for host in [format!("localhost:{}", server.port), format!("127.0.0.1:{}", server.port)] {
+        assert_eq!(with_host(&host).status, 200, "{host}");
+    }
+    // After all that the server still works.
+    assert_eq!(server.get("/api/galleries/0/samples/1.png?size=32").image().width(), 32);
+    server.stop();
+}
+
+/// Reads server-sent events until one whose data satisfies `until`; returns all data lines.
+fn read_events(reader: &mut impl BufRead, until: impl Fn(&Value) -> bool) -> Vec<Value> {
+    let mut seen = Vec::new();
+    let mut line = String::new();
+    loop {
+        line.clear();
+        assert!(reader.read_line(&mut line).expect("event stream") > 0, "stream ended; seen {seen:?}");
+        if let Some(data) = line.trim_end().strip_prefix("data:") {
+            let value: Value = serde_json::from_str(data.trim()).expect("event JSON");
+            let done = until(&value);
+            seen.push(value);
+            if done {
+                return seen;
+            }
+        }
+    }
+}
+
+#[test]
+fn events_report_progress_and_a_newer_render_replaces_a_queued_one() {
+    let server = Server::start(&petronas(), &["--samples", "10"]);
+    let stream = ureq::get(&server.url("/api/events")).call().expect("events");
+    assert_eq!(stream.content_type(), "text/event-stream");
+    let mut reader = BufReader::new(stream.into_reader());
+    read_events(&mut reader, |e| e["task"] == "connected");
+
+    // A large gallery keeps the engine busy; two live renders queue behind it.
+    let url = server.url("/api/galleries");
+    let creating = std::thread::spawn(move || {
+        send(
+            ureq::post(&url).set("Content-Type", "application/json"),
+            Some(r#"{"parent": 0, "around": 0, "samples": 400}"#),
+        )
+    });
+    read_events(&mut reader, |e| e["stage"] == "derive + attributes");
+    let older_url = server.url("/api/render.png?floors=30");
+    let older = std::thread::spawn(move || send(ureq::get(&older_url), None));
+    std::thread::sleep(Duration::from_millis(300));
+    let newer = server.get("/api/render.png?floors=31");
+    assert_eq!(newer.image().width(), 256);
+    assert_error(&older.join().expect("older render"), 409, "the replaced render");
+
+    let seen = read_events(&mut reader, |e| e["ready"] == 1);
+    assert!(seen.iter().any(|e| e["stage"] == "thumbnails"), "{seen:?}");
+    assert!(seen.iter().any(|e| e["done"].as_u64().is_some_and(|d| d > 0)), "{seen:?}");
+    let created = creating.join().expect("gallery request");
+    assert_eq!(created.status, 201, "{}", created.text());
+    assert_eq!(created.json()["samples"], json!(401));
+    server.stop();
+}
+
+#[test]
+fn a_variant_folder_is_explored_but_not_resampled() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let rules = thumbgal::grammar::RuleSet::load(Path::new(&petronas())).expect("rules");
+    for (i, floors) in [20.0, 50.0, 80.0].into_iter().enumerate() {
+        let mut values = rules.default_values();
+        values.insert("floors".into(), thumbgal::grammar::Value::Num(floors));
+        let model = rules
+            .derive(&values, thumbgal::grammar::StartShape::RectL, 0, &thumbgal::grammar::Limits::default())
+            .expect("derive");
+        let extras = json!({"params": {"floors": floors}});
+        thumbgal::model::gltf::write_glb(&model, &extras, &dir.path().join(format!("v{i}.glb"))).expect("glb");
+    }
+    let server = Server::start(&dir.path().display().to_string(), &[]);
+    let record = server.record(0);
+    assert_eq!(record["samples"], json!(3));
+    assert_eq!(record["sample_params"][2]["params"]["floors"], json!("80.0"));
+    assert_eq!(server.get("/api/galleries/0/samples/2.glb").status, 200);
+    assert_eq!(server.get("/api/galleries/0/samples/2.png?size=32").image().width(), 32);
+    assert_error(&server.post(r#"{"parent": 0, "around": 1}"#), 400, "resampling variants");
+    assert_error(&server.get("/api/render.png?floors=30"), 400, "rendering parameters of variants");
+    server.stop();
+}
+
+#[test]
+fn the_app_in_headless_chromium() {
+    let server = Server::start(&petronas(), &["--samples", "40"]);
+    let first = server.record(0);
+    let dir = tempfile::tempdir().expect("tempdir");
+    let limit = Duration::from_secs(60);
+    let ring = first["layout"]["ring"].as_array().expect("ring").len();
+
+    let mut page = devtools::Devtools::start(&dir.path().join("profile"), 1400, 1000);
+    page.navigate(&server.url("/"));
+    let all_loaded = "(() => { const t = [...document.querySelectorAll('img.thumb')]; \
+                      return t.length > 0 && t.every(i => i.complete && i.naturalWidth > 0); })()";
+    page.wait_for(all_loaded, "gallery 0's thumbnails load", limit);
+    let shown = page.eval("document.querySelectorAll('img.thumb').length").as_u64().expect("count") as usize;
+    assert!(shown > ring + 1, "the ring ({ring} + the centre) and the cluster rows are shown: {shown} thumbnails");
+
+    // Click the first ring representative: the panel shows its parameters at their precision.
+    let representative = first["layout"]["ring"][0]["sample"].as_u64().expect("ring sample") as usize;
+    page.eval(&format!("document.querySelector('#ring img[data-sample=\"{representative}\"]').click()"));
+    page.wait_for(
+        &format!("document.getElementById('sel-title').textContent.startsWith('Sample {representative} ')"),
+        "the panel shows the clicked sample",
+        limit,
+    );
+    let shown = page.eval(
+        "Object.fromEntries([...document.querySelectorAll('#sel-params tr')].map(r => [r.dataset.name, r.cells[1].textContent]))",
+    );
+    let params = &first["sample_params"][representative]["params"];
+    let space: Value = serde_json::from_str(
+        &String::from_utf8(
+            Command::new(env!("CARGO_BIN_EXE_thumbgal"))
+                .args(["derive", &petronas(), "--list-params", "--json"])
+                .output()
+                .expect("list params")
+                .stdout,
+        )
+        .expect("utf-8"),
+    )
+    .expect("parameter space");
+    for p in space["params"].as_array().expect("params") {
+        let name = p["name"].as_str().expect("name");
+        let expected = match (p["kind"].as_str(), p["min"].as_f64(), p["max"].as_f64()) {
+            (Some(kind @ ("number" | "integer")), Some(min), Some(max)) => {
+                let value = params[name].as_f64().expect("numeric value");
+                format!("{value:.*}", range_decimals(min, max, kind == "integer"))
+            }
+            _ => params[name].as_str().map_or_else(|| params[name].to_string(), str::to_owned),
+        };
+        assert_eq!(shown[name], json!(expected), "{name} in the panel");
+    }
+    assert_eq!(
+        page.eval("document.getElementById('glb').getAttribute('href')"),
+        json!(format!("/api/galleries/0/samples/{representative}.glb"))
+    );
+    page.wait_for(
+        "document.getElementById('turntable').complete && document.getElementById('turntable').naturalWidth === 256",
+        "the selected sample's view loads",
+        limit,
+    );
+
+    // Brushing an axis of the parallel coordinates dims the thumbnails outside it.
+    page.eval(
+        "(() => { const hit = document.querySelector('#parcoords .axis rect.hit'); const b = hit.getBoundingClientRect(); \
+          const at = (type, y) => (type === 'mousedown' ? hit : window).dispatchEvent(new MouseEvent(type, {bubbles: true, clientX: b.x + 5, clientY: y})); \
+          at('mousedown', b.y + 2); at('mousemove', b.y + b.height * 0.4); at('mouseup', b.y + b.height * 0.4); })()",
+    );
+    let kept = page.eval("Number(document.getElementById('filter-count').dataset.kept)").as_u64().expect("kept");
+    assert!(kept < 41, "the brush keeps fewer than all samples ({kept})");
+    assert!(page.eval("document.querySelectorAll('img.thumb.dim').length > 0") == json!(true), "dimmed thumbnails");
+    page.eval("document.querySelector('#parcoords .axis rect.hit').dispatchEvent(new MouseEvent('dblclick', {bubbles: true}))");
+    assert_eq!(page.eval("document.querySelectorAll('img.thumb.dim').length"), json!(0));
+
+    // More like this: a new gallery around the representative, its thumbnails load, and the
+    // URL and the breadcrumbs name it.
+    page.eval("document.getElementById('spread').value = '0.15'; document.getElementById('more-samples').value = '20'");
+    page.eval("document.getElementById('more').click()");
+    page.wait_for("location.search.startsWith('?g=1')", "the URL names the new gallery", limit);
+    page.wait_for(all_loaded, "the new gallery's thumbnails load", limit);
+    assert_eq!(page.eval("document.querySelectorAll('#crumbs a').length"), json!(2));
+    let near = server.record(1);
+    assert_eq!((near["parent"].clone(), near["around"].clone()), (json!(0), json!(representative)));
+    assert_eq!(near["spread"], json!(0.15));
+    assert_eq!(near["samples"], json!(21));
+
+    // Move a slider: the live render shows the new setting.
+    page.wait_for("document.getElementById('live').dataset.state === 'ready'", "the live render", limit);
+    let before = page.eval("document.getElementById('live').src");
+    page.eval(
+        "(() => { const s = document.querySelector('#sliders input[data-param=\"floors\"]'); \
+          s.value = String(Number(s.value) >= 50 ? 21 : 79); s.dispatchEvent(new Event('input')); })()",
+    );
+    page.wait_for(
+        &format!("document.getElementById('live').src !== {before} && document.getElementById('live').dataset.state === 'ready'"),
+        "a new live render after moving a slider",
+        limit,
+    );
+    assert!(page.eval("document.getElementById('live').src").as_str().is_some_and(|s| s.contains("floors=")));
+
+    // The breadcrumb back to gallery 0 reopens it.
+    page.eval("document.querySelector('#crumbs a[data-gallery=\"0\"]').click()");
+    page.wait_for("location.search.startsWith('?g=0')", "back to gallery 0", limit);
+    page.wait_for(all_loaded, "gallery 0's thumbnails again", limit);
+    page.eval(&format!("document.querySelector('#ring img[data-sample=\"{representative}\"]').click()"));
+
+    // Kept under the target folder so that a person can look at what the browser showed.
+    let shot = page.screenshot();
+    let image = image::load_from_memory(&shot).expect("screenshot PNG").to_rgba8();
+    assert_eq!(image.dimensions(), (1400, 1000));
+    let white = image.pixels().filter(|p| p.0[..3] == [255, 255, 255] || p.0[..3] == [250, 250, 250]).count();
+    assert!(white < image.pixels().count() * 97 / 100, "the screenshot is blank");
+    fs::write(Path::new(env!("CARGO_TARGET_TMPDIR")).join("explorer-screenshot.png"), shot).expect("screenshot");
+    drop(page);
+    server.stop();
+}
