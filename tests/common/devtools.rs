@@ -65,7 +65,13 @@ impl Devtools {
             .expect("a page target")
             .to_owned();
         let (socket, _) = tungstenite::connect(page.as_str()).expect("DevTools WebSocket");
-        Devtools { child, socket, next_id: 0 }
+        let mut page = Devtools { child, socket, next_id: 0 };
+        // The window size includes the browser's frame: fix the page's own size.
+        page.call(
+            "Emulation.setDeviceMetricsOverride",
+            json!({"width": width, "height": height, "deviceScaleFactor": 1, "mobile": false}),
+        );
+        page
     }
 
     /// Sends one command and returns its result (events in between are skipped).

@@ -146,7 +146,7 @@ function renderChart(values) {
     chart.append(node('svg:text', { x: 0, y: y + 11, text: ATTRIBUTES[j] }));
     chart.append(node('svg:rect', { x: 90, y, width: 200, height: 13, fill: '#eee' }));
     chart.append(node('svg:rect', { x: 90, y, width: Math.max(0, Math.min(1, v)) * 200, height: 13, fill: '#1f77b4', 'data-attribute': j }));
-    chart.append(node('svg:text', { x: 294, y: y + 11, text: v.toFixed(3) }));
+    chart.append(node('svg:text', { x: 296, y: y + 11, text: v.toFixed(3) }));
   });
 }
 
@@ -280,6 +280,7 @@ function renderParcoords(gallery) {
     const brush = node('svg:rect', { class: 'brush', x: x(i) - 6, width: 12, y: 0, height: 0, visibility: 'hidden' });
     const hit = node('svg:rect', { class: 'hit', x: x(i) - 10, width: 20, y: y(1), height: y(0) - y(1) });
     g.append(brush, hit);
+    svg.append(g);
     let from = null;
     const value = (event) => {
       const box = svg.getBoundingClientRect();
