@@ -116,9 +116,14 @@ impl Answer {
 }
 
 fn send(request: ureq::Request, body: Option<&str>) -> Answer {
-    let response = match body.map_or_else(|| request.clone().call(), |b| request.clone().send_string(b)) {
+    let (method, url) = (request.method().to_owned(), request.url().to_owned());
+    let sent = match body {
+        Some(b) => request.send_string(b),
+        None => request.call(),
+    };
+    let response = match sent {
         Ok(r) | Err(ureq::Error::Status(_, r)) => r,
-        Err(e) => panic!("{} {}: {e}", request.method(), request.url()),
+        Err(e) => panic!("{method} {url}: {e}"),
     };
     let status = response.status();
     let content_type = response.content_type().to_owned();

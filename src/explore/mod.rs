@@ -54,8 +54,9 @@ pub enum ExploreError {
     Cancelled,
     #[error("the engine thread has stopped")]
     EngineStopped,
+    /// Boxed: a sample error is large and rare, the others travel on every request.
     #[error("{0}")]
-    Sample(#[from] SampleError),
+    Sample(Box<SampleError>),
     #[error("{0}")]
     Engine(String),
     #[error("{0}")]
@@ -66,15 +67,23 @@ pub enum ExploreError {
     Png(#[from] image::ImageError),
 }
 
+impl From<SampleError> for ExploreError {
+    fn from(e: SampleError) -> Self {
+        ExploreError::Sample(Box::new(e))
+    }
+}
+
 impl ExploreError {
     /// Whether the requester's input caused it (a rule that fails for these parameters, a model
     /// too large for the device) rather than the engine or the server.
     pub fn is_bad_input(&self) -> bool {
         match self {
             ExploreError::BadRequest(_) => true,
-            ExploreError::Sample(SampleError::Gpu(g)) => g.is_bad_input(),
-            ExploreError::Sample(SampleError::WorkerPanicked | SampleError::Io { .. }) => false,
-            ExploreError::Sample(_) => true,
+            ExploreError::Sample(e) => match e.as_ref() {
+                SampleError::Gpu(g) => g.is_bad_input(),
+                SampleError::WorkerPanicked | SampleError::Io { .. } => false,
+                _ => true,
+            },
             _ => false,
         }
     }
