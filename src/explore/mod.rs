@@ -142,14 +142,6 @@ impl Gallery {
         self.data.best_view.best().viewpoint
     }
 
-    pub fn len(&self) -> usize {
-        self.data.samples.len()
-    }
-
-    pub fn is_empty(&self) -> bool {
-        self.data.samples.is_empty()
-    }
-
     fn cached_png(&self, key: PngKey) -> Option<Arc<Vec<u8>>> {
         self.pngs.lock().ok().and_then(|c| c.get(&key).cloned())
     }

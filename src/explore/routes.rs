@@ -164,7 +164,7 @@ async fn sample_file(
     let (index, extension) =
         file.rsplit_once('.').ok_or_else(|| ExploreError::NotFound(format!("no file `{file}`")))?;
     let index = parse_id(index, "sample")?;
-    if index >= gallery.len() {
+    if index >= gallery.data.samples.len() {
         return Err(ExploreError::NotFound(format!("gallery {} has no sample {index}", gallery.id)));
     }
     match extension {
