@@ -272,6 +272,24 @@ impl SampleSource {
         }
     }
 
+    /// Decimal places that show each parameter (in [`Self::param_names`] order) at about a
+    /// hundredth of its range; `None` where there is no range (enums, variant sets).
+    pub fn param_decimals(&self) -> Vec<Option<usize>> {
+        match self {
+            SampleSource::Rules { rules, .. } => rules
+                .params()
+                .iter()
+                .map(|p| match &p.kind {
+                    crate::grammar::ParamKind::Numeric { min, max, integer } => {
+                        Some(crate::grammar::range_decimals(*min, *max, *integer))
+                    }
+                    crate::grammar::ParamKind::Enum { .. } => None,
+                })
+                .collect(),
+            SampleSource::Variants { param_names, .. } => vec![None; param_names.len()],
+        }
+    }
+
     /// Derives (or loads) sample `index`.
     pub fn model(&self, index: usize) -> Result<Model, SampleError> {
         match self {

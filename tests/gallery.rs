@@ -129,9 +129,31 @@ fn small_run_makes_every_output_file() {
     let left: Vec<String> = std::fs::read_dir(&out)
         .expect("read out")
         .map(|e| e.expect("entry").file_name().to_string_lossy().into_owned())
-        .filter(|n| !OUTPUTS.contains(&n.as_str()))
+        .filter(|n| !OUTPUTS.contains(&n.as_str()) && n != "design-explorer" && n != "models")
         .collect();
     assert!(left.is_empty(), "files besides the report: {left:?}");
+    // Design Explorer's input: in:/out:/img columns, one row and one image per sample.
+    let csv = std::fs::read_to_string(out.join("design-explorer/data.csv")).expect("data.csv");
+    let mut lines = csv.lines();
+    let head: Vec<&str> = lines.next().expect("header").split(',').collect();
+    assert_eq!(head.first(), Some(&"in:start_shape"), "{head:?}");
+    assert!(head.iter().any(|c| c.starts_with("in:") && *c != "in:start_shape"), "{head:?}");
+    assert!(head.ends_with(&["out:a8", "out:cluster", "img"]), "{head:?}");
+    let rows: Vec<&str> = lines.collect();
+    assert_eq!(rows.len(), 41, "the default and the 40 samples");
+    for row in &rows {
+        let img = row.rsplit(',').next().expect("img");
+        let bytes = std::fs::read(out.join("design-explorer").join(img)).unwrap_or_else(|e| panic!("{img}: {e}"));
+        assert!(bytes.starts_with(b"\x89PNG"), "{img} is not a PNG");
+    }
+    // The default and every ring representative as .glb, linked from index.html.
+    let glb = std::fs::read(out.join("models/sample-0.glb")).expect("the default's model");
+    assert!(glb.starts_with(b"glTF"), "sample-0.glb is not binary glTF");
+    let html = std::fs::read_to_string(out.join("index.html")).expect("index.html");
+    assert!(
+        html.contains("href=\"models/sample-0.glb\"") && html.contains("id=\"sample-0\""),
+        "index.html links models"
+    );
     for (name, magic) in [("gallery.png", &b"\x89PNG"[..]), ("clusters.png", b"\x89PNG")] {
         assert!(std::fs::read(out.join(name)).expect(name).starts_with(magic), "{name} is not a PNG");
     }

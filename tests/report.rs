@@ -12,6 +12,7 @@ use std::time::{Duration, Instant};
 mod browser;
 
 use browser::{headless, CHROMIUM};
+use glam::Vec3;
 use image::{Rgba, RgbaImage};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -22,6 +23,7 @@ use thumbgal::cluster::{cluster, KMeansConfig, CLUSTER_WEIGHTS};
 use thumbgal::gallery::report::{write_report, ReportError, ReportFolder};
 use thumbgal::gallery::{GalleryData, SampleRecord, Thumbnail, Thumbnails};
 use thumbgal::layout::{layout, LayoutConfig};
+use thumbgal::model::{Model, DEFAULT_COLOR};
 use thumbgal::pca::Pca;
 
 const FILES: [&str; 7] =
@@ -85,6 +87,7 @@ fn synthetic(n: usize, k: usize, seed: u64) -> GalleryData {
         seed,
         resolution: 128,
         param_names: PARAM_NAMES.iter().map(|s| s.to_string()).collect(),
+        param_decimals: vec![Some(2), None, None],
         samples,
         best_view,
         clustering,
@@ -92,6 +95,8 @@ fn synthetic(n: usize, k: usize, seed: u64) -> GalleryData {
         order,
         layout: gallery_layout,
         thumbnails: Thumbnails { center: solid(config.center_size, 0), ring, cluster_rows },
+        sample_images: (0..n).map(|i| solid(16, i).image).collect(),
+        models: vec![(0, Model::new().with_box(Vec3::ZERO, Vec3::ONE, "wall", DEFAULT_COLOR))],
         timings_ms: vec![("derive".into(), 12.5), ("attributes".into(), 40.25), ("cluster".into(), 3.0)],
     }
 }
@@ -149,13 +154,28 @@ fn every_file_is_written_and_parses() {
     let out = dir.path().join("nested/out");
     let paths = write_report(&data, &out).expect("report");
     let mut expected: Vec<PathBuf> = FILES.iter().map(|f| out.join(f)).collect();
+    expected.push(out.join("design-explorer/data.csv"));
+    expected.extend((0..40).map(|i| out.join(format!("design-explorer/sample-{i}.png"))));
+    expected.push(out.join("models/sample-0.glb"));
     let mut got = paths.clone();
     expected.sort();
     got.sort();
     assert_eq!(got, expected);
-    let mut names: Vec<String> = FILES.iter().map(|s| s.to_string()).collect();
+    let mut names: Vec<String> =
+        FILES.iter().map(|s| s.to_string()).chain(["design-explorer".into(), "models".into()]).collect();
     names.sort();
     assert_eq!(entries(&out), names, "only the report files, no temporaries");
+    // Design Explorer's columns, quoted like samples.csv, one image name per row.
+    let explorer = fs::read_to_string(out.join("design-explorer/data.csv")).expect("data.csv");
+    let rows = parse_csv(&explorer);
+    assert_eq!(rows[0][0], "in:start_shape");
+    assert_eq!(rows[0][1..4], ["in:height", "in:roof, style", "in:note \"quoted\""]);
+    assert_eq!(rows[0][rows[0].len() - 3..], ["out:a8", "out:cluster", "img"]);
+    assert_eq!(rows.len(), 41);
+    assert!(rows[1..].iter().enumerate().all(|(i, r)| r.last() == Some(&format!("sample-{i}.png"))));
+    assert!(fs::read(out.join("models/sample-0.glb")).expect("glb").starts_with(b"glTF"));
+    let html = fs::read_to_string(out.join("index.html")).expect("index.html");
+    assert!(html.contains("usemap=\"#gallery-map\"") && html.contains("href=\"#sample-0\""), "gallery thumbnails link");
 
     let gallery = decode(&out.join("gallery.png"));
     assert_eq!(gallery.dimensions(), (data.layout.width, data.layout.height));
@@ -283,14 +303,19 @@ fn a_folder_in_a_files_place_fails_before_anything_is_replaced() {
     let dir = tempfile::tempdir().expect("tempdir");
     let out = dir.path().join("out");
     write_report(&synthetic(30, 4, 9), &out).expect("first run");
-    let before: Vec<(String, Vec<u8>)> =
-        entries(&out).into_iter().map(|n| (n.clone(), fs::read(out.join(&n)).expect("read"))).collect();
+    let before: Vec<(String, Vec<u8>)> = entries(&out)
+        .into_iter()
+        .filter(|n| n != "design-explorer" && n != "models")
+        .map(|n| (n.clone(), fs::read(out.join(&n)).expect("read")))
+        .collect();
     // A non-empty folder where gallery.json goes: a file cannot be renamed over it.
     fs::remove_file(out.join("gallery.json")).expect("remove");
     fs::create_dir_all(out.join("gallery.json/keep")).expect("mkdir");
     let err = write_report(&synthetic(20, 4, 3), &out).expect_err("gallery.json is a folder");
     assert!(err.to_string().contains("gallery.json"), "the message names the file: {err}");
-    assert_eq!(entries(&out), before.iter().map(|(n, _)| n.clone()).collect::<Vec<_>>(), "no temporaries left");
+    let files_after: Vec<String> =
+        entries(&out).into_iter().filter(|n| n != "design-explorer" && n != "models").collect();
+    assert_eq!(files_after, before.iter().map(|(n, _)| n.clone()).collect::<Vec<_>>(), "no temporaries left");
     for (name, bytes) in before.iter().filter(|(n, _)| n != "gallery.json") {
         assert!(fs::read(out.join(name)).expect("read") == *bytes, "{name} was replaced by the failed run");
     }
@@ -441,4 +466,15 @@ fn the_page_loads_every_image_in_headless_chromium() {
     assert!(white < total * 98 / 100, "the screenshot is blank: {white} of {total} pixels white");
     let first = *image.get_pixel(0, 0);
     assert!(image.pixels().any(|p| *p != first), "the screenshot is uniform");
+}
+
+#[test]
+fn a_report_subfolder_holding_other_files_is_never_replaced() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("out");
+    write_report(&synthetic(12, 3, 5), &out).expect("first run");
+    fs::write(out.join("models/notes.txt"), b"mine").expect("write");
+    let err = write_report(&synthetic(12, 3, 6), &out).expect_err("models/ holds a file of the user's");
+    assert!(matches!(err, ReportError::NotAReport { .. }) && err.to_string().contains("models/notes.txt"), "{err}");
+    assert_eq!(fs::read(out.join("models/notes.txt")).expect("kept"), b"mine");
 }

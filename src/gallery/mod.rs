@@ -1,8 +1,8 @@
 //! The gallery: what one run of `thumbgal gallery` produced, and the report written from it.
 //!
 //! [`GalleryData`] is the whole run record, assembled by the pipeline (sampling → attributes →
-//! clustering → layout → thumbnails); [`report::write_report`] turns it into the files of
-//! SPEC §8 and nothing reaches back upstream.
+//! clustering → layout → thumbnails); [`report::write_report`] turns it into the report's
+//! files and nothing reaches back upstream.
 
 pub mod pipeline;
 pub mod report;
@@ -13,6 +13,7 @@ use crate::attributes::AttributeVector;
 use crate::bestview::BestView;
 use crate::cluster::Clustering;
 use crate::layout::GalleryLayout;
+use crate::model::Model;
 
 /// One sampled model (sample 0 is the default model).
 #[derive(Clone, Debug)]
@@ -52,6 +53,8 @@ pub struct GalleryData {
     pub seed: u64,
     pub resolution: u32,
     pub param_names: Vec<String>,
+    /// Decimal places the report shows each parameter with (`None`: as it is).
+    pub param_decimals: Vec<Option<usize>>,
     pub samples: Vec<SampleRecord>,
     pub best_view: BestView,
     pub clustering: Clustering,
@@ -61,6 +64,11 @@ pub struct GalleryData {
     pub order: Vec<usize>,
     pub layout: GalleryLayout,
     pub thumbnails: Thumbnails,
+    /// One small image of every sample, in index order (for Design Explorer).
+    pub sample_images: Vec<RgbaImage>,
+    /// The shown models (the default and the ring representatives) by sample index, for
+    /// their `.glb` files.
+    pub models: Vec<(usize, Model)>,
     /// Wall time per stage, in pipeline order.
     pub timings_ms: Vec<(String, f64)>,
 }

@@ -9,7 +9,7 @@ use crate::cluster::{cluster, KMeansConfig, CLUSTER_WEIGHTS};
 use crate::gpu::{AttributeEngine, Job, PreparedMesh};
 use crate::layout::{layout, LayoutConfig};
 use crate::pca::Pca;
-use crate::sampling::{analyze_samples, ReducePath, SampleError, SampleSource};
+use crate::sampling::{analyze_samples, ReducePath, SampleError, SampleSource, MAX_SAMPLE_BATCH};
 
 #[derive(Clone, Debug)]
 pub struct GalleryConfig {
@@ -32,6 +32,9 @@ impl Default for GalleryConfig {
 
 /// Members shown per cluster row of `clusters.png`.
 pub const CLUSTER_ROW_MEMBERS: usize = 8;
+
+/// Side in pixels of the per-sample images of `design-explorer/`.
+pub const SAMPLE_IMAGE_SIZE: u32 = 96;
 
 /// Progress of a run, for progress bars.
 #[derive(Clone, Copy, Debug)]
@@ -131,6 +134,23 @@ pub fn run_gallery(
     let flat_rows: Vec<usize> = rows.iter().flatten().copied().collect();
     let mut row_images = render(&flat_rows, row_size)?.into_iter();
     let cluster_rows: Vec<Vec<Thumbnail>> = rows.iter().map(|r| row_images.by_ref().take(r.len()).collect()).collect();
+    drop(render);
+    drop(refs);
+    drop(meshes);
+    // Design Explorer shows an image of every sample: small, rendered in chunks so only a
+    // chunk's meshes are held at once.
+    let mut sample_images = Vec::with_capacity(source.len());
+    let all: Vec<usize> = (0..source.len()).collect();
+    for chunk in all.chunks(MAX_SAMPLE_BATCH) {
+        let meshes = source.prepare(chunk)?;
+        let refs: Vec<&PreparedMesh> = meshes.iter().collect();
+        let jobs: Vec<Job> = meshes.iter().enumerate().map(|(i, m)| Job::framing(i, m.sphere, viewpoint)).collect();
+        sample_images.extend(engine.render_thumbnails(&refs, &jobs, SAMPLE_IMAGE_SIZE)?);
+    }
+    let models = std::iter::once(0)
+        .chain(order.iter().copied())
+        .map(|s| source.model(s).map(|m| (s, m)))
+        .collect::<Result<Vec<_>, _>>()?;
     timings.push(("thumbnails".into(), ms(t)));
     progress(ProgressEvent::Finish);
 
@@ -148,6 +168,7 @@ pub fn run_gallery(
         seed: config.seed,
         resolution: config.resolution,
         param_names,
+        param_decimals: source.param_decimals(),
         samples,
         best_view,
         clustering,
@@ -159,6 +180,8 @@ pub fn run_gallery(
             ring,
             cluster_rows,
         },
+        sample_images,
+        models,
         timings_ms: timings,
     })
 }

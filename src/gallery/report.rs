@@ -19,10 +19,12 @@ use image::codecs::png::PngEncoder;
 use image::{imageops, DynamicImage, ExtendedColorType, ImageEncoder, Rgba, RgbaImage};
 use serde::ser::{Serialize, Serializer};
 
-use super::GalleryData;
+use super::{GalleryData, SampleRecord};
 use crate::attributes::ATTRIBUTE_NAMES;
 use crate::files::{self, StagingDir};
 use crate::layout::Rect;
+use crate::model::gltf::encode_glb;
+use crate::model::Model;
 
 pub const GALLERY_PNG: &str = "gallery.png";
 pub const CLUSTERS_PNG: &str = "clusters.png";
@@ -32,10 +34,38 @@ pub const INDEX_HTML: &str = "index.html";
 pub const SAMPLES_CSV: &str = "samples.csv";
 pub const GALLERY_JSON: &str = "gallery.json";
 
-/// The files of a report: an existing folder holding only these (and temporaries) is a previous
-/// report that a new run may replace.
+/// Design Explorer's input: `data.csv` and one image per sample beside it.
+pub const DESIGN_EXPLORER_DIR: &str = "design-explorer";
+pub const DESIGN_EXPLORER_CSV: &str = "data.csv";
+/// The shown models as `.glb` files, `sample-N.glb`.
+pub const MODELS_DIR: &str = "models";
+
+/// The files of a report: an existing folder holding only these, the two subfolders of
+/// [`report_subfolder_entry`] and temporaries is a previous report that a new run may replace.
 pub const REPORT_FILES: [&str; 7] =
     [GALLERY_PNG, CLUSTERS_PNG, PCA_SVG, BESTVIEW_SVG, INDEX_HTML, SAMPLES_CSV, GALLERY_JSON];
+
+/// Whether `name` in report subfolder `dir` is a file a report writes there.
+pub fn report_subfolder_entry(dir: &str, name: &str) -> bool {
+    let numbered = |prefix: &str, ext: &str| {
+        name.strip_prefix(prefix)
+            .and_then(|rest| rest.strip_suffix(ext))
+            .is_some_and(|n| !n.is_empty() && n.bytes().all(|b| b.is_ascii_digit()))
+    };
+    match dir {
+        DESIGN_EXPLORER_DIR => name == DESIGN_EXPLORER_CSV || numbered("sample-", ".png"),
+        MODELS_DIR => numbered("sample-", ".glb"),
+        _ => false,
+    }
+}
+
+fn sample_image_name(index: usize) -> String {
+    format!("sample-{index}.png")
+}
+
+fn model_name(index: usize) -> String {
+    format!("sample-{index}.glb")
+}
 
 #[derive(Debug, thiserror::Error)]
 pub enum ReportError {
@@ -75,15 +105,30 @@ impl ReportFolder {
     /// paths.
     pub fn write(self, data: &GalleryData) -> Result<Vec<PathBuf>, ReportError> {
         let at = |name: &str| self.out_dir.join(name);
-        let files: Vec<(&str, Vec<u8>)> = vec![
-            (GALLERY_PNG, encode_canvas(gallery_image(data, &at(GALLERY_PNG))?, &at(GALLERY_PNG))?),
-            (CLUSTERS_PNG, encode_canvas(clusters_image(data, &at(CLUSTERS_PNG))?, &at(CLUSTERS_PNG))?),
-            (PCA_SVG, pca_svg(data, &at(PCA_SVG))?.into_bytes()),
-            (BESTVIEW_SVG, bestview_svg(data, &at(BESTVIEW_SVG))?.into_bytes()),
-            (SAMPLES_CSV, samples_csv(data, &at(SAMPLES_CSV))?.into_bytes()),
-            (GALLERY_JSON, gallery_json(data, &at(GALLERY_JSON))?),
-            (INDEX_HTML, index_html(data, &at(INDEX_HTML))?.into_bytes()),
+        let mut files: Vec<(String, Vec<u8>)> = vec![
+            (GALLERY_PNG.into(), encode_canvas(gallery_image(data, &at(GALLERY_PNG))?, &at(GALLERY_PNG))?),
+            (CLUSTERS_PNG.into(), encode_canvas(clusters_image(data, &at(CLUSTERS_PNG))?, &at(CLUSTERS_PNG))?),
+            (PCA_SVG.into(), pca_svg(data, &at(PCA_SVG))?.into_bytes()),
+            (BESTVIEW_SVG.into(), bestview_svg(data, &at(BESTVIEW_SVG))?.into_bytes()),
+            (SAMPLES_CSV.into(), samples_csv(data, &at(SAMPLES_CSV))?.into_bytes()),
+            (GALLERY_JSON.into(), gallery_json(data, &at(GALLERY_JSON))?),
+            (INDEX_HTML.into(), index_html(data, &at(INDEX_HTML))?.into_bytes()),
         ];
+        let explorer_csv = format!("{DESIGN_EXPLORER_DIR}/{DESIGN_EXPLORER_CSV}");
+        files.push((explorer_csv.clone(), design_explorer_csv(data, &at(&explorer_csv))?.into_bytes()));
+        for (index, image) in data.sample_images.iter().enumerate() {
+            let name = format!("{DESIGN_EXPLORER_DIR}/{}", sample_image_name(index));
+            let bytes = encode_canvas(image.clone(), &at(&name))?;
+            files.push((name, bytes));
+        }
+        for (index, model) in &data.models {
+            let name = format!("{MODELS_DIR}/{}", model_name(*index));
+            files.push((name.clone(), model_glb(data, *index, model, &at(&name))?));
+        }
+        for dir in [DESIGN_EXPLORER_DIR, MODELS_DIR] {
+            let path = self.staging.path().join(dir);
+            fs::create_dir(&path).map_err(|source| ReportError::CreateDir { path: at(dir), source })?;
+        }
         for (name, bytes) in &files {
             let path = self.staging.path().join(name);
             files::write_synced(&path, bytes).map_err(|source| ReportError::Write { path: at(name), source })?;
@@ -120,9 +165,27 @@ fn check_out_dir(out_dir: &Path) -> Result<(), ReportError> {
     for entry in entries {
         let entry = entry.map_err(|source| ReportError::CreateDir { path: out_dir.to_path_buf(), source })?;
         let name = entry.file_name().to_string_lossy().into_owned();
-        let is_file = entry.file_type().is_ok_and(|t| t.is_file());
-        if !(is_file && (REPORT_FILES.contains(&name.as_str()) || files::is_temporary_name(&name))) {
+        let kind = entry.file_type().ok();
+        let is_file = kind.is_some_and(|t| t.is_file());
+        let is_dir = kind.is_some_and(|t| t.is_dir());
+        if is_dir && (name == DESIGN_EXPLORER_DIR || name == MODELS_DIR) {
+            check_report_subfolder(&entry.path(), &name).map_err(not_a_report)?;
+        } else if !(is_file && (REPORT_FILES.contains(&name.as_str()) || files::is_temporary_name(&name))) {
             return Err(not_a_report(format!("holds `{name}`, which is not a report file")));
+        }
+    }
+    Ok(())
+}
+
+/// A report subfolder may hold only the files a report writes there.
+fn check_report_subfolder(path: &Path, dir: &str) -> Result<(), String> {
+    let entries = fs::read_dir(path).map_err(|e| format!("has a `{dir}` folder that cannot be read: {e}"))?;
+    for entry in entries {
+        let entry = entry.map_err(|e| format!("has a `{dir}` folder that cannot be read: {e}"))?;
+        let name = entry.file_name().to_string_lossy().into_owned();
+        let is_file = entry.file_type().is_ok_and(|t| t.is_file());
+        if !(is_file && report_subfolder_entry(dir, &name)) {
+            return Err(format!("holds `{dir}/{name}`, which is not a report file"));
         }
     }
     Ok(())
@@ -667,11 +730,73 @@ fn csv_field(text: &str) -> Cow<'_, str> {
 
 /// One row per sample: index, start shape, parameters, cluster, a1..a8 (cluster variant).
 /// Floats use `Display`, the shortest text that reads back to the same f32.
-fn samples_csv(data: &GalleryData, path: &Path) -> Result<String, ReportError> {
+/// Every sample with its cluster, after checking that the record agrees with itself.
+fn samples_with_clusters<'a>(
+    data: &'a GalleryData,
+    path: &Path,
+) -> Result<impl Iterator<Item = (&'a SampleRecord, usize)>, ReportError> {
     let assignment = &data.clustering.assignment;
     if assignment.len() != data.samples.len() {
         return Err(inconsistent(path, format!("{} assignments for {} samples", assignment.len(), data.samples.len())));
     }
+    if let Some(sample) = data.samples.iter().find(|s| s.params.len() != data.param_names.len()) {
+        return Err(inconsistent(
+            path,
+            format!(
+                "sample {} has {} parameter values for {} names",
+                sample.index,
+                sample.params.len(),
+                data.param_names.len()
+            ),
+        ));
+    }
+    Ok(data.samples.iter().zip(assignment.iter().copied()))
+}
+
+/// `design-explorer/data.csv`: Design Explorer's columns, `in:` per parameter (the start shape
+/// included), `out:` per attribute and the cluster, `img` the sample's image beside it.
+fn design_explorer_csv(data: &GalleryData, path: &Path) -> Result<String, ReportError> {
+    if data.sample_images.len() != data.samples.len() {
+        return Err(inconsistent(
+            path,
+            format!("{} images for {} samples", data.sample_images.len(), data.samples.len()),
+        ));
+    }
+    let mut out = String::from("in:start_shape");
+    for name in &data.param_names {
+        let _ = write!(out, ",{}", csv_field(&format!("in:{name}")));
+    }
+    for j in 1..=ATTRIBUTE_NAMES.len() {
+        let _ = write!(out, ",out:a{j}");
+    }
+    out.push_str(",out:cluster,img\n");
+    for (sample, cluster) in samples_with_clusters(data, path)? {
+        out.push_str(&csv_field(&sample.start_shape));
+        for value in &sample.params {
+            let _ = write!(out, ",{}", csv_field(value));
+        }
+        for a in sample.vector.0 {
+            let _ = write!(out, ",{a}");
+        }
+        let _ = writeln!(out, ",{cluster},{}", sample_image_name(sample.index));
+    }
+    Ok(out)
+}
+
+/// A shown model as `.glb`, its parameters and start shape in the scene's extras.
+fn model_glb(data: &GalleryData, index: usize, model: &Model, path: &Path) -> Result<Vec<u8>, ReportError> {
+    let sample = data
+        .samples
+        .get(index)
+        .ok_or_else(|| inconsistent(path, format!("model of sample {index} of {}", data.samples.len())))?;
+    let params: serde_json::Map<String, serde_json::Value> =
+        data.param_names.iter().cloned().zip(sample.params.iter().map(|v| serde_json::json!(v))).collect();
+    let extras = serde_json::json!({"params": params, "start_shape": sample.start_shape, "sample": index});
+    encode_glb(model, &extras, path).map_err(|e| inconsistent(path, e.to_string()))
+}
+
+fn samples_csv(data: &GalleryData, path: &Path) -> Result<String, ReportError> {
+    let rows = samples_with_clusters(data, path)?;
     let mut out = String::from("index,start_shape");
     for name in &data.param_names {
         out.push(',');
@@ -682,18 +807,7 @@ fn samples_csv(data: &GalleryData, path: &Path) -> Result<String, ReportError> {
         let _ = write!(out, ",a{j}");
     }
     out.push('\n');
-    for (sample, cluster) in data.samples.iter().zip(assignment) {
-        if sample.params.len() != data.param_names.len() {
-            return Err(inconsistent(
-                path,
-                format!(
-                    "sample {} has {} parameter values for {} names",
-                    sample.index,
-                    sample.params.len(),
-                    data.param_names.len()
-                ),
-            ));
-        }
+    for (sample, cluster) in rows {
         let _ = write!(out, "{},{}", sample.index, csv_field(&sample.start_shape));
         for value in &sample.params {
             out.push(',');
@@ -869,6 +983,14 @@ const IMAGE_CHECK: &str = "window.addEventListener('load', function () {\n\
   document.body.setAttribute('data-images-failed', failed.map(function (i) { return i.getAttribute('src'); }).join(' '));\n\
 });";
 
+/// `value` with `decimals` places when it is a number and a precision is known, else as it is.
+fn rounded(value: &str, decimals: Option<usize>) -> String {
+    match (decimals, value.parse::<f64>()) {
+        (Some(d), Ok(v)) if v.is_finite() => format!("{v:.d$}"),
+        _ => value.to_owned(),
+    }
+}
+
 fn row(out: &mut String, cells: &[(&str, bool)]) {
     out.push_str("<tr>");
     for (text, numeric) in cells {
@@ -911,11 +1033,26 @@ fn index_html(data: &GalleryData, path: &Path) -> Result<String, ReportError> {
     }
     out.push_str("</table>\n");
 
+    // Each thumbnail of gallery.png links to its representative's row below.
+    let mut map = String::from("<map name=\"gallery-map\">");
+    let areas = std::iter::once((data.layout.center, 0))
+        .chain(data.layout.ring.iter().map(|s| s.rect).zip(data.order.iter().copied()));
+    for (r, sample) in areas {
+        let _ = write!(
+            map,
+            "<area shape=\"rect\" coords=\"{},{},{},{}\" href=\"#sample-{sample}\" alt=\"sample {sample}\">",
+            r.x,
+            r.y,
+            r.x + r.width,
+            r.y + r.height
+        );
+    }
+    map.push_str("</map>\n");
     let _ = write!(
         out,
         "<h2>Gallery</h2>\n<p>The default model in the centre; around it one representative per other cluster, \
          clockwise from 12 o'clock in the order of their PCA direction from the default.</p>\n\
-         <img src=\"{GALLERY_PNG}\" alt=\"thumbnail gallery\">\n\
+         <img src=\"{GALLERY_PNG}\" alt=\"thumbnail gallery\" usemap=\"#gallery-map\">\n{map}\
          <h2>Clusters</h2>\n<p>One row per cluster, largest first; the bar is proportional to the cluster's size, \
          the members are ordered by distance to the cluster centre.</p>\n\
          <img src=\"{CLUSTERS_PNG}\" alt=\"cluster rows\">\n\
@@ -925,6 +1062,7 @@ fn index_html(data: &GalleryData, path: &Path) -> Result<String, ReportError> {
     out.push_str("<h2>Representatives</h2>\n<table>\n");
     let mut columns = vec!["ring slot", "sample", "cluster", "cluster size", "start shape"];
     columns.extend(data.param_names.iter().map(String::as_str));
+    columns.push("model");
     header(&mut out, &columns);
     let shown = std::iter::once(("centre".to_string(), 0))
         .chain(data.order.iter().enumerate().map(|(slot, &s)| ((slot + 1).to_string(), s)));
@@ -941,8 +1079,18 @@ fn index_html(data: &GalleryData, path: &Path) -> Result<String, ReportError> {
         let (index, cluster, size) = (sample.index.to_string(), cluster.to_string(), size.to_string());
         let mut cells =
             vec![(slot.as_str(), false), (&index, true), (&cluster, true), (&size, true), (&sample.start_shape, false)];
-        cells.extend(sample.params.iter().map(|p| (p.as_str(), true)));
-        row(&mut out, &cells);
+        let shown: Vec<String> = sample.params.iter().zip(&data.param_decimals).map(|(p, d)| rounded(p, *d)).collect();
+        cells.extend(shown.iter().map(|p| (p.as_str(), true)));
+        // The row is the representative's anchor; its model is linked in the last cell.
+        let mut cells_html = String::new();
+        row(&mut cells_html, &cells);
+        let model = if data.models.iter().any(|(i, _)| *i == sample_index) {
+            format!("<td><a href=\"{MODELS_DIR}/{0}\">{0}</a></td>", model_name(sample_index))
+        } else {
+            "<td></td>".to_owned()
+        };
+        let cells_html = cells_html.trim_end().trim_start_matches("<tr>").trim_end_matches("</tr>");
+        let _ = writeln!(out, "<tr id=\"sample-{sample_index}\">{cells_html}{model}</tr>");
     }
     out.push_str("</table>\n");
 
@@ -984,7 +1132,9 @@ fn index_html(data: &GalleryData, path: &Path) -> Result<String, ReportError> {
     let _ = write!(
         out,
         "<h2>Data</h2>\n<p><a href=\"{SAMPLES_CSV}\">{SAMPLES_CSV}</a> (every sample's parameters, cluster and \
-         attribute vector) · <a href=\"{GALLERY_JSON}\">{GALLERY_JSON}</a> (the run record)</p>\n\
+         attribute vector) · <a href=\"{GALLERY_JSON}\">{GALLERY_JSON}</a> (the run record) · \
+         <a href=\"{DESIGN_EXPLORER_DIR}/{DESIGN_EXPLORER_CSV}\">{DESIGN_EXPLORER_DIR}/</a> (every sample for \
+         Design Explorer: <code>in:</code> parameters, <code>out:</code> attributes and cluster, one image each)</p>\n\
          <script>\n{IMAGE_CHECK}\n</script>\n</body>\n</html>\n"
     );
     Ok(out)
