@@ -333,7 +333,17 @@ fn sigkill_leaves_the_previous_report_and_the_next_run_removes_the_stale_tempora
     assert_eq!(names(dir.path()), [format!(".notes.{dead}.tmp"), "out".to_owned()]);
     assert_eq!(
         names(&out),
-        ["bestview.svg", "clusters.png", "gallery.json", "gallery.png", "index.html", "pca.svg", "samples.csv"]
+        [
+            "bestview.svg",
+            "clusters.png",
+            "design-explorer",
+            "gallery.json",
+            "gallery.png",
+            "index.html",
+            "models",
+            "pca.svg",
+            "samples.csv"
+        ]
     );
 }
 
