@@ -89,6 +89,16 @@ pub struct Allocation {
     shared: bool,
 }
 
+/// What a buffer needs: its requirements, the memory type its placement chose, whether the
+/// host maps it, and the device's `nonCoherentAtomSize`.
+#[derive(Clone, Copy, Debug)]
+pub struct BufferMemoryRequest {
+    pub requirements: vk::MemoryRequirements,
+    pub memory_type: u32,
+    pub mapped: bool,
+    pub atom: u64,
+}
+
 /// The blocks of one context. Blocks are freed as soon as their last buffer is.
 #[derive(Default)]
 pub struct BlockAllocator {
@@ -102,18 +112,16 @@ unsafe impl Send for BlockAllocator {}
 unsafe impl Sync for BlockAllocator {}
 
 impl BlockAllocator {
-    /// Memory for a buffer with `requirements` in `memory_type`, mapped if `mapped`.
-    /// `allocate_memory` makes a new `VkDeviceMemory` of the given size (dedicated or block).
+    /// Memory for `request`. `allocate_memory` makes a new `VkDeviceMemory` of the given size
+    /// (dedicated or a block) of the request's type; `free_memory` undoes it.
     pub fn allocate(
         &self,
         device: &ash::Device,
-        requirements: vk::MemoryRequirements,
-        memory_type: u32,
-        mapped: bool,
-        atom: u64,
+        request: BufferMemoryRequest,
         allocate_memory: impl Fn(u64) -> Result<vk::DeviceMemory, GpuError>,
         free_memory: impl Fn(vk::DeviceMemory, u64),
     ) -> Result<Allocation, GpuError> {
+        let BufferMemoryRequest { requirements, memory_type, mapped, atom } = request;
         let align = if mapped { requirements.alignment.max(atom) } else { requirements.alignment }.max(1);
         let size = if mapped { requirements.size.next_multiple_of(atom.max(1)) } else { requirements.size };
         if size >= DEDICATED_FROM {

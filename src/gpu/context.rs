@@ -8,7 +8,7 @@ use std::sync::Mutex;
 use ash::ext::debug_utils;
 use ash::vk;
 
-use super::allocator::{Allocation, BlockAllocator};
+use super::allocator::{Allocation, BlockAllocator, BufferMemoryRequest};
 use super::memory::{place, MemoryModel, MemoryTable, MemoryUse, Placement, Transfer};
 use super::{GpuError, VkCall};
 
@@ -568,12 +568,10 @@ impl GpuContext {
         memory_type: u32,
         mapped: bool,
     ) -> Result<Allocation, GpuError> {
+        let request = BufferMemoryRequest { requirements, memory_type, mapped, atom: self.info.non_coherent_atom_size };
         self.blocks.allocate(
             &self.device,
-            requirements,
-            memory_type,
-            mapped,
-            self.info.non_coherent_atom_size,
+            request,
             |size| self.allocate(size, memory_type),
             |memory, size| self.free(memory, size),
         )
