@@ -31,5 +31,6 @@ pub mod model;
 pub mod pca;
 #[cfg(feature = "gpu")]
 pub mod sampling;
+pub mod study;
 #[cfg(feature = "gpu")]
 pub mod thumbnail;

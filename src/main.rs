@@ -27,6 +27,8 @@ enum Command {
     Derive(cli::derive::DeriveArgs),
     /// Explore a rule set in the browser: galleries, "more like this", live renders.
     Explore(cli::explore::ExploreArgs),
+    /// Measure how the clusters depend on the seed and N, against held-out samples.
+    Study(cli::study::StudyArgs),
 }
 
 fn main() {
@@ -43,6 +45,7 @@ fn main() {
         Command::Bench(a) => cli::bench::run(a),
         Command::Devices(a) => cli::devices::run(a),
         Command::Explore(a) => cli::explore::run(a),
+        Command::Study(a) => cli::study::run(a),
     };
     if let Err(e) = result {
         eprintln!("error: {}", cli::error_message(&e));

@@ -20,6 +20,8 @@ pub mod devices;
 pub mod explore;
 #[cfg(feature = "gpu")]
 pub mod gallery;
+#[cfg(feature = "gpu")]
+pub mod study;
 
 use std::fmt::Display;
 use std::path::PathBuf;

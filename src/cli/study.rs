@@ -1,0 +1,192 @@
+//! `thumbgal study [RULES.cga]`: how much a rule set's gallery depends on the seed and on N.
+//!
+//! Every seed draws its own sample set (the first N samples of a seed are the N-sample set of
+//! that seed, so each seed is analysed once at the largest N); a held-out set drawn with its own
+//! seed is analysed once. Per N it reports:
+//! - stability: every seed's clustering assigns the held-out set to its nearest centres; the
+//!   adjusted Rand index of each pair of those partitions, and the held-out cost (mean d² to
+//!   the nearest centre);
+//!
+//! Seeds that differ only in low bits share samples (sample i of seed s has the seed
+//! splitmix64(s ⊕ i), so seeds 1 and 2 draw nearly the same models in another order); the
+//! record counts the samples each pair shares.
+
+use std::collections::HashSet;
+use std::time::Instant;
+
+use serde_json::json;
+
+use super::{bad_input, sample_error, GpuArgs, ResolutionArgs};
+use crate::bestview::find_best_view;
+use crate::camera::Viewpoint;
+use crate::cluster::{cluster, KMeansConfig, Vector, CLUSTER_WEIGHTS};
+use crate::gpu::AttributeEngine;
+use crate::grammar::RuleSet;
+use crate::sampling::{analyze_samples, splitmix64, ReducePath, SampleSource};
+use crate::study::{adjusted_rand_index, assign_nearest, held_out_cost};
+
+#[derive(clap::Args, Debug)]
+pub struct StudyArgs {
+    /// A rule file (.cga).
+    #[arg(default_value = "rules/petronas.cga")]
+    pub rules: std::path::PathBuf,
+    /// Sample counts N (besides the default model) to study, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "50,200,800", value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
+    pub samples: Vec<u64>,
+    /// Sampling seeds, comma-separated (at least two); each also seeds its clustering.
+    #[arg(long, value_delimiter = ',', default_value = "1,2,3")]
+    pub seeds: Vec<u64>,
+    /// Held-out samples besides the default model.
+    #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
+    pub held_out: u64,
+    /// Seed of the held-out set (far from small seeds, so it shares no sample with them).
+    #[arg(long, default_value_t = 1 << 40)]
+    pub held_out_seed: u64,
+    /// Number of clusters K.
+    #[arg(long, default_value_t = 14, value_parser = clap::value_parser!(u64).range(1..=1000))]
+    pub clusters: u64,
+    /// k-means++ restarts.
+    #[arg(long, default_value_t = KMeansConfig::default().restarts as u64, value_parser = clap::value_parser!(u64).range(1..=10_000))]
+    pub restarts: u64,
+    #[command(flatten)]
+    pub resolution: ResolutionArgs,
+    /// Print the JSON record only.
+    #[arg(long)]
+    pub json: bool,
+    #[command(flatten)]
+    pub gpu: GpuArgs,
+}
+
+/// The cluster vectors of every sample of `source`.
+fn vectors_of(
+    engine: &mut AttributeEngine,
+    source: &SampleSource,
+    viewpoint: Viewpoint,
+    resolution: u32,
+) -> anyhow::Result<Vec<Vector>> {
+    let analysis =
+        analyze_samples(engine, source, viewpoint, resolution, ReducePath::Gpu, &|_| {}).map_err(sample_error)?;
+    Ok(analysis.vectors.iter().map(|v| v.0).collect())
+}
+
+/// Sample seeds of samples 1..=n of `seed` (sample 0, the default, is shared by every seed).
+fn sample_seeds(seed: u64, n: u64) -> HashSet<u64> {
+    (1..=n).map(|i| splitmix64(seed ^ i)).collect()
+}
+
+pub fn run(args: &StudyArgs) -> anyhow::Result<()> {
+    let mut seeds = args.seeds.clone();
+    seeds.dedup();
+    if seeds.len() < 2 {
+        return Err(bad_input("--seeds needs at least two different seeds"));
+    }
+    let mut sizes = args.samples.clone();
+    sizes.sort_unstable();
+    sizes.dedup();
+    let largest = *sizes.last().ok_or_else(|| bad_input("--samples needs at least one sample count"))?;
+    let rules = || RuleSet::load(&args.rules).map_err(bad_input);
+    let resolution = args.resolution.res;
+    let mut engine = args.gpu.open()?;
+
+    let held_out_source =
+        SampleSource::from_rules(rules()?, args.held_out as usize, args.held_out_seed, &[]).map_err(sample_error)?;
+    let default_mesh = held_out_source.prepare(&[0]).map_err(sample_error)?.pop();
+    let default_mesh = default_mesh.ok_or_else(|| bad_input("no default model"))?;
+    let (best, _) = find_best_view(&mut engine, &default_mesh, 32, 4, resolution)?;
+    let viewpoint = best.best().viewpoint;
+    let held_out = vectors_of(&mut engine, &held_out_source, viewpoint, resolution)?;
+
+    let mut drawn: Vec<Vec<Vector>> = Vec::new();
+    for &seed in &seeds {
+        let source = SampleSource::from_rules(rules()?, largest as usize, seed, &[]).map_err(sample_error)?;
+        drawn.push(vectors_of(&mut engine, &source, viewpoint, resolution)?);
+    }
+
+    let weights = &CLUSTER_WEIGHTS;
+    let mut stability = Vec::new();
+    for &n in &sizes {
+        let mut partitions = Vec::new();
+        let mut costs = Vec::new();
+        let mut inertias = Vec::new();
+        let mut cluster_ms = Vec::new();
+        for (vectors, &seed) in drawn.iter().zip(&seeds) {
+            let config = KMeansConfig {
+                k: args.clusters as usize,
+                restarts: args.restarts as usize,
+                seed,
+                ..KMeansConfig::default()
+            };
+            let t = Instant::now();
+            let clustering = cluster(&vectors[..=n as usize], &config);
+            cluster_ms.push(t.elapsed().as_secs_f64() * 1e3);
+            partitions.push(assign_nearest(&held_out, &clustering.centers, weights).0);
+            costs.push(held_out_cost(&held_out, &clustering.centers, weights));
+            inertias.push(clustering.inertia / (n + 1) as f64);
+        }
+        let mut pairs = Vec::new();
+        for a in 0..seeds.len() {
+            for b in a + 1..seeds.len() {
+                let shared = sample_seeds(seeds[a], n).intersection(&sample_seeds(seeds[b], n)).count();
+                pairs.push(json!({
+                    "seeds": [seeds[a], seeds[b]],
+                    "ari": adjusted_rand_index(&partitions[a], &partitions[b]),
+                    "shared_samples": shared,
+                }));
+            }
+        }
+        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+        let aris: Vec<f64> = pairs.iter().filter_map(|p| p["ari"].as_f64()).collect();
+        stability.push(json!({
+            "samples": n,
+            "ari_mean": mean(&aris),
+            "ari_min": aris.iter().copied().fold(f64::INFINITY, f64::min),
+            "pairs": pairs,
+            "held_out_cost": costs,
+            "held_out_cost_mean": mean(&costs),
+            "inertia_per_sample": inertias,
+            "cluster_ms": cluster_ms,
+        }));
+    }
+
+    let record = json!({
+        "source": args.rules.display().to_string(),
+        "device": engine.context().info.name,
+        "resolution": resolution,
+        "clusters": args.clusters,
+        "restarts": args.restarts,
+        "seeds": seeds,
+        "held_out": { "seed": args.held_out_seed, "samples": held_out.len() },
+        "stability": stability,
+    });
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&record)?);
+        return Ok(());
+    }
+    println!(
+        "{} at {resolution}², K = {}, {} restarts, seeds {:?}, {} held-out samples (seed {}):",
+        args.rules.display(),
+        args.clusters,
+        args.restarts,
+        seeds,
+        held_out.len(),
+        args.held_out_seed
+    );
+    println!("  {:>8}  {:>9}  {:>8}  {:>14}  {:>11}", "samples", "ARI mean", "ARI min", "held-out cost", "cluster ms");
+    for s in &stability {
+        let ms: Vec<String> = s["cluster_ms"]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .map(|v| format!("{:.1}", v.as_f64().unwrap_or(0.0)))
+            .collect();
+        println!(
+            "  {:>8}  {:>9.3}  {:>8.3}  {:>14.6}  {:>11}",
+            s["samples"].as_u64().unwrap_or(0),
+            s["ari_mean"].as_f64().unwrap_or(f64::NAN),
+            s["ari_min"].as_f64().unwrap_or(f64::NAN),
+            s["held_out_cost_mean"].as_f64().unwrap_or(f64::NAN),
+            ms.join("/")
+        );
+    }
+    Ok(())
+}
