@@ -1,11 +1,19 @@
 //! Weighted k-means++ clustering of the attribute vectors.
 //!
 //! Distance: d²(x, y) = Σ wⱼ (xⱼ − yⱼ)². Seeding: the first seed is always sample 0 (the default
-//! model), the others by D² sampling. Lloyd iterations run until no assignment changes (or
-//! `max_iterations`). Each restart seeds from its own ChaCha8 stream (`seed`, stream = restart
+//! model), the others by greedy D² sampling (each step draws a few candidates by D² and keeps the
+//! one that lowers the potential most). Lloyd iterations run until no assignment changes (or
+//! `max_iterations`); Hartigan's single-sample moves then leave the local optimum Lloyd stopped
+//! in wherever moving one sample to another cluster lowers the inertia, and a last Lloyd pass
+//! settles the centres. Each restart seeds from its own ChaCha8 stream (`seed`, stream = restart
 //! index); the restart with the lowest inertia wins, ties to the lowest restart index. Restarts
 //! run in parallel, but each is sequential with f64 sums in sample order, so the result does not
 //! depend on the thread count.
+//!
+//! Plain k-means++ with Lloyd (the paper's procedure) settles in different local optima for
+//! different seeds: on Petronas at 800 samples the held-out partitions of three seeds agreed at
+//! an adjusted Rand index of 0.73 (BENCHMARKS.md, "Stable clusters"). Greedy seeding and the
+//! local search reach the lower optimum that many restarts would, at little cost.
 //!
 //! Clusters are finally sorted by size, largest first (ties keep their seed order).
 
@@ -26,8 +34,11 @@ pub const CLUSTER_WEIGHTS: [f32; DIMENSIONS] = [0.10, 0.25, 0.30, 0.02, 0.05, 0.
 pub struct KMeansConfig {
     /// Requested number of clusters; clamped to [1, number of distinct vectors].
     pub k: usize,
-    /// Number of independently seeded runs (at least one runs).
+    /// Independently seeded runs per round (at least one runs).
     pub restarts: usize,
+    /// Further rounds of `restarts` runs follow until the lowest inertia has been reached by two
+    /// runs (the optimum recurs) or this many runs were made.
+    pub max_restarts: usize,
     pub seed: u64,
     /// Upper bound on Lloyd iterations per restart.
     pub max_iterations: usize,
@@ -36,7 +47,7 @@ pub struct KMeansConfig {
 
 impl Default for KMeansConfig {
     fn default() -> Self {
-        Self { k: 14, restarts: 8, seed: 0, max_iterations: 300, weights: CLUSTER_WEIGHTS }
+        Self { k: 14, restarts: 8, max_restarts: 64, seed: 0, max_iterations: 300, weights: CLUSTER_WEIGHTS }
     }
 }
 
@@ -60,14 +71,14 @@ pub struct Clustering {
     pub seeds: Vec<usize>,
     /// Which restart won.
     pub best_restart: usize,
-    /// Final inertia of every restart, in restart order.
+    /// Final inertia of every restart made, in restart order.
     pub restart_inertias: Vec<f64>,
-    /// Inertia after each assignment step of the winning restart (the first entry is the
-    /// assignment to the seeds); never increases.
+    /// Inertia after each assignment step of the winning restart's Lloyd runs, before and
+    /// after the local search (the first entry is the assignment to the seeds); never increases.
     pub inertia_history: Vec<f64>,
-    /// Lloyd iterations (centre updates) the winning restart ran.
+    /// Lloyd iterations (centre updates) of the winning restart's last Lloyd run.
     pub iterations: usize,
-    /// Whether the winning restart stopped because no assignment changed.
+    /// Whether that run stopped because no assignment changed.
     pub converged: bool,
 }
 
@@ -115,38 +126,63 @@ pub fn restart_rng(seed: u64, restart: usize) -> ChaCha8Rng {
     rng
 }
 
-/// k-means++ seeding: sample 0 first, then each further seed drawn with probability
-/// proportional to its d² to the nearest seed so far. Returns at most `k` distinct seeds (fewer
-/// only when fewer distinct vectors exist). Empty input gives no seeds.
+/// Candidates drawn per greedy k-means++ step: 2 + ⌊ln k⌋, as Arthur and Vassilvitskii suggest
+/// (and scikit-learn uses).
+fn seed_candidates(k: usize) -> usize {
+    2 + (k as f64).ln().floor() as usize
+}
+
+/// Draws one sample with probability proportional to `nearest` (all of which are finite and
+/// non-negative, with a positive `total`).
+fn draw_by_d2(nearest: &[f64], total: f64, rng: &mut ChaCha8Rng) -> usize {
+    let target = rng.gen::<f64>() * total;
+    let mut cumulative = 0.0;
+    for (i, &d) in nearest.iter().enumerate() {
+        cumulative += d;
+        if d > 0.0 && cumulative > target {
+            return i;
+        }
+    }
+    // Rounding may leave `target` just above the final cumulative sum; the last sample with
+    // positive weight is then the draw.
+    nearest.iter().rposition(|&d| d > 0.0).unwrap_or(0)
+}
+
+/// Greedy k-means++ seeding: sample 0 first; then each step draws a few candidates with
+/// probability proportional to their d² to the nearest seed so far and keeps the one whose
+/// addition leaves the lowest potential (Σ d² to the nearest seed; ties to the first drawn).
+/// Returns at most `k` distinct seeds (fewer only when fewer distinct vectors exist). Empty
+/// input gives no seeds.
 pub fn kmeans_pp_seeds(vectors: &[Vector], k: usize, weights: &[f32; DIMENSIONS], rng: &mut ChaCha8Rng) -> Vec<usize> {
     if vectors.is_empty() || k == 0 {
         return Vec::new();
     }
     let mut seeds = vec![0];
     let mut nearest: Vec<f64> = vectors.iter().map(|v| weighted_distance2(v, &vectors[0], weights)).collect();
+    let candidates = seed_candidates(k);
     while seeds.len() < k {
         let total: f64 = nearest.iter().sum();
         // Every sample coincides with a seed (or the data are not finite): nothing to draw from.
         if total.is_nan() || total <= 0.0 {
             break;
         }
-        let target = rng.gen::<f64>() * total;
-        let mut cumulative = 0.0;
-        // Rounding may leave `target` just above the final cumulative sum; the last sample with
-        // positive weight is then the draw.
-        let mut chosen = nearest.iter().rposition(|&d| d > 0.0).unwrap_or(0);
-        for (i, &d) in nearest.iter().enumerate() {
-            cumulative += d;
-            if d > 0.0 && cumulative > target {
-                chosen = i;
-                break;
+        let mut best: Option<(f64, usize, Vec<f64>)> = None;
+        for _ in 0..candidates {
+            let candidate = draw_by_d2(&nearest, total, rng);
+            let seed_vector = vectors[candidate];
+            let updated: Vec<f64> = nearest
+                .iter()
+                .zip(vectors)
+                .map(|(&d, v)| d.min(weighted_distance2(v, &seed_vector, weights)))
+                .collect();
+            let potential: f64 = updated.iter().sum();
+            if best.as_ref().is_none_or(|(p, _, _)| potential < *p) {
+                best = Some((potential, candidate, updated));
             }
         }
+        let Some((_, chosen, updated)) = best else { break };
         seeds.push(chosen);
-        let seed_vector = vectors[chosen];
-        for (d, v) in nearest.iter_mut().zip(vectors) {
-            *d = d.min(weighted_distance2(v, &seed_vector, weights));
-        }
+        nearest = updated;
     }
     seeds
 }
@@ -322,9 +358,112 @@ pub fn lloyd(
     }
 }
 
+/// Relative margin by which a Hartigan move must lower the inertia, so rounding noise cannot
+/// make a sample move back and forth.
+const MOVE_MARGIN: f64 = 1e-12;
+
+/// Hartigan's local search from `assignment` (every cluster non-empty): moving sample x from
+/// cluster A (nₐ members, centre a) to cluster B (n_b, b) changes the inertia by
+/// n_b/(n_b+1)·d²(x, b) − nₐ/(nₐ−1)·d²(x, a); every pass visits the samples in order and makes
+/// each move that lowers it, updating both centres at once, until a pass moves nothing or
+/// `max_passes` passes ran. A cluster never loses its last member. At a fixed point every sample
+/// is strictly nearest to its own centre, so Lloyd's fixed points that are not Hartigan's are
+/// left for a lower inertia. Returns the centres (the means of the final assignment) and the
+/// number of moves made.
+pub fn hartigan(
+    vectors: &[Vector],
+    assignment: &mut [usize],
+    k: usize,
+    weights: &[f32; DIMENSIONS],
+    max_passes: usize,
+) -> (Vec<Vector>, usize) {
+    let weights64 = weights.map(f64::from);
+    let mut sums = vec![[0.0f64; DIMENSIONS]; k];
+    let mut counts = vec![0usize; k];
+    for (v, &c) in vectors.iter().zip(assignment.iter()) {
+        counts[c] += 1;
+        for j in 0..DIMENSIONS {
+            sums[c][j] += f64::from(v[j]);
+        }
+    }
+    // d² from v to the mean of cluster c.
+    let distance2 = |v: &Vector, sum: &[f64; DIMENSIONS], count: usize| -> f64 {
+        let mut d = 0.0;
+        for j in 0..DIMENSIONS {
+            let diff = f64::from(v[j]) - sum[j] / count as f64;
+            d += weights64[j] * diff * diff;
+        }
+        d
+    };
+    let mut moves = 0;
+    for _ in 0..max_passes {
+        let mut moved = false;
+        for (i, v) in vectors.iter().enumerate() {
+            let own = assignment[i];
+            if counts[own] < 2 {
+                continue;
+            }
+            let n = counts[own] as f64;
+            let removal = n / (n - 1.0) * distance2(v, &sums[own], counts[own]);
+            let mut best: Option<(usize, f64)> = None;
+            for c in (0..k).filter(|&c| c != own && counts[c] > 0) {
+                let m = counts[c] as f64;
+                let addition = m / (m + 1.0) * distance2(v, &sums[c], counts[c]);
+                if best.is_none_or(|(_, b)| addition < b) {
+                    best = Some((c, addition));
+                }
+            }
+            let Some((target, addition)) = best else { continue };
+            if addition < removal * (1.0 - MOVE_MARGIN) {
+                for j in 0..DIMENSIONS {
+                    sums[own][j] -= f64::from(v[j]);
+                    sums[target][j] += f64::from(v[j]);
+                }
+                counts[own] -= 1;
+                counts[target] += 1;
+                assignment[i] = target;
+                moves += 1;
+                moved = true;
+            }
+        }
+        if !moved {
+            break;
+        }
+    }
+    let centres = sums.iter().zip(&counts).map(|(sum, &count)| sum.map(|s| (s / count.max(1) as f64) as f32)).collect();
+    (centres, moves)
+}
+
+/// Relative tolerance under which two restarts' inertias count as the same optimum.
+const SAME_OPTIMUM: f64 = 1e-9;
+
+/// Whether at least two restarts reached the lowest inertia `best`.
+fn optimum_recurs(inertias: &[f64], best: f64) -> bool {
+    inertias.iter().filter(|&&i| i <= best + SAME_OPTIMUM * best.abs()).count() >= 2
+}
+
 struct RestartRun {
     seeds: Vec<usize>,
     run: LloydRun,
+    /// Inertia history of the Lloyd run before the local search.
+    before_search: Vec<f64>,
+}
+
+/// One restart: greedy k-means++ seeds, Lloyd, Hartigan's local search, Lloyd again from its
+/// centres (which keeps every sample at its nearest reported centre).
+fn restart(vectors: &[Vector], k: usize, restart: usize, config: &KMeansConfig) -> RestartRun {
+    let weights = &config.weights;
+    let mut rng = restart_rng(config.seed, restart);
+    let seeds = kmeans_pp_seeds(vectors, k, weights, &mut rng);
+    let initial: Vec<Vector> = seeds.iter().map(|&s| vectors[s]).collect();
+    let first = lloyd(vectors, &initial, weights, config.max_iterations);
+    let mut assignment = first.assignment.clone();
+    let (centres, moves) = hartigan(vectors, &mut assignment, first.centers.len(), weights, config.max_iterations);
+    if moves == 0 {
+        return RestartRun { seeds, run: first, before_search: Vec::new() };
+    }
+    let run = lloyd(vectors, &centres, weights, config.max_iterations);
+    RestartRun { seeds, run, before_search: first.inertia_history }
 }
 
 /// Clusters `vectors` (sample 0 is the default model) as docs/attributes.md describes.
@@ -348,21 +487,24 @@ pub fn cluster(vectors: &[Vector], config: &KMeansConfig) -> Clustering {
     }
     let weights = &config.weights;
     let k = config.k.max(1).min(distinct_count(vectors, weights));
-    let runs: Vec<RestartRun> = (0..config.restarts.max(1))
-        .into_par_iter()
-        .map(|restart| {
-            let mut rng = restart_rng(config.seed, restart);
-            let seeds = kmeans_pp_seeds(vectors, k, weights, &mut rng);
-            let initial: Vec<Vector> = seeds.iter().map(|&s| vectors[s]).collect();
-            RestartRun { run: lloyd(vectors, &initial, weights, config.max_iterations), seeds }
-        })
-        .collect();
-    let restart_inertias: Vec<f64> = runs.iter().map(|r| r.run.inertia()).collect();
-    let best_restart = (0..runs.len())
-        .min_by(|&a, &b| restart_inertias[a].total_cmp(&restart_inertias[b]).then(a.cmp(&b)))
-        .unwrap_or(0);
-    let mut runs = runs;
-    let RestartRun { seeds, run } = runs.swap_remove(best_restart);
+    let round = config.restarts.max(1);
+    let cap = config.max_restarts.max(round);
+    let mut runs: Vec<RestartRun> = Vec::new();
+    let (mut restart_inertias, mut best_restart) = (Vec::new(), 0);
+    while runs.len() < cap {
+        let first = runs.len();
+        let round_runs: Vec<RestartRun> =
+            (first..(first + round).min(cap)).into_par_iter().map(|r| restart(vectors, k, r, config)).collect();
+        runs.extend(round_runs);
+        restart_inertias = runs.iter().map(|r| r.run.inertia()).collect();
+        best_restart = (0..runs.len())
+            .min_by(|&a, &b| restart_inertias[a].total_cmp(&restart_inertias[b]).then(a.cmp(&b)))
+            .unwrap_or(0);
+        if optimum_recurs(&restart_inertias, restart_inertias[best_restart]) {
+            break;
+        }
+    }
+    let RestartRun { seeds, run, before_search } = runs.swap_remove(best_restart);
 
     let k = run.centers.len();
     let mut raw_sizes = vec![0usize; k];
@@ -407,7 +549,7 @@ pub fn cluster(vectors: &[Vector], config: &KMeansConfig) -> Clustering {
         seeds,
         best_restart,
         restart_inertias,
-        inertia_history: run.inertia_history,
+        inertia_history: before_search.into_iter().chain(run.inertia_history).collect(),
         iterations: run.iterations,
         converged: run.converged,
     }

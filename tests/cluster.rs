@@ -1,10 +1,13 @@
-//! Weighted k-means++ (SPEC §7): seeding rule, Lloyd invariants, restarts, determinism, weights.
+//! Weighted k-means++: seeding rule, Lloyd and Hartigan invariants, restarts, determinism,
+//! weights, and reaching a known optimum from every seed.
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use thumbgal::cluster::{
-    cluster, kmeans_pp_seeds, lloyd, restart_rng, weighted_distance2, Clustering, KMeansConfig, Vector, CLUSTER_WEIGHTS,
+    cluster, hartigan, kmeans_pp_seeds, lloyd, restart_rng, weighted_distance2, Clustering, KMeansConfig, Vector,
+    CLUSTER_WEIGHTS,
 };
+use thumbgal::study::adjusted_rand_index;
 
 /// `n` vectors in [0, 1]⁸ around `blobs` random centres, so there is real cluster structure.
 fn blobs(n: usize, blobs: usize, seed: u64) -> Vec<Vector> {
@@ -93,14 +96,14 @@ fn inertia_never_increases_across_lloyd_iterations() {
 #[test]
 fn restarts_keep_the_best() {
     let vectors = blobs(600, 20, 7);
-    let many = cluster(&vectors, &KMeansConfig { restarts: 8, ..config(14, 3) });
+    let many = cluster(&vectors, &KMeansConfig { restarts: 8, max_restarts: 8, ..config(14, 3) });
     assert_eq!(many.restart_inertias.len(), 8);
     let best = many.restart_inertias.iter().copied().fold(f64::INFINITY, f64::min);
     assert_eq!(many.inertia, best);
     assert_eq!(many.restart_inertias[many.best_restart], best);
     assert!(many.restart_inertias[..many.best_restart].iter().all(|&i| i > best), "ties go to the lowest restart");
     // Restart 0 uses the same stream with or without further restarts, so more restarts never hurt.
-    let one = cluster(&vectors, &KMeansConfig { restarts: 1, ..config(14, 3) });
+    let one = cluster(&vectors, &KMeansConfig { restarts: 1, max_restarts: 1, ..config(14, 3) });
     assert_eq!(one.restart_inertias[0], many.restart_inertias[0]);
     assert!(many.inertia <= one.inertia);
     // With 20 blobs and 14 clusters the restarts really differ.
@@ -217,4 +220,108 @@ fn weights_decide_which_attributes_separate_clusters() {
     no_a6[5] = 0.0;
     assert_eq!(cluster(&twins, &KMeansConfig { weights: no_a6, ..config(14, 0) }).k(), 1);
     assert_eq!(cluster(&twins, &config(14, 0)).k(), 2);
+}
+
+#[test]
+fn rounds_of_restarts_continue_until_the_optimum_recurs() {
+    let vectors = blobs(600, 20, 7);
+    let c = cluster(&vectors, &KMeansConfig { restarts: 4, max_restarts: 400, ..config(14, 3) });
+    let made = c.restart_inertias.len();
+    assert_eq!(made % 4, 0, "whole rounds only: {made}");
+    let at_best = |inertias: &[f64], best: f64| inertias.iter().filter(|&&i| i <= best * (1.0 + 1e-9)).count();
+    assert!(at_best(&c.restart_inertias, c.inertia) >= 2, "{:?}", c.restart_inertias);
+    // The round before the last had not seen the optimum twice.
+    let before = &c.restart_inertias[..made - 4];
+    let best_before = before.iter().copied().fold(f64::INFINITY, f64::min);
+    assert!(before.is_empty() || at_best(before, best_before) < 2);
+    // A cap below one round still runs the round; a cap of one round runs exactly one.
+    let capped = cluster(&vectors, &KMeansConfig { restarts: 4, max_restarts: 4, ..config(14, 3) });
+    assert_eq!(capped.restart_inertias, c.restart_inertias[..4].to_vec());
+}
+
+#[test]
+fn hartigan_moves_only_lower_the_inertia_and_end_at_a_fixed_point() {
+    let mut moved_somewhere = false;
+    for seed in 0..8 {
+        // Uniform noise: Lloyd stops in many local optima that single moves can still improve.
+        let mut rng = ChaCha8Rng::seed_from_u64(300 + seed);
+        let vectors: Vec<Vector> = (0..700).map(|_| std::array::from_fn(|_| rng.gen::<f32>())).collect();
+        let seeds = kmeans_pp_seeds(&vectors, 14, &CLUSTER_WEIGHTS, &mut restart_rng(seed, 0));
+        let initial: Vec<Vector> = seeds.iter().map(|&s| vectors[s]).collect();
+        let run = lloyd(&vectors, &initial, &CLUSTER_WEIGHTS, 500);
+        let mut assignment = run.assignment.clone();
+        let (centres, moves) = hartigan(&vectors, &mut assignment, 14, &CLUSTER_WEIGHTS, 500);
+        moved_somewhere |= moves > 0;
+        let cost = |centres: &[Vector], assignment: &[usize]| -> f64 {
+            vectors.iter().zip(assignment).map(|(v, &c)| weighted_distance2(v, &centres[c], &CLUSTER_WEIGHTS)).sum()
+        };
+        assert!(cost(&centres, &assignment) <= run.inertia() * (1.0 + 1e-9));
+        let mut counts = [0usize; 14];
+        for &c in &assignment {
+            counts[c] += 1;
+        }
+        assert!(counts.iter().all(|&n| n > 0), "a cluster was emptied: {counts:?}");
+        // Hartigan's fixed point: no single move lowers the inertia.
+        for (i, v) in vectors.iter().enumerate() {
+            let own = assignment[i];
+            if counts[own] < 2 {
+                continue;
+            }
+            let n = counts[own] as f64;
+            let removal = n / (n - 1.0) * weighted_distance2(v, &centres[own], &CLUSTER_WEIGHTS);
+            for (c, centre) in centres.iter().enumerate().filter(|&(c, _)| c != own) {
+                let m = counts[c] as f64;
+                let addition = m / (m + 1.0) * weighted_distance2(v, centre, &CLUSTER_WEIGHTS);
+                assert!(addition >= removal * (1.0 - 1e-6), "sample {i} would gain by moving to {c}");
+            }
+        }
+    }
+    assert!(moved_somewhere, "Lloyd's fixed points were all Hartigan's: the test shows nothing");
+}
+
+/// 14 groups of unequal sizes (4 to 160 samples) around centres at least 0.15 apart in the
+/// weighted metric, within ±0.03 of them in every attribute (a radius of about 0.02): the
+/// partition into those groups is the optimum by a wide margin, and the small groups are easy to
+/// miss for a single k-means++ run.
+fn known_partition(seed: u64) -> (Vec<Vector>, Vec<usize>) {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut centres: Vec<Vector> = Vec::new();
+    while centres.len() < 14 {
+        let c: Vector = std::array::from_fn(|_| rng.gen_range(0.0..1.0));
+        if centres.iter().all(|o| weighted_distance2(&c, o, &CLUSTER_WEIGHTS).sqrt() >= 0.15) {
+            centres.push(c);
+        }
+    }
+    let mut vectors = Vec::new();
+    let mut truth = Vec::new();
+    for (g, c) in centres.iter().enumerate() {
+        for _ in 0..4 + 12 * g {
+            vectors.push(std::array::from_fn(|j| c[j] + rng.gen_range(-0.03..0.03f32)));
+            truth.push(g);
+        }
+    }
+    // Shuffle so that sample 0 (the first seed) comes from any group.
+    for i in (1..vectors.len()).rev() {
+        let j = rng.gen_range(0..=i);
+        vectors.swap(i, j);
+        truth.swap(i, j);
+    }
+    (vectors, truth)
+}
+
+#[test]
+fn every_seed_finds_the_known_optimal_partition() {
+    let mut single_misses = 0;
+    for space in 0..3 {
+        let (vectors, truth) = known_partition(50 + space);
+        for seed in 0..10 {
+            let c = cluster(&vectors, &config(14, seed));
+            let single = cluster(&vectors, &KMeansConfig { restarts: 1, max_restarts: 1, ..config(14, seed) });
+            let ari = adjusted_rand_index(&c.assignment, &truth);
+            assert_eq!(ari, 1.0, "space {space}, seed {seed}: ARI {ari}, sizes {:?}", c.sizes);
+            assert_eq!(c.seeds[c.default_cluster], 0, "sample 0 seeds its own cluster");
+            single_misses += usize::from(adjusted_rand_index(&single.assignment, &truth) < 1.0);
+        }
+    }
+    assert!(single_misses > 0, "one restart always found the optimum: the space is too easy to test anything");
 }

@@ -7,7 +7,7 @@ use std::sync::Mutex;
 
 use indicatif::{ProgressBar, ProgressStyle};
 
-use super::{bad_input, parse_views, sample_error, GpuArgs, ResolutionArgs};
+use super::{bad_input, parse_views, sample_error, GpuArgs, ResolutionArgs, RestartArgs};
 use crate::gallery::pipeline::{run_gallery, GalleryConfig, ProgressEvent};
 use crate::gallery::report::ReportFolder;
 use crate::grammar::RuleSet;
@@ -39,9 +39,8 @@ pub struct AnalysisArgs {
     /// Number of clusters K (at most the number of distinct vectors).
     #[arg(long, default_value_t = 14, value_parser = clap::value_parser!(u64).range(1..=1000))]
     pub clusters: u64,
-    /// k-means++ restarts; the lowest inertia wins.
-    #[arg(long, default_value_t = 8, value_parser = clap::value_parser!(u64).range(1..=1000))]
-    pub restarts: u64,
+    #[command(flatten)]
+    pub restarts: RestartArgs,
     /// Seed of sampling and clustering.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -76,7 +75,8 @@ impl AnalysisArgs {
             views: parse_views(&self.views).map_err(bad_input)?,
             resolution: self.resolution.res,
             clusters: self.clusters as usize,
-            restarts: self.restarts as usize,
+            restarts: self.restarts.restarts as usize,
+            max_restarts: self.restarts.max_restarts as usize,
             seed: self.seed,
             thumb_size: self.thumb_res,
         })

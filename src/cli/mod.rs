@@ -163,6 +163,19 @@ pub fn parse_view(text: &str) -> anyhow::Result<Viewpoint> {
     Ok(Viewpoint { azimuth, elevation })
 }
 
+/// `--restarts`, `--max-restarts`: how hard k-means++ looks for the lowest inertia.
+#[cfg(feature = "gpu")]
+#[derive(clap::Args, Debug, Clone)]
+pub struct RestartArgs {
+    /// k-means++ restarts per round; the lowest inertia wins.
+    #[arg(long, default_value_t = 8, value_parser = clap::value_parser!(u64).range(1..=1000))]
+    pub restarts: u64,
+    /// Rounds of restarts follow until two restarts reach the lowest inertia, up to this many
+    /// restarts in all (`--max-restarts 8` with `--restarts 8`: exactly eight).
+    #[arg(long, default_value_t = 64, value_parser = clap::value_parser!(u64).range(1..=10_000))]
+    pub max_restarts: u64,
+}
+
 /// `--res`: the analysis image is RES×RES pixels.
 #[derive(clap::Args, Debug, Clone)]
 pub struct ResolutionArgs {

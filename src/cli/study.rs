@@ -16,7 +16,7 @@ use std::time::Instant;
 
 use serde_json::json;
 
-use super::{bad_input, sample_error, GpuArgs, ResolutionArgs};
+use super::{bad_input, sample_error, GpuArgs, ResolutionArgs, RestartArgs};
 use crate::bestview::find_best_view;
 use crate::camera::Viewpoint;
 use crate::cluster::{cluster, KMeansConfig, Vector, CLUSTER_WEIGHTS};
@@ -45,9 +45,8 @@ pub struct StudyArgs {
     /// Number of clusters K.
     #[arg(long, default_value_t = 14, value_parser = clap::value_parser!(u64).range(1..=1000))]
     pub clusters: u64,
-    /// k-means++ restarts.
-    #[arg(long, default_value_t = KMeansConfig::default().restarts as u64, value_parser = clap::value_parser!(u64).range(1..=10_000))]
-    pub restarts: u64,
+    #[command(flatten)]
+    pub restarts: RestartArgs,
     #[command(flatten)]
     pub resolution: ResolutionArgs,
     /// Print the JSON record only.
@@ -109,16 +108,19 @@ pub fn run(args: &StudyArgs) -> anyhow::Result<()> {
         let mut costs = Vec::new();
         let mut inertias = Vec::new();
         let mut cluster_ms = Vec::new();
+        let mut restarts_made = Vec::new();
         for (vectors, &seed) in drawn.iter().zip(&seeds) {
             let config = KMeansConfig {
                 k: args.clusters as usize,
-                restarts: args.restarts as usize,
+                restarts: args.restarts.restarts as usize,
+                max_restarts: args.restarts.max_restarts as usize,
                 seed,
                 ..KMeansConfig::default()
             };
             let t = Instant::now();
             let clustering = cluster(&vectors[..=n as usize], &config);
             cluster_ms.push(t.elapsed().as_secs_f64() * 1e3);
+            restarts_made.push(clustering.restart_inertias.len());
             partitions.push(assign_nearest(&held_out, &clustering.centers, weights).0);
             costs.push(held_out_cost(&held_out, &clustering.centers, weights));
             inertias.push(clustering.inertia / (n + 1) as f64);
@@ -145,6 +147,7 @@ pub fn run(args: &StudyArgs) -> anyhow::Result<()> {
             "held_out_cost_mean": mean(&costs),
             "inertia_per_sample": inertias,
             "cluster_ms": cluster_ms,
+            "restarts_made": restarts_made,
         }));
     }
 
@@ -153,7 +156,8 @@ pub fn run(args: &StudyArgs) -> anyhow::Result<()> {
         "device": engine.context().info.name,
         "resolution": resolution,
         "clusters": args.clusters,
-        "restarts": args.restarts,
+        "restarts": args.restarts.restarts,
+        "max_restarts": args.restarts.max_restarts,
         "seeds": seeds,
         "held_out": { "seed": args.held_out_seed, "samples": held_out.len() },
         "stability": stability,
@@ -163,15 +167,19 @@ pub fn run(args: &StudyArgs) -> anyhow::Result<()> {
         return Ok(());
     }
     println!(
-        "{} at {resolution}², K = {}, {} restarts, seeds {:?}, {} held-out samples (seed {}):",
+        "{} at {resolution}², K = {}, restarts {} (at most {}), seeds {:?}, {} held-out samples (seed {}):",
         args.rules.display(),
         args.clusters,
-        args.restarts,
+        args.restarts.restarts,
+        args.restarts.max_restarts,
         seeds,
         held_out.len(),
         args.held_out_seed
     );
-    println!("  {:>8}  {:>9}  {:>8}  {:>14}  {:>11}", "samples", "ARI mean", "ARI min", "held-out cost", "cluster ms");
+    println!(
+        "  {:>8}  {:>9}  {:>8}  {:>14}  {:>18}  {:>10}",
+        "samples", "ARI mean", "ARI min", "held-out cost", "cluster ms", "restarts"
+    );
     for s in &stability {
         let ms: Vec<String> = s["cluster_ms"]
             .as_array()
@@ -179,13 +187,16 @@ pub fn run(args: &StudyArgs) -> anyhow::Result<()> {
             .flatten()
             .map(|v| format!("{:.1}", v.as_f64().unwrap_or(0.0)))
             .collect();
+        let restarts: Vec<String> =
+            s["restarts_made"].as_array().into_iter().flatten().map(|v| v.to_string()).collect();
         println!(
-            "  {:>8}  {:>9.3}  {:>8.3}  {:>14.6}  {:>11}",
+            "  {:>8}  {:>9.3}  {:>8.3}  {:>14.6}  {:>18}  {:>10}",
             s["samples"].as_u64().unwrap_or(0),
             s["ari_mean"].as_f64().unwrap_or(f64::NAN),
             s["ari_min"].as_f64().unwrap_or(f64::NAN),
             s["held_out_cost_mean"].as_f64().unwrap_or(f64::NAN),
-            ms.join("/")
+            ms.join("/"),
+            restarts.join("/")
         );
     }
     Ok(())

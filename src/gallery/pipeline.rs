@@ -18,7 +18,9 @@ pub struct GalleryConfig {
     /// Analysis resolution (R×R).
     pub resolution: u32,
     pub clusters: usize,
+    /// k-means++ restarts per round, and the most restarts in all.
     pub restarts: usize,
+    pub max_restarts: usize,
     pub seed: u64,
     /// Side of the centre thumbnail; ring thumbnails are a third of it.
     pub thumb_size: u32,
@@ -26,7 +28,15 @@ pub struct GalleryConfig {
 
 impl Default for GalleryConfig {
     fn default() -> Self {
-        GalleryConfig { views: (32, 4), resolution: 256, clusters: 14, restarts: 8, seed: 0, thumb_size: 480 }
+        GalleryConfig {
+            views: (32, 4),
+            resolution: 256,
+            clusters: 14,
+            restarts: 8,
+            max_restarts: 64,
+            seed: 0,
+            thumb_size: 480,
+        }
     }
 }
 
@@ -91,8 +101,13 @@ pub fn run_gallery(
     progress(ProgressEvent::Start { stage: "cluster", total: 1 });
     let t = Instant::now();
     let vectors: Vec<[f32; 8]> = analysis.vectors.iter().map(|v| v.0).collect();
-    let kmeans =
-        KMeansConfig { k: config.clusters, restarts: config.restarts, seed: config.seed, ..KMeansConfig::default() };
+    let kmeans = KMeansConfig {
+        k: config.clusters,
+        restarts: config.restarts,
+        max_restarts: config.max_restarts,
+        seed: config.seed,
+        ..KMeansConfig::default()
+    };
     let clustering = cluster(&vectors, &kmeans);
     let pca = Pca::fit(&vectors, &CLUSTER_WEIGHTS);
     let pca_points = pca.project_all(&vectors);
