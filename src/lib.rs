@@ -12,6 +12,8 @@
 #[cfg(feature = "gpu")]
 pub mod abi;
 #[cfg(feature = "gpu")]
+pub mod adaptive;
+#[cfg(feature = "gpu")]
 pub mod attributes;
 #[cfg(feature = "gpu")]
 pub mod bestview;
@@ -26,6 +28,8 @@ pub mod gallery;
 #[cfg(feature = "gpu")]
 pub mod gpu;
 pub mod grammar;
+#[cfg(feature = "gpu")]
+pub mod influence;
 pub mod layout;
 pub mod model;
 pub mod pca;

@@ -43,6 +43,8 @@ pub enum SampleError {
     Io { path: PathBuf, source: std::io::Error },
     #[error("the derivation thread of a batch panicked")]
     WorkerPanicked,
+    #[error("--sampling adaptive draws parameters, so it needs a rule file, not a folder of variants")]
+    AdaptiveNeedsRules,
 }
 
 /// splitmix64: the per-sample seed mixer: sample i's seed is splitmix64(seed ⊕ i).
@@ -61,13 +63,27 @@ pub struct SampleSpec {
     pub seed: u64,
 }
 
+/// How samples 1..=N are drawn.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SamplingMode {
+    /// Every parameter uniformly, as the paper samples.
+    #[default]
+    Uniform,
+    /// A uniform first half, then samples near those whose attribute vectors lie sparsest
+    /// (`crate::adaptive`).
+    Adaptive,
+}
+
 /// Where the samples come from.
 pub enum SampleSource {
     /// The rule set is shared: galleries around a sample of this one sample the same rules.
+    /// `pinned`: the parameters `--param` fixed in every sample.
     Rules {
         rules: Arc<RuleSet>,
         specs: Vec<SampleSpec>,
         limits: Limits,
+        pinned: Vec<String>,
     },
     Variants {
         root: PathBuf,
@@ -106,7 +122,8 @@ impl SampleSource {
             let start = if starts.is_empty() { default_start } else { starts[rng.gen_range(0..starts.len())] };
             specs.push(SampleSpec { values, start, seed: sample_seed });
         }
-        Ok(SampleSource::Rules { rules, specs, limits: Limits::default() })
+        let pinned = pins.iter().map(|(name, _)| name.clone()).collect();
+        Ok(SampleSource::Rules { rules, specs, limits: Limits::default(), pinned })
     }
 
     /// `base` itself (sample 0) and `samples` models near it: every numeric `@Range` attribute
@@ -161,7 +178,8 @@ impl SampleSource {
             };
             specs.push(SampleSpec { values, start, seed: sample_seed });
         }
-        Ok(SampleSource::Rules { rules, specs, limits: Limits::default() })
+        let pinned = pins.iter().map(|(name, _)| name.clone()).collect();
+        Ok(SampleSource::Rules { rules, specs, limits: Limits::default(), pinned })
     }
 
     /// Every .glb/.gltf file of `dir`; parameters from each file's `extras.params` (or the
@@ -293,7 +311,7 @@ impl SampleSource {
     /// Derives (or loads) sample `index`.
     pub fn model(&self, index: usize) -> Result<Model, SampleError> {
         match self {
-            SampleSource::Rules { rules, specs, limits } => {
+            SampleSource::Rules { rules, specs, limits, .. } => {
                 let spec = &specs[index];
                 rules.derive(&spec.values, spec.start, spec.seed, limits).map_err(|source| {
                     let (start, values) = self.describe(index);
@@ -346,6 +364,21 @@ pub struct AnalysisTimings {
     pub triangles: u64,
 }
 
+impl AnalysisTimings {
+    /// Adds the timings of another analysis run after this one.
+    pub fn absorb(&mut self, other: &AnalysisTimings) {
+        self.derive_ms += other.derive_ms;
+        self.derive_exposed_ms += other.derive_exposed_ms;
+        self.gpu_wall_ms += other.gpu_wall_ms;
+        self.gpu += other.gpu;
+        self.cpu_reduce_ms += other.cpu_reduce_ms;
+        self.bytes_read_back += other.bytes_read_back;
+        self.wall_ms += other.wall_ms;
+        self.batches += other.batches;
+        self.triangles += other.triangles;
+    }
+}
+
 #[derive(Clone, Debug, Default)]
 pub struct SampleAnalysis {
     /// Cluster-variant vector of every sample.
@@ -369,7 +402,20 @@ pub fn analyze_samples(
     reduce: ReducePath,
     progress: &dyn Fn(usize),
 ) -> Result<SampleAnalysis, SampleError> {
-    let result = analyze_in_batches(engine, source, viewpoint, resolution, reduce, progress);
+    analyze_range(engine, source, 0..source.len(), viewpoint, resolution, reduce, progress)
+}
+
+/// [`analyze_samples`] for the samples `range` of `source` only; `progress` counts from 0.
+pub fn analyze_range(
+    engine: &mut AttributeEngine,
+    source: &SampleSource,
+    range: Range<usize>,
+    viewpoint: Viewpoint,
+    resolution: u32,
+    reduce: ReducePath,
+    progress: &dyn Fn(usize),
+) -> Result<SampleAnalysis, SampleError> {
+    let result = analyze_in_batches(engine, source, range, viewpoint, resolution, reduce, progress);
     if result.is_err() {
         // A failure may leave a batch in flight: wait for it so the engine can be used again
         // (and nothing it uses is freed under the GPU). The first error is the one reported.
@@ -381,20 +427,21 @@ pub fn analyze_samples(
 fn analyze_in_batches(
     engine: &mut AttributeEngine,
     source: &SampleSource,
+    samples: Range<usize>,
     viewpoint: Viewpoint,
     resolution: u32,
     reduce: ReducePath,
     progress: &dyn Fn(usize),
 ) -> Result<SampleAnalysis, SampleError> {
     let start = Instant::now();
-    let n = source.len();
+    let n = samples.end.min(source.len());
     let readback = match reduce {
         ReducePath::Gpu => Readback::Vectors,
         ReducePath::Cpu => Readback::LayersOnly,
         ReducePath::RasterOnly => Readback::RasterOnly,
     };
     let batch = engine.batch_capacity(resolution, readback).clamp(1, MAX_SAMPLE_BATCH);
-    let ranges: Vec<Range<usize>> = (0..n).step_by(batch).map(|s| s..(s + batch).min(n)).collect();
+    let ranges: Vec<Range<usize>> = (samples.start..n).step_by(batch).map(|s| s..(s + batch).min(n)).collect();
     let mut out = SampleAnalysis::default();
     let timed_prepare = |r: Range<usize>| {
         let t = Instant::now();

@@ -11,7 +11,7 @@ use super::{bad_input, parse_views, sample_error, GpuArgs, ResolutionArgs, Resta
 use crate::gallery::pipeline::{run_gallery, GalleryConfig, ProgressEvent};
 use crate::gallery::report::ReportFolder;
 use crate::grammar::RuleSet;
-use crate::sampling::SampleSource;
+use crate::sampling::{SampleSource, SamplingMode};
 
 #[derive(clap::Args, Debug)]
 pub struct GalleryArgs {
@@ -55,6 +55,10 @@ pub struct AnalysisArgs {
     /// Pin an attribute in every sample, e.g. `--param floors=40` (repeatable).
     #[arg(long = "param", value_name = "NAME=VALUE")]
     pub params: Vec<String>,
+    /// How samples are drawn: `uniform` (the paper) or `adaptive` (the same number, half of them
+    /// spent near the models whose attributes lie sparsest).
+    #[arg(long, value_enum, default_value = "uniform")]
+    pub sampling: SamplingMode,
 }
 
 impl AnalysisArgs {
@@ -79,6 +83,7 @@ impl AnalysisArgs {
             max_restarts: self.restarts.max_restarts as usize,
             seed: self.seed,
             thumb_size: self.thumb_res,
+            sampling: self.sampling,
         })
     }
 
@@ -100,7 +105,7 @@ pub fn run(args: &GalleryArgs) -> anyhow::Result<()> {
     let config = args.analysis.config()?;
     // Before the work: a folder that cannot take the report fails now, not after the run.
     let report_folder = ReportFolder::prepare(&args.out).map_err(bad_input)?;
-    let source = args.analysis.open_source(&args.source)?;
+    let mut source = args.analysis.open_source(&args.source)?;
     if !source.varies() {
         eprintln!(
             "note: {} has no @Range attribute and one start shape (or one variant): every sample equals the default, so the gallery shows one model",
@@ -136,7 +141,7 @@ pub fn run(args: &GalleryArgs) -> anyhow::Result<()> {
             }
         }
     };
-    let data = run_gallery(&mut engine, &source, &config, &progress).map_err(sample_error)?;
+    let data = run_gallery(&mut engine, &mut source, &config, &progress).map_err(sample_error)?;
     let report_start = std::time::Instant::now();
     let files = report_folder.write(&data).map_err(bad_input)?;
     let report_ms = report_start.elapsed().as_secs_f64() * 1e3;

@@ -12,8 +12,10 @@ use image::RgbaImage;
 use crate::attributes::AttributeVector;
 use crate::bestview::BestView;
 use crate::cluster::Clustering;
+use crate::influence::Influence;
 use crate::layout::GalleryLayout;
 use crate::model::Model;
+use crate::sampling::SamplingMode;
 
 /// One sampled model (sample 0 is the default model).
 #[derive(Clone, Debug)]
@@ -55,6 +57,11 @@ pub struct GalleryData {
     pub param_names: Vec<String>,
     /// Decimal places the report shows each parameter with (`None`: as it is).
     pub param_decimals: Vec<Option<usize>>,
+    /// How the samples were drawn.
+    pub sampling: SamplingMode,
+    /// Influence of every sampled parameter, largest `total` first (empty for variant folders
+    /// without parameters).
+    pub influence: Vec<Influence>,
     pub samples: Vec<SampleRecord>,
     pub best_view: BestView,
     pub clustering: Clustering,

@@ -4,12 +4,14 @@
 use std::time::Instant;
 
 use super::{GalleryData, SampleRecord, Thumbnail, Thumbnails};
+use crate::adaptive::{sample_adaptively, uniform_count};
 use crate::bestview::find_best_view;
 use crate::cluster::{cluster, KMeansConfig, CLUSTER_WEIGHTS};
 use crate::gpu::{AttributeEngine, Job, PreparedMesh};
+use crate::influence::{influence, Influence};
 use crate::layout::{layout, LayoutConfig};
 use crate::pca::Pca;
-use crate::sampling::{analyze_samples, ReducePath, SampleError, SampleSource, MAX_SAMPLE_BATCH};
+use crate::sampling::{analyze_samples, ReducePath, SampleError, SampleSource, SamplingMode, MAX_SAMPLE_BATCH};
 
 #[derive(Clone, Debug)]
 pub struct GalleryConfig {
@@ -24,6 +26,7 @@ pub struct GalleryConfig {
     pub seed: u64,
     /// Side of the centre thumbnail; ring thumbnails are a third of it.
     pub thumb_size: u32,
+    pub sampling: SamplingMode,
 }
 
 impl Default for GalleryConfig {
@@ -36,6 +39,7 @@ impl Default for GalleryConfig {
             max_restarts: 64,
             seed: 0,
             thumb_size: 480,
+            sampling: SamplingMode::Uniform,
         }
     }
 }
@@ -70,10 +74,27 @@ fn ms(t: Instant) -> f64 {
     t.elapsed().as_secs_f64() * 1e3
 }
 
+/// The influence of every parameter (and of the start shape, for rule sets), estimated from the
+/// uniformly drawn samples 1..`uniform_end` (the default model is not a draw).
+fn parameter_influence(source: &SampleSource, vectors: &[[f32; 8]], uniform_end: usize) -> Vec<Influence> {
+    let drawn: Vec<usize> = (1..uniform_end.min(vectors.len())).collect();
+    let described: Vec<(String, Vec<String>)> = drawn.iter().map(|&i| source.describe(i)).collect();
+    let mut columns: Vec<(String, Vec<String>)> = Vec::new();
+    if matches!(source, SampleSource::Rules { .. }) {
+        columns.push(("start_shape".into(), described.iter().map(|(start, _)| start.clone()).collect()));
+    }
+    for (p, name) in source.param_names().into_iter().enumerate() {
+        columns.push((name, described.iter().map(|(_, values)| values[p].clone()).collect()));
+    }
+    let drawn_vectors: Vec<[f32; 8]> = drawn.iter().map(|&i| vectors[i]).collect();
+    influence(&columns, &drawn_vectors, &CLUSTER_WEIGHTS)
+}
+
 /// Runs the whole analysis on `source` and returns the run record the report is written from.
+/// Adaptive sampling replaces the second half of `source`'s uniform samples by its own.
 pub fn run_gallery(
     engine: &mut AttributeEngine,
-    source: &SampleSource,
+    source: &mut SampleSource,
     config: &GalleryConfig,
     progress: &dyn Fn(ProgressEvent),
 ) -> Result<GalleryData, SampleError> {
@@ -89,9 +110,16 @@ pub fn run_gallery(
     progress(ProgressEvent::Finish);
 
     progress(ProgressEvent::Start { stage: "derive + attributes", total: source.len() });
-    let analysis = analyze_samples(engine, source, viewpoint, config.resolution, ReducePath::Gpu, &|done| {
-        progress(ProgressEvent::Advance { done })
-    })?;
+    let advance = |done| progress(ProgressEvent::Advance { done });
+    let (analysis, uniform_end) = match config.sampling {
+        SamplingMode::Uniform => {
+            (analyze_samples(engine, source, viewpoint, config.resolution, ReducePath::Gpu, &advance)?, source.len())
+        }
+        SamplingMode::Adaptive => {
+            let uniform_end = 1 + uniform_count(source.len().saturating_sub(1));
+            (sample_adaptively(engine, source, config.seed, viewpoint, config.resolution, &advance)?, uniform_end)
+        }
+    };
     timings.push(("derive".into(), analysis.timings.derive_ms));
     timings.push(("raster".into(), analysis.timings.gpu.raster_ms));
     timings.push(("reduce".into(), analysis.timings.gpu.reduce_ms + analysis.timings.gpu.finalize_ms));
@@ -109,6 +137,7 @@ pub fn run_gallery(
         ..KMeansConfig::default()
     };
     let clustering = cluster(&vectors, &kmeans);
+    let parameter_influence = parameter_influence(source, &vectors, uniform_end);
     let pca = Pca::fit(&vectors, &CLUSTER_WEIGHTS);
     let pca_points = pca.project_all(&vectors);
     let ring_reps: Vec<usize> = (0..clustering.k())
@@ -184,6 +213,8 @@ pub fn run_gallery(
         resolution: config.resolution,
         param_names,
         param_decimals: source.param_decimals(),
+        sampling: config.sampling,
+        influence: parameter_influence,
         samples,
         best_view,
         clustering,

@@ -21,10 +21,13 @@ use serde::ser::{Serialize, Serializer};
 
 use super::{GalleryData, SampleRecord};
 use crate::attributes::ATTRIBUTE_NAMES;
+use crate::cluster::DIMENSIONS;
 use crate::files::{self, StagingDir};
+use crate::influence::Influence;
 use crate::layout::Rect;
 use crate::model::gltf::encode_glb;
 use crate::model::Model;
+use crate::sampling::SamplingMode;
 
 pub const GALLERY_PNG: &str = "gallery.png";
 pub const CLUSTERS_PNG: &str = "clusters.png";
@@ -890,6 +893,8 @@ struct RunRecord<'a> {
     resolution: u32,
     samples: usize,
     param_names: &'a [String],
+    sampling: SamplingMode,
+    influence: &'a [Influence],
     best_view: BestViewRecord,
     default_cluster: usize,
     inertia: f64,
@@ -923,6 +928,8 @@ pub fn gallery_json(data: &GalleryData, path: &Path) -> Result<Vec<u8>, ReportEr
         resolution: data.resolution,
         samples: data.samples.len(),
         param_names: &data.param_names,
+        sampling: data.sampling,
+        influence: &data.influence,
         best_view: BestViewRecord {
             index: data.best_view.index,
             azimuth: best.viewpoint.azimuth,
@@ -962,6 +969,50 @@ pub fn gallery_json(data: &GalleryData, path: &Path) -> Result<Vec<u8>, ReportEr
         serde_json::to_vec_pretty(&record).map_err(|source| ReportError::Json { path: path.to_path_buf(), source })?;
     bytes.push(b'\n');
     Ok(bytes)
+}
+
+const INFLUENCE_CELL: f64 = 44.0;
+const INFLUENCE_LABELS: f64 = 150.0;
+
+/// Parameters × (all, a1..a8) as a grid of cells shaded by the index, the value written in each.
+fn influence_svg(influence: &[Influence]) -> String {
+    let columns = DIMENSIONS + 1;
+    let width = (INFLUENCE_LABELS + INFLUENCE_CELL * columns as f64 + 10.0) as u32;
+    let height = (30.0 + INFLUENCE_CELL * influence.len() as f64 + 10.0) as u32;
+    let mut out = String::new();
+    svg_open(&mut out, width, height, "first-order sensitivity of each attribute to each parameter");
+    let heads = std::iter::once("all").chain(ATTRIBUTE_NAMES.iter().copied());
+    for (c, name) in heads.enumerate() {
+        let x = INFLUENCE_LABELS + INFLUENCE_CELL * (c as f64 + 0.5);
+        let _ = writeln!(out, "<text x=\"{x:.1}\" y=\"20\" text-anchor=\"middle\">{}</text>", escape(name));
+    }
+    for (r, entry) in influence.iter().enumerate() {
+        let y = 30.0 + INFLUENCE_CELL * r as f64;
+        let _ = writeln!(
+            out,
+            "<text x=\"{:.1}\" y=\"{:.1}\" text-anchor=\"end\">{}</text>",
+            INFLUENCE_LABELS - 8.0,
+            y + INFLUENCE_CELL * 0.5 + 4.0,
+            escape(&entry.param)
+        );
+        for (c, value) in std::iter::once(entry.total).chain(entry.attributes).enumerate() {
+            let x = INFLUENCE_LABELS + INFLUENCE_CELL * c as f64;
+            // White at 0 to dark blue at 1; the text turns white where the cell is dark.
+            let shade = |full: f64| (255.0 - (255.0 - full) * value.clamp(0.0, 1.0)).round() as u8;
+            let fill = hex([shade(31.0), shade(78.0), shade(140.0)]);
+            let ink = if value > 0.55 { "#ffffff" } else { "#222222" };
+            let _ = writeln!(
+                out,
+                "<rect x=\"{x:.1}\" y=\"{y:.1}\" width=\"{w:.1}\" height=\"{w:.1}\" fill=\"{fill}\" stroke=\"#dddddd\"/>\
+                 <text x=\"{:.1}\" y=\"{:.1}\" text-anchor=\"middle\" fill=\"{ink}\">{value:.2}</text>",
+                x + INFLUENCE_CELL * 0.5,
+                y + INFLUENCE_CELL * 0.5 + 4.0,
+                w = INFLUENCE_CELL
+            );
+        }
+    }
+    out.push_str("</svg>\n");
+    out
 }
 
 // ------------------------------------------------------------------------------------------
@@ -1119,6 +1170,15 @@ fn index_html(data: &GalleryData, path: &Path) -> Result<String, ReportError> {
         row(&mut out, &cells);
     }
     out.push_str("</table>\n");
+
+    if !data.influence.is_empty() {
+        out.push_str(
+            "<h2>Parameter influence</h2>\n<p>The share of each attribute's variance (and of the weighted cluster \
+             vector's, <i>all</i>) that a parameter explains alone: first-order sensitivity indices estimated from the \
+             uniformly drawn samples, bias-corrected, so a parameter the rules never read is near 0.</p>\n",
+        );
+        out.push_str(&influence_svg(&data.influence));
+    }
 
     out.push_str("<h2>Timings</h2>\n<table>\n");
     header(&mut out, &["stage", "ms"]);
