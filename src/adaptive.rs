@@ -1,93 +1,121 @@
-//! Adaptive sampling (`--sampling adaptive`): the same N samples, spent where the attribute
-//! vectors are sparsest.
+//! Adaptive sampling (`--sampling adaptive`): the same N samples, spread out along the
+//! parameters that move the attributes.
 //!
-//! The first half of the samples are the uniform ones (samples 1..=⌈N/2⌉ of the uniform
-//! sampling, identical to it). The rest come in [`ROUNDS`] rounds: each round ranks every sample
-//! so far by the weighted distance to its second-nearest other sample in attribute space (large
-//! = an isolated model, in a region uniform sampling rarely reaches), and draws one new sample
-//! near each of the sparsest ones in parameter space: every numeric parameter uniformly within
-//! ± [`SPREAD`] × its range of the parent's value (clamped to the range, integers rounded),
-//! every enumeration and the start shape redrawn with probability [`SPREAD`], pinned parameters
-//! kept. Parameters drive attributes continuously almost everywhere, so the neighbours land in
-//! the sparse region and fill it. Sample i's draws come from a ChaCha8 stream seeded with
-//! splitmix64(seed ⊕ i), as in uniform sampling, so a seed gives the same samples every time.
+//! Independent uniform draws leave gaps and clumps by chance, and a gap along a parameter that
+//! drives the attributes is a gap in the gallery's attribute space. So the first half of the
+//! samples are the uniform ones (samples 1..=⌈N/2⌉ of the uniform sampling, identical to it);
+//! they are analysed and give every parameter's influence (`crate::influence`). Each further
+//! sample is the best of [`CANDIDATES`] uniform draws: the one farthest from every sample so far
+//! in parameter space, with each parameter's axis scaled by its influence (numbers as the
+//! fraction of their range, enumerations and the start shape 0 when equal and 1 when not), so
+//! the samples spread out densely along the influential parameters and loosely along the
+//! others. Candidate c of sample i is drawn from the ChaCha8 stream of
+//! splitmix64(splitmix64(seed ⊕ i) ⊕ c), so a seed gives the same samples every time.
 
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
 
 use crate::camera::Viewpoint;
-use crate::cluster::{weighted_distance2, Vector, CLUSTER_WEIGHTS};
 use crate::gpu::AttributeEngine;
 use crate::grammar::{ParamKind, RuleSet, Value};
-use crate::sampling::{analyze_range, splitmix64, ReducePath, SampleAnalysis, SampleError, SampleSource, SampleSpec};
+use crate::influence::{sample_influence, Influence};
+use crate::sampling::{
+    analyze_range, splitmix64, uniform_spec, ReducePath, SampleAnalysis, SampleError, SampleSource, SampleSpec,
+};
 
-/// Rounds of adaptive samples after the uniform half.
-pub const ROUNDS: usize = 4;
+/// Uniform candidates per adaptive sample.
+pub const CANDIDATES: usize = 64;
 
-/// Perturbation of a parent: a fraction of each numeric range, and the probability of redrawing
-/// an enumeration or the start shape.
-pub const SPREAD: f64 = 0.1;
+/// Smallest axis weight: a parameter without measurable influence still spreads out a little,
+/// since the estimate from N/2 samples is uncertain by a few hundredths.
+pub const WEIGHT_FLOOR: f64 = 0.02;
 
-/// Samples (besides the default) drawn uniformly before the adaptive rounds, out of `samples`.
+/// Samples (besides the default) drawn uniformly before the adaptive ones, out of `samples`.
 pub fn uniform_count(samples: usize) -> usize {
     samples - samples / 2
 }
 
-/// Every sample's weighted distance to its second-nearest other sample (infinite when there is
-/// none): the sparsity the rounds rank by.
-pub fn sparsity(vectors: &[Vector]) -> Vec<f64> {
-    vectors
-        .iter()
-        .enumerate()
-        .map(|(i, v)| {
-            let (mut first, mut second) = (f64::INFINITY, f64::INFINITY);
-            for (j, other) in vectors.iter().enumerate() {
-                if i == j {
-                    continue;
-                }
-                let d = weighted_distance2(v, other, &CLUSTER_WEIGHTS);
-                if d < first {
-                    second = first;
-                    first = d;
-                } else if d < second {
-                    second = d;
-                }
+/// One axis of the scaled parameter space.
+enum Axis {
+    /// A number in [min, max], scaled to [0, 1].
+    Numeric {
+        name: String,
+        min: f64,
+        width: f64,
+        weight: f64,
+    },
+    /// An enumeration, boolean or string attribute: equal or not.
+    Categorical {
+        name: String,
+        weight: f64,
+    },
+    StartShape {
+        weight: f64,
+    },
+}
+
+/// A sample's coordinates on the axes (numbers scaled, categories as their text).
+#[derive(Clone)]
+enum Coordinate {
+    Number(f64),
+    Category(String),
+}
+
+fn axis_weight(influence: &[Influence], name: &str) -> f64 {
+    influence.iter().find(|e| e.param == name).map_or(0.0, |e| e.total).max(WEIGHT_FLOOR)
+}
+
+fn axes(rules: &RuleSet, pinned: &[String], influence: &[Influence]) -> Vec<Axis> {
+    let mut axes = vec![Axis::StartShape { weight: axis_weight(influence, "start_shape") }];
+    for p in rules.params().iter().filter(|p| !pinned.contains(&p.name)) {
+        let weight = axis_weight(influence, &p.name);
+        axes.push(match p.kind {
+            ParamKind::Numeric { min, max, .. } => {
+                Axis::Numeric { name: p.name.clone(), min, width: (max - min).max(f64::MIN_POSITIVE), weight }
             }
-            second.sqrt()
+            ParamKind::Enum { .. } => Axis::Categorical { name: p.name.clone(), weight },
+        });
+    }
+    axes
+}
+
+fn coordinates(axes: &[Axis], spec: &SampleSpec) -> Vec<Coordinate> {
+    axes.iter()
+        .map(|axis| match axis {
+            Axis::Numeric { name, min, width, .. } => match spec.values.get(name) {
+                Some(Value::Num(x)) => Coordinate::Number((x - min) / width),
+                other => Coordinate::Category(other.map(|v| v.to_string()).unwrap_or_default()),
+            },
+            Axis::Categorical { name, .. } => {
+                Coordinate::Category(spec.values.get(name).map(|v| v.to_string()).unwrap_or_default())
+            }
+            Axis::StartShape { .. } => Coordinate::Category(spec.start.name().to_owned()),
         })
         .collect()
 }
 
-/// A new sample near `parent`, drawn from the ChaCha8 stream of `seed` (also its derivation
-/// seed); `pinned` parameters keep their values.
-pub fn perturb(rules: &RuleSet, parent: &SampleSpec, pinned: &[String], seed: u64) -> SampleSpec {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let mut values = parent.values.clone();
-    for p in rules.params().iter().filter(|p| !pinned.contains(&p.name)) {
-        let current = values.get(&p.name).cloned().unwrap_or_else(|| p.default.clone());
-        let next = match (&p.kind, &current) {
-            (ParamKind::Numeric { min, max, integer }, Value::Num(x)) => {
-                let half = SPREAD * (max - min);
-                let drawn = if half > 0.0 { rng.gen_range(x - half..=x + half) } else { *x };
-                let drawn = drawn.clamp(*min, *max);
-                Value::Num(if *integer { drawn.round().clamp(*min, *max) } else { drawn })
-            }
-            (ParamKind::Enum { values: choices }, _) if rng.gen_bool(SPREAD) => {
-                choices[rng.gen_range(0..choices.len())].clone()
-            }
-            _ => current,
-        };
-        values.insert(p.name.clone(), next);
-    }
-    let starts = rules.start_shapes();
-    let start =
-        if !starts.is_empty() && rng.gen_bool(SPREAD) { starts[rng.gen_range(0..starts.len())] } else { parent.start };
-    SampleSpec { values, start, seed }
+/// Influence-weighted squared distance between two samples' coordinates.
+fn distance2(axes: &[Axis], a: &[Coordinate], b: &[Coordinate]) -> f64 {
+    axes.iter()
+        .zip(a.iter().zip(b))
+        .map(|(axis, pair)| {
+            let weight = match axis {
+                Axis::Numeric { weight, .. } | Axis::Categorical { weight, .. } | Axis::StartShape { weight } => {
+                    *weight
+                }
+            };
+            let d = match pair {
+                (Coordinate::Number(x), Coordinate::Number(y)) => x - y,
+                (Coordinate::Category(x), Coordinate::Category(y)) if x == y => 0.0,
+                _ => 1.0,
+            };
+            weight * d * d
+        })
+        .sum()
 }
 
 /// Turns the uniform `source` (sample 0 and N uniform samples) into the adaptive one with the
-/// same N: keeps the first [`uniform_count`] uniform samples, analyses them, then adds and
-/// analyses the adaptive rounds. Returns the analysis of every sample, in index order.
+/// same N: keeps the first [`uniform_count`] uniform samples, analyses them, chooses the others
+/// as described above and analyses those. Returns the analysis of every sample, in index order.
 pub fn sample_adaptively(
     engine: &mut AttributeEngine,
     source: &mut SampleSource,
@@ -100,36 +128,42 @@ pub fn sample_adaptively(
         return Err(SampleError::AdaptiveNeedsRules);
     };
     let samples = specs.len().saturating_sub(1);
-    specs.truncate(1 + uniform_count(samples));
-    let mut analysis =
-        analyze_range(engine, source, 0..source.len(), viewpoint, resolution, ReducePath::Gpu, progress)?;
-    let adaptive = samples - uniform_count(samples);
-    for round in 0..ROUNDS {
-        // Rounds as even as possible, the larger ones first.
-        let size = adaptive / ROUNDS + usize::from(round < adaptive % ROUNDS);
-        if size == 0 {
-            continue;
+    let uniform_end = 1 + uniform_count(samples);
+    specs.truncate(uniform_end);
+    let mut analysis = analyze_range(engine, source, 0..uniform_end, viewpoint, resolution, ReducePath::Gpu, progress)?;
+    let vectors: Vec<[f32; 8]> = analysis.vectors.iter().map(|v| v.0).collect();
+    let influence = sample_influence(source, &vectors, 1..uniform_end);
+    if let SampleSource::Rules { rules, specs, pinned, .. } = source {
+        let axes = axes(rules, pinned, &influence);
+        let mut placed: Vec<Vec<Coordinate>> = specs.iter().map(|s| coordinates(&axes, s)).collect();
+        // The candidates of one sample are independent, so they are scored in parallel; the
+        // choice depends only on the scores, not on the thread count.
+        for i in uniform_end..=samples {
+            let sample_seed = splitmix64(seed ^ i as u64);
+            let mut candidates: Vec<SampleSpec> = (0..CANDIDATES as u64)
+                .map(|c| uniform_spec(rules, splitmix64(sample_seed ^ c), &specs[0], pinned))
+                .collect();
+            let scores: Vec<f64> = candidates
+                .par_iter()
+                .map(|candidate| {
+                    let at = coordinates(&axes, candidate);
+                    placed.iter().map(|p| distance2(&axes, &at, p)).fold(f64::INFINITY, f64::min)
+                })
+                .collect();
+            // The farthest candidate; ties to the first drawn.
+            let best = (0..candidates.len()).fold(0, |b, c| if scores[c] > scores[b] { c } else { b });
+            let chosen = candidates.swap_remove(best);
+            placed.push(coordinates(&axes, &chosen));
+            specs.push(chosen);
         }
-        let vectors: Vec<Vector> = analysis.vectors.iter().map(|v| v.0).collect();
-        let sparse = sparsity(&vectors);
-        let mut ranked: Vec<usize> = (0..vectors.len()).collect();
-        ranked.sort_by(|&a, &b| sparse[b].total_cmp(&sparse[a]).then(a.cmp(&b)));
-        let first = source.len();
-        if let SampleSource::Rules { rules, specs, pinned, .. } = source {
-            for (k, &parent) in ranked.iter().cycle().take(size).enumerate() {
-                let index = (first + k) as u64;
-                let spec = perturb(rules, &specs[parent], pinned, splitmix64(seed ^ index));
-                specs.push(spec);
-            }
-        }
-        let done = analysis.vectors.len();
-        let round_analysis =
-            analyze_range(engine, source, first..source.len(), viewpoint, resolution, ReducePath::Gpu, &|d| {
-                progress(done + d)
-            })?;
-        analysis.vectors.extend(round_analysis.vectors);
-        analysis.face_counts.extend(round_analysis.face_counts);
-        analysis.timings.absorb(&round_analysis.timings);
     }
+    let done = analysis.vectors.len();
+    let rest =
+        analyze_range(engine, source, uniform_end..source.len(), viewpoint, resolution, ReducePath::Gpu, &|d| {
+            progress(done + d)
+        })?;
+    analysis.vectors.extend(rest.vectors);
+    analysis.face_counts.extend(rest.face_counts);
+    analysis.timings.absorb(&rest.timings);
     Ok(analysis)
 }

@@ -13,9 +13,12 @@
 //! uniform sampling draws them; binning a continuous parameter underestimates S slightly where
 //! the attribute varies within a bin.
 
+use std::ops::Range;
+
 use serde::Serialize;
 
-use crate::cluster::{Vector, DIMENSIONS};
+use crate::cluster::{Vector, CLUSTER_WEIGHTS, DIMENSIONS};
+use crate::sampling::SampleSource;
 
 /// One parameter's influence, as `gallery.json` records it.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -128,6 +131,23 @@ pub fn influence(columns: &[(String, Vec<String>)], vectors: &[Vector], weights:
         .collect();
     out.sort_by(|a, b| b.total.total_cmp(&a.total));
     out
+}
+
+/// The influence of every parameter of `source` (and of the start shape, for rule sets) on the
+/// cluster vectors, estimated from the samples `drawn` (uniform draws: not the default model,
+/// not adaptive samples).
+pub fn sample_influence(source: &SampleSource, vectors: &[Vector], drawn: Range<usize>) -> Vec<Influence> {
+    let drawn: Vec<usize> = drawn.filter(|&i| i < vectors.len() && i < source.len()).collect();
+    let described: Vec<(String, Vec<String>)> = drawn.iter().map(|&i| source.describe(i)).collect();
+    let mut columns: Vec<(String, Vec<String>)> = Vec::new();
+    if matches!(source, SampleSource::Rules { .. }) {
+        columns.push(("start_shape".into(), described.iter().map(|(start, _)| start.clone()).collect()));
+    }
+    for (p, name) in source.param_names().into_iter().enumerate() {
+        columns.push((name, described.iter().map(|(_, values)| values[p].clone()).collect()));
+    }
+    let drawn_vectors: Vec<Vector> = drawn.iter().map(|&i| vectors[i]).collect();
+    influence(&columns, &drawn_vectors, &CLUSTER_WEIGHTS)
 }
 
 #[cfg(test)]

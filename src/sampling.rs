@@ -75,6 +75,21 @@ pub enum SamplingMode {
     Adaptive,
 }
 
+/// One uniform draw from the ChaCha8 stream of `sample_seed` (also its derivation seed): every
+/// `@Range` attribute, then a start shape; the `pinned` attributes keep `default`'s values.
+pub fn uniform_spec(rules: &RuleSet, sample_seed: u64, default: &SampleSpec, pinned: &[String]) -> SampleSpec {
+    let mut rng = ChaCha8Rng::seed_from_u64(sample_seed);
+    let mut values = rules.sample_values(&mut rng);
+    for name in pinned {
+        if let Some(v) = default.values.get(name) {
+            values.insert(name.clone(), v.clone());
+        }
+    }
+    let starts = rules.start_shapes();
+    let start = if starts.is_empty() { default.start } else { starts[rng.gen_range(0..starts.len())] };
+    SampleSpec { values, start, seed: sample_seed }
+}
+
 /// Where the samples come from.
 pub enum SampleSource {
     /// The rule set is shared: galleries around a sample of this one sample the same rules.
@@ -109,20 +124,12 @@ impl SampleSource {
         }
         let starts = rules.start_shapes().to_vec();
         let default_start = starts.first().copied().unwrap_or(StartShape::RectM);
-        let mut specs = vec![SampleSpec { values: pinned.clone(), start: default_start, seed: splitmix64(seed) }];
+        let default = SampleSpec { values: pinned, start: default_start, seed: splitmix64(seed) };
+        let pinned: Vec<String> = pins.iter().map(|(name, _)| name.clone()).collect();
+        let mut specs = vec![default];
         for i in 1..=samples as u64 {
-            let sample_seed = splitmix64(seed ^ i);
-            let mut rng = ChaCha8Rng::seed_from_u64(sample_seed);
-            let mut values = rules.sample_values(&mut rng);
-            for (name, _) in pins {
-                if let Some(v) = pinned.get(name) {
-                    values.insert(name.clone(), v.clone());
-                }
-            }
-            let start = if starts.is_empty() { default_start } else { starts[rng.gen_range(0..starts.len())] };
-            specs.push(SampleSpec { values, start, seed: sample_seed });
+            specs.push(uniform_spec(&rules, splitmix64(seed ^ i), &specs[0], &pinned));
         }
-        let pinned = pins.iter().map(|(name, _)| name.clone()).collect();
         Ok(SampleSource::Rules { rules, specs, limits: Limits::default(), pinned })
     }
 

@@ -6,6 +6,11 @@
 //! - stability: every seed's clustering assigns the held-out set to its nearest centres; the
 //!   adjusted Rand index of each pair of those partitions, and the held-out cost (mean d² to
 //!   the nearest centre);
+//! - influence: the spread across seeds of every parameter's `total` index (how the estimator's
+//!   error shrinks with N);
+//! - coverage, uniform against adaptive sampling at the same N: the 95th percentile of a
+//!   held-out sample's distance to the nearest drawn sample, and how many of the K clusters of
+//!   the held-out set (clustered on its own) hold at least one drawn sample.
 //!
 //! Seeds that differ only in low bits share samples (sample i of seed s has the seed
 //! splitmix64(s ⊕ i), so seeds 1 and 2 draw nearly the same models in another order); the
@@ -17,13 +22,15 @@ use std::time::Instant;
 use serde_json::json;
 
 use super::{bad_input, sample_error, GpuArgs, ResolutionArgs, RestartArgs};
+use crate::adaptive::sample_adaptively;
 use crate::bestview::find_best_view;
 use crate::camera::Viewpoint;
 use crate::cluster::{cluster, KMeansConfig, Vector, CLUSTER_WEIGHTS};
 use crate::gpu::AttributeEngine;
 use crate::grammar::RuleSet;
+use crate::influence::sample_influence;
 use crate::sampling::{analyze_samples, splitmix64, ReducePath, SampleSource};
-use crate::study::{adjusted_rand_index, assign_nearest, held_out_cost};
+use crate::study::{adjusted_rand_index, assign_nearest, held_out_cost, nearest_drawn_distances, percentile};
 
 #[derive(clap::Args, Debug)]
 pub struct StudyArgs {
@@ -96,12 +103,15 @@ pub fn run(args: &StudyArgs) -> anyhow::Result<()> {
     let held_out = vectors_of(&mut engine, &held_out_source, viewpoint, resolution)?;
 
     let mut drawn: Vec<Vec<Vector>> = Vec::new();
+    let mut sources = Vec::new();
     for &seed in &seeds {
         let source = SampleSource::from_rules(rules()?, largest as usize, seed, &[]).map_err(sample_error)?;
         drawn.push(vectors_of(&mut engine, &source, viewpoint, resolution)?);
+        sources.push(source);
     }
 
     let weights = &CLUSTER_WEIGHTS;
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
     let mut stability = Vec::new();
     for &n in &sizes {
         let mut partitions = Vec::new();
@@ -136,7 +146,6 @@ pub fn run(args: &StudyArgs) -> anyhow::Result<()> {
                 }));
             }
         }
-        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
         let aris: Vec<f64> = pairs.iter().filter_map(|p| p["ari"].as_f64()).collect();
         stability.push(json!({
             "samples": n,
@@ -151,6 +160,77 @@ pub fn run(args: &StudyArgs) -> anyhow::Result<()> {
         }));
     }
 
+    let std_dev = |v: &[f64]| {
+        let m = mean(v);
+        (v.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / (v.len().max(2) - 1) as f64).sqrt()
+    };
+
+    let mut influence = Vec::new();
+    for &n in &sizes {
+        let per_seed: Vec<Vec<(String, f64)>> = sources
+            .iter()
+            .zip(&drawn)
+            .map(|(source, vectors)| {
+                let mut entries: Vec<(String, f64)> = sample_influence(source, vectors, 1..n as usize + 1)
+                    .into_iter()
+                    .map(|e| (e.param, e.total))
+                    .collect();
+                entries.sort_by(|a, b| a.0.cmp(&b.0));
+                entries
+            })
+            .collect();
+        let params: Vec<serde_json::Value> = (0..per_seed[0].len())
+            .map(|p| {
+                let totals: Vec<f64> = per_seed.iter().map(|e| e[p].1).collect();
+                json!({ "param": per_seed[0][p].0, "mean": mean(&totals), "std": std_dev(&totals), "totals": totals })
+            })
+            .collect();
+        let max_std = params.iter().filter_map(|p| p["std"].as_f64()).fold(0.0, f64::max);
+        influence.push(json!({ "samples": n, "max_std": max_std, "params": params }));
+    }
+
+    let reference = cluster(
+        &held_out,
+        &KMeansConfig {
+            k: args.clusters as usize,
+            restarts: args.restarts.restarts as usize,
+            max_restarts: args.restarts.max_restarts as usize,
+            seed: args.held_out_seed,
+            ..KMeansConfig::default()
+        },
+    );
+    let measure = |vectors: &[Vector]| {
+        let p95 = percentile(&nearest_drawn_distances(&held_out, vectors, weights), 95.0);
+        let mut hit: Vec<usize> = assign_nearest(vectors, &reference.centers, weights).0;
+        hit.sort_unstable();
+        hit.dedup();
+        (p95, hit.len())
+    };
+    let mut coverage = Vec::new();
+    for &n in &sizes {
+        let (mut uniform, mut adaptive) = (Vec::new(), Vec::new());
+        for (vectors, &seed) in drawn.iter().zip(&seeds) {
+            uniform.push(measure(&vectors[..=n as usize]));
+            let mut source = SampleSource::from_rules(rules()?, n as usize, seed, &[]).map_err(sample_error)?;
+            let analysis = sample_adaptively(&mut engine, &mut source, seed, viewpoint, resolution, &|_| {})
+                .map_err(sample_error)?;
+            let vectors: Vec<Vector> = analysis.vectors.iter().map(|v| v.0).collect();
+            adaptive.push(measure(&vectors));
+        }
+        let p95 = |m: &[(f64, usize)]| m.iter().map(|x| x.0).collect::<Vec<f64>>();
+        let hits = |m: &[(f64, usize)]| m.iter().map(|x| x.1).collect::<Vec<usize>>();
+        let (u, a) = (mean(&p95(&uniform)), mean(&p95(&adaptive)));
+        coverage.push(json!({
+            "samples": n,
+            "uniform": { "p95_distance": p95(&uniform), "clusters_hit": hits(&uniform) },
+            "adaptive": { "p95_distance": p95(&adaptive), "clusters_hit": hits(&adaptive) },
+            "p95_uniform_mean": u,
+            "p95_adaptive_mean": a,
+            "p95_improvement": 1.0 - a / u,
+            "reference_clusters": reference.k(),
+        }));
+    }
+
     let record = json!({
         "source": args.rules.display().to_string(),
         "device": engine.context().info.name,
@@ -161,6 +241,8 @@ pub fn run(args: &StudyArgs) -> anyhow::Result<()> {
         "seeds": seeds,
         "held_out": { "seed": args.held_out_seed, "samples": held_out.len() },
         "stability": stability,
+        "influence": influence,
+        "coverage": coverage,
     });
     if args.json {
         println!("{}", serde_json::to_string_pretty(&record)?);
@@ -197,6 +279,31 @@ pub fn run(args: &StudyArgs) -> anyhow::Result<()> {
             s["held_out_cost_mean"].as_f64().unwrap_or(f64::NAN),
             ms.join("/"),
             restarts.join("/")
+        );
+    }
+    println!("  influence (total index across seeds): largest standard deviation over the parameters");
+    for s in &influence {
+        println!("  {:>8}  {:>9.4}", s["samples"].as_u64().unwrap_or(0), s["max_std"].as_f64().unwrap_or(f64::NAN));
+    }
+    println!(
+        "  coverage: 95th percentile of the held-out distance to the nearest drawn sample, and reference clusters hit"
+    );
+    println!(
+        "  {:>8}  {:>10}  {:>10}  {:>12}  {:>12}  {:>12}",
+        "samples", "uniform", "adaptive", "improvement", "hit uniform", "hit adaptive"
+    );
+    for c in &coverage {
+        let hits = |m: &serde_json::Value| -> String {
+            m["clusters_hit"].as_array().into_iter().flatten().map(|v| v.to_string()).collect::<Vec<_>>().join("/")
+        };
+        println!(
+            "  {:>8}  {:>10.4}  {:>10.4}  {:>11.1}%  {:>12}  {:>12}",
+            c["samples"].as_u64().unwrap_or(0),
+            c["p95_uniform_mean"].as_f64().unwrap_or(f64::NAN),
+            c["p95_adaptive_mean"].as_f64().unwrap_or(f64::NAN),
+            100.0 * c["p95_improvement"].as_f64().unwrap_or(f64::NAN),
+            hits(&c["uniform"]),
+            hits(&c["adaptive"])
         );
     }
     Ok(())

@@ -8,7 +8,7 @@ use crate::adaptive::{sample_adaptively, uniform_count};
 use crate::bestview::find_best_view;
 use crate::cluster::{cluster, KMeansConfig, CLUSTER_WEIGHTS};
 use crate::gpu::{AttributeEngine, Job, PreparedMesh};
-use crate::influence::{influence, Influence};
+use crate::influence::sample_influence;
 use crate::layout::{layout, LayoutConfig};
 use crate::pca::Pca;
 use crate::sampling::{analyze_samples, ReducePath, SampleError, SampleSource, SamplingMode, MAX_SAMPLE_BATCH};
@@ -74,22 +74,6 @@ fn ms(t: Instant) -> f64 {
     t.elapsed().as_secs_f64() * 1e3
 }
 
-/// The influence of every parameter (and of the start shape, for rule sets), estimated from the
-/// uniformly drawn samples 1..`uniform_end` (the default model is not a draw).
-fn parameter_influence(source: &SampleSource, vectors: &[[f32; 8]], uniform_end: usize) -> Vec<Influence> {
-    let drawn: Vec<usize> = (1..uniform_end.min(vectors.len())).collect();
-    let described: Vec<(String, Vec<String>)> = drawn.iter().map(|&i| source.describe(i)).collect();
-    let mut columns: Vec<(String, Vec<String>)> = Vec::new();
-    if matches!(source, SampleSource::Rules { .. }) {
-        columns.push(("start_shape".into(), described.iter().map(|(start, _)| start.clone()).collect()));
-    }
-    for (p, name) in source.param_names().into_iter().enumerate() {
-        columns.push((name, described.iter().map(|(_, values)| values[p].clone()).collect()));
-    }
-    let drawn_vectors: Vec<[f32; 8]> = drawn.iter().map(|&i| vectors[i]).collect();
-    influence(&columns, &drawn_vectors, &CLUSTER_WEIGHTS)
-}
-
 /// Runs the whole analysis on `source` and returns the run record the report is written from.
 /// Adaptive sampling replaces the second half of `source`'s uniform samples by its own.
 pub fn run_gallery(
@@ -137,7 +121,7 @@ pub fn run_gallery(
         ..KMeansConfig::default()
     };
     let clustering = cluster(&vectors, &kmeans);
-    let parameter_influence = parameter_influence(source, &vectors, uniform_end);
+    let parameter_influence = sample_influence(source, &vectors, 1..uniform_end);
     let pca = Pca::fit(&vectors, &CLUSTER_WEIGHTS);
     let pca_points = pca.project_all(&vectors);
     let ring_reps: Vec<usize> = (0..clustering.k())
