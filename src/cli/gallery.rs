@@ -94,6 +94,9 @@ impl AnalysisArgs {
             if !pins.is_empty() {
                 return Err(bad_input("--param applies to rule files, not to variant folders"));
             }
+            if self.sampling == SamplingMode::Adaptive {
+                return Err(bad_input(crate::sampling::SampleError::AdaptiveNeedsRules));
+            }
             return SampleSource::from_variants(source).map_err(sample_error);
         }
         let rules = RuleSet::load(source).map_err(bad_input)?;
