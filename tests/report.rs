@@ -22,9 +22,11 @@ use thumbgal::camera::viewpoint_grid;
 use thumbgal::cluster::{cluster, KMeansConfig, CLUSTER_WEIGHTS};
 use thumbgal::gallery::report::{write_report, ReportError, ReportFolder};
 use thumbgal::gallery::{GalleryData, SampleRecord, Thumbnail, Thumbnails};
+use thumbgal::influence::influence;
 use thumbgal::layout::{layout, LayoutConfig};
 use thumbgal::model::{Model, DEFAULT_COLOR};
 use thumbgal::pca::Pca;
+use thumbgal::sampling::SamplingMode;
 
 const FILES: [&str; 7] =
     ["gallery.png", "clusters.png", "pca.svg", "bestview.svg", "index.html", "samples.csv", "gallery.json"];
@@ -80,7 +82,13 @@ fn synthetic(n: usize, k: usize, seed: u64) -> GalleryData {
             vector: AttributeVector(vectors[i]),
             faces: 100 + i,
         })
+        .collect::<Vec<SampleRecord>>();
+    let columns: Vec<(String, Vec<String>)> = PARAM_NAMES
+        .iter()
+        .enumerate()
+        .map(|(p, name)| (name.to_string(), samples.iter().map(|s| s.params[p].clone()).collect()))
         .collect();
+    let parameter_influence = influence(&columns, &vectors, &CLUSTER_WEIGHTS);
     GalleryData {
         source: "rules/<test>.cga".into(),
         device: "synthetic & test".into(),
@@ -88,6 +96,8 @@ fn synthetic(n: usize, k: usize, seed: u64) -> GalleryData {
         resolution: 128,
         param_names: PARAM_NAMES.iter().map(|s| s.to_string()).collect(),
         param_decimals: vec![Some(2), None, None],
+        sampling: SamplingMode::Uniform,
+        influence: parameter_influence,
         samples,
         best_view,
         clustering,
@@ -241,6 +251,14 @@ fn every_file_is_written_and_parses() {
     }
     assert_eq!(record["order"], serde_json::json!(data.order));
     assert_eq!(record["timings_ms"], serde_json::json!({"derive": 12.5, "attributes": 40.25, "cluster": 3.0}));
+    let influence = record["influence"].as_array().expect("influence array");
+    assert_eq!(influence.len(), data.influence.len());
+    for (entry, expected) in influence.iter().zip(&data.influence) {
+        assert_eq!(entry["param"], expected.param.as_str());
+        assert_eq!(entry["total"].as_f64(), Some(expected.total));
+        assert_eq!(entry["attributes"], serde_json::json!(expected.attributes));
+    }
+    assert_eq!(record["sampling"], "uniform");
     for key in ["source", "device", "seed", "resolution", "param_names"] {
         assert!(record.get(key).is_some(), "gallery.json has {key}");
     }
@@ -252,6 +270,7 @@ fn every_file_is_written_and_parses() {
     assert!(!html.contains("<Tower") && !html.contains("<test>"), "rule-file text is escaped");
     assert!(html.contains("&lt;Tower &amp; &quot;Co&quot;&gt;") && html.contains("roof, style"));
     assert!(html.contains("synthetic &amp; test"));
+    assert!(html.contains("Parameter influence") && html.contains("note &quot;quoted&quot;"), "the influence plot");
 }
 
 /// gallery.json without its timings, the one part allowed to differ between identical runs.
