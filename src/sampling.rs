@@ -70,8 +70,8 @@ pub enum SamplingMode {
     /// Every parameter uniformly, as the paper samples.
     #[default]
     Uniform,
-    /// A uniform first half, then samples near those whose attribute vectors lie sparsest
-    /// (`crate::adaptive`).
+    /// A uniform first half, then samples spread out along the parameters that move the
+    /// attributes most (`crate::adaptive`).
     Adaptive,
 }
 

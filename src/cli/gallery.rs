@@ -55,8 +55,8 @@ pub struct AnalysisArgs {
     /// Pin an attribute in every sample, e.g. `--param floors=40` (repeatable).
     #[arg(long = "param", value_name = "NAME=VALUE")]
     pub params: Vec<String>,
-    /// How samples are drawn: `uniform` (the paper) or `adaptive` (the same number, half of them
-    /// spent near the models whose attributes lie sparsest).
+    /// How samples are drawn: `uniform` (the paper) or `adaptive` (the same number, the second
+    /// half spread out along the parameters that move the attributes most).
     #[arg(long, value_enum, default_value = "uniform")]
     pub sampling: SamplingMode,
 }

@@ -81,10 +81,12 @@ fn sample_seeds(seed: u64, n: u64) -> HashSet<u64> {
 }
 
 pub fn run(args: &StudyArgs) -> anyhow::Result<()> {
-    let mut seeds = args.seeds.clone();
-    seeds.dedup();
-    if seeds.len() < 2 {
-        return Err(bad_input("--seeds needs at least two different seeds"));
+    let seeds = args.seeds.clone();
+    let mut unique = seeds.clone();
+    unique.sort_unstable();
+    unique.dedup();
+    if unique.len() < 2 || unique.len() != seeds.len() {
+        return Err(bad_input("--seeds needs at least two seeds, all different"));
     }
     let mut sizes = args.samples.clone();
     sizes.sort_unstable();
