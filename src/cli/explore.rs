@@ -35,6 +35,11 @@ fn explore_error(e: ExploreError) -> anyhow::Error {
 }
 
 pub fn run(args: &ExploreArgs) -> anyhow::Result<()> {
+    if args.analysis.sampling == crate::sampling::SamplingMode::Adaptive {
+        return Err(bad_input(
+            "the explorer samples uniformly (its galleries around a sample are drawn around it); --sampling adaptive is for `thumbgal gallery`",
+        ));
+    }
     let config = args.analysis.config()?;
     let source = args.analysis.open_source(&args.source)?;
     let engine = args.gpu.open()?;

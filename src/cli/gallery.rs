@@ -8,7 +8,7 @@ use std::sync::Mutex;
 use indicatif::{ProgressBar, ProgressStyle};
 
 use super::{bad_input, parse_views, sample_error, GpuArgs, ResolutionArgs, RestartArgs};
-use crate::gallery::pipeline::{run_gallery, GalleryConfig, ProgressEvent};
+use crate::gallery::pipeline::{run_gallery, GalleryConfig, ProgressEvent, Samples};
 use crate::gallery::report::ReportFolder;
 use crate::grammar::RuleSet;
 use crate::sampling::{SampleSource, SamplingMode};
@@ -83,7 +83,6 @@ impl AnalysisArgs {
             max_restarts: self.restarts.max_restarts as usize,
             seed: self.seed,
             thumb_size: self.thumb_res,
-            sampling: self.sampling,
         })
     }
 
@@ -144,7 +143,11 @@ pub fn run(args: &GalleryArgs) -> anyhow::Result<()> {
             }
         }
     };
-    let data = run_gallery(&mut engine, &mut source, &config, &progress).map_err(sample_error)?;
+    let samples = match args.analysis.sampling {
+        SamplingMode::Uniform => Samples::Drawn(&source),
+        SamplingMode::Adaptive => Samples::Adaptive(&mut source),
+    };
+    let data = run_gallery(&mut engine, samples, &config, &progress).map_err(sample_error)?;
     let report_start = std::time::Instant::now();
     let files = report_folder.write(&data).map_err(bad_input)?;
     let report_ms = report_start.elapsed().as_secs_f64() * 1e3;

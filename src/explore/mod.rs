@@ -428,6 +428,7 @@ impl Explorer {
             rules,
             specs: vec![SampleSpec { values, start, seed }],
             limits: crate::grammar::Limits::default(),
+            pinned: Vec::new(),
         };
         let view = view.unwrap_or(View { size: DEFAULT_THUMBNAIL, viewpoint: first.best_view() });
         let image = self.render(Arc::new(source), 0, view, Lane::LiveRender).await?;

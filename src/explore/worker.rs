@@ -10,7 +10,7 @@ use tokio::sync::{broadcast, oneshot};
 
 use super::ExploreError;
 use crate::camera::Viewpoint;
-use crate::gallery::pipeline::{run_gallery, GalleryConfig, ProgressEvent};
+use crate::gallery::pipeline::{run_gallery, GalleryConfig, ProgressEvent, Samples};
 use crate::gallery::GalleryData;
 use crate::gpu::{AttributeEngine, Job, PreparedMesh};
 use crate::sampling::SampleSource;
@@ -108,7 +108,8 @@ pub fn serve(
         }
         render_all(&mut engine, thumbnails);
         for task in galleries {
-            let result = run_gallery(&mut engine, &task.source, &config, &progress).map_err(ExploreError::from);
+            let result =
+                run_gallery(&mut engine, Samples::Drawn(&task.source), &config, &progress).map_err(ExploreError::from);
             let _ = task.reply.send(result);
         }
     }

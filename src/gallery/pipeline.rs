@@ -26,7 +26,6 @@ pub struct GalleryConfig {
     pub seed: u64,
     /// Side of the centre thumbnail; ring thumbnails are a third of it.
     pub thumb_size: u32,
-    pub sampling: SamplingMode,
 }
 
 impl Default for GalleryConfig {
@@ -39,7 +38,6 @@ impl Default for GalleryConfig {
             max_restarts: 64,
             seed: 0,
             thumb_size: 480,
-            sampling: SamplingMode::Uniform,
         }
     }
 }
@@ -74,15 +72,27 @@ fn ms(t: Instant) -> f64 {
     t.elapsed().as_secs_f64() * 1e3
 }
 
-/// Runs the whole analysis on `source` and returns the run record the report is written from.
-/// Adaptive sampling replaces the second half of `source`'s uniform samples by its own.
+/// The samples a gallery analyses.
+pub enum Samples<'a> {
+    /// Every sample of the source, as drawn.
+    Drawn(&'a SampleSource),
+    /// A uniformly drawn rule-set source whose second half adaptive sampling replaces
+    /// (`crate::adaptive`); the source holds the adaptive samples afterwards.
+    Adaptive(&'a mut SampleSource),
+}
+
+/// Runs the whole analysis on `samples` and returns the run record the report is written from.
 pub fn run_gallery(
     engine: &mut AttributeEngine,
-    source: &mut SampleSource,
+    samples: Samples<'_>,
     config: &GalleryConfig,
     progress: &dyn Fn(ProgressEvent),
 ) -> Result<GalleryData, SampleError> {
     let total = Instant::now();
+    let source: &SampleSource = match &samples {
+        Samples::Drawn(source) => source,
+        Samples::Adaptive(source) => source,
+    };
     let mut timings: Vec<(String, f64)> = Vec::new();
 
     progress(ProgressEvent::Start { stage: "best view", total: 1 });
@@ -95,13 +105,15 @@ pub fn run_gallery(
 
     progress(ProgressEvent::Start { stage: "derive + attributes", total: source.len() });
     let advance = |done| progress(ProgressEvent::Advance { done });
-    let (analysis, uniform_end) = match config.sampling {
-        SamplingMode::Uniform => {
-            (analyze_samples(engine, source, viewpoint, config.resolution, ReducePath::Gpu, &advance)?, source.len())
+    let (source, analysis, uniform_end, sampling) = match samples {
+        Samples::Drawn(source) => {
+            let analysis = analyze_samples(engine, source, viewpoint, config.resolution, ReducePath::Gpu, &advance)?;
+            (&*source, analysis, source.len(), SamplingMode::Uniform)
         }
-        SamplingMode::Adaptive => {
+        Samples::Adaptive(source) => {
             let uniform_end = 1 + uniform_count(source.len().saturating_sub(1));
-            (sample_adaptively(engine, source, config.seed, viewpoint, config.resolution, &advance)?, uniform_end)
+            let analysis = sample_adaptively(engine, source, config.seed, viewpoint, config.resolution, &advance)?;
+            (&*source, analysis, uniform_end, SamplingMode::Adaptive)
         }
     };
     timings.push(("derive".into(), analysis.timings.derive_ms));
@@ -197,7 +209,7 @@ pub fn run_gallery(
         resolution: config.resolution,
         param_names,
         param_decimals: source.param_decimals(),
-        sampling: config.sampling,
+        sampling,
         influence: parameter_influence,
         samples,
         best_view,
