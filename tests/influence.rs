@@ -1,8 +1,8 @@
 //! Parameter influence and adaptive sampling: the estimator against known indices (its error
 //! shrinks with N; a parameter nothing reads is near 0), `influence` in gallery.json for a rule
 //! set with a parameter nothing reads, and `--sampling adaptive`: deterministic for a seed, the
-//! same N, its first half the uniform samples. Gallery runs go through the binary on lavapipe at
-//! small sizes.
+//! same N, its first half the uniform samples, refused for variant folders and by the explorer.
+//! Gallery runs go through the binary on lavapipe at small sizes.
 
 use std::path::Path;
 
@@ -216,4 +216,12 @@ fn adaptive_sampling_of_a_variant_folder_is_bad_input() {
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(stderr(&o).contains("adaptive"), "{}", stderr(&o));
     assert!(!dir.path().join("out").exists());
+}
+
+#[test]
+fn the_explorer_refuses_adaptive_sampling() {
+    let rules = concat!(env!("CARGO_MANIFEST_DIR"), "/rules/paris.cga");
+    let o = thumbgal(&["explore", rules, "--sampling", "adaptive", "--port", "0"]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("--sampling adaptive"), "{}", stderr(&o));
 }
