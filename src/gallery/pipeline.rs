@@ -3,6 +3,8 @@
 
 use std::time::Instant;
 
+use image::RgbaImage;
+
 use super::{GalleryData, SampleRecord, Thumbnail, Thumbnails};
 use crate::adaptive::{sample_adaptively, uniform_count};
 use crate::bestview::find_best_view;
@@ -174,19 +176,25 @@ pub fn run_gallery(
     let flat_rows: Vec<usize> = rows.iter().flatten().copied().collect();
     let mut row_images = render(&flat_rows, row_size)?.into_iter();
     let cluster_rows: Vec<Vec<Thumbnail>> = rows.iter().map(|r| row_images.by_ref().take(r.len()).collect()).collect();
+    // Design Explorer shows a small image of every sample. The shown samples' meshes are still
+    // here; the others are derived again, a chunk at a time, so only a chunk's meshes are held.
+    let mut sample_images: Vec<Option<RgbaImage>> = vec![None; source.len()];
+    for (&sample, image) in shown.iter().zip(render(&shown, SAMPLE_IMAGE_SIZE)?) {
+        sample_images[sample] = Some(image.image);
+    }
     drop(render);
     drop(refs);
     drop(meshes);
-    // Design Explorer shows an image of every sample: small, rendered in chunks so only a
-    // chunk's meshes are held at once.
-    let mut sample_images = Vec::with_capacity(source.len());
-    let all: Vec<usize> = (0..source.len()).collect();
-    for chunk in all.chunks(MAX_SAMPLE_BATCH) {
+    let others: Vec<usize> = (0..source.len()).filter(|i| shown.binary_search(i).is_err()).collect();
+    for chunk in others.chunks(MAX_SAMPLE_BATCH) {
         let meshes = source.prepare(chunk)?;
         let refs: Vec<&PreparedMesh> = meshes.iter().collect();
         let jobs: Vec<Job> = meshes.iter().enumerate().map(|(i, m)| Job::framing(i, m.sphere, viewpoint)).collect();
-        sample_images.extend(engine.render_thumbnails(&refs, &jobs, SAMPLE_IMAGE_SIZE)?);
+        for (&sample, image) in chunk.iter().zip(engine.render_thumbnails(&refs, &jobs, SAMPLE_IMAGE_SIZE)?) {
+            sample_images[sample] = Some(image);
+        }
     }
+    let sample_images: Vec<RgbaImage> = sample_images.into_iter().flatten().collect();
     let models = std::iter::once(0)
         .chain(order.iter().copied())
         .map(|s| source.model(s).map(|m| (s, m)))
