@@ -300,7 +300,22 @@ fn bad_input_is_a_400_unknown_ids_a_404_foreign_hosts_a_403() {
         assert_error(&server.post(body), status, body);
     }
     let huge = format!(r#"{{"parent": 0, "around": 1, "pins": {{"floors": "{}"}}}}"#, "4".repeat(100_000));
-    assert_error(&server.post(&huge), 413, "a huge body");
+    // The server answers 413 as soon as the body passes its limit and closes the connection
+    // with the rest unread; the client may then see that 413 or, when the kernel's reset
+    // overtakes it, a broken connection. Either way the body was refused.
+    let request = ureq::post(&server.url("/api/galleries")).set("Content-Type", "application/json");
+    match request.send_string(&huge) {
+        Err(ureq::Error::Status(code, response)) => {
+            assert_eq!(code, 413, "a huge body");
+            let text = response.into_string().unwrap_or_default();
+            assert!(text.contains("error"), "413 without an error message: {text}");
+        }
+        Err(ureq::Error::Transport(t)) => {
+            let message = t.to_string();
+            assert!(message.contains("Broken pipe") || message.contains("reset"), "a huge body: {message}");
+        }
+        Ok(r) => panic!("a huge body was accepted: {}", r.status()),
+    }
 
     // DNS rebinding: only the bound address and localhost name this server.
     let with_host = |host: &str| send(ureq::get(&server.url("/api/galleries/0")).set("Host", host), None);
