@@ -478,9 +478,7 @@ fn analyze_in_batches(
             // Models too large for one batch together (their face state or geometry exceeds the
             // budget): analysed in smaller batches, one at a time, after the batch in flight.
             if let Some((t, counts)) = in_flight.take() {
-                let start = Instant::now();
-                let o = engine.collect_batch(t)?;
-                absorb(&mut out, (o, counts, start.elapsed().as_secs_f64() * 1e3), reduce, resolution);
+                absorb(&mut out, collect_timed(engine, t, counts)?, reduce, resolution);
             }
             for range in plan {
                 let (sub_meshes, sub_jobs) = compact_meshes(&refs, &jobs[range.clone()]);
@@ -506,10 +504,7 @@ fn analyze_in_batches(
         let previous = if overlap { in_flight.replace((ticket, face_counts)) } else { Some((ticket, face_counts)) };
         let (collected, derived) = std::thread::scope(|s| {
             let worker = following.map(|r| s.spawn(move || timed_prepare(r)));
-            let collected = previous.map(|(t, counts)| {
-                let start = Instant::now();
-                engine.collect_batch(t).map(|o| (o, counts, start.elapsed().as_secs_f64() * 1e3))
-            });
+            let collected = previous.map(|(t, counts)| collect_timed(engine, t, counts));
             (collected, worker.map(|w| w.join()))
         });
         if let Some(c) = collected {
@@ -523,13 +518,22 @@ fn analyze_in_batches(
         };
     }
     if let Some((ticket, counts)) = in_flight.take() {
-        let start = Instant::now();
-        let o = engine.collect_batch(ticket)?;
-        absorb(&mut out, (o, counts, start.elapsed().as_secs_f64() * 1e3), reduce, resolution);
+        absorb(&mut out, collect_timed(engine, ticket, counts)?, reduce, resolution);
         progress(out.vectors.len());
     }
     out.timings.wall_ms = start.elapsed().as_secs_f64() * 1e3;
     Ok(out)
+}
+
+/// Waits for a batch and reads it back: (output, its samples' face counts, wall ms of the wait).
+fn collect_timed(
+    engine: &mut AttributeEngine,
+    ticket: BatchTicket,
+    face_counts: Vec<usize>,
+) -> Result<(BatchOutput, Vec<usize>, f64), GpuError> {
+    let start = Instant::now();
+    let out = engine.collect_batch(ticket)?;
+    Ok((out, face_counts, start.elapsed().as_secs_f64() * 1e3))
 }
 
 /// Adds one collected batch (output, face counts, collect wall ms) to the analysis.
