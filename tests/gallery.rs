@@ -1,6 +1,6 @@
-//! `thumbgal gallery` end to end through the binary (SPEC §7–§8, issue 4 "Pipeline" and "Bad
-//! input"): every output file, determinism, agreement with `thumbgal attrs`, variant sets, bad
-//! input (exit code 2, nothing half-written) and galleries of one. Runs on lavapipe with the
+//! `thumbgal gallery` end to end through the binary: every output file, determinism, agreement
+//! with `thumbgal attrs`, variant sets, bad input (exit code 2, nothing half-written) and
+//! galleries of one. Runs on lavapipe with the
 //! validation layer on; sizes are small so that each gallery run takes about a second.
 
 use std::collections::BTreeSet;

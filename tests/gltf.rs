@@ -1,4 +1,4 @@
-//! glTF import and `.glb` export (SPEC §4). Test files are built here as JSON with base64 data
+//! glTF import and `.glb` export. Test files are built here as JSON with base64 data
 //! URIs, so no binaries are shipped.
 
 use std::path::{Path, PathBuf};

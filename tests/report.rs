@@ -1,4 +1,4 @@
-//! The report files of SPEC §8 from a synthetic run record: every file exists and parses,
+//! The report files `thumbgal gallery` writes (README "What it does") from a synthetic run record: every file exists and parses,
 //! reruns replace them deterministically, failures leave nothing half-written, and the page
 //! loads in a real browser (headless Chromium).
 

@@ -1,5 +1,5 @@
 //! `thumbgal bestview MODEL [--views 32x4] [--json]`: the best view, its score and the table of
-//! every viewpoint (SPEC §7).
+//! every viewpoint.
 
 use std::time::Instant;
 

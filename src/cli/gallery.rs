@@ -1,5 +1,5 @@
 //! `thumbgal gallery [RULES.cga | VARIANTS_DIR]`: the whole pipeline, with progress bars and a
-//! one-paragraph summary (SPEC §8).
+//! one-paragraph summary.
 
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};

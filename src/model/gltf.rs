@@ -1,4 +1,4 @@
-//! glTF import (`.gltf` and `.glb`) and `.glb` export of a [`Model`] (SPEC §4).
+//! glTF import (`.gltf` and `.glb`) and `.glb` export of a [`Model`].
 //!
 //! Import takes every mesh reachable from the default scene (scene 0 when none is marked default),
 //! applies the node transforms, and turns each triangle into a face. The terminal type of a face

@@ -1,4 +1,4 @@
-//! The model: what a derivation or a glTF import produces and the GPU consumes (SPEC §4).
+//! The model: what a derivation or a glTF import produces and the GPU consumes.
 //!
 //! A model is a list of planar faces, each with its outward normal, area, terminal type and colour.
 //! The GPU gets triangles with a flat per-vertex face id ([`Model::triangulate`]); the face-level
@@ -12,7 +12,7 @@ pub use bounds::{Aabb, Sphere};
 
 use glam::Vec3;
 
-/// Colour of a shape that never set one (SPEC §3.3: `#c8c8c8`).
+/// Colour of a shape that never set one (`#c8c8c8`, as rules/README.md documents).
 pub const DEFAULT_COLOR: [f32; 3] = [200.0 / 255.0, 200.0 / 255.0, 200.0 / 255.0];
 
 /// Faces below this area (m²) carry no visible surface and are dropped when pushed.
@@ -140,7 +140,7 @@ impl Model {
         Aabb::from_points(self.faces.iter().flat_map(|f| f.polygon.iter().copied()))
     }
 
-    /// The exact minimal bounding sphere of all vertices (SPEC §5 frames the camera with it).
+    /// The exact minimal bounding sphere of all vertices (the camera is framed on it).
     pub fn bounding_sphere(&self) -> Sphere {
         Sphere::minimal(self.faces.iter().flat_map(|f| f.polygon.iter().copied()))
     }
