@@ -1,7 +1,7 @@
 //! `thumbgal gallery` end to end through the binary: every output file, determinism, agreement
 //! with `thumbgal attrs`, variant sets, bad input (exit code 2, nothing half-written) and
-//! galleries of one. Runs on lavapipe with the
-//! validation layer on; sizes are small so that each gallery run takes about a second.
+//! galleries of one. Runs on lavapipe with the validation layer on; sizes are small so that each
+//! gallery run takes about a second.
 
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};

@@ -1,6 +1,6 @@
-//! The report files `thumbgal gallery` writes (README "What it does") from a synthetic run record: every file exists and parses,
-//! reruns replace them deterministically, failures leave nothing half-written, and the page
-//! loads in a real browser (headless Chromium).
+//! The report files `thumbgal gallery` writes (README "What it does") from a synthetic run
+//! record: every file exists and parses, reruns replace them deterministically, failures leave
+//! nothing half-written, and the page loads in a real browser (headless Chromium).
 
 use std::fs;
 use std::io::Read;
