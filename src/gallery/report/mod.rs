@@ -221,7 +221,7 @@ fn inconsistent(path: &Path, reason: String) -> ReportError {
 
 /// One colour per cluster (cycled past 20), shared by clusters.png and pca.svg so that a
 /// cluster looks the same in both.
-const CLUSTER_COLOURS: [[u8; 3]; 20] = [
+pub(super) const CLUSTER_COLOURS: [[u8; 3]; 20] = [
     [31, 119, 180],
     [255, 127, 14],
     [44, 160, 44],

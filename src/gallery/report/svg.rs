@@ -176,16 +176,17 @@ pub(super) const BV_THUMB: f64 = 240.0;
 pub(super) const BV_W: u32 = 1180;
 pub(super) const BV_H: u32 = 440;
 
-/// One line colour per attribute, none of them black (the score's).
+/// One line colour per attribute, none of them black (the score's): the palette's first seven
+/// and its cyan (its grey would be hard to tell from the score line).
 pub(super) const ATTRIBUTE_COLOURS: [[u8; 3]; 8] = [
-    [31, 119, 180],
-    [255, 127, 14],
-    [44, 160, 44],
-    [214, 39, 40],
-    [148, 103, 189],
-    [140, 86, 75],
-    [227, 119, 194],
-    [23, 190, 207],
+    CLUSTER_COLOURS[0],
+    CLUSTER_COLOURS[1],
+    CLUSTER_COLOURS[2],
+    CLUSTER_COLOURS[3],
+    CLUSTER_COLOURS[4],
+    CLUSTER_COLOURS[5],
+    CLUSTER_COLOURS[6],
+    CLUSTER_COLOURS[9],
 ];
 
 /// Fig. 3: the normalised attributes (thin) and the score (thick) per viewpoint, the best one
