@@ -27,6 +27,51 @@ pub const BINDING_FACE_TALLIES: u32 = 9;
 /// A linear copy of the visibility ids, for the strategies that read a buffer, not the image.
 pub const BINDING_IDS: u32 = 10;
 
+// The shape-descriptor pass (docs/descriptors.md) binds its own set beside the analysis set.
+/// Set number of the descriptor pass's own bindings.
+pub const DESCRIPTOR_SET: u32 = 1;
+/// Per-layer integer counters of the descriptor pass (set DESCRIPTOR_SET).
+pub const BINDING_DESCRIPTOR_COUNTERS: u32 = 0;
+/// The fixed-point Zernike basis, ZERNIKE_TERMS integers per pixel (set DESCRIPTOR_SET).
+pub const BINDING_ZERNIKE_BASIS: u32 = 1;
+/// The descriptor floats of every layer, read back beside the attribute vectors (set DESCRIPTOR_SET).
+pub const BINDING_DESCRIPTORS: u32 = 2;
+
+/// Highest radial order n of the Zernike moments.
+pub const ZERNIKE_ORDER: u32 = 6;
+/// Integers per pixel in the Zernike basis table: one per (n, m) with m = 0 (real), two per
+/// (n, m) with m > 0 (real and imaginary part), for 0 ≤ m ≤ n ≤ ZERNIKE_ORDER, n − m even.
+pub const ZERNIKE_TERMS: usize = zernike_terms(ZERNIKE_ORDER);
+/// Moments (n, m) up to ZERNIKE_ORDER, A_00 included: the descriptor has one float per moment but A_00.
+pub const ZERNIKE_MOMENTS: usize = zernike_moments(ZERNIKE_ORDER);
+/// Fractional bits of the basis table's fixed point (|V| ≤ 1, so a 64-row strip of one lane
+/// and a subgroup of up to 128 lanes still sum in an i32).
+pub const ZERNIKE_FRACTION_BITS: u32 = 15;
+/// Row bands of the silhouette's bounding box in the contour profile.
+pub const CONTOUR_BANDS: usize = 8;
+/// Bins of the colour histogram: six hues and two neutrals.
+pub const COLOUR_BINS: usize = 8;
+/// A face colour whose chroma (max − min channel) is below this is neutral (dark or light).
+pub const COLOUR_MIN_CHROMA: f32 = 0.125;
+
+const fn zernike_moments(order: u32) -> usize {
+    (((order + 2) * (order + 2)) / 4) as usize
+}
+
+const fn zernike_terms(order: u32) -> usize {
+    let mut terms = 0;
+    let mut n = 0;
+    while n <= order {
+        let mut m = n % 2;
+        while m <= n {
+            terms += if m == 0 { 1 } else { 2 };
+            m += 2;
+        }
+        n += 1;
+    }
+    terms as usize
+}
+
 pub const VARIANT_BESTVIEW: u32 = 0;
 pub const VARIANT_CLUSTER: u32 = 1;
 
@@ -56,6 +101,17 @@ pub fn glsl_defines() -> Vec<(&'static str, String)> {
         ("BINDING_THUMBNAILS", BINDING_THUMBNAILS.to_string()),
         ("BINDING_FACE_TALLIES", BINDING_FACE_TALLIES.to_string()),
         ("BINDING_IDS", BINDING_IDS.to_string()),
+        ("DESCRIPTOR_SET", DESCRIPTOR_SET.to_string()),
+        ("BINDING_DESCRIPTOR_COUNTERS", BINDING_DESCRIPTOR_COUNTERS.to_string()),
+        ("BINDING_ZERNIKE_BASIS", BINDING_ZERNIKE_BASIS.to_string()),
+        ("BINDING_DESCRIPTORS", BINDING_DESCRIPTORS.to_string()),
+        ("ZERNIKE_ORDER", u(ZERNIKE_ORDER)),
+        ("ZERNIKE_TERMS", ZERNIKE_TERMS.to_string()),
+        ("ZERNIKE_FRACTION_BITS", ZERNIKE_FRACTION_BITS.to_string()),
+        ("CONTOUR_BANDS", CONTOUR_BANDS.to_string()),
+        ("COLOUR_BINS", COLOUR_BINS.to_string()),
+        ("COLOUR_MIN_CHROMA", format!("{COLOUR_MIN_CHROMA:?}")),
+        ("ZERNIKE_MOMENTS", ZERNIKE_MOMENTS.to_string()),
         ("VARIANT_BESTVIEW", u(VARIANT_BESTVIEW)),
         ("VARIANT_CLUSTER", u(VARIANT_CLUSTER)),
         // Used in `layout(local_size_x = ...)`, which takes a plain integer literal.
@@ -119,6 +175,20 @@ pub struct LayerCounters {
     pub terminal_weight: [u64; MAX_TERMINALS],
 }
 
+/// GLSL `DescriptorCounters` (glsl/descriptors.glsl): one layer's sums of the descriptor pass.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Pod, Zeroable, PartialEq, Eq)]
+pub struct DescriptorCounters {
+    /// Σ over the silhouette's pixels inside the unit disk of each basis table entry.
+    pub zernike: [i64; ZERNIKE_TERMS],
+    /// Object pixels in each row band of the bounding box, top band first.
+    pub band_pixels: [u32; CONTOUR_BANDS],
+    /// Horizontal runs (an object pixel whose left neighbour is background) in each band.
+    pub band_runs: [u32; CONTOUR_BANDS],
+    /// Object pixels whose face colour falls in each colour bin.
+    pub colour_pixels: [u32; COLOUR_BINS],
+}
+
 /// GLSL `ReducePush`.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Pod, Zeroable)]
@@ -166,6 +236,11 @@ const _: () = {
     assert!(offset_of!(LayerCounters, luminance_hist) == 48);
     assert!(offset_of!(LayerCounters, terminal_pixels) == 48 + 4 * LUMINANCE_BINS);
     assert!(offset_of!(LayerCounters, terminal_weight) == 48 + 4 * LUMINANCE_BINS + 4 * MAX_TERMINALS);
+    assert!(ZERNIKE_TERMS == 28 && ZERNIKE_MOMENTS == 16);
+    assert!(size_of::<DescriptorCounters>() == 8 * ZERNIKE_TERMS + 4 * (2 * CONTOUR_BANDS + COLOUR_BINS));
+    assert!(offset_of!(DescriptorCounters, band_pixels) == 8 * ZERNIKE_TERMS);
+    assert!(offset_of!(DescriptorCounters, band_runs) == 8 * ZERNIKE_TERMS + 4 * CONTOUR_BANDS);
+    assert!(offset_of!(DescriptorCounters, colour_pixels) == 8 * ZERNIKE_TERMS + 8 * CONTOUR_BANDS);
     assert!(size_of::<ReducePush>() == 16);
     assert!(size_of::<ThumbnailPush>() == 16);
     assert!(size_of::<VisibilityVertex>() == 16);

@@ -21,6 +21,8 @@ pub mod camera;
 pub mod cli;
 pub mod cluster;
 #[cfg(feature = "gpu")]
+pub mod descriptors;
+#[cfg(feature = "gpu")]
 pub mod explore;
 pub mod files;
 #[cfg(feature = "gpu")]

@@ -9,6 +9,9 @@ use rand_chacha::ChaCha8Rng;
 use thumbgal::abi::LayerCounters;
 use thumbgal::attributes::{finalize, pixel_weights, reference_counters, AttributeVector, Variant};
 use thumbgal::camera::Viewpoint;
+use thumbgal::descriptors::{
+    finalize_descriptors, reference_descriptor_counters, zernike_basis, Family, ShapeDescriptors,
+};
 use thumbgal::gpu::{
     AttributeEngine, EngineConfig, GpuContext, GpuOptions, Job, MemoryModel, PreparedMesh, Readback, ReductionStrategy,
 };
@@ -33,11 +36,15 @@ impl TestGpu {
     }
 
     fn with_strategy(strategy: ReductionStrategy) -> Self {
+        Self::with_descriptors(strategy, ShapeDescriptors::None)
+    }
+
+    fn with_descriptors(strategy: ReductionStrategy, descriptors: ShapeDescriptors) -> Self {
         let ctx = Arc::new(
             GpuContext::new(&gpu_options()).expect("a Vulkan device with the validation layer (run ./scripts/setup)"),
         );
-        let engine =
-            AttributeEngine::new(ctx.clone(), EngineConfig { strategy, ..EngineConfig::default() }).expect("engine");
+        let config = EngineConfig { strategy, descriptors, ..EngineConfig::default() };
+        let engine = AttributeEngine::new(ctx.clone(), config).expect("engine");
         TestGpu { engine, ctx }
     }
 
@@ -406,4 +413,92 @@ fn every_strategy_gives_the_reference_counters_at_this_subgroup_size() {
         }
         gpu.check();
     }
+}
+
+/// Small random scenes (ones the 4-lane llvmpipe survives) seen from random viewpoints.
+fn descriptor_scenes(seed: u64) -> (Vec<PreparedMesh>, Vec<Job>) {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let models: Vec<Model> = (0..3).map(|i| random_boxes(&mut rng, 3 + 5 * i)).collect();
+    let meshes: Vec<PreparedMesh> = models.iter().map(|m| PreparedMesh::new(m).expect("mesh")).collect();
+    let jobs = (0..6).map(|i| Job::framing(i % 3, meshes[i % 3].sphere, random_viewpoint(&mut rng))).collect();
+    (meshes, jobs)
+}
+
+/// The descriptor pass against its CPU reference: the integer counters exactly, the floats
+/// from the GPU's own counters and from the CPU's, for every set, with both ways of reading
+/// the ids, at odd and even resolutions (and, run by scripts/test, at 4 subgroup lanes).
+#[test]
+fn descriptor_pass_matches_the_cpu_reference() {
+    let (meshes, jobs) = descriptor_scenes(12);
+    let refs: Vec<&PreparedMesh> = meshes.iter().collect();
+    let cases = [
+        (ReductionStrategy::FaceRuns, ShapeDescriptors::All),
+        (ReductionStrategy::FaceRunsBuffer, ShapeDescriptors::All),
+        (ReductionStrategy::Subgroup, ShapeDescriptors::Default),
+        (ReductionStrategy::FaceRuns, ShapeDescriptors::Zernike),
+        (ReductionStrategy::FaceRuns, ShapeDescriptors::Contour),
+        (ReductionStrategy::FaceRuns, ShapeDescriptors::Colour),
+    ];
+    for (strategy, set) in cases {
+        let mut gpu = TestGpu::with_descriptors(strategy, set);
+        let lanes = gpu.ctx.info.subgroup_size;
+        if let Ok(expected) = std::env::var("THUMBGAL_EXPECT_SUBGROUP") {
+            assert_eq!(lanes.to_string(), expected, "subgroup size");
+        }
+        for resolution in [97u32, 256] {
+            let basis = zernike_basis(resolution);
+            let out =
+                gpu.engine.run_batch(&refs, &jobs, resolution, Variant::Cluster, Readback::Everything).expect("batch");
+            assert_eq!(out.descriptors.len(), jobs.len());
+            assert_eq!(out.descriptor_counters.len(), jobs.len());
+            for (j, record) in out.jobs.iter().enumerate() {
+                let what = format!("{} with {}, {resolution}², {lanes} lanes, job {j}", set.name(), strategy.name());
+                let weights = pixel_weights(resolution, record.focal_px);
+                let counters = reference_counters(&out.visibility[j], resolution, record, &out.faces, &weights);
+                let cpu =
+                    reference_descriptor_counters(&out.visibility[j], resolution, &counters, &out.faces, &basis, set);
+                assert!(counters.object_pixels > 0, "{what}: the camera must see the model");
+                assert_eq!(out.descriptor_counters[j], cpu, "{what}: counters");
+                let gpu_floats = &out.descriptors[j];
+                assert_eq!(gpu_floats.len(), set.len(), "{what}");
+                let from_gpu_counters =
+                    finalize_descriptors(&out.descriptor_counters[j], &out.counters[j], resolution, set);
+                let from_cpu = finalize_descriptors(&cpu, &counters, resolution, set);
+                for (i, ((g, a), b)) in gpu_floats.iter().zip(&from_gpu_counters).zip(&from_cpu).enumerate() {
+                    assert!(g.is_finite() && (0.0..=1.0).contains(g), "{what}: d{} = {g}", i + 1);
+                    assert!(
+                        (g - a).abs() <= 1e-5 && (g - b).abs() <= 1e-5,
+                        "{what}: d{} GPU {g}, CPU {a} / {b}",
+                        i + 1
+                    );
+                }
+            }
+            if set.has(Family::Zernike) {
+                let nonzero = out.descriptor_counters.iter().filter(|c| c.zernike[1..].iter().any(|&z| z != 0)).count();
+                assert_eq!(nonzero, jobs.len(), "every silhouette has some moment beyond A_00");
+            }
+        }
+        gpu.check();
+    }
+}
+
+/// `--descriptors none` is the paper's method bit for bit: an engine with descriptors gives
+/// the same attribute vectors, bit for bit, as one without, and no descriptor floats without.
+#[test]
+fn descriptors_leave_the_attribute_vectors_untouched() {
+    let (meshes, jobs) = descriptor_scenes(5);
+    let refs: Vec<&PreparedMesh> = meshes.iter().collect();
+    let mut plain = TestGpu::new();
+    let (none, none_descriptors, _) =
+        plain.engine.evaluate_with_descriptors(&refs, &jobs, 128, Variant::Cluster).expect("evaluate");
+    assert!(none_descriptors.iter().all(Vec::is_empty));
+    plain.check();
+    let mut with = TestGpu::with_descriptors(ReductionStrategy::default(), ShapeDescriptors::All);
+    let (vectors, descriptors, timings) =
+        with.engine.evaluate_with_descriptors(&refs, &jobs, 128, Variant::Cluster).expect("evaluate");
+    let bits = |v: &[AttributeVector]| v.iter().flat_map(|a| a.0.map(f32::to_bits)).collect::<Vec<u32>>();
+    assert_eq!(bits(&vectors), bits(&none));
+    assert!(descriptors.iter().all(|d| d.len() == ShapeDescriptors::All.len()));
+    assert!(timings.descriptors_ms > 0.0, "the descriptor pass has its own timestamps");
+    with.check();
 }

@@ -7,6 +7,7 @@ use std::sync::Arc;
 
 use ash::vk;
 
+use super::descriptors::DescriptorBuffers;
 use super::memory::MemoryUse;
 use super::pipelines::{TimestampPool, DEPTH_FORMAT, STORAGE_BUFFERS, VISIBILITY_FORMAT};
 use super::prepare::{job_record, Job, PreparedMesh};
@@ -16,8 +17,9 @@ use super::{GpuContext, GpuError};
 use crate::abi::{DrawCommand, FaceRecord, FaceTally, JobRecord, LayerCounters};
 use crate::attributes::pixel_weights;
 
-/// Timestamps written per batch: start, after raster, after reduce, after finalize, after readback.
-pub const TIMESTAMPS: u32 = 5;
+/// Timestamps written per batch: start, after raster, after reduce, after finalize, after the
+/// descriptor pass, after readback.
+pub const TIMESTAMPS: u32 = 6;
 
 /// What a batch reads back besides the vectors.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -345,6 +347,8 @@ pub struct BatchSlot {
     pub vectors: GrowableBuffer,
     pub layers_readback: GrowableBuffer,
     pub thumbnail_pixels: GrowableBuffer,
+    /// The shape-descriptor pass's buffers (unused when the engine computes none).
+    pub descriptors: DescriptorBuffers,
     pub timestamps: TimestampPool,
 }
 
@@ -373,6 +377,7 @@ impl BatchSlot {
             vectors: GrowableBuffer::new(U::STORAGE_BUFFER, MemoryUse::Readback),
             layers_readback: GrowableBuffer::new(U::TRANSFER_DST, MemoryUse::StagingReadback),
             thumbnail_pixels: GrowableBuffer::new(U::STORAGE_BUFFER, MemoryUse::Readback),
+            descriptors: DescriptorBuffers::new(),
             timestamps: TimestampPool::new(ctx, TIMESTAMPS)?,
         })
     }

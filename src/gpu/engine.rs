@@ -14,8 +14,9 @@ use super::batch::{BatchLimits, BatchSlot, PendingBatch, Readback};
 use super::passes::Passes;
 use super::prepare::{compact_meshes, Job, PreparedMesh};
 use super::{GpuContext, GpuError};
-use crate::abi::{FaceRecord, JobRecord, LayerCounters, ThumbnailPush};
+use crate::abi::{DescriptorCounters, FaceRecord, JobRecord, LayerCounters, ThumbnailPush};
 use crate::attributes::{AttributeVector, Variant};
+use crate::descriptors::ShapeDescriptors;
 
 /// GPU time of each pass of a batch (timestamp queries), in milliseconds.
 #[derive(Clone, Copy, Debug, Default, serde::Serialize)]
@@ -25,6 +26,8 @@ pub struct PassTimings {
     pub raster_ms: f64,
     pub reduce_ms: f64,
     pub finalize_ms: f64,
+    /// The shape-descriptor pass (pixel pass and finalize); 0 without descriptors.
+    pub descriptors_ms: f64,
     pub readback_ms: f64,
 }
 
@@ -34,6 +37,7 @@ impl std::ops::AddAssign for PassTimings {
         self.raster_ms += o.raster_ms;
         self.reduce_ms += o.reduce_ms;
         self.finalize_ms += o.finalize_ms;
+        self.descriptors_ms += o.descriptors_ms;
         self.readback_ms += o.readback_ms;
     }
 }
@@ -41,11 +45,15 @@ impl std::ops::AddAssign for PassTimings {
 #[derive(Clone, Debug, Default)]
 pub struct BatchOutput {
     pub vectors: Vec<AttributeVector>,
+    /// Per job, the engine's descriptor floats (empty vectors without descriptors).
+    pub descriptors: Vec<Vec<f32>>,
     pub timings: PassTimings,
     /// Per job, R×R visibility ids, row-major (unless [`Readback::Vectors`]).
     pub visibility: Vec<Vec<u32>>,
     /// Per job, the counters the finalize pass read (with [`Readback::Everything`]).
     pub counters: Vec<LayerCounters>,
+    /// Per job, the descriptor pass's counters (with [`Readback::Everything`] and descriptors).
+    pub descriptor_counters: Vec<DescriptorCounters>,
     /// The batch's job and face tables as uploaded, for the CPU reference.
     pub jobs: Vec<JobRecord>,
     pub faces: Vec<FaceRecord>,
@@ -132,6 +140,8 @@ pub struct EngineConfig {
     /// (lowered to half the device budget where VK_EXT_memory_budget reports less).
     pub memory_budget: u64,
     pub strategy: ReductionStrategy,
+    /// Shape descriptors appended to every layer's vector (none: the paper's eight attributes).
+    pub descriptors: ShapeDescriptors,
     /// How long to wait for one batch before the GPU counts as hung.
     pub gpu_timeout: Duration,
 }
@@ -141,6 +151,7 @@ impl Default for EngineConfig {
         EngineConfig {
             memory_budget: 256 << 20,
             strategy: ReductionStrategy::default(),
+            descriptors: ShapeDescriptors::None,
             gpu_timeout: Duration::from_secs(120),
         }
     }
@@ -174,8 +185,14 @@ pub struct AttributeEngine {
 
 impl AttributeEngine {
     pub fn new(ctx: Arc<GpuContext>, config: EngineConfig) -> Result<Self, GpuError> {
-        let passes = Passes::new(&ctx, config.strategy)?;
-        let slots = passes.bindings.sets.iter().map(|&set| BatchSlot::new(&ctx, set)).collect::<Result<Vec<_>, _>>()?;
+        let passes = Passes::new(&ctx, config.strategy, config.descriptors)?;
+        let mut slots =
+            passes.bindings.sets.iter().map(|&set| BatchSlot::new(&ctx, set)).collect::<Result<Vec<_>, _>>()?;
+        if let Some(pass) = &passes.descriptors {
+            for (slot, &set) in slots.iter_mut().zip(&pass.sets) {
+                slot.descriptors.set = set;
+            }
+        }
         let info = &ctx.info;
         let device_half = ctx.device_budget() / 2;
         let budget = if device_half > 0 { config.memory_budget.min(device_half) } else { config.memory_budget };
@@ -191,6 +208,11 @@ impl AttributeEngine {
 
     pub fn context(&self) -> &Arc<GpuContext> {
         &self.ctx
+    }
+
+    /// The shape descriptors this engine appends to every layer's vector.
+    pub fn descriptors(&self) -> ShapeDescriptors {
+        self.config.descriptors
     }
 
     /// How long later waits for a batch may take before the GPU counts as hung.
@@ -238,15 +260,28 @@ impl AttributeEngine {
         resolution: u32,
         variant: Variant,
     ) -> Result<(Vec<AttributeVector>, PassTimings), GpuError> {
+        self.evaluate_with_descriptors(meshes, jobs, resolution, variant).map(|(v, _, t)| (v, t))
+    }
+
+    /// [`Self::evaluate`], with every job's descriptor floats (empty without descriptors).
+    pub fn evaluate_with_descriptors(
+        &mut self,
+        meshes: &[&PreparedMesh],
+        jobs: &[Job],
+        resolution: u32,
+        variant: Variant,
+    ) -> Result<(Vec<AttributeVector>, Vec<Vec<f32>>, PassTimings), GpuError> {
         let mut vectors = Vec::with_capacity(jobs.len());
+        let mut descriptors = Vec::with_capacity(jobs.len());
         let mut timings = PassTimings::default();
         for range in self.plan_batches(meshes, jobs, resolution, Readback::Vectors)? {
             let (batch_meshes, batch_jobs) = compact_meshes(meshes, &jobs[range]);
             let out = self.run_batch(&batch_meshes, &batch_jobs, resolution, variant, Readback::Vectors)?;
             vectors.extend(out.vectors);
+            descriptors.extend(out.descriptors);
             timings += out.timings;
         }
-        Ok((vectors, timings))
+        Ok((vectors, descriptors, timings))
     }
 
     /// Renders shaded, anti-aliased, outlined `size`×`size` thumbnails of `jobs`,
@@ -346,6 +381,9 @@ impl AttributeEngine {
         let upload_start = std::time::Instant::now();
         let s = &mut self.slots[slot];
         let up = s.upload(&ctx, meshes, jobs, resolution, capacity, readback, &self.limits, 0)?;
+        if let (Some(pass), true) = (&self.passes.descriptors, readback.reduces_on_gpu()) {
+            pass.prepare(&ctx, &mut s.descriptors, up.layers, resolution, readback)?;
+        }
         let upload_ms = upload_start.elapsed().as_secs_f64() * 1e3;
         self.passes.bind(s, &up)?;
         let cmd = s.submission.begin()?;
@@ -366,13 +404,26 @@ impl AttributeEngine {
         s.submission.wait(self.config.gpu_timeout)?;
         let PendingBatch { up, readback, upload_ms } = s.pending.take().ok_or(GpuError::NoBatchInFlight)?;
         let ms = s.timestamps.intervals_ms()?;
-        let timings =
-            PassTimings { upload_ms, raster_ms: ms[0], reduce_ms: ms[1], finalize_ms: ms[2], readback_ms: ms[3] };
+        let timings = PassTimings {
+            upload_ms,
+            raster_ms: ms[0],
+            reduce_ms: ms[1],
+            finalize_ms: ms[2],
+            descriptors_ms: ms[3],
+            readback_ms: ms[4],
+        };
         let jobs = up.layers as usize;
         let mut out = BatchOutput { timings, ..Default::default() };
         if readback.reduces_on_gpu() {
             out.vectors = s.vectors.read::<AttributeVector>(jobs)?;
             out.bytes_read_back += up.vector_bytes;
+            let k = self.config.descriptors.len();
+            if k == 0 {
+                out.descriptors = vec![Vec::new(); jobs];
+            } else {
+                (out.descriptors, out.descriptor_counters) = s.descriptors.read(jobs, k, readback)?;
+                out.bytes_read_back += s.descriptors.bytes_read_back(readback);
+            }
         }
         if readback == Readback::Everything {
             out.counters = s.counters_readback.read(jobs)?;

@@ -10,6 +10,7 @@
 mod allocator;
 mod batch;
 mod context;
+mod descriptors;
 mod engine;
 pub mod memory;
 mod passes;

@@ -8,6 +8,7 @@ use ash::vk;
 use vk::{AccessFlags2 as A, ImageLayout as L, PipelineStageFlags2 as S};
 
 use super::batch::{BatchSlot, Readback, UploadedBatch, VisibilityTarget, TIMESTAMPS};
+use super::descriptors::DescriptorPass;
 use super::pipelines::{AnalysisBindings, Pipeline};
 use super::shader::ShaderCompiler;
 use super::sync::{
@@ -17,6 +18,7 @@ use super::sync::{
 use super::{GpuContext, GpuError, ReductionStrategy};
 use crate::abi::{DrawCommand, ReducePush, ThumbnailPush, GROUP_WIDTH, STRIP_ROWS, THUMBNAIL_GROUP};
 use crate::attributes::Variant;
+use crate::descriptors::ShapeDescriptors;
 
 /// The pipelines of every pass and the one descriptor layout they share.
 pub struct Passes {
@@ -26,16 +28,26 @@ pub struct Passes {
     reduce_faces: Pipeline,
     reduce_pixels: Pipeline,
     visibility: Pipeline,
+    /// The shape-descriptor pass, unless the engine computes none.
+    pub descriptors: Option<DescriptorPass>,
     pub bindings: AnalysisBindings,
     ctx: Arc<GpuContext>,
 }
 
 impl Passes {
-    pub fn new(ctx: &Arc<GpuContext>, strategy: ReductionStrategy) -> Result<Self, GpuError> {
+    pub fn new(
+        ctx: &Arc<GpuContext>,
+        strategy: ReductionStrategy,
+        descriptors: ShapeDescriptors,
+    ) -> Result<Self, GpuError> {
         let compiler = ShaderCompiler::new()?;
         let bindings = AnalysisBindings::new(ctx)?;
         let ((pixel_shader, pixel_defines), face_defines) = strategy.shaders();
+        let descriptors = (!descriptors.is_none())
+            .then(|| DescriptorPass::new(ctx, &compiler, &bindings, pixel_defines, descriptors))
+            .transpose()?;
         Ok(Passes {
+            descriptors,
             thumbnail: Pipeline::compute(ctx, &compiler, &bindings, "thumbnail.comp", &[])?,
             finalize: Pipeline::compute(ctx, &compiler, &bindings, "finalize.comp", &[])?,
             reduce_faces: Pipeline::compute(ctx, &compiler, &bindings, "reduce_faces.comp", face_defines)?,
@@ -81,6 +93,10 @@ impl Passes {
                 d.cmd_fill_buffer(cmd, up.tally_buffer, 0, vk::WHOLE_SIZE, 0);
             }
         }
+        let descriptors = self.descriptors.as_ref().filter(|_| readback.reduces_on_gpu());
+        if let Some(pass) = descriptors {
+            pass.record_setup(&slot.descriptors, cmd);
+        }
         self.record_visibility(slot, target, cmd, up);
         let reduce = readback.reduces_on_gpu();
         // SAFETY: as above.
@@ -110,6 +126,12 @@ impl Passes {
                 d.cmd_dispatch(cmd, up.layers.div_ceil(GROUP_WIDTH), 1, 1);
             }
             d.cmd_write_timestamp2(cmd, S::COMPUTE_SHADER, qp, 3);
+            // The descriptor pass reads the ids and the attribute counters, made readable to
+            // compute shaders by the barriers before the reduction and before finalize.
+            if let Some(pass) = descriptors {
+                pass.record(slot.set, &slot.descriptors, cmd, &push);
+            }
+            d.cmd_write_timestamp2(cmd, S::COMPUTE_SHADER, qp, 4);
 
             let layer_copy = (readback.copies_layers() && !ids_are_transfer_source).then(|| {
                 image_transition(
@@ -123,6 +145,9 @@ impl Passes {
             if reduce {
                 slot.vectors.record_readback(cmd, up.vector_bytes);
             }
+            if let Some(pass) = descriptors {
+                pass.record_readback(&slot.descriptors, cmd, readback);
+            }
             if readback == Readback::Everything {
                 if let Some(copy) = &slot.counters_readback.buffer {
                     let region = [vk::BufferCopy { src_offset: 0, dst_offset: 0, size: up.counter_bytes }];
@@ -133,7 +158,7 @@ impl Passes {
                 let region = [layers_region(up)];
                 d.cmd_copy_image_to_buffer(cmd, target.ids.image, L::TRANSFER_SRC_OPTIMAL, dst.handle(), &region);
             }
-            d.cmd_write_timestamp2(cmd, S::COPY, qp, 4);
+            d.cmd_write_timestamp2(cmd, S::COPY, qp, 5);
             record_barriers(d, cmd, &[gpu_to_host()], &[]);
         }
         Ok(())

@@ -198,13 +198,24 @@ impl Pipeline {
         name: &str,
         defines: &[(&str, &str)],
     ) -> Result<Self, GpuError> {
+        Self::compute_in(ctx, compiler, bindings.pipeline_layout, name, defines)
+    }
+
+    /// A compute pipeline from the shipped shader `name` with its own pipeline `layout`.
+    pub fn compute_in(
+        ctx: &Arc<GpuContext>,
+        compiler: &ShaderCompiler,
+        layout: vk::PipelineLayout,
+        name: &str,
+        defines: &[(&str, &str)],
+    ) -> Result<Self, GpuError> {
         let spirv = compiler.compile(name, defines)?;
         let module = ShaderModule::new(&ctx.device, &spirv)?;
         let stage = vk::PipelineShaderStageCreateInfo::default()
             .stage(vk::ShaderStageFlags::COMPUTE)
             .module(module.module)
             .name(c"main");
-        let info = [vk::ComputePipelineCreateInfo::default().stage(stage).layout(bindings.pipeline_layout)];
+        let info = [vk::ComputePipelineCreateInfo::default().stage(stage).layout(layout)];
         // SAFETY: module and layout are live for the call.
         let pipelines = unsafe { ctx.device.create_compute_pipelines(vk::PipelineCache::null(), &info, None) }
             .map_err(|(_, e)| GpuError::from_vk("vkCreateComputePipelines", e, 0))?;

@@ -15,6 +15,9 @@ const SOURCES: &[(&str, &str)] = &[
     ("reduce_faces.comp", include_str!("../../glsl/reduce_faces.comp")),
     ("finalize.comp", include_str!("../../glsl/finalize.comp")),
     ("thumbnail.comp", include_str!("../../glsl/thumbnail.comp")),
+    ("descriptors.glsl", include_str!("../../glsl/descriptors.glsl")),
+    ("descriptors.comp", include_str!("../../glsl/descriptors.comp")),
+    ("descriptors_finalize.comp", include_str!("../../glsl/descriptors_finalize.comp")),
 ];
 
 fn source(name: &str) -> Option<&'static str> {
