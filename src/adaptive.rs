@@ -163,6 +163,7 @@ pub fn sample_adaptively(
             progress(done + d)
         })?;
     analysis.vectors.extend(rest.vectors);
+    analysis.descriptors.extend(rest.descriptors);
     analysis.face_counts.extend(rest.face_counts);
     analysis.timings.absorb(&rest.timings);
     Ok(analysis)

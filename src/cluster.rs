@@ -31,7 +31,7 @@ pub type Vector = [f32; DIMENSIONS];
 pub const CLUSTER_WEIGHTS: [f32; DIMENSIONS] = [0.10, 0.25, 0.30, 0.02, 0.05, 0.03, 0.05, 0.20];
 
 #[derive(Clone, Debug, PartialEq)]
-pub struct KMeansConfig {
+pub struct KMeansConfig<const D: usize = DIMENSIONS> {
     /// Requested number of clusters; clamped to [1, number of distinct vectors].
     pub k: usize,
     /// Independently seeded runs per round (at least one runs).
@@ -42,7 +42,15 @@ pub struct KMeansConfig {
     pub seed: u64,
     /// Upper bound on Lloyd iterations per restart.
     pub max_iterations: usize,
-    pub weights: [f32; DIMENSIONS],
+    pub weights: [f32; D],
+}
+
+impl<const D: usize> KMeansConfig<D> {
+    /// The same settings for vectors of `W` dimensions weighted by `weights`.
+    pub fn with_weights<const W: usize>(self, weights: [f32; W]) -> KMeansConfig<W> {
+        let KMeansConfig { k, restarts, max_restarts, seed, max_iterations, weights: _ } = self;
+        KMeansConfig { k, restarts, max_restarts, seed, max_iterations, weights }
+    }
 }
 
 impl Default for KMeansConfig {
@@ -52,11 +60,11 @@ impl Default for KMeansConfig {
 }
 
 #[derive(Clone, Debug, PartialEq)]
-pub struct Clustering {
+pub struct Clustering<const D: usize = DIMENSIONS> {
     /// Cluster of each sample.
     pub assignment: Vec<usize>,
     /// Centre of each cluster, in attribute space (not weighted).
-    pub centers: Vec<Vector>,
+    pub centers: Vec<[f32; D]>,
     /// Σ over samples of d²(sample, its centre).
     pub inertia: f64,
     /// Number of members of each cluster; non-increasing.
@@ -82,16 +90,37 @@ pub struct Clustering {
     pub converged: bool,
 }
 
-impl Clustering {
+impl<const D: usize> Clustering<D> {
     pub fn k(&self) -> usize {
         self.centers.len()
+    }
+
+    /// The same clustering with its centres in `W ≥ D` dimensions, padded with zeros.
+    pub fn widen<const W: usize>(self) -> Clustering<W> {
+        assert!(W >= D, "widen to fewer dimensions");
+        let centers = self.centers.iter().map(|c| std::array::from_fn(|j| if j < D { c[j] } else { 0.0 })).collect();
+        Clustering {
+            assignment: self.assignment,
+            centers,
+            inertia: self.inertia,
+            sizes: self.sizes,
+            members: self.members,
+            representatives: self.representatives,
+            default_cluster: self.default_cluster,
+            seeds: self.seeds,
+            best_restart: self.best_restart,
+            restart_inertias: self.restart_inertias,
+            inertia_history: self.inertia_history,
+            iterations: self.iterations,
+            converged: self.converged,
+        }
     }
 }
 
 /// d²(a, b) = Σ wⱼ (aⱼ − bⱼ)², accumulated in f64.
-pub fn weighted_distance2(a: &Vector, b: &Vector, weights: &[f32; DIMENSIONS]) -> f64 {
+pub fn weighted_distance2<const D: usize>(a: &[f32; D], b: &[f32; D], weights: &[f32; D]) -> f64 {
     let mut sum = 0.0f64;
-    for j in 0..DIMENSIONS {
+    for j in 0..D {
         let d = f64::from(a[j]) - f64::from(b[j]);
         sum += f64::from(weights[j]) * d * d;
     }
@@ -100,12 +129,12 @@ pub fn weighted_distance2(a: &Vector, b: &Vector, weights: &[f32; DIMENSIONS]) -
 
 /// Number of vectors that differ in some dimension of positive weight: two vectors that differ
 /// only where the weight is zero are at distance 0 and cannot seed different clusters.
-pub fn distinct_count(vectors: &[Vector], weights: &[f32; DIMENSIONS]) -> usize {
-    let mut keys: Vec<[u32; DIMENSIONS]> = vectors
+pub fn distinct_count<const D: usize>(vectors: &[[f32; D]], weights: &[f32; D]) -> usize {
+    let mut keys: Vec<[u32; D]> = vectors
         .iter()
         .map(|v| {
-            let mut key = [0u32; DIMENSIONS];
-            for j in 0..DIMENSIONS {
+            let mut key = [0u32; D];
+            for j in 0..D {
                 if weights[j] > 0.0 {
                     // Adding 0.0 turns −0.0 into +0.0, so equal values get equal bits.
                     key[j] = (v[j] + 0.0).to_bits();
@@ -153,7 +182,12 @@ fn draw_by_d2(nearest: &[f64], total: f64, rng: &mut ChaCha8Rng) -> usize {
 /// addition leaves the lowest potential (Σ d² to the nearest seed; ties to the first drawn).
 /// Returns at most `k` distinct seeds (fewer only when fewer distinct vectors exist). Empty
 /// input gives no seeds.
-pub fn kmeans_pp_seeds(vectors: &[Vector], k: usize, weights: &[f32; DIMENSIONS], rng: &mut ChaCha8Rng) -> Vec<usize> {
+pub fn kmeans_pp_seeds<const D: usize>(
+    vectors: &[[f32; D]],
+    k: usize,
+    weights: &[f32; D],
+    rng: &mut ChaCha8Rng,
+) -> Vec<usize> {
     if vectors.is_empty() || k == 0 {
         return Vec::new();
     }
@@ -189,16 +223,16 @@ pub fn kmeans_pp_seeds(vectors: &[Vector], k: usize, weights: &[f32; DIMENSIONS]
 
 /// The outcome of Lloyd iterations from given starting centres.
 #[derive(Clone, Debug, PartialEq)]
-pub struct LloydRun {
+pub struct LloydRun<const D: usize = DIMENSIONS> {
     pub assignment: Vec<usize>,
-    pub centers: Vec<Vector>,
+    pub centers: Vec<[f32; D]>,
     /// Inertia after each assignment step, the first being the assignment to the initial centres.
     pub inertia_history: Vec<f64>,
     pub iterations: usize,
     pub converged: bool,
 }
 
-impl LloydRun {
+impl<const D: usize> LloydRun<D> {
     pub fn inertia(&self) -> f64 {
         self.inertia_history.last().copied().unwrap_or(0.0)
     }
@@ -219,28 +253,28 @@ const BOUND_SLACK: f64 = 1e-9;
 /// its second-nearest centre, and half the distance from each centre to its nearest other
 /// centre); a sample is rescanned only when the bounds cannot prove its centre nearest, so the
 /// result equals a full scan's exactly.
-pub fn lloyd(
-    vectors: &[Vector],
-    initial_centers: &[Vector],
-    weights: &[f32; DIMENSIONS],
+pub fn lloyd<const D: usize>(
+    vectors: &[[f32; D]],
+    initial_centers: &[[f32; D]],
+    weights: &[f32; D],
     max_iterations: usize,
-) -> LloydRun {
+) -> LloydRun<D> {
     let k = initial_centers.len();
     let n = vectors.len();
     // f64 copies of f32 values, so the distances below are exactly those of weighted_distance2.
-    let mut centers: Vec<[f64; DIMENSIONS]> = initial_centers.iter().map(|c| c.map(f64::from)).collect();
+    let mut centers: Vec<[f64; D]> = initial_centers.iter().map(|c| c.map(f64::from)).collect();
     let weights64 = weights.map(f64::from);
-    let vectors64: Vec<[f64; DIMENSIONS]> = vectors.iter().map(|v| v.map(f64::from)).collect();
-    let distance2 = |a: &[f64; DIMENSIONS], b: &[f64; DIMENSIONS]| -> f64 {
+    let vectors64: Vec<[f64; D]> = vectors.iter().map(|v| v.map(f64::from)).collect();
+    let distance2 = |a: &[f64; D], b: &[f64; D]| -> f64 {
         let mut d = 0.0f64;
-        for j in 0..DIMENSIONS {
+        for j in 0..D {
             let diff = a[j] - b[j];
             d += weights64[j] * diff * diff;
         }
         d
     };
     // Nearest centre (ties to the lowest), its d², and the d² of the second nearest.
-    let scan = |v: &[f64; DIMENSIONS], centers: &[[f64; DIMENSIONS]]| -> (usize, f64, f64) {
+    let scan = |v: &[f64; D], centers: &[[f64; D]]| -> (usize, f64, f64) {
         let (mut best, mut best_d, mut second_d) = (0usize, f64::INFINITY, f64::INFINITY);
         for (c, center) in centers.iter().enumerate() {
             let d = distance2(v, center);
@@ -273,11 +307,11 @@ pub fn lloyd(
     let mut converged = false;
     while iterations < max_iterations && k > 0 {
         let previous = centers.clone();
-        let mut sums = vec![[0.0f64; DIMENSIONS]; k];
+        let mut sums = vec![[0.0f64; D]; k];
         let mut counts = vec![0usize; k];
         for (v, &c) in vectors64.iter().zip(&assignment) {
             counts[c] += 1;
-            for j in 0..DIMENSIONS {
+            for j in 0..D {
                 sums[c][j] += v[j];
             }
         }
@@ -370,26 +404,26 @@ const MOVE_MARGIN: f64 = 1e-12;
 /// is strictly nearest to its own centre, so Lloyd's fixed points that are not Hartigan's are
 /// left for a lower inertia. Returns the centres (the means of the final assignment) and the
 /// number of moves made.
-pub fn hartigan(
-    vectors: &[Vector],
+pub fn hartigan<const D: usize>(
+    vectors: &[[f32; D]],
     assignment: &mut [usize],
     k: usize,
-    weights: &[f32; DIMENSIONS],
+    weights: &[f32; D],
     max_passes: usize,
-) -> (Vec<Vector>, usize) {
+) -> (Vec<[f32; D]>, usize) {
     let weights64 = weights.map(f64::from);
-    let mut sums = vec![[0.0f64; DIMENSIONS]; k];
+    let mut sums = vec![[0.0f64; D]; k];
     let mut counts = vec![0usize; k];
     for (v, &c) in vectors.iter().zip(assignment.iter()) {
         counts[c] += 1;
-        for j in 0..DIMENSIONS {
+        for j in 0..D {
             sums[c][j] += f64::from(v[j]);
         }
     }
     // d² from v to the mean of cluster c.
-    let distance2 = |v: &Vector, sum: &[f64; DIMENSIONS], count: usize| -> f64 {
+    let distance2 = |v: &[f32; D], sum: &[f64; D], count: usize| -> f64 {
         let mut d = 0.0;
-        for j in 0..DIMENSIONS {
+        for j in 0..D {
             let diff = f64::from(v[j]) - sum[j] / count as f64;
             d += weights64[j] * diff * diff;
         }
@@ -415,7 +449,7 @@ pub fn hartigan(
             }
             let Some((target, addition)) = best else { continue };
             if addition < removal * (1.0 - MOVE_MARGIN) {
-                for j in 0..DIMENSIONS {
+                for j in 0..D {
                     sums[own][j] -= f64::from(v[j]);
                     sums[target][j] += f64::from(v[j]);
                 }
@@ -442,20 +476,20 @@ fn optimum_recurs(inertias: &[f64], best: f64) -> bool {
     inertias.iter().filter(|&&i| i <= best + SAME_OPTIMUM * best.abs()).count() >= 2
 }
 
-struct RestartRun {
+struct RestartRun<const D: usize> {
     seeds: Vec<usize>,
-    run: LloydRun,
+    run: LloydRun<D>,
     /// Inertia history of the Lloyd run before the local search.
     before_search: Vec<f64>,
 }
 
 /// One restart: greedy k-means++ seeds, Lloyd, Hartigan's local search, Lloyd again from its
 /// centres (which keeps every sample at its nearest reported centre).
-fn restart(vectors: &[Vector], k: usize, restart: usize, config: &KMeansConfig) -> RestartRun {
+fn restart<const D: usize>(vectors: &[[f32; D]], k: usize, restart: usize, config: &KMeansConfig<D>) -> RestartRun<D> {
     let weights = &config.weights;
     let mut rng = restart_rng(config.seed, restart);
     let seeds = kmeans_pp_seeds(vectors, k, weights, &mut rng);
-    let initial: Vec<Vector> = seeds.iter().map(|&s| vectors[s]).collect();
+    let initial: Vec<[f32; D]> = seeds.iter().map(|&s| vectors[s]).collect();
     let first = lloyd(vectors, &initial, weights, config.max_iterations);
     let mut assignment = first.assignment.clone();
     let (centres, moves) = hartigan(vectors, &mut assignment, first.centers.len(), weights, config.max_iterations);
@@ -467,7 +501,7 @@ fn restart(vectors: &[Vector], k: usize, restart: usize, config: &KMeansConfig) 
 }
 
 /// Clusters `vectors` (sample 0 is the default model) as docs/attributes.md describes.
-pub fn cluster(vectors: &[Vector], config: &KMeansConfig) -> Clustering {
+pub fn cluster<const D: usize>(vectors: &[[f32; D]], config: &KMeansConfig<D>) -> Clustering<D> {
     if vectors.is_empty() {
         return Clustering {
             assignment: Vec::new(),
@@ -489,11 +523,11 @@ pub fn cluster(vectors: &[Vector], config: &KMeansConfig) -> Clustering {
     let k = config.k.max(1).min(distinct_count(vectors, weights));
     let round = config.restarts.max(1);
     let cap = config.max_restarts.max(round);
-    let mut runs: Vec<RestartRun> = Vec::new();
+    let mut runs: Vec<RestartRun<D>> = Vec::new();
     let (mut restart_inertias, mut best_restart) = (Vec::new(), 0);
     while runs.len() < cap {
         let first = runs.len();
-        let round_runs: Vec<RestartRun> =
+        let round_runs: Vec<RestartRun<D>> =
             (first..(first + round).min(cap)).into_par_iter().map(|r| restart(vectors, k, r, config)).collect();
         runs.extend(round_runs);
         restart_inertias = runs.iter().map(|r| r.run.inertia()).collect();
@@ -519,7 +553,7 @@ pub fn cluster(vectors: &[Vector], config: &KMeansConfig) -> Clustering {
         rank[old] = new;
     }
     let assignment: Vec<usize> = run.assignment.iter().map(|&c| rank[c]).collect();
-    let centers: Vec<Vector> = order.iter().map(|&old| run.centers[old]).collect();
+    let centers: Vec<[f32; D]> = order.iter().map(|&old| run.centers[old]).collect();
     let sizes: Vec<usize> = order.iter().map(|&old| raw_sizes[old]).collect();
     let seeds: Vec<usize> = order.iter().map(|&old| seeds[old]).collect();
 

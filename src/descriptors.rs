@@ -7,8 +7,8 @@ use crate::abi::{
     DescriptorCounters, FaceRecord, JobRecord, LayerCounters, COLOUR_BINS, COLOUR_MIN_CHROMA, CONTOUR_BANDS,
     ZERNIKE_FRACTION_BITS, ZERNIKE_MOMENTS, ZERNIKE_ORDER, ZERNIKE_TERMS,
 };
-use crate::attributes::{pixel_weights, reference_counters};
-use crate::cluster::{CLUSTER_WEIGHTS, DIMENSIONS};
+use crate::attributes::{pixel_weights, reference_counters, AttributeVector};
+use crate::cluster::{cluster, Clustering, KMeansConfig, CLUSTER_WEIGHTS, DIMENSIONS};
 
 /// One family of descriptor floats, computed together by one part of the descriptor pass.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -140,6 +140,39 @@ pub fn family_weight(family: Family) -> f32 {
         Family::Contour => 1.0,
         Family::Colour => 1.0,
     }
+}
+
+/// The attributes and descriptor floats of one layer in the clustering space of descriptor
+/// runs: zeros after them.
+pub fn wide_vector(attributes: &AttributeVector, descriptors: &[f32]) -> [f32; WIDE_DIMENSIONS] {
+    std::array::from_fn(|j| {
+        if j < DIMENSIONS {
+            attributes.0[j]
+        } else {
+            descriptors.get(j - DIMENSIONS).copied().unwrap_or(0.0)
+        }
+    })
+}
+
+/// `weights` (8 + k) padded with zero weights to the clustering space of descriptor runs.
+pub fn wide_weights(weights: &[f32]) -> [f32; WIDE_DIMENSIONS] {
+    std::array::from_fn(|j| weights.get(j).copied().unwrap_or(0.0))
+}
+
+/// Clusters samples as a gallery does: on the eight attributes alone without descriptors (the
+/// paper's method), else on attributes and descriptor floats under `set`'s weights.
+pub fn cluster_samples(
+    vectors: &[AttributeVector],
+    descriptors: &[Vec<f32>],
+    set: ShapeDescriptors,
+    config: &KMeansConfig,
+) -> Clustering<WIDE_DIMENSIONS> {
+    if set.is_none() {
+        let plain: Vec<[f32; DIMENSIONS]> = vectors.iter().map(|v| v.0).collect();
+        return cluster(&plain, config).widen();
+    }
+    let wide: Vec<_> = vectors.iter().zip(descriptors).map(|(v, d)| wide_vector(v, d)).collect();
+    cluster(&wide, &config.clone().with_weights(wide_weights(&set.weights())))
 }
 
 impl std::str::FromStr for ShapeDescriptors {

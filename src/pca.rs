@@ -8,53 +8,58 @@
 //! make its largest-magnitude loading positive (on equal magnitudes, the lowest attribute index
 //! decides). The projection is then a function of the data alone.
 
-use nalgebra::{SMatrix, SVector, SymmetricEigen};
+use nalgebra::{DMatrix, SymmetricEigen};
 
-use crate::cluster::{Vector, DIMENSIONS};
+use crate::cluster::DIMENSIONS;
 
 #[derive(Clone, Debug, PartialEq)]
-pub struct Pca {
+pub struct Pca<const D: usize = DIMENSIONS> {
     /// Per-attribute scale √wⱼ applied before everything else (negative weights count as 0).
-    pub scale: [f64; DIMENSIONS],
+    pub scale: [f64; D],
     /// Mean of the scaled vectors.
-    pub mean: [f64; DIMENSIONS],
+    pub mean: [f64; D],
     /// The first two principal axes (unit vectors in scaled space), largest variance first.
-    pub components: [[f64; DIMENSIONS]; 2],
+    pub components: [[f64; D]; 2],
     /// Variance of the scaled vectors along each component (population variance, ÷ N).
     pub variances: [f64; 2],
     /// Total variance of the scaled vectors (trace of the covariance).
     pub total_variance: f64,
 }
 
-impl Pca {
+impl<const D: usize> Pca<D> {
     /// Fits the projection to `vectors` under the clustering `weights`. With fewer than two
     /// distinct vectors every variance is 0 and the components are arbitrary but deterministic.
-    pub fn fit(vectors: &[Vector], weights: &[f32; DIMENSIONS]) -> Self {
+    pub fn fit(vectors: &[[f32; D]], weights: &[f32; D]) -> Self {
         let scale = weights.map(|w| f64::from(w.max(0.0)).sqrt());
-        let scaled = |v: &Vector| -> [f64; DIMENSIONS] { std::array::from_fn(|j| f64::from(v[j]) * scale[j]) };
+        let scaled = |v: &[f32; D]| -> [f64; D] { std::array::from_fn(|j| f64::from(v[j]) * scale[j]) };
 
         let n = vectors.len().max(1) as f64;
-        let mut mean = [0.0f64; DIMENSIONS];
+        let mut mean = [0.0f64; D];
         for v in vectors {
             let s = scaled(v);
-            for j in 0..DIMENSIONS {
+            for j in 0..D {
                 mean[j] += s[j];
             }
         }
         mean = mean.map(|m| m / n);
 
-        let mut covariance = SMatrix::<f64, DIMENSIONS, DIMENSIONS>::zeros();
+        let mut covariance = DMatrix::<f64>::zeros(D, D);
         for v in vectors {
             let s = scaled(v);
-            let d = SVector::<f64, DIMENSIONS>::from_fn(|j, _| s[j] - mean[j]);
-            covariance += d * d.transpose();
+            let d: [f64; D] = std::array::from_fn(|j| s[j] - mean[j]);
+            for r in 0..D {
+                for c in 0..D {
+                    covariance[(r, c)] += d[r] * d[c];
+                }
+            }
         }
         covariance /= n;
 
+        let total_variance = covariance.trace();
         let eigen = SymmetricEigen::new(covariance);
-        let mut order: Vec<usize> = (0..DIMENSIONS).collect();
+        let mut order: Vec<usize> = (0..D).collect();
         order.sort_by(|&a, &b| eigen.eigenvalues[b].total_cmp(&eigen.eigenvalues[a]));
-        let component = |rank: usize| -> [f64; DIMENSIONS] {
+        let component = |rank: usize| -> [f64; D] {
             let column = eigen.eigenvectors.column(order[rank]);
             orient(std::array::from_fn(|j| column[j]))
         };
@@ -65,17 +70,16 @@ impl Pca {
             mean,
             components: [component(0), component(1)],
             variances: [variance(0), variance(1)],
-            total_variance: covariance.trace(),
+            total_variance,
         }
     }
 
     /// The 2D coordinates of `v`: its scaled offset from the mean along the two components.
-    pub fn project(&self, v: &Vector) -> [f64; 2] {
-        self.components
-            .map(|axis| (0..DIMENSIONS).map(|j| (f64::from(v[j]) * self.scale[j] - self.mean[j]) * axis[j]).sum())
+    pub fn project(&self, v: &[f32; D]) -> [f64; 2] {
+        self.components.map(|axis| (0..D).map(|j| (f64::from(v[j]) * self.scale[j] - self.mean[j]) * axis[j]).sum())
     }
 
-    pub fn project_all(&self, vectors: &[Vector]) -> Vec<[f64; 2]> {
+    pub fn project_all(&self, vectors: &[[f32; D]]) -> Vec<[f64; 2]> {
         vectors.iter().map(|v| self.project(v)).collect()
     }
 
@@ -86,9 +90,9 @@ impl Pca {
 }
 
 /// Flips `axis` so that its largest-magnitude entry (the first of equals) is positive.
-fn orient(axis: [f64; DIMENSIONS]) -> [f64; DIMENSIONS] {
+fn orient<const D: usize>(axis: [f64; D]) -> [f64; D] {
     let mut largest = 0;
-    for j in 1..DIMENSIONS {
+    for j in 1..D {
         if axis[j].abs() > axis[largest].abs() {
             largest = j;
         }
@@ -103,6 +107,7 @@ fn orient(axis: [f64; DIMENSIONS]) -> [f64; DIMENSIONS] {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::cluster::Vector;
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 

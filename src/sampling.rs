@@ -18,6 +18,7 @@ use rayon::prelude::*;
 
 use crate::attributes::{reference_vectors, AttributeVector, Variant};
 use crate::camera::Viewpoint;
+use crate::descriptors::{reference_descriptor_vectors, ShapeDescriptors};
 use crate::gpu::{
     compact_meshes, AttributeEngine, BatchOutput, BatchTicket, GpuError, Job, PassTimings, PreparedMesh, Readback,
 };
@@ -390,6 +391,8 @@ impl AnalysisTimings {
 pub struct SampleAnalysis {
     /// Cluster-variant vector of every sample.
     pub vectors: Vec<AttributeVector>,
+    /// The engine's descriptor floats of every sample (empty without descriptors).
+    pub descriptors: Vec<Vec<f32>>,
     pub face_counts: Vec<usize>,
     pub timings: AnalysisTimings,
 }
@@ -478,14 +481,15 @@ fn analyze_in_batches(
             // Models too large for one batch together (their face state or geometry exceeds the
             // budget): analysed in smaller batches, one at a time, after the batch in flight.
             if let Some((t, counts)) = in_flight.take() {
-                absorb(&mut out, collect_timed(engine, t, counts)?, reduce, resolution);
+                absorb(&mut out, collect_timed(engine, t, counts)?, reduce, resolution, engine.descriptors());
             }
             for range in plan {
                 let (sub_meshes, sub_jobs) = compact_meshes(&refs, &jobs[range.clone()]);
                 let start = Instant::now();
                 let o = engine.run_batch(&sub_meshes, &sub_jobs, resolution, Variant::Cluster, readback)?;
                 let counts = face_counts[range].to_vec();
-                absorb(&mut out, (o, counts, start.elapsed().as_secs_f64() * 1e3), reduce, resolution);
+                let collected = (o, counts, start.elapsed().as_secs_f64() * 1e3);
+                absorb(&mut out, collected, reduce, resolution, engine.descriptors());
             }
             progress(out.vectors.len());
             drop(refs);
@@ -502,13 +506,14 @@ fn analyze_in_batches(
 
         let following = ranges.get(k + 1).cloned();
         let previous = if overlap { in_flight.replace((ticket, face_counts)) } else { Some((ticket, face_counts)) };
+        let descriptors = engine.descriptors();
         let (collected, derived) = std::thread::scope(|s| {
             let worker = following.map(|r| s.spawn(move || timed_prepare(r)));
             let collected = previous.map(|(t, counts)| collect_timed(engine, t, counts));
             (collected, worker.map(|w| w.join()))
         });
         if let Some(c) = collected {
-            absorb(&mut out, c?, reduce, resolution);
+            absorb(&mut out, c?, reduce, resolution, descriptors);
             progress(out.vectors.len());
         }
         next = match derived {
@@ -518,7 +523,7 @@ fn analyze_in_batches(
         };
     }
     if let Some((ticket, counts)) = in_flight.take() {
-        absorb(&mut out, collect_timed(engine, ticket, counts)?, reduce, resolution);
+        absorb(&mut out, collect_timed(engine, ticket, counts)?, reduce, resolution, engine.descriptors());
         progress(out.vectors.len());
     }
     out.timings.wall_ms = start.elapsed().as_secs_f64() * 1e3;
@@ -536,22 +541,31 @@ fn collect_timed(
     Ok((out, face_counts, start.elapsed().as_secs_f64() * 1e3))
 }
 
-/// Adds one collected batch (output, face counts, collect wall ms) to the analysis.
-fn absorb(out: &mut SampleAnalysis, collected: (BatchOutput, Vec<usize>, f64), reduce: ReducePath, resolution: u32) {
+/// Adds one collected batch (output, face counts, collect wall ms) to the analysis; the CPU
+/// path computes the engine's `descriptors` from the layers, as it does the vectors.
+fn absorb(
+    out: &mut SampleAnalysis,
+    collected: (BatchOutput, Vec<usize>, f64),
+    reduce: ReducePath,
+    resolution: u32,
+    descriptors: ShapeDescriptors,
+) {
     let (batch, face_counts, collect_ms) = collected;
     out.timings.gpu += batch.timings;
     out.timings.gpu_wall_ms += collect_ms;
     out.timings.bytes_read_back += batch.bytes_read_back;
     out.timings.batches += 1;
-    let vectors = if reduce == ReducePath::Cpu {
+    let (vectors, descriptor_floats) = if reduce == ReducePath::Cpu {
         let t = Instant::now();
         let v = reference_vectors(&batch.visibility, resolution, &batch.jobs, &batch.faces, Variant::Cluster);
+        let d = reference_descriptor_vectors(&batch.visibility, resolution, &batch.jobs, &batch.faces, descriptors);
         out.timings.cpu_reduce_ms += t.elapsed().as_secs_f64() * 1e3;
-        v
+        (v, d)
     } else {
-        batch.vectors
+        (batch.vectors, batch.descriptors)
     };
     out.vectors.extend(vectors);
+    out.descriptors.extend(descriptor_floats);
     out.face_counts.extend(face_counts);
 }
 

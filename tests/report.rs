@@ -20,6 +20,7 @@ use thumbgal::attributes::AttributeVector;
 use thumbgal::bestview::choose_best_view;
 use thumbgal::camera::viewpoint_grid;
 use thumbgal::cluster::{cluster, KMeansConfig, CLUSTER_WEIGHTS};
+use thumbgal::descriptors::ShapeDescriptors;
 use thumbgal::gallery::report::{write_report, ReportError, ReportFolder};
 use thumbgal::gallery::{GalleryData, SampleRecord, Thumbnail, Thumbnails};
 use thumbgal::influence::influence;
@@ -80,6 +81,7 @@ fn synthetic(n: usize, k: usize, seed: u64) -> GalleryData {
                 "say \"hi\"\nthen go".into(),
             ],
             vector: AttributeVector(vectors[i]),
+            descriptors: Vec::new(),
             faces: 100 + i,
         })
         .collect::<Vec<SampleRecord>>();
@@ -100,7 +102,9 @@ fn synthetic(n: usize, k: usize, seed: u64) -> GalleryData {
         influence: parameter_influence,
         samples,
         best_view,
-        clustering,
+        descriptors: ShapeDescriptors::None,
+        weights: CLUSTER_WEIGHTS.to_vec(),
+        clustering: clustering.widen(),
         pca_points,
         order,
         layout: gallery_layout,

@@ -1,9 +1,9 @@
-//! `thumbgal attrs MODEL [--view AZ,EL] [--res R] [--json]`: the attribute vector of one model
-//! from one view, in both variants.
+//! `thumbgal attrs MODEL [--view AZ,EL] [--res R] [--descriptors SET] [--json]`: the attribute
+//! vector of one model from one view, in both variants, and its shape descriptors.
 
 use serde_json::json;
 
-use super::{bad_input, parse_view, GpuArgs, ModelArgs, ResolutionArgs};
+use super::{bad_input, parse_view, DescriptorArgs, GpuArgs, ModelArgs, ResolutionArgs};
 use crate::attributes::{Variant, ATTRIBUTE_NAMES};
 use crate::bestview::find_best_view;
 use crate::gpu::{Job, PreparedMesh};
@@ -21,6 +21,8 @@ pub struct AttrsArgs {
     #[arg(long)]
     pub json: bool,
     #[command(flatten)]
+    pub descriptors: DescriptorArgs,
+    #[command(flatten)]
     pub gpu: GpuArgs,
 }
 
@@ -28,19 +30,24 @@ pub fn run(args: &AttrsArgs) -> anyhow::Result<()> {
     let model = args.model.load()?;
     let view = args.view.as_deref().map(parse_view).transpose()?;
     let mesh = PreparedMesh::new(&model).map_err(bad_input)?;
-    let mut engine = args.gpu.open()?;
+    let mut engine = args.gpu.open_with(args.descriptors.descriptors)?;
+    let set = engine.descriptors();
     let viewpoint = match view {
         Some(v) => v,
         None => find_best_view(&mut engine, &mesh, 32, 4, args.resolution.res)?.0.best().viewpoint,
     };
     let job = [Job::framing(0, mesh.sphere, viewpoint)];
     let best = engine.evaluate(&[&mesh], &job, args.resolution.res, Variant::BestView)?.0[0];
-    let cluster = engine.evaluate(&[&mesh], &job, args.resolution.res, Variant::Cluster)?.0[0];
+    let (cluster, descriptors, _) =
+        engine.evaluate_with_descriptors(&[&mesh], &job, args.resolution.res, Variant::Cluster)?;
+    let (cluster, descriptors) = (cluster[0], &descriptors[0]);
+    let names = set.float_names();
     if args.json {
         let out = json!({
             "view": {"azimuth": viewpoint.azimuth, "elevation": viewpoint.elevation},
             "bestview": best.0,
             "cluster": cluster.0,
+            "descriptors": {"set": set, "names": names, "values": descriptors},
         });
         println!("{}", serde_json::to_string(&out)?);
     } else {
@@ -51,6 +58,9 @@ pub fn run(args: &AttrsArgs) -> anyhow::Result<()> {
         println!("{:<4} {:<11} {:>9} {:>9}", "", "attribute", "bestview", "cluster");
         for i in 0..8 {
             println!("a{:<3} {:<11} {:>9.4} {:>9.4}", i + 1, ATTRIBUTE_NAMES[i], best.0[i], cluster.0[i]);
+        }
+        for (i, (name, value)) in names.iter().zip(descriptors).enumerate() {
+            println!("d{:<3} {:<15} {:>15.4}", i + 1, name, value);
         }
     }
     Ok(())

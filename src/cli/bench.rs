@@ -13,10 +13,11 @@ use std::time::Instant;
 use clap::ValueEnum;
 use serde_json::json;
 
-use super::{bad_input, parse_views, sample_error, GpuArgs, ModelArgs, ResolutionArgs};
+use super::{bad_input, parse_views, sample_error, DescriptorArgs, GpuArgs, ModelArgs, ResolutionArgs};
 use crate::attributes::{reference_vectors, Variant};
 use crate::camera::viewpoint_grid;
-use crate::cluster::{cluster, KMeansConfig};
+use crate::cluster::KMeansConfig;
+use crate::descriptors::{cluster_samples, reference_descriptor_vectors};
 use crate::gpu::{Job, PassTimings, PreparedMesh, Readback};
 use crate::grammar::RuleSet;
 use crate::sampling::{analyze_samples, ReducePath, SampleSource};
@@ -43,6 +44,8 @@ pub struct BenchArgs {
     /// Print the JSON record only.
     #[arg(long)]
     pub json: bool,
+    #[command(flatten)]
+    pub descriptors: DescriptorArgs,
     #[command(flatten)]
     pub gpu: GpuArgs,
 }
@@ -95,7 +98,7 @@ fn run_sampling(args: &BenchArgs) -> anyhow::Result<()> {
     // In sampling mode --seed seeds the sampling (as in `thumbgal gallery`).
     let source =
         SampleSource::from_rules(rules, args.samples as usize, args.model.derivation.seed, &pins).map_err(bad_input)?;
-    let mut engine = args.gpu.open()?;
+    let mut engine = args.gpu.open_with(args.descriptors.descriptors)?;
 
     let t = Instant::now();
     let default_mesh = source.prepare(&[0]).map_err(bad_input)?.pop().ok_or_else(|| bad_input("no default model"))?;
@@ -112,8 +115,8 @@ fn run_sampling(args: &BenchArgs) -> anyhow::Result<()> {
         let clusters = if reduce == ReducePath::RasterOnly {
             None
         } else {
-            let vectors: Vec<[f32; 8]> = analysis.vectors.iter().map(|v| v.0).collect();
-            Some(cluster(&vectors, &KMeansConfig::default()))
+            let set = engine.descriptors();
+            Some(cluster_samples(&analysis.vectors, &analysis.descriptors, set, &KMeansConfig::default()))
         };
         let cluster_ms = t.elapsed().as_secs_f64() * 1e3;
         let a = &analysis.timings;
@@ -137,6 +140,7 @@ fn run_sampling(args: &BenchArgs) -> anyhow::Result<()> {
                 "raster": a.gpu.raster_ms,
                 "reduce": a.gpu.reduce_ms,
                 "finalize": a.gpu.finalize_ms,
+                "descriptors": a.gpu.descriptors_ms,
                 "readback_copy": a.gpu.readback_ms,
             },
             "samples_per_s": n / (a.wall_ms * 1e-3),
@@ -152,6 +156,7 @@ fn run_sampling(args: &BenchArgs) -> anyhow::Result<()> {
         "mode": "sampling",
         "device": engine.context().info,
         "strategy": args.gpu.strategy,
+        "descriptors": engine.descriptors(),
         "source": path.display().to_string(),
         "resolution": args.resolution.res,
         "cpu_threads": rayon::current_num_threads(),
@@ -194,7 +199,8 @@ fn run_bestview(args: &BenchArgs, views: &str) -> anyhow::Result<()> {
     let (azimuths, elevations) = parse_views(views).map_err(bad_input)?;
     let model = args.model.load()?;
     let mesh = PreparedMesh::new(&model).map_err(bad_input)?;
-    let mut engine = args.gpu.open()?;
+    let mut engine = args.gpu.open_with(args.descriptors.descriptors)?;
+    let set = engine.descriptors();
     let viewpoints = viewpoint_grid(azimuths, elevations);
     let jobs: Vec<Job> = viewpoints.iter().map(|&vp| Job::framing(0, mesh.sphere, vp)).collect();
     let capacity = engine.batch_capacity(args.resolution.res, Readback::LayersOnly);
@@ -224,6 +230,8 @@ fn run_bestview(args: &BenchArgs, views: &str) -> anyhow::Result<()> {
         let reduce_start = Instant::now();
         let cpu_vectors =
             reference_vectors(&layers.visibility, args.resolution.res, &layers.jobs, &layers.faces, Variant::BestView);
+        let cpu_descriptors =
+            reference_descriptor_vectors(&layers.visibility, args.resolution.res, &layers.jobs, &layers.faces, set);
         let cpu = PathTiming {
             wall_ms: start.elapsed().as_secs_f64() * 1e3,
             gpu: layers.timings,
@@ -233,6 +241,11 @@ fn run_bestview(args: &BenchArgs, views: &str) -> anyhow::Result<()> {
         for (g, c) in gpu_out.vectors.iter().zip(&cpu_vectors) {
             for i in 0..8 {
                 max_difference = max_difference.max((g.0[i] - c.0[i]).abs());
+            }
+        }
+        for (g, c) in gpu_out.descriptors.iter().zip(&cpu_descriptors) {
+            for (a, b) in g.iter().zip(c) {
+                max_difference = max_difference.max((a - b).abs());
             }
         }
         // Round 0 warms caches and the driver's pipeline state; it is not reported.
@@ -252,6 +265,7 @@ fn run_bestview(args: &BenchArgs, views: &str) -> anyhow::Result<()> {
             "raster_ms": p.gpu.raster_ms,
             "gpu_reduce_ms": p.gpu.reduce_ms,
             "gpu_finalize_ms": p.gpu.finalize_ms,
+            "gpu_descriptors_ms": p.gpu.descriptors_ms,
             "readback_copy_ms": p.gpu.readback_ms,
             "cpu_reduce_ms": p.cpu_reduce_ms,
             "bytes_read_back": p.bytes_read_back,
@@ -260,6 +274,7 @@ fn run_bestview(args: &BenchArgs, views: &str) -> anyhow::Result<()> {
     let record = json!({
         "mode": "bestview",
         "device": engine.context().info,
+        "descriptors": set,
         "source": args.model.model.display().to_string(),
         "triangles": mesh.triangle_count(),
         "faces": mesh.faces.len(),

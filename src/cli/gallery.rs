@@ -7,7 +7,7 @@ use std::sync::Mutex;
 
 use indicatif::{ProgressBar, ProgressStyle};
 
-use super::{bad_input, parse_views, sample_error, GpuArgs, ResolutionArgs, RestartArgs};
+use super::{bad_input, parse_views, sample_error, DescriptorArgs, GpuArgs, ResolutionArgs, RestartArgs};
 use crate::gallery::pipeline::{run_gallery, GalleryConfig, ProgressEvent, Samples};
 use crate::gallery::report::ReportFolder;
 use crate::grammar::RuleSet;
@@ -26,6 +26,8 @@ pub struct GalleryArgs {
     /// No progress bars.
     #[arg(long, short = 'q')]
     pub quiet: bool,
+    #[command(flatten)]
+    pub descriptors: DescriptorArgs,
     #[command(flatten)]
     pub gpu: GpuArgs,
 }
@@ -114,7 +116,7 @@ pub fn run(args: &GalleryArgs) -> anyhow::Result<()> {
             source.name()
         );
     }
-    let mut engine = args.gpu.open()?;
+    let mut engine = args.gpu.open_with(args.descriptors.descriptors)?;
     let show = !args.quiet && std::io::stderr().is_terminal();
     let bar: Mutex<Option<ProgressBar>> = Mutex::new(None);
     let progress = |event: ProgressEvent| {

@@ -31,6 +31,7 @@ use crate::grammar::{Limits, ParamValues, RuleSet, StartShape};
 use crate::model::Model;
 #[cfg(feature = "gpu")]
 use crate::{
+    descriptors::ShapeDescriptors,
     gpu::{
         AttributeEngine, DeviceSelector, EngineConfig, GpuContext, GpuError, GpuOptions, MemoryModel, ReductionStrategy,
     },
@@ -110,6 +111,23 @@ fn strategy_parser() -> impl clap::builder::TypedValueParser<Value = ReductionSt
         .try_map(|s| s.parse::<ReductionStrategy>())
 }
 
+/// `--descriptors` (on `gallery`, `attrs` and `bench`): shape descriptors after the attributes.
+#[cfg(feature = "gpu")]
+#[derive(clap::Args, Debug, Clone)]
+pub struct DescriptorArgs {
+    /// Shape descriptors appended to the eight attributes (docs/descriptors.md): none (the
+    /// paper's method), default (the recommended set), zernike, contour, colour or all.
+    #[arg(long, default_value = "none", value_parser = descriptors_parser())]
+    pub descriptors: ShapeDescriptors,
+}
+
+#[cfg(feature = "gpu")]
+fn descriptors_parser() -> impl clap::builder::TypedValueParser<Value = ShapeDescriptors> {
+    use clap::builder::TypedValueParser;
+    clap::builder::PossibleValuesParser::new(ShapeDescriptors::ALL.map(ShapeDescriptors::name))
+        .try_map(|s| s.parse::<ShapeDescriptors>())
+}
+
 /// `THUMBGAL_GPU_TIMEOUT`: seconds to wait for one batch before the GPU counts as hung.
 #[cfg(feature = "gpu")]
 fn gpu_timeout() -> anyhow::Result<std::time::Duration> {
@@ -128,11 +146,16 @@ fn gpu_timeout() -> anyhow::Result<std::time::Duration> {
 #[cfg(feature = "gpu")]
 impl GpuArgs {
     pub fn open(&self) -> anyhow::Result<AttributeEngine> {
+        self.open_with(ShapeDescriptors::None)
+    }
+
+    /// An engine that appends `descriptors` to every layer's attributes.
+    pub fn open_with(&self, descriptors: ShapeDescriptors) -> anyhow::Result<AttributeEngine> {
         let validation = self.validation || std::env::var_os("THUMBGAL_VALIDATION").is_some_and(|v| v != "0");
         let memory = MemoryModel::from_env().map_err(bad_input)?;
         let gpu_timeout = gpu_timeout()?;
         let ctx = GpuContext::new(&GpuOptions { device: self.device.clone(), validation, memory })?;
-        let config = EngineConfig { strategy: self.strategy, gpu_timeout, ..EngineConfig::default() };
+        let config = EngineConfig { strategy: self.strategy, descriptors, gpu_timeout, ..EngineConfig::default() };
         Ok(AttributeEngine::new(std::sync::Arc::new(ctx), config)?)
     }
 }

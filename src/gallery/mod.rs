@@ -12,6 +12,7 @@ use image::RgbaImage;
 use crate::attributes::AttributeVector;
 use crate::bestview::BestView;
 use crate::cluster::Clustering;
+use crate::descriptors::{ShapeDescriptors, WIDE_DIMENSIONS};
 use crate::influence::Influence;
 use crate::layout::GalleryLayout;
 use crate::model::Model;
@@ -26,6 +27,8 @@ pub struct SampleRecord {
     pub params: Vec<String>,
     /// Cluster-variant attribute vector from the best view direction.
     pub vector: AttributeVector,
+    /// Its shape-descriptor floats d1..dk (empty without descriptors).
+    pub descriptors: Vec<f32>,
     pub faces: usize,
 }
 
@@ -64,7 +67,12 @@ pub struct GalleryData {
     pub influence: Vec<Influence>,
     pub samples: Vec<SampleRecord>,
     pub best_view: BestView,
-    pub clustering: Clustering,
+    /// The shape descriptors appended to the attributes (none: the paper's eight).
+    pub descriptors: ShapeDescriptors,
+    /// The clustering weight of each of the 8 + k dimensions.
+    pub weights: Vec<f32>,
+    /// Clusters; the centres' first 8 + k entries are used, the rest are zero.
+    pub clustering: Clustering<WIDE_DIMENSIONS>,
     /// 2D PCA coordinates of every sample (+y up).
     pub pca_points: Vec<[f64; 2]>,
     /// Sample index of each ring representative, in `GalleryLayout::ring` order (radial order).

@@ -9,6 +9,7 @@ use super::{GalleryData, SampleRecord, Thumbnail, Thumbnails};
 use crate::adaptive::{sample_adaptively, uniform_count};
 use crate::bestview::find_best_view;
 use crate::cluster::{cluster, KMeansConfig, CLUSTER_WEIGHTS};
+use crate::descriptors::{wide_vector, wide_weights};
 use crate::gpu::{AttributeEngine, Job, PreparedMesh};
 use crate::influence::sample_influence;
 use crate::layout::{layout, LayoutConfig};
@@ -120,7 +121,8 @@ pub fn run_gallery(
     };
     timings.push(("derive".into(), analysis.timings.derive_ms));
     timings.push(("raster".into(), analysis.timings.gpu.raster_ms));
-    timings.push(("reduce".into(), analysis.timings.gpu.reduce_ms + analysis.timings.gpu.finalize_ms));
+    let gpu = &analysis.timings.gpu;
+    timings.push(("reduce".into(), gpu.reduce_ms + gpu.finalize_ms + gpu.descriptors_ms));
     timings.push(("attributes".into(), analysis.timings.wall_ms));
     progress(ProgressEvent::Finish);
 
@@ -134,10 +136,20 @@ pub fn run_gallery(
         seed: config.seed,
         ..KMeansConfig::default()
     };
-    let clustering = cluster(&vectors, &kmeans);
+    // Without descriptors, exactly the paper's eight dimensions; with them, the attributes and
+    // the descriptor floats under the set's weights. Influence stays on the attributes.
+    let descriptors = engine.descriptors();
+    let weights = descriptors.weights();
+    let (clustering, pca_points) = if descriptors.is_none() {
+        let pca = Pca::fit(&vectors, &CLUSTER_WEIGHTS);
+        (cluster(&vectors, &kmeans).widen(), pca.project_all(&vectors))
+    } else {
+        let wide: Vec<_> = analysis.vectors.iter().zip(&analysis.descriptors).map(|(v, d)| wide_vector(v, d)).collect();
+        let w = wide_weights(&weights);
+        let pca = Pca::fit(&wide, &w);
+        (cluster(&wide, &kmeans.with_weights(w)), pca.project_all(&wide))
+    };
     let parameter_influence = sample_influence(source, &vectors, 1..uniform_end);
-    let pca = Pca::fit(&vectors, &CLUSTER_WEIGHTS);
-    let pca_points = pca.project_all(&vectors);
     let ring_reps: Vec<usize> = (0..clustering.k())
         .filter(|&c| c != clustering.default_cluster)
         .map(|c| clustering.representatives[c])
@@ -206,7 +218,14 @@ pub fn run_gallery(
     let samples = (0..source.len())
         .map(|i| {
             let (start_shape, params) = source.describe(i);
-            SampleRecord { index: i, start_shape, params, vector: analysis.vectors[i], faces: analysis.face_counts[i] }
+            SampleRecord {
+                index: i,
+                start_shape,
+                params,
+                vector: analysis.vectors[i],
+                descriptors: analysis.descriptors[i].clone(),
+                faces: analysis.face_counts[i],
+            }
         })
         .collect();
     timings.push(("total".into(), ms(total)));
@@ -221,6 +240,8 @@ pub fn run_gallery(
         influence: parameter_influence,
         samples,
         best_view,
+        descriptors,
+        weights,
         clustering,
         pca_points,
         order,

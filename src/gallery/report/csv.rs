@@ -16,7 +16,8 @@ pub(super) fn csv_field(text: &str) -> Cow<'_, str> {
     }
 }
 
-/// One row per sample: index, start shape, parameters, cluster, a1..a8 (cluster variant).
+/// One row per sample: index, start shape, parameters, cluster, a1..a8 (cluster variant), then
+/// d1..dk where the run computed shape descriptors.
 /// Floats use `Display`, the shortest text that reads back to the same f32.
 /// Every sample with its cluster, after checking that the record agrees with itself.
 pub(super) fn samples_with_clusters<'a>(
@@ -38,6 +39,13 @@ pub(super) fn samples_with_clusters<'a>(
             ),
         ));
     }
+    let k = data.descriptors.len();
+    if let Some(sample) = data.samples.iter().find(|s| s.descriptors.len() != k) {
+        return Err(inconsistent(
+            path,
+            format!("sample {} has {} descriptor floats for {k}", sample.index, sample.descriptors.len()),
+        ));
+    }
     Ok(data.samples.iter().zip(assignment.iter().copied()))
 }
 
@@ -52,6 +60,9 @@ pub(super) fn samples_csv(data: &GalleryData, path: &Path) -> Result<String, Rep
     for j in 1..=ATTRIBUTE_NAMES.len() {
         let _ = write!(out, ",a{j}");
     }
+    for j in 1..=data.descriptors.len() {
+        let _ = write!(out, ",d{j}");
+    }
     out.push('\n');
     for (sample, cluster) in rows {
         let _ = write!(out, "{},{}", sample.index, csv_field(&sample.start_shape));
@@ -60,7 +71,7 @@ pub(super) fn samples_csv(data: &GalleryData, path: &Path) -> Result<String, Rep
             out.push_str(&csv_field(value));
         }
         let _ = write!(out, ",{cluster}");
-        for a in sample.vector.0 {
+        for a in sample.vector.0.iter().chain(&sample.descriptors) {
             let _ = write!(out, ",{a}");
         }
         out.push('\n');

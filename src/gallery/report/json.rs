@@ -26,8 +26,19 @@ pub(super) struct ClusterRecord<'a> {
     size: usize,
     /// Sample 0 for the default's cluster, else the member nearest the centre.
     representative: usize,
-    center: [f32; 8],
+    /// The centre in the clustering space: a1..a8, then d1..dk.
+    center: &'a [f32],
     members: &'a [usize],
+}
+
+/// The shape descriptors of the run and the weights its clustering used.
+#[derive(serde::Serialize)]
+pub(super) struct DescriptorRecord<'a> {
+    set: &'static str,
+    /// The names of d1..dk.
+    names: Vec<String>,
+    /// The weight of each dimension: a1..a8, then d1..dk.
+    weights: &'a [f32],
 }
 
 #[derive(serde::Serialize)]
@@ -71,6 +82,7 @@ pub(super) struct RunRecord<'a> {
     samples: usize,
     param_names: &'a [String],
     sampling: SamplingMode,
+    descriptors: DescriptorRecord<'a>,
     influence: &'a [Influence],
     best_view: BestViewRecord,
     default_cluster: usize,
@@ -98,6 +110,15 @@ pub fn gallery_json(data: &GalleryData, path: &Path) -> Result<Vec<u8>, ReportEr
             format!("{} ordered representatives for {} ring slots", data.order.len(), data.layout.ring.len()),
         ));
     }
+    let dimensions = data.weights.len();
+    if dimensions != DIMENSIONS + data.descriptors.len()
+        || dimensions > c.centers.first().map_or(dimensions, |c| c.len())
+    {
+        return Err(inconsistent(
+            path,
+            format!("{dimensions} weights for {} descriptor floats", data.descriptors.len()),
+        ));
+    }
     let record = RunRecord {
         source: &data.source,
         device: &data.device,
@@ -106,6 +127,11 @@ pub fn gallery_json(data: &GalleryData, path: &Path) -> Result<Vec<u8>, ReportEr
         samples: data.samples.len(),
         param_names: &data.param_names,
         sampling: data.sampling,
+        descriptors: DescriptorRecord {
+            set: data.descriptors.name(),
+            names: data.descriptors.float_names(),
+            weights: &data.weights,
+        },
         influence: &data.influence,
         best_view: BestViewRecord {
             index: data.best_view.index,
@@ -121,7 +147,7 @@ pub fn gallery_json(data: &GalleryData, path: &Path) -> Result<Vec<u8>, ReportEr
             .map(|k| ClusterRecord {
                 size: c.sizes[k],
                 representative: c.representatives[k],
-                center: c.centers[k],
+                center: &c.centers[k][..dimensions],
                 members: &c.members[k],
             })
             .collect(),
