@@ -14,7 +14,8 @@
 // Contour (DESCRIPTOR_CONTOUR). Input: the silhouette and its bounding box (LayerCounters).
 // Rows of the box fall into CONTOUR_BANDS bands, band = (y − min_y)·BANDS / height; per band the
 // pass counts object pixels and horizontal runs (object pixels whose left neighbour is
-// background): the width profile and the number of boundary crossings per row.
+// background) and skyline pixels (object pixels whose upper neighbour is background): the width
+// profile, the boundary crossings per row, and where the upper outline lies.
 //
 // Colour (DESCRIPTOR_COLOUR). Input: each object pixel's face base colour (not its shading),
 // binned by colour_bin (descriptors.glsl); counts pixels per bin.
@@ -59,9 +60,11 @@ void main() {
 #if DESCRIPTOR_CONTOUR
     uint band_pixels[CONTOUR_BANDS];
     uint band_runs[CONTOUR_BANDS];
+    uint band_tops[CONTOUR_BANDS];
     for (int b = 0; b < CONTOUR_BANDS; ++b) {
         band_pixels[b] = 0u;
         band_runs[b] = 0u;
+        band_tops[b] = 0u;
     }
 #endif
 #if DESCRIPTOR_COLOUR
@@ -73,8 +76,11 @@ void main() {
 
     // Lanes past the image's right edge read background and add nothing, but stay active for
     // the subgroup sums below.
+    uint above = load_id(x, y0 - 1, layer);
     for (int y = y0; y < y1; ++y) {
         uint id = load_id(x, y, layer);
+        bool top = above == 0u;
+        above = id;
         if (id == 0u) {
             continue;
         }
@@ -88,6 +94,7 @@ void main() {
         uint band = (uint(y) - min_y) * uint(CONTOUR_BANDS) / height;
         band_pixels[band] += 1u;
         band_runs[band] += uint(load_id(x - 1, y, layer) == 0u);
+        band_tops[band] += uint(top);
 #endif
 #if DESCRIPTOR_COLOUR
         colour[colour_bin(faces[id - 1u].color)] += 1u;
@@ -106,9 +113,11 @@ void main() {
     for (int b = 0; b < CONTOUR_BANDS; ++b) {
         uint p = subgroupAdd(band_pixels[b]);
         uint r = subgroupAdd(band_runs[b]);
+        uint t = subgroupAdd(band_tops[b]);
         if (subgroupElect() && p != 0u) {
             atomicAdd(sums[layer].band_pixels[b], p);
             atomicAdd(sums[layer].band_runs[b], r);
+            atomicAdd(sums[layer].band_tops[b], t);
         }
     }
 #endif

@@ -18,11 +18,12 @@ struct DescriptorCounters {
     int64_t zernike[ZERNIKE_TERMS];   // Σ basis entries over silhouette pixels (fixed point)
     uint band_pixels[CONTOUR_BANDS];  // object pixels per row band of the bounding box
     uint band_runs[CONTOUR_BANDS];    // horizontal runs (object pixel, background to its left) per band
+    uint band_tops[CONTOUR_BANDS];    // skyline pixels (object pixel, background above it) per band
     uint colour_pixels[COLOUR_BINS];  // object pixels per colour bin of their face
 };
 
 // Floats each layer's descriptor holds, in this order: Zernike, contour, colour.
-#define DESCRIPTOR_FLOATS (DESCRIPTOR_ZERNIKE * (ZERNIKE_MOMENTS - 1) + DESCRIPTOR_CONTOUR * 2 * CONTOUR_BANDS + DESCRIPTOR_COLOUR * COLOUR_BINS)
+#define DESCRIPTOR_FLOATS (DESCRIPTOR_ZERNIKE * (ZERNIKE_MOMENTS - 1) + DESCRIPTOR_CONTOUR * 3 * CONTOUR_BANDS + DESCRIPTOR_COLOUR * COLOUR_BINS)
 
 // The colour bin of a face's sRGB base colour: 0..5 the hue sectors of 60° centred on red,
 // yellow, green, cyan, blue and magenta; 6 dark and 7 light neutral (chroma below

@@ -8,8 +8,10 @@
 // magnitude |A_nm| divided by (n + 1)·A_00 — invariant to rotations in the image plane (a
 // rotation only turns the phase), to the silhouette's area, and bounded by 1 since |V_nm| ≤ 1.
 // Contour: per band, top first, the width w_b = pixels / (rows · box width), then per band the
-// crossings c_b = log16(max(runs / rows, 1)) (1 run per row → 0, 16 → 1): translation and scale
-// invariant (the box normalises both), not rotation invariant (up is up for a building).
+// crossings c_b = clamp((runs / rows − 1) / 2, 0, 1) (1 run per row → 0, 3 → 1), then per band the
+// skyline s_b = clamp(skyline pixels / box width, 0, 1) (where the upper outline lies: the s_b of
+// a shape with one top per column sum to 1): translation and scale invariant (the box normalises
+// both), not rotation invariant (up is up for a building).
 // Colour: per bin, the fraction of the object's pixels.
 #include "descriptors.glsl"
 
@@ -59,9 +61,11 @@ void main() {
         float width = rows == 0u ? 0.0 : float(sums[layer].band_pixels[b]) / (float(rows) * float(w));
         float per_row = rows == 0u ? 1.0 : float(sums[layer].band_runs[b]) / float(rows);
         descriptors[o + b] = clamp(width, 0.0, 1.0);
-        descriptors[o + uint(CONTOUR_BANDS) + b] = clamp(log(max(per_row, 1.0)) / log(16.0), 0.0, 1.0);
+        descriptors[o + uint(CONTOUR_BANDS) + b] = clamp((per_row - 1.0) / 2.0, 0.0, 1.0);
+        float skyline = w == 0u ? 0.0 : float(sums[layer].band_tops[b]) / float(w);
+        descriptors[o + 2u * uint(CONTOUR_BANDS) + b] = clamp(skyline, 0.0, 1.0);
     }
-    o += 2u * uint(CONTOUR_BANDS);
+    o += 3u * uint(CONTOUR_BANDS);
 #endif
 #if DESCRIPTOR_COLOUR
     uint total = 0u;

@@ -185,6 +185,8 @@ pub struct DescriptorCounters {
     pub band_pixels: [u32; CONTOUR_BANDS],
     /// Horizontal runs (an object pixel whose left neighbour is background) in each band.
     pub band_runs: [u32; CONTOUR_BANDS],
+    /// Skyline pixels (an object pixel whose upper neighbour is background) in each band.
+    pub band_tops: [u32; CONTOUR_BANDS],
     /// Object pixels whose face colour falls in each colour bin.
     pub colour_pixels: [u32; COLOUR_BINS],
 }
@@ -237,10 +239,11 @@ const _: () = {
     assert!(offset_of!(LayerCounters, terminal_pixels) == 48 + 4 * LUMINANCE_BINS);
     assert!(offset_of!(LayerCounters, terminal_weight) == 48 + 4 * LUMINANCE_BINS + 4 * MAX_TERMINALS);
     assert!(ZERNIKE_TERMS == 28 && ZERNIKE_MOMENTS == 16);
-    assert!(size_of::<DescriptorCounters>() == 8 * ZERNIKE_TERMS + 4 * (2 * CONTOUR_BANDS + COLOUR_BINS));
+    assert!(size_of::<DescriptorCounters>() == 8 * ZERNIKE_TERMS + 4 * (3 * CONTOUR_BANDS + COLOUR_BINS));
     assert!(offset_of!(DescriptorCounters, band_pixels) == 8 * ZERNIKE_TERMS);
     assert!(offset_of!(DescriptorCounters, band_runs) == 8 * ZERNIKE_TERMS + 4 * CONTOUR_BANDS);
-    assert!(offset_of!(DescriptorCounters, colour_pixels) == 8 * ZERNIKE_TERMS + 8 * CONTOUR_BANDS);
+    assert!(offset_of!(DescriptorCounters, band_tops) == 8 * ZERNIKE_TERMS + 8 * CONTOUR_BANDS);
+    assert!(offset_of!(DescriptorCounters, colour_pixels) == 8 * ZERNIKE_TERMS + 12 * CONTOUR_BANDS);
     assert!(size_of::<ReducePush>() == 16);
     assert!(size_of::<ThumbnailPush>() == 16);
     assert!(size_of::<VisibilityVertex>() == 16);

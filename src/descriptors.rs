@@ -15,7 +15,7 @@ use crate::cluster::{cluster, Clustering, KMeansConfig, CLUSTER_WEIGHTS, DIMENSI
 pub enum Family {
     /// |A_nm| / ((n + 1)·A_00) of the silhouette in the image's inscribed disk, n ≤ ZERNIKE_ORDER.
     Zernike,
-    /// Width and boundary crossings per row band of the silhouette's bounding box.
+    /// Width, boundary crossings and skyline per row band of the silhouette's bounding box.
     Contour,
     /// Fraction of the object's pixels per hue / neutral bin of their face colour.
     Colour,
@@ -26,7 +26,7 @@ impl Family {
     pub const fn len(self) -> usize {
         match self {
             Family::Zernike => ZERNIKE_MOMENTS - 1,
-            Family::Contour => 2 * CONTOUR_BANDS,
+            Family::Contour => 3 * CONTOUR_BANDS,
             Family::Colour => COLOUR_BINS,
         }
     }
@@ -38,6 +38,7 @@ impl Family {
             Family::Contour => (0..CONTOUR_BANDS)
                 .map(|b| format!("width_{b}"))
                 .chain((0..CONTOUR_BANDS).map(|b| format!("crossings_{b}")))
+                .chain((0..CONTOUR_BANDS).map(|b| format!("skyline_{b}")))
                 .collect(),
             Family::Colour => COLOUR_NAMES.iter().map(|c| format!("colour_{c}")).collect(),
         }
@@ -61,7 +62,9 @@ pub enum ShapeDescriptors {
     /// The paper's eight attributes only; no descriptor pass runs.
     #[default]
     None,
-    /// The recommended set (BENCHMARKS.md §12): contour profile and Zernike moments.
+    /// The recommended set (BENCHMARKS.md §12): the contour profile. Zernike moments cost four
+    /// times the attribute reduction and did not separate fine structure; colour is its own
+    /// question.
     Default,
     Zernike,
     Contour,
@@ -95,7 +98,7 @@ impl ShapeDescriptors {
     pub fn families(self) -> &'static [Family] {
         match self {
             ShapeDescriptors::None => &[],
-            ShapeDescriptors::Default => &[Family::Zernike, Family::Contour],
+            ShapeDescriptors::Default => &[Family::Contour],
             ShapeDescriptors::Zernike => &[Family::Zernike],
             ShapeDescriptors::Contour => &[Family::Contour],
             ShapeDescriptors::Colour => &[Family::Colour],
@@ -133,11 +136,13 @@ impl ShapeDescriptors {
     }
 }
 
-/// Total clustering weight of a family (the eight attributes' weights sum to 1).
+/// Total clustering weight of a family; the eight attributes' weights sum to 1. The contour
+/// profile's 4 comes within 0.03 of the class ARI that larger weights reach in the study
+/// (BENCHMARKS.md §12) while the attributes keep a fifth of the distance.
 pub fn family_weight(family: Family) -> f32 {
     match family {
         Family::Zernike => 1.0,
-        Family::Contour => 1.0,
+        Family::Contour => 4.0,
         Family::Colour => 1.0,
     }
 }
@@ -305,6 +310,7 @@ pub fn reference_descriptor_counters(
                 let band = ((y as u32 - min_y) * CONTOUR_BANDS as u32 / height) as usize;
                 d.band_pixels[band] += 1;
                 d.band_runs[band] += u32::from(x == 0 || visibility[y * r + x - 1] == 0);
+                d.band_tops[band] += u32::from(y == 0 || visibility[(y - 1) * r + x] == 0);
             }
             if set.has(Family::Colour) {
                 d.colour_pixels[colour_bin(faces[id as usize - 1].color)] += 1;
@@ -349,7 +355,11 @@ pub fn finalize_descriptors(
                 }
                 for (b, &n) in rows.iter().enumerate() {
                     let per_row = if n == 0 { 1.0 } else { d.band_runs[b] as f64 / n as f64 };
-                    out.push((per_row.max(1.0).ln() / 16f64.ln()).clamp(0.0, 1.0) as f32);
+                    out.push(((per_row - 1.0) / 2.0).clamp(0.0, 1.0) as f32);
+                }
+                for &tops in &d.band_tops {
+                    let skyline = if w == 0 { 0.0 } else { tops as f64 / w as f64 };
+                    out.push(skyline.clamp(0.0, 1.0) as f32);
                 }
             }
             Family::Colour => {
@@ -472,12 +482,13 @@ mod tests {
         let d = reference_descriptor_counters(&visibility, r, &c, &faces, &basis, set);
         assert_eq!(d.band_pixels, [50; CONTOUR_BANDS]);
         assert_eq!(d.band_runs, [5; CONTOUR_BANDS]);
+        assert_eq!(d.band_tops, [10, 0, 0, 0, 0, 0, 0, 0]);
         assert_eq!(d.colour_pixels[0], 400);
         let v = finalize_descriptors(&d, &c, r, set);
         let contour = &v[Family::Zernike.len()..][..Family::Contour.len()];
-        assert!(
-            contour[..CONTOUR_BANDS].iter().all(|&w| w == 1.0) && contour[CONTOUR_BANDS..].iter().all(|&c| c == 0.0)
-        );
+        assert!(contour[..CONTOUR_BANDS].iter().all(|&w| w == 1.0));
+        assert!(contour[CONTOUR_BANDS..2 * CONTOUR_BANDS].iter().all(|&c| c == 0.0));
+        assert_eq!(contour[2 * CONTOUR_BANDS..], [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
         assert_eq!(v[Family::Zernike.len() + Family::Contour.len()], 1.0);
         assert!(v.iter().all(|x| (0.0..=1.0).contains(x)));
     }

@@ -29,6 +29,8 @@ enum Command {
     Explore(cli::explore::ExploreArgs),
     /// Measure how the clusters depend on the seed and N, against held-out samples.
     Study(cli::study::StudyArgs),
+    /// Compare shape-descriptor sets: class ARI of k-means against an enum parameter, and cost.
+    DescriptorStudy(cli::descriptor_study::DescriptorStudyArgs),
 }
 
 fn main() {
@@ -46,6 +48,7 @@ fn main() {
         Command::Devices(a) => cli::devices::run(a),
         Command::Explore(a) => cli::explore::run(a),
         Command::Study(a) => cli::study::run(a),
+        Command::DescriptorStudy(a) => cli::descriptor_study::run(a),
     };
     if let Err(e) = result {
         eprintln!("error: {}", cli::error_message(&e));

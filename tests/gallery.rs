@@ -428,3 +428,69 @@ fn rule_set_without_ranges_is_a_gallery_of_one() {
     );
     assert_gallery_of_one(&o, &out, 6);
 }
+
+#[test]
+fn descriptors_add_columns_record_their_weights_and_match_attrs() {
+    let crowns = concat!(env!("CARGO_MANIFEST_DIR"), "/rules/crowns.cga");
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("out");
+    let mut flags = SMALL.to_vec();
+    flags.extend(["--descriptors", "default"]);
+    assert_ok(&gallery(crowns, &out, &flags));
+    let (header, rows) = read_csv(&out);
+    let a8 = header.iter().position(|h| h == "a8").expect("a8 column");
+    let k = header.len() - a8 - 1;
+    let names: Vec<String> = (1..=k).map(|j| format!("d{j}")).collect();
+    assert_eq!(header[a8 + 1..], names[..], "d1..dk follow a8");
+    assert!(k > 0);
+    for row in &rows {
+        for d in &row[a8 + 1..] {
+            let v: f64 = d.parse().expect("a number");
+            assert!((0.0..=1.0).contains(&v), "descriptor {v}");
+        }
+    }
+    let json = read_json(&out);
+    assert_eq!(json["descriptors"]["set"], "default");
+    assert_eq!(json["descriptors"]["names"].as_array().expect("names").len(), k);
+    let weights = json["descriptors"]["weights"].as_array().expect("weights");
+    assert_eq!(weights.len(), 8 + k);
+    assert_eq!(weights[0].as_f64(), Some(0.1), "the paper's weights come first");
+    for cluster in json["clusters"].as_array().expect("clusters") {
+        assert_eq!(cluster["center"].as_array().expect("center").len(), 8 + k);
+    }
+
+    // The default model's descriptors from `thumbgal attrs`, from the gallery's best view.
+    let view = format!("{},{}", json["best_view"]["azimuth"], json["best_view"]["elevation"]);
+    let seed = splitmix64(0).to_string();
+    let o = thumbgal(&[
+        "attrs",
+        crowns,
+        "--seed",
+        &seed,
+        "--view",
+        &view,
+        "--res",
+        "128",
+        "--descriptors",
+        "default",
+        "--json",
+    ]);
+    assert_ok(&o);
+    let attrs: serde_json::Value = serde_json::from_slice(&o.stdout).expect("attrs json");
+    let values = attrs["descriptors"]["values"].as_array().expect("values");
+    assert_eq!(values.len(), k);
+    for (j, (a, c)) in values.iter().zip(&rows[0][a8 + 1..]).enumerate() {
+        let (a, c) = (a.as_f64().expect("number"), c.parse::<f64>().expect("number"));
+        assert!((a - c).abs() <= 1e-6, "d{}: attrs {a} vs samples.csv {c}", j + 1);
+    }
+
+    // Without the flag: no descriptor columns, and the record says so.
+    let plain = dir.path().join("plain");
+    assert_ok(&gallery(crowns, &plain, &SMALL));
+    let (header, _) = read_csv(&plain);
+    assert_eq!(header.last().map(String::as_str), Some("a8"));
+    assert_eq!(read_json(&plain)["descriptors"]["set"], "none");
+
+    let o = gallery(crowns, &dir.path().join("bad"), &["--descriptors", "zernikes", "-q"]);
+    assert_bad_input(&o, &["zernikes", "contour"]);
+}

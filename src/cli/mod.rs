@@ -15,6 +15,8 @@ pub mod bench;
 pub mod bestview;
 pub mod derive;
 #[cfg(feature = "gpu")]
+pub mod descriptor_study;
+#[cfg(feature = "gpu")]
 pub mod devices;
 #[cfg(feature = "gpu")]
 pub mod explore;
