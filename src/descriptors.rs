@@ -9,6 +9,7 @@ use crate::abi::{
 };
 use crate::attributes::{pixel_weights, reference_counters, AttributeVector};
 use crate::cluster::{cluster, Clustering, KMeansConfig, CLUSTER_WEIGHTS, DIMENSIONS};
+use crate::pca::Pca;
 
 /// One family of descriptor floats, computed together by one part of the descriptor pass.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -23,7 +24,7 @@ pub enum Family {
 
 impl Family {
     /// Floats this family adds to a layer's vector.
-    pub const fn len(self) -> usize {
+    pub const fn floats(self) -> usize {
         match self {
             Family::Zernike => ZERNIKE_MOMENTS - 1,
             Family::Contour => 3 * CONTOUR_BANDS,
@@ -49,7 +50,7 @@ impl Family {
 pub const COLOUR_NAMES: [&str; COLOUR_BINS] = ["red", "yellow", "green", "cyan", "blue", "magenta", "dark", "light"];
 
 /// Most descriptor floats any set appends.
-pub const MAX_DESCRIPTOR_FLOATS: usize = Family::Zernike.len() + Family::Contour.len() + Family::Colour.len();
+pub const MAX_DESCRIPTOR_FLOATS: usize = Family::Zernike.floats() + Family::Contour.floats() + Family::Colour.floats();
 
 /// Dimensions of the clustering space when descriptors are on: the attributes, then the set's
 /// floats, then zeros of zero weight (which add exactly nothing to a distance).
@@ -111,8 +112,8 @@ impl ShapeDescriptors {
     }
 
     /// Descriptor floats per layer (k).
-    pub fn len(self) -> usize {
-        self.families().iter().map(|f| f.len()).sum()
+    pub fn floats(self) -> usize {
+        self.families().iter().map(|f| f.floats()).sum()
     }
 
     pub fn is_none(self) -> bool {
@@ -129,8 +130,8 @@ impl ShapeDescriptors {
     pub fn weights(self) -> Vec<f32> {
         let mut w = CLUSTER_WEIGHTS.to_vec();
         for &family in self.families() {
-            let each = family_weight(family) / family.len() as f32;
-            w.extend(std::iter::repeat_n(each, family.len()));
+            let each = family_weight(family) / family.floats() as f32;
+            w.extend(std::iter::repeat_n(each, family.floats()));
         }
         w
     }
@@ -147,9 +148,9 @@ pub fn family_weight(family: Family) -> f32 {
     }
 }
 
-/// The attributes and descriptor floats of one layer in the clustering space of descriptor
-/// runs: zeros after them.
-pub fn wide_vector(attributes: &AttributeVector, descriptors: &[f32]) -> [f32; WIDE_DIMENSIONS] {
+/// The attributes, then the descriptor floats, of one sample as a point of a D-dimensional
+/// clustering space (zeros after them).
+fn space_vector<const D: usize>(attributes: &AttributeVector, descriptors: &[f32]) -> [f32; D] {
     std::array::from_fn(|j| {
         if j < DIMENSIONS {
             attributes.0[j]
@@ -159,25 +160,46 @@ pub fn wide_vector(attributes: &AttributeVector, descriptors: &[f32]) -> [f32; W
     })
 }
 
-/// `weights` (8 + k) padded with zero weights to the clustering space of descriptor runs.
-pub fn wide_weights(weights: &[f32]) -> [f32; WIDE_DIMENSIONS] {
-    std::array::from_fn(|j| weights.get(j).copied().unwrap_or(0.0))
-}
-
-/// Clusters samples as a gallery does: on the eight attributes alone without descriptors (the
-/// paper's method), else on attributes and descriptor floats under `set`'s weights.
-pub fn cluster_samples(
+/// Clusters the samples in `set`'s space of D = 8 + k dimensions under `weights` (8 + k) and
+/// projects them onto its two principal axes; the centres come back padded to the widest space.
+fn in_space<const D: usize>(
     vectors: &[AttributeVector],
     descriptors: &[Vec<f32>],
     set: ShapeDescriptors,
+    weights: &[f32],
     config: &KMeansConfig,
-) -> Clustering<WIDE_DIMENSIONS> {
-    if set.is_none() {
-        let plain: Vec<[f32; DIMENSIONS]> = vectors.iter().map(|v| v.0).collect();
-        return cluster(&plain, config).widen();
+) -> (Clustering<WIDE_DIMENSIONS>, Vec<[f64; 2]>) {
+    assert!(D == DIMENSIONS + set.floats() && weights.len() == D, "{} is clustered in {D} dimensions", set.name());
+    let points: Vec<[f32; D]> =
+        vectors.iter().enumerate().map(|(i, v)| space_vector(v, descriptors.get(i).map_or(&[], |d| d))).collect();
+    let w: [f32; D] = std::array::from_fn(|j| weights[j]);
+    let pca = Pca::fit(&points, &w);
+    (cluster(&points, &config.clone().with_weights(w)).widen(), pca.project_all(&points))
+}
+
+/// Clusters samples as a gallery does and lays them out by PCA: without descriptors on the
+/// eight attributes alone (the paper's method, exactly), else on the attributes and the
+/// descriptor floats under `weights` (8 + k, usually [`ShapeDescriptors::weights`]).
+pub fn cluster_and_project(
+    vectors: &[AttributeVector],
+    descriptors: &[Vec<f32>],
+    set: ShapeDescriptors,
+    weights: &[f32],
+    config: &KMeansConfig,
+) -> (Clustering<WIDE_DIMENSIONS>, Vec<[f64; 2]>) {
+    const ZERNIKE: usize = DIMENSIONS + Family::Zernike.floats();
+    const CONTOUR: usize = DIMENSIONS + Family::Contour.floats();
+    const COLOUR: usize = DIMENSIONS + Family::Colour.floats();
+    let args = (vectors, descriptors, set, weights, config);
+    match set {
+        ShapeDescriptors::None => in_space::<DIMENSIONS>(args.0, args.1, args.2, args.3, args.4),
+        ShapeDescriptors::Zernike => in_space::<ZERNIKE>(args.0, args.1, args.2, args.3, args.4),
+        ShapeDescriptors::Default | ShapeDescriptors::Contour => {
+            in_space::<CONTOUR>(args.0, args.1, args.2, args.3, args.4)
+        }
+        ShapeDescriptors::Colour => in_space::<COLOUR>(args.0, args.1, args.2, args.3, args.4),
+        ShapeDescriptors::All => in_space::<WIDE_DIMENSIONS>(args.0, args.1, args.2, args.3, args.4),
     }
-    let wide: Vec<_> = vectors.iter().zip(descriptors).map(|(v, d)| wide_vector(v, d)).collect();
-    cluster(&wide, &config.clone().with_weights(wide_weights(&set.weights())))
 }
 
 impl std::str::FromStr for ShapeDescriptors {
@@ -333,7 +355,7 @@ pub fn finalize_descriptors(
     resolution: u32,
     set: ShapeDescriptors,
 ) -> Vec<f32> {
-    let mut out = Vec::with_capacity(set.len());
+    let mut out = Vec::with_capacity(set.floats());
     for &family in set.families() {
         match family {
             Family::Zernike => {
@@ -413,12 +435,12 @@ mod tests {
     fn sets_parse_by_name_and_weights_cover_every_float() {
         for set in ShapeDescriptors::ALL {
             assert_eq!(set.name().parse::<ShapeDescriptors>(), Ok(set));
-            assert_eq!(set.weights().len(), DIMENSIONS + set.len());
-            assert_eq!(set.float_names().len(), set.len());
+            assert_eq!(set.weights().len(), DIMENSIONS + set.floats());
+            assert_eq!(set.float_names().len(), set.floats());
         }
         assert_eq!(ShapeDescriptors::None.weights(), CLUSTER_WEIGHTS.to_vec());
         assert!("zernikes".parse::<ShapeDescriptors>().unwrap_err().contains("zernike, contour"));
-        assert_eq!(ShapeDescriptors::All.len(), MAX_DESCRIPTOR_FLOATS);
+        assert_eq!(ShapeDescriptors::All.floats(), MAX_DESCRIPTOR_FLOATS);
     }
 
     #[test]
@@ -485,11 +507,11 @@ mod tests {
         assert_eq!(d.band_tops, [10, 0, 0, 0, 0, 0, 0, 0]);
         assert_eq!(d.colour_pixels[0], 400);
         let v = finalize_descriptors(&d, &c, r, set);
-        let contour = &v[Family::Zernike.len()..][..Family::Contour.len()];
+        let contour = &v[Family::Zernike.floats()..][..Family::Contour.floats()];
         assert!(contour[..CONTOUR_BANDS].iter().all(|&w| w == 1.0));
         assert!(contour[CONTOUR_BANDS..2 * CONTOUR_BANDS].iter().all(|&c| c == 0.0));
         assert_eq!(contour[2 * CONTOUR_BANDS..], [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
-        assert_eq!(v[Family::Zernike.len() + Family::Contour.len()], 1.0);
+        assert_eq!(v[Family::Zernike.floats() + Family::Contour.floats()], 1.0);
         assert!(v.iter().all(|x| (0.0..=1.0).contains(x)));
     }
 

@@ -460,7 +460,7 @@ fn descriptor_pass_matches_the_cpu_reference() {
                 assert!(counters.object_pixels > 0, "{what}: the camera must see the model");
                 assert_eq!(out.descriptor_counters[j], cpu, "{what}: counters");
                 let gpu_floats = &out.descriptors[j];
-                assert_eq!(gpu_floats.len(), set.len(), "{what}");
+                assert_eq!(gpu_floats.len(), set.floats(), "{what}");
                 let from_gpu_counters =
                     finalize_descriptors(&out.descriptor_counters[j], &out.counters[j], resolution, set);
                 let from_cpu = finalize_descriptors(&cpu, &counters, resolution, set);
@@ -489,16 +489,14 @@ fn descriptors_leave_the_attribute_vectors_untouched() {
     let (meshes, jobs) = descriptor_scenes(5);
     let refs: Vec<&PreparedMesh> = meshes.iter().collect();
     let mut plain = TestGpu::new();
-    let (none, none_descriptors, _) =
-        plain.engine.evaluate_with_descriptors(&refs, &jobs, 128, Variant::Cluster).expect("evaluate");
-    assert!(none_descriptors.iter().all(Vec::is_empty));
+    let none = plain.engine.evaluate_with_descriptors(&refs, &jobs, 128, Variant::Cluster).expect("evaluate");
+    assert!(none.descriptors.iter().all(Vec::is_empty));
     plain.check();
     let mut with = TestGpu::with_descriptors(ReductionStrategy::default(), ShapeDescriptors::All);
-    let (vectors, descriptors, timings) =
-        with.engine.evaluate_with_descriptors(&refs, &jobs, 128, Variant::Cluster).expect("evaluate");
+    let with_all = with.engine.evaluate_with_descriptors(&refs, &jobs, 128, Variant::Cluster).expect("evaluate");
     let bits = |v: &[AttributeVector]| v.iter().flat_map(|a| a.0.map(f32::to_bits)).collect::<Vec<u32>>();
-    assert_eq!(bits(&vectors), bits(&none));
-    assert!(descriptors.iter().all(|d| d.len() == ShapeDescriptors::All.len()));
-    assert!(timings.descriptors_ms > 0.0, "the descriptor pass has its own timestamps");
+    assert_eq!(bits(&with_all.vectors), bits(&none.vectors));
+    assert!(with_all.descriptors.iter().all(|d| d.len() == ShapeDescriptors::All.floats()));
+    assert!(with_all.timings.descriptors_ms > 0.0, "the descriptor pass has its own timestamps");
     with.check();
 }

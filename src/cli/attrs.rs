@@ -38,9 +38,8 @@ pub fn run(args: &AttrsArgs) -> anyhow::Result<()> {
     };
     let job = [Job::framing(0, mesh.sphere, viewpoint)];
     let best = engine.evaluate(&[&mesh], &job, args.resolution.res, Variant::BestView)?.0[0];
-    let (cluster, descriptors, _) =
-        engine.evaluate_with_descriptors(&[&mesh], &job, args.resolution.res, Variant::Cluster)?;
-    let (cluster, descriptors) = (cluster[0], &descriptors[0]);
+    let evaluation = engine.evaluate_with_descriptors(&[&mesh], &job, args.resolution.res, Variant::Cluster)?;
+    let (cluster, descriptors) = (evaluation.vectors[0], &evaluation.descriptors[0]);
     let names = set.float_names();
     if args.json {
         let out = json!({

@@ -17,7 +17,7 @@ use super::{bad_input, parse_views, sample_error, DescriptorArgs, GpuArgs, Model
 use crate::attributes::{reference_vectors, Variant};
 use crate::camera::viewpoint_grid;
 use crate::cluster::KMeansConfig;
-use crate::descriptors::{cluster_samples, reference_descriptor_vectors};
+use crate::descriptors::{cluster_and_project, reference_descriptor_vectors};
 use crate::gpu::{Job, PassTimings, PreparedMesh, Readback};
 use crate::grammar::RuleSet;
 use crate::sampling::{analyze_samples, ReducePath, SampleSource};
@@ -116,7 +116,8 @@ fn run_sampling(args: &BenchArgs) -> anyhow::Result<()> {
             None
         } else {
             let set = engine.descriptors();
-            Some(cluster_samples(&analysis.vectors, &analysis.descriptors, set, &KMeansConfig::default()))
+            let config = KMeansConfig::default();
+            Some(cluster_and_project(&analysis.vectors, &analysis.descriptors, set, &set.weights(), &config).0)
         };
         let cluster_ms = t.elapsed().as_secs_f64() * 1e3;
         let a = &analysis.timings;

@@ -14,8 +14,8 @@ use serde_json::json;
 
 use super::{bad_input, sample_error, GpuArgs, ResolutionArgs, RestartArgs};
 use crate::bestview::find_best_view;
-use crate::cluster::{cluster, KMeansConfig, DIMENSIONS};
-use crate::descriptors::{wide_vector, wide_weights, ShapeDescriptors};
+use crate::cluster::{KMeansConfig, DIMENSIONS};
+use crate::descriptors::{cluster_and_project, ShapeDescriptors};
 use crate::grammar::RuleSet;
 use crate::sampling::{analyze_samples, ReducePath, SampleSource};
 use crate::study::adjusted_rand_index;
@@ -96,8 +96,6 @@ pub fn run(args: &DescriptorStudyArgs) -> anyhow::Result<()> {
             descriptor_ms += analysis.timings.gpu.descriptors_ms;
             reduce_ms += analysis.timings.gpu.reduce_ms + analysis.timings.gpu.finalize_ms;
             let k = labels.iter().collect::<BTreeSet<_>>().len();
-            let wide: Vec<_> =
-                analysis.vectors.iter().zip(&analysis.descriptors).map(|(v, d)| wide_vector(v, d)).collect();
             for (scale, aris) in args.scales.iter().zip(&mut per_scale) {
                 let mut weights = set.weights();
                 for w in &mut weights[DIMENSIONS..] {
@@ -109,16 +107,17 @@ pub fn run(args: &DescriptorStudyArgs) -> anyhow::Result<()> {
                     restarts: args.restarts.restarts as usize,
                     max_restarts: args.restarts.max_restarts as usize,
                     ..KMeansConfig::default()
-                }
-                .with_weights(wide_weights(&weights));
-                aris.push(adjusted_rand_index(&cluster(&wide, &config).assignment, labels));
+                };
+                let (clustering, _) =
+                    cluster_and_project(&analysis.vectors, &analysis.descriptors, set, &weights, &config);
+                aris.push(adjusted_rand_index(&clustering.assignment, labels));
             }
         }
         for (scale, aris) in args.scales.iter().zip(&per_scale) {
             let mean = aris.iter().sum::<f64>() / aris.len() as f64;
             rows.push(json!({
                 "set": set,
-                "floats": set.len(),
+                "floats": set.floats(),
                 "scale": scale,
                 "ari_mean": mean,
                 "ari_per_seed": aris,

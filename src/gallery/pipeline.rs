@@ -8,12 +8,11 @@ use image::RgbaImage;
 use super::{GalleryData, SampleRecord, Thumbnail, Thumbnails};
 use crate::adaptive::{sample_adaptively, uniform_count};
 use crate::bestview::find_best_view;
-use crate::cluster::{cluster, KMeansConfig, CLUSTER_WEIGHTS};
-use crate::descriptors::{wide_vector, wide_weights};
+use crate::cluster::KMeansConfig;
+use crate::descriptors::cluster_and_project;
 use crate::gpu::{AttributeEngine, Job, PreparedMesh};
 use crate::influence::sample_influence;
 use crate::layout::{layout, LayoutConfig};
-use crate::pca::Pca;
 use crate::sampling::{analyze_samples, ReducePath, SampleError, SampleSource, SamplingMode, MAX_SAMPLE_BATCH};
 
 #[derive(Clone, Debug)]
@@ -140,15 +139,8 @@ pub fn run_gallery(
     // the descriptor floats under the set's weights. Influence stays on the attributes.
     let descriptors = engine.descriptors();
     let weights = descriptors.weights();
-    let (clustering, pca_points) = if descriptors.is_none() {
-        let pca = Pca::fit(&vectors, &CLUSTER_WEIGHTS);
-        (cluster(&vectors, &kmeans).widen(), pca.project_all(&vectors))
-    } else {
-        let wide: Vec<_> = analysis.vectors.iter().zip(&analysis.descriptors).map(|(v, d)| wide_vector(v, d)).collect();
-        let w = wide_weights(&weights);
-        let pca = Pca::fit(&wide, &w);
-        (cluster(&wide, &kmeans.with_weights(w)), pca.project_all(&wide))
-    };
+    let (clustering, pca_points) =
+        cluster_and_project(&analysis.vectors, &analysis.descriptors, descriptors, &weights, &kmeans);
     let parameter_influence = sample_influence(source, &vectors, 1..uniform_end);
     let ring_reps: Vec<usize> = (0..clustering.k())
         .filter(|&c| c != clustering.default_cluster)

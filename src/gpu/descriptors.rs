@@ -194,7 +194,7 @@ impl DescriptorPass {
     ) -> Result<(), GpuError> {
         let layers = layers as u64;
         b.counter_bytes = layers * std::mem::size_of::<DescriptorCounters>() as u64;
-        b.output_bytes = layers * self.descriptors.len() as u64 * 4;
+        b.output_bytes = layers * self.descriptors.floats() as u64 * 4;
         let counters = b.counters.ensure(ctx, b.counter_bytes)?.handle();
         if readback == Readback::Everything {
             b.counters_readback.ensure(ctx, b.counter_bytes)?;

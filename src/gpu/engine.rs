@@ -42,6 +42,15 @@ impl std::ops::AddAssign for PassTimings {
     }
 }
 
+/// What [`AttributeEngine::evaluate_with_descriptors`] gives for its jobs, in job order.
+#[derive(Clone, Debug, Default)]
+pub struct Evaluation {
+    pub vectors: Vec<AttributeVector>,
+    /// The engine's descriptor floats per job (empty without descriptors).
+    pub descriptors: Vec<Vec<f32>>,
+    pub timings: PassTimings,
+}
+
 #[derive(Clone, Debug, Default)]
 pub struct BatchOutput {
     pub vectors: Vec<AttributeVector>,
@@ -260,7 +269,7 @@ impl AttributeEngine {
         resolution: u32,
         variant: Variant,
     ) -> Result<(Vec<AttributeVector>, PassTimings), GpuError> {
-        self.evaluate_with_descriptors(meshes, jobs, resolution, variant).map(|(v, _, t)| (v, t))
+        self.evaluate_with_descriptors(meshes, jobs, resolution, variant).map(|e| (e.vectors, e.timings))
     }
 
     /// [`Self::evaluate`], with every job's descriptor floats (empty without descriptors).
@@ -270,7 +279,7 @@ impl AttributeEngine {
         jobs: &[Job],
         resolution: u32,
         variant: Variant,
-    ) -> Result<(Vec<AttributeVector>, Vec<Vec<f32>>, PassTimings), GpuError> {
+    ) -> Result<Evaluation, GpuError> {
         let mut vectors = Vec::with_capacity(jobs.len());
         let mut descriptors = Vec::with_capacity(jobs.len());
         let mut timings = PassTimings::default();
@@ -281,7 +290,7 @@ impl AttributeEngine {
             descriptors.extend(out.descriptors);
             timings += out.timings;
         }
-        Ok((vectors, descriptors, timings))
+        Ok(Evaluation { vectors, descriptors, timings })
     }
 
     /// Renders shaded, anti-aliased, outlined `size`×`size` thumbnails of `jobs`,
@@ -417,7 +426,7 @@ impl AttributeEngine {
         if readback.reduces_on_gpu() {
             out.vectors = s.vectors.read::<AttributeVector>(jobs)?;
             out.bytes_read_back += up.vector_bytes;
-            let k = self.config.descriptors.len();
+            let k = self.config.descriptors.floats();
             if k == 0 {
                 out.descriptors = vec![Vec::new(); jobs];
             } else {

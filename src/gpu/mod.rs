@@ -23,7 +23,8 @@ mod sync;
 pub use batch::Readback;
 pub use context::{validation_message_count, DeviceInfo, DeviceReport, DeviceSelector, GpuContext, GpuOptions};
 pub use engine::{
-    AttributeEngine, BatchOutput, BatchTicket, EngineConfig, PassTimings, ReductionStrategy, THUMBNAIL_SUPERSAMPLE,
+    AttributeEngine, BatchOutput, BatchTicket, EngineConfig, Evaluation, PassTimings, ReductionStrategy,
+    THUMBNAIL_SUPERSAMPLE,
 };
 pub use memory::MemoryModel;
 pub use prepare::{compact_meshes, job_record, Job, PreparedMesh};

@@ -39,7 +39,7 @@ pub(super) fn samples_with_clusters<'a>(
             ),
         ));
     }
-    let k = data.descriptors.len();
+    let k = data.descriptors.floats();
     if let Some(sample) = data.samples.iter().find(|s| s.descriptors.len() != k) {
         return Err(inconsistent(
             path,
@@ -60,7 +60,7 @@ pub(super) fn samples_csv(data: &GalleryData, path: &Path) -> Result<String, Rep
     for j in 1..=ATTRIBUTE_NAMES.len() {
         let _ = write!(out, ",a{j}");
     }
-    for j in 1..=data.descriptors.len() {
+    for j in 1..=data.descriptors.floats() {
         let _ = write!(out, ",d{j}");
     }
     out.push('\n');

@@ -111,12 +111,12 @@ pub fn gallery_json(data: &GalleryData, path: &Path) -> Result<Vec<u8>, ReportEr
         ));
     }
     let dimensions = data.weights.len();
-    if dimensions != DIMENSIONS + data.descriptors.len()
+    if dimensions != DIMENSIONS + data.descriptors.floats()
         || dimensions > c.centers.first().map_or(dimensions, |c| c.len())
     {
         return Err(inconsistent(
             path,
-            format!("{dimensions} weights for {} descriptor floats", data.descriptors.len()),
+            format!("{dimensions} weights for {} descriptor floats", data.descriptors.floats()),
         ));
     }
     let record = RunRecord {
