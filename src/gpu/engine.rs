@@ -1,5 +1,6 @@
 //! The analysis engine's façade: batches of jobs rendered into one layered visibility target,
-//! reduced on the GPU, and only the 8-float vectors read back.
+//! reduced on the GPU, and only the vectors read back: 8 attribute floats per layer, and the
+//! engine's k shape-descriptor floats where it computes them.
 //!
 //! The parts live beside it: [`super::prepare`] (meshes and jobs), [`super::batch`] (budgets,
 //! batch plans and the slots' resources), [`super::memory`] (placement), [`super::passes`]
