@@ -8,11 +8,11 @@ use image::RgbaImage;
 use super::{GalleryData, SampleRecord, Thumbnail, Thumbnails};
 use crate::adaptive::{sample_adaptively, uniform_count};
 use crate::bestview::find_best_view;
-use crate::cluster::{cluster, KMeansConfig, CLUSTER_WEIGHTS};
+use crate::cluster::KMeansConfig;
+use crate::descriptors::cluster_and_project;
 use crate::gpu::{AttributeEngine, Job, PreparedMesh};
 use crate::influence::sample_influence;
 use crate::layout::{layout, LayoutConfig};
-use crate::pca::Pca;
 use crate::sampling::{analyze_samples, ReducePath, SampleError, SampleSource, SamplingMode, MAX_SAMPLE_BATCH};
 
 #[derive(Clone, Debug)]
@@ -120,7 +120,8 @@ pub fn run_gallery(
     };
     timings.push(("derive".into(), analysis.timings.derive_ms));
     timings.push(("raster".into(), analysis.timings.gpu.raster_ms));
-    timings.push(("reduce".into(), analysis.timings.gpu.reduce_ms + analysis.timings.gpu.finalize_ms));
+    let gpu = &analysis.timings.gpu;
+    timings.push(("reduce".into(), gpu.reduce_ms + gpu.finalize_ms + gpu.descriptors_ms));
     timings.push(("attributes".into(), analysis.timings.wall_ms));
     progress(ProgressEvent::Finish);
 
@@ -134,10 +135,13 @@ pub fn run_gallery(
         seed: config.seed,
         ..KMeansConfig::default()
     };
-    let clustering = cluster(&vectors, &kmeans);
+    // Without descriptors, exactly the paper's eight dimensions; with them, the attributes and
+    // the descriptor floats under the set's weights. Influence stays on the attributes.
+    let descriptors = engine.descriptors();
+    let weights = descriptors.weights();
+    let (clustering, pca_points) =
+        cluster_and_project(&analysis.vectors, &analysis.descriptors, descriptors, &weights, &kmeans);
     let parameter_influence = sample_influence(source, &vectors, 1..uniform_end);
-    let pca = Pca::fit(&vectors, &CLUSTER_WEIGHTS);
-    let pca_points = pca.project_all(&vectors);
     let ring_reps: Vec<usize> = (0..clustering.k())
         .filter(|&c| c != clustering.default_cluster)
         .map(|c| clustering.representatives[c])
@@ -206,7 +210,14 @@ pub fn run_gallery(
     let samples = (0..source.len())
         .map(|i| {
             let (start_shape, params) = source.describe(i);
-            SampleRecord { index: i, start_shape, params, vector: analysis.vectors[i], faces: analysis.face_counts[i] }
+            SampleRecord {
+                index: i,
+                start_shape,
+                params,
+                vector: analysis.vectors[i],
+                descriptors: analysis.descriptors[i].clone(),
+                faces: analysis.face_counts[i],
+            }
         })
         .collect();
     timings.push(("total".into(), ms(total)));
@@ -221,6 +232,8 @@ pub fn run_gallery(
         influence: parameter_influence,
         samples,
         best_view,
+        descriptors,
+        weights,
         clustering,
         pca_points,
         order,
