@@ -174,7 +174,11 @@ pub fn remove_temporaries_on_interrupt() -> Result<(), ctrlc::Error> {
             let _ = remove_any(temporary);
         }
         eprintln!("interrupted: nothing was written");
-        std::process::exit(INTERRUPTED_EXIT_CODE);
+        // SAFETY: _exit ends the process at once. Unlike `std::process::exit` it runs no atexit
+        // handlers or static destructors, which would tear down the Vulkan driver (lavapipe's
+        // LLVM and its worker threads) while the analysis threads are still using it and turn
+        // the exit into a crash.
+        unsafe { libc::_exit(INTERRUPTED_EXIT_CODE) }
     })
 }
 
