@@ -37,8 +37,8 @@ pub struct KMeansConfig {
     /// Independently seeded runs per round (at least one runs).
     pub restarts: usize,
     /// Further rounds of `restarts` runs follow until the lowest inertia has been reached by two
-    /// runs (the optimum recurs) or this many runs were made.
-    pub max_restarts: usize,
+    /// runs (the optimum recurs) or this many runs were made; `None`: [`default_max_restarts`].
+    pub max_restarts: Option<usize>,
     pub seed: u64,
     /// Upper bound on Lloyd iterations per restart.
     pub max_iterations: usize,
@@ -47,8 +47,28 @@ pub struct KMeansConfig {
 
 impl Default for KMeansConfig {
     fn default() -> Self {
-        Self { k: 14, restarts: 8, max_restarts: 64, seed: 0, max_iterations: 300, weights: CLUSTER_WEIGHTS }
+        Self { k: 14, restarts: 8, max_restarts: None, seed: 0, max_iterations: 300, weights: CLUSTER_WEIGHTS }
     }
+}
+
+/// Most restarts the default makes: 64.
+pub const FULL_RESTARTS: usize = 64;
+/// Largest work n·k (vectors × clusters) that gets [`FULL_RESTARTS`]: 3,200 vectors into 14
+/// clusters, which take 0.3–0.4 s.
+const FULL_RESTART_WORK: usize = 3200 * 14;
+
+/// The default cap on restarts for `n` vectors into `k` clusters: [`FULL_RESTARTS`] up to
+/// 3,200 × 14, beyond that falling with the square of the work n·k. One restart costs about
+/// n·k per Lloyd iteration and the iterations grow with n too, so the square keeps large runs
+/// near the cost of 3,200 vectors (10,000 vectors into 14 clusters get 6: one round of
+/// `restarts`, 8 by default), while up to 3,200 the search is as thorough as before.
+pub fn default_max_restarts(n: usize, k: usize) -> usize {
+    let work = n.saturating_mul(k.max(1));
+    if work <= FULL_RESTART_WORK {
+        return FULL_RESTARTS;
+    }
+    let share = FULL_RESTART_WORK as f64 / work as f64;
+    (FULL_RESTARTS as f64 * share * share).floor() as usize
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -488,7 +508,7 @@ pub fn cluster(vectors: &[Vector], config: &KMeansConfig) -> Clustering {
     let weights = &config.weights;
     let k = config.k.max(1).min(distinct_count(vectors, weights));
     let round = config.restarts.max(1);
-    let cap = config.max_restarts.max(round);
+    let cap = config.max_restarts.unwrap_or_else(|| default_max_restarts(vectors.len(), k)).max(round);
     let mut runs: Vec<RestartRun> = Vec::new();
     let (mut restart_inertias, mut best_restart) = (Vec::new(), 0);
     while runs.len() < cap {

@@ -9,6 +9,7 @@
 
 use std::ops::Range;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -45,6 +46,33 @@ pub enum SampleError {
     WorkerPanicked,
     #[error("--sampling adaptive draws parameters, so it needs a rule file, not a folder of variants")]
     AdaptiveNeedsRules,
+    #[error("cancelled: a newer request replaced this one")]
+    Cancelled,
+}
+
+/// Asks a running analysis to stop: set from any thread, checked by the pipeline between
+/// batches (never inside one, so the GPU work in flight is always waited for). Clones share
+/// the flag.
+#[derive(Clone, Debug, Default)]
+pub struct CancelToken(Arc<AtomicBool>);
+
+impl CancelToken {
+    pub fn cancel(&self) {
+        self.0.store(true, Ordering::Release);
+    }
+
+    pub fn is_cancelled(&self) -> bool {
+        self.0.load(Ordering::Acquire)
+    }
+
+    /// `Err(Cancelled)` once [`Self::cancel`] was called.
+    pub fn check(&self) -> Result<(), SampleError> {
+        if self.is_cancelled() {
+            Err(SampleError::Cancelled)
+        } else {
+            Ok(())
+        }
+    }
 }
 
 /// splitmix64: the per-sample seed mixer: sample i's seed is splitmix64(seed ⊕ i).
@@ -409,10 +437,13 @@ pub fn analyze_samples(
     reduce: ReducePath,
     progress: &dyn Fn(usize),
 ) -> Result<SampleAnalysis, SampleError> {
-    analyze_range(engine, source, 0..source.len(), viewpoint, resolution, reduce, progress)
+    analyze_range(engine, source, 0..source.len(), viewpoint, resolution, reduce, progress, &CancelToken::default())
 }
 
 /// [`analyze_samples`] for the samples `range` of `source` only; `progress` counts from 0.
+/// `cancel` is checked before each batch is derived and submitted; a cancelled analysis waits
+/// for the batches in flight and returns [`SampleError::Cancelled`].
+#[allow(clippy::too_many_arguments)]
 pub fn analyze_range(
     engine: &mut AttributeEngine,
     source: &SampleSource,
@@ -421,16 +452,27 @@ pub fn analyze_range(
     resolution: u32,
     reduce: ReducePath,
     progress: &dyn Fn(usize),
+    cancel: &CancelToken,
 ) -> Result<SampleAnalysis, SampleError> {
-    let result = analyze_in_batches(engine, source, range, viewpoint, resolution, reduce, progress);
-    if result.is_err() {
-        // A failure may leave a batch in flight: wait for it so the engine can be used again
-        // (and nothing it uses is freed under the GPU). The first error is the one reported.
-        let _ = engine.drain();
+    let result = analyze_in_batches(engine, source, range, viewpoint, resolution, reduce, progress, cancel);
+    match result {
+        // Cancelled between batches: the engine is fine once the batches in flight are done, and
+        // a failure to wait for them is the error to report.
+        Err(SampleError::Cancelled) => {
+            engine.drain()?;
+            Err(SampleError::Cancelled)
+        }
+        Err(e) => {
+            // A failure may leave a batch in flight: wait for it so the engine can be used again
+            // (and nothing it uses is freed under the GPU). The first error is the one reported.
+            let _ = engine.drain();
+            Err(e)
+        }
+        ok => ok,
     }
-    result
 }
 
+#[allow(clippy::too_many_arguments)]
 fn analyze_in_batches(
     engine: &mut AttributeEngine,
     source: &SampleSource,
@@ -439,7 +481,9 @@ fn analyze_in_batches(
     resolution: u32,
     reduce: ReducePath,
     progress: &dyn Fn(usize),
+    cancel: &CancelToken,
 ) -> Result<SampleAnalysis, SampleError> {
+    cancel.check()?;
     let start = Instant::now();
     let n = samples.end.min(source.len());
     let readback = match reduce {
@@ -464,6 +508,7 @@ fn analyze_in_batches(
     let overlap = engine.overlaps_batches();
     let mut in_flight: Option<(BatchTicket, Vec<usize>)> = None;
     for k in 0..ranges.len() {
+        cancel.check()?;
         let (meshes, derive_ms) = match next.take() {
             Some(r) => r?,
             None => break,

@@ -4,8 +4,8 @@
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use thumbgal::cluster::{
-    cluster, hartigan, kmeans_pp_seeds, lloyd, restart_rng, weighted_distance2, Clustering, KMeansConfig, Vector,
-    CLUSTER_WEIGHTS,
+    cluster, default_max_restarts, hartigan, kmeans_pp_seeds, lloyd, restart_rng, weighted_distance2, Clustering,
+    KMeansConfig, Vector, CLUSTER_WEIGHTS,
 };
 use thumbgal::study::adjusted_rand_index;
 
@@ -96,14 +96,14 @@ fn inertia_never_increases_across_lloyd_iterations() {
 #[test]
 fn restarts_keep_the_best() {
     let vectors = blobs(600, 20, 7);
-    let many = cluster(&vectors, &KMeansConfig { restarts: 8, max_restarts: 8, ..config(14, 3) });
+    let many = cluster(&vectors, &KMeansConfig { restarts: 8, max_restarts: Some(8), ..config(14, 3) });
     assert_eq!(many.restart_inertias.len(), 8);
     let best = many.restart_inertias.iter().copied().fold(f64::INFINITY, f64::min);
     assert_eq!(many.inertia, best);
     assert_eq!(many.restart_inertias[many.best_restart], best);
     assert!(many.restart_inertias[..many.best_restart].iter().all(|&i| i > best), "ties go to the lowest restart");
     // Restart 0 uses the same stream with or without further restarts, so more restarts never hurt.
-    let one = cluster(&vectors, &KMeansConfig { restarts: 1, max_restarts: 1, ..config(14, 3) });
+    let one = cluster(&vectors, &KMeansConfig { restarts: 1, max_restarts: Some(1), ..config(14, 3) });
     assert_eq!(one.restart_inertias[0], many.restart_inertias[0]);
     assert!(many.inertia <= one.inertia);
     // With 20 blobs and 14 clusters the restarts really differ.
@@ -225,7 +225,7 @@ fn weights_decide_which_attributes_separate_clusters() {
 #[test]
 fn rounds_of_restarts_continue_until_the_optimum_recurs() {
     let vectors = blobs(600, 20, 7);
-    let c = cluster(&vectors, &KMeansConfig { restarts: 4, max_restarts: 400, ..config(14, 3) });
+    let c = cluster(&vectors, &KMeansConfig { restarts: 4, max_restarts: Some(400), ..config(14, 3) });
     let made = c.restart_inertias.len();
     assert_eq!(made % 4, 0, "whole rounds only: {made}");
     let at_best = |inertias: &[f64], best: f64| inertias.iter().filter(|&&i| i <= best * (1.0 + 1e-9)).count();
@@ -235,8 +235,23 @@ fn rounds_of_restarts_continue_until_the_optimum_recurs() {
     let best_before = before.iter().copied().fold(f64::INFINITY, f64::min);
     assert!(before.is_empty() || at_best(before, best_before) < 2);
     // A cap below one round still runs the round; a cap of one round runs exactly one.
-    let capped = cluster(&vectors, &KMeansConfig { restarts: 4, max_restarts: 4, ..config(14, 3) });
+    let capped = cluster(&vectors, &KMeansConfig { restarts: 4, max_restarts: Some(4), ..config(14, 3) });
     assert_eq!(capped.restart_inertias, c.restart_inertias[..4].to_vec());
+}
+
+#[test]
+fn the_default_restart_cap_keeps_64_up_to_3200_samples_and_falls_beyond() {
+    assert_eq!(default_max_restarts(200, 14), 64);
+    assert_eq!(default_max_restarts(3200, 14), 64);
+    assert_eq!(default_max_restarts(6400, 7), 64, "half the clusters, twice the samples: the same work");
+    assert_eq!(default_max_restarts(6400, 14), 16);
+    assert_eq!(default_max_restarts(10_000, 14), 6);
+    let caps: Vec<usize> = (3200..20_000).step_by(100).map(|n| default_max_restarts(n, 14)).collect();
+    assert!(caps.windows(2).all(|w| w[1] <= w[0]), "{caps:?}");
+    // The cap below one round still runs the round: 10,000 vectors make exactly 8 restarts.
+    let mut rng = ChaCha8Rng::seed_from_u64(4);
+    let noise: Vec<Vector> = (0..10_000).map(|_| std::array::from_fn(|_| rng.gen::<f32>())).collect();
+    assert_eq!(cluster(&noise, &config(14, 1)).restart_inertias.len(), 8);
 }
 
 #[test]
@@ -316,7 +331,7 @@ fn every_seed_finds_the_known_optimal_partition() {
         let (vectors, truth) = known_partition(50 + space);
         for seed in 0..10 {
             let c = cluster(&vectors, &config(14, seed));
-            let single = cluster(&vectors, &KMeansConfig { restarts: 1, max_restarts: 1, ..config(14, seed) });
+            let single = cluster(&vectors, &KMeansConfig { restarts: 1, max_restarts: Some(1), ..config(14, seed) });
             let ari = adjusted_rand_index(&c.assignment, &truth);
             assert_eq!(ari, 1.0, "space {space}, seed {seed}: ARI {ari}, sizes {:?}", c.sizes);
             assert_eq!(c.seeds[c.default_cluster], 0, "sample 0 seeds its own cluster");

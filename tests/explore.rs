@@ -1,6 +1,7 @@
 //! `thumbgal explore` over HTTP: every route's success and each of its errors, progress events,
-//! a newer live render replacing a queued one, a variant folder, and the app in headless
-//! Chromium (click a representative, more like this, a slider's live render, brushing).
+//! a new gallery cancelling the running one and a newer live render replacing a queued one, a
+//! variant folder, and the app in headless Chromium (the influence plot, click a
+//! representative, more like this, a slider's live render, brushing).
 
 #[path = "common/browser.rs"]
 mod browser;
@@ -193,6 +194,13 @@ fn every_route_answers() {
         entries[3]["params"]["floors"].as_f64()
     );
 
+    // The influence plot, as the static report draws it: a row per sampled parameter.
+    let plot = server.get("/api/galleries/0/influence.svg");
+    assert_eq!((plot.status, plot.content_type.as_str()), (200, "image/svg+xml"), "{}", plot.text());
+    let svg = plot.text();
+    assert!(svg.starts_with("<svg") && svg.contains("start_shape") && svg.contains("floors"), "{svg}");
+    assert_error(&server.get("/api/galleries/9/influence.svg"), 404, "the influence of an unknown gallery");
+
     let best = server.get("/api/galleries/0/samples/3.png").image();
     assert_eq!(best.dimensions(), (256, 256));
     let side = server.get("/api/galleries/0/samples/3.png?size=64&azimuth=90&elevation=10").image();
@@ -350,35 +358,47 @@ fn read_events(reader: &mut impl BufRead, until: impl Fn(&Value) -> bool) -> Vec
 }
 
 #[test]
-fn events_report_progress_and_a_newer_render_replaces_a_queued_one() {
+fn a_new_gallery_cancels_the_running_one_and_a_newer_render_replaces_a_queued_one() {
     let server = Server::start(&petronas(), &["--samples", "10"]);
     let stream = ureq::get(&server.url("/api/events")).call().expect("events");
     assert_eq!(stream.content_type(), "text/event-stream");
     let mut reader = BufReader::new(stream.into_reader());
     read_events(&mut reader, |e| e["task"] == "connected");
+    let post = |body: &'static str| {
+        let url = server.url("/api/galleries");
+        std::thread::spawn(move || send(ureq::post(&url).set("Content-Type", "application/json"), Some(body)))
+    };
+    let get = |path: &str| {
+        let url = server.url(path);
+        std::thread::spawn(move || send(ureq::get(&url), None))
+    };
 
-    // A large gallery keeps the engine busy; two live renders queue behind it.
-    let url = server.url("/api/galleries");
-    let creating = std::thread::spawn(move || {
-        send(
-            ureq::post(&url).set("Content-Type", "application/json"),
-            Some(r#"{"parent": 0, "around": 0, "samples": 400}"#),
-        )
-    });
-    read_events(&mut reader, |e| e["stage"] == "derive + attributes");
-    let older_url = server.url("/api/render.png?floors=30");
-    let older = std::thread::spawn(move || send(ureq::get(&older_url), None));
-    std::thread::sleep(Duration::from_millis(300));
-    let newer = server.get("/api/render.png?floors=31");
-    assert_eq!(newer.image().width(), 256);
-    assert_error(&older.join().expect("older render"), 409, "the replaced render");
+    // The largest gallery allowed keeps the engine busy far longer than the requests below
+    // take; every step waits for the server to say it happened, so nothing depends on timing.
+    let replaced = post(r#"{"parent": 0, "around": 0, "samples": 2000}"#);
+    read_events(&mut reader, |e| e["request"] == 1 && e["stage"] == "derive + attributes");
+    // Two live renders queue behind it; the newer replaces the older.
+    let older = get("/api/render.png?floors=30");
+    read_events(&mut reader, |e| e["task"] == "render" && e["queued"] == true);
+    let newer = get("/api/render.png?floors=31");
+    read_events(&mut reader, |e| e["task"] == "render" && e["queued"] == true);
+    // A new gallery request cancels the running one at its next batch.
+    let replacing = post(r#"{"parent": 0, "around": 0, "samples": 12}"#);
 
     let seen = read_events(&mut reader, |e| e["ready"] == 1);
-    assert!(seen.iter().any(|e| e["stage"] == "thumbnails"), "{seen:?}");
-    assert!(seen.iter().any(|e| e["done"].as_u64().is_some_and(|d| d > 0)), "{seen:?}");
-    let created = creating.join().expect("gallery request");
+    let cancelled = seen.iter().position(|e| e["request"] == 1 && e["cancelled"] == true);
+    let started = seen.iter().position(|e| e["request"] == 2 && e["stage"] == "best view");
+    assert!(cancelled.is_some() && cancelled < started, "request 1 ends cancelled before 2 starts: {seen:?}");
+    assert!(seen.iter().any(|e| e["request"] == 2 && e["stage"] == "thumbnails"), "{seen:?}");
+    assert!(seen.iter().any(|e| e["request"] == 2 && e["done"].as_u64().is_some_and(|d| d > 0)), "{seen:?}");
+    assert_error(&replaced.join().expect("replaced gallery"), 409, "the replaced gallery");
+    assert_error(&older.join().expect("older render"), 409, "the replaced render");
+    assert_eq!(newer.join().expect("newer render").image().width(), 256);
+    let created = replacing.join().expect("replacing gallery");
     assert_eq!(created.status, 201, "{}", created.text());
-    assert_eq!(created.json()["samples"], json!(401));
+    assert_eq!((created.json()["id"].clone(), created.json()["samples"].clone()), (json!(1), json!(13)));
+    // The engine works on after the cancellation (and the validation layer saw nothing).
+    assert_eq!(server.get("/api/galleries/1/samples/5.png?size=32").image().width(), 32);
     server.stop();
 }
 
@@ -420,6 +440,12 @@ fn the_app_in_headless_chromium() {
                       return t.length > 0 && t.every(i => i.complete && i.naturalWidth > 0); })()";
     page.wait_for(all_loaded, "gallery 0's thumbnails load", limit);
     let shown = page.eval("document.querySelectorAll('img.thumb').length").as_u64().expect("count") as usize;
+    page.wait_for(
+        "(() => { const p = document.getElementById('influence-plot'); \
+          return !document.getElementById('influence').hidden && p.complete && p.naturalWidth > 300; })()",
+        "the parameter influence plot loads",
+        limit,
+    );
     assert!(shown > ring + 1, "the ring ({ring} + the centre) and the cluster rows are shown: {shown} thumbnails");
 
     // Click the first ring representative: the panel shows its parameters at their precision.

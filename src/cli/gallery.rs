@@ -11,7 +11,7 @@ use super::{bad_input, parse_views, sample_error, GpuArgs, ResolutionArgs, Resta
 use crate::gallery::pipeline::{run_gallery, GalleryConfig, ProgressEvent, Samples};
 use crate::gallery::report::ReportFolder;
 use crate::grammar::RuleSet;
-use crate::sampling::{SampleSource, SamplingMode};
+use crate::sampling::{CancelToken, SampleSource, SamplingMode};
 
 #[derive(clap::Args, Debug)]
 pub struct GalleryArgs {
@@ -80,7 +80,7 @@ impl AnalysisArgs {
             resolution: self.resolution.res,
             clusters: self.clusters as usize,
             restarts: self.restarts.restarts as usize,
-            max_restarts: self.restarts.max_restarts as usize,
+            max_restarts: self.restarts.max_restarts.map(|m| m as usize),
             seed: self.seed,
             thumb_size: self.thumb_res,
         })
@@ -147,7 +147,7 @@ pub fn run(args: &GalleryArgs) -> anyhow::Result<()> {
         SamplingMode::Uniform => Samples::Drawn(&source),
         SamplingMode::Adaptive => Samples::Adaptive(&mut source),
     };
-    let data = run_gallery(&mut engine, samples, &config, &progress).map_err(sample_error)?;
+    let data = run_gallery(&mut engine, samples, &config, &progress, &CancelToken::default()).map_err(sample_error)?;
     let report_start = std::time::Instant::now();
     let files = report_folder.write(&data).map_err(bad_input)?;
     let report_ms = report_start.elapsed().as_secs_f64() * 1e3;

@@ -171,9 +171,11 @@ pub struct RestartArgs {
     #[arg(long, default_value_t = 8, value_parser = clap::value_parser!(u64).range(1..=1000))]
     pub restarts: u64,
     /// Rounds of restarts follow until two restarts reach the lowest inertia, up to this many
-    /// restarts in all (`--max-restarts 8` with `--restarts 8`: exactly eight).
-    #[arg(long, default_value_t = 64, value_parser = clap::value_parser!(u64).range(1..=10_000))]
-    pub max_restarts: u64,
+    /// restarts in all (`--max-restarts 8` with `--restarts 8`: exactly eight). Default: 64 up
+    /// to 3,200 samples into 14 clusters, fewer beyond (falling with the square of
+    /// samples × clusters, so 10,000 samples get one round).
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=10_000))]
+    pub max_restarts: Option<u64>,
 }
 
 /// `--res`: the analysis image is RES×RES pixels.

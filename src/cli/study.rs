@@ -29,7 +29,7 @@ use crate::cluster::{cluster, KMeansConfig, Vector, CLUSTER_WEIGHTS};
 use crate::gpu::AttributeEngine;
 use crate::grammar::RuleSet;
 use crate::influence::sample_influence;
-use crate::sampling::{analyze_samples, splitmix64, ReducePath, SampleSource};
+use crate::sampling::{analyze_samples, splitmix64, CancelToken, ReducePath, SampleSource};
 use crate::study::{adjusted_rand_index, assign_nearest, held_out_cost, nearest_drawn_distances, percentile};
 
 #[derive(clap::Args, Debug)]
@@ -125,7 +125,7 @@ pub fn run(args: &StudyArgs) -> anyhow::Result<()> {
             let config = KMeansConfig {
                 k: args.clusters as usize,
                 restarts: args.restarts.restarts as usize,
-                max_restarts: args.restarts.max_restarts as usize,
+                max_restarts: args.restarts.max_restarts.map(|m| m as usize),
                 seed,
                 ..KMeansConfig::default()
             };
@@ -196,7 +196,7 @@ pub fn run(args: &StudyArgs) -> anyhow::Result<()> {
         &KMeansConfig {
             k: args.clusters as usize,
             restarts: args.restarts.restarts as usize,
-            max_restarts: args.restarts.max_restarts as usize,
+            max_restarts: args.restarts.max_restarts.map(|m| m as usize),
             seed: args.held_out_seed,
             ..KMeansConfig::default()
         },
@@ -211,11 +211,24 @@ pub fn run(args: &StudyArgs) -> anyhow::Result<()> {
     let mut coverage = Vec::new();
     for &n in &sizes {
         let (mut uniform, mut adaptive) = (Vec::new(), Vec::new());
+        let (mut adaptive_ms, mut screening_ms, mut candidates) = (Vec::new(), Vec::new(), Vec::new());
         for (vectors, &seed) in drawn.iter().zip(&seeds) {
             uniform.push(measure(&vectors[..=n as usize]));
             let mut source = SampleSource::from_rules(rules()?, n as usize, seed, &[]).map_err(sample_error)?;
-            let analysis = sample_adaptively(&mut engine, &mut source, seed, viewpoint, resolution, &|_| {})
-                .map_err(sample_error)?;
+            let t = Instant::now();
+            let (analysis, screening) = sample_adaptively(
+                &mut engine,
+                &mut source,
+                seed,
+                viewpoint,
+                resolution,
+                &|_| {},
+                &CancelToken::default(),
+            )
+            .map_err(sample_error)?;
+            adaptive_ms.push(t.elapsed().as_secs_f64() * 1e3);
+            screening_ms.push(screening.screening_ms);
+            candidates.push(screening.candidates);
             let vectors: Vec<Vector> = analysis.vectors.iter().map(|v| v.0).collect();
             adaptive.push(measure(&vectors));
         }
@@ -230,6 +243,9 @@ pub fn run(args: &StudyArgs) -> anyhow::Result<()> {
             "p95_adaptive_mean": a,
             "p95_improvement": 1.0 - a / u,
             "reference_clusters": reference.k(),
+            "adaptive_ms": adaptive_ms,
+            "screening_ms": screening_ms,
+            "candidates_derived": candidates,
         }));
     }
 
@@ -255,7 +271,7 @@ pub fn run(args: &StudyArgs) -> anyhow::Result<()> {
         args.rules.display(),
         args.clusters,
         args.restarts.restarts,
-        args.restarts.max_restarts,
+        args.restarts.max_restarts.map_or_else(|| "the default for N".to_owned(), |m| m.to_string()),
         seeds,
         held_out.len(),
         args.held_out_seed

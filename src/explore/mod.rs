@@ -26,7 +26,7 @@ use crate::gpu::AttributeEngine;
 use crate::grammar::{parameter_space, range_decimals};
 use crate::grammar::{ParamKind, RuleSet, StartShape};
 use crate::model::gltf::{encode_glb, GltfError};
-use crate::sampling::{SampleError, SampleSource, SampleSpec};
+use crate::sampling::{CancelToken, SampleError, SampleSource, SampleSpec};
 use worker::{EngineTask, GalleryTask, Lane, ThumbnailTask};
 
 /// Most samples a requested gallery may have (besides its sample 0).
@@ -69,7 +69,10 @@ pub enum ExploreError {
 
 impl From<SampleError> for ExploreError {
     fn from(e: SampleError) -> Self {
-        ExploreError::Sample(Box::new(e))
+        match e {
+            SampleError::Cancelled => ExploreError::Cancelled,
+            e => ExploreError::Sample(Box::new(e)),
+        }
     }
 }
 
@@ -236,6 +239,9 @@ pub struct Explorer {
     default_samples: usize,
     galleries: Mutex<BTreeMap<usize, Arc<Gallery>>>,
     next_id: Mutex<usize>,
+    /// Number of the next gallery request and the cancel token of the latest one, which the
+    /// next one cancels (running or queued).
+    latest_gallery: Mutex<(usize, Option<CancelToken>)>,
     tasks: Mutex<mpsc::Sender<EngineTask>>,
     pub events: broadcast::Sender<String>,
 }
@@ -262,6 +268,7 @@ impl Explorer {
             default_samples: default_samples.min(MAX_SAMPLES),
             galleries: Mutex::default(),
             next_id: Mutex::new(0),
+            latest_gallery: Mutex::new((0, None)),
             tasks: Mutex::new(tx),
             events,
         });
@@ -281,7 +288,17 @@ impl Explorer {
         origin: (Option<usize>, Option<usize>, Option<f64>),
     ) -> Result<Arc<Gallery>, ExploreError> {
         let (reply, answer) = oneshot::channel();
-        self.submit(EngineTask::Gallery(GalleryTask { source: source.clone(), reply }))?;
+        let cancel = CancelToken::default();
+        {
+            // Under the lock, so that of two concurrent requests the later one is the survivor.
+            let mut latest = self.latest_gallery.lock().map_err(|_| ExploreError::EngineStopped)?;
+            if let Some(previous) = latest.1.replace(cancel.clone()) {
+                previous.cancel();
+            }
+            let request = latest.0;
+            latest.0 += 1;
+            self.submit(EngineTask::Gallery(GalleryTask { request, source: source.clone(), cancel, reply }))?;
+        }
         let data = answer.await.map_err(|_| ExploreError::EngineStopped)??;
         let id = {
             let mut next = self.next_id.lock().map_err(|_| ExploreError::EngineStopped)?;
@@ -378,6 +395,10 @@ impl Explorer {
         let (reply, answer) = oneshot::channel();
         let task = ThumbnailTask { source, index, viewpoint: view.viewpoint, size: view.size, lane, reply };
         self.submit(EngineTask::Thumbnail(task))?;
+        if lane == Lane::LiveRender {
+            // Watchers (and tests) learn that it is queued, so a newer one surely replaces it.
+            let _ = self.events.send(json!({"task": "render", "queued": true}).to_string());
+        }
         answer.await.map_err(|_| ExploreError::EngineStopped)?
     }
 

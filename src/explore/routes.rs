@@ -1,5 +1,5 @@
 //! The explorer's HTTP surface: the app's files, the gallery records, images and models of
-//! samples, the live render and the progress stream. Every answer to bad input is a 4xx with
+//! samples, the influence plot, the live render and the progress stream. Every answer to bad input is a 4xx with
 //! `{"error": "..."}`; nothing a request carries can make a handler panic.
 
 use std::convert::Infallible;
@@ -18,6 +18,7 @@ use tokio::sync::broadcast::error::RecvError;
 
 use super::{ExploreError, Explorer, GalleryRequest, View, DEFAULT_THUMBNAIL, THUMBNAIL_SIZES};
 use crate::camera::Viewpoint;
+use crate::gallery::report::influence_svg;
 
 /// Largest request body accepted (a `POST /api/galleries` with pins is a few hundred bytes).
 pub const MAX_BODY: usize = 16 * 1024;
@@ -74,6 +75,7 @@ pub fn router(explorer: Arc<Explorer>, hosts: Vec<String>) -> Router {
         .route("/api/galleries", axum::routing::post(create_gallery))
         .route("/api/galleries/{id}", get(gallery_record))
         .route("/api/galleries/{id}/samples/{file}", get(sample_file))
+        .route("/api/galleries/{id}/influence.svg", get(influence_plot))
         .route("/api/render.png", get(render_png))
         .route("/api/events", get(events))
         .fallback(|| async { ExploreError::NotFound("no such route".into()) })
@@ -198,6 +200,17 @@ async fn sample_file(
         }
         _ => Err(ExploreError::NotFound(format!("no file `{file}` (samples have .glb and .png)"))),
     }
+}
+
+/// The gallery's parameter influence as the report plots it; 404 where nothing was sampled
+/// from parameters (a variant folder without them).
+async fn influence_plot(State(state): State<AppState>, Path(id): Path<String>) -> Result<Response, ExploreError> {
+    let gallery = state.explorer.gallery(parse_id(&id, "gallery")?)?;
+    if gallery.data.influence.is_empty() {
+        return Err(ExploreError::NotFound(format!("gallery {} has no parameter influence", gallery.id)));
+    }
+    let svg = influence_svg(&gallery.data.influence);
+    Ok(([(header::CONTENT_TYPE, HeaderValue::from_static("image/svg+xml"))], svg).into_response())
 }
 
 fn png_response(bytes: Vec<u8>) -> Response {

@@ -1,6 +1,8 @@
 //! The one thread that owns the engine. Every GPU task of the explorer is queued here, so the
 //! engine is used from one place at a time; a task that a newer one of its lane replaces, or
-//! whose requester went away, is answered without running.
+//! whose requester went away, is answered without running. A running gallery stops at its next
+//! batch boundary once its cancel token is set (by the request that replaces it), waits for the
+//! GPU work in flight and is answered `Cancelled`.
 
 use std::sync::mpsc;
 use std::sync::Arc;
@@ -13,7 +15,7 @@ use crate::camera::Viewpoint;
 use crate::gallery::pipeline::{run_gallery, GalleryConfig, ProgressEvent, Samples};
 use crate::gallery::GalleryData;
 use crate::gpu::{AttributeEngine, Job, PreparedMesh};
-use crate::sampling::SampleSource;
+use crate::sampling::{CancelToken, SampleSource};
 
 /// Which requests replace each other: a queued gallery or live render is cancelled by a newer
 /// one of its lane; thumbnails of gallery samples are independent of each other.
@@ -34,7 +36,11 @@ pub struct ThumbnailTask {
 }
 
 pub struct GalleryTask {
+    /// Number of the gallery request (0 is the first gallery), named in its progress events.
+    pub request: usize,
     pub source: Arc<SampleSource>,
+    /// Set when a newer gallery request replaces this one.
+    pub cancel: CancelToken,
     pub reply: oneshot::Sender<Result<GalleryData, ExploreError>>,
 }
 
@@ -58,13 +64,21 @@ impl EngineTask {
         }
     }
 
-    fn cancel(self) {
+    fn cancel(self, events: &broadcast::Sender<String>) {
         // The requester may be gone already; then nobody waits for the answer.
         let _ = match self {
-            EngineTask::Gallery(t) => t.reply.send(Err(ExploreError::Cancelled)).is_ok(),
+            EngineTask::Gallery(t) => {
+                announce_cancelled(events, t.request);
+                t.reply.send(Err(ExploreError::Cancelled)).is_ok()
+            }
             EngineTask::Thumbnail(t) => t.reply.send(Err(ExploreError::Cancelled)).is_ok(),
         };
     }
+}
+
+/// The progress event that says gallery request `request` ended cancelled.
+fn announce_cancelled(events: &broadcast::Sender<String>, request: usize) {
+    let _ = events.send(serde_json::json!({"task": "gallery", "request": request, "cancelled": true}).to_string());
 }
 
 /// Runs tasks until every sender is dropped. `events` receives one JSON line per progress step.
@@ -74,13 +88,13 @@ pub fn serve(
     tasks: mpsc::Receiver<EngineTask>,
     events: broadcast::Sender<String>,
 ) {
-    let progress = |event: ProgressEvent| {
+    let progress = |request: usize, event: ProgressEvent| {
         let line = match event {
             ProgressEvent::Start { stage, total } => {
-                serde_json::json!({"task": "gallery", "stage": stage, "done": 0, "total": total})
+                serde_json::json!({"task": "gallery", "request": request, "stage": stage, "done": 0, "total": total})
             }
-            ProgressEvent::Advance { done } => serde_json::json!({"task": "gallery", "done": done}),
-            ProgressEvent::Finish => serde_json::json!({"task": "gallery", "stage_done": true}),
+            ProgressEvent::Advance { done } => serde_json::json!({"task": "gallery", "request": request, "done": done}),
+            ProgressEvent::Finish => serde_json::json!({"task": "gallery", "request": request, "stage_done": true}),
         };
         // Progress is for whoever watches: no subscriber is not an error.
         let _ = events.send(line.to_string());
@@ -92,7 +106,7 @@ pub fn serve(
             let mut kept = Vec::with_capacity(queue.len());
             for (i, task) in queue.into_iter().enumerate() {
                 if task.lane() == lane && i != last {
-                    task.cancel();
+                    task.cancel(&events);
                 } else {
                     kept.push(task);
                 }
@@ -108,8 +122,18 @@ pub fn serve(
         }
         render_all(&mut engine, thumbnails);
         for task in galleries {
-            let result =
-                run_gallery(&mut engine, Samples::Drawn(&task.source), &config, &progress).map_err(ExploreError::from);
+            let request = task.request;
+            let result = run_gallery(
+                &mut engine,
+                Samples::Drawn(&task.source),
+                &config,
+                &|e| progress(request, e),
+                &task.cancel,
+            )
+            .map_err(ExploreError::from);
+            if matches!(result, Err(ExploreError::Cancelled)) {
+                announce_cancelled(&events, request);
+            }
             let _ = task.reply.send(result);
         }
     }

@@ -13,7 +13,9 @@ use crate::gpu::{AttributeEngine, Job, PreparedMesh};
 use crate::influence::sample_influence;
 use crate::layout::{layout, LayoutConfig};
 use crate::pca::Pca;
-use crate::sampling::{analyze_samples, ReducePath, SampleError, SampleSource, SamplingMode, MAX_SAMPLE_BATCH};
+use crate::sampling::{
+    analyze_range, CancelToken, ReducePath, SampleError, SampleSource, SamplingMode, MAX_SAMPLE_BATCH,
+};
 
 #[derive(Clone, Debug)]
 pub struct GalleryConfig {
@@ -22,9 +24,10 @@ pub struct GalleryConfig {
     /// Analysis resolution (R×R).
     pub resolution: u32,
     pub clusters: usize,
-    /// k-means++ restarts per round, and the most restarts in all.
+    /// k-means++ restarts per round, and the most restarts in all (`None`: scaled to the work,
+    /// `crate::cluster::default_max_restarts`).
     pub restarts: usize,
-    pub max_restarts: usize,
+    pub max_restarts: Option<usize>,
     pub seed: u64,
     /// Side of the centre thumbnail; ring thumbnails are a third of it.
     pub thumb_size: u32,
@@ -37,7 +40,7 @@ impl Default for GalleryConfig {
             resolution: 256,
             clusters: 14,
             restarts: 8,
-            max_restarts: 64,
+            max_restarts: None,
             seed: 0,
             thumb_size: 480,
         }
@@ -84,12 +87,16 @@ pub enum Samples<'a> {
 }
 
 /// Runs the whole analysis on `samples` and returns the run record the report is written from.
+/// `cancel` is checked between stages, between the analysis batches and between the thumbnail
+/// batches; a cancelled run returns [`SampleError::Cancelled`] with no GPU work in flight.
 pub fn run_gallery(
     engine: &mut AttributeEngine,
     samples: Samples<'_>,
     config: &GalleryConfig,
     progress: &dyn Fn(ProgressEvent),
+    cancel: &CancelToken,
 ) -> Result<GalleryData, SampleError> {
+    cancel.check()?;
     let total = Instant::now();
     let source: &SampleSource = match &samples {
         Samples::Drawn(source) => source,
@@ -109,12 +116,16 @@ pub fn run_gallery(
     let advance = |done| progress(ProgressEvent::Advance { done });
     let (source, analysis, uniform_end, sampling) = match samples {
         Samples::Drawn(source) => {
-            let analysis = analyze_samples(engine, source, viewpoint, config.resolution, ReducePath::Gpu, &advance)?;
+            let all = 0..source.len();
+            let analysis =
+                analyze_range(engine, source, all, viewpoint, config.resolution, ReducePath::Gpu, &advance, cancel)?;
             (&*source, analysis, source.len(), SamplingMode::Uniform)
         }
         Samples::Adaptive(source) => {
             let uniform_end = 1 + uniform_count(source.len().saturating_sub(1));
-            let analysis = sample_adaptively(engine, source, config.seed, viewpoint, config.resolution, &advance)?;
+            let (analysis, screening) =
+                sample_adaptively(engine, source, config.seed, viewpoint, config.resolution, &advance, cancel)?;
+            timings.push(("adaptive_screening".into(), screening.screening_ms));
             (&*source, analysis, uniform_end, SamplingMode::Adaptive)
         }
     };
@@ -124,6 +135,7 @@ pub fn run_gallery(
     timings.push(("attributes".into(), analysis.timings.wall_ms));
     progress(ProgressEvent::Finish);
 
+    cancel.check()?;
     progress(ProgressEvent::Start { stage: "cluster", total: 1 });
     let t = Instant::now();
     let vectors: Vec<[f32; 8]> = analysis.vectors.iter().map(|v| v.0).collect();
@@ -162,6 +174,7 @@ pub fn run_gallery(
     let refs: Vec<&PreparedMesh> = meshes.iter().collect();
     let slot = |sample: usize| shown.binary_search(&sample).unwrap_or(0);
     let mut render = |samples: &[usize], size: u32| -> Result<Vec<Thumbnail>, SampleError> {
+        cancel.check()?;
         let jobs: Vec<Job> =
             samples.iter().map(|&s| Job::framing(slot(s), meshes[slot(s)].sphere, viewpoint)).collect();
         let images = engine.render_thumbnails(&refs, &jobs, size)?;
@@ -187,6 +200,7 @@ pub fn run_gallery(
     drop(meshes);
     let others: Vec<usize> = (0..source.len()).filter(|i| shown.binary_search(i).is_err()).collect();
     for chunk in others.chunks(MAX_SAMPLE_BATCH) {
+        cancel.check()?;
         let meshes = source.prepare(chunk)?;
         let refs: Vec<&PreparedMesh> = meshes.iter().collect();
         let jobs: Vec<Job> = meshes.iter().enumerate().map(|(i, m)| Job::framing(i, m.sphere, viewpoint)).collect();

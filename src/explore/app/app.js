@@ -58,7 +58,16 @@ async function openGallery(id, sample, push) {
   renderRing(gallery);
   renderRows(gallery);
   renderParcoords(gallery);
+  renderInfluence(gallery);
   select(Math.min(sample, gallery.samples - 1), false);
+}
+
+/// The server draws the plot as the static report does; a gallery without parameters has none.
+function renderInfluence(gallery) {
+  const has = Array.isArray(gallery.influence) && gallery.influence.length > 0;
+  $('influence').hidden = !has;
+  if (has) $('influence-plot').src = `/api/galleries/${gallery.id}/influence.svg`;
+  else $('influence-plot').removeAttribute('src');
 }
 
 async function renderCrumbs(gallery) {
@@ -342,6 +351,7 @@ function listen() {
     if (e.stage !== undefined) { bar.max = Math.max(1, e.total); bar.value = 0; text.textContent = `gallery: ${e.stage}`; }
     if (e.done !== undefined) bar.value = e.done;
     if (e.ready !== undefined) { bar.value = bar.max; text.textContent = `gallery ${e.ready} ready`; }
+    if (e.cancelled) { bar.value = 0; text.textContent = `gallery request ${e.request} cancelled: a newer one replaced it`; }
   });
 }
 

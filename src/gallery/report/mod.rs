@@ -43,6 +43,7 @@ use self::csv::*;
 use self::design_explorer::*;
 use self::html::*;
 pub use self::json::gallery_json;
+pub use self::svg::influence_svg;
 use self::models::*;
 use self::png::*;
 use self::svg::*;

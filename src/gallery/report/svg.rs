@@ -344,8 +344,9 @@ pub(super) fn bestview_svg(data: &GalleryData, path: &Path) -> Result<String, Re
 pub(super) const INFLUENCE_CELL: f64 = 44.0;
 pub(super) const INFLUENCE_LABELS: f64 = 150.0;
 
-/// Parameters × (all, a1..a8) as a grid of cells shaded by the index, the value written in each.
-pub(super) fn influence_svg(influence: &[Influence]) -> String {
+/// Parameters × (all, a1..a8) as a grid of cells shaded by the index, the value written in each
+/// (the report's plot, which the explorer serves too).
+pub fn influence_svg(influence: &[Influence]) -> String {
     let columns = DIMENSIONS + 1;
     let width = (INFLUENCE_LABELS + INFLUENCE_CELL * columns as f64 + 10.0) as u32;
     let height = (30.0 + INFLUENCE_CELL * influence.len() as f64 + 10.0) as u32;
