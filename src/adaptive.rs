@@ -2,7 +2,7 @@
 //! cover the attribute space more evenly than independent uniform draws.
 //!
 //! A first round of uniform samples (samples 1..=[`uniform_count`] of the uniform sampling,
-//! identical to it, 60 % of N) is analysed; it also gives every parameter's influence
+//! identical to it, 40 % of N) is analysed; it also gives every parameter's influence
 //! (`crate::influence`). The rest follow in [`ROUNDS`] rounds of surrogate screening:
 //! 1. a pool of [`POOL_FACTOR`] uniform candidates per sample still to choose is derived on the
 //!    CPU (no rendering) and each candidate is described by cheap model-space features that
@@ -56,9 +56,9 @@ pub const NEIGHBOURS: usize = 3;
 pub const WEIGHT_FLOOR: f64 = 0.02;
 
 /// Samples (besides the default) drawn uniformly before the adaptive ones, out of `samples`:
-/// 60 %, rounded up.
+/// 40 %, rounded up.
 pub fn uniform_count(samples: usize) -> usize {
-    samples - samples * 2 / 5
+    samples - samples * 3 / 5
 }
 
 /// Number of model-space features.
@@ -70,9 +70,11 @@ const GRID: usize = 32;
 /// Model-space features of `model` seen from `viewpoint` that predict its attributes without
 /// rendering it: the width and height of its vertices' projection (as the analysis camera
 /// frames it) and their log ratio (a1, a6); log₁₀ of the total and of the view-facing area
-/// (a2); the view-facing area's shares facing left and up (a5); log₁₀ of the face count (a3);
-/// the number of terminal types and the entropy of their view-facing area (a7, a8); the
-/// area-weighted spread of the faces' luminance (a4).
+/// (a2); the view-facing area's shares facing left (of left + right), up and right (a5);
+/// log₁₀ of the face count (a3); the number of terminal types and the entropy of their
+/// view-facing area (a7, a8); the area-weighted spread of the faces' luminance (a4); the
+/// covered share of a coarse occupancy grid of the projection, log₁₀ of its boundary length
+/// and their ratio (a1, a3).
 pub fn features(model: &Model, viewpoint: Viewpoint) -> [f64; FEATURES] {
     let camera = Camera::framing(model.bounding_sphere(), viewpoint);
     let view_proj = camera.view_proj();
@@ -268,17 +270,17 @@ fn fit_linear(features: &[[f64; FEATURES]], vectors: &[Vector]) -> [[f64; FEATUR
         if p.abs() < 1e-300 {
             continue;
         }
-        for r in 0..M {
-            if r != col {
-                let factor = normal[r][col] / p;
-                if factor != 0.0 {
-                    for c in col..M {
-                        normal[r][c] -= factor * normal[col][c];
-                    }
-                    for j in 0..DIMENSIONS {
-                        rhs[r][j] -= factor * rhs[col][j];
-                    }
-                }
+        let (pivot_row, pivot_rhs) = (normal[col], rhs[col]);
+        for (r, (row, right)) in normal.iter_mut().zip(rhs.iter_mut()).enumerate() {
+            let factor = row[col] / p;
+            if r == col || factor == 0.0 {
+                continue;
+            }
+            for (x, y) in row.iter_mut().zip(&pivot_row).skip(col) {
+                *x -= factor * y;
+            }
+            for (x, y) in right.iter_mut().zip(&pivot_rhs) {
+                *x -= factor * y;
             }
         }
     }
@@ -352,8 +354,8 @@ impl Surrogate {
         for &(d2, i) in &nearest {
             let w = 1.0 / (d2.sqrt() + 1e-6);
             weights += w;
-            for j in 0..DIMENSIONS {
-                sum[j] += w * self.residuals[i][j];
+            for (s, r) in sum.iter_mut().zip(&self.residuals[i]) {
+                *s += w * r;
             }
         }
         let base = apply_linear(&self.beta, &self.plain.apply(features));
@@ -421,7 +423,7 @@ pub fn sample_adaptively(
     let SampleSource::Rules { rules, specs, pinned, limits } = source else {
         return Err(SampleError::AdaptiveNeedsRules);
     };
-    let (rules, pinned, limits) = (rules.clone(), pinned.clone(), limits.clone());
+    let (rules, pinned, limits) = (rules.clone(), pinned.clone(), *limits);
     let t = Instant::now();
     // Every analysed sample derived once already, so none is left out here.
     let (mut known_features, mut known_vectors): (Vec<[f64; FEATURES]>, Vec<Vector>) =

@@ -98,8 +98,8 @@ pub enum SamplingMode {
     /// Every parameter uniformly, as the paper samples.
     #[default]
     Uniform,
-    /// A uniform first half, then samples spread out along the parameters that move the
-    /// attributes most (`crate::adaptive`).
+    /// A uniform 40 %, then samples screened from CPU-derived candidates whose predicted
+    /// attributes lie farthest from those analysed (`crate::adaptive`).
     Adaptive,
 }
 

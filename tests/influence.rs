@@ -183,7 +183,7 @@ fn adaptive_sampling_is_deterministic_and_keeps_n() {
     }
     assert_ne!(first_csv, other_csv, "another seed gave the same samples");
     assert_eq!(other["samples"], 61);
-    // Header, default and 60 samples; the first 36 are the uniform ones (up to their cluster),
+    // Header, default and 60 samples; the first 24 are the uniform ones (up to their cluster),
     // the rest are not.
     assert_eq!((first_csv.len(), uniform_csv.len()), (62, 62));
     assert_eq!(first["samples"], uniform["samples"]);
@@ -200,8 +200,8 @@ fn adaptive_sampling_is_deterministic_and_keeps_n() {
             })
             .collect()
     };
-    assert_eq!(without_cluster(&first_csv[..38]), without_cluster(&uniform_csv[..38]));
-    assert_ne!(without_cluster(&first_csv[38..]), without_cluster(&uniform_csv[38..]));
+    assert_eq!(without_cluster(&first_csv[..26]), without_cluster(&uniform_csv[..26]));
+    assert_ne!(without_cluster(&first_csv[26..]), without_cluster(&uniform_csv[26..]));
 }
 
 #[test]

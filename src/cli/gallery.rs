@@ -55,8 +55,8 @@ pub struct AnalysisArgs {
     /// Pin an attribute in every sample, e.g. `--param floors=40` (repeatable).
     #[arg(long = "param", value_name = "NAME=VALUE")]
     pub params: Vec<String>,
-    /// How samples are drawn: `uniform` (the paper) or `adaptive` (the same number, the second
-    /// half spread out along the parameters that move the attributes most).
+    /// How samples are drawn: `uniform` (the paper) or `adaptive` (the same number analysed, 40 %
+    /// uniform, the rest screened from CPU-derived candidates to cover the attribute space).
     #[arg(long, value_enum, default_value = "uniform")]
     pub sampling: SamplingMode,
 }

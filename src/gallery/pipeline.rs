@@ -81,8 +81,8 @@ fn ms(t: Instant) -> f64 {
 pub enum Samples<'a> {
     /// Every sample of the source, as drawn.
     Drawn(&'a SampleSource),
-    /// A uniformly drawn rule-set source whose second half adaptive sampling replaces
-    /// (`crate::adaptive`); the source holds the adaptive samples afterwards.
+    /// A uniformly drawn rule-set source whose samples after the first 40 % adaptive sampling
+    /// replaces (`crate::adaptive`); the source holds the adaptive samples afterwards.
     Adaptive(&'a mut SampleSource),
 }
 
