@@ -105,7 +105,7 @@ pub fn run(args: &DescriptorStudyArgs) -> anyhow::Result<()> {
                     k,
                     seed,
                     restarts: args.restarts.restarts as usize,
-                    max_restarts: args.restarts.max_restarts as usize,
+                    max_restarts: args.restarts.max_restarts.map(|m| m as usize),
                     ..KMeansConfig::default()
                 };
                 let (clustering, _) =

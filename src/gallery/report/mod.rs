@@ -45,6 +45,7 @@ use self::html::*;
 pub use self::json::gallery_json;
 use self::models::*;
 use self::png::*;
+pub use self::svg::influence_svg;
 use self::svg::*;
 
 pub const GALLERY_PNG: &str = "gallery.png";
