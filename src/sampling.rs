@@ -29,12 +29,14 @@ use crate::model::Model;
 
 #[derive(Debug, thiserror::Error)]
 pub enum SampleError {
+    /// Boxed, as in `Derive`: a located grammar error is large, and every `Result` of this
+    /// module would carry its size.
     #[error("{0}")]
-    Grammar(#[from] GrammarError),
+    Grammar(Box<GrammarError>),
     #[error("{0}")]
     Gltf(#[from] GltfError),
     #[error("sample {index} ({description}): {source}")]
-    Derive { index: usize, description: String, source: GrammarError },
+    Derive { index: usize, description: String, source: Box<GrammarError> },
     #[error("sample {index}: {source}")]
     Model { index: usize, source: GpuError },
     #[error("{0}")]
@@ -49,6 +51,12 @@ pub enum SampleError {
     AdaptiveNeedsRules,
     #[error("cancelled: a newer request replaced this one")]
     Cancelled,
+}
+
+impl From<GrammarError> for SampleError {
+    fn from(e: GrammarError) -> Self {
+        SampleError::Grammar(Box::new(e))
+    }
 }
 
 /// Asks a running analysis to stop: set from any thread, checked by the pipeline between
@@ -353,7 +361,8 @@ impl SampleSource {
                     let (start, values) = self.describe(index);
                     let names = self.param_names();
                     let params: Vec<String> = names.iter().zip(values).map(|(n, v)| format!("{n}={v}")).collect();
-                    SampleError::Derive { index, description: format!("{start}, {}", params.join(" ")), source }
+                    let description = format!("{start}, {}", params.join(" "));
+                    SampleError::Derive { index, description, source: Box::new(source) }
                 })
             }
             SampleSource::Variants { files, .. } => Ok(load_with_extras(&files[index])?.0),

@@ -426,7 +426,7 @@ fn a_node_graph_that_reuses_children_is_counted_before_it_is_expanded() {
     document["scenes"][0]["nodes"] = json!([0]);
     let started = std::time::Instant::now();
     let err = load(&write_json(dir.path(), "dag.gltf", &document)).expect_err("2^24 instances");
-    assert!(err.to_string().contains(&format!("16777216 triangles")), "{err}");
+    assert!(err.to_string().contains("16777216 triangles"), "{err}");
     assert!(err.to_string().contains(&MAX_TRIANGLES.to_string()), "{err}");
     assert!(started.elapsed().as_secs() < 2, "took {:?}", started.elapsed());
 

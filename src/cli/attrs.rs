@@ -55,8 +55,8 @@ pub fn run(args: &AttrsArgs) -> anyhow::Result<()> {
             viewpoint.azimuth, viewpoint.elevation, args.resolution.res
         );
         println!("{:<4} {:<11} {:>9} {:>9}", "", "attribute", "bestview", "cluster");
-        for i in 0..8 {
-            println!("a{:<3} {:<11} {:>9.4} {:>9.4}", i + 1, ATTRIBUTE_NAMES[i], best.0[i], cluster.0[i]);
+        for (i, (name, (b, c))) in ATTRIBUTE_NAMES.iter().zip(best.0.iter().zip(&cluster.0)).enumerate() {
+            println!("a{:<3} {:<11} {:>9.4} {:>9.4}", i + 1, name, b, c);
         }
         for (i, (name, value)) in names.iter().zip(descriptors).enumerate() {
             println!("d{:<3} {:<15} {:>15.4}", i + 1, name, value);

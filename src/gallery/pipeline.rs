@@ -119,7 +119,7 @@ pub fn run_gallery(
             let all = 0..source.len();
             let analysis =
                 analyze_range(engine, source, all, viewpoint, config.resolution, ReducePath::Gpu, &advance, cancel)?;
-            (&*source, analysis, source.len(), SamplingMode::Uniform)
+            (source, analysis, source.len(), SamplingMode::Uniform)
         }
         Samples::Adaptive(source) => {
             let uniform_end = 1 + uniform_count(source.len().saturating_sub(1));
@@ -199,7 +199,6 @@ pub fn run_gallery(
     for (&sample, image) in shown.iter().zip(render(&shown, SAMPLE_IMAGE_SIZE)?) {
         sample_images[sample] = Some(image.image);
     }
-    drop(render);
     drop(refs);
     drop(meshes);
     let others: Vec<usize> = (0..source.len()).filter(|i| shown.binary_search(i).is_err()).collect();

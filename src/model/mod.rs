@@ -101,7 +101,8 @@ impl Model {
         }
         let newell = newell_normal(&polygon);
         let area = 0.5 * newell.length();
-        if !(area > MIN_FACE_AREA) {
+        // A NaN area (non-finite vertices) is degenerate too.
+        if area.is_nan() || area <= MIN_FACE_AREA {
             return false;
         }
         self.faces.push(Face { normal: newell / (2.0 * area), area, polygon, terminal, color });
@@ -151,7 +152,7 @@ impl Model {
         for (face_index, face) in self.faces.iter().enumerate() {
             let base = out.positions.len() as u32;
             out.positions.extend_from_slice(&face.polygon);
-            out.vertex_face.extend(std::iter::repeat(face_index as u32).take(face.polygon.len()));
+            out.vertex_face.extend(std::iter::repeat_n(face_index as u32, face.polygon.len()));
             triangulate::ear_clip(&face.polygon, face.normal, |a, b, c| {
                 out.indices.extend_from_slice(&[base + a, base + b, base + c]);
             });
