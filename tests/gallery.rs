@@ -493,4 +493,11 @@ fn descriptors_add_columns_record_their_weights_and_match_attrs() {
 
     let o = gallery(crowns, &dir.path().join("bad"), &["--descriptors", "zernikes", "-q"]);
     assert_bad_input(&o, &["zernikes", "contour"]);
+
+    // The Zernike basis table grows with R²: past the device's binding limit it is the user's
+    // resolution that is refused, before any GPU work.
+    let huge = dir.path().join("huge");
+    let o = gallery(crowns, &huge, &["--descriptors", "zernike", "--res", "4096", "-q"]);
+    assert_bad_input(&o, &["Zernike", "maxStorageBufferRange", "at most"]);
+    assert_nothing_written(&huge);
 }

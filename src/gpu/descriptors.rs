@@ -201,12 +201,19 @@ impl DescriptorPass {
         }
         let output = b.output.ensure(ctx, b.output_bytes)?.handle();
         if self.descriptors.has(Family::Zernike) {
+            let per_pixel = (ZERNIKE_TERMS * std::mem::size_of::<i32>()) as u64;
+            let needed = (resolution as u64).pow(2) * per_pixel;
+            let limit = ctx.info.max_storage_buffer_range;
+            if needed > limit {
+                let max = ((limit / per_pixel) as f64).sqrt() as u32;
+                return Err(GpuError::ZernikeBasisTooLarge { resolution, needed, limit, max });
+            }
             if b.basis_resolution != Some(resolution) {
                 b.basis_resolution = None;
                 b.basis.upload(ctx, &zernike_basis(resolution))?;
                 b.basis_resolution = Some(resolution);
             }
-            b.basis_bytes = (resolution as u64).pow(2) * (ZERNIKE_TERMS * std::mem::size_of::<i32>()) as u64;
+            b.basis_bytes = needed;
         } else {
             // Bound but never read.
             b.basis.ensure(ctx, 16)?;

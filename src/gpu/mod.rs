@@ -64,6 +64,7 @@ impl GpuError {
             GpuError::BadModel(_)
                 | GpuError::TooManyTerminals { .. }
                 | GpuError::ModelTooLarge { .. }
+                | GpuError::ZernikeBasisTooLarge { .. }
                 | GpuError::BadResolution { .. }
                 | GpuError::DeviceNotFound { .. }
         )
@@ -104,6 +105,8 @@ pub enum GpuError {
     BatchTooLarge { jobs: usize, capacity: usize },
     #[error("the model has {faces} faces: one view of it needs a {needed}-byte buffer binding, more than this device's maxStorageBufferRange of {limit} bytes")]
     ModelTooLarge { faces: usize, needed: u64, limit: u64 },
+    #[error("Zernike moments at resolution {resolution} need a {needed}-byte basis table, more than this device's maxStorageBufferRange of {limit} bytes: use a resolution of at most {max}")]
+    ZernikeBasisTooLarge { resolution: u32, needed: u64, limit: u64, max: u32 },
     #[error("job {job} has another focal length than job 0; a batch shares one pixel-weight table")]
     MixedFocalLengths { job: usize },
     #[error("job {job} refers to mesh {mesh}, which is not in the batch")]
