@@ -358,6 +358,24 @@ fn read_events(reader: &mut impl BufRead, until: impl Fn(&Value) -> bool) -> Vec
 }
 
 #[test]
+fn descriptors_reach_every_gallery_of_the_session() {
+    let crowns = Path::new(env!("CARGO_MANIFEST_DIR")).join("rules/crowns.cga").display().to_string();
+    let server = Server::start(&crowns, &["--samples", "12", "--descriptors", "default"]);
+    let first = server.record(0);
+    let k = first["descriptors"]["names"].as_array().expect("descriptor names").len();
+    assert_eq!(first["descriptors"]["set"], "default");
+    assert!(k > 0);
+    let near = server.post(r#"{"parent": 0, "around": 2, "spread": 0.2, "samples": 6, "pins": {}}"#);
+    assert_eq!(near.status, 201, "{}", near.text());
+    let near = near.json();
+    assert_eq!(
+        near["descriptors"], first["descriptors"],
+        "the new gallery clusters with the same descriptors and weights"
+    );
+    server.stop();
+}
+
+#[test]
 fn a_new_gallery_cancels_the_running_one_and_a_newer_render_replaces_a_queued_one() {
     let server = Server::start(&petronas(), &["--samples", "10"]);
     let stream = ureq::get(&server.url("/api/events")).call().expect("events");

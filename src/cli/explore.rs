@@ -5,7 +5,7 @@
 use std::path::PathBuf;
 
 use super::gallery::AnalysisArgs;
-use super::{bad_input, GpuArgs};
+use super::{bad_input, DescriptorArgs, GpuArgs};
 use crate::explore::routes::{allowed_hosts, router};
 use crate::explore::{ExploreError, Explorer};
 
@@ -16,6 +16,8 @@ pub struct ExploreArgs {
     pub source: PathBuf,
     #[command(flatten)]
     pub analysis: AnalysisArgs,
+    #[command(flatten)]
+    pub descriptors: DescriptorArgs,
     /// Address to listen on (only this address and `localhost` are accepted as Host).
     #[arg(long, default_value = "127.0.0.1")]
     pub host: String,
@@ -42,7 +44,7 @@ pub fn run(args: &ExploreArgs) -> anyhow::Result<()> {
     }
     let config = args.analysis.config()?;
     let source = args.analysis.open_source(&args.source)?;
-    let engine = args.gpu.open()?;
+    let engine = args.gpu.open_with(args.descriptors.descriptors)?;
     let runtime = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
     runtime.block_on(async {
         let listener = tokio::net::TcpListener::bind((args.host.as_str(), args.port))
