@@ -476,9 +476,11 @@ fn several_syntax_errors_are_reported_at_once() {
 }
 
 #[test]
-fn unknown_rule_and_attribute() {
-    let src = "Lot --> extrude(3) Window(2)";
-    assert_at(&parse_err(src), src, "Window", "unknown rule `Window`");
+fn undefined_rules_are_leaves_and_unknown_names_errors() {
+    // As in CityEngine, an undefined rule is a leaf shape, with arguments too; a note says so.
+    let r = rules("Lot --> extrude(3) Window(2)");
+    assert!(r.notes().iter().any(|n| n.contains("undefined rule `Window` with 1 argument(s)")), "{:?}", r.notes());
+    assert!(close(area_of(&derive_default(&r).unwrap(), "Window"), 2.0 * 900.0 + 4.0 * 30.0 * 3.0));
     let src = "attr a = 1\nLot --> extrude(height * a) M";
     assert_at(&parse_err(src), src, "height", "unknown attribute or name `height`");
     let src = "Lot --> extrude(frobnicate(2)) M";
@@ -534,7 +536,7 @@ fn face_limit_is_enforced() {
 fn assets_must_stay_in_the_rule_folder_and_exist() {
     let dir = tempfile::tempdir().unwrap();
     let src = "Lot --> i(\"../secret.glb\") X";
-    assert_at(&derive_err_in(src, dir.path()), src, "i(", "leaves the rule file's folder");
+    assert_at(&derive_err_in(src, dir.path()), src, "i(", "leaves the main rule file's folder");
     // Missing assets (and CityEngine workspace paths) insert nothing, with one warning each.
     let r =
         RuleSet::parse("Lot --> i(\"/etc/passwd\") X\nX --> i(\"assets/missing.glb\") Y", "w.cga", dir.path()).unwrap();
@@ -733,17 +735,23 @@ fn public_cga_corpus() {
     let dir = corpus_dir();
     let sources = std::fs::read_to_string(dir.join("SOURCES")).unwrap();
     let (mut derived, mut present, mut listed, mut wrong) = (0, 0, 0, Vec::new());
+    let mut committed_present = 0;
     for line in sources.lines().filter(|l| !l.starts_with('#') && !l.trim().is_empty()) {
         let cols: Vec<&str> = line.split('\t').collect();
         assert_eq!(cols.len(), 6, "bad SOURCES line: {line}");
         let (repo, path, expect) = (cols[0], cols[1], cols[5]);
         assert!(expect == "derives" || expect.starts_with("fails: "), "bad expectation: {line}");
         listed += 1;
-        let file = dir.join("files").join(repo).join(path);
+        // Files whose licence allows copying are committed under public/ (CI runs them); the
+        // others are fetched into files/ by tests/cga/fetch.
+        let committed = cols[3] != "none stated";
+        let file = dir.join(if committed { "public" } else { "files" }).join(repo).join(path);
         if !file.is_file() {
+            assert!(!committed, "{repo}/{path} is listed as committed but tests/cga/public lacks it");
             continue;
         }
         present += 1;
+        committed_present += usize::from(committed);
         let outcome = RuleSet::load(&file).and_then(|r| derive_default(&r));
         let ok = match (&outcome, expect.strip_prefix("fails: ")) {
             (Ok(_), None) => {
@@ -759,23 +767,40 @@ fn public_cga_corpus() {
                 Err(e) => e.to_string(),
             };
             wrong.push(format!("{repo}/{path}: expected {expect}, got:\n{got}"));
+            if std::env::var_os("CGA_CORPUS_REPORT").is_some() {
+                println!("OUTCOME\t{repo}\t{path}\t{}", got.lines().next().unwrap_or(""));
+            }
         }
     }
     println!(
-        "{present} of {listed} public files present (tests/cga/fetch downloads them); {derived} of {present} derive"
+        "{present} of {listed} public files present ({committed_present} committed; tests/cga/fetch downloads the others); {derived} of {present} derive"
     );
+    assert!(committed_present >= 30, "only {committed_present} committed public files");
     assert!(wrong.is_empty(), "{}", wrong.join("\n\n"));
 }
 
 #[test]
-fn unsupported_cga_operations_are_located_errors() {
-    for (src, what) in [
-        ("Lot --> setback(3) { front : A | remainder : B }", "`setback`"),
-        ("Lot --> shapeL(3, 4) { shape : A | remainder : B }", "`shapeL`"),
-        ("Lot --> extrude(3) comp(e) { all : E }", "`comp(e)`"),
-        ("Lot --> extrude(3) comp(v) { all : V }", "`comp(v)`"),
+fn unsupported_cga_operations_are_located_errors_where_a_derivation_reaches_them() {
+    for (op, what, at) in [
+        ("setback(3) { front : A | remainder : B }", "`setback`", "setback"),
+        ("shapeL(3, 4) { shape : A | remainder : B }", "`shapeL`", "shapeL"),
+        ("extrude(3) comp(e) { all : E }", "`comp(e)`", "comp"),
+        ("extrude(3) comp(v) { all : V }", "`comp(v)`", "comp"),
+        ("split(u) { 0.5 : A | ~1 : B }", "`split(u|v)`", "split"),
+        ("scatter(surface, 10, uniform) { Tree }", "`scatter`", "scatter"),
+        ("splitArea(x) { '0.5 : A | { ~1 : B }* }*", "`splitArea`", "splitArea"),
     ] {
-        let e = RuleSet::parse(src, "u.cga", Path::new(".")).unwrap_err().to_string();
-        assert!(e.contains("u.cga:1:") && e.contains(what) && e.contains("this engine does not"), "{e}");
+        // Reached: the derivation stops at the operation, located in the file.
+        let src = format!("Lot --> case scope.sx > 1 : {op}\n  else : Plain");
+        let r = RuleSet::parse(&src, "u.cga", Path::new(".")).unwrap();
+        let e = r.derive(&r.default_values(), StartShape::RectS, 0, &Limits::default()).unwrap_err().to_string();
+        let column = src.find(at).unwrap() + 1;
+        assert!(e.starts_with(&format!("u.cga:1:{column}: error: ")), "{e}");
+        assert!(e.contains(what) && e.contains("this engine does not"), "{e}");
+        // Not reached (a branch this lot never takes): the file loads and derives.
+        let src = format!("Lot --> case scope.sx > 1000 : {op}\n  else : Plain");
+        let r = RuleSet::parse(&src, "u.cga", Path::new(".")).unwrap();
+        let m = r.derive(&r.default_values(), StartShape::RectS, 0, &Limits::default()).unwrap();
+        assert!(close(area_of(&m, "Plain"), 100.0), "{op}");
     }
 }

@@ -80,6 +80,12 @@ pub enum Builtin {
     GeometryEdges,
     GeometryFaces,
     GeometryConcave,
+    /// `geometry.nHoles`: faces here have no holes.
+    GeometryHoles,
+    /// `geometry.volume`.
+    GeometryVolume,
+    /// `comp.sel`: the selector that chose the current face in the last `comp`.
+    CompSel,
     InitialOriginX,
     InitialOriginY,
     InitialOriginZ,
@@ -115,6 +121,9 @@ impl Builtin {
             "geometry.nEdges" => Builtin::GeometryEdges,
             "geometry.nFaces" => Builtin::GeometryFaces,
             "geometry.isConcave" => Builtin::GeometryConcave,
+            "geometry.nHoles" => Builtin::GeometryHoles,
+            "geometry.volume" => Builtin::GeometryVolume,
+            "comp.sel" => Builtin::CompSel,
             "initialShape.origin.px" | "initialShape.origin.ox" => Builtin::InitialOriginX,
             "initialShape.origin.py" | "initialShape.origin.oy" => Builtin::InitialOriginY,
             "initialShape.origin.pz" | "initialShape.origin.oz" => Builtin::InitialOriginZ,
@@ -168,6 +177,8 @@ pub enum Func {
     ListSize,
     ListItem,
     ListRandom,
+    /// `listRange(list, from, to)`: items from..to (to excluded) of a `;`-list.
+    ListRange,
     ColorRamp,
     FileRandom,
     FileExists,
@@ -175,6 +186,12 @@ pub enum Func {
     AreaOf,
     /// `geometry.isRectangular(tolerance)`.
     IsRectangular,
+    /// `geometry.volume()`, the call form of the built-in.
+    Volume,
+    /// `geometry.angle(maxSlope)`: the steepest face's slope against the horizontal, degrees.
+    Angle,
+    /// `fileSearch(pattern)`: the files that match, as a `;`-list.
+    FileSearch,
     /// `touches`, `inside`, `overlaps`: occlusion queries against other shapes.
     Occlusion,
 }
@@ -217,11 +234,15 @@ impl Func {
             "listSize" => Func::ListSize,
             "listItem" => Func::ListItem,
             "listRandom" => Func::ListRandom,
+            "listRange" => Func::ListRange,
             "colorRamp" => Func::ColorRamp,
             "fileRandom" => Func::FileRandom,
             "fileExists" => Func::FileExists,
             "geometry.area" => Func::AreaOf,
             "geometry.isRectangular" => Func::IsRectangular,
+            "geometry.volume" => Func::Volume,
+            "geometry.angle" => Func::Angle,
+            "fileSearch" => Func::FileSearch,
             "touches" | "inside" | "overlaps" => Func::Occlusion,
             _ => return None,
         })
@@ -233,16 +254,17 @@ impl Func {
             Func::Rand => (0, 2),
             Func::Min | Func::Max | Func::Pow | Func::Atan2 | Func::Count | Func::ListItem | Func::ColorRamp => (2, 2),
             Func::Find => (2, 3),
-            Func::Substring => (3, 3),
+            Func::Substring | Func::ListRange => (3, 3),
             Func::AreaOf | Func::Occlusion => (0, 2),
             Func::IsRectangular => (0, 1),
+            Func::Volume => (0, 0),
             _ => (1, 1),
         }
     }
 
     /// Functions whose bare-word arguments (`geometry.area(bottom)`, `touches(intra)`) are words, not names.
     pub fn takes_words(self) -> bool {
-        matches!(self, Func::AreaOf | Func::Occlusion)
+        matches!(self, Func::AreaOf | Func::Occlusion | Func::Angle)
     }
 }
 
@@ -278,6 +300,8 @@ pub enum ExprKind {
     Cases(Vec<(Expr, Expr)>, Box<Expr>),
     /// `p% : a ... else : b` as a value; percentages.
     Stochastic(Vec<(Expr, Expr)>, Box<Expr>),
+    /// A CGA expression this engine does not evaluate: an error with this message if evaluated.
+    Unsupported(String),
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -334,13 +358,46 @@ pub enum Selector {
     Border,
     /// Face number n.
     Index(usize),
+    /// `object.*`, `world.*` and `street.*`: classified in the initial shape's frame (see
+    /// [`Selector::from_name`]).
+    Start(StartSel),
+}
+
+/// The directions `object.*`, `world.*` and `street.*` select. Every start shape here is
+/// world-aligned with its first (street) edge on its +z side, so the object, world and street
+/// frames coincide: `street.front` = `world.south` = `object.front` faces +z.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum StartSel {
+    Front,
+    Back,
+    Left,
+    Right,
+    Top,
+    Bottom,
+    /// Every face that is not top or bottom.
+    Side,
 }
 
 impl Selector {
-    /// Esri's selectors; `object.` and `world.` variants classify by the same axes (see rules/README.md).
+    /// Esri's selectors. `object.*` classifies in the initial shape's frame, `world.*` in the
+    /// world's (`south` +z, `north` −z, `east` +x, `west` −x, `up`, `down`), `street.*` by the
+    /// initial shape's first edge, whose outward side is the street (`front`, `back`, `left` and
+    /// `right` as seen from the street).
     pub fn from_name(name: &str) -> Option<Selector> {
-        let bare = name.strip_prefix("object.").or_else(|| name.strip_prefix("world.")).unwrap_or(name);
-        Some(match bare {
+        let start = match name {
+            "object.front" | "world.south" | "street.front" => Some(StartSel::Front),
+            "object.back" | "world.north" | "street.back" => Some(StartSel::Back),
+            "object.left" | "world.west" | "street.left" => Some(StartSel::Left),
+            "object.right" | "world.east" | "street.right" => Some(StartSel::Right),
+            "object.top" | "world.up" => Some(StartSel::Top),
+            "object.bottom" | "world.down" => Some(StartSel::Bottom),
+            "object.side" | "world.side" | "street.side" => Some(StartSel::Side),
+            _ => None,
+        };
+        if let Some(s) = start {
+            return Some(Selector::Start(s));
+        }
+        Some(match name {
             "front" => Selector::Front,
             "back" => Selector::Back,
             "left" => Selector::Left,
@@ -360,6 +417,23 @@ impl Selector {
     }
 }
 
+/// A `comp(f)` selector: a named one (or a literal index), or an expression giving the index.
+#[derive(Clone, Debug, PartialEq)]
+pub enum CompSel {
+    Sel(Selector),
+    Index(Expr),
+}
+
+/// One part of `comp(f)`: `sel : body` (each selected face is a shape) or `sel = body` (all
+/// selected faces form one shape, `combine`). `name` is the selector's text, which `comp.sel` reads.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CompPart {
+    pub sel: CompSel,
+    pub name: std::sync::Arc<str>,
+    pub combine: bool,
+    pub body: Seq,
+}
+
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum RoofKind {
     Gable,
@@ -372,6 +446,15 @@ pub enum RoofKind {
 pub enum OffsetPart {
     Inside,
     Border,
+}
+
+/// One part of `innerRectangle`: the rectangle (`shape`) or the rest (`remainder`); with
+/// `combine` (`=`), all its polygons form one shape, else each is a shape.
+#[derive(Clone, Debug, PartialEq)]
+pub struct InnerPart {
+    pub remainder: bool,
+    pub combine: bool,
+    pub body: Seq,
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -438,7 +521,7 @@ pub enum Op {
         items: Vec<SplitItem>,
     },
     Comp {
-        parts: Vec<(Selector, Seq)>,
+        parts: Vec<CompPart>,
     },
     /// `parts` is `None` for a bare `offset(d)`, which keeps inside and border together;
     /// `keep` is the part `offset(d, inside|border)` keeps.
@@ -478,6 +561,15 @@ pub enum Op {
     /// An operation that only changes appearance or topology (textures, UVs, normals, clean-up):
     /// parsed and skipped, with one note per kind.
     Ignored(&'static str),
+    /// `innerRectangle(scope|edge) { shape : A | remainder : B }` (`combine` for `=`), or the
+    /// deprecated `innerRect`, which keeps only the rectangles (`parts` is `None`).
+    InnerRect {
+        edge: bool,
+        parts: Option<Vec<InnerPart>>,
+    },
+    /// A CGA operation this engine does not implement: the file loads (its parts' successors are
+    /// resolved like any others), and a derivation that reaches it stops with `message` here.
+    Unsupported { message: String, parts: Vec<Seq> },
 }
 
 /// Reference from a successor to the rule it invokes; filled in by the checker.
@@ -591,6 +683,8 @@ pub struct Unit {
     pub rules: HashMap<String, Vec<(usize, usize)>>,
     /// Import prefix → the imported file's unit.
     pub prefixes: Vec<(String, usize)>,
+    /// The folder of the unit's file: its imports and `i()` assets resolve from here.
+    pub dir: std::path::PathBuf,
 }
 
 #[derive(Clone, Debug, Default, PartialEq)]

@@ -122,6 +122,7 @@ pub fn start_vars<'a>(start: &'a (super::geom::Scope, Geometry), shape: StartSha
         split_total: 1.0,
         comp_index: 0.0,
         comp_total: 1.0,
+        comp_sel: "",
         color: crate::model::DEFAULT_COLOR,
         initial_origin: start.0.origin.to_array(),
         initial_name: shape.name(),
@@ -133,7 +134,7 @@ pub fn start_vars<'a>(start: &'a (super::geom::Scope, Geometry), shape: StartSha
 fn dependency_order(file: &File) -> Result<Vec<usize>, Diag> {
     fn collect(e: &Expr, file: &File, out: &mut Vec<usize>, seen_funcs: &mut Vec<bool>) {
         match &e.kind {
-            ExprKind::Lit(_) => {}
+            ExprKind::Lit(_) | ExprKind::Unsupported(_) => {}
             ExprKind::Name(_, Var::Attr(i) | Var::Const(i)) => out.push(*i),
             ExprKind::Name(_, Var::Func(f)) | ExprKind::Call(_, Callee::User(f), _) if !seen_funcs[*f] => {
                 seen_funcs[*f] = true;
@@ -246,7 +247,7 @@ struct Scope<'a> {
 /// Resolves names and functions in `e`; returns false (with diagnostics) if any is unknown.
 fn resolve_expr(e: &mut Expr, scope: &Scope, diags: &mut Vec<Diag>) -> bool {
     match &mut e.kind {
-        ExprKind::Lit(_) => true,
+        ExprKind::Lit(_) | ExprKind::Unsupported(_) => true,
         ExprKind::Name(name, var) => {
             if let Some(i) = scope.params.iter().position(|p| p == name) {
                 *var = Var::Param(i);
@@ -374,19 +375,17 @@ impl RuleCtx<'_, '_> {
                         continue;
                     }
                     *target = match self.rules.get(name.as_str()) {
-                        None if args.is_empty() => {
-                            let message = format!("undefined rule `{name}`: a leaf shape (`{name}.` says so)");
+                        // As in CityEngine, an undefined rule (with or without arguments) is a leaf.
+                        None => {
+                            let message = if args.is_empty() {
+                                format!("undefined rule `{name}`: a leaf shape (`{name}.` says so)")
+                            } else {
+                                format!("undefined rule `{name}` with {} argument(s): a leaf shape", args.len())
+                            };
                             if !self.notes.iter().any(|n| n.message == message) {
                                 self.notes.push(Diag::new(message, item.span.clone()));
                             }
                             Target::Terminal
-                        }
-                        None => {
-                            self.diags.push(
-                                Diag::new(format!("unknown rule `{name}`"), item.span.clone())
-                                    .expected("a defined rule (a terminal takes no arguments)"),
-                            );
-                            Target::Unresolved
                         }
                         Some(overloads) => match overloads.iter().find(|(arity, _)| *arity == args.len()) {
                             Some(&(_, i)) => Target::Rule(i),
@@ -434,8 +433,11 @@ impl RuleCtx<'_, '_> {
             }
             Op::Split { items, .. } => self.split_items(items),
             Op::Comp { parts } => {
-                for (_, seq) in parts {
-                    self.seq(seq);
+                for part in parts {
+                    if let CompSel::Index(e) = &mut part.sel {
+                        self.expr(e);
+                    }
+                    self.seq(&mut part.body);
                 }
             }
             Op::Offset { distance, parts, .. } => {
@@ -473,6 +475,8 @@ impl RuleCtx<'_, '_> {
                     }
                 }
             }
+            Op::Unsupported { parts, .. } => parts.iter_mut().for_each(|seq| self.seq(seq)),
+            Op::InnerRect { parts, .. } => parts.iter_mut().flatten().for_each(|p| self.seq(&mut p.body)),
             Op::Center(_) | Op::AlignScopeToAxes | Op::Ignored(_) => {}
         }
     }

@@ -4,13 +4,12 @@
 use super::ast::*;
 use super::diag::Diag;
 use super::eval::{self, Env, ShapeVars};
-use super::geom::{fit, Geometry, Scope};
+use super::geom::{self, fit, Geometry, Scope};
 use super::ops::{self, Entry, FaceClass, SizeSpec};
 use super::rng::{mix64, Rng};
 use super::{Limits, ParamValues, RuleSet, StartShape, Value};
 use crate::model::{Model, DEFAULT_COLOR};
 use glam::{DMat3, DVec3};
-use std::path::{Component, Path, PathBuf};
 use std::rc::Rc;
 use std::sync::Arc;
 
@@ -28,6 +27,8 @@ struct Shape {
     children: u64,
     split: (f64, f64),
     comp: (f64, f64),
+    /// The selector text of the `comp` part that made this shape (`comp.sel`).
+    comp_sel: Option<Arc<str>>,
     /// Values of every declaration as this shape sees them (`set` changes them for its subtree).
     attrs: Rc<Vec<Value>>,
 }
@@ -41,6 +42,7 @@ impl Shape {
             split_total: self.split.1,
             comp_index: self.comp.0,
             comp_total: self.comp.1,
+            comp_sel: self.comp_sel.as_deref().unwrap_or(""),
             color: self.color,
             initial_origin: initial.origin,
             initial_name: initial.name,
@@ -129,6 +131,7 @@ pub fn run(
         children: 0,
         split: (0.0, 1.0),
         comp: (0.0, 1.0),
+        comp_sel: None,
         attrs: Rc::new(decls),
     };
     let mut it = Interp { rs, initial, limits, model: Model::new(), shapes: 1, stack: Vec::new() };
@@ -181,46 +184,11 @@ fn parse_hex(s: &str) -> Option<[f32; 3]> {
     Some([c(0)?, c(2)?, c(4)?])
 }
 
-/// Why an asset inserts nothing: a path that would leave the rule file's folder is refused (an
-/// error); one that is absent or unreadable is missing (a warning, as in CityEngine).
+/// Why an asset inserts nothing: a path that would leave the main rule file's folder is refused
+/// (an error); one that is absent or unreadable is missing (a warning, as in CityEngine).
 enum AssetError {
     Refused(String),
     Missing(String),
-}
-
-/// Resolves an asset path inside `base`, refusing paths that leave it. Absolute paths name
-/// CityEngine workspace files, which this engine has no workspace to resolve: they are missing.
-fn confine(base: &Path, rel: &str) -> Result<PathBuf, AssetError> {
-    let p = Path::new(rel);
-    let mut depth = 0i32;
-    for c in p.components() {
-        match c {
-            Component::Normal(_) => depth += 1,
-            Component::CurDir => {}
-            Component::ParentDir => {
-                depth -= 1;
-                if depth < 0 {
-                    return Err(AssetError::Refused(format!("asset path \"{rel}\" leaves the rule file's folder")));
-                }
-            }
-            Component::RootDir | Component::Prefix(_) => {
-                return Err(AssetError::Missing(format!(
-                    "asset \"{rel}\" is a workspace path; asset paths are relative to the rule file's folder: nothing inserted"
-                )))
-            }
-        }
-    }
-    let full = base.join(p);
-    let canonical = full.canonicalize().map_err(|e| {
-        AssetError::Missing(format!("cannot open asset \"{rel}\" ({}): {e}; nothing inserted", full.display()))
-    })?;
-    let root = base.canonicalize().unwrap_or_else(|_| base.to_path_buf());
-    if !canonical.starts_with(&root) {
-        return Err(AssetError::Refused(format!(
-            "asset path \"{rel}\" leaves the rule file's folder (through a link)"
-        )));
-    }
-    Ok(canonical)
 }
 
 impl<'a> Interp<'a> {
@@ -456,15 +424,42 @@ impl<'a> Interp<'a> {
                 return Ok(true);
             }
             Op::Comp { parts } => {
-                let faces = ops::comp_faces(&shape.scope, &shape.geom);
+                let with_border =
+                    parts.iter().any(|p| matches!(p.sel, CompSel::Sel(Selector::Inside | Selector::Border)));
+                // Expression selectors give face indices (negative or fractional ones select nothing).
+                let mut indices = Vec::with_capacity(parts.len());
+                for p in parts {
+                    indices.push(match &p.sel {
+                        CompSel::Index(e) => {
+                            let i = self.number(e, shape, frame)?;
+                            (i >= 0.0 && i.fract() == 0.0).then_some(i as usize)
+                        }
+                        CompSel::Sel(_) => None,
+                    });
+                }
+                let faces = ops::comp_faces(&shape.scope, &shape.geom, with_border);
                 let total = faces.len() as f64;
+                // Faces for `sel = ...` parts, gathered into one shape each after the loop.
+                let mut combined: Vec<Option<(f64, Scope, Vec<geom::Poly>)>> = vec![None; parts.len()];
                 for (index, (class, (scope, g))) in faces.into_iter().enumerate() {
                     let vertical = !matches!(class.kind, FaceClass::Top | FaceClass::Bottom);
-                    let chosen = parts.iter().find(|(sel, _)| match sel {
-                        Selector::Index(i) => *i == index,
+                    let chosen = parts.iter().zip(&indices).position(|(p, at)| match p.sel {
+                        CompSel::Index(_) => *at == Some(index),
+                        CompSel::Sel(sel) => match sel {
+                        Selector::Index(i) => i == index,
                         Selector::Aslant => class.aslant,
                         Selector::Nutant => class.aslant && class.kind == FaceClass::Bottom,
-                        Selector::Inside | Selector::Border => false,
+                        Selector::Inside => !class.border,
+                        Selector::Border => class.border,
+                        Selector::Start(s) => match s {
+                            StartSel::Front => class.world == FaceClass::Front,
+                            StartSel::Back => class.world == FaceClass::Back,
+                            StartSel::Left => class.world == FaceClass::Left,
+                            StartSel::Right => class.world == FaceClass::Right,
+                            StartSel::Top => class.world == FaceClass::Top,
+                            StartSel::Bottom => class.world == FaceClass::Bottom,
+                            StartSel::Side => !matches!(class.world, FaceClass::Top | FaceClass::Bottom),
+                        },
                         Selector::Front => class.kind == FaceClass::Front,
                         Selector::Back => class.kind == FaceClass::Back,
                         Selector::Left => class.kind == FaceClass::Left,
@@ -475,13 +470,60 @@ impl<'a> Interp<'a> {
                         Selector::Vertical => vertical,
                         Selector::Horizontal => !vertical,
                         Selector::All => true,
+                        },
                     });
-                    if let Some((_, seq)) = chosen {
+                    let Some(k) = chosen else { continue };
+                    let part = &parts[k];
+                    if part.combine {
+                        let entry = combined[k].get_or_insert_with(|| (index as f64, scope, Vec::new()));
+                        entry.2.extend(g.world(&scope));
+                        continue;
+                    }
+                    let mut child = shape.child();
+                    child.scope = scope;
+                    child.geom = Rc::new(g);
+                    child.comp = (index as f64, total);
+                    child.comp_sel = Some(part.name.clone());
+                    self.part(&part.body, child, frame, span)?;
+                }
+                for (part, faces) in parts.iter().zip(combined) {
+                    let Some((index, first, polys)) = faces else { continue };
+                    let (scope, g) = fit(polys, first.axes, false, first.origin);
+                    let mut child = shape.child();
+                    child.scope = scope;
+                    child.geom = Rc::new(g);
+                    child.comp = (index, total);
+                    child.comp_sel = Some(part.name.clone());
+                    self.part(&part.body, child, frame, span)?;
+                }
+                return Ok(true);
+            }
+            Op::InnerRect { edge, parts } => {
+                let faces = shape.geom.world(&shape.scope);
+                let found = super::inner_rect::inner_rectangles(&shape.scope, &faces, *edge);
+                let axes = shape.scope.axes;
+                let Some(parts) = parts else {
+                    let rects: Vec<_> = found.into_iter().filter_map(|(r, _)| r).collect();
+                    let (scope, g) = fit(rects, axes, false, shape.scope.origin);
+                    shape.scope = scope;
+                    shape.geom = Rc::new(g);
+                    return Ok(false);
+                };
+                let (mut rects, mut rests) = (Vec::new(), Vec::new());
+                for (r, rest) in found {
+                    rects.extend(r);
+                    rests.extend(rest);
+                }
+                for part in parts {
+                    let polys = if part.remainder { &rests } else { &rects };
+                    let groups: Vec<Vec<_>> =
+                        if part.combine { vec![polys.clone()] } else { polys.iter().map(|p| vec![p.clone()]).collect() };
+                    for group in groups.into_iter().filter(|g| !g.is_empty()) {
+                        let (scope, g) = fit(group, axes, false, shape.scope.origin);
                         let mut child = shape.child();
                         child.scope = scope;
                         child.geom = Rc::new(g);
-                        child.comp = (index as f64, total);
-                        self.part(seq, child, frame, span)?;
+                        self.part(&part.body, child, frame, span)?;
                     }
                 }
                 return Ok(true);
@@ -603,7 +645,12 @@ impl<'a> Interp<'a> {
                     v.push(self.number(e, shape, frame)?);
                 }
                 let (size, g) = ops::primitive(*kind, &v, shape.scope.size).map_err(|m| fail(self, m))?;
-                shape.scope.size = size;
+                for k in 0..3 {
+                    if size[k] < 0.0 {
+                        shape.scope.origin += shape.scope.axes[k] * size[k];
+                    }
+                }
+                shape.scope.size = size.abs();
                 shape.geom = Rc::new(g);
             }
             Op::Set(target, e) => {
@@ -637,6 +684,12 @@ impl<'a> Interp<'a> {
                 }
             }
             Op::Ignored(_) => {}
+            Op::Unsupported { message, .. } => {
+                return Err(self.err(
+                    frame.rule,
+                    Diag::new(message.clone(), span.clone()).note("see rules/README.md for the operations it implements"),
+                ))
+            }
             Op::Scale(args) => {
                 let mut size = shape.scope.size;
                 for (k, a) in args.iter().enumerate() {
@@ -672,7 +725,7 @@ impl<'a> Interp<'a> {
                 let name = self.string(e, shape, frame)?;
                 let (g, natural) = match super::primitives::get(&name) {
                     Some(g) => (Arc::new(g.clone()), DVec3::ONE),
-                    None => match self.asset(&name) {
+                    None => match self.asset(&name, frame.rule) {
                         Ok(asset) => (Arc::new(asset.0.clone()), asset.1),
                         Err(AssetError::Refused(m)) => return Err(fail(self, m)),
                         Err(AssetError::Missing(m)) => {
@@ -704,8 +757,21 @@ impl<'a> Interp<'a> {
         Ok(false)
     }
 
-    fn asset(&self, rel: &str) -> Result<Arc<(Geometry, DVec3)>, AssetError> {
-        let path = confine(&self.rs.base_dir, rel)?;
+    /// Loads asset `rel`, named in rule `rule`: relative to that rule's file, as CityEngine does.
+    fn asset(&self, rel: &str, rule: usize) -> Result<Arc<(Geometry, DVec3)>, AssetError> {
+        let dir = &self.rs.file.units[self.rs.file.rules[rule].unit].dir;
+        let path = super::resolve_in_tree(&self.rs.base_dir, dir, rel).map_err(|e| match e {
+            super::TreePathError::Outside => {
+                AssetError::Refused(format!("asset path \"{rel}\" leaves the main rule file's folder"))
+            }
+            super::TreePathError::Missing if rel.starts_with('/') => AssetError::Missing(format!(
+                "asset \"{rel}\" is a workspace path found nowhere in the main rule file's folder tree; nothing inserted"
+            )),
+            super::TreePathError::Missing => AssetError::Missing(format!(
+                "cannot open asset \"{rel}\" (relative to {}); nothing inserted",
+                dir.display()
+            )),
+        })?;
         let mut cache = self.rs.assets.lock().unwrap_or_else(|p| p.into_inner());
         if let Some(hit) = cache.get(&path) {
             return hit.clone().map_err(AssetError::Missing);

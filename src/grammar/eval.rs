@@ -21,6 +21,7 @@ pub struct ShapeVars<'a> {
     pub split_total: f64,
     pub comp_index: f64,
     pub comp_total: f64,
+    pub comp_sel: &'a str,
     pub color: [f32; 3],
     pub initial_origin: [f64; 3],
     pub initial_name: &'a str,
@@ -82,6 +83,7 @@ fn type_error(e: &Expr, want: &str, got: &Value) -> Diag {
 pub fn eval(e: &Expr, env: &Env, rng: &mut Rng) -> Result<Value, Diag> {
     match &e.kind {
         ExprKind::Lit(l) => Ok(lit_value(l)),
+        ExprKind::Unsupported(message) => Err(Diag::new(message.clone(), e.span.clone())),
         ExprKind::Name(name, var) => match var {
             Var::Attr(i) | Var::Const(i) => env.decls.get(*i).cloned().ok_or_else(|| {
                 Diag::new(format!("`{name}` is used before it is declared"), e.span.clone())
@@ -192,6 +194,9 @@ fn builtin(b: Builtin, s: &ShapeVars) -> Value {
         Builtin::GeometryEdges => s.geom.polys.iter().map(Vec::len).sum::<usize>() as f64,
         Builtin::GeometryFaces => s.geom.polys.len() as f64,
         Builtin::GeometryConcave => return Value::Bool(s.geom.world(sc).iter().any(|p| concave(p))),
+        Builtin::GeometryHoles => 0.0,
+        Builtin::GeometryVolume => volume(s),
+        Builtin::CompSel => return Value::Str(Arc::from(s.comp_sel)),
         Builtin::InitialOriginX => s.initial_origin[0],
         Builtin::InitialOriginY => s.initial_origin[1],
         Builtin::InitialOriginZ => s.initial_origin[2],
@@ -218,6 +223,32 @@ fn concave(p: &[glam::DVec3]) -> bool {
 }
 
 /// Area of the faces `selector` picks (all faces without one), classified by world y like `comp(f)`.
+/// The volume a closed mass encloses (divergence theorem over its fanned faces); 0 when open.
+fn volume(s: &ShapeVars) -> f64 {
+    if !s.geom.closed {
+        return 0.0;
+    }
+    let six_v: f64 = s
+        .geom
+        .world(s.scope)
+        .iter()
+        .flat_map(|p| (1..p.len().saturating_sub(1)).map(move |i| p[0].dot(p[i].cross(p[i + 1]))))
+        .sum();
+    (six_v / 6.0).abs()
+}
+
+/// The steepest face's slope against the horizontal, in degrees (0 for a flat lot, 90 for a wall).
+fn max_slope(s: &ShapeVars) -> f64 {
+    s.geom
+        .world(s.scope)
+        .iter()
+        .filter_map(|p| {
+            let n = newell(p);
+            (n.length() > 1e-12).then(|| n.normalize().y.abs().clamp(0.0, 1.0).acos().to_degrees())
+        })
+        .fold(0.0, f64::max)
+}
+
 fn area(s: &ShapeVars, selector: Option<&str>) -> f64 {
     s.geom
         .world(s.scope)
@@ -260,6 +291,14 @@ fn call_builtin(func: Func, args: &[Expr], e: &Expr, env: &Env, rng: &mut Rng) -
     let str_value = |s: String| Ok(Value::Str(Arc::from(s)));
     match func {
         Func::AreaOf => return Ok(Value::Num(area(env.shape, word(0)))),
+        Func::Volume => return Ok(Value::Num(volume(env.shape))),
+        Func::Angle => {
+            return match word(0) {
+                Some("maxSlope") => Ok(Value::Num(max_slope(env.shape))),
+                _ => Err(Diag::new("`geometry.angle` is implemented for `maxSlope` only", e.span.clone())
+                    .expected("`geometry.angle(maxSlope)`")),
+            }
+        }
         Func::IsRectangular => {
             let tol = if args.is_empty() { 15.0 } else { number(0, rng)? };
             let world = env.shape.geom.world(env.shape.scope);
@@ -327,6 +366,14 @@ fn call_builtin(func: Func, args: &[Expr], e: &Expr, env: &Env, rng: &mut Rng) -
                 None => Err(Diag::new(format!("list index {i} outside a list of {}", items.len()), e.span.clone())),
             };
         }
+        Func::ListRange => {
+            let list = text(0, rng)?;
+            let items = list_items(&list);
+            let clamp = |x: f64| x.clamp(0.0, items.len() as f64) as usize;
+            let (from, to) = (clamp(number(1, rng)?), clamp(number(2, rng)?));
+            let picked: String = items[from..to.max(from)].iter().map(|item| format!("{item};")).collect();
+            return str_value(picked);
+        }
         Func::ListRandom => {
             let list = text(0, rng)?;
             let items = list_items(&list);
@@ -352,6 +399,10 @@ fn call_builtin(func: Func, args: &[Expr], e: &Expr, env: &Env, rng: &mut Rng) -
         }
         // No asset library is searched: a file pattern matches nothing, so `i` of it inserts nothing.
         Func::FileRandom => {
+            text(0, rng)?;
+            return str_value(String::new());
+        }
+        Func::FileSearch => {
             text(0, rng)?;
             return str_value(String::new());
         }

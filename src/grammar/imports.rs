@@ -24,7 +24,7 @@ pub const MAX_IMPORTS: usize = 256;
 pub fn resolve(main: File, path: &Path, base_dir: &Path, sources: &mut Sources, diags: &mut Vec<Diag>) -> File {
     let out = File { start_shapes: main.start_shapes.clone(), start_rule: main.start_rule, ..File::default() };
     let stack = vec![path.canonicalize().unwrap_or_else(|_| path.to_owned())];
-    let mut m = Merger { out, alias: Vec::new(), sources, diags, stack, files: 0 };
+    let mut m = Merger { out, alias: Vec::new(), sources, diags, stack, files: 0, root: base_dir.to_owned() };
     m.unit(main, base_dir);
     m.finish()
 }
@@ -38,6 +38,8 @@ struct Merger<'a> {
     /// The files being imported, outermost first (an import cycle is an error).
     stack: Vec<PathBuf>,
     files: usize,
+    /// The main rule file's folder: imports may not leave it.
+    root: PathBuf,
 }
 
 /// Adds overload `(arity, index)` unless that arity is there; returns whether it was added.
@@ -55,7 +57,7 @@ impl Merger<'_> {
         let id = self.out.units.len();
         let File { decls, funcs, imports, rules, notes, .. } = file;
         self.out.notes.extend(notes);
-        let mut unit = Unit::default();
+        let mut unit = Unit { dir: dir.to_owned(), ..Unit::default() };
         for mut d in decls {
             d.unit = id;
             if unit.decls.insert(d.name.clone(), (self.out.decls.len(), d.is_const)).is_some() {
@@ -101,17 +103,18 @@ impl Merger<'_> {
     /// Reads, parses and links one `import` of unit `parent`.
     fn import(&mut self, parent: usize, import: Import, dir: &Path) {
         let error = |message: String| Diag::new(message, import.span.clone());
-        // A leading `/` names a CityEngine workspace path: tried against every folder above.
-        let rel = import.path.trim_start_matches('/');
-        let found = if import.path.starts_with('/') {
-            dir.ancestors().map(|a| a.join(rel)).find(|p| p.is_file())
-        } else {
-            Some(dir.join(rel)).filter(|p| p.is_file())
-        };
-        let Some(path) = found else {
-            let message = format!("cannot import \"{}\": no such file next to this rule file", import.path);
-            self.diags.push(error(message).expected("the path of a rule file"));
-            return;
+        let path = match super::resolve_in_tree(&self.root, dir, &import.path) {
+            Ok(p) => p,
+            Err(super::TreePathError::Missing) => {
+                let message = format!("cannot import \"{}\": no such file next to this rule file", import.path);
+                self.diags.push(error(message).expected("the path of a rule file"));
+                return;
+            }
+            Err(super::TreePathError::Outside) => {
+                let message = format!("cannot import \"{}\": it leaves the main rule file's folder", import.path);
+                self.diags.push(error(message).expected("a rule file in the main rule file's folder tree"));
+                return;
+            }
         };
         let canonical = path.canonicalize().unwrap_or_else(|_| path.clone());
         if self.stack.contains(&canonical) {
@@ -124,17 +127,17 @@ impl Merger<'_> {
             return;
         }
         // As the importing file: a regular file within the size limit (not a FIFO or /dev/zero).
-        let text = crate::files::read_regular(&path, super::MAX_RULE_FILE_BYTES)
-            .map_err(|e| e.to_string())
-            .and_then(|bytes| String::from_utf8(bytes).map_err(|e| format!("{}: {e}", path.display())));
-        let text = match text {
-            Ok(t) => t,
+        let (text, legacy) = match crate::files::read_regular(&path, super::MAX_RULE_FILE_BYTES) {
+            Ok(bytes) => super::decode_rule_text(bytes),
             Err(e) => {
                 self.diags.push(error(format!("cannot read imported file {e}")));
                 return;
             }
         };
         let base = self.sources.add(&path.display().to_string(), &text);
+        if legacy && !self.out.notes.iter().any(|n| n.message == super::LEGACY_ENCODING_NOTE) {
+            self.out.notes.push(Diag::new(super::LEGACY_ENCODING_NOTE, base..base));
+        }
         // The limit holds for all files together: 256 imports of 8 MiB would parse 2 GiB.
         if base + text.len() > super::MAX_RULE_FILE_BYTES as usize {
             let limit = super::MAX_RULE_FILE_BYTES;

@@ -11,6 +11,7 @@ mod diag;
 mod eval;
 mod geom;
 mod imports;
+mod inner_rect;
 mod lexer;
 mod ops;
 mod parser;
@@ -215,6 +216,96 @@ impl GrammarError {
     }
 }
 
+/// Why a path a rule file names (an import or an asset) resolves to no file.
+#[derive(Debug)]
+enum TreePathError {
+    /// It would leave the folder tree of the main rule file.
+    Outside,
+    /// Nothing is there.
+    Missing,
+}
+
+/// Resolves `rel`, named by a file in folder `dir`, within `root` (the main rule file's folder)
+/// as CityEngine resolves paths in a project: relative paths start at `dir`; a leading `/` names
+/// a workspace path, tried against `dir` and each folder above it up to `root`. Nothing outside
+/// `root` is reached, by `..`, an absolute path or a link.
+fn resolve_in_tree(root: &Path, dir: &Path, rel: &str) -> Result<PathBuf, TreePathError> {
+    use std::path::Component;
+    let here = |p: &Path| if p.as_os_str().is_empty() { Path::new(".").to_path_buf() } else { p.to_path_buf() };
+    let (root, dir) = (here(root), here(dir));
+    let canonical_root = root.canonicalize().map_err(|_| TreePathError::Missing)?;
+    let inside = |p: &Path| -> Result<PathBuf, TreePathError> {
+        let c = p.canonicalize().map_err(|_| TreePathError::Missing)?;
+        if !c.starts_with(&canonical_root) {
+            return Err(TreePathError::Outside);
+        }
+        if !c.is_file() {
+            return Err(TreePathError::Missing);
+        }
+        Ok(c)
+    };
+    let dir = dir.canonicalize().map_err(|_| TreePathError::Missing)?;
+    if !dir.starts_with(&canonical_root) {
+        return Err(TreePathError::Outside);
+    }
+    if let Some(workspace) = rel.strip_prefix('/') {
+        if Path::new(workspace).components().any(|c| !matches!(c, Component::Normal(_) | Component::CurDir)) {
+            return Err(TreePathError::Outside);
+        }
+        let mut missing = TreePathError::Missing;
+        for folder in dir.ancestors().take_while(|a| a.starts_with(&canonical_root)) {
+            match inside(&folder.join(workspace)) {
+                Ok(p) => return Ok(p),
+                Err(TreePathError::Outside) => missing = TreePathError::Outside,
+                Err(TreePathError::Missing) => {}
+            }
+        }
+        return Err(missing);
+    }
+    // Lexically first, so `a/../../x` is refused even where `a` does not exist.
+    let mut depth = dir.strip_prefix(&canonical_root).map(|d| d.components().count()).unwrap_or(0) as i64;
+    for c in Path::new(rel).components() {
+        match c {
+            Component::Normal(_) => depth += 1,
+            Component::CurDir => {}
+            Component::ParentDir => {
+                depth -= 1;
+                if depth < 0 {
+                    return Err(TreePathError::Outside);
+                }
+            }
+            Component::RootDir | Component::Prefix(_) => return Err(TreePathError::Outside),
+        }
+    }
+    inside(&dir.join(rel))
+}
+
+const LEGACY_ENCODING_NOTE: &str = "the file is not UTF-8: read as Windows-1252 (Latin-1), as older CityEngine versions wrote it";
+
+/// The text of a rule file: UTF-8, or else (files older CityEngine versions saved in the system's
+/// 8-bit code page) Windows-1252, which maps every byte to a character, so this never fails.
+/// Returns whether the legacy encoding was used.
+fn decode_rule_text(bytes: Vec<u8>) -> (String, bool) {
+    match String::from_utf8(bytes) {
+        Ok(text) => (text, false),
+        Err(e) => (e.into_bytes().iter().map(|&b| windows_1252(b)).collect(), true),
+    }
+}
+
+/// One byte of Windows-1252; the five bytes it leaves undefined map to the C1 controls as in Latin-1.
+fn windows_1252(b: u8) -> char {
+    const HIGH: [char; 32] = [
+        '\u{20ac}', '\u{81}', '\u{201a}', '\u{192}', '\u{201e}', '\u{2026}', '\u{2020}', '\u{2021}', '\u{2c6}',
+        '\u{2030}', '\u{160}', '\u{2039}', '\u{152}', '\u{8d}', '\u{17d}', '\u{8f}', '\u{90}', '\u{2018}',
+        '\u{2019}', '\u{201c}', '\u{201d}', '\u{2022}', '\u{2013}', '\u{2014}', '\u{2dc}', '\u{2122}', '\u{161}',
+        '\u{203a}', '\u{153}', '\u{9d}', '\u{17e}', '\u{178}',
+    ];
+    match b {
+        0x80..=0x9f => HIGH[usize::from(b - 0x80)],
+        _ => char::from(b),
+    }
+}
+
 /// Loaded assets (normalized geometry and natural size) by canonical path; failures are kept as
 /// their message so a missing asset is reported the same way every time.
 type AssetCache = Mutex<HashMap<PathBuf, Result<Arc<(geom::Geometry, glam::DVec3)>, String>>>;
@@ -244,12 +335,14 @@ impl RuleSet {
     /// asset paths resolve relative to its folder.
     pub fn load(path: &Path) -> Result<RuleSet, GrammarError> {
         let bytes = crate::files::read_regular(path, MAX_RULE_FILE_BYTES).map_err(GrammarError::Read)?;
-        let source = String::from_utf8(bytes).map_err(|e| GrammarError::Io {
-            path: path.to_owned(),
-            source: std::io::Error::new(std::io::ErrorKind::InvalidData, e.utf8_error()),
-        })?;
+        let (source, legacy) = decode_rule_text(bytes);
         let base_dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
-        RuleSet::parse(&source, &path.display().to_string(), &base_dir)
+        let mut rules = RuleSet::parse(&source, &path.display().to_string(), &base_dir)?;
+        if legacy {
+            rules.file.notes.retain(|n| n.message != LEGACY_ENCODING_NOTE);
+            rules.file.notes.insert(0, diag::Diag::new(LEGACY_ENCODING_NOTE, 0..0));
+        }
+        Ok(rules)
     }
 
     pub fn parse(source: &str, file_name: &str, base_dir: &Path) -> Result<RuleSet, GrammarError> {

@@ -23,30 +23,57 @@ fn planar_world(scope: &Scope, g: &Geometry, op: &str) -> Result<(Vec<Poly>, DVe
 
 /// Extrudes every polygon of a planar shape along its normal (or along `dir`, a unit world
 /// axis); the result is a closed mass whose scope's y is the extrusion direction.
+///
+/// A closed mass, or a shape whose faces share no plane (the border ring of a mass's `offset`), is
+/// extruded face by face as CityEngine does: each face along its own normal (or along `dir`), and
+/// the scope keeps its axes.
 pub fn extrude(scope: &Scope, g: &Geometry, dir: Option<DVec3>, h: f64) -> Result<Shaped, String> {
-    let (world, normal) = planar_world(scope, g, "extrude")?;
+    let world = g.world(scope);
+    let common = if g.closed { None } else { plane_normal(&world) };
+    let Some(normal) = common else {
+        let mut out = Vec::with_capacity(world.len() * 6);
+        for p in &world {
+            let nn = newell(p);
+            if nn.length() < 1e-12 {
+                continue;
+            }
+            let normal = nn.normalize();
+            let n = dir.unwrap_or(normal);
+            if n.dot(normal).abs() > 1e-9 {
+                prism(p, normal, n, h, &mut out);
+            }
+        }
+        if out.is_empty() {
+            return Err("`extrude` needs a shape with an area, but this shape has none".to_owned());
+        }
+        return Ok(fit(out, scope.axes, true, scope.origin));
+    };
     let n = dir.unwrap_or(normal);
     if n.dot(normal).abs() < 1e-9 {
         return Err("`extrude` along an axis that lies in the shape's plane makes no volume".to_owned());
     }
+    let mut out = Vec::with_capacity(world.len() * 6);
+    for p in &world {
+        prism(p, normal, n, h, &mut out);
+    }
+    Ok(fit(out, axes_for_normal(n, scope), true, scope.origin))
+}
+
+/// The closed prism that polygon `p` (normal `normal`) sweeps moving `h` along unit `n`.
+fn prism(p: &Poly, normal: DVec3, n: DVec3, h: f64, out: &mut Vec<Poly>) {
     // Growing against the face normal turns the mass inside out unless the winding flips.
     let h_signed = if n.dot(normal) < 0.0 { -h } else { h };
     let up = n * h;
-    let mut out = Vec::with_capacity(world.len() * 6);
-    for p in &world {
-        let mut faces = Vec::with_capacity(p.len() + 2);
-        faces.push(p.iter().rev().copied().collect::<Poly>());
-        faces.push(p.iter().map(|&v| v + up).collect::<Poly>());
-        for i in 0..p.len() {
-            let (a, b) = (p[i], p[(i + 1) % p.len()]);
-            faces.push(vec![a, b, b + up, a + up]);
-        }
-        if h_signed < 0.0 {
-            faces.iter_mut().for_each(|f| f.reverse());
-        }
-        out.extend(faces);
+    let first = out.len();
+    out.push(p.iter().rev().copied().collect::<Poly>());
+    out.push(p.iter().map(|&v| v + up).collect::<Poly>());
+    for i in 0..p.len() {
+        let (a, b) = (p[i], p[(i + 1) % p.len()]);
+        out.push(vec![a, b, b + up, a + up]);
     }
-    Ok(fit(out, axes_for_normal(n, scope), true, scope.origin))
+    if h_signed < 0.0 {
+        out[first..].iter_mut().for_each(|f| f.reverse());
+    }
 }
 
 /// One resolved part of a split: its size kind and value, and which source part it came from.
@@ -166,6 +193,10 @@ const ON_EDGE: f64 = 1e-7;
 pub struct FaceKind {
     pub kind: FaceClass,
     pub aslant: bool,
+    /// The class in the world's axes (the initial shape's frame).
+    pub world: FaceClass,
+    /// Whether one of the face's edges belongs to no other face of the shape (CGA's `border`).
+    pub border: bool,
 }
 
 /// Main directions of faces in their parent's scope.
@@ -181,32 +212,23 @@ pub enum FaceClass {
 
 /// One shape per face: the face's scope has z along its normal, x along its bottom edge (for
 /// horizontal faces, along its first edge) and y up the face.
-pub fn comp_faces(scope: &Scope, g: &Geometry) -> Vec<(FaceKind, Shaped)> {
+/// `border` is computed only `with_border` (it costs a pass over every edge).
+pub fn comp_faces(scope: &Scope, g: &Geometry, with_border: bool) -> Vec<(FaceKind, Shaped)> {
     let up = scope.axes[1];
-    g.world(scope)
+    let world = g.world(scope);
+    let border = if with_border { border_faces(&world) } else { vec![false; world.len()] };
+    world
         .into_iter()
-        .filter_map(|p| {
+        .zip(border)
+        .filter_map(|(p, border)| {
             let nn = newell(&p);
             if nn.length() < 1e-12 {
                 return None;
             }
             let n = nn.normalize();
-            let (nx, ny, nz) = (n.dot(scope.axes[0]), n.dot(up), n.dot(scope.axes[2]));
-            let class = if ny > 0.7 {
-                FaceClass::Top
-            } else if ny < -0.7 {
-                FaceClass::Bottom
-            } else if nz.abs() >= nx.abs() {
-                if nz > 0.0 {
-                    FaceClass::Front
-                } else {
-                    FaceClass::Back
-                }
-            } else if nx > 0.0 {
-                FaceClass::Right
-            } else {
-                FaceClass::Left
-            };
+            let ny = n.dot(up);
+            let class = classify(n, scope.axes);
+            let world_class = classify(n, [DVec3::X, DVec3::Y, DVec3::Z]);
             let tangent_up = up - n * up.dot(n);
             let x = if tangent_up.length_squared() > 1e-6 {
                 tangent_up.normalize().cross(n).normalize()
@@ -221,9 +243,52 @@ pub fn comp_faces(scope: &Scope, g: &Geometry) -> Vec<(FaceKind, Shaped)> {
             };
             let y = n.cross(x);
             let aslant = ny.abs() > 0.01 && ny.abs() < 0.99;
-            Some((FaceKind { kind: class, aslant }, fit(vec![p], [x, y, n], false, scope.origin)))
+            let kind = FaceKind { kind: class, aslant, world: world_class, border };
+            Some((kind, fit(vec![p], [x, y, n], false, scope.origin)))
         })
         .collect()
+}
+
+/// The main direction of normal `n` in the frame `axes`: top or bottom within about 45° of ±y,
+/// otherwise the dominant horizontal axis (front +z, back −z, right +x, left −x).
+fn classify(n: DVec3, axes: [DVec3; 3]) -> FaceClass {
+    let (nx, ny, nz) = (n.dot(axes[0]), n.dot(axes[1]), n.dot(axes[2]));
+    if ny > 0.7 {
+        FaceClass::Top
+    } else if ny < -0.7 {
+        FaceClass::Bottom
+    } else if nz.abs() >= nx.abs() {
+        if nz > 0.0 {
+            FaceClass::Front
+        } else {
+            FaceClass::Back
+        }
+    } else if nx > 0.0 {
+        FaceClass::Right
+    } else {
+        FaceClass::Left
+    }
+}
+
+/// For each polygon, whether one of its edges is used by no other polygon. Vertices are compared
+/// on a 0.1 mm grid, so faces that share an edge up to rounding count as neighbours.
+fn border_faces(polys: &[Poly]) -> Vec<bool> {
+    let key = |v: DVec3| (v * 1e4).round().to_array().map(|c| c as i64);
+    let edge = |a: DVec3, b: DVec3| {
+        let (ka, kb) = (key(a), key(b));
+        if ka <= kb {
+            (ka, kb)
+        } else {
+            (kb, ka)
+        }
+    };
+    let mut uses: std::collections::HashMap<_, u32> = std::collections::HashMap::new();
+    for p in polys {
+        for i in 0..p.len() {
+            *uses.entry(edge(p[i], p[(i + 1) % p.len()])).or_default() += 1;
+        }
+    }
+    polys.iter().map(|p| (0..p.len()).any(|i| uses[&edge(p[i], p[(i + 1) % p.len()])] < 2)).collect()
 }
 
 /// Offsets every polygon of a shape by `d` (negative shrinks), each in its own plane (a mass is
@@ -464,9 +529,11 @@ pub fn align_to_geometry(scope: &Scope, g: &Geometry, face: Option<f64>, edge: E
 /// The geometry and scope size of `primitiveCube(w, h, d)`, `primitiveQuad(w, l)`,
 /// `primitiveDisk(n, r)`, `primitiveCylinder(n, r, h)`, `primitiveCone(n, r, h)`,
 /// `primitiveSphere(nx, ny, r)`; without sizes the primitive fills the current scope.
+/// A negative size grows the primitive the other way along that axis: the returned size may be
+/// negative, and the caller moves the scope's origin by it.
 pub fn primitive(kind: Primitive, args: &[f64], size: DVec3) -> Result<(DVec3, Geometry), String> {
-    if args.iter().any(|a| *a < 0.0) {
-        return Err(format!("primitive sizes must be >= 0, got {args:?}"));
+    if args.iter().any(|a| !a.is_finite()) {
+        return Err(format!("primitive sizes must be finite, got {args:?}"));
     }
     let unit_square =
         || vec![DVec3::new(0., 0., 1.), DVec3::new(1., 0., 1.), DVec3::new(1., 0., 0.), DVec3::new(0., 0., 0.)];

@@ -428,7 +428,13 @@ impl<'a> Parser<'a> {
         }
         let ui = std::mem::take(&mut self.pending_ui);
         if self.style.is_none() {
-            self.file.decls.push(AttrDecl { name, value, range, is_const, ui, span: name_span, unit: 0 });
+            if let ExprKind::Unsupported(_) = value.kind {
+                // Evaluated only where read, as a function: a file that never reads it derives.
+                let span = name_span.start..value.span.end;
+                self.file.funcs.push(FuncDecl { name, params: Vec::new(), body: value, span, unit: 0 });
+            } else {
+                self.file.decls.push(AttrDecl { name, value, range, is_const, ui, span: name_span, unit: 0 });
+            }
         }
         Ok(())
     }
@@ -625,11 +631,8 @@ impl<'a> Parser<'a> {
                 return Ok(Item { kind: ItemKind::Op(Op::Ignored(kind.label())), span: call_span });
             }
             if UNSUPPORTED_OPS.contains(&name.as_str()) {
-                return Err(Diag::new(
-                    format!("`{name}` is a CGA operation this engine does not implement"),
-                    call_span,
-                )
-                .note("see rules/README.md for the operations it implements"));
+                let message = format!("`{name}` is a CGA operation this engine does not implement");
+                return self.unsupported(message, call_span);
             }
             let mut exprs = Vec::new();
             for a in args {
@@ -697,17 +700,14 @@ impl<'a> Parser<'a> {
             },
             "split" => {
                 let axis = match word_arg(&args[0]).as_deref() {
-                    Some("x") => Axis::X,
-                    Some("y") => Axis::Y,
-                    Some("z") => Axis::Z,
-                    Some("u" | "v") => {
-                        return Err(Diag::new(
-                            "`split(u|v)` splits in texture space, which this engine does not have",
-                            args[0].expr.span.clone(),
-                        )
-                        .expected("`x`, `y` or `z`"))
+                    Some("x") => Some(Axis::X),
+                    Some("y") => Some(Axis::Y),
+                    Some("z") => Some(Axis::Z),
+                    Some("u" | "v") => None,
+                    _ => {
+                        return Err(Diag::new("bad split axis", args[0].expr.span.clone())
+                            .expected("`x`, `y`, `z`, `u` or `v`"))
                     }
-                    _ => return Err(Diag::new("bad split axis", args[0].expr.span.clone()).expected("`x`, `y` or `z`")),
                 };
                 for a in &args[1..] {
                     match word_arg(a).as_deref() {
@@ -737,25 +737,73 @@ impl<'a> Parser<'a> {
                     items = vec![SplitItem::Repeat(items, open.start..star.end)];
                 }
                 let _ = close;
-                Op::Split { axis, items }
+                match axis {
+                    Some(axis) => Op::Split { axis, items },
+                    None => {
+                        let mut parts = Vec::new();
+                        collect_split_bodies(items, &mut parts);
+                        let message = "`split(u|v)` splits in texture space, which this engine does not have".to_owned();
+                        Op::Unsupported { message, parts }
+                    }
+                }
             }
             "comp" => {
                 let kind = word_arg(&args[0]);
                 match kind.as_deref() {
                     Some("f") => Op::Comp { parts: self.comp_parts()? },
-                    Some(k @ ("e" | "v")) => {
-                        let what = if k == "e" { "edges" } else { "vertices" };
-                        return Err(Diag::new(
-                            format!("`comp({k})` ({what}) is a CGA operation this engine does not support"),
-                            call_span,
-                        )
-                        .expected("`comp(f)`: this engine models faces only"));
+                    Some(k @ ("e" | "v" | "fe" | "g" | "m" | "h")) => {
+                        let what = match k {
+                            "e" => "edges",
+                            "v" => "vertices",
+                            "fe" => "face edges",
+                            "g" => "groups",
+                            "m" => "materials",
+                            _ => "holes",
+                        };
+                        let message = format!(
+                            "`comp({k})` ({what}) is a CGA operation this engine does not support: it models faces only"
+                        );
+                        return self.unsupported(message, call_span);
                     }
                     _ => {
                         return Err(Diag::new("unsupported component type", args[0].expr.span.clone())
                             .expected("`f` (faces), `e` (edges) or `v` (vertices)"))
                     }
                 }
+            }
+            "innerRect" => Op::InnerRect { edge: false, parts: None },
+            "innerRectangle" => {
+                let edge = match word_arg(&args[0]).as_deref() {
+                    Some("scope") => false,
+                    Some("edge") => true,
+                    _ => {
+                        return Err(Diag::new("bad alignment for `innerRectangle`", args[0].expr.span.clone())
+                            .expected("`scope` or `edge`"))
+                    }
+                };
+                self.expect(&Tok::LBrace, "after `innerRectangle(...)`")?;
+                let mut parts = Vec::new();
+                loop {
+                    let (sel, sel_span) = self.ident("`shape` or `remainder`")?;
+                    let remainder = match sel.as_str() {
+                        "shape" => false,
+                        "remainder" => true,
+                        _ => {
+                            return Err(Diag::new(format!("unknown innerRectangle selector `{sel}`"), sel_span)
+                                .expected("`shape` or `remainder`"))
+                        }
+                    };
+                    let combine = self.eat(&Tok::Assign);
+                    if !combine {
+                        self.expect(&Tok::Colon, "after the selector")?;
+                    }
+                    parts.push(InnerPart { remainder, combine, body: self.seq()? });
+                    if !self.eat(&Tok::Pipe) {
+                        break;
+                    }
+                }
+                self.expect(&Tok::RBrace, "to close `innerRectangle`")?;
+                Op::InnerRect { edge, parts: Some(parts) }
             }
             "offset" => {
                 let distance = abs(&args[0], "distance")?;
@@ -886,7 +934,9 @@ impl<'a> Parser<'a> {
             }
             "alignScopeToAxes" => {
                 if let Some(a) = args.first() {
-                    if !matches!(word_arg(a).as_deref(), Some("x" | "y" | "z")) {
+                    let word = word_arg(a);
+                    let axes = word.as_deref().map(|w| w.strip_prefix("world.").unwrap_or(w));
+                    if !matches!(axes, Some("x" | "y" | "z" | "xyz")) {
                         return Err(Diag::new("unsupported axis for `alignScopeToAxes`", a.expr.span.clone())
                             .expected("`x`, `y` or `z`"));
                     }
@@ -990,6 +1040,79 @@ impl<'a> Parser<'a> {
         Ok(Item { kind: ItemKind::Op(op), span: call_span })
     }
 
+    /// An operation this engine does not implement, with its `{ key : ... | ... }` parts if any:
+    /// loaded, so that a file using it only where a derivation never goes still derives.
+    fn unsupported(&mut self, message: String, span: Span) -> PResult<Item> {
+        let mut parts = Vec::new();
+        if self.at(&Tok::LBrace) {
+            self.unsupported_parts(&mut parts)?;
+            self.eat(&Tok::Star);
+        }
+        Ok(Item { kind: ItemKind::Op(Op::Unsupported { message, parts }), span })
+    }
+
+    /// `{ key : ... | key = ... | { ... }* | ... }`, where a key is a selector word, a number or a
+    /// split size (`'0.5`, `~2`), or a bare `{ ... }` body (as `scatter` takes).
+    fn unsupported_parts(&mut self, parts: &mut Vec<Seq>) -> PResult<()> {
+        self.enter()?;
+        self.expect(&Tok::LBrace, "")?;
+        if !self.keyed_part_ahead() {
+            parts.push(self.seq()?);
+        } else {
+            loop {
+                if self.at(&Tok::LBrace) {
+                    self.unsupported_parts(parts)?;
+                    self.eat(&Tok::Star);
+                } else {
+                    if !self.eat(&Tok::Quote) {
+                        self.eat(&Tok::Tilde);
+                    }
+                    self.expr()?;
+                    self.part_separator()?;
+                    parts.push(self.seq()?);
+                }
+                if !self.eat(&Tok::Pipe) {
+                    break;
+                }
+            }
+        }
+        self.expect(&Tok::RBrace, "to close the operation's parts")?;
+        self.depth -= 1;
+        Ok(())
+    }
+
+    /// Whether the tokens ahead start with a part's key (`key :`), not with operations.
+    fn keyed_part_ahead(&mut self) -> bool {
+        if matches!(self.peek(), Tok::LBrace | Tok::Quote | Tok::Tilde) {
+            return true;
+        }
+        let (pos, depth, notes) = (self.pos, self.depth, self.file.notes.len());
+        let keyed = self.expr().is_ok() && matches!(self.peek(), Tok::Colon | Tok::Assign);
+        self.pos = pos;
+        self.depth = depth;
+        self.file.notes.truncate(notes);
+        keyed
+    }
+
+    /// Skips a balanced `{ ... }`; returns where it ends.
+    fn skip_braces(&mut self) -> PResult<usize> {
+        let open = self.expect(&Tok::LBrace, "")?;
+        let mut depth = 1usize;
+        while depth > 0 {
+            match self.peek() {
+                Tok::LBrace => depth += 1,
+                Tok::RBrace => depth -= 1,
+                Tok::Eof => return Err(Diag::new("unclosed `{`", open).expected("`}`")),
+                _ => {}
+            }
+            let t = self.bump();
+            if depth == 0 {
+                return Ok(t.span.end);
+            }
+        }
+        Ok(open.end)
+    }
+
     /// `:` between a selector and its body; `=` (one shape for all selected parts) reads the same.
     fn part_separator(&mut self) -> PResult<()> {
         if self.eat(&Tok::Assign) {
@@ -998,33 +1121,30 @@ impl<'a> Parser<'a> {
         self.expect(&Tok::Colon, "after the selector").map(|_| ())
     }
 
-    fn comp_parts(&mut self) -> PResult<Vec<(Selector, Seq)>> {
+    fn comp_parts(&mut self) -> PResult<Vec<CompPart>> {
         self.expect(&Tok::LBrace, "after `comp(...)`")?;
         let mut parts = Vec::new();
         loop {
-            let sel = match self.peek().clone() {
-                Tok::Num(n) if n >= 0.0 && n.fract() == 0.0 => {
-                    self.bump();
-                    Selector::Index(n as usize)
-                }
-                _ => {
-                    let (sel, sel_span) = self.ident("a component selector")?;
-                    match Selector::from_name(&sel) {
-                        Some(s) => s,
-                        None => {
-                            return Err(Diag::new(format!("unknown selector `{sel}`"), sel_span).expected(
-                                "front, back, left, right, top, bottom, side, vertical, horizontal, aslant, nutant, all, inside, border or a face index",
-                            ))
-                        }
-                    }
-                }
+            let keyed = matches!(self.peek_at(1), Tok::Colon | Tok::Assign);
+            let named = match self.peek().clone() {
+                // CGA takes a float index; the component is its integer part.
+                Tok::Num(n) if n >= 0.0 && keyed => Some((Selector::Index(n as usize), n.to_string())),
+                Tok::Ident(word) if keyed => Selector::from_name(&word).map(|s| (s, word)),
+                _ => None,
             };
-            if self.at(&Tok::Assign) {
-                let span = self.span();
-                self.note("`comp(f){ sel = ... }` makes one shape per selected face here".to_owned(), span);
+            let (sel, name) = match named {
+                Some((s, name)) => {
+                    self.bump();
+                    (CompSel::Sel(s), name)
+                }
+                // An expression (`i + 1`, an attribute) selects the face of that index.
+                None => (CompSel::Index(self.expr()?), String::new()),
+            };
+            let combine = self.eat(&Tok::Assign);
+            if !combine {
+                self.expect(&Tok::Colon, "after the selector")?;
             }
-            self.part_separator()?;
-            parts.push((sel, self.seq()?));
+            parts.push(CompPart { sel, name: name.into(), combine, body: self.seq()? });
             if !self.eat(&Tok::Pipe) {
                 break;
             }
@@ -1047,7 +1167,15 @@ impl<'a> Parser<'a> {
                 let open = self.bump().span;
                 let inner = self.split_items()?;
                 self.expect(&Tok::RBrace, "to close the repeat group")?;
-                let star = self.expect(&Tok::Star, "after a repeat group `{ ... }`")?;
+                // A group without `*` only groups: its parts take their places once.
+                if !self.at(&Tok::Star) {
+                    items.extend(inner);
+                    if !self.eat(&Tok::Pipe) {
+                        break;
+                    }
+                    continue;
+                }
+                let star = self.bump().span;
                 if inner.iter().any(|i| matches!(i, SplitItem::Repeat(..))) {
                     return Err(
                         Diag::new("nested repeat groups", open.start..star.end).expected("one level of `{ ... }*`")
@@ -1229,6 +1357,13 @@ impl<'a> Parser<'a> {
                             }
                         }
                         let close = self.expect(&Tok::RParen, "to close the function call")?;
+                        if name == "comp" && self.at(&Tok::LBrace) {
+                            // The comp function (`comp(fe) { street.front : a | ... }`) yields an
+                            // array, which this engine does not have: an error where evaluated.
+                            let end = self.skip_braces()?;
+                            let message = "the `comp` function returns an array, which this engine does not support";
+                            return Ok(Expr { kind: ExprKind::Unsupported(message.to_owned()), span: span.start..end });
+                        }
                         return Ok(Expr {
                             kind: ExprKind::Call(name, Callee::Unresolved, args),
                             span: span.start..close.end,
@@ -1247,7 +1382,8 @@ impl<'a> Parser<'a> {
 pub fn op_arity(name: &str) -> Option<std::ops::RangeInclusive<usize>> {
     Some(match name {
         "split" | "comp" => 1..=3,
-        "center" => 1..=1,
+        "center" | "innerRectangle" => 1..=1,
+        "innerRect" => 0..=0,
         "extrude" | "offset" => 1..=2,
         "roofGable" => 1..=6,
         "roofHip" => 1..=4,
@@ -1320,8 +1456,6 @@ fn ignored_op(name: &str) -> Option<IgnoredKind> {
 /// CGA operations this engine does not implement: using one is an error, never a leaf shape.
 const UNSUPPORTED_OPS: &[&str] = &[
     "scatter",
-    "innerRect",
-    "innerRectangle",
     "insertAlongUV",
     "splitArea",
     "envelope",
@@ -1342,6 +1476,16 @@ const UNSUPPORTED_OPS: &[&str] = &[
     "scale",
     "primitiveTorus",
 ];
+
+/// The bodies of a split's parts, repeated ones included.
+fn collect_split_bodies(items: Vec<SplitItem>, into: &mut Vec<Seq>) {
+    for item in items {
+        match item {
+            SplitItem::Part { body, .. } => into.push(body),
+            SplitItem::Repeat(inner, _) => collect_split_bodies(inner, into),
+        }
+    }
+}
 
 /// The bare word of an argument such as the `x` of `split(x)`.
 fn word_arg(a: &Arg) -> Option<String> {
