@@ -752,24 +752,27 @@ fn public_cga_corpus() {
         }
         present += 1;
         committed_present += usize::from(committed);
-        let outcome = RuleSet::load(&file).and_then(|r| derive_default(&r));
+        // A model without faces (a library whose first rule is `NIL`) does not count as derived;
+        // `thumbgal derive` refuses it with this message too.
+        let outcome = match RuleSet::load(&file).and_then(|r| derive_default(&r)) {
+            Ok(m) if m.faces.is_empty() => Err("the derivation produced no faces".to_owned()),
+            Ok(m) => Ok(m.faces.len()),
+            Err(e) => Err(e.to_string()),
+        };
         let ok = match (&outcome, expect.strip_prefix("fails: ")) {
             (Ok(_), None) => {
                 derived += 1;
                 true
             }
-            (Err(e), Some(text)) => e.to_string().contains(text),
+            (Err(e), Some(text)) => e.contains(text),
             _ => false,
         };
         if !ok {
             let got = match &outcome {
-                Ok(m) => format!("derived {} faces", m.faces.len()),
-                Err(e) => e.to_string(),
+                Ok(faces) => format!("derived {faces} faces"),
+                Err(e) => e.clone(),
             };
             wrong.push(format!("{repo}/{path}: expected {expect}, got:\n{got}"));
-            if std::env::var_os("CGA_CORPUS_REPORT").is_some() {
-                println!("OUTCOME\t{repo}\t{path}\t{}", got.lines().next().unwrap_or(""));
-            }
         }
     }
     println!(

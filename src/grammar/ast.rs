@@ -194,6 +194,17 @@ pub enum Func {
     FileSearch,
     /// `touches`, `inside`, `overlaps`: occlusion queries against other shapes.
     Occlusion,
+    /// `contextCount(target, label)`: labelled shapes around; `label` is not kept, so none.
+    ContextCount,
+    /// `minimumDistance(target, label)`: to the nearest labelled shape; none, so CGA's infinity.
+    MinimumDistance,
+    /// `colorHSVToHex(h, s, v)`, `colorRGBToHex(r, g, b)`.
+    HsvToHex,
+    RgbToHex,
+    /// `colorHexToH|S|V(hex)`: one HSV channel of a colour.
+    HexToHsv(usize),
+    /// `print(x)` as a function: `x` (the output is not shown).
+    PrintValue,
 }
 
 impl Func {
@@ -244,6 +255,14 @@ impl Func {
             "geometry.angle" => Func::Angle,
             "fileSearch" => Func::FileSearch,
             "touches" | "inside" | "overlaps" => Func::Occlusion,
+            "contextCount" => Func::ContextCount,
+            "minimumDistance" => Func::MinimumDistance,
+            "colorHSVToHex" => Func::HsvToHex,
+            "colorRGBToHex" => Func::RgbToHex,
+            "colorHexToH" => Func::HexToHsv(0),
+            "colorHexToS" => Func::HexToHsv(1),
+            "colorHexToV" => Func::HexToHsv(2),
+            "print" => Func::PrintValue,
             _ => return None,
         })
     }
@@ -254,7 +273,8 @@ impl Func {
             Func::Rand => (0, 2),
             Func::Min | Func::Max | Func::Pow | Func::Atan2 | Func::Count | Func::ListItem | Func::ColorRamp => (2, 2),
             Func::Find => (2, 3),
-            Func::Substring | Func::ListRange => (3, 3),
+            Func::Substring | Func::ListRange | Func::HsvToHex | Func::RgbToHex => (3, 3),
+            Func::ContextCount | Func::MinimumDistance => (2, 2),
             Func::AreaOf | Func::Occlusion => (0, 2),
             Func::IsRectangular => (0, 1),
             Func::Volume => (0, 0),
@@ -264,7 +284,7 @@ impl Func {
 
     /// Functions whose bare-word arguments (`geometry.area(bottom)`, `touches(intra)`) are words, not names.
     pub fn takes_words(self) -> bool {
-        matches!(self, Func::AreaOf | Func::Occlusion | Func::Angle)
+        matches!(self, Func::AreaOf | Func::Occlusion | Func::Angle | Func::ContextCount | Func::MinimumDistance)
     }
 }
 

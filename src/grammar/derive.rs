@@ -3,7 +3,7 @@
 
 use super::ast::*;
 use super::diag::Diag;
-use super::eval::{self, Env, ShapeVars};
+use super::eval::{self, parse_hex, Env, ShapeVars};
 use super::geom::{self, fit, Geometry, Scope};
 use super::ops::{self, Entry, FaceClass, SizeSpec};
 use super::rng::{mix64, Rng};
@@ -173,15 +173,6 @@ pub fn start_geometry(start: StartShape) -> (Scope, Geometry) {
             super::primitives::get("cube").cloned().unwrap_or_default(),
         ),
     }
-}
-
-fn parse_hex(s: &str) -> Option<[f32; 3]> {
-    let h = s.strip_prefix('#')?;
-    if h.len() != 6 || !h.is_ascii() {
-        return None;
-    }
-    let c = |i: usize| u8::from_str_radix(&h[i..i + 2], 16).ok().map(|v| v as f32 / 255.0);
-    Some([c(0)?, c(2)?, c(4)?])
 }
 
 /// Why an asset inserts nothing: a path that would leave the main rule file's folder is refused

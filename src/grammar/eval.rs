@@ -223,6 +223,48 @@ fn concave(p: &[glam::DVec3]) -> bool {
 }
 
 /// Area of the faces `selector` picks (all faces without one), classified by world y like `comp(f)`.
+/// `#rrggbb` as components in [0, 1].
+pub fn parse_hex(s: &str) -> Option<[f32; 3]> {
+    let h = s.strip_prefix('#')?;
+    if h.len() != 6 || !h.is_ascii() {
+        return None;
+    }
+    let c = |i: usize| u8::from_str_radix(&h[i..i + 2], 16).ok().map(|v| v as f32 / 255.0);
+    Some([c(0)?, c(2)?, c(4)?])
+}
+
+/// Hue in degrees [0, 360), saturation and value in [0, 1] → RGB in [0, 1].
+fn hsv_to_rgb(h: f64, s: f64, v: f64) -> [f64; 3] {
+    let c = v * s;
+    let x = c * (1.0 - ((h / 60.0) % 2.0 - 1.0).abs());
+    let (r, g, b) = match (h / 60.0) as u32 {
+        0 => (c, x, 0.0),
+        1 => (x, c, 0.0),
+        2 => (0.0, c, x),
+        3 => (0.0, x, c),
+        4 => (x, 0.0, c),
+        _ => (c, 0.0, x),
+    };
+    let m = v - c;
+    [r + m, g + m, b + m]
+}
+
+/// RGB in [0, 1] → hue in degrees [0, 360), saturation and value in [0, 1].
+fn rgb_to_hsv([r, g, b]: [f64; 3]) -> [f64; 3] {
+    let (max, min) = (r.max(g).max(b), r.min(g).min(b));
+    let d = max - min;
+    let h = if d == 0.0 {
+        0.0
+    } else if max == r {
+        60.0 * ((g - b) / d).rem_euclid(6.0)
+    } else if max == g {
+        60.0 * ((b - r) / d + 2.0)
+    } else {
+        60.0 * ((r - g) / d + 4.0)
+    };
+    [h, if max == 0.0 { 0.0 } else { d / max }, max]
+}
+
 /// The volume a closed mass encloses (divergence theorem over its fanned faces); 0 when open.
 fn volume(s: &ShapeVars) -> f64 {
     if !s.geom.closed {
@@ -314,6 +356,26 @@ fn call_builtin(func: Func, args: &[Expr], e: &Expr, env: &Env, rng: &mut Rng) -
             return Ok(Value::Bool(rect));
         }
         Func::Occlusion => return Ok(Value::Bool(false)),
+        Func::ContextCount => return Ok(Value::Num(0.0)),
+        // CGA answers infinity; values here stay finite, so the largest number stands for it.
+        Func::MinimumDistance => return Ok(Value::Num(f64::MAX)),
+        Func::PrintValue => return eval(&args[0], env, rng),
+        Func::HsvToHex | Func::RgbToHex => {
+            let (a, b, c) = (number(0, rng)?, number(1, rng)?, number(2, rng)?);
+            let rgb = if func == Func::HsvToHex {
+                hsv_to_rgb(a.rem_euclid(360.0), b.clamp(0.0, 1.0), c.clamp(0.0, 1.0))
+            } else {
+                [a, b, c].map(|v| v.clamp(0.0, 1.0))
+            };
+            let byte = |v: f64| (v * 255.0).round() as u8;
+            return str_value(format!("#{:02x}{:02x}{:02x}", byte(rgb[0]), byte(rgb[1]), byte(rgb[2])));
+        }
+        Func::HexToHsv(channel) => {
+            let hex = text(0, rng)?;
+            let rgb = parse_hex(&hex)
+                .ok_or_else(|| Diag::new(format!("bad colour \"{hex}\", expected \"#rrggbb\""), e.span.clone()))?;
+            return Ok(Value::Num(rgb_to_hsv(rgb.map(f64::from))[channel]));
+        }
         Func::P => {
             let x = number(0, rng)?;
             return Ok(Value::Bool(rng.next_f64() < x));

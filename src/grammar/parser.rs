@@ -625,12 +625,15 @@ impl<'a> Parser<'a> {
         let (name, name_span) = self.ident("an operation or successor")?;
         let (args, args_span) = if self.at(&Tok::LParen) { self.args()? } else { (Vec::new(), name_span.clone()) };
         let call_span = name_span.start..args_span.end.max(name_span.end);
-        let Some(arity) = op_arity(&name) else {
-            if let Some(kind) = ignored_op(&name) {
+        // `r.` or `split.` without arguments is a leaf named like an operation, not the operation.
+        let leaf_named_like_op = args_span == name_span && self.at(&Tok::Dot);
+        let arity = if leaf_named_like_op { None } else { op_arity(&name) };
+        let Some(arity) = arity else {
+            if let Some(kind) = ignored_op(&name).filter(|_| !leaf_named_like_op) {
                 self.note(kind.note(&name), call_span.clone());
                 return Ok(Item { kind: ItemKind::Op(Op::Ignored(kind.label())), span: call_span });
             }
-            if UNSUPPORTED_OPS.contains(&name.as_str()) {
+            if UNSUPPORTED_OPS.contains(&name.as_str()) && !leaf_named_like_op {
                 let message = format!("`{name}` is a CGA operation this engine does not implement");
                 return self.unsupported(message, call_span);
             }
