@@ -807,3 +807,136 @@ fn unsupported_cga_operations_are_located_errors_where_a_derivation_reaches_them
         assert!(close(area_of(&m, "Plain"), 100.0), "{op}");
     }
 }
+
+// ---------------------------------------------------------------- CityEngine operations
+
+#[test]
+fn inner_rectangle_takes_the_largest_rectangle_of_each_face_and_keeps_the_rest() {
+    // A 2 m border ring of a 10 m lot: four trapezoids (10 m outside, 6 m inside), each holding a
+    // 6 x 2 rectangle and two 2 x 2 half-squares.
+    let src = "Lot --> s(10, 0, 10) offset(-2, border) innerRectangle(scope) { shape : R | remainder : Rest }";
+    let m = derive(src);
+    assert_close!(area_of(&m, "R"), 4.0 * 12.0);
+    assert_close!(area_of(&m, "Rest"), 4.0 * 4.0);
+    assert_eq!(faces_of(&m, "R").len(), 4);
+    // `=` makes one shape of all rectangles; `edge` alignment finds the same ones here.
+    let m = derive("Lot --> s(10, 0, 10) offset(-2, border) innerRectangle(edge) { shape = One | remainder = NIL }\nOne --> case geometry.nFaces == 4 : Four else : Other");
+    assert_close!(area_of(&m, "Four"), 48.0);
+    // The deprecated `innerRect` keeps the rectangle only.
+    assert_close!(area_of(&derive("Lot --> innerRect R"), "R"), 100.0);
+}
+
+#[test]
+fn street_world_and_object_selectors_use_the_initial_shapes_frame() {
+    // The lot's first edge (its +z side) faces the street.
+    let src = "Lot --> extrude(10) comp(f) { street.front : F | street.back : B | street.left : L | street.right : R | world.up : T | world.down : D }";
+    let m = derive(src);
+    for (t, area, n) in [("F", 100.0, Vec3::Z), ("B", 100.0, -Vec3::Z), ("L", 100.0, -Vec3::X), ("R", 100.0, Vec3::X)] {
+        assert_close!(area_of(&m, t), area);
+        assert!(faces_of(&m, t).iter().all(|f| f.normal.dot(n) > 0.99), "{t}");
+    }
+    assert_close!(area_of(&m, "T") + area_of(&m, "D"), 200.0);
+    // Turned a quarter about y, the local `front` follows the mass; `street.front` stays +z.
+    let m = derive("Lot --> extrude(10) r(scopeCenter, 0, 90, 0) comp(f) { street.front : S | front : F }");
+    assert!(faces_of(&m, "S").iter().all(|f| f.normal.dot(Vec3::Z) > 0.99));
+    assert!(faces_of(&m, "F").iter().all(|f| f.normal.dot(Vec3::X).abs() > 0.99));
+}
+
+#[test]
+fn comp_parts_combine_name_their_selector_and_take_expressions() {
+    let m = derive("Lot --> extrude(10) comp(f) { vertical = S }\nS --> case geometry.nFaces == 4 : Four else : Other");
+    assert_close!(area_of(&m, "Four"), 400.0);
+    let m = derive("Lot --> extrude(10) comp(f) { top : F | vertical : F }\nF --> case comp.sel == \"vertical\" : Wall else : Roof");
+    assert_close!(area_of(&m, "Wall"), 400.0);
+    assert_close!(area_of(&m, "Roof"), 100.0);
+    let m = derive("attr first = 2\nLot --> extrude(10) comp(f) { first + 1 : One }");
+    assert_eq!(faces_of(&m, "One").len(), 1);
+    // Border faces have an edge no other face shares: all of an open lot, none of a closed mass.
+    let m = derive("Lot --> extrude(10) comp(f) { border : B | inside : I }");
+    assert_close!(area_of(&m, "I"), 600.0);
+    assert_close!(area_of(&derive("Lot --> comp(f) { border : B | inside : I }"), "B"), 100.0);
+}
+
+#[test]
+fn extruding_a_mass_or_a_ring_extrudes_face_by_face() {
+    // Each of the cube's six 2 x 2 faces grows a 1 m prism along its own normal.
+    let m = derive("Lot --> primitiveCube(2, 2, 2) extrude(1) X");
+    assert_eq!(m.faces.len(), 36);
+    assert_close!(m.total_area(), 6.0 * (2.0 * 4.0 + 4.0 * 2.0));
+    assert!(area_vector(&faces_of(&m, "X")).length() < 1e-3);
+    let m = derive("Lot --> primitiveCube(2, 2, 2) offset(-0.5, border) extrude(0.1) X");
+    assert!(!m.faces.is_empty());
+}
+
+#[test]
+fn split_groups_without_a_star_take_their_place_once() {
+    let m = derive("Lot --> split(x) { 2 : A | { 3 : B | 1 : C } | ~1 : D }");
+    for (t, a) in [("A", 20.0), ("B", 30.0), ("C", 10.0), ("D", 40.0)] {
+        assert_close!(area_of(&m, t), a);
+    }
+}
+
+#[test]
+fn colour_conversions_volume_and_builtin_assets_follow_cga() {
+    let m = derive("Lot --> color(colorHSVToHex(90, 0.5, 0.5)) X");
+    let want = [0x60 as f32 / 255.0, 0x80 as f32 / 255.0, 0x40 as f32 / 255.0];
+    assert!(m.faces[0].color.iter().zip(want).all(|(a, b)| (a - b).abs() < 1e-4), "{:?}", m.faces[0].color);
+    let m = derive("Lot --> color(colorRGBToHex(1, 0, 0)) Check\nCheck --> case abs(colorHexToH(\"#00ff00\") - 120) < 1e-9 : Green else : No");
+    assert_close!(area_of(&m, "Green"), 100.0);
+    let m =
+        derive("Lot --> s(2, 0, 3) extrude(4) Check\nCheck --> case abs(geometry.volume - 24) < 1e-9 : V else : No");
+    assert_close!(area_of(&m, "V"), 2.0 * 6.0 + 2.0 * 8.0 + 2.0 * 12.0);
+    assert_eq!(derive("Lot --> s(1, 1, 1) i(\"builtin:cube\") C").faces.len(), 6);
+    // A leaf may be named like an operation.
+    assert_close!(area_of(&derive("Lot --> r."), "r"), 100.0);
+}
+
+#[test]
+fn rule_files_in_a_legacy_8_bit_encoding_are_read_as_windows_1252() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("latin1.cga");
+    std::fs::write(&path, b"// Gel\xe4nder \x80\nattr name = \"B\xe4r\"\nLot --> X\n").unwrap();
+    let r = RuleSet::load(&path).unwrap();
+    assert_eq!(r.default_values().get("name"), Some(&thumbgal::grammar::Value::Str("B\u{e4}r".into())));
+    assert!(r.notes().iter().any(|n| n.contains("latin1.cga:1:1: note: the file is not UTF-8")), "{:?}", r.notes());
+    assert!(!derive_default(&r).unwrap().faces.is_empty());
+}
+
+#[test]
+fn imports_and_assets_resolve_from_their_own_file_and_stay_in_the_main_files_tree() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path().join("project");
+    std::fs::create_dir_all(root.join("lib/deep")).unwrap();
+    let asset = Model::new().with_box(Vec3::ZERO, Vec3::ONE, "a", [1.0, 1.0, 1.0]);
+    thumbgal::model::gltf::write_glb(&asset, &serde_json::json!({}), &root.join("lib/box.glb")).unwrap();
+    // lib/part.cga inserts lib/box.glb by a path relative to itself, as CityEngine resolves it.
+    std::fs::write(root.join("lib/part.cga"), "Part --> s(2, 2, 2) i(\"box.glb\") Box\n").unwrap();
+    std::fs::write(root.join("main.cga"), "import p : \"lib/part.cga\"\nLot --> p.Part\n").unwrap();
+    let m = derive_default(&RuleSet::load(&root.join("main.cga")).unwrap()).unwrap();
+    assert_close!(area_of(&m, "Box"), 24.0);
+    // A workspace path (`/lib/...`) is tried from the importing file's folder upwards.
+    std::fs::write(root.join("lib/deep/ws.cga"), "import p : \"/lib/part.cga\"\nLot --> p.Part\n").unwrap();
+    std::fs::write(root.join("ws.cga"), "import w : \"lib/deep/ws.cga\"\nLot --> w.Lot\n").unwrap();
+    assert_close!(area_of(&derive_default(&RuleSet::load(&root.join("ws.cga")).unwrap()).unwrap(), "Box"), 24.0);
+    // Nothing outside the main rule file's folder: not by `..`, not from an imported file, not
+    // by a workspace path above it, not for assets.
+    std::fs::write(dir.path().join("outside.cga"), "Lot --> X\n").unwrap();
+    std::fs::write(dir.path().join("secret.glb"), b"glTF").unwrap();
+    for (name, text) in [
+        ("up.cga", "import o : \"../outside.cga\"\nLot --> o.Lot\n"),
+        ("lib/up2.cga", "import o : \"../../outside.cga\"\nLot --> o.Lot\n"),
+        ("via.cga", "import u : \"lib/up2.cga\"\nLot --> u.Lot\n"),
+    ] {
+        std::fs::write(root.join(name), text).unwrap();
+        let e = RuleSet::load(&root.join(name)).unwrap_err().to_string();
+        assert!(e.contains("leaves the main rule file's folder"), "{name}: {e}");
+    }
+    std::fs::write(root.join("lib/ws_up.cga"), "import o : \"/outside.cga\"\nLot --> o.Lot\n").unwrap();
+    let e = RuleSet::load(&root.join("lib/ws_up.cga")).unwrap_err().to_string();
+    assert!(e.contains("cannot import \"/outside.cga\""), "{e}");
+    std::fs::write(root.join("lib/steal.cga"), "Steal --> i(\"../../secret.glb\") X\n").unwrap();
+    std::fs::write(root.join("steal.cga"), "import s : \"lib/steal.cga\"\nLot --> s.Steal\n").unwrap();
+    let r = RuleSet::load(&root.join("steal.cga")).unwrap();
+    let e = derive_default(&r).unwrap_err().to_string();
+    assert!(e.contains("leaves the main rule file's folder") && e.contains("steal.cga:1:"), "{e}");
+}

@@ -589,7 +589,10 @@ pub enum Op {
     },
     /// A CGA operation this engine does not implement: the file loads (its parts' successors are
     /// resolved like any others), and a derivation that reaches it stops with `message` here.
-    Unsupported { message: String, parts: Vec<Seq> },
+    Unsupported {
+        message: String,
+        parts: Vec<Seq>,
+    },
 }
 
 /// Reference from a successor to the rule it invokes; filled in by the checker.

@@ -437,30 +437,30 @@ impl<'a> Interp<'a> {
                     let chosen = parts.iter().zip(&indices).position(|(p, at)| match p.sel {
                         CompSel::Index(_) => *at == Some(index),
                         CompSel::Sel(sel) => match sel {
-                        Selector::Index(i) => i == index,
-                        Selector::Aslant => class.aslant,
-                        Selector::Nutant => class.aslant && class.kind == FaceClass::Bottom,
-                        Selector::Inside => !class.border,
-                        Selector::Border => class.border,
-                        Selector::Start(s) => match s {
-                            StartSel::Front => class.world == FaceClass::Front,
-                            StartSel::Back => class.world == FaceClass::Back,
-                            StartSel::Left => class.world == FaceClass::Left,
-                            StartSel::Right => class.world == FaceClass::Right,
-                            StartSel::Top => class.world == FaceClass::Top,
-                            StartSel::Bottom => class.world == FaceClass::Bottom,
-                            StartSel::Side => !matches!(class.world, FaceClass::Top | FaceClass::Bottom),
-                        },
-                        Selector::Front => class.kind == FaceClass::Front,
-                        Selector::Back => class.kind == FaceClass::Back,
-                        Selector::Left => class.kind == FaceClass::Left,
-                        Selector::Right => class.kind == FaceClass::Right,
-                        Selector::Top => class.kind == FaceClass::Top,
-                        Selector::Bottom => class.kind == FaceClass::Bottom,
-                        Selector::Side => vertical && class.kind != FaceClass::Front,
-                        Selector::Vertical => vertical,
-                        Selector::Horizontal => !vertical,
-                        Selector::All => true,
+                            Selector::Index(i) => i == index,
+                            Selector::Aslant => class.aslant,
+                            Selector::Nutant => class.aslant && class.kind == FaceClass::Bottom,
+                            Selector::Inside => !class.border,
+                            Selector::Border => class.border,
+                            Selector::Start(s) => match s {
+                                StartSel::Front => class.world == FaceClass::Front,
+                                StartSel::Back => class.world == FaceClass::Back,
+                                StartSel::Left => class.world == FaceClass::Left,
+                                StartSel::Right => class.world == FaceClass::Right,
+                                StartSel::Top => class.world == FaceClass::Top,
+                                StartSel::Bottom => class.world == FaceClass::Bottom,
+                                StartSel::Side => !matches!(class.world, FaceClass::Top | FaceClass::Bottom),
+                            },
+                            Selector::Front => class.kind == FaceClass::Front,
+                            Selector::Back => class.kind == FaceClass::Back,
+                            Selector::Left => class.kind == FaceClass::Left,
+                            Selector::Right => class.kind == FaceClass::Right,
+                            Selector::Top => class.kind == FaceClass::Top,
+                            Selector::Bottom => class.kind == FaceClass::Bottom,
+                            Selector::Side => vertical && class.kind != FaceClass::Front,
+                            Selector::Vertical => vertical,
+                            Selector::Horizontal => !vertical,
+                            Selector::All => true,
                         },
                     });
                     let Some(k) = chosen else { continue };
@@ -507,8 +507,11 @@ impl<'a> Interp<'a> {
                 }
                 for part in parts {
                     let polys = if part.remainder { &rests } else { &rects };
-                    let groups: Vec<Vec<_>> =
-                        if part.combine { vec![polys.clone()] } else { polys.iter().map(|p| vec![p.clone()]).collect() };
+                    let groups: Vec<Vec<_>> = if part.combine {
+                        vec![polys.clone()]
+                    } else {
+                        polys.iter().map(|p| vec![p.clone()]).collect()
+                    };
                     for group in groups.into_iter().filter(|g| !g.is_empty()) {
                         let (scope, g) = fit(group, axes, false, shape.scope.origin);
                         let mut child = shape.child();
@@ -678,7 +681,8 @@ impl<'a> Interp<'a> {
             Op::Unsupported { message, .. } => {
                 return Err(self.err(
                     frame.rule,
-                    Diag::new(message.clone(), span.clone()).note("see rules/README.md for the operations it implements"),
+                    Diag::new(message.clone(), span.clone())
+                        .note("see rules/README.md for the operations it implements"),
                 ))
             }
             Op::Scale(args) => {

@@ -167,10 +167,7 @@ fn largest_rectangle(poly: &[DVec2]) -> Option<Rect> {
                 if min_h == 0 {
                     break;
                 }
-                let r = Rect {
-                    lo: DVec2::new(xs[i], ys[j + 1 - min_h]),
-                    hi: DVec2::new(xs[end + 1], ys[j + 1]),
-                };
+                let r = Rect { lo: DVec2::new(xs[i], ys[j + 1 - min_h]), hi: DVec2::new(xs[end + 1], ys[j + 1]) };
                 if best.is_none_or(|(a, _)| r.area() > a) {
                     best = Some((r.area(), r));
                 }

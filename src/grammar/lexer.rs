@@ -168,7 +168,8 @@ pub fn lex(src: &str, diags: &mut Vec<Diag>) -> Vec<Token> {
                 while j < bytes.len()
                     && (bytes[j].is_ascii_alphanumeric()
                         || bytes[j] == b'_'
-                        || (bytes[j] == b'.' && bytes.get(j + 1).is_some_and(|b| b.is_ascii_alphabetic() || *b == b'_')))
+                        || (bytes[j] == b'.'
+                            && bytes.get(j + 1).is_some_and(|b| b.is_ascii_alphabetic() || *b == b'_')))
                 {
                     j += 1;
                 }

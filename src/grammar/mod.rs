@@ -280,7 +280,8 @@ fn resolve_in_tree(root: &Path, dir: &Path, rel: &str) -> Result<PathBuf, TreePa
     inside(&dir.join(rel))
 }
 
-const LEGACY_ENCODING_NOTE: &str = "the file is not UTF-8: read as Windows-1252 (Latin-1), as older CityEngine versions wrote it";
+const LEGACY_ENCODING_NOTE: &str =
+    "the file is not UTF-8: read as Windows-1252 (Latin-1), as older CityEngine versions wrote it";
 
 /// The text of a rule file: UTF-8, or else (files older CityEngine versions saved in the system's
 /// 8-bit code page) Windows-1252, which maps every byte to a character, so this never fails.
@@ -296,9 +297,9 @@ fn decode_rule_text(bytes: Vec<u8>) -> (String, bool) {
 fn windows_1252(b: u8) -> char {
     const HIGH: [char; 32] = [
         '\u{20ac}', '\u{81}', '\u{201a}', '\u{192}', '\u{201e}', '\u{2026}', '\u{2020}', '\u{2021}', '\u{2c6}',
-        '\u{2030}', '\u{160}', '\u{2039}', '\u{152}', '\u{8d}', '\u{17d}', '\u{8f}', '\u{90}', '\u{2018}',
-        '\u{2019}', '\u{201c}', '\u{201d}', '\u{2022}', '\u{2013}', '\u{2014}', '\u{2dc}', '\u{2122}', '\u{161}',
-        '\u{203a}', '\u{153}', '\u{9d}', '\u{17e}', '\u{178}',
+        '\u{2030}', '\u{160}', '\u{2039}', '\u{152}', '\u{8d}', '\u{17d}', '\u{8f}', '\u{90}', '\u{2018}', '\u{2019}',
+        '\u{201c}', '\u{201d}', '\u{2022}', '\u{2013}', '\u{2014}', '\u{2dc}', '\u{2122}', '\u{161}', '\u{203a}',
+        '\u{153}', '\u{9d}', '\u{17e}', '\u{178}',
     ];
     match b {
         0x80..=0x9f => HIGH[usize::from(b - 0x80)],

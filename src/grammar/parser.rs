@@ -745,7 +745,8 @@ impl<'a> Parser<'a> {
                     None => {
                         let mut parts = Vec::new();
                         collect_split_bodies(items, &mut parts);
-                        let message = "`split(u|v)` splits in texture space, which this engine does not have".to_owned();
+                        let message =
+                            "`split(u|v)` splits in texture space, which this engine does not have".to_owned();
                         Op::Unsupported { message, parts }
                     }
                 }
