@@ -19,7 +19,7 @@ pub struct RuntimeError {
 }
 
 #[derive(Clone)]
-struct Shape {
+struct Shape<'r> {
     scope: Scope,
     geom: Rc<Geometry>,
     color: [f32; 3],
@@ -28,12 +28,12 @@ struct Shape {
     split: (f64, f64),
     comp: (f64, f64),
     /// The selector text of the `comp` part that made this shape (`comp.sel`).
-    comp_sel: Option<Arc<str>>,
+    comp_sel: &'r str,
     /// Values of every declaration as this shape sees them (`set` changes them for its subtree).
     attrs: Rc<Vec<Value>>,
 }
 
-impl Shape {
+impl<'r> Shape<'r> {
     fn vars<'s>(&'s self, initial: &'s Initial) -> ShapeVars<'s> {
         ShapeVars {
             scope: &self.scope,
@@ -42,7 +42,7 @@ impl Shape {
             split_total: self.split.1,
             comp_index: self.comp.0,
             comp_total: self.comp.1,
-            comp_sel: self.comp_sel.as_deref().unwrap_or(""),
+            comp_sel: self.comp_sel,
             color: self.color,
             initial_origin: initial.origin,
             initial_name: initial.name,
@@ -50,7 +50,7 @@ impl Shape {
     }
 
     /// A copy whose random stream is derived from this shape's state and the child's index.
-    fn child(&mut self) -> Shape {
+    fn child(&mut self) -> Shape<'r> {
         let index = self.children;
         self.children += 1;
         Shape { rng: self.rng.child(index), children: 0, ..self.clone() }
@@ -62,8 +62,8 @@ enum Target2 {
     Terminal(String),
 }
 
-struct Task {
-    shape: Shape,
+struct Task<'r> {
+    shape: Shape<'r>,
     target: Target2,
     depth: usize,
     /// The successor that created the task (errors about the task point here).
@@ -84,7 +84,7 @@ struct Interp<'a> {
     limits: &'a Limits,
     model: Model,
     shapes: usize,
-    stack: Vec<Task>,
+    stack: Vec<Task<'a>>,
 }
 
 /// Everything a body runs with: the rule (for errors and terminal names) and its arguments.
@@ -131,7 +131,7 @@ pub fn run(
         children: 0,
         split: (0.0, 1.0),
         comp: (0.0, 1.0),
-        comp_sel: None,
+        comp_sel: "",
         attrs: Rc::new(decls),
     };
     let mut it = Interp { rs, initial, limits, model: Model::new(), shapes: 1, stack: Vec::new() };
@@ -206,7 +206,7 @@ impl<'a> Interp<'a> {
         Ok(())
     }
 
-    fn task(&mut self, task: Task) -> R<()> {
+    fn task(&mut self, task: Task<'a>) -> R<()> {
         match task.target {
             Target2::Terminal(name) => self.emit(&task.shape, &name, task.caller, &task.span),
             Target2::Rule(rule_index, args) => {
@@ -267,7 +267,7 @@ impl<'a> Interp<'a> {
         }
     }
 
-    fn emit(&mut self, shape: &Shape, name: &str, rule: usize, span: &Span) -> R<()> {
+    fn emit(&mut self, shape: &Shape<'a>, name: &str, rule: usize, span: &Span) -> R<()> {
         let t = self.model.terminal_id(name);
         for p in &shape.geom.polys {
             let world: Vec<DVec3> = p.iter().map(|&v| shape.scope.world_point(v)).collect();
@@ -296,7 +296,7 @@ impl<'a> Interp<'a> {
     fn eval_on<T>(
         &self,
         e: &Expr,
-        shape: &mut Shape,
+        shape: &mut Shape<'a>,
         frame: &Frame,
         advance: bool,
         f: fn(&Expr, &Env, &mut Rng) -> Result<T, Diag>,
@@ -313,32 +313,32 @@ impl<'a> Interp<'a> {
         Ok(v)
     }
 
-    fn value(&self, e: &Expr, shape: &mut Shape, frame: &Frame) -> R<Value> {
+    fn value(&self, e: &Expr, shape: &mut Shape<'a>, frame: &Frame) -> R<Value> {
         self.eval_on(e, shape, frame, true, eval::eval)
     }
 
-    fn num(&self, e: &Expr, shape: &Shape, frame: &Frame) -> R<f64> {
+    fn num(&self, e: &Expr, shape: &Shape<'a>, frame: &Frame) -> R<f64> {
         // Branch probabilities draw (if they use `rand`) from a copy of the stream, so the
         // shape's own stream is the same whichever branch is taken.
         let mut copy = shape.clone();
         self.eval_on(e, &mut copy, frame, false, eval::num)
     }
 
-    fn number(&self, e: &Expr, shape: &mut Shape, frame: &Frame) -> R<f64> {
+    fn number(&self, e: &Expr, shape: &mut Shape<'a>, frame: &Frame) -> R<f64> {
         self.eval_on(e, shape, frame, true, eval::num)
     }
 
-    fn boolean(&self, e: &Expr, shape: &mut Shape, frame: &Frame) -> R<bool> {
+    fn boolean(&self, e: &Expr, shape: &mut Shape<'a>, frame: &Frame) -> R<bool> {
         self.eval_on(e, shape, frame, true, eval::boolean)
     }
 
-    fn string(&self, e: &Expr, shape: &mut Shape, frame: &Frame) -> R<Arc<str>> {
+    fn string(&self, e: &Expr, shape: &mut Shape<'a>, frame: &Frame) -> R<Arc<str>> {
         self.eval_on(e, shape, frame, true, eval::string)
     }
 
     /// Runs a part (of a split, comp or offset) on a new shape; an empty result emits the shape
     /// under the rule's name.
-    fn part(&mut self, seq: &Seq, mut shape: Shape, frame: &Frame, span: &Span) -> R<()> {
+    fn part(&mut self, seq: &'a Seq, mut shape: Shape<'a>, frame: &Frame, span: &Span) -> R<()> {
         self.count_shape(frame.rule, span)?;
         let parent = shape.scope;
         if !self.seq(seq, &mut shape, frame, &parent)? {
@@ -349,7 +349,7 @@ impl<'a> Interp<'a> {
     }
 
     /// Runs a sequence; returns whether it produced anything (a successor, a part, or NIL).
-    fn seq(&mut self, seq: &Seq, shape: &mut Shape, frame: &Frame, parent: &Scope) -> R<bool> {
+    fn seq(&mut self, seq: &'a Seq, shape: &mut Shape<'a>, frame: &Frame, parent: &Scope) -> R<bool> {
         let mut produced = false;
         for item in seq {
             match &item.kind {
@@ -387,7 +387,7 @@ impl<'a> Interp<'a> {
         Ok(produced)
     }
 
-    fn op(&mut self, op: &Op, span: &Span, shape: &mut Shape, frame: &Frame, parent: &Scope) -> R<bool> {
+    fn op(&mut self, op: &'a Op, span: &Span, shape: &mut Shape<'a>, frame: &Frame, parent: &Scope) -> R<bool> {
         let fail = |me: &Self, m: String| me.at(frame.rule, span, m);
         match op {
             Op::Extrude(axis, h) => {
@@ -418,24 +418,28 @@ impl<'a> Interp<'a> {
                 let with_border =
                     parts.iter().any(|p| matches!(p.sel, CompSel::Sel(Selector::Inside | Selector::Border)));
                 // Expression selectors give face indices (negative or fractional ones select nothing).
-                let mut indices = Vec::with_capacity(parts.len());
-                for p in parts {
-                    indices.push(match &p.sel {
-                        CompSel::Index(e) => {
-                            let i = self.number(e, shape, frame)?;
-                            (i >= 0.0 && i.fract() == 0.0).then_some(i as usize)
-                        }
-                        CompSel::Sel(_) => None,
-                    });
+                // Both lists stay unallocated for the common comp without such parts.
+                let mut indices = Vec::new();
+                if parts.iter().any(|p| matches!(p.sel, CompSel::Index(_))) {
+                    for p in parts {
+                        indices.push(match &p.sel {
+                            CompSel::Index(e) => {
+                                let i = self.number(e, shape, frame)?;
+                                (i >= 0.0 && i.fract() == 0.0).then_some(i as usize)
+                            }
+                            CompSel::Sel(_) => None,
+                        });
+                    }
                 }
                 let faces = ops::comp_faces(&shape.scope, &shape.geom, with_border);
                 let total = faces.len() as f64;
                 // Faces for `sel = ...` parts, gathered into one shape each after the loop.
-                let mut combined: Vec<Option<(f64, Scope, Vec<geom::Poly>)>> = vec![None; parts.len()];
+                let mut combined: Vec<Option<(f64, Scope, Vec<geom::Poly>)>> =
+                    if parts.iter().any(|p| p.combine) { vec![None; parts.len()] } else { Vec::new() };
                 for (index, (class, (scope, g))) in faces.into_iter().enumerate() {
                     let vertical = !matches!(class.kind, FaceClass::Top | FaceClass::Bottom);
-                    let chosen = parts.iter().zip(&indices).position(|(p, at)| match p.sel {
-                        CompSel::Index(_) => *at == Some(index),
+                    let chosen = parts.iter().enumerate().position(|(k, p)| match p.sel {
+                        CompSel::Index(_) => indices[k] == Some(index),
                         CompSel::Sel(sel) => match sel {
                             Selector::Index(i) => i == index,
                             Selector::Aslant => class.aslant,
@@ -474,7 +478,7 @@ impl<'a> Interp<'a> {
                     child.scope = scope;
                     child.geom = Rc::new(g);
                     child.comp = (index as f64, total);
-                    child.comp_sel = Some(part.name.clone());
+                    child.comp_sel = &part.name;
                     self.part(&part.body, child, frame, span)?;
                 }
                 for (part, faces) in parts.iter().zip(combined) {
@@ -484,7 +488,7 @@ impl<'a> Interp<'a> {
                     child.scope = scope;
                     child.geom = Rc::new(g);
                     child.comp = (index, total);
-                    child.comp_sel = Some(part.name.clone());
+                    child.comp_sel = &part.name;
                     self.part(&part.body, child, frame, span)?;
                 }
                 return Ok(true);
@@ -779,7 +783,14 @@ impl<'a> Interp<'a> {
         loaded.map_err(AssetError::Missing)
     }
 
-    fn split(&mut self, axis: Axis, items: &[SplitItem], span: &Span, shape: &mut Shape, frame: &Frame) -> R<()> {
+    fn split(
+        &mut self,
+        axis: Axis,
+        items: &'a [SplitItem],
+        span: &Span,
+        shape: &mut Shape<'a>,
+        frame: &Frame,
+    ) -> R<()> {
         let ax = axis.index();
         let len = shape.scope.size[ax];
         let mut entries: Vec<Entry<&Seq>> = Vec::with_capacity(items.len());
@@ -821,7 +832,7 @@ impl<'a> Interp<'a> {
         Ok(())
     }
 
-    fn size(&self, a: &Arg, shape: &mut Shape, frame: &Frame) -> R<SizeSpec> {
+    fn size(&self, a: &Arg, shape: &mut Shape<'a>, frame: &Frame) -> R<SizeSpec> {
         let value = self.number(&a.expr, shape, frame)?;
         if value < 0.0 {
             return Err(

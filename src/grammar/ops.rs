@@ -216,11 +216,12 @@ pub enum FaceClass {
 pub fn comp_faces(scope: &Scope, g: &Geometry, with_border: bool) -> Vec<(FaceKind, Shaped)> {
     let up = scope.axes[1];
     let world = g.world(scope);
-    let border = if with_border { border_faces(&world) } else { vec![false; world.len()] };
+    let border = if with_border { border_faces(&world) } else { Vec::new() };
     world
         .into_iter()
-        .zip(border)
-        .filter_map(|(p, border)| {
+        .enumerate()
+        .filter_map(|(i, p)| {
+            let border = border.get(i).copied().unwrap_or(false);
             let nn = newell(&p);
             if nn.length() < 1e-12 {
                 return None;
