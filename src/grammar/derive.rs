@@ -3,14 +3,13 @@
 
 use super::ast::*;
 use super::diag::Diag;
-use super::eval::{self, Env, ShapeVars};
-use super::geom::{fit, Geometry, Scope};
+use super::eval::{self, parse_hex, Env, ShapeVars};
+use super::geom::{self, fit, Geometry, Scope};
 use super::ops::{self, Entry, FaceClass, SizeSpec};
 use super::rng::{mix64, Rng};
 use super::{Limits, ParamValues, RuleSet, StartShape, Value};
 use crate::model::{Model, DEFAULT_COLOR};
 use glam::{DMat3, DVec3};
-use std::path::{Component, Path, PathBuf};
 use std::rc::Rc;
 use std::sync::Arc;
 
@@ -20,7 +19,7 @@ pub struct RuntimeError {
 }
 
 #[derive(Clone)]
-struct Shape {
+struct Shape<'r> {
     scope: Scope,
     geom: Rc<Geometry>,
     color: [f32; 3],
@@ -28,11 +27,13 @@ struct Shape {
     children: u64,
     split: (f64, f64),
     comp: (f64, f64),
+    /// The selector text of the `comp` part that made this shape (`comp.sel`).
+    comp_sel: &'r str,
     /// Values of every declaration as this shape sees them (`set` changes them for its subtree).
     attrs: Rc<Vec<Value>>,
 }
 
-impl Shape {
+impl<'r> Shape<'r> {
     fn vars<'s>(&'s self, initial: &'s Initial) -> ShapeVars<'s> {
         ShapeVars {
             scope: &self.scope,
@@ -41,6 +42,7 @@ impl Shape {
             split_total: self.split.1,
             comp_index: self.comp.0,
             comp_total: self.comp.1,
+            comp_sel: self.comp_sel,
             color: self.color,
             initial_origin: initial.origin,
             initial_name: initial.name,
@@ -48,7 +50,7 @@ impl Shape {
     }
 
     /// A copy whose random stream is derived from this shape's state and the child's index.
-    fn child(&mut self) -> Shape {
+    fn child(&mut self) -> Shape<'r> {
         let index = self.children;
         self.children += 1;
         Shape { rng: self.rng.child(index), children: 0, ..self.clone() }
@@ -60,8 +62,8 @@ enum Target2 {
     Terminal(String),
 }
 
-struct Task {
-    shape: Shape,
+struct Task<'r> {
+    shape: Shape<'r>,
     target: Target2,
     depth: usize,
     /// The successor that created the task (errors about the task point here).
@@ -82,7 +84,7 @@ struct Interp<'a> {
     limits: &'a Limits,
     model: Model,
     shapes: usize,
-    stack: Vec<Task>,
+    stack: Vec<Task<'a>>,
 }
 
 /// Everything a body runs with: the rule (for errors and terminal names) and its arguments.
@@ -129,6 +131,7 @@ pub fn run(
         children: 0,
         split: (0.0, 1.0),
         comp: (0.0, 1.0),
+        comp_sel: "",
         attrs: Rc::new(decls),
     };
     let mut it = Interp { rs, initial, limits, model: Model::new(), shapes: 1, stack: Vec::new() };
@@ -172,55 +175,11 @@ pub fn start_geometry(start: StartShape) -> (Scope, Geometry) {
     }
 }
 
-fn parse_hex(s: &str) -> Option<[f32; 3]> {
-    let h = s.strip_prefix('#')?;
-    if h.len() != 6 || !h.is_ascii() {
-        return None;
-    }
-    let c = |i: usize| u8::from_str_radix(&h[i..i + 2], 16).ok().map(|v| v as f32 / 255.0);
-    Some([c(0)?, c(2)?, c(4)?])
-}
-
-/// Why an asset inserts nothing: a path that would leave the rule file's folder is refused (an
-/// error); one that is absent or unreadable is missing (a warning, as in CityEngine).
+/// Why an asset inserts nothing: a path that would leave the main rule file's folder is refused
+/// (an error); one that is absent or unreadable is missing (a warning, as in CityEngine).
 enum AssetError {
     Refused(String),
     Missing(String),
-}
-
-/// Resolves an asset path inside `base`, refusing paths that leave it. Absolute paths name
-/// CityEngine workspace files, which this engine has no workspace to resolve: they are missing.
-fn confine(base: &Path, rel: &str) -> Result<PathBuf, AssetError> {
-    let p = Path::new(rel);
-    let mut depth = 0i32;
-    for c in p.components() {
-        match c {
-            Component::Normal(_) => depth += 1,
-            Component::CurDir => {}
-            Component::ParentDir => {
-                depth -= 1;
-                if depth < 0 {
-                    return Err(AssetError::Refused(format!("asset path \"{rel}\" leaves the rule file's folder")));
-                }
-            }
-            Component::RootDir | Component::Prefix(_) => {
-                return Err(AssetError::Missing(format!(
-                    "asset \"{rel}\" is a workspace path; asset paths are relative to the rule file's folder: nothing inserted"
-                )))
-            }
-        }
-    }
-    let full = base.join(p);
-    let canonical = full.canonicalize().map_err(|e| {
-        AssetError::Missing(format!("cannot open asset \"{rel}\" ({}): {e}; nothing inserted", full.display()))
-    })?;
-    let root = base.canonicalize().unwrap_or_else(|_| base.to_path_buf());
-    if !canonical.starts_with(&root) {
-        return Err(AssetError::Refused(format!(
-            "asset path \"{rel}\" leaves the rule file's folder (through a link)"
-        )));
-    }
-    Ok(canonical)
 }
 
 impl<'a> Interp<'a> {
@@ -247,7 +206,7 @@ impl<'a> Interp<'a> {
         Ok(())
     }
 
-    fn task(&mut self, task: Task) -> R<()> {
+    fn task(&mut self, task: Task<'a>) -> R<()> {
         match task.target {
             Target2::Terminal(name) => self.emit(&task.shape, &name, task.caller, &task.span),
             Target2::Rule(rule_index, args) => {
@@ -308,7 +267,7 @@ impl<'a> Interp<'a> {
         }
     }
 
-    fn emit(&mut self, shape: &Shape, name: &str, rule: usize, span: &Span) -> R<()> {
+    fn emit(&mut self, shape: &Shape<'a>, name: &str, rule: usize, span: &Span) -> R<()> {
         let t = self.model.terminal_id(name);
         for p in &shape.geom.polys {
             let world: Vec<DVec3> = p.iter().map(|&v| shape.scope.world_point(v)).collect();
@@ -337,7 +296,7 @@ impl<'a> Interp<'a> {
     fn eval_on<T>(
         &self,
         e: &Expr,
-        shape: &mut Shape,
+        shape: &mut Shape<'a>,
         frame: &Frame,
         advance: bool,
         f: fn(&Expr, &Env, &mut Rng) -> Result<T, Diag>,
@@ -354,32 +313,32 @@ impl<'a> Interp<'a> {
         Ok(v)
     }
 
-    fn value(&self, e: &Expr, shape: &mut Shape, frame: &Frame) -> R<Value> {
+    fn value(&self, e: &Expr, shape: &mut Shape<'a>, frame: &Frame) -> R<Value> {
         self.eval_on(e, shape, frame, true, eval::eval)
     }
 
-    fn num(&self, e: &Expr, shape: &Shape, frame: &Frame) -> R<f64> {
+    fn num(&self, e: &Expr, shape: &Shape<'a>, frame: &Frame) -> R<f64> {
         // Branch probabilities draw (if they use `rand`) from a copy of the stream, so the
         // shape's own stream is the same whichever branch is taken.
         let mut copy = shape.clone();
         self.eval_on(e, &mut copy, frame, false, eval::num)
     }
 
-    fn number(&self, e: &Expr, shape: &mut Shape, frame: &Frame) -> R<f64> {
+    fn number(&self, e: &Expr, shape: &mut Shape<'a>, frame: &Frame) -> R<f64> {
         self.eval_on(e, shape, frame, true, eval::num)
     }
 
-    fn boolean(&self, e: &Expr, shape: &mut Shape, frame: &Frame) -> R<bool> {
+    fn boolean(&self, e: &Expr, shape: &mut Shape<'a>, frame: &Frame) -> R<bool> {
         self.eval_on(e, shape, frame, true, eval::boolean)
     }
 
-    fn string(&self, e: &Expr, shape: &mut Shape, frame: &Frame) -> R<Arc<str>> {
+    fn string(&self, e: &Expr, shape: &mut Shape<'a>, frame: &Frame) -> R<Arc<str>> {
         self.eval_on(e, shape, frame, true, eval::string)
     }
 
     /// Runs a part (of a split, comp or offset) on a new shape; an empty result emits the shape
     /// under the rule's name.
-    fn part(&mut self, seq: &Seq, mut shape: Shape, frame: &Frame, span: &Span) -> R<()> {
+    fn part(&mut self, seq: &'a Seq, mut shape: Shape<'a>, frame: &Frame, span: &Span) -> R<()> {
         self.count_shape(frame.rule, span)?;
         let parent = shape.scope;
         if !self.seq(seq, &mut shape, frame, &parent)? {
@@ -390,7 +349,7 @@ impl<'a> Interp<'a> {
     }
 
     /// Runs a sequence; returns whether it produced anything (a successor, a part, or NIL).
-    fn seq(&mut self, seq: &Seq, shape: &mut Shape, frame: &Frame, parent: &Scope) -> R<bool> {
+    fn seq(&mut self, seq: &'a Seq, shape: &mut Shape<'a>, frame: &Frame, parent: &Scope) -> R<bool> {
         let mut produced = false;
         for item in seq {
             match &item.kind {
@@ -428,7 +387,7 @@ impl<'a> Interp<'a> {
         Ok(produced)
     }
 
-    fn op(&mut self, op: &Op, span: &Span, shape: &mut Shape, frame: &Frame, parent: &Scope) -> R<bool> {
+    fn op(&mut self, op: &'a Op, span: &Span, shape: &mut Shape<'a>, frame: &Frame, parent: &Scope) -> R<bool> {
         let fail = |me: &Self, m: String| me.at(frame.rule, span, m);
         match op {
             Op::Extrude(axis, h) => {
@@ -456,32 +415,113 @@ impl<'a> Interp<'a> {
                 return Ok(true);
             }
             Op::Comp { parts } => {
-                let faces = ops::comp_faces(&shape.scope, &shape.geom);
+                let with_border =
+                    parts.iter().any(|p| matches!(p.sel, CompSel::Sel(Selector::Inside | Selector::Border)));
+                // Expression selectors give face indices (negative or fractional ones select nothing).
+                // Both lists stay unallocated for the common comp without such parts.
+                let mut indices = Vec::new();
+                if parts.iter().any(|p| matches!(p.sel, CompSel::Index(_))) {
+                    for p in parts {
+                        indices.push(match &p.sel {
+                            CompSel::Index(e) => {
+                                let i = self.number(e, shape, frame)?;
+                                (i >= 0.0 && i.fract() == 0.0).then_some(i as usize)
+                            }
+                            CompSel::Sel(_) => None,
+                        });
+                    }
+                }
+                let faces = ops::comp_faces(&shape.scope, &shape.geom, with_border);
                 let total = faces.len() as f64;
+                // Faces for `sel = ...` parts, gathered into one shape each after the loop.
+                let mut combined: Vec<Option<(f64, Scope, Vec<geom::Poly>)>> =
+                    if parts.iter().any(|p| p.combine) { vec![None; parts.len()] } else { Vec::new() };
                 for (index, (class, (scope, g))) in faces.into_iter().enumerate() {
                     let vertical = !matches!(class.kind, FaceClass::Top | FaceClass::Bottom);
-                    let chosen = parts.iter().find(|(sel, _)| match sel {
-                        Selector::Index(i) => *i == index,
-                        Selector::Aslant => class.aslant,
-                        Selector::Nutant => class.aslant && class.kind == FaceClass::Bottom,
-                        Selector::Inside | Selector::Border => false,
-                        Selector::Front => class.kind == FaceClass::Front,
-                        Selector::Back => class.kind == FaceClass::Back,
-                        Selector::Left => class.kind == FaceClass::Left,
-                        Selector::Right => class.kind == FaceClass::Right,
-                        Selector::Top => class.kind == FaceClass::Top,
-                        Selector::Bottom => class.kind == FaceClass::Bottom,
-                        Selector::Side => vertical && class.kind != FaceClass::Front,
-                        Selector::Vertical => vertical,
-                        Selector::Horizontal => !vertical,
-                        Selector::All => true,
+                    let chosen = parts.iter().enumerate().position(|(k, p)| match p.sel {
+                        CompSel::Index(_) => indices[k] == Some(index),
+                        CompSel::Sel(sel) => match sel {
+                            Selector::Index(i) => i == index,
+                            Selector::Aslant => class.aslant,
+                            Selector::Nutant => class.aslant && class.kind == FaceClass::Bottom,
+                            Selector::Inside => !class.border,
+                            Selector::Border => class.border,
+                            Selector::Start(s) => match s {
+                                StartSel::Front => class.world == FaceClass::Front,
+                                StartSel::Back => class.world == FaceClass::Back,
+                                StartSel::Left => class.world == FaceClass::Left,
+                                StartSel::Right => class.world == FaceClass::Right,
+                                StartSel::Top => class.world == FaceClass::Top,
+                                StartSel::Bottom => class.world == FaceClass::Bottom,
+                                StartSel::Side => !matches!(class.world, FaceClass::Top | FaceClass::Bottom),
+                            },
+                            Selector::Front => class.kind == FaceClass::Front,
+                            Selector::Back => class.kind == FaceClass::Back,
+                            Selector::Left => class.kind == FaceClass::Left,
+                            Selector::Right => class.kind == FaceClass::Right,
+                            Selector::Top => class.kind == FaceClass::Top,
+                            Selector::Bottom => class.kind == FaceClass::Bottom,
+                            Selector::Side => vertical && class.kind != FaceClass::Front,
+                            Selector::Vertical => vertical,
+                            Selector::Horizontal => !vertical,
+                            Selector::All => true,
+                        },
                     });
-                    if let Some((_, seq)) = chosen {
+                    let Some(k) = chosen else { continue };
+                    let part = &parts[k];
+                    if part.combine {
+                        let entry = combined[k].get_or_insert_with(|| (index as f64, scope, Vec::new()));
+                        entry.2.extend(g.world(&scope));
+                        continue;
+                    }
+                    let mut child = shape.child();
+                    child.scope = scope;
+                    child.geom = Rc::new(g);
+                    child.comp = (index as f64, total);
+                    child.comp_sel = &part.name;
+                    self.part(&part.body, child, frame, span)?;
+                }
+                for (part, faces) in parts.iter().zip(combined) {
+                    let Some((index, first, polys)) = faces else { continue };
+                    let (scope, g) = fit(polys, first.axes, false, first.origin);
+                    let mut child = shape.child();
+                    child.scope = scope;
+                    child.geom = Rc::new(g);
+                    child.comp = (index, total);
+                    child.comp_sel = &part.name;
+                    self.part(&part.body, child, frame, span)?;
+                }
+                return Ok(true);
+            }
+            Op::InnerRect { edge, parts } => {
+                let faces = shape.geom.world(&shape.scope);
+                let found = super::inner_rect::inner_rectangles(&shape.scope, &faces, *edge);
+                let axes = shape.scope.axes;
+                let Some(parts) = parts else {
+                    let rects: Vec<_> = found.into_iter().filter_map(|(r, _)| r).collect();
+                    let (scope, g) = fit(rects, axes, false, shape.scope.origin);
+                    shape.scope = scope;
+                    shape.geom = Rc::new(g);
+                    return Ok(false);
+                };
+                let (mut rects, mut rests) = (Vec::new(), Vec::new());
+                for (r, rest) in found {
+                    rects.extend(r);
+                    rests.extend(rest);
+                }
+                for part in parts {
+                    let polys = if part.remainder { &rests } else { &rects };
+                    let groups: Vec<Vec<_>> = if part.combine {
+                        vec![polys.clone()]
+                    } else {
+                        polys.iter().map(|p| vec![p.clone()]).collect()
+                    };
+                    for group in groups.into_iter().filter(|g| !g.is_empty()) {
+                        let (scope, g) = fit(group, axes, false, shape.scope.origin);
                         let mut child = shape.child();
                         child.scope = scope;
                         child.geom = Rc::new(g);
-                        child.comp = (index as f64, total);
-                        self.part(seq, child, frame, span)?;
+                        self.part(&part.body, child, frame, span)?;
                     }
                 }
                 return Ok(true);
@@ -603,7 +643,12 @@ impl<'a> Interp<'a> {
                     v.push(self.number(e, shape, frame)?);
                 }
                 let (size, g) = ops::primitive(*kind, &v, shape.scope.size).map_err(|m| fail(self, m))?;
-                shape.scope.size = size;
+                for k in 0..3 {
+                    if size[k] < 0.0 {
+                        shape.scope.origin += shape.scope.axes[k] * size[k];
+                    }
+                }
+                shape.scope.size = size.abs();
                 shape.geom = Rc::new(g);
             }
             Op::Set(target, e) => {
@@ -637,6 +682,13 @@ impl<'a> Interp<'a> {
                 }
             }
             Op::Ignored(_) => {}
+            Op::Unsupported { message, .. } => {
+                return Err(self.err(
+                    frame.rule,
+                    Diag::new(message.clone(), span.clone())
+                        .note("see rules/README.md for the operations it implements"),
+                ))
+            }
             Op::Scale(args) => {
                 let mut size = shape.scope.size;
                 for (k, a) in args.iter().enumerate() {
@@ -672,7 +724,7 @@ impl<'a> Interp<'a> {
                 let name = self.string(e, shape, frame)?;
                 let (g, natural) = match super::primitives::get(&name) {
                     Some(g) => (Arc::new(g.clone()), DVec3::ONE),
-                    None => match self.asset(&name) {
+                    None => match self.asset(&name, frame.rule) {
                         Ok(asset) => (Arc::new(asset.0.clone()), asset.1),
                         Err(AssetError::Refused(m)) => return Err(fail(self, m)),
                         Err(AssetError::Missing(m)) => {
@@ -704,8 +756,21 @@ impl<'a> Interp<'a> {
         Ok(false)
     }
 
-    fn asset(&self, rel: &str) -> Result<Arc<(Geometry, DVec3)>, AssetError> {
-        let path = confine(&self.rs.base_dir, rel)?;
+    /// Loads asset `rel`, named in rule `rule`: relative to that rule's file, as CityEngine does.
+    fn asset(&self, rel: &str, rule: usize) -> Result<Arc<(Geometry, DVec3)>, AssetError> {
+        let dir = &self.rs.file.units[self.rs.file.rules[rule].unit].dir;
+        let path = super::resolve_in_tree(&self.rs.base_dir, dir, rel).map_err(|e| match e {
+            super::TreePathError::Outside => {
+                AssetError::Refused(format!("asset path \"{rel}\" leaves the main rule file's folder"))
+            }
+            super::TreePathError::Missing if rel.starts_with('/') => AssetError::Missing(format!(
+                "asset \"{rel}\" is a workspace path found nowhere in the main rule file's folder tree; nothing inserted"
+            )),
+            super::TreePathError::Missing => AssetError::Missing(format!(
+                "cannot open asset \"{rel}\" (relative to {}); nothing inserted",
+                dir.display()
+            )),
+        })?;
         let mut cache = self.rs.assets.lock().unwrap_or_else(|p| p.into_inner());
         if let Some(hit) = cache.get(&path) {
             return hit.clone().map_err(AssetError::Missing);
@@ -718,7 +783,14 @@ impl<'a> Interp<'a> {
         loaded.map_err(AssetError::Missing)
     }
 
-    fn split(&mut self, axis: Axis, items: &[SplitItem], span: &Span, shape: &mut Shape, frame: &Frame) -> R<()> {
+    fn split(
+        &mut self,
+        axis: Axis,
+        items: &'a [SplitItem],
+        span: &Span,
+        shape: &mut Shape<'a>,
+        frame: &Frame,
+    ) -> R<()> {
         let ax = axis.index();
         let len = shape.scope.size[ax];
         let mut entries: Vec<Entry<&Seq>> = Vec::with_capacity(items.len());
@@ -760,7 +832,7 @@ impl<'a> Interp<'a> {
         Ok(())
     }
 
-    fn size(&self, a: &Arg, shape: &mut Shape, frame: &Frame) -> R<SizeSpec> {
+    fn size(&self, a: &Arg, shape: &mut Shape<'a>, frame: &Frame) -> R<SizeSpec> {
         let value = self.number(&a.expr, shape, frame)?;
         if value < 0.0 {
             return Err(

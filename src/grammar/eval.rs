@@ -21,6 +21,7 @@ pub struct ShapeVars<'a> {
     pub split_total: f64,
     pub comp_index: f64,
     pub comp_total: f64,
+    pub comp_sel: &'a str,
     pub color: [f32; 3],
     pub initial_origin: [f64; 3],
     pub initial_name: &'a str,
@@ -82,6 +83,7 @@ fn type_error(e: &Expr, want: &str, got: &Value) -> Diag {
 pub fn eval(e: &Expr, env: &Env, rng: &mut Rng) -> Result<Value, Diag> {
     match &e.kind {
         ExprKind::Lit(l) => Ok(lit_value(l)),
+        ExprKind::Unsupported(message) => Err(Diag::new(message.clone(), e.span.clone())),
         ExprKind::Name(name, var) => match var {
             Var::Attr(i) | Var::Const(i) => env.decls.get(*i).cloned().ok_or_else(|| {
                 Diag::new(format!("`{name}` is used before it is declared"), e.span.clone())
@@ -192,6 +194,9 @@ fn builtin(b: Builtin, s: &ShapeVars) -> Value {
         Builtin::GeometryEdges => s.geom.polys.iter().map(Vec::len).sum::<usize>() as f64,
         Builtin::GeometryFaces => s.geom.polys.len() as f64,
         Builtin::GeometryConcave => return Value::Bool(s.geom.world(sc).iter().any(|p| concave(p))),
+        Builtin::GeometryHoles => 0.0,
+        Builtin::GeometryVolume => volume(s),
+        Builtin::CompSel => return Value::Str(Arc::from(s.comp_sel)),
         Builtin::InitialOriginX => s.initial_origin[0],
         Builtin::InitialOriginY => s.initial_origin[1],
         Builtin::InitialOriginZ => s.initial_origin[2],
@@ -218,6 +223,74 @@ fn concave(p: &[glam::DVec3]) -> bool {
 }
 
 /// Area of the faces `selector` picks (all faces without one), classified by world y like `comp(f)`.
+/// `#rrggbb` as components in [0, 1].
+pub fn parse_hex(s: &str) -> Option<[f32; 3]> {
+    let h = s.strip_prefix('#')?;
+    if h.len() != 6 || !h.is_ascii() {
+        return None;
+    }
+    let c = |i: usize| u8::from_str_radix(&h[i..i + 2], 16).ok().map(|v| v as f32 / 255.0);
+    Some([c(0)?, c(2)?, c(4)?])
+}
+
+/// Hue in degrees [0, 360), saturation and value in [0, 1] → RGB in [0, 1].
+fn hsv_to_rgb(h: f64, s: f64, v: f64) -> [f64; 3] {
+    let c = v * s;
+    let x = c * (1.0 - ((h / 60.0) % 2.0 - 1.0).abs());
+    let (r, g, b) = match (h / 60.0) as u32 {
+        0 => (c, x, 0.0),
+        1 => (x, c, 0.0),
+        2 => (0.0, c, x),
+        3 => (0.0, x, c),
+        4 => (x, 0.0, c),
+        _ => (c, 0.0, x),
+    };
+    let m = v - c;
+    [r + m, g + m, b + m]
+}
+
+/// RGB in [0, 1] → hue in degrees [0, 360), saturation and value in [0, 1].
+fn rgb_to_hsv([r, g, b]: [f64; 3]) -> [f64; 3] {
+    let (max, min) = (r.max(g).max(b), r.min(g).min(b));
+    let d = max - min;
+    let h = if d == 0.0 {
+        0.0
+    } else if max == r {
+        60.0 * ((g - b) / d).rem_euclid(6.0)
+    } else if max == g {
+        60.0 * ((b - r) / d + 2.0)
+    } else {
+        60.0 * ((r - g) / d + 4.0)
+    };
+    [h, if max == 0.0 { 0.0 } else { d / max }, max]
+}
+
+/// The volume a closed mass encloses (divergence theorem over its fanned faces); 0 when open.
+fn volume(s: &ShapeVars) -> f64 {
+    if !s.geom.closed {
+        return 0.0;
+    }
+    let six_v: f64 = s
+        .geom
+        .world(s.scope)
+        .iter()
+        .flat_map(|p| (1..p.len().saturating_sub(1)).map(move |i| p[0].dot(p[i].cross(p[i + 1]))))
+        .sum();
+    (six_v / 6.0).abs()
+}
+
+/// The steepest face's slope against the horizontal, in degrees (0 for a flat lot, 90 for a wall).
+fn max_slope(s: &ShapeVars) -> f64 {
+    s.geom
+        .world(s.scope)
+        .iter()
+        .filter_map(|p| {
+            let n = newell(p);
+            (n.length() > 1e-12).then(|| n.normalize().y.abs().clamp(0.0, 1.0).acos().to_degrees())
+        })
+        .fold(0.0, f64::max)
+}
+
 fn area(s: &ShapeVars, selector: Option<&str>) -> f64 {
     s.geom
         .world(s.scope)
@@ -260,6 +333,14 @@ fn call_builtin(func: Func, args: &[Expr], e: &Expr, env: &Env, rng: &mut Rng) -
     let str_value = |s: String| Ok(Value::Str(Arc::from(s)));
     match func {
         Func::AreaOf => return Ok(Value::Num(area(env.shape, word(0)))),
+        Func::Volume => return Ok(Value::Num(volume(env.shape))),
+        Func::Angle => {
+            return match word(0) {
+                Some("maxSlope") => Ok(Value::Num(max_slope(env.shape))),
+                _ => Err(Diag::new("`geometry.angle` is implemented for `maxSlope` only", e.span.clone())
+                    .expected("`geometry.angle(maxSlope)`")),
+            }
+        }
         Func::IsRectangular => {
             let tol = if args.is_empty() { 15.0 } else { number(0, rng)? };
             let world = env.shape.geom.world(env.shape.scope);
@@ -275,6 +356,26 @@ fn call_builtin(func: Func, args: &[Expr], e: &Expr, env: &Env, rng: &mut Rng) -
             return Ok(Value::Bool(rect));
         }
         Func::Occlusion => return Ok(Value::Bool(false)),
+        Func::ContextCount => return Ok(Value::Num(0.0)),
+        // CGA answers infinity; values here stay finite, so the largest number stands for it.
+        Func::MinimumDistance => return Ok(Value::Num(f64::MAX)),
+        Func::PrintValue => return eval(&args[0], env, rng),
+        Func::HsvToHex | Func::RgbToHex => {
+            let (a, b, c) = (number(0, rng)?, number(1, rng)?, number(2, rng)?);
+            let rgb = if func == Func::HsvToHex {
+                hsv_to_rgb(a.rem_euclid(360.0), b.clamp(0.0, 1.0), c.clamp(0.0, 1.0))
+            } else {
+                [a, b, c].map(|v| v.clamp(0.0, 1.0))
+            };
+            let byte = |v: f64| (v * 255.0).round() as u8;
+            return str_value(format!("#{:02x}{:02x}{:02x}", byte(rgb[0]), byte(rgb[1]), byte(rgb[2])));
+        }
+        Func::HexToHsv(channel) => {
+            let hex = text(0, rng)?;
+            let rgb = parse_hex(&hex)
+                .ok_or_else(|| Diag::new(format!("bad colour \"{hex}\", expected \"#rrggbb\""), e.span.clone()))?;
+            return Ok(Value::Num(rgb_to_hsv(rgb.map(f64::from))[channel]));
+        }
         Func::P => {
             let x = number(0, rng)?;
             return Ok(Value::Bool(rng.next_f64() < x));
@@ -327,6 +428,14 @@ fn call_builtin(func: Func, args: &[Expr], e: &Expr, env: &Env, rng: &mut Rng) -
                 None => Err(Diag::new(format!("list index {i} outside a list of {}", items.len()), e.span.clone())),
             };
         }
+        Func::ListRange => {
+            let list = text(0, rng)?;
+            let items = list_items(&list);
+            let clamp = |x: f64| x.clamp(0.0, items.len() as f64) as usize;
+            let (from, to) = (clamp(number(1, rng)?), clamp(number(2, rng)?));
+            let picked: String = items[from..to.max(from)].iter().map(|item| format!("{item};")).collect();
+            return str_value(picked);
+        }
         Func::ListRandom => {
             let list = text(0, rng)?;
             let items = list_items(&list);
@@ -352,6 +461,10 @@ fn call_builtin(func: Func, args: &[Expr], e: &Expr, env: &Env, rng: &mut Rng) -
         }
         // No asset library is searched: a file pattern matches nothing, so `i` of it inserts nothing.
         Func::FileRandom => {
+            text(0, rng)?;
+            return str_value(String::new());
+        }
+        Func::FileSearch => {
             text(0, rng)?;
             return str_value(String::new());
         }
