@@ -606,8 +606,13 @@ pub enum Target {
 
 #[derive(Clone, Debug, PartialEq)]
 pub enum ItemKind {
-    Op(Op),
-    Successor { name: String, args: Vec<Expr>, target: Target },
+    /// Boxed: the largest operation is several times the size of the other kinds.
+    Op(Box<Op>),
+    Successor {
+        name: String,
+        args: Vec<Expr>,
+        target: Target,
+    },
     Push(Seq),
     Nil,
 }

@@ -1,4 +1,4 @@
-//! The rule language: a CGA dialect (SPEC §3) turned into [`Model`]s.
+//! The rule language: CityEngine's CGA as rules/README.md documents it, turned into [`Model`]s.
 //!
 //! [`RuleSet::load`] lexes, parses and checks a `.cga` file (all names resolved, argument counts
 //! checked, attribute defaults evaluated); [`RuleSet::derive`] runs it on a start shape. A
@@ -98,7 +98,7 @@ pub struct ParamSpec {
     pub default: Value,
 }
 
-/// The start shapes of SPEC §3.4.
+/// The start shapes (rules/README.md, "Start shapes").
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum StartShape {
     Point,
@@ -174,7 +174,8 @@ impl FromStr for StartShape {
 /// file, a few dozen bytes per input byte, so the limit keeps a rule file's memory bounded.
 pub const MAX_RULE_FILE_BYTES: u64 = 8 << 20;
 
-/// Limits that stop runaway derivations (SPEC §3.5).
+/// Limits that stop runaway derivations: depth, shapes and faces (rules/README.md,
+/// "Determinism and limits").
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Limits {
     pub max_depth: usize,

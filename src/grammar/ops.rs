@@ -1,4 +1,4 @@
-//! The geometric operations of SPEC §3.3, on (scope, geometry) pairs. Errors are plain messages;
+//! The geometric operations (rules/README.md, "Operations"), on (scope, geometry) pairs. Errors are plain messages;
 //! the interpreter attaches the source location of the operation.
 
 use super::ast::{Primitive, RoofKind, SizeKind};

@@ -631,7 +631,7 @@ impl<'a> Parser<'a> {
         let Some(arity) = arity else {
             if let Some(kind) = ignored_op(&name).filter(|_| !leaf_named_like_op) {
                 self.note(kind.note(&name), call_span.clone());
-                return Ok(Item { kind: ItemKind::Op(Op::Ignored(kind.label())), span: call_span });
+                return Ok(Item { kind: ItemKind::Op(Box::new(Op::Ignored(kind.label()))), span: call_span });
             }
             if UNSUPPORTED_OPS.contains(&name.as_str()) && !leaf_named_like_op {
                 let message = format!("`{name}` is a CGA operation this engine does not implement");
@@ -1026,7 +1026,10 @@ impl<'a> Parser<'a> {
                             format!("`set({t}, ...)` and other {kind} settings only change appearance: skipped"),
                             call_span.clone(),
                         );
-                        return Ok(Item { kind: ItemKind::Op(Op::Ignored("set(material.*)")), span: call_span });
+                        return Ok(Item {
+                            kind: ItemKind::Op(Box::new(Op::Ignored("set(material.*)"))),
+                            span: call_span,
+                        });
                     }
                     _ => SetTarget::Attr(target, Var::Unresolved),
                 };
@@ -1041,7 +1044,7 @@ impl<'a> Parser<'a> {
             }
             _ => return Err(Diag::new(format!("unknown operation `{name}`"), call_span)),
         };
-        Ok(Item { kind: ItemKind::Op(op), span: call_span })
+        Ok(Item { kind: ItemKind::Op(Box::new(op)), span: call_span })
     }
 
     /// An operation this engine does not implement, with its `{ key : ... | ... }` parts if any:
@@ -1052,7 +1055,7 @@ impl<'a> Parser<'a> {
             self.unsupported_parts(&mut parts)?;
             self.eat(&Tok::Star);
         }
-        Ok(Item { kind: ItemKind::Op(Op::Unsupported { message, parts }), span })
+        Ok(Item { kind: ItemKind::Op(Box::new(Op::Unsupported { message, parts })), span })
     }
 
     /// `{ key : ... | key = ... | { ... }* | ... }`, where a key is a selector word, a number or a

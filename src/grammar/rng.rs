@@ -1,7 +1,8 @@
 //! The per-shape random stream: SplitMix64, cheap enough to give every shape its own.
 //!
 //! A child's stream is derived from its parent's current state and the child's index, so a
-//! shape's randomness depends only on its path from the root (SPEC §3.5).
+//! shape's randomness depends only on its path from the root, and parallel derivations are
+//! bit-identical to serial ones (rules/README.md, "Determinism and limits").
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Rng(u64);
