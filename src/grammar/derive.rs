@@ -276,10 +276,8 @@ impl<'a> Interp<'a> {
                     rule,
                     span,
                     format!(
-                        "terminal `{name}` has a vertex at ({}, {}, {}), outside the ±{} m a model may span",
-                        v.x,
-                        v.y,
-                        v.z,
+                        "terminal `{name}` has a vertex at {}, outside the ±{} m a model may span",
+                        crate::model::format_point(*v),
                         crate::model::MAX_COORDINATE
                     ),
                 ));

@@ -59,7 +59,7 @@ pub enum GltfError {
     Invalid { path: PathBuf, message: String },
     #[error("{}: the scene contains no triangles", path.display())]
     NoTriangles { path: PathBuf },
-    #[error("{}: {node}: a vertex lies at ({}, {}, {}), outside the ±{MAX_COORDINATE} m a model may span", path.display(), at[0], at[1], at[2])]
+    #[error("{}: {node}: a vertex lies at {}, outside the ±{MAX_COORDINATE} m a model may span", path.display(), super::format_point(glam::DVec3::from_array(*at)))]
     OutOfRange { path: PathBuf, node: String, at: [f64; 3] },
     #[error("{}: extras to write must be a JSON object or null, got {kind}", path.display())]
     ExtrasNotObject { path: PathBuf, kind: &'static str },

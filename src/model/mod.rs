@@ -29,6 +29,13 @@ pub fn coordinate_in_range(p: glam::DVec3) -> bool {
     p.is_finite() && p.abs().max_element() <= MAX_COORDINATE
 }
 
+/// A point for an error message: `(x, y, z)`, far-out coordinates in exponent form (a derivation
+/// can reach 1e300, whose plain form has 300 digits).
+pub fn format_point(p: glam::DVec3) -> String {
+    let c = |x: f64| if x.abs() < 1e7 { format!("{x}") } else { format!("{x:.3e}") };
+    format!("({}, {}, {})", c(p.x), c(p.y), c(p.z))
+}
+
 #[derive(Debug, thiserror::Error)]
 pub enum ModelError {
     #[error("face {face} has a vertex at {vertex:?}, not finite or outside ±{MAX_COORDINATE} m")]
@@ -249,6 +256,12 @@ mod tests {
             area += 0.5 * n.length() as f64;
         }
         assert!((area - m.total_area()).abs() < 1e-3, "{area} vs {}", m.total_area());
+    }
+
+    #[test]
+    fn far_points_are_printed_in_exponent_form() {
+        assert_eq!(format_point(glam::DVec3::new(1.5, -2.0, 0.0)), "(1.5, -2, 0)");
+        assert_eq!(format_point(glam::DVec3::new(0.0, -1.487e284, 2e7)), "(0, -1.487e284, 2.000e7)");
     }
 
     #[test]
