@@ -32,8 +32,14 @@ void flush_run(Job job, uint id, uint count, uint weight) {
     if (count != 0u) {
         uint local_face = id - 1u - job.face_offset;
         uint slot = job.visible_base * 32u + local_face;
+#ifdef PACKED_TALLIES
+        // One atomic a run: on lavapipe each atomic is a loop over the lanes, and the runs'
+        // atomics are the larger part of this pass (BENCHMARKS §2).
+        atomicAdd(tallies[slot].weight, uint64_t(weight) | (uint64_t(count) << PACKED_TALLY_PIXEL_SHIFT));
+#else
         atomicAdd(tallies[slot].pixels, count);
         atomicAdd(tallies[slot].weight, uint64_t(weight));
+#endif
         uint word = job.visible_base + (local_face >> 5);
         uint bit = 1u << (local_face & 31u);
         if ((visible_bits[word] & bit) == 0u) {

@@ -53,6 +53,10 @@ void main() {
             bits &= bits - 1u;
             uint slot = job.visible_base * 32u + f;
             FaceTally tally = tallies[slot];
+#ifdef PACKED_TALLIES
+            tally.pixels = uint(tally.weight >> PACKED_TALLY_PIXEL_SHIFT);
+            tally.weight &= (uint64_t(1) << PACKED_TALLY_PIXEL_SHIFT) - 1ul;
+#endif
             tallies[slot].pixels = 0u;
             tallies[slot].weight = 0ul;
             uint index = job.face_offset + f;

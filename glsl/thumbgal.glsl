@@ -37,7 +37,8 @@ struct Face {
 };
 
 // Pixels and solid-angle weight of one face in one job (STRATEGY_FACE_RUNS); slot
-// job.visible_base · 32 + local face.
+// job.visible_base · 32 + local face. Built with PACKED_TALLIES, `weight` holds both: the
+// weight below bit PACKED_TALLY_PIXEL_SHIFT, the pixels above it; `pixels` stays 0.
 struct FaceTally {
     uint64_t weight;
     uint pixels;

@@ -13,6 +13,13 @@ pub const MAX_TERMINALS: usize = 64;
 pub const LUMINANCE_BINS: usize = 256;
 pub const WEIGHT_FRACTION_BITS: u32 = 19;
 pub const AREA_FRACTION_BITS: u32 = 10;
+/// Up to this resolution the face-runs pipelines are built with PACKED_TALLIES: a tally is one
+/// 64-bit counter, the solid-angle weight in its low `PACKED_TALLY_PIXEL_SHIFT` bits and the
+/// pixel count above them, so a run costs one atomic instead of two. A face's weight in one
+/// layer stays below R² · 2^WEIGHT_FRACTION_BITS = 2^41 and its pixels at most R² = 2^22,
+/// which needs 23 bits: 41 + 23 = 64. Larger resolutions use the unpacked pipelines.
+pub const PACKED_TALLY_MAX_RESOLUTION: u32 = 2048;
+pub const PACKED_TALLY_PIXEL_SHIFT: u32 = 41;
 
 pub const BINDING_JOBS: u32 = 0;
 pub const BINDING_FACES: u32 = 1;
@@ -90,6 +97,7 @@ pub fn glsl_defines() -> Vec<(&'static str, String)> {
         ("LUMINANCE_BINS", LUMINANCE_BINS.to_string()),
         ("WEIGHT_FRACTION_BITS", WEIGHT_FRACTION_BITS.to_string()),
         ("AREA_FRACTION_BITS", AREA_FRACTION_BITS.to_string()),
+        ("PACKED_TALLY_PIXEL_SHIFT", PACKED_TALLY_PIXEL_SHIFT.to_string()),
         ("BINDING_JOBS", BINDING_JOBS.to_string()),
         ("BINDING_FACES", BINDING_FACES.to_string()),
         ("BINDING_VISIBILITY", BINDING_VISIBILITY.to_string()),
@@ -221,6 +229,10 @@ pub struct VisibilityVertex {
 
 // std430 sizes and offsets, as glslang lays out the GLSL structs.
 const _: () = {
+    // The packed tally's two fields fit 64 bits at the largest resolution that packs.
+    let r_bits = PACKED_TALLY_MAX_RESOLUTION.ilog2();
+    assert!(2 * r_bits + WEIGHT_FRACTION_BITS <= PACKED_TALLY_PIXEL_SHIFT);
+    assert!(PACKED_TALLY_PIXEL_SHIFT + 2 * r_bits < 64);
     assert!(size_of::<JobRecord>() == 144);
     assert!(offset_of!(JobRecord, view_rows) == 64);
     assert!(offset_of!(JobRecord, face_offset) == 112);

@@ -6,7 +6,7 @@ use std::sync::Arc;
 use glam::{Quat, Vec3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use thumbgal::abi::LayerCounters;
+use thumbgal::abi::{LayerCounters, PACKED_TALLY_MAX_RESOLUTION};
 use thumbgal::attributes::{finalize, pixel_weights, reference_counters, AttributeVector, Variant};
 use thumbgal::camera::Viewpoint;
 use thumbgal::descriptors::{
@@ -163,6 +163,35 @@ fn random_scenes_match(strategy: ReductionStrategy) {
         }
     }
     gpu.check();
+}
+
+/// Face tallies are packed into one 64-bit counter up to `PACKED_TALLY_MAX_RESOLUTION` and kept
+/// as two counters beyond it: both sides of the boundary give the reference counters, for every
+/// strategy that keeps tallies.
+#[test]
+fn tallies_match_the_reference_on_both_sides_of_the_packing_limit() {
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let model = random_boxes(&mut rng, 30);
+    let mesh = PreparedMesh::new(&model).expect("mesh");
+    let jobs: Vec<Job> = (0..2).map(|_| Job::framing(0, mesh.sphere, random_viewpoint(&mut rng))).collect();
+    for strategy in ReductionStrategy::ALL.into_iter().filter(|s| s.uses_face_tallies()) {
+        let mut gpu = TestGpu::with_strategy(strategy);
+        for resolution in [PACKED_TALLY_MAX_RESOLUTION, PACKED_TALLY_MAX_RESOLUTION + 9] {
+            // One job a batch: a layer and its readback copy are 17 MB at this size.
+            for (j, job) in jobs.iter().enumerate() {
+                let out = gpu
+                    .engine
+                    .run_batch(&[&mesh], std::slice::from_ref(job), resolution, Variant::Cluster, Readback::Everything)
+                    .expect("batch");
+                let what = format!("{}: {resolution}², job {j}", strategy.name());
+                let weights = pixel_weights(resolution, out.jobs[0].focal_px);
+                let cpu = reference_counters(&out.visibility[0], resolution, &out.jobs[0], &out.faces, &weights);
+                assert!(cpu.object_pixels > 0, "{what}: the camera must see the model");
+                assert_counters_match(&out.counters[0], &cpu, &what);
+            }
+        }
+        gpu.check();
+    }
 }
 
 fn unit_cube() -> Model {

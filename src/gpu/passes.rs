@@ -16,17 +16,28 @@ use super::sync::{
     transfers_to_readers,
 };
 use super::{GpuContext, GpuError, ReductionStrategy};
-use crate::abi::{DrawCommand, ReducePush, ThumbnailPush, GROUP_WIDTH, STRIP_ROWS, THUMBNAIL_GROUP};
+use crate::abi::{
+    DrawCommand, ReducePush, ThumbnailPush, GROUP_WIDTH, PACKED_TALLY_MAX_RESOLUTION, STRIP_ROWS, THUMBNAIL_GROUP,
+};
 use crate::attributes::Variant;
 use crate::descriptors::ShapeDescriptors;
+
+/// The two pipelines of a reduction: per pixel, then per face.
+struct ReductionPipelines {
+    pixels: Pipeline,
+    faces: Pipeline,
+}
 
 /// The pipelines of every pass and the one descriptor layout they share.
 pub struct Passes {
     // Pipelines go before the layout they were built with.
     thumbnail: Pipeline,
     finalize: Pipeline,
-    reduce_faces: Pipeline,
-    reduce_pixels: Pipeline,
+    /// The reduction (pixel and face passes); for the face-runs strategies built with packed
+    /// tallies, which hold up to `PACKED_TALLY_MAX_RESOLUTION`.
+    reduce: ReductionPipelines,
+    /// The face-runs strategies' unpacked reduction, for larger resolutions.
+    reduce_unpacked: Option<ReductionPipelines>,
     visibility: Pipeline,
     /// The shape-descriptor pass, unless the engine computes none.
     pub descriptors: Option<DescriptorPass>,
@@ -43,6 +54,22 @@ impl Passes {
         let compiler = ShaderCompiler::new()?;
         let bindings = AnalysisBindings::new(ctx)?;
         let ((pixel_shader, pixel_defines), face_defines) = strategy.shaders();
+        let reduction = |packed: bool| -> Result<ReductionPipelines, GpuError> {
+            let with = |d: &[(&'static str, &'static str)]| {
+                let mut d = d.to_vec();
+                if packed {
+                    d.push(("PACKED_TALLIES", "1"));
+                }
+                d
+            };
+            Ok(ReductionPipelines {
+                faces: Pipeline::compute(ctx, &compiler, &bindings, "reduce_faces.comp", &with(face_defines))?,
+                pixels: Pipeline::compute(ctx, &compiler, &bindings, pixel_shader, &with(pixel_defines))?,
+            })
+        };
+        let tallies = strategy.uses_face_tallies();
+        let reduce = reduction(tallies)?;
+        let reduce_unpacked = tallies.then(|| reduction(false)).transpose()?;
         let descriptors = (!descriptors.is_none())
             .then(|| DescriptorPass::new(ctx, &compiler, &bindings, pixel_defines, descriptors))
             .transpose()?;
@@ -50,8 +77,8 @@ impl Passes {
             descriptors,
             thumbnail: Pipeline::compute(ctx, &compiler, &bindings, "thumbnail.comp", &[])?,
             finalize: Pipeline::compute(ctx, &compiler, &bindings, "finalize.comp", &[])?,
-            reduce_faces: Pipeline::compute(ctx, &compiler, &bindings, "reduce_faces.comp", face_defines)?,
-            reduce_pixels: Pipeline::compute(ctx, &compiler, &bindings, pixel_shader, pixel_defines)?,
+            reduce,
+            reduce_unpacked,
             visibility: Pipeline::visibility(ctx, &compiler, &bindings)?,
             bindings,
             ctx: ctx.clone(),
@@ -113,10 +140,14 @@ impl Passes {
             };
             if reduce {
                 self.bind_compute(cmd, slot.set, bytemuck::bytes_of(&push));
-                d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, self.reduce_pixels.pipeline);
+                let reduction = match &self.reduce_unpacked {
+                    Some(unpacked) if up.resolution > PACKED_TALLY_MAX_RESOLUTION => unpacked,
+                    _ => &self.reduce,
+                };
+                d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, reduction.pixels.pipeline);
                 d.cmd_dispatch(cmd, up.resolution.div_ceil(GROUP_WIDTH), up.resolution.div_ceil(STRIP_ROWS), up.layers);
                 record_barriers(d, cmd, &[compute_to_compute()], &[]);
-                d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, self.reduce_faces.pipeline);
+                d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, reduction.faces.pipeline);
                 d.cmd_dispatch(cmd, up.layers, 1, 1);
             }
             d.cmd_write_timestamp2(cmd, S::COMPUTE_SHADER, qp, 2);
