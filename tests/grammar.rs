@@ -162,6 +162,84 @@ fn comp_index_and_total() {
     assert_eq!(faces_of(&m, "Last").len(), 1);
 }
 
+/// Axis-aligned bounds of a terminal's faces.
+fn bounds_of(m: &Model, terminal: &str) -> (Vec3, Vec3) {
+    let vs = faces_of(m, terminal).into_iter().flat_map(|f| f.polygon.iter().copied());
+    vs.fold((Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY)), |(lo, hi), v| (lo.min(v), hi.max(v)))
+}
+
+#[test]
+fn comp_edges_make_one_line_shape_per_edge() {
+    // A box has 12 edges, 96 m of them; a 0.1 m bar on each: 0.4 m² per metre plus two 0.01 m² ends.
+    let bar = "s('1, 0.1, 0.1) i(\"builtin:cube\")";
+    let m = derive(&format!("Lot --> extrude(4) comp(e) {{ all : {bar} E }}"));
+    assert_eq!(faces_of(&m, "E").len(), 72);
+    assert_close!(area_of(&m, "E"), 0.4 * 96.0 + 12.0 * 0.02);
+    // Corner edges have horizontal normals (vertical); the rings' normals are 45° up or down.
+    let m = derive(&format!(
+        "Lot --> extrude(4) comp(e) {{ vertical : {bar} V | horizontal : {bar} H | aslant : {bar} A | nutant : {bar} N }}"
+    ));
+    let counts: Vec<usize> = ["V", "H", "A", "N"].iter().map(|t| faces_of(&m, t).len() / 6).collect();
+    assert_eq!(counts, vec![4, 0, 4, 4]);
+    // x runs along the edge: the corner bars span the mass's height.
+    let (lo, hi) = bounds_of(&m, "V");
+    assert_close!(lo.y, 0.0);
+    assert_close!(hi.y, 4.0);
+    // comp.index/comp.total count edges; a leaf edge draws nothing.
+    let m = derive("Lot --> extrude(4) comp(e) { all : E(comp.index, comp.total) }\nE(i, n) --> case i == n - 1 : Last else : s('1, 1, 1) primitiveCube() Rest");
+    assert_eq!(faces_of(&m, "Last").len(), 0);
+    assert_eq!(faces_of(&m, "Rest").len(), 66);
+}
+
+#[test]
+fn comp_edges_of_a_lot_face_outwards() {
+    // A lot's edges face away from it: y outwards, so a unit cube on the front (street) edge
+    // lies in front of the lot, z = 0..1, along the whole 10 m edge.
+    let cube = "s('1, 1, 1) i(\"builtin:cube\")";
+    let m = derive(&format!(
+        "Lot --> comp(e) {{ street.front : {cube} F | back : {cube} B | left : {cube} L | right : {cube} R | 0 : Z }}"
+    ));
+    let (lo, hi) = bounds_of(&m, "F");
+    assert_close!(lo.z, 0.0);
+    assert_close!(hi.z, 1.0);
+    assert_close!(lo.x, 0.0);
+    assert_close!(hi.x, 10.0);
+    assert_close!(bounds_of(&m, "B").0.z, -11.0);
+    assert_close!(bounds_of(&m, "L").0.x, -1.0);
+    assert_close!(bounds_of(&m, "R").1.x, 11.0);
+    for t in ["F", "B", "L", "R"] {
+        assert_eq!(faces_of(&m, t).len(), 6, "{t}");
+        assert_close!(area_of(&m, t), 4.0 * 10.0 + 2.0);
+    }
+    // `=` gathers the selected edges into one shape: the four edges' scope is the lot's outline.
+    let m = derive("Lot --> comp(e) { all = s('1, '1, 1) i(\"builtin:cube\") All }");
+    assert_eq!(faces_of(&m, "All").len(), 6);
+}
+
+#[test]
+fn comp_edges_select_roof_edges() {
+    // A hip roof on 20 × 10 m: four eaves (60 m), one ridge (10 m) at the top, four hips.
+    let bar = "s('1, 0.1, 0.1) i(\"builtin:cube\")";
+    let m = derive(&format!(
+        "Lot --> s(20, 0, 10) roofHip(30) comp(e) {{ eave : {bar} E | ridge : {bar} R | hip : {bar} H | valley : {bar} V }}"
+    ));
+    let h = 5.0 * 30f64.to_radians().tan();
+    let hip_len = (50.0 + h * h).sqrt();
+    assert_eq!(faces_of(&m, "E").len(), 24);
+    assert_close!(area_of(&m, "E"), 0.4 * 60.0 + 4.0 * 0.02);
+    assert_eq!(faces_of(&m, "R").len(), 6);
+    assert_close!(area_of(&m, "R"), 0.4 * 10.0 + 0.02);
+    let (lo, hi) = bounds_of(&m, "R");
+    assert_close!(lo.y, h);
+    assert_close!(hi.x - lo.x, 10.0);
+    assert_eq!(faces_of(&m, "H").len(), 24);
+    assert_close!(area_of(&m, "H"), 4.0 * (0.4 * hip_len + 0.02));
+    assert_eq!(faces_of(&m, "V").len(), 0);
+    // Roof-edge selectors select no faces.
+    let m = derive("Lot --> s(20, 0, 10) roofHip(30) comp(f) { ridge : R | eave : E | all : A }");
+    assert_eq!((faces_of(&m, "R").len(), faces_of(&m, "E").len(), faces_of(&m, "A").len()), (0, 0, 5));
+}
+
 fn roof_model(op: &str) -> Model {
     derive(&format!("Lot --> s(20, 0, 10) {op} comp(f) {{ bottom : Base | all : Roof }}"))
 }
@@ -787,7 +865,7 @@ fn unsupported_cga_operations_are_located_errors_where_a_derivation_reaches_them
     for (op, what, at) in [
         ("setback(3) { front : A | remainder : B }", "`setback`", "setback"),
         ("shapeL(3, 4) { shape : A | remainder : B }", "`shapeL`", "shapeL"),
-        ("extrude(3) comp(e) { all : E }", "`comp(e)`", "comp"),
+        ("extrude(3) comp(fe) { all : E }", "`comp(fe)`", "comp"),
         ("extrude(3) comp(v) { all : V }", "`comp(v)`", "comp"),
         ("split(u) { 0.5 : A | ~1 : B }", "`split(u|v)`", "split"),
         ("scatter(surface, 10, uniform) { Tree }", "`scatter`", "scatter"),

@@ -381,6 +381,8 @@ pub enum Selector {
     /// `object.*`, `world.*` and `street.*`: classified in the initial shape's frame (see
     /// [`Selector::from_name`]).
     Start(StartSel),
+    /// `eave`, `hip`, `valley`, `ridge`: edges of a roof.
+    Roof(RoofEdge),
 }
 
 /// The directions `object.*`, `world.*` and `street.*` select. Every start shape here is
@@ -396,6 +398,19 @@ pub enum StartSel {
     Bottom,
     /// Every face that is not top or bottom.
     Side,
+}
+
+/// Esri's roof-edge selectors, which select edges only (`comp(e)`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum RoofEdge {
+    /// A horizontal edge at the bottom of a sloped face.
+    Eave,
+    /// A sloped edge where two sloped faces meet convexly.
+    Hip,
+    /// A sloped edge where two sloped faces meet concavely.
+    Valley,
+    /// A horizontal edge at the top of the two sloped faces that meet there.
+    Ridge,
 }
 
 impl Selector {
@@ -432,6 +447,10 @@ impl Selector {
             "all" => Selector::All,
             "inside" => Selector::Inside,
             "border" => Selector::Border,
+            "eave" => Selector::Roof(RoofEdge::Eave),
+            "hip" => Selector::Roof(RoofEdge::Hip),
+            "valley" => Selector::Roof(RoofEdge::Valley),
+            "ridge" => Selector::Roof(RoofEdge::Ridge),
             _ => return None,
         })
     }
@@ -540,7 +559,9 @@ pub enum Op {
         axis: Axis,
         items: Vec<SplitItem>,
     },
+    /// `comp(f)` (`edges` false) or `comp(e)` (`edges` true).
     Comp {
+        edges: bool,
         parts: Vec<CompPart>,
     },
     /// `parts` is `None` for a bare `offset(d)`, which keeps inside and border together;

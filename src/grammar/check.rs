@@ -432,7 +432,7 @@ impl RuleCtx<'_, '_> {
                 rest.iter_mut().for_each(|e| self.expr(e));
             }
             Op::Split { items, .. } => self.split_items(items),
-            Op::Comp { parts } => {
+            Op::Comp { parts, .. } => {
                 for part in parts {
                     if let CompSel::Index(e) = &mut part.sel {
                         self.expr(e);

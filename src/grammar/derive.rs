@@ -269,7 +269,8 @@ impl<'a> Interp<'a> {
 
     fn emit(&mut self, shape: &Shape<'a>, name: &str, rule: usize, span: &Span) -> R<()> {
         let t = self.model.terminal_id(name);
-        for p in &shape.geom.polys {
+        // Line geometry (the edges `comp(e)` makes) has no area to draw.
+        for p in shape.geom.polys.iter().filter(|p| p.len() >= 3) {
             let world: Vec<DVec3> = p.iter().map(|&v| shape.scope.world_point(v)).collect();
             if let Some(v) = world.iter().find(|v| !crate::model::coordinate_in_range(**v)) {
                 return Err(self.at(
@@ -414,7 +415,7 @@ impl<'a> Interp<'a> {
                 self.split(*axis, items, span, shape, frame)?;
                 return Ok(true);
             }
-            Op::Comp { parts } => {
+            Op::Comp { edges, parts } => {
                 let with_border =
                     parts.iter().any(|p| matches!(p.sel, CompSel::Sel(Selector::Inside | Selector::Border)));
                 // Expression selectors give face indices (negative or fractional ones select nothing).
@@ -431,19 +432,22 @@ impl<'a> Interp<'a> {
                         });
                     }
                 }
-                let faces = ops::comp_faces(&shape.scope, &shape.geom, with_border);
+                let faces = if *edges {
+                    ops::comp_edges(&shape.scope, &shape.geom)
+                } else {
+                    ops::comp_faces(&shape.scope, &shape.geom, with_border)
+                };
                 let total = faces.len() as f64;
                 // Faces for `sel = ...` parts, gathered into one shape each after the loop.
                 let mut combined: Vec<Option<(f64, Scope, Vec<geom::Poly>)>> =
                     if parts.iter().any(|p| p.combine) { vec![None; parts.len()] } else { Vec::new() };
                 for (index, (class, (scope, g))) in faces.into_iter().enumerate() {
-                    let vertical = !matches!(class.kind, FaceClass::Top | FaceClass::Bottom);
                     let chosen = parts.iter().enumerate().position(|(k, p)| match p.sel {
                         CompSel::Index(_) => indices[k] == Some(index),
                         CompSel::Sel(sel) => match sel {
                             Selector::Index(i) => i == index,
                             Selector::Aslant => class.aslant,
-                            Selector::Nutant => class.aslant && class.kind == FaceClass::Bottom,
+                            Selector::Nutant => class.nutant,
                             Selector::Inside => !class.border,
                             Selector::Border => class.border,
                             Selector::Start(s) => match s {
@@ -461,10 +465,11 @@ impl<'a> Interp<'a> {
                             Selector::Right => class.kind == FaceClass::Right,
                             Selector::Top => class.kind == FaceClass::Top,
                             Selector::Bottom => class.kind == FaceClass::Bottom,
-                            Selector::Side => vertical && class.kind != FaceClass::Front,
-                            Selector::Vertical => vertical,
-                            Selector::Horizontal => !vertical,
+                            Selector::Side => class.side,
+                            Selector::Vertical => class.vertical,
+                            Selector::Horizontal => class.horizontal,
                             Selector::All => true,
+                            Selector::Roof(r) => class.roof == Some(r),
                         },
                     });
                     let Some(k) = chosen else { continue };

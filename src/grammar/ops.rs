@@ -1,7 +1,7 @@
 //! The geometric operations (rules/README.md, "Operations"), on (scope, geometry) pairs. Errors are plain messages;
 //! the interpreter attaches the source location of the operation.
 
-use super::ast::{Primitive, RoofKind, SizeKind};
+use super::ast::{Primitive, RoofEdge, RoofKind, SizeKind};
 use super::geom::{
     self, axes_for_normal, clip, dedup, fit, newell, normalize, plane_normal, Geometry, Poly, Scope, EPS,
 };
@@ -195,8 +195,16 @@ pub struct FaceKind {
     pub aslant: bool,
     /// The class in the world's axes (the initial shape's frame).
     pub world: FaceClass,
-    /// Whether one of the face's edges belongs to no other face of the shape (CGA's `border`).
+    /// Whether one of the face's edges belongs to no other face of the shape (CGA's `border`);
+    /// for an edge, whether it belongs to one face only.
     pub border: bool,
+    /// What `vertical`, `horizontal` and `side` select.
+    pub vertical: bool,
+    pub horizontal: bool,
+    pub nutant: bool,
+    pub side: bool,
+    /// The roof-edge class of an edge (faces have none).
+    pub roof: Option<RoofEdge>,
 }
 
 /// Main directions of faces in their parent's scope.
@@ -244,10 +252,121 @@ pub fn comp_faces(scope: &Scope, g: &Geometry, with_border: bool) -> Vec<(FaceKi
             };
             let y = n.cross(x);
             let aslant = ny.abs() > 0.01 && ny.abs() < 0.99;
-            let kind = FaceKind { kind: class, aslant, world: world_class, border };
+            let vertical = !matches!(class, FaceClass::Top | FaceClass::Bottom);
+            let side = vertical && class != FaceClass::Front;
+            let kind = FaceKind {
+                kind: class,
+                aslant,
+                world: world_class,
+                border,
+                vertical,
+                horizontal: !vertical,
+                nutant: aslant && class == FaceClass::Bottom,
+                side,
+                roof: None,
+            };
             Some((kind, fit(vec![p], [x, y, n], false, scope.origin)))
         })
         .collect()
+}
+
+/// One line shape per edge of the shape (an edge two faces share is one shape), in the order the
+/// faces list them. An edge's scope has x along the edge (from where its first face starts it), y
+/// along the edge's normal and z = x × y; its geometry is the edge itself, so its size is
+/// (length, 0, 0). The normal is the mean of its faces' normals; an edge of one face only (a lot's
+/// outline) faces outwards in that face's plane, so `front`, `street.front`, ... select a lot's
+/// edges by the side they face. `vertical`/`horizontal`/`aslant`/`nutant` use CGA's ranges of the
+/// normal's angle to the xz-plane (vertical within 11.25°, horizontal beyond 78.75°).
+pub fn comp_edges(scope: &Scope, g: &Geometry) -> Vec<(FaceKind, Shaped)> {
+    let up = scope.axes[1];
+    let world = g.world(scope);
+    let normals: Vec<DVec3> = world.iter().map(|p| newell(p).normalize_or_zero()).collect();
+    // Each edge once: its ends as the first face lists them and the faces that use it.
+    let mut index: std::collections::HashMap<_, usize> = std::collections::HashMap::new();
+    let mut edges: Vec<(DVec3, DVec3, Vec<usize>)> = Vec::new();
+    for (f, p) in world.iter().enumerate() {
+        for i in 0..p.len() {
+            let (a, b) = (p[i], p[(i + 1) % p.len()]);
+            if a.distance_squared(b) < EPS * EPS {
+                continue;
+            }
+            let k = edge_key(a, b);
+            let e = *index.entry(k).or_insert_with(|| {
+                edges.push((a, b, Vec::new()));
+                edges.len() - 1
+            });
+            if !edges[e].2.contains(&f) {
+                edges[e].2.push(f);
+            }
+        }
+    }
+    let (sin_vertical, sin_horizontal) = (11.25f64.to_radians().sin(), 78.75f64.to_radians().sin());
+    edges
+        .into_iter()
+        .map(|(a, b, faces)| {
+            let x = (b - a).normalize();
+            let n = match faces.as_slice() {
+                [f] => x.cross(normals[*f]),
+                _ => faces.iter().map(|&f| normals[f]).sum::<DVec3>(),
+            };
+            let n = n - x * n.dot(x);
+            let y = if n.length_squared() > 1e-18 { n.normalize() } else { x.any_orthonormal_vector() };
+            let ny = y.dot(up);
+            let class = classify(y, scope.axes);
+            let kind = FaceKind {
+                kind: class,
+                aslant: ny > sin_vertical && ny <= sin_horizontal,
+                world: classify(y, [DVec3::X, DVec3::Y, DVec3::Z]),
+                border: faces.len() == 1,
+                vertical: ny.abs() <= sin_vertical,
+                horizontal: ny.abs() > sin_horizontal,
+                nutant: ny < -sin_vertical && ny >= -sin_horizontal,
+                side: ny.abs() <= sin_horizontal,
+                roof: roof_edge(a, b, &faces, &world, &normals, up),
+            };
+            (kind, fit(vec![vec![a, b]], [x, y, x.cross(y)], false, scope.origin))
+        })
+        .collect()
+}
+
+/// The roof class of edge a–b used by `faces`: sloped faces are those whose normal points up but
+/// not straight up.
+fn roof_edge(a: DVec3, b: DVec3, faces: &[usize], world: &[Poly], normals: &[DVec3], up: DVec3) -> Option<RoofEdge> {
+    const TOL: f64 = 1e-6;
+    let sloped = |f: usize| {
+        let ny = normals[f].dot(up);
+        ny > 0.01 && ny < 0.99
+    };
+    let heights = |f: usize| {
+        world[f].iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(v.dot(up)), hi.max(v.dot(up))))
+    };
+    let level = (b - a).normalize().dot(up).abs() < 0.01;
+    let height = a.dot(up).max(b.dot(up));
+    if let [f, g] = *faces {
+        if sloped(f) && sloped(g) {
+            // Convex when the second face lies below the first face's plane.
+            let centre = world[g].iter().sum::<DVec3>() / world[g].len() as f64;
+            let convex = (centre - a).dot(normals[f]) < 0.0;
+            return match (level, convex) {
+                (true, true) if height >= heights(f).1 - TOL && height >= heights(g).1 - TOL => Some(RoofEdge::Ridge),
+                (true, _) => None,
+                (false, true) => Some(RoofEdge::Hip),
+                (false, false) => Some(RoofEdge::Valley),
+            };
+        }
+    }
+    let eave = level && faces.iter().any(|&f| sloped(f) && height <= heights(f).0 + TOL);
+    eave.then_some(RoofEdge::Eave)
+}
+
+fn edge_key(a: DVec3, b: DVec3) -> ([i64; 3], [i64; 3]) {
+    let key = |v: DVec3| (v * 1e4).round().to_array().map(|c| c as i64);
+    let (ka, kb) = (key(a), key(b));
+    if ka <= kb {
+        (ka, kb)
+    } else {
+        (kb, ka)
+    }
 }
 
 /// The main direction of normal `n` in the frame `axes`: top or bottom within about 45° of ±y,
@@ -274,15 +393,7 @@ fn classify(n: DVec3, axes: [DVec3; 3]) -> FaceClass {
 /// For each polygon, whether one of its edges is used by no other polygon. Vertices are compared
 /// on a 0.1 mm grid, so faces that share an edge up to rounding count as neighbours.
 fn border_faces(polys: &[Poly]) -> Vec<bool> {
-    let key = |v: DVec3| (v * 1e4).round().to_array().map(|c| c as i64);
-    let edge = |a: DVec3, b: DVec3| {
-        let (ka, kb) = (key(a), key(b));
-        if ka <= kb {
-            (ka, kb)
-        } else {
-            (kb, ka)
-        }
-    };
+    let edge = edge_key;
     let mut uses: std::collections::HashMap<_, u32> = std::collections::HashMap::new();
     for p in polys {
         for i in 0..p.len() {

@@ -754,10 +754,10 @@ impl<'a> Parser<'a> {
             "comp" => {
                 let kind = word_arg(&args[0]);
                 match kind.as_deref() {
-                    Some("f") => Op::Comp { parts: self.comp_parts()? },
-                    Some(k @ ("e" | "v" | "fe" | "g" | "m" | "h")) => {
+                    Some("f") => Op::Comp { edges: false, parts: self.comp_parts()? },
+                    Some("e") => Op::Comp { edges: true, parts: self.comp_parts()? },
+                    Some(k @ ("v" | "fe" | "g" | "m" | "h")) => {
                         let what = match k {
-                            "e" => "edges",
                             "v" => "vertices",
                             "fe" => "face edges",
                             "g" => "groups",
@@ -765,7 +765,7 @@ impl<'a> Parser<'a> {
                             _ => "holes",
                         };
                         let message = format!(
-                            "`comp({k})` ({what}) is a CGA operation this engine does not support: it models faces only"
+                            "`comp({k})` ({what}) is a CGA operation this engine does not support: it splits into faces and edges only"
                         );
                         return self.unsupported(message, call_span);
                     }
