@@ -240,6 +240,46 @@ fn comp_edges_select_roof_edges() {
     assert_eq!((faces_of(&m, "R").len(), faces_of(&m, "E").len(), faces_of(&m, "A").len()), (0, 0, 5));
 }
 
+#[test]
+fn setback_moves_the_selected_edges_inwards() {
+    // The 10 × 10 lot's front (street) edge is at z = 0; adjacent strips meet on the diagonal.
+    let m = derive("Lot --> setback(2) { street.front : F | left : L | remainder : R }");
+    assert_close!(area_of(&m, "F"), 10.0 * 2.0 - 2.0);
+    assert_close!(area_of(&m, "L"), 10.0 * 2.0 - 2.0);
+    assert_close!(area_of(&m, "R"), 64.0);
+    let (lo, hi) = bounds_of(&m, "F");
+    assert_close!(lo.z, -2.0);
+    assert_close!(hi.z, 0.0);
+    assert_close!(hi.x - lo.x, 10.0);
+    assert_close!(bounds_of(&m, "L").1.x, 2.0);
+    let (lo, hi) = bounds_of(&m, "R");
+    assert_close!(lo.x, 2.0);
+    assert_close!(hi.z, -2.0);
+    // `=` gathers the strips into one shape; `:` gives each strip a shape.
+    let m = derive("Lot --> setback(3) { all = A | remainder : R }");
+    assert_eq!(faces_of(&m, "A").len(), 4);
+    assert_close!(area_of(&m, "A"), 100.0 - 16.0);
+    assert_close!(bounds_of(&m, "R").0.x, 3.0);
+    let m = derive("Lot --> setback(3) { all : A(comp.sel) | remainder = R }\nA(s) --> extrude(1) M");
+    assert_eq!(faces_of(&m, "M").len(), 4 * 6);
+    // Indices wrap around the edge count: 4 is the first edge, the front.
+    let m = derive("Lot --> setback(1) { 4 : F | remainder : R }");
+    assert_close!(area_of(&m, "F"), 10.0);
+    assert_close!(bounds_of(&m, "F").0.z, -1.0);
+    // Set back past the middle, the lot collapses into its first moved edge's strip.
+    let m = derive("Lot --> setback(6) { front : F | back : B | remainder : R }");
+    assert_eq!((area_of(&m, "F"), area_of(&m, "B"), area_of(&m, "R")), (100.0, 0.0, 0.0));
+    // A distance of 0 sets nothing back.
+    let m = derive("Lot --> setback(0) { front : F | remainder : R }");
+    assert_eq!((faces_of(&m, "F").len(), area_of(&m, "R")), (0, 100.0));
+    // On a wall, top and bottom are the edges facing up and down in the wall's plane.
+    let m = derive("Lot --> extrude(5) comp(f) { front : setback(1) { top : T | bottom : Bo | remainder : R } }");
+    assert_close!(area_of(&m, "T"), 10.0);
+    assert_close!(area_of(&m, "Bo"), 10.0);
+    assert_close!(area_of(&m, "R"), 10.0 * 3.0);
+    assert_close!(bounds_of(&m, "T").0.y, 4.0);
+}
+
 fn roof_model(op: &str) -> Model {
     derive(&format!("Lot --> s(20, 0, 10) {op} comp(f) {{ bottom : Base | all : Roof }}"))
 }
@@ -863,7 +903,7 @@ fn public_cga_corpus() {
 #[test]
 fn unsupported_cga_operations_are_located_errors_where_a_derivation_reaches_them() {
     for (op, what, at) in [
-        ("setback(3) { front : A | remainder : B }", "`setback`", "setback"),
+        ("setbackToArea(30) { front : A | remainder : B }", "`setbackToArea`", "setbackToArea"),
         ("shapeL(3, 4) { shape : A | remainder : B }", "`shapeL`", "shapeL"),
         ("extrude(3) comp(fe) { all : E }", "`comp(fe)`", "comp"),
         ("extrude(3) comp(v) { all : V }", "`comp(v)`", "comp"),

@@ -383,6 +383,8 @@ pub enum Selector {
     Start(StartSel),
     /// `eave`, `hip`, `valley`, `ridge`: edges of a roof.
     Roof(RoofEdge),
+    /// `setback`'s `remainder`: what is left when the selected edges are set back.
+    Remainder,
 }
 
 /// The directions `object.*`, `world.*` and `street.*` select. Every start shape here is
@@ -562,6 +564,12 @@ pub enum Op {
     /// `comp(f)` (`edges` false) or `comp(e)` (`edges` true).
     Comp {
         edges: bool,
+        parts: Vec<CompPart>,
+    },
+    /// `setback(d) { selector : ... | remainder : ... }`: the edges the selectors pick move
+    /// inwards by d; each selector's part gets its edges' strips.
+    Setback {
+        distance: Expr,
         parts: Vec<CompPart>,
     },
     /// `parts` is `None` for a bare `offset(d)`, which keeps inside and border together;

@@ -432,6 +432,12 @@ impl RuleCtx<'_, '_> {
                 rest.iter_mut().for_each(|e| self.expr(e));
             }
             Op::Split { items, .. } => self.split_items(items),
+            Op::Setback { distance, parts } => {
+                self.expr(distance);
+                for part in parts {
+                    self.seq(&mut part.body);
+                }
+            }
             Op::Comp { parts, .. } => {
                 for part in parts {
                     if let CompSel::Index(e) = &mut part.sel {

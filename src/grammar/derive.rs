@@ -5,7 +5,7 @@ use super::ast::*;
 use super::diag::Diag;
 use super::eval::{self, parse_hex, Env, ShapeVars};
 use super::geom::{self, fit, Geometry, Scope};
-use super::ops::{self, Entry, FaceClass, SizeSpec};
+use super::ops::{self, Entry, FaceClass, FaceKind, SizeSpec};
 use super::rng::{mix64, Rng};
 use super::{Limits, ParamValues, RuleSet, StartShape, Value};
 use crate::model::{Model, DEFAULT_COLOR};
@@ -444,33 +444,7 @@ impl<'a> Interp<'a> {
                 for (index, (class, (scope, g))) in faces.into_iter().enumerate() {
                     let chosen = parts.iter().enumerate().position(|(k, p)| match p.sel {
                         CompSel::Index(_) => indices[k] == Some(index),
-                        CompSel::Sel(sel) => match sel {
-                            Selector::Index(i) => i == index,
-                            Selector::Aslant => class.aslant,
-                            Selector::Nutant => class.nutant,
-                            Selector::Inside => !class.border,
-                            Selector::Border => class.border,
-                            Selector::Start(s) => match s {
-                                StartSel::Front => class.world == FaceClass::Front,
-                                StartSel::Back => class.world == FaceClass::Back,
-                                StartSel::Left => class.world == FaceClass::Left,
-                                StartSel::Right => class.world == FaceClass::Right,
-                                StartSel::Top => class.world == FaceClass::Top,
-                                StartSel::Bottom => class.world == FaceClass::Bottom,
-                                StartSel::Side => !matches!(class.world, FaceClass::Top | FaceClass::Bottom),
-                            },
-                            Selector::Front => class.kind == FaceClass::Front,
-                            Selector::Back => class.kind == FaceClass::Back,
-                            Selector::Left => class.kind == FaceClass::Left,
-                            Selector::Right => class.kind == FaceClass::Right,
-                            Selector::Top => class.kind == FaceClass::Top,
-                            Selector::Bottom => class.kind == FaceClass::Bottom,
-                            Selector::Side => class.side,
-                            Selector::Vertical => class.vertical,
-                            Selector::Horizontal => class.horizontal,
-                            Selector::All => true,
-                            Selector::Roof(r) => class.roof == Some(r),
-                        },
+                        CompSel::Sel(sel) => selects(sel, index, &class),
                     });
                     let Some(k) = chosen else { continue };
                     let part = &parts[k];
@@ -495,6 +469,55 @@ impl<'a> Interp<'a> {
                     child.comp = (index, total);
                     child.comp_sel = &part.name;
                     self.part(&part.body, child, frame, span)?;
+                }
+                return Ok(true);
+            }
+            Op::Setback { distance, parts } => {
+                let d = self.number(distance, shape, frame)?;
+                let edges = ops::setback_edges(&shape.scope, &shape.geom);
+                let total = edges.len();
+                // Each edge goes to the first part whose selector picks it (CGA wraps indices
+                // around the edge count); a distance of 0 or less sets nothing back.
+                let mut indices = Vec::new();
+                for p in parts {
+                    indices.push(match &p.sel {
+                        CompSel::Index(e) => {
+                            let i = self.number(e, shape, frame)?;
+                            (total > 0 && i.is_finite()).then(|| (i.floor() as i64).rem_euclid(total as i64) as usize)
+                        }
+                        CompSel::Sel(Selector::Index(i)) => (total > 0).then_some(*i % total.max(1)),
+                        CompSel::Sel(_) => None,
+                    });
+                }
+                let owner: Vec<Option<usize>> = edges
+                    .iter()
+                    .enumerate()
+                    .map(|(index, class)| {
+                        parts.iter().enumerate().position(|(k, p)| match p.sel {
+                            CompSel::Index(_) | CompSel::Sel(Selector::Index(_)) => indices[k] == Some(index),
+                            CompSel::Sel(sel) => selects(sel, index, class),
+                        })
+                    })
+                    .collect();
+                let distances: Vec<f64> = owner.iter().map(|o| if o.is_some() && d > 0.0 { d } else { 0.0 }).collect();
+                let (strips, rest) = ops::setback(&shape.scope, &shape.geom, &distances);
+                let axes = shape.scope.axes;
+                for (k, part) in parts.iter().enumerate() {
+                    let polys: Vec<geom::Poly> = if part.sel == CompSel::Sel(Selector::Remainder) {
+                        rest.clone()
+                    } else {
+                        strips.iter().filter(|(edge, _)| owner[*edge] == Some(k)).map(|(_, p)| p.clone()).collect()
+                    };
+                    let groups: Vec<Vec<geom::Poly>> =
+                        if part.combine { vec![polys] } else { polys.into_iter().map(|p| vec![p]).collect() };
+                    for group in groups.into_iter().filter(|g| !g.is_empty()) {
+                        let (scope, g) = fit(group, axes, false, shape.scope.origin);
+                        let mut child = shape.child();
+                        child.scope = scope;
+                        child.geom = Rc::new(g);
+                        child.comp_sel = &part.name;
+                        self.part(&part.body, child, frame, span)?;
+                    }
                 }
                 return Ok(true);
             }
@@ -845,5 +868,37 @@ impl<'a> Interp<'a> {
             );
         }
         Ok(SizeSpec { kind: a.kind, value })
+    }
+}
+
+/// Whether a `comp` or `setback` selector picks component `index` of class `class`.
+fn selects(sel: Selector, index: usize, class: &FaceKind) -> bool {
+    match sel {
+        Selector::Index(i) => i == index,
+        Selector::Aslant => class.aslant,
+        Selector::Nutant => class.nutant,
+        Selector::Inside => !class.border,
+        Selector::Border => class.border,
+        Selector::Start(s) => match s {
+            StartSel::Front => class.world == FaceClass::Front,
+            StartSel::Back => class.world == FaceClass::Back,
+            StartSel::Left => class.world == FaceClass::Left,
+            StartSel::Right => class.world == FaceClass::Right,
+            StartSel::Top => class.world == FaceClass::Top,
+            StartSel::Bottom => class.world == FaceClass::Bottom,
+            StartSel::Side => !matches!(class.world, FaceClass::Top | FaceClass::Bottom),
+        },
+        Selector::Front => class.kind == FaceClass::Front,
+        Selector::Back => class.kind == FaceClass::Back,
+        Selector::Left => class.kind == FaceClass::Left,
+        Selector::Right => class.kind == FaceClass::Right,
+        Selector::Top => class.kind == FaceClass::Top,
+        Selector::Bottom => class.kind == FaceClass::Bottom,
+        Selector::Side => class.side,
+        Selector::Vertical => class.vertical,
+        Selector::Horizontal => class.horizontal,
+        Selector::All => true,
+        Selector::Roof(r) => class.roof == Some(r),
+        Selector::Remainder => false,
     }
 }

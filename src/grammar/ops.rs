@@ -403,36 +403,74 @@ fn border_faces(polys: &[Poly]) -> Vec<bool> {
     polys.iter().map(|p| (0..p.len()).any(|i| uses[&edge(p[i], p[(i + 1) % p.len()])] < 2)).collect()
 }
 
-/// Offsets every polygon of a shape by `d` (negative shrinks), each in its own plane (a mass is
-/// offset face by face, as in CityEngine). Returns the offset polygons and the border ring as
-/// quads; a polygon that collapses leaves only border.
-pub fn offset(scope: &Scope, g: &Geometry, d: f64) -> Result<(Option<Shaped>, Option<Shaped>), String> {
-    let mut inside = Vec::new();
-    let mut border = Vec::new();
+/// A polygon with its edges moved in its plane: edge i (from vertex i to i + 1) of `p` becomes
+/// edge i of `q`. `collapsed`: `q` turned over or an edge reversed (the move was too far).
+struct MovedPolygon {
+    /// The number of the polygon's first edge among the edges of all polygons.
+    first_edge: usize,
+    p: Poly,
+    q: Poly,
+    collapsed: bool,
+}
+
+/// Moves each edge of every polygon of a shape along its outward normal in the polygon's plane by
+/// `d(k)` (negative: inwards), where k counts the edges of all polygons in order; corners go where the moved edges' lines meet. Degenerate polygons are skipped.
+fn move_edges(scope: &Scope, g: &Geometry, d: impl Fn(usize) -> f64) -> Vec<MovedPolygon> {
+    let mut edge = 0;
+    let mut moved = Vec::new();
     for p in g.world(scope) {
         let n = newell(&p);
         if n.length() < 1e-12 {
+            edge += p.len();
             continue;
         }
         let n = n.normalize();
         let k = p.len();
+        let first_edge = edge;
+        let ds: Vec<f64> = (0..k).map(|i| d(edge + i)).collect();
+        edge += k;
         let q: Poly = (0..k)
             .map(|i| {
                 let prev = p[(i + k - 1) % k];
                 let next = p[(i + 1) % k];
                 let e0 = (p[i] - prev).normalize_or_zero();
                 let e1 = (next - p[i]).normalize_or_zero();
+                // Inward normals of the edges before and after the corner.
                 let (m0, m1) = (n.cross(e0), n.cross(e1));
-                let denom = (1.0 + m0.dot(m1)).max(0.1);
-                p[i] - (m0 + m1) * (d / denom)
+                let (d0, d1) = (ds[(i + k - 1) % k], ds[i]);
+                if d0 == d1 {
+                    let denom = (1.0 + m0.dot(m1)).max(0.1);
+                    return p[i] - (m0 + m1) * (d0 / denom);
+                }
+                // The point at d0 from the first edge's line and d1 from the second's; along
+                // (nearly) one line, the second edge's distance.
+                let c = m0.dot(m1);
+                let det = 1.0 - c * c;
+                if det < 1e-6 {
+                    return p[i] - m1 * d1;
+                }
+                p[i] - m0 * ((d0 - c * d1) / det) - m1 * ((d1 - c * d0) / det)
             })
             .collect();
         let collapsed =
             newell(&q).dot(n) <= 0.0 || (0..k).any(|i| (q[(i + 1) % k] - q[i]).dot(p[(i + 1) % k] - p[i]) <= 0.0);
+        moved.push(MovedPolygon { first_edge, p, q, collapsed });
+    }
+    moved
+}
+
+/// Offsets every polygon of a shape by `d` (negative shrinks), each in its own plane (a mass is
+/// offset face by face, as in CityEngine). Returns the offset polygons and the border ring as
+/// quads; a polygon that collapses leaves only border.
+pub fn offset(scope: &Scope, g: &Geometry, d: f64) -> Result<(Option<Shaped>, Option<Shaped>), String> {
+    let mut inside = Vec::new();
+    let mut border = Vec::new();
+    for MovedPolygon { p, q, collapsed, .. } in move_edges(scope, g, |_| d) {
         if collapsed && d < 0.0 {
             border.push(p);
             continue;
         }
+        let k = p.len();
         for i in 0..k {
             let j = (i + 1) % k;
             let quad = if d < 0.0 { vec![p[i], p[j], q[j], q[i]] } else { vec![q[i], q[j], p[j], p[i]] };
@@ -442,6 +480,67 @@ pub fn offset(scope: &Scope, g: &Geometry, d: f64) -> Result<(Option<Shaped>, Op
     }
     let part = |polys: Vec<Poly>| (!polys.is_empty()).then(|| fit(polys, scope.axes, false, scope.origin));
     Ok((part(inside), part(border)))
+}
+
+/// The edges `setback` selects from, one per edge of every polygon in order: classified by the
+/// edge's outward normal in its polygon's plane (CGA's setback selectors); `border` is always
+/// true and the roof class none.
+pub fn setback_edges(scope: &Scope, g: &Geometry) -> Vec<FaceKind> {
+    let up = scope.axes[1];
+    let mut kinds = Vec::new();
+    for p in g.world(scope) {
+        let n = newell(&p).normalize_or_zero();
+        for i in 0..p.len() {
+            let e = (p[(i + 1) % p.len()] - p[i]).normalize_or_zero();
+            let out = e.cross(n);
+            let ny = out.dot(up);
+            let class = classify(out, scope.axes);
+            let vertical = !matches!(class, FaceClass::Top | FaceClass::Bottom);
+            kinds.push(FaceKind {
+                kind: class,
+                aslant: ny.abs() > 0.01 && ny.abs() < 0.99,
+                world: classify(out, [DVec3::X, DVec3::Y, DVec3::Z]),
+                border: true,
+                vertical,
+                horizontal: !vertical,
+                nutant: ny < -0.01 && ny > -0.99,
+                side: vertical,
+                roof: None,
+            });
+        }
+    }
+    kinds
+}
+
+/// `setback`: every polygon's edge k moves inwards by `d[k]` (0 leaves it; k counts the edges
+/// of all polygons as [`setback_edges`] does). Returns each moved edge's strip (the quad between
+/// the edge and its moved copy) with the edge's number, and the remainder polygons. A polygon
+/// set back so far that it collapses is one strip, given to its first moved edge.
+pub fn setback(scope: &Scope, g: &Geometry, d: &[f64]) -> (Vec<(usize, Poly)>, Vec<Poly>) {
+    let (mut strips, mut rest) = (Vec::new(), Vec::new());
+    let moved = move_edges(scope, g, |k| -d.get(k).copied().unwrap_or(0.0));
+    for MovedPolygon { first_edge: start, p, q, collapsed } in moved {
+        let len = p.len();
+        let moving: Vec<usize> = (0..len).filter(|&i| d.get(start + i).is_some_and(|&x| x > 0.0)).collect();
+        let Some(&first) = moving.first() else {
+            rest.push(p);
+            continue;
+        };
+        if collapsed {
+            strips.push((start + first, p));
+            continue;
+        }
+        for i in moving {
+            let j = (i + 1) % len;
+            let mut quad = vec![p[i], p[j], q[j], q[i]];
+            dedup(&mut quad);
+            if quad.len() >= 3 && newell(&quad).length() > 1e-12 {
+                strips.push((start + i, quad));
+            }
+        }
+        rest.push(q);
+    }
+    (strips, rest)
 }
 
 /// A roof mass on a planar shape; the scope's y is the shape's normal. An overhang grows the

@@ -754,8 +754,8 @@ impl<'a> Parser<'a> {
             "comp" => {
                 let kind = word_arg(&args[0]);
                 match kind.as_deref() {
-                    Some("f") => Op::Comp { edges: false, parts: self.comp_parts()? },
-                    Some("e") => Op::Comp { edges: true, parts: self.comp_parts()? },
+                    Some("f") => Op::Comp { edges: false, parts: self.comp_parts(false)? },
+                    Some("e") => Op::Comp { edges: true, parts: self.comp_parts(false)? },
                     Some(k @ ("v" | "fe" | "g" | "m" | "h")) => {
                         let what = match k {
                             "v" => "vertices",
@@ -776,6 +776,8 @@ impl<'a> Parser<'a> {
                 }
             }
             "innerRect" => Op::InnerRect { edge: false, parts: None },
+            // The second argument, a uv set, only matters to uv selectors, which need textures.
+            "setback" => Op::Setback { distance: abs(&args[0], "distance")?, parts: self.comp_parts(true)? },
             "innerRectangle" => {
                 let edge = match word_arg(&args[0]).as_deref() {
                     Some("scope") => false,
@@ -1128,14 +1130,16 @@ impl<'a> Parser<'a> {
         self.expect(&Tok::Colon, "after the selector").map(|_| ())
     }
 
-    fn comp_parts(&mut self) -> PResult<Vec<CompPart>> {
-        self.expect(&Tok::LBrace, "after `comp(...)`")?;
+    /// The parts of `comp` or, with `remainder`, of `setback` (which adds that selector).
+    fn comp_parts(&mut self, remainder: bool) -> PResult<Vec<CompPart>> {
+        self.expect(&Tok::LBrace, if remainder { "after `setback(...)`" } else { "after `comp(...)`" })?;
         let mut parts = Vec::new();
         loop {
             let keyed = matches!(self.peek_at(1), Tok::Colon | Tok::Assign);
             let named = match self.peek().clone() {
                 // CGA takes a float index; the component is its integer part.
                 Tok::Num(n) if n >= 0.0 && keyed => Some((Selector::Index(n as usize), n.to_string())),
+                Tok::Ident(word) if keyed && remainder && word == "remainder" => Some((Selector::Remainder, word)),
                 Tok::Ident(word) if keyed => Selector::from_name(&word).map(|s| (s, word)),
                 _ => None,
             };
@@ -1391,7 +1395,7 @@ pub fn op_arity(name: &str) -> Option<std::ops::RangeInclusive<usize>> {
         "split" | "comp" => 1..=3,
         "center" | "innerRectangle" => 1..=1,
         "innerRect" => 0..=0,
-        "extrude" | "offset" => 1..=2,
+        "extrude" | "offset" | "setback" => 1..=2,
         "roofGable" => 1..=6,
         "roofHip" => 1..=4,
         "roofShed" => 1..=3,
@@ -1474,7 +1478,6 @@ const UNSUPPORTED_OPS: &[&str] = &[
     "modify",
     "resetGeometry",
     "splitAndSetbackPerimeter",
-    "setback",
     "setbackPerimeter",
     "setbackToArea",
     "shapeL",
