@@ -772,3 +772,33 @@ pub fn primitive(kind: Primitive, args: &[f64], size: DVec3) -> Result<(DVec3, G
     };
     Ok((given.unwrap_or(size), g))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Orders a triangle so its normal points up.
+    fn upwards(mut p: Poly) -> Poly {
+        if newell(&p).y < 0.0 {
+            p.reverse();
+        }
+        p
+    }
+
+    #[test]
+    fn an_edge_where_two_sloped_faces_meet_concavely_is_a_valley() {
+        // Planes y = z and y = x, both facing up, meet along x = y = z; each face lies above the
+        // other's plane, as at the inner corner of an L-shaped hip roof.
+        let a = upwards(vec![DVec3::ZERO, DVec3::ONE, DVec3::new(-1.0, 1.0, 1.0)]);
+        let b = upwards(vec![DVec3::ZERO, DVec3::ONE, DVec3::new(1.0, 1.0, -1.0)]);
+        let world = Scope::world_aligned(DVec3::ZERO, DVec3::ONE);
+        let (scope, g) = fit(vec![a, b], world.axes, false, DVec3::ZERO);
+        let edges = comp_edges(&scope, &g);
+        assert_eq!(edges.len(), 5);
+        let valleys: Vec<_> = edges.iter().filter(|(k, _)| k.roof == Some(RoofEdge::Valley)).collect();
+        assert_eq!(valleys.len(), 1);
+        let (_, (s, _)) = valleys[0];
+        assert!((s.size.x - 3f64.sqrt()).abs() < 1e-9, "{:?}", s.size);
+        assert!(!valleys[0].0.border);
+    }
+}
