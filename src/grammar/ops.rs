@@ -1,7 +1,7 @@
 //! The geometric operations (rules/README.md, "Operations"), on (scope, geometry) pairs. Errors are plain messages;
 //! the interpreter attaches the source location of the operation.
 
-use super::ast::{Primitive, RoofKind, SizeKind};
+use super::ast::{Primitive, RoofEdge, RoofKind, SizeKind};
 use super::geom::{
     self, axes_for_normal, clip, dedup, fit, newell, normalize, plane_normal, Geometry, Poly, Scope, EPS,
 };
@@ -195,8 +195,16 @@ pub struct FaceKind {
     pub aslant: bool,
     /// The class in the world's axes (the initial shape's frame).
     pub world: FaceClass,
-    /// Whether one of the face's edges belongs to no other face of the shape (CGA's `border`).
+    /// Whether one of the face's edges belongs to no other face of the shape (CGA's `border`);
+    /// for an edge, whether it belongs to one face only.
     pub border: bool,
+    /// What `vertical`, `horizontal` and `side` select.
+    pub vertical: bool,
+    pub horizontal: bool,
+    pub nutant: bool,
+    pub side: bool,
+    /// The roof-edge class of an edge (faces have none).
+    pub roof: Option<RoofEdge>,
 }
 
 /// Main directions of faces in their parent's scope.
@@ -244,10 +252,121 @@ pub fn comp_faces(scope: &Scope, g: &Geometry, with_border: bool) -> Vec<(FaceKi
             };
             let y = n.cross(x);
             let aslant = ny.abs() > 0.01 && ny.abs() < 0.99;
-            let kind = FaceKind { kind: class, aslant, world: world_class, border };
+            let vertical = !matches!(class, FaceClass::Top | FaceClass::Bottom);
+            let side = vertical && class != FaceClass::Front;
+            let kind = FaceKind {
+                kind: class,
+                aslant,
+                world: world_class,
+                border,
+                vertical,
+                horizontal: !vertical,
+                nutant: aslant && class == FaceClass::Bottom,
+                side,
+                roof: None,
+            };
             Some((kind, fit(vec![p], [x, y, n], false, scope.origin)))
         })
         .collect()
+}
+
+/// One line shape per edge of the shape (an edge two faces share is one shape), in the order the
+/// faces list them. An edge's scope has x along the edge (from where its first face starts it), y
+/// along the edge's normal and z = x × y; its geometry is the edge itself, so its size is
+/// (length, 0, 0). The normal is the mean of its faces' normals; an edge of one face only (a lot's
+/// outline) faces outwards in that face's plane, so `front`, `street.front`, ... select a lot's
+/// edges by the side they face. `vertical`/`horizontal`/`aslant`/`nutant` use CGA's ranges of the
+/// normal's angle to the xz-plane (vertical within 11.25°, horizontal beyond 78.75°).
+pub fn comp_edges(scope: &Scope, g: &Geometry) -> Vec<(FaceKind, Shaped)> {
+    let up = scope.axes[1];
+    let world = g.world(scope);
+    let normals: Vec<DVec3> = world.iter().map(|p| newell(p).normalize_or_zero()).collect();
+    // Each edge once: its ends as the first face lists them and the faces that use it.
+    let mut index: std::collections::HashMap<_, usize> = std::collections::HashMap::new();
+    let mut edges: Vec<(DVec3, DVec3, Vec<usize>)> = Vec::new();
+    for (f, p) in world.iter().enumerate() {
+        for i in 0..p.len() {
+            let (a, b) = (p[i], p[(i + 1) % p.len()]);
+            if a.distance_squared(b) < EPS * EPS {
+                continue;
+            }
+            let k = edge_key(a, b);
+            let e = *index.entry(k).or_insert_with(|| {
+                edges.push((a, b, Vec::new()));
+                edges.len() - 1
+            });
+            if !edges[e].2.contains(&f) {
+                edges[e].2.push(f);
+            }
+        }
+    }
+    let (sin_vertical, sin_horizontal) = (11.25f64.to_radians().sin(), 78.75f64.to_radians().sin());
+    edges
+        .into_iter()
+        .map(|(a, b, faces)| {
+            let x = (b - a).normalize();
+            let n = match faces.as_slice() {
+                [f] => x.cross(normals[*f]),
+                _ => faces.iter().map(|&f| normals[f]).sum::<DVec3>(),
+            };
+            let n = n - x * n.dot(x);
+            let y = if n.length_squared() > 1e-18 { n.normalize() } else { x.any_orthonormal_vector() };
+            let ny = y.dot(up);
+            let class = classify(y, scope.axes);
+            let kind = FaceKind {
+                kind: class,
+                aslant: ny > sin_vertical && ny <= sin_horizontal,
+                world: classify(y, [DVec3::X, DVec3::Y, DVec3::Z]),
+                border: faces.len() == 1,
+                vertical: ny.abs() <= sin_vertical,
+                horizontal: ny.abs() > sin_horizontal,
+                nutant: ny < -sin_vertical && ny >= -sin_horizontal,
+                side: ny.abs() <= sin_horizontal,
+                roof: roof_edge(a, b, &faces, &world, &normals, up),
+            };
+            (kind, fit(vec![vec![a, b]], [x, y, x.cross(y)], false, scope.origin))
+        })
+        .collect()
+}
+
+/// The roof class of edge a–b used by `faces`: sloped faces are those whose normal points up but
+/// not straight up.
+fn roof_edge(a: DVec3, b: DVec3, faces: &[usize], world: &[Poly], normals: &[DVec3], up: DVec3) -> Option<RoofEdge> {
+    const TOL: f64 = 1e-6;
+    let sloped = |f: usize| {
+        let ny = normals[f].dot(up);
+        ny > 0.01 && ny < 0.99
+    };
+    let heights = |f: usize| {
+        world[f].iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(v.dot(up)), hi.max(v.dot(up))))
+    };
+    let level = (b - a).normalize().dot(up).abs() < 0.01;
+    let height = a.dot(up).max(b.dot(up));
+    if let [f, g] = *faces {
+        if sloped(f) && sloped(g) {
+            // Convex when the second face lies below the first face's plane.
+            let centre = world[g].iter().sum::<DVec3>() / world[g].len() as f64;
+            let convex = (centre - a).dot(normals[f]) < 0.0;
+            return match (level, convex) {
+                (true, true) if height >= heights(f).1 - TOL && height >= heights(g).1 - TOL => Some(RoofEdge::Ridge),
+                (true, _) => None,
+                (false, true) => Some(RoofEdge::Hip),
+                (false, false) => Some(RoofEdge::Valley),
+            };
+        }
+    }
+    let eave = level && faces.iter().any(|&f| sloped(f) && height <= heights(f).0 + TOL);
+    eave.then_some(RoofEdge::Eave)
+}
+
+fn edge_key(a: DVec3, b: DVec3) -> ([i64; 3], [i64; 3]) {
+    let key = |v: DVec3| (v * 1e4).round().to_array().map(|c| c as i64);
+    let (ka, kb) = (key(a), key(b));
+    if ka <= kb {
+        (ka, kb)
+    } else {
+        (kb, ka)
+    }
 }
 
 /// The main direction of normal `n` in the frame `axes`: top or bottom within about 45° of ±y,
@@ -274,15 +393,7 @@ fn classify(n: DVec3, axes: [DVec3; 3]) -> FaceClass {
 /// For each polygon, whether one of its edges is used by no other polygon. Vertices are compared
 /// on a 0.1 mm grid, so faces that share an edge up to rounding count as neighbours.
 fn border_faces(polys: &[Poly]) -> Vec<bool> {
-    let key = |v: DVec3| (v * 1e4).round().to_array().map(|c| c as i64);
-    let edge = |a: DVec3, b: DVec3| {
-        let (ka, kb) = (key(a), key(b));
-        if ka <= kb {
-            (ka, kb)
-        } else {
-            (kb, ka)
-        }
-    };
+    let edge = edge_key;
     let mut uses: std::collections::HashMap<_, u32> = std::collections::HashMap::new();
     for p in polys {
         for i in 0..p.len() {
@@ -292,36 +403,74 @@ fn border_faces(polys: &[Poly]) -> Vec<bool> {
     polys.iter().map(|p| (0..p.len()).any(|i| uses[&edge(p[i], p[(i + 1) % p.len()])] < 2)).collect()
 }
 
-/// Offsets every polygon of a shape by `d` (negative shrinks), each in its own plane (a mass is
-/// offset face by face, as in CityEngine). Returns the offset polygons and the border ring as
-/// quads; a polygon that collapses leaves only border.
-pub fn offset(scope: &Scope, g: &Geometry, d: f64) -> Result<(Option<Shaped>, Option<Shaped>), String> {
-    let mut inside = Vec::new();
-    let mut border = Vec::new();
+/// A polygon with its edges moved in its plane: edge i (from vertex i to i + 1) of `p` becomes
+/// edge i of `q`. `collapsed`: `q` turned over or an edge reversed (the move was too far).
+struct MovedPolygon {
+    /// The number of the polygon's first edge among the edges of all polygons.
+    first_edge: usize,
+    p: Poly,
+    q: Poly,
+    collapsed: bool,
+}
+
+/// Moves each edge of every polygon of a shape along its outward normal in the polygon's plane by
+/// `d(k)` (negative: inwards), where k counts the edges of all polygons in order; corners go where the moved edges' lines meet. Degenerate polygons are skipped.
+fn move_edges(scope: &Scope, g: &Geometry, d: impl Fn(usize) -> f64) -> Vec<MovedPolygon> {
+    let mut edge = 0;
+    let mut moved = Vec::new();
     for p in g.world(scope) {
         let n = newell(&p);
         if n.length() < 1e-12 {
+            edge += p.len();
             continue;
         }
         let n = n.normalize();
         let k = p.len();
+        let first_edge = edge;
+        let ds: Vec<f64> = (0..k).map(|i| d(edge + i)).collect();
+        edge += k;
         let q: Poly = (0..k)
             .map(|i| {
                 let prev = p[(i + k - 1) % k];
                 let next = p[(i + 1) % k];
                 let e0 = (p[i] - prev).normalize_or_zero();
                 let e1 = (next - p[i]).normalize_or_zero();
+                // Inward normals of the edges before and after the corner.
                 let (m0, m1) = (n.cross(e0), n.cross(e1));
-                let denom = (1.0 + m0.dot(m1)).max(0.1);
-                p[i] - (m0 + m1) * (d / denom)
+                let (d0, d1) = (ds[(i + k - 1) % k], ds[i]);
+                if d0 == d1 {
+                    let denom = (1.0 + m0.dot(m1)).max(0.1);
+                    return p[i] - (m0 + m1) * (d0 / denom);
+                }
+                // The point at d0 from the first edge's line and d1 from the second's; along
+                // (nearly) one line, the second edge's distance.
+                let c = m0.dot(m1);
+                let det = 1.0 - c * c;
+                if det < 1e-6 {
+                    return p[i] - m1 * d1;
+                }
+                p[i] - m0 * ((d0 - c * d1) / det) - m1 * ((d1 - c * d0) / det)
             })
             .collect();
         let collapsed =
             newell(&q).dot(n) <= 0.0 || (0..k).any(|i| (q[(i + 1) % k] - q[i]).dot(p[(i + 1) % k] - p[i]) <= 0.0);
+        moved.push(MovedPolygon { first_edge, p, q, collapsed });
+    }
+    moved
+}
+
+/// Offsets every polygon of a shape by `d` (negative shrinks), each in its own plane (a mass is
+/// offset face by face, as in CityEngine). Returns the offset polygons and the border ring as
+/// quads; a polygon that collapses leaves only border.
+pub fn offset(scope: &Scope, g: &Geometry, d: f64) -> Result<(Option<Shaped>, Option<Shaped>), String> {
+    let mut inside = Vec::new();
+    let mut border = Vec::new();
+    for MovedPolygon { p, q, collapsed, .. } in move_edges(scope, g, |_| d) {
         if collapsed && d < 0.0 {
             border.push(p);
             continue;
         }
+        let k = p.len();
         for i in 0..k {
             let j = (i + 1) % k;
             let quad = if d < 0.0 { vec![p[i], p[j], q[j], q[i]] } else { vec![q[i], q[j], p[j], p[i]] };
@@ -331,6 +480,67 @@ pub fn offset(scope: &Scope, g: &Geometry, d: f64) -> Result<(Option<Shaped>, Op
     }
     let part = |polys: Vec<Poly>| (!polys.is_empty()).then(|| fit(polys, scope.axes, false, scope.origin));
     Ok((part(inside), part(border)))
+}
+
+/// The edges `setback` selects from, one per edge of every polygon in order: classified by the
+/// edge's outward normal in its polygon's plane (CGA's setback selectors); `border` is always
+/// true and the roof class none.
+pub fn setback_edges(scope: &Scope, g: &Geometry) -> Vec<FaceKind> {
+    let up = scope.axes[1];
+    let mut kinds = Vec::new();
+    for p in g.world(scope) {
+        let n = newell(&p).normalize_or_zero();
+        for i in 0..p.len() {
+            let e = (p[(i + 1) % p.len()] - p[i]).normalize_or_zero();
+            let out = e.cross(n);
+            let ny = out.dot(up);
+            let class = classify(out, scope.axes);
+            let vertical = !matches!(class, FaceClass::Top | FaceClass::Bottom);
+            kinds.push(FaceKind {
+                kind: class,
+                aslant: ny.abs() > 0.01 && ny.abs() < 0.99,
+                world: classify(out, [DVec3::X, DVec3::Y, DVec3::Z]),
+                border: true,
+                vertical,
+                horizontal: !vertical,
+                nutant: ny < -0.01 && ny > -0.99,
+                side: vertical,
+                roof: None,
+            });
+        }
+    }
+    kinds
+}
+
+/// `setback`: every polygon's edge k moves inwards by `d[k]` (0 leaves it; k counts the edges
+/// of all polygons as [`setback_edges`] does). Returns each moved edge's strip (the quad between
+/// the edge and its moved copy) with the edge's number, and the remainder polygons. A polygon
+/// set back so far that it collapses is one strip, given to its first moved edge.
+pub fn setback(scope: &Scope, g: &Geometry, d: &[f64]) -> (Vec<(usize, Poly)>, Vec<Poly>) {
+    let (mut strips, mut rest) = (Vec::new(), Vec::new());
+    let moved = move_edges(scope, g, |k| -d.get(k).copied().unwrap_or(0.0));
+    for MovedPolygon { first_edge: start, p, q, collapsed } in moved {
+        let len = p.len();
+        let moving: Vec<usize> = (0..len).filter(|&i| d.get(start + i).is_some_and(|&x| x > 0.0)).collect();
+        let Some(&first) = moving.first() else {
+            rest.push(p);
+            continue;
+        };
+        if collapsed {
+            strips.push((start + first, p));
+            continue;
+        }
+        for i in moving {
+            let j = (i + 1) % len;
+            let mut quad = vec![p[i], p[j], q[j], q[i]];
+            dedup(&mut quad);
+            if quad.len() >= 3 && newell(&quad).length() > 1e-12 {
+                strips.push((start + i, quad));
+            }
+        }
+        rest.push(q);
+    }
+    (strips, rest)
 }
 
 /// A roof mass on a planar shape; the scope's y is the shape's normal. An overhang grows the
@@ -561,4 +771,34 @@ pub fn primitive(kind: Primitive, args: &[f64], size: DVec3) -> Result<(DVec3, G
         Primitive::Sphere => (args.get(2).map(|r| DVec3::splat(2.0 * r)), solid("sphere")),
     };
     Ok((given.unwrap_or(size), g))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Orders a triangle so its normal points up.
+    fn upwards(mut p: Poly) -> Poly {
+        if newell(&p).y < 0.0 {
+            p.reverse();
+        }
+        p
+    }
+
+    #[test]
+    fn an_edge_where_two_sloped_faces_meet_concavely_is_a_valley() {
+        // Planes y = z and y = x, both facing up, meet along x = y = z; each face lies above the
+        // other's plane, as at the inner corner of an L-shaped hip roof.
+        let a = upwards(vec![DVec3::ZERO, DVec3::ONE, DVec3::new(-1.0, 1.0, 1.0)]);
+        let b = upwards(vec![DVec3::ZERO, DVec3::ONE, DVec3::new(1.0, 1.0, -1.0)]);
+        let world = Scope::world_aligned(DVec3::ZERO, DVec3::ONE);
+        let (scope, g) = fit(vec![a, b], world.axes, false, DVec3::ZERO);
+        let edges = comp_edges(&scope, &g);
+        assert_eq!(edges.len(), 5);
+        let valleys: Vec<_> = edges.iter().filter(|(k, _)| k.roof == Some(RoofEdge::Valley)).collect();
+        assert_eq!(valleys.len(), 1);
+        let (_, (s, _)) = valleys[0];
+        assert!((s.size.x - 3f64.sqrt()).abs() < 1e-9, "{:?}", s.size);
+        assert!(!valleys[0].0.border);
+    }
 }
