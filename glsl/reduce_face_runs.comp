@@ -4,10 +4,11 @@
 // A flat face's normal class and luminance do not change across its pixels (a plane is seen
 // from one side by every ray of one eye), so the pixel pass only counts pixels and solid-angle
 // weight per (job, face). Walking a column strip, consecutive pixels usually show the same
-// face: counts run up in registers and reach memory once per run, not once per pixel, with the
-// face's visible bit. reduce_faces.comp (built with FACE_RUNS) then visits only the visible
-// faces, turns their tallies into the layer's histograms and zeroes them again, so the tally
-// buffer never needs clearing between batches. Silhouette and AABB are reduced as in STRATEGY_SUBGROUP; the left and right
+// face: counts run up in registers and reach memory once per run, not once per pixel.
+// reduce_faces.comp (built with FACE_RUNS) then finds the visible faces from their tallies,
+// turns the tallies into the layer's histograms and zeroes them again, so the tally buffer
+// never needs clearing between batches. (Setting a visible-face bit per run as well cost a
+// load and often an atomic per run; BENCHMARKS §2.) Silhouette and AABB are reduced as in STRATEGY_SUBGROUP; the left and right
 // neighbours come from the adjacent lanes by subgroup shuffles, so only lanes at a subgroup's
 // edge load them from the image.
 #extension GL_KHR_shader_subgroup_arithmetic : require
@@ -23,7 +24,6 @@ layout(std430, set = 0, binding = BINDING_JOBS) readonly buffer Jobs { Job jobs[
 layout(std430, set = 0, binding = BINDING_COUNTERS) buffer Counters { LayerCounters counters[]; };
 layout(std430, set = 0, binding = BINDING_PIXEL_WEIGHTS) readonly buffer PixelWeights { uint pixel_weights[]; };
 layout(std430, set = 0, binding = BINDING_FACE_TALLIES) buffer FaceTallies { FaceTally tallies[]; };
-layout(std430, set = 0, binding = BINDING_VISIBLE_BITS) buffer VisibleBits { uint visible_bits[]; };
 layout(push_constant) uniform Push { ReducePush pc; };
 
 #include "visibility_ids.glsl"
@@ -40,11 +40,6 @@ void flush_run(Job job, uint id, uint count, uint weight) {
         atomicAdd(tallies[slot].pixels, count);
         atomicAdd(tallies[slot].weight, uint64_t(weight));
 #endif
-        uint word = job.visible_base + (local_face >> 5);
-        uint bit = 1u << (local_face & 31u);
-        if ((visible_bits[word] & bit) == 0u) {
-            atomicOr(visible_bits[word], bit);
-        }
     }
 }
 

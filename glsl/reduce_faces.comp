@@ -3,9 +3,11 @@
 //
 // Default build: counts the faces with at least one visible pixel (from the visible-face bits
 // reduce_pixels.comp set) and sums their areas.
-// FACE_RUNS build: also reads each visible face's pixel tally from reduce_face_runs.comp, adds
-// its pixels to the layer's normal classes, luminance histogram and terminal counters (its
-// class and luminance hold for all its pixels) and zeroes the tally for the next batch.
+// FACE_RUNS build: the faces with pixels are those whose tally (from reduce_face_runs.comp) is
+// not zero; each lane gathers 32 faces' tallies into a word of bits first, so the loop below
+// runs only over visible faces. It adds each one's pixels to the layer's normal classes,
+// luminance histogram and terminal counters (its class and luminance hold for all its pixels)
+// and zeroes the tally for the next batch.
 #extension GL_KHR_shader_subgroup_arithmetic : require
 #extension GL_EXT_shader_atomic_int64 : require
 #include "thumbgal.glsl"
@@ -46,7 +48,16 @@ void main() {
     vec3 eye = -(t.x * job.view_rows[0].xyz + t.y * job.view_rows[1].xyz + t.z * job.view_rows[2].xyz);
     uint words = (job.face_count + 31u) / 32u;
     for (uint w = lid; w < words; w += GROUP_WIDTH) {
-        uint bits = visible_bits[job.visible_base + w];
+        uint bits = 0u;
+        for (uint b = 0u; b < 32u && w * 32u + b < job.face_count; ++b) {
+            FaceTally tally = tallies[job.visible_base * 32u + w * 32u + b];
+#ifdef PACKED_TALLIES
+            bool seen = tally.weight != 0ul;  // the pixel count is in its high bits
+#else
+            bool seen = tally.pixels != 0u;
+#endif
+            bits |= uint(seen) << b;
+        }
         visible += bitCount(bits);
         while (bits != 0u) {
             uint f = w * 32u + uint(findLSB(bits));
