@@ -153,15 +153,13 @@ pub fn reference_counters(
     c
 }
 
-/// The CPU reference path over read-back layers: counters and vector of every job, layers in
-/// parallel on all threads.
-pub fn reference_vectors(
+/// The CPU reference counters of every read-back layer, layers in parallel on all threads.
+pub fn reference_layer_counters(
     visibility: &[Vec<u32>],
     resolution: u32,
     jobs: &[JobRecord],
     faces: &[FaceRecord],
-    variant: Variant,
-) -> Vec<AttributeVector> {
+) -> Vec<LayerCounters> {
     use rayon::prelude::*;
     // One weight table per focal length (a batch usually has one).
     let mut tables: Vec<(u32, Vec<u32>)> = Vec::new();
@@ -175,9 +173,22 @@ pub fn reference_vectors(
         .zip(jobs)
         .map(|(layer, job)| {
             let weights = tables.iter().find(|(f, _)| *f == job.focal_px.to_bits()).map(|(_, w)| w.as_slice());
-            let counters = reference_counters(layer, resolution, job, faces, weights.unwrap_or_default());
-            finalize(&counters, resolution, variant)
+            reference_counters(layer, resolution, job, faces, weights.unwrap_or_default())
         })
+        .collect()
+}
+
+/// The CPU reference path over read-back layers: the vector of every job.
+pub fn reference_vectors(
+    visibility: &[Vec<u32>],
+    resolution: u32,
+    jobs: &[JobRecord],
+    faces: &[FaceRecord],
+    variant: Variant,
+) -> Vec<AttributeVector> {
+    reference_layer_counters(visibility, resolution, jobs, faces)
+        .iter()
+        .map(|c| finalize(c, resolution, variant))
         .collect()
 }
 

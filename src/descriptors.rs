@@ -7,7 +7,7 @@ use crate::abi::{
     DescriptorCounters, FaceRecord, JobRecord, LayerCounters, COLOUR_BINS, COLOUR_MIN_CHROMA, CONTOUR_BANDS,
     ZERNIKE_FRACTION_BITS, ZERNIKE_MOMENTS, ZERNIKE_ORDER, ZERNIKE_TERMS,
 };
-use crate::attributes::{pixel_weights, reference_counters, AttributeVector};
+use crate::attributes::{reference_layer_counters, AttributeVector};
 use crate::cluster::{cluster, Clustering, KMeansConfig, CLUSTER_WEIGHTS, DIMENSIONS};
 use crate::pca::Pca;
 
@@ -409,20 +409,13 @@ pub fn reference_descriptor_vectors(
         return vec![Vec::new(); visibility.len()];
     }
     let basis = if set.has(Family::Zernike) { zernike_basis(resolution) } else { Vec::new() };
-    let mut tables: Vec<(u32, Vec<u32>)> = Vec::new();
-    for job in jobs {
-        if !tables.iter().any(|(f, _)| *f == job.focal_px.to_bits()) {
-            tables.push((job.focal_px.to_bits(), pixel_weights(resolution, job.focal_px)));
-        }
-    }
+    let counters = reference_layer_counters(visibility, resolution, jobs, faces);
     visibility
         .par_iter()
-        .zip(jobs)
-        .map(|(layer, job)| {
-            let weights = tables.iter().find(|(f, _)| *f == job.focal_px.to_bits()).map(|(_, w)| w.as_slice());
-            let counters = reference_counters(layer, resolution, job, faces, weights.unwrap_or_default());
-            let d = reference_descriptor_counters(layer, resolution, &counters, faces, &basis, set);
-            finalize_descriptors(&d, &counters, resolution, set)
+        .zip(&counters)
+        .map(|(layer, counters)| {
+            let d = reference_descriptor_counters(layer, resolution, counters, faces, &basis, set);
+            finalize_descriptors(&d, counters, resolution, set)
         })
         .collect()
 }
