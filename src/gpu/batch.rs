@@ -85,10 +85,15 @@ impl BatchLimits {
         }
     }
 
-    /// Bytes of per-face state one job of `mesh` needs: visible bits and, for face runs, tallies.
+    /// Bytes of per-face state one job of `mesh` needs: tallies for the face runs (whose face
+    /// pass finds the visible faces from them), visible bits for the other strategies.
     pub fn face_state_bytes(&self, mesh: &PreparedMesh) -> u64 {
         let words = mesh.visible_words() as u64;
-        words * 4 + if self.face_tallies { words * 32 * std::mem::size_of::<FaceTally>() as u64 } else { 0 }
+        if self.face_tallies {
+            words * 32 * std::mem::size_of::<FaceTally>() as u64
+        } else {
+            words * 4
+        }
     }
 
     /// The most jobs one batch at `resolution` holds whatever their meshes: the budget over the
@@ -461,7 +466,8 @@ impl BatchSlot {
         if readback == Readback::Everything {
             self.counters_readback.ensure(ctx, counter_bytes)?;
         }
-        let bits_bytes = visible_words.max(1) as u64 * 4;
+        // The face runs keep no visible bits: one word stays bound for the shared layout.
+        let bits_bytes = if limits.face_tallies { 4 } else { visible_words.max(1) as u64 * 4 };
         let bits_buffer = self.visible_bits.ensure(ctx, bits_bytes)?.handle();
         let vector_bytes = jobs.len() as u64 * 32;
         let vector_buffer = self.vectors.ensure(ctx, vector_bytes)?.handle();
