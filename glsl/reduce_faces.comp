@@ -10,6 +10,10 @@
 // runs only over visible faces. It adds each one's pixels to the layer's normal classes,
 // luminance histogram and terminal counters (its class and luminance hold for all its pixels)
 // and zeroes the tally for the next batch.
+// FACE_TEXELS build (with FACE_RUNS, for layer-texels): the same sums, reading the tallies,
+// face records and planes through uniform texel buffers (a vector gather each on lavapipe,
+// where a storage-buffer load is a loop over the lanes), keeping the normal classes in
+// registers. The tallies are zeroed by a fill before the next batch's pixel pass, not here.
 #extension GL_KHR_shader_subgroup_arithmetic : require
 #extension GL_EXT_shader_atomic_int64 : require
 #include "thumbgal.glsl"
@@ -32,6 +36,14 @@ layout(std430, set = 0, binding = BINDING_FACE_TALLIES) readonly buffer FaceTall
 #define SEEN_WORD 2u
 #endif
 layout(std430, set = 0, binding = BINDING_FACE_PLANES) readonly buffer FacePlanes { float planes[]; };
+#ifdef FACE_TEXELS
+// A FaceTally as one RGBA32UI texel and as four R32UI ones, a Face as two RGBA32UI texels, a
+// plane as one R32F texel.
+layout(set = 0, binding = BINDING_TALLY_TEXELS) uniform usamplerBuffer tally_texels;
+layout(set = 0, binding = BINDING_TALLY_WORDS) uniform usamplerBuffer tally_word_texels;
+layout(set = 0, binding = BINDING_FACE_TEXELS) uniform usamplerBuffer face_texels;
+layout(set = 0, binding = BINDING_PLANE_TEXELS) uniform samplerBuffer plane_texels;
+#endif
 
 shared uint s_luminance[LUMINANCE_BINS];
 shared uint s_terminal_pixels[MAX_TERMINALS];
@@ -61,6 +73,84 @@ void main() {
     barrier();
     vec3 t = vec3(job.view_rows[0].w, job.view_rows[1].w, job.view_rows[2].w);
     vec3 eye = -(t.x * job.view_rows[0].xyz + t.y * job.view_rows[1].xyz + t.z * job.view_rows[2].xyz);
+#ifdef FACE_TEXELS
+    uint class_pixels[3] = uint[3](0u, 0u, 0u);
+    uint run_bin = 0u, run_bin_pixels = 0u;
+    uint run_terminal = 0u, run_terminal_pixels = 0u;
+    uint64_t run_terminal_weight = 0ul;
+    for (uint w = first_word + lid; w < words; w += GROUP_WIDTH) {
+        uint first = job.visible_base * 32u + w * 32u;
+        uint count = min(32u, job.face_count - w * 32u);
+        uint bits = 0u;
+        for (uint b = 0u; b < count; ++b) {
+            bits |= uint(texelFetch(tally_word_texels, int((first + b) * 4u + SEEN_WORD)).r != 0u) << b;
+        }
+        visible += bitCount(bits);
+        // A vector runs this loop as often as its lane with the most visible faces.
+        while (bits != 0u) {
+            uint f = w * 32u + uint(findLSB(bits));
+            bits &= bits - 1u;
+            uvec4 t = texelFetch(tally_texels, int(job.visible_base * 32u + f));
+#ifdef PACKED_TALLIES
+            uint face_pixels = t.y >> (PACKED_TALLY_PIXEL_SHIFT - 32u);
+            uint64_t weight = uint64_t(t.x) | (uint64_t(t.y & ((1u << (PACKED_TALLY_PIXEL_SHIFT - 32u)) - 1u)) << 32);
+#else
+            uint face_pixels = t.z;
+            uint64_t weight = uint64_t(t.x) | (uint64_t(t.y) << 32);
+#endif
+            uint index = job.face_offset + f;
+            uvec4 a = texelFetch(face_texels, int(2u * index));
+            uvec4 b = texelFetch(face_texels, int(2u * index + 1u));
+            vec3 normal = uintBitsToFloat(a.xyz);
+            uint terminal = a.w;
+            vec3 color = uintBitsToFloat(b.xyz);
+            area += uint64_t(b.w);
+            vec3 n = view_normal(job, normal);
+            if (texelFetch(plane_texels, int(index)).r - dot(normal, eye) > 0.0) {
+                n = -n;
+            }
+            uint class_index = n.y >= abs(n.x) ? 2u : (n.x < 0.0 ? 0u : 1u);
+            class_pixels[0] += class_index == 0u ? face_pixels : 0u;
+            class_pixels[1] += class_index == 1u ? face_pixels : 0u;
+            class_pixels[2] += class_index == 2u ? face_pixels : 0u;
+            // A lane's faces come in table order, where the faces of one shape are neighbours:
+            // they mostly share a terminal and a luminance bin, so each is summed while it
+            // lasts and added when it changes.
+            uint bin = uint(round(clamp(luma(color) * shade(n), 0.0, 1.0) * 255.0));
+            if (bin != run_bin) {
+                if (run_bin_pixels != 0u) {
+                    atomicAdd(s_luminance[run_bin], run_bin_pixels);
+                }
+                run_bin = bin;
+                run_bin_pixels = 0u;
+            }
+            run_bin_pixels += face_pixels;
+            if (terminal != run_terminal) {
+                if (run_terminal_pixels != 0u) {
+                    atomicAdd(s_terminal_pixels[run_terminal], run_terminal_pixels);
+                    atomicAdd(counters[layer].terminal_weight[run_terminal], run_terminal_weight);
+                }
+                run_terminal = terminal;
+                run_terminal_pixels = 0u;
+                run_terminal_weight = 0ul;
+            }
+            run_terminal_pixels += face_pixels;
+            run_terminal_weight += weight;
+        }
+    }
+    if (run_bin_pixels != 0u) {
+        atomicAdd(s_luminance[run_bin], run_bin_pixels);
+    }
+    if (run_terminal_pixels != 0u) {
+        atomicAdd(s_terminal_pixels[run_terminal], run_terminal_pixels);
+        atomicAdd(counters[layer].terminal_weight[run_terminal], run_terminal_weight);
+    }
+    for (uint c = 0u; c < 3u; ++c) {
+        if (class_pixels[c] != 0u) {
+            atomicAdd(s_classes[c], class_pixels[c]);
+        }
+    }
+#else
     for (uint w = first_word + lid; w < words; w += GROUP_WIDTH) {
         uint bits = 0u;
         for (uint b = 0u; b < 32u && w * 32u + b < job.face_count; ++b) {
@@ -95,6 +185,7 @@ void main() {
             atomicAdd(counters[layer].terminal_weight[face.terminal], tally.weight);
         }
     }
+#endif
 #else
     for (uint w = first_word + lid; w < words; w += GROUP_WIDTH) {
         uint bits = visible_bits[job.visible_base + w];

@@ -31,8 +31,23 @@ pub const BINDING_VECTORS: u32 = 6;
 pub const BINDING_FACE_PLANES: u32 = 7;
 pub const BINDING_THUMBNAILS: u32 = 8;
 pub const BINDING_FACE_TALLIES: u32 = 9;
-/// A linear copy of the visibility ids, for the strategies that read a buffer, not the image.
+/// A linear copy of the visibility ids, for the strategies that read a buffer, not the image
+/// (rows padded to [`id_row_pixels`]).
 pub const BINDING_IDS: u32 = 10;
+// Uniform texel buffers: views of the buffers above that a shader reads through the texture
+// path (a vector gather per fetch on lavapipe) instead of as storage buffers.
+/// The linear id copy as RGBA32UI: four neighbouring pixels of a row a texel.
+pub const BINDING_ID_QUADS: u32 = 11;
+/// The pixel weights with rows padded like the id copy, as RGBA32UI (padding weighs 0).
+pub const BINDING_WEIGHT_QUADS: u32 = 12;
+/// The face tallies as RGBA32UI, one tally a texel.
+pub const BINDING_TALLY_TEXELS: u32 = 13;
+/// The face tallies as R32UI, four words a tally (to test one word of each).
+pub const BINDING_TALLY_WORDS: u32 = 16;
+/// The face records as RGBA32UI, two texels a face.
+pub const BINDING_FACE_TEXELS: u32 = 14;
+/// The face planes as R32_SFLOAT.
+pub const BINDING_PLANE_TEXELS: u32 = 15;
 
 // The shape-descriptor pass (docs/descriptors.md) binds its own set beside the analysis set.
 /// Set number of the descriptor pass's own bindings.
@@ -104,6 +119,22 @@ pub fn layer_lane_band_rows(resolution: u32) -> u32 {
     (LAYER_LANE_PIXELS / resolution.max(1)).max(1)
 }
 
+/// Four-pixel texels one layer-texels invocation walks at most (its loop iterations, with one
+/// more per row and the bottom row's pass: below llvmpipe's 65,535 for any resolution up to
+/// 65,536).
+pub const LAYER_TEXEL_BAND_QUADS: u32 = 16384;
+
+/// Pixels of one row of the linear id copy and of the padded weight table: the resolution
+/// rounded up to whole four-pixel texels.
+pub fn id_row_pixels(resolution: u32) -> u32 {
+    resolution.div_ceil(4) * 4
+}
+
+/// Rows of one layer-texels band at `resolution`².
+pub fn layer_texel_band_rows(resolution: u32) -> u32 {
+    (LAYER_TEXEL_BAND_QUADS / resolution.div_ceil(4).max(1)).max(1)
+}
+
 /// The ABI constants as GLSL `#define`s, for every shader compile.
 pub fn glsl_defines() -> Vec<(&'static str, String)> {
     let u = |v: u32| format!("{v}u");
@@ -124,6 +155,12 @@ pub fn glsl_defines() -> Vec<(&'static str, String)> {
         ("BINDING_THUMBNAILS", BINDING_THUMBNAILS.to_string()),
         ("BINDING_FACE_TALLIES", BINDING_FACE_TALLIES.to_string()),
         ("BINDING_IDS", BINDING_IDS.to_string()),
+        ("BINDING_ID_QUADS", BINDING_ID_QUADS.to_string()),
+        ("BINDING_WEIGHT_QUADS", BINDING_WEIGHT_QUADS.to_string()),
+        ("BINDING_TALLY_TEXELS", BINDING_TALLY_TEXELS.to_string()),
+        ("BINDING_TALLY_WORDS", BINDING_TALLY_WORDS.to_string()),
+        ("BINDING_FACE_TEXELS", BINDING_FACE_TEXELS.to_string()),
+        ("BINDING_PLANE_TEXELS", BINDING_PLANE_TEXELS.to_string()),
         ("DESCRIPTOR_SET", DESCRIPTOR_SET.to_string()),
         ("BINDING_DESCRIPTOR_COUNTERS", BINDING_DESCRIPTOR_COUNTERS.to_string()),
         ("BINDING_ZERNIKE_BASIS", BINDING_ZERNIKE_BASIS.to_string()),
@@ -144,6 +181,7 @@ pub fn glsl_defines() -> Vec<(&'static str, String)> {
         ("LAYER_LANES", LAYER_LANES.to_string()),
         ("FACE_PASS_WORDS", u(FACE_PASS_WORDS)),
         ("LAYER_LANE_PIXELS", u(LAYER_LANE_PIXELS)),
+        ("LAYER_TEXEL_BAND_QUADS", u(LAYER_TEXEL_BAND_QUADS)),
     ]
 }
 

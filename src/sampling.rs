@@ -503,14 +503,24 @@ fn analyze_in_batches(
         ReducePath::Cpu => Readback::LayersOnly,
         ReducePath::RasterOnly => Readback::RasterOnly,
     };
-    let batch = engine.batch_capacity(resolution, readback).clamp(1, MAX_SAMPLE_BATCH);
-    let ranges: Vec<Range<usize>> = (samples.start..n).step_by(batch).map(|s| s..(s + batch).min(n)).collect();
+    // Samples a batch takes: the engine's capacity per layer, lowered once a batch's meshes
+    // turn out not to fit it (a batch that has to be split runs its parts one at a time, without
+    // the overlap below).
+    let mut batch = engine.batch_capacity(resolution, readback).clamp(1, MAX_SAMPLE_BATCH);
+    let mut cursor = samples.start;
+    let mut next_range = |batch: usize| {
+        (cursor < n).then(|| {
+            let r = cursor..(cursor + batch).min(n);
+            cursor = r.end;
+            r
+        })
+    };
     let mut out = SampleAnalysis::default();
     let timed_prepare = |r: Range<usize>| {
         let t = Instant::now();
         source.prepare(&r.collect::<Vec<_>>()).map(|m| (m, t.elapsed().as_secs_f64() * 1e3))
     };
-    let mut next = ranges.first().map(|r| timed_prepare(r.clone()));
+    let mut next = next_range(batch).map(timed_prepare);
     if let Some(Ok((_, ms))) = &next {
         out.timings.derive_exposed_ms = *ms;
     }
@@ -519,7 +529,7 @@ fn analyze_in_batches(
     // k overlaps the GPU work of k-1) or, where that does not pay off, batch k itself.
     let overlap = engine.overlaps_batches();
     let mut in_flight: Option<(BatchTicket, Vec<usize>)> = None;
-    for k in 0..ranges.len() {
+    loop {
         cancel.check()?;
         let (meshes, derive_ms) = match next.take() {
             Some(r) => r?,
@@ -533,7 +543,9 @@ fn analyze_in_batches(
         let plan = engine.plan_batches(&refs, &jobs, resolution, readback)?;
         if plan.len() > 1 {
             // Models too large for one batch together (their face state or geometry exceeds the
-            // budget): analysed in smaller batches, one at a time, after the batch in flight.
+            // budget): analysed in smaller batches, one at a time, after the batch in flight;
+            // the next batches are as large as the first part, which fitted.
+            batch = plan[0].len().max(1);
             if let Some((t, counts)) = in_flight.take() {
                 absorb(&mut out, collect_timed(engine, t, counts)?, reduce, resolution, engine.descriptors());
             }
@@ -548,7 +560,7 @@ fn analyze_in_batches(
             progress(out.vectors.len());
             drop(refs);
             drop(meshes);
-            next = ranges.get(k + 1).cloned().map(timed_prepare);
+            next = next_range(batch).map(timed_prepare);
             continue;
         }
         let t = Instant::now();
@@ -558,7 +570,7 @@ fn analyze_in_batches(
         drop(refs);
         drop(meshes);
 
-        let following = ranges.get(k + 1).cloned();
+        let following = next_range(batch);
         let previous = if overlap { in_flight.replace((ticket, face_counts)) } else { Some((ticket, face_counts)) };
         let descriptors = engine.descriptors();
         let (collected, derived) = std::thread::scope(|s| {

@@ -469,6 +469,7 @@ fn descriptor_pass_matches_the_cpu_reference() {
         (ReductionStrategy::FaceRuns, ShapeDescriptors::Contour),
         (ReductionStrategy::FaceRuns, ShapeDescriptors::Colour),
         (ReductionStrategy::LayerLanes, ShapeDescriptors::Default),
+        (ReductionStrategy::LayerTexels, ShapeDescriptors::All),
     ];
     for (strategy, set) in cases {
         let mut gpu = TestGpu::with_descriptors(Some(strategy), set);

@@ -101,7 +101,7 @@ pub struct GpuArgs {
     #[arg(long)]
     pub validation: bool,
     /// How the GPU reduction accumulates its counters (all give the same result); `auto`:
-    /// layer-lanes on a CPU device (lavapipe), face-runs on a GPU.
+    /// layer-texels on a CPU device (lavapipe), face-runs on a GPU.
     #[arg(long, default_value = "auto", value_parser = strategy_parser())]
     pub strategy: StrategyArg,
 }

@@ -11,10 +11,13 @@ use super::descriptors::DescriptorBuffers;
 use super::memory::MemoryUse;
 use super::pipelines::{TimestampPool, DEPTH_FORMAT, STORAGE_BUFFERS, VISIBILITY_FORMAT};
 use super::prepare::{job_record, Job, PreparedMesh};
-use super::resources::{Buffer, LayeredImage};
+use super::resources::{Buffer, LayeredImage, TexelView};
 use super::sync::Submission;
 use super::{GpuContext, GpuError};
-use crate::abi::{DrawCommand, FaceRecord, FaceTally, JobRecord, LayerCounters};
+use crate::abi::{
+    id_row_pixels, DrawCommand, FaceRecord, FaceTally, JobRecord, LayerCounters, BINDING_FACE_TEXELS, BINDING_ID_QUADS,
+    BINDING_PLANE_TEXELS, BINDING_TALLY_TEXELS, BINDING_TALLY_WORDS, BINDING_WEIGHT_QUADS,
+};
 use crate::attributes::pixel_weights;
 
 /// Timestamps written per batch: start, after raster, after reduce, after finalize, after the
@@ -58,6 +61,9 @@ pub struct BatchLimits {
     pub face_tallies: bool,
     /// Whether the reduction reads a linear copy of the ids (R² · 4 bytes more a layer).
     pub ids_copy: bool,
+    /// Whether the reduction reads through texel-buffer views (layer-texels): the face tallies
+    /// are then zero-filled before every batch's pixel pass.
+    pub texel_reads: bool,
 }
 
 impl BatchLimits {
@@ -76,10 +82,11 @@ impl BatchLimits {
             + std::mem::size_of::<DrawCommand>() as u64
     }
 
-    /// Bytes of the linear id copy one layer needs (none unless a buffer strategy reduces).
+    /// Bytes of the linear id copy one layer needs (none unless a buffer strategy reduces):
+    /// rows padded to whole four-pixel texels.
     pub fn ids_bytes(&self, resolution: u32, readback: Readback) -> u64 {
         if self.ids_copy && readback.reduces_on_gpu() {
-            resolution as u64 * resolution as u64 * 4
+            id_row_pixels(resolution) as u64 * resolution as u64 * 4
         } else {
             0
         }
@@ -296,8 +303,10 @@ pub struct UploadedBatch {
     pub bits_buffer: vk::Buffer,
     pub bits_bytes: u64,
     pub tally_buffer: vk::Buffer,
-    /// The tally buffer is new and must be zeroed once (reduce_faces keeps it zero after).
-    pub zero_tallies: bool,
+    /// Bytes of the tallies to zero before the pixel pass: all of a new buffer once (the
+    /// face pass of the storage-buffer strategies keeps them zero after), or this batch's
+    /// tallies every batch (layer-texels' face pass only reads them); 0: none.
+    pub zero_tally_bytes: u64,
     /// The linear copy of the ids the reduction reads, when the strategy reads a buffer.
     pub ids_buffer: Option<vk::Buffer>,
     pub vector_bytes: u64,
@@ -305,6 +314,9 @@ pub struct UploadedBatch {
     pub thumbnail_bytes: u64,
     /// (binding, buffer, bytes used) of every storage buffer the passes bind.
     pub bindings: [(u32, vk::Buffer, u64); STORAGE_BUFFERS as usize],
+    /// (binding, view) of every texel buffer the passes bind (none unless the strategy reads
+    /// texels); the views belong to the slot.
+    pub texel_bindings: Vec<(u32, vk::BufferView)>,
     pub records: Vec<JobRecord>,
     pub faces: Vec<FaceRecord>,
 }
@@ -318,6 +330,7 @@ pub struct UploadBytes {
     pub faces: u64,
     pub planes: u64,
     pub weights: u64,
+    pub weight_quads: u64,
 }
 
 /// What a submitted batch needs to be read back.
@@ -338,6 +351,11 @@ pub struct BatchSlot {
     /// The pixel weights uploaded for (resolution, focal length bits).
     pub weights_key: Option<(u32, u32)>,
     pub weights: GrowableBuffer,
+    /// The same weights with rows padded like the linear id copy, for layer-texels.
+    pub weight_quads_key: Option<(u32, u32)>,
+    pub weight_quads: GrowableBuffer,
+    /// This batch's texel-buffer views (see `UploadedBatch::texel_bindings`).
+    pub texel_views: Vec<TexelView>,
     pub vertices: GrowableBuffer,
     pub indices: GrowableBuffer,
     pub draws: GrowableBuffer,
@@ -361,6 +379,8 @@ impl BatchSlot {
     pub fn new(ctx: &Arc<GpuContext>, set: vk::DescriptorSet) -> Result<Self, GpuError> {
         use vk::BufferUsageFlags as U;
         let device_storage = U::STORAGE_BUFFER | U::TRANSFER_DST | U::TRANSFER_SRC;
+        // Buffers that layer-texels also reads through texel-buffer views.
+        let texels = U::UNIFORM_TEXEL_BUFFER;
         Ok(BatchSlot {
             submission: Submission::new(ctx)?,
             set,
@@ -368,17 +388,20 @@ impl BatchSlot {
             target: None,
             weights_key: None,
             weights: GrowableBuffer::new(U::STORAGE_BUFFER, MemoryUse::Upload),
+            weight_quads_key: None,
+            weight_quads: GrowableBuffer::new(texels, MemoryUse::Upload),
+            texel_views: Vec::new(),
             vertices: GrowableBuffer::new(U::VERTEX_BUFFER, MemoryUse::Upload),
             indices: GrowableBuffer::new(U::INDEX_BUFFER, MemoryUse::Upload),
             draws: GrowableBuffer::new(U::INDIRECT_BUFFER, MemoryUse::Upload),
             jobs: GrowableBuffer::new(U::STORAGE_BUFFER, MemoryUse::Upload),
-            faces: GrowableBuffer::new(U::STORAGE_BUFFER, MemoryUse::Upload),
-            planes: GrowableBuffer::new(U::STORAGE_BUFFER, MemoryUse::Upload),
+            faces: GrowableBuffer::new(U::STORAGE_BUFFER | texels, MemoryUse::Upload),
+            planes: GrowableBuffer::new(U::STORAGE_BUFFER | texels, MemoryUse::Upload),
             counters: GrowableBuffer::new(device_storage, MemoryUse::DeviceOnly),
             counters_readback: GrowableBuffer::new(U::TRANSFER_DST, MemoryUse::StagingReadback),
             visible_bits: GrowableBuffer::new(device_storage, MemoryUse::DeviceOnly),
-            tallies: GrowableBuffer::new(device_storage, MemoryUse::DeviceOnly),
-            ids: GrowableBuffer::new(device_storage, MemoryUse::DeviceOnly),
+            tallies: GrowableBuffer::new(device_storage | texels, MemoryUse::DeviceOnly),
+            ids: GrowableBuffer::new(device_storage | texels, MemoryUse::DeviceOnly),
             vectors: GrowableBuffer::new(U::STORAGE_BUFFER, MemoryUse::Readback),
             layers_readback: GrowableBuffer::new(U::TRANSFER_DST, MemoryUse::StagingReadback),
             thumbnail_pixels: GrowableBuffer::new(U::STORAGE_BUFFER, MemoryUse::Readback),
@@ -482,13 +505,58 @@ impl BatchSlot {
             16
         };
         let tally_buffer = self.tallies.ensure(ctx, tally_bytes)?.handle();
-        // Zeroed once after each allocation by the first batch that reduces with them;
-        // reduce_faces zeroes what it read after that.
-        let zero_tallies = limits.face_tallies && readback.reduces_on_gpu() && std::mem::take(&mut self.tallies.fresh);
+        let fresh_tallies = std::mem::take(&mut self.tallies.fresh);
+        let zero_tally_bytes = match (limits.face_tallies && readback.reduces_on_gpu(), limits.texel_reads) {
+            (false, _) => 0,
+            (true, true) => tally_bytes,
+            // Zeroed once after each allocation by the first batch that reduces with them;
+            // reduce_faces zeroes what it read after that.
+            (true, false) => {
+                if fresh_tallies {
+                    vk::WHOLE_SIZE
+                } else {
+                    0
+                }
+            }
+        };
         let thumbnail_buffer = self.thumbnail_pixels.ensure(ctx, thumbnail_bytes.max(16))?.handle();
         let ids_bytes = limits.ids_bytes(resolution, readback) * layers as u64;
         let ids_buffer = self.ids.ensure(ctx, ids_bytes.max(16))?.handle();
         let weights_buffer = self.weights.buffer.as_ref().map(Buffer::handle).ok_or(GpuError::NoMemoryType)?;
+        let (texel_bindings, weight_quad_bytes) = if limits.texel_reads && readback.reduces_on_gpu() {
+            let row = id_row_pixels(resolution) as usize;
+            let weight_quad_bytes = (row * resolution as usize * 4) as u64;
+            if self.weight_quads_key != Some(weights_key) {
+                self.weight_quads_key = None;
+                let mut padded = vec![0u32; row * resolution as usize];
+                for (dst, src) in
+                    padded.chunks_mut(row).zip(pixel_weights(resolution, focal).chunks(resolution as usize))
+                {
+                    dst[..src.len()].copy_from_slice(src);
+                }
+                self.weight_quads.upload(ctx, &padded)?;
+                self.weight_quads_key = Some(weights_key);
+            }
+            let weight_quads = self.weight_quads.buffer.as_ref().map(Buffer::handle).ok_or(GpuError::NoMemoryType)?;
+            // The slot's previous batch was waited for: its views are no longer in use.
+            self.texel_views.clear();
+            let mut bindings = Vec::new();
+            for (binding, buffer, format, texel_bytes, bytes) in [
+                (BINDING_ID_QUADS, ids_buffer, vk::Format::R32G32B32A32_UINT, 16, ids_bytes),
+                (BINDING_WEIGHT_QUADS, weight_quads, vk::Format::R32G32B32A32_UINT, 16, weight_quad_bytes),
+                (BINDING_TALLY_TEXELS, tally_buffer, vk::Format::R32G32B32A32_UINT, 16, tally_bytes),
+                (BINDING_TALLY_WORDS, tally_buffer, vk::Format::R32_UINT, 4, tally_bytes),
+                (BINDING_FACE_TEXELS, face_buffer, vk::Format::R32G32B32A32_UINT, 16, face_bytes),
+                (BINDING_PLANE_TEXELS, plane_buffer, vk::Format::R32_SFLOAT, 4, plane_bytes),
+            ] {
+                let view = TexelView::new(ctx, buffer, format, texel_bytes, bytes)?;
+                bindings.push((binding, view.view));
+                self.texel_views.push(view);
+            }
+            (bindings, weight_quad_bytes)
+        } else {
+            (Vec::new(), 0)
+        };
         Ok(UploadedBatch {
             layers,
             resolution,
@@ -503,13 +571,14 @@ impl BatchSlot {
                 faces: face_bytes,
                 planes: plane_bytes,
                 weights: weights_bytes,
+                weight_quads: weight_quad_bytes,
             },
             counter_buffer,
             counter_bytes,
             bits_buffer,
             bits_bytes,
             tally_buffer,
-            zero_tallies,
+            zero_tally_bytes,
             ids_buffer: (ids_bytes != 0).then_some(ids_buffer),
             vector_bytes,
             layer_bytes,
@@ -526,6 +595,7 @@ impl BatchSlot {
                 (crate::abi::BINDING_FACE_TALLIES, tally_buffer, tally_bytes),
                 (crate::abi::BINDING_IDS, ids_buffer, ids_bytes),
             ],
+            texel_bindings,
             records,
             // Only the CPU reference needs the face table on the host.
             faces: if readback.copies_layers() {
@@ -545,6 +615,7 @@ impl BatchSlot {
         self.faces.record_upload(cmd, bytes.faces);
         self.planes.record_upload(cmd, bytes.planes);
         self.weights.record_upload(cmd, bytes.weights);
+        self.weight_quads.record_upload(cmd, bytes.weight_quads);
     }
 }
 
@@ -564,7 +635,14 @@ mod tests {
     }
 
     fn limits(slot_budget: u64, max_binding: u64) -> BatchLimits {
-        BatchLimits { slot_budget, max_binding, max_layers: 2048, face_tallies: true, ids_copy: false }
+        BatchLimits {
+            slot_budget,
+            max_binding,
+            max_layers: 2048,
+            face_tallies: true,
+            ids_copy: false,
+            texel_reads: false,
+        }
     }
 
     fn jobs(meshes: &[&PreparedMesh], n: usize) -> Vec<Job> {

@@ -63,7 +63,7 @@ pub struct GpuOptions {
 }
 
 /// What the rest of the engine needs to know about the chosen device.
-#[derive(Clone, Debug, serde::Serialize)]
+#[derive(Clone, Debug, Default, serde::Serialize)]
 pub struct DeviceInfo {
     pub name: String,
     pub kind: String,
@@ -83,6 +83,12 @@ pub struct DeviceInfo {
     pub max_allocation_size: u64,
     /// Largest draw count of one indirect multi-draw.
     pub max_draw_indirect_count: u32,
+    /// Texels one texel-buffer view may cover.
+    pub max_texel_buffer_elements: u64,
+    /// Whether R32G32B32A32_UINT, R32_UINT and R32_SFLOAT can back uniform texel buffers (the
+    /// formats the layer-texels strategy reads through; required by the Vulkan spec, still
+    /// checked).
+    pub texel_buffers: bool,
 }
 
 /// Validation messages reported in this process by any context (the binary fails when this is
@@ -467,6 +473,14 @@ impl GpuContext {
             non_coherent_atom_size: limits.non_coherent_atom_size.max(1),
             max_allocation_size: maintenance3.max_memory_allocation_size,
             max_draw_indirect_count: limits.max_draw_indirect_count,
+            max_texel_buffer_elements: limits.max_texel_buffer_elements as u64,
+            texel_buffers: [vk::Format::R32G32B32A32_UINT, vk::Format::R32_UINT, vk::Format::R32_SFLOAT]
+                .into_iter()
+                .all(|format| {
+                    // SAFETY: plain query on a live physical device.
+                    let props = unsafe { instance.get_physical_device_format_properties(physical, format) };
+                    props.buffer_features.contains(vk::FormatFeatureFlags::UNIFORM_TEXEL_BUFFER)
+                }),
         };
         // SAFETY: plain query on a live physical device.
         let extensions = unsafe { instance.enumerate_device_extension_properties(physical) }

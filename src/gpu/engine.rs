@@ -14,10 +14,10 @@ use image::RgbaImage;
 use super::batch::{BatchLimits, BatchSlot, PendingBatch, Readback};
 use super::passes::Passes;
 use super::prepare::{compact_meshes, Job, PreparedMesh};
-use super::{GpuContext, GpuError};
+use super::{DeviceInfo, GpuContext, GpuError};
 use crate::abi::{
-    layer_lane_band_rows, DescriptorCounters, FaceRecord, JobRecord, LayerCounters, ThumbnailPush, GROUP_WIDTH,
-    LAYER_LANES, STRIP_ROWS,
+    layer_lane_band_rows, layer_texel_band_rows, DescriptorCounters, FaceRecord, JobRecord, LayerCounters,
+    ThumbnailPush, GROUP_WIDTH, LAYER_LANES, STRIP_ROWS,
 };
 use crate::attributes::{AttributeVector, Variant};
 use crate::descriptors::ShapeDescriptors;
@@ -90,28 +90,32 @@ pub enum ReductionStrategy {
     /// Face runs over a linear copy of the ids in a storage buffer instead of the image.
     FaceRunsBuffer,
     /// One invocation per layer and band of rows, walking it row by row with face runs along
-    /// the rows, consecutive layers in neighbouring lanes: the default on CPU devices
-    /// (lavapipe), whose invocations are the SIMD lanes of a core.
+    /// the rows, consecutive layers in neighbouring lanes: for CPU devices (lavapipe), whose
+    /// invocations are the SIMD lanes of a core.
     LayerLanes,
+    /// Layer lanes reading a linear copy of the ids four pixels a fetch, and the weights, face
+    /// tallies, records and planes, through texel-buffer views: the default on CPU devices.
+    LayerTexels,
 }
 
 impl ReductionStrategy {
-    pub const ALL: [ReductionStrategy; 6] = [
+    pub const ALL: [ReductionStrategy; 7] = [
         ReductionStrategy::GlobalAtomics,
         ReductionStrategy::Shared,
         ReductionStrategy::Subgroup,
         ReductionStrategy::FaceRuns,
         ReductionStrategy::FaceRunsBuffer,
         ReductionStrategy::LayerLanes,
+        ReductionStrategy::LayerTexels,
     ];
 
-    /// The fastest strategy for a device of this kind (`DeviceInfo::kind`), as measured in
-    /// BENCHMARKS.md: layer lanes on a CPU device, face runs on a GPU.
-    pub fn preferred(device_kind: &str) -> Self {
-        if device_kind == "cpu" {
-            ReductionStrategy::LayerLanes
-        } else {
-            ReductionStrategy::FaceRuns
+    /// The fastest strategy for this device, as measured in BENCHMARKS.md: layer texels on a
+    /// CPU device (layer lanes where it lacks the texel-buffer formats), face runs on a GPU.
+    pub fn preferred(device: &DeviceInfo) -> Self {
+        match (device.kind.as_str(), device.texel_buffers) {
+            ("cpu", true) => ReductionStrategy::LayerTexels,
+            ("cpu", false) => ReductionStrategy::LayerLanes,
+            _ => ReductionStrategy::FaceRuns,
         }
     }
 
@@ -123,12 +127,18 @@ impl ReductionStrategy {
             ReductionStrategy::FaceRuns => "face-runs",
             ReductionStrategy::FaceRunsBuffer => "face-runs-buffer",
             ReductionStrategy::LayerLanes => "layer-lanes",
+            ReductionStrategy::LayerTexels => "layer-texels",
         }
     }
 
     /// Whether the pixel pass reads a linear copy of the ids (made after the raster pass).
     pub fn reads_ids_from_buffer(self) -> bool {
-        self == ReductionStrategy::FaceRunsBuffer
+        matches!(self, ReductionStrategy::FaceRunsBuffer | ReductionStrategy::LayerTexels)
+    }
+
+    /// Whether the passes read through texel-buffer views.
+    pub fn reads_texels(self) -> bool {
+        self == ReductionStrategy::LayerTexels
     }
 
     /// Whether jobs need per-face tallies.
@@ -141,6 +151,9 @@ impl ReductionStrategy {
         match self {
             ReductionStrategy::LayerLanes => {
                 [layers.div_ceil(LAYER_LANES), resolution.div_ceil(layer_lane_band_rows(resolution)), 1]
+            }
+            ReductionStrategy::LayerTexels => {
+                [layers.div_ceil(LAYER_LANES), resolution.div_ceil(layer_texel_band_rows(resolution)), 1]
             }
             _ => [resolution.div_ceil(GROUP_WIDTH), resolution.div_ceil(STRIP_ROWS), layers],
         }
@@ -157,6 +170,10 @@ impl ReductionStrategy {
                 (("reduce_face_runs.comp", &[("IDS_FROM_BUFFER", "1")]), &[("FACE_RUNS", "1")])
             }
             ReductionStrategy::LayerLanes => (("reduce_layer_lanes.comp", &[]), &[("FACE_RUNS", "1")]),
+            // The descriptor pass reads the ids with load_id, from the same linear copy.
+            ReductionStrategy::LayerTexels => {
+                (("reduce_layer_texels.comp", &[("IDS_FROM_BUFFER", "1")]), &[("FACE_RUNS", "1"), ("FACE_TEXELS", "1")])
+            }
         }
     }
 }
@@ -177,7 +194,9 @@ pub(super) type Defines = &'static [(&'static str, &'static str)];
 #[derive(Clone, Copy, Debug)]
 pub struct EngineConfig {
     /// Memory the batches in flight may use together for targets and per-batch buffers
-    /// (lowered to half the device budget where VK_EXT_memory_budget reports less).
+    /// (lowered to half the device budget where VK_EXT_memory_budget reports less). The
+    /// default fits two full sampling batches (128 samples) of a Petronas-sized model at 256²
+    /// with the linear id copy of layer-texels or the layer readback of the CPU path.
     pub memory_budget: u64,
     /// The reduction strategy; `None`: the device's preferred one ([`ReductionStrategy::preferred`]).
     pub strategy: Option<ReductionStrategy>,
@@ -190,7 +209,7 @@ pub struct EngineConfig {
 impl Default for EngineConfig {
     fn default() -> Self {
         EngineConfig {
-            memory_budget: 256 << 20,
+            memory_budget: 384 << 20,
             strategy: None,
             descriptors: ShapeDescriptors::None,
             gpu_timeout: Duration::from_secs(120),
@@ -227,7 +246,7 @@ pub struct AttributeEngine {
 
 impl AttributeEngine {
     pub fn new(ctx: Arc<GpuContext>, config: EngineConfig) -> Result<Self, GpuError> {
-        let strategy = config.strategy.unwrap_or_else(|| ReductionStrategy::preferred(&ctx.info.kind));
+        let strategy = config.strategy.unwrap_or_else(|| ReductionStrategy::preferred(&ctx.info));
         let passes = Passes::new(&ctx, strategy, config.descriptors)?;
         let mut slots =
             passes.bindings.sets.iter().map(|&set| BatchSlot::new(&ctx, set)).collect::<Result<Vec<_>, _>>()?;
@@ -239,12 +258,23 @@ impl AttributeEngine {
         let info = &ctx.info;
         let device_half = ctx.device_budget() / 2;
         let budget = if device_half > 0 { config.memory_budget.min(device_half) } else { config.memory_budget };
+        if strategy.reads_texels() && !info.texel_buffers {
+            return Err(GpuError::NoTexelBuffers { strategy: strategy.name() });
+        }
+        // The texel views cover the same bytes as the storage bindings; the narrowest format
+        // (R32_SFLOAT planes) bounds them at 4 bytes a texel.
+        let max_binding = if strategy.reads_texels() {
+            info.max_storage_buffer_range.min(info.max_texel_buffer_elements.saturating_mul(4))
+        } else {
+            info.max_storage_buffer_range
+        };
         let limits = BatchLimits {
             slot_budget: budget / SLOTS as u64,
-            max_binding: info.max_storage_buffer_range,
+            max_binding,
             max_layers: info.max_layers.min(info.max_workgroups_z).min(info.max_draw_indirect_count),
             face_tallies: strategy.uses_face_tallies(),
             ids_copy: strategy.reads_ids_from_buffer(),
+            texel_reads: strategy.reads_texels(),
         };
         Ok(AttributeEngine { config, strategy, limits, slots, passes, ctx })
     }
@@ -510,5 +540,20 @@ impl Drop for AttributeEngine {
                 std::mem::forget(slot);
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_preferred_strategy_follows_the_device_kind_and_its_texel_formats() {
+        let device =
+            |kind: &str, texel_buffers| DeviceInfo { kind: kind.to_owned(), texel_buffers, ..Default::default() };
+        assert_eq!(ReductionStrategy::preferred(&device("cpu", true)), ReductionStrategy::LayerTexels);
+        assert_eq!(ReductionStrategy::preferred(&device("cpu", false)), ReductionStrategy::LayerLanes);
+        assert_eq!(ReductionStrategy::preferred(&device("discrete", true)), ReductionStrategy::FaceRuns);
+        assert_eq!(ReductionStrategy::preferred(&device("integrated", true)), ReductionStrategy::FaceRuns);
     }
 }

@@ -115,6 +115,10 @@ pub enum GpuError {
     TooManyTerminals { found: usize, max: usize },
     #[error("invalid model: {0}")]
     BadModel(String),
+    #[error("a texel-buffer view of {texels} texels exceeds this device's maxTexelBufferElements of {limit}")]
+    TexelViewTooLarge { texels: u64, limit: u64 },
+    #[error("the {strategy} strategy reads uniform texel buffers of R32G32B32A32_UINT, R32_UINT and R32_SFLOAT, which this device does not support; choose another --strategy")]
+    NoTexelBuffers { strategy: &'static str },
     #[error("both batch slots are in flight: collect a batch before submitting another")]
     BatchSlotBusy,
     #[error("a batch needs at least one job")]

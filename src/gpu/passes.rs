@@ -17,7 +17,8 @@ use super::sync::{
 };
 use super::{GpuContext, GpuError, ReductionStrategy};
 use crate::abi::{
-    DrawCommand, ReducePush, ThumbnailPush, FACE_PASS_WORDS, GROUP_WIDTH, PACKED_TALLY_MAX_RESOLUTION, THUMBNAIL_GROUP,
+    id_row_pixels, DrawCommand, ReducePush, ThumbnailPush, FACE_PASS_WORDS, GROUP_WIDTH, PACKED_TALLY_MAX_RESOLUTION,
+    THUMBNAIL_GROUP,
 };
 use crate::attributes::Variant;
 use crate::descriptors::ShapeDescriptors;
@@ -90,7 +91,7 @@ impl Passes {
     /// Points the slot's descriptor set at an uploaded batch.
     pub fn bind(&self, slot: &BatchSlot, up: &UploadedBatch) -> Result<(), GpuError> {
         let target = slot.target.as_ref().ok_or(GpuError::NoMemoryType)?;
-        self.bindings.update(slot.set, &up.bindings, target.ids.view);
+        self.bindings.update(slot.set, &up.bindings, target.ids.view, &up.texel_bindings);
         Ok(())
     }
 
@@ -118,9 +119,6 @@ impl Passes {
             slot.record_uploads(cmd, &up.upload_bytes);
             d.cmd_fill_buffer(cmd, up.counter_buffer, 0, up.counter_bytes, 0);
             d.cmd_fill_buffer(cmd, up.bits_buffer, 0, up.bits_bytes, 0);
-            if up.zero_tallies {
-                d.cmd_fill_buffer(cmd, up.tally_buffer, 0, vk::WHOLE_SIZE, 0);
-            }
         }
         let descriptors = self.descriptors.as_ref().filter(|_| readback.reduces_on_gpu());
         if let Some(pass) = descriptors {
@@ -141,6 +139,11 @@ impl Passes {
                 false
             };
             if reduce {
+                // Zeroing the tallies is part of the reduction's cost, so it is timed with it.
+                if up.zero_tally_bytes != 0 {
+                    d.cmd_fill_buffer(cmd, up.tally_buffer, 0, up.zero_tally_bytes, 0);
+                    record_barriers(d, cmd, &[transfers_to_readers()], &[]);
+                }
                 self.bind_compute(cmd, slot.set, bytemuck::bytes_of(&push));
                 let reduction = match &self.reduce_unpacked {
                     Some(unpacked) if up.resolution > PACKED_TALLY_MAX_RESOLUTION => unpacked,
@@ -320,8 +323,8 @@ impl Passes {
     }
 }
 
-/// Copies every layer of the batch's ids into the linear buffer the buffer strategies read,
-/// leaving the image as a transfer source.
+/// Copies every layer of the batch's ids into the linear buffer the buffer strategies read
+/// (rows padded to whole four-pixel texels), leaving the image as a transfer source.
 fn record_ids_copy(
     d: &ash::Device,
     cmd: vk::CommandBuffer,
@@ -336,11 +339,12 @@ fn record_ids_copy(
         (S::COPY, A::TRANSFER_READ, L::TRANSFER_SRC_OPTIMAL),
     );
     record_barriers(d, cmd, &[], &[to_copy]);
-    let region = [layers_region(up)];
+    let region = [layers_region(up).buffer_row_length(id_row_pixels(up.resolution))];
     // SAFETY: `cmd` is recording; the image is a transfer source (barrier above) and the buffer
-    // holds `up.layers` layers of R² ids (sized by the batch upload).
+    // holds `up.layers` layers of R padded rows (sized by the batch upload).
     unsafe { d.cmd_copy_image_to_buffer(cmd, target.ids.image, L::TRANSFER_SRC_OPTIMAL, ids, &region) };
-    let to_compute = memory_barrier(S::COPY, A::TRANSFER_WRITE, S::COMPUTE_SHADER, A::SHADER_STORAGE_READ);
+    let to_compute =
+        memory_barrier(S::COPY, A::TRANSFER_WRITE, S::COMPUTE_SHADER, A::SHADER_STORAGE_READ | A::SHADER_SAMPLED_READ);
     record_barriers(d, cmd, &[to_compute], &[]);
 }
 

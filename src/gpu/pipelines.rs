@@ -8,8 +8,9 @@ use super::shader::ShaderCompiler;
 use super::{GpuContext, GpuError, VkCall};
 use crate::abi::{
     ReducePush, VisibilityVertex, BINDING_COUNTERS, BINDING_FACES, BINDING_FACE_PLANES, BINDING_FACE_TALLIES,
-    BINDING_IDS, BINDING_JOBS, BINDING_PIXEL_WEIGHTS, BINDING_THUMBNAILS, BINDING_VECTORS, BINDING_VISIBILITY,
-    BINDING_VISIBLE_BITS,
+    BINDING_FACE_TEXELS, BINDING_IDS, BINDING_ID_QUADS, BINDING_JOBS, BINDING_PIXEL_WEIGHTS, BINDING_PLANE_TEXELS,
+    BINDING_TALLY_TEXELS, BINDING_TALLY_WORDS, BINDING_THUMBNAILS, BINDING_VECTORS, BINDING_VISIBILITY,
+    BINDING_VISIBLE_BITS, BINDING_WEIGHT_QUADS,
 };
 
 pub const VISIBILITY_FORMAT: vk::Format = vk::Format::R32_UINT;
@@ -18,8 +19,11 @@ pub const DEPTH_FORMAT: vk::Format = vk::Format::D32_SFLOAT;
 /// Descriptor sets allocated: one per batch in flight.
 pub const SETS: usize = 2;
 
-/// Storage-buffer bindings of the analysis set (every binding but the visibility image).
+/// Storage-buffer bindings of the analysis set.
 pub const STORAGE_BUFFERS: u32 = 10;
+/// Uniform texel-buffer bindings of the analysis set (written only for layer-texels, the one
+/// strategy whose shaders use them).
+pub const TEXEL_BUFFERS: u32 = 6;
 
 /// The one descriptor set every analysis pass binds (bindings from `glsl/thumbgal.glsl`), its
 /// pipeline layout, and the pool it comes from.
@@ -43,6 +47,13 @@ impl AnalysisBindings {
                 .stage_flags(stages)
         };
         let compute = vk::ShaderStageFlags::COMPUTE;
+        let texels = |binding| {
+            vk::DescriptorSetLayoutBinding::default()
+                .binding(binding)
+                .descriptor_type(vk::DescriptorType::UNIFORM_TEXEL_BUFFER)
+                .descriptor_count(1)
+                .stage_flags(compute)
+        };
         let bindings = [
             buffer(BINDING_JOBS, compute | vk::ShaderStageFlags::VERTEX),
             buffer(BINDING_FACES, compute),
@@ -59,6 +70,12 @@ impl AnalysisBindings {
             buffer(BINDING_THUMBNAILS, compute),
             buffer(BINDING_FACE_TALLIES, compute),
             buffer(BINDING_IDS, compute),
+            texels(BINDING_ID_QUADS),
+            texels(BINDING_WEIGHT_QUADS),
+            texels(BINDING_TALLY_TEXELS),
+            texels(BINDING_TALLY_WORDS),
+            texels(BINDING_FACE_TEXELS),
+            texels(BINDING_PLANE_TEXELS),
         ];
         // SAFETY: valid create infos; each object is destroyed in Drop, in reverse order, or here
         // if a later step fails.
@@ -87,6 +104,10 @@ impl AnalysisBindings {
                     descriptor_count: STORAGE_BUFFERS * SETS as u32,
                 },
                 vk::DescriptorPoolSize { ty: vk::DescriptorType::STORAGE_IMAGE, descriptor_count: SETS as u32 },
+                vk::DescriptorPoolSize {
+                    ty: vk::DescriptorType::UNIFORM_TEXEL_BUFFER,
+                    descriptor_count: TEXEL_BUFFERS * SETS as u32,
+                },
             ];
             let pool = match device.create_descriptor_pool(
                 &vk::DescriptorPoolCreateInfo::default().max_sets(SETS as u32).pool_sizes(&sizes),
@@ -112,10 +133,17 @@ impl AnalysisBindings {
         }
     }
 
-    /// Points `set` at a batch's resources: (binding, buffer, bytes used). Each binding covers
-    /// exactly the bytes the batch uses, not the whole (possibly larger, reused) buffer, so no
-    /// range exceeds `maxStorageBufferRange` when the batch itself fits it.
-    pub fn update(&self, set: vk::DescriptorSet, buffers: &[(u32, vk::Buffer, u64)], visibility_view: vk::ImageView) {
+    /// Points `set` at a batch's resources: (binding, buffer, bytes used), the visibility
+    /// image and (binding, view) of its texel buffers. Each binding covers exactly the bytes
+    /// the batch uses, not the whole (possibly larger, reused) buffer, so no range exceeds
+    /// `maxStorageBufferRange` when the batch itself fits it.
+    pub fn update(
+        &self,
+        set: vk::DescriptorSet,
+        buffers: &[(u32, vk::Buffer, u64)],
+        visibility_view: vk::ImageView,
+        texel_views: &[(u32, vk::BufferView)],
+    ) {
         let infos: Vec<[vk::DescriptorBufferInfo; 1]> = buffers
             .iter()
             .map(|(_, b, bytes)| [vk::DescriptorBufferInfo { buffer: *b, offset: 0, range: (*bytes).max(16) }])
@@ -143,6 +171,14 @@ impl AnalysisBindings {
                 .descriptor_type(vk::DescriptorType::STORAGE_IMAGE)
                 .image_info(&image),
         );
+        let views: Vec<[vk::BufferView; 1]> = texel_views.iter().map(|(_, v)| [*v]).collect();
+        writes.extend(texel_views.iter().zip(&views).map(|((binding, _), view)| {
+            vk::WriteDescriptorSet::default()
+                .dst_set(set)
+                .dst_binding(*binding)
+                .descriptor_type(vk::DescriptorType::UNIFORM_TEXEL_BUFFER)
+                .texel_buffer_view(view)
+        }));
         // SAFETY: the set is not in use by any pending submission (a slot's set is only updated
         // once its previous batch was waited for), and every handle written is live.
         unsafe { self.ctx.device.update_descriptor_sets(&writes, &[]) };

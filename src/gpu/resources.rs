@@ -210,6 +210,45 @@ impl Buffer {
     }
 }
 
+/// A view of the first bytes of a buffer as texels of one format, which shaders read as a
+/// uniform texel buffer. It does not own the buffer: its owner keeps the buffer alive (and
+/// unchanged) for as long as the view is bound.
+pub struct TexelView {
+    ctx: Arc<GpuContext>,
+    pub view: vk::BufferView,
+}
+
+impl TexelView {
+    /// A `format` view of `bytes` bytes of `buffer` from offset 0; `bytes` must be a whole
+    /// number of texels of `texel_bytes`, within the device's `maxTexelBufferElements`.
+    pub fn new(
+        ctx: &Arc<GpuContext>,
+        buffer: vk::Buffer,
+        format: vk::Format,
+        texel_bytes: u64,
+        bytes: u64,
+    ) -> Result<Self, GpuError> {
+        let texels = bytes.div_ceil(texel_bytes).max(1);
+        if texels > ctx.info.max_texel_buffer_elements {
+            return Err(GpuError::TexelViewTooLarge { texels, limit: ctx.info.max_texel_buffer_elements });
+        }
+        let info =
+            vk::BufferViewCreateInfo::default().buffer(buffer).format(format).offset(0).range(texels * texel_bytes);
+        // SAFETY: `buffer` is live, was created with UNIFORM_TEXEL_BUFFER usage and holds at least
+        // `texels * texel_bytes` bytes (the caller sized it); offset 0 meets any alignment; the
+        // view is destroyed in Drop.
+        let view = unsafe { ctx.device.create_buffer_view(&info, None) }.call("vkCreateBufferView")?;
+        Ok(TexelView { ctx: ctx.clone(), view })
+    }
+}
+
+impl Drop for TexelView {
+    fn drop(&mut self) {
+        // SAFETY: no pending submission uses the view (its owner waited for them).
+        unsafe { self.ctx.device.destroy_buffer_view(self.view, None) };
+    }
+}
+
 /// A 2D-array image with its own device memory and one view over all its layers.
 pub struct LayeredImage {
     ctx: Arc<GpuContext>,

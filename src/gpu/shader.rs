@@ -13,6 +13,7 @@ const SOURCES: &[(&str, &str)] = &[
     ("reduce_pixels.comp", include_str!("../../glsl/reduce_pixels.comp")),
     ("reduce_face_runs.comp", include_str!("../../glsl/reduce_face_runs.comp")),
     ("reduce_layer_lanes.comp", include_str!("../../glsl/reduce_layer_lanes.comp")),
+    ("reduce_layer_texels.comp", include_str!("../../glsl/reduce_layer_texels.comp")),
     ("reduce_faces.comp", include_str!("../../glsl/reduce_faces.comp")),
     ("finalize.comp", include_str!("../../glsl/finalize.comp")),
     ("thumbnail.comp", include_str!("../../glsl/thumbnail.comp")),

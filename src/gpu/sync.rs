@@ -176,17 +176,21 @@ pub fn transfers_to_readers() -> vk::MemoryBarrier2<'static> {
             | vk::AccessFlags2::INDEX_READ
             | vk::AccessFlags2::INDIRECT_COMMAND_READ
             | vk::AccessFlags2::SHADER_STORAGE_READ
-            | vk::AccessFlags2::SHADER_STORAGE_WRITE,
+            | vk::AccessFlags2::SHADER_STORAGE_WRITE
+            | vk::AccessFlags2::SHADER_SAMPLED_READ,
     )
 }
 
-/// One compute pass's storage writes before the next pass's reads and writes.
+/// One compute pass's storage writes before the next pass's reads (as storage or texel
+/// buffers) and writes.
 pub fn compute_to_compute() -> vk::MemoryBarrier2<'static> {
     memory_barrier(
         vk::PipelineStageFlags2::COMPUTE_SHADER,
         vk::AccessFlags2::SHADER_STORAGE_WRITE,
         vk::PipelineStageFlags2::COMPUTE_SHADER,
-        vk::AccessFlags2::SHADER_STORAGE_READ | vk::AccessFlags2::SHADER_STORAGE_WRITE,
+        vk::AccessFlags2::SHADER_STORAGE_READ
+            | vk::AccessFlags2::SHADER_STORAGE_WRITE
+            | vk::AccessFlags2::SHADER_SAMPLED_READ,
     )
 }
 
