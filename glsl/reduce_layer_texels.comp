@@ -58,17 +58,14 @@ void flush_run(uint slot, uint count, uint weight) {
 void step(inout Walk w, uint here, uint above, uint weight, uint x, uint slot_base, bool in_batch) {
     bool object = here != 0u;
     w.edges += uint(object != (w.left != 0u)) + uint(object != (above != 0u));
-    if (here != w.run_id) {
-        if (w.run_id != 0u && in_batch) {
-            flush_run(slot_base + w.run_id, w.run_count, w.run_weight);
-        }
-        w.run_id = here;
-        w.run_count = 0u;
-        w.run_weight = 0u;
+    bool change = here != w.run_id;
+    if (change && w.run_id != 0u && in_batch) {
+        flush_run(slot_base + w.run_id, w.run_count, w.run_weight);
     }
     // Background runs count too; they are never flushed.
-    w.run_count += 1u;
-    w.run_weight += weight;
+    w.run_count = change ? 1u : w.run_count + 1u;
+    w.run_weight = change ? weight : w.run_weight + weight;
+    w.run_id = here;
     w.row_pixels += uint(object);
     w.min_x = min(w.min_x, object ? x : 0xffffffffu);
     w.max_x = max(w.max_x, object ? x : 0u);
