@@ -348,14 +348,15 @@ pub struct BatchSlot {
     pub set: vk::DescriptorSet,
     pub pending: Option<PendingBatch>,
     pub target: Option<VisibilityTarget>,
+    /// This batch's texel-buffer views (see `UploadedBatch::texel_bindings`), views of the
+    /// buffers below: declared before them, so they are destroyed first.
+    pub texel_views: Vec<TexelView>,
     /// The pixel weights uploaded for (resolution, focal length bits).
     pub weights_key: Option<(u32, u32)>,
     pub weights: GrowableBuffer,
     /// The same weights with rows padded like the linear id copy, for layer-texels.
     pub weight_quads_key: Option<(u32, u32)>,
     pub weight_quads: GrowableBuffer,
-    /// This batch's texel-buffer views (see `UploadedBatch::texel_bindings`).
-    pub texel_views: Vec<TexelView>,
     pub vertices: GrowableBuffer,
     pub indices: GrowableBuffer,
     pub draws: GrowableBuffer,
@@ -386,11 +387,11 @@ impl BatchSlot {
             set,
             pending: None,
             target: None,
+            texel_views: Vec::new(),
             weights_key: None,
             weights: GrowableBuffer::new(U::STORAGE_BUFFER, MemoryUse::Upload),
             weight_quads_key: None,
             weight_quads: GrowableBuffer::new(texels, MemoryUse::Upload),
-            texel_views: Vec::new(),
             vertices: GrowableBuffer::new(U::VERTEX_BUFFER, MemoryUse::Upload),
             indices: GrowableBuffer::new(U::INDEX_BUFFER, MemoryUse::Upload),
             draws: GrowableBuffer::new(U::INDIRECT_BUFFER, MemoryUse::Upload),
