@@ -426,6 +426,9 @@ impl BatchSlot {
         limits: &BatchLimits,
         thumbnail_bytes: u64,
     ) -> Result<UploadedBatch, GpuError> {
+        // The slot's previous batch was waited for, so its texel views are no longer in use;
+        // they go before any buffer they view is reallocated below.
+        self.texel_views.clear();
         let layers = jobs.len() as u32;
         // Geometry and tables of all meshes in one vertex, index and face buffer each.
         let mut placement = Vec::with_capacity(meshes.len());
@@ -506,28 +509,30 @@ impl BatchSlot {
             16
         };
         let tally_buffer = self.tallies.ensure(ctx, tally_bytes)?.handle();
-        let fresh_tallies = std::mem::take(&mut self.tallies.fresh);
-        let zero_tally_bytes = match (limits.face_tallies && readback.reduces_on_gpu(), limits.texel_reads) {
-            (false, _) => 0,
-            (true, true) => tally_bytes,
+        let zero_tally_bytes = if !(limits.face_tallies && readback.reduces_on_gpu()) {
+            0
+        } else if limits.texel_reads {
+            tally_bytes
+        } else if std::mem::take(&mut self.tallies.fresh) {
             // Zeroed once after each allocation by the first batch that reduces with them;
             // reduce_faces zeroes what it read after that.
-            (true, false) => {
-                if fresh_tallies {
-                    vk::WHOLE_SIZE
-                } else {
-                    0
-                }
-            }
+            vk::WHOLE_SIZE
+        } else {
+            0
         };
         let thumbnail_buffer = self.thumbnail_pixels.ensure(ctx, thumbnail_bytes.max(16))?.handle();
         let ids_bytes = limits.ids_bytes(resolution, readback) * layers as u64;
         let ids_buffer = self.ids.ensure(ctx, ids_bytes.max(16))?.handle();
         let weights_buffer = self.weights.buffer.as_ref().map(Buffer::handle).ok_or(GpuError::NoMemoryType)?;
-        let (texel_bindings, weight_quad_bytes) = if limits.texel_reads && readback.reduces_on_gpu() {
+        // A texel-reading engine writes its texel descriptors for every batch, reducing or not:
+        // the set keeps what was written last, and binding a set that names destroyed views is
+        // invalid even where the pipeline does not read them.
+        let (texel_bindings, weight_quad_bytes) = if limits.texel_reads {
             let row = id_row_pixels(resolution) as usize;
-            let weight_quad_bytes = (row * resolution as usize * 4) as u64;
-            if self.weight_quads_key != Some(weights_key) {
+            let weight_quad_bytes = if readback.reduces_on_gpu() { (row * resolution as usize * 4) as u64 } else { 16 };
+            if !readback.reduces_on_gpu() {
+                self.weight_quads.ensure(ctx, 16)?;
+            } else if self.weight_quads_key != Some(weights_key) {
                 self.weight_quads_key = None;
                 let mut padded = vec![0u32; row * resolution as usize];
                 for (dst, src) in
@@ -539,8 +544,6 @@ impl BatchSlot {
                 self.weight_quads_key = Some(weights_key);
             }
             let weight_quads = self.weight_quads.buffer.as_ref().map(Buffer::handle).ok_or(GpuError::NoMemoryType)?;
-            // The slot's previous batch was waited for: its views are no longer in use.
-            self.texel_views.clear();
             let mut bindings = Vec::new();
             for (binding, buffer, format, texel_bytes, bytes) in [
                 (BINDING_ID_QUADS, ids_buffer, vk::Format::R32G32B32A32_UINT, 16, ids_bytes),
