@@ -51,6 +51,15 @@ shared uint s_classes[3];
 #endif
 layout(std430, set = 0, binding = BINDING_VISIBLE_BITS) readonly buffer VisibleBits { uint visible_bits[]; };
 
+#ifdef FACE_RUNS
+// The view-space normal of a face with world `normal` and `plane` = dot(normal, a vertex), as
+// the eye at `eye` sees it: an eye on the back side of the plane sees the face flipped.
+vec3 seen_normal(Job job, vec3 normal, float plane, vec3 eye) {
+    vec3 n = view_normal(job, normal);
+    return plane - dot(normal, eye) > 0.0 ? -n : n;
+}
+#endif
+
 void main() {
     uint layer = gl_WorkGroupID.x;
     uint lid = gl_LocalInvocationID.x;
@@ -105,18 +114,15 @@ void main() {
             uint terminal = a.w;
             vec3 color = uintBitsToFloat(b.xyz);
             area += uint64_t(b.w);
-            vec3 n = view_normal(job, normal);
-            if (texelFetch(plane_texels, int(index)).r - dot(normal, eye) > 0.0) {
-                n = -n;
-            }
-            uint class_index = n.y >= abs(n.x) ? 2u : (n.x < 0.0 ? 0u : 1u);
+            vec3 n = seen_normal(job, normal, texelFetch(plane_texels, int(index)).r, eye);
+            uint class_index = normal_class(n);
             class_pixels[0] += class_index == 0u ? face_pixels : 0u;
             class_pixels[1] += class_index == 1u ? face_pixels : 0u;
             class_pixels[2] += class_index == 2u ? face_pixels : 0u;
             // A lane's faces come in table order, where the faces of one shape are neighbours:
             // they mostly share a terminal and a luminance bin, so each is summed while it
             // lasts and added when it changes.
-            uint bin = uint(round(clamp(luma(color) * shade(n), 0.0, 1.0) * 255.0));
+            uint bin = luminance_bin(color, n);
             if (bin != run_bin) {
                 if (run_bin_pixels != 0u) {
                     atomicAdd(s_luminance[run_bin], run_bin_pixels);
@@ -173,14 +179,9 @@ void main() {
             uint index = job.face_offset + f;
             Face face = faces[index];
             area += uint64_t(face.area_fixed);
-            // The eye on the back side of the plane sees the face flipped: the normal is flipped to face the camera.
-            vec3 n = view_normal(job, face.normal);
-            if (planes[index] - dot(face.normal, eye) > 0.0) {
-                n = -n;
-            }
-            uint class_index = n.y >= abs(n.x) ? 2u : (n.x < 0.0 ? 0u : 1u);
-            atomicAdd(s_classes[class_index], tally.pixels);
-            atomicAdd(s_luminance[uint(round(clamp(luma(face.color) * shade(n), 0.0, 1.0) * 255.0))], tally.pixels);
+            vec3 n = seen_normal(job, face.normal, planes[index], eye);
+            atomicAdd(s_classes[normal_class(n)], tally.pixels);
+            atomicAdd(s_luminance[luminance_bin(face.color, n)], tally.pixels);
             atomicAdd(s_terminal_pixels[face.terminal], tally.pixels);
             atomicAdd(counters[layer].terminal_weight[face.terminal], tally.weight);
         }

@@ -97,7 +97,7 @@ void main() {
                 uint is_up = uint(n.y >= abs(n.x));
                 uint is_left = (1u - is_up) * uint(n.x < 0.0);
                 uint is_right = 1u - is_up - is_left;
-                uint bin = uint(round(clamp(luma(face.color) * shade(n), 0.0, 1.0) * 255.0));
+                uint bin = luminance_bin(face.color, n);
                 uint weight = pixel_weights[uint(y) * pc.resolution + uint(x)];
 #if STRATEGY == STRATEGY_GLOBAL
                 atomicAdd(counters[layer].object_pixels, 1u);

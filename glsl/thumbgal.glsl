@@ -108,4 +108,15 @@ float luma(vec3 c) {
     return 0.2126 * c.r + 0.7152 * c.g + 0.0722 * c.b;
 }
 
+// The luminance histogram bin of a surface of sRGB colour `color` whose view-space normal,
+// facing the eye, is `n` (the bin attributes::reference_counters gives its pixels).
+uint luminance_bin(vec3 color, vec3 n) {
+    return uint(round(clamp(luma(color) * shade(n), 0.0, 1.0) * 255.0));
+}
+
+// The normal class of a view-space normal facing the eye: 0 left, 1 right, 2 up.
+uint normal_class(vec3 n) {
+    return n.y >= abs(n.x) ? 2u : (n.x < 0.0 ? 0u : 1u);
+}
+
 #endif

@@ -468,10 +468,14 @@ impl BatchSlot {
             self.target = Some(VisibilityTarget::new(ctx, resolution, want.max(layers))?);
         }
         let weights_key = (resolution, focal.to_bits());
+        // The weight table, computed once for whichever of its two uploads is stale.
+        let stale = |key: Option<(u32, u32)>| readback.reduces_on_gpu() && key != Some(weights_key);
+        let table = (stale(self.weights_key) || (limits.texel_reads && stale(self.weight_quads_key)))
+            .then(|| pixel_weights(resolution, focal));
         let weights_bytes = if readback.reduces_on_gpu() {
-            if self.weights_key != Some(weights_key) {
+            if let Some(table) = table.as_deref().filter(|_| stale(self.weights_key)) {
                 self.weights_key = None;
-                self.weights.upload(ctx, &pixel_weights(resolution, focal))?;
+                self.weights.upload(ctx, table)?;
                 self.weights_key = Some(weights_key);
             }
             resolution as u64 * resolution as u64 * 4
@@ -532,12 +536,10 @@ impl BatchSlot {
             let weight_quad_bytes = if readback.reduces_on_gpu() { (row * resolution as usize * 4) as u64 } else { 16 };
             if !readback.reduces_on_gpu() {
                 self.weight_quads.ensure(ctx, 16)?;
-            } else if self.weight_quads_key != Some(weights_key) {
+            } else if let Some(table) = table.as_deref().filter(|_| stale(self.weight_quads_key)) {
                 self.weight_quads_key = None;
                 let mut padded = vec![0u32; row * resolution as usize];
-                for (dst, src) in
-                    padded.chunks_mut(row).zip(pixel_weights(resolution, focal).chunks(resolution as usize))
-                {
+                for (dst, src) in padded.chunks_mut(row).zip(table.chunks(resolution as usize)) {
                     dst[..src.len()].copy_from_slice(src);
                 }
                 self.weight_quads.upload(ctx, &padded)?;
