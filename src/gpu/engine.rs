@@ -247,6 +247,9 @@ pub struct AttributeEngine {
 impl AttributeEngine {
     pub fn new(ctx: Arc<GpuContext>, config: EngineConfig) -> Result<Self, GpuError> {
         let strategy = config.strategy.unwrap_or_else(|| ReductionStrategy::preferred(&ctx.info));
+        if strategy.reads_texels() && !ctx.info.texel_buffers {
+            return Err(GpuError::NoTexelBuffers { strategy: strategy.name() });
+        }
         let passes = Passes::new(&ctx, strategy, config.descriptors)?;
         let mut slots =
             passes.bindings.sets.iter().map(|&set| BatchSlot::new(&ctx, set)).collect::<Result<Vec<_>, _>>()?;
@@ -258,9 +261,6 @@ impl AttributeEngine {
         let info = &ctx.info;
         let device_half = ctx.device_budget() / 2;
         let budget = if device_half > 0 { config.memory_budget.min(device_half) } else { config.memory_budget };
-        if strategy.reads_texels() && !info.texel_buffers {
-            return Err(GpuError::NoTexelBuffers { strategy: strategy.name() });
-        }
         // The texel views cover the same bytes as the storage bindings; the narrowest format
         // (R32_SFLOAT planes) bounds them at 4 bytes a texel.
         let max_binding = if strategy.reads_texels() {

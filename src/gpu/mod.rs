@@ -67,6 +67,7 @@ impl GpuError {
                 | GpuError::ZernikeBasisTooLarge { .. }
                 | GpuError::BadResolution { .. }
                 | GpuError::DeviceNotFound { .. }
+                | GpuError::NoTexelBuffers { .. }
         )
     }
 }
