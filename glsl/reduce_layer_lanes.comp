@@ -37,16 +37,9 @@ layout(std430, set = 0, binding = BINDING_PIXEL_WEIGHTS) readonly buffer PixelWe
 layout(std430, set = 0, binding = BINDING_FACE_TALLIES) buffer FaceTallies { FaceTally tallies[]; };
 layout(push_constant) uniform Push { ReducePush pc; };
 
-#include "visibility_ids.glsl"
+#include "layer_bands.glsl"
 
-void flush_run(uint slot, uint count, uint weight) {
-#ifdef PACKED_TALLIES
-    atomicAdd(tallies[slot].weight, uint64_t(weight) | (uint64_t(count) << PACKED_TALLY_PIXEL_SHIFT));
-#else
-    atomicAdd(tallies[slot].pixels, count);
-    atomicAdd(tallies[slot].weight, uint64_t(weight));
-#endif
-}
+#include "visibility_ids.glsl"
 
 void main() {
     // Lanes past the last layer walk the last layer too and write nothing: no early return, so
@@ -104,16 +97,7 @@ void main() {
             edges += uint(load_id(x, r - 1, int(layer)) != 0u);
         }
     }
-    // A band without object pixels can still hold edges: its first row's pairs with the row
-    // above.
-    if (in_batch && edges != 0u) {
-        atomicAdd(counters[layer].silhouette_edges, edges);
-    }
-    if (in_batch && pixels != 0u) {
-        atomicAdd(counters[layer].object_pixels, pixels);
-        atomicMax(counters[layer].r_minus_min_x, pc.resolution - min_x);
-        atomicMax(counters[layer].r_minus_min_y, pc.resolution - min_y);
-        atomicMax(counters[layer].max_x_plus1, max_x + 1u);
-        atomicMax(counters[layer].max_y_plus1, max_y + 1u);
+    if (in_batch) {
+        add_band(layer, pc.resolution, edges, pixels, min_x, min_y, max_x, max_y);
     }
 }

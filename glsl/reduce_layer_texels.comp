@@ -33,6 +33,8 @@ layout(set = 0, binding = BINDING_ID_QUADS) uniform usamplerBuffer id_quads;
 layout(set = 0, binding = BINDING_WEIGHT_QUADS) uniform usamplerBuffer weight_quads;
 layout(push_constant) uniform Push { ReducePush pc; };
 
+#include "layer_bands.glsl"
+
 // The state of one invocation's walk along a row.
 struct Walk {
     uint left;        // id of the pixel on the left (0: background or outside)
@@ -44,15 +46,6 @@ struct Walk {
     uint min_x;
     uint max_x;
 };
-
-void flush_run(uint slot, uint count, uint weight) {
-#ifdef PACKED_TALLIES
-    atomicAdd(tallies[slot].weight, uint64_t(weight) | (uint64_t(count) << PACKED_TALLY_PIXEL_SHIFT));
-#else
-    atomicAdd(tallies[slot].pixels, count);
-    atomicAdd(tallies[slot].weight, uint64_t(weight));
-#endif
-}
 
 // One pixel at column x: its id, the id above it and its weight.
 void step(inout Walk w, uint here, uint above, uint weight, uint x, uint slot_base, bool in_batch) {
@@ -128,16 +121,7 @@ void main() {
             edges += object.x + object.y + object.z + object.w;
         }
     }
-    // A band without object pixels can still hold edges: its first row's pairs with the row
-    // above.
-    if (in_batch && edges != 0u) {
-        atomicAdd(counters[layer].silhouette_edges, edges);
-    }
-    if (in_batch && pixels != 0u) {
-        atomicAdd(counters[layer].object_pixels, pixels);
-        atomicMax(counters[layer].r_minus_min_x, r - min_x);
-        atomicMax(counters[layer].r_minus_min_y, r - min_y);
-        atomicMax(counters[layer].max_x_plus1, max_x + 1u);
-        atomicMax(counters[layer].max_y_plus1, max_y + 1u);
+    if (in_batch) {
+        add_band(layer, r, edges, pixels, min_x, min_y, max_x, max_y);
     }
 }

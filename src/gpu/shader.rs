@@ -8,6 +8,7 @@ use super::GpuError;
 const SOURCES: &[(&str, &str)] = &[
     ("thumbgal.glsl", include_str!("../../glsl/thumbgal.glsl")),
     ("visibility_ids.glsl", include_str!("../../glsl/visibility_ids.glsl")),
+    ("layer_bands.glsl", include_str!("../../glsl/layer_bands.glsl")),
     ("visibility.vert", include_str!("../../glsl/visibility.vert")),
     ("visibility.frag", include_str!("../../glsl/visibility.frag")),
     ("reduce_pixels.comp", include_str!("../../glsl/reduce_pixels.comp")),
