@@ -1,11 +1,14 @@
 #version 460
 // STRATEGY_LAYER_TEXELS, pixel pass: layer-lanes' shape (one invocation per layer and band of
 // rows, consecutive layers in neighbouring lanes, face runs along the rows; see
-// reduce_layer_lanes.comp) with its loads made four pixels wide. The ids come from the linear
-// copy of the layers (rows padded to a multiple of four pixels, `id_row_pixels` in src/abi.rs)
-// through an RGBA32UI uniform texel buffer: one fetch is four neighbouring pixels, and the
-// pixel weights come four at a time the same way from a table with the same padded rows. No
-// other memory is read in the pixel loop. A band has at most LAYER_TEXEL_BAND_QUADS texels of
+// reduce_layer_lanes.comp) with its loads made four pixels wide. The ids are read as linear
+// layers of rows through an RGBA32UI uniform texel buffer, one fetch four neighbouring pixels:
+// on a CPU device the memory of the linear image the raster pass rendered into (rows as the
+// driver pads them), elsewhere a copy of the layers (rows padded to a multiple of four pixels,
+// `id_row_pixels` in src/abi.rs); pc.id_row_texels and pc.id_layer_texels say where rows and
+// layers start. The pixel weights
+// come four at a time the same way from a table padded like the copy. No other memory is read
+// in the pixel loop. A band has at most LAYER_TEXEL_BAND_QUADS texels of
 // a row each (llvmpipe's 65,535-iteration limit, see reduce_layer_lanes.comp): a whole layer
 // up to 256².
 //
@@ -75,7 +78,10 @@ void main() {
     uint band_rows = max(1u, LAYER_TEXEL_BAND_QUADS / quads);
     uint y0 = gl_WorkGroupID.y * band_rows;
     uint y1 = min(y0 + band_rows, r);
-    int layer_base = int(layer * r * quads);
+    // Rows of the ids are pc.id_row_texels texels apart (at least `quads`), those of the
+    // weight table `quads`.
+    int id_row = int(pc.id_row_texels);
+    int layer_base = int(layer * pc.id_layer_texels);
     // Tally slot of face id `id` (face index + 1) of this job.
     Job job = jobs[layer];
     uint slot_base = job.visible_base * 32u - 1u - job.face_offset;
@@ -84,9 +90,9 @@ void main() {
     uint min_x = 0xffffffffu, min_y = 0xffffffffu, max_x = 0u, max_y = 0u;
     for (uint y = y0; y < y1; ++y) {
         Walk w = Walk(0u, 0u, 0u, 0u, 0u, 0u, 0xffffffffu, 0u);
-        int row = layer_base + int(y * quads);
+        int row = layer_base + int(y) * id_row;
         // Row 0 has background above it: its "above" fetch reads row 0 itself and is masked.
-        int above_row = y == 0u ? row : row - int(quads);
+        int above_row = y == 0u ? row : row - id_row;
         uvec4 has_above = uvec4(y == 0u ? 0u : 0xffffffffu);
         int weight_row = int(y * quads);
         for (uint q = 0u; q < quads; ++q) {
@@ -114,7 +120,7 @@ void main() {
     }
     // The last row's pairs below it, with the background outside.
     if (y1 == r) {
-        int row = layer_base + int((r - 1u) * quads);
+        int row = layer_base + int(r - 1u) * id_row;
         for (uint q = 0u; q < quads; ++q) {
             uvec4 inside = uvec4(lessThan(uvec4(4u * q) + uvec4(0u, 1u, 2u, 3u), uvec4(r)));
             uvec4 object = uvec4(notEqual(texelFetch(id_quads, row + int(q)), uvec4(0u))) * inside;

@@ -68,7 +68,11 @@ struct ReducePush {
     uint resolution;
     uint job_count;
     uint variant;         // VARIANT_BESTVIEW or VARIANT_CLUSTER: which form of a5/a6 finalize writes
-    uint reserved;
+    // Where the buffer strategies find pixel (x, y) of a layer in the linear ids, in 16-byte
+    // texels of four ids: rows id_row_texels apart, layers id_layer_texels apart.
+    uint id_row_texels;
+    uint id_layer_texels;
+    uint reserved[3];
 };
 
 struct ThumbnailPush {

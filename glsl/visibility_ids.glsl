@@ -2,8 +2,9 @@
 //
 // Default: imageLoad from the layered R32_UINT target. With IDS_FROM_BUFFER: from a linear
 // copy of the same layers in a storage buffer (row-major, layer after layer, each row padded to
-// a multiple of four pixels as `id_row_pixels` in src/abi.rs), which the engine fills with one
-// vkCmdCopyImageToBuffer after the raster pass; the padding is never read here. On lavapipe an imageLoad goes
+// a multiple of four pixels as `id_row_pixels` in src/abi.rs, pc.id_row_texels four-pixel
+// texels), which the engine fills with one vkCmdCopyImageToBuffer after the raster pass; the
+// padding is never read here. On lavapipe an imageLoad goes
 // through the generic texel-fetch path per lane, a buffer load is a plain (vectorised) load;
 // on a discrete GPU the copy costs one pass over the layers at memory bandwidth.
 // Needs `pc.resolution` (ReducePush) declared before the include.
@@ -18,7 +19,7 @@ uint load_id(int x, int y, int layer) {
     if (x < 0 || y < 0 || x >= r || y >= r) {
         return 0u;
     }
-    return ids[(uint(layer) * pc.resolution + uint(y)) * ((pc.resolution + 3u) & ~3u) + uint(x)];
+    return ids[(uint(layer) * pc.id_layer_texels + uint(y) * pc.id_row_texels) * 4u + uint(x)];
 }
 #else
 layout(set = 0, binding = BINDING_VISIBILITY, r32ui) uniform readonly uimage2DArray visibility;

@@ -262,7 +262,9 @@ pub struct ReducePush {
     pub resolution: u32,
     pub job_count: u32,
     pub variant: u32,
-    pub reserved: u32,
+    pub id_row_texels: u32,
+    pub id_layer_texels: u32,
+    pub reserved: [u32; 3],
 }
 
 /// GLSL `ThumbnailPush`.
@@ -312,7 +314,7 @@ const _: () = {
     assert!(offset_of!(DescriptorCounters, band_runs) == 8 * ZERNIKE_TERMS + 4 * CONTOUR_BANDS);
     assert!(offset_of!(DescriptorCounters, band_tops) == 8 * ZERNIKE_TERMS + 8 * CONTOUR_BANDS);
     assert!(offset_of!(DescriptorCounters, colour_pixels) == 8 * ZERNIKE_TERMS + 12 * CONTOUR_BANDS);
-    assert!(size_of::<ReducePush>() == 16);
+    assert!(size_of::<ReducePush>() == 32);
     assert!(size_of::<ThumbnailPush>() == 16);
     assert!(size_of::<VisibilityVertex>() == 16);
     assert!(offset_of!(VisibilityVertex, face) == 12);

@@ -157,6 +157,7 @@ fn run_sampling(args: &BenchArgs) -> anyhow::Result<()> {
         "mode": "sampling",
         "device": engine.context().info,
         "strategy": engine.strategy(),
+        "ids_in_place": engine.reads_ids_in_place(),
         "descriptors": engine.descriptors(),
         "source": path.display().to_string(),
         "resolution": args.resolution.res,
@@ -275,6 +276,8 @@ fn run_bestview(args: &BenchArgs, views: &str) -> anyhow::Result<()> {
     let record = json!({
         "mode": "bestview",
         "device": engine.context().info,
+        "strategy": engine.strategy(),
+        "ids_in_place": engine.reads_ids_in_place(),
         "descriptors": set,
         "source": args.model.model.display().to_string(),
         "triangles": mesh.triangle_count(),

@@ -9,9 +9,9 @@ use ash::vk;
 
 use super::descriptors::DescriptorBuffers;
 use super::memory::MemoryUse;
-use super::pipelines::{TimestampPool, DEPTH_FORMAT, STORAGE_BUFFERS, VISIBILITY_FORMAT};
+use super::pipelines::{TimestampPool, DEPTH_FORMAT, STORAGE_BUFFERS, VISIBILITY_FORMAT, VISIBILITY_USAGE};
 use super::prepare::{job_record, Job, PreparedMesh};
-use super::resources::{Buffer, LayeredImage, TexelView};
+use super::resources::{Buffer, ImageAlias, LayeredImage, TexelView};
 use super::sync::Submission;
 use super::{GpuContext, GpuError};
 use crate::abi::{
@@ -59,8 +59,12 @@ pub struct BatchLimits {
     pub max_layers: u32,
     /// Whether jobs need per-face tallies (the face-runs strategies).
     pub face_tallies: bool,
-    /// Whether the reduction reads a linear copy of the ids (R² · 4 bytes more a layer).
+    /// Whether the reduction reads the ids from a buffer: a linear copy (R² · 4 bytes more a
+    /// layer) unless they are read in place.
     pub ids_copy: bool,
+    /// Whether targets are linear images whose ids the reduction reads in place (no copy, and
+    /// none budgeted); a target whose layout does not allow it falls back to the copy.
+    pub ids_in_place: bool,
     /// Whether the reduction reads through texel-buffer views (layer-texels): the face tallies
     /// are then zero-filled before every batch's pixel pass.
     pub texel_reads: bool,
@@ -72,7 +76,8 @@ impl BatchLimits {
     /// copy), vector (and its staging twin), job record and draw command.
     pub fn layer_bytes(&self, resolution: u32, readback: Readback) -> u64 {
         let pixels = resolution as u64 * resolution as u64;
-        let copy = if readback.copies_layers() { pixels * 4 } else { 0 } + self.ids_bytes(resolution, readback);
+        let ids_copy = if self.ids_in_place { 0 } else { self.ids_bytes(resolution, readback) };
+        let copy = if readback.copies_layers() { pixels * 4 } else { 0 } + ids_copy;
         let counters = std::mem::size_of::<LayerCounters>() as u64 * 2;
         pixels * 8
             + copy
@@ -107,7 +112,7 @@ impl BatchLimits {
     /// layer cost, and the device's layer limit.
     pub fn capacity(&self, resolution: u32, readback: Readback) -> usize {
         let by_memory = (self.slot_budget / self.layer_bytes(resolution, readback)).max(1);
-        // The linear id copy of a batch is one storage binding.
+        // The linear ids of a batch are one binding.
         let by_binding = match self.ids_bytes(resolution, readback) {
             0 => u64::MAX,
             per_layer => (self.max_binding / per_layer).max(1),
@@ -271,21 +276,89 @@ impl GrowableBuffer {
 
 /// The layered visibility target: ids and depth, one layer per job.
 pub struct VisibilityTarget {
+    /// The ids as the reduction reads them in place (layer-texels on a CPU device), a buffer
+    /// over `ids`' memory: declared first, so it goes before that memory is freed.
+    pub ids_in_place: Option<IdsInPlace>,
     pub ids: LayeredImage,
     pub depth: LayeredImage,
 }
 
+/// A linear id image's memory as layers of rows of 16-byte texels (four ids each), which the
+/// pixel pass of layer-texels reads through a texel view, and the descriptor pass as a storage
+/// buffer, instead of a copy.
+pub struct IdsInPlace {
+    pub buffer: ImageAlias,
+    /// Texels from one row to the next: the image's row pitch over 16 bytes.
+    pub row_texels: u32,
+    /// Texels from one layer to the next: its array pitch over 16 bytes (lavapipe pads the
+    /// rows of a layer to a multiple of four).
+    pub layer_texels: u32,
+    /// Bytes of all layers.
+    pub bytes: u64,
+}
+
+impl IdsInPlace {
+    /// The in-place reading of linear `ids`, where its layers are evenly spaced from the start
+    /// of its memory in whole texels, with rows of whole texels, and one texel view and one
+    /// storage binding can cover them all (true of lavapipe); `None` otherwise, and the
+    /// reduction reads a copy.
+    fn new(ctx: &GpuContext, ids: &LayeredImage) -> Result<Option<Self>, GpuError> {
+        let (Some(first), Some(last)) = (ids.linear_layout(0), ids.linear_layout(ids.layers - 1)) else {
+            return Ok(None);
+        };
+        let layer_bytes = if ids.layers > 1 { first.array_pitch } else { first.row_pitch * ids.side as u64 };
+        let bytes = layer_bytes * ids.layers as u64;
+        let spaced = first.offset == 0
+            && first.row_pitch % 16 == 0
+            && layer_bytes % 16 == 0
+            && first.row_pitch >= ids.side as u64 * 4
+            && layer_bytes >= first.row_pitch * ids.side as u64
+            && last.row_pitch == first.row_pitch
+            && last.offset == layer_bytes * (ids.layers as u64 - 1)
+            && bytes / 16 <= ctx.info.max_texel_buffer_elements
+            && bytes <= ctx.info.max_storage_buffer_range;
+        let texels = (u32::try_from(first.row_pitch / 16), u32::try_from(layer_bytes / 16));
+        let (true, (Ok(row_texels), Ok(layer_texels))) = (spaced, texels) else {
+            return Ok(None);
+        };
+        let usage = vk::BufferUsageFlags::UNIFORM_TEXEL_BUFFER | vk::BufferUsageFlags::STORAGE_BUFFER;
+        Ok(ImageAlias::new(ids, bytes, usage)?.map(|buffer| IdsInPlace { buffer, row_texels, layer_texels, bytes }))
+    }
+}
+
 impl VisibilityTarget {
-    fn new(ctx: &Arc<GpuContext>, side: u32, layers: u32) -> Result<Self, GpuError> {
-        let ids = LayeredImage::new(
-            ctx,
-            VISIBILITY_FORMAT,
-            side,
-            layers,
-            vk::ImageUsageFlags::COLOR_ATTACHMENT | vk::ImageUsageFlags::STORAGE | vk::ImageUsageFlags::TRANSFER_SRC,
-        )?;
-        let depth = LayeredImage::new(ctx, DEPTH_FORMAT, side, layers, vk::ImageUsageFlags::DEPTH_STENCIL_ATTACHMENT)?;
-        Ok(VisibilityTarget { ids, depth })
+    /// Targets of `layers` layers of `side`². With `in_place`, the ids are a linear image read
+    /// in place where the device renders into one that large and its layout allows it.
+    fn new(ctx: &Arc<GpuContext>, side: u32, layers: u32, in_place: bool) -> Result<Self, GpuError> {
+        let depth = || {
+            LayeredImage::new(
+                ctx,
+                DEPTH_FORMAT,
+                side,
+                layers,
+                vk::ImageUsageFlags::DEPTH_STENCIL_ATTACHMENT,
+                vk::ImageTiling::OPTIMAL,
+            )
+        };
+        if in_place && side <= ctx.info.linear_id_side && layers <= ctx.info.linear_id_layers {
+            let ids =
+                LayeredImage::new(ctx, VISIBILITY_FORMAT, side, layers, VISIBILITY_USAGE, vk::ImageTiling::LINEAR)?;
+            if let Some(place) = IdsInPlace::new(ctx, &ids)? {
+                return Ok(VisibilityTarget { ids_in_place: Some(place), ids, depth: depth()? });
+            }
+        }
+        let ids = LayeredImage::new(ctx, VISIBILITY_FORMAT, side, layers, VISIBILITY_USAGE, vk::ImageTiling::OPTIMAL)?;
+        Ok(VisibilityTarget { ids_in_place: None, ids, depth: depth()? })
+    }
+
+    /// The layout the ids are rendered in and read from: GENERAL when they are read in place
+    /// (where reads through the buffer over them are defined).
+    pub fn id_layout(&self) -> vk::ImageLayout {
+        if self.ids_in_place.is_some() {
+            vk::ImageLayout::GENERAL
+        } else {
+            vk::ImageLayout::COLOR_ATTACHMENT_OPTIMAL
+        }
     }
 }
 
@@ -307,8 +380,13 @@ pub struct UploadedBatch {
     /// face pass of the storage-buffer strategies keeps them zero after), or this batch's
     /// tallies every batch (layer-texels' face pass only reads them); 0: none.
     pub zero_tally_bytes: u64,
-    /// The linear copy of the ids the reduction reads, when the strategy reads a buffer.
+    /// The linear copy of the ids the reduction reads, when the strategy reads a buffer and
+    /// the target's ids are not read in place.
     pub ids_buffer: Option<vk::Buffer>,
+    /// 16-byte texels from row to row and from layer to layer of the ids the buffer strategies
+    /// read (copy or in place).
+    pub id_row_texels: u32,
+    pub id_layer_texels: u32,
     pub vector_bytes: u64,
     pub layer_bytes: u64,
     pub thumbnail_bytes: u64,
@@ -347,10 +425,10 @@ pub struct BatchSlot {
     pub submission: Submission,
     pub set: vk::DescriptorSet,
     pub pending: Option<PendingBatch>,
-    pub target: Option<VisibilityTarget>,
     /// This batch's texel-buffer views (see `UploadedBatch::texel_bindings`), views of the
-    /// buffers below: declared before them, so they are destroyed first.
+    /// target's and the buffers below: declared before them, so they are destroyed first.
     pub texel_views: Vec<TexelView>,
+    pub target: Option<VisibilityTarget>,
     /// The pixel weights uploaded for (resolution, focal length bits).
     pub weights_key: Option<(u32, u32)>,
     pub weights: GrowableBuffer,
@@ -386,8 +464,8 @@ impl BatchSlot {
             submission: Submission::new(ctx)?,
             set,
             pending: None,
-            target: None,
             texel_views: Vec::new(),
+            target: None,
             weights_key: None,
             weights: GrowableBuffer::new(U::STORAGE_BUFFER, MemoryUse::Upload),
             weight_quads_key: None,
@@ -465,7 +543,7 @@ impl BatchSlot {
             // A batch that fills more than half the capacity is likely followed by more like
             // it: allocate the whole capacity once instead of growing layer by layer.
             let want = if layers as usize * 2 > capacity { capacity as u32 } else { layers };
-            self.target = Some(VisibilityTarget::new(ctx, resolution, want.max(layers))?);
+            self.target = Some(VisibilityTarget::new(ctx, resolution, want.max(layers), limits.ids_in_place)?);
         }
         let weights_key = (resolution, focal.to_bits());
         // The weight table, computed once for whichever of its two uploads is stale.
@@ -525,8 +603,15 @@ impl BatchSlot {
             0
         };
         let thumbnail_buffer = self.thumbnail_pixels.ensure(ctx, thumbnail_bytes.max(16))?.handle();
-        let ids_bytes = limits.ids_bytes(resolution, readback) * layers as u64;
+        let in_place = self.target.as_ref().and_then(|t| t.ids_in_place.as_ref()).filter(|_| readback.reduces_on_gpu());
+        let ids_bytes = if in_place.is_some() { 0 } else { limits.ids_bytes(resolution, readback) * layers as u64 };
         let ids_buffer = self.ids.ensure(ctx, ids_bytes.max(16))?.handle();
+        // Where the buffer strategies read the ids: the copy, rows padded to whole texels, or
+        // the target's memory.
+        let copy_row_texels = id_row_pixels(resolution) / 4;
+        let (id_row_texels, id_layer_texels) =
+            in_place.map_or((copy_row_texels, copy_row_texels * resolution), |p| (p.row_texels, p.layer_texels));
+        let ids_read = in_place.map_or((ids_buffer, ids_bytes), |p| (p.buffer.handle(), p.bytes));
         let weights_buffer = self.weights.buffer.as_ref().map(Buffer::handle).ok_or(GpuError::NoMemoryType)?;
         // A texel-reading engine writes its texel descriptors for every batch, reducing or not:
         // the set keeps what was written last, and binding a set that names destroyed views is
@@ -548,7 +633,7 @@ impl BatchSlot {
             let weight_quads = self.weight_quads.buffer.as_ref().map(Buffer::handle).ok_or(GpuError::NoMemoryType)?;
             let mut bindings = Vec::new();
             for (binding, buffer, format, texel_bytes, bytes) in [
-                (BINDING_ID_QUADS, ids_buffer, vk::Format::R32G32B32A32_UINT, 16, ids_bytes),
+                (BINDING_ID_QUADS, ids_read.0, vk::Format::R32G32B32A32_UINT, 16, ids_read.1),
                 (BINDING_WEIGHT_QUADS, weight_quads, vk::Format::R32G32B32A32_UINT, 16, weight_quad_bytes),
                 (BINDING_TALLY_TEXELS, tally_buffer, vk::Format::R32G32B32A32_UINT, 16, tally_bytes),
                 (BINDING_TALLY_WORDS, tally_buffer, vk::Format::R32_UINT, 4, tally_bytes),
@@ -586,6 +671,8 @@ impl BatchSlot {
             tally_buffer,
             zero_tally_bytes,
             ids_buffer: (ids_bytes != 0).then_some(ids_buffer),
+            id_row_texels,
+            id_layer_texels,
             vector_bytes,
             layer_bytes,
             thumbnail_bytes,
@@ -599,7 +686,7 @@ impl BatchSlot {
                 (crate::abi::BINDING_FACE_PLANES, plane_buffer, plane_bytes),
                 (crate::abi::BINDING_THUMBNAILS, thumbnail_buffer, thumbnail_bytes),
                 (crate::abi::BINDING_FACE_TALLIES, tally_buffer, tally_bytes),
-                (crate::abi::BINDING_IDS, ids_buffer, ids_bytes),
+                (crate::abi::BINDING_IDS, ids_read.0, ids_read.1),
             ],
             texel_bindings,
             records,
@@ -647,6 +734,7 @@ mod tests {
             max_layers: 2048,
             face_tallies: true,
             ids_copy: false,
+            ids_in_place: false,
             texel_reads: false,
         }
     }

@@ -89,6 +89,10 @@ pub struct DeviceInfo {
     /// formats the layer-texels strategy reads through; required by the Vulkan spec, still
     /// checked).
     pub texel_buffers: bool,
+    /// Largest side and layer count of a linear-tiled visibility-id image (format and usage as
+    /// the optimal one; 0: none), which layer-texels reads in place on CPU devices.
+    pub linear_id_side: u32,
+    pub linear_id_layers: u32,
 }
 
 /// Validation messages reported in this process by any context (the binary fails when this is
@@ -454,6 +458,21 @@ impl GpuContext {
         let props = props2.properties;
         let limits = props.limits;
         let api = props.api_version;
+        // SAFETY: plain query on a live physical device.
+        let linear_ids = match unsafe {
+            instance.get_physical_device_image_format_properties(
+                physical,
+                super::pipelines::VISIBILITY_FORMAT,
+                vk::ImageType::TYPE_2D,
+                vk::ImageTiling::LINEAR,
+                super::pipelines::VISIBILITY_USAGE,
+                vk::ImageCreateFlags::empty(),
+            )
+        } {
+            Ok(props) => props,
+            Err(vk::Result::ERROR_FORMAT_NOT_SUPPORTED) => vk::ImageFormatProperties::default(),
+            Err(e) => return Err(e).call("vkGetPhysicalDeviceImageFormatProperties"),
+        };
         let info = DeviceInfo {
             name: candidate.name.clone(),
             kind: kind_name(candidate.kind).to_owned(),
@@ -481,6 +500,8 @@ impl GpuContext {
                     let props = unsafe { instance.get_physical_device_format_properties(physical, format) };
                     props.buffer_features.contains(vk::FormatFeatureFlags::UNIFORM_TEXEL_BUFFER)
                 }),
+            linear_id_side: linear_ids.max_extent.width.min(linear_ids.max_extent.height),
+            linear_id_layers: linear_ids.max_array_layers,
         };
         // SAFETY: plain query on a live physical device.
         let extensions = unsafe { instance.enumerate_device_extension_properties(physical) }

@@ -12,6 +12,7 @@ use std::time::Duration;
 use image::RgbaImage;
 
 use super::batch::{BatchLimits, BatchSlot, PendingBatch, Readback};
+use super::memory::MemoryModel;
 use super::passes::Passes;
 use super::prepare::{compact_meshes, Job, PreparedMesh};
 use super::{DeviceInfo, GpuContext, GpuError};
@@ -93,7 +94,8 @@ pub enum ReductionStrategy {
     /// the rows, consecutive layers in neighbouring lanes: for CPU devices (lavapipe), whose
     /// invocations are the SIMD lanes of a core.
     LayerLanes,
-    /// Layer lanes reading a linear copy of the ids four pixels a fetch, and the weights, face
+    /// Layer lanes reading the linear ids four pixels a fetch (on CPU devices in place, from
+    /// the image the raster pass rendered into; elsewhere from a copy), and the weights, face
     /// tallies, records and planes, through texel-buffer views: the default on CPU devices.
     LayerTexels,
 }
@@ -131,7 +133,8 @@ impl ReductionStrategy {
         }
     }
 
-    /// Whether the pixel pass reads a linear copy of the ids (made after the raster pass).
+    /// Whether the pixel pass reads the ids from a buffer: a linear copy made after the raster
+    /// pass, or the linear image itself (see `BatchLimits::ids_in_place`).
     pub fn reads_ids_from_buffer(self) -> bool {
         matches!(self, ReductionStrategy::FaceRunsBuffer | ReductionStrategy::LayerTexels)
     }
@@ -170,7 +173,7 @@ impl ReductionStrategy {
                 (("reduce_face_runs.comp", &[("IDS_FROM_BUFFER", "1")]), &[("FACE_RUNS", "1")])
             }
             ReductionStrategy::LayerLanes => (("reduce_layer_lanes.comp", &[]), &[("FACE_RUNS", "1")]),
-            // The descriptor pass reads the ids with load_id, from the same linear copy.
+            // The descriptor pass reads the ids with load_id, from the same linear ids.
             ReductionStrategy::LayerTexels => {
                 (("reduce_layer_texels.comp", &[("IDS_FROM_BUFFER", "1")]), &[("FACE_RUNS", "1"), ("FACE_TEXELS", "1")])
             }
@@ -196,7 +199,8 @@ pub struct EngineConfig {
     /// Memory the batches in flight may use together for targets and per-batch buffers
     /// (lowered to half the device budget where VK_EXT_memory_budget reports less). The
     /// default fits two full sampling batches (128 samples) of a Petronas-sized model at 256²
-    /// with the linear id copy of layer-texels or the layer readback of the CPU path.
+    /// with the layer readback of the CPU path, or the linear id copy of layer-texels where it
+    /// cannot read the ids in place.
     pub memory_budget: u64,
     /// The reduction strategy; `None`: the device's preferred one ([`ReductionStrategy::preferred`]).
     pub strategy: Option<ReductionStrategy>,
@@ -274,6 +278,14 @@ impl AttributeEngine {
             max_layers: info.max_layers.min(info.max_workgroups_z).min(info.max_draw_indirect_count),
             face_tallies: strategy.uses_face_tallies(),
             ids_copy: strategy.reads_ids_from_buffer(),
+            // A CPU device's images are plain memory whatever their tiling, so rendering into a
+            // linear one costs nothing and saves layer-texels its copy of the ids; a GPU renders
+            // into linear images slowly, if at all, so the discrete-GPU model (which the tests
+            // also run on lavapipe) keeps the copy.
+            ids_in_place: strategy.reads_texels()
+                && info.kind == "cpu"
+                && info.linear_id_layers > 0
+                && ctx.memory_model == MemoryModel::Native,
             texel_reads: strategy.reads_texels(),
         };
         Ok(AttributeEngine { config, strategy, limits, slots, passes, ctx })
@@ -286,6 +298,14 @@ impl AttributeEngine {
     /// The reduction strategy this engine runs (the configured one, or the device's preferred).
     pub fn strategy(&self) -> ReductionStrategy {
         self.strategy
+    }
+
+    /// Whether the reduction reads the ids in place, from the linear image the raster pass
+    /// rendered into, rather than from a copy (layer-texels on a CPU device): the engine is set
+    /// to, and no target made so far fell back to the copy.
+    pub fn reads_ids_in_place(&self) -> bool {
+        self.limits.ids_in_place
+            && self.slots.iter().filter_map(|s| s.target.as_ref()).all(|t| t.ids_in_place.is_some())
     }
 
     /// The shape descriptors this engine appends to every layer's vector.

@@ -108,7 +108,14 @@ impl Passes {
         let d = &self.ctx.device;
         let target = slot.target.as_ref().ok_or(GpuError::NoMemoryType)?;
         let qp = slot.timestamps.pool;
-        let push = ReducePush { resolution: up.resolution, job_count: up.layers, variant: variant.code(), reserved: 0 };
+        let push = ReducePush {
+            resolution: up.resolution,
+            job_count: up.layers,
+            variant: variant.code(),
+            id_row_texels: up.id_row_texels,
+            id_layer_texels: up.id_layer_texels,
+            reserved: [0; 3],
+        };
         // SAFETY: `cmd` is recording; every handle used belongs to the slot, which keeps it
         // alive until the submission was waited for; the barriers order every write before its
         // reads (checked by the synchronisation validation the tests run under).
@@ -134,6 +141,17 @@ impl Passes {
             let ids_are_transfer_source = if let Some(ids) = up.ids_buffer {
                 record_ids_copy(d, cmd, target, ids, up);
                 true
+            } else if target.ids_in_place.is_some() {
+                // The texel view reads the image's memory through another resource: a global
+                // barrier makes the raster pass's writes visible to it.
+                let to_texels = memory_barrier(
+                    S::COLOR_ATTACHMENT_OUTPUT,
+                    A::COLOR_ATTACHMENT_WRITE,
+                    S::COMPUTE_SHADER,
+                    A::SHADER_SAMPLED_READ,
+                );
+                record_barriers(d, cmd, &[to_texels], &[ids_for_compute(target)]);
+                false
             } else {
                 record_barriers(d, cmd, &[], &[ids_for_compute(target)]);
                 false
@@ -258,7 +276,7 @@ impl Passes {
                 target.ids.image,
                 target.ids.range(),
                 (S::COMPUTE_SHADER | S::COPY, A::NONE, L::UNDEFINED),
-                (S::COLOR_ATTACHMENT_OUTPUT, A::COLOR_ATTACHMENT_WRITE, L::COLOR_ATTACHMENT_OPTIMAL),
+                (S::COLOR_ATTACHMENT_OUTPUT, A::COLOR_ATTACHMENT_WRITE, target.id_layout()),
             ),
             image_transition(
                 target.depth.image,
@@ -274,7 +292,7 @@ impl Passes {
         record_barriers(d, cmd, &[transfers_to_readers()], &to_attachments);
         let color = [vk::RenderingAttachmentInfo::default()
             .image_view(target.ids.view)
-            .image_layout(L::COLOR_ATTACHMENT_OPTIMAL)
+            .image_layout(target.id_layout())
             .load_op(vk::AttachmentLoadOp::CLEAR)
             .store_op(vk::AttachmentStoreOp::STORE)
             .clear_value(vk::ClearValue { color: vk::ClearColorValue { uint32: [0; 4] } })];
@@ -335,7 +353,7 @@ fn record_ids_copy(
     let to_copy = image_transition(
         target.ids.image,
         target.ids.range(),
-        (S::COLOR_ATTACHMENT_OUTPUT, A::COLOR_ATTACHMENT_WRITE, L::COLOR_ATTACHMENT_OPTIMAL),
+        (S::COLOR_ATTACHMENT_OUTPUT, A::COLOR_ATTACHMENT_WRITE, target.id_layout()),
         (S::COPY, A::TRANSFER_READ, L::TRANSFER_SRC_OPTIMAL),
     );
     record_barriers(d, cmd, &[], &[to_copy]);
@@ -366,7 +384,7 @@ fn ids_for_compute(target: &VisibilityTarget) -> vk::ImageMemoryBarrier2<'static
     image_transition(
         target.ids.image,
         target.ids.range(),
-        (S::COLOR_ATTACHMENT_OUTPUT, A::COLOR_ATTACHMENT_WRITE, L::COLOR_ATTACHMENT_OPTIMAL),
+        (S::COLOR_ATTACHMENT_OUTPUT, A::COLOR_ATTACHMENT_WRITE, target.id_layout()),
         (S::COMPUTE_SHADER, A::SHADER_STORAGE_READ, L::GENERAL),
     )
 }

@@ -14,6 +14,13 @@ use crate::abi::{
 };
 
 pub const VISIBILITY_FORMAT: vk::Format = vk::Format::R32_UINT;
+/// What the visibility ids are used as: rendered into, read by the compute passes as a storage
+/// image, copied out for the CPU reference.
+pub const VISIBILITY_USAGE: vk::ImageUsageFlags = vk::ImageUsageFlags::from_raw(
+    vk::ImageUsageFlags::COLOR_ATTACHMENT.as_raw()
+        | vk::ImageUsageFlags::STORAGE.as_raw()
+        | vk::ImageUsageFlags::TRANSFER_SRC.as_raw(),
+);
 pub const DEPTH_FORMAT: vk::Format = vk::Format::D32_SFLOAT;
 
 /// Descriptor sets allocated: one per batch in flight.

@@ -254,7 +254,9 @@ pub struct LayeredImage {
     ctx: Arc<GpuContext>,
     pub(crate) image: vk::Image,
     memory: vk::DeviceMemory,
+    memory_type: u32,
     allocation_size: u64,
+    pub tiling: vk::ImageTiling,
     pub(crate) view: vk::ImageView,
     pub format: vk::Format,
     pub side: u32,
@@ -268,6 +270,7 @@ impl LayeredImage {
         side: u32,
         layers: u32,
         usage: vk::ImageUsageFlags,
+        tiling: vk::ImageTiling,
     ) -> Result<Self, GpuError> {
         let info = vk::ImageCreateInfo::default()
             .image_type(vk::ImageType::TYPE_2D)
@@ -276,7 +279,7 @@ impl LayeredImage {
             .mip_levels(1)
             .array_layers(layers)
             .samples(vk::SampleCountFlags::TYPE_1)
-            .tiling(vk::ImageTiling::OPTIMAL)
+            .tiling(tiling)
             .usage(usage)
             .initial_layout(vk::ImageLayout::UNDEFINED);
         let device = &ctx.device;
@@ -284,8 +287,8 @@ impl LayeredImage {
         let image = unsafe { device.create_image(&info, None) }.call("vkCreateImage")?;
         // SAFETY: `image` is live.
         let requirements = unsafe { device.get_image_memory_requirements(image) };
-        let result = (|| -> Result<(vk::DeviceMemory, vk::ImageView), GpuError> {
-            let placement = ctx.place(MemoryUse::DeviceOnly, requirements.size, requirements.memory_type_bits)?;
+        let placement = ctx.place(MemoryUse::DeviceOnly, requirements.size, requirements.memory_type_bits);
+        let result = placement.and_then(|placement| {
             let memory = ctx.allocate(requirements.size, placement.memory_type)?;
             let view_info = vk::ImageViewCreateInfo::default()
                 .image(image)
@@ -300,19 +303,21 @@ impl LayeredImage {
                     .and_then(|_| device.create_image_view(&view_info, None).call("vkCreateImageView"))
             };
             match view {
-                Ok(v) => Ok((memory, v)),
+                Ok(v) => Ok((memory, placement.memory_type, v)),
                 Err(e) => {
                     ctx.free(memory, requirements.size);
                     Err(e)
                 }
             }
-        })();
+        });
         match result {
-            Ok((memory, view)) => Ok(LayeredImage {
+            Ok((memory, memory_type, view)) => Ok(LayeredImage {
                 ctx: ctx.clone(),
                 image,
                 memory,
+                memory_type,
                 allocation_size: requirements.size,
+                tiling,
                 view,
                 format,
                 side,
@@ -330,6 +335,68 @@ impl LayeredImage {
     /// pass binds is ever left in another layout than the pass declares.
     pub fn range(&self) -> vk::ImageSubresourceRange {
         full_range(aspect_of(self.format), self.layers)
+    }
+
+    /// Where `layer` lies in the image's memory; `None` unless the image is linear (only a
+    /// linear image's layout is defined).
+    pub fn linear_layout(&self, layer: u32) -> Option<vk::SubresourceLayout> {
+        (self.tiling == vk::ImageTiling::LINEAR && layer < self.layers).then(|| {
+            let subresource =
+                vk::ImageSubresource { aspect_mask: aspect_of(self.format), mip_level: 0, array_layer: layer };
+            // SAFETY: a linear image of this device, `layer` one of its layers, mip 0.
+            unsafe { self.ctx.device.get_image_subresource_layout(self.image, subresource) }
+        })
+    }
+}
+
+/// A buffer over the memory of a linear [`LayeredImage`], from its start, so shaders read what
+/// was rendered into the image without a copy. It owns only the `VkBuffer`: the image's owner
+/// keeps it alive and drops it first. Reads through it are defined while the image is in the
+/// GENERAL layout (the Vulkan rule for aliases that are both host-accessible subresources).
+pub struct ImageAlias {
+    ctx: Arc<GpuContext>,
+    buffer: vk::Buffer,
+}
+
+impl ImageAlias {
+    /// A `bytes`-byte buffer for `usage` bound to the start of `image`'s memory; `None` when the
+    /// memory cannot back such a buffer (type, size or alignment).
+    pub fn new(image: &LayeredImage, bytes: u64, usage: vk::BufferUsageFlags) -> Result<Option<Self>, GpuError> {
+        let ctx = &image.ctx;
+        let info = vk::BufferCreateInfo::default().size(bytes).usage(usage).sharing_mode(vk::SharingMode::EXCLUSIVE);
+        // SAFETY: valid create info; destroyed in Drop or below.
+        let buffer = unsafe { ctx.device.create_buffer(&info, None) }.call("vkCreateBuffer")?;
+        // SAFETY: `buffer` is live.
+        let requirements = unsafe { ctx.device.get_buffer_memory_requirements(buffer) };
+        let fits =
+            requirements.memory_type_bits & (1 << image.memory_type) != 0 && requirements.size <= image.allocation_size;
+        let bound = if fits {
+            // SAFETY: the memory is of a type the buffer allows and holds its size from offset
+            // 0, which meets any alignment.
+            unsafe { ctx.device.bind_buffer_memory(buffer, image.memory, 0) }.call("vkBindBufferMemory").map(|()| true)
+        } else {
+            Ok(false)
+        };
+        match bound {
+            Ok(true) => Ok(Some(ImageAlias { ctx: ctx.clone(), buffer })),
+            other => {
+                // SAFETY: never used.
+                unsafe { ctx.device.destroy_buffer(buffer, None) };
+                other.map(|_| None)
+            }
+        }
+    }
+
+    pub fn handle(&self) -> vk::Buffer {
+        self.buffer
+    }
+}
+
+impl Drop for ImageAlias {
+    fn drop(&mut self) {
+        // SAFETY: no pending submission uses the buffer (its owner waited for them); the memory
+        // it is bound to is freed after it, with the image.
+        unsafe { self.ctx.device.destroy_buffer(self.buffer, None) };
     }
 }
 
