@@ -141,19 +141,19 @@ impl Passes {
             let ids_are_transfer_source = if let Some(ids) = up.ids_buffer {
                 record_ids_copy(d, cmd, target, ids, up);
                 true
-            } else if target.ids_in_place.is_some() {
-                // The texel view reads the image's memory through another resource: a global
-                // barrier makes the raster pass's writes visible to it.
-                let to_texels = memory_barrier(
-                    S::COLOR_ATTACHMENT_OUTPUT,
-                    A::COLOR_ATTACHMENT_WRITE,
-                    S::COMPUTE_SHADER,
-                    A::SHADER_SAMPLED_READ,
-                );
-                record_barriers(d, cmd, &[to_texels], &[ids_for_compute(target)]);
-                false
             } else {
-                record_barriers(d, cmd, &[], &[ids_for_compute(target)]);
+                // Ids read in place are read through another resource (the texel view and the
+                // descriptor pass's storage binding of the buffer over them): a global barrier
+                // makes the raster pass's writes visible to those reads too.
+                let through_alias = target.ids_in_place.as_ref().map(|_| {
+                    memory_barrier(
+                        S::COLOR_ATTACHMENT_OUTPUT,
+                        A::COLOR_ATTACHMENT_WRITE,
+                        S::COMPUTE_SHADER,
+                        A::SHADER_SAMPLED_READ | A::SHADER_STORAGE_READ,
+                    )
+                });
+                record_barriers(d, cmd, through_alias.as_slice(), &[ids_for_compute(target)]);
                 false
             };
             if reduce {
