@@ -25,7 +25,12 @@ struct Job {
     uint visible_base;    // first word of this job's visible-face bits
     uint terminal_count;  // terminal types of the mesh (≤ MAX_TERMINALS)
     float focal_px;       // focal length in pixels of this job's projection
-    uint reserved[3];
+    // Every pixel outside [x0, x1) × [y0, y1) is background: x0 | y0 << 16, x1 | y1 << 16
+    // (prepare::pixel_box: the mesh's bounding box projected, widened by a pixel).
+    uint pixel_box[2];
+    // Not this job's own: the layer lane i of the layer strategies walks, read from the i-th
+    // job (the layers in order of box area, so neighbouring lanes walk boxes of like size).
+    uint walk_layer;
 };
 
 // One planar face of a mesh, as the reductions need it.

@@ -197,7 +197,13 @@ pub struct JobRecord {
     pub terminal_count: u32,
     /// Focal length in pixels of this job's projection at the batch's resolution.
     pub focal_px: f32,
-    pub reserved: [u32; 3],
+    /// Where the mesh can be in the layer (`prepare::pixel_box`): x | y << 16 of the first
+    /// pixel and of the end (exclusive) corner.
+    pub pixel_box: [u32; 2],
+    /// Not this job's own: the layer that lane `i` of the layer strategies walks, where this
+    /// record is the batch's `i`-th (a permutation of the batch's layers; see `order_walks` in
+    /// src/gpu/batch.rs).
+    pub walk_layer: u32,
 }
 
 /// GLSL `Face`.
@@ -296,6 +302,7 @@ const _: () = {
     assert!(offset_of!(JobRecord, face_offset) == 112);
     assert!(offset_of!(JobRecord, terminal_count) == 124);
     assert!(offset_of!(JobRecord, focal_px) == 128);
+    assert!(offset_of!(JobRecord, pixel_box) == 132);
     assert!(size_of::<FaceRecord>() == 32);
     assert!(offset_of!(FaceRecord, terminal) == 12);
     assert!(offset_of!(FaceRecord, color) == 16);

@@ -171,6 +171,69 @@ fn random_scenes_match(strategy: ReductionStrategy) {
     gpu.check();
 }
 
+/// The layer strategies walk only a job's pixel box, so no object pixel may lie outside it:
+/// checked on the rendered layers for cameras that frame the model, that cut it off at the
+/// image's edges and that sit inside its bounding box (a corner behind the eye: the whole
+/// layer), and the counters of the strategy that walks the boxes still match the reference.
+#[test]
+fn pixel_boxes_hold_every_object_pixel() {
+    let mut gpu = TestGpu::with_strategy(ReductionStrategy::LayerTexels);
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let (mut partial, mut whole) = (0, 0);
+    for resolution in [64u32, 37, 256] {
+        let models: Vec<Model> = (0..3)
+            .map(|_| {
+                let count = rng.gen_range(1..30);
+                random_boxes(&mut rng, count)
+            })
+            .collect();
+        let meshes: Vec<PreparedMesh> = models.iter().map(|m| PreparedMesh::new(m).expect("mesh")).collect();
+        let refs: Vec<&PreparedMesh> = meshes.iter().collect();
+        let jobs: Vec<Job> = (0..24)
+            .map(|i| {
+                let mesh = i % meshes.len();
+                let s = meshes[mesh].sphere;
+                // Framed, then a sphere shifted and shrunk (the model overflows the image),
+                // then one at the centre small enough to put the eye inside the model's box.
+                let sphere = match i % 3 {
+                    0 => s,
+                    1 => Sphere {
+                        center: s.center + Vec3::new(rng.gen(), rng.gen(), rng.gen()) * s.radius * 0.5,
+                        radius: s.radius * rng.gen_range(0.3..0.9),
+                    },
+                    _ => Sphere { center: s.center, radius: s.radius * 0.05 },
+                };
+                Job::framing(mesh, sphere, random_viewpoint(&mut rng))
+            })
+            .collect();
+        let out =
+            gpu.engine.run_batch(&refs, &jobs, resolution, Variant::Cluster, Readback::Everything).expect("batch");
+        for (j, record) in out.jobs.iter().enumerate() {
+            let what = format!("{resolution}², job {j}");
+            let [first, end] = record.pixel_box;
+            let (x0, y0, x1, y1) = (first & 0xffff, first >> 16, end & 0xffff, end >> 16);
+            assert!(x0 <= x1 && x1 <= resolution && y0 <= y1 && y1 <= resolution, "{what}: box {x0},{y0}..{x1},{y1}");
+            if (x0, y0, x1, y1) == (0, 0, resolution, resolution) {
+                whole += 1;
+            } else {
+                partial += 1;
+            }
+            for (i, &id) in out.visibility[j].iter().enumerate() {
+                let (x, y) = (i as u32 % resolution, i as u32 / resolution);
+                assert!(
+                    id == 0 || (x0..x1).contains(&x) && (y0..y1).contains(&y),
+                    "{what}: pixel {x},{y} outside the box {x0},{y0}..{x1},{y1}"
+                );
+            }
+            let weights = pixel_weights(resolution, record.focal_px);
+            let cpu = reference_counters(&out.visibility[j], resolution, record, &out.faces, &weights);
+            assert_counters_match(&out.counters[j], &cpu, &what);
+        }
+    }
+    assert!(partial > 0 && whole > 0, "boxes smaller than the layer ({partial}) and whole layers ({whole})");
+    gpu.check();
+}
+
 /// Face tallies are packed into one 64-bit counter up to `PACKED_TALLY_MAX_RESOLUTION` and kept
 /// as two counters beyond it: both sides of the boundary give the reference counters, for every
 /// strategy that keeps tallies.

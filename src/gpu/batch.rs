@@ -533,6 +533,7 @@ impl BatchSlot {
                 first_instance: i as u32,
             });
         }
+        order_walks(&mut records);
         let focal = records.first().map_or(0.0, |r| r.focal_px);
         if let Some(i) = records.iter().position(|r| r.focal_px.to_bits() != focal.to_bits()) {
             return Err(GpuError::MixedFocalLengths { job: i });
@@ -709,6 +710,22 @@ impl BatchSlot {
         self.planes.record_upload(cmd, bytes.planes);
         self.weights.record_upload(cmd, bytes.weights);
         self.weight_quads.record_upload(cmd, bytes.weight_quads);
+    }
+}
+
+/// Sets each record's `walk_layer` so that the layer strategies' lanes, which walk the pixel
+/// boxes of neighbouring layers in step, walk boxes of like size: a vector of lanes runs as
+/// long as its largest box, so the layers go to lanes in order of box area.
+fn order_walks(records: &mut [JobRecord]) {
+    let area = |r: &JobRecord| {
+        let [x0, y0] = [r.pixel_box[0] & 0xffff, r.pixel_box[0] >> 16];
+        let [x1, y1] = [r.pixel_box[1] & 0xffff, r.pixel_box[1] >> 16];
+        u64::from(x1.saturating_sub(x0)) * u64::from(y1.saturating_sub(y0))
+    };
+    let mut order: Vec<u32> = (0..records.len() as u32).collect();
+    order.sort_by_key(|&i| area(&records[i as usize]));
+    for (record, layer) in records.iter_mut().zip(order) {
+        record.walk_layer = layer;
     }
 }
 

@@ -2,13 +2,13 @@
 //! the face tables), cameras become [`Job`]s, and a batch's jobs become the records the shaders
 //! read.
 
-use glam::Mat4;
+use glam::{Mat4, Vec3};
 
 use super::GpuError;
 use crate::abi::{FaceRecord, JobRecord, VisibilityVertex, MAX_TERMINALS};
 use crate::attributes::face_records;
 use crate::camera::{Camera, Viewpoint};
-use crate::model::{Model, ModelError, Sphere};
+use crate::model::{Aabb, Model, ModelError, Sphere};
 
 /// A model prepared for the visibility pass: triangles with mesh-local face ids and its face
 /// table. Built once per model, on any thread.
@@ -21,6 +21,8 @@ pub struct PreparedMesh {
     pub planes: Vec<f32>,
     pub terminal_count: u32,
     pub sphere: Sphere,
+    /// The box around the vertices: its corners bound what a camera can see of the mesh.
+    pub bounds: Aabb,
 }
 
 impl PreparedMesh {
@@ -35,6 +37,7 @@ impl PreparedMesh {
             return Err(GpuError::TooManyTerminals { found: model.terminals.len(), max: MAX_TERMINALS });
         }
         let tri = model.triangulate();
+        let bounds = Aabb::from_points(tri.positions.iter().copied());
         let vertices = tri
             .positions
             .iter()
@@ -48,6 +51,7 @@ impl PreparedMesh {
             planes: model.faces.iter().map(|f| f.normal.dot(f.polygon[0])).collect(),
             terminal_count: model.terminals.len() as u32,
             sphere: model.bounding_sphere(),
+            bounds,
         })
     }
 
@@ -107,8 +111,51 @@ pub fn job_record(job: &Job, resolution: u32, face_offset: u32, mesh: &PreparedM
         visible_base,
         terminal_count: mesh.terminal_count,
         focal_px: job.focal_px(resolution),
-        reserved: [0; 3],
+        pixel_box: pack_pixel_box(pixel_box(job, resolution, &mesh.bounds)),
+        // Set for the whole batch once its records are built.
+        walk_layer: 0,
     }
+}
+
+/// Pixels of an R×R layer outside which `job` sees none of a mesh inside `bounds`, as
+/// [x0, y0, x1, y1) (x1 and y1 exclusive): the rectangle around the box's eight corners as
+/// the visibility pass projects them, widened by a pixel for rasterisation's pixel-centre rule
+/// and rounding. A corner at or behind the eye has no such projection: then the whole layer.
+/// The layer strategies walk only this rectangle, so it must never be too small; tests/gpu.rs
+/// checks it against the rendered layers.
+pub fn pixel_box(job: &Job, resolution: u32, bounds: &Aabb) -> [u32; 4] {
+    let full = [0, 0, resolution, resolution];
+    let view_proj = job.projection * job.view;
+    let r = resolution as f32;
+    let (mut lo, mut hi) = (glam::Vec2::splat(f32::INFINITY), glam::Vec2::splat(f32::NEG_INFINITY));
+    for i in 0..8 {
+        let pick = |bit: usize, a: f32, b: f32| if i & bit == 0 { a } else { b };
+        let corner = Vec3::new(
+            pick(1, bounds.min.x, bounds.max.x),
+            pick(2, bounds.min.y, bounds.max.y),
+            pick(4, bounds.min.z, bounds.max.z),
+        );
+        let clip = view_proj * corner.extend(1.0);
+        if clip.w.is_nan() || clip.w <= 0.0 {
+            return full;
+        }
+        // Viewport transform: NDC [-1, 1] → [0, R] on both axes (clip space is y down).
+        let pixel = (glam::Vec2::new(clip.x, clip.y) / clip.w + 1.0) * (0.5 * r);
+        lo = lo.min(pixel);
+        hi = hi.max(pixel);
+    }
+    // A corner just in front of the eye's plane projects to infinity.
+    if !(lo.is_finite() && hi.is_finite()) {
+        return full;
+    }
+    let low = |v: f32| (v.floor() - 1.0).clamp(0.0, r) as u32;
+    let high = |v: f32| (v.ceil() + 1.0).clamp(0.0, r) as u32;
+    [low(lo.x), low(lo.y), high(hi.x), high(hi.y)]
+}
+
+/// A pixel box as `Job.pixel_box` holds it: x | y << 16 of its first and its end corner.
+fn pack_pixel_box([x0, y0, x1, y1]: [u32; 4]) -> [u32; 2] {
+    [x0 | y0 << 16, x1 | y1 << 16]
 }
 
 /// The meshes a chunk of jobs uses, and the jobs renumbered to index into that subset.
