@@ -96,7 +96,9 @@ pub enum ReductionStrategy {
     LayerLanes,
     /// Layer lanes reading the linear ids four pixels a fetch (on CPU devices in place, from
     /// the image the raster pass rendered into; elsewhere from a copy), and the weights, face
-    /// tallies, records and planes, through texel-buffer views: the default on CPU devices.
+    /// tallies, records and planes, through texel-buffer views; each lane walks its job's
+    /// pixel box, four rows side by side, lanes in order of box area: the default on CPU
+    /// devices.
     LayerTexels,
 }
 
