@@ -82,6 +82,16 @@ fn random_boxes(rng: &mut ChaCha8Rng, count: usize) -> Model {
     model
 }
 
+/// `count` meshes of 1 to `max_boxes` − 1 random boxes each.
+fn random_meshes(rng: &mut ChaCha8Rng, count: usize, max_boxes: usize) -> Vec<PreparedMesh> {
+    (0..count)
+        .map(|_| {
+            let boxes = rng.gen_range(1..max_boxes);
+            PreparedMesh::new(&random_boxes(rng, boxes)).expect("mesh")
+        })
+        .collect()
+}
+
 fn random_viewpoint(rng: &mut ChaCha8Rng) -> Viewpoint {
     Viewpoint { azimuth: rng.gen_range(0.0..360.0), elevation: rng.gen_range(-60.0..60.0) }
 }
@@ -128,13 +138,7 @@ fn random_scenes_match(strategy: ReductionStrategy) {
     let mut gpu = TestGpu::with_strategy(strategy);
     let mut rng = ChaCha8Rng::seed_from_u64(42);
     for (round, resolution) in [64u32, 100, 256, 37, 300].into_iter().enumerate() {
-        let models: Vec<Model> = (0..4)
-            .map(|_| {
-                let count = rng.gen_range(1..40);
-                random_boxes(&mut rng, count)
-            })
-            .collect();
-        let meshes: Vec<PreparedMesh> = models.iter().map(|m| PreparedMesh::new(m).expect("mesh")).collect();
+        let meshes = random_meshes(&mut rng, 4, 40);
         let refs: Vec<&PreparedMesh> = meshes.iter().collect();
         let jobs: Vec<Job> = (0..24)
             .map(|i| {
@@ -181,13 +185,7 @@ fn pixel_boxes_hold_every_object_pixel() {
     let mut rng = ChaCha8Rng::seed_from_u64(11);
     let (mut partial, mut whole) = (0, 0);
     for resolution in [64u32, 37, 256] {
-        let models: Vec<Model> = (0..3)
-            .map(|_| {
-                let count = rng.gen_range(1..30);
-                random_boxes(&mut rng, count)
-            })
-            .collect();
-        let meshes: Vec<PreparedMesh> = models.iter().map(|m| PreparedMesh::new(m).expect("mesh")).collect();
+        let meshes = random_meshes(&mut rng, 3, 30);
         let refs: Vec<&PreparedMesh> = meshes.iter().collect();
         let jobs: Vec<Job> = (0..24)
             .map(|i| {
