@@ -24,7 +24,10 @@
 //   walks as long as its largest box;
 // - four rows at once, x by x, with the last finished run held back: the runs of one face in
 //   neighbouring rows end one after another and merge into one tally update (on sampled
-//   buildings a run is three pixels long, and the merges remove about 45 % of the updates).
+//   buildings a run is three pixels long, and the merges remove about 45 % of the updates);
+// - each strip of four rows first finds the texels of the box where it or the row above has
+//   an object pixel, a loop of fetches and ORs without a flush, and walks only those: a
+//   third fewer pixels walked on sampled Petronas layers (30.8k a layer in the box, 19.6k).
 //
 // What it counts is what layer-lanes counts: per (job, face) pixels and solid-angle weight in
 // the tallies (zeroed by a fill before this pass), per layer the object pixels, silhouette
@@ -142,7 +145,21 @@ void main() {
         // and is masked.
         int above_row = y == box_y0 ? row[0] : row[0] - id_row;
         uvec4 has_above = uvec4(y == box_y0 ? 0u : 0xffffffffu);
+        // The texels [strip_q0, strip_q1) of the box that hold an object pixel in the strip's
+        // rows or the row above: outside them all five rows are background, so no run, pixel or
+        // pair is there to count (pairs with the row below are the next strip's "above").
+        uint strip_q0 = q1, strip_q1 = q0;
         for (uint q = q0; q < q1; ++q) {
+            uvec4 inside = uvec4(lessThan(uvec4(4u * q) + uvec4(0u, 1u, 2u, 3u), uvec4(r))) * 0xffffffffu;
+            uvec4 ids = texelFetch(id_quads, above_row + int(q)) & has_above;
+            for (uint j = 0u; j < WALK_ROWS; ++j) {
+                ids |= texelFetch(id_quads, row[j] + int(q)) & valid[j];
+            }
+            bool object = any(notEqual(ids & inside, uvec4(0u)));
+            strip_q0 = object ? min(strip_q0, q) : strip_q0;
+            strip_q1 = object ? q + 1u : strip_q1;
+        }
+        for (uint q = strip_q0; q < strip_q1; ++q) {
             uint x = 4u * q;
             uvec4 inside = uvec4(lessThan(uvec4(x) + uvec4(0u, 1u, 2u, 3u), uvec4(r))) * 0xffffffffu;
             uvec4 here[WALK_ROWS];
