@@ -136,7 +136,8 @@ pub fn pixel_box(job: &Job, resolution: u32, bounds: &Aabb) -> [u32; 4] {
             pick(4, bounds.min.z, bounds.max.z),
         );
         let clip = view_proj * corner.extend(1.0);
-        if clip.w.is_nan() || clip.w <= 0.0 {
+        // Behind or at the eye, or out of f32's range: no bound from this corner.
+        if !clip.is_finite() || clip.w <= 0.0 {
             return full;
         }
         // Viewport transform: NDC [-1, 1] → [0, R] on both axes (clip space is y down).
@@ -178,4 +179,45 @@ pub fn compact_meshes<'a>(meshes: &[&'a PreparedMesh], jobs: &[Job]) -> (Vec<&'a
         })
         .collect();
     (used, jobs)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The pixel (x, y) whose centre is nearest to where `view_proj` puts `p` at `resolution`².
+    fn pixel_of(view_proj: Mat4, p: Vec3, resolution: u32) -> (u32, u32) {
+        let clip = view_proj * p.extend(1.0);
+        let px = (glam::Vec2::new(clip.x, clip.y) / clip.w + 1.0) * (0.5 * resolution as f32);
+        (px.x.floor() as u32, px.y.floor() as u32)
+    }
+
+    #[test]
+    fn pixel_box_holds_the_projection_of_every_point_in_the_bounds() {
+        let bounds = Aabb { min: Vec3::new(-1.0, 0.0, -0.5), max: Vec3::new(1.0, 3.0, 0.5) };
+        let sphere = Sphere { center: Vec3::new(0.0, 1.5, 0.0), radius: 1.9 };
+        for azimuth in [0.0, 37.0, 90.0, 200.0] {
+            let job = Job::framing(0, sphere, Viewpoint { azimuth, elevation: 25.0 });
+            let [x0, y0, x1, y1] = pixel_box(&job, 128, &bounds);
+            assert!(x0 < x1 && y0 < y1 && x1 <= 128 && y1 <= 128);
+            // Narrower than the layer: the box is taller than it is wide.
+            assert!(x1 - x0 < 128, "azimuth {azimuth}: {x0}..{x1}");
+            let view_proj = job.projection * job.view;
+            for i in 0..=10 {
+                for k in 0..=10 {
+                    let t = Vec3::new(i as f32 / 10.0, k as f32 / 10.0, ((i + k) % 11) as f32 / 10.0);
+                    let (x, y) = pixel_of(view_proj, bounds.min + t * (bounds.max - bounds.min), 128);
+                    assert!((x0..x1).contains(&x) && (y0..y1).contains(&y), "azimuth {azimuth}: {x},{y}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn pixel_box_is_the_whole_layer_when_the_eye_is_inside_the_bounds() {
+        let bounds = Aabb { min: Vec3::splat(-10.0), max: Vec3::splat(10.0) };
+        let job =
+            Job::framing(0, Sphere { center: Vec3::ZERO, radius: 0.5 }, Viewpoint { azimuth: 0.0, elevation: 0.0 });
+        assert_eq!(pixel_box(&job, 64, &bounds), [0, 0, 64, 64]);
+    }
 }
