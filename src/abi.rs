@@ -206,6 +206,20 @@ pub struct JobRecord {
     pub walk_layer: u32,
 }
 
+impl JobRecord {
+    /// Packs a pixel box [x0, y0, x1, y1) as `pixel_box` holds it: x | y << 16 of its first
+    /// pixel and of its end corner.
+    pub fn pack_pixel_box([x0, y0, x1, y1]: [u32; 4]) -> [u32; 2] {
+        [x0 | y0 << 16, x1 | y1 << 16]
+    }
+
+    /// `pixel_box` as [x0, y0, x1, y1) (x1, y1 exclusive).
+    pub fn pixel_rect(&self) -> [u32; 4] {
+        let [first, end] = self.pixel_box;
+        [first & 0xffff, first >> 16, end & 0xffff, end >> 16]
+    }
+}
+
 /// GLSL `Face`.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Pod, Zeroable, PartialEq)]

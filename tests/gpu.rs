@@ -208,8 +208,7 @@ fn pixel_boxes_hold_every_object_pixel() {
             gpu.engine.run_batch(&refs, &jobs, resolution, Variant::Cluster, Readback::Everything).expect("batch");
         for (j, record) in out.jobs.iter().enumerate() {
             let what = format!("{resolution}², job {j}");
-            let [first, end] = record.pixel_box;
-            let (x0, y0, x1, y1) = (first & 0xffff, first >> 16, end & 0xffff, end >> 16);
+            let [x0, y0, x1, y1] = record.pixel_rect();
             assert!(x0 <= x1 && x1 <= resolution && y0 <= y1 && y1 <= resolution, "{what}: box {x0},{y0}..{x1},{y1}");
             if (x0, y0, x1, y1) == (0, 0, resolution, resolution) {
                 whole += 1;

@@ -718,8 +718,7 @@ impl BatchSlot {
 /// long as its largest box, so the layers go to lanes in order of box area.
 fn order_walks(records: &mut [JobRecord]) {
     let area = |r: &JobRecord| {
-        let [x0, y0] = [r.pixel_box[0] & 0xffff, r.pixel_box[0] >> 16];
-        let [x1, y1] = [r.pixel_box[1] & 0xffff, r.pixel_box[1] >> 16];
+        let [x0, y0, x1, y1] = r.pixel_rect();
         u64::from(x1.saturating_sub(x0)) * u64::from(y1.saturating_sub(y0))
     };
     let mut order: Vec<u32> = (0..records.len() as u32).collect();

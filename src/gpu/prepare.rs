@@ -111,7 +111,7 @@ pub fn job_record(job: &Job, resolution: u32, face_offset: u32, mesh: &PreparedM
         visible_base,
         terminal_count: mesh.terminal_count,
         focal_px: job.focal_px(resolution),
-        pixel_box: pack_pixel_box(pixel_box(job, resolution, &mesh.bounds)),
+        pixel_box: JobRecord::pack_pixel_box(pixel_box(job, resolution, &mesh.bounds)),
         // Set for the whole batch once its records are built.
         walk_layer: 0,
     }
@@ -152,11 +152,6 @@ pub fn pixel_box(job: &Job, resolution: u32, bounds: &Aabb) -> [u32; 4] {
     let low = |v: f32| (v.floor() - 1.0).clamp(0.0, r) as u32;
     let high = |v: f32| (v.ceil() + 1.0).clamp(0.0, r) as u32;
     [low(lo.x), low(lo.y), high(hi.x), high(hi.y)]
-}
-
-/// A pixel box as `Job.pixel_box` holds it: x | y << 16 of its first and its end corner.
-fn pack_pixel_box([x0, y0, x1, y1]: [u32; 4]) -> [u32; 2] {
-    [x0 | y0 << 16, x1 | y1 << 16]
 }
 
 /// The meshes a chunk of jobs uses, and the jobs renumbered to index into that subset.
