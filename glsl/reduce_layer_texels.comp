@@ -81,6 +81,12 @@ void finish_run(inout PendingRun p, uint id, uint count, uint weight, uint slot_
     p.id = id;
 }
 
+// All ones for the pixels of texel q (pixels 4q..4q+3) that lie in the image, zero for the
+// row padding past R.
+uvec4 in_image(uint q, uint r) {
+    return uvec4(lessThan(uvec4(4u * q) + uvec4(0u, 1u, 2u, 3u), uvec4(r))) * 0xffffffffu;
+}
+
 // One pixel at column x of a row: its id, the id above it and its weight.
 void step(inout RowWalk w, inout PendingRun p, inout uint edges, inout uint min_x, inout uint max_x,
           uint here, uint above, uint weight, uint x, uint slot_base, bool in_batch) {
@@ -101,8 +107,8 @@ void step(inout RowWalk w, inout PendingRun p, inout uint edges, inout uint min_
 }
 
 void main() {
-    // Lanes past the last layer walk the last layer too and write nothing: no early return, so
-    // the loops stay uniform.
+    // Lanes past the batch walk the last lane's layer too and write nothing: no early return,
+    // so the loops stay uniform.
     bool in_batch = gl_GlobalInvocationID.x < pc.job_count;
     uint layer = jobs[min(gl_GlobalInvocationID.x, pc.job_count - 1u)].walk_layer;
     uint r = pc.resolution;
@@ -150,18 +156,17 @@ void main() {
         // pair is there to count (pairs with the row below are the next strip's "above").
         uint strip_q0 = q1, strip_q1 = q0;
         for (uint q = q0; q < q1; ++q) {
-            uvec4 inside = uvec4(lessThan(uvec4(4u * q) + uvec4(0u, 1u, 2u, 3u), uvec4(r))) * 0xffffffffu;
             uvec4 ids = texelFetch(id_quads, above_row + int(q)) & has_above;
             for (uint j = 0u; j < WALK_ROWS; ++j) {
                 ids |= texelFetch(id_quads, row[j] + int(q)) & valid[j];
             }
-            bool object = any(notEqual(ids & inside, uvec4(0u)));
+            bool object = any(notEqual(ids & in_image(q, r), uvec4(0u)));
             strip_q0 = object ? min(strip_q0, q) : strip_q0;
             strip_q1 = object ? q + 1u : strip_q1;
         }
         for (uint q = strip_q0; q < strip_q1; ++q) {
             uint x = 4u * q;
-            uvec4 inside = uvec4(lessThan(uvec4(x) + uvec4(0u, 1u, 2u, 3u), uvec4(r))) * 0xffffffffu;
+            uvec4 inside = in_image(q, r);
             uvec4 here[WALK_ROWS];
             uvec4 above[WALK_ROWS];
             uvec4 weight[WALK_ROWS];

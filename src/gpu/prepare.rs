@@ -2,7 +2,7 @@
 //! the face tables), cameras become [`Job`]s, and a batch's jobs become the records the shaders
 //! read.
 
-use glam::{Mat4, Vec3};
+use glam::{Mat4, Vec2, Vec3};
 
 use super::GpuError;
 use crate::abi::{FaceRecord, JobRecord, VisibilityVertex, MAX_TERMINALS};
@@ -127,7 +127,7 @@ pub fn pixel_box(job: &Job, resolution: u32, bounds: &Aabb) -> [u32; 4] {
     let full = [0, 0, resolution, resolution];
     let view_proj = job.projection * job.view;
     let r = resolution as f32;
-    let (mut lo, mut hi) = (glam::Vec2::splat(f32::INFINITY), glam::Vec2::splat(f32::NEG_INFINITY));
+    let (mut lo, mut hi) = (Vec2::splat(f32::INFINITY), Vec2::splat(f32::NEG_INFINITY));
     for i in 0..8 {
         let pick = |bit: usize, a: f32, b: f32| if i & bit == 0 { a } else { b };
         let corner = Vec3::new(
@@ -141,7 +141,7 @@ pub fn pixel_box(job: &Job, resolution: u32, bounds: &Aabb) -> [u32; 4] {
             return full;
         }
         // Viewport transform: NDC [-1, 1] → [0, R] on both axes (clip space is y down).
-        let pixel = (glam::Vec2::new(clip.x, clip.y) / clip.w + 1.0) * (0.5 * r);
+        let pixel = (Vec2::new(clip.x, clip.y) / clip.w + 1.0) * (0.5 * r);
         lo = lo.min(pixel);
         hi = hi.max(pixel);
     }
@@ -183,7 +183,7 @@ mod tests {
     /// The pixel (x, y) whose centre is nearest to where `view_proj` puts `p` at `resolution`².
     fn pixel_of(view_proj: Mat4, p: Vec3, resolution: u32) -> (u32, u32) {
         let clip = view_proj * p.extend(1.0);
-        let px = (glam::Vec2::new(clip.x, clip.y) / clip.w + 1.0) * (0.5 * resolution as f32);
+        let px = (Vec2::new(clip.x, clip.y) / clip.w + 1.0) * (0.5 * resolution as f32);
         (px.x.floor() as u32, px.y.floor() as u32)
     }
 
