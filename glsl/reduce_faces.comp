@@ -13,9 +13,11 @@
 // FACE_TEXELS build (with FACE_RUNS, for layer-texels): the same sums, reading the tallies,
 // face records and planes through uniform texel buffers (a vector gather each on lavapipe,
 // where a storage-buffer load is a loop over the lanes), keeping the normal classes in
-// registers. The tallies are zeroed by a fill before the next batch's pixel pass, not here.
+// registers. A packed tally is 8 bytes, so one fetch tests two faces. The tallies are zeroed
+// by a fill before the next batch's pixel pass, not here.
 #extension GL_KHR_shader_subgroup_arithmetic : require
 #extension GL_EXT_shader_atomic_int64 : require
+#extension GL_EXT_control_flow_attributes : require
 #include "thumbgal.glsl"
 
 layout(local_size_x = GROUP_WIDTH) in;
@@ -25,22 +27,24 @@ layout(std430, set = 0, binding = BINDING_FACES) readonly buffer Faces { Face fa
 layout(std430, set = 0, binding = BINDING_COUNTERS) buffer Counters { LayerCounters counters[]; };
 #ifdef FACE_RUNS
 layout(std430, set = 0, binding = BINDING_FACE_TALLIES) buffer FaceTallies { FaceTally tallies[]; };
-// The same tallies as 32-bit words (4 a tally), to test whether a face was seen with one 32-bit
-// load: on lavapipe a storage-buffer load at a per-lane address is a loop over the lanes, and a
-// 64-bit one costs more. Packed, the pixels are the top bits of the 64-bit word, so its high
-// 32 bits are zero exactly when they are (no pixels, no weight); unpacked, `pixels` is word 2.
+// The same tallies as 32-bit words (TALLY_WORDS a tally), to test whether a face was seen with
+// one 32-bit load: on lavapipe a storage-buffer load at a per-lane address is a loop over the
+// lanes, and a 64-bit one costs more. Packed, the pixels are the top bits of the 64-bit word,
+// so its high 32 bits are zero exactly when they are (no pixels, no weight); unpacked,
+// `pixels` is word 2.
 layout(std430, set = 0, binding = BINDING_FACE_TALLIES) readonly buffer FaceTallyWords { uint tally_words[]; };
 #ifdef PACKED_TALLIES
+#define TALLY_WORDS 2u
 #define SEEN_WORD 1u
 #else
+#define TALLY_WORDS 4u
 #define SEEN_WORD 2u
 #endif
 layout(std430, set = 0, binding = BINDING_FACE_PLANES) readonly buffer FacePlanes { float planes[]; };
 #ifdef FACE_TEXELS
-// A FaceTally as one RGBA32UI texel and as four R32UI ones, a Face as two RGBA32UI texels, a
-// plane as one R32F texel.
+// The tallies as RGBA32UI texels (two packed tallies a texel, or one unpacked), a Face as two
+// RGBA32UI texels, a plane as one R32F texel.
 layout(set = 0, binding = BINDING_TALLY_TEXELS) uniform usamplerBuffer tally_texels;
-layout(set = 0, binding = BINDING_TALLY_WORDS) uniform usamplerBuffer tally_word_texels;
 layout(set = 0, binding = BINDING_FACE_TEXELS) uniform usamplerBuffer face_texels;
 layout(set = 0, binding = BINDING_PLANE_TEXELS) uniform samplerBuffer plane_texels;
 #endif
@@ -88,22 +92,35 @@ void main() {
     uint run_terminal = 0u, run_terminal_pixels = 0u;
     uint64_t run_terminal_weight = 0ul;
     for (uint w = first_word + lid; w < words; w += GROUP_WIDTH) {
+        // The word's 32 slots are the job's (its tallies span whole words), and those past its
+        // last face are never written, so they test as unseen. Fixed trip counts let the
+        // compiler unroll the tests.
         uint first = job.visible_base * 32u + w * 32u;
-        uint count = min(32u, job.face_count - w * 32u);
         uint bits = 0u;
-        for (uint b = 0u; b < count; ++b) {
-            bits |= uint(texelFetch(tally_word_texels, int((first + b) * 4u + SEEN_WORD)).r != 0u) << b;
+#ifdef PACKED_TALLIES
+        // `first` is even: texel first / 2 + c holds slots first + 2c (xy) and first + 2c + 1 (zw).
+        [[unroll]] for (uint c = 0u; c < 16u; ++c) {
+            uvec4 pair = texelFetch(tally_texels, int(first / 2u + c));
+            bits |= (uint(pair.y != 0u) | (uint(pair.w != 0u) << 1u)) << (2u * c);
         }
+#else
+        [[unroll]] for (uint b = 0u; b < 32u; ++b) {
+            bits |= uint(texelFetch(tally_texels, int(first + b)).z != 0u) << b;
+        }
+#endif
         visible += bitCount(bits);
         // A vector runs this loop as often as its lane with the most visible faces.
         while (bits != 0u) {
             uint f = w * 32u + uint(findLSB(bits));
             bits &= bits - 1u;
-            uvec4 t = texelFetch(tally_texels, int(job.visible_base * 32u + f));
+            uint slot = job.visible_base * 32u + f;
 #ifdef PACKED_TALLIES
+            uvec4 pair = texelFetch(tally_texels, int(slot / 2u));
+            uvec2 t = (slot & 1u) == 0u ? pair.xy : pair.zw;
             uint face_pixels = t.y >> (PACKED_TALLY_PIXEL_SHIFT - 32u);
             uint64_t weight = uint64_t(t.x) | (uint64_t(t.y & ((1u << (PACKED_TALLY_PIXEL_SHIFT - 32u)) - 1u)) << 32);
 #else
+            uvec4 t = texelFetch(tally_texels, int(slot));
             uint face_pixels = t.z;
             uint64_t weight = uint64_t(t.x) | (uint64_t(t.y) << 32);
 #endif
@@ -160,19 +177,19 @@ void main() {
     for (uint w = first_word + lid; w < words; w += GROUP_WIDTH) {
         uint bits = 0u;
         for (uint b = 0u; b < 32u && w * 32u + b < job.face_count; ++b) {
-            bits |= uint(tally_words[(job.visible_base * 32u + w * 32u + b) * 4u + SEEN_WORD] != 0u) << b;
+            bits |= uint(tally_words[(job.visible_base * 32u + w * 32u + b) * TALLY_WORDS + SEEN_WORD] != 0u) << b;
         }
         visible += bitCount(bits);
         while (bits != 0u) {
             uint f = w * 32u + uint(findLSB(bits));
             bits &= bits - 1u;
             uint slot = job.visible_base * 32u + f;
-            FaceTally tally = tallies[slot];
+            uint64_t weight = tallies[slot].weight;
 #ifdef PACKED_TALLIES
-            tally.pixels = uint(tally.weight >> PACKED_TALLY_PIXEL_SHIFT);
-            tally.weight &= (uint64_t(1) << PACKED_TALLY_PIXEL_SHIFT) - 1ul;
-#endif
-#ifndef PACKED_TALLIES
+            uint face_pixels = uint(weight >> PACKED_TALLY_PIXEL_SHIFT);
+            weight &= (uint64_t(1) << PACKED_TALLY_PIXEL_SHIFT) - 1ul;
+#else
+            uint face_pixels = tallies[slot].pixels;
             tallies[slot].pixels = 0u;
 #endif
             tallies[slot].weight = 0ul;
@@ -180,10 +197,10 @@ void main() {
             Face face = faces[index];
             area += uint64_t(face.area_fixed);
             vec3 n = seen_normal(job, face.normal, planes[index], eye);
-            atomicAdd(s_classes[normal_class(n)], tally.pixels);
-            atomicAdd(s_luminance[luminance_bin(face.color, n)], tally.pixels);
-            atomicAdd(s_terminal_pixels[face.terminal], tally.pixels);
-            atomicAdd(counters[layer].terminal_weight[face.terminal], tally.weight);
+            atomicAdd(s_classes[normal_class(n)], face_pixels);
+            atomicAdd(s_luminance[luminance_bin(face.color, n)], face_pixels);
+            atomicAdd(s_terminal_pixels[face.terminal], face_pixels);
+            atomicAdd(counters[layer].terminal_weight[face.terminal], weight);
         }
     }
 #endif

@@ -41,14 +41,22 @@ struct Face {
     uint area_fixed;      // area in 1/1024 m², rounded
 };
 
-// Pixels and solid-angle weight of one face in one job (STRATEGY_FACE_RUNS); slot
-// job.visible_base · 32 + local face. Built with PACKED_TALLIES, `weight` holds both: the
-// weight below bit PACKED_TALLY_PIXEL_SHIFT, the pixels above it; `pixels` stays 0.
+// Pixels and solid-angle weight of one face in one job (the face-tally strategies); slot
+// job.visible_base · 32 + local face. Built with PACKED_TALLIES (resolutions up to
+// PACKED_TALLY_MAX_RESOLUTION), one 64-bit word holds both: the weight below bit
+// PACKED_TALLY_PIXEL_SHIFT, the pixels above it. That tally is 8 bytes, so a 16-byte texel
+// holds two and zeroing the tallies writes half as much (abi::face_tally_bytes).
+#ifdef PACKED_TALLIES
+struct FaceTally {
+    uint64_t weight;
+};
+#else
 struct FaceTally {
     uint64_t weight;
     uint pixels;
     uint reserved;        // keeps the std430 stride at 16 bytes
 };
+#endif
 
 // Integer counters of one layer, written by reduce_pixels/reduce_faces, read by finalize.
 // The AABB is stored so that a zero-filled buffer means "empty": max + 1 and R − min.

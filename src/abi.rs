@@ -40,10 +40,8 @@ pub const BINDING_IDS: u32 = 10;
 pub const BINDING_ID_QUADS: u32 = 11;
 /// The pixel weights with rows padded like the id copy, as RGBA32UI (padding weighs 0).
 pub const BINDING_WEIGHT_QUADS: u32 = 12;
-/// The face tallies as RGBA32UI, one tally a texel.
+/// The face tallies as RGBA32UI: two packed tallies a texel, or one unpacked.
 pub const BINDING_TALLY_TEXELS: u32 = 13;
-/// The face tallies as R32UI, four words a tally (to test one word of each).
-pub const BINDING_TALLY_WORDS: u32 = 16;
 /// The face records as RGBA32UI, two texels a face.
 pub const BINDING_FACE_TEXELS: u32 = 14;
 /// The face planes as R32_SFLOAT.
@@ -124,6 +122,17 @@ pub fn layer_lane_band_rows(resolution: u32) -> u32 {
 /// 65,536).
 pub const LAYER_TEXEL_BAND_QUADS: u32 = 16384;
 
+/// Bytes of one face tally at `resolution`: the packed build's one 64-bit word up to
+/// [`PACKED_TALLY_MAX_RESOLUTION`], the unpacked [`FaceTally`] above it. Memory plans that do
+/// not know the resolution count the larger.
+pub fn face_tally_bytes(resolution: u32) -> u64 {
+    if resolution <= PACKED_TALLY_MAX_RESOLUTION {
+        size_of::<u64>() as u64
+    } else {
+        size_of::<FaceTally>() as u64
+    }
+}
+
 /// Pixels of one row of the linear id copy and of the padded weight table: the resolution
 /// rounded up to whole four-pixel texels.
 pub fn id_row_pixels(resolution: u32) -> u32 {
@@ -158,7 +167,6 @@ pub fn glsl_defines() -> Vec<(&'static str, String)> {
         ("BINDING_ID_QUADS", BINDING_ID_QUADS.to_string()),
         ("BINDING_WEIGHT_QUADS", BINDING_WEIGHT_QUADS.to_string()),
         ("BINDING_TALLY_TEXELS", BINDING_TALLY_TEXELS.to_string()),
-        ("BINDING_TALLY_WORDS", BINDING_TALLY_WORDS.to_string()),
         ("BINDING_FACE_TEXELS", BINDING_FACE_TEXELS.to_string()),
         ("BINDING_PLANE_TEXELS", BINDING_PLANE_TEXELS.to_string()),
         ("DESCRIPTOR_SET", DESCRIPTOR_SET.to_string()),
@@ -230,7 +238,8 @@ pub struct FaceRecord {
     pub area_fixed: u32,
 }
 
-/// GLSL `FaceTally` (the face-runs strategy's per-face pixel and weight counts).
+/// GLSL `FaceTally` as the unpacked build lays it out (the face-tally strategies' per-face pixel
+/// and weight counts); the packed build's is its `weight` alone (see [`face_tally_bytes`]).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Pod, Zeroable)]
 pub struct FaceTally {

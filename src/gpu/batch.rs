@@ -15,8 +15,8 @@ use super::resources::{Buffer, ImageAlias, LayeredImage, TexelView};
 use super::sync::Submission;
 use super::{GpuContext, GpuError};
 use crate::abi::{
-    id_row_pixels, DrawCommand, FaceRecord, FaceTally, JobRecord, LayerCounters, BINDING_FACE_TEXELS, BINDING_ID_QUADS,
-    BINDING_PLANE_TEXELS, BINDING_TALLY_TEXELS, BINDING_TALLY_WORDS, BINDING_WEIGHT_QUADS,
+    face_tally_bytes, id_row_pixels, DrawCommand, FaceRecord, FaceTally, JobRecord, LayerCounters, BINDING_FACE_TEXELS, BINDING_ID_QUADS,
+    BINDING_PLANE_TEXELS, BINDING_TALLY_TEXELS, BINDING_WEIGHT_QUADS,
 };
 use crate::attributes::pixel_weights;
 
@@ -587,7 +587,7 @@ impl BatchSlot {
         }
         // Face tallies share the visible bits' numbering: 32 slots per word.
         let tally_bytes = if limits.face_tallies && readback.reduces_on_gpu() {
-            visible_words.max(1) as u64 * 32 * std::mem::size_of::<FaceTally>() as u64
+            visible_words.max(1) as u64 * 32 * face_tally_bytes(resolution)
         } else {
             16
         };
@@ -637,7 +637,6 @@ impl BatchSlot {
                 (BINDING_ID_QUADS, ids_read.0, vk::Format::R32G32B32A32_UINT, 16, ids_read.1),
                 (BINDING_WEIGHT_QUADS, weight_quads, vk::Format::R32G32B32A32_UINT, 16, weight_quad_bytes),
                 (BINDING_TALLY_TEXELS, tally_buffer, vk::Format::R32G32B32A32_UINT, 16, tally_bytes),
-                (BINDING_TALLY_WORDS, tally_buffer, vk::Format::R32_UINT, 4, tally_bytes),
                 (BINDING_FACE_TEXELS, face_buffer, vk::Format::R32G32B32A32_UINT, 16, face_bytes),
                 (BINDING_PLANE_TEXELS, plane_buffer, vk::Format::R32_SFLOAT, 4, plane_bytes),
             ] {

@@ -9,7 +9,7 @@ use super::{GpuContext, GpuError, VkCall};
 use crate::abi::{
     ReducePush, VisibilityVertex, BINDING_COUNTERS, BINDING_FACES, BINDING_FACE_PLANES, BINDING_FACE_TALLIES,
     BINDING_FACE_TEXELS, BINDING_IDS, BINDING_ID_QUADS, BINDING_JOBS, BINDING_PIXEL_WEIGHTS, BINDING_PLANE_TEXELS,
-    BINDING_TALLY_TEXELS, BINDING_TALLY_WORDS, BINDING_THUMBNAILS, BINDING_VECTORS, BINDING_VISIBILITY,
+    BINDING_TALLY_TEXELS, BINDING_THUMBNAILS, BINDING_VECTORS, BINDING_VISIBILITY,
     BINDING_VISIBLE_BITS, BINDING_WEIGHT_QUADS,
 };
 
@@ -30,7 +30,7 @@ pub const SETS: usize = 2;
 pub const STORAGE_BUFFERS: u32 = 10;
 /// Uniform texel-buffer bindings of the analysis set (written only for layer-texels, the one
 /// strategy whose shaders use them).
-pub const TEXEL_BUFFERS: u32 = 6;
+pub const TEXEL_BUFFERS: u32 = 5;
 
 /// The one descriptor set every analysis pass binds (bindings from `glsl/thumbgal.glsl`), its
 /// pipeline layout, and the pool it comes from.
@@ -80,7 +80,6 @@ impl AnalysisBindings {
             texels(BINDING_ID_QUADS),
             texels(BINDING_WEIGHT_QUADS),
             texels(BINDING_TALLY_TEXELS),
-            texels(BINDING_TALLY_WORDS),
             texels(BINDING_FACE_TEXELS),
             texels(BINDING_PLANE_TEXELS),
         ];
