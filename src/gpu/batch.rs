@@ -15,8 +15,8 @@ use super::resources::{Buffer, ImageAlias, LayeredImage, TexelView};
 use super::sync::Submission;
 use super::{GpuContext, GpuError};
 use crate::abi::{
-    face_tally_bytes, id_row_pixels, DrawCommand, FaceRecord, FaceTally, JobRecord, LayerCounters, BINDING_FACE_TEXELS, BINDING_ID_QUADS,
-    BINDING_PLANE_TEXELS, BINDING_TALLY_TEXELS, BINDING_WEIGHT_QUADS,
+    face_tally_bytes, id_row_pixels, DrawCommand, FaceRecord, FaceTally, JobRecord, LayerCounters, BINDING_FACE_TEXELS,
+    BINDING_ID_QUADS, BINDING_PLANE_TEXELS, BINDING_TALLY_TEXELS, BINDING_WEIGHT_QUADS,
 };
 use crate::attributes::pixel_weights;
 
