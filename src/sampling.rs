@@ -369,14 +369,60 @@ impl SampleSource {
         }
     }
 
-    /// Derives and prepares the samples `indices` in parallel, in that order.
+    /// Derives and prepares the samples `indices` in parallel, in that order, on the
+    /// derivation threads (see [`derivation_pool`]).
     pub fn prepare(&self, indices: &[usize]) -> Result<Vec<PreparedMesh>, SampleError> {
-        indices
-            .par_iter()
-            .map(|&i| PreparedMesh::new(&self.model(i)?).map_err(|source| SampleError::Model { index: i, source }))
-            .collect()
+        let derive = || {
+            indices
+                .par_iter()
+                .map(|&i| PreparedMesh::new(&self.model(i)?).map_err(|source| SampleError::Model { index: i, source }))
+                .collect()
+        };
+        match derivation_pool() {
+            Some(pool) => pool.install(derive),
+            None => derive(),
+        }
     }
 }
+
+/// How much lower than the caller's the derivation threads' CPU priority is (Linux nice steps).
+pub const DERIVATION_NICE_STEPS: i32 = 10;
+
+/// The threads that derive and prepare samples: as many as rayon's default pool, at
+/// [`DERIVATION_NICE_STEPS`] below the caller's priority on Linux. While the device works on
+/// batch k, these threads derive batch k+1. On lavapipe the device is CPU threads as well, and
+/// at equal priority the prefetch took about half the cores from the batch in flight, so the
+/// batch's timestamps measured that sharing rather than its passes. Lower, the device's threads
+/// run when they are ready and the derivation takes every cycle they leave: the same work on the
+/// same cores, so samples/s does not change (BENCHMARKS §2, "Derivation at a lower priority").
+/// `None` if the pool cannot be built; the derivation then runs on the caller's pool.
+fn derivation_pool() -> Option<&'static rayon::ThreadPool> {
+    static POOL: std::sync::OnceLock<Option<rayon::ThreadPool>> = std::sync::OnceLock::new();
+    POOL.get_or_init(|| {
+        rayon::ThreadPoolBuilder::new()
+            .thread_name(|i| format!("derive-{i}"))
+            .start_handler(|_| lower_this_threads_priority())
+            .build()
+            .ok()
+    })
+    .as_ref()
+}
+
+/// Lowers the calling thread's CPU priority by [`DERIVATION_NICE_STEPS`] (to at most 19).
+#[cfg(target_os = "linux")]
+fn lower_this_threads_priority() {
+    // SAFETY: getpriority and setpriority only read their integer arguments. On Linux, nice is
+    // per thread and PRIO_PROCESS with id 0 names the calling thread alone, so no other thread
+    // changes. A failure leaves the thread where it was, which only shares cores as before.
+    unsafe {
+        let current = libc::getpriority(libc::PRIO_PROCESS, 0);
+        libc::setpriority(libc::PRIO_PROCESS, 0, (current + DERIVATION_NICE_STEPS).min(19));
+    }
+}
+
+/// Elsewhere the process shares one priority, and lowering it would slow the device's threads too.
+#[cfg(not(target_os = "linux"))]
+fn lower_this_threads_priority() {}
 
 /// Which path turns the samples' visibility layers into vectors.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
@@ -638,6 +684,21 @@ fn absorb(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[cfg(target_os = "linux")]
+    #[test]
+    fn derivation_threads_run_below_the_callers_priority() {
+        // SAFETY: getpriority only reads its arguments; PRIO_PROCESS 0 is the calling thread.
+        let nice = || unsafe { libc::getpriority(libc::PRIO_PROCESS, 0) };
+        let caller = nice();
+        let pool = derivation_pool().expect("the derivation pool builds");
+        let workers: Vec<i32> = pool.install(|| pool.broadcast(|_| nice()));
+        assert!(!workers.is_empty());
+        for worker in workers {
+            assert_eq!(worker, (caller + DERIVATION_NICE_STEPS).min(19), "caller at {caller}");
+        }
+        assert_eq!(nice(), caller, "the caller's own priority is unchanged");
+    }
 
     #[test]
     fn splitmix_matches_the_reference_stream() {
