@@ -386,7 +386,7 @@ impl SampleSource {
 }
 
 /// How much lower than the caller's the derivation threads' CPU priority is (Linux nice steps).
-pub const DERIVATION_NICE_STEPS: i32 = 10;
+const DERIVATION_NICE_STEPS: i32 = 10;
 
 /// The threads that derive and prepare samples: as many as rayon's default pool, at
 /// [`DERIVATION_NICE_STEPS`] below the caller's priority on Linux. While the device works on
@@ -692,7 +692,7 @@ mod tests {
         let nice = || unsafe { libc::getpriority(libc::PRIO_PROCESS, 0) };
         let caller = nice();
         let pool = derivation_pool().expect("the derivation pool builds");
-        let workers: Vec<i32> = pool.install(|| pool.broadcast(|_| nice()));
+        let workers: Vec<i32> = pool.broadcast(|_| nice());
         assert!(!workers.is_empty());
         for worker in workers {
             assert_eq!(worker, (caller + DERIVATION_NICE_STEPS).min(19), "caller at {caller}");
