@@ -13,7 +13,8 @@ use thumbgal::descriptors::{
     finalize_descriptors, reference_descriptor_counters, zernike_basis, Family, ShapeDescriptors,
 };
 use thumbgal::gpu::{
-    AttributeEngine, EngineConfig, GpuContext, GpuOptions, Job, MemoryModel, PreparedMesh, Readback, ReductionStrategy,
+    AttributeEngine, BatchOutput, EngineConfig, GpuContext, GpuOptions, Job, MemoryModel, PreparedMesh, Readback,
+    ReductionStrategy,
 };
 use thumbgal::model::{Model, Sphere, DEFAULT_COLOR};
 
@@ -80,6 +81,12 @@ fn random_boxes(rng: &mut ChaCha8Rng, count: usize) -> Model {
         model.append(&b);
     }
     model
+}
+
+/// The CPU reference's counters of layer `j` of a batch run at `resolution`.
+fn reference_of(out: &BatchOutput, j: usize, resolution: u32) -> LayerCounters {
+    let record = &out.jobs[j];
+    reference_counters(&out.visibility[j], resolution, record, &out.faces, &pixel_weights(resolution, record.focal_px))
 }
 
 /// `count` meshes of 1 to `max_boxes` − 1 random boxes each.
@@ -154,15 +161,9 @@ fn random_scenes_match(strategy: ReductionStrategy) {
             let in_place =
                 strategy.reads_texels() && gpu.ctx.info.kind == "cpu" && gpu_options().memory == MemoryModel::Native;
             assert_eq!(gpu.engine.reads_ids_in_place(), in_place, "{}: ids in place at {resolution}²", strategy.name());
-            for (j, record) in out.jobs.iter().enumerate() {
+            for j in 0..out.jobs.len() {
                 let what = format!("{}: round {round}, {resolution}², job {j}, {variant:?}", strategy.name());
-                let cpu = reference_counters(
-                    &out.visibility[j],
-                    resolution,
-                    record,
-                    &out.faces,
-                    &pixel_weights(resolution, record.focal_px),
-                );
+                let cpu = reference_of(&out, j, resolution);
                 assert!(cpu.object_pixels > 0, "{what}: the camera must see the model");
                 assert_counters_match(&out.counters[j], &cpu, &what);
                 // The finalize pass against the same formulas on the CPU, from the GPU counters…
@@ -222,9 +223,7 @@ fn pixel_boxes_hold_every_object_pixel() {
                     "{what}: pixel {x},{y} outside the box {x0},{y0}..{x1},{y1}"
                 );
             }
-            let weights = pixel_weights(resolution, record.focal_px);
-            let cpu = reference_counters(&out.visibility[j], resolution, record, &out.faces, &weights);
-            assert_counters_match(&out.counters[j], &cpu, &what);
+            assert_counters_match(&out.counters[j], &reference_of(&out, j, resolution), &what);
         }
     }
     assert!(partial > 0 && whole > 0, "boxes smaller than the layer ({partial}) and whole layers ({whole})");
@@ -250,8 +249,7 @@ fn tallies_match_the_reference_on_both_sides_of_the_packing_limit() {
                     .run_batch(&[&mesh], std::slice::from_ref(job), resolution, Variant::Cluster, Readback::Everything)
                     .expect("batch");
                 let what = format!("{}: {resolution}², job {j}", strategy.name());
-                let weights = pixel_weights(resolution, out.jobs[0].focal_px);
-                let cpu = reference_counters(&out.visibility[0], resolution, &out.jobs[0], &out.faces, &weights);
+                let cpu = reference_of(&out, 0, resolution);
                 assert!(cpu.object_pixels > 0, "{what}: the camera must see the model");
                 assert_counters_match(&out.counters[0], &cpu, &what);
             }
@@ -499,9 +497,8 @@ fn every_strategy_gives_the_reference_counters_at_this_subgroup_size() {
         for resolution in [48u32, 71] {
             let out =
                 gpu.engine.run_batch(&refs, &jobs, resolution, Variant::Cluster, Readback::Everything).expect("batch");
-            for (j, record) in out.jobs.iter().enumerate() {
-                let weights = pixel_weights(resolution, record.focal_px);
-                let cpu = reference_counters(&out.visibility[j], resolution, record, &out.faces, &weights);
+            for j in 0..out.jobs.len() {
+                let cpu = reference_of(&out, j, resolution);
                 let what = format!("{} at {subgroup} lanes, {resolution}², job {j}", strategy.name());
                 assert_counters_match(&out.counters[j], &cpu, &what);
             }
@@ -548,10 +545,9 @@ fn descriptor_pass_matches_the_cpu_reference() {
                 gpu.engine.run_batch(&refs, &jobs, resolution, Variant::Cluster, Readback::Everything).expect("batch");
             assert_eq!(out.descriptors.len(), jobs.len());
             assert_eq!(out.descriptor_counters.len(), jobs.len());
-            for (j, record) in out.jobs.iter().enumerate() {
+            for j in 0..out.jobs.len() {
                 let what = format!("{} with {}, {resolution}², {lanes} lanes, job {j}", set.name(), strategy.name());
-                let weights = pixel_weights(resolution, record.focal_px);
-                let counters = reference_counters(&out.visibility[j], resolution, record, &out.faces, &weights);
+                let counters = reference_of(&out, j, resolution);
                 let cpu =
                     reference_descriptor_counters(&out.visibility[j], resolution, &counters, &out.faces, &basis, set);
                 assert!(counters.object_pixels > 0, "{what}: the camera must see the model");

@@ -135,13 +135,10 @@ pub fn pixel_box(job: &Job, resolution: u32, bounds: &Aabb) -> [u32; 4] {
             pick(2, bounds.min.y, bounds.max.y),
             pick(4, bounds.min.z, bounds.max.z),
         );
-        let clip = view_proj * corner.extend(1.0);
         // Behind or at the eye, or out of f32's range: no bound from this corner.
-        if !clip.is_finite() || clip.w <= 0.0 {
+        let Some(pixel) = layer_position(view_proj, corner, resolution) else {
             return full;
-        }
-        // Viewport transform: NDC [-1, 1] → [0, R] on both axes (clip space is y down).
-        let pixel = (Vec2::new(clip.x, clip.y) / clip.w + 1.0) * (0.5 * r);
+        };
         lo = lo.min(pixel);
         hi = hi.max(pixel);
     }
@@ -152,6 +149,13 @@ pub fn pixel_box(job: &Job, resolution: u32, bounds: &Aabb) -> [u32; 4] {
     let low = |v: f32| (v.floor() - 1.0).clamp(0.0, r) as u32;
     let high = |v: f32| (v.ceil() + 1.0).clamp(0.0, r) as u32;
     [low(lo.x), low(lo.y), high(hi.x), high(hi.y)]
+}
+
+/// Where the visibility pass puts world point `p` in an R×R layer, in pixels (clip space is
+/// y down, NDC [-1, 1] → [0, R] on both axes); `None` at or behind the eye, or out of f32's range.
+fn layer_position(view_proj: Mat4, p: Vec3, resolution: u32) -> Option<Vec2> {
+    let clip = view_proj * p.extend(1.0);
+    (clip.is_finite() && clip.w > 0.0).then(|| (Vec2::new(clip.x, clip.y) / clip.w + 1.0) * (0.5 * resolution as f32))
 }
 
 /// The meshes a chunk of jobs uses, and the jobs renumbered to index into that subset.
@@ -180,10 +184,9 @@ pub fn compact_meshes<'a>(meshes: &[&'a PreparedMesh], jobs: &[Job]) -> (Vec<&'a
 mod tests {
     use super::*;
 
-    /// The pixel (x, y) whose centre is nearest to where `view_proj` puts `p` at `resolution`².
+    /// The pixel (x, y) that holds where `view_proj` puts `p` at `resolution`².
     fn pixel_of(view_proj: Mat4, p: Vec3, resolution: u32) -> (u32, u32) {
-        let clip = view_proj * p.extend(1.0);
-        let px = (Vec2::new(clip.x, clip.y) / clip.w + 1.0) * (0.5 * resolution as f32);
+        let px = layer_position(view_proj, p, resolution).expect("in front of the eye");
         (px.x.floor() as u32, px.y.floor() as u32)
     }
 
