@@ -23,7 +23,7 @@ use crate::descriptors::{reference_descriptor_vectors, ShapeDescriptors};
 use crate::gpu::{
     compact_meshes, AttributeEngine, BatchOutput, BatchTicket, GpuError, Job, PassTimings, PreparedMesh, Readback,
 };
-use crate::grammar::{GrammarError, Limits, ParamKind, ParamValues, RuleSet, StartShape, Value};
+use crate::grammar::{uniform_between, GrammarError, Limits, ParamKind, ParamValues, RuleSet, StartShape, Value};
 use crate::model::gltf::{load_with_extras, GltfError};
 use crate::model::Model;
 
@@ -198,9 +198,12 @@ impl SampleSource {
                 let Some(current) = base.values.get(&p.name) else { continue };
                 let v = match (&p.kind, current) {
                     (ParamKind::Numeric { min, max, integer }, Value::Num(x)) => {
-                        let reach = spread * (max - min);
+                        // A range wider than the largest float has an infinite width: its
+                        // reach is taken end by end, so a spread of 0 reaches 0, not 0·∞.
+                        let width = max - min;
+                        let reach = if width.is_finite() { spread * width } else { spread * max - spread * min };
                         let (lo, hi) = ((x - reach).max(*min), (x + reach).min(*max));
-                        let drawn = if hi > lo { rng.gen_range(lo..=hi) } else { lo };
+                        let drawn = uniform_between(&mut rng, lo, hi);
                         Value::Num(if *integer { drawn.round().clamp(*min, *max) } else { drawn })
                     }
                     (ParamKind::Enum { values: choices }, _) if !choices.is_empty() && rng.gen_bool(spread) => {

@@ -760,7 +760,7 @@ fn mangled_rule_files_never_panic() {
         }
         let src = String::from_utf8_lossy(&b);
         if let Ok(r) = RuleSet::parse(&src, "m.cga", Path::new(".")) {
-            let limits = Limits { max_depth: 64, max_shapes: 20_000, max_faces: 50_000 };
+            let limits = Limits { max_depth: 64, max_shapes: 20_000, max_faces: 50_000, ..Limits::default() };
             let _ = r.derive(&r.default_values(), r.start_shapes()[0], 0, &limits);
         }
     }

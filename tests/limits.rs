@@ -183,3 +183,133 @@ fn a_string_that_keeps_doubling_stops_at_the_string_limit() {
     let e = derive(&parse(src).expect("parses")).expect_err("too long").to_string();
     assert!(e.contains("above the limit of 16777216") && e.contains("replace(s"), "{e}");
 }
+
+/// The face count of the default model under `limits` (a count, so a failed `expect_err` does
+/// not print a model).
+fn derive_with(rules: &RuleSet, limits: &Limits) -> Result<usize, GrammarError> {
+    rules.derive(&rules.default_values(), rules.start_shapes()[0], 0, limits).map(|m| m.faces.len())
+}
+
+#[test]
+fn arrays_kept_by_pending_shapes_stop_at_the_value_budget() {
+    // Issue 23: each pending sibling kept its own million-item array, and the derivation aborted
+    // at 3.7 GB. The budget counts the bytes alive and stops it where they cross the limit, at
+    // the default limit and at a small one alike.
+    let src = "Lot --> A([0:999999])\nA(a) --> A(a + 1) A(a + 1)\n";
+    let rules = parse(src).expect("parses");
+    for limits in [Limits::default(), Limits { max_value_bytes: 64 << 20, ..Limits::default() }] {
+        let e = derive_with(&rules, &limits).expect_err("over budget").to_string();
+        let budget = format!("above its budget of {} bytes", limits.max_value_bytes);
+        assert!(e.starts_with("hostile.cga:2:") && e.contains(&budget) && e.contains("max_value_bytes"), "{e}");
+    }
+    // The same array shared by every shape counts once: 2^12 leaves hold it and derive.
+    let shared = "Lot --> A([0:999999], 12)\nA(a, n) --> case n > 0 : A(a, n - 1) A(a, n - 1) else : X\n";
+    let model = derive(&parse(shared).expect("parses")).expect("one array alive");
+    assert_eq!(model.faces.len(), 1 << 12);
+}
+
+#[test]
+fn values_made_by_declarations_stop_at_the_value_budget_when_the_file_loads() {
+    // 100 constants of 15 MiB each: every one within the string limit, 1.5 GB together.
+    let decls: String = (0..100).map(|i| format!("const s{i} = big + \"{i}\"\n")).collect();
+    let src =
+        format!("const big = replace(\"{}\", \"x\", \"yyyyyyyyyyyyyyyy\")\n{decls}Lot --> X\n", "x".repeat(15 << 16));
+    let e = parse(&src).expect_err("over budget").to_string();
+    assert!(e.contains("above its budget of 1073741824 bytes"), "{}", &e[..e.len().min(600)]);
+}
+
+#[test]
+fn repeated_costly_work_stops_at_the_work_budget() {
+    // Issue 23: 100,000 shapes that each build a million-item array would run for 1.5 hours. The
+    // work budget ends it with a located error; a small budget shows it without the wait.
+    let src = "Lot --> split(x) { ~0.0001 : A }*\nA --> B(size([0:999999]))\nB(n) --> X\n";
+    let rules = parse(src).expect("parses");
+    let limits = Limits { max_work: 20_000_000, ..Limits::default() };
+    let e = derive_with(&rules, &limits).expect_err("over budget").to_string();
+    assert!(e.starts_with("hostile.cga:2:") && e.contains("work budget of 20000000 units"), "{e}");
+    // Operations pay per vertex: splitting a big mass over and over runs out too.
+    let src = "Lot --> extrude(10) split(y) { ~0.001 : A }*\nA --> comp(f) { all : B }\n";
+    let limits = Limits { max_work: 50_000, ..Limits::default() };
+    let e = derive_with(&parse(src).expect("parses"), &limits).expect_err("over budget").to_string();
+    assert!(e.contains("work budget of 50000 units"), "{e}");
+    // The shipped rule sets' default models spend under 1 % of the default work budget.
+    for entry in std::fs::read_dir("rules").expect("rules/") {
+        let path = entry.expect("entry").path();
+        if path.extension().is_none_or(|e| e != "cga") {
+            continue;
+        }
+        let rules = RuleSet::load(&path).expect("loads");
+        let limits = Limits::default();
+        let (_, trace) = rules
+            .derive_traced(&rules.default_values(), rules.start_shapes()[0], 0, &limits)
+            .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        assert!(trace.work < limits.max_work / 100, "{}: {} units", path.display(), trace.work);
+    }
+}
+
+#[test]
+fn a_range_wider_than_the_largest_float_samples_within_it() {
+    // Issue 23: `@Range(-1e308, 1e308)` panicked in the sampler ("range overflow").
+    let src = "@Range(-1e308, 1e308)\nattr w = 0\n@Range(-1e308, 1e308)\nattr n = 0\nLot --> X\n";
+    let rules = parse(src).expect("parses");
+    let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(7);
+    for _ in 0..1000 {
+        let values = rules.sample_values(&mut rng);
+        let thumbgal::grammar::Value::Num(w) = values["w"] else { panic!("a number") };
+        assert!(w.is_finite() && (-1e308..=1e308).contains(&w), "{w}");
+    }
+    for spread in [0.0, 0.5, 1.0] {
+        let base =
+            thumbgal::sampling::SampleSpec { values: rules.default_values(), start: rules.start_shapes()[0], seed: 1 };
+        let source = thumbgal::sampling::SampleSource::around(
+            std::sync::Arc::new(parse(src).expect("parses")),
+            &base,
+            spread,
+            50,
+            3,
+            &[],
+        )
+        .expect("samples");
+        let thumbgal::sampling::SampleSource::Rules { specs, .. } = source else { panic!("rules") };
+        for s in &specs {
+            let thumbgal::grammar::Value::Num(w) = s.values["w"] else { panic!("a number") };
+            assert!(w.is_finite() && (-1e308..=1e308).contains(&w), "spread {spread}: {w}");
+            if spread == 0.0 {
+                assert_eq!(w, 0.0, "spread 0 keeps the base value");
+            }
+        }
+    }
+}
+
+#[test]
+fn fifty_thousand_attributes_load_and_derive() {
+    // Issue 23: each parameter value was checked with a linear search of the declarations, so a
+    // derivation was quadratic in them (4 s at 50,000). The lookup is by name now; BENCHMARKS.md
+    // has the times. This checks the values are still matched to the right declarations.
+    let decls: String = (0..50_000).map(|i| format!("attr a{i} = {i}\n")).collect();
+    let rules = parse(&format!("{decls}Lot --> extrude(a49999 / 10000) X\n")).expect("parses");
+    let mut values = rules.default_values();
+    rules.set_param(&mut values, "a49999", "20000").expect("an attribute");
+    let model = rules.derive(&values, rules.start_shapes()[0], 0, &Limits::default()).expect("derives");
+    assert!((model.aabb().max.y - 2.0).abs() < 1e-5, "{:?}", model.aabb());
+    values.insert("nope".into(), thumbgal::grammar::Value::Num(1.0));
+    let e = rules.derive(&values, rules.start_shapes()[0], 0, &Limits::default()).expect_err("unknown");
+    assert!(e.to_string().contains("unknown parameter `nope`"), "{e}");
+}
+
+#[test]
+fn diagnostics_show_terminal_controls_instead_of_sending_them() {
+    // Issue 23: a rule file's escape sequences (clear screen, set title) were echoed raw.
+    let src = "Lot --> extrude(10) \u{1b}[2J\u{1b}]0;owned\u{7}X(\n";
+    let e = parse(src).expect_err("syntax error").to_string();
+    assert!(!e.chars().any(|c| c.is_control() && c != '\n'), "{e:?}");
+    assert!(e.contains('\u{241b}'), "ESC shows as its control picture: {e}");
+    // The caret still points under the same character of the excerpt.
+    let src = "Lot --> \u{1b}\u{1b}\u{1b} extrude(1) X\n";
+    let e = parse(src).expect_err("syntax error").to_string();
+    let lines: Vec<&str> = e.lines().collect();
+    let source = lines.iter().position(|l| l.contains("extrude")).expect("excerpt");
+    let at = lines[source].chars().position(|c| c == '\u{241b}').expect("picture");
+    let caret = lines[source + 1].chars().position(|c| c == '^').expect("caret");
+    assert_eq!(at, caret, "{e}");
+}

@@ -26,7 +26,7 @@ fuzz_target!(|data: &[u8]| {
         }
     }
     // Small limits keep each input fast; the limits themselves are what is exercised.
-    let limits = Limits { max_depth: 48, max_shapes: 20_000, max_faces: 50_000 };
+    let limits = Limits { max_depth: 48, max_shapes: 20_000, max_faces: 50_000, max_work: 20_000_000, max_value_bytes: 256 << 20 };
     if let Ok(model) = rules.derive(&values, start, seed, &limits) {
         // What the renderer relies on must hold, or be reported by validate.
         if model.validate().is_ok() {

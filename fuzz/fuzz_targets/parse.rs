@@ -11,7 +11,7 @@ fuzz_target!(|data: &[u8]| {
     match RuleSet::parse(src, "fuzz.cga", Path::new(".")) {
         Ok(rules) => {
             // Small limits keep each input fast; the limits themselves are what is exercised.
-            let limits = Limits { max_depth: 48, max_shapes: 20_000, max_faces: 50_000 };
+            let limits = Limits { max_depth: 48, max_shapes: 20_000, max_faces: 50_000, max_work: 20_000_000, max_value_bytes: 256 << 20 };
             let _ = rules.derive(&rules.default_values(), rules.start_shapes()[0], 1, &limits);
         }
         Err(e) => {

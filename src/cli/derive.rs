@@ -58,6 +58,7 @@ pub fn run(args: &DeriveArgs) -> anyhow::Result<()> {
         stats["reports"] = trace.report_summary();
         stats["prints"] = json!(trace.prints);
         stats["attributes"] = trace.attributes.iter().map(|(k, v)| (k.clone(), json!(v))).collect();
+        stats["work_units"] = json!(trace.work);
     }
     if let Some(out) = &args.output {
         let extras = json!({

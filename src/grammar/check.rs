@@ -77,7 +77,8 @@ pub fn check(file: &mut File, diags: &mut Vec<Diag>, start: StartChoice) -> Opti
     let file_warnings = std::cell::RefCell::new(Vec::new());
     let warn = |m: String| file_warnings.borrow_mut().push(m);
     let files = eval::Files { workspace: choice.workspace, dir: &units[0].dir, warn: &warn };
-    let lazy = eval::LazyDecls::new(&file.decls, &file.funcs, &vars, &calls, files, values, |_| false);
+    let budget = super::budget::Budget::new(&super::Limits::default());
+    let lazy = eval::LazyDecls::new(&file.decls, &file.funcs, &vars, &calls, &budget, files, values, |_| false);
     for &i in &order {
         if decls_ok[i] {
             if let Err(e) = lazy.force(i, &mut rng) {

@@ -2,6 +2,7 @@
 //! limit, not the thread's stack, bounds a derivation) and emits terminal shapes into a Model.
 
 use super::ast::*;
+use super::budget::{self, Budget};
 use super::diag::Diag;
 use super::eval::{self, parse_hex, Env, ShapeVars};
 use super::geom::{self, fit, Geometry, Scope};
@@ -76,6 +77,8 @@ struct Task<'r> {
     span: Span,
     /// Rule whose body contained that successor.
     caller: usize,
+    /// Bytes the budget counts for this task while it is pending (`budget::task_bytes`).
+    held: usize,
 }
 
 /// What `initialShape.*` and `seedian` read.
@@ -90,6 +93,7 @@ struct Interp<'a> {
     rs: &'a RuleSet,
     initial: Initial<'a>,
     limits: &'a Limits,
+    budget: Budget,
     model: Model,
     shapes: usize,
     stack: Vec<Task<'a>>,
@@ -129,11 +133,13 @@ pub fn run(
     // Constants follow the actual attribute values: evaluated per derivation, in dependency order
     // (a constant read before its turn, through a cycle, is evaluated where it is read).
     let calls = std::cell::Cell::new(0);
+    let budget = Budget::new(limits);
     let vars = super::check::start_vars(&start_geom, start);
     let file = &rs.file;
     let warn = |m: String| rs.warn(m);
     let files = eval::Files { workspace: &rs.workspace, dir: &file.units[0].dir, warn: &warn };
-    let lazy = eval::LazyDecls::new(&file.decls, &file.funcs, &vars, &calls, files, decls, |i| !file.decls[i].is_const);
+    let is_attr = |i: usize| !file.decls[i].is_const;
+    let lazy = eval::LazyDecls::new(&file.decls, &file.funcs, &vars, &calls, &budget, files, decls, is_attr);
     for &i in &rs.order {
         lazy.force(i, &mut root_rng)
             .map_err(|diag| RuntimeError { diag, rule: format!("const {}", file.decls[i].name) })?;
@@ -158,18 +164,17 @@ pub fn run(
         attrs: Rc::new(decls),
         instance: None,
     };
-    let mut it =
-        Interp { rs, initial, limits, model: Model::new(), shapes: 1, stack: Vec::new(), trace, start: start_shape };
+    let model = Model::new();
+    let mut it = Interp { rs, initial, limits, budget, model, shapes: 1, stack: Vec::new(), trace, start: start_shape };
     let start_rule = rs.start_rule;
-    it.stack.push(Task {
-        shape,
-        target: Target2::Rule(start_rule, Vec::new()),
-        depth: 1,
-        span: rs.file.rules[start_rule].span.clone(),
-        caller: start_rule,
-    });
+    let span = rs.file.rules[start_rule].span.clone();
+    it.push_task(shape, Target2::Rule(start_rule, Vec::new()), 1, span, start_rule)?;
     while let Some(task) = it.stack.pop() {
+        it.budget.pop_pending(task.held);
         it.task(task)?;
+    }
+    if let Some(trace) = &mut it.trace {
+        trace.work = it.budget.work();
     }
     Ok((it.model, it.trace))
 }
@@ -242,6 +247,18 @@ impl<'a> Interp<'a> {
                 .note("a split or rule creates shapes without bound"),
             ));
         }
+        Ok(())
+    }
+
+    /// Queues a rule or terminal on `shape`, counting what the pending task holds.
+    fn push_task(&mut self, shape: Shape<'a>, target: Target2, depth: usize, span: Span, caller: usize) -> R<()> {
+        let args = match &target {
+            Target2::Rule(_, args) => args.as_slice(),
+            Target2::Terminal(_) => &[],
+        };
+        let held = budget::task_bytes(std::mem::size_of::<Task>(), args);
+        self.budget.push_pending(held).map_err(|x| self.err(caller, x.at(&span)))?;
+        self.stack.push(Task { shape, target, depth, span, caller, held });
         Ok(())
     }
 
@@ -358,6 +375,7 @@ impl<'a> Interp<'a> {
             params: frame.params,
             shape: &vars,
             calls: &calls,
+            budget: &self.budget,
             files: eval::Files {
                 workspace: &self.rs.workspace,
                 dir: &self.rs.file.units[self.rs.file.rules[frame.rule].unit].dir,
@@ -398,6 +416,7 @@ impl<'a> Interp<'a> {
     /// under the rule's name.
     fn part(&mut self, seq: &'a Seq, mut shape: Shape<'a>, frame: &Frame, span: &Span) -> R<()> {
         self.count_shape(frame.rule, span)?;
+        self.budget.made_geometry(&shape.geom).map_err(|x| self.err(frame.rule, x.at(span)))?;
         let parent = shape.scope;
         if !self.seq(seq, &mut shape, frame, &parent)? {
             let name = &self.rs.file.rules[frame.rule].name;
@@ -435,15 +454,16 @@ impl<'a> Interp<'a> {
                         }
                         Target::Terminal | Target::Unresolved => Target2::Terminal(name.clone()),
                     };
-                    self.stack.push(Task {
-                        shape: child,
-                        target,
-                        depth: frame.depth + 1,
-                        span: item.span.clone(),
-                        caller: frame.rule,
-                    });
+                    self.push_task(child, target, frame.depth + 1, item.span.clone(), frame.rule)?;
                 }
-                ItemKind::Op(op) => produced |= self.op(op, &item.span, shape, frame, parent)?,
+                ItemKind::Op(op) => {
+                    // An operation costs one unit and one per vertex it works on.
+                    let vertices: usize = shape.geom.polys.iter().map(Vec::len).sum();
+                    let over = |me: &Self, x: budget::Exceeded| me.err(frame.rule, x.at(&item.span));
+                    self.budget.spend(1 + vertices as u64).map_err(|x| over(self, x))?;
+                    produced |= self.op(op, &item.span, shape, frame, parent)?;
+                    self.budget.made_geometry(&shape.geom).map_err(|x| over(self, x))?;
+                }
             }
         }
         Ok(produced)
@@ -892,6 +912,7 @@ impl<'a> Interp<'a> {
                             ));
                         }
                         Rc::make_mut(&mut shape.attrs)[*i] = v;
+                        self.budget.made_attrs(&shape.attrs).map_err(|x| self.err(frame.rule, x.at(span)))?;
                     }
                     SetTarget::Attr(name, _) => return Err(fail(self, format!("`set` of unknown attribute `{name}`"))),
                     SetTarget::ColorChannel(k) => match v {

@@ -81,6 +81,52 @@ fn excerpt_text(src: &str, start: usize, end: usize) -> (std::borrow::Cow<'_, st
     (std::borrow::Cow::Owned(text), offset + (start - from), offset + (span_end - from))
 }
 
+/// The visible stand-in for a control character that would act on a terminal (an escape
+/// sequence, a bell, a carriage return that overwrites the line), or `None` for text that may
+/// be printed as it is. C0 controls and DEL show as their Unicode control pictures (ESC as
+/// `␛`), C1 controls as `�`.
+fn stand_in(c: char) -> Option<char> {
+    match c {
+        '\n' | '\t' => None,
+        '\u{0}'..='\u{1f}' => char::from_u32(0x2400 + c as u32),
+        '\u{7f}' => Some('\u{2421}'),
+        '\u{80}'..='\u{9f}' => Some('\u{fffd}'),
+        _ => None,
+    }
+}
+
+/// `text` with every control character that would act on a terminal replaced by its visible
+/// stand-in: rule files, names and messages are the user's input, and a diagnostic must not
+/// clear the screen or set the window title when it is printed.
+pub fn printable(text: &str) -> std::borrow::Cow<'_, str> {
+    if !text.chars().any(|c| stand_in(c).is_some()) {
+        return std::borrow::Cow::Borrowed(text);
+    }
+    std::borrow::Cow::Owned(text.chars().map(|c| stand_in(c).unwrap_or(c)).collect())
+}
+
+/// As [`printable`], with the byte offsets `start..end` of `text` moved to the same characters
+/// of the result (a stand-in may be longer than what it replaces).
+fn printable_span(text: &str, start: usize, end: usize) -> (std::borrow::Cow<'_, str>, usize, usize) {
+    if !text.chars().any(|c| stand_in(c).is_some()) {
+        return (std::borrow::Cow::Borrowed(text), start, end);
+    }
+    let mut out = String::with_capacity(text.len() + 16);
+    let (mut new_start, mut new_end) = (None, None);
+    for (i, c) in text.char_indices() {
+        if i >= start && new_start.is_none() {
+            new_start = Some(out.len());
+        }
+        if i >= end && new_end.is_none() {
+            new_end = Some(out.len());
+        }
+        out.push(stand_in(c).unwrap_or(c));
+    }
+    let new_start = new_start.unwrap_or(out.len());
+    let new_end = new_end.unwrap_or(out.len());
+    (std::borrow::Cow::Owned(out), new_start, new_end)
+}
+
 fn floor_char_boundary(s: &str, mut i: usize) -> usize {
     while !s.is_char_boundary(i) {
         i -= 1;
@@ -135,19 +181,21 @@ pub fn render(sources: &Sources, diags: &[Diag]) -> String {
     let mut out = String::new();
     for d in diags {
         let loc = locate(sources, d);
-        out.push_str(&format!("{}:{}:{}: error: {}\n", loc.file, loc.line, loc.column, d.message));
+        let message = printable(&d.message);
+        out.push_str(&format!("{}:{}:{}: error: {message}\n", printable(&loc.file), loc.line, loc.column));
         let (f, at) = sources.file_at(d.span.start);
         let src = &f.text;
         let start = floor_char_boundary(src, at.min(src.len()));
         let end = floor_char_boundary(src, (d.span.end - f.base.min(d.span.end)).clamp(start, src.len()));
         let (text, start, end) = excerpt_text(src, start, end);
+        let (text, start, end) = printable_span(&text, start, end);
         let files = SimpleFile::new(&f.name, text.as_ref());
         let mut label = Label::primary((), start..end);
         if let Some(e) = &d.expected {
-            label = label.with_message(e.clone());
+            label = label.with_message(printable(e));
         }
-        let diagnostic =
-            Diagnostic::error().with_message(&d.message).with_labels(vec![label]).with_notes(d.notes.clone());
+        let notes = d.notes.iter().map(|n| printable(n).into_owned()).collect();
+        let diagnostic = Diagnostic::error().with_message(message).with_labels(vec![label]).with_notes(notes);
         let mut buf = NoColor::new(Vec::new());
         if term::emit(&mut buf, &config, &files, &diagnostic).is_ok() {
             // codespan repeats the header as `error: message` and ` --> file:line:column`; the
@@ -156,7 +204,7 @@ pub fn render(sources: &Sources, diags: &[Diag]) -> String {
             let excerpt = rendered.split_once("-->").and_then(|(_, rest)| rest.split_once('\n')).map_or("", |(_, e)| e);
             out.push_str(excerpt);
         } else if let Some(e) = &d.expected {
-            out.push_str(&format!("  {e}\n"));
+            out.push_str(&format!("  {}\n", printable(e)));
         }
     }
     while out.ends_with('\n') {

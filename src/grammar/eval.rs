@@ -5,6 +5,7 @@ use super::ast::{
     ArrayItem, AttrDecl, BinOp, Builtin, Callee, CompFnKind, CompFnPart, CompSel, Expr, ExprKind, Func, FuncDecl, Lit,
     UnOp, Var,
 };
+use super::budget::Budget;
 use super::diag::Diag;
 use super::geom::{newell, Geometry, Scope};
 use super::ops;
@@ -68,6 +69,8 @@ pub struct Env<'a> {
     pub shape: &'a ShapeVars<'a>,
     /// Current depth of user-function calls.
     pub calls: &'a Cell<usize>,
+    /// The work and the bytes of values this evaluation may spend.
+    pub budget: &'a Budget,
     /// Where the file functions (`readStringTable`, `fileSearch`, ...) look: the workspace and
     /// the folder of the rule file being evaluated.
     pub files: Files<'a>,
@@ -105,6 +108,7 @@ pub struct LazyDecls<'a> {
     funcs: &'a [FuncDecl],
     shape: &'a ShapeVars<'a>,
     calls: &'a Cell<usize>,
+    budget: &'a Budget,
     files: Files<'a>,
     values: RefCell<Vec<Value>>,
     state: RefCell<Vec<DeclState>>,
@@ -117,12 +121,14 @@ impl<'a> LazyDecls<'a> {
         funcs: &'a [FuncDecl],
         shape: &'a ShapeVars<'a>,
         calls: &'a Cell<usize>,
+        budget: &'a Budget,
         files: Files<'a>,
         values: Vec<Value>,
         ready: impl Fn(usize) -> bool,
     ) -> Self {
         let state = (0..decls.len()).map(|i| if ready(i) { DeclState::Ready } else { DeclState::Pending }).collect();
-        LazyDecls { decls, funcs, shape, calls, files, values: RefCell::new(values), state: RefCell::new(state) }
+        let (values, state) = (RefCell::new(values), RefCell::new(state));
+        LazyDecls { decls, funcs, shape, calls, budget, files, values, state }
     }
 
     /// Evaluates declaration `i` unless it already has its value.
@@ -137,6 +143,7 @@ impl<'a> LazyDecls<'a> {
             params: &[],
             shape: self.shape,
             calls: self.calls,
+            budget: self.budget,
             files: self.files,
         };
         match eval(&self.decls[i].value, &env, rng) {
@@ -216,7 +223,16 @@ fn type_error(e: &Expr, want: &str, got: &Value) -> Diag {
         .expected(format!("{article} {want}"))
 }
 
+/// The value of `e`, paid for: one work unit for the expression, and what a value it makes
+/// costs (`Budget::made`).
 pub fn eval(e: &Expr, env: &Env, rng: &mut Rng) -> Result<Value, Diag> {
+    env.budget.spend(1).map_err(|x| x.at(&e.span))?;
+    let v = eval_expr(e, env, rng)?;
+    env.budget.made(&v).map_err(|x| x.at(&e.span))?;
+    Ok(v)
+}
+
+fn eval_expr(e: &Expr, env: &Env, rng: &mut Rng) -> Result<Value, Diag> {
     match &e.kind {
         ExprKind::Lit(l) => Ok(lit_value(l)),
         ExprKind::Unsupported(message) => Err(Diag::new(message.clone(), e.span.clone())),

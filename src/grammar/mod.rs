@@ -5,6 +5,7 @@
 //! derivation is a pure function of (rules, parameter values, start shape, seed).
 
 mod ast;
+mod budget;
 mod check;
 mod derive;
 mod diag;
@@ -261,18 +262,29 @@ impl FromStr for StartShape {
 /// file, a few dozen bytes per input byte, so the limit keeps a rule file's memory bounded.
 pub const MAX_RULE_FILE_BYTES: u64 = 8 << 20;
 
-/// Limits that stop runaway derivations: depth, shapes and faces (rules/README.md,
-/// "Determinism and limits").
+/// Limits that stop runaway derivations: depth, shapes, faces, work and bytes of values alive
+/// (rules/README.md, "Determinism and limits"; docs/limits.md).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Limits {
     pub max_depth: usize,
     pub max_shapes: usize,
     pub max_faces: usize,
+    /// Work units of one derivation (see `budget`): expressions evaluated, elements and bytes of
+    /// large values made, vertices operations work on.
+    pub max_work: u64,
+    /// Bytes of strings, arrays, attribute tables and geometry one derivation holds alive at once.
+    pub max_value_bytes: usize,
 }
 
 impl Default for Limits {
     fn default() -> Self {
-        Limits { max_depth: 256, max_shapes: 1_000_000, max_faces: 4_000_000 }
+        Limits {
+            max_depth: 256,
+            max_shapes: 1_000_000,
+            max_faces: 4_000_000,
+            max_work: 1 << 28,
+            max_value_bytes: 1 << 30,
+        }
     }
 }
 
@@ -338,6 +350,8 @@ pub struct Trace {
     pub prints: Vec<String>,
     pub reports: Vec<(String, Value)>,
     pub attributes: Vec<(String, Value)>,
+    /// Work units the derivation spent, of its budget `Limits::max_work`.
+    pub work: u64,
 }
 
 impl Trace {
@@ -410,6 +424,9 @@ pub struct RuleSet {
     defaults: Vec<Value>,
     /// Declarations in dependency order (constants are evaluated in it).
     order: Vec<usize>,
+    /// Declaration index of each attribute (not constant) by name: parameter values are
+    /// checked per derivation, and a file may have tens of thousands of attributes.
+    attr_index: HashMap<String, usize>,
     start_rule: usize,
     assets: AssetCache,
     /// Warnings raised while deriving (a missing asset), each once.
@@ -485,10 +502,13 @@ impl RuleSet {
             Some(c) if diags.is_empty() => {
                 let located = c.warnings.iter().map(|d| {
                     let loc = diag::locate(&sources, d);
-                    format!("{}:{}:{}: warning: {}", loc.file, loc.line, loc.column, d.message)
+                    let message = diag::printable(&d.message);
+                    format!("{}:{}:{}: warning: {message}", diag::printable(&loc.file), loc.line, loc.column)
                 });
-                let plain = c.file_warnings.iter().map(|m| format!("{file_name}: warning: {m}"));
+                let plain = c.file_warnings.iter().map(|m| format!("{file_name}: warning: {}", diag::printable(m)));
                 let warnings = located.chain(plain).collect();
+                let attrs = file.decls.iter().enumerate().filter(|(_, d)| !d.is_const);
+                let attr_index = attrs.map(|(i, d)| (d.name.clone(), i)).collect();
                 Ok(RuleSet {
                     file_name: file_name.to_owned(),
                     sources,
@@ -499,6 +519,7 @@ impl RuleSet {
                     start_shapes: c.start_shapes,
                     defaults: c.defaults,
                     order: c.order,
+                    attr_index,
                     start_rule: c.start_rule,
                     assets: Mutex::new(HashMap::new()),
                     warnings: Mutex::new(warnings),
@@ -540,7 +561,7 @@ impl RuleSet {
     }
 
     fn warn(&self, message: String) {
-        let line = format!("{}: warning: {message}", self.file_name);
+        let line = format!("{}: warning: {}", self.file_name, diag::printable(&message));
         self.warnings.lock().unwrap_or_else(|p| p.into_inner()).insert(line);
     }
 
@@ -583,7 +604,7 @@ impl RuleSet {
 
     /// Sets attribute `name` from its text form, typed by the attribute's default value.
     pub fn set_param(&self, values: &mut ParamValues, name: &str, text: &str) -> Result<(), GrammarError> {
-        let Some(index) = self.file.decls.iter().position(|d| !d.is_const && d.name == name) else {
+        let Some(&index) = self.attr_index.get(name) else {
             let known: Vec<&str> = self.file.decls.iter().filter(|d| !d.is_const).map(|d| d.name.as_str()).collect();
             return Err(GrammarError::Param(format!(
                 "unknown parameter `{name}` in {} (attributes: {})",
@@ -646,8 +667,7 @@ impl RuleSet {
                 ParamKind::Numeric { min, max, integer: true } => {
                     Value::Num(rng.gen_range(*min as i64..=*max as i64) as f64)
                 }
-                ParamKind::Numeric { min, max, .. } if max > min => Value::Num(rng.gen_range(*min..=*max)),
-                ParamKind::Numeric { min, .. } => Value::Num(*min),
+                ParamKind::Numeric { min, max, .. } => Value::Num(uniform_between(rng, *min, *max)),
                 ParamKind::Enum { values } => values[rng.gen_range(0..values.len())].clone(),
             };
             values.insert(p.name.clone(), v);
@@ -670,7 +690,7 @@ impl RuleSet {
     /// Every value names an attribute of the file and has its type.
     fn check_values(&self, values: &ParamValues) -> Result<(), GrammarError> {
         for (name, v) in values {
-            match self.file.decls.iter().position(|d| !d.is_const && &d.name == name) {
+            match self.attr_index.get(name).copied() {
                 None => return Err(GrammarError::Param(format!("unknown parameter `{name}` in {}", self.file_name))),
                 Some(i) if !self.defaults[i].same_type(v) => {
                     return Err(GrammarError::Param(format!(
@@ -707,6 +727,19 @@ impl RuleSet {
             rendered: diag::render(&self.sources, &[d]),
         }
     }
+}
+
+/// A uniform draw from `lo..=hi` (`lo` if the range is empty). A range wider than the largest
+/// float (`@Range(-1e308, 1e308)`) is drawn as a blend of its ends, which cannot overflow.
+pub fn uniform_between(rng: &mut impl rand::Rng, lo: f64, hi: f64) -> f64 {
+    if !(hi > lo) {
+        return lo;
+    }
+    if (hi - lo).is_finite() {
+        return rng.gen_range(lo..=hi);
+    }
+    let t: f64 = rng.gen();
+    (lo + t * hi - t * lo).clamp(lo, hi)
 }
 
 /// The sampled parameter space of `rules` as JSON: `params` (name, kind, range or values,
