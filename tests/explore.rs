@@ -32,6 +32,11 @@ const FAST: [&str; 10] = ["--views", "8x1", "--res", "64", "--thumb-res", "240",
 
 impl Server {
     fn start(source: &str, extra: &[&str]) -> Server {
+        Server::start_with(source, extra, &[])
+    }
+
+    /// [`Server::start`] with extra environment variables (the explorer's test knobs).
+    fn start_with(source: &str, extra: &[&str], env: &[(&str, &str)]) -> Server {
         let dir = tempfile::tempdir().expect("tempdir");
         let log = dir.path().join("explore.log");
         let mut child = Command::new(env!("CARGO_BIN_EXE_thumbgal"))
@@ -39,6 +44,7 @@ impl Server {
             .arg(source)
             .args(FAST)
             .args(extra)
+            .envs(env.iter().copied())
             .env("THUMBGAL_VALIDATION", "1")
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
@@ -562,5 +568,195 @@ fn the_app_in_headless_chromium() {
     assert!(white < image.pixels().count() * 97 / 100, "the screenshot is blank");
     fs::write(Path::new(env!("CARGO_TARGET_TMPDIR")).join("explorer-screenshot.png"), shot).expect("screenshot");
     drop(page);
+    server.stop();
+}
+
+/// What a browser sends with a request that another site's page made.
+fn from_another_site(request: ureq::Request) -> ureq::Request {
+    request.set("Origin", "https://evil.example").set("Sec-Fetch-Site", "cross-site")
+}
+
+#[test]
+fn requests_from_other_sites_are_refused_and_bodies_must_be_json() {
+    let server = Server::start(&petronas(), &["--samples", "6"]);
+    let body = r#"{"parent": 0, "around": 1, "samples": 4}"#;
+    let post = || ureq::post(&server.url("/api/galleries"));
+    // The "simple" request any page can send without asking: text/plain, another Origin.
+    let simple = send(from_another_site(post().set("Content-Type", "text/plain")), Some(body));
+    assert_error(&simple, 403, "a cross-site text/plain POST");
+    assert_error(
+        &send(from_another_site(post().set("Content-Type", "application/json")), Some(body)),
+        403,
+        "cross-site JSON",
+    );
+    let origin_only = post().set("Content-Type", "application/json").set("Origin", "http://localhost:9999");
+    assert_error(&send(origin_only, Some(body)), 403, "another origin on this machine");
+    assert_error(
+        &send(post().set("Content-Type", "application/json").set("Origin", "null"), Some(body)),
+        403,
+        "Origin null",
+    );
+    let same_site = post().set("Content-Type", "application/json").set("Sec-Fetch-Site", "same-site");
+    assert_error(&send(same_site, Some(body)), 403, "a same-site page (another port)");
+    for content_type in ["text/plain", "application/x-www-form-urlencoded", "multipart/form-data; boundary=x"] {
+        assert_error(&send(post().set("Content-Type", content_type), Some(body)), 415, content_type);
+    }
+    assert_error(&send(post(), Some(body)), 415, "no Content-Type");
+    assert_error(
+        &send(from_another_site(ureq::get(&server.url("/api/render.png?floors=30"))), None),
+        403,
+        "a cross-site render",
+    );
+    assert_error(&server.get("/api/galleries/1"), 404, "no refused request made a gallery");
+
+    // The page may be opened from a link anywhere; its own requests and curl's pass.
+    let page = send(ureq::get(&server.url("/")).set("Sec-Fetch-Site", "cross-site"), None);
+    assert_eq!(page.status, 200, "{}", page.text());
+    let own = post()
+        .set("Content-Type", "application/json; charset=utf-8")
+        .set("Origin", &server.base)
+        .set("Sec-Fetch-Site", "same-origin");
+    let created = send(own, Some(body));
+    assert_eq!(created.status, 201, "the app's own POST: {}", created.text());
+    let localhost = format!("http://localhost:{}", server.port);
+    let by_name = post()
+        .set("Host", &format!("localhost:{}", server.port))
+        .set("Origin", &localhost)
+        .set("Content-Type", "application/json");
+    assert_eq!(send(by_name, Some(body)).status, 201, "the page opened as localhost");
+    assert_eq!(server.post(body).status, 201, "no Origin (curl)");
+    server.stop();
+}
+
+/// Waits (up to a minute, far beyond the shortened timeouts) for the server to close `stream`;
+/// returns what it sent before closing.
+fn read_until_closed(mut stream: std::net::TcpStream, what: &str) -> String {
+    stream.set_read_timeout(Some(Duration::from_secs(60))).expect("read timeout");
+    let mut received = Vec::new();
+    match std::io::Read::read_to_end(&mut stream, &mut received) {
+        Ok(_) => {}
+        Err(e) if e.kind() == std::io::ErrorKind::ConnectionReset => {}
+        Err(e) => panic!("{what}: the server kept the connection open ({e}); received {received:?}"),
+    }
+    String::from_utf8_lossy(&received).into_owned()
+}
+
+#[test]
+fn half_sent_requests_are_closed_and_do_not_block_others() {
+    let knobs = [("THUMBGAL_EXPLORE_HEADER_TIMEOUT_MS", "300"), ("THUMBGAL_EXPLORE_BODY_TIMEOUT_MS", "300")];
+    let server = Server::start_with(&petronas(), &["--samples", "4"], &knobs);
+    let address = format!("127.0.0.1:{}", server.port);
+    let connect = || std::net::TcpStream::connect(&address).expect("connect");
+
+    let mut header = connect();
+    std::io::Write::write_all(&mut header, format!("GET / HTTP/1.1\r\nHost: {address}\r\n").as_bytes()).expect("send");
+    read_until_closed(header, "a header that never ends");
+
+    let mut body = connect();
+    let head = format!(
+        "POST /api/galleries HTTP/1.1\r\nHost: {address}\r\nContent-Type: application/json\r\nContent-Length: 100\r\n\r\n{{\"parent\""
+    );
+    std::io::Write::write_all(&mut body, head.as_bytes()).expect("send");
+    let answer = read_until_closed(body, "a body that never ends");
+    assert!(answer.starts_with("HTTP/1.1 408"), "{answer}");
+    assert!(answer.contains("\"error\""), "{answer}");
+
+    // More half-sent requests than the connection cap: each is closed in turn and a whole
+    // request after them is answered.
+    let idle: Vec<_> = (0..300)
+        .map(|_| {
+            let mut stream = connect();
+            std::io::Write::write_all(&mut stream, b"GET / HTTP/1.1\r\n").expect("send");
+            stream
+        })
+        .collect();
+    assert_eq!(server.get("/api/galleries/0").status, 200);
+    drop(idle);
+    server.stop();
+}
+
+#[test]
+fn a_gpu_timeout_fails_its_request_and_the_engine_serves_the_next() {
+    let server = Server::start_with(&petronas(), &["--samples", "6"], &[("THUMBGAL_EXPLORE_FORCED_TIMEOUTS", "1")]);
+    // A large render (1024 px, 3072² samples) cannot be done in no time: its wait times out and
+    // leaves the batch in flight.
+    let failed = server.get("/api/render.png?size=1024&floors=30");
+    assert_error(&failed, 500, "the render whose wait timed out");
+    assert!(failed.text().contains("did not finish"), "{}", failed.text());
+    assert_eq!(server.get("/api/render.png?size=64&floors=31").image().width(), 64, "the next render");
+    assert_eq!(server.get("/api/galleries/0/samples/2.png?size=48").image().width(), 48, "a thumbnail");
+    assert_eq!(server.post(r#"{"parent": 0, "around": 1, "samples": 4}"#).status, 201, "a gallery");
+    server.stop();
+}
+
+#[test]
+fn rule_strings_cannot_break_out_of_the_page_config() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let hostile = "<!--<script> </script> & \u{2028}\u{2029} >";
+    let rules = fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("rules/roofs.cga")).expect("roofs.cga");
+    let rules = rules.replace(
+        "const pitch = 30",
+        &format!("@Range(\"plain\", \"{hostile}\")\nattr label = \"{hostile}\"\n\nconst pitch = 30"),
+    );
+    let path = dir.path().join("hostile.cga");
+    fs::write(&path, rules).expect("write rules");
+    let server = Server::start(&path.display().to_string(), &["--samples", "4"]);
+    let html = server.get("/").text();
+    let open = "<script id=\"config\" type=\"application/json\">";
+    let start = html.find(open).expect("the config script") + open.len();
+    // An HTML parser ends a script element at its first `</script`, and `<!--` before a
+    // `<script` inside it would make it skip that end: the config must hold no `<` at all.
+    let end = start + html[start..].find("</script").expect("the end of the config script");
+    let embedded = &html[start..end];
+    assert!(!embedded.contains('<') && !embedded.contains('>') && !embedded.contains('&'), "{embedded}");
+    assert!(!embedded.contains('\u{2028}') && !embedded.contains('\u{2029}'), "{embedded:?}");
+    let config: Value = serde_json::from_str(embedded).expect("the embedded config is JSON");
+    let label = config["space"]["params"]
+        .as_array()
+        .expect("params")
+        .iter()
+        .find(|p| p["name"] == "label")
+        .expect("the label parameter")
+        .clone();
+    assert_eq!(label["values"], json!(["plain", hostile]));
+    assert_eq!(label["default"], json!(hostile));
+    assert!(html[end..].contains("src=\"/app.js\""), "the rest of the page follows the config");
+    server.stop();
+}
+
+#[test]
+fn downloads_are_derived_one_at_a_time_and_cached_and_galleries_hold_no_images() {
+    let server = Server::start(&petronas(), &["--samples", "8"]);
+    let agent = ureq::AgentBuilder::new().timeout_read(Duration::from_secs(120)).build();
+    let stream = agent.get(&server.url("/api/events")).call().expect("events");
+    let mut reader = BufReader::new(stream.into_reader());
+    read_events(&mut reader, |e| e["task"] == "connected");
+    let download = |sample: usize| {
+        let url = server.url(&format!("/api/galleries/0/samples/{sample}.glb"));
+        std::thread::spawn(move || send(ureq::get(&url), None))
+    };
+
+    // Six downloads of one sample at once: one derivation, six identical answers.
+    let same: Vec<_> = (0..6).map(|_| download(3)).collect();
+    let answers: Vec<Answer> = same.into_iter().map(|t| t.join().expect("download")).collect();
+    assert!(answers.iter().all(|a| a.status == 200 && a.body == answers[0].body), "six identical models");
+    // Six different samples at once: each derived, never two at the same time.
+    let different: Vec<_> = (1..7).filter(|&s| s != 3).chain([7]).map(download).collect();
+    for answer in different {
+        assert_eq!(answer.join().expect("download").status, 200);
+    }
+    let seen = read_events(&mut reader, |e| e["task"] == "model" && e["sample"] == 7);
+    let models: Vec<&Value> = seen.iter().filter(|e| e["task"] == "model").collect();
+    assert_eq!(models.iter().filter(|e| e["sample"] == 3).count(), 1, "sample 3 derived once: {models:?}");
+    assert!(models.iter().all(|e| e["deriving"] == 1), "one derivation at a time: {models:?}");
+
+    // A kept gallery holds its records, not its run's images and models: a gallery of 9
+    // samples holds tens of kilobytes (its run's images and models are megabytes).
+    assert_eq!(server.post(r#"{"parent": 0, "around": 1, "samples": 8}"#).status, 201);
+    let ready = read_events(&mut reader, |e| e["ready"] == 1).pop().expect("ready");
+    let held = &ready["held_bytes"];
+    let galleries = held["galleries"].as_u64().expect("gallery bytes");
+    assert!(galleries > 0 && galleries < 256 * 1024, "two galleries hold {galleries} bytes");
+    assert!(held["pngs"].as_u64().is_some_and(|b| b > 0) && held["models"].as_u64().is_some_and(|b| b > 0), "{held}");
     server.stop();
 }

@@ -21,6 +21,7 @@ use thumbgal::bestview::choose_best_view;
 use thumbgal::camera::viewpoint_grid;
 use thumbgal::cluster::{cluster, KMeansConfig, CLUSTER_WEIGHTS};
 use thumbgal::descriptors::ShapeDescriptors;
+use thumbgal::gallery::pipeline::SampleImageSink;
 use thumbgal::gallery::report::{write_report, ReportError, ReportFolder};
 use thumbgal::gallery::{GalleryData, SampleRecord, Thumbnail, Thumbnails};
 use thumbgal::influence::influence;
@@ -109,10 +110,19 @@ fn synthetic(n: usize, k: usize, seed: u64) -> GalleryData {
         order,
         layout: gallery_layout,
         thumbnails: Thumbnails { center: solid(config.center_size, 0), ring, cluster_rows },
-        sample_images: (0..n).map(|i| solid(16, i).image).collect(),
         models: vec![(0, Model::new().with_box(Vec3::ZERO, Vec3::ONE, "wall", DEFAULT_COLOR))],
         timings_ms: vec![("derive".into(), 12.5), ("attributes".into(), 40.25), ("cluster".into(), 3.0)],
     }
+}
+
+/// The images the pipeline streams for `data`: one per sample, in its colour.
+fn sample_images(data: &GalleryData) -> impl Iterator<Item = RgbaImage> {
+    (0..data.samples.len()).map(|i| solid(16, i).image)
+}
+
+/// The report of `data` with its sample images, as `thumbgal gallery` writes it.
+fn report(data: &GalleryData, out: &Path) -> Result<Vec<PathBuf>, ReportError> {
+    write_report(data, sample_images(data), out)
 }
 
 /// Minimal RFC 4180 reader: rows of fields, quotes doubled inside quoted fields.
@@ -166,7 +176,7 @@ fn every_file_is_written_and_parses() {
     let data = synthetic(40, 6, 1);
     let dir = tempfile::tempdir().expect("tempdir");
     let out = dir.path().join("nested/out");
-    let paths = write_report(&data, &out).expect("report");
+    let paths = report(&data, &out).expect("report");
     let mut expected: Vec<PathBuf> = FILES.iter().map(|f| out.join(f)).collect();
     expected.push(out.join("design-explorer/data.csv"));
     expected.extend((0..40).map(|i| out.join(format!("design-explorer/sample-{i}.png"))));
@@ -288,12 +298,12 @@ fn without_timings(path: &Path) -> serde_json::Value {
 fn rerun_replaces_the_files_and_identical_runs_match() {
     let dir = tempfile::tempdir().expect("tempdir");
     let (shared, fresh) = (dir.path().join("shared"), dir.path().join("fresh"));
-    write_report(&synthetic(30, 4, 9), &shared).expect("first run");
+    report(&synthetic(30, 4, 9), &shared).expect("first run");
     let data = synthetic(40, 6, 1);
     let mut slower = data.clone();
     slower.timings_ms.iter_mut().for_each(|(_, ms)| *ms *= 3.0);
-    write_report(&data, &shared).expect("rerun into the same folder");
-    write_report(&slower, &fresh).expect("run into a fresh folder");
+    report(&data, &shared).expect("rerun into the same folder");
+    report(&slower, &fresh).expect("run into a fresh folder");
     assert_eq!(entries(&shared), entries(&fresh));
 
     for file in ["samples.csv", "pca.svg", "bestview.svg", "gallery.png", "clusters.png"] {
@@ -315,7 +325,7 @@ fn unwritable_output_folder_is_an_error_and_leaves_nothing() {
     let dir = tempfile::tempdir().expect("tempdir");
     let blocker = dir.path().join("blocker");
     fs::write(&blocker, b"a regular file").expect("write");
-    let err = write_report(&synthetic(20, 4, 3), &blocker.join("out")).expect_err("parent is a file");
+    let err = report(&synthetic(20, 4, 3), &blocker.join("out")).expect_err("parent is a file");
     assert!(matches!(err, ReportError::CreateDir { .. }), "{err:?}");
     assert!(err.to_string().contains("blocker"), "the message names the folder: {err}");
     assert_eq!(entries(dir.path()), ["blocker"]);
@@ -325,7 +335,7 @@ fn unwritable_output_folder_is_an_error_and_leaves_nothing() {
 fn a_folder_in_a_files_place_fails_before_anything_is_replaced() {
     let dir = tempfile::tempdir().expect("tempdir");
     let out = dir.path().join("out");
-    write_report(&synthetic(30, 4, 9), &out).expect("first run");
+    report(&synthetic(30, 4, 9), &out).expect("first run");
     let before: Vec<(String, Vec<u8>)> = entries(&out)
         .into_iter()
         .filter(|n| n != "design-explorer" && n != "models")
@@ -334,7 +344,7 @@ fn a_folder_in_a_files_place_fails_before_anything_is_replaced() {
     // A non-empty folder where gallery.json goes: a file cannot be renamed over it.
     fs::remove_file(out.join("gallery.json")).expect("remove");
     fs::create_dir_all(out.join("gallery.json/keep")).expect("mkdir");
-    let err = write_report(&synthetic(20, 4, 3), &out).expect_err("gallery.json is a folder");
+    let err = report(&synthetic(20, 4, 3), &out).expect_err("gallery.json is a folder");
     assert!(err.to_string().contains("gallery.json"), "the message names the file: {err}");
     let files_after: Vec<String> =
         entries(&out).into_iter().filter(|n| n != "design-explorer" && n != "models").collect();
@@ -351,12 +361,16 @@ fn a_folder_in_a_files_place_fails_before_anything_is_replaced() {
 fn a_failed_write_removes_the_staging_folder_and_keeps_the_previous_report() {
     let dir = tempfile::tempdir().expect("tempdir");
     let out = dir.path().join("out");
-    write_report(&synthetic(30, 4, 9), &out).expect("first run");
+    report(&synthetic(30, 4, 9), &out).expect("first run");
     let before = fs::read(out.join("gallery.json")).expect("read");
-    let folder = ReportFolder::prepare(&out).expect("prepare");
+    let mut folder = ReportFolder::prepare(&out).expect("prepare");
     let staging = thumbgal::files::temporary_for(&out);
     fs::create_dir_all(staging.join("gallery.json/keep")).expect("mkdir");
-    let err = folder.write(&synthetic(20, 4, 3)).expect_err("gallery.json is blocked");
+    let data = synthetic(20, 4, 3);
+    for (sample, image) in sample_images(&data).enumerate() {
+        folder.put(sample, image).expect("an image into the staging folder");
+    }
+    let err = folder.write(&data).expect_err("gallery.json is blocked");
     assert!(matches!(err, ReportError::Write { .. }) && err.to_string().contains("gallery.json"), "{err}");
     assert!(!staging.exists(), "the staging folder is left");
     assert_eq!(entries(dir.path()), ["out"]);
@@ -369,7 +383,7 @@ fn a_folder_holding_other_files_is_never_replaced() {
     let out = dir.path().join("out");
     fs::create_dir(&out).expect("mkdir");
     fs::write(out.join("notes.txt"), b"mine").expect("write");
-    let err = write_report(&synthetic(20, 4, 3), &out).expect_err("not a report folder");
+    let err = report(&synthetic(20, 4, 3), &out).expect_err("not a report folder");
     assert!(matches!(err, ReportError::NotAReport { .. }) && err.to_string().contains("notes.txt"), "{err}");
     assert_eq!(entries(&out), ["notes.txt"]);
     assert_eq!(entries(dir.path()), ["out"], "no staging folder left");
@@ -384,7 +398,7 @@ fn csv_fields_that_a_spreadsheet_would_run_are_made_text() {
         sample.params[1] = value.to_string();
     }
     data.samples[0].start_shape = "=cmd|' /C calc'!A0".into();
-    write_report(&data, &dir.path().join("out")).expect("report");
+    report(&data, &dir.path().join("out")).expect("report");
     let rows = parse_csv(&read(&dir.path().join("out/samples.csv")));
     let column: Vec<&str> = rows[1..].iter().map(|r| r[3].as_str()).collect();
     assert_eq!(column, ["'=HYPERLINK(\"http://x\")", "'+1+cmd", "'-2+3", "'@SUM(A1)", "'\tx", "-5"]);
@@ -397,9 +411,49 @@ fn inconsistent_data_is_an_error_before_anything_is_written() {
     let out = dir.path().join("out");
     let mut data = synthetic(20, 4, 3);
     data.thumbnails.ring.pop();
-    let err = write_report(&data, &out).expect_err("a ring slot without a thumbnail");
+    let err = report(&data, &out).expect_err("a ring slot without a thumbnail");
     assert!(matches!(err, ReportError::Inconsistent { .. }) && err.to_string().contains("gallery.png"), "{err}");
     assert!(!out.exists());
+}
+
+/// Design Explorer's images go into the staging folder as the pipeline hands them over, in any
+/// order, and reach the report unchanged; the report holds none of them (`GalleryData` has no
+/// images). A run that stops before its report leaves the output folder untouched.
+#[test]
+fn sample_images_stream_into_the_staging_folder() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("out");
+    let data = synthetic(12, 3, 2);
+    let staging = thumbgal::files::temporary_for(&out);
+    let mut folder = ReportFolder::prepare(&out).expect("prepare");
+    for sample in (0..12).rev() {
+        folder.put(sample, solid(16, sample).image).expect("put");
+        let staged = staging.join(format!("design-explorer/sample-{sample}.png"));
+        assert_eq!(decode(&staged), solid(16, sample).image, "sample {sample} is on disk as soon as it is put");
+        assert!(!out.exists(), "nothing reaches the output folder before the report is whole");
+    }
+    folder.write(&data).expect("report");
+    assert!(!staging.exists());
+    for sample in 0..12 {
+        let image = decode(&out.join(format!("design-explorer/sample-{sample}.png")));
+        assert_eq!(image, solid(16, sample).image, "sample {sample}");
+    }
+
+    // A run that fails after some images (the pipeline's error drops the folder).
+    let mut folder = ReportFolder::prepare(&out).expect("prepare again");
+    folder.put(0, solid(16, 5).image).expect("put");
+    drop(folder);
+    assert!(!staging.exists(), "the staging folder goes with the failed run");
+    assert_eq!(decode(&out.join("design-explorer/sample-0.png")), solid(16, 0).image, "the previous report stays");
+
+    // A sample without its image is an inconsistent run, not a report with a hole.
+    let mut folder = ReportFolder::prepare(&out).expect("prepare a third time");
+    for sample in (0..12).filter(|&s| s != 7) {
+        folder.put(sample, solid(16, sample).image).expect("put");
+    }
+    let err = folder.write(&data).expect_err("sample 7 has no image");
+    assert!(matches!(err, ReportError::Inconsistent { .. }) && err.to_string().contains("11 images for 12"), "{err}");
+    assert!(!staging.exists());
 }
 
 #[test]
@@ -407,7 +461,7 @@ fn a_gallery_of_one() {
     let dir = tempfile::tempdir().expect("tempdir");
     let data = synthetic(1, 6, 5);
     assert!(data.layout.ring.is_empty() && data.clustering.k() == 1);
-    write_report(&data, dir.path()).expect("report");
+    report(&data, dir.path()).expect("report");
     assert_eq!(decode(&dir.path().join("gallery.png")).dimensions(), (data.layout.width, data.layout.height));
     assert_eq!(parse_csv(&read(&dir.path().join("samples.csv"))).len(), 2);
     assert_eq!(json(&dir.path().join("gallery.json"))["order"], serde_json::json!([]));
@@ -456,7 +510,7 @@ fn chromium(args: &[String], profile: &Path, log: &Path, limit: Duration) -> Str
 fn the_page_loads_every_image_in_headless_chromium() {
     let dir = tempfile::tempdir().expect("tempdir");
     let out = dir.path().join("report");
-    write_report(&synthetic(40, 6, 1), &out).expect("report");
+    report(&synthetic(40, 6, 1), &out).expect("report");
     let page = format!("file://{}", out.join("index.html").canonicalize().expect("path").display());
     let limit = Duration::from_secs(90);
 
@@ -495,9 +549,9 @@ fn the_page_loads_every_image_in_headless_chromium() {
 fn a_report_subfolder_holding_other_files_is_never_replaced() {
     let dir = tempfile::tempdir().expect("tempdir");
     let out = dir.path().join("out");
-    write_report(&synthetic(12, 3, 5), &out).expect("first run");
+    report(&synthetic(12, 3, 5), &out).expect("first run");
     fs::write(out.join("models/notes.txt"), b"mine").expect("write");
-    let err = write_report(&synthetic(12, 3, 6), &out).expect_err("models/ holds a file of the user's");
+    let err = report(&synthetic(12, 3, 6), &out).expect_err("models/ holds a file of the user's");
     assert!(matches!(err, ReportError::NotAReport { .. }) && err.to_string().contains("models/notes.txt"), "{err}");
     assert_eq!(fs::read(out.join("models/notes.txt")).expect("kept"), b"mine");
 }

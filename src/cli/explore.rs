@@ -3,10 +3,12 @@
 //! stdout is `listening on http://HOST:PORT/`.
 
 use std::path::PathBuf;
+use std::time::Duration;
 
 use super::gallery::AnalysisArgs;
 use super::{bad_input, DescriptorArgs, GpuArgs};
 use crate::explore::routes::{allowed_hosts, router};
+use crate::explore::server::{serve, ServerLimits};
 use crate::explore::{ExploreError, Explorer};
 
 #[derive(clap::Args, Debug)]
@@ -36,6 +38,32 @@ fn explore_error(e: ExploreError) -> anyhow::Error {
     }
 }
 
+/// A whole number from the environment variable `name`, if set: the explorer's test knobs
+/// (docs/limits.md, "Explorer"), which tests use to reach a timeout without waiting for it.
+fn knob(name: &str) -> anyhow::Result<Option<u64>> {
+    match std::env::var(name) {
+        Err(_) => Ok(None),
+        Ok(text) => text
+            .trim()
+            .parse::<u64>()
+            .map(Some)
+            .map_err(|_| bad_input(format!("{name}={text}: expected a whole number"))),
+    }
+}
+
+/// The connection limits, with the header and body timeouts shortened where
+/// `THUMBGAL_EXPLORE_HEADER_TIMEOUT_MS` / `THUMBGAL_EXPLORE_BODY_TIMEOUT_MS` say so.
+fn server_limits() -> anyhow::Result<ServerLimits> {
+    let mut limits = ServerLimits::default();
+    if let Some(ms) = knob("THUMBGAL_EXPLORE_HEADER_TIMEOUT_MS")? {
+        limits.header_timeout = Duration::from_millis(ms.max(1));
+    }
+    if let Some(ms) = knob("THUMBGAL_EXPLORE_BODY_TIMEOUT_MS")? {
+        limits.body_timeout = Duration::from_millis(ms.max(1));
+    }
+    Ok(limits)
+}
+
 pub fn run(args: &ExploreArgs) -> anyhow::Result<()> {
     if args.analysis.sampling == crate::sampling::SamplingMode::Adaptive {
         return Err(bad_input(
@@ -43,6 +71,8 @@ pub fn run(args: &ExploreArgs) -> anyhow::Result<()> {
         ));
     }
     let config = args.analysis.config()?;
+    let limits = server_limits()?;
+    let forced_timeouts = knob("THUMBGAL_EXPLORE_FORCED_TIMEOUTS")?.unwrap_or(0) as usize;
     let source = args.analysis.open_source(&args.source)?;
     let engine = args.gpu.open_with(args.descriptors.descriptors)?;
     let runtime = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
@@ -51,11 +81,13 @@ pub fn run(args: &ExploreArgs) -> anyhow::Result<()> {
             .await
             .map_err(|e| bad_input(format!("cannot listen on {}:{}: {e}", args.host, args.port)))?;
         let address = listener.local_addr()?;
-        let explorer =
-            Explorer::start(engine, source, config, args.analysis.samples as usize).await.map_err(explore_error)?;
+        let explorer = Explorer::start(engine, source, config, args.analysis.samples as usize, forced_timeouts)
+            .await
+            .map_err(explore_error)?;
         let host = if address.is_ipv6() { format!("[{}]", address.ip()) } else { address.ip().to_string() };
         println!("listening on http://{host}:{}/", address.port());
-        axum::serve(listener, router(explorer, allowed_hosts(&args.host, address.port()))).await?;
+        let app = router(explorer, allowed_hosts(&args.host, address.port()), limits.body_timeout);
+        serve(listener, app, &limits).await;
         Ok(())
     })
 }

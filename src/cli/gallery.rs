@@ -8,7 +8,7 @@ use std::sync::Mutex;
 use indicatif::{ProgressBar, ProgressStyle};
 
 use super::{bad_input, parse_views, sample_error, DescriptorArgs, GpuArgs, ResolutionArgs, RestartArgs};
-use crate::gallery::pipeline::{run_gallery, GalleryConfig, ProgressEvent, Samples};
+use crate::gallery::pipeline::{run_gallery, GalleryConfig, GalleryError, ProgressEvent, Samples};
 use crate::gallery::report::ReportFolder;
 use crate::sampling::{CancelToken, SampleSource, SamplingMode};
 
@@ -115,7 +115,7 @@ impl AnalysisArgs {
 pub fn run(args: &GalleryArgs) -> anyhow::Result<()> {
     let config = args.analysis.config()?;
     // Before the work: a folder that cannot take the report fails now, not after the run.
-    let report_folder = ReportFolder::prepare(&args.out).map_err(bad_input)?;
+    let mut report_folder = ReportFolder::prepare(&args.out).map_err(bad_input)?;
     let mut source = args.analysis.open_source(&args.source)?;
     if !source.varies() {
         eprintln!(
@@ -156,7 +156,13 @@ pub fn run(args: &GalleryArgs) -> anyhow::Result<()> {
         SamplingMode::Uniform => Samples::Drawn(&source),
         SamplingMode::Adaptive => Samples::Adaptive(&mut source),
     };
-    let data = run_gallery(&mut engine, samples, &config, &progress, &CancelToken::default()).map_err(sample_error)?;
+    let data = run_gallery(&mut engine, samples, &config, &progress, &CancelToken::default(), Some(&mut report_folder))
+        .map_err(|e| match e {
+            GalleryError::Sample(e) => sample_error(e),
+            // As when the report is written: the output folder is the user's.
+            GalleryError::Report(e) => bad_input(e),
+            e @ GalleryError::NoFaces(_) => bad_input(e),
+        })?;
     let report_start = std::time::Instant::now();
     let files = report_folder.write(&data).map_err(bad_input)?;
     let report_ms = report_start.elapsed().as_secs_f64() * 1e3;

@@ -5,38 +5,60 @@
 //!
 //! It sits at the end of the data flow: galleries come from [`crate::gallery::pipeline`] on
 //! sources from [`crate::sampling`], images from the engine's thumbnail renderer, models from
-//! the glTF writer. [`worker`] owns the engine; [`routes`] is the HTTP surface.
+//! the glTF writer. [`worker`] owns the engine; [`routes`] is the HTTP surface and [`server`]
+//! the connections under it.
+//!
+//! Everything the session keeps is bounded in bytes: the galleries (their records and sample
+//! records, never their images or models), the PNGs and the `.glb` downloads, which are derived
+//! one at a time.
 
+mod cache;
 pub mod routes;
+pub mod server;
 pub mod worker;
 
-use std::collections::{BTreeMap, HashMap};
+use std::collections::BTreeMap;
 use std::path::Path;
 use std::sync::{mpsc, Arc, Mutex};
 
 use image::RgbaImage;
 use serde_json::{json, Map, Value as Json};
-use tokio::sync::{broadcast, oneshot};
+use tokio::sync::{broadcast, oneshot, Semaphore};
 
 use crate::camera::Viewpoint;
-use crate::gallery::pipeline::{row_thumbnail_size, GalleryConfig};
+use crate::gallery::pipeline::{row_thumbnail_size, GalleryConfig, GalleryError};
 use crate::gallery::report::{gallery_json, ReportError};
-use crate::gallery::GalleryData;
+use crate::gallery::{GalleryData, SampleRecord};
 use crate::gpu::AttributeEngine;
 use crate::grammar::{parameter_space, range_decimals};
 use crate::grammar::{ParamKind, RuleSet, StartShape};
+use crate::influence::Influence;
 use crate::model::gltf::{encode_glb, GltfError};
 use crate::sampling::{CancelToken, SampleError, SampleSource, SampleSpec};
+use cache::BytesCache;
 use worker::{EngineTask, GalleryTask, Lane, ThumbnailTask};
 
 /// Most samples a requested gallery may have (besides its sample 0).
 pub const MAX_SAMPLES: usize = 2000;
 /// Galleries kept; the oldest (except the first) are forgotten beyond this and answer 404.
 pub const MAX_GALLERIES: usize = 64;
+/// Bytes the kept galleries may hold together ([`Gallery::bytes`]); the oldest (except the
+/// first) are forgotten beyond this. A gallery of the most samples holds about 1.5 MB.
+pub const MAX_GALLERY_BYTES: usize = 64 << 20;
 /// Thumbnail sides a request may ask for.
 pub const THUMBNAIL_SIZES: std::ops::RangeInclusive<u32> = 16..=1024;
-/// PNGs cached per gallery before the cache starts over.
-const PNG_CACHE_ENTRIES: usize = 512;
+/// Bytes and entries of the PNG cache shared by every gallery (a 256 px thumbnail is 20–60 KB).
+pub const PNG_CACHE_BYTES: usize = 64 << 20;
+const PNG_CACHE_ENTRIES: usize = 4096;
+/// Bytes and entries of the cache of encoded `.glb` downloads; a larger model is derived again
+/// for every download.
+pub const GLB_CACHE_BYTES: usize = 128 << 20;
+const GLB_CACHE_ENTRIES: usize = 64;
+/// `.glb` downloads derived at once: a model of millions of faces takes hundreds of MB while it
+/// is derived and encoded.
+pub const GLB_DERIVATIONS: usize = 1;
+/// Downloads that may wait for a derivation; more are answered 503.
+pub const GLB_QUEUE: usize = 16;
 /// Thumbnail side when a request names none.
 pub const DEFAULT_THUMBNAIL: u32 = 256;
 
@@ -54,6 +76,14 @@ pub enum ExploreError {
     Cancelled,
     #[error("the engine thread has stopped")]
     EngineStopped,
+    #[error("{0}")]
+    Busy(String),
+    #[error("request body not received within {} s", .0.as_secs_f64())]
+    BodyTimeout(std::time::Duration),
+    #[error("{0}")]
+    CrossSite(String),
+    #[error("{0}")]
+    UnsupportedMediaType(String),
     /// Boxed: a sample error is large and rare, the others travel on every request.
     #[error("{0}")]
     Sample(Box<SampleError>),
@@ -76,6 +106,16 @@ impl From<SampleError> for ExploreError {
     }
 }
 
+impl From<GalleryError> for ExploreError {
+    fn from(e: GalleryError) -> Self {
+        match e {
+            GalleryError::Sample(e) => e.into(),
+            GalleryError::Report(e) => e.into(),
+            e @ GalleryError::NoFaces(_) => ExploreError::BadRequest(e.to_string()),
+        }
+    }
+}
+
 impl ExploreError {
     /// Whether the requester's input caused it (a rule that fails for these parameters, a model
     /// too large for the device) rather than the engine or the server.
@@ -92,24 +132,29 @@ impl ExploreError {
     }
 }
 
-/// One gallery of the session: the run record, the samples it was computed from, where it came
-/// from, and its JSON record and PNGs once encoded.
+/// One gallery of the session: where it came from, the samples it was computed from, their
+/// records and its JSON record. The run's images and models are not kept: its thumbnails go
+/// into the PNG cache and every model is derived again when asked for.
 pub struct Gallery {
     pub id: usize,
     pub parent: Option<usize>,
     pub around: Option<usize>,
     pub spread: Option<f64>,
     pub source: Arc<SampleSource>,
-    pub data: GalleryData,
+    pub samples: Vec<SampleRecord>,
+    pub param_names: Vec<String>,
+    pub influence: Vec<Influence>,
+    best_view: Viewpoint,
     /// The `gallery.json` schema plus `id`, `parent`, `around`, `spread`, `sample_params` and
     /// `sample_attributes` (every sample's a1..a8, for the chart and parallel coordinates).
     pub record: Vec<u8>,
-    pngs: Mutex<HashMap<PngKey, Arc<Vec<u8>>>>,
 }
 
-/// A thumbnail by sample, side and view (angles by their bits: requests repeat them exactly).
+/// A thumbnail by gallery, sample, side and view (angles by their bits: requests repeat them
+/// exactly).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 struct PngKey {
+    gallery: usize,
     sample: usize,
     size: u32,
     azimuth: u32,
@@ -117,45 +162,48 @@ struct PngKey {
 }
 
 impl PngKey {
-    fn new(sample: usize, size: u32, view: Viewpoint) -> Self {
-        PngKey { sample, size, azimuth: view.azimuth.to_bits(), elevation: view.elevation.to_bits() }
+    fn new(gallery: usize, sample: usize, size: u32, view: Viewpoint) -> Self {
+        PngKey { gallery, sample, size, azimuth: view.azimuth.to_bits(), elevation: view.elevation.to_bits() }
     }
 }
 
 impl Gallery {
+    /// The gallery and its pipeline thumbnails as PNGs (the app's first requests); `data` and
+    /// its images are dropped here.
     fn new(
         id: usize,
         origin: (Option<usize>, Option<usize>, Option<f64>),
         source: Arc<SampleSource>,
         data: GalleryData,
-    ) -> Result<Self, ExploreError> {
+    ) -> Result<(Self, Vec<(PngKey, Arc<Vec<u8>>)>), ExploreError> {
         let (parent, around, spread) = origin;
         let record = gallery_record(id, origin, &source, &data)?;
-        let gallery = Gallery { id, parent, around, spread, source, data, record, pngs: Mutex::default() };
-        // The pipeline's thumbnails are the app's first requests: keep them as PNGs.
-        let view = gallery.best_view();
-        let t = &gallery.data.thumbnails;
-        for thumb in std::iter::once(&t.center).chain(&t.ring).chain(t.cluster_rows.iter().flatten()) {
-            gallery.cache_png(PngKey::new(thumb.sample, thumb.image.width(), view), encode_png(&thumb.image)?);
-        }
-        Ok(gallery)
+        let best_view = data.best_view.best().viewpoint;
+        let t = &data.thumbnails;
+        let pngs = std::iter::once(&t.center)
+            .chain(&t.ring)
+            .chain(t.cluster_rows.iter().flatten())
+            .map(|thumb| Ok((PngKey::new(id, thumb.sample, thumb.image.width(), best_view), encode_png(&thumb.image)?)))
+            .collect::<Result<_, ExploreError>>()?;
+        let GalleryData { samples, param_names, influence, .. } = data;
+        Ok((Gallery { id, parent, around, spread, source, samples, param_names, influence, best_view, record }, pngs))
     }
 
     pub fn best_view(&self) -> Viewpoint {
-        self.data.best_view.best().viewpoint
+        self.best_view
     }
 
-    fn cached_png(&self, key: PngKey) -> Option<Arc<Vec<u8>>> {
-        self.pngs.lock().ok().and_then(|c| c.get(&key).cloned())
-    }
-
-    fn cache_png(&self, key: PngKey, png: Arc<Vec<u8>>) {
-        if let Ok(mut cache) = self.pngs.lock() {
-            if cache.len() >= PNG_CACHE_ENTRIES {
-                cache.clear();
-            }
-            cache.insert(key, png);
-        }
+    /// Bytes this gallery holds: its record and its sample records. The source's specs hold
+    /// the same parameter values as the record's `sample_params`, so they count once more as
+    /// the record's size.
+    pub fn bytes(&self) -> usize {
+        let sample = |s: &SampleRecord| {
+            std::mem::size_of::<SampleRecord>()
+                + s.start_shape.len()
+                + s.params.iter().map(|p| p.len() + std::mem::size_of::<String>()).sum::<usize>()
+                + s.descriptors.len() * std::mem::size_of::<f32>()
+        };
+        2 * self.record.len() + self.samples.iter().map(sample).sum::<usize>()
     }
 }
 
@@ -207,6 +255,26 @@ fn gallery_record(
     serde_json::to_vec(&record).map_err(json_error)
 }
 
+/// Derives sample `index` of `gallery` and encodes it as `.glb`.
+fn encode_sample_glb(gallery: &Gallery, index: usize) -> Result<Arc<Vec<u8>>, ExploreError> {
+    let record = gallery
+        .samples
+        .get(index)
+        .ok_or_else(|| ExploreError::NotFound(format!("gallery {} has no sample {index}", gallery.id)))?;
+    let model = gallery.source.model(index)?;
+    if model.faces.is_empty() {
+        // A rule set may derive nothing for some parameters; glTF has no empty scene.
+        return Err(ExploreError::NotFound(format!(
+            "sample {index} of gallery {} has no faces: there is no model to download",
+            gallery.id
+        )));
+    }
+    let params: Map<String, Json> =
+        gallery.param_names.iter().cloned().zip(record.params.iter().map(|v| json!(v))).collect();
+    let extras = json!({"params": params, "start_shape": record.start_shape, "gallery": gallery.id, "sample": index});
+    Ok(Arc::new(encode_glb(&model, &extras, Path::new(&format!("sample-{index}.glb")))?))
+}
+
 /// `POST /api/galleries`: a gallery sampled around sample `around` of gallery `parent`.
 #[derive(Debug, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -238,6 +306,14 @@ pub struct Explorer {
     config: GalleryConfig,
     default_samples: usize,
     galleries: Mutex<BTreeMap<usize, Arc<Gallery>>>,
+    pngs: Mutex<BytesCache<PngKey>>,
+    /// Encoded `.glb` downloads by gallery and sample.
+    glbs: Mutex<BytesCache<(usize, usize)>>,
+    /// Permits of the downloads waiting or deriving ([`GLB_DERIVATIONS`] + [`GLB_QUEUE`]).
+    downloads: Semaphore,
+    /// Permits to derive a `.glb` ([`GLB_DERIVATIONS`]); the derivation holds its permit, so a
+    /// download whose client went away still counts until its derivation ends.
+    derivations: Arc<Semaphore>,
     next_id: Mutex<usize>,
     /// Number of the next gallery request and the cancel token of the latest one, which the
     /// next one cancels (running or queued).
@@ -248,11 +324,14 @@ pub struct Explorer {
 
 impl Explorer {
     /// Starts the engine thread and computes gallery 0 (as `thumbgal gallery` would).
+    /// `forced_timeouts` is a test knob: that many thumbnail renders after the start wait no time
+    /// for the GPU, so that they fail with a GPU timeout (see [`worker::serve`]).
     pub async fn start(
         engine: AttributeEngine,
         source: SampleSource,
         config: GalleryConfig,
         default_samples: usize,
+        forced_timeouts: usize,
     ) -> Result<Arc<Explorer>, ExploreError> {
         let (tx, rx) = mpsc::channel();
         let (events, _) = broadcast::channel(256);
@@ -260,13 +339,17 @@ impl Explorer {
         let worker_config = config.clone();
         std::thread::Builder::new()
             .name("thumbgal-engine".into())
-            .spawn(move || worker::serve(engine, worker_config, rx, worker_events))
+            .spawn(move || worker::serve(engine, worker_config, rx, worker_events, forced_timeouts))
             .map_err(|e| ExploreError::Engine(format!("cannot start the engine thread: {e}")))?;
         let explorer = Arc::new(Explorer {
             origin: Arc::new(source),
             config,
             default_samples: default_samples.min(MAX_SAMPLES),
             galleries: Mutex::default(),
+            pngs: Mutex::new(BytesCache::new(PNG_CACHE_BYTES, PNG_CACHE_ENTRIES)),
+            glbs: Mutex::new(BytesCache::new(GLB_CACHE_BYTES, GLB_CACHE_ENTRIES)),
+            downloads: Semaphore::new(GLB_DERIVATIONS + GLB_QUEUE),
+            derivations: Arc::new(Semaphore::new(GLB_DERIVATIONS)),
             next_id: Mutex::new(0),
             latest_gallery: Mutex::new((0, None)),
             tasks: Mutex::new(tx),
@@ -305,16 +388,34 @@ impl Explorer {
             *next += 1;
             *next - 1
         };
-        let gallery = Arc::new(tokio::task::block_in_place(|| Gallery::new(id, origin, source, data))?);
+        let (gallery, pngs) = tokio::task::block_in_place(|| Gallery::new(id, origin, source, data))?;
+        let gallery = Arc::new(gallery);
+        let mut forgotten = Vec::new();
         {
             let mut galleries = self.galleries.lock().map_err(|_| ExploreError::EngineStopped)?;
             galleries.insert(id, gallery.clone());
-            while galleries.len() > MAX_GALLERIES {
-                let Some(oldest) = galleries.keys().copied().find(|&k| k != 0) else { break };
-                galleries.remove(&oldest);
+            let mut bytes: usize = galleries.values().map(|g| g.bytes()).sum();
+            while galleries.len() > MAX_GALLERIES || bytes > MAX_GALLERY_BYTES {
+                // The newest stays whatever its size: it is the answer to this request.
+                let Some(oldest) = galleries.keys().copied().find(|&k| k != 0 && k != id) else { break };
+                if let Some(old) = galleries.remove(&oldest) {
+                    bytes -= old.bytes();
+                }
+                forgotten.push(oldest);
             }
         }
-        let _ = self.events.send(json!({"task": "gallery", "ready": id}).to_string());
+        if let Ok(mut cache) = self.pngs.lock() {
+            cache.retain(|k| !forgotten.contains(&k.gallery));
+            for (key, png) in pngs {
+                cache.insert(key, png);
+            }
+        }
+        if let Ok(mut cache) = self.glbs.lock() {
+            cache.retain(|(g, _)| !forgotten.contains(g));
+        }
+        let (galleries, pngs, glbs) = self.held_bytes();
+        let held = json!({"galleries": galleries, "pngs": pngs, "models": glbs});
+        let _ = self.events.send(json!({"task": "gallery", "ready": id, "held_bytes": held}).to_string());
         Ok(gallery)
     }
 
@@ -375,14 +476,25 @@ impl Explorer {
 
     /// A sample's thumbnail as PNG.
     pub async fn sample_png(&self, gallery: &Gallery, index: usize, view: View) -> Result<Arc<Vec<u8>>, ExploreError> {
-        let key = PngKey::new(index, view.size, view.viewpoint);
-        if let Some(png) = gallery.cached_png(key) {
+        let key = PngKey::new(gallery.id, index, view.size, view.viewpoint);
+        if let Some(png) = self.pngs.lock().ok().and_then(|mut c| c.get(&key)) {
             return Ok(png);
         }
         let image = self.render(gallery.source.clone(), index, view, Lane::Sample).await?;
         let png = encode_png(&image)?;
-        gallery.cache_png(key, png.clone());
+        if let Ok(mut cache) = self.pngs.lock() {
+            cache.insert(key, png.clone());
+        }
         Ok(png)
+    }
+
+    /// Bytes held by the kept galleries and by the PNG and `.glb` caches (in every "ready"
+    /// event).
+    pub fn held_bytes(&self) -> (usize, usize, usize) {
+        let galleries = self.galleries.lock().map_or(0, |g| g.values().map(|g| g.bytes()).sum());
+        let pngs = self.pngs.lock().map_or(0, |c| c.bytes());
+        let glbs = self.glbs.lock().map_or(0, |c| c.bytes());
+        (galleries, pngs, glbs)
     }
 
     async fn render(
@@ -402,19 +514,38 @@ impl Explorer {
         answer.await.map_err(|_| ExploreError::EngineStopped)?
     }
 
-    /// A sample's model as `.glb`, with its parameters and start shape in the scene's extras.
-    pub fn sample_glb(&self, gallery: &Gallery, index: usize) -> Result<Vec<u8>, ExploreError> {
-        let record = gallery
-            .data
-            .samples
-            .get(index)
-            .ok_or_else(|| ExploreError::NotFound(format!("gallery {} has no sample {index}", gallery.id)))?;
-        let model = gallery.source.model(index)?;
-        let params: Map<String, Json> =
-            gallery.data.param_names.iter().cloned().zip(record.params.iter().map(|v| json!(v))).collect();
-        let extras =
-            json!({"params": params, "start_shape": record.start_shape, "gallery": gallery.id, "sample": index});
-        Ok(encode_glb(&model, &extras, Path::new(&format!("sample-{index}.glb")))?)
+    /// A sample's model as `.glb`, with its parameters and start shape in the scene's extras:
+    /// from the cache, or derived when one of the [`GLB_DERIVATIONS`] permits is free; at most
+    /// [`GLB_QUEUE`] downloads wait for one.
+    pub async fn sample_glb(&self, gallery: Arc<Gallery>, index: usize) -> Result<Arc<Vec<u8>>, ExploreError> {
+        let key = (gallery.id, index);
+        let cached = || self.glbs.lock().ok().and_then(|mut c| c.get(&key));
+        if let Some(glb) = cached() {
+            return Ok(glb);
+        }
+        let _queued = self.downloads.try_acquire().map_err(|_| {
+            ExploreError::Busy(format!("{GLB_QUEUE} model downloads are waiting already; try again when they are done"))
+        })?;
+        let permit = self.derivations.clone().acquire_owned().await.map_err(|_| ExploreError::EngineStopped)?;
+        // The download that held the permit may have derived this very model.
+        if let Some(glb) = cached() {
+            return Ok(glb);
+        }
+        let deriving = GLB_DERIVATIONS - self.derivations.available_permits();
+        let event = json!({"task": "model", "gallery": gallery.id, "sample": index, "deriving": deriving});
+        let _ = self.events.send(event.to_string());
+        // The permit comes back with the model and is given up once the model is in the cache,
+        // so the next download of it finds it there; if the client went away, it goes when
+        // the derivation ends.
+        let (glb, permit) = tokio::task::spawn_blocking(move || (encode_sample_glb(&gallery, index), permit))
+            .await
+            .map_err(|e| ExploreError::Engine(format!("the model derivation failed: {e}")))?;
+        let glb = glb?;
+        if let Ok(mut cache) = self.glbs.lock() {
+            cache.insert(key, glb.clone());
+        }
+        drop(permit);
+        Ok(glb)
     }
 
     /// `GET /api/render.png`: the model with `params` (others at their defaults) from `start`.

@@ -1,13 +1,18 @@
 //! The explorer's HTTP surface: the app's files, the gallery records, images and models of
 //! samples, the influence plot, the live render and the progress stream. Every answer to bad input is a 4xx with
 //! `{"error": "..."}`; nothing a request carries can make a handler panic.
+//!
+//! Another site's page can make the user's browser send requests here: the `Host` check stops
+//! DNS rebinding, and the API answers only requests that no other site made (`Origin`,
+//! `Sec-Fetch-Site`) and JSON bodies, which a page elsewhere cannot send without asking first.
 
 use std::convert::Infallible;
 use std::sync::Arc;
+use std::time::Duration;
 
 use axum::body::{to_bytes, Body};
 use axum::extract::{Path, RawQuery, Request, State};
-use axum::http::{header, HeaderValue, StatusCode};
+use axum::http::{header, HeaderMap, HeaderValue, Method, StatusCode};
 use axum::middleware::{self, Next};
 use axum::response::sse::{Event, KeepAlive, Sse};
 use axum::response::{Html, IntoResponse, Response};
@@ -35,7 +40,10 @@ impl IntoResponse for ExploreError {
     fn into_response(self) -> Response {
         let status = match &self {
             ExploreError::NotFound(_) => StatusCode::NOT_FOUND,
-            ExploreError::ForeignHost(_) => StatusCode::FORBIDDEN,
+            ExploreError::ForeignHost(_) | ExploreError::CrossSite(_) => StatusCode::FORBIDDEN,
+            ExploreError::UnsupportedMediaType(_) => StatusCode::UNSUPPORTED_MEDIA_TYPE,
+            ExploreError::BodyTimeout(_) => StatusCode::REQUEST_TIMEOUT,
+            ExploreError::Busy(_) => StatusCode::SERVICE_UNAVAILABLE,
             ExploreError::TooLarge(_) => StatusCode::PAYLOAD_TOO_LARGE,
             ExploreError::Cancelled => StatusCode::CONFLICT,
             ExploreError::EngineStopped => StatusCode::SERVICE_UNAVAILABLE,
@@ -52,6 +60,8 @@ struct AppState {
     /// `Host` header values that name this server.
     hosts: Arc<Vec<String>>,
     page: Arc<String>,
+    /// How long a request body may take to arrive.
+    body_timeout: Duration,
 }
 
 /// The `Host` values a browser sends for `host:port`: the bound address or `localhost`, with or
@@ -63,11 +73,30 @@ pub fn allowed_hosts(host: &str, port: u16) -> Vec<String> {
     hosts
 }
 
-/// The explorer's routes; requests whose `Host` is not in `hosts` get a 403 (DNS rebinding).
-pub fn router(explorer: Arc<Explorer>, hosts: Vec<String>) -> Router {
-    let config = explorer.app_config().to_string().replace("</", "<\\/");
+/// JSON text that an HTML `<script>` element holds as it is: `<`, `>` and `&` (which could
+/// close the element or open a comment inside it) and the line separators U+2028/U+2029 become
+/// escapes. JSON has these characters only inside strings, where the escapes mean the same.
+pub fn script_safe_json(json: &str) -> String {
+    let mut out = String::with_capacity(json.len());
+    for c in json.chars() {
+        match c {
+            '<' => out.push_str("\\u003c"),
+            '>' => out.push_str("\\u003e"),
+            '&' => out.push_str("\\u0026"),
+            '\u{2028}' => out.push_str("\\u2028"),
+            '\u{2029}' => out.push_str("\\u2029"),
+            c => out.push(c),
+        }
+    }
+    out
+}
+
+/// The explorer's routes; requests whose `Host` is not in `hosts` get a 403 (DNS rebinding),
+/// request bodies that take longer than `body_timeout` a 408.
+pub fn router(explorer: Arc<Explorer>, hosts: Vec<String>, body_timeout: Duration) -> Router {
+    let config = script_safe_json(&explorer.app_config().to_string());
     let page = INDEX_HTML.replace("{{CONFIG}}", &config);
-    let state = AppState { explorer, hosts: Arc::new(hosts), page: Arc::new(page) };
+    let state = AppState { explorer, hosts: Arc::new(hosts), page: Arc::new(page), body_timeout };
     Router::new()
         .route("/", get(index))
         .route("/app.js", get(|| async { ([(header::CONTENT_TYPE, "text/javascript; charset=utf-8")], APP_JS) }))
@@ -83,17 +112,65 @@ pub fn router(explorer: Arc<Explorer>, hosts: Vec<String>) -> Router {
         .with_state(state)
 }
 
-/// Rejects foreign `Host` headers and oversized queries before any handler runs.
+/// Rejects foreign `Host` headers, oversized queries, API requests from other sites and
+/// bodies that are not JSON before any handler runs.
 async fn check_request(State(state): State<AppState>, request: Request, next: Next) -> Response {
     let host = request.headers().get(header::HOST).map(|h| String::from_utf8_lossy(h.as_bytes()).into_owned());
-    match host {
-        Some(h) if state.hosts.iter().any(|a| a.eq_ignore_ascii_case(&h)) => {}
+    let host = match host {
+        Some(h) if state.hosts.iter().any(|a| a.eq_ignore_ascii_case(&h)) => h,
         other => return ExploreError::ForeignHost(other.unwrap_or_default()).into_response(),
-    }
+    };
     if request.uri().query().is_some_and(|q| q.len() > MAX_QUERY) {
         return ExploreError::BadRequest(format!("query longer than {MAX_QUERY} bytes")).into_response();
     }
+    // The page and its files may be opened from a link anywhere; the API is for the page.
+    if request.uri().path().starts_with("/api/") {
+        if let Err(e) = check_same_origin(request.headers(), &host) {
+            return e.into_response();
+        }
+    }
+    if request.method() == Method::POST {
+        if let Err(e) = check_json_body(request.headers()) {
+            return e.into_response();
+        }
+    }
     next.run(request).await
+}
+
+/// A request that another site's page made: an `Origin` other than this server's (`null`
+/// included), or a browser's `Sec-Fetch-Site` saying so. Requests without either (curl, scripts)
+/// and the app's own pass.
+fn check_same_origin(headers: &HeaderMap, host: &str) -> Result<(), ExploreError> {
+    let text = |name: &str| headers.get(name).map(|v| String::from_utf8_lossy(v.as_bytes()).into_owned());
+    if let Some(origin) = text("origin") {
+        if !origin.eq_ignore_ascii_case(&format!("http://{host}")) {
+            return Err(ExploreError::CrossSite(format!(
+                "refused: a request from the page of another site (Origin `{origin}`); only this server's own page may use its API"
+            )));
+        }
+    }
+    if let Some(site) = text("sec-fetch-site") {
+        if site.eq_ignore_ascii_case("cross-site") || site.eq_ignore_ascii_case("same-site") {
+            return Err(ExploreError::CrossSite(format!(
+                "refused: a request from the page of another site (Sec-Fetch-Site `{site}`); only this server's own page may use its API"
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// POST bodies are JSON and say so: a page elsewhere can send `text/plain` or a form without
+/// asking, but not `application/json`.
+fn check_json_body(headers: &HeaderMap) -> Result<(), ExploreError> {
+    let content_type = headers.get(header::CONTENT_TYPE).map(|v| String::from_utf8_lossy(v.as_bytes()).into_owned());
+    let essence = content_type.as_deref().map(|t| t.split(';').next().unwrap_or_default().trim().to_ascii_lowercase());
+    if essence.as_deref() == Some("application/json") {
+        return Ok(());
+    }
+    Err(ExploreError::UnsupportedMediaType(format!(
+        "a request body must be JSON with Content-Type: application/json, got {}",
+        content_type.map_or_else(|| "no Content-Type".to_owned(), |t| format!("`{t}`"))
+    )))
 }
 
 async fn index(State(state): State<AppState>) -> Html<String> {
@@ -114,7 +191,10 @@ async fn gallery_record(State(state): State<AppState>, Path(id): Path<String>) -
 }
 
 async fn create_gallery(State(state): State<AppState>, request: Request) -> Result<Response, ExploreError> {
-    let body = to_bytes(request.into_body(), MAX_BODY).await.map_err(|_| ExploreError::TooLarge(MAX_BODY))?;
+    let body = tokio::time::timeout(state.body_timeout, to_bytes(request.into_body(), MAX_BODY))
+        .await
+        .map_err(|_| ExploreError::BodyTimeout(state.body_timeout))?
+        .map_err(|_| ExploreError::TooLarge(MAX_BODY))?;
     let request: GalleryRequest =
         serde_json::from_slice(&body).map_err(|e| ExploreError::BadRequest(format!("request body: {e}")))?;
     let gallery = state.explorer.more_like(request).await?;
@@ -166,7 +246,7 @@ async fn sample_file(
     let (index, extension) =
         file.rsplit_once('.').ok_or_else(|| ExploreError::NotFound(format!("no file `{file}`")))?;
     let index = parse_id(index, "sample")?;
-    if index >= gallery.data.samples.len() {
+    if index >= gallery.samples.len() {
         return Err(ExploreError::NotFound(format!("gallery {} has no sample {index}", gallery.id)));
     }
     match extension {
@@ -174,15 +254,15 @@ async fn sample_file(
             if query.is_some() {
                 return Err(ExploreError::BadRequest(".glb takes no query parameters".into()));
             }
-            let bytes = tokio::task::block_in_place(|| state.explorer.sample_glb(&gallery, index))?;
             let name = format!("attachment; filename=\"gallery{}-sample{index}.glb\"", gallery.id);
+            let bytes = state.explorer.sample_glb(gallery, index).await?;
             let disposition = HeaderValue::from_str(&name).unwrap_or(HeaderValue::from_static("attachment"));
             Ok((
                 [
                     (header::CONTENT_TYPE, HeaderValue::from_static("model/gltf-binary")),
                     (header::CONTENT_DISPOSITION, disposition),
                 ],
-                bytes,
+                Body::from(bytes.to_vec()),
             )
                 .into_response())
         }
@@ -206,10 +286,10 @@ async fn sample_file(
 /// from parameters (a variant folder without them).
 async fn influence_plot(State(state): State<AppState>, Path(id): Path<String>) -> Result<Response, ExploreError> {
     let gallery = state.explorer.gallery(parse_id(&id, "gallery")?)?;
-    if gallery.data.influence.is_empty() {
+    if gallery.influence.is_empty() {
         return Err(ExploreError::NotFound(format!("gallery {} has no parameter influence", gallery.id)));
     }
-    let svg = influence_svg(&gallery.data.influence);
+    let svg = influence_svg(&gallery.influence);
     Ok(([(header::CONTENT_TYPE, HeaderValue::from_static("image/svg+xml"))], svg).into_response())
 }
 

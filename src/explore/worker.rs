@@ -3,9 +3,15 @@
 //! whose requester went away, is answered without running. A running gallery stops at its next
 //! batch boundary once its cancel token is set (by the request that replaces it), waits for the
 //! GPU work in flight and is answered `Cancelled`.
+//!
+//! A task that fails (a GPU timeout, a lost device, a model too large) may leave a batch in
+//! flight. After every task the engine is drained, so the failed request gets its error and
+//! the next one a free engine; while the GPU has not finished a failed batch, requests are
+//! answered with an error instead of running.
 
 use std::sync::mpsc;
 use std::sync::Arc;
+use std::time::Duration;
 
 use image::RgbaImage;
 use tokio::sync::{broadcast, oneshot};
@@ -81,13 +87,35 @@ fn announce_cancelled(events: &broadcast::Sender<String>, request: usize) {
     let _ = events.send(serde_json::json!({"task": "gallery", "request": request, "cancelled": true}).to_string());
 }
 
+impl EngineTask {
+    /// Answers the task with `error` without running it.
+    fn refuse(self, error: &str) {
+        // The requester may be gone already; then nobody waits for the answer.
+        let _ = match self {
+            EngineTask::Gallery(t) => t.reply.send(Err(ExploreError::Engine(error.to_owned()))).is_ok(),
+            EngineTask::Thumbnail(t) => t.reply.send(Err(ExploreError::Engine(error.to_owned()))).is_ok(),
+        };
+    }
+}
+
+/// Waits for whatever a failed task left in flight. `Err` (the GPU has not finished within the
+/// engine's timeout) leaves the engine to be drained again before the next task.
+fn drain(engine: &mut AttributeEngine) -> Result<(), String> {
+    engine.drain().map_err(|e| format!("the GPU has not finished the work of an earlier, failed request: {e}"))
+}
+
 /// Runs tasks until every sender is dropped. `events` receives one JSON line per progress step.
+/// The first `forced_timeouts` thumbnail renders wait no time for the GPU (a test knob: their
+/// requests fail with a GPU timeout and leave a batch in flight, which the next task must
+/// survive).
 pub fn serve(
     mut engine: AttributeEngine,
     config: GalleryConfig,
     tasks: mpsc::Receiver<EngineTask>,
     events: broadcast::Sender<String>,
+    mut forced_timeouts: usize,
 ) {
+    let gpu_timeout = engine.gpu_timeout();
     let progress = |request: usize, event: ProgressEvent| {
         let line = match event {
             ProgressEvent::Start { stage, total } => {
@@ -120,8 +148,20 @@ pub fn serve(
                 EngineTask::Thumbnail(t) => thumbnails.push(t),
             }
         }
-        render_all(&mut engine, thumbnails);
+        if forced_timeouts > 0 && !thumbnails.is_empty() {
+            forced_timeouts -= 1;
+            engine.set_gpu_timeout(Duration::ZERO);
+            render_all(&mut engine, thumbnails);
+            engine.set_gpu_timeout(gpu_timeout);
+        } else {
+            render_all(&mut engine, thumbnails);
+        }
         for task in galleries {
+            // A failed render or gallery before this one may have left the GPU busy.
+            if let Err(error) = drain(&mut engine) {
+                EngineTask::Gallery(task).refuse(&error);
+                continue;
+            }
             let request = task.request;
             let result = run_gallery(
                 &mut engine,
@@ -129,6 +169,7 @@ pub fn serve(
                 &config,
                 &|e| progress(request, e),
                 &task.cancel,
+                None,
             )
             .map_err(ExploreError::from);
             if matches!(result, Err(ExploreError::Cancelled)) {
@@ -143,6 +184,13 @@ pub fn serve(
 fn render_all(engine: &mut AttributeEngine, mut tasks: Vec<ThumbnailTask>) {
     tasks.sort_by_key(|t| t.size);
     while !tasks.is_empty() {
+        // A failed render or gallery before these may have left the GPU busy.
+        if let Err(error) = drain(engine) {
+            for task in tasks {
+                EngineTask::Thumbnail(task).refuse(&error);
+            }
+            return;
+        }
         let size = tasks[0].size;
         let split = tasks.iter().position(|t| t.size != size).unwrap_or(tasks.len());
         let rest = tasks.split_off(split);

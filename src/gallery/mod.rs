@@ -2,7 +2,8 @@
 //!
 //! [`GalleryData`] is the whole run record, assembled by the pipeline (sampling → attributes →
 //! clustering → layout → thumbnails); [`report::write_report`] turns it into the report's
-//! files and nothing reaches back upstream.
+//! files and nothing reaches back upstream. The one output too large to keep, an image of every
+//! sample, leaves the pipeline as it is rendered, through a [`pipeline::SampleImageSink`].
 
 pub mod pipeline;
 pub mod report;
@@ -79,8 +80,6 @@ pub struct GalleryData {
     pub order: Vec<usize>,
     pub layout: GalleryLayout,
     pub thumbnails: Thumbnails,
-    /// One small image of every sample, in index order (for Design Explorer).
-    pub sample_images: Vec<RgbaImage>,
     /// The shown models (the default and the ring representatives) by sample index, for
     /// their `.glb` files.
     pub models: Vec<(usize, Model)>,

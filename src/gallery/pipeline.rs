@@ -5,12 +5,13 @@ use std::time::Instant;
 
 use image::RgbaImage;
 
+use super::report::ReportError;
 use super::{GalleryData, SampleRecord, Thumbnail, Thumbnails};
 use crate::adaptive::{sample_adaptively, uniform_count};
 use crate::bestview::find_best_view;
 use crate::cluster::KMeansConfig;
 use crate::descriptors::cluster_and_project;
-use crate::gpu::{AttributeEngine, Job, PreparedMesh};
+use crate::gpu::{AttributeEngine, GpuError, Job, PreparedMesh};
 use crate::influence::sample_influence;
 use crate::layout::{layout, LayoutConfig};
 use crate::sampling::{
@@ -77,6 +78,31 @@ fn ms(t: Instant) -> f64 {
     t.elapsed().as_secs_f64() * 1e3
 }
 
+/// Takes every sample's Design-Explorer image ([`SAMPLE_IMAGE_SIZE`]) as soon as it is
+/// rendered: the pipeline keeps none of them (at 36 KB each they would add up to gigabytes).
+pub trait SampleImageSink {
+    fn put(&mut self, sample: usize, image: RgbaImage) -> Result<(), ReportError>;
+}
+
+/// Why a gallery run stopped: its samples or the report folder receiving its images.
+#[derive(Debug, thiserror::Error)]
+pub enum GalleryError {
+    #[error(transparent)]
+    Sample(#[from] SampleError),
+    #[error(transparent)]
+    Report(#[from] ReportError),
+    /// Checked first: the best view is chosen on the default model, and the report and the
+    /// explorer show it; with no faces there is nothing to view.
+    #[error("{0}: the default model (sample 0) has no faces, so there is nothing to view or show; check the rules and the parameters' defaults")]
+    NoFaces(String),
+}
+
+impl From<GpuError> for GalleryError {
+    fn from(e: GpuError) -> Self {
+        GalleryError::Sample(e.into())
+    }
+}
+
 /// The samples a gallery analyses.
 pub enum Samples<'a> {
     /// Every sample of the source, as drawn.
@@ -87,15 +113,18 @@ pub enum Samples<'a> {
 }
 
 /// Runs the whole analysis on `samples` and returns the run record the report is written from.
-/// `cancel` is checked between stages, between the analysis batches and between the thumbnail
-/// batches; a cancelled run returns [`SampleError::Cancelled`] with no GPU work in flight.
+/// Every sample's small image goes to `sample_images` as it is rendered; without a sink they
+/// are not rendered at all. `cancel` is checked between stages, between the analysis batches and
+/// between the thumbnail batches; a cancelled run returns [`SampleError::Cancelled`] with no GPU
+/// work in flight.
 pub fn run_gallery(
     engine: &mut AttributeEngine,
     samples: Samples<'_>,
     config: &GalleryConfig,
     progress: &dyn Fn(ProgressEvent),
     cancel: &CancelToken,
-) -> Result<GalleryData, SampleError> {
+    sample_images: Option<&mut dyn SampleImageSink>,
+) -> Result<GalleryData, GalleryError> {
     cancel.check()?;
     let total = Instant::now();
     let source: &SampleSource = match &samples {
@@ -107,6 +136,9 @@ pub fn run_gallery(
     progress(ProgressEvent::Start { stage: "best view", total: 1 });
     let t = Instant::now();
     let default_mesh = source.prepare(&[0])?.pop().ok_or(SampleError::EmptyVariantSet(source.name().into()))?;
+    if default_mesh.faces.is_empty() {
+        return Err(GalleryError::NoFaces(source.name()));
+    }
     let (best_view, _) = find_best_view(engine, &default_mesh, config.views.0, config.views.1, config.resolution)?;
     let viewpoint = best_view.best().viewpoint;
     timings.push(("best_view".into(), ms(t)));
@@ -194,24 +226,26 @@ pub fn run_gallery(
     let mut row_images = render(&flat_rows, row_size)?.into_iter();
     let cluster_rows: Vec<Vec<Thumbnail>> = rows.iter().map(|r| row_images.by_ref().take(r.len()).collect()).collect();
     // Design Explorer shows a small image of every sample. The shown samples' meshes are still
-    // here; the others are derived again, a chunk at a time, so only a chunk's meshes are held.
-    let mut sample_images: Vec<Option<RgbaImage>> = vec![None; source.len()];
-    for (&sample, image) in shown.iter().zip(render(&shown, SAMPLE_IMAGE_SIZE)?) {
-        sample_images[sample] = Some(image.image);
-    }
-    drop(refs);
-    drop(meshes);
-    let others: Vec<usize> = (0..source.len()).filter(|i| shown.binary_search(i).is_err()).collect();
-    for chunk in others.chunks(MAX_SAMPLE_BATCH) {
-        cancel.check()?;
-        let meshes = source.prepare(chunk)?;
-        let refs: Vec<&PreparedMesh> = meshes.iter().collect();
-        let jobs: Vec<Job> = meshes.iter().enumerate().map(|(i, m)| Job::framing(i, m.sphere, viewpoint)).collect();
-        for (&sample, image) in chunk.iter().zip(engine.render_thumbnails(&refs, &jobs, SAMPLE_IMAGE_SIZE)?) {
-            sample_images[sample] = Some(image);
+    // here; the others are derived again, a chunk at a time, so only a chunk's meshes and
+    // images are held.
+    if let Some(sink) = sample_images {
+        for (&sample, image) in shown.iter().zip(render(&shown, SAMPLE_IMAGE_SIZE)?) {
+            sink.put(sample, image.image)?;
+        }
+        drop(refs);
+        drop(meshes);
+        let others: Vec<usize> = (0..source.len()).filter(|i| shown.binary_search(i).is_err()).collect();
+        for chunk in others.chunks(MAX_SAMPLE_BATCH) {
+            cancel.check()?;
+            let meshes = source.prepare(chunk)?;
+            let refs: Vec<&PreparedMesh> = meshes.iter().collect();
+            let jobs: Vec<Job> = meshes.iter().enumerate().map(|(i, m)| Job::framing(i, m.sphere, viewpoint)).collect();
+            let images = engine.render_thumbnails(&refs, &jobs, SAMPLE_IMAGE_SIZE)?;
+            for (&sample, image) in chunk.iter().zip(images) {
+                sink.put(sample, image)?;
+            }
         }
     }
-    let sample_images: Vec<RgbaImage> = sample_images.into_iter().flatten().collect();
     let models = std::iter::once(0)
         .chain(order.iter().copied())
         .map(|s| source.model(s).map(|m| (s, m)))
@@ -256,7 +290,6 @@ pub fn run_gallery(
             ring,
             cluster_rows,
         },
-        sample_images,
         models,
         timings_ms: timings,
     })

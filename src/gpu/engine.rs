@@ -320,6 +320,11 @@ impl AttributeEngine {
         self.config.gpu_timeout = timeout;
     }
 
+    /// How long a wait for a batch may take before the GPU counts as hung.
+    pub fn gpu_timeout(&self) -> Duration {
+        self.config.gpu_timeout
+    }
+
     /// Whether keeping a second batch in flight (uploading it while the GPU renders the first)
     /// pays off on this device. Not on a CPU device: there the "GPU" runs on the same cores as
     /// the upload and the derivation, and the overlap measured slower (243 against 274 samples/s

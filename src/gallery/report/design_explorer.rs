@@ -6,12 +6,6 @@ use super::*;
 /// `design-explorer/data.csv`: Design Explorer's columns, `in:` per parameter (the start shape
 /// included), `out:` per attribute and the cluster, `img` the sample's image beside it.
 pub(super) fn design_explorer_csv(data: &GalleryData, path: &Path) -> Result<String, ReportError> {
-    if data.sample_images.len() != data.samples.len() {
-        return Err(inconsistent(
-            path,
-            format!("{} images for {} samples", data.sample_images.len(), data.samples.len()),
-        ));
-    }
     let mut out = String::from("in:start_shape");
     for name in &data.param_names {
         let _ = write!(out, ",{}", csv_field(&format!("in:{name}")));

@@ -3,7 +3,9 @@
 //! A report appears whole or not at all. [`ReportFolder::prepare`] checks the output folder
 //! before the work starts (it must be absent or hold a previous report and nothing else),
 //! removes temporaries that dead runs left beside it, and creates a fresh staging folder next to
-//! it. [`ReportFolder::write`] renders every file in memory, writes them into the staging folder
+//! it. Every sample's Design-Explorer image goes into the staging folder as the pipeline renders
+//! it ([`ReportFolder`] is its [`SampleImageSink`]), so no run holds them all in memory.
+//! [`ReportFolder::write`] renders the other files in memory, writes them into the staging folder
 //! and swaps that folder with the output folder in one rename; the previous report is then
 //! deleted. A failure, an interrupt or a dropped [`ReportFolder`] removes the staging folder, and
 //! the output folder keeps its previous report.
@@ -19,6 +21,7 @@ use image::codecs::png::PngEncoder;
 use image::{imageops, DynamicImage, ExtendedColorType, ImageEncoder, Rgba, RgbaImage};
 use serde::ser::{Serialize, Serializer};
 
+use super::pipeline::SampleImageSink;
 use super::{GalleryData, SampleRecord};
 use crate::attributes::ATTRIBUTE_NAMES;
 use crate::cluster::DIMENSIONS;
@@ -111,22 +114,38 @@ pub enum ReportError {
 pub struct ReportFolder {
     out_dir: PathBuf,
     staging: StagingDir,
+    /// Which samples' Design-Explorer images are in the staging folder, by sample index.
+    sample_images: Vec<bool>,
 }
 
 impl ReportFolder {
     /// Checks `out_dir`, cleans up after dead runs and creates the staging folder beside it
-    /// (creating the parent folders when missing).
+    /// (creating the parent folders when missing), with its subfolders.
     pub fn prepare(out_dir: &Path) -> Result<ReportFolder, ReportError> {
         check_out_dir(out_dir)?;
         let staging = StagingDir::create(out_dir)
             .map_err(|source| ReportError::CreateDir { path: out_dir.to_path_buf(), source })?;
-        Ok(ReportFolder { out_dir: out_dir.to_path_buf(), staging })
+        for dir in [DESIGN_EXPLORER_DIR, MODELS_DIR] {
+            fs::create_dir(staging.path().join(dir))
+                .map_err(|source| ReportError::CreateDir { path: out_dir.join(dir), source })?;
+        }
+        Ok(ReportFolder { out_dir: out_dir.to_path_buf(), staging, sample_images: Vec::new() })
+    }
+
+    /// The path a sample's Design-Explorer image has in the report, relative to its folder.
+    fn sample_image_path(index: usize) -> String {
+        format!("{DESIGN_EXPLORER_DIR}/{}", sample_image_name(index))
     }
 
     /// Writes the report and puts it in place of the output folder; returns the files' final
-    /// paths.
+    /// paths. Every sample of `data` must have had its image put into this folder.
     pub fn write(self, data: &GalleryData) -> Result<Vec<PathBuf>, ReportError> {
         let at = |name: &str| self.out_dir.join(name);
+        let images = self.sample_images.iter().filter(|&&written| written).count();
+        if images != data.samples.len() || self.sample_images.len() != data.samples.len() {
+            let path = at(DESIGN_EXPLORER_DIR);
+            return Err(inconsistent(&path, format!("{images} images for {} samples", data.samples.len())));
+        }
         let mut files: Vec<(String, Vec<u8>)> = vec![
             (GALLERY_PNG.into(), encode_canvas(gallery_image(data, &at(GALLERY_PNG))?, &at(GALLERY_PNG))?),
             (CLUSTERS_PNG.into(), encode_canvas(clusters_image(data, &at(CLUSTERS_PNG))?, &at(CLUSTERS_PNG))?),
@@ -138,18 +157,9 @@ impl ReportFolder {
         ];
         let explorer_csv = format!("{DESIGN_EXPLORER_DIR}/{DESIGN_EXPLORER_CSV}");
         files.push((explorer_csv.clone(), design_explorer_csv(data, &at(&explorer_csv))?.into_bytes()));
-        for (index, image) in data.sample_images.iter().enumerate() {
-            let name = format!("{DESIGN_EXPLORER_DIR}/{}", sample_image_name(index));
-            let bytes = encode_canvas(image.clone(), &at(&name))?;
-            files.push((name, bytes));
-        }
         for (index, model) in &data.models {
             let name = format!("{MODELS_DIR}/{}", model_name(*index));
             files.push((name.clone(), model_glb(data, *index, model, &at(&name))?));
-        }
-        for dir in [DESIGN_EXPLORER_DIR, MODELS_DIR] {
-            let path = self.staging.path().join(dir);
-            fs::create_dir(&path).map_err(|source| ReportError::CreateDir { path: at(dir), source })?;
         }
         for (name, bytes) in &files {
             let path = self.staging.path().join(name);
@@ -158,13 +168,39 @@ impl ReportFolder {
         // The folder is still checked: it may have changed during the run.
         check_out_dir(&self.out_dir)?;
         self.staging.commit().map_err(|source| ReportError::Replace { path: self.out_dir.clone(), source })?;
-        Ok(files.iter().map(|(name, _)| at(name)).collect())
+        let images = (0..data.samples.len()).map(Self::sample_image_path);
+        Ok(files.iter().map(|(name, _)| at(name)).chain(images.map(|name| at(&name))).collect())
     }
 }
 
-/// Writes the report files into `out_dir` (created when missing) and returns their paths.
-pub fn write_report(data: &GalleryData, out_dir: &Path) -> Result<Vec<PathBuf>, ReportError> {
-    ReportFolder::prepare(out_dir)?.write(data)
+impl SampleImageSink for ReportFolder {
+    /// Encodes the image into the staging folder at once; only its "written" flag stays.
+    fn put(&mut self, sample: usize, image: RgbaImage) -> Result<(), ReportError> {
+        let name = Self::sample_image_path(sample);
+        let bytes = encode_canvas(image, &self.out_dir.join(&name))?;
+        let path = self.staging.path().join(&name);
+        files::write_synced(&path, &bytes)
+            .map_err(|source| ReportError::Write { path: self.out_dir.join(&name), source })?;
+        if self.sample_images.len() <= sample {
+            self.sample_images.resize(sample + 1, false);
+        }
+        self.sample_images[sample] = true;
+        Ok(())
+    }
+}
+
+/// Writes the report files into `out_dir` (created when missing), with `sample_images` (in
+/// sample order) as Design Explorer's images, and returns their paths.
+pub fn write_report(
+    data: &GalleryData,
+    sample_images: impl IntoIterator<Item = RgbaImage>,
+    out_dir: &Path,
+) -> Result<Vec<PathBuf>, ReportError> {
+    let mut folder = ReportFolder::prepare(out_dir)?;
+    for (index, image) in sample_images.into_iter().enumerate() {
+        folder.put(index, image)?;
+    }
+    folder.write(data)
 }
 
 /// The output folder must be absent, or a folder (not a link to one) whose entries are all
