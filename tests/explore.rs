@@ -760,3 +760,24 @@ fn downloads_are_derived_one_at_a_time_and_cached_and_galleries_hold_no_images()
     assert!(held["pngs"].as_u64().is_some_and(|b| b > 0) && held["models"].as_u64().is_some_and(|b| b > 0), "{held}");
     server.stop();
 }
+
+/// A rule set whose default model derives nothing: the explorer does not start (exit 2, as
+/// `thumbgal gallery` fails), rather than serving galleries whose models cannot be shown.
+#[test]
+fn a_rule_set_without_faces_is_refused_at_start() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let path = dir.path().join("empty.cga");
+    fs::write(&path, "@Range(1, 5)\nattr h = 2\n\n@StartShape(RectM)\n@StartRule\nLot --> NIL\n").expect("rules");
+    let output = Command::new(env!("CARGO_BIN_EXE_thumbgal"))
+        .arg("explore")
+        .arg(&path)
+        .args(FAST)
+        .args(["--samples", "4"])
+        .stdin(Stdio::null())
+        .output()
+        .expect("run thumbgal explore");
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("no faces") && stderr.contains("empty.cga"), "{stderr}");
+    assert!(output.stdout.is_empty(), "it never listened: {}", String::from_utf8_lossy(&output.stdout));
+}

@@ -315,6 +315,19 @@ fn rule_file_with_a_syntax_error_is_bad_input() {
     assert_nothing_written(&out);
 }
 
+/// Checked before any analysis: the default model is what the best view is chosen on.
+#[test]
+fn rule_set_whose_default_model_has_no_faces_is_bad_input() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let rules = dir.path().join("empty.cga");
+    std::fs::write(&rules, "@Range(1, 5)\nattr h = 2\n\n@StartShape(RectM)\n@StartRule\nLot --> NIL\n").expect("rules");
+    let out = dir.path().join("out");
+    let o = gallery(s(&rules), &out, &SMALL);
+    assert_bad_input(&o, &["empty.cga", "default model", "no faces"]);
+    assert!(!stderr(&o).contains("inconsistent"), "it fails at the start, not in the report:\n{}", stderr(&o));
+    assert_nothing_written(&out);
+}
+
 #[test]
 fn empty_variant_folder_is_bad_input() {
     let dir = tempfile::tempdir().expect("tempdir");
