@@ -150,6 +150,9 @@ pub struct Gallery {
     pub record: Vec<u8>,
 }
 
+/// An encoded PNG, shared by the cache and the answers that send it.
+type Png = Arc<Vec<u8>>;
+
 /// A thumbnail by gallery, sample, side and view (angles by their bits: requests repeat them
 /// exactly).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -175,7 +178,7 @@ impl Gallery {
         origin: (Option<usize>, Option<usize>, Option<f64>),
         source: Arc<SampleSource>,
         data: GalleryData,
-    ) -> Result<(Self, Vec<(PngKey, Arc<Vec<u8>>)>), ExploreError> {
+    ) -> Result<(Self, Vec<(PngKey, Png)>), ExploreError> {
         let (parent, around, spread) = origin;
         let record = gallery_record(id, origin, &source, &data)?;
         let best_view = data.best_view.best().viewpoint;
@@ -207,7 +210,7 @@ impl Gallery {
     }
 }
 
-fn encode_png(image: &RgbaImage) -> Result<Arc<Vec<u8>>, ExploreError> {
+fn encode_png(image: &RgbaImage) -> Result<Png, ExploreError> {
     let mut bytes = Vec::new();
     image.write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png)?;
     Ok(Arc::new(bytes))
@@ -475,7 +478,7 @@ impl Explorer {
     }
 
     /// A sample's thumbnail as PNG.
-    pub async fn sample_png(&self, gallery: &Gallery, index: usize, view: View) -> Result<Arc<Vec<u8>>, ExploreError> {
+    pub async fn sample_png(&self, gallery: &Gallery, index: usize, view: View) -> Result<Png, ExploreError> {
         let key = PngKey::new(gallery.id, index, view.size, view.viewpoint);
         if let Some(png) = self.pngs.lock().ok().and_then(|mut c| c.get(&key)) {
             return Ok(png);
