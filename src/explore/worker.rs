@@ -5,9 +5,9 @@
 //! GPU work in flight and is answered `Cancelled`.
 //!
 //! A task that fails (a GPU timeout, a lost device, a model too large) may leave a batch in
-//! flight. After every task the engine is drained, so the failed request gets its error and
-//! the next one a free engine; while the GPU has not finished a failed batch, requests are
-//! answered with an error instead of running.
+//! flight. The engine is drained before every render and every gallery, so the failed request
+//! has its error and the next one a free engine; while the GPU has not finished a failed batch
+//! (within the engine's timeout), requests are answered with an error instead of running.
 
 use std::sync::mpsc;
 use std::sync::Arc;
