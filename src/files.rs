@@ -6,11 +6,13 @@
 //! renamed into place, so a target appears whole or not at all. Temporaries are named
 //! `.NAME.thumbgal-PID.tmp`: an interrupt (SIGINT, SIGTERM) removes this process's, and every
 //! [`StagingDir::create`] those beside it of processes that died without cleaning up (SIGKILL).
+//! The folders a staging folder's creation made for it go again when the run fails or is
+//! interrupted; folders that were there before are never removed.
 
 use std::fs::{self, File, OpenOptions};
 use std::io::{self, Read, Write};
 use std::os::unix::fs::{FileTypeExt, OpenOptionsExt};
-use std::path::{Path, PathBuf};
+use std::path::{Component, Path, PathBuf};
 use std::sync::Mutex;
 
 /// Exit status after an interrupt: 128 + SIGINT, as shells report it.
@@ -23,6 +25,11 @@ const TEMPORARY_SUFFIX: &str = ".tmp";
 /// Temporaries this process is writing; an interrupt removes them before the process exits.
 static IN_PROGRESS: Mutex<Vec<PathBuf>> = Mutex::new(Vec::new());
 
+/// Folders this process created for staging folders not yet committed, deepest first within
+/// each staging folder's list; an interrupt removes those that are empty once the temporaries
+/// are gone.
+static CREATED_FOLDERS: Mutex<Vec<PathBuf>> = Mutex::new(Vec::new());
+
 #[derive(Debug, thiserror::Error)]
 pub enum InputError {
     #[error("{}: {source}", path.display())]
@@ -31,6 +38,14 @@ pub enum InputError {
     NotRegular { path: PathBuf, kind: &'static str },
     #[error("{}: {size} bytes, more than the limit of {limit} bytes", path.display())]
     TooLarge { path: PathBuf, size: u64, limit: u64 },
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum OutputPathError {
+    #[error("the output folder {} names no folder of its own (it ends in `.`, `..` or `/`), and the report replaces the folder it names whole; name one, e.g. `out`", .0.display())]
+    NoFolderName(PathBuf),
+    #[error("the output folder {} is the current folder or holds it, and the report replaces it whole; name a folder inside it, e.g. `out`", .0.display())]
+    HoldsCurrentFolder(PathBuf),
 }
 
 /// Reads a whole regular file of at most `limit` bytes. The file is opened without blocking (a
@@ -121,6 +136,26 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> io::Result<()> {
     written
 }
 
+/// The folder `path` names as a report's output folder, which is replaced whole: its `.`
+/// components dropped (`DIR/.` is `DIR`). Refused before any work: a path that names no folder
+/// of its own (`.`, `..`, `DIR/..`, `/`: no rename can replace it), and the current folder or
+/// one that holds it by any name, which the swap would pull from under the running shell.
+pub fn output_folder(path: &Path) -> Result<PathBuf, OutputPathError> {
+    let folder: PathBuf = path.components().filter(|c| *c != Component::CurDir).collect();
+    if !matches!(folder.components().next_back(), Some(Component::Normal(_))) {
+        return Err(OutputPathError::NoFolderName(path.to_owned()));
+    }
+    // Only a folder that exists can hold the current one; one that cannot be resolved is
+    // checked again, with its own error, when the report folder is prepared.
+    let current = std::env::current_dir().and_then(fs::canonicalize);
+    if let (Ok(target), Ok(current)) = (fs::canonicalize(&folder), current) {
+        if current.starts_with(target) {
+            return Err(OutputPathError::HoldsCurrentFolder(path.to_owned()));
+        }
+    }
+    Ok(folder)
+}
+
 /// The folder a path lies in (`.` for a bare name).
 pub fn folder_of(path: &Path) -> &Path {
     path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."))
@@ -148,6 +183,48 @@ fn lock_in_progress() -> std::sync::MutexGuard<'static, Vec<PathBuf>> {
     IN_PROGRESS.lock().unwrap_or_else(|p| p.into_inner())
 }
 
+fn lock_created_folders() -> std::sync::MutexGuard<'static, Vec<PathBuf>> {
+    CREATED_FOLDERS.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+/// Creates `dir` and whichever of its ancestors are missing, and returns those this call
+/// created, deepest first (registered for an interrupt). A folder another process made in the
+/// meantime is not counted. On failure, what it created is removed again.
+fn create_folders(dir: &Path) -> io::Result<Vec<PathBuf>> {
+    let missing: Vec<&Path> = dir.ancestors().take_while(|a| !a.as_os_str().is_empty() && !a.exists()).collect();
+    let mut created = Vec::new();
+    for folder in missing.into_iter().rev() {
+        match fs::create_dir(folder) {
+            Ok(()) => {
+                created.insert(0, folder.to_owned());
+                lock_created_folders().insert(0, folder.to_owned());
+            }
+            Err(e) if e.kind() == io::ErrorKind::AlreadyExists && folder.is_dir() => {}
+            Err(e) => {
+                remove_created_folders(&created);
+                return Err(e);
+            }
+        }
+    }
+    Ok(created)
+}
+
+/// Removes folders [`create_folders`] made, deepest first, as long as they are empty (what
+/// someone else put in one keeps it and its ancestors), and forgets them.
+fn remove_created_folders(created: &[PathBuf]) {
+    for folder in created {
+        if fs::remove_dir(folder).is_err() {
+            break;
+        }
+    }
+    forget_created_folders(created);
+}
+
+/// The folders hold a committed report: they stay.
+fn forget_created_folders(created: &[PathBuf]) {
+    lock_created_folders().retain(|f| !created.contains(f));
+}
+
 fn remove_any(path: &Path) -> io::Result<()> {
     match fs::symlink_metadata(path) {
         Ok(meta) if meta.is_dir() => fs::remove_dir_all(path),
@@ -173,6 +250,10 @@ pub fn remove_temporaries_on_interrupt() -> Result<(), ctrlc::Error> {
             // Exiting either way; a temporary that cannot be removed is cleaned by a later run.
             let _ = remove_any(temporary);
         }
+        // Emptied of their staging folders now; one that is not empty is someone else's too.
+        for folder in lock_created_folders().iter() {
+            let _ = fs::remove_dir(folder);
+        }
         eprintln!("interrupted: nothing was written");
         // SAFETY: _exit ends the process at once. Unlike `std::process::exit` it runs no atexit
         // handlers or static destructors, which would tear down the Vulkan driver (lavapipe's
@@ -183,10 +264,12 @@ pub fn remove_temporaries_on_interrupt() -> Result<(), ctrlc::Error> {
 }
 
 /// A folder filled beside `target` that then takes its place whole ([`StagingDir::commit`]).
-/// Dropped uncommitted, it is removed.
+/// Dropped uncommitted, it is removed, with the parent folders its creation made.
 pub struct StagingDir {
     path: PathBuf,
     target: PathBuf,
+    /// The parent folders [`StagingDir::create`] made, deepest first.
+    created: Vec<PathBuf>,
     committed: bool,
 }
 
@@ -196,16 +279,18 @@ impl StagingDir {
     pub fn create(target: &Path) -> io::Result<StagingDir> {
         let path = temporary_for(target);
         let parent = folder_of(&path);
-        fs::create_dir_all(parent)?;
+        let created = create_folders(parent)?;
         remove_stale_temporaries(parent);
         // One of this PID's own can only be left from an earlier run that had the same PID.
-        remove_any(&path)?;
-        register(&path);
-        if let Err(e) = fs::create_dir(&path) {
-            unregister(&path);
+        let made = remove_any(&path).and_then(|()| {
+            register(&path);
+            fs::create_dir(&path).inspect_err(|_| unregister(&path))
+        });
+        if let Err(e) = made {
+            remove_created_folders(&created);
             return Err(e);
         }
-        Ok(StagingDir { path, target: target.to_owned(), committed: false })
+        Ok(StagingDir { path, target: target.to_owned(), created, committed: false })
     }
 
     pub fn path(&self) -> &Path {
@@ -222,6 +307,7 @@ impl StagingDir {
             drop(in_progress);
             self.committed = true;
             unregister(&self.path);
+            forget_created_folders(&self.created);
             return Ok(());
         }
         let previous = match exchange(&self.path, &self.target) {
@@ -245,6 +331,7 @@ impl StagingDir {
         drop(in_progress);
         self.committed = true;
         unregister(&self.path);
+        forget_created_folders(&self.created);
         // The previous report, registered until it is gone, so that an interrupt removes it too
         // (one that comes before is cleaned by the next run: its name is a temporary's).
         register(&previous);
@@ -257,8 +344,10 @@ impl StagingDir {
 impl Drop for StagingDir {
     fn drop(&mut self) {
         if !self.committed {
-            // Best effort: a staging folder that cannot be removed is stale for the next run.
+            // Best effort: a staging folder that cannot be removed is stale for the next run
+            // (and keeps the folders above it).
             let _ = discard(&self.path);
+            remove_created_folders(&self.created);
         }
     }
 }
@@ -279,23 +368,31 @@ fn exchange(a: &Path, b: &Path) -> io::Result<()> {
     }
 }
 
-/// Whether a file name is that of a temporary made by [`temporary_for`], or by the report
-/// writer of earlier versions (`.NAME.PID.tmp`).
-pub fn is_temporary_name(name: &str) -> bool {
-    temporary_owner(name).is_some() || legacy_temporary_owner(name).is_some()
+/// Whether a file name is that of a temporary of one of `targets` (file names) that thumbgal
+/// made: `.TARGET.thumbgal-PID.tmp` ([`temporary_for`]), or `.TARGET.PID.tmp` (the report writer
+/// of earlier versions). Only these exact shapes count: a user's `.budget.2024.tmp` is no
+/// temporary of a report file, and a folder holding it is not thumbgal's to delete.
+pub fn is_temporary_of(name: &str, targets: &[&str]) -> bool {
+    let Some(rest) = name.strip_prefix('.').and_then(|n| n.strip_suffix(TEMPORARY_SUFFIX)) else {
+        return false;
+    };
+    targets.iter().any(|target| {
+        rest.strip_prefix(target)
+            .and_then(|tail| tail.strip_prefix(TEMPORARY_TAG).or_else(|| tail.strip_prefix('.')))
+            .is_some_and(is_pid)
+    })
 }
 
-fn legacy_temporary_owner(name: &str) -> Option<i32> {
-    let rest = name.strip_prefix('.')?.strip_suffix(TEMPORARY_SUFFIX)?;
-    let (_, pid) = rest.rsplit_once('.')?;
-    pid.parse().ok()
+/// Whether `text` is a PID as thumbgal writes one: decimal digits only.
+fn is_pid(text: &str) -> bool {
+    !text.is_empty() && text.bytes().all(|b| b.is_ascii_digit())
 }
 
 /// The PID in a temporary's name made by [`temporary_for`] (with any target name).
 fn temporary_owner(name: &str) -> Option<i32> {
     let rest = name.strip_prefix('.')?.strip_suffix(TEMPORARY_SUFFIX)?;
     let (_, pid) = rest.rsplit_once(TEMPORARY_TAG)?;
-    pid.parse().ok()
+    pid.parse().ok().filter(|_| is_pid(pid))
 }
 
 fn process_alive(pid: i32) -> bool {
@@ -328,7 +425,15 @@ mod tests {
         assert_eq!(temporary_owner(".a.thumbgal-b.thumbgal-42.tmp"), Some(42));
         assert_eq!(temporary_owner("a.thumbgal-42.tmp"), None);
         assert_eq!(temporary_owner(".a.thumbgal-x.tmp"), None);
-        assert!(is_temporary_name(".gallery.png.1234.tmp") && !is_temporary_name("gallery.png"));
+        assert_eq!(temporary_owner(".a.thumbgal-+42.tmp"), None);
+        let report = ["gallery.png", "index.html"];
+        assert!(is_temporary_of(".gallery.png.1234.tmp", &report), "an earlier version's temporary");
+        assert!(is_temporary_of(".index.html.thumbgal-1234.tmp", &report));
+        for foreign in
+            [".budget.2024.tmp", "gallery.png", ".gallery.png.tmp", ".gallery.png.12a.tmp", ".notes.thumbgal-7.tmp"]
+        {
+            assert!(!is_temporary_of(foreign, &report), "{foreign} is not thumbgal's");
+        }
         assert!(process_alive(std::process::id() as i32));
     }
 

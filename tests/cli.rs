@@ -270,6 +270,96 @@ fn output_folder_problems_are_found_before_the_work() {
     assert_eq!(names(dir.path()), ["file", "link", "mine"]);
 }
 
+#[test]
+fn a_users_tmp_file_in_an_old_report_folder_is_not_deleted_as_a_temporary() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("out");
+    std::fs::create_dir(&out).expect("mkdir");
+    std::fs::write(out.join("gallery.json"), "{}").expect("write");
+    // Shaped like the temporaries of earlier versions (`.NAME.PID.tmp`), but of no report file.
+    std::fs::write(out.join(".budget.2024.tmp"), "the user's").expect("write");
+    let o = thumbgal(&[&["gallery", PARIS, "--out", out.to_str().expect("utf-8")], &QUICK[..]].concat());
+    assert_bad_input(&o, ".budget.2024.tmp");
+    assert_eq!(names(&out), [".budget.2024.tmp", "gallery.json"]);
+    assert_eq!(std::fs::read_to_string(out.join(".budget.2024.tmp")).expect("kept"), "the user's");
+}
+
+/// Runs the binary in `cwd`, with the validation layer on.
+fn thumbgal_in(cwd: &Path, args: &[&str]) -> Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_thumbgal"))
+        .args(args)
+        .current_dir(cwd)
+        .env("THUMBGAL_VALIDATION", "1")
+        .output()
+        .expect("run thumbgal")
+}
+
+#[test]
+fn an_output_folder_that_is_the_current_one_is_refused_before_the_work() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let cwd = dir.path().join("here");
+    std::fs::create_dir(&cwd).expect("mkdir");
+    // 100,000 samples would take minutes: each refusal must come first (exit 2, not after the run).
+    for out in [".", "./.", "../here", ".."] {
+        let o = thumbgal_in(&cwd, &["gallery", PARIS, "--out", out, "--samples", "100000", "-q"]);
+        assert_bad_input(&o, "output folder");
+        assert!(stderr(&o).contains(out), "{out}: {}", stderr(&o));
+    }
+    assert!(names(&cwd).is_empty(), "{:?}", names(&cwd));
+    assert_eq!(names(dir.path()), ["here"]);
+}
+
+#[test]
+fn an_output_folder_ending_in_a_dot_is_that_folder() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = format!("{}/report/.", dir.path().to_str().expect("utf-8"));
+    let o = thumbgal(&[&["gallery", PARIS, "--out", &out], &QUICK[..]].concat());
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(names(dir.path()), ["report"]);
+    assert!(dir.path().join("report/gallery.json").is_file());
+}
+
+#[test]
+fn a_failed_run_removes_the_parent_folders_it_created_and_only_those() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    std::fs::create_dir(dir.path().join("kept")).expect("mkdir");
+    let missing = dir.path().join("missing.cga");
+    for out in ["new/deeper/out", "kept/new/out"] {
+        let out = dir.path().join(out);
+        let o = thumbgal(&["gallery", missing.to_str().expect("utf-8"), "--out", out.to_str().expect("utf-8"), "-q"]);
+        assert_bad_input(&o, "missing.cga");
+        assert_eq!(names(dir.path()), ["kept"], "after --out {}", out.display());
+        assert!(names(&dir.path().join("kept")).is_empty());
+    }
+}
+
+#[test]
+fn a_default_model_without_faces_fails_before_the_analysis() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    // The default (h = 2) derives nothing; most samples would fail to derive: an error about
+    // them would mean the analysis had started.
+    let rules = dir.path().join("nothing.cga");
+    std::fs::write(&rules, "@Range(1, 5)\nattr h = 2\nLot --> case h == 2 : NIL\n  else : extrude(h / 0) X\n")
+        .expect("write");
+    let out = dir.path().join("out");
+    let o = thumbgal(
+        &[&["gallery", rules.to_str().expect("utf-8"), "--out", out.to_str().expect("utf-8")], &QUICK[..]].concat(),
+    );
+    assert_bad_input(&o, "sample 0: the model has no faces");
+    assert!(!stderr(&o).contains("division by zero"), "{}", stderr(&o));
+    assert_eq!(names(dir.path()), ["nothing.cga"]);
+}
+
+#[test]
+fn descriptor_study_refuses_a_class_parameter_with_a_value_per_sample() {
+    let furniture = concat!(env!("CARGO_MANIFEST_DIR"), "/rules/furniture.cga");
+    let crowns = concat!(env!("CARGO_MANIFEST_DIR"), "/rules/crowns.cga");
+    // @Range(0.4, 1.0): every sample its own class.
+    assert_bad_input(&thumbgal(&["descriptor-study", furniture, "--class", "width", "--samples", "20"]), "continuous");
+    // @Range(15, 90) in whole numbers: 76 classes.
+    assert_bad_input(&thumbgal(&["descriptor-study", crowns, "--class", "height", "--samples", "20"]), "76 values");
+}
+
 /// Starts a long gallery run and waits until its staging folder (`.out.thumbgal-PID.tmp`)
 /// exists, so that the signal comes while the run is under way.
 fn start_long_gallery(dir: &Path) -> (std::process::Child, std::path::PathBuf) {

@@ -16,6 +16,7 @@ use super::{bad_input, sample_error, GpuArgs, ResolutionArgs, RestartArgs};
 use crate::bestview::find_best_view;
 use crate::cluster::{KMeansConfig, DIMENSIONS};
 use crate::descriptors::{cluster_and_project, ShapeDescriptors};
+use crate::grammar::{ParamKind, ParamSpec};
 use crate::sampling::{analyze_samples, ReducePath, SampleSource};
 use crate::study::adjusted_rand_index;
 
@@ -29,7 +30,7 @@ pub struct DescriptorStudyArgs {
     pub start: Option<String>,
     #[command(flatten)]
     pub rule_file: crate::cli::RuleFileArgs,
-    /// The enum parameter whose values are the classes.
+    /// The parameter whose values are the classes: an enum, or an integer with at most 16 values.
     #[arg(long, default_value = "roofline")]
     pub class: String,
     /// Samples per seed besides the default model.
@@ -55,6 +56,30 @@ pub struct DescriptorStudyArgs {
     pub gpu: GpuArgs,
 }
 
+/// Most values an integer `--class` parameter may have: each value is a class and a cluster,
+/// and beyond a handful the partition measures how finely k-means cuts the samples rather
+/// than whether the descriptors see the parameter.
+const MAX_CLASSES: f64 = 16.0;
+
+/// The classes are the parameter's values: an enum's, or an integer range's when it has at
+/// most [`MAX_CLASSES`]. A continuous parameter gives every sample a class of its own (and an
+/// adjusted Rand index of 1 for any partition into that many clusters), so it is refused.
+fn check_class_parameter(param: &ParamSpec) -> Result<(), String> {
+    match &param.kind {
+        ParamKind::Enum { .. } => Ok(()),
+        ParamKind::Numeric { integer: false, min, max } => Err(format!(
+            "--class {}: a continuous parameter (@Range({min}, {max})) gives every sample a class of its own; name an enum parameter, or an integer one with at most {MAX_CLASSES} values",
+            param.name
+        )),
+        ParamKind::Numeric { integer: true, min, max } if max - min + 1.0 > MAX_CLASSES => Err(format!(
+            "--class {}: an integer parameter with {} values (@Range({min}, {max})); a class study needs at most {MAX_CLASSES}",
+            param.name,
+            max - min + 1.0
+        )),
+        ParamKind::Numeric { integer: true, .. } => Ok(()),
+    }
+}
+
 pub fn run(args: &DescriptorStudyArgs) -> anyhow::Result<()> {
     let sets: Vec<ShapeDescriptors> =
         args.sets.iter().map(|s| s.parse::<ShapeDescriptors>().map_err(bad_input)).collect::<anyhow::Result<_>>()?;
@@ -70,6 +95,8 @@ pub fn run(args: &DescriptorStudyArgs) -> anyhow::Result<()> {
         .iter()
         .position(|p| p.name == args.class)
         .ok_or_else(|| bad_input(format!("{}: no parameter `{}`", args.rules.display(), args.class)))?;
+    check_class_parameter(&rules.params()[class_index])
+        .map_err(|e| bad_input(format!("{}: {e}", args.rules.display())))?;
     let res = args.resolution.res;
     let sources: Vec<SampleSource> = args
         .seeds

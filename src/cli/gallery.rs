@@ -8,6 +8,7 @@ use std::sync::Mutex;
 use indicatif::{ProgressBar, ProgressStyle};
 
 use super::{bad_input, parse_views, sample_error, DescriptorArgs, GpuArgs, ResolutionArgs, RestartArgs};
+use crate::files::output_folder;
 use crate::gallery::pipeline::{run_gallery, GalleryConfig, ProgressEvent, Samples};
 use crate::gallery::report::ReportFolder;
 use crate::sampling::{CancelToken, SampleSource, SamplingMode};
@@ -115,7 +116,8 @@ impl AnalysisArgs {
 pub fn run(args: &GalleryArgs) -> anyhow::Result<()> {
     let config = args.analysis.config()?;
     // Before the work: a folder that cannot take the report fails now, not after the run.
-    let report_folder = ReportFolder::prepare(&args.out).map_err(bad_input)?;
+    let out = output_folder(&args.out).map_err(bad_input)?;
+    let report_folder = ReportFolder::prepare(&out).map_err(bad_input)?;
     let mut source = args.analysis.open_source(&args.source)?;
     if !source.varies() {
         eprintln!(
@@ -164,7 +166,7 @@ pub fn run(args: &GalleryArgs) -> anyhow::Result<()> {
     let best = data.best_view.best();
     let sizes: Vec<String> = data.clustering.sizes.iter().map(|s| s.to_string()).collect();
     let stages: Vec<String> = data.timings_ms.iter().map(|(s, ms)| format!("{s} {ms:.0} ms")).collect();
-    let index = files.iter().find(|f| f.ends_with("index.html")).unwrap_or(&args.out);
+    let index = files.iter().find(|f| f.ends_with("index.html")).unwrap_or(&out);
     println!(
         "{}: {} models analysed at {}² on {}. Best view: azimuth {:.2}°, elevation {:.2}° (view {} of {}, score {:.3}). \
          {} clusters, sizes {}; {} representatives around the default. Times: {}, report {:.0} ms. Report: {}",

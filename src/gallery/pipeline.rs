@@ -107,6 +107,7 @@ pub fn run_gallery(
     progress(ProgressEvent::Start { stage: "best view", total: 1 });
     let t = Instant::now();
     let default_mesh = source.prepare(&[0])?.pop().ok_or(SampleError::EmptyVariantSet(source.name().into()))?;
+    default_mesh.require_faces().map_err(|source| SampleError::Model { index: 0, source })?;
     let (best_view, _) = find_best_view(engine, &default_mesh, config.views.0, config.views.1, config.resolution)?;
     let viewpoint = best_view.best().viewpoint;
     timings.push(("best_view".into(), ms(t)));

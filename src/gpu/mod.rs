@@ -63,6 +63,7 @@ impl GpuError {
             self,
             GpuError::BadModel(_)
                 | GpuError::TooManyTerminals { .. }
+                | GpuError::NoFaces
                 | GpuError::ModelTooLarge { .. }
                 | GpuError::ZernikeBasisTooLarge { .. }
                 | GpuError::BadResolution { .. }
@@ -116,6 +117,8 @@ pub enum GpuError {
     TooManyTerminals { found: usize, max: usize },
     #[error("invalid model: {0}")]
     BadModel(String),
+    #[error("the model has no faces (its rules derive no geometry for these parameters and start shape): there is no view of it to find and nothing to show")]
+    NoFaces,
     #[error("a texel-buffer view of {texels} texels exceeds this device's maxTexelBufferElements of {limit}")]
     TexelViewTooLarge { texels: u64, limit: u64 },
     #[error("the {strategy} strategy reads uniform texel buffers of R32G32B32A32_UINT, R32_UINT and R32_SFLOAT, which this device does not support; choose another --strategy")]

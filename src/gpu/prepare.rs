@@ -55,6 +55,18 @@ impl PreparedMesh {
         })
     }
 
+    /// `Err(NoFaces)` for a mesh with no face: an analysis or a gallery built around it (a
+    /// default model its rules derive nothing for) has no view to find and nothing to show,
+    /// so `gallery` and `explore` stop here, after the first derivation, instead of after the
+    /// whole analysis.
+    pub fn require_faces(&self) -> Result<(), GpuError> {
+        if self.faces.is_empty() {
+            Err(GpuError::NoFaces)
+        } else {
+            Ok(())
+        }
+    }
+
     pub fn triangle_count(&self) -> usize {
         self.indices.len() / 3
     }

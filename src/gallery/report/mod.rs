@@ -192,7 +192,8 @@ fn check_out_dir(out_dir: &Path) -> Result<(), ReportError> {
         let is_dir = kind.is_some_and(|t| t.is_dir());
         if is_dir && (name == DESIGN_EXPLORER_DIR || name == MODELS_DIR) {
             check_report_subfolder(&entry.path(), &name).map_err(not_a_report)?;
-        } else if !(is_file && (REPORT_FILES.contains(&name.as_str()) || files::is_temporary_name(&name))) {
+        } else if !(is_file && (REPORT_FILES.contains(&name.as_str()) || files::is_temporary_of(&name, &REPORT_FILES)))
+        {
             return Err(not_a_report(format!("holds `{name}`, which is not a report file")));
         }
     }
