@@ -21,7 +21,7 @@ use crate::attributes::{reference_vectors, AttributeVector, Variant};
 use crate::camera::Viewpoint;
 use crate::descriptors::{reference_descriptor_vectors, ShapeDescriptors};
 use crate::gpu::{
-    compact_meshes, AttributeEngine, BatchOutput, BatchTicket, GpuError, Job, PassTimings, PreparedMesh, Readback,
+    AttributeEngine, BatchOutput, BatchTicket, GpuError, Job, MeshBatcher, PassTimings, PreparedMesh, Readback,
 };
 use crate::grammar::{GrammarError, Limits, ParamKind, ParamValues, RuleSet, StartShape, Value};
 use crate::model::gltf::{load_with_extras, GltfError};
@@ -453,6 +453,9 @@ pub struct AnalysisTimings {
     pub wall_ms: f64,
     pub batches: usize,
     pub triangles: u64,
+    /// The most bytes of derived meshes held on the host at once, waiting for their batch
+    /// (`crate::gpu::MeshBatcher::peak_held_bytes`).
+    pub peak_held_bytes: u64,
 }
 
 impl AnalysisTimings {
@@ -467,6 +470,7 @@ impl AnalysisTimings {
         self.wall_ms += other.wall_ms;
         self.batches += other.batches;
         self.triangles += other.triangles;
+        self.peak_held_bytes = self.peak_held_bytes.max(other.peak_held_bytes);
     }
 }
 
@@ -480,8 +484,8 @@ pub struct SampleAnalysis {
     pub timings: AnalysisTimings,
 }
 
-/// Largest batch of samples analysed at once: bounds the meshes held in memory (two batches:
-/// the one on the GPU and the one being derived) independently of N.
+/// Largest batch of samples analysed at once; the bytes of its meshes are bounded as well
+/// (`crate::gpu::MeshBatcher`).
 pub const MAX_SAMPLE_BATCH: usize = 128;
 
 /// Renders every sample from `viewpoint` (each framed by its own bounding sphere) and reads back
@@ -549,24 +553,17 @@ fn analyze_in_batches(
         ReducePath::Cpu => Readback::LayersOnly,
         ReducePath::RasterOnly => Readback::RasterOnly,
     };
-    // Samples a batch takes: the engine's capacity per layer, lowered once a batch's meshes
-    // turn out not to fit it (a batch that has to be split runs its parts one at a time, without
-    // the overlap below).
-    let mut batch = engine.batch_capacity(resolution, readback).clamp(1, MAX_SAMPLE_BATCH);
-    let mut cursor = samples.start;
-    let mut next_range = |batch: usize| {
-        (cursor < n).then(|| {
-            let r = cursor..(cursor + batch).min(n);
-            cursor = r.end;
-            r
-        })
-    };
+    // Batches bounded by their meshes' bytes, on the host while they wait and on the GPU, and
+    // by the engine's capacity, of at most MAX_SAMPLE_BATCH samples (`MeshBatcher`): each is
+    // one batch of the engine.
+    let mut batches = engine.mesh_batcher(samples.start..n, resolution, readback, MAX_SAMPLE_BATCH);
     let mut out = SampleAnalysis::default();
-    let timed_prepare = |r: Range<usize>| {
+    let timed_batch = |batches: &mut MeshBatcher| {
         let t = Instant::now();
-        source.prepare(&r.collect::<Vec<_>>()).map(|m| (m, t.elapsed().as_secs_f64() * 1e3))
+        let batch = batches.next_batch(|indices| source.prepare(indices)).transpose();
+        batch.map(|meshes| meshes.map(|m| (m, t.elapsed().as_secs_f64() * 1e3)))
     };
-    let mut next = next_range(batch).map(timed_prepare);
+    let mut next = timed_batch(&mut batches);
     if let Some(Ok((_, ms))) = &next {
         out.timings.derive_exposed_ms = *ms;
     }
@@ -586,29 +583,6 @@ fn analyze_in_batches(
         let refs: Vec<&PreparedMesh> = meshes.iter().collect();
         out.timings.triangles += meshes.iter().map(|m| m.triangle_count() as u64).sum::<u64>();
         let face_counts: Vec<usize> = meshes.iter().map(|m| m.faces.len()).collect();
-        let plan = engine.plan_batches(&refs, &jobs, resolution, readback)?;
-        if plan.len() > 1 {
-            // Models too large for one batch together (their face state or geometry exceeds the
-            // budget): analysed in smaller batches, one at a time, after the batch in flight;
-            // the next batches are as large as the first part, which fitted.
-            batch = plan[0].len().max(1);
-            if let Some((t, counts)) = in_flight.take() {
-                absorb(&mut out, collect_timed(engine, t, counts)?, reduce, resolution, engine.descriptors());
-            }
-            for range in plan {
-                let (sub_meshes, sub_jobs) = compact_meshes(&refs, &jobs[range.clone()]);
-                let start = Instant::now();
-                let o = engine.run_batch(&sub_meshes, &sub_jobs, resolution, Variant::Cluster, readback)?;
-                let counts = face_counts[range].to_vec();
-                let collected = (o, counts, start.elapsed().as_secs_f64() * 1e3);
-                absorb(&mut out, collected, reduce, resolution, engine.descriptors());
-            }
-            progress(out.vectors.len());
-            drop(refs);
-            drop(meshes);
-            next = next_range(batch).map(timed_prepare);
-            continue;
-        }
         let t = Instant::now();
         let ticket = engine.submit_batch(&refs, &jobs, resolution, Variant::Cluster, readback)?;
         out.timings.gpu_wall_ms += t.elapsed().as_secs_f64() * 1e3;
@@ -616,29 +590,25 @@ fn analyze_in_batches(
         drop(refs);
         drop(meshes);
 
-        let following = next_range(batch);
         let previous = if overlap { in_flight.replace((ticket, face_counts)) } else { Some((ticket, face_counts)) };
         let descriptors = engine.descriptors();
         let (collected, derived) = std::thread::scope(|s| {
-            let worker = following.map(|r| s.spawn(move || timed_prepare(r)));
+            let worker = s.spawn(|| timed_batch(&mut batches));
             let collected = previous.map(|(t, counts)| collect_timed(engine, t, counts));
-            (collected, worker.map(|w| w.join()))
+            (collected, worker.join())
         });
         if let Some(c) = collected {
             absorb(&mut out, c?, reduce, resolution, descriptors);
             progress(out.vectors.len());
         }
-        next = match derived {
-            Some(Ok(r)) => Some(r),
-            Some(Err(_)) => return Err(SampleError::WorkerPanicked),
-            None => None,
-        };
+        next = derived.map_err(|_| SampleError::WorkerPanicked)?;
     }
     if let Some((ticket, counts)) = in_flight.take() {
         absorb(&mut out, collect_timed(engine, ticket, counts)?, reduce, resolution, engine.descriptors());
         progress(out.vectors.len());
     }
     out.timings.wall_ms = start.elapsed().as_secs_f64() * 1e3;
+    out.timings.peak_held_bytes = batches.peak_held_bytes();
     Ok(out)
 }
 

@@ -16,7 +16,9 @@ use thumbgal::gpu::{
     AttributeEngine, BatchOutput, EngineConfig, GpuContext, GpuOptions, Job, MemoryModel, PreparedMesh, Readback,
     ReductionStrategy,
 };
+use thumbgal::grammar::RuleSet;
 use thumbgal::model::{Model, Sphere, DEFAULT_COLOR};
+use thumbgal::sampling::{analyze_samples, ReducePath, SampleAnalysis, SampleSource};
 
 /// Validation on, and the memory model `THUMBGAL_MEMORY` asks for (scripts/test runs this file
 /// in both).
@@ -387,6 +389,51 @@ fn evaluate_splits_work_beyond_one_batch() {
     let whole = big.run_batch(&refs, &jobs, 64, Variant::Cluster, Readback::Vectors).expect("whole").vectors;
     assert_eq!(split, whole);
     drop((engine, big));
+    assert!(ctx.validation_messages().is_empty(), "{:?}", ctx.validation_messages());
+}
+
+/// Models of 400 boxes whatever their parameters and start shape (the splits are relative):
+/// meshes of one size, so a byte budget holds a known number of them.
+const GRID_RULES: &str = "
+@Range(5, 30)
+attr height = 10
+@Range(0.2, 0.9)
+attr fill = 0.6
+Lot --> extrude(height) split(x) { { '1 / 20 : Column }* }
+Column --> split(z) { { '1 / 20 : Cell }* }
+Cell --> s('fill, '1, 'fill) center(xz) Box
+";
+
+#[test]
+fn a_host_byte_budget_splits_batches_of_big_models_and_changes_no_vector() {
+    let rules = RuleSet::parse(GRID_RULES, "grid.cga", std::path::Path::new(".")).expect("rules");
+    let source = SampleSource::from_rules(rules, 8, 5, &[]).expect("samples");
+    let meshes = source.prepare(&(0..source.len()).collect::<Vec<_>>()).expect("meshes");
+    let mesh_bytes = meshes[0].gpu_bytes();
+    assert!(meshes.iter().all(|m| m.gpu_bytes() == mesh_bytes), "the grid's meshes are of one size");
+    let ctx = Arc::new(GpuContext::new(&gpu_options()).expect("device"));
+    let viewpoint = Viewpoint { azimuth: 30.0, elevation: 20.0 };
+    let analyse = |host_batch_bytes| {
+        let config = EngineConfig { host_batch_bytes, ..EngineConfig::default() };
+        let mut engine = AttributeEngine::new(ctx.clone(), config).expect("engine");
+        analyze_samples(&mut engine, &source, viewpoint, 64, ReducePath::Gpu, &|_| {}).expect("analysis")
+    };
+    let whole = analyse(EngineConfig::default().host_batch_bytes);
+    assert_eq!(whole.timings.batches, 1);
+    assert_eq!(whole.timings.peak_held_bytes, 9 * mesh_bytes, "unbounded, the batch holds every model");
+    // Three and a half models' worth: batches of three.
+    let budget = mesh_bytes * 7 / 2;
+    let split = analyse(budget);
+    assert_eq!(split.timings.batches, 3);
+    assert!(split.timings.peak_held_bytes <= budget, "{} held, budget {budget}", split.timings.peak_held_bytes);
+    let bits = |a: &SampleAnalysis| -> Vec<[u32; 8]> { a.vectors.iter().map(|v| v.0.map(f32::to_bits)).collect() };
+    assert_eq!(bits(&split), bits(&whole));
+    assert_eq!(split.face_counts, whole.face_counts);
+    // A budget below one model: every model a batch of its own.
+    let alone = analyse(mesh_bytes / 2);
+    assert_eq!(alone.timings.batches, 9);
+    assert_eq!(alone.timings.peak_held_bytes, mesh_bytes);
+    assert_eq!(bits(&alone), bits(&whole));
     assert!(ctx.validation_messages().is_empty(), "{:?}", ctx.validation_messages());
 }
 

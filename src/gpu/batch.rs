@@ -2,6 +2,7 @@
 //! batches that fit, and the per-batch resources (target, buffers, descriptor set, command
 //! buffer) a slot keeps and reuses.
 
+use std::collections::VecDeque;
 use std::ops::Range;
 use std::sync::Arc;
 
@@ -140,8 +141,7 @@ impl BatchLimits {
             let mesh = meshes.get(job.mesh).ok_or(GpuError::BadJob { job: i, mesh: job.mesh })?;
             let mut next = cost;
             next.add_job(self, mesh, !seen[job.mesh], layer);
-            let fits = i - start < capacity && next.bytes <= self.slot_budget && next.fits_bindings(self.max_binding);
-            if !fits && i > start {
+            if !self.fits(&next, capacity) && i > start {
                 ranges.push(start..i);
                 start = i;
                 seen.iter_mut().for_each(|s| *s = false);
@@ -162,6 +162,128 @@ impl BatchLimits {
             ranges.push(start..jobs.len());
         }
         Ok(ranges)
+    }
+
+    /// Whether a batch of `cost` fits one batch of at most `capacity` jobs: the memory budget
+    /// and every storage binding's range.
+    fn fits(&self, cost: &BatchCost, capacity: usize) -> bool {
+        cost.jobs <= capacity as u64 && cost.bytes <= self.slot_budget && cost.fits_bindings(self.max_binding)
+    }
+}
+
+/// Assembles the batches of an analysis (one job a mesh) from meshes as they are derived, so
+/// that neither what waits on the host nor what a batch uploads grows with the models: a batch
+/// closes when its next mesh would cross the host byte budget (the vertex, index, face and
+/// plane bytes of the meshes it holds) or would not fit the GPU side ([`BatchLimits::plan`]
+/// then gives the batch one range), or at `max_jobs`. A mesh that alone crosses a budget gets a
+/// batch of its own.
+///
+/// A mesh's size is known only once it is derived, so the samples are derived in rounds of as
+/// many as the room left holds meshes as large as the largest so far (one, before any): meshes
+/// of like size never cross the budget, and the meshes of a round that grew past it wait for
+/// the next batch.
+pub struct MeshBatcher {
+    limits: BatchLimits,
+    layer_bytes: u64,
+    max_jobs: usize,
+    host_budget: u64,
+    /// Samples still to derive, in order.
+    samples: VecDeque<usize>,
+    /// Meshes derived for a batch they did not fit, in sample order: the next batch's first.
+    waiting: VecDeque<PreparedMesh>,
+    /// Host bytes and GPU cost as a lone job of the largest mesh derived so far.
+    largest_host: u64,
+    largest_job: u64,
+    peak_held: u64,
+}
+
+impl MeshBatcher {
+    /// A batcher of `samples` for jobs at `resolution` reading back `readback`, at most
+    /// `max_jobs` a batch and `host_budget` bytes of meshes held.
+    pub fn new(
+        limits: BatchLimits,
+        samples: impl IntoIterator<Item = usize>,
+        resolution: u32,
+        readback: Readback,
+        max_jobs: usize,
+        host_budget: u64,
+    ) -> Self {
+        MeshBatcher {
+            limits,
+            layer_bytes: limits.layer_bytes(resolution, readback),
+            max_jobs: max_jobs.min(limits.capacity(resolution, readback)).max(1),
+            host_budget,
+            samples: samples.into_iter().collect(),
+            waiting: VecDeque::new(),
+            largest_host: 0,
+            largest_job: 0,
+            peak_held: 0,
+        }
+    }
+
+    /// The next batch's meshes, in sample order (`None` once every sample was in a batch);
+    /// `derive` turns sample indices into their meshes, in that order.
+    pub fn next_batch<E>(
+        &mut self,
+        mut derive: impl FnMut(&[usize]) -> Result<Vec<PreparedMesh>, E>,
+    ) -> Result<Option<Vec<PreparedMesh>>, E> {
+        let mut batch = Vec::new();
+        let (mut cost, mut host) = (BatchCost::default(), 0u64);
+        loop {
+            while let Some(mesh) = self.waiting.pop_front() {
+                let mut next = cost;
+                next.add_job(&self.limits, &mesh, true, self.layer_bytes);
+                let bytes = mesh.gpu_bytes();
+                let fits = self.limits.fits(&next, self.max_jobs) && host + bytes <= self.host_budget;
+                if !fits && !batch.is_empty() {
+                    self.waiting.push_front(mesh);
+                    return Ok(Some(batch));
+                }
+                (cost, host) = (next, host + bytes);
+                batch.push(mesh);
+            }
+            let round = self.round(&cost, host, batch.len());
+            if round == 0 {
+                return Ok((!batch.is_empty()).then_some(batch));
+            }
+            let samples: Vec<usize> = self.samples.drain(..round).collect();
+            for mesh in derive(&samples)? {
+                let mut alone = BatchCost::default();
+                alone.add_job(&self.limits, &mesh, true, self.layer_bytes);
+                self.largest_host = self.largest_host.max(mesh.gpu_bytes());
+                self.largest_job = self.largest_job.max(alone.bytes);
+                self.waiting.push_back(mesh);
+            }
+            let waiting: u64 = self.waiting.iter().map(PreparedMesh::gpu_bytes).sum();
+            self.peak_held = self.peak_held.max(host + waiting);
+        }
+    }
+
+    /// How many samples to derive next for a batch of `jobs` jobs, `cost` and `host` bytes:
+    /// as many as fit if each is as large as the largest so far (at least one for an empty
+    /// batch, and one while none is known).
+    fn round(&self, cost: &BatchCost, host: u64, jobs: usize) -> usize {
+        let left = self.samples.len().min(self.max_jobs.saturating_sub(jobs));
+        if self.largest_job == 0 {
+            return left.min(1);
+        }
+        let room = |budget: u64, used: u64, each: u64| match each {
+            0 => usize::MAX,
+            each => usize::try_from(budget.saturating_sub(used) / each).unwrap_or(usize::MAX),
+        };
+        let fit = room(self.host_budget, host, self.largest_host).min(room(
+            self.limits.slot_budget,
+            cost.bytes,
+            self.largest_job,
+        ));
+        let least = if jobs == 0 { 1 } else { 0 };
+        fit.max(least).min(left)
+    }
+
+    /// The most mesh bytes held on the host at once so far: a batch being assembled and the
+    /// meshes derived for it that wait for the next.
+    pub fn peak_held_bytes(&self) -> u64 {
+        self.peak_held
     }
 }
 
@@ -786,6 +908,58 @@ mod tests {
         let l = limits(2 << 20, 128 << 20);
         let plan = l.plan(&meshes, &jobs, 64, Readback::Vectors).expect("plan");
         assert!(plan.len() > 1 && plan.iter().all(|r| r.len() < 16), "{plan:?}");
+    }
+
+    /// Batches `meshes` under `l` and `host_budget`: the meshes' box counts batch by batch, and
+    /// the peak bytes held. Every sample must be derived once, in order.
+    fn batches_of(meshes: &[PreparedMesh], l: BatchLimits, host_budget: u64) -> (Vec<Vec<usize>>, u64) {
+        let mut batcher = MeshBatcher::new(l, 0..meshes.len(), 64, Readback::Vectors, 128, host_budget);
+        let mut derived = Vec::new();
+        let mut batches = Vec::new();
+        let mut derive = |samples: &[usize]| {
+            derived.extend_from_slice(samples);
+            Ok::<_, GpuError>(samples.iter().map(|&i| meshes[i].clone()).collect())
+        };
+        while let Some(batch) = batcher.next_batch(&mut derive).expect("batch") {
+            let refs: Vec<&PreparedMesh> = batch.iter().collect();
+            let jobs = jobs(&refs, refs.len());
+            assert_eq!(l.plan(&refs, &jobs, 64, Readback::Vectors).expect("plan").len(), 1, "one batch on the GPU");
+            batches.push(batch.iter().map(|m| m.faces.len() / 6).collect());
+        }
+        assert_eq!(derived, (0..meshes.len()).collect::<Vec<_>>());
+        (batches, batcher.peak_held_bytes())
+    }
+
+    #[test]
+    fn mesh_batches_close_before_the_host_budget_and_a_larger_mesh_goes_alone() {
+        let sizes = [10, 10, 10, 200, 10, 10, 400, 10, 10];
+        let meshes: Vec<PreparedMesh> = sizes.iter().map(|&n| boxes(n)).collect();
+        let budget = boxes(250).gpu_bytes();
+        let (batches, _) = batches_of(&meshes, limits(64 << 20, 128 << 20), budget);
+        assert_eq!(batches.concat(), sizes, "{batches:?}");
+        assert!(batches.contains(&vec![400]), "{batches:?}");
+        let bytes = |boxes: usize| boxes as u64 * meshes[0].gpu_bytes() / 10;
+        for batch in batches.iter().filter(|b| b.len() > 1) {
+            assert!(batch.iter().map(|&n| bytes(n)).sum::<u64>() <= budget, "{batches:?}");
+        }
+    }
+
+    #[test]
+    fn meshes_of_one_size_are_never_held_past_the_host_budget() {
+        let meshes: Vec<PreparedMesh> = (0..10).map(|_| boxes(50)).collect();
+        let one = meshes[0].gpu_bytes();
+        let (batches, peak) = batches_of(&meshes, limits(64 << 20, 128 << 20), one * 3);
+        assert_eq!(batches, [vec![50; 3], vec![50; 3], vec![50; 3], vec![50]]);
+        assert_eq!(peak, one * 3);
+    }
+
+    #[test]
+    fn mesh_batches_also_fit_the_gpu_budget() {
+        // 1,200 faces a mesh: geometry, tallies and a layer of about 0.2 MB a job, in 1 MB.
+        let meshes: Vec<PreparedMesh> = (0..12).map(|_| boxes(200)).collect();
+        let l = limits(1 << 20, 128 << 20);
+        let (batches, _) = batches_of(&meshes, l, u64::MAX);
+        assert!(batches.len() > 1 && batches.iter().all(|b| b.len() < 12), "{batches:?}");
     }
 
     #[test]

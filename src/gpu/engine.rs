@@ -11,7 +11,7 @@ use std::time::Duration;
 
 use image::RgbaImage;
 
-use super::batch::{BatchLimits, BatchSlot, PendingBatch, Readback};
+use super::batch::{BatchLimits, BatchSlot, MeshBatcher, PendingBatch, Readback};
 use super::memory::MemoryModel;
 use super::passes::Passes;
 use super::prepare::{compact_meshes, Job, PreparedMesh};
@@ -204,6 +204,12 @@ pub struct EngineConfig {
     /// with the layer readback of the CPU path, or the linear id copy of layer-texels where it
     /// cannot read the ids in place.
     pub memory_budget: u64,
+    /// Bytes of derived meshes (vertices, indices, face and plane tables) an analysis holds on
+    /// the host for one batch while they wait for their upload ([`MeshBatcher`]); a mesh
+    /// larger than this gets a batch of its own. The default holds a full batch (128 samples)
+    /// of Petronas-sized models several times over, and bounds one of 4M-face models (about
+    /// 0.5 GB each) to one model a batch.
+    pub host_batch_bytes: u64,
     /// The reduction strategy; `None`: the device's preferred one ([`ReductionStrategy::preferred`]).
     pub strategy: Option<ReductionStrategy>,
     /// Shape descriptors appended to every layer's vector (none: the paper's eight attributes).
@@ -216,6 +222,7 @@ impl Default for EngineConfig {
     fn default() -> Self {
         EngineConfig {
             memory_budget: 384 << 20,
+            host_batch_bytes: 256 << 20,
             strategy: None,
             descriptors: ShapeDescriptors::None,
             gpu_timeout: Duration::from_secs(120),
@@ -349,6 +356,19 @@ impl AttributeEngine {
         readback: Readback,
     ) -> Result<Vec<std::ops::Range<usize>>, GpuError> {
         self.limits.plan(meshes, jobs, resolution, readback)
+    }
+
+    /// Batches of `samples`, one job a mesh, at `resolution` reading back `readback`, at most
+    /// `max_jobs` a batch: each fits one batch of this engine and the host byte budget
+    /// (`EngineConfig::host_batch_bytes`) but where a single mesh is larger.
+    pub fn mesh_batcher(
+        &self,
+        samples: impl IntoIterator<Item = usize>,
+        resolution: u32,
+        readback: Readback,
+        max_jobs: usize,
+    ) -> MeshBatcher {
+        MeshBatcher::new(self.limits, samples, resolution, readback, max_jobs, self.config.host_batch_bytes)
     }
 
     /// Evaluates any number of jobs, split into batches that fit; each batch uploads only the

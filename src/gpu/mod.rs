@@ -20,7 +20,7 @@ mod resources;
 mod shader;
 mod sync;
 
-pub use batch::Readback;
+pub use batch::{MeshBatcher, Readback};
 pub use context::{validation_message_count, DeviceInfo, DeviceReport, DeviceSelector, GpuContext, GpuOptions};
 pub use engine::{
     AttributeEngine, BatchOutput, BatchTicket, EngineConfig, Evaluation, PassTimings, ReductionStrategy,
