@@ -250,7 +250,8 @@ pub fn remove_temporaries_on_interrupt() -> Result<(), ctrlc::Error> {
             // Exiting either way; a temporary that cannot be removed is cleaned by a later run.
             let _ = remove_any(temporary);
         }
-        // Emptied of their staging folders now; one that is not empty is someone else's too.
+        // The staging folders in them are gone now; a folder that still holds anything was
+        // filled by someone else meanwhile and stays.
         for folder in lock_created_folders().iter() {
             let _ = fs::remove_dir(folder);
         }
