@@ -340,7 +340,7 @@ impl Explorer {
         let (events, _) = broadcast::channel(256);
         let worker_events = events.clone();
         let worker_config = config.clone();
-        std::thread::Builder::new()
+        let engine_thread = std::thread::Builder::new()
             .name("thumbgal-engine".into())
             .spawn(move || worker::serve(engine, worker_config, rx, worker_events, forced_timeouts))
             .map_err(|e| ExploreError::Engine(format!("cannot start the engine thread: {e}")))?;
@@ -359,7 +359,16 @@ impl Explorer {
             events,
         });
         let origin = explorer.origin.clone();
-        explorer.compute(origin, (None, None, None)).await?;
+        if let Err(e) = explorer.compute(origin, (None, None, None)).await {
+            // Closing the task channel ends the engine thread; it is joined so the device is
+            // destroyed before the process exits with the error (exiting while the thread
+            // tears Vulkan down crashes inside the driver).
+            drop(explorer);
+            if engine_thread.join().is_err() {
+                return Err(ExploreError::Engine("the engine thread panicked while stopping".into()));
+            }
+            return Err(e);
+        }
         Ok(explorer)
     }
 

@@ -11,7 +11,7 @@ use crate::adaptive::{sample_adaptively, uniform_count};
 use crate::bestview::find_best_view;
 use crate::cluster::KMeansConfig;
 use crate::descriptors::cluster_and_project;
-use crate::gpu::{AttributeEngine, GpuError, Job, PreparedMesh};
+use crate::gpu::{AttributeEngine, GpuError, Job, PreparedMesh, Readback, THUMBNAIL_SUPERSAMPLE};
 use crate::influence::sample_influence;
 use crate::layout::{layout, LayoutConfig};
 use crate::sampling::{
@@ -226,8 +226,8 @@ pub fn run_gallery(
     let mut row_images = render(&flat_rows, row_size)?.into_iter();
     let cluster_rows: Vec<Vec<Thumbnail>> = rows.iter().map(|r| row_images.by_ref().take(r.len()).collect()).collect();
     // Design Explorer shows a small image of every sample. The shown samples' meshes are still
-    // here; the others are derived again, a chunk at a time, so only a chunk's meshes and
-    // images are held.
+    // here; the others are derived again, a batch at a time, each batch bounded by its meshes'
+    // bytes as the analysis's are, so only one batch's meshes and images are held.
     if let Some(sink) = sample_images {
         for (&sample, image) in shown.iter().zip(render(&shown, SAMPLE_IMAGE_SIZE)?) {
             sink.put(sample, image.image)?;
@@ -235,15 +235,19 @@ pub fn run_gallery(
         drop(refs);
         drop(meshes);
         let others: Vec<usize> = (0..source.len()).filter(|i| shown.binary_search(i).is_err()).collect();
-        for chunk in others.chunks(MAX_SAMPLE_BATCH) {
+        let resolution = SAMPLE_IMAGE_SIZE * THUMBNAIL_SUPERSAMPLE;
+        let mut batches =
+            engine.mesh_batcher(others.iter().copied(), resolution, Readback::RasterOnly, MAX_SAMPLE_BATCH);
+        let mut done = 0;
+        while let Some(meshes) = batches.next_batch(|indices| source.prepare(indices))? {
             cancel.check()?;
-            let meshes = source.prepare(chunk)?;
             let refs: Vec<&PreparedMesh> = meshes.iter().collect();
             let jobs: Vec<Job> = meshes.iter().enumerate().map(|(i, m)| Job::framing(i, m.sphere, viewpoint)).collect();
             let images = engine.render_thumbnails(&refs, &jobs, SAMPLE_IMAGE_SIZE)?;
-            for (&sample, image) in chunk.iter().zip(images) {
+            for (&sample, image) in others[done..].iter().zip(images) {
                 sink.put(sample, image)?;
             }
+            done += meshes.len();
         }
     }
     let models = std::iter::once(0)
