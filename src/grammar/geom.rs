@@ -55,11 +55,6 @@ impl Geometry {
     pub fn world(&self, scope: &Scope) -> Vec<Poly> {
         self.polys.iter().map(|p| p.iter().map(|&v| scope.world_point(v)).collect()).collect()
     }
-
-    /// Polygons in absolute scope-local coordinates (metres along the scope axes).
-    pub fn local(&self, size: DVec3) -> Vec<Poly> {
-        self.polys.iter().map(|p| p.iter().map(|&v| v * size).collect()).collect()
-    }
 }
 
 /// Twice the area vector of a planar polygon (Newell).
@@ -73,10 +68,12 @@ pub fn newell(poly: &[DVec3]) -> DVec3 {
     n
 }
 
-/// Normalizes local coordinates (0..size) to 0..1; zero-size axes map to 0.
-pub fn normalize(local: Vec<Poly>, size: DVec3) -> Vec<Poly> {
+/// Normalizes local coordinates (origin..origin + size) to 0..1 in place; zero-size axes map to 0.
+pub fn normalize_from(local: &mut [Poly], origin: DVec3, size: DVec3) {
     let inv = DVec3::new(inv_or_zero(size.x), inv_or_zero(size.y), inv_or_zero(size.z));
-    local.into_iter().map(|p| p.into_iter().map(|v| (v * inv).clamp(DVec3::ZERO, DVec3::ONE)).collect()).collect()
+    for v in local.iter_mut().flatten() {
+        *v = ((*v - origin) * inv).clamp(DVec3::ZERO, DVec3::ONE);
+    }
 }
 
 fn inv_or_zero(x: f64) -> f64 {
@@ -92,30 +89,22 @@ pub const EPS: f64 = 1e-9;
 
 /// Fits a scope with the given axes tightly around world polygons (the scope's origin is the
 /// bounding box's minimum corner) and expresses them in it. Empty input keeps `fallback` as origin.
-pub fn fit(world: Vec<Poly>, axes: [DVec3; 3], closed: bool, fallback: DVec3) -> (Scope, Geometry) {
+pub fn fit(mut world: Vec<Poly>, axes: [DVec3; 3], closed: bool, fallback: DVec3) -> (Scope, Geometry) {
     let m = DMat3::from_cols(axes[0], axes[1], axes[2]).transpose();
     let mut lo = DVec3::splat(f64::INFINITY);
     let mut hi = DVec3::splat(f64::NEG_INFINITY);
-    let local: Vec<Poly> = world
-        .into_iter()
-        .map(|p| {
-            p.into_iter()
-                .map(|v| {
-                    let l = m * v;
-                    lo = lo.min(l);
-                    hi = hi.max(l);
-                    l
-                })
-                .collect()
-        })
-        .collect();
+    for v in world.iter_mut().flatten() {
+        *v = m * *v;
+        lo = lo.min(*v);
+        hi = hi.max(*v);
+    }
     if !lo.is_finite() {
         return (Scope { origin: fallback, axes, size: DVec3::ZERO }, Geometry { polys: Vec::new(), closed });
     }
     let size = (hi - lo).max(DVec3::ZERO);
-    let shifted = local.into_iter().map(|p| p.into_iter().map(|v| v - lo).collect()).collect();
+    normalize_from(&mut world, lo, size);
     let origin = axes[0] * lo.x + axes[1] * lo.y + axes[2] * lo.z;
-    (Scope { origin, axes, size }, Geometry { polys: normalize(shifted, size), closed })
+    (Scope { origin, axes, size }, Geometry { polys: world, closed })
 }
 
 /// Axes for a mass grown from a planar shape with normal `n`: y along n, x along the scope's x
@@ -163,16 +152,75 @@ fn cut_point(a: DVec3, b: DVec3, axis: usize, value: f64) -> DVec3 {
 /// Tolerance for a vertex lying on a cut plane (metres).
 const ON_PLANE: f64 = 1e-7;
 
+/// What a clip does with one polygon.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Fate {
+    /// Kept unchanged.
+    Keep,
+    Drop,
+    /// Crosses the plane: only its part inside is kept.
+    Cut,
+}
+
+/// The fate of a polygon from how far each of its vertices lies inside the kept half-space.
+fn fate(inside: impl Iterator<Item = f64>, keep_coplanar: bool) -> Fate {
+    let (mut all_in, mut all_on, mut all_out) = (true, true, true);
+    for d in inside {
+        all_in &= d >= -ON_PLANE;
+        all_on &= d.abs() <= ON_PLANE;
+        all_out &= d <= ON_PLANE;
+    }
+    if all_in {
+        if !all_on || keep_coplanar {
+            Fate::Keep
+        } else {
+            Fate::Drop
+        }
+    } else if all_out {
+        Fate::Drop
+    } else {
+        Fate::Cut
+    }
+}
+
+/// How far `v` lies inside the half-space `x[axis] >= value` (`keep_above`) or `<= value`.
+fn inside_axis(v: DVec3, axis: usize, value: f64, keep_above: bool) -> f64 {
+    if keep_above {
+        v[axis] - value
+    } else {
+        value - v[axis]
+    }
+}
+
+/// What `clip` with these arguments does with the local polygon `poly`, without clipping it.
+pub fn clip_fate(
+    poly: impl Iterator<Item = DVec3>,
+    axis: usize,
+    value: f64,
+    keep_above: bool,
+    keep_coplanar: bool,
+) -> Fate {
+    fate(poly.map(|v| inside_axis(v, axis, value, keep_above)), keep_coplanar)
+}
+
 /// Clips local polygons to the half-space `x[axis] >= value` (`keep_above`) or `<= value`.
 /// Polygons lying in the plane are kept iff `keep_coplanar`. With `cap`, the on-plane edges of
 /// the cut polygons are chained into cap faces that close the mass again.
-pub fn clip(polys: Vec<Poly>, axis: usize, value: f64, keep_above: bool, keep_coplanar: bool, cap: bool) -> Vec<Poly> {
-    let side = |v: &DVec3| if keep_above { v[axis] - value } else { value - v[axis] };
-    clip_by(polys, side, |a, b| cut_point(a, b, axis, value), keep_coplanar, cap)
+pub fn clip(
+    mut polys: Vec<Poly>,
+    axis: usize,
+    value: f64,
+    keep_above: bool,
+    keep_coplanar: bool,
+    cap: bool,
+) -> Vec<Poly> {
+    let side = |v: &DVec3| inside_axis(*v, axis, value, keep_above);
+    clip_by(&mut polys, side, |a, b| cut_point(a, b, axis, value), keep_coplanar, cap);
+    polys
 }
 
 /// Clips world polygons to the half-space `normal · x <= offset`, capping the cut as `clip` does.
-pub fn clip_to_plane(polys: Vec<Poly>, normal: DVec3, offset: f64, cap: bool) -> Vec<Poly> {
+pub fn clip_to_plane(mut polys: Vec<Poly>, normal: DVec3, offset: f64, cap: bool) -> Vec<Poly> {
     let side = |v: &DVec3| offset - normal.dot(*v);
     let cut = |a: DVec3, b: DVec3| {
         // From the lexically smaller end, so a shared edge is cut at one point from both faces.
@@ -180,63 +228,62 @@ pub fn clip_to_plane(polys: Vec<Poly>, normal: DVec3, offset: f64, cap: bool) ->
         let (dp, dq) = (side(&p), side(&q));
         p + (q - p) * (dp / (dp - dq))
     };
-    clip_by(polys, side, cut, false, cap)
+    clip_by(&mut polys, side, cut, false, cap);
+    polys
 }
 
-/// The clipping of `clip` and `clip_to_plane`: `side` is how far a point lies inside the kept
-/// half-space (negative outside), `cut` where an edge crosses its plane.
+/// The clipping of `clip` and `clip_to_plane`, in place and in order (caps last): `side` is how
+/// far a point lies inside the kept half-space (negative outside), `cut` where an edge crosses
+/// its plane.
 fn clip_by(
-    polys: Vec<Poly>,
+    polys: &mut Vec<Poly>,
     side: impl Fn(&DVec3) -> f64,
     cut: impl Fn(DVec3, DVec3) -> DVec3,
     keep_coplanar: bool,
     cap: bool,
-) -> Vec<Poly> {
-    let mut out = Vec::with_capacity(polys.len() + 1);
+) {
     let mut segments: Vec<(DVec3, DVec3)> = Vec::new();
-    for poly in polys {
-        let d: Vec<f64> = poly.iter().map(&side).collect();
-        if d.iter().all(|&x| x >= -ON_PLANE) {
-            let coplanar = d.iter().all(|&x| x.abs() <= ON_PLANE);
-            if !coplanar || keep_coplanar {
-                out.push(poly);
+    // Scratch for the cut polygon (it swaps buffers with the polygon it replaces) and whether
+    // each of its vertices lies on the plane.
+    let mut res: Poly = Vec::new();
+    let mut on: Vec<bool> = Vec::new();
+    polys.retain_mut(|poly| match fate(poly.iter().map(&side), keep_coplanar) {
+        Fate::Keep => true,
+        Fate::Drop => false,
+        Fate::Cut => {
+            res.clear();
+            on.clear();
+            let mut da = side(&poly[0]);
+            for i in 0..poly.len() {
+                let j = (i + 1) % poly.len();
+                let (a, b) = (poly[i], poly[j]);
+                let db = side(&b);
+                if da >= -ON_PLANE {
+                    res.push(a);
+                    on.push(da <= ON_PLANE);
+                }
+                if (da > ON_PLANE && db < -ON_PLANE) || (da < -ON_PLANE && db > ON_PLANE) {
+                    res.push(cut(a, b));
+                    on.push(true);
+                }
+                da = db;
             }
-            continue;
-        }
-        if d.iter().all(|&x| x <= ON_PLANE) {
-            continue;
-        }
-        let mut res: Poly = Vec::with_capacity(poly.len() + 2);
-        let mut on: Vec<bool> = Vec::with_capacity(poly.len() + 2);
-        for i in 0..poly.len() {
-            let j = (i + 1) % poly.len();
-            let (a, b, da, db) = (poly[i], poly[j], d[i], d[j]);
-            if da >= -ON_PLANE {
-                res.push(a);
-                on.push(da <= ON_PLANE);
-            }
-            if (da > ON_PLANE && db < -ON_PLANE) || (da < -ON_PLANE && db > ON_PLANE) {
-                res.push(cut(a, b));
-                on.push(true);
-            }
-        }
-        if cap {
-            for i in 0..res.len() {
-                let j = (i + 1) % res.len();
-                if on[i] && on[j] && res[i] != res[j] {
-                    segments.push((res[j], res[i]));
+            if cap {
+                for i in 0..res.len() {
+                    let j = (i + 1) % res.len();
+                    if on[i] && on[j] && res[i] != res[j] {
+                        segments.push((res[j], res[i]));
+                    }
                 }
             }
+            dedup(&mut res);
+            std::mem::swap(poly, &mut res);
+            poly.len() >= 3
         }
-        dedup(&mut res);
-        if res.len() >= 3 {
-            out.push(res);
-        }
-    }
+    });
     if cap && !segments.is_empty() {
-        out.extend(chain_loops(segments));
+        polys.extend(chain_loops(segments));
     }
-    out
 }
 
 /// A point rounded to a micrometre, to find shared corners and edges.
