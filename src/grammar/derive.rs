@@ -64,14 +64,14 @@ impl<'r> Shape<'r> {
     }
 }
 
-enum Target2 {
+enum Target2<'r> {
     Rule(usize, Vec<Value>),
-    Terminal(String),
+    Terminal(&'r str),
 }
 
 struct Task<'r> {
     shape: Shape<'r>,
-    target: Target2,
+    target: Target2<'r>,
     depth: usize,
     /// The successor that created the task (errors about the task point here).
     span: Span,
@@ -251,7 +251,7 @@ impl<'a> Interp<'a> {
     }
 
     /// Queues a rule or terminal on `shape`, counting what the pending task holds.
-    fn push_task(&mut self, shape: Shape<'a>, target: Target2, depth: usize, span: Span, caller: usize) -> R<()> {
+    fn push_task(&mut self, shape: Shape<'a>, target: Target2<'a>, depth: usize, span: Span, caller: usize) -> R<()> {
         let args = match &target {
             Target2::Rule(_, args) => args.as_slice(),
             Target2::Terminal(_) => &[],
@@ -264,7 +264,7 @@ impl<'a> Interp<'a> {
 
     fn task(&mut self, task: Task<'a>) -> R<()> {
         match task.target {
-            Target2::Terminal(name) => self.emit(&task.shape, &name, task.caller, &task.span),
+            Target2::Terminal(name) => self.emit(&task.shape, name, task.caller, &task.span),
             Target2::Rule(rule_index, args) => {
                 if task.depth > self.limits.max_depth {
                     return Err(self.err(
@@ -337,19 +337,23 @@ impl<'a> Interp<'a> {
         let t = self.model.terminal_id(name);
         // Line geometry (the edges `comp(e)` makes) has no area to draw.
         for p in shape.geom.polys.iter().filter(|p| p.len() >= 3) {
-            let world: Vec<DVec3> = p.iter().map(|&v| shape.scope.world_point(v)).collect();
-            if let Some(v) = world.iter().find(|v| !crate::model::coordinate_in_range(**v)) {
-                return Err(self.at(
-                    rule,
-                    span,
-                    format!(
-                        "terminal `{name}` has a vertex at {}, outside the ±{} m a model may span",
-                        crate::model::format_point(*v),
-                        crate::model::MAX_COORDINATE
-                    ),
-                ));
+            let mut world = Vec::with_capacity(p.len());
+            for &n in p {
+                let v = shape.scope.world_point(n);
+                if !crate::model::coordinate_in_range(v) {
+                    return Err(self.at(
+                        rule,
+                        span,
+                        format!(
+                            "terminal `{name}` has a vertex at {}, outside the ±{} m a model may span",
+                            crate::model::format_point(v),
+                            crate::model::MAX_COORDINATE
+                        ),
+                    ));
+                }
+                world.push(v.as_vec3());
             }
-            self.model.push_polygon(world.iter().map(|v| v.as_vec3()).collect(), t, shape.color);
+            self.model.push_polygon(world, t, shape.color);
         }
         if self.model.faces.len() > self.limits.max_faces {
             return Err(self.at(rule, span, format!("the model exceeds the limit of {} faces", self.limits.max_faces)));
@@ -452,7 +456,7 @@ impl<'a> Interp<'a> {
                             }
                             Target2::Rule(*i, values)
                         }
-                        Target::Terminal | Target::Unresolved => Target2::Terminal(name.clone()),
+                        Target::Terminal | Target::Unresolved => Target2::Terminal(name),
                     };
                     self.push_task(child, target, frame.depth + 1, item.span.clone(), frame.rule)?;
                 }

@@ -243,8 +243,9 @@ fn clip_by(
     cap: bool,
 ) {
     let mut segments: Vec<(DVec3, DVec3)> = Vec::new();
-    // Scratch for the cut polygon (it swaps buffers with the polygon it replaces) and whether
-    // each of its vertices lies on the plane.
+    // Scratch for the cut polygon, copied back into the polygon it replaces (a cut polygon
+    // rarely has more vertices than the original, so that buffer is reused), and, for caps,
+    // whether each of its vertices lies on the plane.
     let mut res: Poly = Vec::new();
     let mut on: Vec<bool> = Vec::new();
     polys.retain_mut(|poly| match fate(poly.iter().map(&side), keep_coplanar) {
@@ -260,11 +261,15 @@ fn clip_by(
                 let db = side(&b);
                 if da >= -ON_PLANE {
                     res.push(a);
-                    on.push(da <= ON_PLANE);
+                    if cap {
+                        on.push(da <= ON_PLANE);
+                    }
                 }
                 if (da > ON_PLANE && db < -ON_PLANE) || (da < -ON_PLANE && db > ON_PLANE) {
                     res.push(cut(a, b));
-                    on.push(true);
+                    if cap {
+                        on.push(true);
+                    }
                 }
                 da = db;
             }
@@ -277,7 +282,8 @@ fn clip_by(
                 }
             }
             dedup(&mut res);
-            std::mem::swap(poly, &mut res);
+            poly.clear();
+            poly.extend_from_slice(&res);
             poly.len() >= 3
         }
     });
