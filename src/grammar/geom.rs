@@ -154,7 +154,7 @@ const ON_PLANE: f64 = 1e-7;
 
 /// What a clip does with one polygon.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Fate {
+enum Fate {
     /// Kept unchanged.
     Keep,
     Drop,
@@ -192,34 +192,65 @@ fn inside_axis(v: DVec3, axis: usize, value: f64, keep_above: bool) -> f64 {
     }
 }
 
-/// What `clip` with these arguments does with the local polygon `poly`, without clipping it.
-pub fn clip_fate(
-    poly: impl Iterator<Item = DVec3>,
-    axis: usize,
-    value: f64,
-    keep_above: bool,
-    keep_coplanar: bool,
-) -> Fate {
-    fate(poly.map(|v| inside_axis(v, axis, value, keep_above)), keep_coplanar)
-}
-
 /// Clips local polygons to the half-space `x[axis] >= value` (`keep_above`) or `<= value`.
 /// Polygons lying in the plane are kept iff `keep_coplanar`. With `cap`, the on-plane edges of
 /// the cut polygons are chained into cap faces that close the mass again.
-pub fn clip(
-    mut polys: Vec<Poly>,
+fn clip_axis(
+    polys: &mut Vec<Poly>,
     axis: usize,
     value: f64,
     keep_above: bool,
     keep_coplanar: bool,
     cap: bool,
-) -> Vec<Poly> {
+    scratch: &mut Scratch,
+) {
     let side = |v: &DVec3| inside_axis(*v, axis, value, keep_above);
-    clip_by(&mut polys, side, |a, b| cut_point(a, b, axis, value), keep_coplanar, cap);
-    polys
+    clip_by(polys, side, |a, b| cut_point(a, b, axis, value), keep_coplanar, cap, scratch);
 }
 
-/// Clips world polygons to the half-space `normal · x <= offset`, capping the cut as `clip` does.
+/// The part of polygons (normalized coordinates of a box of `size`) between `low` and `high`
+/// along `axis`, in local coordinates: what `clip_axis` at `low` (keeping what lies in the plane)
+/// and then at `high` (dropping it) give. Polygons the cuts drop whole are never copied and a
+/// cut that would keep every polygon unchanged is skipped: most pieces of a split see only a
+/// few of their parent's polygons.
+pub fn slab_local(
+    polys: &[Poly],
+    size: DVec3,
+    axis: usize,
+    low: Option<f64>,
+    high: Option<f64>,
+    cap: bool,
+) -> Vec<Poly> {
+    let fate = |p: &Poly, value: f64, keep_above: bool, keep_coplanar: bool| {
+        fate(p.iter().map(|&v| inside_axis(v * size, axis, value, keep_above)), keep_coplanar)
+    };
+    let (mut cut_low, mut cut_high) = (false, false);
+    let mut local: Vec<Poly> = Vec::new();
+    for p in polys {
+        let first = low.map_or(Fate::Keep, |a| fate(p, a, true, true));
+        // A polygon the low cut keeps whole meets the high cut as it is; one it cuts, as pieces.
+        let second = match first {
+            Fate::Drop => continue,
+            Fate::Cut => Fate::Cut,
+            Fate::Keep => high.map_or(Fate::Keep, |b| fate(p, b, false, false)),
+        };
+        cut_low |= first == Fate::Cut;
+        cut_high |= second == Fate::Cut;
+        if second != Fate::Drop {
+            local.push(p.iter().map(|&v| v * size).collect());
+        }
+    }
+    let mut scratch = Scratch::default();
+    if let Some(a) = low.filter(|_| cut_low) {
+        clip_axis(&mut local, axis, a, true, true, cap, &mut scratch);
+    }
+    if let Some(b) = high.filter(|_| cut_low || cut_high) {
+        clip_axis(&mut local, axis, b, false, false, cap, &mut scratch);
+    }
+    local
+}
+
+/// Clips world polygons to the half-space `normal · x <= offset`, capping the cut as `clip_axis` does.
 pub fn clip_to_plane(mut polys: Vec<Poly>, normal: DVec3, offset: f64, cap: bool) -> Vec<Poly> {
     let side = |v: &DVec3| offset - normal.dot(*v);
     let cut = |a: DVec3, b: DVec3| {
@@ -228,11 +259,20 @@ pub fn clip_to_plane(mut polys: Vec<Poly>, normal: DVec3, offset: f64, cap: bool
         let (dp, dq) = (side(&p), side(&q));
         p + (q - p) * (dp / (dp - dq))
     };
-    clip_by(&mut polys, side, cut, false, cap);
+    clip_by(&mut polys, side, cut, false, cap, &mut Scratch::default());
     polys
 }
 
-/// The clipping of `clip` and `clip_to_plane`, in place and in order (caps last): `side` is how
+/// Buffers a clip reuses from polygon to polygon: the cut polygon, copied back into the one it
+/// replaces (a cut polygon rarely has more vertices than the original, so that buffer is
+/// reused), and, for caps, whether each of its vertices lies on the plane.
+#[derive(Default)]
+struct Scratch {
+    res: Poly,
+    on: Vec<bool>,
+}
+
+/// The clipping of `clip_axis` and `clip_to_plane`, in place and in order (caps last): `side` is how
 /// far a point lies inside the kept half-space (negative outside), `cut` where an edge crosses
 /// its plane.
 fn clip_by(
@@ -241,18 +281,16 @@ fn clip_by(
     cut: impl Fn(DVec3, DVec3) -> DVec3,
     keep_coplanar: bool,
     cap: bool,
+    scratch: &mut Scratch,
 ) {
     let mut segments: Vec<(DVec3, DVec3)> = Vec::new();
-    // Scratch for the cut polygon, copied back into the polygon it replaces (a cut polygon
-    // rarely has more vertices than the original, so that buffer is reused), and, for caps,
-    // whether each of its vertices lies on the plane.
-    let mut res: Poly = Vec::new();
-    let mut on: Vec<bool> = Vec::new();
+    let Scratch { res, on } = scratch;
     polys.retain_mut(|poly| match fate(poly.iter().map(&side), keep_coplanar) {
         Fate::Keep => true,
         Fate::Drop => false,
         Fate::Cut => {
             res.clear();
+            res.reserve(poly.len() + 2);
             on.clear();
             let mut da = side(&poly[0]);
             for i in 0..poly.len() {
@@ -281,9 +319,9 @@ fn clip_by(
                     }
                 }
             }
-            dedup(&mut res);
+            dedup(res);
             poly.clear();
-            poly.extend_from_slice(&res);
+            poly.extend_from_slice(res);
             poly.len() >= 3
         }
     });
@@ -300,10 +338,14 @@ pub fn key(v: DVec3) -> [i64; 3] {
 
 /// Chains directed segments into closed loops (cap polygons), in input order.
 fn chain_loops(segments: Vec<(DVec3, DVec3)>) -> Vec<Poly> {
-    let mut by_start: std::collections::HashMap<[i64; 3], Vec<usize>> = std::collections::HashMap::new();
-    for (i, s) in segments.iter().enumerate() {
-        by_start.entry(key(s.0)).or_default().push(i);
-    }
+    // Segments by the key of their start, in input order among equal keys: a sorted list costs
+    // one allocation where a map of lists costs one per corner.
+    let mut by_start: Vec<([i64; 3], usize)> = segments.iter().enumerate().map(|(i, s)| (key(s.0), i)).collect();
+    by_start.sort_unstable();
+    let starting_at = |k: [i64; 3]| {
+        let from = by_start.partition_point(|&(s, _)| s < k);
+        by_start[from..].iter().take_while(move |&&(s, _)| s == k).map(|&(_, i)| i)
+    };
     let mut used = vec![false; segments.len()];
     let mut loops = Vec::new();
     for first in 0..segments.len() {
@@ -321,7 +363,7 @@ fn chain_loops(segments: Vec<(DVec3, DVec3)>) -> Vec<Poly> {
                 break;
             }
             poly.push(cur);
-            let next = by_start.get(&key(cur)).and_then(|c| c.iter().copied().find(|&k| !used[k]));
+            let next = starting_at(key(cur)).find(|&k| !used[k]);
             match next {
                 Some(k) => {
                     used[k] = true;
@@ -357,7 +399,7 @@ mod tests {
     #[test]
     fn clipping_a_box_keeps_it_closed() {
         for axis in 0..3 {
-            let half = clip(unit_box(), axis, 0.3, true, true, true);
+            let half = slab_local(&unit_box(), DVec3::ONE, axis, Some(0.3), None, true);
             assert_eq!(half.len(), 6, "axis {axis}");
             let sum: DVec3 = half.iter().map(|p| newell(p)).sum();
             assert!(sum.length() < 1e-12, "open mass: {sum}");

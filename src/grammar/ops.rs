@@ -3,7 +3,7 @@
 
 use super::ast::{Primitive, RoofEdge, RoofKind, ScatterMean, Selector, SizeKind, StartSel};
 use super::geom::{
-    self, axes_for_normal, clip, dedup, fit, newell, normalize_from, plane_normal, Fate, Geometry, Poly, Scope, EPS,
+    self, axes_for_normal, dedup, fit, newell, normalize_from, plane_normal, Geometry, Poly, Scope, EPS,
 };
 use super::rng::Rng;
 use glam::DVec3;
@@ -196,33 +196,7 @@ pub fn slab(scope: &Scope, g: &Geometry, axis: usize, a: f64, b: f64) -> Shaped 
     let len = scope.size[axis];
     let low = (a > ON_EDGE).then_some(a);
     let high = (b < len - ON_EDGE).then_some(b);
-    let fate = |p: &Poly, value: f64, keep_above: bool, keep_coplanar: bool| {
-        geom::clip_fate(p.iter().map(|&v| v * scope.size), axis, value, keep_above, keep_coplanar)
-    };
-    // Polygons the cuts drop whole are never copied, and a cut that would keep every polygon
-    // unchanged is skipped: most pieces of a split see only a few of their parent's polygons.
-    let (mut cut_low, mut cut_high) = (false, false);
-    let mut local: Vec<Poly> = Vec::new();
-    for p in &g.polys {
-        let first = low.map_or(Fate::Keep, |a| fate(p, a, true, true));
-        // A polygon the low cut keeps whole meets the high cut as it is; one it cuts, as pieces.
-        let second = match first {
-            Fate::Drop => continue,
-            Fate::Cut => Fate::Cut,
-            Fate::Keep => high.map_or(Fate::Keep, |b| fate(p, b, false, false)),
-        };
-        cut_low |= first == Fate::Cut;
-        cut_high |= second == Fate::Cut;
-        if second != Fate::Drop {
-            local.push(p.iter().map(|&v| v * scope.size).collect());
-        }
-    }
-    if let Some(a) = low.filter(|_| cut_low) {
-        local = clip(local, axis, a, true, true, g.closed);
-    }
-    if let Some(b) = high.filter(|_| cut_low || cut_high) {
-        local = clip(local, axis, b, false, false, g.closed);
-    }
+    let mut local = geom::slab_local(&g.polys, scope.size, axis, low, high, g.closed);
     let mut size = scope.size;
     size[axis] = b - a;
     let mut shift = DVec3::ZERO;
