@@ -101,6 +101,10 @@ struct Interp<'a> {
     trace: Option<Trace>,
     /// The initial shape's scope and geometry (`resetGeometry`).
     start: (Scope, Rc<Geometry>),
+    /// Colours `color` has parsed, by their text: rules pass the same few attribute or constant
+    /// strings to `color` for most of their terminals. Only texts that parse are kept: at most
+    /// 9 bytes, below `budget::TRACKED_BYTES`, so holding them changes no budget.
+    colors: Vec<(Arc<str>, [f32; 3])>,
 }
 
 /// Everything a body runs with: the rule (for errors and terminal names) and its arguments.
@@ -111,6 +115,9 @@ struct Frame<'f> {
 }
 
 type R<T> = Result<T, RuntimeError>;
+
+/// Distinct colours [`Interp::colors`] keeps: a linear search stays cheaper than parsing.
+const MAX_CACHED_COLORS: usize = 16;
 
 /// Derives one model; with `traced`, also what its `print`s and `report`s gave and the values
 /// of its attributes.
@@ -165,7 +172,7 @@ pub fn run(
         instance: None,
     };
     let model = Model::new();
-    let mut it = Interp { rs, initial, limits, budget, model, shapes: 1, stack: Vec::new(), trace, start: start_shape };
+    let mut it = Interp { rs, initial, limits, budget, model, shapes: 1, stack: Vec::new(), trace, start: start_shape, colors: Vec::new() };
     let start_rule = rs.start_rule;
     let span = rs.file.rules[start_rule].span.clone();
     it.push_task(shape, Target2::Rule(start_rule, Vec::new()), 1, span, start_rule)?;
@@ -1019,8 +1026,17 @@ impl<'a> Interp<'a> {
             }
             Op::ColorHex(e) => {
                 let s = self.string(e, shape, frame)?;
-                shape.color =
-                    parse_hex(&s).ok_or_else(|| fail(self, format!("bad colour \"{s}\", expected \"#rrggbb\"")))?;
+                shape.color = match self.colors.iter().find(|(k, _)| Arc::ptr_eq(k, &s) || **k == *s) {
+                    Some(&(_, c)) => c,
+                    None => {
+                        let c = parse_hex(&s)
+                            .ok_or_else(|| fail(self, format!("bad colour \"{s}\", expected \"#rrggbb\"")))?;
+                        if self.colors.len() < MAX_CACHED_COLORS {
+                            self.colors.push((s, c));
+                        }
+                        c
+                    }
+                };
             }
             Op::ColorRgb(es) => {
                 for (k, e) in es.iter().enumerate() {
