@@ -172,7 +172,18 @@ pub fn run(
         instance: None,
     };
     let model = Model::new();
-    let mut it = Interp { rs, initial, limits, budget, model, shapes: 1, stack: Vec::new(), trace, start: start_shape, colors: Vec::new() };
+    let mut it = Interp {
+        rs,
+        initial,
+        limits,
+        budget,
+        model,
+        shapes: 1,
+        stack: Vec::new(),
+        trace,
+        start: start_shape,
+        colors: Vec::new(),
+    };
     let start_rule = rs.start_rule;
     let span = rs.file.rules[start_rule].span.clone();
     it.push_task(shape, Target2::Rule(start_rule, Vec::new()), 1, span, start_rule)?;
