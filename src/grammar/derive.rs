@@ -64,14 +64,14 @@ impl<'r> Shape<'r> {
     }
 }
 
-enum Target2 {
+enum Target2<'r> {
     Rule(usize, Vec<Value>),
-    Terminal(String),
+    Terminal(&'r str),
 }
 
 struct Task<'r> {
     shape: Shape<'r>,
-    target: Target2,
+    target: Target2<'r>,
     depth: usize,
     /// The successor that created the task (errors about the task point here).
     span: Span,
@@ -101,6 +101,10 @@ struct Interp<'a> {
     trace: Option<Trace>,
     /// The initial shape's scope and geometry (`resetGeometry`).
     start: (Scope, Rc<Geometry>),
+    /// Colours `color` has parsed, by their text: rules pass the same few attribute or constant
+    /// strings to `color` for most of their terminals. Only texts that parse are kept: at most
+    /// 9 bytes, below `budget::TRACKED_BYTES`, so holding them changes no budget.
+    colors: Vec<(Arc<str>, [f32; 3])>,
 }
 
 /// Everything a body runs with: the rule (for errors and terminal names) and its arguments.
@@ -111,6 +115,9 @@ struct Frame<'f> {
 }
 
 type R<T> = Result<T, RuntimeError>;
+
+/// Distinct colours [`Interp::colors`] keeps: a linear search stays cheaper than parsing.
+const MAX_CACHED_COLORS: usize = 16;
 
 /// Derives one model; with `traced`, also what its `print`s and `report`s gave and the values
 /// of its attributes.
@@ -165,7 +172,18 @@ pub fn run(
         instance: None,
     };
     let model = Model::new();
-    let mut it = Interp { rs, initial, limits, budget, model, shapes: 1, stack: Vec::new(), trace, start: start_shape };
+    let mut it = Interp {
+        rs,
+        initial,
+        limits,
+        budget,
+        model,
+        shapes: 1,
+        stack: Vec::new(),
+        trace,
+        start: start_shape,
+        colors: Vec::new(),
+    };
     let start_rule = rs.start_rule;
     let span = rs.file.rules[start_rule].span.clone();
     it.push_task(shape, Target2::Rule(start_rule, Vec::new()), 1, span, start_rule)?;
@@ -251,7 +269,7 @@ impl<'a> Interp<'a> {
     }
 
     /// Queues a rule or terminal on `shape`, counting what the pending task holds.
-    fn push_task(&mut self, shape: Shape<'a>, target: Target2, depth: usize, span: Span, caller: usize) -> R<()> {
+    fn push_task(&mut self, shape: Shape<'a>, target: Target2<'a>, depth: usize, span: Span, caller: usize) -> R<()> {
         let args = match &target {
             Target2::Rule(_, args) => args.as_slice(),
             Target2::Terminal(_) => &[],
@@ -264,7 +282,7 @@ impl<'a> Interp<'a> {
 
     fn task(&mut self, task: Task<'a>) -> R<()> {
         match task.target {
-            Target2::Terminal(name) => self.emit(&task.shape, &name, task.caller, &task.span),
+            Target2::Terminal(name) => self.emit(&task.shape, name, task.caller, &task.span),
             Target2::Rule(rule_index, args) => {
                 if task.depth > self.limits.max_depth {
                     return Err(self.err(
@@ -337,19 +355,23 @@ impl<'a> Interp<'a> {
         let t = self.model.terminal_id(name);
         // Line geometry (the edges `comp(e)` makes) has no area to draw.
         for p in shape.geom.polys.iter().filter(|p| p.len() >= 3) {
-            let world: Vec<DVec3> = p.iter().map(|&v| shape.scope.world_point(v)).collect();
-            if let Some(v) = world.iter().find(|v| !crate::model::coordinate_in_range(**v)) {
-                return Err(self.at(
-                    rule,
-                    span,
-                    format!(
-                        "terminal `{name}` has a vertex at {}, outside the ±{} m a model may span",
-                        crate::model::format_point(*v),
-                        crate::model::MAX_COORDINATE
-                    ),
-                ));
+            let mut world = Vec::with_capacity(p.len());
+            for &n in p {
+                let v = shape.scope.world_point(n);
+                if !crate::model::coordinate_in_range(v) {
+                    return Err(self.at(
+                        rule,
+                        span,
+                        format!(
+                            "terminal `{name}` has a vertex at {}, outside the ±{} m a model may span",
+                            crate::model::format_point(v),
+                            crate::model::MAX_COORDINATE
+                        ),
+                    ));
+                }
+                world.push(v.as_vec3());
             }
-            self.model.push_polygon(world.iter().map(|v| v.as_vec3()).collect(), t, shape.color);
+            self.model.push_polygon(world, t, shape.color);
         }
         if self.model.faces.len() > self.limits.max_faces {
             return Err(self.at(rule, span, format!("the model exceeds the limit of {} faces", self.limits.max_faces)));
@@ -452,7 +474,7 @@ impl<'a> Interp<'a> {
                             }
                             Target2::Rule(*i, values)
                         }
-                        Target::Terminal | Target::Unresolved => Target2::Terminal(name.clone()),
+                        Target::Terminal | Target::Unresolved => Target2::Terminal(name),
                     };
                     self.push_task(child, target, frame.depth + 1, item.span.clone(), frame.rule)?;
                 }
@@ -1015,8 +1037,17 @@ impl<'a> Interp<'a> {
             }
             Op::ColorHex(e) => {
                 let s = self.string(e, shape, frame)?;
-                shape.color =
-                    parse_hex(&s).ok_or_else(|| fail(self, format!("bad colour \"{s}\", expected \"#rrggbb\"")))?;
+                shape.color = match self.colors.iter().find(|(k, _)| Arc::ptr_eq(k, &s) || **k == *s) {
+                    Some(&(_, c)) => c,
+                    None => {
+                        let c = parse_hex(&s)
+                            .ok_or_else(|| fail(self, format!("bad colour \"{s}\", expected \"#rrggbb\"")))?;
+                        if self.colors.len() < MAX_CACHED_COLORS {
+                            self.colors.push((s, c));
+                        }
+                        c
+                    }
+                };
             }
             Op::ColorRgb(es) => {
                 for (k, e) in es.iter().enumerate() {

@@ -3,7 +3,7 @@
 
 use super::ast::{Primitive, RoofEdge, RoofKind, ScatterMean, Selector, SizeKind, StartSel};
 use super::geom::{
-    self, axes_for_normal, clip, dedup, fit, newell, normalize, plane_normal, Geometry, Poly, Scope, EPS,
+    self, axes_for_normal, dedup, fit, newell, normalize_from, plane_normal, Geometry, Poly, Scope, EPS,
 };
 use super::rng::Rng;
 use glam::DVec3;
@@ -194,20 +194,16 @@ pub fn cut_at_area(scope: &Scope, g: &Geometry, axis: usize, target: f64) -> f64
 /// The slab [a, b] along `axis` of a shape; closed masses are capped at the cuts.
 pub fn slab(scope: &Scope, g: &Geometry, axis: usize, a: f64, b: f64) -> Shaped {
     let len = scope.size[axis];
-    let mut local = g.local(scope.size);
-    if a > ON_EDGE {
-        local = clip(local, axis, a, true, true, g.closed);
-    }
-    if b < len - ON_EDGE {
-        local = clip(local, axis, b, false, false, g.closed);
-    }
+    let low = (a > ON_EDGE).then_some(a);
+    let high = (b < len - ON_EDGE).then_some(b);
+    let mut local = geom::slab_local(&g.polys, scope.size, axis, low, high, g.closed);
     let mut size = scope.size;
     size[axis] = b - a;
     let mut shift = DVec3::ZERO;
     shift[axis] = a;
-    let local: Vec<Poly> = local.into_iter().map(|p| p.into_iter().map(|v| v - shift).collect()).collect();
+    normalize_from(&mut local, shift, size);
     let origin = scope.origin + scope.axes[axis] * a;
-    (Scope { origin, axes: scope.axes, size }, Geometry { polys: normalize(local, size), closed: g.closed })
+    (Scope { origin, axes: scope.axes, size }, Geometry { polys: local, closed: g.closed })
 }
 
 /// Cuts closer than this to the scope's ends are skipped (they would cut nothing).
