@@ -113,6 +113,7 @@ impl Budget {
     }
 
     /// Spends `units` of work.
+    #[inline]
     pub fn spend(&self, units: u64) -> Result<(), Exceeded> {
         let work = self.work.get().saturating_add(units);
         self.work.set(work);
@@ -124,7 +125,16 @@ impl Budget {
 
     /// Counts `v` if it was just made (no other reference holds it and it is not registered
     /// yet): a large string or array is registered and its making paid for in work.
+    #[inline]
     pub fn made(&self, v: &Value) -> Result<(), Exceeded> {
+        match v {
+            // Every expression's value passes here; numbers and booleans cost nothing.
+            Value::Str(_) | Value::Array(_) => self.made_shared(v),
+            Value::Num(_) | Value::Bool(_) => Ok(()),
+        }
+    }
+
+    fn made_shared(&self, v: &Value) -> Result<(), Exceeded> {
         let (handle, bytes) = match v {
             Value::Str(s) if Arc::strong_count(s) == 1 && Arc::weak_count(s) == 0 && s.len() >= TRACKED_BYTES => {
                 (Handle::Str(Arc::downgrade(s)), s.len())
