@@ -10,7 +10,8 @@ pub type Span = Range<usize>;
 #[derive(Clone, Debug, PartialEq)]
 pub enum Lit {
     Num(f64),
-    Str(String),
+    /// Shared with every value evaluated from it, so evaluating a literal allocates nothing.
+    Str(std::sync::Arc<str>),
     Bool(bool),
 }
 

@@ -436,7 +436,7 @@ fn resolve_expr(e: &mut Expr, scope: &Scope, diags: &mut Vec<Diag>) -> bool {
             for (i, a) in args.iter_mut().enumerate() {
                 if f.word_arg(i, n) {
                     if let ExprKind::Name(word, _) = &a.kind {
-                        a.kind = ExprKind::Lit(Lit::Str(word.clone()));
+                        a.kind = ExprKind::Lit(Lit::Str(std::sync::Arc::from(word.as_str())));
                         continue;
                     }
                 }

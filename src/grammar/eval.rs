@@ -176,7 +176,7 @@ impl<'a> LazyDecls<'a> {
 pub fn lit_value(l: &Lit) -> Value {
     match l {
         Lit::Num(n) => Value::Num(*n),
-        Lit::Str(s) => Value::Str(Arc::from(s.as_str())),
+        Lit::Str(s) => Value::Str(s.clone()),
         Lit::Bool(b) => Value::Bool(*b),
     }
 }
@@ -788,7 +788,7 @@ fn list_items(s: &str) -> Vec<&str> {
 /// only the scope differs.
 fn convert(args: &[Expr], e: &Expr, env: &Env, rng: &mut Rng) -> Result<Value, Diag> {
     let word = |i: usize| match &args[i].kind {
-        ExprKind::Lit(Lit::Str(w)) => Some(w.as_str()),
+        ExprKind::Lit(Lit::Str(w)) => Some(&**w),
         _ => None,
     };
     let bad =
@@ -857,7 +857,7 @@ fn fn_name(e: &Expr) -> &str {
 fn call_builtin(func: Func, args: &[Expr], e: &Expr, env: &Env, rng: &mut Rng) -> Result<Value, Diag> {
     let word = |i: usize| -> Option<&str> {
         match args.get(i).map(|a| &a.kind) {
-            Some(ExprKind::Lit(Lit::Str(w))) => Some(w.as_str()),
+            Some(ExprKind::Lit(Lit::Str(w))) => Some(&**w),
             _ => None,
         }
     };

@@ -379,7 +379,7 @@ impl<'a> Parser<'a> {
                 let value = match self.peek().clone() {
                     Tok::Ident(s) if s != "true" && s != "false" => {
                         self.bump();
-                        Lit::Str(s)
+                        Lit::Str(std::sync::Arc::from(s))
                     }
                     _ => self.literal()?,
                 };
@@ -465,7 +465,7 @@ impl<'a> Parser<'a> {
             "StartShape" => {
                 for a in &args {
                     match &a.value {
-                        Lit::Str(shape) => self.file.start_shapes.push((shape.clone(), args_span.clone())),
+                        Lit::Str(shape) => self.file.start_shapes.push((shape.to_string(), args_span.clone())),
                         _ => {
                             return Err(Diag::new("expected a start shape name", args_span)
                                 .expected("`@StartShape(RectM, ...)`"))
@@ -477,8 +477,8 @@ impl<'a> Parser<'a> {
             "Hidden" => self.pending_ui.hidden = true,
             "Group" => {
                 if let Some(Lit::Str(g)) = positional.first() {
-                    self.pending_ui.group = Some(g.clone());
-                    self.group = Some(g.clone());
+                    self.pending_ui.group = Some(g.to_string());
+                    self.group = Some(g.to_string());
                 }
             }
             "Order" => {
@@ -488,7 +488,7 @@ impl<'a> Parser<'a> {
             }
             "Description" => {
                 if let Some(Lit::Str(d)) = positional.first() {
-                    self.pending_ui.description = Some(d.clone());
+                    self.pending_ui.description = Some(d.to_string());
                 }
             }
             _ => self.note(format!("unknown annotation `@{name}` is ignored"), span),
@@ -500,7 +500,7 @@ impl<'a> Parser<'a> {
         let negative = self.eat(&Tok::Minus);
         let lit = match self.peek().clone() {
             Tok::Num(n) => Lit::Num(if negative { -n } else { n }),
-            Tok::Str(s) if !negative => Lit::Str(s),
+            Tok::Str(s) if !negative => Lit::Str(std::sync::Arc::from(s)),
             Tok::Ident(s) if !negative && s == "true" => Lit::Bool(true),
             Tok::Ident(s) if !negative && s == "false" => Lit::Bool(false),
             _ => return Err(self.error_here("expected a literal value", "a number, string, `true` or `false`")),
@@ -1131,7 +1131,7 @@ impl<'a> Parser<'a> {
                 Op::Convexify
             }
             "resetMaterial" => Op::ColorHex(Expr {
-                kind: ExprKind::Lit(Lit::Str(crate::model::DEFAULT_COLOR_HEX.to_owned())),
+                kind: ExprKind::Lit(Lit::Str(std::sync::Arc::from(crate::model::DEFAULT_COLOR_HEX))),
                 span: call_span.clone(),
             }),
             "scatter" => {
@@ -1746,7 +1746,7 @@ impl<'a> Parser<'a> {
             }
             Tok::Str(s) => {
                 self.bump();
-                ExprKind::Lit(Lit::Str(s))
+                ExprKind::Lit(Lit::Str(std::sync::Arc::from(s)))
             }
             Tok::LParen => {
                 self.bump();
