@@ -9,7 +9,6 @@ use super::eval::{self, ShapeVars};
 use super::geom::Geometry;
 use super::rng::Rng;
 use super::{ParamKind, ParamSpec, StartShape, Value};
-use std::cell::Cell;
 use std::collections::HashMap;
 
 pub struct Checked {
@@ -71,14 +70,13 @@ pub fn check(file: &mut File, diags: &mut Vec<Diag>, start: StartChoice) -> Opti
     let start = super::derive::start_geometry(start_shapes[0], choice.footprint);
     let mut params = Vec::new();
     let mut warnings = Vec::new();
-    let calls = Cell::new(0);
     let vars = start_vars(&start, start_shapes[0]);
     let values = vec![Value::Num(0.0); file.decls.len()];
     let file_warnings = std::cell::RefCell::new(Vec::new());
     let warn = |m: String| file_warnings.borrow_mut().push(m);
     let files = eval::Files { workspace: choice.workspace, dir: &units[0].dir, warn: &warn };
     let budget = super::budget::Budget::new(&super::Limits::default());
-    let lazy = eval::LazyDecls::new(&file.decls, &file.funcs, &vars, &calls, &budget, files, values, |_| false);
+    let lazy = eval::LazyDecls::new(&file.decls, &file.funcs, &vars, &budget, files, values, |_| false);
     for &i in &order {
         if decls_ok[i] {
             if let Err(e) = lazy.force(i, &mut rng) {

@@ -139,14 +139,13 @@ pub fn run(
     }
     // Constants follow the actual attribute values: evaluated per derivation, in dependency order
     // (a constant read before its turn, through a cycle, is evaluated where it is read).
-    let calls = std::cell::Cell::new(0);
     let budget = Budget::new(limits);
     let vars = super::check::start_vars(&start_geom, start);
     let file = &rs.file;
     let warn = |m: String| rs.warn(m);
     let files = eval::Files { workspace: &rs.workspace, dir: &file.units[0].dir, warn: &warn };
     let is_attr = |i: usize| !file.decls[i].is_const;
-    let lazy = eval::LazyDecls::new(&file.decls, &file.funcs, &vars, &calls, &budget, files, decls, is_attr);
+    let lazy = eval::LazyDecls::new(&file.decls, &file.funcs, &vars, &budget, files, decls, is_attr);
     for &i in &rs.order {
         lazy.force(i, &mut root_rng)
             .map_err(|diag| RuntimeError { diag, rule: format!("const {}", file.decls[i].name) })?;

@@ -107,7 +107,8 @@ pub struct LazyDecls<'a> {
     decls: &'a [AttrDecl],
     funcs: &'a [FuncDecl],
     shape: &'a ShapeVars<'a>,
-    calls: &'a Cell<usize>,
+    /// Depth of user-function calls while a declaration is evaluated.
+    calls: Cell<usize>,
     budget: &'a Budget,
     files: Files<'a>,
     values: RefCell<Vec<Value>>,
@@ -120,7 +121,6 @@ impl<'a> LazyDecls<'a> {
         decls: &'a [AttrDecl],
         funcs: &'a [FuncDecl],
         shape: &'a ShapeVars<'a>,
-        calls: &'a Cell<usize>,
         budget: &'a Budget,
         files: Files<'a>,
         values: Vec<Value>,
@@ -128,7 +128,7 @@ impl<'a> LazyDecls<'a> {
     ) -> Self {
         let state = (0..decls.len()).map(|i| if ready(i) { DeclState::Ready } else { DeclState::Pending }).collect();
         let (values, state) = (RefCell::new(values), RefCell::new(state));
-        LazyDecls { decls, funcs, shape, calls, budget, files, values, state }
+        LazyDecls { decls, funcs, shape, calls: Cell::new(0), budget, files, values, state }
     }
 
     /// Evaluates declaration `i` unless it already has its value.
@@ -142,7 +142,7 @@ impl<'a> LazyDecls<'a> {
             funcs: self.funcs,
             params: &[],
             shape: self.shape,
-            calls: self.calls,
+            calls: &self.calls,
             budget: self.budget,
             files: self.files,
         };

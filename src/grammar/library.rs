@@ -519,9 +519,9 @@ mod tests {
         assert_eq!(call("listRetainAll", &[s("a;b;a;"), s("a")]), "a;a;");
         assert_eq!(call("listTerminate", &[s("a;b")]), "a;b;");
         let path = s("assets/obj/mygeometry.01.obj");
-        assert_eq!(call("fileName", &[path.clone()]), "mygeometry.01.obj");
-        assert_eq!(call("fileBasename", &[path.clone()]), "mygeometry.01");
-        assert_eq!(call("fileDirectory", &[path.clone()]), "assets/obj/");
+        assert_eq!(call("fileName", std::slice::from_ref(&path)), "mygeometry.01.obj");
+        assert_eq!(call("fileBasename", std::slice::from_ref(&path)), "mygeometry.01");
+        assert_eq!(call("fileDirectory", std::slice::from_ref(&path)), "assets/obj/");
         assert_eq!(call("fileExtension", &[path]), "obj");
         assert_eq!(call("clamp", &[Value::Num(1.5), Value::Num(0.0), Value::Num(1.0)]), "1");
         assert_eq!(call("clamp", &[Value::Num(-11.0), Value::Num(-10.0), Value::Num(10.0)]), "-10");
@@ -542,7 +542,7 @@ mod tests {
             items: [4.0, 0.0, 1.0, 2.0, 1.0, 9.0, 1.0, 3.0, 0.0, 2.0, 1.0, 0.0].map(Value::Num).to_vec(),
             cols: Some(3),
         }));
-        assert_eq!(call("sortRowIndices", &[rows.clone()]), "(4)[2,3,1,0]");
+        assert_eq!(call("sortRowIndices", std::slice::from_ref(&rows)), "(4)[2,3,1,0]");
         let ten = nums(&[1.0, 2.0, 3.0]);
         let mask = Value::Array(Arc::new(Array {
             elem: ElemType::Bool,

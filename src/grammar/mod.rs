@@ -732,7 +732,8 @@ impl RuleSet {
 /// A uniform draw from `lo..=hi` (`lo` if the range is empty). A range wider than the largest
 /// float (`@Range(-1e308, 1e308)`) is drawn as a blend of its ends, which cannot overflow.
 pub fn uniform_between(rng: &mut impl rand::Rng, lo: f64, hi: f64) -> f64 {
-    if !(hi > lo) {
+    // `hi <= lo`, or either is NaN: an empty range.
+    if hi.partial_cmp(&lo) != Some(std::cmp::Ordering::Greater) {
         return lo;
     }
     if (hi - lo).is_finite() {

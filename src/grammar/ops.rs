@@ -983,7 +983,7 @@ pub fn convexify(g: &Geometry) -> Option<Geometry> {
         }
         polys.extend(pieces.into_iter().map(|piece| piece.into_iter().map(|k| p[k]).collect::<Poly>()));
     }
-    changed.then(|| Geometry { polys, closed: g.closed })
+    changed.then_some(Geometry { polys, closed: g.closed })
 }
 
 /// The geometry projected onto the scope's y = 0 plane (`footprint`): the faces that look down
