@@ -158,26 +158,29 @@ impl Budget {
 
     /// Registers a table of attribute values a shape has just made its own (`set`).
     pub fn made_attrs(&self, attrs: &Rc<Vec<Value>>) -> Result<(), Exceeded> {
-        if Rc::strong_count(attrs) != 1 || Rc::weak_count(attrs) != 0 {
-            return Ok(());
-        }
-        let bytes = slots_bytes(attrs);
-        if bytes < TRACKED_BYTES {
-            return Ok(());
-        }
-        self.register(Handle::Attrs(Rc::downgrade(attrs)), bytes)
+        self.made_rc(attrs, |a| slots_bytes(a), Handle::Attrs)
     }
 
     /// Registers geometry an operation has just made.
     pub fn made_geometry(&self, g: &Rc<Geometry>) -> Result<(), Exceeded> {
-        if Rc::strong_count(g) != 1 || Rc::weak_count(g) != 0 {
+        self.made_rc(g, geometry_bytes, Handle::Geometry)
+    }
+
+    /// Registers `rc` if it was just made (held once, not registered yet) and is large.
+    fn made_rc<T>(
+        &self,
+        rc: &Rc<T>,
+        bytes: impl Fn(&T) -> usize,
+        handle: fn(rc::Weak<T>) -> Handle,
+    ) -> Result<(), Exceeded> {
+        if Rc::strong_count(rc) != 1 || Rc::weak_count(rc) != 0 {
             return Ok(());
         }
-        let bytes = geometry_bytes(g);
+        let bytes = bytes(rc);
         if bytes < TRACKED_BYTES {
             return Ok(());
         }
-        self.register(Handle::Geometry(Rc::downgrade(g)), bytes)
+        self.register(handle(Rc::downgrade(rc)), bytes)
     }
 
     /// Counts a pending task of `bytes` (see [`task_bytes`]).
