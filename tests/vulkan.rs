@@ -9,6 +9,7 @@ use std::time::Duration;
 use glam::Vec3;
 use thumbgal::attributes::{finalize, pixel_weights, reference_counters, Variant};
 use thumbgal::camera::viewpoint_grid;
+use thumbgal::descriptors::ShapeDescriptors;
 use thumbgal::gpu::{
     AttributeEngine, EngineConfig, GpuContext, GpuError, GpuOptions, Job, MemoryModel, PreparedMesh, Readback,
 };
@@ -137,6 +138,36 @@ fn dropping_an_engine_with_batches_in_flight_waits_for_them() {
     let _b = engine.submit_batch(&[&mesh], &jobs, 256, Variant::Cluster, Readback::Everything).expect("b");
     // Destroying a buffer or image the GPU still uses is a validation error.
     drop(engine);
+    assert_silent(&ctx);
+}
+
+#[test]
+fn dropping_an_engine_whose_batch_is_hung_leaks_what_the_batch_uses() {
+    let ctx = env_context();
+    // No grace: the drop gives up at once, as it would after a real timeout on a hung GPU.
+    let config = EngineConfig {
+        gpu_timeout: Duration::ZERO,
+        drop_grace: Duration::ZERO,
+        descriptors: ShapeDescriptors::All,
+        ..Default::default()
+    };
+    let mut engine = AttributeEngine::new(ctx.clone(), config).expect("engine");
+    let mesh = petronas();
+    let jobs = default_views(&mesh);
+    let _ticket = engine.submit_batch(&[&mesh], &jobs, 256, Variant::Cluster, Readback::Vectors).expect("submit");
+    // The slot, the pipelines, the layouts and the descriptor pool its command buffer binds
+    // must outlive it: destroying any of them while the batch may still run is a validation
+    // error, and waiting for the device in Drop would defeat the timeout.
+    drop(engine);
+    assert_silent(&ctx);
+    // The device still works: a later batch runs (its fence also covers the leaked work, which
+    // the queue ran first), so nothing is still running when the test process exits.
+    let vectors = AttributeEngine::new(ctx.clone(), EngineConfig::default())
+        .expect("engine")
+        .evaluate(&[&mesh], &jobs[..4], 64, Variant::Cluster)
+        .expect("a batch after the leak")
+        .0;
+    assert_eq!(vectors.len(), 4);
     assert_silent(&ctx);
 }
 

@@ -6,6 +6,7 @@
 //! batch plans and the slots' resources), [`super::memory`] (placement), [`super::passes`]
 //! (recording of every pass) and [`super::sync`] (submission, fences, barriers).
 
+use std::mem::ManuallyDrop;
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -216,6 +217,10 @@ pub struct EngineConfig {
     pub descriptors: ShapeDescriptors,
     /// How long to wait for one batch before the GPU counts as hung.
     pub gpu_timeout: Duration,
+    /// The least time dropping the engine waits for its batches in flight, so a caller that
+    /// gave up early (a short timeout) still sees its work finish and its memory freed; past
+    /// it and `gpu_timeout`, what the batches use is leaked (see the engine's Drop).
+    pub drop_grace: Duration,
 }
 
 impl Default for EngineConfig {
@@ -226,6 +231,7 @@ impl Default for EngineConfig {
             strategy: None,
             descriptors: ShapeDescriptors::None,
             gpu_timeout: Duration::from_secs(120),
+            drop_grace: Duration::from_secs(10),
         }
     }
 }
@@ -236,9 +242,6 @@ pub const THUMBNAIL_SUPERSAMPLE: u32 = 3;
 
 /// Batches in flight at once: one on the GPU while the next is uploaded.
 const SLOTS: usize = 2;
-
-/// The least time dropping an engine waits for its batches in flight.
-const DROP_GRACE: Duration = Duration::from_secs(10);
 
 /// A submitted batch; [`AttributeEngine::collect_batch`] waits for it and reads it back.
 #[must_use = "a submitted batch holds its slot until it is collected"]
@@ -253,7 +256,9 @@ pub struct AttributeEngine {
     // back) while the GPU works on another; dropped (after Drop waited for them) before the
     // pipelines and bindings, and those before the context.
     slots: Vec<BatchSlot>,
-    passes: Passes,
+    // Dropped by hand in Drop, and only when no batch can still be running: a pending command
+    // buffer binds these pipelines, layouts and descriptor sets.
+    passes: ManuallyDrop<Passes>,
     ctx: Arc<GpuContext>,
 }
 
@@ -297,7 +302,7 @@ impl AttributeEngine {
                 && ctx.memory_model == MemoryModel::Native,
             texel_reads: strategy.reads_texels(),
         };
-        Ok(AttributeEngine { config, strategy, limits, slots, passes, ctx })
+        Ok(AttributeEngine { config, strategy, limits, slots, passes: ManuallyDrop::new(passes), ctx })
     }
 
     pub fn context(&self) -> &Arc<GpuContext> {
@@ -578,14 +583,24 @@ impl AttributeEngine {
 
 impl Drop for AttributeEngine {
     fn drop(&mut self) {
-        // Nothing a submitted batch uses may be destroyed before the GPU is done with it. A
-        // slot that cannot be waited for (a hung GPU) is leaked rather than freed under it. A
-        // caller that gave up early (a short timeout) still gets a few seconds of grace here.
-        let timeout = self.config.gpu_timeout.max(DROP_GRACE);
+        // Nothing a submitted batch uses may be destroyed before the GPU is done with it, and
+        // nothing here may wait without bound (a hung GPU would hang the caller's exit). A slot
+        // whose fence does not signal in time is leaked, and with it everything its command
+        // buffer references beyond the slot: the pipelines, layouts and descriptor pool of
+        // `passes`. Each leaked object holds its own Arc of the context, so the device outlives
+        // them too (the context is leaked with them). Slots that finished are freed as usual.
+        let timeout = self.config.gpu_timeout.max(self.config.drop_grace);
+        let mut hung = false;
         for mut slot in std::mem::take(&mut self.slots) {
             if slot.submission.wait(timeout).is_err() {
+                hung = true;
                 std::mem::forget(slot);
             }
+        }
+        if !hung {
+            // SAFETY: `passes` is not used after this; every slot's submission was waited for, so
+            // no pending command buffer uses its pipelines or sets.
+            unsafe { ManuallyDrop::drop(&mut self.passes) };
         }
     }
 }

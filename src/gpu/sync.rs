@@ -116,9 +116,16 @@ impl Submission {
 impl Drop for Submission {
     fn drop(&mut self) {
         if self.in_flight {
-            // The owner could not wait for this submission (see AttributeEngine's Drop, which
-            // leaks such a slot instead of dropping it); a lost device lets us wait for idle.
-            let _ = self.ctx.wait_idle();
+            // The owner could not wait for this submission (AttributeEngine's Drop leaks such a
+            // slot instead of dropping it). Only a fence already signalled lets the pool go;
+            // otherwise the pool, the fence and one reference to the context (so the device is
+            // never destroyed under the running work) are leaked: waiting here could block
+            // forever on a hung GPU.
+            // SAFETY: the fence belongs to this device.
+            if unsafe { self.ctx.device.get_fence_status(self.fence) } != Ok(true) {
+                std::mem::forget(self.ctx.clone());
+                return;
+            }
         }
         // SAFETY: no submission of this pool is pending any more.
         unsafe {
