@@ -559,6 +559,7 @@ fn analyze_in_batches(
     // Batches bounded by their meshes' bytes, on the host while they wait and on the GPU, and
     // by the engine's capacity, of at most MAX_SAMPLE_BATCH samples (`MeshBatcher`): each is
     // one batch of the engine.
+    engine.check_resolution(resolution, readback)?;
     let mut batches = engine.mesh_batcher(samples.start..n, resolution, readback, MAX_SAMPLE_BATCH);
     let mut out = SampleAnalysis::default();
     let timed_batch = |batches: &mut MeshBatcher| {

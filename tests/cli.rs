@@ -88,6 +88,14 @@ fn bestview_reports_the_argmax() {
 }
 
 #[test]
+fn zernike_descriptors_beyond_the_memory_budget_are_bad_input() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let glb = tower_glb(dir.path());
+    let o = thumbgal(&["attrs", glb.to_str().expect("utf-8"), "--res", "4096", "--descriptors", "zernike"]);
+    assert_bad_input(&o, "basis table");
+}
+
+#[test]
 fn missing_file_is_bad_input() {
     assert_bad_input(&thumbgal(&["attrs", "/nonexistent/model.glb"]), "/nonexistent/model.glb");
     assert_bad_input(&thumbgal(&["bestview", "/nonexistent/model.gltf"]), "/nonexistent/model.gltf");

@@ -145,15 +145,13 @@ fn dropping_an_engine_with_batches_in_flight_waits_for_them() {
 fn dropping_an_engine_whose_batch_is_hung_leaks_what_the_batch_uses() {
     let ctx = env_context();
     // No grace: the drop gives up at once, as it would after a real timeout on a hung GPU.
-    let config = EngineConfig {
-        gpu_timeout: Duration::ZERO,
-        drop_grace: Duration::ZERO,
-        descriptors: ShapeDescriptors::All,
-        ..Default::default()
-    };
+    let config = EngineConfig { drop_grace: Duration::ZERO, descriptors: ShapeDescriptors::All, ..Default::default() };
     let mut engine = AttributeEngine::new(ctx.clone(), config).expect("engine");
     let mesh = petronas();
     let jobs = default_views(&mesh);
+    // A first batch uploads the engine's basis table; the large one then binds it too.
+    engine.run_batch(&[&mesh], &jobs[..1], 256, Variant::Cluster, Readback::Vectors).expect("first batch");
+    engine.set_gpu_timeout(Duration::ZERO);
     let _ticket = engine.submit_batch(&[&mesh], &jobs, 256, Variant::Cluster, Readback::Vectors).expect("submit");
     // The slot, the pipelines, the layouts and the descriptor pool its command buffer binds
     // must outlive it: destroying any of them while the batch may still run is a validation
@@ -168,6 +166,33 @@ fn dropping_an_engine_whose_batch_is_hung_leaks_what_the_batch_uses() {
         .expect("a batch after the leak")
         .0;
     assert_eq!(vectors.len(), 4);
+    assert_silent(&ctx);
+}
+
+#[test]
+fn zernike_descriptors_beyond_the_budget_are_refused_before_any_batch() {
+    let ctx = env_context();
+    let with = |memory_budget| {
+        let config = EngineConfig { descriptors: ShapeDescriptors::All, memory_budget, ..Default::default() };
+        AttributeEngine::new(ctx.clone(), config).expect("engine")
+    };
+    let engine = with(EngineConfig::default().memory_budget);
+    let mesh = petronas();
+    let jobs = default_views(&mesh);
+    // 4096² · 112 bytes of basis table (1.88 GB) fit neither 384 MiB nor, on lavapipe, one
+    // 128 MiB binding: refused by planning, before anything is uploaded, as bad input (exit 2).
+    let err = engine.plan_batches(&[&mesh], &jobs, 4096, Readback::Vectors).expect_err("4096² with Zernike");
+    assert!(matches!(err, GpuError::ZernikeBasisTooLarge { .. } | GpuError::ZernikeBasisExceedsBudget { .. }), "{err}");
+    assert!(err.is_bad_input());
+    // Thumbnails bind no basis table.
+    assert!(engine.check_resolution(4096, Readback::RasterOnly).is_ok());
+    // 1024²: a 117 MB table fits the binding, not a 64 MiB budget.
+    let err = with(64 << 20).check_resolution(1024, Readback::Vectors).expect_err("over the budget");
+    assert!(matches!(err, GpuError::ZernikeBasisExceedsBudget { resolution: 1024, .. }), "{err}");
+    // At 256² the table takes its share of the budget beside the batches.
+    let plain = AttributeEngine::new(ctx.clone(), EngineConfig::default()).expect("engine");
+    assert!(engine.batch_capacity(256, Readback::Vectors) <= plain.batch_capacity(256, Readback::Vectors));
+    drop((engine, plain));
     assert_silent(&ctx);
 }
 

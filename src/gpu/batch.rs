@@ -8,7 +8,7 @@ use std::sync::Arc;
 
 use ash::vk;
 
-use super::descriptors::DescriptorBuffers;
+use super::descriptors::{DescriptorBuffers, BASIS_BYTES_PER_PIXEL};
 use super::memory::MemoryUse;
 use super::pipelines::{TimestampPool, DEPTH_FORMAT, STORAGE_BUFFERS, VISIBILITY_FORMAT, VISIBILITY_USAGE};
 use super::prepare::{job_record, Job, PreparedMesh};
@@ -16,8 +16,8 @@ use super::resources::{Buffer, ImageAlias, LayeredImage, TexelView};
 use super::sync::Submission;
 use super::{GpuContext, GpuError};
 use crate::abi::{
-    face_tally_bytes, id_row_pixels, DrawCommand, FaceRecord, FaceTally, JobRecord, LayerCounters, BINDING_FACE_TEXELS,
-    BINDING_ID_QUADS, BINDING_PLANE_TEXELS, BINDING_TALLY_TEXELS, BINDING_WEIGHT_QUADS,
+    face_tally_bytes, id_row_pixels, DescriptorCounters, DrawCommand, FaceRecord, FaceTally, JobRecord, LayerCounters,
+    BINDING_FACE_TEXELS, BINDING_ID_QUADS, BINDING_PLANE_TEXELS, BINDING_TALLY_TEXELS, BINDING_WEIGHT_QUADS,
 };
 use crate::attributes::pixel_weights;
 
@@ -69,6 +69,14 @@ pub struct BatchLimits {
     /// Whether the reduction reads through texel-buffer views (layer-texels): the face tallies
     /// are then zero-filled before every batch's pixel pass.
     pub texel_reads: bool,
+    /// Batches in flight at once, which share the budget and the engine's one basis table.
+    pub slots: u64,
+    /// Descriptor floats per layer, 0 where the engine runs no descriptor pass.
+    pub descriptor_floats: u64,
+    /// Whether the descriptor pass reads the Zernike basis table (R² · 112 bytes, one per engine).
+    pub zernike_basis: bool,
+    /// Whether host uploads go through a staging twin: the basis table is then held twice.
+    pub staged_uploads: bool,
 }
 
 impl BatchLimits {
@@ -83,9 +91,64 @@ impl BatchLimits {
         pixels * 8
             + copy
             + counters
+            + self.descriptor_layer_bytes(readback)
             + 2 * 32
             + std::mem::size_of::<JobRecord>() as u64
             + std::mem::size_of::<DrawCommand>() as u64
+    }
+
+    /// Bytes the descriptor pass adds to a layer: its counters and their readback copy, its
+    /// floats and their staging twin (none unless the batch reduces and the pass runs).
+    pub fn descriptor_layer_bytes(&self, readback: Readback) -> u64 {
+        if self.descriptor_floats == 0 || !readback.reduces_on_gpu() {
+            return 0;
+        }
+        2 * std::mem::size_of::<DescriptorCounters>() as u64 + 2 * 4 * self.descriptor_floats
+    }
+
+    /// Bytes of the engine's Zernike basis table at `resolution`, its staging twin included
+    /// (none unless the batch reduces and the descriptors include Zernike moments). One table
+    /// serves both slots.
+    pub fn basis_bytes(&self, resolution: u32, readback: Readback) -> u64 {
+        if !self.zernike_basis || !readback.reduces_on_gpu() {
+            return 0;
+        }
+        let table = (resolution as u64).pow(2) * BASIS_BYTES_PER_PIXEL;
+        if self.staged_uploads {
+            2 * table
+        } else {
+            table
+        }
+    }
+
+    /// One slot's share of the budget at `resolution`: what the basis table leaves, split
+    /// between the slots.
+    pub fn slot_budget_at(&self, resolution: u32, readback: Readback) -> u64 {
+        let basis_share = self.basis_bytes(resolution, readback).div_ceil(self.slots.max(1));
+        self.slot_budget.saturating_sub(basis_share)
+    }
+
+    /// Whether the descriptor pass can run at `resolution`: its basis table fits one storage
+    /// binding, and the budget left beside it holds at least one layer a slot. Checked before
+    /// any batch is planned, so `--res 4096` with Zernike moments is refused up front.
+    pub fn check_descriptors(&self, resolution: u32, readback: Readback) -> Result<(), GpuError> {
+        if !self.zernike_basis || !readback.reduces_on_gpu() {
+            return Ok(());
+        }
+        let table = (resolution as u64).pow(2) * BASIS_BYTES_PER_PIXEL;
+        if table > self.max_binding {
+            let max = ((self.max_binding / BASIS_BYTES_PER_PIXEL) as f64).sqrt() as u32;
+            return Err(GpuError::ZernikeBasisTooLarge { resolution, needed: table, limit: self.max_binding, max });
+        }
+        let budget = self.slot_budget * self.slots.max(1);
+        if self.slot_budget_at(resolution, readback) < self.layer_bytes(resolution, readback) {
+            return Err(GpuError::ZernikeBasisExceedsBudget {
+                resolution,
+                needed: self.basis_bytes(resolution, readback),
+                budget,
+            });
+        }
+        Ok(())
     }
 
     /// Bytes of the linear id copy one layer needs (none unless a buffer strategy reduces):
@@ -112,7 +175,7 @@ impl BatchLimits {
     /// The most jobs one batch at `resolution` holds whatever their meshes: the budget over the
     /// layer cost, and the device's layer limit.
     pub fn capacity(&self, resolution: u32, readback: Readback) -> usize {
-        let by_memory = (self.slot_budget / self.layer_bytes(resolution, readback)).max(1);
+        let by_memory = (self.slot_budget_at(resolution, readback) / self.layer_bytes(resolution, readback)).max(1);
         // The linear ids of a batch are one binding.
         let by_binding = match self.ids_bytes(resolution, readback) {
             0 => u64::MAX,
@@ -131,6 +194,8 @@ impl BatchLimits {
         resolution: u32,
         readback: Readback,
     ) -> Result<Vec<Range<usize>>, GpuError> {
+        self.check_descriptors(resolution, readback)?;
+        let budget = self.slot_budget_at(resolution, readback);
         let capacity = self.capacity(resolution, readback);
         let layer = self.layer_bytes(resolution, readback);
         let mut ranges = Vec::new();
@@ -141,7 +206,7 @@ impl BatchLimits {
             let mesh = meshes.get(job.mesh).ok_or(GpuError::BadJob { job: i, mesh: job.mesh })?;
             let mut next = cost;
             next.add_job(self, mesh, !seen[job.mesh], layer);
-            if !self.fits(&next, capacity) && i > start {
+            if !self.fits(&next, capacity, budget) && i > start {
                 ranges.push(start..i);
                 start = i;
                 seen.iter_mut().for_each(|s| *s = false);
@@ -164,10 +229,10 @@ impl BatchLimits {
         Ok(ranges)
     }
 
-    /// Whether a batch of `cost` fits one batch of at most `capacity` jobs: the memory budget
+    /// Whether a batch of `cost` fits one batch of at most `capacity` jobs: the slot's `budget`
     /// and every storage binding's range.
-    fn fits(&self, cost: &BatchCost, capacity: usize) -> bool {
-        cost.jobs <= capacity as u64 && cost.bytes <= self.slot_budget && cost.fits_bindings(self.max_binding)
+    fn fits(&self, cost: &BatchCost, capacity: usize, budget: u64) -> bool {
+        cost.jobs <= capacity as u64 && cost.bytes <= budget && cost.fits_bindings(self.max_binding)
     }
 }
 
@@ -185,6 +250,8 @@ impl BatchLimits {
 pub struct MeshBatcher {
     limits: BatchLimits,
     layer_bytes: u64,
+    /// The slot's share of the GPU budget at the batcher's resolution (`slot_budget_at`).
+    gpu_budget: u64,
     max_jobs: usize,
     host_budget: u64,
     /// Samples still to derive, in order.
@@ -211,6 +278,7 @@ impl MeshBatcher {
         MeshBatcher {
             limits,
             layer_bytes: limits.layer_bytes(resolution, readback),
+            gpu_budget: limits.slot_budget_at(resolution, readback),
             max_jobs: max_jobs.min(limits.capacity(resolution, readback)).max(1),
             host_budget,
             samples: samples.into_iter().collect(),
@@ -234,7 +302,7 @@ impl MeshBatcher {
                 let mut next = cost;
                 next.add_job(&self.limits, &mesh, true, self.layer_bytes);
                 let bytes = mesh.gpu_bytes();
-                let fits = self.limits.fits(&next, self.max_jobs) && host + bytes <= self.host_budget;
+                let fits = self.limits.fits(&next, self.max_jobs, self.gpu_budget) && host + bytes <= self.host_budget;
                 if !fits && !batch.is_empty() {
                     self.waiting.push_front(mesh);
                     return Ok(Some(batch));
@@ -271,11 +339,8 @@ impl MeshBatcher {
             0 => usize::MAX,
             each => usize::try_from(budget.saturating_sub(used) / each).unwrap_or(usize::MAX),
         };
-        let fit = room(self.host_budget, host, self.largest_host).min(room(
-            self.limits.slot_budget,
-            cost.bytes,
-            self.largest_job,
-        ));
+        let fit =
+            room(self.host_budget, host, self.largest_host).min(room(self.gpu_budget, cost.bytes, self.largest_job));
         let least = if jobs == 0 { 1 } else { 0 };
         fit.max(least).min(left)
     }
@@ -873,6 +938,10 @@ mod tests {
             ids_copy: false,
             ids_in_place: false,
             texel_reads: false,
+            slots: 2,
+            descriptor_floats: 0,
+            zernike_basis: false,
+            staged_uploads: false,
         }
     }
 
@@ -960,6 +1029,56 @@ mod tests {
         let l = limits(1 << 20, 128 << 20);
         let (batches, _) = batches_of(&meshes, l, u64::MAX);
         assert!(batches.len() > 1 && batches.iter().all(|b| b.len() < 12), "{batches:?}");
+    }
+
+    #[test]
+    fn descriptor_budgets_count_one_basis_table_and_refuse_4096_up_front() {
+        let mesh = boxes(3);
+        let meshes = [&mesh];
+        let jobs = jobs(&meshes, 128);
+        let plain = limits(192 << 20, 2 << 30);
+        // The default budget (384 MiB, 192 a slot) and every descriptor family.
+        let l = BatchLimits { descriptor_floats: 29, zernike_basis: true, ..plain };
+        let table_256 = 256 * 256 * 112;
+        assert_eq!(l.basis_bytes(256, Readback::Vectors), table_256, "7.3 MB at 256², once per engine");
+        assert_eq!(l.slot_budget_at(256, Readback::Vectors), (192 << 20) - table_256 / 2, "each slot pays half");
+        assert_eq!(
+            l.layer_bytes(256, Readback::Vectors),
+            plain.layer_bytes(256, Readback::Vectors) + 2 * std::mem::size_of::<DescriptorCounters>() as u64 + 8 * 29
+        );
+        let staged = BatchLimits { staged_uploads: true, ..l };
+        assert_eq!(staged.basis_bytes(256, Readback::Vectors), 2 * table_256, "a staging twin holds it twice");
+        // Thumbnails and raster-only batches bind no basis.
+        assert_eq!(l.basis_bytes(4096, Readback::RasterOnly), 0);
+        assert!(l.check_descriptors(4096, Readback::RasterOnly).is_ok());
+
+        // 4096²: a 1.88 GB table cannot fit 384 MiB; refused before any batch, as bad input.
+        let table_4096 = 4096 * 4096 * 112;
+        assert_eq!(table_4096, 1_879_048_192);
+        let err = l.plan(&meshes, &jobs, 4096, Readback::Vectors).expect_err("the basis exceeds the budget");
+        assert!(
+            matches!(err, GpuError::ZernikeBasisExceedsBudget { resolution: 4096, needed, budget }
+                if needed == table_4096 && budget == 384 << 20),
+            "{err}"
+        );
+        assert!(err.is_bad_input(), "exit 2");
+        assert!(err.to_string().contains("--res"), "{err}");
+        // A device whose bindings cannot hold the table says so first.
+        let narrow = BatchLimits { max_binding: 1 << 30, ..l };
+        let err = narrow.check_descriptors(4096, Readback::Vectors).expect_err("binding");
+        assert!(matches!(err, GpuError::ZernikeBasisTooLarge { max: 3096, .. }), "{err}");
+
+        // A 4 GiB budget holds the table once (not per slot) and plans every batch beside it.
+        let big = BatchLimits { slot_budget: 2 << 30, ..l };
+        let per_slot = (2u64 << 30) - table_4096 / 2;
+        assert_eq!(big.slot_budget_at(4096, Readback::Vectors), per_slot);
+        let plan = big.plan(&meshes, &jobs, 4096, Readback::Vectors).expect("plan");
+        let capacity = big.capacity(4096, Readback::Vectors);
+        assert_eq!(capacity as u64, per_slot / big.layer_bytes(4096, Readback::Vectors));
+        assert!(plan.len() > 1 && plan.iter().all(|r| r.len() <= capacity), "{plan:?}");
+        // Two slots' batches and the one table stay within the 4 GiB.
+        let layer = big.layer_bytes(4096, Readback::Vectors);
+        assert!(2 * capacity as u64 * layer + table_4096 <= 4 << 30);
     }
 
     #[test]

@@ -5,6 +5,7 @@
 //! (set `DESCRIPTOR_SET`), so the analysis set and the reduction strategies stay as they are.
 
 use std::sync::Arc;
+use std::time::Duration;
 
 use ash::vk;
 
@@ -12,8 +13,9 @@ use super::batch::{GrowableBuffer, Readback};
 use super::engine::Defines;
 use super::memory::MemoryUse;
 use super::pipelines::{AnalysisBindings, Pipeline, SETS};
+use super::resources::Buffer;
 use super::shader::ShaderCompiler;
-use super::sync::{compute_to_compute, record_barriers};
+use super::sync::{compute_to_compute, record_barriers, Submission};
 use super::{GpuContext, GpuError, VkCall};
 use crate::abi::{
     DescriptorCounters, ReducePush, BINDING_DESCRIPTORS, BINDING_DESCRIPTOR_COUNTERS, BINDING_ZERNIKE_BASIS,
@@ -21,14 +23,58 @@ use crate::abi::{
 };
 use crate::descriptors::{zernike_basis, Family, ShapeDescriptors};
 
+/// Bytes of the Zernike basis table one pixel holds (docs/limits.md).
+pub const BASIS_BYTES_PER_PIXEL: u64 = (ZERNIKE_TERMS * std::mem::size_of::<i32>()) as u64;
+
+/// The engine's one Zernike basis table, immutable once uploaded and shared by both slots
+/// (a 16-byte placeholder, bound but never read, where the set has no Zernike moments).
+pub(super) struct Basis {
+    buffer: Buffer,
+    /// The resolution it was computed for; `None` for the placeholder.
+    resolution: Option<u32>,
+    bytes: u64,
+}
+
+// SAFETY: once uploaded, a basis is only read through `&self` for its buffer's handle and size;
+// nothing reaches the buffer's mapped pointer from a shared reference, so sharing it between
+// the slots and an engine moved to another thread is sound.
+unsafe impl Sync for Basis {}
+
+impl Basis {
+    /// The table for `resolution` (`None`: the placeholder), written and, where the memory
+    /// model stages uploads, copied into device-local memory by a submission of its own that
+    /// is waited for at most `timeout`: no batch ever records a write to it, so batches in
+    /// flight on either slot only read it.
+    fn upload(ctx: &Arc<GpuContext>, resolution: Option<u32>, timeout: Duration) -> Result<Self, GpuError> {
+        let table = match resolution {
+            Some(r) => zernike_basis(r),
+            None => vec![0; 4],
+        };
+        let bytes: &[u8] = bytemuck::cast_slice(&table);
+        let mut buffer = Buffer::new(ctx, bytes.len() as u64, vk::BufferUsageFlags::STORAGE_BUFFER, MemoryUse::Upload)?;
+        buffer.write(0, bytes)?;
+        let basis = Basis { buffer, resolution, bytes: bytes.len() as u64 };
+        let mut copy = Submission::new(ctx)?;
+        let cmd = copy.begin()?;
+        basis.buffer.record_upload(cmd, basis.bytes);
+        copy.submit()?;
+        if let Err(e) = copy.wait(timeout) {
+            // The copy may still be running: the table is leaked with its submission rather
+            // than freed under it (docs/vulkan.md, the teardown rule).
+            std::mem::forget(basis);
+            return Err(e);
+        }
+        Ok(basis)
+    }
+}
+
 /// The descriptor pass's buffers of one batch slot, and what the current batch uses of them.
 pub struct DescriptorBuffers {
     /// This slot's set of the descriptor pass (null when the engine computes no descriptors).
     pub set: vk::DescriptorSet,
-    basis: GrowableBuffer,
-    /// The resolution the basis table was uploaded for.
-    basis_resolution: Option<u32>,
-    basis_bytes: u64,
+    /// The engine's basis table the current batch binds: held until the slot's next batch, so
+    /// a table the engine replaced (another resolution) outlives the batches still using it.
+    basis: Option<Arc<Basis>>,
     counters: GrowableBuffer,
     counters_readback: GrowableBuffer,
     output: GrowableBuffer,
@@ -41,9 +87,7 @@ impl DescriptorBuffers {
         use vk::BufferUsageFlags as U;
         DescriptorBuffers {
             set: vk::DescriptorSet::null(),
-            basis: GrowableBuffer::new(U::STORAGE_BUFFER, MemoryUse::Upload),
-            basis_resolution: None,
-            basis_bytes: 0,
+            basis: None,
             counters: GrowableBuffer::new(U::STORAGE_BUFFER | U::TRANSFER_DST | U::TRANSFER_SRC, MemoryUse::DeviceOnly),
             counters_readback: GrowableBuffer::new(U::TRANSFER_DST, MemoryUse::StagingReadback),
             output: GrowableBuffer::new(U::STORAGE_BUFFER, MemoryUse::Readback),
@@ -84,6 +128,9 @@ fn family_defines(set: ShapeDescriptors) -> [(&'static str, &'static str); 3] {
 /// The descriptor pass of one engine: its set layout, pipeline layout (analysis set, then its
 /// own), pool with one set per batch slot, and its two pipelines.
 pub struct DescriptorPass {
+    /// The basis table of the latest resolution, uploaded by the first batch that needs it
+    /// (made after everything else here, so dropped first).
+    basis: Option<Arc<Basis>>,
     // Pipelines go before the layouts they were built with.
     finalize: Pipeline,
     accumulate: Pipeline,
@@ -179,18 +226,21 @@ impl DescriptorPass {
         let accumulate = Pipeline::compute_in(ctx, compiler, layouts.pipeline_layout, "descriptors.comp", &defines)?;
         let finalize =
             Pipeline::compute_in(ctx, compiler, layouts.pipeline_layout, "descriptors_finalize.comp", &defines)?;
-        Ok(DescriptorPass { finalize, accumulate, layouts, sets, descriptors, ctx: ctx.clone() })
+        Ok(DescriptorPass { finalize, accumulate, layouts, sets, basis: None, descriptors, ctx: ctx.clone() })
     }
 
-    /// Sizes a slot's buffers for `layers` layers at `resolution` (uploading the basis table
-    /// when the resolution changed) and points the slot's set at them.
+    /// Sizes a slot's buffers for `layers` layers at `resolution` (uploading the engine's basis
+    /// table when the resolution changed, waiting at most `timeout` for its copy) and points the
+    /// slot's set at them. The table's size was checked against the binding limit and the
+    /// budget when the batch was planned (`BatchLimits::check_descriptors`).
     pub fn prepare(
-        &self,
+        &mut self,
         ctx: &Arc<GpuContext>,
         b: &mut DescriptorBuffers,
         layers: u32,
         resolution: u32,
         readback: Readback,
+        timeout: Duration,
     ) -> Result<(), GpuError> {
         let layers = layers as u64;
         b.counter_bytes = layers * std::mem::size_of::<DescriptorCounters>() as u64;
@@ -200,27 +250,20 @@ impl DescriptorPass {
             b.counters_readback.ensure(ctx, b.counter_bytes)?;
         }
         let output = b.output.ensure(ctx, b.output_bytes)?.handle();
-        if self.descriptors.has(Family::Zernike) {
-            let per_pixel = (ZERNIKE_TERMS * std::mem::size_of::<i32>()) as u64;
-            let needed = (resolution as u64).pow(2) * per_pixel;
-            let limit = ctx.info.max_storage_buffer_range;
-            if needed > limit {
-                let max = ((limit / per_pixel) as f64).sqrt() as u32;
-                return Err(GpuError::ZernikeBasisTooLarge { resolution, needed, limit, max });
+        let key = self.descriptors.has(Family::Zernike).then_some(resolution);
+        let basis = match &self.basis {
+            Some(basis) if basis.resolution == key => basis.clone(),
+            _ => {
+                // The previous table goes once the last slot that bound it binds this one.
+                self.basis = None;
+                let basis = Arc::new(Basis::upload(ctx, key, timeout)?);
+                self.basis = Some(basis.clone());
+                basis
             }
-            if b.basis_resolution != Some(resolution) {
-                b.basis_resolution = None;
-                b.basis.upload(ctx, &zernike_basis(resolution))?;
-                b.basis_resolution = Some(resolution);
-            }
-            b.basis_bytes = needed;
-        } else {
-            // Bound but never read.
-            b.basis.ensure(ctx, 16)?;
-            b.basis_bytes = 16;
-        }
-        let basis = b.basis.buffer.as_ref().map(|x| x.handle()).ok_or(GpuError::NoMemoryType)?;
-        let infos = [(counters, b.counter_bytes), (basis, b.basis_bytes), (output, b.output_bytes)]
+        };
+        let (basis_buffer, basis_bytes) = (basis.buffer.handle(), basis.bytes);
+        b.basis = Some(basis);
+        let infos = [(counters, b.counter_bytes), (basis_buffer, basis_bytes), (output, b.output_bytes)]
             .map(|(buffer, bytes)| [vk::DescriptorBufferInfo { buffer, offset: 0, range: bytes.max(16) }]);
         let writes: Vec<vk::WriteDescriptorSet> =
             [BINDING_DESCRIPTOR_COUNTERS, BINDING_ZERNIKE_BASIS, BINDING_DESCRIPTORS]
@@ -240,10 +283,8 @@ impl DescriptorPass {
         Ok(())
     }
 
-    /// Records the basis table's staging copy and the counters' zero fill; both go before the
-    /// batch's transfer → readers barrier.
+    /// Records the counters' zero fill; it goes before the batch's transfer → readers barrier.
     pub fn record_setup(&self, b: &DescriptorBuffers, cmd: vk::CommandBuffer) {
-        b.basis.record_upload(cmd, b.basis_bytes);
         if let Some(counters) = &b.counters.buffer {
             // SAFETY: `cmd` is recording; the buffer is owned by the slot and outlives the
             // submission.

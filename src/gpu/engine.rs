@@ -13,7 +13,7 @@ use std::time::Duration;
 use image::RgbaImage;
 
 use super::batch::{BatchLimits, BatchSlot, MeshBatcher, PendingBatch, Readback};
-use super::memory::MemoryModel;
+use super::memory::{MemoryModel, MemoryUse, Transfer};
 use super::passes::Passes;
 use super::prepare::{compact_meshes, Job, PreparedMesh};
 use super::{DeviceInfo, GpuContext, GpuError};
@@ -22,7 +22,7 @@ use crate::abi::{
     ThumbnailPush, GROUP_WIDTH, LAYER_LANES, STRIP_ROWS,
 };
 use crate::attributes::{AttributeVector, Variant};
-use crate::descriptors::ShapeDescriptors;
+use crate::descriptors::{Family, ShapeDescriptors};
 
 /// GPU time of each pass of a batch (timestamp queries), in milliseconds.
 #[derive(Clone, Copy, Debug, Default, serde::Serialize)]
@@ -301,6 +301,10 @@ impl AttributeEngine {
                 && info.linear_id_layers > 0
                 && ctx.memory_model == MemoryModel::Native,
             texel_reads: strategy.reads_texels(),
+            slots: SLOTS as u64,
+            descriptor_floats: config.descriptors.floats() as u64,
+            zernike_basis: config.descriptors.has(Family::Zernike),
+            staged_uploads: ctx.place_transfer(MemoryUse::Upload, 1 << 20)? == Transfer::Staged,
         };
         Ok(AttributeEngine { config, strategy, limits, slots, passes: ManuallyDrop::new(passes), ctx })
     }
@@ -354,6 +358,13 @@ impl AttributeEngine {
     /// (shared by the batches in flight) and the device's layer, dispatch and draw limits.
     pub fn batch_capacity(&self, resolution: u32, readback: Readback) -> usize {
         self.limits.capacity(resolution, readback)
+    }
+
+    /// Whether batches at `resolution` reading back `readback` can run at all: the descriptor
+    /// pass's basis table fits a binding and leaves room in the budget. [`Self::plan_batches`]
+    /// checks it too; an analysis calls it before deriving any model.
+    pub fn check_resolution(&self, resolution: u32, readback: Readback) -> Result<(), GpuError> {
+        self.limits.check_descriptors(resolution, readback)
     }
 
     /// Splits `jobs` into consecutive ranges that each fit one batch, meshes included (large
@@ -511,8 +522,8 @@ impl AttributeEngine {
         let upload_start = std::time::Instant::now();
         let s = &mut self.slots[slot];
         let up = s.upload(&ctx, meshes, jobs, resolution, capacity, readback, &self.limits, 0)?;
-        if let (Some(pass), true) = (&self.passes.descriptors, readback.reduces_on_gpu()) {
-            pass.prepare(&ctx, &mut s.descriptors, up.layers, resolution, readback)?;
+        if let (Some(pass), true) = (&mut self.passes.descriptors, readback.reduces_on_gpu()) {
+            pass.prepare(&ctx, &mut s.descriptors, up.layers, resolution, readback, self.config.gpu_timeout)?;
         }
         let upload_ms = upload_start.elapsed().as_secs_f64() * 1e3;
         self.passes.bind(s, &up)?;

@@ -65,6 +65,7 @@ impl GpuError {
                 | GpuError::TooManyTerminals { .. }
                 | GpuError::ModelTooLarge { .. }
                 | GpuError::ZernikeBasisTooLarge { .. }
+                | GpuError::ZernikeBasisExceedsBudget { .. }
                 | GpuError::BadResolution { .. }
                 | GpuError::DeviceNotFound { .. }
                 | GpuError::NoTexelBuffers { .. }
@@ -108,6 +109,8 @@ pub enum GpuError {
     ModelTooLarge { faces: usize, needed: u64, limit: u64 },
     #[error("Zernike moments at resolution {resolution} need a {needed}-byte basis table, more than this device's maxStorageBufferRange of {limit} bytes: use a resolution of at most {max}")]
     ZernikeBasisTooLarge { resolution: u32, needed: u64, limit: u64, max: u32 },
+    #[error("Zernike moments at resolution {resolution} need a {needed}-byte basis table (staging copy included), which leaves no room for a batch in the memory budget of {budget} bytes: use a lower --res or descriptors without Zernike moments")]
+    ZernikeBasisExceedsBudget { resolution: u32, needed: u64, budget: u64 },
     #[error("job {job} has another focal length than job 0; a batch shares one pixel-weight table")]
     MixedFocalLengths { job: usize },
     #[error("job {job} refers to mesh {mesh}, which is not in the batch")]
