@@ -6,13 +6,14 @@
 //! batch plans and the slots' resources), [`super::memory`] (placement), [`super::passes`]
 //! (recording of every pass) and [`super::sync`] (submission, fences, barriers).
 
+use std::mem::ManuallyDrop;
 use std::sync::Arc;
 use std::time::Duration;
 
 use image::RgbaImage;
 
 use super::batch::{BatchLimits, BatchSlot, MeshBatcher, PendingBatch, Readback};
-use super::memory::MemoryModel;
+use super::memory::{MemoryModel, MemoryUse, Transfer};
 use super::passes::Passes;
 use super::prepare::{compact_meshes, Job, PreparedMesh};
 use super::{DeviceInfo, GpuContext, GpuError};
@@ -21,7 +22,7 @@ use crate::abi::{
     ThumbnailPush, GROUP_WIDTH, LAYER_LANES, STRIP_ROWS,
 };
 use crate::attributes::{AttributeVector, Variant};
-use crate::descriptors::ShapeDescriptors;
+use crate::descriptors::{Family, ShapeDescriptors};
 
 /// GPU time of each pass of a batch (timestamp queries), in milliseconds.
 #[derive(Clone, Copy, Debug, Default, serde::Serialize)]
@@ -216,6 +217,10 @@ pub struct EngineConfig {
     pub descriptors: ShapeDescriptors,
     /// How long to wait for one batch before the GPU counts as hung.
     pub gpu_timeout: Duration,
+    /// The least time dropping the engine waits for its batches in flight, so a caller that
+    /// gave up early (a short timeout) still sees its work finish and its memory freed; past
+    /// it and `gpu_timeout`, what the batches use is leaked (see the engine's Drop).
+    pub drop_grace: Duration,
 }
 
 impl Default for EngineConfig {
@@ -226,6 +231,7 @@ impl Default for EngineConfig {
             strategy: None,
             descriptors: ShapeDescriptors::None,
             gpu_timeout: Duration::from_secs(120),
+            drop_grace: Duration::from_secs(10),
         }
     }
 }
@@ -236,9 +242,6 @@ pub const THUMBNAIL_SUPERSAMPLE: u32 = 3;
 
 /// Batches in flight at once: one on the GPU while the next is uploaded.
 const SLOTS: usize = 2;
-
-/// The least time dropping an engine waits for its batches in flight.
-const DROP_GRACE: Duration = Duration::from_secs(10);
 
 /// A submitted batch; [`AttributeEngine::collect_batch`] waits for it and reads it back.
 #[must_use = "a submitted batch holds its slot until it is collected"]
@@ -253,7 +256,9 @@ pub struct AttributeEngine {
     // back) while the GPU works on another; dropped (after Drop waited for them) before the
     // pipelines and bindings, and those before the context.
     slots: Vec<BatchSlot>,
-    passes: Passes,
+    // Dropped by hand in Drop, and only when no batch can still be running: a pending command
+    // buffer binds these pipelines, layouts and descriptor sets.
+    passes: ManuallyDrop<Passes>,
     ctx: Arc<GpuContext>,
 }
 
@@ -296,8 +301,12 @@ impl AttributeEngine {
                 && info.linear_id_layers > 0
                 && ctx.memory_model == MemoryModel::Native,
             texel_reads: strategy.reads_texels(),
+            slots: SLOTS as u64,
+            descriptor_floats: config.descriptors.floats() as u64,
+            zernike_basis: config.descriptors.has(Family::Zernike),
+            staged_uploads: ctx.place_transfer(MemoryUse::Upload, 1 << 20)? == Transfer::Staged,
         };
-        Ok(AttributeEngine { config, strategy, limits, slots, passes, ctx })
+        Ok(AttributeEngine { config, strategy, limits, slots, passes: ManuallyDrop::new(passes), ctx })
     }
 
     pub fn context(&self) -> &Arc<GpuContext> {
@@ -349,6 +358,13 @@ impl AttributeEngine {
     /// (shared by the batches in flight) and the device's layer, dispatch and draw limits.
     pub fn batch_capacity(&self, resolution: u32, readback: Readback) -> usize {
         self.limits.capacity(resolution, readback)
+    }
+
+    /// Whether batches at `resolution` reading back `readback` can run at all: the descriptor
+    /// pass's basis table fits a binding and leaves room in the budget. [`Self::plan_batches`]
+    /// checks it too; an analysis calls it before deriving any model.
+    pub fn check_resolution(&self, resolution: u32, readback: Readback) -> Result<(), GpuError> {
+        self.limits.check_descriptors(resolution, readback)
     }
 
     /// Splits `jobs` into consecutive ranges that each fit one batch, meshes included (large
@@ -506,8 +522,8 @@ impl AttributeEngine {
         let upload_start = std::time::Instant::now();
         let s = &mut self.slots[slot];
         let up = s.upload(&ctx, meshes, jobs, resolution, capacity, readback, &self.limits, 0)?;
-        if let (Some(pass), true) = (&self.passes.descriptors, readback.reduces_on_gpu()) {
-            pass.prepare(&ctx, &mut s.descriptors, up.layers, resolution, readback)?;
+        if let (Some(pass), true) = (&mut self.passes.descriptors, readback.reduces_on_gpu()) {
+            pass.prepare(&ctx, &mut s.descriptors, up.layers, resolution, readback, self.config.gpu_timeout)?;
         }
         let upload_ms = upload_start.elapsed().as_secs_f64() * 1e3;
         self.passes.bind(s, &up)?;
@@ -578,14 +594,24 @@ impl AttributeEngine {
 
 impl Drop for AttributeEngine {
     fn drop(&mut self) {
-        // Nothing a submitted batch uses may be destroyed before the GPU is done with it. A
-        // slot that cannot be waited for (a hung GPU) is leaked rather than freed under it. A
-        // caller that gave up early (a short timeout) still gets a few seconds of grace here.
-        let timeout = self.config.gpu_timeout.max(DROP_GRACE);
+        // Nothing a submitted batch uses may be destroyed before the GPU is done with it, and
+        // nothing here may wait without bound (a hung GPU would hang the caller's exit). A slot
+        // whose fence does not signal in time is leaked, and with it everything its command
+        // buffer references beyond the slot: the pipelines, layouts and descriptor pool of
+        // `passes`. Each leaked object holds its own Arc of the context, so the device outlives
+        // them too (the context is leaked with them). Slots that finished are freed as usual.
+        let timeout = self.config.gpu_timeout.max(self.config.drop_grace);
+        let mut hung = false;
         for mut slot in std::mem::take(&mut self.slots) {
             if slot.submission.wait(timeout).is_err() {
+                hung = true;
                 std::mem::forget(slot);
             }
+        }
+        if !hung {
+            // SAFETY: `passes` is not used after this; every slot's submission was waited for, so
+            // no pending command buffer uses its pipelines or sets.
+            unsafe { ManuallyDrop::drop(&mut self.passes) };
         }
     }
 }
