@@ -9,7 +9,7 @@ use ash::ext::debug_utils;
 use ash::vk;
 
 use super::allocator::{Allocation, BlockAllocator, BufferMemoryRequest};
-use super::memory::{place, MemoryModel, MemoryTable, MemoryUse, Placement, Transfer};
+use super::memory::{place, place_buffer, BufferPlacement, MemoryModel, MemoryTable, MemoryUse, Placement};
 use super::{GpuError, VkCall};
 
 const VALIDATION_LAYER: &CStr = c"VK_LAYER_KHRONOS_validation";
@@ -564,12 +564,12 @@ impl GpuContext {
     /// Where memory for `use_` of `size` bytes goes on this device (`type_bits` from the
     /// object's memory requirements).
     pub(crate) fn place(&self, use_: MemoryUse, size: u64, type_bits: u32) -> Result<Placement, GpuError> {
-        place(use_, size, type_bits, &self.memory, self.memory_model).map_err(|e| GpuError::Placement(e.to_string()))
+        Ok(place(use_, size, type_bits, &self.memory, self.memory_model)?)
     }
 
-    /// Whether a buffer for `use_` is mapped itself or reached through a staging twin.
-    pub(crate) fn place_transfer(&self, use_: MemoryUse, size: u64) -> Result<Transfer, GpuError> {
-        self.place(use_, size, u32::MAX).map(|p| p.transfer)
+    /// The placement of a buffer from its memory requirements, with the staging twin it needs.
+    pub(crate) fn place_buffer(&self, use_: MemoryUse, size: u64, type_bits: u32) -> Result<BufferPlacement, GpuError> {
+        Ok(place_buffer(use_, size, type_bits, &self.memory, self.memory_model)?)
     }
 
     /// Device memory the engine may plan to use (VK_EXT_memory_budget where present).

@@ -387,6 +387,39 @@ pub fn place(
     })
 }
 
+/// Where a buffer's memory goes and how the host reaches it: one decision, taken from the
+/// buffer's real memory requirements, drives both its memory type and its staging twin.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct BufferPlacement {
+    /// The memory of the buffer the GPU uses.
+    pub device: Placement,
+    /// The use of the staging twin the host reaches the buffer through: exactly when the host
+    /// reaches it ([`MemoryUse::Upload`], [`MemoryUse::Readback`]) and `device` is not mapped.
+    pub staging: Option<MemoryUse>,
+}
+
+/// The placement of a buffer of `size` bytes (its `requirements.size`) for `use_` among the types
+/// `type_bits` (its `memoryTypeBits`) allows, with the staging twin that placement needs.
+pub fn place_buffer(
+    use_: MemoryUse,
+    size: u64,
+    type_bits: u32,
+    table: &MemoryTable,
+    model: MemoryModel,
+) -> Result<BufferPlacement, PlacementError> {
+    let device = place(use_, size, type_bits, table, model)?;
+    let staging = match use_ {
+        MemoryUse::Upload if !device.mapped => Some(MemoryUse::StagingUpload),
+        MemoryUse::Readback if !device.mapped => Some(MemoryUse::StagingReadback),
+        MemoryUse::Upload
+        | MemoryUse::Readback
+        | MemoryUse::DeviceOnly
+        | MemoryUse::StagingUpload
+        | MemoryUse::StagingReadback => None,
+    };
+    Ok(BufferPlacement { device, staging })
+}
+
 /// The `(offset, size)` to pass to `vkFlushMappedMemoryRanges` / `vkInvalidateMappedMemoryRanges`
 /// for bytes `[offset, offset + len)` of a mapped allocation of `allocation_size` bytes.
 ///
@@ -659,6 +692,50 @@ mod tests {
         assert_eq!(placed(Upload, MIB, 1 << 2, &intel, Native), (2, Mapped, true));
         assert_eq!(placed(Readback, MIB, 1 << 1, &intel, Native), (1, Mapped, true));
         assert_eq!(placed(Readback, MIB, 1 << 0, &intel, Native), (0, Staged, false));
+    }
+
+    /// Tables where the staging decision used to be taken apart from the placement (with every
+    /// type allowed and the unrounded size) and the two disagreed: the twin follows the real
+    /// placement, so the host side is always mapped.
+    #[test]
+    fn a_buffer_has_a_twin_exactly_when_its_real_placement_is_not_mapped() {
+        let rebar = nvidia_rtx3060ti_rebar();
+        let mut rebar_budget = nvidia_rtx3060ti_rebar();
+        rebar_budget.heaps[0].budget = Some(200);
+        let nv = nvidia_gtx1650();
+        let intel = intel_adl();
+        let host_only = (1 << 0) | (1 << 2) | (1 << 3);
+        // (table, use, unrounded size, real size, real memoryTypeBits, twin expected)
+        let cases = [
+            // The BAR type excluded by the buffer's memoryTypeBits: video memory behind a twin.
+            (&rebar, Upload, 16, 256, ALL & !(1 << 5), true),
+            // The rounded size crosses the BAR budget the unrounded size fitted.
+            (&rebar_budget, Upload, 16, 256, ALL, true),
+            // No device-local type allowed: system memory mapped itself, no twin.
+            (&nv, Upload, 16, 256, host_only, false),
+            (&nv, Readback, 16, 256, host_only, false),
+            // Only the unmappable type allowed on an integrated GPU: a twin.
+            (&intel, Readback, 16, 256, 1 << 0, true),
+        ];
+        for (table, use_, unrounded, size, bits, twin) in cases {
+            let before = placed(use_, unrounded, ALL, table, Native).1;
+            let p = place_buffer(use_, size, bits, table, Native).unwrap_or_else(|e| panic!("{use_}: {e}"));
+            assert_ne!(before == Staged, twin, "{use_} {bits:#x}: a case where the two decisions differed");
+            assert_eq!(p.staging.is_some(), twin, "{use_} {bits:#x}: {p:?}");
+            assert_eq!(p.staging.is_none(), p.device.mapped, "{use_} {bits:#x}: {p:?}");
+            let flags = table.types[p.device.memory_type as usize].flags;
+            assert!(!p.device.mapped || flags.contains(vk::MemoryPropertyFlags::HOST_VISIBLE), "{p:?}");
+        }
+        // The discrete model stages every host-reached buffer, even where it could map; buffers
+        // the host never reaches, and staging buffers themselves, never get a twin.
+        for use_ in [Upload, Readback] {
+            let p = place_buffer(use_, 256, ALL, &lavapipe(), Discrete).unwrap_or_else(|e| panic!("{use_}: {e}"));
+            assert!(p.staging.is_some() && !p.device.mapped, "{use_}: {p:?}");
+        }
+        assert_eq!(place_buffer(Upload, 256, ALL, &lavapipe(), Native).map(|p| p.staging), Ok(None));
+        for use_ in [DeviceOnly, StagingUpload, StagingReadback] {
+            assert_eq!(place_buffer(use_, 256, ALL, &nv, Discrete).map(|p| p.staging), Ok(None), "{use_}");
+        }
     }
 
     #[test]

@@ -68,6 +68,7 @@ impl GpuError {
                 | GpuError::BadResolution { .. }
                 | GpuError::DeviceNotFound { .. }
                 | GpuError::NoTexelBuffers { .. }
+                | GpuError::Placement(memory::PlacementError::ExceedsHeap { .. })
         )
     }
 }
@@ -96,8 +97,8 @@ pub enum GpuError {
     OutOfMemory { call: &'static str, kind: &'static str, needed: u64 },
     #[error("no suitable memory type for a buffer or image")]
     NoMemoryType,
-    #[error("memory placement: {0}")]
-    Placement(String),
+    #[error("memory placement")]
+    Placement(#[from] memory::PlacementError),
     #[error("{0}")]
     Shader(String),
     #[error("resolution {resolution} is outside 1..={max} for this device")]

@@ -12,7 +12,7 @@ use std::sync::Arc;
 use ash::vk;
 
 use super::allocator::Allocation;
-use super::memory::{MemoryUse, Transfer};
+use super::memory::MemoryUse;
 use super::{GpuContext, GpuError, VkCall};
 
 /// One `VkBuffer` with its own memory, mapped for its whole lifetime when the placement says so.
@@ -26,21 +26,29 @@ struct RawBuffer {
 }
 
 impl RawBuffer {
-    fn new(ctx: &Arc<GpuContext>, size: u64, usage: vk::BufferUsageFlags, use_: MemoryUse) -> Result<Self, GpuError> {
+    /// The buffer, placed from its own memory requirements, and the use of the staging twin that
+    /// placement needs (see [`super::memory::place_buffer`]).
+    fn new(
+        ctx: &Arc<GpuContext>,
+        size: u64,
+        usage: vk::BufferUsageFlags,
+        use_: MemoryUse,
+    ) -> Result<(Self, Option<MemoryUse>), GpuError> {
         let info = vk::BufferCreateInfo::default().size(size).usage(usage).sharing_mode(vk::SharingMode::EXCLUSIVE);
         let device = &ctx.device;
         // SAFETY: valid create info; the buffer is destroyed in Drop (or below on failure).
         let buffer = unsafe { device.create_buffer(&info, None) }.call("vkCreateBuffer")?;
         // SAFETY: `buffer` is a live buffer of this device.
         let requirements = unsafe { device.get_buffer_memory_requirements(buffer) };
-        let allocate = || -> Result<(Allocation, bool), GpuError> {
-            let placement = ctx.place(use_, requirements.size, requirements.memory_type_bits)?;
-            let memory = ctx.allocate_buffer_memory(requirements, placement.memory_type, placement.mapped)?;
+        let allocate = || -> Result<(Allocation, bool, Option<MemoryUse>), GpuError> {
+            let placement = ctx.place_buffer(use_, requirements.size, requirements.memory_type_bits)?;
+            let memory =
+                ctx.allocate_buffer_memory(requirements, placement.device.memory_type, placement.device.mapped)?;
             // SAFETY: memory of a type the buffer allows, at an offset aligned to its
             // requirements, not bound to anything else.
             match unsafe { device.bind_buffer_memory(buffer, memory.memory, memory.offset) }.call("vkBindBufferMemory")
             {
-                Ok(()) => Ok((memory, placement.coherent)),
+                Ok(()) => Ok((memory, placement.device.coherent, placement.staging)),
                 Err(e) => {
                     ctx.release_buffer_memory(&memory);
                     Err(e)
@@ -48,7 +56,9 @@ impl RawBuffer {
             }
         };
         match allocate() {
-            Ok((memory, coherent)) => Ok(RawBuffer { ctx: ctx.clone(), buffer, memory, coherent, size }),
+            Ok((memory, coherent, staging)) => {
+                Ok((RawBuffer { ctx: ctx.clone(), buffer, memory, coherent, size }, staging))
+            }
             Err(e) => {
                 // SAFETY: the buffer was never used.
                 unsafe { device.destroy_buffer(buffer, None) };
@@ -133,26 +143,26 @@ impl Buffer {
         use_: MemoryUse,
     ) -> Result<Self, GpuError> {
         let size = size.max(16);
-        // Only buffers the host reaches can need a staging twin.
-        let twin = match use_ {
-            MemoryUse::Upload => {
-                Some((vk::BufferUsageFlags::TRANSFER_DST, MemoryUse::StagingUpload, vk::BufferUsageFlags::TRANSFER_SRC))
+        // A buffer the host reaches may need a twin to copy from or into. Whether it does follows
+        // from its placement, which depends on its memory requirements, which depend on its
+        // usage: so the copy's usage is declared up front (unused when the buffer is mapped).
+        let copy_usage = match use_ {
+            MemoryUse::Upload => vk::BufferUsageFlags::TRANSFER_DST,
+            MemoryUse::Readback => vk::BufferUsageFlags::TRANSFER_SRC,
+            MemoryUse::DeviceOnly | MemoryUse::StagingUpload | MemoryUse::StagingReadback => {
+                vk::BufferUsageFlags::empty()
             }
-            MemoryUse::Readback => Some((
-                vk::BufferUsageFlags::TRANSFER_SRC,
-                MemoryUse::StagingReadback,
-                vk::BufferUsageFlags::TRANSFER_DST,
-            )),
-            MemoryUse::DeviceOnly | MemoryUse::StagingUpload | MemoryUse::StagingReadback => None,
         };
-        let twin = match twin {
-            Some(t) if ctx.place_transfer(use_, size)? == Transfer::Staged => Some(t),
-            _ => None,
-        };
-        let device_usage = twin.map_or(usage, |(extra, _, _)| usage | extra);
-        let device = RawBuffer::new(ctx, size, device_usage, use_)?;
+        let (device, twin) = RawBuffer::new(ctx, size, usage | copy_usage, use_)?;
         let staging = match twin {
-            Some((_, staging_use, staging_usage)) => Some(RawBuffer::new(ctx, size, staging_usage, staging_use)?),
+            Some(staging_use) => {
+                let staging_usage = match staging_use {
+                    MemoryUse::StagingUpload => vk::BufferUsageFlags::TRANSFER_SRC,
+                    _ => vk::BufferUsageFlags::TRANSFER_DST,
+                };
+                // Staging buffers are mapped by placement (never a twin of their own).
+                Some(RawBuffer::new(ctx, size, staging_usage, staging_use)?.0)
+            }
             None => None,
         };
         Ok(Buffer { staging, device, size })
