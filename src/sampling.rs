@@ -45,12 +45,22 @@ pub enum SampleError {
     EmptyVariantSet(PathBuf),
     #[error("cannot read the variant folder {}: {source}", path.display())]
     Io { path: PathBuf, source: std::io::Error },
-    #[error("the derivation thread of a batch panicked")]
-    WorkerPanicked,
+    #[error("the derivation thread of a batch panicked: {message}")]
+    WorkerPanicked { message: String },
     #[error("--sampling adaptive draws parameters, so it needs a rule file, not a folder of variants")]
     AdaptiveNeedsRules,
     #[error("cancelled: a newer request replaced this one")]
     Cancelled,
+}
+
+/// What a panic said: its payload when that is a message (`panic!` with a literal or a format),
+/// which is all a payload usually is.
+pub fn panic_message(payload: &(dyn std::any::Any + Send)) -> String {
+    match (payload.downcast_ref::<&str>(), payload.downcast_ref::<String>()) {
+        (Some(text), _) => (*text).to_owned(),
+        (None, Some(text)) => text.clone(),
+        (None, None) => "a panic payload that is not a message".to_owned(),
+    }
 }
 
 impl From<GrammarError> for SampleError {
@@ -604,7 +614,7 @@ fn analyze_in_batches(
             absorb(&mut out, c?, reduce, resolution, descriptors);
             progress(out.vectors.len());
         }
-        next = derived.map_err(|_| SampleError::WorkerPanicked)?;
+        next = derived.map_err(|payload| SampleError::WorkerPanicked { message: panic_message(payload.as_ref()) })?;
     }
     if let Some((ticket, counts)) = in_flight.take() {
         absorb(&mut out, collect_timed(engine, ticket, counts)?, reduce, resolution, engine.descriptors());
@@ -671,6 +681,18 @@ mod tests {
             assert_eq!(worker, (caller + DERIVATION_NICE_STEPS).min(19), "caller at {caller}");
         }
         assert_eq!(nice(), caller, "the caller's own priority is unchanged");
+    }
+
+    #[test]
+    fn a_worker_panic_keeps_its_message() {
+        let literal = std::thread::spawn(|| panic!("a literal")).join().expect_err("panics");
+        assert_eq!(panic_message(literal.as_ref()), "a literal");
+        let formatted = std::thread::spawn(|| panic!("sample {}", 7)).join().expect_err("panics");
+        assert_eq!(panic_message(formatted.as_ref()), "sample 7");
+        let other = std::thread::spawn(|| std::panic::panic_any(7u8)).join().expect_err("panics");
+        assert_eq!(panic_message(other.as_ref()), "a panic payload that is not a message");
+        let e = SampleError::WorkerPanicked { message: panic_message(formatted.as_ref()) };
+        assert_eq!(e.to_string(), "the derivation thread of a batch panicked: sample 7");
     }
 
     #[test]

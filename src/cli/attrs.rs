@@ -3,7 +3,7 @@
 
 use serde_json::json;
 
-use super::{bad_input, parse_view, DescriptorArgs, GpuArgs, ModelArgs, ResolutionArgs};
+use super::{bad_input_error, parse_view, DescriptorArgs, GpuArgs, ModelArgs, ResolutionArgs};
 use crate::attributes::{Variant, ATTRIBUTE_NAMES};
 use crate::bestview::find_best_view;
 use crate::gpu::{Job, PreparedMesh};
@@ -29,7 +29,7 @@ pub struct AttrsArgs {
 pub fn run(args: &AttrsArgs) -> anyhow::Result<()> {
     let model = args.model.load()?;
     let view = args.view.as_deref().map(parse_view).transpose()?;
-    let mesh = PreparedMesh::new(&model).map_err(bad_input)?;
+    let mesh = PreparedMesh::new(&model).map_err(bad_input_error)?;
     let mut engine = args.gpu.open_with(args.descriptors.descriptors)?;
     let set = engine.descriptors();
     let viewpoint = match view {

@@ -13,7 +13,9 @@ use std::time::Instant;
 use clap::ValueEnum;
 use serde_json::json;
 
-use super::{bad_input, parse_views, sample_error, DescriptorArgs, GpuArgs, ModelArgs, ResolutionArgs};
+use super::{
+    bad_input, bad_input_error, parse_views, sample_error, DescriptorArgs, GpuArgs, ModelArgs, ResolutionArgs,
+};
 use crate::attributes::{reference_vectors, Variant};
 use crate::camera::viewpoint_grid;
 use crate::cluster::KMeansConfig;
@@ -95,12 +97,13 @@ fn run_sampling(args: &BenchArgs) -> anyhow::Result<()> {
         })
         .collect::<anyhow::Result<_>>()?;
     // In sampling mode --seed seeds the sampling (as in `thumbgal gallery`).
-    let source =
-        SampleSource::from_rules(rules, args.samples as usize, args.model.derivation.seed, &pins).map_err(bad_input)?;
+    let source = SampleSource::from_rules(rules, args.samples as usize, args.model.derivation.seed, &pins)
+        .map_err(bad_input_error)?;
     let mut engine = args.gpu.open_with(args.descriptors.descriptors)?;
 
     let t = Instant::now();
-    let default_mesh = source.prepare(&[0]).map_err(bad_input)?.pop().ok_or_else(|| bad_input("no default model"))?;
+    let default_mesh =
+        source.prepare(&[0]).map_err(sample_error)?.pop().ok_or_else(|| bad_input("no default model"))?;
     let (best, _) = crate::bestview::find_best_view(&mut engine, &default_mesh, 32, 4, args.resolution.res)?;
     let bestview_ms = t.elapsed().as_secs_f64() * 1e3;
     let viewpoint = best.best().viewpoint;
@@ -199,7 +202,7 @@ fn run_sampling(args: &BenchArgs) -> anyhow::Result<()> {
 fn run_bestview(args: &BenchArgs, views: &str) -> anyhow::Result<()> {
     let (azimuths, elevations) = parse_views(views).map_err(bad_input)?;
     let model = args.model.load()?;
-    let mesh = PreparedMesh::new(&model).map_err(bad_input)?;
+    let mesh = PreparedMesh::new(&model).map_err(bad_input_error)?;
     let mut engine = args.gpu.open_with(args.descriptors.descriptors)?;
     let set = engine.descriptors();
     let viewpoints = viewpoint_grid(azimuths, elevations);

@@ -5,7 +5,7 @@ use std::time::Instant;
 
 use serde_json::json;
 
-use super::{bad_input, GpuArgs, ModelArgs, ResolutionArgs};
+use super::{bad_input, bad_input_error, GpuArgs, ModelArgs, ResolutionArgs};
 use crate::attributes::ATTRIBUTE_NAMES;
 use crate::bestview::find_best_view;
 use crate::cli::parse_views;
@@ -30,7 +30,7 @@ pub struct BestviewArgs {
 pub fn run(args: &BestviewArgs) -> anyhow::Result<()> {
     let (azimuths, elevations) = parse_views(&args.views).map_err(bad_input)?;
     let model = args.model.load()?;
-    let mesh = PreparedMesh::new(&model).map_err(bad_input)?;
+    let mesh = PreparedMesh::new(&model).map_err(bad_input_error)?;
     let mut engine = args.gpu.open()?;
     let start = Instant::now();
     let (best, timings) = find_best_view(&mut engine, &mesh, azimuths, elevations, args.resolution.res)?;

@@ -1,6 +1,6 @@
 //! `thumbgal derive`: one model from a rule file → statistics and/or a .glb file.
 
-use crate::cli::{bad_input, DerivationArgs};
+use crate::cli::{bad_input, bad_input_error, DerivationArgs};
 use crate::grammar::{Limits, ParamKind, RuleSet};
 use crate::model::Model;
 use serde_json::{json, Value as Json};
@@ -40,7 +40,7 @@ pub fn run(args: &DeriveArgs) -> anyhow::Result<()> {
     }
     let started = std::time::Instant::now();
     let (model, trace) =
-        rules.derive_traced(&values, start, args.derivation.seed, &Limits::default()).map_err(bad_input)?;
+        rules.derive_traced(&values, start, args.derivation.seed, &Limits::default()).map_err(bad_input_error)?;
     let elapsed = started.elapsed();
     // What the rule file uses that is skipped or approximated, and assets that were not found.
     for note in rules.notes() {
@@ -67,7 +67,7 @@ pub fn run(args: &DeriveArgs) -> anyhow::Result<()> {
             "start_shape": start.name(),
             "seed": args.derivation.seed,
         });
-        crate::model::gltf::write_glb(&model, &extras, out).map_err(bad_input)?;
+        crate::model::gltf::write_glb(&model, &extras, out).map_err(bad_input_error)?;
     }
     let mut text = String::new();
     if args.json {

@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use super::gallery::AnalysisArgs;
-use super::{bad_input, DescriptorArgs, GpuArgs};
+use super::{bad_input, bad_input_error, DescriptorArgs, GpuArgs};
 use crate::explore::routes::{allowed_hosts, router};
 use crate::explore::server::{serve, ServerLimits};
 use crate::explore::{ExploreError, Explorer};
@@ -32,7 +32,7 @@ pub struct ExploreArgs {
 
 fn explore_error(e: ExploreError) -> anyhow::Error {
     if e.is_bad_input() {
-        bad_input(e)
+        bad_input_error(e)
     } else {
         anyhow::Error::new(e)
     }

@@ -7,7 +7,9 @@ use std::sync::Mutex;
 
 use indicatif::{ProgressBar, ProgressStyle};
 
-use super::{bad_input, parse_views, sample_error, DescriptorArgs, GpuArgs, ResolutionArgs, RestartArgs};
+use super::{
+    bad_input, bad_input_error, parse_views, sample_error, DescriptorArgs, GpuArgs, ResolutionArgs, RestartArgs,
+};
 use crate::files::output_folder;
 use crate::gallery::pipeline::{run_gallery, GalleryConfig, GalleryError, ProgressEvent, Samples};
 use crate::gallery::report::ReportFolder;
@@ -104,7 +106,7 @@ impl AnalysisArgs {
                 ));
             }
             if self.sampling == SamplingMode::Adaptive {
-                return Err(bad_input(crate::sampling::SampleError::AdaptiveNeedsRules));
+                return Err(bad_input_error(crate::sampling::SampleError::AdaptiveNeedsRules));
             }
             return SampleSource::from_variants(source).map_err(sample_error);
         }
@@ -116,8 +118,8 @@ impl AnalysisArgs {
 pub fn run(args: &GalleryArgs) -> anyhow::Result<()> {
     let config = args.analysis.config()?;
     // Before the work: a folder that cannot take the report fails now, not after the run.
-    let out = output_folder(&args.out).map_err(bad_input)?;
-    let mut report_folder = ReportFolder::prepare(&out).map_err(bad_input)?;
+    let out = output_folder(&args.out).map_err(bad_input_error)?;
+    let mut report_folder = ReportFolder::prepare(&out).map_err(bad_input_error)?;
     let mut source = args.analysis.open_source(&args.source)?;
     if !source.varies() {
         eprintln!(
@@ -162,11 +164,12 @@ pub fn run(args: &GalleryArgs) -> anyhow::Result<()> {
         .map_err(|e| match e {
             GalleryError::Sample(e) => sample_error(e),
             // As when the report is written: the output folder is the user's.
-            GalleryError::Report(e) => bad_input(e),
-            e @ GalleryError::NoFaces(_) => bad_input(e),
+            GalleryError::Report(e) => bad_input_error(e),
+            e @ GalleryError::NoFaces(_) => bad_input_error(e),
+            e @ (GalleryError::NotPrepared { .. } | GalleryError::ImageCount { .. }) => anyhow::Error::new(e),
         })?;
     let report_start = std::time::Instant::now();
-    let files = report_folder.write(&data).map_err(bad_input)?;
+    let files = report_folder.write(&data).map_err(bad_input_error)?;
     let report_ms = report_start.elapsed().as_secs_f64() * 1e3;
 
     let best = data.best_view.best();

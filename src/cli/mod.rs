@@ -42,12 +42,23 @@ use crate::{
 
 /// Marks an error as caused by user input (rule files, glTF files, flags): exit code 2.
 #[derive(Debug, thiserror::Error)]
-#[error("{0}")]
-pub struct BadInput(pub String);
+pub enum BadInput {
+    /// What is wrong with the input, in words.
+    #[error("{0}")]
+    Message(String),
+    /// An error the input caused, kept whole: its message and every source below it.
+    #[error(transparent)]
+    Error(Box<dyn std::error::Error + Send + Sync + 'static>),
+}
 
-/// Wraps any displayable error as bad input.
-pub fn bad_input(e: impl Display) -> anyhow::Error {
-    anyhow::Error::new(BadInput(e.to_string()))
+/// A message about the user's input, as bad input.
+pub fn bad_input(message: impl Display) -> anyhow::Error {
+    anyhow::Error::new(BadInput::Message(message.to_string()))
+}
+
+/// An error the user's input caused, as bad input with its chain of sources.
+pub fn bad_input_error(e: impl std::error::Error + Send + Sync + 'static) -> anyhow::Error {
+    anyhow::Error::new(BadInput::Error(Box::new(e)))
 }
 
 /// The exit code for an error returned by a command: 2 for the user's input (flags, files, a
@@ -84,8 +95,8 @@ pub fn error_message(e: &anyhow::Error) -> String {
 pub fn sample_error(e: SampleError) -> anyhow::Error {
     match e {
         SampleError::Gpu(g) if !g.is_bad_input() => anyhow::Error::new(g),
-        SampleError::WorkerPanicked => anyhow::Error::new(e),
-        other => bad_input(other),
+        SampleError::WorkerPanicked { .. } => anyhow::Error::new(e),
+        other => bad_input_error(other),
     }
 }
 
@@ -277,10 +288,10 @@ impl RuleFileArgs {
                     Footprint::load(std::path::Path::new(start)).map_err(|e| bad_input(format!("--start: {e}")))?;
                 options.footprint = Some(footprint);
             } else {
-                options.start_shape = Some(start.parse::<StartShape>().map_err(bad_input)?);
+                options.start_shape = Some(start.parse::<StartShape>().map_err(bad_input_error)?);
             }
         }
-        RuleSet::load_with(path, &options).map_err(bad_input)
+        RuleSet::load_with(path, &options).map_err(bad_input_error)
     }
 }
 
@@ -297,7 +308,7 @@ impl DerivationArgs {
         for p in &self.params {
             let (name, text) =
                 p.split_once('=').ok_or_else(|| bad_input(format!("--param `{p}`: expected NAME=VALUE")))?;
-            rules.set_param(&mut values, name.trim(), text).map_err(bad_input)?;
+            rules.set_param(&mut values, name.trim(), text).map_err(bad_input_error)?;
         }
         let start =
             *rules.start_shapes().first().ok_or_else(|| bad_input(format!("{}: no start shape", rules.file_name())))?;
@@ -329,12 +340,12 @@ impl ModelArgs {
                         path.display()
                     )));
                 }
-                crate::model::gltf::load(path).map_err(bad_input)?
+                crate::model::gltf::load(path).map_err(bad_input_error)?
             }
             Some("cga") => {
                 let rules = self.derivation.load_rules(path)?;
                 let (values, start) = self.derivation.inputs(&rules)?;
-                rules.derive(&values, start, self.derivation.seed, &Limits::default()).map_err(bad_input)?
+                rules.derive(&values, start, self.derivation.seed, &Limits::default()).map_err(bad_input_error)?
             }
             _ => return Err(bad_input(format!("{}: expected a .glb, .gltf or .cga file", path.display()))),
         };
@@ -352,5 +363,46 @@ mod tests {
         assert_eq!(parse_views("32x4"), Ok((32, 4)));
         assert!(parse_views("32").is_err() && parse_views("0x4").is_err() && parse_views("ax4").is_err());
         assert!(parse_views("65536x65536").is_err(), "the product must not wrap past the limit");
+    }
+
+    #[cfg(feature = "gpu")]
+    #[test]
+    fn exit_codes_follow_the_kind_of_error_wherever_it_sits_in_the_chain() {
+        use crate::gpu::memory::{MemoryUse, PlacementError};
+        let exceeds = || {
+            GpuError::from(PlacementError::ExceedsHeap {
+                use_: MemoryUse::DeviceOnly,
+                size: 1 << 40,
+                heap: 0,
+                heap_size: 1 << 30,
+            })
+        };
+        // A resolution whose memory exceeds the heap is the input's fault, however it arrives.
+        assert_eq!(exit_code(&anyhow::Error::new(exceeds())), 2);
+        assert_eq!(exit_code(&sample_error(SampleError::Gpu(exceeds()))), 2);
+        assert_eq!(exit_code(&anyhow::Error::new(exceeds()).context("gallery")), 2);
+        let message = error_message(&sample_error(SampleError::Gpu(exceeds())));
+        assert!(message.contains("exceeds memory heap 0"), "the placement's own words survive: {message}");
+        // Broken invariants, lost devices and panicked workers are not.
+        assert_eq!(exit_code(&anyhow::Error::new(GpuError::BufferMissing("pixel weights"))), 1);
+        assert_eq!(exit_code(&sample_error(SampleError::Gpu(GpuError::DeviceLost { call: "vkQueueSubmit" }))), 1);
+        let panicked = sample_error(SampleError::WorkerPanicked { message: "index out of bounds".into() });
+        assert_eq!(exit_code(&panicked), 1);
+        assert!(error_message(&panicked).contains("index out of bounds"), "{}", error_message(&panicked));
+    }
+
+    #[test]
+    fn bad_input_errors_keep_their_sources() {
+        #[derive(Debug, thiserror::Error)]
+        #[error("cannot read the rules")]
+        struct Outer(#[source] std::io::Error);
+        let e = bad_input_error(Outer(std::io::Error::other("permission denied")));
+        assert!(e.chain().any(|c| c.downcast_ref::<std::io::Error>().is_some()), "the io::Error is in the chain");
+        assert_eq!(error_message(&e), "cannot read the rules: permission denied");
+        assert!(e.is::<BadInput>());
+        assert_eq!(
+            error_message(&bad_input("--view 1,2,3: expected two numbers")),
+            "--view 1,2,3: expected two numbers"
+        );
     }
 }

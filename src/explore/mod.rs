@@ -95,6 +95,9 @@ pub enum ExploreError {
     Gltf(#[from] GltfError),
     #[error("PNG encoding: {0}")]
     Png(#[from] image::ImageError),
+    /// Boxed as `Sample` is; a bug in the gallery pipeline.
+    #[error(transparent)]
+    Internal(Box<GalleryError>),
 }
 
 impl From<SampleError> for ExploreError {
@@ -112,6 +115,9 @@ impl From<GalleryError> for ExploreError {
             GalleryError::Sample(e) => e.into(),
             GalleryError::Report(e) => e.into(),
             e @ GalleryError::NoFaces(_) => ExploreError::BadRequest(e.to_string()),
+            e @ (GalleryError::NotPrepared { .. } | GalleryError::ImageCount { .. }) => {
+                ExploreError::Internal(Box::new(e))
+            }
         }
     }
 }
@@ -124,7 +130,7 @@ impl ExploreError {
             ExploreError::BadRequest(_) => true,
             ExploreError::Sample(e) => match e.as_ref() {
                 SampleError::Gpu(g) => g.is_bad_input(),
-                SampleError::WorkerPanicked | SampleError::Io { .. } => false,
+                SampleError::WorkerPanicked { .. } | SampleError::Io { .. } => false,
                 _ => true,
             },
             _ => false,

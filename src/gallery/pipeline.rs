@@ -95,6 +95,22 @@ pub enum GalleryError {
     /// explorer show it; with no faces there is nothing to view.
     #[error("{0}: the default model (sample 0) has no faces, so there is nothing to view or show; check the rules and the parameters' defaults")]
     NoFaces(String),
+    /// The pipeline broke its own invariant (every rendered sample is among the prepared ones,
+    /// one image comes back per job): a bug, never the input's fault.
+    #[error("internal error: sample {sample} was to be rendered but its mesh was not prepared")]
+    NotPrepared { sample: usize },
+    #[error("internal error: the engine rendered {got} images for {expected} samples")]
+    ImageCount { expected: usize, got: usize },
+}
+
+/// `images`, checked to hold one image per sample: a short list would shift every later image
+/// onto the wrong sample.
+fn one_per_sample<T>(images: Vec<T>, expected: usize) -> Result<Vec<T>, GalleryError> {
+    if images.len() == expected {
+        Ok(images)
+    } else {
+        Err(GalleryError::ImageCount { expected, got: images.len() })
+    }
 }
 
 impl From<GpuError> for GalleryError {
@@ -208,16 +224,21 @@ pub fn run_gallery(
     let t = Instant::now();
     let meshes: Vec<PreparedMesh> = source.prepare(&shown)?;
     let refs: Vec<&PreparedMesh> = meshes.iter().collect();
-    let slot = |sample: usize| shown.binary_search(&sample).unwrap_or(0);
-    let mut render = |samples: &[usize], size: u32| -> Result<Vec<Thumbnail>, SampleError> {
+    let mut render = |samples: &[usize], size: u32| -> Result<Vec<Thumbnail>, GalleryError> {
         cancel.check()?;
-        let jobs: Vec<Job> =
-            samples.iter().map(|&s| Job::framing(slot(s), meshes[slot(s)].sphere, viewpoint)).collect();
-        let images = engine.render_thumbnails(&refs, &jobs, size)?;
+        let jobs = samples
+            .iter()
+            .map(|&sample| {
+                let slot = shown.binary_search(&sample).map_err(|_| GalleryError::NotPrepared { sample })?;
+                Ok(Job::framing(slot, meshes[slot].sphere, viewpoint))
+            })
+            .collect::<Result<Vec<Job>, GalleryError>>()?;
+        let images = one_per_sample(engine.render_thumbnails(&refs, &jobs, size)?, samples.len())?;
         Ok(samples.iter().zip(images).map(|(&sample, image)| Thumbnail { sample, image }).collect())
     };
     let ring_size = gallery_layout.ring.first().map_or(config.thumb_size / 3, |s| s.rect.width);
-    let center = render(&[0], gallery_layout.center.width)?.pop();
+    let center =
+        render(&[0], gallery_layout.center.width)?.pop().ok_or(GalleryError::ImageCount { expected: 1, got: 0 })?;
     progress(ProgressEvent::Advance { done: 1 });
     let ring = render(&order, ring_size)?;
     progress(ProgressEvent::Advance { done: 2 });
@@ -243,7 +264,7 @@ pub fn run_gallery(
             cancel.check()?;
             let refs: Vec<&PreparedMesh> = meshes.iter().collect();
             let jobs: Vec<Job> = meshes.iter().enumerate().map(|(i, m)| Job::framing(i, m.sphere, viewpoint)).collect();
-            let images = engine.render_thumbnails(&refs, &jobs, SAMPLE_IMAGE_SIZE)?;
+            let images = one_per_sample(engine.render_thumbnails(&refs, &jobs, SAMPLE_IMAGE_SIZE)?, jobs.len())?;
             for (&sample, image) in others[done..].iter().zip(images) {
                 sink.put(sample, image)?;
             }
@@ -289,11 +310,7 @@ pub fn run_gallery(
         pca_points,
         order,
         layout: gallery_layout,
-        thumbnails: Thumbnails {
-            center: center.ok_or(SampleError::EmptyVariantSet(source.name().into()))?,
-            ring,
-            cluster_rows,
-        },
+        thumbnails: Thumbnails { center, ring, cluster_rows },
         models,
         timings_ms: timings,
     })

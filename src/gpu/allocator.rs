@@ -18,6 +18,8 @@ use super::{GpuError, VkCall};
 pub const BLOCK_SIZE: u64 = 32 << 20;
 /// Requests from this size up get memory of their own.
 pub const DEDICATED_FROM: u64 = 4 << 20;
+// A shared request therefore always fits a fresh block at offset 0 (see `FreeList::first`).
+const _: () = assert!(DEDICATED_FROM <= BLOCK_SIZE);
 
 /// Free ranges of one block, sorted by offset, neighbours merged.
 #[derive(Debug)]
@@ -26,8 +28,11 @@ pub struct FreeList {
 }
 
 impl FreeList {
-    pub fn new(size: u64) -> Self {
-        FreeList { free: vec![(0, size)] }
+    /// A list of `size` bytes whose first `taken` bytes are allocated: a fresh block's first
+    /// allocation, which sits at offset 0 (aligned to anything) and so cannot fail.
+    pub fn first(size: u64, taken: u64) -> Self {
+        let free = if taken < size { vec![(taken, size - taken)] } else { Vec::new() };
+        FreeList { free }
     }
 
     /// The lowest offset aligned to `align` (a power of two) where `size` bytes fit.
@@ -150,10 +155,9 @@ impl BlockAllocator {
                 } else {
                     std::ptr::null_mut()
                 };
-                let mut free = FreeList::new(BLOCK_SIZE);
-                let offset = free.allocate(size, align).ok_or(GpuError::NoMemoryType)?;
-                blocks.push(Block { memory, memory_type, mapped: base, free });
-                (memory, base, offset)
+                // `size < DEDICATED_FROM <= BLOCK_SIZE`: the request takes the block's start.
+                blocks.push(Block { memory, memory_type, mapped: base, free: FreeList::first(BLOCK_SIZE, size) });
+                (memory, base, 0)
             }
         };
         // SAFETY: `offset + size` lies inside the block, which is mapped whole when `base` is set.
@@ -197,7 +201,7 @@ mod tests {
 
     #[test]
     fn allocations_are_aligned_disjoint_and_merge_back() {
-        let mut f = FreeList::new(1024);
+        let mut f = FreeList::first(1024, 0);
         let a = f.allocate(100, 64).expect("a");
         let b = f.allocate(100, 64).expect("b");
         let c = f.allocate(200, 256).expect("c");
@@ -213,7 +217,7 @@ mod tests {
 
     #[test]
     fn a_full_list_refuses_and_fragments_merge_in_any_order() {
-        let mut f = FreeList::new(300);
+        let mut f = FreeList::first(300, 0);
         let offsets: Vec<u64> = (0..3).map(|_| f.allocate(100, 1).expect("fits")).collect();
         assert_eq!(offsets, [0, 100, 200]);
         assert!(f.allocate(1, 1).is_none());
@@ -222,5 +226,18 @@ mod tests {
         }
         assert!(f.is_unused(300), "{f:?}");
         assert_eq!(f.allocate(300, 1), Some(0));
+    }
+
+    #[test]
+    fn a_fresh_blocks_first_allocation_takes_its_start() {
+        let mut f = FreeList::first(1024, 100);
+        assert_eq!(f.allocate(100, 64), Some(128));
+        f.release(0, 100);
+        f.release(128, 100);
+        assert!(f.is_unused(1024), "{f:?}");
+        let mut whole = FreeList::first(1024, 1024);
+        assert!(whole.allocate(1, 1).is_none());
+        whole.release(0, 1024);
+        assert!(whole.is_unused(1024), "{whole:?}");
     }
 }

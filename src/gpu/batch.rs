@@ -340,13 +340,23 @@ impl GrowableBuffer {
     }
 
     pub fn ensure(&mut self, ctx: &Arc<GpuContext>, size: u64) -> Result<&mut Buffer, GpuError> {
-        if self.buffer.as_ref().is_none_or(|b| b.size < size) {
-            // Grow by half again so a slowly growing workload does not reallocate every batch.
-            self.buffer = None;
-            self.buffer = Some(Buffer::new(ctx, size + size / 2, self.usage, self.use_)?);
-            self.fresh = true;
-        }
-        self.buffer.as_mut().ok_or(GpuError::NoMemoryType)
+        let buffer = match self.buffer.take() {
+            Some(b) if b.size >= size => b,
+            old => {
+                // The old buffer goes first, so the two never need memory at once. Grow by half
+                // again so a slowly growing workload does not reallocate every batch.
+                drop(old);
+                let b = Buffer::new(ctx, size + size / 2, self.usage, self.use_)?;
+                self.fresh = true;
+                b
+            }
+        };
+        Ok(self.buffer.insert(buffer))
+    }
+
+    /// The buffer an earlier batch allocated (`name` says which, should none have).
+    pub fn handle(&self, name: &'static str) -> Result<vk::Buffer, GpuError> {
+        self.buffer.as_ref().map(Buffer::handle).ok_or(GpuError::BufferMissing(name))
     }
 
     /// Writes the parts back to back, without gathering them in host memory first; returns the
@@ -735,7 +745,7 @@ impl BatchSlot {
         let (id_row_texels, id_layer_texels) =
             in_place.map_or((copy_row_texels, copy_row_texels * resolution), |p| (p.row_texels, p.layer_texels));
         let ids_read = in_place.map_or((ids_buffer, ids_bytes), |p| (p.buffer.handle(), p.bytes));
-        let weights_buffer = self.weights.buffer.as_ref().map(Buffer::handle).ok_or(GpuError::NoMemoryType)?;
+        let weights_buffer = self.weights.handle("pixel weights")?;
         // A texel-reading engine writes its texel descriptors for every batch, reducing or not:
         // the set keeps what was written last, and binding a set that names destroyed views is
         // invalid even where the pipeline does not read them.
@@ -753,7 +763,7 @@ impl BatchSlot {
                 self.weight_quads.upload(ctx, &padded)?;
                 self.weight_quads_key = Some(weights_key);
             }
-            let weight_quads = self.weight_quads.buffer.as_ref().map(Buffer::handle).ok_or(GpuError::NoMemoryType)?;
+            let weight_quads = self.weight_quads.handle("weight quads")?;
             let mut bindings = Vec::new();
             for (binding, buffer, format, texel_bytes, bytes) in [
                 (BINDING_ID_QUADS, ids_read.0, vk::Format::R32G32B32A32_UINT, 16, ids_read.1),

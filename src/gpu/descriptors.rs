@@ -219,7 +219,7 @@ impl DescriptorPass {
             b.basis.ensure(ctx, 16)?;
             b.basis_bytes = 16;
         }
-        let basis = b.basis.buffer.as_ref().map(|x| x.handle()).ok_or(GpuError::NoMemoryType)?;
+        let basis = b.basis.handle("Zernike basis")?;
         let infos = [(counters, b.counter_bytes), (basis, b.basis_bytes), (output, b.output_bytes)]
             .map(|(buffer, bytes)| [vk::DescriptorBufferInfo { buffer, offset: 0, range: bytes.max(16) }]);
         let writes: Vec<vk::WriteDescriptorSet> =

@@ -455,7 +455,10 @@ impl AttributeEngine {
                 s.submission.wait(self.config.gpu_timeout)?;
                 let pixels: Vec<u8> = s.thumbnail_pixels.read(thumbnail_bytes as usize)?;
                 for layer in pixels.chunks(pixel_bytes as usize) {
-                    images.push(RgbaImage::from_raw(size, size, layer.to_vec()).ok_or(GpuError::NoMemoryType)?);
+                    images.push(
+                        RgbaImage::from_raw(size, size, layer.to_vec())
+                            .ok_or(GpuError::ThumbnailSize { bytes: layer.len(), size })?,
+                    );
                 }
             }
         }

@@ -95,8 +95,12 @@ pub enum GpuError {
     Timeout { seconds: f64 },
     #[error("out of {kind} memory in {call}: {needed} bytes; lower --res, --thumb-res or the number of views, or use a smaller model")]
     OutOfMemory { call: &'static str, kind: &'static str, needed: u64 },
-    #[error("no suitable memory type for a buffer or image")]
-    NoMemoryType,
+    #[error("internal error: the {0} buffer was used before it was allocated")]
+    BufferMissing(&'static str),
+    #[error("internal error: a batch slot was bound or recorded before its render target was made")]
+    TargetMissing,
+    #[error("internal error: {bytes} bytes of thumbnail pixels are not a {size}×{size} RGBA image")]
+    ThumbnailSize { bytes: usize, size: u32 },
     #[error("memory placement")]
     Placement(#[from] memory::PlacementError),
     #[error("{0}")]
@@ -143,5 +147,38 @@ mod tests {
         assert!(!lost.is_bad_input(), "a lost device is not the user's fault");
         let oom = GpuError::from_vk("vkAllocateMemory", vk::Result::ERROR_OUT_OF_DEVICE_MEMORY, 1 << 30);
         assert!(oom.to_string().contains("1073741824 bytes"), "{oom}");
+    }
+
+    #[test]
+    fn placement_errors_keep_their_cause_and_a_heap_too_small_for_the_input_is_bad_input() {
+        use std::error::Error;
+        let exceeds = memory::PlacementError::ExceedsHeap {
+            use_: memory::MemoryUse::DeviceOnly,
+            size: 1 << 40,
+            heap: 0,
+            heap_size: 1 << 30,
+        };
+        let e = GpuError::from(exceeds.clone());
+        let source = e.source().and_then(|s| s.downcast_ref::<memory::PlacementError>());
+        assert_eq!(source, Some(&exceeds), "the placement error is the source, not flattened into a string");
+        assert!(e.is_bad_input(), "an allocation larger than the heap comes from the resolution or the model");
+        let none =
+            GpuError::from(memory::PlacementError::NoMemoryType { use_: memory::MemoryUse::Upload, type_bits: 0 });
+        assert!(!none.is_bad_input(), "a device without a fitting memory type is not the user's fault");
+        assert!(none.source().is_some_and(|s| s.to_string().contains("memoryTypeBits 0x0")), "{none:?}");
+    }
+
+    #[test]
+    fn broken_invariants_are_internal_errors_that_say_what_broke() {
+        let cases = [
+            (GpuError::BufferMissing("pixel weights"), "the pixel weights buffer"),
+            (GpuError::TargetMissing, "render target"),
+            (GpuError::ThumbnailSize { bytes: 100, size: 8 }, "100 bytes of thumbnail pixels are not a 8×8"),
+        ];
+        for (e, text) in cases {
+            let message = e.to_string();
+            assert!(message.starts_with("internal error: ") && message.contains(text), "{message}");
+            assert!(!e.is_bad_input(), "{message}");
+        }
     }
 }

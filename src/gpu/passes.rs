@@ -90,7 +90,7 @@ impl Passes {
 
     /// Points the slot's descriptor set at an uploaded batch.
     pub fn bind(&self, slot: &BatchSlot, up: &UploadedBatch) -> Result<(), GpuError> {
-        let target = slot.target.as_ref().ok_or(GpuError::NoMemoryType)?;
+        let target = slot.target.as_ref().ok_or(GpuError::TargetMissing)?;
         self.bindings.update(slot.set, &up.bindings, target.ids.view, &up.texel_bindings);
         Ok(())
     }
@@ -106,7 +106,7 @@ impl Passes {
         readback: Readback,
     ) -> Result<(), GpuError> {
         let d = &self.ctx.device;
-        let target = slot.target.as_ref().ok_or(GpuError::NoMemoryType)?;
+        let target = slot.target.as_ref().ok_or(GpuError::TargetMissing)?;
         let qp = slot.timestamps.pool;
         let push = ReducePush {
             resolution: up.resolution,
@@ -230,7 +230,7 @@ impl Passes {
         push: ThumbnailPush,
     ) -> Result<(), GpuError> {
         let d = &self.ctx.device;
-        let target = slot.target.as_ref().ok_or(GpuError::NoMemoryType)?;
+        let target = slot.target.as_ref().ok_or(GpuError::TargetMissing)?;
         slot.record_uploads(cmd, &up.upload_bytes);
         self.record_visibility(slot, target, cmd, up);
         // SAFETY: as in `record_analysis`.
