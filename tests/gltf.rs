@@ -1,12 +1,59 @@
 //! glTF import and `.glb` export. Test files are built here as JSON with base64 data
 //! URIs, so no binaries are shipped.
 
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
 use std::path::{Path, PathBuf};
 
 use glam::Vec3;
 use serde_json::{json, Value};
 use thumbgal::model::gltf::{load, load_with_extras, load_within, write_glb, GltfError, MAX_TRIANGLES};
 use thumbgal::model::{Model, DEFAULT_COLOR};
+
+/// The system allocator, counting the bytes each thread asks for, so that "refused before the
+/// work" is checked as a bound on the work done rather than on the time it took.
+struct Counting;
+
+thread_local! {
+    // Const-initialised and without a destructor: reachable from the allocator at any time,
+    // thread teardown included, without allocating itself.
+    static ALLOCATED: Cell<u64> = const { Cell::new(0) };
+}
+
+// SAFETY: every call is forwarded unchanged to `System`; the counter only observes sizes.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        let _ = ALLOCATED.try_with(|a| a.set(a.get().saturating_add(layout.size() as u64)));
+        // SAFETY: the caller's contract for `alloc` is passed on as is.
+        unsafe { System.alloc(layout) }
+    }
+
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: `ptr` came from `System.alloc` with this layout (see `alloc`).
+        unsafe { System.dealloc(ptr, layout) }
+    }
+
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        let _ = ALLOCATED.try_with(|a| a.set(a.get().saturating_add(new_size as u64)));
+        // SAFETY: as in `dealloc`; the caller's contract for `realloc` is passed on as is.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static COUNTING: Counting = Counting;
+
+/// `f`'s result and the bytes this thread allocated while it ran (reallocations counted at their
+/// new size, so growing a buffer counts every step).
+fn allocated_by<T>(f: impl FnOnce() -> T) -> (T, u64) {
+    let before = ALLOCATED.with(Cell::get);
+    let result = f();
+    (result, ALLOCATED.with(Cell::get) - before)
+}
+
+/// Far below what the refused work would allocate (36 bytes per triangle or vertex), far above
+/// what reading and refusing a small document takes.
+const REFUSAL_BYTES: u64 = 1 << 20;
 
 fn base64(bytes: &[u8]) -> String {
     const ALPHABET: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
@@ -409,10 +456,11 @@ fn a_sparse_accessor_without_a_buffer_view_and_a_huge_count_is_refused_before_al
             "sparse": {"count": 1, "indices": {"bufferView": 0, "componentType": 5125},
                        "values": {"bufferView": 0}},
         });
-        let started = std::time::Instant::now();
-        let err = load(&write_json(dir.path(), "sparse.gltf", &document)).expect_err("huge sparse accessor");
+        let path = write_json(dir.path(), "sparse.gltf", &document);
+        let (result, bytes) = allocated_by(|| load(&path));
+        let err = result.expect_err("huge sparse accessor");
         assert!(err.to_string().contains("limit"), "{err}");
-        assert!(started.elapsed().as_secs() < 2, "took {:?}", started.elapsed());
+        assert!(bytes < REFUSAL_BYTES, "{count} positions: {bytes} bytes allocated before the refusal");
     }
 }
 
@@ -424,11 +472,12 @@ fn a_node_graph_that_reuses_children_is_counted_before_it_is_expanded() {
     nodes.push(json!({"mesh": 0}));
     let mut document = gltf_document(&[unit_triangle()], Value::Array(nodes), json!([]), json!({}));
     document["scenes"][0]["nodes"] = json!([0]);
-    let started = std::time::Instant::now();
-    let err = load(&write_json(dir.path(), "dag.gltf", &document)).expect_err("2^24 instances");
+    let path = write_json(dir.path(), "dag.gltf", &document);
+    let (result, bytes) = allocated_by(|| load(&path));
+    let err = result.expect_err("2^24 instances");
     assert!(err.to_string().contains("16777216 triangles"), "{err}");
     assert!(err.to_string().contains(&MAX_TRIANGLES.to_string()), "{err}");
-    assert!(started.elapsed().as_secs() < 2, "took {:?}", started.elapsed());
+    assert!(bytes < REFUSAL_BYTES, "{bytes} bytes allocated before the refusal");
 
     // A small DAG is a correct result: every instance is there.
     let mut small: Vec<Value> = (0..3).map(|i| json!({"children": [i + 1, i + 1]})).collect();

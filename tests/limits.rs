@@ -105,13 +105,13 @@ fn rule_files_must_be_regular_and_within_the_size_limit() {
 }
 
 #[test]
-fn many_errors_are_reported_quickly() {
+fn many_errors_are_reported_in_full_and_capped() {
     // 200,000 definitions of one rule: each is an error, but checking and reporting stay linear
-    // (this took minutes when every duplicate was compared with every other).
+    // (this took minutes when every duplicate was compared with every other). No clock is
+    // asserted on: a quadratic check shows as this test running for minutes, not as a flaky
+    // failure on a slow machine.
     let src = "A --> X\n".repeat(200_000);
-    let started = std::time::Instant::now();
     let e = parse(&src).expect_err("duplicates");
-    assert!(started.elapsed().as_secs() < 5, "took {:?}", started.elapsed());
     let GrammarError::Syntax { locations, .. } = e else { panic!("{e}") };
     assert_eq!(locations.len(), 30);
     assert_eq!(locations[0].line, 2);
