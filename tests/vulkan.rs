@@ -149,14 +149,22 @@ fn a_batch_that_times_out_keeps_its_slot_until_it_is_waited_for() {
     let mesh = petronas();
     let jobs = default_views(&mesh);
     let ticket = engine.submit_batch(&[&mesh], &jobs, 256, Variant::Cluster, Readback::Vectors).expect("submit");
-    let err = engine.collect_batch(ticket).expect_err("128 layers are not done the moment they are submitted");
-    assert!(matches!(err, GpuError::Timeout { .. }), "{err}");
-    assert!(err.to_string().contains("THUMBGAL_GPU_TIMEOUT"), "{err}");
-    // Slot 0 is still in flight: the next batch takes slot 1, and a third finds none free.
-    let other = engine.submit_batch(&[&mesh], &jobs[..4], 64, Variant::Cluster, Readback::Vectors).expect("slot 1");
-    let busy = engine.submit_batch(&[&mesh], &jobs[..4], 64, Variant::Cluster, Readback::Vectors);
-    assert!(matches!(busy, Err(GpuError::BatchSlotBusy)), "a timed-out slot must not be reused");
-    let _ = other;
+    // A zero-timeout wait usually finds 128 layers unfinished, but a fast GPU may be done
+    // already: both outcomes are correct, and each is checked for what it implies.
+    let finished = match engine.collect_batch(ticket) {
+        Err(err) => {
+            assert!(matches!(err, GpuError::Timeout { .. }), "{err}");
+            assert!(err.to_string().contains("THUMBGAL_GPU_TIMEOUT"), "{err}");
+            // Slot 0 is still in flight: the next batch takes slot 1, and a third finds none free.
+            let other =
+                engine.submit_batch(&[&mesh], &jobs[..4], 64, Variant::Cluster, Readback::Vectors).expect("slot 1");
+            let busy = engine.submit_batch(&[&mesh], &jobs[..4], 64, Variant::Cluster, Readback::Vectors);
+            assert!(matches!(busy, Err(GpuError::BatchSlotBusy)), "a timed-out slot must not be reused");
+            let _ = other;
+            None
+        }
+        Ok(output) => Some(output.vectors),
+    };
     engine.set_gpu_timeout(Duration::from_secs(120));
     engine.drain().expect("drain");
     let fresh = AttributeEngine::new(ctx.clone(), EngineConfig::default())
@@ -166,6 +174,9 @@ fn a_batch_that_times_out_keeps_its_slot_until_it_is_waited_for() {
         .vectors;
     let again = engine.run_batch(&[&mesh], &jobs, 256, Variant::Cluster, Readback::Vectors).expect("after drain");
     assert_eq!(again.vectors, fresh);
+    if let Some(vectors) = finished {
+        assert_eq!(vectors, fresh, "a batch the zero-timeout wait found finished is the whole, right result");
+    }
     drop(engine);
     assert_silent(&ctx);
 }
