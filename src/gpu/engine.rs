@@ -13,7 +13,7 @@ use std::time::Duration;
 use image::RgbaImage;
 
 use super::batch::{BatchLimits, BatchSlot, MeshBatcher, PendingBatch, Readback};
-use super::memory::{MemoryModel, MemoryUse, Transfer};
+use super::memory::{MemoryModel, MemoryUse};
 use super::passes::Passes;
 use super::prepare::{compact_meshes, Job, PreparedMesh};
 use super::{DeviceInfo, GpuContext, GpuError};
@@ -304,7 +304,8 @@ impl AttributeEngine {
             slots: SLOTS as u64,
             descriptor_floats: config.descriptors.floats() as u64,
             zernike_basis: config.descriptors.has(Family::Zernike),
-            staged_uploads: ctx.place_transfer(MemoryUse::Upload, 1 << 20)? == Transfer::Staged,
+            // Whether uploads go through a staging twin, for the budget of the basis table: a 1 MiB probe.
+            staged_uploads: ctx.place_buffer(MemoryUse::Upload, 1 << 20, u32::MAX)?.staging.is_some(),
         };
         Ok(AttributeEngine { config, strategy, limits, slots, passes: ManuallyDrop::new(passes), ctx })
     }
@@ -471,7 +472,10 @@ impl AttributeEngine {
                 s.submission.wait(self.config.gpu_timeout)?;
                 let pixels: Vec<u8> = s.thumbnail_pixels.read(thumbnail_bytes as usize)?;
                 for layer in pixels.chunks(pixel_bytes as usize) {
-                    images.push(RgbaImage::from_raw(size, size, layer.to_vec()).ok_or(GpuError::NoMemoryType)?);
+                    images.push(
+                        RgbaImage::from_raw(size, size, layer.to_vec())
+                            .ok_or(GpuError::ThumbnailSize { bytes: layer.len(), size })?,
+                    );
                 }
             }
         }
