@@ -262,11 +262,13 @@ fn output_folder_problems_are_found_before_the_work() {
     let out = dir.path().join("mine");
     std::fs::create_dir(&out).expect("mkdir");
     std::fs::write(out.join("thesis.tex"), "keep me").expect("write");
-    let started = std::time::Instant::now();
-    // 100,000 samples would take minutes: the refusal must come first.
-    let o = thumbgal(&["gallery", PARIS, "--out", out.to_str().expect("utf-8"), "--samples", "100000", "-q"]);
+    // The refusal comes before any work: before the rule file is even read (this one does not
+    // parse, and the error is about the folder, not the rules).
+    let broken = dir.path().join("broken.cga");
+    std::fs::write(&broken, "Lot --> extrude(10 X\n").expect("write");
+    let o = thumbgal(&["gallery", broken.to_str().expect("utf-8"), "--out", out.to_str().expect("utf-8"), "-q"]);
     assert_bad_input(&o, "thesis.tex");
-    assert!(started.elapsed().as_secs() < 20, "found after {:?}", started.elapsed());
+    assert!(!stderr(&o).contains("broken.cga"), "{}", stderr(&o));
     assert_eq!(names(&out), ["thesis.tex"]);
     // A regular file, and a link, where the folder goes.
     let file = dir.path().join("file");
@@ -275,7 +277,7 @@ fn output_folder_problems_are_found_before_the_work() {
     let link = dir.path().join("link");
     std::os::unix::fs::symlink(&out, &link).expect("symlink");
     assert_bad_input(&thumbgal(&["gallery", PARIS, "--out", link.to_str().expect("utf-8"), "-q"]), "symbolic link");
-    assert_eq!(names(dir.path()), ["file", "link", "mine"]);
+    assert_eq!(names(dir.path()), ["broken.cga", "file", "link", "mine"]);
 }
 
 #[test]
@@ -379,13 +381,15 @@ fn start_long_gallery(dir: &Path) -> (std::process::Child, std::path::PathBuf) {
         .spawn()
         .expect("spawn");
     let staging = dir.join(format!(".out.thumbgal-{}.tmp", child.id()));
+    // The staging folder's last subfolder is made just before the analysis starts; from then on
+    // the run only samples (100,000 samples take minutes) until its thumbnails, so a signal
+    // sent now comes during the sampling. The bound is on a run that never gets there.
+    let ready = staging.join("models");
     let started = std::time::Instant::now();
-    while !staging.exists() {
-        assert!(started.elapsed().as_secs() < 30, "no staging folder {}", staging.display());
+    while !ready.is_dir() {
+        assert!(started.elapsed().as_secs() < 120, "no staging folder {}", ready.display());
         std::thread::sleep(std::time::Duration::from_millis(20));
     }
-    // Well into the sampling.
-    std::thread::sleep(std::time::Duration::from_millis(500));
     (child, staging)
 }
 
