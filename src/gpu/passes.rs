@@ -2,7 +2,7 @@
 //! pass, the reduction (pixel pass, face pass, finalize), thumbnails, and the readback copies,
 //! with the barriers between them.
 
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
 
 use ash::vk;
 use vk::{AccessFlags2 as A, ImageLayout as L, PipelineStageFlags2 as S};
@@ -29,16 +29,19 @@ struct ReductionPipelines {
     faces: Pipeline,
 }
 
-/// The pipelines of every pass and the one descriptor layout they share.
+/// The pipelines of every pass and the one descriptor layout they share. Pipelines only some
+/// commands use (thumbnails; the unpacked reduction of large resolutions) are created the first
+/// time a batch needs them: creating a pipeline is most of a small command's start-up on a CPU
+/// driver, and `attrs` or `bench` never render a thumbnail.
 pub struct Passes {
     // Pipelines go before the layout they were built with.
-    thumbnail: Pipeline,
+    thumbnail: OnceLock<Pipeline>,
     finalize: Pipeline,
     /// The reduction (pixel and face passes); for the face-runs strategies built with packed
     /// tallies, which hold up to `PACKED_TALLY_MAX_RESOLUTION`.
     reduce: ReductionPipelines,
     /// The face-runs strategies' unpacked reduction, for larger resolutions.
-    reduce_unpacked: Option<ReductionPipelines>,
+    reduce_unpacked: OnceLock<ReductionPipelines>,
     visibility: Pipeline,
     strategy: ReductionStrategy,
     /// The shape-descriptor pass, unless the engine computes none.
@@ -55,37 +58,43 @@ impl Passes {
     ) -> Result<Self, GpuError> {
         let compiler = ShaderCompiler::new()?;
         let bindings = AnalysisBindings::new(ctx)?;
-        let ((pixel_shader, pixel_defines), face_defines) = strategy.shaders();
-        let reduction = |packed: bool| -> Result<ReductionPipelines, GpuError> {
-            let with = |d: &[(&'static str, &'static str)]| {
-                let mut d = d.to_vec();
-                if packed {
-                    d.push(("PACKED_TALLIES", "1"));
-                }
-                d
-            };
-            Ok(ReductionPipelines {
-                faces: Pipeline::compute(ctx, &compiler, &bindings, "reduce_faces.comp", &with(face_defines))?,
-                pixels: Pipeline::compute(ctx, &compiler, &bindings, pixel_shader, &with(pixel_defines))?,
-            })
-        };
-        let tallies = strategy.uses_face_tallies();
-        let reduce = reduction(tallies)?;
-        let reduce_unpacked = tallies.then(|| reduction(false)).transpose()?;
+        let ((_, pixel_defines), _) = strategy.shaders();
+        let reduce = reduction_pipelines(ctx, &compiler, &bindings, strategy, strategy.uses_face_tallies())?;
         let descriptors = (!descriptors.is_none())
             .then(|| DescriptorPass::new(ctx, &compiler, &bindings, pixel_defines, descriptors))
             .transpose()?;
         Ok(Passes {
             descriptors,
-            thumbnail: Pipeline::compute(ctx, &compiler, &bindings, "thumbnail.comp", &[])?,
+            thumbnail: OnceLock::new(),
             finalize: Pipeline::compute(ctx, &compiler, &bindings, "finalize.comp", &[])?,
             reduce,
-            reduce_unpacked,
+            reduce_unpacked: OnceLock::new(),
             visibility: Pipeline::visibility(ctx, &compiler, &bindings)?,
             strategy,
             bindings,
             ctx: ctx.clone(),
         })
+    }
+
+    /// The reduction for a batch at `resolution`: packed tallies hold up to
+    /// `PACKED_TALLY_MAX_RESOLUTION`; above it the face-runs strategies need the unpacked one.
+    fn reduction(&self, resolution: u32) -> Result<&ReductionPipelines, GpuError> {
+        if !self.strategy.uses_face_tallies() || resolution <= PACKED_TALLY_MAX_RESOLUTION {
+            return Ok(&self.reduce);
+        }
+        if let Some(unpacked) = self.reduce_unpacked.get() {
+            return Ok(unpacked);
+        }
+        let made = reduction_pipelines(&self.ctx, &ShaderCompiler::new()?, &self.bindings, self.strategy, false)?;
+        Ok(self.reduce_unpacked.get_or_init(|| made))
+    }
+
+    fn thumbnail_pipeline(&self) -> Result<&Pipeline, GpuError> {
+        if let Some(p) = self.thumbnail.get() {
+            return Ok(p);
+        }
+        let made = Pipeline::compute(&self.ctx, &ShaderCompiler::new()?, &self.bindings, "thumbnail.comp", &[])?;
+        Ok(self.thumbnail.get_or_init(|| made))
     }
 
     /// Points the slot's descriptor set at an uploaded batch.
@@ -133,6 +142,7 @@ impl Passes {
         }
         self.record_visibility(slot, target, cmd, up);
         let reduce = readback.reduces_on_gpu();
+        let reduction = self.reduction(up.resolution)?;
         // SAFETY: as above.
         unsafe {
             d.cmd_write_timestamp2(cmd, S::COLOR_ATTACHMENT_OUTPUT, qp, 1);
@@ -163,10 +173,6 @@ impl Passes {
                     record_barriers(d, cmd, &[transfers_to_readers()], &[]);
                 }
                 self.bind_compute(cmd, slot.set, bytemuck::bytes_of(&push));
-                let reduction = match &self.reduce_unpacked {
-                    Some(unpacked) if up.resolution > PACKED_TALLY_MAX_RESOLUTION => unpacked,
-                    _ => &self.reduce,
-                };
                 d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, reduction.pixels.pipeline);
                 let [gx, gy, gz] = self.strategy.pixel_dispatch(up.resolution, up.layers);
                 d.cmd_dispatch(cmd, gx, gy, gz);
@@ -231,13 +237,14 @@ impl Passes {
     ) -> Result<(), GpuError> {
         let d = &self.ctx.device;
         let target = slot.target.as_ref().ok_or(GpuError::TargetMissing)?;
+        let thumbnail = self.thumbnail_pipeline()?;
         slot.record_uploads(cmd, &up.upload_bytes);
         self.record_visibility(slot, target, cmd, up);
         // SAFETY: as in `record_analysis`.
         unsafe {
             record_barriers(d, cmd, &[], &[ids_for_compute(target)]);
             self.bind_compute(cmd, slot.set, bytemuck::bytes_of(&push));
-            d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, self.thumbnail.pipeline);
+            d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, thumbnail.pipeline);
             d.cmd_dispatch(cmd, push.size.div_ceil(THUMBNAIL_GROUP), push.size.div_ceil(THUMBNAIL_GROUP), up.layers);
             record_barriers(d, cmd, &[compute_to_copy()], &[]);
             slot.thumbnail_pixels.record_readback(cmd, up.thumbnail_bytes);
@@ -387,4 +394,26 @@ fn ids_for_compute(target: &VisibilityTarget) -> vk::ImageMemoryBarrier2<'static
         (S::COLOR_ATTACHMENT_OUTPUT, A::COLOR_ATTACHMENT_WRITE, target.id_layout()),
         (S::COMPUTE_SHADER, A::SHADER_STORAGE_READ, L::GENERAL),
     )
+}
+
+/// The pixel and face pipelines of `strategy`'s reduction, with packed tallies or without.
+fn reduction_pipelines(
+    ctx: &Arc<GpuContext>,
+    compiler: &ShaderCompiler,
+    bindings: &AnalysisBindings,
+    strategy: ReductionStrategy,
+    packed: bool,
+) -> Result<ReductionPipelines, GpuError> {
+    let ((pixel_shader, pixel_defines), face_defines) = strategy.shaders();
+    let with = |d: &[(&'static str, &'static str)]| {
+        let mut d = d.to_vec();
+        if packed {
+            d.push(("PACKED_TALLIES", "1"));
+        }
+        d
+    };
+    Ok(ReductionPipelines {
+        faces: Pipeline::compute(ctx, compiler, bindings, "reduce_faces.comp", &with(face_defines))?,
+        pixels: Pipeline::compute(ctx, compiler, bindings, pixel_shader, &with(pixel_defines))?,
+    })
 }
