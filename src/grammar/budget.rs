@@ -135,24 +135,20 @@ impl Budget {
     }
 
     fn made_shared(&self, v: &Value) -> Result<(), Exceeded> {
-        let (handle, bytes) = match v {
-            Value::Str(s) if Arc::strong_count(s) == 1 && Arc::weak_count(s) == 0 && s.len() >= TRACKED_BYTES => {
-                (Handle::Str(Arc::downgrade(s)), s.len())
+        let (handle, items) = match v {
+            Value::Str(s) if Arc::strong_count(s) == 1 && Arc::weak_count(s) == 0 => {
+                (Handle::Str(Arc::downgrade(s)), 0)
             }
             Value::Array(a) if Arc::strong_count(a) == 1 && Arc::weak_count(a) == 0 => {
-                let bytes = array_bytes(a);
-                if bytes < TRACKED_BYTES {
-                    return Ok(());
-                }
-                (Handle::Array(Arc::downgrade(a)), bytes)
+                (Handle::Array(Arc::downgrade(a)), a.items.len())
             }
             _ => return Ok(()),
         };
-        let units = match v {
-            Value::Array(a) => a.items.len() + bytes / BYTES_PER_UNIT,
-            _ => bytes / BYTES_PER_UNIT,
-        };
-        self.spend(units as u64)?;
+        let bytes = payload_bytes(v);
+        if bytes < TRACKED_BYTES {
+            return Ok(());
+        }
+        self.spend((items + bytes / BYTES_PER_UNIT) as u64)?;
         self.register(handle, bytes)
     }
 
@@ -218,24 +214,25 @@ impl Budget {
     }
 }
 
-/// Bytes of the payloads of `values` that are not registered on their own (small strings),
-/// plus the slots themselves.
+/// Bytes of the payloads of `values` that are not registered on their own (small strings and
+/// arrays), plus the slots themselves.
 fn slots_bytes(values: &[Value]) -> usize {
     values
         .iter()
         .map(|v| {
-            std::mem::size_of::<Value>()
-                + match v {
-                    Value::Str(s) if s.len() < TRACKED_BYTES => s.len(),
-                    Value::Array(a) if array_bytes(a) < TRACKED_BYTES => array_bytes(a),
-                    _ => 0,
-                }
+            let payload = payload_bytes(v);
+            std::mem::size_of::<Value>() + if payload < TRACKED_BYTES { payload } else { 0 }
         })
         .sum()
 }
 
-fn array_bytes(a: &Array) -> usize {
-    slots_bytes(&a.items)
+/// Bytes a value holds beyond its slot: a string's text, an array's slots and small strings.
+fn payload_bytes(v: &Value) -> usize {
+    match v {
+        Value::Str(s) => s.len(),
+        Value::Array(a) => slots_bytes(&a.items),
+        Value::Num(_) | Value::Bool(_) => 0,
+    }
 }
 
 fn geometry_bytes(g: &Geometry) -> usize {
