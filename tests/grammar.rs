@@ -1671,3 +1671,50 @@ fn convexify_splits_a_concave_lot_into_convex_faces() {
     // A convex lot stays one face.
     assert_eq!(derive("Lot --> convexify() comp(f) { all : Part }").faces.len(), 1);
 }
+
+fn with_style(src: &str, options: thumbgal::grammar::LoadOptions) -> Result<Model, String> {
+    let r = RuleSet::parse_with(src, "styles.cga", Path::new("."), &options).map_err(|e| e.to_string())?;
+    r.derive(&r.default_values(), StartShape::RectS, 0, &Limits::default()).map_err(|e| e.to_string())
+}
+
+/// Esri's `style` example: each style redefines the colour attribute and the start rule; a
+/// style extending another inherits what it does not redefine.
+#[test]
+fn a_style_replaces_the_attributes_and_rules_of_the_default_style() {
+    let src = "attr colour = \"#00ff00\"\nattr height = 4\nLot --> extrude(height) color(colour) Mass\n\
+               style Blue_Bunny\nattr colour = \"#0000ff\"\nLot --> extrude(height * 2) color(colour) Bunny\n\
+               style Tall extends Blue_Bunny\nattr height = 10\n";
+    let pick = |style: Option<&str>, rule: Option<&str>| {
+        let options = thumbgal::grammar::LoadOptions {
+            style: style.map(Into::into),
+            start_rule: rule.map(Into::into),
+            ..Default::default()
+        };
+        with_style(src, options)
+    };
+    let default = pick(None, None).unwrap();
+    assert_eq!(faces_of(&default, "Mass")[0].color, [0.0, 1.0, 0.0]);
+    assert_close!(default.aabb().max.y, 4.0);
+    let bunny = pick(Some("Blue_Bunny"), None).unwrap();
+    assert!(faces_of(&bunny, "Mass").is_empty());
+    assert_eq!(faces_of(&bunny, "Bunny")[0].color, [0.0, 0.0, 1.0]);
+    assert_close!(bunny.aabb().max.y, 8.0);
+    // PRT's `STYLE$Rule` start rule picks the style too; `Tall` keeps Blue_Bunny's rule and colour.
+    let tall = pick(None, Some("Tall$Lot")).unwrap();
+    assert_eq!(faces_of(&tall, "Bunny")[0].color, [0.0, 0.0, 1.0]);
+    assert_close!(tall.aabb().max.y, 20.0);
+    assert_eq!(pick(Some("Default"), Some("Default$Lot")).unwrap().faces.len(), default.faces.len());
+    let unknown = pick(Some("Red_Bull"), None).unwrap_err();
+    assert!(unknown.contains("no style `Red_Bull`") && unknown.contains("Default, Blue_Bunny, Tall"), "{unknown}");
+    let clash = pick(Some("Tall"), Some("Blue_Bunny$Lot")).unwrap_err();
+    assert!(clash.contains("disagree"), "{clash}");
+}
+
+#[test]
+fn a_style_must_extend_a_style_defined_before_it() {
+    let err = with_style("Lot --> X\nstyle A extends B\nstyle B\n", Default::default()).unwrap_err();
+    assert!(err.contains("style `A` extends `B`, which is not defined before it"), "{err}");
+    assert!(err.contains("styles.cga:2:17"), "{err}");
+    let twice = with_style("Lot --> X\nstyle A\nstyle A\n", Default::default()).unwrap_err();
+    assert!(twice.contains("style `A` is defined twice"), "{twice}");
+}

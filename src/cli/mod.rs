@@ -265,12 +265,16 @@ pub struct RuleFileArgs {
     /// `@StartRule` (or `start`) rule, else the first.
     #[arg(long, value_name = "NAME")]
     pub start_rule: Option<String>,
+    /// The style (`style NAME` in the rule file) whose attributes and rules replace the Default
+    /// style's; also given by a start rule `STYLE$NAME`.
+    #[arg(long, value_name = "NAME")]
+    pub style: Option<String>,
 }
 
 impl RuleFileArgs {
     /// Whether any flag is set (they apply to rule files only).
     pub fn is_set(&self) -> bool {
-        self.workspace.is_some() || self.start_rule.is_some()
+        self.workspace.is_some() || self.start_rule.is_some() || self.style.is_some()
     }
 
     /// Loads a rule file with these flags and `start` (`--start NAME|FILE`, which then is every
@@ -279,6 +283,7 @@ impl RuleFileArgs {
         let mut options = LoadOptions {
             workspace: self.workspace.clone(),
             start_rule: self.start_rule.clone(),
+            style: self.style.clone(),
             ..LoadOptions::default()
         };
         if let Some(start) = start {

@@ -1034,4 +1034,6 @@ pub struct File {
     pub notes: Vec<Diag>,
     /// Unit 0 is the rule file, the others the files it imports (see `imports.rs`).
     pub units: Vec<Unit>,
+    /// The rule file's styles other than Default (`style Name`), in declaration order.
+    pub styles: Vec<String>,
 }

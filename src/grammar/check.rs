@@ -119,7 +119,7 @@ pub fn check(file: &mut File, diags: &mut Vec<Diag>, start: StartChoice) -> Opti
     let chosen = match choice.rule {
         None => file.start_rule,
         Some(name) => {
-            // PRT names a start rule `STYLE$Rule`; only the Default style derives here.
+            // PRT names a start rule `STYLE$Rule`; the style was applied when the file was parsed.
             let name = name.rsplit('$').next().unwrap_or(name);
             let found = file.rules.iter().position(|r| r.unit == 0 && r.name == name);
             if found.is_none() {

@@ -31,7 +31,12 @@ pub fn resolve(
     sources: &mut Sources,
     diags: &mut Vec<Diag>,
 ) -> File {
-    let out = File { start_shapes: main.start_shapes.clone(), start_rule: main.start_rule, ..File::default() };
+    let out = File {
+        start_shapes: main.start_shapes.clone(),
+        start_rule: main.start_rule,
+        styles: main.styles.clone(),
+        ..File::default()
+    };
     let stack = vec![path.canonicalize().unwrap_or_else(|_| path.to_owned())];
     let mut m = Merger { out, alias: Vec::new(), sources, diags, stack, files: 0, workspace };
     m.unit(main, dir);
@@ -166,7 +171,7 @@ impl Merger<'_> {
         for t in &mut tokens {
             t.span = t.span.start + base..t.span.end + base;
         }
-        let file = parser::parse(&tokens, &mut file_diags);
+        let file = parser::parse(&tokens, &mut file_diags, None);
         if !file_diags.is_empty() {
             self.diags.extend(file_diags);
             return;

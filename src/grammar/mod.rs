@@ -401,6 +401,23 @@ pub struct LoadOptions {
     pub start_shape: Option<StartShape>,
     /// The start rule (`--start-rule NAME`, or PRT's `STYLE$NAME`), instead of the `@StartRule`.
     pub start_rule: Option<String>,
+    /// The style (`--style NAME`, or the `STYLE$` of the start rule): its attributes and rules
+    /// replace the Default style's of the same names.
+    pub style: Option<String>,
+}
+
+impl LoadOptions {
+    /// The style asked for: `style`, or the prefix of a PRT start rule `STYLE$Rule`; both given,
+    /// they must agree.
+    fn chosen_style(&self) -> Result<Option<&str>, GrammarError> {
+        let from_rule = self.start_rule.as_deref().and_then(|r| r.split_once('$')).map(|(s, _)| s);
+        match (self.style.as_deref(), from_rule) {
+            (Some(a), Some(b)) if a != b => Err(GrammarError::Param(format!(
+                "--style {a} and the start rule's style `{b}$` disagree"
+            ))),
+            (a, b) => Ok(a.or(b)),
+        }
+    }
 }
 
 /// Loaded assets (normalized geometry and natural size) by canonical path; failures are kept as
@@ -486,7 +503,17 @@ impl RuleSet {
         let mut diags = Vec::new();
         let mut sources = diag::Sources::new(file_name, source);
         let tokens = lexer::lex(source, &mut diags);
-        let mut file = parser::parse(&tokens, &mut diags);
+        let style = options.chosen_style()?;
+        let mut file = parser::parse(&tokens, &mut diags, style);
+        if let Some(name) = style.filter(|s| *s != "Default" && diags.is_empty()) {
+            if !file.styles.iter().any(|s| s == name) {
+                let known = std::iter::once("Default").chain(file.styles.iter().map(String::as_str));
+                return Err(GrammarError::Param(format!(
+                    "{file_name} has no style `{name}` (its styles: {})",
+                    known.collect::<Vec<_>>().join(", ")
+                )));
+            }
+        }
         if diags.is_empty() {
             let path = dir.join(Path::new(file_name).file_name().unwrap_or_default());
             file = imports::resolve(file, &path, dir, &workspace, &mut sources, &mut diags);

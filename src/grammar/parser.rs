@@ -17,7 +17,9 @@ const MAX_NESTING: usize = 500;
 
 type PResult<T> = Result<T, Diag>;
 
-pub fn parse(tokens: &[Token], diags: &mut Vec<Diag>) -> File {
+/// Parses a rule file; with `style`, the declarations, functions and rules of that style (and of
+/// the styles it extends) replace the Default style's of the same name (see [`Parser::apply_style`]).
+pub fn parse(tokens: &[Token], diags: &mut Vec<Diag>, style: Option<&str>) -> File {
     let mut p = Parser {
         toks: tokens,
         pos: 0,
@@ -26,7 +28,8 @@ pub fn parse(tokens: &[Token], diags: &mut Vec<Diag>) -> File {
         pending_range: None,
         pending_start: None,
         pending_ui: UiInfo::default(),
-        style: None,
+        styles: Vec::new(),
+        section: None,
         group: None,
         import_rules: Vec::new(),
     };
@@ -46,7 +49,21 @@ pub fn parse(tokens: &[Token], diags: &mut Vec<Diag>) -> File {
         diags
             .push(Diag::new("`@StartRule` is not followed by a rule", span).expected("a rule `NAME --> ...` after it"));
     }
+    p.file.styles = p.styles.iter().map(|s| s.name.clone()).collect();
+    if let Some(chosen) = style.and_then(|name| p.styles.iter().position(|s| s.name == name)) {
+        p.apply_style(chosen);
+    }
     p.file
+}
+
+/// What a `style Name [extends Base]` section defines: everything from it to the next `style`.
+struct StyleSection {
+    name: String,
+    /// The style it extends; `None` for Default.
+    base: Option<usize>,
+    decls: Vec<AttrDecl>,
+    funcs: Vec<FuncDecl>,
+    rules: Vec<Rule>,
 }
 
 struct Parser<'a> {
@@ -58,8 +75,10 @@ struct Parser<'a> {
     pending_range: Option<(RangeSpec, Span)>,
     pending_start: Option<Span>,
     pending_ui: UiInfo,
-    /// Set after `style Name`: what follows belongs to that style and is parsed, then dropped.
-    style: Option<String>,
+    /// The file's styles other than Default, in declaration order.
+    styles: Vec<StyleSection>,
+    /// Set after `style Name`: the index in `styles` of the section the items that follow join.
+    section: Option<usize>,
     /// The last `@Group`: the group of the attributes that follow.
     group: Option<String>,
     /// Rules redefined inside imports' parentheses; they follow the file's own rules, so the
@@ -265,18 +284,7 @@ impl<'a> Parser<'a> {
             return self.import();
         }
         if self.at_ident("style") {
-            let kw = self.bump().span;
-            let (name, span) = self.ident("a style name")?;
-            if self.at_ident("extends") {
-                self.bump();
-                self.ident("the name of the style it extends")?;
-            }
-            self.note(
-                format!("style `{name}` is parsed and skipped: models derive with the Default style"),
-                kw.start..span.end,
-            );
-            self.style = Some(name);
-            return Ok(());
+            return self.style_header();
         }
         if self.at_ident("attr") || self.at_ident("const") {
             return self.decl();
@@ -292,6 +300,76 @@ impl<'a> Parser<'a> {
             "expected an attribute, constant, function, annotation, import or rule",
             "`attr`, `const`, `name = ...`, `@...`, `import` or `Name -->`",
         ))
+    }
+
+    /// `style Name` or `style Name extends Base`: the items that follow belong to style `Name`.
+    /// CityEngine requires the base to be Default or a style declared before.
+    fn style_header(&mut self) -> PResult<()> {
+        self.bump();
+        let (name, span) = self.ident("a style name")?;
+        if name == "Default" || self.styles.iter().any(|s| s.name == name) {
+            return Err(Diag::new(format!("style `{name}` is defined twice"), span).expected("a new style name"));
+        }
+        let base = if self.at_ident("extends") {
+            self.bump();
+            let (base, base_span) = self.ident("the name of the style it extends")?;
+            match self.styles.iter().position(|s| s.name == base) {
+                Some(i) => Some(i),
+                None if base == "Default" => None,
+                None => {
+                    return Err(Diag::new(format!("style `{name}` extends `{base}`, which is not defined before it"), base_span)
+                        .expected("`Default` or a style defined earlier in the file"))
+                }
+            }
+        } else {
+            None
+        };
+        self.section = Some(self.styles.len());
+        self.styles.push(StyleSection { name, base, decls: Vec::new(), funcs: Vec::new(), rules: Vec::new() });
+        Ok(())
+    }
+
+    /// Applies style `chosen`: from the Default style outwards along its `extends` chain, each
+    /// style's attribute or constant replaces the one of the same name, its function or rule the
+    /// one of the same name and parameter count (in place, so the start rule and declaration
+    /// order stay); what the base does not define is added. A redefined attribute keeps the
+    /// base's `@Range` and inspector annotations when it has none of its own.
+    fn apply_style(&mut self, chosen: usize) {
+        let mut chain = vec![chosen];
+        let mut next = self.styles[chosen].base;
+        while let Some(base) = next {
+            chain.push(base);
+            next = self.styles[base].base;
+        }
+        for i in chain.into_iter().rev() {
+            let section = &mut self.styles[i];
+            for mut decl in std::mem::take(&mut section.decls) {
+                match self.file.decls.iter_mut().find(|d| d.name == decl.name) {
+                    Some(old) => {
+                        if decl.range.is_none() {
+                            decl.range = old.range.take();
+                        }
+                        if decl.ui == UiInfo::default() {
+                            decl.ui = std::mem::take(&mut old.ui);
+                        }
+                        *old = decl;
+                    }
+                    None => self.file.decls.push(decl),
+                }
+            }
+            for func in std::mem::take(&mut section.funcs) {
+                match self.file.funcs.iter_mut().find(|f| f.name == func.name && f.params.len() == func.params.len()) {
+                    Some(old) => *old = func,
+                    None => self.file.funcs.push(func),
+                }
+            }
+            for rule in std::mem::take(&mut section.rules) {
+                match self.file.rules.iter_mut().find(|r| r.name == rule.name && r.params.len() == rule.params.len()) {
+                    Some(old) => *old = rule,
+                    None => self.file.rules.push(rule),
+                }
+            }
+        }
     }
 
     fn import(&mut self) -> PResult<()> {
@@ -336,7 +414,9 @@ impl<'a> Parser<'a> {
             attrs = Some(list);
         }
         self.pending_ui = UiInfo::default();
-        if self.style.is_none() {
+        if self.section.is_some() {
+            self.note("an `import` inside a style section is skipped: imports belong to the Default style".into(), kw.start..end);
+        } else {
             self.file.imports.push(Import { prefix, path, attrs, span: kw.start..end });
         }
         Ok(())
@@ -355,7 +435,7 @@ impl<'a> Parser<'a> {
             Some(p) => format!("{p}.{name}"),
             None => name,
         };
-        if self.style.is_none() {
+        if self.section.is_none() {
             self.import_rules.push(Rule { name, params, locals, body, span, unit: 0 });
         }
         Ok(())
@@ -529,14 +609,19 @@ impl<'a> Parser<'a> {
             // As in CityEngine's inspector, a `@Group` holds for the attributes after it.
             ui.group = self.group.clone();
         }
-        if self.style.is_none() {
-            if let ExprKind::Unsupported(_) = value.kind {
-                // Evaluated only where read, as a function: a file that never reads it derives.
-                let span = name_span.start..value.span.end;
-                self.file.funcs.push(FuncDecl { name, params: Vec::new(), body: value, span, unit: 0 });
-            } else {
-                self.file.decls.push(AttrDecl { name, value, range, is_const, ui, span: name_span, unit: 0 });
+        let (decls, funcs) = match self.section {
+            Some(i) => {
+                let section = &mut self.styles[i];
+                (&mut section.decls, &mut section.funcs)
             }
+            None => (&mut self.file.decls, &mut self.file.funcs),
+        };
+        if let ExprKind::Unsupported(_) = value.kind {
+            // Evaluated only where read, as a function: a file that never reads it derives.
+            let span = name_span.start..value.span.end;
+            funcs.push(FuncDecl { name, params: Vec::new(), body: value, span, unit: 0 });
+        } else {
+            decls.push(AttrDecl { name, value, range, is_const, ui, span: name_span, unit: 0 });
         }
         Ok(())
     }
@@ -587,8 +672,10 @@ impl<'a> Parser<'a> {
                 .expected("`attr NAME = VALUE` after it"));
         }
         self.pending_ui = UiInfo::default();
-        if self.style.is_none() {
-            self.file.funcs.push(FuncDecl { name, params, body, span, unit: 0 });
+        let func = FuncDecl { name, params, body, span, unit: 0 };
+        match self.section {
+            Some(i) => self.styles[i].funcs.push(func),
+            None => self.file.funcs.push(func),
         }
         Ok(())
     }
@@ -611,8 +698,10 @@ impl<'a> Parser<'a> {
                 .expected("`attr NAME = VALUE` after it"));
         }
         self.pending_ui = UiInfo::default();
-        if self.style.is_some() {
+        if let Some(i) = self.section {
+            // A style redefines rules in place; the Default style's start rule stays the start.
             self.pending_start = None;
+            self.styles[i].rules.push(Rule { name, params, locals, body, span, unit: 0 });
             return Ok(());
         }
         if let Some(s) = self.pending_start.take() {
