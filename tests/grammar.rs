@@ -1718,3 +1718,34 @@ fn a_style_must_extend_a_style_defined_before_it() {
     let twice = with_style("Lot --> X\nstyle A\nstyle A\n", Default::default()).unwrap_err();
     assert!(twice.contains("style `A` is defined twice"), "{twice}");
 }
+
+/// Esri's `getTreeKey` examples: the path of child indices from the initial shape, the same for
+/// the whole of a rule (its split parts included).
+#[test]
+fn tree_keys_are_the_paths_of_child_indices_cityengine_prints() {
+    let r = rules(
+        "Init --> print(getTreeKey() + \" - Init\") center(xz) extrude(10) comp(f) { front : Facade }\n\
+         Facade --> print(getTreeKey() + \" - Facade\") split(y) { '0.5 : Floor }*\n\
+         Floor --> print(getTreeKey() + \" - Floor\") split(x) { '0.1 : Wall | '0.3 : Window | '0.1 : Wall }*\n\
+         Wall --> print(getTreeKey() + \" - Wall\")\n\
+         Window --> print(getTreeKey() + \" - Window\")",
+    );
+    let (_, t) = r.derive_traced(&r.default_values(), StartShape::RectS, 0, &Limits::default()).unwrap();
+    let mut want = vec!["0; - Init".to_owned(), "0;0; - Facade".into(), "0;0;0; - Floor".into()];
+    for floor in 0..2 {
+        if floor == 1 {
+            want.push("0;0;1; - Floor".into());
+        }
+        for (i, kind) in ["Wall", "Window", "Wall", "Wall", "Window", "Wall"].iter().enumerate() {
+            want.push(format!("0;0;{floor};{i}; - {kind}"));
+        }
+    }
+    let mut got = t.prints.clone();
+    // CityEngine derives breadth-first, this engine depth-first: the keys, not the order, agree.
+    got.sort();
+    want.sort();
+    assert_eq!(got, want);
+    let r = rules("ShapeA --> print(getTreeKey) split(x) { 2 : ShapeB print(getTreeKey) | 3 : ShapeC print(getTreeKey) }");
+    let (_, t) = r.derive_traced(&r.default_values(), StartShape::RectS, 0, &Limits::default()).unwrap();
+    assert_eq!(t.prints, ["0;", "0;", "0;"]);
+}

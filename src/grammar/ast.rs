@@ -137,6 +137,8 @@ pub enum Builtin {
     ColorHex,
     Opacity,
     Seedian,
+    /// `getTreeKey`: the shape's path in the shape tree.
+    TreeKey,
 }
 
 impl Builtin {
@@ -181,6 +183,7 @@ impl Builtin {
             "material.color.rgb" => Builtin::ColorHex,
             "material.opacity" => Builtin::Opacity,
             "seedian" => Builtin::Seedian,
+            "getTreeKey" => Builtin::TreeKey,
             _ => return None,
         })
     }
@@ -308,6 +311,8 @@ pub enum Func {
     /// `convert(x|y|z, from, to, pos|orient, x, y, z)` or `convert(from, to, pos|orient, [x, y, z])`:
     /// a position or orientation in another coordinate system.
     Convert,
+    /// `getTreeKey()`, the call form of the built-in.
+    TreeKey,
 }
 
 impl Func {
@@ -395,6 +400,7 @@ impl Func {
             "readStringTable" => Func::ReadTable(false),
             "readFloatTable" => Func::ReadTable(true),
             "readTextFile" => Func::ReadTextFile,
+            "getTreeKey" => Func::TreeKey,
             _ => return super::library::Util::from_name(name).map(Func::Util),
         })
     }
@@ -417,7 +423,7 @@ impl Func {
             Func::ContextCount | Func::MinimumDistance => (2, 2),
             Func::AreaOf | Func::Occlusion => (0, 2),
             Func::IsRectangular => (0, 1),
-            Func::Volume => (0, 0),
+            Func::Volume | Func::TreeKey => (0, 0),
             Func::Util(u) => u.arity(),
             Func::HsvoToHex => (4, 4),
             Func::Convert => (4, 7),

@@ -171,6 +171,7 @@ pub fn start_vars<'a>(start: &'a (super::geom::Scope, Geometry), shape: StartSha
         seedian: 0.0,
         start_rule: "",
         instanced: false,
+        tree_key: Default::default(),
     }
 }
 

@@ -35,10 +35,13 @@ struct Shape<'r> {
     /// The geometry the last `i()` inserted: while `geom` is still it, the shape is an instance
     /// (`geometry.isInstanced`).
     instance: Option<Rc<Geometry>>,
+    /// The node of the shape tree this shape's rule runs as ([`Interp::tree`]); the shapes a rule
+    /// makes on its way (split parts, copies in `[ ]`) keep it, as CityEngine's key does.
+    key: u32,
 }
 
 impl<'r> Shape<'r> {
-    fn vars<'s>(&'s self, initial: &'s Initial<'_>) -> ShapeVars<'s> {
+    fn vars<'s>(&'s self, initial: &'s Initial<'_>, tree: &'s [(u32, u32)]) -> ShapeVars<'s> {
         ShapeVars {
             scope: &self.scope,
             geom: &self.geom,
@@ -53,6 +56,7 @@ impl<'r> Shape<'r> {
             seedian: initial.seed as f64,
             instanced: self.instance.as_ref().is_some_and(|g| Rc::ptr_eq(g, &self.geom)),
             start_rule: initial.start_rule,
+            tree_key: eval::TreeKey { nodes: tree, at: self.key },
         }
     }
 
@@ -105,6 +109,11 @@ struct Interp<'a> {
     /// strings to `color` for most of their terminals. Only texts that parse are kept: at most
     /// 9 bytes, below `budget::TRACKED_BYTES`, so holding them changes no budget.
     colors: Vec<(Arc<str>, [f32; 3])>,
+    /// The shape tree, one node per rule invocation: (parent node, index among its children).
+    /// Eight bytes per shape, bounded by `Limits::max_shapes`.
+    tree: Vec<(u32, u32)>,
+    /// Successors the running rule has created so far: the next one's index in the tree.
+    rule_children: u32,
 }
 
 /// Everything a body runs with: the rule (for errors and terminal names) and its arguments.
@@ -169,6 +178,7 @@ pub fn run(
         comp_sel: "",
         attrs: Rc::new(decls),
         instance: None,
+        key: 0,
     };
     let model = Model::new();
     let mut it = Interp {
@@ -182,6 +192,8 @@ pub fn run(
         trace,
         start: start_shape,
         colors: Vec::new(),
+        tree: vec![(u32::MAX, 0)],
+        rule_children: 0,
     };
     let start_rule = rs.start_rule;
     let span = rs.file.rules[start_rule].span.clone();
@@ -307,6 +319,7 @@ impl<'a> Interp<'a> {
                 }
                 let frame = Frame { rule: rule_index, params: &args, depth: task.depth };
                 let pending_from = self.stack.len();
+                self.rule_children = 0;
                 let seq = self.choose(&rule.body, &mut shape, &frame)?;
                 let parent = shape.scope;
                 let produced = self.seq(seq, &mut shape, &frame, &parent)?;
@@ -389,7 +402,7 @@ impl<'a> Interp<'a> {
     ) -> R<T> {
         let mut rng = shape.rng;
         let calls = std::cell::Cell::new(0);
-        let vars = shape.vars(&self.initial);
+        let vars = shape.vars(&self.initial, &self.tree);
         let env = Env {
             decls: eval::Decls::Ready(&shape.attrs),
             funcs: &self.rs.file.funcs,
@@ -464,7 +477,10 @@ impl<'a> Interp<'a> {
                 ItemKind::Successor { name, args, target } => {
                     produced = true;
                     self.count_shape(frame.rule, &item.span)?;
-                    let child = shape.child();
+                    let mut child = shape.child();
+                    child.key = self.tree.len() as u32;
+                    self.tree.push((shape.key, self.rule_children));
+                    self.rule_children += 1;
                     let target = match target {
                         Target::Rule(i) => {
                             let mut values = Vec::with_capacity(args.len());

@@ -59,6 +59,32 @@ pub struct ShapeVars<'a> {
     pub start_rule: &'a str,
     /// Whether the geometry is an inserted asset's, unchanged since (`geometry.isInstanced`).
     pub instanced: bool,
+    pub tree_key: TreeKey<'a>,
+}
+
+/// Where a shape sits in the shape tree (`getTreeKey`): node `at` of `nodes`, each node its
+/// parent's index and its own index among the parent's children. Node 0 is the initial shape;
+/// without nodes (attribute defaults) the key is the initial shape's.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct TreeKey<'a> {
+    pub nodes: &'a [(u32, u32)],
+    pub at: u32,
+}
+
+impl TreeKey<'_> {
+    /// CityEngine's form: the child indices from the root down, each followed by `;` (`0;2;1;`).
+    pub fn text(&self) -> String {
+        let mut path = Vec::new();
+        let mut at = self.at as usize;
+        while let Some(&(parent, index)) = self.nodes.get(at) {
+            path.push(index);
+            at = parent as usize;
+        }
+        if path.is_empty() {
+            path.push(0);
+        }
+        path.iter().rev().map(|i| format!("{i};")).collect()
+    }
 }
 
 pub struct Env<'a> {
@@ -646,6 +672,7 @@ fn builtin(b: Builtin, s: &ShapeVars) -> Value {
         }
         Builtin::Opacity => 1.0,
         Builtin::Seedian => s.seedian,
+        Builtin::TreeKey => return Value::Str(Arc::from(s.tree_key.text())),
     })
 }
 
@@ -913,6 +940,7 @@ fn call_builtin(func: Func, args: &[Expr], e: &Expr, env: &Env, rng: &mut Rng) -
         Func::BoundaryLength => return Ok(Value::Num(ops::boundary_length(&env.shape.geom.world(env.shape.scope)))),
         Func::AreaOf => return Ok(Value::Num(area(env.shape, word(0)))),
         Func::Volume => return Ok(Value::Num(volume(env.shape))),
+        Func::TreeKey => return Ok(Value::Str(Arc::from(env.shape.tree_key.text()))),
         Func::Angle => {
             return match word(0) {
                 Some("maxSlope") => Ok(Value::Num(max_slope(env.shape))),
