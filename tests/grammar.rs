@@ -1749,3 +1749,29 @@ fn tree_keys_are_the_paths_of_child_indices_cityengine_prints() {
     let (_, t) = r.derive_traced(&r.default_values(), StartShape::RectS, 0, &Limits::default()).unwrap();
     assert_eq!(t.prints, ["0;", "0;", "0;"]);
 }
+
+/// What CityEngine's compiler accepts in older or looser files: a numeric `@Range` on a string
+/// (an inspector hint), `NIL.`, an attribute with a parameter (CGA before 1.13), CityEngine
+/// 2012's `builtin:cube.obj`, a shape attribute read with parentheses, and a constant that
+/// fails with the default attributes but not with those a derivation is given.
+#[test]
+fn looser_forms_cityengine_compiles_derive() {
+    let r = rules(
+        "@Range(0, 10)\nattr colour = \"#ff0000\"\nattr POP(idx) = idx * 2\n\
+         Lot --> extrude(POP(2)) color(colour) Mass [ case geometry.isConcave() : X else : NIL. ]\n\
+         [ t(20, 0, 0) i(\"builtin:cube.obj\") Cube ]",
+    );
+    assert!(r.params().iter().all(|p| p.name != "colour"), "a string under a numeric range is not sampled");
+    assert!(r.warnings().iter().any(|w| w.contains("numeric `@Range` on `colour`")), "{:?}", r.warnings());
+    assert!(r.notes().iter().any(|n| n.contains("attribute `POP` takes parameters")), "{:?}", r.notes());
+    let m = r.derive(&r.default_values(), StartShape::RectS, 0, &Limits::default()).unwrap();
+    assert_close!(faces_of(&m, "Mass").iter().map(|f| f.area as f64).sum::<f64>(), 2.0 * 100.0 + 4.0 * 40.0);
+    assert_eq!(faces_of(&m, "Cube").len(), 6);
+    let src = "attr a = 0\nconst c = 10 / a\nLot --> extrude(c) X";
+    let r = rules(src);
+    let mut values = r.default_values();
+    values.insert("a".into(), thumbgal::grammar::Value::Num(2.0));
+    let m = r.derive(&values, StartShape::RectS, 0, &Limits::default()).unwrap();
+    assert_close!(m.aabb().max.y, 5.0);
+    assert_at(&derive_err(src), src, "a\n", "division by zero");
+}

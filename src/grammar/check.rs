@@ -46,7 +46,7 @@ pub fn check(file: &mut File, diags: &mut Vec<Diag>, start: StartChoice) -> Opti
         resolve_expr(&mut f.body, &Scope { params: &params, names: &units[f.unit] }, diags);
     }
 
-    let order = dependency_order(file);
+    let (order, reads_attrs) = dependency_order(file);
 
     let mut start_shapes = Vec::new();
     for (name, span) in &file.start_shapes {
@@ -79,8 +79,13 @@ pub fn check(file: &mut File, diags: &mut Vec<Diag>, start: StartChoice) -> Opti
     let lazy = eval::LazyDecls::new(&file.decls, &file.funcs, &vars, &budget, files, values, |_| false);
     for &i in &order {
         if decls_ok[i] {
+            // A constant that reads attributes is evaluated again for every derivation, with the
+            // values it is given (`const c = 10 / a` with `a = 0` by default but set to 2): its
+            // error counts there. Any other declaration fails the same way every time: here.
             if let Err(e) = lazy.force(i, &mut rng) {
-                diags.push(e);
+                if !(file.decls[i].is_const && reads_attrs[i]) {
+                    diags.push(e);
+                }
             }
         }
     }
@@ -95,12 +100,10 @@ pub fn check(file: &mut File, diags: &mut Vec<Diag>, start: StartChoice) -> Opti
                 file.notes.push(Diag::new(message, span.clone()));
                 continue;
             }
-            match range_spec(&d.name, range, &defaults[i], span) {
-                Ok((kind, warning)) => {
-                    warnings.extend(warning);
-                    params.push(ParamSpec { name: d.name.clone(), kind, default: defaults[i].clone() })
-                }
-                Err(e) => diags.push(e),
+            let (kind, warning) = range_spec(&d.name, range, &defaults[i], span);
+            warnings.extend(warning);
+            if let Some(kind) = kind {
+                params.push(ParamSpec { name: d.name.clone(), kind, default: defaults[i].clone() });
             }
         }
     }
@@ -176,8 +179,9 @@ pub fn start_vars<'a>(start: &'a (super::geom::Scope, Geometry), shape: StartSha
 }
 
 /// Declarations ordered so that each follows the declarations it reads (directly or through
-/// functions), except where they read each other in a cycle.
-fn dependency_order(file: &File) -> Vec<usize> {
+/// functions), except where they read each other in a cycle; and for each, whether it reads an
+/// attribute (directly, through functions or through other constants).
+fn dependency_order(file: &File) -> (Vec<usize>, Vec<bool>) {
     fn collect(e: &Expr, file: &File, out: &mut Vec<usize>, seen_funcs: &mut Vec<bool>) {
         match &e.kind {
             ExprKind::Lit(_) | ExprKind::Unsupported(_) => {}
@@ -258,7 +262,16 @@ fn dependency_order(file: &File) -> Vec<usize> {
             }
         }
     }
-    order
+    // Dependencies come first in `order`, so one pass settles every declaration outside a cycle;
+    // a second settles short cycles. A constant of a longer cycle may stay unmarked: its error
+    // is then reported when the file loads, which is still a located error.
+    let mut reads_attrs = vec![false; file.decls.len()];
+    for _ in 0..2 {
+        for &i in &order {
+            reads_attrs[i] = deps[i].iter().any(|&d| !file.decls[d].is_const || reads_attrs[d]);
+        }
+    }
+    (order, reads_attrs)
 }
 
 fn is_int(x: f64) -> bool {
@@ -266,15 +279,17 @@ fn is_int(x: f64) -> bool {
 }
 
 /// The sampled kind of an attribute's `@Range`, and a warning when its default lies outside.
-fn range_spec(name: &str, range: &RangeSpec, default: &Value, span: &Span) -> Result<(ParamKind, Option<Diag>), Diag> {
+/// A numeric range on an attribute that is no number is CityEngine's inspector hint only (its
+/// compiler accepts it): the attribute keeps its default and is not sampled, with a warning.
+fn range_spec(name: &str, range: &RangeSpec, default: &Value, span: &Span) -> (Option<ParamKind>, Option<Diag>) {
     match range {
         RangeSpec::Numeric(min, max) => {
             let Value::Num(d) = default else {
-                return Err(Diag::new(
-                    format!("numeric `@Range` on `{name}`, whose default is a {}", default.type_name()),
-                    span.clone(),
-                )
-                .expected("a numeric default"));
+                let message = format!(
+                    "numeric `@Range` on `{name}`, whose default is a {}: it keeps its default and is not sampled",
+                    default.type_name()
+                );
+                return (None, Some(Diag::new(message, span.clone())));
             };
             // As in CityEngine, the range is the inspector's hint: a default outside it stays the
             // default model's value (with a warning), and samples are drawn from the range.
@@ -285,7 +300,7 @@ fn range_spec(name: &str, range: &RangeSpec, default: &Value, span: &Span) -> Re
                 )
             });
             let kind = ParamKind::Numeric { min: *min, max: *max, integer: is_int(*min) && is_int(*max) && is_int(*d) };
-            Ok((kind, warning))
+            (Some(kind), warning)
         }
         RangeSpec::Values(lits) => {
             let mut values: Vec<Value> = lits.iter().map(eval::lit_value).collect();
@@ -296,7 +311,7 @@ fn range_spec(name: &str, range: &RangeSpec, default: &Value, span: &Span) -> Re
                     span.clone(),
                 )
             });
-            Ok((ParamKind::Enum { values }, warning))
+            (Some(ParamKind::Enum { values }), warning)
         }
     }
 }
@@ -417,6 +432,11 @@ fn resolve_expr(e: &mut Expr, scope: &Scope, diags: &mut Vec<Diag>) -> bool {
                 }
                 *callee = Callee::User(f);
                 return ok;
+            }
+            if let (None, true, Some(b)) = (Func::from_name(name), args.is_empty(), Builtin::from_name(name)) {
+                // `geometry.isConcave()`: CGA's shape attributes read the same with parentheses.
+                e.kind = ExprKind::Name(std::mem::take(name), Var::Builtin(b));
+                return true;
             }
             let Some(f) = Func::from_name(name) else {
                 let message = match scope.names.funcs.get(name.as_str()) {

@@ -593,8 +593,13 @@ impl<'a> Parser<'a> {
         let kw = self.bump();
         let is_const = matches!(&kw.tok, Tok::Ident(s) if s == "const");
         let (name, name_span) = self.ident("a name")?;
-        if is_const && self.at(&Tok::LParen) {
+        if self.at(&Tok::LParen) {
             // `const f(x) = ...`: a function whose results CityEngine caches; the value is the same.
+            // `attr f(x) = ...`: an attribute with a parameter, which CGA compilers before 1.13
+            // accepted (later ones reject it); evaluated as the function it reads as.
+            if !is_const {
+                self.note(format!("attribute `{name}` takes parameters (CGA before 2019): evaluated as a function, not sampled"), name_span.clone());
+            }
             return self.func(name, name_span);
         }
         let locals = self.locals()?;
@@ -815,7 +820,11 @@ impl<'a> Parser<'a> {
                     match name.as_str() {
                         "case" | "else" => break,
                         "NIL" => {
-                            let span = self.bump().span;
+                            let mut span = self.bump().span;
+                            // `NIL.`, as a leaf is written: CityEngine's compiler takes it as NIL.
+                            if self.at(&Tok::Dot) {
+                                span.end = self.bump().span.end;
+                            }
                             items.push(Item { kind: ItemKind::Nil, span });
                         }
                         _ => items.push(self.call_item()?),
@@ -1298,8 +1307,9 @@ impl<'a> Parser<'a> {
                 if word_arg(&args[0]).as_deref() == Some("zUp") {
                     self.note("`alignScopeToGeometry(zUp, ...)` aligns like `yUp`".to_owned(), call_span.clone());
                 }
+                // `auto` is the deprecated two-argument form (CGA before 2012), read as `any`.
                 let face = match word_arg(&args[1]).as_deref() {
-                    Some("any" | "largest" | "world.lowest") => None,
+                    Some("any" | "largest" | "world.lowest" | "auto") => None,
                     _ => Some(abs(&args[1], "face")?),
                 };
                 let edge = match args.get(2).map(word_arg) {

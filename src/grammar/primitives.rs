@@ -10,9 +10,13 @@ const SEGMENTS: usize = 16;
 const RINGS: usize = 8;
 
 /// A built-in asset by name: `cube`, `cylinder`, `cone`, `sphere`, or CityEngine's spelling
-/// `builtin:cube` (`builtin:cube:notex`: the texture variant is the same geometry here).
+/// `builtin:cube` (`builtin:cube:notex`: the texture variant is the same geometry here;
+/// `builtin:cube.obj`, CityEngine 2012's spelling, the same asset).
 pub fn get(name: &str) -> Option<&'static Geometry> {
-    let name = name.strip_prefix("builtin:").map_or(name, |n| n.split(':').next().unwrap_or(n));
+    let name = name.strip_prefix("builtin:").map_or(name, |n| {
+        let n = n.split(':').next().unwrap_or(n);
+        n.strip_suffix(".obj").unwrap_or(n)
+    });
     static CUBE: OnceLock<Geometry> = OnceLock::new();
     static CYLINDER: OnceLock<Geometry> = OnceLock::new();
     static SPHERE: OnceLock<Geometry> = OnceLock::new();
