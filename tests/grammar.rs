@@ -1775,3 +1775,14 @@ fn looser_forms_cityengine_compiles_derive() {
     assert_close!(m.aabb().max.y, 5.0);
     assert_at(&derive_err(src), src, "a\n", "division by zero");
 }
+
+/// Esri's complete street rule splits with a gap of -2 where there is no stop bar: CityEngine
+/// reads a negative size as an empty part, with a warning here.
+#[test]
+fn a_negative_split_size_is_an_empty_part_with_a_located_warning() {
+    let r = rules("attr gap = -2\nLot --> split(x) { gap : Gap | ~1 : Rest }");
+    let m = r.derive(&r.default_values(), StartShape::RectS, 0, &Limits::default()).unwrap();
+    assert_close!(area_of(&m, "Rest"), 100.0);
+    assert_eq!(area_of(&m, "Gap"), 0.0);
+    assert_eq!(r.warnings(), ["test.cga:2:20: warning: split size -2 is negative: read as 0"]);
+}

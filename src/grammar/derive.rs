@@ -114,6 +114,8 @@ struct Interp<'a> {
     tree: Vec<(u32, u32)>,
     /// Successors the running rule has created so far: the next one's index in the tree.
     rule_children: u32,
+    /// Where a negative split size was warned about (source offsets; a rule file has few).
+    negative_sizes: Vec<usize>,
 }
 
 /// Everything a body runs with: the rule (for errors and terminal names) and its arguments.
@@ -194,6 +196,7 @@ pub fn run(
         colors: Vec::new(),
         tree: vec![(u32::MAX, 0)],
         rule_children: 0,
+        negative_sizes: Vec::new(),
     };
     let start_rule = rs.start_rule;
     let span = rs.file.rules[start_rule].span.clone();
@@ -1171,12 +1174,16 @@ impl<'a> Interp<'a> {
         Ok(())
     }
 
-    fn size(&self, a: &Arg, shape: &mut Shape<'a>, frame: &Frame) -> R<SizeSpec> {
+    fn size(&mut self, a: &Arg, shape: &mut Shape<'a>, frame: &Frame) -> R<SizeSpec> {
         let value = self.number(&a.expr, shape, frame)?;
         if value < 0.0 {
-            return Err(
-                self.err(frame.rule, Diag::new(format!("split sizes must be >= 0, got {value}"), a.expr.span.clone()))
-            );
+            // Esri's own rules (the complete street's "no stop bar" gap of -2) rely on CityEngine
+            // taking a negative size as an empty part; warned once per place and derivation.
+            if !self.negative_sizes.contains(&a.expr.span.start) {
+                self.negative_sizes.push(a.expr.span.start);
+                self.rs.warn_at(&a.expr.span, format!("split size {value} is negative: read as 0"));
+            }
+            return Ok(SizeSpec { kind: a.kind, value: 0.0 });
         }
         Ok(SizeSpec { kind: a.kind, value })
     }

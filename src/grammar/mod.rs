@@ -592,6 +592,19 @@ impl RuleSet {
         self.warnings.lock().unwrap_or_else(|p| p.into_inner()).insert(line);
     }
 
+    /// A warning at a place in the rule files (`file:line:column: warning: ...`).
+    fn warn_at(&self, span: &ast::Span, message: String) {
+        let loc = diag::locate(&self.sources, &diag::Diag::new(message, span.clone()));
+        let line = format!(
+            "{}:{}:{}: warning: {}",
+            diag::printable(&loc.file),
+            loc.line,
+            loc.column,
+            diag::printable(&loc.message)
+        );
+        self.warnings.lock().unwrap_or_else(|p| p.into_inner()).insert(line);
+    }
+
     /// The inspector annotations (`@Hidden`, `@Group`, `@Order`, `@Description`) of every attribute.
     pub fn attr_ui(&self) -> Vec<AttrUi> {
         self.file

@@ -673,8 +673,8 @@ impl<'a> Parser<'a> {
         self.expect(&Tok::Assign, &format!("after function `{name}`"))?;
         let body = with_locals(locals, self.expr()?);
         if let Some((_, s)) = self.pending_range.take() {
-            return Err(Diag::new("`@Range` is followed by a function, not an attribute", s)
-                .expected("`attr NAME = VALUE` after it"));
+            // Esri's complete street lanes annotate functions so: CityEngine's compiler ignores it.
+            self.note(format!("`@Range` before function `{name}` is ignored: only attributes are sampled"), s);
         }
         self.pending_ui = UiInfo::default();
         let func = FuncDecl { name, params, body, span, unit: 0 };
