@@ -619,19 +619,28 @@ fn wrong_argument_counts() {
     assert_at(&parse_err(src), src, "min(3)", "wrong argument count");
 }
 
+/// CityEngine's default inf/nan handling ("replace with zero"): a division by zero, an overflow
+/// or `sqrt(-1)` is NaN, which passes through arithmetic, and an operation that needs a number
+/// reads it as 0, with a warning at the expression that carries it.
 #[test]
-fn division_by_zero_and_nan_point_at_the_expression() {
-    let src = "attr z = 0\nLot --> extrude(10 / z) M";
-    assert_at(&derive_err(src), src, "z)", "division by zero");
-    let src = "Lot --> M(0)\nM(d) --> extrude(4 % d) X";
-    assert_at(&derive_err(src), src, "d) X", "division by zero");
-    // sqrt(-1) is CGA's NaN, a value; an operation that needs a number says so there.
-    let src = "Lot --> extrude(sqrt(0 - 1)) M";
-    assert_at(&derive_err(src), src, "sqrt", "not a number (NaN)");
-    let src = "Lot --> extrude(exp(1000)) M";
-    assert_at(&derive_err(src), src, "exp", "not a finite number");
-    let src = "attr a = 1 / 0\nLot --> X";
-    assert_at(&parse_err(src), src, "0\n", "division by zero");
+fn division_by_zero_and_nan_read_as_zero_with_a_warning_at_the_expression() {
+    let height = |src: &str| {
+        let r = rules(src);
+        let m = r.derive(&r.default_values(), StartShape::RectS, 0, &Limits::default()).unwrap();
+        (m.aabb().max.y as f64, r.warnings())
+    };
+    let (h, warnings) = height("attr z = 0\nLot --> extrude(10 / z + 1) M");
+    assert_eq!(h, 0.0);
+    assert_eq!(warnings.len(), 1, "{warnings:?}");
+    assert!(warnings[0].starts_with("test.cga:2:17: warning: this is not a number (NaN"), "{warnings:?}");
+    for src in ["Lot --> M(0)\nM(d) --> extrude(4 % d) X", "Lot --> extrude(sqrt(0 - 1)) M", "Lot --> extrude(exp(1000)) M"] {
+        assert_eq!(height(src).0, 0.0, "{src}");
+    }
+    let r = rules("attr a = 1 / 0\nattr nan = isnan(a)\nattr inf = isinf(a)\nLot --> X");
+    assert_eq!([&r.default_values()["nan"], &r.default_values()["inf"]].map(|v| v.to_string()), ["true", "false"]);
+    // A shape of 100,000 parts that each read the NaN locates the warning once.
+    let (_, warnings) = height("attr z = 0\nLot --> split(x) { 0.0001 : P }*\nP --> extrude(1 / z) X");
+    assert_eq!(warnings.len(), 1, "{warnings:?}");
 }
 
 #[test]
@@ -687,7 +696,7 @@ fn assets_must_stay_in_the_rule_folder_and_exist() {
 fn derive_command_exits_2_on_bad_rules() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("bad.cga");
-    std::fs::write(&path, "Lot --> extrude(1 / 0) M\n").unwrap();
+    std::fs::write(&path, "Lot --> extrude(\"tall\") M\n").unwrap();
     let args = thumbgal::cli::derive::DeriveArgs {
         rules: path.clone(),
         derivation: thumbgal::cli::DerivationArgs {
@@ -703,7 +712,7 @@ fn derive_command_exits_2_on_bad_rules() {
     };
     let e = thumbgal::cli::derive::run(&args).unwrap_err();
     assert_eq!(thumbgal::cli::exit_code(&e), 2);
-    assert!(e.to_string().contains(":1:21: error: division by zero"), "{e}");
+    assert!(e.to_string().contains(":1:17: error: "), "{e}");
     let missing = thumbgal::cli::derive::DeriveArgs { rules: dir.path().join("nope.cga"), ..args.clone() };
     assert_eq!(thumbgal::cli::exit_code(&thumbgal::cli::derive::run(&missing).unwrap_err()), 2);
     std::fs::write(&path, "Lot --> extrude(1) M\n").unwrap();
@@ -1502,15 +1511,16 @@ fn logical_and_index_array_indexing_and_list_items_past_the_end() {
 }
 
 #[test]
-fn nan_from_float_passes_through_arithmetic_to_isnan_and_is_an_error_where_a_number_is_needed() {
+fn nan_from_float_passes_through_arithmetic_to_isnan_and_reads_as_zero_where_a_number_is_needed() {
     let r = rules(
         "checkNaN(v) = case isnan(v) : 0 else : v\nattr h = checkNaN(float(\"n/a\") * 2) + float(\"3\")\n\
          attr shown = str(float(\"x\"))\nLot --> extrude(h) X",
     );
     assert_eq!(r.default_values()["shown"].to_string(), "nan");
     assert_close!(derive_default(&r).unwrap().aabb().max.y, 3.0);
-    let src = "Lot --> extrude(float(\"tall\") + 1) X";
-    assert_at(&derive_err(src), src, "float", "not a number (NaN)");
+    let r = rules("Lot --> extrude(float(\"tall\") + 1) X");
+    assert_eq!(derive_default(&r).unwrap().aabb().max.y, 0.0);
+    assert!(r.warnings()[0].contains(":1:17: warning: this is not a number (NaN"), "{:?}", r.warnings());
 }
 
 #[test]
@@ -1767,13 +1777,14 @@ fn looser_forms_cityengine_compiles_derive() {
     let m = r.derive(&r.default_values(), StartShape::RectS, 0, &Limits::default()).unwrap();
     assert_close!(faces_of(&m, "Mass").iter().map(|f| f.area as f64).sum::<f64>(), 2.0 * 100.0 + 4.0 * 40.0);
     assert_eq!(faces_of(&m, "Cube").len(), 6);
-    let src = "attr a = 0\nconst c = 10 / a\nLot --> extrude(c) X";
+    // With `a = 0` the index is NaN, an error; with `a = 2` it is 0.
+    let src = "attr a = 0\nconst c = [5, 7][1 / a - 0.5]\nLot --> extrude(c) X";
     let r = rules(src);
     let mut values = r.default_values();
     values.insert("a".into(), thumbgal::grammar::Value::Num(2.0));
     let m = r.derive(&values, StartShape::RectS, 0, &Limits::default()).unwrap();
     assert_close!(m.aabb().max.y, 5.0);
-    assert_at(&derive_err(src), src, "a\n", "division by zero");
+    assert_at(&derive_err(src), src, "1 / a", "not a number (NaN)");
 }
 
 /// Esri's complete street rule splits with a gap of -2 where there is no stop bar: CityEngine

@@ -73,7 +73,11 @@ pub fn check(file: &mut File, diags: &mut Vec<Diag>, start: StartChoice) -> Opti
     let vars = start_vars(&start, start_shapes[0]);
     let values = vec![Value::Num(0.0); file.decls.len()];
     let file_warnings = std::cell::RefCell::new(Vec::new());
-    let warn = |m: String| file_warnings.borrow_mut().push(m);
+    let located_warnings = std::cell::RefCell::new(Vec::new());
+    let warn = |span: Option<&Span>, m: String| match span {
+        Some(s) => located_warnings.borrow_mut().push(Diag::new(m, s.clone())),
+        None => file_warnings.borrow_mut().push(m),
+    };
     let files = eval::Files { workspace: choice.workspace, dir: &units[0].dir, warn: &warn };
     let budget = super::budget::Budget::new(&super::Limits::default());
     let lazy = eval::LazyDecls::new(&file.decls, &file.funcs, &vars, &budget, files, values, |_| false);
@@ -91,6 +95,7 @@ pub fn check(file: &mut File, diags: &mut Vec<Diag>, start: StartChoice) -> Opti
     }
     let defaults = lazy.into_values();
     let file_warnings = file_warnings.into_inner();
+    warnings.extend(located_warnings.into_inner());
     for (i, d) in file.decls.iter().enumerate() {
         if let Some((range, span)) = &d.range {
             if let Value::Array(_) = defaults[i] {

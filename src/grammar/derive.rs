@@ -114,8 +114,6 @@ struct Interp<'a> {
     tree: Vec<(u32, u32)>,
     /// Successors the running rule has created so far: the next one's index in the tree.
     rule_children: u32,
-    /// Where a negative split size was warned about (source offsets; a rule file has few).
-    negative_sizes: Vec<usize>,
 }
 
 /// Everything a body runs with: the rule (for errors and terminal names) and its arguments.
@@ -153,7 +151,7 @@ pub fn run(
     let budget = Budget::new(limits);
     let vars = super::check::start_vars(&start_geom, start);
     let file = &rs.file;
-    let warn = |m: String| rs.warn(m);
+    let warn = |span: Option<&Span>, m: String| rs.warn_from(span, m);
     let files = eval::Files { workspace: &rs.workspace, dir: &file.units[0].dir, warn: &warn };
     let is_attr = |i: usize| !file.decls[i].is_const;
     let lazy = eval::LazyDecls::new(&file.decls, &file.funcs, &vars, &budget, files, decls, is_attr);
@@ -196,7 +194,6 @@ pub fn run(
         colors: Vec::new(),
         tree: vec![(u32::MAX, 0)],
         rule_children: 0,
-        negative_sizes: Vec::new(),
     };
     let start_rule = rs.start_rule;
     let span = rs.file.rules[start_rule].span.clone();
@@ -416,7 +413,7 @@ impl<'a> Interp<'a> {
             files: eval::Files {
                 workspace: &self.rs.workspace,
                 dir: &self.rs.file.units[self.rs.file.rules[frame.rule].unit].dir,
-                warn: &|m| self.rs.warn(m),
+                warn: &|span, m| self.rs.warn_from(span, m),
             },
         };
         let v = f(e, &env, &mut rng).map_err(|d| self.err(frame.rule, d))?;
@@ -1043,7 +1040,7 @@ impl<'a> Interp<'a> {
                         Err(AssetError::Refused(m)) => return Err(fail(self, m)),
                         Err(AssetError::Missing(m)) => {
                             // CityEngine warns and inserts nothing; so does this engine.
-                            self.rs.warn(m);
+                            self.rs.warn_from(None, m);
                             shape.geom = Rc::new(Geometry { polys: Vec::new(), closed: false });
                             return Ok(false);
                         }
@@ -1174,15 +1171,12 @@ impl<'a> Interp<'a> {
         Ok(())
     }
 
-    fn size(&mut self, a: &Arg, shape: &mut Shape<'a>, frame: &Frame) -> R<SizeSpec> {
+    fn size(&self, a: &Arg, shape: &mut Shape<'a>, frame: &Frame) -> R<SizeSpec> {
         let value = self.number(&a.expr, shape, frame)?;
         if value < 0.0 {
             // Esri's own rules (the complete street's "no stop bar" gap of -2) rely on CityEngine
-            // taking a negative size as an empty part; warned once per place and derivation.
-            if !self.negative_sizes.contains(&a.expr.span.start) {
-                self.negative_sizes.push(a.expr.span.start);
-                self.rs.warn_at(&a.expr.span, format!("split size {value} is negative: read as 0"));
-            }
+            // taking a negative size as an empty part.
+            self.rs.warn_from(Some(&a.expr.span), format!("split size {value} is negative: read as 0"));
             return Ok(SizeSpec { kind: a.kind, value: 0.0 });
         }
         Ok(SizeSpec { kind: a.kind, value })

@@ -1,5 +1,7 @@
-//! Expression evaluation. Every numeric result is checked: division by zero, NaN and infinities
-//! are errors at the expression that produced them.
+//! Expression evaluation, with CityEngine's default handling of numbers that are not finite: a
+//! division by zero or an overflow gives NaN, which passes through arithmetic (`isnan` tests
+//! it), and where an operation or function needs a number a NaN reads as 0 with a warning at
+//! the expression that carries it ("replace with zero", CGA's inf/nan setting since 2013.1).
 
 use super::ast::{
     ArrayItem, AttrDecl, BinOp, Builtin, Callee, CompFnKind, CompFnPart, CompSel, Expr, ExprKind, Func, FuncDecl, Lit,
@@ -108,7 +110,8 @@ pub struct Env<'a> {
 pub struct Files<'a> {
     pub workspace: &'a super::Workspace,
     pub dir: &'a std::path::Path,
-    pub warn: &'a dyn Fn(String),
+    /// A warning, at a place in the rule files where there is one.
+    pub warn: &'a dyn Fn(Option<&super::ast::Span>, String),
 }
 
 /// The declarations an expression reads.
@@ -207,23 +210,25 @@ pub fn lit_value(l: &Lit) -> Value {
     }
 }
 
-fn finite(x: f64, e: &Expr) -> Result<f64, Diag> {
+/// A result as a value: an infinity (an overflow, a division by zero) is CGA's NaN here, so
+/// that no value is ever infinite and every non-finite one is tested by `isnan`.
+fn finite(x: f64) -> f64 {
     if x.is_finite() {
-        Ok(x)
+        x
     } else {
-        Err(Diag::new(format!("expression evaluates to {x}, not a finite number"), e.span.clone())
-            .expected("a finite number"))
+        f64::NAN
     }
 }
 
-/// A number for an operation, index or function: NaN (CGA's "not a number", which `float` of a
-/// string that is no number and `readFloatTable` give, and arithmetic on it passes on) is an
-/// error here, at the expression that carries it.
+/// A number for an operation, index or function: NaN (CGA's "not a number", which a division by
+/// zero, `float` of a string that is no number and `readFloatTable` give, and arithmetic on it
+/// passes on) reads as 0 here, as in CityEngine, with a warning at the expression that carries it.
 pub fn num(e: &Expr, env: &Env, rng: &mut Rng) -> Result<f64, Diag> {
     match eval(e, env, rng)? {
-        Value::Num(n) if n.is_nan() => Err(Diag::new("this is not a number (NaN)", e.span.clone())
-            .expected("a number")
-            .note("NaN comes from `float` of a string that is no number or a table cell; `isnan` tests for it")),
+        Value::Num(n) if n.is_nan() => {
+            (env.files.warn)(Some(&e.span), "this is not a number (NaN, from a division by zero, an overflow or a value that is no number): read as 0".into());
+            Ok(0.0)
+        }
         Value::Num(n) => Ok(n),
         other => Err(type_error(e, "number", &other)),
     }
@@ -302,7 +307,7 @@ fn eval_expr(e: &Expr, env: &Env, rng: &mut Rng) -> Result<Value, Diag> {
         ExprKind::Binary(op, a, b) => {
             let x = eval(a, env, rng)?;
             let y = eval(b, env, rng)?;
-            binary(*op, x, y, e, b)
+            binary(*op, x, y, e)
         }
         ExprKind::Cases(branches, otherwise) => {
             for (c, v) in branches {
@@ -868,7 +873,7 @@ fn convert(args: &[Expr], e: &Expr, env: &Env, rng: &mut Rng) -> Result<Value, D
         _ => v,
     };
     match component {
-        Some(k) => Ok(Value::Num(finite(out[k], e)?)),
+        Some(k) => Ok(Value::Num(finite(out[k]))),
         None => make_array(out.to_array().into_iter().map(Value::Num).collect(), None, e),
     }
 }
@@ -1227,7 +1232,7 @@ fn call_builtin(func: Func, args: &[Expr], e: &Expr, env: &Env, rng: &mut Rng) -
         Func::ReadTable(floats) => {
             let rel = text(0, rng)?;
             let content = env.files.workspace.read_text(env.files.dir, &rel).unwrap_or_else(|m| {
-                (env.files.warn)(format!("{m}; the table reads as empty"));
+                (env.files.warn)(None, format!("{m}; the table reads as empty"));
                 String::new()
             });
             return super::library::table(&content, floats)
@@ -1291,9 +1296,9 @@ fn call_builtin(func: Func, args: &[Expr], e: &Expr, env: &Env, rng: &mut Rng) -
         }
         _ => unreachable!("handled above"),
     };
-    // A function's NaN (`ln(-1)`, which CGA code uses for "no value") is a value; an infinity is
-    // an error here.
-    Ok(Value::Num(if r.is_nan() { r } else { finite(r, e)? }))
+    // A function's NaN (`ln(-1)`, which CGA code uses for "no value") is a value, and so is an
+    // overflow's, as NaN.
+    Ok(Value::Num(finite(r)))
 }
 
 fn array_arg(x: &Expr, env: &Env, rng: &mut Rng) -> Result<Arc<Array>, Diag> {
@@ -1305,7 +1310,7 @@ fn array_arg(x: &Expr, env: &Env, rng: &mut Rng) -> Result<Arc<Array>, Diag> {
 
 /// An arithmetic operator on arrays, or an element-wise comparison, works element by element: on
 /// two arrays of one shape, or an array and a scalar (`a * 2`, `a .< 3`).
-fn binary_arrays(op: BinOp, x: Value, y: Value, e: &Expr, rhs: &Expr) -> Result<Value, Diag> {
+fn binary_arrays(op: BinOp, x: Value, y: Value, e: &Expr) -> Result<Value, Diag> {
     let (cols, items) = match (&x, &y) {
         (Value::Array(a), Value::Array(b)) => {
             if a.items.len() != b.items.len() || a.columns() != b.columns() {
@@ -1322,14 +1327,14 @@ fn binary_arrays(op: BinOp, x: Value, y: Value, e: &Expr, rhs: &Expr) -> Result<
                 )
                 .expected("arrays of one shape"));
             }
-            let items = a.items.iter().zip(&b.items).map(|(p, q)| binary(op, p.clone(), q.clone(), e, rhs));
+            let items = a.items.iter().zip(&b.items).map(|(p, q)| binary(op, p.clone(), q.clone(), e));
             (a.cols, items.collect::<Result<Vec<_>, _>>()?)
         }
         (Value::Array(a), s) => {
-            (a.cols, a.items.iter().map(|p| binary(op, p.clone(), s.clone(), e, rhs)).collect::<Result<Vec<_>, _>>()?)
+            (a.cols, a.items.iter().map(|p| binary(op, p.clone(), s.clone(), e)).collect::<Result<Vec<_>, _>>()?)
         }
         (s, Value::Array(b)) => {
-            (b.cols, b.items.iter().map(|q| binary(op, s.clone(), q.clone(), e, rhs)).collect::<Result<Vec<_>, _>>()?)
+            (b.cols, b.items.iter().map(|q| binary(op, s.clone(), q.clone(), e)).collect::<Result<Vec<_>, _>>()?)
         }
         _ => unreachable!("called with an array"),
     };
@@ -1379,12 +1384,12 @@ fn concatenate(a: &str, b: &str, e: &Expr) -> Result<Value, Diag> {
     Ok(Value::Str(Arc::from(format!("{a}{b}"))))
 }
 
-fn binary(op: BinOp, x: Value, y: Value, e: &Expr, rhs: &Expr) -> Result<Value, Diag> {
+fn binary(op: BinOp, x: Value, y: Value, e: &Expr) -> Result<Value, Diag> {
     use Value::*;
     if let BinOp::Each(cmp) = op {
         return match (&x, &y) {
-            (Array(_), _) | (_, Array(_)) => binary_arrays(cmp.op(), x, y, e, rhs),
-            _ => binary(cmp.op(), x, y, e, rhs),
+            (Array(_), _) | (_, Array(_)) => binary_arrays(cmp.op(), x, y, e),
+            _ => binary(cmp.op(), x, y, e),
         };
     }
     if let (Array(a), Array(b)) = (&x, &y) {
@@ -1393,26 +1398,18 @@ fn binary(op: BinOp, x: Value, y: Value, e: &Expr, rhs: &Expr) -> Result<Value, 
         }
     }
     if matches!(x, Array(_)) || matches!(y, Array(_)) {
-        return binary_arrays(op, x, y, e, rhs);
+        return binary_arrays(op, x, y, e);
     }
     Ok(match (op, x, y) {
         (BinOp::Add, Str(a), b) => return concatenate(&a, &b.to_string(), e),
         (BinOp::Add, a, Str(b)) => return concatenate(&a.to_string(), &b, e),
-        (BinOp::Div | BinOp::Rem, Num(_), Num(0.0)) => {
-            return Err(Diag::new("division by zero", rhs.span.clone()).expected("a non-zero divisor"))
-        }
-        // NaN in, NaN out (CGA's not-a-number passes through arithmetic to where `isnan` tests
-        // it or a number is needed); a non-finite result of finite operands is an error here.
-        (BinOp::Add | BinOp::Sub | BinOp::Mul | BinOp::Div | BinOp::Rem, Num(a), Num(b))
-            if a.is_nan() || b.is_nan() =>
-        {
-            Num(f64::NAN)
-        }
-        (BinOp::Add, Num(a), Num(b)) => Num(finite(a + b, e)?),
-        (BinOp::Sub, Num(a), Num(b)) => Num(finite(a - b, e)?),
-        (BinOp::Mul, Num(a), Num(b)) => Num(finite(a * b, e)?),
-        (BinOp::Div, Num(a), Num(b)) => Num(finite(a / b, e)?),
-        (BinOp::Rem, Num(a), Num(b)) => Num(finite(a % b, e)?),
+        // NaN in, NaN out, and a division by zero or an overflow gives NaN: CGA's not-a-number
+        // passes through arithmetic to where `isnan` tests it or a number is needed (`num`).
+        (BinOp::Add, Num(a), Num(b)) => Num(finite(a + b)),
+        (BinOp::Sub, Num(a), Num(b)) => Num(finite(a - b)),
+        (BinOp::Mul, Num(a), Num(b)) => Num(finite(a * b)),
+        (BinOp::Div, Num(a), Num(b)) => Num(finite(a / b)),
+        (BinOp::Rem, Num(a), Num(b)) => Num(finite(a % b)),
         (BinOp::Eq, a, b) if a.same_type(&b) => Bool(a == b),
         (BinOp::Ne, a, b) if a.same_type(&b) => Bool(a != b),
         (BinOp::Lt, Num(a), Num(b)) => Bool(a < b),

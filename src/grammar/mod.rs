@@ -448,6 +448,8 @@ pub struct RuleSet {
     assets: AssetCache,
     /// Warnings raised while deriving (a missing asset), each once.
     warnings: Mutex<std::collections::BTreeSet<String>>,
+    /// The places derivations have warned about ([`RuleSet::warn_from`]).
+    warned_at: Mutex<std::collections::HashSet<(usize, usize)>>,
 }
 
 impl RuleSet {
@@ -550,6 +552,7 @@ impl RuleSet {
                     start_rule: c.start_rule,
                     assets: Mutex::new(HashMap::new()),
                     warnings: Mutex::new(warnings),
+                    warned_at: Mutex::new(Default::default()),
                 })
             }
             _ => {
@@ -587,13 +590,18 @@ impl RuleSet {
         self.warnings.lock().unwrap_or_else(|p| p.into_inner()).iter().cloned().collect()
     }
 
-    fn warn(&self, message: String) {
-        let line = format!("{}: warning: {}", self.file_name, diag::printable(&message));
-        self.warnings.lock().unwrap_or_else(|p| p.into_inner()).insert(line);
-    }
-
-    /// A warning at a place in the rule files (`file:line:column: warning: ...`).
-    fn warn_at(&self, span: &ast::Span, message: String) {
+    /// A warning of a derivation, at a place in the rule files where there is one
+    /// (`file:line:column: warning: ...`). A place is located once: a warning inside a loop of
+    /// shapes costs a set lookup after the first.
+    fn warn_from(&self, span: Option<&ast::Span>, message: String) {
+        let Some(span) = span else {
+            let line = format!("{}: warning: {}", self.file_name, diag::printable(&message));
+            self.warnings.lock().unwrap_or_else(|p| p.into_inner()).insert(line);
+            return;
+        };
+        if !self.warned_at.lock().unwrap_or_else(|p| p.into_inner()).insert((span.start, span.end)) {
+            return;
+        }
         let loc = diag::locate(&self.sources, &diag::Diag::new(message, span.clone()));
         let line = format!(
             "{}:{}:{}: warning: {}",
