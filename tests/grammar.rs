@@ -1797,3 +1797,31 @@ fn a_negative_split_size_is_an_empty_part_with_a_located_warning() {
     assert_eq!(area_of(&m, "Gap"), 0.0);
     assert_eq!(r.warnings(), ["test.cga:2:20: warning: split size -2 is negative: read as 0"]);
 }
+
+/// `assetNamingInfo(s)` lists an `.obj` asset's groups and materials in the order `comp(g)` and
+/// `comp(m)` index them; `assetMetadata` reads a glTF asset's scene extras by the default's type.
+#[test]
+fn asset_naming_infos_and_metadata_read_the_asset_file() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(
+        dir.path().join("tree.obj"),
+        "v 0 0 0\nv 1 0 0\nv 0 1 0\ng Trunk\nusemtl Bark\nf 1 2 3\ng Crown\nusemtl Foliage\nf 1 3 2\n\
+         usemtl Foliage__leafcard\nf 1 2 3\ng Trunk\nusemtl Bark\nf 3 2 1\n",
+    )
+    .unwrap();
+    let asset = Model::new().with_box(Vec3::ZERO, Vec3::ONE, "a", [1.0, 1.0, 1.0]);
+    let extras = serde_json::json!({ "floors": 3, "kind": "tower", "uses": ["office", "shop"] });
+    thumbgal::model::gltf::write_glb(&asset, &extras, &dir.path().join("box.glb")).unwrap();
+    let src = "attr mats = assetNamingInfos(\"tree.obj\", m)\nattr groups = assetNamingInfo(\"tree.obj\", g)\n\
+               attr bark = findFirst(mats, \"Bark\")\nattr none = size(assetNamingInfos(\"missing.obj\", g))\n\
+               attr floors = assetMetadata(\"box.glb\", \"floors\", 1)\nattr kind = assetMetadata(\"box.glb\", \"kind\", \"?\")\n\
+               attr uses = assetMetadata(\"box.glb\", \"uses\", stringArray())\n\
+               attr mismatched = assetMetadata(\"box.glb\", \"kind\", 7)\nLot --> X";
+    let r = RuleSet::parse(src, "names.cga", dir.path()).unwrap_or_else(|e| panic!("{e}"));
+    let v = r.default_values();
+    let shown = |k: &str| v[k].to_string();
+    assert_eq!(shown("mats"), "(3)[Bark,Foliage,Foliage__leafcard]");
+    assert_eq!(shown("groups"), "Trunk;Crown;");
+    assert_eq!([shown("bark"), shown("none")], ["0", "0"]);
+    assert_eq!([shown("floors"), shown("kind"), shown("uses"), shown("mismatched")], ["3", "tower", "(2)[office,shop]", "7"]);
+}

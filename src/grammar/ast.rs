@@ -313,6 +313,11 @@ pub enum Func {
     Convert,
     /// `getTreeKey()`, the call form of the built-in.
     TreeKey,
+    /// `assetNamingInfo(path, g|m)` (a `;`-list), `assetNamingInfos(path, g|m)` (`true`: an
+    /// array): an asset's group or material names.
+    AssetNamingInfo(bool),
+    /// `assetMetadata(path, key, default)`: a value of the asset's metadata, or the default.
+    AssetMetadata,
 }
 
 impl Func {
@@ -401,6 +406,9 @@ impl Func {
             "readFloatTable" => Func::ReadTable(true),
             "readTextFile" => Func::ReadTextFile,
             "getTreeKey" => Func::TreeKey,
+            "assetNamingInfo" => Func::AssetNamingInfo(false),
+            "assetNamingInfos" => Func::AssetNamingInfo(true),
+            "assetMetadata" => Func::AssetMetadata,
             _ => return super::library::Util::from_name(name).map(Func::Util),
         })
     }
@@ -428,7 +436,8 @@ impl Func {
             Func::HsvoToHex => (4, 4),
             Func::Convert => (4, 7),
             Func::UvExtent(_) => (0, 2),
-            Func::ImageInfo | Func::AssetInfo => (2, 2),
+            Func::ImageInfo | Func::AssetInfo | Func::AssetNamingInfo(_) => (2, 2),
+            Func::AssetMetadata => (3, 3),
             Func::AssetChoice { approx: true, .. } | Func::ImageChoice { approx: true } => (3, 3),
             Func::ImageChoice { .. } => (2, 2),
             Func::SortFiles { ratio: false, .. } => (2, 3),
@@ -451,7 +460,7 @@ impl Func {
             | Func::MinimumDistance
             | Func::IsOriented => true,
             Func::UvExtent(_) => i == 1,
-            Func::ImageInfo | Func::AssetInfo | Func::SortFiles { .. } => i == 1,
+            Func::ImageInfo | Func::AssetInfo | Func::AssetNamingInfo(_) | Func::SortFiles { .. } => i == 1,
             Func::Convert => i + if n == 7 { 3 } else { 1 } < n,
             _ => false,
         }

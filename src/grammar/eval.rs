@@ -681,6 +681,25 @@ fn builtin(b: Builtin, s: &ShapeVars) -> Value {
     })
 }
 
+/// An asset's metadata value as a value of the default's type (a number, boolean, string or a
+/// 1-D array of one of them); `None` when it has another type, as `assetMetadata` then gives
+/// the default.
+fn metadata_value(v: &serde_json::Value, default: &Value) -> Option<Value> {
+    let scalar = |v: &serde_json::Value, elem: ElemType| match elem {
+        ElemType::Num => v.as_f64().filter(|x| x.is_finite()).map(Value::Num),
+        ElemType::Bool => v.as_bool().map(Value::Bool),
+        ElemType::Str => v.as_str().map(|s| Value::Str(Arc::from(s))),
+    };
+    match default {
+        Value::Array(a) if a.cols.is_none() => {
+            let items = v.as_array()?.iter().map(|x| scalar(x, a.elem)).collect::<Option<Vec<_>>>()?;
+            Some(Value::Array(Arc::new(super::Array { elem: a.elem, items, cols: None })))
+        }
+        Value::Array(_) => None,
+        scalar_default => scalar(v, elem_type(scalar_default)?),
+    }
+}
+
 fn concave(p: &[glam::DVec3]) -> bool {
     let n = newell(p);
     let k = p.len();
@@ -983,6 +1002,27 @@ fn call_builtin(func: Func, args: &[Expr], e: &Expr, env: &Env, rng: &mut Rng) -
                         .expected("`sx`, `sy`, `sz`, `tx`, `ty` or `tz`"))
                 }
             }));
+        }
+        Func::AssetNamingInfo(as_array) => {
+            let rel = text(0, rng)?;
+            let materials = match word(1) {
+                Some("m") => true,
+                Some("g") => false,
+                _ => return Err(Diag::new("bad naming attribute", args[1].span.clone()).expected("`g` or `m`")),
+            };
+            let names = env.files.workspace.asset_names(env.files.dir, &rel, materials);
+            if as_array {
+                let items = names.into_iter().map(|n| Value::Str(Arc::from(n))).collect();
+                return Ok(Value::Array(Arc::new(super::Array { elem: ElemType::Str, items, cols: None })));
+            }
+            return str_value(names.iter().map(|n| format!("{n};")).collect());
+        }
+        Func::AssetMetadata => {
+            let rel = text(0, rng)?;
+            let key = text(1, rng)?;
+            let default = eval(&args[2], env, rng)?;
+            let found = env.files.workspace.asset_metadata(env.files.dir, &rel, &key);
+            return Ok(found.and_then(|v| metadata_value(&v, &default)).unwrap_or(default));
         }
         Func::AssetChoice { .. } | Func::ImageChoice { .. } | Func::SortFiles { .. } => {
             let sorting = matches!(func, Func::SortFiles { .. });

@@ -271,6 +271,55 @@ impl Workspace {
         bounds
     }
 
+    /// The group names (`materials`: material names) of the asset `rel` names from `dir`, in the
+    /// order of their first use, which is the order `comp(g)`/`comp(m)` index them: an `.obj`
+    /// file's `g` and `usemtl` lines, a glTF file's mesh and material names. Empty if the asset
+    /// cannot be read.
+    pub fn asset_names(&self, dir: &Path, rel: &str, materials: bool) -> Vec<String> {
+        let Some((path, bytes)) = self.asset_bytes(dir, rel) else { return Vec::new() };
+        let mut names: Vec<String> = Vec::new();
+        let mut add = |n: &str| {
+            if !names.iter().any(|m| m == n) {
+                names.push(n.to_owned());
+            }
+        };
+        if path.extension().is_some_and(|e| e.eq_ignore_ascii_case("obj")) {
+            let keyword = if materials { "usemtl" } else { "g" };
+            for line in String::from_utf8_lossy(&bytes).lines() {
+                if let Some(name) = line.trim().strip_prefix(keyword).filter(|r| r.starts_with([' ', '\t'])) {
+                    add(name.trim());
+                }
+            }
+        } else if let Ok(doc) = gltf::Gltf::from_slice(&bytes) {
+            if materials {
+                doc.materials().enumerate().for_each(|(i, m)| add(m.name().unwrap_or(&format!("material{i}"))));
+            } else {
+                doc.meshes().enumerate().for_each(|(i, m)| add(m.name().unwrap_or(&format!("mesh{i}"))));
+            }
+        }
+        names
+    }
+
+    /// The metadata value `key` of the asset `rel` names from `dir`: a glTF file's `extras` of
+    /// its default scene, then of the whole asset (`.obj` files carry none).
+    pub fn asset_metadata(&self, dir: &Path, rel: &str, key: &str) -> Option<serde_json::Value> {
+        let (_, bytes) = self.asset_bytes(dir, rel)?;
+        let doc = gltf::Gltf::from_slice(&bytes).ok()?;
+        let lookup = |extras: &gltf::json::Extras| {
+            let raw = extras.as_ref()?;
+            let object: serde_json::Map<String, serde_json::Value> = serde_json::from_str(raw.get()).ok()?;
+            object.get(key).cloned()
+        };
+        doc.default_scene().and_then(|s| lookup(s.extras())).or_else(|| lookup(&doc.as_json().asset.extras))
+    }
+
+    /// The path and bytes of the asset `rel` names from `dir`, read within the asset size limit.
+    fn asset_bytes(&self, dir: &Path, rel: &str) -> Option<(PathBuf, Vec<u8>)> {
+        let path = self.resolve(dir, rel).ok()?;
+        let bytes = crate::files::read_regular(&path, crate::model::gltf::MAX_FILE_BYTES).ok()?;
+        Some((path, bytes))
+    }
+
     /// Resolves `rel`, named by a file in folder `dir`, to a regular file (canonical path).
     pub fn resolve(&self, dir: &Path, rel: &str) -> Result<PathBuf, PathError> {
         let dir = folder(dir).canonicalize().map_err(|_| PathError::Missing)?;
