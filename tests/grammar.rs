@@ -1825,3 +1825,20 @@ fn asset_naming_infos_and_metadata_read_the_asset_file() {
     assert_eq!([shown("bark"), shown("none")], ["0", "0"]);
     assert_eq!([shown("floors"), shown("kind"), shown("uses"), shown("mismatched")], ["3", "tower", "(2)[office,shop]", "7"]);
 }
+
+/// Esri's `sel` example: `set(sel(...))` sets the target a string names when it runs, an
+/// attribute or a shape attribute; appearance-only targets are skipped as with a plain `set`.
+#[test]
+fn set_of_sel_sets_the_target_a_string_names() {
+    let r = rules(
+        "attr h = 1\ncolchannel(index) = \"material.color.\" + index\n\
+         Lot --> set(sel(colchannel(\"r\")), 0.5) set(sel(\"h\"), 6) set(sel(\"material.opacity\"), 0.2) extrude(h) X",
+    );
+    let m = r.derive(&r.default_values(), StartShape::RectS, 0, &Limits::default()).unwrap();
+    assert_close!(m.aabb().max.y, 6.0);
+    assert_eq!(faces_of(&m, "X")[0].color[0], 0.5);
+    let src = "const k = 1\nLot --> set(sel(\"k\"), 2) X";
+    assert_at(&derive_err(src), src, "set(sel", "cannot change constant `k`");
+    let src = "Lot --> set(sel(\"nope\"), 2) X";
+    assert_at(&derive_err(src), src, "set(sel", "unknown attribute `nope`");
+}

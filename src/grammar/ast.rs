@@ -318,6 +318,9 @@ pub enum Func {
     AssetNamingInfo(bool),
     /// `assetMetadata(path, key, default)`: a value of the asset's metadata, or the default.
     AssetMetadata,
+    /// `sel(text)`: the selector `text` names; selectors are their names here (and `set`
+    /// takes `sel(...)` as its target, see [`SetTarget::Selected`]).
+    Sel,
 }
 
 impl Func {
@@ -409,6 +412,7 @@ impl Func {
             "assetNamingInfo" => Func::AssetNamingInfo(false),
             "assetNamingInfos" => Func::AssetNamingInfo(true),
             "assetMetadata" => Func::AssetMetadata,
+            "sel" => Func::Sel,
             _ => return super::library::Util::from_name(name).map(Func::Util),
         })
     }
@@ -438,6 +442,7 @@ impl Func {
             Func::UvExtent(_) => (0, 2),
             Func::ImageInfo | Func::AssetInfo | Func::AssetNamingInfo(_) => (2, 2),
             Func::AssetMetadata => (3, 3),
+            Func::Sel => (1, 1),
             Func::AssetChoice { approx: true, .. } | Func::ImageChoice { approx: true } => (3, 3),
             Func::ImageChoice { .. } => (2, 2),
             Func::SortFiles { ratio: false, .. } => (2, 3),
@@ -795,6 +800,33 @@ pub enum SetTarget {
     ScopeSize(Axis),
     /// `scope.rx|ry|rz`: one angle of the scope's rotation, as `scope.r*` reads it.
     ScopeAngle(Axis),
+    /// `set(sel(text), value)`: the target `text` names when the operation runs.
+    Selected(Expr),
+}
+
+impl SetTarget {
+    /// The target a `set` name gives: a shape attribute, or an attribute resolved later; `None`
+    /// for the settings that only change appearance (`material.*` other than the colour,
+    /// `trim.*`, `comp.*`), which are skipped.
+    pub fn named(name: &str) -> Option<SetTarget> {
+        Some(match name {
+            "material.color.r" => SetTarget::ColorChannel(0),
+            "material.color.g" => SetTarget::ColorChannel(1),
+            "material.color.b" => SetTarget::ColorChannel(2),
+            "material.color.rgb" | "material.color" => SetTarget::ColorHex,
+            "scope.tx" => SetTarget::ScopeOrigin(Axis::X),
+            "scope.ty" => SetTarget::ScopeOrigin(Axis::Y),
+            "scope.tz" => SetTarget::ScopeOrigin(Axis::Z),
+            "scope.sx" => SetTarget::ScopeSize(Axis::X),
+            "scope.sy" => SetTarget::ScopeSize(Axis::Y),
+            "scope.sz" => SetTarget::ScopeSize(Axis::Z),
+            "scope.rx" => SetTarget::ScopeAngle(Axis::X),
+            "scope.ry" => SetTarget::ScopeAngle(Axis::Y),
+            "scope.rz" => SetTarget::ScopeAngle(Axis::Z),
+            t if t.starts_with("material.") || t.starts_with("trim.") || t.starts_with("comp.") => return None,
+            _ => SetTarget::Attr(name.to_owned(), Var::Unresolved),
+        })
+    }
 }
 
 #[derive(Clone, Debug, PartialEq)]

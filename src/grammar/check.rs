@@ -638,6 +638,9 @@ impl RuleCtx<'_, '_> {
             }
             Op::Set(target, value) => {
                 self.expr(value);
+                if let SetTarget::Selected(text) = target {
+                    self.expr(text);
+                }
                 if let SetTarget::Attr(name, var) = target {
                     match self.scope.names.decls.get(name.as_str()) {
                         Some(&(i, false)) => *var = Var::Attr(i),

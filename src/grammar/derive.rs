@@ -939,7 +939,30 @@ impl<'a> Interp<'a> {
             }
             Op::Set(target, e) => {
                 let v = self.value(e, shape, frame)?;
+                let selected;
+                let target = match target {
+                    SetTarget::Selected(text) => {
+                        let name = self.string(text, shape, frame)?;
+                        selected = match SetTarget::named(&name) {
+                            None => return Ok(false),
+                            Some(SetTarget::Attr(attr, _)) => {
+                                let unit = &self.rs.file.units[self.rs.file.rules[frame.rule].unit];
+                                match unit.decls.get(attr.as_str()) {
+                                    Some(&(i, false)) => SetTarget::Attr(attr, Var::Attr(i)),
+                                    Some(&(_, true)) => {
+                                        return Err(fail(self, format!("`set` cannot change constant `{attr}`")))
+                                    }
+                                    None => return Err(fail(self, format!("`set` of unknown attribute `{attr}`"))),
+                                }
+                            }
+                            Some(t) => t,
+                        };
+                        &selected
+                    }
+                    t => t,
+                };
                 match target {
+                    SetTarget::Selected(_) => return Err(fail(self, "`sel` names a selector, not a target".into())),
                     SetTarget::Attr(name, Var::Attr(i)) => {
                         let current = &shape.attrs[*i];
                         if !current.same_type(&v) {

@@ -1017,6 +1017,7 @@ fn call_builtin(func: Func, args: &[Expr], e: &Expr, env: &Env, rng: &mut Rng) -
             }
             return str_value(names.iter().map(|n| format!("{n};")).collect());
         }
+        Func::Sel => return Ok(Value::Str(text(0, rng)?)),
         Func::AssetMetadata => {
             let rel = text(0, rng)?;
             let key = text(1, rng)?;

@@ -1364,37 +1364,26 @@ impl<'a> Parser<'a> {
                 }
             },
             "set" => {
-                let Some(target) = word_arg(&args[0]) else {
-                    return Err(Diag::new("`set` needs an attribute name", args[0].expr.span.clone())
-                        .expected("`set(attr, value)`"));
-                };
                 let value = abs(&args[1], "value")?;
-                let target = match target.as_str() {
-                    "material.color.r" => SetTarget::ColorChannel(0),
-                    "material.color.g" => SetTarget::ColorChannel(1),
-                    "material.color.b" => SetTarget::ColorChannel(2),
-                    "material.color.rgb" | "material.color" => SetTarget::ColorHex,
-                    "scope.tx" => SetTarget::ScopeOrigin(Axis::X),
-                    "scope.ty" => SetTarget::ScopeOrigin(Axis::Y),
-                    "scope.tz" => SetTarget::ScopeOrigin(Axis::Z),
-                    "scope.sx" => SetTarget::ScopeSize(Axis::X),
-                    "scope.sy" => SetTarget::ScopeSize(Axis::Y),
-                    "scope.sz" => SetTarget::ScopeSize(Axis::Z),
-                    "scope.rx" => SetTarget::ScopeAngle(Axis::X),
-                    "scope.ry" => SetTarget::ScopeAngle(Axis::Y),
-                    "scope.rz" => SetTarget::ScopeAngle(Axis::Z),
-                    t if t.starts_with("material.") || t.starts_with("trim.") || t.starts_with("comp.") => {
-                        let kind = if t.starts_with("material.") { "material" } else { "set" };
-                        self.note(
-                            format!("`set({t}, ...)` and other {kind} settings only change appearance: skipped"),
-                            call_span.clone(),
-                        );
+                if let ExprKind::Call(f, _, inner) = &args[0].expr.kind {
+                    if let ("sel", [text]) = (f.as_str(), inner.as_slice()) {
                         return Ok(Item {
-                            kind: ItemKind::Op(Box::new(Op::Ignored("set(material.*)"))),
+                            kind: ItemKind::Op(Box::new(Op::Set(SetTarget::Selected(text.clone()), value))),
                             span: call_span,
                         });
                     }
-                    _ => SetTarget::Attr(target, Var::Unresolved),
+                }
+                let Some(target) = word_arg(&args[0]) else {
+                    return Err(Diag::new("`set` needs an attribute name", args[0].expr.span.clone())
+                        .expected("`set(attr, value)` or `set(sel(text), value)`"));
+                };
+                let Some(target) = SetTarget::named(&target) else {
+                    let kind = if target.starts_with("material.") { "material" } else { "set" };
+                    self.note(
+                        format!("`set({target}, ...)` and other {kind} settings only change appearance: skipped"),
+                        call_span.clone(),
+                    );
+                    return Ok(Item { kind: ItemKind::Op(Box::new(Op::Ignored("set(material.*)"))), span: call_span });
                 };
                 Op::Set(target, value)
             }
