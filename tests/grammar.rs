@@ -991,7 +991,6 @@ fn shape_l_u_o_are_strips_along_the_named_edges() {
 #[test]
 fn unsupported_cga_operations_are_located_errors_where_a_derivation_reaches_them() {
     for (op, what, at) in [
-        ("setbackToArea(30) { front : A | remainder : B }", "`setbackToArea`", "setbackToArea"),
         ("extrude(3) comp(fv) { all : V }", "`comp(fv)`", "comp"),
         ("roofRidge(byHeight, 2) Roof", "`roofRidge`", "roofRidge"),
         ("insertAlongUV(0, \"a.obj\") X", "`insertAlongUV`", "insertAlongUV"),
@@ -1670,4 +1669,132 @@ fn convexify_splits_a_concave_lot_into_convex_faces() {
     assert_close!(area_of(&m, "Part"), 300.0);
     // A convex lot stays one face.
     assert_eq!(derive("Lot --> convexify() comp(f) { all : Part }").faces.len(), 1);
+}
+
+/// The reports of a derivation on RectS, as `key=value`.
+fn reports(src: &str) -> Vec<String> {
+    let r = rules(src);
+    let (_, t) = r.derive_traced(&r.default_values(), StartShape::RectS, 0, &Limits::default()).unwrap();
+    t.reports.iter().map(|(k, v)| format!("{k}={v}")).collect()
+}
+
+/// Derives `src` on a footprint of one polygon through `corners` (x, z) on the ground.
+fn derive_on(src: &str, corners: &[(f64, f64)]) -> Model {
+    let poly = corners.iter().map(|&(x, z)| glam::DVec3::new(x, 0.0, z)).collect();
+    let options = thumbgal::grammar::LoadOptions {
+        footprint: Some(thumbgal::grammar::Footprint::from_polygons(vec![poly]).unwrap()),
+        ..Default::default()
+    };
+    let r = RuleSet::parse_with(src, "t.cga", Path::new("."), &options).unwrap_or_else(|e| panic!("{e}"));
+    derive_default(&r).unwrap_or_else(|e| panic!("{e}"))
+}
+
+#[test]
+fn set_pivot_gives_the_scope_new_axes_from_a_corner() {
+    // RectS spans x 0..10 and z -10..0. Corner 2 is the far x, far z corner: from there x and z
+    // run back, so a split along z starts at world z = 0.
+    let (lo, hi) = bounds_of(&derive("Lot --> extrude(4) setPivot(xyz, 2) split(z) { 2 : A | ~1 : B }"), "A");
+    assert!((lo.z + 2.0).abs() < 1e-4 && hi.z.abs() < 1e-4, "{lo} {hi}");
+    // The geometry stays: the whole box is still there.
+    let m = derive("Lot --> extrude(4) setPivot(xyz, 5) X");
+    assert_eq!(m.aabb().max, Vec3::new(10.0, 4.0, 0.0));
+    // yzx: the new x follows the old z, y the old x, z the old y (up), in corner 0.
+    let m = derive("Lot --> extrude(4) setPivot(yzx, 0) split(z) { 1 : A | ~1 : B }");
+    assert_close!(bounds_of(&m, "A").1.y, 1.0);
+    let got =
+        reports("Lot --> extrude(4) setPivot(zxy, 0) report(\"s\", scope.sx + \",\" + scope.sy + \",\" + scope.sz) X");
+    assert_eq!(got, ["s=4,10,10"]);
+    // The pivot is at the corner, relative to the initial shape's origin (x 0, z -10), with its
+    // axes: at corner 1 (x = 10, z = -10) x runs along world z, and z along world -x.
+    let got = reports(
+        "Lot --> extrude(4) setPivot(xyz, 1) report(\"p\", pivot.px + \",\" + pivot.py + \",\" + pivot.pz) \
+         report(\"x\", convert(z, pivot, world, pos, 1, 0, 0)) report(\"z\", convert(x, pivot, world, pos, 0, 0, 1)) X",
+    );
+    assert_eq!(got, ["p=10,0,0", "x=-9", "z=9"]);
+    // translate in the pivot system moves along the pivot's axes.
+    let (lo, _) = bounds_of(&derive("Lot --> setPivot(xyz, 2) translate(rel, pivot, 1, 0, 0) X"), "X");
+    assert!((lo.x + 1.0).abs() < 1e-4, "{lo}");
+    let src = "Lot --> setPivot(xzy, 0) X";
+    assert_at(&parse_err(src), src, "xzy", "bad axis map for `setPivot`");
+    let r = rules("Lot --> setPivot(xyz, 8) X");
+    let e = r.derive(&r.default_values(), StartShape::RectS, 0, &Limits::default()).unwrap_err().to_string();
+    assert!(e.contains("corner index from 0 to 7"), "{e}");
+}
+
+#[test]
+fn comp_puts_each_components_pivot_at_its_first_vertex() {
+    // The lot's face edges start at its four corners, relative to the initial origin (0, 0, -10).
+    let got = reports("Lot --> comp(fe) { all : report(\"p\", pivot.px + \",\" + pivot.pz) X }");
+    assert_eq!(got, ["p=0,10", "p=10,10", "p=10,0", "p=0,0"]);
+}
+
+#[test]
+fn mirror_scope_turns_the_scope_over_and_keeps_the_geometry() {
+    let (lo, hi) =
+        bounds_of(&derive("Lot --> extrude(4) mirrorScope(true, false, false) split(x) { 2 : A | ~1 : B }"), "A");
+    assert!((lo.x - 8.0).abs() < 1e-4 && (hi.x - 10.0).abs() < 1e-4, "{lo} {hi}");
+    let plain = derive("Lot --> extrude(4) X");
+    let mirrored = derive("Lot --> extrude(4) mirrorScope(true, true, false) mirrorScope(false, false, true) X");
+    assert_eq!(plain.aabb(), mirrored.aabb());
+    assert_close!(mirrored.total_area(), plain.total_area());
+    // An asset inserted into a mirrored scope still faces outwards.
+    let m = derive("Lot --> s(4, 2, 2) mirrorScope(false, true, false) i(\"builtin:cube\") Cube");
+    let centre = Vec3::new(2.0, 1.0, -9.0);
+    for f in faces_of(&m, "Cube") {
+        let c = f.polygon.iter().copied().sum::<Vec3>() / f.polygon.len() as f32;
+        assert!(f.normal.dot(c - centre) > 0.0, "{f:?}");
+    }
+    // `r` keeps a mirrored scope mirrored: the split still starts on the far side.
+    let (lo, _) = bounds_of(
+        &derive("Lot --> extrude(4) mirrorScope(true, false, false) r(0, 0, 0) split(x) { 2 : A | ~1 : B }"),
+        "A",
+    );
+    assert!((lo.x - 8.0).abs() < 1e-4, "{lo}");
+}
+
+#[test]
+fn setback_to_area_finds_the_distance_that_leaves_the_area() {
+    // Esri's examples: a 20 m square set back to 100 m², and set back by strips of 300 m².
+    let m = derive("Lot --> s(20, 0, 20) setbackToArea(100) { all = NIL | remainder = R }");
+    assert_close!(area_of(&m, "R"), 100.0);
+    assert_eq!(faces_of(&m, "R").len(), 1);
+    let m = derive("Lot --> s(20, 0, 20) setbackToArea(geometry.area - 300) { all = G }");
+    assert_close!(area_of(&m, "G"), 300.0);
+    // Only the selected edges move (the L of front and left), and the rest is a 6 m square.
+    let m = derive("Lot --> setbackToArea(36) { front = A | left = B | remainder = C }");
+    assert_close!(area_of(&m, "C"), 36.0);
+    assert_close!(area_of(&m, "A") + area_of(&m, "B"), 64.0);
+    let (lo, hi) = bounds_of(&m, "C");
+    assert_close!(hi.x - lo.x, 6.0);
+    // Minimum distances grow by one offset t: (8 - 2t)(10 - 2t) = 36, so the remainder is
+    // 1 + √37 wide.
+    let m = derive("Lot --> setbackToArea(36, [2, 0, 0, 0]) { all = NIL | remainder = C }");
+    assert_close!(area_of(&m, "C"), 36.0);
+    let (lo, hi) = bounds_of(&m, "C");
+    assert_close!(hi.x - lo.x, 1.0 + 37f64.sqrt());
+    // A maximum of 1 on the front: (9 - t)(10 - 2t) = 36, t = 7 - √22; a uv set may follow.
+    let m = derive("Lot --> setbackToArea(36, [0, 0, 0, 0], [1, 10, 10, 10], 0) { all = NIL | remainder = C }");
+    assert_close!(area_of(&m, "C"), 36.0);
+    let (lo, hi) = bounds_of(&m, "C");
+    assert_close!(hi.z - lo.z, 2.0 + 22f64.sqrt());
+    // An area the shape does not exceed sets nothing back.
+    assert_close!(area_of(&derive("Lot --> setbackToArea(200) { all = NIL | remainder = C }"), "C"), 100.0);
+    let r = rules("Lot --> setbackToArea(0) { all = NIL | remainder = C }");
+    let e = r.derive(&r.default_values(), StartShape::RectS, 0, &Limits::default()).unwrap_err().to_string();
+    assert!(e.starts_with("test.cga:1:9: error: ") && e.contains("area above 0"), "{e}");
+}
+
+#[test]
+fn rectify_makes_edges_near_the_scope_axes_parallel_to_them() {
+    // The lot's edges are 5° off a turned scope: each snaps to the axis line through its middle,
+    // which leaves a square of side 10·cos 5°.
+    let m = derive("Lot --> rotateScope(0, 5, 0) rectify(10) R");
+    assert_close!(area_of(&m, "R"), 100.0 * 5f64.to_radians().cos().powi(2));
+    // Beyond the angle nothing moves.
+    assert_close!(area_of(&derive("Lot --> rotateScope(0, 5, 0) rectify(3) R"), "R"), 100.0);
+    // A quadrilateral with one edge 2.9° off: the rectangle 10.25 × 10.
+    let m = derive_on("Lot --> rectify(5) R", &[(0.0, 0.0), (10.0, 0.0), (10.5, -10.0), (0.0, -10.0)]);
+    assert_close!(area_of(&m, "R"), 102.5);
+    let (lo, hi) = bounds_of(&m, "R");
+    assert_close!(hi.x - lo.x, 10.25);
 }

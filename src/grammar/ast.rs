@@ -129,8 +129,10 @@ pub enum Builtin {
     InitialName,
     /// The start rule's name.
     InitialStartRule,
-    /// `pivot.*`: 0.
-    Pivot,
+    /// `pivot.px|py|pz`: the pivot's origin relative to the initial shape's, in its frame.
+    PivotPosition(usize),
+    /// `pivot.ox|oy|oz`: the pivot's rotation about x, then y, then z, in degrees.
+    PivotAngle(usize),
     ColorR,
     ColorG,
     ColorB,
@@ -173,8 +175,12 @@ impl Builtin {
             "initialShape.origin.pz" | "initialShape.origin.oz" => Builtin::InitialOriginZ,
             "initialShape.name" | "uid" => Builtin::InitialName,
             "initialShape.startRule" => Builtin::InitialStartRule,
-            // The pivot is the initial shape's frame (`setPivot` is skipped): at its origin, unturned.
-            "pivot.px" | "pivot.py" | "pivot.pz" | "pivot.ox" | "pivot.oy" | "pivot.oz" => Builtin::Pivot,
+            "pivot.px" => Builtin::PivotPosition(0),
+            "pivot.py" => Builtin::PivotPosition(1),
+            "pivot.pz" => Builtin::PivotPosition(2),
+            "pivot.ox" => Builtin::PivotAngle(0),
+            "pivot.oy" => Builtin::PivotAngle(1),
+            "pivot.oz" => Builtin::PivotAngle(2),
             "material.color.r" => Builtin::ColorR,
             "material.color.g" => Builtin::ColorG,
             "material.color.b" => Builtin::ColorB,
@@ -737,6 +743,9 @@ pub enum ExtrudeAxis {
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Frame {
     Scope,
+    /// The shape's pivot (see `geom::Pivot`).
+    Pivot,
+    /// The world's frame, which is also the object's here.
     World,
 }
 
@@ -803,6 +812,14 @@ pub enum Op {
         distance: Expr,
         parts: Vec<CompPart>,
     },
+    /// `setbackToArea(area, [minDistances, [maxDistances,]] [uvSet]) { ... }`: a `setback` of
+    /// the selected edges by the distance (added to each edge's minimum, up to its maximum)
+    /// that leaves the remainder that area; `bounds` are the arguments after the area.
+    SetbackToArea {
+        area: Expr,
+        bounds: Vec<Expr>,
+        parts: Vec<CompPart>,
+    },
     /// `parts` is `None` for a bare `offset(d)`, which keeps inside and border together;
     /// `keep` is the part `offset(d, inside|border)` keeps.
     Offset {
@@ -833,6 +850,15 @@ pub enum Op {
     Scale([Arg; 3]),
     /// `mirror(xFlip, yFlip, zFlip)`: the geometry mirrored inside its scope, which stays.
     Mirror([Expr; 3]),
+    /// `mirrorScope(xFlip, yFlip, zFlip)`: the scope turned over along the flagged axes; the
+    /// geometry stays.
+    MirrorScope([Expr; 3]),
+    /// `setPivot(xyz|yzx|zxy, corner)`: the pivot and scope moved to a corner of the scope,
+    /// `map` naming the old axis each new one follows there (see `ops::set_pivot`).
+    SetPivot {
+        map: [usize; 3],
+        corner: Expr,
+    },
     /// `taper(h)`: a pyramid of height h over the first polygon.
     Taper(Expr),
     /// `envelope(direction, maxHeight, base, angle, ...)`: the zoning envelope over a polygon;
@@ -848,6 +874,8 @@ pub enum Op {
     Footprint,
     /// `convexify()`: concave faces split into convex ones.
     Convexify,
+    /// `rectify(angle)`: edges within the angle of a scope axis made parallel to it.
+    Rectify(Expr),
     /// `alignScopeToGeometryBBox(xz|zx|xy|yx|yz|zy)`: the two axes turned about the third to the
     /// minimum-area rectangle around the geometry, the first along its longer side.
     AlignScopeToBBox(Axis, Axis),

@@ -159,6 +159,7 @@ pub fn check(file: &mut File, diags: &mut Vec<Diag>, start: StartChoice) -> Opti
 pub fn start_vars<'a>(start: &'a (super::geom::Scope, Geometry), shape: StartShape) -> ShapeVars<'a> {
     ShapeVars {
         scope: &start.0,
+        pivot: super::geom::Pivot::initial(start.0.origin),
         geom: &start.1,
         split_index: 0.0,
         split_total: 1.0,
@@ -550,6 +551,16 @@ impl RuleCtx<'_, '_> {
         }
     }
 
+    /// The selector expressions and bodies of `comp`'s or `setback`'s parts.
+    fn comp_parts(&mut self, parts: &mut [CompPart]) {
+        for part in parts {
+            if let CompSel::Index(e) = &mut part.sel {
+                self.expr(e);
+            }
+            self.seq(&mut part.body);
+        }
+    }
+
     fn op(&mut self, op: &mut Op, span: &Span) {
         match op {
             Op::Extrude(_, e) | Op::Insert(e) | Op::ColorHex(e) => self.expr(e),
@@ -567,18 +578,14 @@ impl RuleCtx<'_, '_> {
             }
             Op::Setback { distance, parts } => {
                 self.expr(distance);
-                for part in parts {
-                    self.seq(&mut part.body);
-                }
+                self.comp_parts(parts);
             }
-            Op::Comp { parts, .. } => {
-                for part in parts {
-                    if let CompSel::Index(e) = &mut part.sel {
-                        self.expr(e);
-                    }
-                    self.seq(&mut part.body);
-                }
+            Op::SetbackToArea { area, bounds, parts } => {
+                self.expr(area);
+                bounds.iter_mut().for_each(|e| self.expr(e));
+                self.comp_parts(parts);
             }
+            Op::Comp { parts, .. } => self.comp_parts(parts),
             Op::Offset { distance, parts, .. } => {
                 self.expr(distance);
                 for (_, seq) in parts.iter_mut().flatten() {
@@ -586,11 +593,13 @@ impl RuleCtx<'_, '_> {
                 }
             }
             Op::Translate { args, .. } | Op::Scale(args) => args.iter_mut().for_each(|a| self.arg(a)),
-            Op::Rotate { args, .. } | Op::ColorRgb(args) | Op::RotateScope(args) | Op::Mirror(args) => {
-                args.iter_mut().for_each(|e| self.expr(e))
-            }
+            Op::Rotate { args, .. }
+            | Op::ColorRgb(args)
+            | Op::RotateScope(args)
+            | Op::Mirror(args)
+            | Op::MirrorScope(args) => args.iter_mut().for_each(|e| self.expr(e)),
             Op::Primitive(_, args) => args.iter_mut().for_each(|e| self.expr(e)),
-            Op::Print(e) | Op::Taper(e) => self.expr(e),
+            Op::Print(e) | Op::Taper(e) | Op::Rectify(e) | Op::SetPivot { corner: e, .. } => self.expr(e),
             Op::Envelope { max_height, sides } => {
                 self.expr(max_height);
                 for (base, angle) in sides {

@@ -22,6 +22,7 @@ pub struct RuntimeError {
 #[derive(Clone)]
 struct Shape<'r> {
     scope: Scope,
+    pivot: geom::Pivot,
     geom: Rc<Geometry>,
     color: [f32; 3],
     rng: Rng,
@@ -41,6 +42,7 @@ impl<'r> Shape<'r> {
     fn vars<'s>(&'s self, initial: &'s Initial<'_>) -> ShapeVars<'s> {
         ShapeVars {
             scope: &self.scope,
+            pivot: self.pivot,
             geom: &self.geom,
             split_index: self.split.0,
             split_total: self.split.1,
@@ -160,6 +162,7 @@ pub fn run(
     let start_shape = (start_geom.0, Rc::new(start_geom.1));
     let shape = Shape {
         scope: start_shape.0,
+        pivot: geom::Pivot::initial(DVec3::from_array(initial.origin)),
         geom: start_shape.1.clone(),
         color: DEFAULT_COLOR,
         rng: Rng::new(mix64(seed)),
@@ -203,6 +206,22 @@ fn set_scope_size(scope: &mut Scope, k: usize, v: f64) {
         scope.origin += scope.axes[k] * v;
     }
     scope.size[k] = v.abs();
+}
+
+/// One number per edge from a float array; `missing` past its end.
+fn per_edge_values(a: &super::Array, total: usize, missing: f64) -> Vec<f64> {
+    (0..total)
+        .map(|i| match a.items.get(i) {
+            Some(Value::Num(d)) => *d,
+            _ => missing,
+        })
+        .collect()
+}
+
+/// The pivot `comp` gives a component: at its first vertex, along its scope's axes.
+fn component_pivot(scope: &Scope, g: &Geometry) -> geom::Pivot {
+    let first = g.polys.iter().flatten().next().map_or(scope.origin, |&v| scope.world_point(v));
+    geom::Pivot { origin: first, axes: scope.axes }
 }
 
 /// The scope and geometry of a start shape (`footprint` is the file's shape for
@@ -571,6 +590,7 @@ impl<'a> Interp<'a> {
                         continue;
                     }
                     let mut child = shape.child();
+                    child.pivot = component_pivot(&scope, &g);
                     child.scope = scope;
                     child.geom = Rc::new(g);
                     child.comp = (seen[k] as f64, per_part[k] as f64);
@@ -582,6 +602,7 @@ impl<'a> Interp<'a> {
                     let Some((first, polys)) = faces else { continue };
                     let (scope, g) = fit(polys, first.axes, false, first.origin);
                     let mut child = shape.child();
+                    child.pivot = component_pivot(&scope, &g);
                     child.scope = scope;
                     child.geom = Rc::new(g);
                     child.comp = (0.0, 1.0);
@@ -597,12 +618,7 @@ impl<'a> Interp<'a> {
                 // edge; an edge past the array's end is not set back.
                 let per_edge: Vec<f64> = match self.value(distance, shape, frame)? {
                     Value::Num(d) => vec![d; total],
-                    Value::Array(a) if a.elem == super::ElemType::Num => (0..total)
-                        .map(|i| match a.items.get(i) {
-                            Some(Value::Num(d)) => *d,
-                            _ => 0.0,
-                        })
-                        .collect(),
+                    Value::Array(a) if a.elem == super::ElemType::Num => per_edge_values(&a, total, 0.0),
                     other => {
                         return Err(fail(
                             self,
@@ -613,50 +629,50 @@ impl<'a> Interp<'a> {
                         ))
                     }
                 };
-                // Each edge goes to the first part whose selector picks it (CGA wraps indices
-                // around the edge count); a distance of 0 or less sets nothing back.
-                let mut indices = Vec::new();
-                for p in parts {
-                    indices.push(match &p.sel {
-                        CompSel::Index(e) => {
-                            let i = self.number(e, shape, frame)?;
-                            (total > 0 && i.is_finite()).then(|| (i.floor() as i64).rem_euclid(total as i64) as usize)
-                        }
-                        CompSel::Sel(Selector::Index(i)) => (total > 0).then_some(*i % total.max(1)),
-                        CompSel::Sel(_) => None,
-                    });
-                }
-                let owner: Vec<Option<usize>> = edges
-                    .iter()
-                    .enumerate()
-                    .map(|(index, class)| {
-                        parts.iter().enumerate().position(|(k, p)| match p.sel {
-                            CompSel::Index(_) | CompSel::Sel(Selector::Index(_)) => indices[k] == Some(index),
-                            CompSel::Sel(sel) => ops::selects(sel, index, class),
-                        })
-                    })
-                    .collect();
+                let owner = self.edge_owners(parts, &edges, shape, frame)?;
+                // A distance of 0 or less sets nothing back.
                 let distances: Vec<f64> =
                     owner.iter().zip(&per_edge).map(|(o, &d)| if o.is_some() && d > 0.0 { d } else { 0.0 }).collect();
-                let (strips, rest) = ops::setback(&shape.scope, &shape.geom, &distances);
-                let axes = shape.scope.axes;
-                for (k, part) in parts.iter().enumerate() {
-                    let polys: Vec<geom::Poly> = if part.sel == CompSel::Sel(Selector::Remainder) {
-                        rest.clone()
-                    } else {
-                        strips.iter().filter(|(edge, _)| owner[*edge] == Some(k)).map(|(_, p)| p.clone()).collect()
-                    };
-                    let groups: Vec<Vec<geom::Poly>> =
-                        if part.combine { vec![polys] } else { polys.into_iter().map(|p| vec![p]).collect() };
-                    for group in groups.into_iter().filter(|g| !g.is_empty()) {
-                        let (scope, g) = fit(group, axes, false, shape.scope.origin);
-                        let mut child = shape.child();
-                        child.scope = scope;
-                        child.geom = Rc::new(g);
-                        child.comp_sel = &part.name;
-                        self.part(&part.body, child, frame, span)?;
+                self.setback_parts(parts, &owner, &distances, shape, frame, span)?;
+                return Ok(true);
+            }
+            Op::SetbackToArea { area, bounds, parts } => {
+                let target = self.number(area, shape, frame)?;
+                if !(target > 0.0 && target.is_finite()) {
+                    return Err(fail(self, format!("`setbackToArea` needs an area above 0, got {target}")));
+                }
+                let edges = ops::setback_edges(&shape.scope, &shape.geom);
+                let total = edges.len();
+                // Per-edge minimum and maximum distances as float arrays, then an optional uv
+                // set (a number, which only texture selectors would read).
+                let mut limits: Vec<Vec<f64>> = Vec::new();
+                let mut uv_set = false;
+                for e in bounds {
+                    match self.value(e, shape, frame)? {
+                        Value::Array(a) if a.elem == super::ElemType::Num && !uv_set && limits.len() < 2 => {
+                            let missing = if limits.is_empty() { 0.0 } else { f64::INFINITY };
+                            limits.push(per_edge_values(&a, total, missing));
+                        }
+                        Value::Num(_) if !uv_set => uv_set = true,
+                        other => {
+                            return Err(self.at(
+                                frame.rule,
+                                &e.span,
+                                format!(
+                                    "`setbackToArea(area, minDistances, maxDistances, uvSet)` takes float arrays \
+                                     and then a number here, found a {}",
+                                    other.type_name()
+                                ),
+                            ))
+                        }
                     }
                 }
+                let min = limits.first().cloned().unwrap_or_else(|| vec![0.0; total]);
+                let max = limits.get(1).cloned().unwrap_or_else(|| vec![f64::INFINITY; total]);
+                let owner = self.edge_owners(parts, &edges, shape, frame)?;
+                let selected: Vec<bool> = owner.iter().map(Option::is_some).collect();
+                let distances = ops::setback_to_area(&shape.scope, &shape.geom, &selected, target, &min, &max);
+                self.setback_parts(parts, &owner, &distances, shape, frame, span)?;
                 return Ok(true);
             }
             Op::InnerRect { edge, parts } => {
@@ -739,11 +755,13 @@ impl<'a> Interp<'a> {
                 let v = DVec3::from_array(d);
                 let world = match coords {
                     super::ast::Frame::Scope => s.axes[0] * v.x + s.axes[1] * v.y + s.axes[2] * v.z,
+                    super::ast::Frame::Pivot => shape.pivot.matrix() * v,
                     super::ast::Frame::World => v,
                 };
                 if *abs {
                     s.origin = match coords {
                         super::ast::Frame::Scope => s.origin + world,
+                        super::ast::Frame::Pivot => shape.pivot.origin + world,
                         super::ast::Frame::World => world,
                     };
                 } else {
@@ -757,15 +775,18 @@ impl<'a> Interp<'a> {
                 }
                 let r = DMat3::from_rotation_x(a[0]) * DMat3::from_rotation_y(a[1]) * DMat3::from_rotation_z(a[2]);
                 let before = shape.scope;
+                let p = shape.pivot.matrix();
                 let m = match (abs, coords) {
                     (false, super::ast::Frame::Scope) => before.matrix() * r,
+                    (false, super::ast::Frame::Pivot) => p * r * p.transpose() * before.matrix(),
                     (false, super::ast::Frame::World) => r * before.matrix(),
+                    (true, super::ast::Frame::Pivot) => p * r,
                     (true, _) => r,
                 };
                 // Re-orthonormalise so long rotation chains cannot drift.
                 let x = m.x_axis.normalize();
                 let y = (m.y_axis - x * m.y_axis.dot(x)).normalize();
-                shape.scope.axes = [x, y, x.cross(y)];
+                shape.scope.axes = [x, y, x.cross(y) * before.handedness()];
                 if *pivot == Pivot::ScopeCenter {
                     let c = before.center();
                     let turn = shape.scope.matrix() * before.matrix().transpose();
@@ -851,10 +872,21 @@ impl<'a> Interp<'a> {
             Op::AlignScopeToBBox(first, second) => {
                 let (scope, g) = ops::align_to_bbox(&shape.scope, &shape.geom, first.index(), second.index());
                 shape.scope = scope;
+                shape.pivot = geom::Pivot::of(&scope);
                 shape.geom = Rc::new(g);
             }
             Op::Convexify => {
                 if let Some(g) = ops::convexify(&shape.geom) {
+                    shape.geom = Rc::new(g);
+                }
+            }
+            Op::Rectify(angle) => {
+                let angle = self.number(angle, shape, frame)?;
+                if !(0.0..=45.0).contains(&angle) {
+                    return Err(fail(self, format!("`rectify` takes an angle from 0 to 45 degrees, got {angle}")));
+                }
+                if let Some((scope, g)) = ops::rectify(&shape.scope, &shape.geom, angle) {
+                    shape.scope = scope;
                     shape.geom = Rc::new(g);
                 }
             }
@@ -865,6 +897,7 @@ impl<'a> Interp<'a> {
             }
             Op::ResetGeometry => {
                 shape.scope = self.start.0;
+                shape.pivot = geom::Pivot::initial(DVec3::from_array(self.initial.origin));
                 shape.geom = self.start.1.clone();
             }
             Op::Mirror(flags) => {
@@ -875,6 +908,25 @@ impl<'a> Interp<'a> {
                 if flip.contains(&true) {
                     shape.geom = Rc::new(ops::mirror(&shape.geom, flip));
                 }
+            }
+            Op::MirrorScope(flags) => {
+                let mut flip = [false; 3];
+                for (k, e) in flags.iter().enumerate() {
+                    flip[k] = self.boolean(e, shape, frame)?;
+                }
+                let (scope, g) = ops::mirror_scope(&shape.scope, &shape.geom, flip);
+                shape.scope = scope;
+                shape.geom = Rc::new(g);
+            }
+            Op::SetPivot { map, corner } => {
+                let c = self.number(corner, shape, frame)?;
+                if !(c.fract() == 0.0 && (0.0..=7.0).contains(&c)) {
+                    return Err(fail(self, format!("`setPivot` takes a corner index from 0 to 7, got {c}")));
+                }
+                let (scope, g) = ops::set_pivot(&shape.scope, &shape.geom, *map, c as usize);
+                shape.scope = scope;
+                shape.pivot = geom::Pivot::of(&scope);
+                shape.geom = Rc::new(g);
             }
             Op::RotateScope(args) => {
                 let mut a = [0.0; 3];
@@ -888,7 +940,8 @@ impl<'a> Interp<'a> {
                 let x = m.x_axis.normalize();
                 let y = (m.y_axis - x * m.y_axis.dot(x)).normalize();
                 let world = shape.geom.world(&shape.scope);
-                let (scope, g) = fit(world, [x, y, x.cross(y)], shape.geom.closed, shape.scope.origin);
+                let z = x.cross(y) * shape.scope.handedness();
+                let (scope, g) = fit(world, [x, y, z], shape.geom.closed, shape.scope.origin);
                 shape.scope = scope;
                 shape.geom = Rc::new(g);
             }
@@ -905,6 +958,7 @@ impl<'a> Interp<'a> {
                 let (scope, g) =
                     ops::align_to_geometry(&shape.scope, &shape.geom, face, edge).map_err(|m| fail(self, m))?;
                 shape.scope = scope;
+                shape.pivot = geom::Pivot::of(&scope);
                 shape.geom = Rc::new(g);
             }
             Op::Primitive(kind, args) => {
@@ -919,7 +973,7 @@ impl<'a> Interp<'a> {
                     }
                 }
                 shape.scope.size = size.abs();
-                shape.geom = Rc::new(g);
+                shape.geom = Rc::new(ops::facing_out(g, &shape.scope));
             }
             Op::Set(target, e) => {
                 let v = self.value(e, shape, frame)?;
@@ -959,7 +1013,7 @@ impl<'a> Interp<'a> {
                                 let [a, b, c] = angles.map(f64::to_radians);
                                 let m =
                                     DMat3::from_rotation_x(a) * DMat3::from_rotation_y(b) * DMat3::from_rotation_z(c);
-                                shape.scope.axes = [m.x_axis, m.y_axis, m.z_axis];
+                                shape.scope.axes = [m.x_axis, m.y_axis, m.z_axis * shape.scope.handedness()];
                             }
                         }
                     }
@@ -1014,6 +1068,7 @@ impl<'a> Interp<'a> {
                     shape.scope = scope;
                     shape.geom = Rc::new(g);
                 }
+                shape.pivot = geom::Pivot::of(&shape.scope);
             }
             Op::Insert(e) => {
                 let name = self.string(e, shape, frame)?;
@@ -1031,7 +1086,7 @@ impl<'a> Interp<'a> {
                     },
                 };
                 shape.scope.size = ops::insert_size(shape.scope.size, natural);
-                shape.geom = Rc::new(Arc::unwrap_or_clone(g));
+                shape.geom = Rc::new(ops::facing_out(Arc::unwrap_or_clone(g), &shape.scope));
                 shape.instance = Some(shape.geom.clone());
             }
             Op::ColorHex(e) => {
@@ -1151,6 +1206,72 @@ impl<'a> Interp<'a> {
             child.geom = Rc::new(g);
             child.split = (index as f64, total);
             self.part(body, child, frame, span)?;
+        }
+        Ok(())
+    }
+
+    /// For each edge `setback` (or `setbackToArea`) may move, the part whose selector picks it
+    /// first (CGA wraps indices around the edge count).
+    fn edge_owners(
+        &self,
+        parts: &[CompPart],
+        edges: &[ops::FaceKind],
+        shape: &mut Shape<'a>,
+        frame: &Frame,
+    ) -> R<Vec<Option<usize>>> {
+        let total = edges.len();
+        let mut indices = Vec::new();
+        for p in parts {
+            indices.push(match &p.sel {
+                CompSel::Index(e) => {
+                    let i = self.number(e, shape, frame)?;
+                    (total > 0 && i.is_finite()).then(|| (i.floor() as i64).rem_euclid(total as i64) as usize)
+                }
+                CompSel::Sel(Selector::Index(i)) => (total > 0).then_some(*i % total.max(1)),
+                CompSel::Sel(_) => None,
+            });
+        }
+        Ok(edges
+            .iter()
+            .enumerate()
+            .map(|(index, class)| {
+                parts.iter().enumerate().position(|(k, p)| match p.sel {
+                    CompSel::Index(_) | CompSel::Sel(Selector::Index(_)) => indices[k] == Some(index),
+                    CompSel::Sel(sel) => ops::selects(sel, index, class),
+                })
+            })
+            .collect())
+    }
+
+    /// Sets the edges back by `distances` and runs each part on its strips (one shape each, or
+    /// one for all with `=`) or, for `remainder`, on what is left.
+    fn setback_parts(
+        &mut self,
+        parts: &'a [CompPart],
+        owner: &[Option<usize>],
+        distances: &[f64],
+        shape: &mut Shape<'a>,
+        frame: &Frame,
+        span: &Span,
+    ) -> R<()> {
+        let (strips, rest) = ops::setback(&shape.scope, &shape.geom, distances);
+        let axes = shape.scope.axes;
+        for (k, part) in parts.iter().enumerate() {
+            let polys: Vec<geom::Poly> = if part.sel == CompSel::Sel(Selector::Remainder) {
+                rest.clone()
+            } else {
+                strips.iter().filter(|(edge, _)| owner[*edge] == Some(k)).map(|(_, p)| p.clone()).collect()
+            };
+            let groups: Vec<Vec<geom::Poly>> =
+                if part.combine { vec![polys] } else { polys.into_iter().map(|p| vec![p]).collect() };
+            for group in groups.into_iter().filter(|g| !g.is_empty()) {
+                let (scope, g) = fit(group, axes, false, shape.scope.origin);
+                let mut child = shape.child();
+                child.scope = scope;
+                child.geom = Rc::new(g);
+                child.comp_sel = &part.name;
+                self.part(&part.body, child, frame, span)?;
+            }
         }
         Ok(())
     }

@@ -7,7 +7,7 @@ use super::ast::{
 };
 use super::budget::Budget;
 use super::diag::Diag;
-use super::geom::{newell, Geometry, Scope};
+use super::geom::{newell, Geometry, Pivot, Scope};
 use super::ops;
 use super::rng::Rng;
 use super::{Array, ElemType, Value};
@@ -44,6 +44,7 @@ fn bounded_string(s: String, e: &Expr) -> Result<Value, Diag> {
 #[derive(Clone, Copy, Debug)]
 pub struct ShapeVars<'a> {
     pub scope: &'a Scope,
+    pub pivot: Pivot,
     pub geom: &'a Geometry,
     pub split_index: f64,
     pub split_total: f64,
@@ -632,7 +633,8 @@ fn builtin(b: Builtin, s: &ShapeVars) -> Value {
         Builtin::GeometryVolume => volume(s),
         Builtin::CompSel => return Value::Str(Arc::from(s.comp_sel)),
         Builtin::InitialOriginX => s.initial_origin[0],
-        Builtin::Pivot => 0.0,
+        Builtin::PivotPosition(k) => (s.pivot.origin - glam::DVec3::from_array(s.initial_origin))[k],
+        Builtin::PivotAngle(k) => super::geom::euler_degrees(s.pivot.axes)[k],
         Builtin::InitialOriginY => s.initial_origin[1],
         Builtin::InitialOriginZ => s.initial_origin[2],
         Builtin::InitialName => return Value::Str(Arc::from(s.initial_name)),
@@ -806,12 +808,16 @@ fn convert(args: &[Expr], e: &Expr, env: &Env, rng: &mut Rng) -> Result<Value, D
         4 => (None, 0),
         _ => return Err(Diag::new("`convert` takes 7 arguments, or 4 with an array", e.span.clone())),
     };
+    // Each system as its origin and axes in the world; `object` is the world's frame here.
+    let sc = env.shape.scope;
+    let pivot = env.shape.pivot;
     let system = |i: usize| match word(i) {
-        Some("scope") => Ok(true),
-        Some("pivot" | "object" | "world") => Ok(false),
+        Some("scope") => Ok((sc.origin, sc.matrix())),
+        Some("pivot") => Ok((pivot.origin, pivot.matrix())),
+        Some("object" | "world") => Ok((glam::DVec3::ZERO, glam::DMat3::IDENTITY)),
         _ => Err(bad(i, "`scope`, `pivot`, `object` or `world`")),
     };
-    let (from_scope, to_scope) = (system(first)?, system(first + 1)?);
+    let ((from_origin, from), (to_origin, to)) = (system(first)?, system(first + 1)?);
     let orient = match word(first + 2) {
         Some("pos") => false,
         Some("orient") => true,
@@ -826,19 +832,15 @@ fn convert(args: &[Expr], e: &Expr, env: &Env, rng: &mut Rng) -> Result<Value, D
             _ => return Err(bad(3, "an array of three numbers")),
         }
     };
-    let sc = env.shape.scope;
-    let m = sc.matrix();
-    let out = match (from_scope, to_scope, orient) {
-        (true, false, false) => sc.origin + m * v,
-        (false, true, false) => m.transpose() * (v - sc.origin),
-        (from, to, true) if from != to => {
-            let [a, b, c] = v.to_array().map(f64::to_radians);
-            let r = glam::DMat3::from_rotation_x(a) * glam::DMat3::from_rotation_y(b) * glam::DMat3::from_rotation_z(c);
-            let turned = if from { m * r } else { m.transpose() * r };
-            let frame = Scope { axes: [turned.x_axis, turned.y_axis, turned.z_axis], ..*sc };
-            glam::DVec3::from_array(frame.euler_degrees())
-        }
-        _ => v,
+    let out = if (from_origin, from) == (to_origin, to) {
+        v
+    } else if orient {
+        let [a, b, c] = v.to_array().map(f64::to_radians);
+        let r = glam::DMat3::from_rotation_x(a) * glam::DMat3::from_rotation_y(b) * glam::DMat3::from_rotation_z(c);
+        let turned = to.transpose() * from * r;
+        glam::DVec3::from_array(super::geom::euler_degrees([turned.x_axis, turned.y_axis, turned.z_axis]))
+    } else {
+        to.transpose() * (from_origin + from * v - to_origin)
     };
     match component {
         Some(k) => Ok(Value::Num(finite(out[k], e)?)),

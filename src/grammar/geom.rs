@@ -10,7 +10,7 @@ use glam::{DMat3, DVec3};
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Scope {
     pub origin: DVec3,
-    /// Orthonormal, right-handed.
+    /// Orthonormal; right-handed unless `mirrorScope` turned an odd number of them over.
     pub axes: [DVec3; 3],
     pub size: DVec3,
 }
@@ -36,8 +36,54 @@ impl Scope {
     /// The scope's rotation as CityEngine reports it (`scope.rx|ry|rz`): about x, then y, then
     /// z, in degrees.
     pub fn euler_degrees(&self) -> [f64; 3] {
-        let (x, y, z) = glam::DQuat::from_mat3(&self.matrix()).to_euler(glam::EulerRot::XYZ);
-        [x.to_degrees(), y.to_degrees(), z.to_degrees()]
+        euler_degrees(self.axes)
+    }
+
+    /// 1 for a right-handed scope, -1 for a mirrored one (`mirrorScope`): a frame rebuilt from
+    /// two of its axes takes its third as `handedness() * x.cross(y)` to stay mirrored.
+    pub fn handedness(&self) -> f64 {
+        if self.matrix().determinant() < 0.0 {
+            -1.0
+        } else {
+            1.0
+        }
+    }
+}
+
+/// The rotation of orthonormal axes about x, then y, then z, in degrees; a mirrored frame's is
+/// that of the frame with its third axis turned over.
+pub fn euler_degrees(axes: [DVec3; 3]) -> [f64; 3] {
+    let mut m = DMat3::from_cols(axes[0], axes[1], axes[2]);
+    if m.determinant() < 0.0 {
+        m.z_axis = -m.z_axis;
+    }
+    let (x, y, z) = glam::DQuat::from_mat3(&m).to_euler(glam::EulerRot::XYZ);
+    [x.to_degrees(), y.to_degrees(), z.to_degrees()]
+}
+
+/// A shape's pivot: the frame `pivot.*` reports and `translate`, `rotate` and `convert` use as
+/// `pivot`. It starts as the initial shape's frame; `setPivot`, `comp` and the scope alignments
+/// move it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Pivot {
+    pub origin: DVec3,
+    /// Orthonormal, as a scope's.
+    pub axes: [DVec3; 3],
+}
+
+impl Pivot {
+    /// The initial shape's pivot: at its origin, along the world's axes (its object frame here).
+    pub fn initial(origin: DVec3) -> Pivot {
+        Pivot { origin, axes: [DVec3::X, DVec3::Y, DVec3::Z] }
+    }
+
+    /// The pivot at a scope's origin, along its axes.
+    pub fn of(scope: &Scope) -> Pivot {
+        Pivot { origin: scope.origin, axes: scope.axes }
+    }
+
+    pub fn matrix(&self) -> DMat3 {
+        DMat3::from_cols(self.axes[0], self.axes[1], self.axes[2])
     }
 }
 

@@ -627,6 +627,50 @@ pub fn setback(scope: &Scope, g: &Geometry, d: &[f64]) -> (Vec<(usize, Poly)>, V
     (strips, rest)
 }
 
+/// The per-edge distances of `setbackToArea`: each selected edge is set back by its minimum
+/// plus one common offset t >= 0 (capped at its maximum), t chosen so that the remainder has
+/// area `target`; unselected edges stay. The remainder's area falls as t grows, so t is found by
+/// bisection (64 halvings of the range, to the precision of a double). Where no t gives the
+/// area, the nearest end of the range does: t = 0 when even the minimum distances leave too
+/// little, the largest useful t when even that leaves too much.
+pub fn setback_to_area(
+    scope: &Scope,
+    g: &Geometry,
+    selected: &[bool],
+    target: f64,
+    min: &[f64],
+    max: &[f64],
+) -> Vec<f64> {
+    let distances = |t: f64| -> Vec<f64> {
+        (0..selected.len()).map(|i| if selected[i] { (min[i] + t).min(max[i]).max(0.0) } else { 0.0 }).collect()
+    };
+    let remainder =
+        |t: f64| -> f64 { setback(scope, g, &distances(t)).1.iter().map(|p| newell(p).length() / 2.0).sum() };
+    // Past the largest span from minimum to maximum nothing changes; past the scope's diagonal
+    // every polygon has collapsed.
+    let span = (0..selected.len())
+        .filter(|&i| selected[i])
+        .map(|i| max[i] - min[i])
+        .fold(0.0, f64::max)
+        .min(scope.size.length());
+    let (mut lo, mut hi) = (0.0, span.max(0.0));
+    if remainder(lo) <= target {
+        return distances(lo);
+    }
+    if remainder(hi) >= target {
+        return distances(hi);
+    }
+    for _ in 0..64 {
+        let mid = 0.5 * (lo + hi);
+        if remainder(mid) > target {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    distances(0.5 * (lo + hi))
+}
+
 /// A roof mass on a planar shape; the scope's y is the shape's normal. An overhang grows the
 /// footprint by that much on every side and lowers it so the roof planes run on to the new eaves.
 /// How steep a roof is: its planes' angle to the base in degrees (`byAngle`, the default), or the
@@ -1360,6 +1404,184 @@ pub fn mirror(g: &Geometry, flip: [bool; 3]) -> Geometry {
     Geometry { polys, closed: g.closed }
 }
 
+/// The same box with its axes a signed permutation of the scope's: new axis j is old axis
+/// `order[j]`, turned over where `flip` says (for that old axis), and the origin moves to the
+/// corner those axes start from. The geometry stays where it is in the world: its normalized
+/// coordinates are permuted and flipped with the axes, exactly.
+fn reframe(scope: &Scope, g: &Geometry, order: [usize; 3], flip: [bool; 3]) -> Shaped {
+    let corner = DVec3::from_array([0, 1, 2].map(|k| if flip[k] { 1.0 } else { 0.0 }));
+    let axes = order.map(|k| if flip[k] { -scope.axes[k] } else { scope.axes[k] });
+    let size = DVec3::from_array(order.map(|k| scope.size[k]));
+    let mut out = g.clone();
+    for v in out.polys.iter_mut().flatten() {
+        *v = DVec3::from_array(order.map(|k| if flip[k] { 1.0 - v[k] } else { v[k] }));
+    }
+    (Scope { origin: scope.world_point(corner), axes, size }, out)
+}
+
+/// The scope corners `setPivot` numbers, in normalized scope coordinates: the bottom ring
+/// (y = 0) from the origin along x first, then the ring above it.
+const PIVOT_CORNERS: [[bool; 3]; 8] = [
+    [false, false, false],
+    [true, false, false],
+    [true, false, true],
+    [false, false, true],
+    [false, true, false],
+    [true, true, false],
+    [true, true, true],
+    [false, true, true],
+];
+
+/// `setPivot(axisMap, corner)`: the scope's box seen from one of its corners (0 to 7, see
+/// [`PIVOT_CORNERS`]), every new axis pointing into the box. `map` names the old axis each new
+/// one follows at corner 0 (`xyz` [0, 1, 2], `yzx` [2, 0, 1], `zxy` [1, 2, 0]); at another
+/// corner the new y still follows `map[1]`, and x and z take `map[0]` and `map[2]` in whichever
+/// order keeps the scope's handedness. The new pivot is the returned scope's origin and axes.
+pub fn set_pivot(scope: &Scope, g: &Geometry, map: [usize; 3], corner: usize) -> Shaped {
+    let flip = PIVOT_CORNERS[corner % 8];
+    let inward = |k: usize| if flip[k] { -scope.axes[k] } else { scope.axes[k] };
+    let kept = glam::DMat3::from_cols(inward(map[0]), inward(map[1]), inward(map[2])).determinant();
+    let order = if kept * scope.handedness() > 0.0 { map } else { [map[2], map[1], map[0]] };
+    reframe(scope, g, order, flip)
+}
+
+/// `mirrorScope(x, y, z)`: the scope turned over along the flagged axes (its origin moves to
+/// the far side of each); the geometry stays where it is.
+pub fn mirror_scope(scope: &Scope, g: &Geometry, flip: [bool; 3]) -> Shaped {
+    reframe(scope, g, [0, 1, 2], flip)
+}
+
+/// Geometry placed into a scope in normalized coordinates (an asset, a primitive) faces
+/// outwards in a mirrored scope too: there its windings turn round.
+pub fn facing_out(mut g: Geometry, scope: &Scope) -> Geometry {
+    if scope.handedness() < 0.0 {
+        g.polys.iter_mut().for_each(|p| p.reverse());
+    }
+    g
+}
+
+/// `rectify(angle)`: edges within `angle` degrees of a scope axis made parallel to it, in the
+/// scope plane (xy, yz or zx) most parallel to the shape. Each polygon on its own: a run of
+/// neighbouring edges snapped to one axis becomes one line there (at their length-weighted mean
+/// offset), the other edges keep their lines, and every corner moves to where its two edges'
+/// lines meet (onto the snapped line where they do not), within the polygon's plane. `None` if
+/// nothing moves.
+pub fn rectify(scope: &Scope, g: &Geometry, angle: f64) -> Option<Shaped> {
+    let tolerance = angle.clamp(0.0, 45.0).to_radians().sin();
+    if tolerance <= 0.0 {
+        return None;
+    }
+    let local: Vec<Poly> = g.polys.iter().map(|p| p.iter().map(|&v| v * scope.size).collect()).collect();
+    let area: DVec3 = local.iter().map(|p| newell(p)).sum();
+    let normal_axis = (0..3).max_by(|&a, &b| area[a].abs().total_cmp(&area[b].abs()))?;
+    let (u, v) = ((normal_axis + 1) % 3, (normal_axis + 2) % 3);
+    let mut changed = false;
+    let mut world = Vec::with_capacity(local.len());
+    for p in &local {
+        let moved = rectify_polygon(p, u, v, normal_axis, tolerance);
+        changed |= moved.is_some();
+        let p = moved.as_ref().unwrap_or(p);
+        if p.len() >= 3 {
+            world.push(p.iter().map(|&c| scope.origin + scope.matrix() * c).collect());
+        }
+    }
+    changed.then(|| fit(world, scope.axes, g.closed, scope.origin))
+}
+
+/// One polygon of [`rectify`] in local scope coordinates, `u` and `v` spanning its plane of
+/// projection and `w` across it; `None` if no corner moves (no edge within `tolerance`, a
+/// sine, of an axis that is not on it already).
+fn rectify_polygon(p: &Poly, u: usize, v: usize, w: usize, tolerance: f64) -> Option<Poly> {
+    let k = p.len();
+    if k < 3 {
+        return None;
+    }
+    let q: Vec<glam::DVec2> = p.iter().map(|c| glam::DVec2::new(c[u], c[v])).collect();
+    // Which axis each edge snaps to: 0 (u: the line v = c), 1 (v: u = c), or none.
+    let snap: Vec<Option<usize>> = (0..k)
+        .map(|i| {
+            let d = (q[(i + 1) % k] - q[i]).try_normalize()?;
+            let (off_u, off_v) = (d.y.abs(), d.x.abs());
+            if off_u < tolerance && off_u <= off_v {
+                Some(0)
+            } else if off_v < tolerance {
+                Some(1)
+            } else {
+                None
+            }
+        })
+        .collect();
+    if snap.iter().all(Option::is_none) {
+        return None;
+    }
+    // A run of neighbouring edges snapped to one axis shares its line, even across the start.
+    let start = (0..k).find(|&i| snap[i] != snap[(i + k - 1) % k])?;
+    let mut offset = vec![0.0; k];
+    let mut i = 0;
+    while i < k {
+        let first = (start + i) % k;
+        let Some(axis) = snap[first] else {
+            i += 1;
+            continue;
+        };
+        let run: Vec<usize> = (i..k).map(|j| (start + j) % k).take_while(|&e| snap[e] == Some(axis)).collect();
+        let across = |c: glam::DVec2| if axis == 0 { c.y } else { c.x };
+        let (mut sum, mut weight) = (0.0, 0.0);
+        for &e in &run {
+            let (a, b) = (q[e], q[(e + 1) % k]);
+            let len = a.distance(b);
+            sum += len * (across(a) + across(b)) / 2.0;
+            weight += len;
+        }
+        let c = if weight > EPS { sum / weight } else { across(q[first]) };
+        run.iter().for_each(|&e| offset[e] = c);
+        i += run.len();
+    }
+    // Each edge's line as a point and a direction.
+    let line = |e: usize| -> (glam::DVec2, glam::DVec2) {
+        match snap[e] {
+            Some(0) => (glam::DVec2::new(q[e].x, offset[e]), glam::DVec2::X),
+            Some(_) => (glam::DVec2::new(offset[e], q[e].y), glam::DVec2::Y),
+            None => (q[e], q[(e + 1) % k] - q[e]),
+        }
+    };
+    let plane = newell(p);
+    let moved: Poly = (0..k)
+        .map(|i| {
+            let (before, after) = ((i + k - 1) % k, i);
+            let target = match (snap[before], snap[after]) {
+                (None, None) => q[i],
+                _ => {
+                    let ((a, da), (b, db)) = (line(before), line(after));
+                    let det = da.perp_dot(db);
+                    if det.abs() > 1e-9 * da.length() * db.length() {
+                        a + da * ((b - a).perp_dot(db) / det)
+                    } else {
+                        // Parallel lines: the corner goes onto the snapped one, straight across.
+                        let (s, ds) = if snap[after].is_some() { (b, db) } else { (a, da) };
+                        let d = ds.normalize();
+                        s + d * (q[i] - s).dot(d)
+                    }
+                }
+            };
+            let mut c = p[i];
+            c[u] = target.x;
+            c[v] = target.y;
+            // Back into the polygon's plane along the projection axis.
+            if plane[w].abs() > EPS {
+                c[w] -= (plane[u] * (target.x - q[i].x) + plane[v] * (target.y - q[i].y)) / plane[w];
+            }
+            c
+        })
+        .collect();
+    if moved.iter().zip(p).all(|(a, b)| a.distance_squared(*b) < EPS * EPS) {
+        return None;
+    }
+    let mut moved = moved;
+    dedup(&mut moved);
+    Some(moved)
+}
+
 /// How `alignScopeToGeometry` picks its edge.
 pub enum EdgePick {
     Index(f64),
@@ -1484,6 +1706,93 @@ mod tests {
             p.reverse();
         }
         p
+    }
+
+    /// A 10 × 4 × 2 box scope holding one triangle.
+    fn boxed_triangle() -> Shaped {
+        let world = vec![vec![DVec3::new(1.0, 0.0, 0.0), DVec3::new(10.0, 4.0, 0.0), DVec3::new(0.0, 4.0, 2.0)]];
+        let (mut scope, g) = fit(world, [DVec3::X, DVec3::Y, DVec3::Z], false, DVec3::ZERO);
+        scope.size = DVec3::new(10.0, 4.0, 2.0);
+        (scope, g)
+    }
+
+    #[test]
+    fn set_pivot_keeps_the_box_and_the_geometry_and_points_every_axis_inwards() {
+        let (scope, g) = boxed_triangle();
+        for map in [[0, 1, 2], [2, 0, 1], [1, 2, 0]] {
+            for corner in 0..8 {
+                let (s, moved) = set_pivot(&scope, &g, map, corner);
+                assert_eq!(s.handedness(), 1.0);
+                for (a, b) in g.world(&scope)[0].iter().zip(&moved.world(&s)[0]) {
+                    assert!(a.distance(*b) < 1e-12, "{map:?} {corner}");
+                }
+                // The far corner of the new scope is the old box's opposite corner.
+                let far = s.world_point(DVec3::ONE);
+                let expected = scope.world_point(DVec3::ONE) + scope.origin - s.origin;
+                assert!(far.distance(expected) < 1e-12, "{map:?} {corner}: {far}");
+                // Along its first axis at corner 0, the old one the map names.
+                if corner == 0 {
+                    assert_eq!(s.axes[0], scope.axes[map[0]]);
+                }
+                // y follows the map's second axis at every corner, up or down.
+                assert_eq!(s.axes[1].abs(), scope.axes[map[1]].abs());
+            }
+        }
+        // Corner 2 of xyz is the scope turned half round about y.
+        let (s, _) = set_pivot(&scope, &g, [0, 1, 2], 2);
+        assert_eq!((s.origin, s.axes), (DVec3::new(10.0, 0.0, 2.0), [-DVec3::X, DVec3::Y, -DVec3::Z]));
+    }
+
+    #[test]
+    fn mirror_scope_flips_axes_and_keeps_the_geometry() {
+        let (scope, g) = boxed_triangle();
+        let (s, moved) = mirror_scope(&scope, &g, [true, false, false]);
+        assert_eq!((s.origin, s.axes[0], s.handedness()), (DVec3::new(10.0, 0.0, 0.0), -DVec3::X, -1.0));
+        assert_eq!(g.world(&scope), moved.world(&s));
+        // What is placed into it in normalized coordinates turns round so it faces outwards.
+        assert_eq!(facing_out(g.clone(), &s).polys[0][0], g.polys[0][2]);
+        assert_eq!(facing_out(g.clone(), &scope), g);
+    }
+
+    #[test]
+    fn rectify_moves_corners_onto_the_snapped_lines() {
+        let world = vec![vec![
+            DVec3::new(0.0, 0.0, 0.0),
+            DVec3::new(0.0, 0.0, 10.0),
+            DVec3::new(10.0, 0.0, 10.3),
+            DVec3::new(10.0, 0.0, 0.0),
+        ]];
+        let (scope, g) = fit(world, [DVec3::X, DVec3::Y, DVec3::Z], false, DVec3::ZERO);
+        let (s, r) = rectify(&scope, &g, 5.0).expect("an edge is 1.7° off");
+        let corners = &r.world(&s)[0];
+        assert_eq!(corners.len(), 4);
+        // The edge from (0, 10) to (10, 10.3) snaps to z = 10.15.
+        assert!(corners.iter().filter(|c| (c.z - 10.15).abs() < 1e-9).count() == 2, "{corners:?}");
+        assert!(rectify(&scope, &g, 1.0).is_none());
+    }
+
+    #[test]
+    fn setback_to_area_leaves_the_requested_remainder() {
+        let (scope, g) = fit(
+            vec![vec![
+                DVec3::ZERO,
+                DVec3::new(0.0, 0.0, 20.0),
+                DVec3::new(20.0, 0.0, 20.0),
+                DVec3::new(20.0, 0.0, 0.0),
+            ]],
+            [DVec3::X, DVec3::Y, DVec3::Z],
+            false,
+            DVec3::ZERO,
+        );
+        let all = [true; 4];
+        let d = setback_to_area(&scope, &g, &all, 100.0, &[0.0; 4], &[f64::INFINITY; 4]);
+        assert!(d.iter().all(|x| (x - 5.0).abs() < 1e-9), "{d:?}");
+        // Capped at 2 everywhere, the most it can do.
+        let d = setback_to_area(&scope, &g, &all, 100.0, &[0.0; 4], &[2.0; 4]);
+        assert_eq!(d, vec![2.0; 4]);
+        // One edge only: 20 × (20 - d) = 100.
+        let d = setback_to_area(&scope, &g, &[true, false, false, false], 100.0, &[0.0; 4], &[f64::INFINITY; 4]);
+        assert!((d[0] - 15.0).abs() < 1e-9 && d[1..] == [0.0; 3], "{d:?}");
     }
 
     #[test]

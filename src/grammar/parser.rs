@@ -933,6 +933,11 @@ impl<'a> Parser<'a> {
             "innerRect" => Op::InnerRect { edge: false, parts: None },
             // The second argument, a uv set, only matters to uv selectors, which need textures.
             "setback" => Op::Setback { distance: abs(&args[0], "distance")?, parts: self.comp_parts(true)? },
+            "setbackToArea" => Op::SetbackToArea {
+                area: abs(&args[0], "area")?,
+                bounds: abs_all(&args[1..], "argument")?,
+                parts: self.comp_parts(true)?,
+            },
             // Esri's shortcut for `setback(comp(fe) { all : distance })`: the distance is
             // evaluated on each face edge.
             "setbackPerEdge" => {
@@ -1048,9 +1053,9 @@ impl<'a> Parser<'a> {
                 };
                 let frame = match word_arg(&args[1]).as_deref() {
                     Some("scope") => Frame::Scope,
-                    // The pivot is the initial shape's frame unless `setPivot` moves it, which
-                    // is skipped here; that frame is the world's (see the differences below).
-                    Some("world" | "object" | "pivot") => Frame::World,
+                    Some("pivot") => Frame::Pivot,
+                    // The initial shape's frame is the world's (see the differences below).
+                    Some("world" | "object") => Frame::World,
                     _ => {
                         return Err(Diag::new("bad coordinate system", args[1].expr.span.clone())
                             .expected("`scope`, `pivot`, `object` or `world`"))
@@ -1088,7 +1093,21 @@ impl<'a> Parser<'a> {
             }
             "rotateScope" => Op::RotateScope(three(abs_all(&args, "angle")?)),
             "mirror" => Op::Mirror(three(abs_all(&args, "flag")?)),
+            "mirrorScope" => Op::MirrorScope(three(abs_all(&args, "flag")?)),
+            "setPivot" => {
+                let map = match word_arg(&args[0]).as_deref() {
+                    Some("xyz") => [0, 1, 2],
+                    Some("yzx") => [2, 0, 1],
+                    Some("zxy") => [1, 2, 0],
+                    _ => {
+                        return Err(Diag::new("bad axis map for `setPivot`", args[0].expr.span.clone())
+                            .expected("`xyz`, `yzx` or `zxy`"))
+                    }
+                };
+                Op::SetPivot { map, corner: abs(&args[1], "corner index")? }
+            }
             "taper" => Op::Taper(abs(&args[0], "height")?),
+            "rectify" => Op::Rectify(abs(&args[0], "angle")?),
             "alignScopeToGeometryBBox" => {
                 let axis = |c: char| match c {
                     'x' => Some(Axis::X),
@@ -1838,15 +1857,17 @@ pub fn op_arity(name: &str) -> Option<std::ops::RangeInclusive<usize>> {
         "center" | "innerRectangle" => 1..=1,
         "innerRect" | "resetGeometry" | "footprint" => 0..=0,
         "convexify" => 0..=1,
-        "taper" | "alignScopeToGeometryBBox" => 1..=1,
+        "taper" | "alignScopeToGeometryBBox" | "rectify" => 1..=1,
         "envelope" => 4..=10,
         "resetMaterial" => 0..=1,
         "extrude" | "offset" | "setback" | "setbackPerEdge" => 1..=2,
+        "setbackToArea" => 1..=4,
         "roofGable" => 1..=6,
         "roofHip" => 1..=4,
         "roofShed" => 1..=3,
         "roofPyramid" => 1..=2,
-        "t" | "s" | "rotateScope" | "mirror" => 3..=3,
+        "t" | "s" | "rotateScope" | "mirror" | "mirrorScope" => 3..=3,
+        "setPivot" => 2..=2,
         "scatter" => 3..=5,
         "r" => 3..=4,
         "translate" | "rotate" => 5..=5,
@@ -1915,12 +1936,10 @@ fn ignored_op(name: &str) -> Option<IgnoredKind> {
         "deleteHoles",
         "trim",
         "label",
-        "setPivot",
         "reverseNormals",
         "tag",
         "deleteTags",
         "setTagsFromEdgeAttrs",
-        "rectify",
         "reduceGeometry",
     ];
     if let Some(l) = appearance.iter().find(|n| **n == name) {
@@ -1961,11 +1980,9 @@ const INSPECTOR_HINTS: &[&str] = &[
 const UNSUPPORTED_OPS: &[&str] = &[
     "insertAlongUV",
     "roofRidge",
-    "mirrorScope",
     "modify",
     "splitAndSetbackPerimeter",
     "setbackPerimeter",
-    "setbackToArea",
     "scale",
     "primitiveTorus",
     "union",
