@@ -1798,3 +1798,46 @@ fn rectify_makes_edges_near_the_scope_axes_parallel_to_them() {
     let (lo, hi) = bounds_of(&m, "R");
     assert_close!(hi.x - lo.x, 10.25);
 }
+
+#[test]
+fn split_and_setback_perimeter_sets_back_sections_of_the_perimeter() {
+    // A 30 m lot (x 0..30, z -10..20; its first edge is the front, z = 20, run along +x).
+    // Esri's basic example: from 6 m on, 40 m 5 deep (24 m of the front and 16 m of the right
+    // side: an L of 175 m²), then 20 m 10 deep (14 m of the right and 6 m of the back: 140 m²).
+    let lot = "Lot --> s(30, 0, 30) splitAndSetbackPerimeter";
+    let m = derive(&format!("{lot}(6) {{ 40 : 5 : Yellow | 20 : 10 : Blue }} {{ remainder : Grey }}"));
+    assert_close!(area_of(&m, "Yellow"), 175.0);
+    assert_close!(area_of(&m, "Blue"), 140.0);
+    assert_close!(area_of(&m, "Grey"), 585.0);
+    for name in ["Yellow", "Blue", "Grey"] {
+        assert_eq!(faces_of(&m, name).len(), 1, "{name}");
+    }
+    assert_eq!(faces_of(&m, "Yellow")[0].polygon.len(), 6);
+    // A relative offset and sizes, floating gaps: 60 m from 12 m on, 10 deep (400 m²), and
+    // 48 m, 8 deep, which runs on past the start of the perimeter (272 m²).
+    let m = derive(&format!(
+        "{lot}('0.1) {{ '0.5 : 10 : Yellow | ~1 : 0 : NIL | '0.4 : 8 : Blue | ~1 : 0 : NIL }} {{ remainder : Grey }}"
+    ));
+    assert_close!(area_of(&m, "Yellow"), 400.0);
+    assert_close!(area_of(&m, "Blue"), 272.0);
+    assert_close!(area_of(&m, "Grey"), 228.0);
+    assert_eq!(faces_of(&m, "Blue").len(), 1);
+    // Only the right and back edges, from the right one: the middle half of their 60 m.
+    let m = derive(&format!(
+        "{lot}(0, 1, comp(fe) {{ right : true | back : true }}) {{ ~1 : 0 : NIL | '0.5 : 5 : A | ~1 : 0 : NIL }} \
+         {{ remainder : R }}"
+    ));
+    assert_close!(area_of(&m, "A"), 125.0);
+    assert_close!(area_of(&m, "R"), 775.0);
+    // Repeated sections, one per edge here, each as deep as its split.index (the first sets
+    // nothing back); where they overlap, the deeper keeps the corner.
+    let m = derive(&format!("{lot}(0) {{ ~30 : split.index : Yellow }}* {{ remainder : Grey }}"));
+    assert_eq!(faces_of(&m, "Yellow").len(), 3);
+    assert_close!(area_of(&m, "Yellow"), 90.0 + 54.0 + 28.0);
+    assert_close!(area_of(&m, "Grey"), 900.0 - 172.0);
+    let r = rules(&format!("{lot}(0, 0, 1) {{ 5 : 1 : A }} {{ remainder : R }}"));
+    let e = r.derive(&r.default_values(), StartShape::RectS, 0, &Limits::default()).unwrap_err().to_string();
+    assert!(e.contains("bool array"), "{e}");
+    let src = "Lot --> splitAndSetbackPerimeter(0) { 5 : 1 : A } { rest : R }";
+    assert_at(&parse_err(src), src, "rest", "unknown `splitAndSetbackPerimeter` selector `rest`");
+}

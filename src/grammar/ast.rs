@@ -707,7 +707,12 @@ pub struct InnerPart {
 
 #[derive(Clone, Debug, PartialEq)]
 pub enum SplitItem {
-    Part { size: Arg, body: Seq },
+    /// `size : body`, or in `splitAndSetbackPerimeter` `size : depth : body`.
+    Part {
+        size: Arg,
+        depth: Option<Expr>,
+        body: Seq,
+    },
     Repeat(Vec<SplitItem>, Span),
 }
 
@@ -800,6 +805,16 @@ pub enum Op {
         axis: SplitAxis,
         area: bool,
         items: Vec<SplitItem>,
+    },
+    /// `splitAndSetbackPerimeter(offset[, firstEdge, edgeMask]) { size : depth : ... }
+    /// { remainder : ... }`: the perimeter split as `split` splits a length, each section set
+    /// back by its depth (see `perimeter.rs`).
+    SplitPerimeter {
+        offset: Arg,
+        /// The first face edge and the bool array of selected face edges.
+        edges: Option<(Expr, Expr)>,
+        items: Vec<SplitItem>,
+        remainder: Seq,
     },
     /// `comp(f)`, `comp(e)`, `comp(fe)` or `comp(v)`.
     Comp {

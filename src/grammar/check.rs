@@ -542,8 +542,11 @@ impl RuleCtx<'_, '_> {
     fn split_items(&mut self, items: &mut [SplitItem]) {
         for it in items {
             match it {
-                SplitItem::Part { size, body } => {
+                SplitItem::Part { size, depth, body } => {
                     self.arg(size);
+                    if let Some(d) = depth {
+                        self.expr(d);
+                    }
                     self.seq(body);
                 }
                 SplitItem::Repeat(inner, _) => self.split_items(inner),
@@ -569,6 +572,15 @@ impl RuleCtx<'_, '_> {
                 rest.iter_mut().for_each(|e| self.expr(e));
             }
             Op::Split { items, .. } => self.split_items(items),
+            Op::SplitPerimeter { offset, edges, items, remainder } => {
+                self.arg(offset);
+                if let Some((first, mask)) = edges {
+                    self.expr(first);
+                    self.expr(mask);
+                }
+                self.split_items(items);
+                self.seq(remainder);
+            }
             Op::Scatter { count, gaussian, body, .. } => {
                 self.expr(count);
                 if let Some((_, Some(deviation))) = gaussian {

@@ -118,6 +118,9 @@ struct Frame<'f> {
 
 type R<T> = Result<T, RuntimeError>;
 
+/// A part of a split pattern: its body and, in `splitAndSetbackPerimeter`, its depth.
+type SplitPart<'a> = (&'a Seq, Option<&'a Expr>);
+
 /// Distinct colours [`Interp::colors`] keeps: a linear search stays cheaper than parsing.
 const MAX_CACHED_COLORS: usize = 16;
 
@@ -536,6 +539,10 @@ impl<'a> Interp<'a> {
             }
             Op::Split { axis, area, items } => {
                 self.split(*axis, *area, items, span, shape, frame)?;
+                return Ok(true);
+            }
+            Op::SplitPerimeter { offset, edges, items, remainder } => {
+                self.split_perimeter(offset, edges, items, remainder, span, shape, frame)?;
                 return Ok(true);
             }
             Op::Comp { kind, parts } => {
@@ -1164,15 +1171,47 @@ impl<'a> Interp<'a> {
         } else {
             size[ax]
         };
-        let mut entries: Vec<Entry<&Seq>> = Vec::with_capacity(items.len());
+        let pieces = self.split_layout(items, len, span, shape, frame)?;
+        let total = pieces.len() as f64;
+        for (index, (a, b, (body, _))) in pieces.into_iter().enumerate() {
+            let (a, b) = if area {
+                (ops::cut_at_area(&shape.scope, &shape.geom, ax, a), ops::cut_at_area(&shape.scope, &shape.geom, ax, b))
+            } else if normalized {
+                (a * size[ax], b * size[ax])
+            } else {
+                (a, b)
+            };
+            let (scope, g) = ops::slab(&shape.scope, &shape.geom, ax, a, b);
+            let mut child = shape.child();
+            child.scope = scope;
+            child.geom = Rc::new(g);
+            child.split = (index as f64, total);
+            self.part(body, child, frame, span)?;
+        }
+        Ok(())
+    }
+
+    /// A split pattern laid out along `len`: where each part starts and ends, with its body and
+    /// (`splitAndSetbackPerimeter`'s) depth. Sizes are evaluated in order, repeated parts once.
+    fn split_layout(
+        &self,
+        items: &'a [SplitItem],
+        len: f64,
+        span: &Span,
+        shape: &mut Shape<'a>,
+        frame: &Frame,
+    ) -> R<Vec<(f64, f64, SplitPart<'a>)>> {
+        let mut entries: Vec<Entry<SplitPart<'a>>> = Vec::with_capacity(items.len());
         for it in items {
             match it {
-                SplitItem::Part { size, body } => entries.push(Entry::Part(self.size(size, shape, frame)?, body)),
+                SplitItem::Part { size, depth, body } => {
+                    entries.push(Entry::Part(self.size(size, shape, frame)?, (body, depth.as_ref())))
+                }
                 SplitItem::Repeat(inner, _) => {
                     let mut parts = Vec::with_capacity(inner.len());
                     for p in inner {
-                        if let SplitItem::Part { size, body } = p {
-                            parts.push((self.size(size, shape, frame)?, body));
+                        if let SplitItem::Part { size, depth, body } = p {
+                            parts.push((self.size(size, shape, frame)?, (body, depth.as_ref())));
                         }
                     }
                     entries.push(Entry::Repeat(parts));
@@ -1191,21 +1230,90 @@ impl<'a> Interp<'a> {
                 ),
             ));
         }
-        let total = pieces.len() as f64;
-        for (index, (a, b, body)) in pieces.into_iter().enumerate() {
-            let (a, b) = if area {
-                (ops::cut_at_area(&shape.scope, &shape.geom, ax, a), ops::cut_at_area(&shape.scope, &shape.geom, ax, b))
-            } else if normalized {
-                (a * size[ax], b * size[ax])
-            } else {
-                (a, b)
+        Ok(pieces)
+    }
+
+    /// `splitAndSetbackPerimeter`: the chain of selected face edges split by the pattern (from
+    /// `offset` along it), each section set back by its depth (evaluated on the section's shape,
+    /// with its `split.index`), then the remainder.
+    #[allow(clippy::too_many_arguments)]
+    fn split_perimeter(
+        &mut self,
+        offset: &Arg,
+        edges: &Option<(Expr, Expr)>,
+        items: &'a [SplitItem],
+        remainder: &'a Seq,
+        span: &Span,
+        shape: &mut Shape<'a>,
+        frame: &Frame,
+    ) -> R<()> {
+        let world = shape.geom.world(&shape.scope);
+        let lengths: Vec<f64> =
+            world.iter().flat_map(|p| (0..p.len()).map(|i| p[i].distance(p[(i + 1) % p.len()]))).collect();
+        let total = lengths.len();
+        let (first, selected) = match edges {
+            None => (0, vec![true; total]),
+            Some((first, mask)) => {
+                let i = self.number(first, shape, frame)?;
+                let first =
+                    if total > 0 && i.is_finite() { (i.round() as i64).rem_euclid(total as i64) as usize } else { 0 };
+                let selected = match self.value(mask, shape, frame)? {
+                    Value::Array(a) if a.elem == super::ElemType::Bool => {
+                        (0..total).map(|k| a.items.get(k) == Some(&Value::Bool(true))).collect()
+                    }
+                    other => {
+                        return Err(self.at(
+                            frame.rule,
+                            &mask.span,
+                            format!(
+                                "`splitAndSetbackPerimeter` takes a bool array of selected face edges, found a {}",
+                                other.type_name()
+                            ),
+                        ))
+                    }
+                };
+                (first, selected)
+            }
+        };
+        let chain: Vec<usize> = (0..total).map(|k| (first + k) % total.max(1)).filter(|&e| selected[e]).collect();
+        let len: f64 = chain.iter().map(|&e| lengths[e]).sum();
+        let shift = self.number(&offset.expr, shape, frame)?;
+        let shift = if offset.kind == SizeKind::Rel { shift * len } else { shift };
+        let pieces = self.split_layout(items, len, span, shape, frame)?;
+        // Every section clips the convex pieces of the polygons it touches.
+        let vertices: usize = shape.geom.polys.iter().map(Vec::len).sum();
+        let over = |me: &Self, x: budget::Exceeded| me.err(frame.rule, x.at(span));
+        self.budget.spend((pieces.len() * (1 + vertices)) as u64).map_err(|x| over(self, x))?;
+        let count = pieces.len() as f64;
+        let mut sections = Vec::with_capacity(pieces.len());
+        let mut children = Vec::with_capacity(pieces.len());
+        for (index, (a, b, (body, depth))) in pieces.into_iter().enumerate() {
+            let mut child = shape.child();
+            child.split = (index as f64, count);
+            let depth = match depth {
+                Some(e) => self.number(e, &mut child, frame)?,
+                None => 0.0,
             };
-            let (scope, g) = ops::slab(&shape.scope, &shape.geom, ax, a, b);
+            sections.push(super::perimeter::Section { start: a + shift, end: b + shift, depth });
+            children.push((child, body));
+        }
+        let (parts, rest) = super::perimeter::split_and_setback(&shape.scope, &shape.geom, &chain, &sections);
+        let axes = shape.scope.axes;
+        for ((mut child, body), polys) in children.into_iter().zip(parts) {
+            if polys.is_empty() {
+                continue;
+            }
+            let (scope, g) = fit(polys, axes, false, shape.scope.origin);
+            child.scope = scope;
+            child.geom = Rc::new(g);
+            self.part(body, child, frame, span)?;
+        }
+        if !rest.is_empty() {
+            let (scope, g) = fit(rest, axes, false, shape.scope.origin);
             let mut child = shape.child();
             child.scope = scope;
             child.geom = Rc::new(g);
-            child.split = (index as f64, total);
-            self.part(body, child, frame, span)?;
+            self.part(remainder, child, frame, span)?;
         }
         Ok(())
     }

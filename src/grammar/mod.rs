@@ -18,6 +18,7 @@ mod lexer;
 mod library;
 mod ops;
 mod parser;
+mod perimeter;
 mod primitives;
 mod rng;
 mod workspace;

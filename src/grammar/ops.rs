@@ -802,7 +802,8 @@ pub fn roof(scope: &Scope, g: &Geometry, kind: RoofKind, slope: Slope, overhang:
     Ok(fit(faces, axes_for_normal(n, scope), true, scope.origin))
 }
 
-fn remove_collinear(p: &mut Poly) {
+/// Drops corners that lie on the line of their neighbours.
+pub fn remove_collinear(p: &mut Poly) {
     let mut i = 0;
     while p.len() > 3 && i < p.len() {
         let k = p.len();

@@ -889,21 +889,35 @@ impl<'a> Parser<'a> {
                         }
                     }
                 }
-                let open = self.expect(&Tok::LBrace, &format!("after `{name}(...)`"))?;
-                let mut items = self.split_items()?;
-                let close = self.expect(&Tok::RBrace, "to close the split")?;
-                if self.at(&Tok::Star) {
-                    // `split(x){ ... }*`: the whole list repeats.
-                    let star = self.bump().span;
-                    if items.iter().any(|i| matches!(i, SplitItem::Repeat(..))) {
-                        return Err(
-                            Diag::new("nested repeat groups", open.start..star.end).expected("one level of `{ ... }*`")
-                        );
-                    }
-                    items = vec![SplitItem::Repeat(items, open.start..star.end)];
+                Op::Split { axis, area, items: self.split_pattern(&name, false)? }
+            }
+            "splitAndSetbackPerimeter" => {
+                if args[0].kind == SizeKind::Float {
+                    return Err(Diag::new("the split offset is absolute or `'` relative", args[0].expr.span.clone())
+                        .expected("an absolute or `'` relative offset"));
                 }
-                let _ = close;
-                Op::Split { axis, area, items }
+                let edges =
+                    match &args[1..] {
+                        [] => None,
+                        [first, mask] => Some((abs(first, "edge index")?, abs(mask, "edge mask")?)),
+                        _ => return Err(Diag::new(
+                            "`splitAndSetbackPerimeter` takes an offset, or an offset, a first edge and an edge mask",
+                            call_span,
+                        )
+                        .expected("1 or 3 arguments")),
+                    };
+                let items = self.split_pattern(&name, true)?;
+                self.expect(&Tok::LBrace, "before the remainder's part")?;
+                let (word, word_span) = self.ident("`remainder`")?;
+                if word != "remainder" {
+                    return Err(
+                        Diag::new(format!("unknown `{name}` selector `{word}`"), word_span).expected("`remainder`")
+                    );
+                }
+                self.part_separator()?;
+                let remainder = self.seq()?;
+                self.expect(&Tok::RBrace, "to close the remainder's part")?;
+                Op::SplitPerimeter { offset: args[0].clone(), edges, items, remainder }
             }
             "comp" => {
                 let kind = word_arg(&args[0]);
@@ -1563,19 +1577,36 @@ impl<'a> Parser<'a> {
         Ok(e)
     }
 
-    fn split_items(&mut self) -> PResult<Vec<SplitItem>> {
+    /// `{ size : ... | ... }` or `{ ... }*` after `name(...)`; `with_depth` for the
+    /// `size : depth : ...` parts of `splitAndSetbackPerimeter`.
+    fn split_pattern(&mut self, name: &str, with_depth: bool) -> PResult<Vec<SplitItem>> {
+        let open = self.expect(&Tok::LBrace, &format!("after `{name}(...)`"))?;
+        let mut items = self.split_items(with_depth)?;
+        self.expect(&Tok::RBrace, "to close the split")?;
+        if self.at(&Tok::Star) {
+            // `split(x){ ... }*`: the whole list repeats.
+            let star = self.bump().span;
+            if items.iter().any(|i| matches!(i, SplitItem::Repeat(..))) {
+                return Err(Diag::new("nested repeat groups", open.start..star.end).expected("one level of `{ ... }*`"));
+            }
+            items = vec![SplitItem::Repeat(items, open.start..star.end)];
+        }
+        Ok(items)
+    }
+
+    fn split_items(&mut self, with_depth: bool) -> PResult<Vec<SplitItem>> {
         self.enter()?;
-        let items = self.split_items_inner();
+        let items = self.split_items_inner(with_depth);
         self.depth -= 1;
         items
     }
 
-    fn split_items_inner(&mut self) -> PResult<Vec<SplitItem>> {
+    fn split_items_inner(&mut self, with_depth: bool) -> PResult<Vec<SplitItem>> {
         let mut items = Vec::new();
         loop {
             if self.at(&Tok::LBrace) {
                 let open = self.bump().span;
-                let inner = self.split_items()?;
+                let inner = self.split_items(with_depth)?;
                 self.expect(&Tok::RBrace, "to close the repeat group")?;
                 // A group without `*` only groups: its parts take their places once.
                 if !self.at(&Tok::Star) {
@@ -1602,8 +1633,15 @@ impl<'a> Parser<'a> {
                 };
                 let expr = self.expr()?;
                 self.expect(&Tok::Colon, "after the split size")?;
+                let depth = if with_depth {
+                    let d = self.expr()?;
+                    self.expect(&Tok::Colon, "after the setback depth")?;
+                    Some(d)
+                } else {
+                    None
+                };
                 let body = self.seq()?;
-                items.push(SplitItem::Part { size: Arg { kind, expr }, body });
+                items.push(SplitItem::Part { size: Arg { kind, expr }, depth, body });
             }
             if !self.eat(&Tok::Pipe) {
                 break;
@@ -1853,7 +1891,7 @@ fn with_locals(locals: Vec<(String, Expr)>, body: Expr) -> Expr {
 /// Argument counts of the built-in operations; `None` for anything else (a successor).
 pub fn op_arity(name: &str) -> Option<std::ops::RangeInclusive<usize>> {
     Some(match name {
-        "split" | "splitArea" | "comp" => 1..=3,
+        "split" | "splitArea" | "comp" | "splitAndSetbackPerimeter" => 1..=3,
         "center" | "innerRectangle" => 1..=1,
         "innerRect" | "resetGeometry" | "footprint" => 0..=0,
         "convexify" => 0..=1,
@@ -1981,7 +2019,6 @@ const UNSUPPORTED_OPS: &[&str] = &[
     "insertAlongUV",
     "roofRidge",
     "modify",
-    "splitAndSetbackPerimeter",
     "setbackPerimeter",
     "scale",
     "primitiveTorus",
