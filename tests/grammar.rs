@@ -1841,3 +1841,35 @@ fn split_and_setback_perimeter_sets_back_sections_of_the_perimeter() {
     let src = "Lot --> splitAndSetbackPerimeter(0) { 5 : 1 : A } { rest : R }";
     assert_at(&parse_err(src), src, "rest", "unknown `splitAndSetbackPerimeter` selector `rest`");
 }
+
+/// The distinct corner positions of a terminal's faces (to a tenth of a millimetre).
+fn distinct_corners(m: &Model, terminal: &str) -> usize {
+    let mut keys: Vec<[i64; 3]> = faces_of(m, terminal)
+        .iter()
+        .flat_map(|f| f.polygon.iter().map(|v| (*v * 1e4).round().to_array().map(|c| c as i64)))
+        .collect();
+    keys.sort_unstable();
+    keys.dedup();
+    keys.len()
+}
+
+#[test]
+fn reduce_geometry_removes_the_fraction_of_vertices_that_changes_the_least() {
+    let sphere = derive("Lot --> s(4, 4, 4) primitiveSphere() S");
+    let before = distinct_corners(&sphere, "S");
+    let src =
+        "Lot --> s(4, 4, 4) primitiveSphere() reduceGeometry(0.5) report(\"closed\", geometry.isClosedSurface()) S";
+    let m = derive(src);
+    assert_eq!(distinct_corners(&m, "S"), before - (before as f64 / 2.0).round() as usize);
+    assert_eq!(reports(src), ["closed=true"]);
+    assert!(area_vector(&faces_of(&m, "S")).length() < 1e-3);
+    // Corners on a straight border go first, and leave the lot as it was.
+    let corners = [(0.0, 0.0), (5.0, 0.0), (10.0, 0.0), (10.0, -10.0), (0.0, -10.0)];
+    let m = derive_on("Lot --> reduceGeometry(0.2) R", &corners);
+    assert_eq!(distinct_corners(&m, "R"), 4);
+    assert_close!(area_of(&m, "R"), 100.0);
+    assert_eq!(derive("Lot --> reduceGeometry(0) R").faces.len(), 1);
+    let r = rules("Lot --> reduceGeometry(2) R");
+    let e = r.derive(&r.default_values(), StartShape::RectS, 0, &Limits::default()).unwrap_err().to_string();
+    assert!(e.contains("tolerance from 0 to 1"), "{e}");
+}

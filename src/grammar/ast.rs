@@ -891,6 +891,8 @@ pub enum Op {
     Convexify,
     /// `rectify(angle)`: edges within the angle of a scope axis made parallel to it.
     Rectify(Expr),
+    /// `reduceGeometry(tolerance)`: that fraction of the vertices removed by edge collapses.
+    ReduceGeometry(Expr),
     /// `alignScopeToGeometryBBox(xz|zx|xy|yx|yz|zy)`: the two axes turned about the third to the
     /// minimum-area rectangle around the geometry, the first along its longer side.
     AlignScopeToBBox(Axis, Axis),

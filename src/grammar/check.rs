@@ -611,7 +611,9 @@ impl RuleCtx<'_, '_> {
             | Op::Mirror(args)
             | Op::MirrorScope(args) => args.iter_mut().for_each(|e| self.expr(e)),
             Op::Primitive(_, args) => args.iter_mut().for_each(|e| self.expr(e)),
-            Op::Print(e) | Op::Taper(e) | Op::Rectify(e) | Op::SetPivot { corner: e, .. } => self.expr(e),
+            Op::Print(e) | Op::Taper(e) | Op::Rectify(e) | Op::ReduceGeometry(e) | Op::SetPivot { corner: e, .. } => {
+                self.expr(e)
+            }
             Op::Envelope { max_height, sides } => {
                 self.expr(max_height);
                 for (base, angle) in sides {

@@ -897,6 +897,16 @@ impl<'a> Interp<'a> {
                     shape.geom = Rc::new(g);
                 }
             }
+            Op::ReduceGeometry(tolerance) => {
+                let tolerance = self.number(tolerance, shape, frame)?;
+                if !(0.0..=1.0).contains(&tolerance) {
+                    return Err(fail(self, format!("`reduceGeometry` takes a tolerance from 0 to 1, got {tolerance}")));
+                }
+                if let Some((scope, g)) = ops::reduce_geometry(&shape.scope, &shape.geom, tolerance) {
+                    shape.scope = scope;
+                    shape.geom = Rc::new(g);
+                }
+            }
             Op::Footprint => {
                 let (scope, g) = ops::footprint(&shape.scope, &shape.geom);
                 shape.scope = scope;

@@ -20,6 +20,7 @@ mod ops;
 mod parser;
 mod perimeter;
 mod primitives;
+mod reduce;
 mod rng;
 mod workspace;
 

@@ -1583,6 +1583,17 @@ fn rectify_polygon(p: &Poly, u: usize, v: usize, w: usize, tolerance: f64) -> Op
     Some(moved)
 }
 
+/// `reduceGeometry(tolerance)`: the faces simplified to the fraction `1 - tolerance` of their
+/// vertices (see `reduce.rs`); edges and points stay as they are. `None` if nothing changes.
+pub fn reduce_geometry(scope: &Scope, g: &Geometry, tolerance: f64) -> Option<Shaped> {
+    let local: Vec<Poly> = g.polys.iter().map(|p| p.iter().map(|&v| v * scope.size).collect()).collect();
+    let mut reduced = super::reduce::reduce(&local, tolerance)?;
+    reduced.extend(local.into_iter().filter(|p| p.len() < 3));
+    let world =
+        reduced.into_iter().map(|p| p.into_iter().map(|c| scope.origin + scope.matrix() * c).collect()).collect();
+    Some(fit(world, scope.axes, g.closed, scope.origin))
+}
+
 /// How `alignScopeToGeometry` picks its edge.
 pub enum EdgePick {
     Index(f64),

@@ -1122,6 +1122,7 @@ impl<'a> Parser<'a> {
             }
             "taper" => Op::Taper(abs(&args[0], "height")?),
             "rectify" => Op::Rectify(abs(&args[0], "angle")?),
+            "reduceGeometry" => Op::ReduceGeometry(abs(&args[0], "tolerance")?),
             "alignScopeToGeometryBBox" => {
                 let axis = |c: char| match c {
                     'x' => Some(Axis::X),
@@ -1895,7 +1896,7 @@ pub fn op_arity(name: &str) -> Option<std::ops::RangeInclusive<usize>> {
         "center" | "innerRectangle" => 1..=1,
         "innerRect" | "resetGeometry" | "footprint" => 0..=0,
         "convexify" => 0..=1,
-        "taper" | "alignScopeToGeometryBBox" | "rectify" => 1..=1,
+        "taper" | "alignScopeToGeometryBBox" | "rectify" | "reduceGeometry" => 1..=1,
         "envelope" => 4..=10,
         "resetMaterial" => 0..=1,
         "extrude" | "offset" | "setback" | "setbackPerEdge" => 1..=2,
@@ -1978,7 +1979,6 @@ fn ignored_op(name: &str) -> Option<IgnoredKind> {
         "tag",
         "deleteTags",
         "setTagsFromEdgeAttrs",
-        "reduceGeometry",
     ];
     if let Some(l) = appearance.iter().find(|n| **n == name) {
         return Some(IgnoredKind::Appearance(l));
