@@ -1873,3 +1873,31 @@ fn reduce_geometry_removes_the_fraction_of_vertices_that_changes_the_least() {
     let e = r.derive(&r.default_values(), StartShape::RectS, 0, &Limits::default()).unwrap_err().to_string();
     assert!(e.contains("tolerance from 0 to 1"), "{e}");
 }
+
+#[test]
+fn comp_trim_planes_cut_inserted_geometry_on_the_bisectors() {
+    // Esri's comp example: a 15 m wide, 2 m deep cube on the front of a 10 m cube is cut by the
+    // vertical trim planes at its side edges, x from -z to 10 + z: 200 m³ of its 300.
+    let x = "X --> s(15, '1, 2) center(xyz) primitiveCube() report(\"v\", geometry.volume) C";
+    assert_eq!(reports(&format!("Lot --> s(10, 10, 10) primitiveCube() comp(f) {{ front : X }}\n{x}")), ["v=200"]);
+    // With horizontal planes too, the top and bottom edges cut it as well.
+    let src = format!("Lot --> s(10, 10, 10) primitiveCube() set(trim.horizontal, true) comp(f) {{ front : X }}\n{x}");
+    let v: f64 = reports(&src)[0][2..].parse().unwrap();
+    assert_close!(v, 488.0 / 6.0 + 110.0);
+    // Without vertical planes, or for a face of `=`, nothing is cut.
+    let src = format!("Lot --> s(10, 10, 10) primitiveCube() set(trim.vertical, false) comp(f) {{ front : X }}\n{x}");
+    assert_eq!(reports(&src), ["v=300"]);
+    assert_eq!(reports(&format!("Lot --> s(10, 10, 10) primitiveCube() comp(f) {{ front = X }}\n{x}")), ["v=300"]);
+    let src = "Lot --> set(trim.vertical, false) report(\"t\", trim.horizontal + \",\" + trim.vertical) X";
+    assert_eq!(reports(src), ["t=false,false"]);
+    // The closed cut stays closed; a trimmed asset is no instance; `trim()` cuts as insertion does.
+    let m = derive(&format!("Lot --> s(10, 10, 10) primitiveCube() comp(f) {{ front : X }}\n{x}"));
+    assert!(area_vector(&faces_of(&m, "C")).length() < 1e-3);
+    let src = "Lot --> s(10, 10, 10) primitiveCube() comp(f) { front : s(15, '1, 2) center(xyz) \
+               i(\"builtin:cube\") report(\"i\", geometry.isInstanced()) }";
+    assert_eq!(reports(src), ["i=false"]);
+    // Extruded 2 m out from the front: x from -z to 10 + z for z in 0..2, 240 m³.
+    let src = "Lot --> extrude(10) comp(f) { front : s('1.5, '1, 0) center(x) extrude(2) trim() \
+               report(\"v\", geometry.volume) F }";
+    assert_eq!(reports(src), ["v=240"]);
+}

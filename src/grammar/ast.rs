@@ -133,6 +133,8 @@ pub enum Builtin {
     PivotPosition(usize),
     /// `pivot.ox|oy|oz`: the pivot's rotation about x, then y, then z, in degrees.
     PivotAngle(usize),
+    /// `trim.horizontal` (0), `trim.vertical` (1): whether those trim planes apply.
+    TrimSwitch(usize),
     ColorR,
     ColorG,
     ColorB,
@@ -181,6 +183,8 @@ impl Builtin {
             "pivot.ox" => Builtin::PivotAngle(0),
             "pivot.oy" => Builtin::PivotAngle(1),
             "pivot.oz" => Builtin::PivotAngle(2),
+            "trim.horizontal" => Builtin::TrimSwitch(0),
+            "trim.vertical" => Builtin::TrimSwitch(1),
             "material.color.r" => Builtin::ColorR,
             "material.color.g" => Builtin::ColorG,
             "material.color.b" => Builtin::ColorB,
@@ -794,6 +798,8 @@ pub enum SetTarget {
     ScopeSize(Axis),
     /// `scope.rx|ry|rz`: one angle of the scope's rotation, as `scope.r*` reads it.
     ScopeAngle(Axis),
+    /// `trim.horizontal` (0) or `trim.vertical` (1): whether those trim planes apply.
+    Trim(usize),
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -893,6 +899,8 @@ pub enum Op {
     Rectify(Expr),
     /// `reduceGeometry(tolerance)`: that fraction of the vertices removed by edge collapses.
     ReduceGeometry(Expr),
+    /// `trim()`: the geometry cut by the shape's enabled trim planes.
+    Trim,
     /// `alignScopeToGeometryBBox(xz|zx|xy|yx|yz|zy)`: the two axes turned about the third to the
     /// minimum-area rectangle around the geometry, the first along its longer side.
     AlignScopeToBBox(Axis, Axis),

@@ -160,6 +160,7 @@ pub fn start_vars<'a>(start: &'a (super::geom::Scope, Geometry), shape: StartSha
     ShapeVars {
         scope: &start.0,
         pivot: super::geom::Pivot::initial(start.0.origin),
+        trim_on: super::trim::DEFAULT_SWITCHES,
         geom: &start.1,
         split_index: 0.0,
         split_total: 1.0,
@@ -655,6 +656,7 @@ impl RuleCtx<'_, '_> {
             | Op::AlignScopeToAxes
             | Op::Ignored(_)
             | Op::ResetGeometry
+            | Op::Trim
             | Op::AlignScopeToBBox(..)
             | Op::Footprint
             | Op::Convexify => {}

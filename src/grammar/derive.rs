@@ -8,6 +8,7 @@ use super::eval::{self, parse_hex, Env, ShapeVars};
 use super::geom::{self, fit, Geometry, Scope};
 use super::ops::{self, Entry, SizeSpec};
 use super::rng::{mix64, Rng};
+use super::trim::{SharedEdges, TrimPlane};
 use super::{Limits, ParamValues, RuleSet, StartShape, Trace, Value};
 use crate::model::{Model, DEFAULT_COLOR};
 use glam::{DMat3, DVec3};
@@ -36,6 +37,10 @@ struct Shape<'r> {
     /// The geometry the last `i()` inserted: while `geom` is still it, the shape is an instance
     /// (`geometry.isInstanced`).
     instance: Option<Rc<Geometry>>,
+    /// The trim planes of the face `comp(f)` made this shape (or an ancestor) from.
+    trim: Option<Rc<[TrimPlane]>>,
+    /// Whether horizontal and vertical trim planes apply (`trim.horizontal`, `trim.vertical`).
+    trim_on: [bool; 2],
 }
 
 impl<'r> Shape<'r> {
@@ -43,6 +48,7 @@ impl<'r> Shape<'r> {
         ShapeVars {
             scope: &self.scope,
             pivot: self.pivot,
+            trim_on: self.trim_on,
             geom: &self.geom,
             split_index: self.split.0,
             split_total: self.split.1,
@@ -56,6 +62,22 @@ impl<'r> Shape<'r> {
             instanced: self.instance.as_ref().is_some_and(|g| Rc::ptr_eq(g, &self.geom)),
             start_rule: initial.start_rule,
         }
+    }
+
+    /// Cuts the geometry with the enabled trim planes, in place; returns whether it cut any.
+    fn trim(&mut self) -> bool {
+        let Some(planes) = &self.trim else { return false };
+        let world = self.geom.world(&self.scope);
+        let [horizontal, vertical] = self.trim_on;
+        let Some(cut) = super::trim::apply(planes, horizontal, vertical, &world, self.geom.closed) else {
+            return false;
+        };
+        let m = self.scope.matrix().transpose();
+        let mut local: Vec<geom::Poly> =
+            cut.into_iter().map(|p| p.into_iter().map(|v| m * (v - self.scope.origin)).collect()).collect();
+        geom::normalize_from(&mut local, DVec3::ZERO, self.scope.size);
+        self.geom = Rc::new(Geometry { polys: local, closed: self.geom.closed });
+        true
     }
 
     /// A copy whose random stream is derived from this shape's state and the child's index.
@@ -175,6 +197,8 @@ pub fn run(
         comp_sel: "",
         attrs: Rc::new(decls),
         instance: None,
+        trim: None,
+        trim_on: super::trim::DEFAULT_SWITCHES,
     };
     let model = Model::new();
     let mut it = Interp {
@@ -562,6 +586,9 @@ impl<'a> Interp<'a> {
                         });
                     }
                 }
+                // Faces that are shapes of their own (`:`) get the trim planes of their shared edges.
+                let shared = (*kind == CompFnKind::Faces && parts.iter().any(|p| !p.combine))
+                    .then(|| SharedEdges::new(&shape.geom.world(&shape.scope)));
                 let faces = match kind {
                     CompFnKind::Faces => ops::comp_faces(&shape.scope, &shape.geom, with_border),
                     CompFnKind::Edges => ops::comp_edges(&shape.scope, &shape.geom),
@@ -598,6 +625,10 @@ impl<'a> Interp<'a> {
                     }
                     let mut child = shape.child();
                     child.pivot = component_pivot(&scope, &g);
+                    child.trim = shared.as_ref().and_then(|edges| {
+                        let planes = edges.planes(g.world(&scope).first()?, child.pivot.axes[1]);
+                        (!planes.is_empty()).then(|| Rc::from(planes))
+                    });
                     child.scope = scope;
                     child.geom = Rc::new(g);
                     child.comp = (seen[k] as f64, per_part[k] as f64);
@@ -610,6 +641,7 @@ impl<'a> Interp<'a> {
                     let (scope, g) = fit(polys, first.axes, false, first.origin);
                     let mut child = shape.child();
                     child.pivot = component_pivot(&scope, &g);
+                    child.trim = None;
                     child.scope = scope;
                     child.geom = Rc::new(g);
                     child.comp = (0.0, 1.0);
@@ -913,6 +945,7 @@ impl<'a> Interp<'a> {
                 shape.geom = Rc::new(g);
             }
             Op::ResetGeometry => {
+                shape.trim = None;
                 shape.scope = self.start.0;
                 shape.pivot = geom::Pivot::initial(DVec3::from_array(self.initial.origin));
                 shape.geom = self.start.1.clone();
@@ -991,6 +1024,7 @@ impl<'a> Interp<'a> {
                 }
                 shape.scope.size = size.abs();
                 shape.geom = Rc::new(ops::facing_out(g, &shape.scope));
+                shape.trim();
             }
             Op::Set(target, e) => {
                 let v = self.value(e, shape, frame)?;
@@ -1010,6 +1044,12 @@ impl<'a> Interp<'a> {
                     SetTarget::ColorChannel(k) => match v {
                         Value::Num(x) if (0.0..=1.0).contains(&x) => shape.color[*k] = x as f32,
                         other => return Err(fail(self, format!("colour components must lie in [0, 1], got {other}"))),
+                    },
+                    SetTarget::Trim(k) => match v {
+                        Value::Bool(on) => shape.trim_on[*k] = on,
+                        other => {
+                            return Err(fail(self, format!("`set` of a trim switch needs a boolean, got {other}")))
+                        }
                     },
                     SetTarget::ColorHex => {
                         let text = v.to_string();
@@ -1048,6 +1088,9 @@ impl<'a> Interp<'a> {
                 if let Some(trace) = &mut self.trace {
                     trace.reports.push((key, v));
                 }
+            }
+            Op::Trim => {
+                shape.trim();
             }
             Op::Ignored(_) => {}
             Op::Unsupported { message, .. } => {
@@ -1104,7 +1147,7 @@ impl<'a> Interp<'a> {
                 };
                 shape.scope.size = ops::insert_size(shape.scope.size, natural);
                 shape.geom = Rc::new(ops::facing_out(Arc::unwrap_or_clone(g), &shape.scope));
-                shape.instance = Some(shape.geom.clone());
+                shape.instance = (!shape.trim()).then(|| shape.geom.clone());
             }
             Op::ColorHex(e) => {
                 let s = self.string(e, shape, frame)?;

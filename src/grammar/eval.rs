@@ -45,6 +45,8 @@ fn bounded_string(s: String, e: &Expr) -> Result<Value, Diag> {
 pub struct ShapeVars<'a> {
     pub scope: &'a Scope,
     pub pivot: Pivot,
+    /// Whether horizontal and vertical trim planes apply.
+    pub trim_on: [bool; 2],
     pub geom: &'a Geometry,
     pub split_index: f64,
     pub split_total: f64,
@@ -632,6 +634,7 @@ fn builtin(b: Builtin, s: &ShapeVars) -> Value {
         Builtin::UvMax => 1.0,
         Builtin::GeometryVolume => volume(s),
         Builtin::CompSel => return Value::Str(Arc::from(s.comp_sel)),
+        Builtin::TrimSwitch(k) => return Value::Bool(s.trim_on[k]),
         Builtin::InitialOriginX => s.initial_origin[0],
         Builtin::PivotPosition(k) => (s.pivot.origin - glam::DVec3::from_array(s.initial_origin))[k],
         Builtin::PivotAngle(k) => super::geom::euler_degrees(s.pivot.axes)[k],

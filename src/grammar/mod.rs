@@ -22,6 +22,7 @@ mod perimeter;
 mod primitives;
 mod reduce;
 mod rng;
+mod trim;
 mod workspace;
 
 pub use diag::Location;

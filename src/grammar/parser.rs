@@ -1154,6 +1154,7 @@ impl<'a> Parser<'a> {
                 Op::Envelope { max_height: rest[0].clone(), sides }
             }
             "resetGeometry" => Op::ResetGeometry,
+            "trim" => Op::Trim,
             "footprint" => Op::Footprint,
             "convexify" => {
                 if !args.is_empty() {
@@ -1318,7 +1319,9 @@ impl<'a> Parser<'a> {
                     "scope.rx" => SetTarget::ScopeAngle(Axis::X),
                     "scope.ry" => SetTarget::ScopeAngle(Axis::Y),
                     "scope.rz" => SetTarget::ScopeAngle(Axis::Z),
-                    t if t.starts_with("material.") || t.starts_with("trim.") || t.starts_with("comp.") => {
+                    "trim.horizontal" => SetTarget::Trim(0),
+                    "trim.vertical" => SetTarget::Trim(1),
+                    t if t.starts_with("material.") || t.starts_with("comp.") => {
                         let kind = if t.starts_with("material.") { "material" } else { "set" };
                         self.note(
                             format!("`set({t}, ...)` and other {kind} settings only change appearance: skipped"),
@@ -1894,7 +1897,7 @@ pub fn op_arity(name: &str) -> Option<std::ops::RangeInclusive<usize>> {
     Some(match name {
         "split" | "splitArea" | "comp" | "splitAndSetbackPerimeter" => 1..=3,
         "center" | "innerRectangle" => 1..=1,
-        "innerRect" | "resetGeometry" | "footprint" => 0..=0,
+        "innerRect" | "resetGeometry" | "footprint" | "trim" => 0..=0,
         "convexify" => 0..=1,
         "taper" | "alignScopeToGeometryBBox" | "rectify" | "reduceGeometry" => 1..=1,
         "envelope" => 4..=10,
@@ -1970,16 +1973,8 @@ fn ignored_op(name: &str) -> Option<IgnoredKind> {
     ];
     // Tags only feed selectors and functions this engine does not have; the rest change the
     // mesh's topology or fine detail, which the gallery's attributes barely see.
-    let neutral = [
-        "cleanupGeometry",
-        "deleteHoles",
-        "trim",
-        "label",
-        "reverseNormals",
-        "tag",
-        "deleteTags",
-        "setTagsFromEdgeAttrs",
-    ];
+    let neutral =
+        ["cleanupGeometry", "deleteHoles", "label", "reverseNormals", "tag", "deleteTags", "setTagsFromEdgeAttrs"];
     if let Some(l) = appearance.iter().find(|n| **n == name) {
         return Some(IgnoredKind::Appearance(l));
     }
