@@ -159,7 +159,7 @@ pub fn check(file: &mut File, diags: &mut Vec<Diag>, start: StartChoice) -> Opti
 pub fn start_vars<'a>(start: &'a (super::geom::Scope, Geometry), shape: StartShape) -> ShapeVars<'a> {
     ShapeVars {
         scope: &start.0,
-        pivot: super::geom::Pivot::initial(start.0.origin),
+        pivot: None,
         trim_on: super::trim::DEFAULT_SWITCHES,
         geom: &start.1,
         split_index: 0.0,

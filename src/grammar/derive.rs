@@ -23,7 +23,8 @@ pub struct RuntimeError {
 #[derive(Clone)]
 struct Shape<'r> {
     scope: Scope,
-    pivot: geom::Pivot,
+    /// Shared: it changes far less often than shapes are copied.
+    pivot: Rc<geom::Pivot>,
     geom: Rc<Geometry>,
     color: [f32; 3],
     rng: Rng,
@@ -47,7 +48,7 @@ impl<'r> Shape<'r> {
     fn vars<'s>(&'s self, initial: &'s Initial<'_>) -> ShapeVars<'s> {
         ShapeVars {
             scope: &self.scope,
-            pivot: self.pivot,
+            pivot: Some(&self.pivot),
             trim_on: self.trim_on,
             geom: &self.geom,
             split_index: self.split.0,
@@ -67,16 +68,8 @@ impl<'r> Shape<'r> {
     /// Cuts the geometry with the enabled trim planes, in place; returns whether it cut any.
     fn trim(&mut self) -> bool {
         let Some(planes) = &self.trim else { return false };
-        let world = self.geom.world(&self.scope);
-        let [horizontal, vertical] = self.trim_on;
-        let Some(cut) = super::trim::apply(planes, horizontal, vertical, &world, self.geom.closed) else {
-            return false;
-        };
-        let m = self.scope.matrix().transpose();
-        let mut local: Vec<geom::Poly> =
-            cut.into_iter().map(|p| p.into_iter().map(|v| m * (v - self.scope.origin)).collect()).collect();
-        geom::normalize_from(&mut local, DVec3::ZERO, self.scope.size);
-        self.geom = Rc::new(Geometry { polys: local, closed: self.geom.closed });
+        let Some(cut) = super::trim::apply(planes, self.trim_on, &self.scope, &self.geom) else { return false };
+        self.geom = Rc::new(cut);
         true
     }
 
@@ -187,7 +180,7 @@ pub fn run(
     let start_shape = (start_geom.0, Rc::new(start_geom.1));
     let shape = Shape {
         scope: start_shape.0,
-        pivot: geom::Pivot::initial(DVec3::from_array(initial.origin)),
+        pivot: Rc::new(geom::Pivot::initial(DVec3::from_array(initial.origin))),
         geom: start_shape.1.clone(),
         color: DEFAULT_COLOR,
         rng: Rng::new(mix64(seed)),
@@ -624,7 +617,7 @@ impl<'a> Interp<'a> {
                         continue;
                     }
                     let mut child = shape.child();
-                    child.pivot = component_pivot(&scope, &g);
+                    child.pivot = Rc::new(component_pivot(&scope, &g));
                     child.trim = shared.as_ref().and_then(|edges| {
                         let planes = edges.planes(g.world(&scope).first()?, child.pivot.axes[1]);
                         (!planes.is_empty()).then(|| Rc::from(planes))
@@ -640,7 +633,7 @@ impl<'a> Interp<'a> {
                     let Some((first, polys)) = faces else { continue };
                     let (scope, g) = fit(polys, first.axes, false, first.origin);
                     let mut child = shape.child();
-                    child.pivot = component_pivot(&scope, &g);
+                    child.pivot = Rc::new(component_pivot(&scope, &g));
                     child.trim = None;
                     child.scope = scope;
                     child.geom = Rc::new(g);
@@ -911,7 +904,7 @@ impl<'a> Interp<'a> {
             Op::AlignScopeToBBox(first, second) => {
                 let (scope, g) = ops::align_to_bbox(&shape.scope, &shape.geom, first.index(), second.index());
                 shape.scope = scope;
-                shape.pivot = geom::Pivot::of(&scope);
+                shape.pivot = Rc::new(geom::Pivot::of(&scope));
                 shape.geom = Rc::new(g);
             }
             Op::Convexify => {
@@ -947,7 +940,7 @@ impl<'a> Interp<'a> {
             Op::ResetGeometry => {
                 shape.trim = None;
                 shape.scope = self.start.0;
-                shape.pivot = geom::Pivot::initial(DVec3::from_array(self.initial.origin));
+                shape.pivot = Rc::new(geom::Pivot::initial(DVec3::from_array(self.initial.origin)));
                 shape.geom = self.start.1.clone();
             }
             Op::Mirror(flags) => {
@@ -975,7 +968,7 @@ impl<'a> Interp<'a> {
                 }
                 let (scope, g) = ops::set_pivot(&shape.scope, &shape.geom, *map, c as usize);
                 shape.scope = scope;
-                shape.pivot = geom::Pivot::of(&scope);
+                shape.pivot = Rc::new(geom::Pivot::of(&scope));
                 shape.geom = Rc::new(g);
             }
             Op::RotateScope(args) => {
@@ -1008,7 +1001,7 @@ impl<'a> Interp<'a> {
                 let (scope, g) =
                     ops::align_to_geometry(&shape.scope, &shape.geom, face, edge).map_err(|m| fail(self, m))?;
                 shape.scope = scope;
-                shape.pivot = geom::Pivot::of(&scope);
+                shape.pivot = Rc::new(geom::Pivot::of(&scope));
                 shape.geom = Rc::new(g);
             }
             Op::Primitive(kind, args) => {
@@ -1128,7 +1121,7 @@ impl<'a> Interp<'a> {
                     shape.scope = scope;
                     shape.geom = Rc::new(g);
                 }
-                shape.pivot = geom::Pivot::of(&shape.scope);
+                shape.pivot = Rc::new(geom::Pivot::of(&shape.scope));
             }
             Op::Insert(e) => {
                 let name = self.string(e, shape, frame)?;
@@ -1309,7 +1302,7 @@ impl<'a> Interp<'a> {
             Some((first, mask)) => {
                 let i = self.number(first, shape, frame)?;
                 let first =
-                    if total > 0 && i.is_finite() { (i.round() as i64).rem_euclid(total as i64) as usize } else { 0 };
+                    if total > 0 && i.is_finite() { (i.floor() as i64).rem_euclid(total as i64) as usize } else { 0 };
                 let selected = match self.value(mask, shape, frame)? {
                     Value::Array(a) if a.elem == super::ElemType::Bool => {
                         (0..total).map(|k| a.items.get(k) == Some(&Value::Bool(true))).collect()

@@ -44,7 +44,8 @@ fn bounded_string(s: String, e: &Expr) -> Result<Value, Diag> {
 #[derive(Clone, Copy, Debug)]
 pub struct ShapeVars<'a> {
     pub scope: &'a Scope,
-    pub pivot: Pivot,
+    /// `None`: the initial shape's (see `ShapeVars::pivot`).
+    pub pivot: Option<&'a Pivot>,
     /// Whether horizontal and vertical trim planes apply.
     pub trim_on: [bool; 2],
     pub geom: &'a Geometry,
@@ -62,6 +63,13 @@ pub struct ShapeVars<'a> {
     pub start_rule: &'a str,
     /// Whether the geometry is an inserted asset's, unchanged since (`geometry.isInstanced`).
     pub instanced: bool,
+}
+
+impl ShapeVars<'_> {
+    /// The shape's pivot.
+    fn pivot(&self) -> Pivot {
+        self.pivot.copied().unwrap_or_else(|| Pivot::initial(glam::DVec3::from_array(self.initial_origin)))
+    }
 }
 
 pub struct Env<'a> {
@@ -636,8 +644,8 @@ fn builtin(b: Builtin, s: &ShapeVars) -> Value {
         Builtin::CompSel => return Value::Str(Arc::from(s.comp_sel)),
         Builtin::TrimSwitch(k) => return Value::Bool(s.trim_on[k]),
         Builtin::InitialOriginX => s.initial_origin[0],
-        Builtin::PivotPosition(k) => (s.pivot.origin - glam::DVec3::from_array(s.initial_origin))[k],
-        Builtin::PivotAngle(k) => super::geom::euler_degrees(s.pivot.axes)[k],
+        Builtin::PivotPosition(k) => (s.pivot().origin - glam::DVec3::from_array(s.initial_origin))[k],
+        Builtin::PivotAngle(k) => super::geom::euler_degrees(s.pivot().axes)[k],
         Builtin::InitialOriginY => s.initial_origin[1],
         Builtin::InitialOriginZ => s.initial_origin[2],
         Builtin::InitialName => return Value::Str(Arc::from(s.initial_name)),
@@ -813,7 +821,7 @@ fn convert(args: &[Expr], e: &Expr, env: &Env, rng: &mut Rng) -> Result<Value, D
     };
     // Each system as its origin and axes in the world; `object` is the world's frame here.
     let sc = env.shape.scope;
-    let pivot = env.shape.pivot;
+    let pivot = env.shape.pivot();
     let system = |i: usize| match word(i) {
         Some("scope") => Ok((sc.origin, sc.matrix())),
         Some("pivot") => Ok((pivot.origin, pivot.matrix())),

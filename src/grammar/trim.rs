@@ -6,7 +6,7 @@
 //! `trim.vertical` (on) switch the two kinds. The planes stay where they are in the world while
 //! the shape's scope moves, and its descendants inherit them.
 
-use super::geom::{clip_to_plane, key, newell, Poly};
+use super::geom::{clip_to_plane, key, newell, normalize_from, Geometry, Poly, Scope};
 use glam::DVec3;
 use std::collections::HashMap;
 
@@ -79,25 +79,31 @@ impl SharedEdges {
     }
 }
 
-/// World polygons cut by the enabled planes (`horizontal`, `vertical`: which kinds are on); a
-/// closed mass is capped at the cuts. `None` if no polygon reaches beyond an enabled plane.
-pub fn apply(
-    planes: &[TrimPlane],
-    horizontal: bool,
-    vertical: bool,
-    world: &[Poly],
-    closed: bool,
-) -> Option<Vec<Poly>> {
-    let enabled: Vec<&TrimPlane> = planes.iter().filter(|t| if t.horizontal { horizontal } else { vertical }).collect();
-    let beyond = |t: &TrimPlane| world.iter().flatten().any(|v| t.normal.dot(*v) > t.offset + ON_PLANE);
+/// The geometry (normalized in `scope`) cut by the enabled planes (`switches`: horizontal,
+/// vertical), in the same scope; a closed mass is capped at the cuts. `None` if no corner lies
+/// beyond an enabled plane, which is found without leaving the scope's coordinates.
+pub fn apply(planes: &[TrimPlane], switches: [bool; 2], scope: &Scope, g: &Geometry) -> Option<Geometry> {
+    let enabled: Vec<&TrimPlane> = planes.iter().filter(|t| switches[if t.horizontal { 0 } else { 1 }]).collect();
+    // A plane in normalized coordinates: normal · world_point(v) = base + along · v.
+    let beyond = |t: &TrimPlane| {
+        let along = DVec3::from_array([0, 1, 2].map(|k| t.normal.dot(scope.axes[k]) * scope.size[k]));
+        let base = t.normal.dot(scope.origin);
+        g.polys.iter().flatten().any(|v| base + along.dot(*v) > t.offset + ON_PLANE)
+    };
     if !enabled.iter().any(|t| beyond(t)) {
         return None;
     }
-    let mut polys = world.to_vec();
+    let mut world = g.world(scope);
     for t in enabled {
-        polys = clip_to_plane(polys, t.normal, t.offset, closed);
+        world = clip_to_plane(world, t.normal, t.offset, g.closed);
     }
-    Some(polys)
+    let m = scope.matrix().transpose();
+    let mut local: Vec<Poly> =
+        world.into_iter().map(|p| p.into_iter().map(|v| m * (v - scope.origin)).collect()).collect();
+    normalize_from(&mut local, DVec3::ZERO, scope.size);
+    let mut out = g.clone();
+    out.polys = local;
+    Some(out)
 }
 
 #[cfg(test)]
@@ -123,8 +129,9 @@ mod tests {
         assert!((t.normal - DVec3::new(1.0, 0.0, -1.0).normalize()).length() < 1e-12, "{t:?}");
         // A bar along the front, 2 m past the corner and 1 m in front of the wall, is cut there.
         let bar = vec![vec![DVec3::new(8.0, 1.0, 1.0), DVec3::new(12.0, 1.0, 1.0), DVec3::new(12.0, 2.0, 1.0)]];
-        let cut = apply(&planes, false, true, &bar, false).expect("cut");
-        assert!(cut[0].iter().all(|v| v.x <= 11.0 + 1e-9), "{cut:?}");
-        assert!(apply(&planes, false, false, &bar, false).is_none());
+        let (scope, g) = super::super::geom::fit(bar, [DVec3::X, DVec3::Y, DVec3::Z], false, DVec3::ZERO);
+        let cut = apply(&planes, [false, true], &scope, &g).expect("cut");
+        assert!(cut.world(&scope)[0].iter().all(|v| v.x <= 11.0 + 1e-9), "{cut:?}");
+        assert!(apply(&planes, [true, false], &scope, &g).is_none());
     }
 }
