@@ -1000,7 +1000,6 @@ fn shape_l_u_o_are_strips_along_the_named_edges() {
 #[test]
 fn unsupported_cga_operations_are_located_errors_where_a_derivation_reaches_them() {
     for (op, what, at) in [
-        ("setbackToArea(30) { front : A | remainder : B }", "`setbackToArea`", "setbackToArea"),
         ("extrude(3) comp(fv) { all : V }", "`comp(fv)`", "comp"),
         ("roofRidge(byHeight, 2) Roof", "`roofRidge`", "roofRidge"),
         ("insertAlongUV(0, \"a.obj\") X", "`insertAlongUV`", "insertAlongUV"),
@@ -1841,4 +1840,235 @@ fn set_of_sel_sets_the_target_a_string_names() {
     assert_at(&derive_err(src), src, "set(sel", "cannot change constant `k`");
     let src = "Lot --> set(sel(\"nope\"), 2) X";
     assert_at(&derive_err(src), src, "set(sel", "unknown attribute `nope`");
+}
+
+/// The reports of a derivation on RectS, as `key=value`.
+fn reports(src: &str) -> Vec<String> {
+    let r = rules(src);
+    let (_, t) = r.derive_traced(&r.default_values(), StartShape::RectS, 0, &Limits::default()).unwrap();
+    t.reports.iter().map(|(k, v)| format!("{k}={v}")).collect()
+}
+
+/// Derives `src` on a footprint of one polygon through `corners` (x, z) on the ground.
+fn derive_on(src: &str, corners: &[(f64, f64)]) -> Model {
+    let poly = corners.iter().map(|&(x, z)| glam::DVec3::new(x, 0.0, z)).collect();
+    let options = thumbgal::grammar::LoadOptions {
+        footprint: Some(thumbgal::grammar::Footprint::from_polygons(vec![poly]).unwrap()),
+        ..Default::default()
+    };
+    let r = RuleSet::parse_with(src, "t.cga", Path::new("."), &options).unwrap_or_else(|e| panic!("{e}"));
+    derive_default(&r).unwrap_or_else(|e| panic!("{e}"))
+}
+
+#[test]
+fn set_pivot_gives_the_scope_new_axes_from_a_corner() {
+    // RectS spans x 0..10 and z -10..0. Corner 2 is the far x, far z corner: from there x and z
+    // run back, so a split along z starts at world z = 0.
+    let (lo, hi) = bounds_of(&derive("Lot --> extrude(4) setPivot(xyz, 2) split(z) { 2 : A | ~1 : B }"), "A");
+    assert!((lo.z + 2.0).abs() < 1e-4 && hi.z.abs() < 1e-4, "{lo} {hi}");
+    // The geometry stays: the whole box is still there.
+    let m = derive("Lot --> extrude(4) setPivot(xyz, 5) X");
+    assert_eq!(m.aabb().max, Vec3::new(10.0, 4.0, 0.0));
+    // yzx: the new x follows the old z, y the old x, z the old y (up), in corner 0.
+    let m = derive("Lot --> extrude(4) setPivot(yzx, 0) split(z) { 1 : A | ~1 : B }");
+    assert_close!(bounds_of(&m, "A").1.y, 1.0);
+    let got =
+        reports("Lot --> extrude(4) setPivot(zxy, 0) report(\"s\", scope.sx + \",\" + scope.sy + \",\" + scope.sz) X");
+    assert_eq!(got, ["s=4,10,10"]);
+    // The pivot is at the corner, relative to the initial shape's origin (x 0, z -10), with its
+    // axes: at corner 1 (x = 10, z = -10) x runs along world z, and z along world -x.
+    let got = reports(
+        "Lot --> extrude(4) setPivot(xyz, 1) report(\"p\", pivot.px + \",\" + pivot.py + \",\" + pivot.pz) \
+         report(\"x\", convert(z, pivot, world, pos, 1, 0, 0)) report(\"z\", convert(x, pivot, world, pos, 0, 0, 1)) X",
+    );
+    assert_eq!(got, ["p=10,0,0", "x=-9", "z=9"]);
+    // translate in the pivot system moves along the pivot's axes.
+    let (lo, _) = bounds_of(&derive("Lot --> setPivot(xyz, 2) translate(rel, pivot, 1, 0, 0) X"), "X");
+    assert!((lo.x + 1.0).abs() < 1e-4, "{lo}");
+    let src = "Lot --> setPivot(xzy, 0) X";
+    assert_at(&parse_err(src), src, "xzy", "bad axis map for `setPivot`");
+    let r = rules("Lot --> setPivot(xyz, 8) X");
+    let e = r.derive(&r.default_values(), StartShape::RectS, 0, &Limits::default()).unwrap_err().to_string();
+    assert!(e.contains("corner index from 0 to 7"), "{e}");
+}
+
+#[test]
+fn comp_puts_each_components_pivot_at_its_first_vertex() {
+    // The lot's face edges start at its four corners, relative to the initial origin (0, 0, -10).
+    let got = reports("Lot --> comp(fe) { all : report(\"p\", pivot.px + \",\" + pivot.pz) X }");
+    assert_eq!(got, ["p=0,10", "p=10,10", "p=10,0", "p=0,0"]);
+}
+
+#[test]
+fn mirror_scope_turns_the_scope_over_and_keeps_the_geometry() {
+    let (lo, hi) =
+        bounds_of(&derive("Lot --> extrude(4) mirrorScope(true, false, false) split(x) { 2 : A | ~1 : B }"), "A");
+    assert!((lo.x - 8.0).abs() < 1e-4 && (hi.x - 10.0).abs() < 1e-4, "{lo} {hi}");
+    let plain = derive("Lot --> extrude(4) X");
+    let mirrored = derive("Lot --> extrude(4) mirrorScope(true, true, false) mirrorScope(false, false, true) X");
+    assert_eq!(plain.aabb(), mirrored.aabb());
+    assert_close!(mirrored.total_area(), plain.total_area());
+    // An asset inserted into a mirrored scope still faces outwards.
+    let m = derive("Lot --> s(4, 2, 2) mirrorScope(false, true, false) i(\"builtin:cube\") Cube");
+    let centre = Vec3::new(2.0, 1.0, -9.0);
+    for f in faces_of(&m, "Cube") {
+        let c = f.polygon.iter().copied().sum::<Vec3>() / f.polygon.len() as f32;
+        assert!(f.normal.dot(c - centre) > 0.0, "{f:?}");
+    }
+    // `r` keeps a mirrored scope mirrored: the split still starts on the far side.
+    let (lo, _) = bounds_of(
+        &derive("Lot --> extrude(4) mirrorScope(true, false, false) r(0, 0, 0) split(x) { 2 : A | ~1 : B }"),
+        "A",
+    );
+    assert!((lo.x - 8.0).abs() < 1e-4, "{lo}");
+}
+
+#[test]
+fn setback_to_area_finds_the_distance_that_leaves_the_area() {
+    // Esri's examples: a 20 m square set back to 100 m², and set back by strips of 300 m².
+    let m = derive("Lot --> s(20, 0, 20) setbackToArea(100) { all = NIL | remainder = R }");
+    assert_close!(area_of(&m, "R"), 100.0);
+    assert_eq!(faces_of(&m, "R").len(), 1);
+    let m = derive("Lot --> s(20, 0, 20) setbackToArea(geometry.area - 300) { all = G }");
+    assert_close!(area_of(&m, "G"), 300.0);
+    // Only the selected edges move (the L of front and left), and the rest is a 6 m square.
+    let m = derive("Lot --> setbackToArea(36) { front = A | left = B | remainder = C }");
+    assert_close!(area_of(&m, "C"), 36.0);
+    assert_close!(area_of(&m, "A") + area_of(&m, "B"), 64.0);
+    let (lo, hi) = bounds_of(&m, "C");
+    assert_close!(hi.x - lo.x, 6.0);
+    // Minimum distances grow by one offset t: (8 - 2t)(10 - 2t) = 36, so the remainder is
+    // 1 + √37 wide.
+    let m = derive("Lot --> setbackToArea(36, [2, 0, 0, 0]) { all = NIL | remainder = C }");
+    assert_close!(area_of(&m, "C"), 36.0);
+    let (lo, hi) = bounds_of(&m, "C");
+    assert_close!(hi.x - lo.x, 1.0 + 37f64.sqrt());
+    // A maximum of 1 on the front: (9 - t)(10 - 2t) = 36, t = 7 - √22; a uv set may follow.
+    let m = derive("Lot --> setbackToArea(36, [0, 0, 0, 0], [1, 10, 10, 10], 0) { all = NIL | remainder = C }");
+    assert_close!(area_of(&m, "C"), 36.0);
+    let (lo, hi) = bounds_of(&m, "C");
+    assert_close!(hi.z - lo.z, 2.0 + 22f64.sqrt());
+    // An area the shape does not exceed sets nothing back.
+    assert_close!(area_of(&derive("Lot --> setbackToArea(200) { all = NIL | remainder = C }"), "C"), 100.0);
+    let r = rules("Lot --> setbackToArea(0) { all = NIL | remainder = C }");
+    let e = r.derive(&r.default_values(), StartShape::RectS, 0, &Limits::default()).unwrap_err().to_string();
+    assert!(e.starts_with("test.cga:1:9: error: ") && e.contains("area above 0"), "{e}");
+}
+
+#[test]
+fn rectify_makes_edges_near_the_scope_axes_parallel_to_them() {
+    // The lot's edges are 5° off a turned scope: each snaps to the axis line through its middle,
+    // which leaves a square of side 10·cos 5°.
+    let m = derive("Lot --> rotateScope(0, 5, 0) rectify(10) R");
+    assert_close!(area_of(&m, "R"), 100.0 * 5f64.to_radians().cos().powi(2));
+    // Beyond the angle nothing moves.
+    assert_close!(area_of(&derive("Lot --> rotateScope(0, 5, 0) rectify(3) R"), "R"), 100.0);
+    // A quadrilateral with one edge 2.9° off: the rectangle 10.25 × 10.
+    let m = derive_on("Lot --> rectify(5) R", &[(0.0, 0.0), (10.0, 0.0), (10.5, -10.0), (0.0, -10.0)]);
+    assert_close!(area_of(&m, "R"), 102.5);
+    let (lo, hi) = bounds_of(&m, "R");
+    assert_close!(hi.x - lo.x, 10.25);
+}
+
+#[test]
+fn split_and_setback_perimeter_sets_back_sections_of_the_perimeter() {
+    // A 30 m lot (x 0..30, z -10..20; its first edge is the front, z = 20, run along +x).
+    // Esri's basic example: from 6 m on, 40 m 5 deep (24 m of the front and 16 m of the right
+    // side: an L of 175 m²), then 20 m 10 deep (14 m of the right and 6 m of the back: 140 m²).
+    let lot = "Lot --> s(30, 0, 30) splitAndSetbackPerimeter";
+    let m = derive(&format!("{lot}(6) {{ 40 : 5 : Yellow | 20 : 10 : Blue }} {{ remainder : Grey }}"));
+    assert_close!(area_of(&m, "Yellow"), 175.0);
+    assert_close!(area_of(&m, "Blue"), 140.0);
+    assert_close!(area_of(&m, "Grey"), 585.0);
+    for name in ["Yellow", "Blue", "Grey"] {
+        assert_eq!(faces_of(&m, name).len(), 1, "{name}");
+    }
+    assert_eq!(faces_of(&m, "Yellow")[0].polygon.len(), 6);
+    // A relative offset and sizes, floating gaps: 60 m from 12 m on, 10 deep (400 m²), and
+    // 48 m, 8 deep, which runs on past the start of the perimeter (272 m²).
+    let m = derive(&format!(
+        "{lot}('0.1) {{ '0.5 : 10 : Yellow | ~1 : 0 : NIL | '0.4 : 8 : Blue | ~1 : 0 : NIL }} {{ remainder : Grey }}"
+    ));
+    assert_close!(area_of(&m, "Yellow"), 400.0);
+    assert_close!(area_of(&m, "Blue"), 272.0);
+    assert_close!(area_of(&m, "Grey"), 228.0);
+    assert_eq!(faces_of(&m, "Blue").len(), 1);
+    // Only the right and back edges, from the right one: the middle half of their 60 m.
+    let m = derive(&format!(
+        "{lot}(0, 1, comp(fe) {{ right : true | back : true }}) {{ ~1 : 0 : NIL | '0.5 : 5 : A | ~1 : 0 : NIL }} \
+         {{ remainder : R }}"
+    ));
+    assert_close!(area_of(&m, "A"), 125.0);
+    assert_close!(area_of(&m, "R"), 775.0);
+    // Repeated sections, one per edge here, each as deep as its split.index (the first sets
+    // nothing back); where they overlap, the deeper keeps the corner.
+    let m = derive(&format!("{lot}(0) {{ ~30 : split.index : Yellow }}* {{ remainder : Grey }}"));
+    assert_eq!(faces_of(&m, "Yellow").len(), 3);
+    assert_close!(area_of(&m, "Yellow"), 90.0 + 54.0 + 28.0);
+    assert_close!(area_of(&m, "Grey"), 900.0 - 172.0);
+    let r = rules(&format!("{lot}(0, 0, 1) {{ 5 : 1 : A }} {{ remainder : R }}"));
+    let e = r.derive(&r.default_values(), StartShape::RectS, 0, &Limits::default()).unwrap_err().to_string();
+    assert!(e.contains("bool array"), "{e}");
+    let src = "Lot --> splitAndSetbackPerimeter(0) { 5 : 1 : A } { rest : R }";
+    assert_at(&parse_err(src), src, "rest", "unknown `splitAndSetbackPerimeter` selector `rest`");
+}
+
+/// The distinct corner positions of a terminal's faces (to a tenth of a millimetre).
+fn distinct_corners(m: &Model, terminal: &str) -> usize {
+    let mut keys: Vec<[i64; 3]> = faces_of(m, terminal)
+        .iter()
+        .flat_map(|f| f.polygon.iter().map(|v| (*v * 1e4).round().to_array().map(|c| c as i64)))
+        .collect();
+    keys.sort_unstable();
+    keys.dedup();
+    keys.len()
+}
+
+#[test]
+fn reduce_geometry_removes_the_fraction_of_vertices_that_changes_the_least() {
+    let sphere = derive("Lot --> s(4, 4, 4) primitiveSphere() S");
+    let before = distinct_corners(&sphere, "S");
+    let src =
+        "Lot --> s(4, 4, 4) primitiveSphere() reduceGeometry(0.5) report(\"closed\", geometry.isClosedSurface()) S";
+    let m = derive(src);
+    assert_eq!(distinct_corners(&m, "S"), before - (before as f64 / 2.0).round() as usize);
+    assert_eq!(reports(src), ["closed=true"]);
+    assert!(area_vector(&faces_of(&m, "S")).length() < 1e-3);
+    // Corners on a straight border go first, and leave the lot as it was.
+    let corners = [(0.0, 0.0), (5.0, 0.0), (10.0, 0.0), (10.0, -10.0), (0.0, -10.0)];
+    let m = derive_on("Lot --> reduceGeometry(0.2) R", &corners);
+    assert_eq!(distinct_corners(&m, "R"), 4);
+    assert_close!(area_of(&m, "R"), 100.0);
+    assert_eq!(derive("Lot --> reduceGeometry(0) R").faces.len(), 1);
+    let r = rules("Lot --> reduceGeometry(2) R");
+    let e = r.derive(&r.default_values(), StartShape::RectS, 0, &Limits::default()).unwrap_err().to_string();
+    assert!(e.contains("tolerance from 0 to 1"), "{e}");
+}
+
+#[test]
+fn comp_trim_planes_cut_inserted_geometry_on_the_bisectors() {
+    // Esri's comp example: a 15 m wide, 2 m deep cube on the front of a 10 m cube is cut by the
+    // vertical trim planes at its side edges, x from -z to 10 + z: 200 m³ of its 300.
+    let x = "X --> s(15, '1, 2) center(xyz) primitiveCube() report(\"v\", geometry.volume) C";
+    assert_eq!(reports(&format!("Lot --> s(10, 10, 10) primitiveCube() comp(f) {{ front : X }}\n{x}")), ["v=200"]);
+    // With horizontal planes too, the top and bottom edges cut it as well.
+    let src = format!("Lot --> s(10, 10, 10) primitiveCube() set(trim.horizontal, true) comp(f) {{ front : X }}\n{x}");
+    let v: f64 = reports(&src)[0][2..].parse().unwrap();
+    assert_close!(v, 488.0 / 6.0 + 110.0);
+    // Without vertical planes, or for a face of `=`, nothing is cut.
+    let src = format!("Lot --> s(10, 10, 10) primitiveCube() set(trim.vertical, false) comp(f) {{ front : X }}\n{x}");
+    assert_eq!(reports(&src), ["v=300"]);
+    assert_eq!(reports(&format!("Lot --> s(10, 10, 10) primitiveCube() comp(f) {{ front = X }}\n{x}")), ["v=300"]);
+    let src = "Lot --> set(trim.vertical, false) report(\"t\", trim.horizontal + \",\" + trim.vertical) X";
+    assert_eq!(reports(src), ["t=false,false"]);
+    // The closed cut stays closed; a trimmed asset is no instance; `trim()` cuts as insertion does.
+    let m = derive(&format!("Lot --> s(10, 10, 10) primitiveCube() comp(f) {{ front : X }}\n{x}"));
+    assert!(area_vector(&faces_of(&m, "C")).length() < 1e-3);
+    let src = "Lot --> s(10, 10, 10) primitiveCube() comp(f) { front : s(15, '1, 2) center(xyz) \
+               i(\"builtin:cube\") report(\"i\", geometry.isInstanced()) }";
+    assert_eq!(reports(src), ["i=false"]);
+    // Extruded 2 m out from the front: x from -z to 10 + z for z in 0..2, 240 m³.
+    let src = "Lot --> extrude(10) comp(f) { front : s('1.5, '1, 0) center(x) extrude(2) trim() \
+               report(\"v\", geometry.volume) F }";
+    assert_eq!(reports(src), ["v=240"]);
 }

@@ -129,8 +129,12 @@ pub enum Builtin {
     InitialName,
     /// The start rule's name.
     InitialStartRule,
-    /// `pivot.*`: 0.
-    Pivot,
+    /// `pivot.px|py|pz`: the pivot's origin relative to the initial shape's, in its frame.
+    PivotPosition(usize),
+    /// `pivot.ox|oy|oz`: the pivot's rotation about x, then y, then z, in degrees.
+    PivotAngle(usize),
+    /// `trim.horizontal` (0), `trim.vertical` (1): whether those trim planes apply.
+    TrimSwitch(usize),
     ColorR,
     ColorG,
     ColorB,
@@ -175,8 +179,14 @@ impl Builtin {
             "initialShape.origin.pz" | "initialShape.origin.oz" => Builtin::InitialOriginZ,
             "initialShape.name" | "uid" => Builtin::InitialName,
             "initialShape.startRule" => Builtin::InitialStartRule,
-            // The pivot is the initial shape's frame (`setPivot` is skipped): at its origin, unturned.
-            "pivot.px" | "pivot.py" | "pivot.pz" | "pivot.ox" | "pivot.oy" | "pivot.oz" => Builtin::Pivot,
+            "pivot.px" => Builtin::PivotPosition(0),
+            "pivot.py" => Builtin::PivotPosition(1),
+            "pivot.pz" => Builtin::PivotPosition(2),
+            "pivot.ox" => Builtin::PivotAngle(0),
+            "pivot.oy" => Builtin::PivotAngle(1),
+            "pivot.oz" => Builtin::PivotAngle(2),
+            "trim.horizontal" => Builtin::TrimSwitch(0),
+            "trim.vertical" => Builtin::TrimSwitch(1),
             "material.color.r" => Builtin::ColorR,
             "material.color.g" => Builtin::ColorG,
             "material.color.b" => Builtin::ColorB,
@@ -721,7 +731,12 @@ pub struct InnerPart {
 
 #[derive(Clone, Debug, PartialEq)]
 pub enum SplitItem {
-    Part { size: Arg, body: Seq },
+    /// `size : body`, or in `splitAndSetbackPerimeter` `size : depth : body`.
+    Part {
+        size: Arg,
+        depth: Option<Expr>,
+        body: Seq,
+    },
     Repeat(Vec<SplitItem>, Span),
 }
 
@@ -757,6 +772,9 @@ pub enum ExtrudeAxis {
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Frame {
     Scope,
+    /// The shape's pivot (see `geom::Pivot`).
+    Pivot,
+    /// The world's frame, which is also the object's here.
     World,
 }
 
@@ -800,6 +818,8 @@ pub enum SetTarget {
     ScopeSize(Axis),
     /// `scope.rx|ry|rz`: one angle of the scope's rotation, as `scope.r*` reads it.
     ScopeAngle(Axis),
+    /// `trim.horizontal` (0) or `trim.vertical` (1): whether those trim planes apply.
+    Trim(usize),
     /// `set(sel(text), value)`: the target `text` names when the operation runs.
     Selected(Expr),
 }
@@ -807,7 +827,7 @@ pub enum SetTarget {
 impl SetTarget {
     /// The target a `set` name gives: a shape attribute, or an attribute resolved later; `None`
     /// for the settings that only change appearance (`material.*` other than the colour,
-    /// `trim.*`, `comp.*`), which are skipped.
+    /// `comp.*`), which are skipped.
     pub fn named(name: &str) -> Option<SetTarget> {
         Some(match name {
             "material.color.r" => SetTarget::ColorChannel(0),
@@ -823,7 +843,9 @@ impl SetTarget {
             "scope.rx" => SetTarget::ScopeAngle(Axis::X),
             "scope.ry" => SetTarget::ScopeAngle(Axis::Y),
             "scope.rz" => SetTarget::ScopeAngle(Axis::Z),
-            t if t.starts_with("material.") || t.starts_with("trim.") || t.starts_with("comp.") => return None,
+            "trim.horizontal" => SetTarget::Trim(0),
+            "trim.vertical" => SetTarget::Trim(1),
+            t if t.starts_with("material.") || t.starts_with("comp.") => return None,
             _ => SetTarget::Attr(name.to_owned(), Var::Unresolved),
         })
     }
@@ -839,6 +861,16 @@ pub enum Op {
         area: bool,
         items: Vec<SplitItem>,
     },
+    /// `splitAndSetbackPerimeter(offset[, firstEdge, edgeMask]) { size : depth : ... }
+    /// { remainder : ... }`: the perimeter split as `split` splits a length, each section set
+    /// back by its depth (see `perimeter.rs`).
+    SplitPerimeter {
+        offset: Arg,
+        /// The first face edge and the bool array of selected face edges.
+        edges: Option<(Expr, Expr)>,
+        items: Vec<SplitItem>,
+        remainder: Seq,
+    },
     /// `comp(f)`, `comp(e)`, `comp(fe)` or `comp(v)`.
     Comp {
         kind: CompFnKind,
@@ -848,6 +880,14 @@ pub enum Op {
     /// inwards by d; each selector's part gets its edges' strips.
     Setback {
         distance: Expr,
+        parts: Vec<CompPart>,
+    },
+    /// `setbackToArea(area, [minDistances, [maxDistances,]] [uvSet]) { ... }`: a `setback` of
+    /// the selected edges by the distance (added to each edge's minimum, up to its maximum)
+    /// that leaves the remainder that area; `bounds` are the arguments after the area.
+    SetbackToArea {
+        area: Expr,
+        bounds: Vec<Expr>,
         parts: Vec<CompPart>,
     },
     /// `parts` is `None` for a bare `offset(d)`, which keeps inside and border together;
@@ -880,6 +920,15 @@ pub enum Op {
     Scale([Arg; 3]),
     /// `mirror(xFlip, yFlip, zFlip)`: the geometry mirrored inside its scope, which stays.
     Mirror([Expr; 3]),
+    /// `mirrorScope(xFlip, yFlip, zFlip)`: the scope turned over along the flagged axes; the
+    /// geometry stays.
+    MirrorScope([Expr; 3]),
+    /// `setPivot(xyz|yzx|zxy, corner)`: the pivot and scope moved to a corner of the scope,
+    /// `map` naming the old axis each new one follows there (see `ops::set_pivot`).
+    SetPivot {
+        map: [usize; 3],
+        corner: Expr,
+    },
     /// `taper(h)`: a pyramid of height h over the first polygon.
     Taper(Expr),
     /// `envelope(direction, maxHeight, base, angle, ...)`: the zoning envelope over a polygon;
@@ -895,6 +944,12 @@ pub enum Op {
     Footprint,
     /// `convexify()`: concave faces split into convex ones.
     Convexify,
+    /// `rectify(angle)`: edges within the angle of a scope axis made parallel to it.
+    Rectify(Expr),
+    /// `reduceGeometry(tolerance)`: that fraction of the vertices removed by edge collapses.
+    ReduceGeometry(Expr),
+    /// `trim()`: the geometry cut by the shape's enabled trim planes.
+    Trim,
     /// `alignScopeToGeometryBBox(xz|zx|xy|yx|yz|zy)`: the two axes turned about the third to the
     /// minimum-area rectangle around the geometry, the first along its longer side.
     AlignScopeToBBox(Axis, Axis),

@@ -167,6 +167,8 @@ pub fn check(file: &mut File, diags: &mut Vec<Diag>, start: StartChoice) -> Opti
 pub fn start_vars<'a>(start: &'a (super::geom::Scope, Geometry), shape: StartShape) -> ShapeVars<'a> {
     ShapeVars {
         scope: &start.0,
+        pivot: None,
+        trim_on: super::trim::DEFAULT_SWITCHES,
         geom: &start.1,
         split_index: 0.0,
         split_total: 1.0,
@@ -567,12 +569,25 @@ impl RuleCtx<'_, '_> {
     fn split_items(&mut self, items: &mut [SplitItem]) {
         for it in items {
             match it {
-                SplitItem::Part { size, body } => {
+                SplitItem::Part { size, depth, body } => {
                     self.arg(size);
+                    if let Some(d) = depth {
+                        self.expr(d);
+                    }
                     self.seq(body);
                 }
                 SplitItem::Repeat(inner, _) => self.split_items(inner),
             }
+        }
+    }
+
+    /// The selector expressions and bodies of `comp`'s or `setback`'s parts.
+    fn comp_parts(&mut self, parts: &mut [CompPart]) {
+        for part in parts {
+            if let CompSel::Index(e) = &mut part.sel {
+                self.expr(e);
+            }
+            self.seq(&mut part.body);
         }
     }
 
@@ -584,6 +599,15 @@ impl RuleCtx<'_, '_> {
                 rest.iter_mut().for_each(|e| self.expr(e));
             }
             Op::Split { items, .. } => self.split_items(items),
+            Op::SplitPerimeter { offset, edges, items, remainder } => {
+                self.arg(offset);
+                if let Some((first, mask)) = edges {
+                    self.expr(first);
+                    self.expr(mask);
+                }
+                self.split_items(items);
+                self.seq(remainder);
+            }
             Op::Scatter { count, gaussian, body, .. } => {
                 self.expr(count);
                 if let Some((_, Some(deviation))) = gaussian {
@@ -593,18 +617,14 @@ impl RuleCtx<'_, '_> {
             }
             Op::Setback { distance, parts } => {
                 self.expr(distance);
-                for part in parts {
-                    self.seq(&mut part.body);
-                }
+                self.comp_parts(parts);
             }
-            Op::Comp { parts, .. } => {
-                for part in parts {
-                    if let CompSel::Index(e) = &mut part.sel {
-                        self.expr(e);
-                    }
-                    self.seq(&mut part.body);
-                }
+            Op::SetbackToArea { area, bounds, parts } => {
+                self.expr(area);
+                bounds.iter_mut().for_each(|e| self.expr(e));
+                self.comp_parts(parts);
             }
+            Op::Comp { parts, .. } => self.comp_parts(parts),
             Op::Offset { distance, parts, .. } => {
                 self.expr(distance);
                 for (_, seq) in parts.iter_mut().flatten() {
@@ -612,11 +632,15 @@ impl RuleCtx<'_, '_> {
                 }
             }
             Op::Translate { args, .. } | Op::Scale(args) => args.iter_mut().for_each(|a| self.arg(a)),
-            Op::Rotate { args, .. } | Op::ColorRgb(args) | Op::RotateScope(args) | Op::Mirror(args) => {
-                args.iter_mut().for_each(|e| self.expr(e))
-            }
+            Op::Rotate { args, .. }
+            | Op::ColorRgb(args)
+            | Op::RotateScope(args)
+            | Op::Mirror(args)
+            | Op::MirrorScope(args) => args.iter_mut().for_each(|e| self.expr(e)),
             Op::Primitive(_, args) => args.iter_mut().for_each(|e| self.expr(e)),
-            Op::Print(e) | Op::Taper(e) => self.expr(e),
+            Op::Print(e) | Op::Taper(e) | Op::Rectify(e) | Op::ReduceGeometry(e) | Op::SetPivot { corner: e, .. } => {
+                self.expr(e)
+            }
             Op::Envelope { max_height, sides } => {
                 self.expr(max_height);
                 for (base, angle) in sides {
@@ -661,6 +685,7 @@ impl RuleCtx<'_, '_> {
             | Op::AlignScopeToAxes
             | Op::Ignored(_)
             | Op::ResetGeometry
+            | Op::Trim
             | Op::AlignScopeToBBox(..)
             | Op::Footprint
             | Op::Convexify => {}

@@ -8,6 +8,7 @@ use super::eval::{self, parse_hex, Env, ShapeVars};
 use super::geom::{self, fit, Geometry, Scope};
 use super::ops::{self, Entry, SizeSpec};
 use super::rng::{mix64, Rng};
+use super::trim::{SharedEdges, TrimPlane};
 use super::{Limits, ParamValues, RuleSet, StartShape, Trace, Value};
 use crate::model::{Model, DEFAULT_COLOR};
 use glam::{DMat3, DVec3};
@@ -22,6 +23,8 @@ pub struct RuntimeError {
 #[derive(Clone)]
 struct Shape<'r> {
     scope: Scope,
+    /// Shared: it changes far less often than shapes are copied.
+    pivot: Rc<geom::Pivot>,
     geom: Rc<Geometry>,
     color: [f32; 3],
     rng: Rng,
@@ -38,12 +41,18 @@ struct Shape<'r> {
     /// The node of the shape tree this shape's rule runs as ([`Interp::tree`]); the shapes a rule
     /// makes on its way (split parts, copies in `[ ]`) keep it, as CityEngine's key does.
     key: u32,
+    /// The trim planes of the face `comp(f)` made this shape (or an ancestor) from.
+    trim: Option<Rc<[TrimPlane]>>,
+    /// Whether horizontal and vertical trim planes apply (`trim.horizontal`, `trim.vertical`).
+    trim_on: [bool; 2],
 }
 
 impl<'r> Shape<'r> {
     fn vars<'s>(&'s self, initial: &'s Initial<'_>, tree: &'s [(u32, u32)]) -> ShapeVars<'s> {
         ShapeVars {
             scope: &self.scope,
+            pivot: Some(&self.pivot),
+            trim_on: self.trim_on,
             geom: &self.geom,
             split_index: self.split.0,
             split_total: self.split.1,
@@ -58,6 +67,14 @@ impl<'r> Shape<'r> {
             start_rule: initial.start_rule,
             tree_key: eval::TreeKey { nodes: tree, at: self.key },
         }
+    }
+
+    /// Cuts the geometry with the enabled trim planes, in place; returns whether it cut any.
+    fn trim(&mut self) -> bool {
+        let Some(planes) = &self.trim else { return false };
+        let Some(cut) = super::trim::apply(planes, self.trim_on, &self.scope, &self.geom) else { return false };
+        self.geom = Rc::new(cut);
+        true
     }
 
     /// A copy whose random stream is derived from this shape's state and the child's index.
@@ -125,6 +142,9 @@ struct Frame<'f> {
 
 type R<T> = Result<T, RuntimeError>;
 
+/// A part of a split pattern: its body and, in `splitAndSetbackPerimeter`, its depth.
+type SplitPart<'a> = (&'a Seq, Option<&'a Expr>);
+
 /// Distinct colours [`Interp::colors`] keeps: a linear search stays cheaper than parsing.
 const MAX_CACHED_COLORS: usize = 16;
 
@@ -169,6 +189,7 @@ pub fn run(
     let start_shape = (start_geom.0, Rc::new(start_geom.1));
     let shape = Shape {
         scope: start_shape.0,
+        pivot: Rc::new(geom::Pivot::initial(DVec3::from_array(initial.origin))),
         geom: start_shape.1.clone(),
         color: DEFAULT_COLOR,
         rng: Rng::new(mix64(seed)),
@@ -179,6 +200,8 @@ pub fn run(
         attrs: Rc::new(decls),
         instance: None,
         key: 0,
+        trim: None,
+        trim_on: super::trim::DEFAULT_SWITCHES,
     };
     let model = Model::new();
     let mut it = Interp {
@@ -215,6 +238,22 @@ fn set_scope_size(scope: &mut Scope, k: usize, v: f64) {
         scope.origin += scope.axes[k] * v;
     }
     scope.size[k] = v.abs();
+}
+
+/// One number per edge from a float array; `missing` past its end.
+fn per_edge_values(a: &super::Array, total: usize, missing: f64) -> Vec<f64> {
+    (0..total)
+        .map(|i| match a.items.get(i) {
+            Some(Value::Num(d)) => *d,
+            _ => missing,
+        })
+        .collect()
+}
+
+/// The pivot `comp` gives a component: at its first vertex, along its scope's axes.
+fn component_pivot(scope: &Scope, g: &Geometry) -> geom::Pivot {
+    let first = g.polys.iter().flatten().next().map_or(scope.origin, |&v| scope.world_point(v));
+    geom::Pivot { origin: first, axes: scope.axes }
 }
 
 /// The scope and geometry of a start shape (`footprint` is the file's shape for
@@ -535,6 +574,10 @@ impl<'a> Interp<'a> {
                 self.split(*axis, *area, items, span, shape, frame)?;
                 return Ok(true);
             }
+            Op::SplitPerimeter { offset, edges, items, remainder } => {
+                self.split_perimeter(offset, edges, items, remainder, span, shape, frame)?;
+                return Ok(true);
+            }
             Op::Comp { kind, parts } => {
                 let with_border =
                     parts.iter().any(|p| matches!(p.sel, CompSel::Sel(Selector::Inside | Selector::Border)));
@@ -552,6 +595,9 @@ impl<'a> Interp<'a> {
                         });
                     }
                 }
+                // Faces that are shapes of their own (`:`) get the trim planes of their shared edges.
+                let shared = (*kind == CompFnKind::Faces && parts.iter().any(|p| !p.combine))
+                    .then(|| SharedEdges::new(&shape.geom.world(&shape.scope)));
                 let faces = match kind {
                     CompFnKind::Faces => ops::comp_faces(&shape.scope, &shape.geom, with_border),
                     CompFnKind::Edges => ops::comp_edges(&shape.scope, &shape.geom),
@@ -587,6 +633,11 @@ impl<'a> Interp<'a> {
                         continue;
                     }
                     let mut child = shape.child();
+                    child.pivot = Rc::new(component_pivot(&scope, &g));
+                    child.trim = shared.as_ref().and_then(|edges| {
+                        let planes = edges.planes(g.world(&scope).first()?, child.pivot.axes[1]);
+                        (!planes.is_empty()).then(|| Rc::from(planes))
+                    });
                     child.scope = scope;
                     child.geom = Rc::new(g);
                     child.comp = (seen[k] as f64, per_part[k] as f64);
@@ -598,6 +649,8 @@ impl<'a> Interp<'a> {
                     let Some((first, polys)) = faces else { continue };
                     let (scope, g) = fit(polys, first.axes, false, first.origin);
                     let mut child = shape.child();
+                    child.pivot = Rc::new(component_pivot(&scope, &g));
+                    child.trim = None;
                     child.scope = scope;
                     child.geom = Rc::new(g);
                     child.comp = (0.0, 1.0);
@@ -613,12 +666,7 @@ impl<'a> Interp<'a> {
                 // edge; an edge past the array's end is not set back.
                 let per_edge: Vec<f64> = match self.value(distance, shape, frame)? {
                     Value::Num(d) => vec![d; total],
-                    Value::Array(a) if a.elem == super::ElemType::Num => (0..total)
-                        .map(|i| match a.items.get(i) {
-                            Some(Value::Num(d)) => *d,
-                            _ => 0.0,
-                        })
-                        .collect(),
+                    Value::Array(a) if a.elem == super::ElemType::Num => per_edge_values(&a, total, 0.0),
                     other => {
                         return Err(fail(
                             self,
@@ -629,50 +677,50 @@ impl<'a> Interp<'a> {
                         ))
                     }
                 };
-                // Each edge goes to the first part whose selector picks it (CGA wraps indices
-                // around the edge count); a distance of 0 or less sets nothing back.
-                let mut indices = Vec::new();
-                for p in parts {
-                    indices.push(match &p.sel {
-                        CompSel::Index(e) => {
-                            let i = self.number(e, shape, frame)?;
-                            (total > 0 && i.is_finite()).then(|| (i.floor() as i64).rem_euclid(total as i64) as usize)
-                        }
-                        CompSel::Sel(Selector::Index(i)) => (total > 0).then_some(*i % total.max(1)),
-                        CompSel::Sel(_) => None,
-                    });
-                }
-                let owner: Vec<Option<usize>> = edges
-                    .iter()
-                    .enumerate()
-                    .map(|(index, class)| {
-                        parts.iter().enumerate().position(|(k, p)| match p.sel {
-                            CompSel::Index(_) | CompSel::Sel(Selector::Index(_)) => indices[k] == Some(index),
-                            CompSel::Sel(sel) => ops::selects(sel, index, class),
-                        })
-                    })
-                    .collect();
+                let owner = self.edge_owners(parts, &edges, shape, frame)?;
+                // A distance of 0 or less sets nothing back.
                 let distances: Vec<f64> =
                     owner.iter().zip(&per_edge).map(|(o, &d)| if o.is_some() && d > 0.0 { d } else { 0.0 }).collect();
-                let (strips, rest) = ops::setback(&shape.scope, &shape.geom, &distances);
-                let axes = shape.scope.axes;
-                for (k, part) in parts.iter().enumerate() {
-                    let polys: Vec<geom::Poly> = if part.sel == CompSel::Sel(Selector::Remainder) {
-                        rest.clone()
-                    } else {
-                        strips.iter().filter(|(edge, _)| owner[*edge] == Some(k)).map(|(_, p)| p.clone()).collect()
-                    };
-                    let groups: Vec<Vec<geom::Poly>> =
-                        if part.combine { vec![polys] } else { polys.into_iter().map(|p| vec![p]).collect() };
-                    for group in groups.into_iter().filter(|g| !g.is_empty()) {
-                        let (scope, g) = fit(group, axes, false, shape.scope.origin);
-                        let mut child = shape.child();
-                        child.scope = scope;
-                        child.geom = Rc::new(g);
-                        child.comp_sel = &part.name;
-                        self.part(&part.body, child, frame, span)?;
+                self.setback_parts(parts, &owner, &distances, shape, frame, span)?;
+                return Ok(true);
+            }
+            Op::SetbackToArea { area, bounds, parts } => {
+                let target = self.number(area, shape, frame)?;
+                if !(target > 0.0 && target.is_finite()) {
+                    return Err(fail(self, format!("`setbackToArea` needs an area above 0, got {target}")));
+                }
+                let edges = ops::setback_edges(&shape.scope, &shape.geom);
+                let total = edges.len();
+                // Per-edge minimum and maximum distances as float arrays, then an optional uv
+                // set (a number, which only texture selectors would read).
+                let mut limits: Vec<Vec<f64>> = Vec::new();
+                let mut uv_set = false;
+                for e in bounds {
+                    match self.value(e, shape, frame)? {
+                        Value::Array(a) if a.elem == super::ElemType::Num && !uv_set && limits.len() < 2 => {
+                            let missing = if limits.is_empty() { 0.0 } else { f64::INFINITY };
+                            limits.push(per_edge_values(&a, total, missing));
+                        }
+                        Value::Num(_) if !uv_set => uv_set = true,
+                        other => {
+                            return Err(self.at(
+                                frame.rule,
+                                &e.span,
+                                format!(
+                                    "`setbackToArea(area, minDistances, maxDistances, uvSet)` takes float arrays \
+                                     and then a number here, found a {}",
+                                    other.type_name()
+                                ),
+                            ))
+                        }
                     }
                 }
+                let min = limits.first().cloned().unwrap_or_else(|| vec![0.0; total]);
+                let max = limits.get(1).cloned().unwrap_or_else(|| vec![f64::INFINITY; total]);
+                let owner = self.edge_owners(parts, &edges, shape, frame)?;
+                let selected: Vec<bool> = owner.iter().map(Option::is_some).collect();
+                let distances = ops::setback_to_area(&shape.scope, &shape.geom, &selected, target, &min, &max);
+                self.setback_parts(parts, &owner, &distances, shape, frame, span)?;
                 return Ok(true);
             }
             Op::InnerRect { edge, parts } => {
@@ -755,11 +803,13 @@ impl<'a> Interp<'a> {
                 let v = DVec3::from_array(d);
                 let world = match coords {
                     super::ast::Frame::Scope => s.axes[0] * v.x + s.axes[1] * v.y + s.axes[2] * v.z,
+                    super::ast::Frame::Pivot => shape.pivot.matrix() * v,
                     super::ast::Frame::World => v,
                 };
                 if *abs {
                     s.origin = match coords {
                         super::ast::Frame::Scope => s.origin + world,
+                        super::ast::Frame::Pivot => shape.pivot.origin + world,
                         super::ast::Frame::World => world,
                     };
                 } else {
@@ -773,15 +823,18 @@ impl<'a> Interp<'a> {
                 }
                 let r = DMat3::from_rotation_x(a[0]) * DMat3::from_rotation_y(a[1]) * DMat3::from_rotation_z(a[2]);
                 let before = shape.scope;
+                let p = shape.pivot.matrix();
                 let m = match (abs, coords) {
                     (false, super::ast::Frame::Scope) => before.matrix() * r,
+                    (false, super::ast::Frame::Pivot) => p * r * p.transpose() * before.matrix(),
                     (false, super::ast::Frame::World) => r * before.matrix(),
+                    (true, super::ast::Frame::Pivot) => p * r,
                     (true, _) => r,
                 };
                 // Re-orthonormalise so long rotation chains cannot drift.
                 let x = m.x_axis.normalize();
                 let y = (m.y_axis - x * m.y_axis.dot(x)).normalize();
-                shape.scope.axes = [x, y, x.cross(y)];
+                shape.scope.axes = [x, y, x.cross(y) * before.handedness()];
                 if *pivot == Pivot::ScopeCenter {
                     let c = before.center();
                     let turn = shape.scope.matrix() * before.matrix().transpose();
@@ -867,10 +920,31 @@ impl<'a> Interp<'a> {
             Op::AlignScopeToBBox(first, second) => {
                 let (scope, g) = ops::align_to_bbox(&shape.scope, &shape.geom, first.index(), second.index());
                 shape.scope = scope;
+                shape.pivot = Rc::new(geom::Pivot::of(&scope));
                 shape.geom = Rc::new(g);
             }
             Op::Convexify => {
                 if let Some(g) = ops::convexify(&shape.geom) {
+                    shape.geom = Rc::new(g);
+                }
+            }
+            Op::Rectify(angle) => {
+                let angle = self.number(angle, shape, frame)?;
+                if !(0.0..=45.0).contains(&angle) {
+                    return Err(fail(self, format!("`rectify` takes an angle from 0 to 45 degrees, got {angle}")));
+                }
+                if let Some((scope, g)) = ops::rectify(&shape.scope, &shape.geom, angle) {
+                    shape.scope = scope;
+                    shape.geom = Rc::new(g);
+                }
+            }
+            Op::ReduceGeometry(tolerance) => {
+                let tolerance = self.number(tolerance, shape, frame)?;
+                if !(0.0..=1.0).contains(&tolerance) {
+                    return Err(fail(self, format!("`reduceGeometry` takes a tolerance from 0 to 1, got {tolerance}")));
+                }
+                if let Some((scope, g)) = ops::reduce_geometry(&shape.scope, &shape.geom, tolerance) {
+                    shape.scope = scope;
                     shape.geom = Rc::new(g);
                 }
             }
@@ -880,7 +954,9 @@ impl<'a> Interp<'a> {
                 shape.geom = Rc::new(g);
             }
             Op::ResetGeometry => {
+                shape.trim = None;
                 shape.scope = self.start.0;
+                shape.pivot = Rc::new(geom::Pivot::initial(DVec3::from_array(self.initial.origin)));
                 shape.geom = self.start.1.clone();
             }
             Op::Mirror(flags) => {
@@ -891,6 +967,25 @@ impl<'a> Interp<'a> {
                 if flip.contains(&true) {
                     shape.geom = Rc::new(ops::mirror(&shape.geom, flip));
                 }
+            }
+            Op::MirrorScope(flags) => {
+                let mut flip = [false; 3];
+                for (k, e) in flags.iter().enumerate() {
+                    flip[k] = self.boolean(e, shape, frame)?;
+                }
+                let (scope, g) = ops::mirror_scope(&shape.scope, &shape.geom, flip);
+                shape.scope = scope;
+                shape.geom = Rc::new(g);
+            }
+            Op::SetPivot { map, corner } => {
+                let c = self.number(corner, shape, frame)?;
+                if !(c.fract() == 0.0 && (0.0..=7.0).contains(&c)) {
+                    return Err(fail(self, format!("`setPivot` takes a corner index from 0 to 7, got {c}")));
+                }
+                let (scope, g) = ops::set_pivot(&shape.scope, &shape.geom, *map, c as usize);
+                shape.scope = scope;
+                shape.pivot = Rc::new(geom::Pivot::of(&scope));
+                shape.geom = Rc::new(g);
             }
             Op::RotateScope(args) => {
                 let mut a = [0.0; 3];
@@ -904,7 +999,8 @@ impl<'a> Interp<'a> {
                 let x = m.x_axis.normalize();
                 let y = (m.y_axis - x * m.y_axis.dot(x)).normalize();
                 let world = shape.geom.world(&shape.scope);
-                let (scope, g) = fit(world, [x, y, x.cross(y)], shape.geom.closed, shape.scope.origin);
+                let z = x.cross(y) * shape.scope.handedness();
+                let (scope, g) = fit(world, [x, y, z], shape.geom.closed, shape.scope.origin);
                 shape.scope = scope;
                 shape.geom = Rc::new(g);
             }
@@ -921,6 +1017,7 @@ impl<'a> Interp<'a> {
                 let (scope, g) =
                     ops::align_to_geometry(&shape.scope, &shape.geom, face, edge).map_err(|m| fail(self, m))?;
                 shape.scope = scope;
+                shape.pivot = Rc::new(geom::Pivot::of(&scope));
                 shape.geom = Rc::new(g);
             }
             Op::Primitive(kind, args) => {
@@ -935,7 +1032,8 @@ impl<'a> Interp<'a> {
                     }
                 }
                 shape.scope.size = size.abs();
-                shape.geom = Rc::new(g);
+                shape.geom = Rc::new(ops::facing_out(g, &shape.scope));
+                shape.trim();
             }
             Op::Set(target, e) => {
                 let v = self.value(e, shape, frame)?;
@@ -979,6 +1077,12 @@ impl<'a> Interp<'a> {
                         Value::Num(x) if (0.0..=1.0).contains(&x) => shape.color[*k] = x as f32,
                         other => return Err(fail(self, format!("colour components must lie in [0, 1], got {other}"))),
                     },
+                    SetTarget::Trim(k) => match v {
+                        Value::Bool(on) => shape.trim_on[*k] = on,
+                        other => {
+                            return Err(fail(self, format!("`set` of a trim switch needs a boolean, got {other}")))
+                        }
+                    },
                     SetTarget::ColorHex => {
                         let text = v.to_string();
                         shape.color = parse_hex(&text)
@@ -998,7 +1102,7 @@ impl<'a> Interp<'a> {
                                 let [a, b, c] = angles.map(f64::to_radians);
                                 let m =
                                     DMat3::from_rotation_x(a) * DMat3::from_rotation_y(b) * DMat3::from_rotation_z(c);
-                                shape.scope.axes = [m.x_axis, m.y_axis, m.z_axis];
+                                shape.scope.axes = [m.x_axis, m.y_axis, m.z_axis * shape.scope.handedness()];
                             }
                         }
                     }
@@ -1016,6 +1120,9 @@ impl<'a> Interp<'a> {
                 if let Some(trace) = &mut self.trace {
                     trace.reports.push((key, v));
                 }
+            }
+            Op::Trim => {
+                shape.trim();
             }
             Op::Ignored(_) => {}
             Op::Unsupported { message, .. } => {
@@ -1053,6 +1160,7 @@ impl<'a> Interp<'a> {
                     shape.scope = scope;
                     shape.geom = Rc::new(g);
                 }
+                shape.pivot = Rc::new(geom::Pivot::of(&shape.scope));
             }
             Op::Insert(e) => {
                 let name = self.string(e, shape, frame)?;
@@ -1070,8 +1178,8 @@ impl<'a> Interp<'a> {
                     },
                 };
                 shape.scope.size = ops::insert_size(shape.scope.size, natural);
-                shape.geom = Rc::new(Arc::unwrap_or_clone(g));
-                shape.instance = Some(shape.geom.clone());
+                shape.geom = Rc::new(ops::facing_out(Arc::unwrap_or_clone(g), &shape.scope));
+                shape.instance = (!shape.trim()).then(|| shape.geom.clone());
             }
             Op::ColorHex(e) => {
                 let s = self.string(e, shape, frame)?;
@@ -1148,15 +1256,47 @@ impl<'a> Interp<'a> {
         } else {
             size[ax]
         };
-        let mut entries: Vec<Entry<&Seq>> = Vec::with_capacity(items.len());
+        let pieces = self.split_layout(items, len, span, shape, frame)?;
+        let total = pieces.len() as f64;
+        for (index, (a, b, (body, _))) in pieces.into_iter().enumerate() {
+            let (a, b) = if area {
+                (ops::cut_at_area(&shape.scope, &shape.geom, ax, a), ops::cut_at_area(&shape.scope, &shape.geom, ax, b))
+            } else if normalized {
+                (a * size[ax], b * size[ax])
+            } else {
+                (a, b)
+            };
+            let (scope, g) = ops::slab(&shape.scope, &shape.geom, ax, a, b);
+            let mut child = shape.child();
+            child.scope = scope;
+            child.geom = Rc::new(g);
+            child.split = (index as f64, total);
+            self.part(body, child, frame, span)?;
+        }
+        Ok(())
+    }
+
+    /// A split pattern laid out along `len`: where each part starts and ends, with its body and
+    /// (`splitAndSetbackPerimeter`'s) depth. Sizes are evaluated in order, repeated parts once.
+    fn split_layout(
+        &self,
+        items: &'a [SplitItem],
+        len: f64,
+        span: &Span,
+        shape: &mut Shape<'a>,
+        frame: &Frame,
+    ) -> R<Vec<(f64, f64, SplitPart<'a>)>> {
+        let mut entries: Vec<Entry<SplitPart<'a>>> = Vec::with_capacity(items.len());
         for it in items {
             match it {
-                SplitItem::Part { size, body } => entries.push(Entry::Part(self.size(size, shape, frame)?, body)),
+                SplitItem::Part { size, depth, body } => {
+                    entries.push(Entry::Part(self.size(size, shape, frame)?, (body, depth.as_ref())))
+                }
                 SplitItem::Repeat(inner, _) => {
                     let mut parts = Vec::with_capacity(inner.len());
                     for p in inner {
-                        if let SplitItem::Part { size, body } = p {
-                            parts.push((self.size(size, shape, frame)?, body));
+                        if let SplitItem::Part { size, depth, body } = p {
+                            parts.push((self.size(size, shape, frame)?, (body, depth.as_ref())));
                         }
                     }
                     entries.push(Entry::Repeat(parts));
@@ -1175,21 +1315,156 @@ impl<'a> Interp<'a> {
                 ),
             ));
         }
-        let total = pieces.len() as f64;
-        for (index, (a, b, body)) in pieces.into_iter().enumerate() {
-            let (a, b) = if area {
-                (ops::cut_at_area(&shape.scope, &shape.geom, ax, a), ops::cut_at_area(&shape.scope, &shape.geom, ax, b))
-            } else if normalized {
-                (a * size[ax], b * size[ax])
-            } else {
-                (a, b)
+        Ok(pieces)
+    }
+
+    /// `splitAndSetbackPerimeter`: the chain of selected face edges split by the pattern (from
+    /// `offset` along it), each section set back by its depth (evaluated on the section's shape,
+    /// with its `split.index`), then the remainder.
+    #[allow(clippy::too_many_arguments)]
+    fn split_perimeter(
+        &mut self,
+        offset: &Arg,
+        edges: &Option<(Expr, Expr)>,
+        items: &'a [SplitItem],
+        remainder: &'a Seq,
+        span: &Span,
+        shape: &mut Shape<'a>,
+        frame: &Frame,
+    ) -> R<()> {
+        let world = shape.geom.world(&shape.scope);
+        let lengths: Vec<f64> =
+            world.iter().flat_map(|p| (0..p.len()).map(|i| p[i].distance(p[(i + 1) % p.len()]))).collect();
+        let total = lengths.len();
+        let (first, selected) = match edges {
+            None => (0, vec![true; total]),
+            Some((first, mask)) => {
+                let i = self.number(first, shape, frame)?;
+                let first =
+                    if total > 0 && i.is_finite() { (i.floor() as i64).rem_euclid(total as i64) as usize } else { 0 };
+                let selected = match self.value(mask, shape, frame)? {
+                    Value::Array(a) if a.elem == super::ElemType::Bool => {
+                        (0..total).map(|k| a.items.get(k) == Some(&Value::Bool(true))).collect()
+                    }
+                    other => {
+                        return Err(self.at(
+                            frame.rule,
+                            &mask.span,
+                            format!(
+                                "`splitAndSetbackPerimeter` takes a bool array of selected face edges, found a {}",
+                                other.type_name()
+                            ),
+                        ))
+                    }
+                };
+                (first, selected)
+            }
+        };
+        let chain: Vec<usize> = (0..total).map(|k| (first + k) % total.max(1)).filter(|&e| selected[e]).collect();
+        let len: f64 = chain.iter().map(|&e| lengths[e]).sum();
+        let shift = self.number(&offset.expr, shape, frame)?;
+        let shift = if offset.kind == SizeKind::Rel { shift * len } else { shift };
+        let pieces = self.split_layout(items, len, span, shape, frame)?;
+        // Every section clips the convex pieces of the polygons it touches.
+        let vertices: usize = shape.geom.polys.iter().map(Vec::len).sum();
+        let over = |me: &Self, x: budget::Exceeded| me.err(frame.rule, x.at(span));
+        self.budget.spend((pieces.len() * (1 + vertices)) as u64).map_err(|x| over(self, x))?;
+        let count = pieces.len() as f64;
+        let mut sections = Vec::with_capacity(pieces.len());
+        let mut children = Vec::with_capacity(pieces.len());
+        for (index, (a, b, (body, depth))) in pieces.into_iter().enumerate() {
+            let mut child = shape.child();
+            child.split = (index as f64, count);
+            let depth = match depth {
+                Some(e) => self.number(e, &mut child, frame)?,
+                None => 0.0,
             };
-            let (scope, g) = ops::slab(&shape.scope, &shape.geom, ax, a, b);
+            sections.push(super::perimeter::Section { start: a + shift, end: b + shift, depth });
+            children.push((child, body));
+        }
+        let (parts, rest) = super::perimeter::split_and_setback(&shape.scope, &shape.geom, &chain, &sections);
+        let axes = shape.scope.axes;
+        for ((mut child, body), polys) in children.into_iter().zip(parts) {
+            if polys.is_empty() {
+                continue;
+            }
+            let (scope, g) = fit(polys, axes, false, shape.scope.origin);
+            child.scope = scope;
+            child.geom = Rc::new(g);
+            self.part(body, child, frame, span)?;
+        }
+        if !rest.is_empty() {
+            let (scope, g) = fit(rest, axes, false, shape.scope.origin);
             let mut child = shape.child();
             child.scope = scope;
             child.geom = Rc::new(g);
-            child.split = (index as f64, total);
-            self.part(body, child, frame, span)?;
+            self.part(remainder, child, frame, span)?;
+        }
+        Ok(())
+    }
+
+    /// For each edge `setback` (or `setbackToArea`) may move, the part whose selector picks it
+    /// first (CGA wraps indices around the edge count).
+    fn edge_owners(
+        &self,
+        parts: &[CompPart],
+        edges: &[ops::FaceKind],
+        shape: &mut Shape<'a>,
+        frame: &Frame,
+    ) -> R<Vec<Option<usize>>> {
+        let total = edges.len();
+        let mut indices = Vec::new();
+        for p in parts {
+            indices.push(match &p.sel {
+                CompSel::Index(e) => {
+                    let i = self.number(e, shape, frame)?;
+                    (total > 0 && i.is_finite()).then(|| (i.floor() as i64).rem_euclid(total as i64) as usize)
+                }
+                CompSel::Sel(Selector::Index(i)) => (total > 0).then_some(*i % total.max(1)),
+                CompSel::Sel(_) => None,
+            });
+        }
+        Ok(edges
+            .iter()
+            .enumerate()
+            .map(|(index, class)| {
+                parts.iter().enumerate().position(|(k, p)| match p.sel {
+                    CompSel::Index(_) | CompSel::Sel(Selector::Index(_)) => indices[k] == Some(index),
+                    CompSel::Sel(sel) => ops::selects(sel, index, class),
+                })
+            })
+            .collect())
+    }
+
+    /// Sets the edges back by `distances` and runs each part on its strips (one shape each, or
+    /// one for all with `=`) or, for `remainder`, on what is left.
+    fn setback_parts(
+        &mut self,
+        parts: &'a [CompPart],
+        owner: &[Option<usize>],
+        distances: &[f64],
+        shape: &mut Shape<'a>,
+        frame: &Frame,
+        span: &Span,
+    ) -> R<()> {
+        let (strips, rest) = ops::setback(&shape.scope, &shape.geom, distances);
+        let axes = shape.scope.axes;
+        for (k, part) in parts.iter().enumerate() {
+            let polys: Vec<geom::Poly> = if part.sel == CompSel::Sel(Selector::Remainder) {
+                rest.clone()
+            } else {
+                strips.iter().filter(|(edge, _)| owner[*edge] == Some(k)).map(|(_, p)| p.clone()).collect()
+            };
+            let groups: Vec<Vec<geom::Poly>> =
+                if part.combine { vec![polys] } else { polys.into_iter().map(|p| vec![p]).collect() };
+            for group in groups.into_iter().filter(|g| !g.is_empty()) {
+                let (scope, g) = fit(group, axes, false, shape.scope.origin);
+                let mut child = shape.child();
+                child.scope = scope;
+                child.geom = Rc::new(g);
+                child.comp_sel = &part.name;
+                self.part(&part.body, child, frame, span)?;
+            }
         }
         Ok(())
     }

@@ -18,8 +18,11 @@ mod lexer;
 mod library;
 mod ops;
 mod parser;
+mod perimeter;
 mod primitives;
+mod reduce;
 mod rng;
+mod trim;
 mod workspace;
 
 pub use diag::Location;

@@ -987,21 +987,35 @@ impl<'a> Parser<'a> {
                         }
                     }
                 }
-                let open = self.expect(&Tok::LBrace, &format!("after `{name}(...)`"))?;
-                let mut items = self.split_items()?;
-                let close = self.expect(&Tok::RBrace, "to close the split")?;
-                if self.at(&Tok::Star) {
-                    // `split(x){ ... }*`: the whole list repeats.
-                    let star = self.bump().span;
-                    if items.iter().any(|i| matches!(i, SplitItem::Repeat(..))) {
-                        return Err(
-                            Diag::new("nested repeat groups", open.start..star.end).expected("one level of `{ ... }*`")
-                        );
-                    }
-                    items = vec![SplitItem::Repeat(items, open.start..star.end)];
+                Op::Split { axis, area, items: self.split_pattern(&name, false)? }
+            }
+            "splitAndSetbackPerimeter" => {
+                if args[0].kind == SizeKind::Float {
+                    return Err(Diag::new("the split offset is absolute or `'` relative", args[0].expr.span.clone())
+                        .expected("an absolute or `'` relative offset"));
                 }
-                let _ = close;
-                Op::Split { axis, area, items }
+                let edges =
+                    match &args[1..] {
+                        [] => None,
+                        [first, mask] => Some((abs(first, "edge index")?, abs(mask, "edge mask")?)),
+                        _ => return Err(Diag::new(
+                            "`splitAndSetbackPerimeter` takes an offset, or an offset, a first edge and an edge mask",
+                            call_span,
+                        )
+                        .expected("1 or 3 arguments")),
+                    };
+                let items = self.split_pattern(&name, true)?;
+                self.expect(&Tok::LBrace, "before the remainder's part")?;
+                let (word, word_span) = self.ident("`remainder`")?;
+                if word != "remainder" {
+                    return Err(
+                        Diag::new(format!("unknown `{name}` selector `{word}`"), word_span).expected("`remainder`")
+                    );
+                }
+                self.part_separator()?;
+                let remainder = self.seq()?;
+                self.expect(&Tok::RBrace, "to close the remainder's part")?;
+                Op::SplitPerimeter { offset: args[0].clone(), edges, items, remainder }
             }
             "comp" => {
                 let kind = word_arg(&args[0]);
@@ -1031,6 +1045,11 @@ impl<'a> Parser<'a> {
             "innerRect" => Op::InnerRect { edge: false, parts: None },
             // The second argument, a uv set, only matters to uv selectors, which need textures.
             "setback" => Op::Setback { distance: abs(&args[0], "distance")?, parts: self.comp_parts(true)? },
+            "setbackToArea" => Op::SetbackToArea {
+                area: abs(&args[0], "area")?,
+                bounds: abs_all(&args[1..], "argument")?,
+                parts: self.comp_parts(true)?,
+            },
             // Esri's shortcut for `setback(comp(fe) { all : distance })`: the distance is
             // evaluated on each face edge.
             "setbackPerEdge" => {
@@ -1146,9 +1165,9 @@ impl<'a> Parser<'a> {
                 };
                 let frame = match word_arg(&args[1]).as_deref() {
                     Some("scope") => Frame::Scope,
-                    // The pivot is the initial shape's frame unless `setPivot` moves it, which
-                    // is skipped here; that frame is the world's (see the differences below).
-                    Some("world" | "object" | "pivot") => Frame::World,
+                    Some("pivot") => Frame::Pivot,
+                    // The initial shape's frame is the world's (see the differences below).
+                    Some("world" | "object") => Frame::World,
                     _ => {
                         return Err(Diag::new("bad coordinate system", args[1].expr.span.clone())
                             .expected("`scope`, `pivot`, `object` or `world`"))
@@ -1186,7 +1205,22 @@ impl<'a> Parser<'a> {
             }
             "rotateScope" => Op::RotateScope(three(abs_all(&args, "angle")?)),
             "mirror" => Op::Mirror(three(abs_all(&args, "flag")?)),
+            "mirrorScope" => Op::MirrorScope(three(abs_all(&args, "flag")?)),
+            "setPivot" => {
+                let map = match word_arg(&args[0]).as_deref() {
+                    Some("xyz") => [0, 1, 2],
+                    Some("yzx") => [2, 0, 1],
+                    Some("zxy") => [1, 2, 0],
+                    _ => {
+                        return Err(Diag::new("bad axis map for `setPivot`", args[0].expr.span.clone())
+                            .expected("`xyz`, `yzx` or `zxy`"))
+                    }
+                };
+                Op::SetPivot { map, corner: abs(&args[1], "corner index")? }
+            }
             "taper" => Op::Taper(abs(&args[0], "height")?),
+            "rectify" => Op::Rectify(abs(&args[0], "angle")?),
+            "reduceGeometry" => Op::ReduceGeometry(abs(&args[0], "tolerance")?),
             "alignScopeToGeometryBBox" => {
                 let axis = |c: char| match c {
                     'x' => Some(Axis::X),
@@ -1218,6 +1252,7 @@ impl<'a> Parser<'a> {
                 Op::Envelope { max_height: rest[0].clone(), sides }
             }
             "resetGeometry" => Op::ResetGeometry,
+            "trim" => Op::Trim,
             "footprint" => Op::Footprint,
             "convexify" => {
                 if !args.is_empty() {
@@ -1632,19 +1667,36 @@ impl<'a> Parser<'a> {
         Ok(e)
     }
 
-    fn split_items(&mut self) -> PResult<Vec<SplitItem>> {
+    /// `{ size : ... | ... }` or `{ ... }*` after `name(...)`; `with_depth` for the
+    /// `size : depth : ...` parts of `splitAndSetbackPerimeter`.
+    fn split_pattern(&mut self, name: &str, with_depth: bool) -> PResult<Vec<SplitItem>> {
+        let open = self.expect(&Tok::LBrace, &format!("after `{name}(...)`"))?;
+        let mut items = self.split_items(with_depth)?;
+        self.expect(&Tok::RBrace, "to close the split")?;
+        if self.at(&Tok::Star) {
+            // `split(x){ ... }*`: the whole list repeats.
+            let star = self.bump().span;
+            if items.iter().any(|i| matches!(i, SplitItem::Repeat(..))) {
+                return Err(Diag::new("nested repeat groups", open.start..star.end).expected("one level of `{ ... }*`"));
+            }
+            items = vec![SplitItem::Repeat(items, open.start..star.end)];
+        }
+        Ok(items)
+    }
+
+    fn split_items(&mut self, with_depth: bool) -> PResult<Vec<SplitItem>> {
         self.enter()?;
-        let items = self.split_items_inner();
+        let items = self.split_items_inner(with_depth);
         self.depth -= 1;
         items
     }
 
-    fn split_items_inner(&mut self) -> PResult<Vec<SplitItem>> {
+    fn split_items_inner(&mut self, with_depth: bool) -> PResult<Vec<SplitItem>> {
         let mut items = Vec::new();
         loop {
             if self.at(&Tok::LBrace) {
                 let open = self.bump().span;
-                let inner = self.split_items()?;
+                let inner = self.split_items(with_depth)?;
                 self.expect(&Tok::RBrace, "to close the repeat group")?;
                 // A group without `*` only groups: its parts take their places once.
                 if !self.at(&Tok::Star) {
@@ -1671,8 +1723,15 @@ impl<'a> Parser<'a> {
                 };
                 let expr = self.expr()?;
                 self.expect(&Tok::Colon, "after the split size")?;
+                let depth = if with_depth {
+                    let d = self.expr()?;
+                    self.expect(&Tok::Colon, "after the setback depth")?;
+                    Some(d)
+                } else {
+                    None
+                };
                 let body = self.seq()?;
-                items.push(SplitItem::Part { size: Arg { kind, expr }, body });
+                items.push(SplitItem::Part { size: Arg { kind, expr }, depth, body });
             }
             if !self.eat(&Tok::Pipe) {
                 break;
@@ -1922,19 +1981,21 @@ fn with_locals(locals: Vec<(String, Expr)>, body: Expr) -> Expr {
 /// Argument counts of the built-in operations; `None` for anything else (a successor).
 pub fn op_arity(name: &str) -> Option<std::ops::RangeInclusive<usize>> {
     Some(match name {
-        "split" | "splitArea" | "comp" => 1..=3,
+        "split" | "splitArea" | "comp" | "splitAndSetbackPerimeter" => 1..=3,
         "center" | "innerRectangle" => 1..=1,
-        "innerRect" | "resetGeometry" | "footprint" => 0..=0,
+        "innerRect" | "resetGeometry" | "footprint" | "trim" => 0..=0,
         "convexify" => 0..=1,
-        "taper" | "alignScopeToGeometryBBox" => 1..=1,
+        "taper" | "alignScopeToGeometryBBox" | "rectify" | "reduceGeometry" => 1..=1,
         "envelope" => 4..=10,
         "resetMaterial" => 0..=1,
         "extrude" | "offset" | "setback" | "setbackPerEdge" => 1..=2,
+        "setbackToArea" => 1..=4,
         "roofGable" => 1..=6,
         "roofHip" => 1..=4,
         "roofShed" => 1..=3,
         "roofPyramid" => 1..=2,
-        "t" | "s" | "rotateScope" | "mirror" => 3..=3,
+        "t" | "s" | "rotateScope" | "mirror" | "mirrorScope" => 3..=3,
+        "setPivot" => 2..=2,
         "scatter" => 3..=5,
         "r" => 3..=4,
         "translate" | "rotate" => 5..=5,
@@ -1998,19 +2059,8 @@ fn ignored_op(name: &str) -> Option<IgnoredKind> {
     ];
     // Tags only feed selectors and functions this engine does not have; the rest change the
     // mesh's topology or fine detail, which the gallery's attributes barely see.
-    let neutral = [
-        "cleanupGeometry",
-        "deleteHoles",
-        "trim",
-        "label",
-        "setPivot",
-        "reverseNormals",
-        "tag",
-        "deleteTags",
-        "setTagsFromEdgeAttrs",
-        "rectify",
-        "reduceGeometry",
-    ];
+    let neutral =
+        ["cleanupGeometry", "deleteHoles", "label", "reverseNormals", "tag", "deleteTags", "setTagsFromEdgeAttrs"];
     if let Some(l) = appearance.iter().find(|n| **n == name) {
         return Some(IgnoredKind::Appearance(l));
     }
@@ -2049,11 +2099,8 @@ const INSPECTOR_HINTS: &[&str] = &[
 const UNSUPPORTED_OPS: &[&str] = &[
     "insertAlongUV",
     "roofRidge",
-    "mirrorScope",
     "modify",
-    "splitAndSetbackPerimeter",
     "setbackPerimeter",
-    "setbackToArea",
     "scale",
     "primitiveTorus",
     "union",
