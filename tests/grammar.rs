@@ -683,6 +683,8 @@ fn assets_must_stay_in_the_rule_folder_and_exist() {
     assert!((s - Vec3::new(3.0, 6.0, 3.0)).length() < 1e-3, "{s:?}");
 }
 
+// The exit codes are the command line's, built with the `gpu` feature.
+#[cfg(feature = "gpu")]
 #[test]
 fn derive_command_exits_2_on_bad_rules() {
     let dir = tempfile::tempdir().unwrap();
@@ -1670,4 +1672,198 @@ fn convexify_splits_a_concave_lot_into_convex_faces() {
     assert_close!(area_of(&m, "Part"), 300.0);
     // A convex lot stays one face.
     assert_eq!(derive("Lot --> convexify() comp(f) { all : Part }").faces.len(), 1);
+}
+
+// ---------------------------------------------------------------- Boolean operations
+
+/// Volume enclosed by faces (divergence theorem: exact for a closed, outward surface).
+fn volume_of(faces: &[&thumbgal::model::Face]) -> f64 {
+    faces.iter().map(|f| f64::from(f.polygon[0].dot(f.normal) * f.area) / 3.0).sum()
+}
+
+/// The colour a terminal gets from `color(hex)`.
+fn color_of(hex: &str) -> [f32; 3] {
+    derive(&format!("Lot --> color(\"{hex}\") X")).faces[0].color
+}
+
+/// Area of the 16-gon that `primitiveDisk` and `primitiveCylinder` make for a 10 m scope
+/// (centre `(cx, cz)` in the xz-plane), inside the half-planes x <= 10 and z <= 0.
+fn sixteen_gon_area_inside_the_lot(cx: f64, cz: f64) -> f64 {
+    let mut poly: Vec<(f64, f64)> = (0..16)
+        .map(|k| {
+            let a = std::f64::consts::TAU * k as f64 / 16.0;
+            (cx + 5.0 * a.cos(), cz + 5.0 * a.sin())
+        })
+        .collect();
+    // Sutherland–Hodgman against x <= 10, then z <= 0.
+    for inside in [|p: (f64, f64)| 10.0 - p.0, |p: (f64, f64)| -p.1] {
+        let mut out = Vec::new();
+        for i in 0..poly.len() {
+            let (a, b) = (poly[i], poly[(i + 1) % poly.len()]);
+            let (da, db) = (inside(a), inside(b));
+            if da >= 0.0 {
+                out.push(a);
+            }
+            if (da >= 0.0) != (db >= 0.0) {
+                let t = da / (da - db);
+                out.push((a.0 + (b.0 - a.0) * t, a.1 + (b.1 - a.1) * t));
+            }
+        }
+        poly = out;
+    }
+    let n = poly.len();
+    (0..n).map(|i| poly[i].0 * poly[(i + 1) % n].1 - poly[(i + 1) % n].0 * poly[i].1).sum::<f64>().abs() / 2.0
+}
+
+#[test]
+fn subtract_a_cylinder_from_a_cube_and_the_other_way_round() {
+    // Esri's "Order of operands": on the 10 m lot, a 10 m cube and a cylinder moved by (3, 3, 3).
+    let src = |op: &str, a: &str, b: &str| {
+        format!(
+            "Lot --> {op} {{ {a} | {b} }}\nCube --> primitiveCube color(\"#0399F5\")\n\
+             Cylinder --> t(3, 3, 3) primitiveCylinder color(\"#09DE1F\")"
+        )
+    };
+    let solid = |op: &str, a: &str, b: &str| {
+        let m = derive(&src(op, a, b));
+        let faces: Vec<_> = m.faces.iter().collect();
+        assert!(area_vector(&faces).length() < 1e-2, "{op} {{ {a} | {b} }} is not closed");
+        (volume_of(&faces), m)
+    };
+    let cylinder = 0.5 * 16.0 * 25.0 * (std::f64::consts::TAU / 16.0).sin() * 10.0;
+    // They overlap where the cylinder's 16-gon (centre (8, -2)) lies over the lot, from y = 3 to 10.
+    let overlap = sixteen_gon_area_inside_the_lot(8.0, -2.0) * 7.0;
+    assert_close!(solid("intersect", "Cube", "Cylinder").0, overlap);
+    assert_close!(solid("union", "Cube", "Cylinder").0, 1000.0 + cylinder - overlap);
+    let (left, m) = solid("subtract", "Cube", "Cylinder");
+    assert_close!(left, 1000.0 - overlap);
+    // Operand A gives the result its colour, and the shape its rule's name.
+    assert!(m.faces.iter().all(|f| f.color == color_of("#0399F5")));
+    assert_eq!(m.terminals, ["Lot"]);
+    let (right, m) = solid("subtract", "Cylinder", "Cube");
+    assert_close!(right, cylinder - overlap);
+    assert!(m.faces.iter().all(|f| f.color == color_of("#09DE1F")));
+    assert!(m.aabb().min.y >= 3.0 - 1e-4, "what is left of the cylinder lies above the cube's base");
+}
+
+#[test]
+fn union_of_a_quad_and_a_disk_keeps_both_outlines() {
+    // Esri's example: the lot's quad and a disk moved by (3, 0, 3), in both orders.
+    let rules = "Quad --> primitiveQuad color(\"#0399F5\")\nCircle --> t(3, 0, 3) primitiveDisk color(\"#09DE1F\")";
+    let disk = 0.5 * 16.0 * 25.0 * (std::f64::consts::TAU / 16.0).sin();
+    let overlap = sixteen_gon_area_inside_the_lot(8.0, -2.0);
+    for (a, b) in [("Quad", "Circle"), ("Circle", "Quad")] {
+        let m = derive(&format!("Lot --> union {{ {a} | {b} }} Done.\n{rules}"));
+        assert_close!(area_of(&m, "Done"), 100.0 + disk - overlap);
+        // A without B, the overlap and B without A: one face each, all facing up.
+        assert_eq!(m.faces.len(), 3, "{a} | {b}");
+        assert!(m.faces.iter().all(|f| f.normal.y > 0.999));
+        let b = m.aabb();
+        assert_eq!((b.min.x, b.max.x, b.max.z), (0.0, 13.0, 3.0));
+        let hex = if a == "Quad" { "#0399F5" } else { "#09DE1F" };
+        assert!(m.faces.iter().all(|f| f.color == color_of(hex)));
+    }
+    let m = derive(&format!("Lot --> subtract {{ Quad | Circle }} Done.\n{rules}"));
+    assert_close!(area_of(&m, "Done"), 100.0 - overlap);
+    let m = derive(&format!("Lot --> intersect {{ Circle | Quad }} Done.\n{rules}"));
+    assert_close!(area_of(&m, "Done"), overlap);
+}
+
+#[test]
+fn operand_a_gives_the_result_its_attributes() {
+    // Esri's example: each operand sets Height; the extrusion after the operation uses A's.
+    let rules = "attr Height = 0\n\
+                 Quad --> set(Height, 10) primitiveQuad\n\
+                 Circle --> set(Height, 1) t(3, 0, 3) primitiveDisk";
+    for (a, b, height) in [("Quad", "Circle", 10.0), ("Circle", "Quad", 1.0)] {
+        let m = derive(&format!("Lot --> intersect {{ {a} | {b} }} extrude(Height) Mass.\n{rules}"));
+        assert_close!(m.aabb().max.y, height);
+        let overlap = sixteen_gon_area_inside_the_lot(8.0, -2.0);
+        assert_close!(volume_of(&m.faces.iter().collect::<Vec<_>>()), overlap * height);
+    }
+}
+
+#[test]
+fn an_operand_of_several_shapes_is_unified_first() {
+    // Esri's "Inlining of operands": a 2 m cube and, as B, three copies each moved by (1, 1, 1).
+    let m = derive(
+        "Lot --> s(2, 2, 2) primitiveCube union { Blue | t(1, 1, 1) Green t(1, 1, 1) Green t(1, 1, 1) Green }\n\
+         Blue --> color(\"#0399F5\")\nGreen --> color(\"#09DE1F\")",
+    );
+    let faces: Vec<_> = m.faces.iter().collect();
+    assert!(area_vector(&faces).length() < 1e-3);
+    // Four 8 m³ cubes in a chain, each overlapping the next by a unit cube.
+    assert_close!(volume_of(&faces), 4.0 * 8.0 - 3.0);
+    assert_close!(m.total_area(), 4.0 * 24.0 - 3.0 * 6.0);
+    // Shapes the operation would not touch are merged all the same; NIL adds nothing.
+    let m = derive("Lot --> s(2, 2, 2) primitiveCube union { X. | t(5, 0, 0) X. t(0, 0, 5) X. NIL }");
+    assert_close!(m.total_area(), 3.0 * 24.0);
+    assert_eq!(m.terminals, ["Lot"]);
+    // An operand that makes no shape is empty: nothing is left to intersect.
+    assert!(derive("Lot --> primitiveCube intersect { X. | NIL }").faces.is_empty());
+    // Operands are derived from the current shape, which goes on with the result.
+    let m = derive(
+        "Lot --> extrude(4) subtract { Mass. | s('0.5, '1, '0.5) t(0, 2, 0) } comp(f) { top : Top | bottom : Bottom }",
+    );
+    assert_close!(area_of(&m, "Top"), 75.0 + 25.0);
+    assert_close!(area_of(&m, "Bottom"), 100.0);
+}
+
+#[test]
+fn a_plane_minus_a_volume_is_the_plane_with_a_hole_over_a_pit() {
+    // A 4 m cube centred on the lot, half below it: the lot loses its middle and gains the
+    // cube's lower half turned inside out (a pit 2 m deep).
+    let m = derive("Lot --> subtract { Plane. | Hole }\nHole --> s(4, 4, 4) center(xz) t(0, -2, 0) primitiveCube");
+    let up: f64 = m.faces.iter().filter(|f| f.normal.y > 0.999).map(|f| f64::from(f.area)).sum();
+    let side: f64 = m.faces.iter().filter(|f| f.normal.y.abs() < 1e-3).map(|f| f64::from(f.area)).sum();
+    assert_close!(up, 100.0 - 16.0 + 16.0);
+    assert_close!(side, 4.0 * 4.0 * 2.0);
+    assert_close!(m.total_area(), up + side);
+    assert_close!(m.aabb().min.y, -2.0);
+    // The plane intersected with the cube: its middle and the cube's lower half, a closed box.
+    let m = derive("Lot --> intersect { Plane. | Hole }\nHole --> s(4, 4, 4) center(xz) t(0, -2, 0) primitiveCube");
+    let faces: Vec<_> = m.faces.iter().collect();
+    assert!(area_vector(&faces).length() < 1e-3);
+    assert_close!(volume_of(&faces), 32.0);
+}
+
+#[test]
+fn esri_mass_modeling_intersects_an_envelope_with_a_sphere_and_drills_a_hole() {
+    let m = derive_with(
+        "Init --> intersect { Envelope | Sphere } subtract { CurrentMass. | Hole }\n\
+         Envelope --> extrude(40)\n\
+         Sphere --> s('1, 40, '2) center(z) t(0, '-0.2, 0) primitiveSphere\n\
+         Hole --> s(16, 16, '1.2) center(z) t(30, 5, 0) rotateScope(-90, 0, 0) primitiveCylinder",
+        StartShape::RectM,
+    );
+    let faces: Vec<_> = m.faces.iter().collect();
+    assert!(area_vector(&faces).length() < 0.1, "{}", area_vector(&faces));
+    let v = volume_of(&faces);
+    // Inside the 30 × 40 × 30 envelope and less than the half of the sphere ellipsoid in it.
+    let ellipsoid = 4.0 / 3.0 * std::f64::consts::PI * 15.0 * 20.0 * 30.0;
+    assert!(v > 1000.0 && v < ellipsoid.min(30.0 * 40.0 * 30.0), "{v}");
+    let b = m.aabb();
+    assert!(b.min.y >= -1e-3 && b.max.y <= 40.0 + 1e-3 && b.min.x >= -1e-3 && b.max.x <= 30.0 + 1e-3, "{b:?}");
+    // The shape goes on after the operations and ends as its rule's leaf.
+    assert_eq!(m.terminals, ["Init"]);
+}
+
+#[test]
+fn boolean_operations_reject_bad_forms_and_runaway_input() {
+    let src = "Lot --> union { A. B. }";
+    let e = parse_err(src);
+    assert!(e.to_string().contains("expected `|` between the operands"), "{e}");
+    assert!(parse_err("Lot --> union(2) { A. | B. }").to_string().contains("`union` takes 0"));
+    // Operands nest (each a derivation on the thread's stack), but not without bound.
+    let nested = "R(n) --> case n > 0 : union { R(n - 1) | t(n, 0, 0) primitiveCube X. } else : primitiveCube X.";
+    let m = derive(&format!("Lot --> R(3)\n{nested}"));
+    // Cubes moved by 0, 1, 2 and 3 m: one 13 m long box.
+    assert_close!(m.total_area(), 2.0 * (130.0 + 130.0 + 100.0));
+    assert_close!(volume_of(&m.faces.iter().collect::<Vec<_>>()), 1300.0);
+    let src = format!("Lot --> R(40)\n{nested}");
+    let e = derive_err(&src);
+    assert!(e.to_string().contains("inline derivations nest more than 16 deep"), "{e}");
+    // An operand of thousands of faces is refused, not cut for minutes.
+    let e = derive_err("Lot --> union { split(x) { ~0.002 : X. }* | Y. }");
+    assert!(e.to_string().contains("above the limit of 4096"), "{e}");
 }

@@ -747,6 +747,14 @@ pub enum Pivot {
     ScopeCenter,
 }
 
+/// Which Boolean operation `union`, `subtract` or `intersect` is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BoolOp {
+    Union,
+    Subtract,
+    Intersect,
+}
+
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Primitive {
     Cube,
@@ -885,6 +893,13 @@ pub enum Op {
     InnerRect {
         edge: bool,
         parts: Option<Vec<InnerPart>>,
+    },
+    /// `union|subtract|intersect { operationsA | operationsB }`: each operand derived from the
+    /// current shape at once, its shapes unified, then the Boolean operation.
+    Boolean {
+        op: BoolOp,
+        a: Seq,
+        b: Seq,
     },
     /// A CGA operation this engine does not implement: the file loads (its parts' successors are
     /// resolved like any others), and a derivation that reaches it stops with `message` here.

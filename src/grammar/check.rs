@@ -627,6 +627,10 @@ impl RuleCtx<'_, '_> {
                 }
             }
             Op::Unsupported { parts, .. } => parts.iter_mut().for_each(|seq| self.seq(seq)),
+            Op::Boolean { a, b, .. } => {
+                self.seq(a);
+                self.seq(b);
+            }
             Op::InnerRect { parts, .. } => parts.iter_mut().flatten().for_each(|p| self.seq(&mut p.body)),
             Op::Center(_)
             | Op::AlignScopeToAxes

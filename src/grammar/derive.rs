@@ -3,6 +3,7 @@
 
 use super::ast::*;
 use super::budget::{self, Budget};
+use super::csg;
 use super::diag::Diag;
 use super::eval::{self, parse_hex, Env, ShapeVars};
 use super::geom::{self, fit, Geometry, Scope};
@@ -105,6 +106,9 @@ struct Interp<'a> {
     /// strings to `color` for most of their terminals. Only texts that parse are kept: at most
     /// 9 bytes, below `budget::TRACKED_BYTES`, so holding them changes no budget.
     colors: Vec<(Arc<str>, [f32; 3])>,
+    /// The leaf shapes of the inline derivations under way, innermost last ([`Interp::derive_leaves`]):
+    /// `emit` gathers a shape there instead of drawing it.
+    inlined: Vec<Vec<Shape<'a>>>,
 }
 
 /// Everything a body runs with: the rule (for errors and terminal names) and its arguments.
@@ -118,6 +122,10 @@ type R<T> = Result<T, RuntimeError>;
 
 /// Distinct colours [`Interp::colors`] keeps: a linear search stays cheaper than parsing.
 const MAX_CACHED_COLORS: usize = 16;
+
+/// Inline derivations (Boolean operands) nested in one another: each is a call on the
+/// thread's stack, not a task on the work stack.
+const MAX_NESTED_INLINE: usize = 16;
 
 /// Derives one model; with `traced`, also what its `print`s and `report`s gave and the values
 /// of its attributes.
@@ -182,6 +190,7 @@ pub fn run(
         trace,
         start: start_shape,
         colors: Vec::new(),
+        inlined: Vec::new(),
     };
     let start_rule = rs.start_rule;
     let span = rs.file.rules[start_rule].span.clone();
@@ -351,6 +360,10 @@ impl<'a> Interp<'a> {
     }
 
     fn emit(&mut self, shape: &Shape<'a>, name: &str, rule: usize, span: &Span) -> R<()> {
+        if let Some(leaves) = self.inlined.last_mut() {
+            leaves.push(shape.clone());
+            return Ok(());
+        }
         let t = self.model.terminal_id(name);
         // Line geometry (the edges `comp(e)` makes) has no area to draw.
         for p in shape.geom.polys.iter().filter(|p| p.len() >= 3) {
@@ -444,6 +457,44 @@ impl<'a> Interp<'a> {
             self.emit(&shape, name, frame.rule, span)?;
         }
         Ok(())
+    }
+
+    /// Derives `seq` on a copy of `shape` now, as CGA's inlining does: its successors' tasks run
+    /// before anything else pending, and the leaf shapes the subtree ends in (the copy itself,
+    /// if `seq` produces nothing) are returned, in derivation order, instead of drawn.
+    fn derive_leaves(&mut self, seq: &'a Seq, shape: &mut Shape<'a>, frame: &Frame, span: &Span) -> R<Vec<Shape<'a>>> {
+        if self.inlined.len() >= MAX_NESTED_INLINE {
+            return Err(self.at(
+                frame.rule,
+                span,
+                format!("inline derivations nest more than {MAX_NESTED_INLINE} deep"),
+            ));
+        }
+        self.count_shape(frame.rule, span)?;
+        let mut copy = shape.child();
+        let base = self.stack.len();
+        self.inlined.push(Vec::new());
+        let parent = shape.scope;
+        if !self.seq(seq, &mut copy, frame, &parent)? {
+            let name = &self.rs.file.rules[frame.rule].name;
+            self.emit(&copy, name, frame.rule, span)?;
+        }
+        self.stack[base..].reverse();
+        while self.stack.len() > base {
+            let Some(task) = self.stack.pop() else { break };
+            self.budget.pop_pending(task.held);
+            self.task(task)?;
+        }
+        Ok(self.inlined.pop().unwrap_or_default())
+    }
+
+    /// Leaf shapes as one operand of a Boolean operation: their faces in world coordinates,
+    /// unified (as `inline(unify)` does) when there are several.
+    fn unified(&self, leaves: &[Shape<'a>], frame: &Frame, span: &Span) -> R<csg::Operand> {
+        let parts: Vec<csg::Operand> =
+            leaves.iter().map(|s| csg::Operand { polys: s.geom.world(&s.scope), closed: s.geom.closed }).collect();
+        let (faces, closed) = csg::unify(&parts, &self.budget).map_err(|e| self.err(frame.rule, e.at(span)))?;
+        Ok(csg::Operand { polys: faces.into_iter().map(|f| f.poly).collect(), closed })
     }
 
     /// Runs a sequence; returns whether it produced anything (a successor, a part, or NIL).
@@ -979,6 +1030,26 @@ impl<'a> Interp<'a> {
                 }
             }
             Op::Ignored(_) => {}
+            Op::Boolean { op, a, b } => {
+                let a = self.derive_leaves(a, shape, frame, span)?;
+                let b = self.derive_leaves(b, shape, frame, span)?;
+                let (operand_a, operand_b) = (self.unified(&a, frame, span)?, self.unified(&b, frame, span)?);
+                let result = csg::boolean(*op, &operand_a, &operand_b, &self.budget)
+                    .map_err(|e| self.err(frame.rule, e.at(span)))?;
+                // Operand A gives the result its colour, its scope's axes and its attributes (those
+                // its shapes agree on; where they differ the current shape's stay, as for `inline`).
+                if let Some(first) = a.first() {
+                    shape.color = first.color;
+                    if a.iter().all(|s| Rc::ptr_eq(&s.attrs, &first.attrs) || s.attrs == first.attrs) {
+                        shape.attrs = first.attrs.clone();
+                    }
+                }
+                let axes = a.first().map_or(shape.scope.axes, |s| s.scope.axes);
+                let polys = result.faces.into_iter().map(|f| f.poly).collect();
+                let (scope, g) = fit(polys, axes, result.closed, shape.scope.origin);
+                shape.scope = scope;
+                shape.geom = Rc::new(g);
+            }
             Op::Unsupported { message, .. } => {
                 return Err(self.err(
                     frame.rule,

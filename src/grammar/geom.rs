@@ -337,7 +337,7 @@ pub fn key(v: DVec3) -> [i64; 3] {
 }
 
 /// Chains directed segments into closed loops (cap polygons), in input order.
-fn chain_loops(segments: Vec<(DVec3, DVec3)>) -> Vec<Poly> {
+pub fn chain_loops(segments: Vec<(DVec3, DVec3)>) -> Vec<Poly> {
     // Segments by the key of their start, in input order among equal keys: a sorted list costs
     // one allocation where a map of lists costs one per corner.
     let mut by_start: Vec<([i64; 3], usize)> = segments.iter().enumerate().map(|(i, s)| (key(s.0), i)).collect();

@@ -7,6 +7,7 @@
 mod ast;
 mod budget;
 mod check;
+mod csg;
 mod derive;
 mod diag;
 mod eval;

@@ -939,51 +939,60 @@ fn is_convex(p: &[DVec3], n: DVec3) -> bool {
     (0..k).all(|i| (p[(i + 1) % k] - p[i]).cross(p[(i + 2) % k] - p[(i + 1) % k]).dot(n) >= -1e-12)
 }
 
-/// Every concave face split into convex ones (`convexify`): ear-clipped into triangles, then
-/// triangles merged across their diagonals while the merged face stays convex (Hertel and
-/// Mehlhorn). `None` if every face is convex already.
+/// Every concave face split into convex ones (`convexify`). `None` if every face is convex already.
 pub fn convexify(g: &Geometry) -> Option<Geometry> {
     let mut changed = false;
     let mut polys = Vec::with_capacity(g.polys.len());
     for p in &g.polys {
-        let n = newell(p).normalize_or_zero();
-        if p.len() <= 3 || n == DVec3::ZERO || is_convex(p, n) {
-            polys.push(p.clone());
-            continue;
+        match convex_pieces(p) {
+            Some(pieces) => {
+                changed = true;
+                polys.extend(pieces);
+            }
+            None => polys.push(p.clone()),
         }
-        changed = true;
-        let points: Vec<glam::Vec3> = p.iter().map(|v| v.as_vec3()).collect();
-        let mut pieces: Vec<Vec<usize>> = Vec::new();
-        crate::model::triangulate::ear_clip(&points, n.as_vec3(), |a, b, c| {
-            pieces.push(vec![a as usize, b as usize, c as usize])
-        });
-        // Merge two pieces that share a diagonal (i, j) when the result is convex.
-        let mut merged = true;
-        while merged {
-            merged = false;
-            'search: for x in 0..pieces.len() {
-                for y in x + 1..pieces.len() {
-                    let (a, b) = (&pieces[x], &pieces[y]);
-                    for s in 0..a.len() {
-                        let (i, j) = (a[s], a[(s + 1) % a.len()]);
-                        let Some(t) = (0..b.len()).find(|&t| b[t] == j && b[(t + 1) % b.len()] == i) else { continue };
-                        // a from j round to i, then b's corners strictly between i and j.
-                        let mut union: Vec<usize> = (0..a.len()).map(|k| a[(s + 1 + k) % a.len()]).collect();
-                        union.extend((2..b.len()).map(|k| b[(t + k) % b.len()]));
-                        let corners: Vec<DVec3> = union.iter().map(|&k| p[k]).collect();
-                        if is_convex(&corners, n) {
-                            pieces[x] = union;
-                            pieces.swap_remove(y);
-                            merged = true;
-                            break 'search;
-                        }
+    }
+    changed.then_some(Geometry { polys, closed: g.closed })
+}
+
+/// A concave polygon split into convex ones: ear-clipped into triangles, then triangles merged
+/// across their diagonals while the merged polygon stays convex (Hertel and Mehlhorn). `None`
+/// for a convex (or degenerate) polygon.
+pub fn convex_pieces(p: &Poly) -> Option<Vec<Poly>> {
+    let n = newell(p).normalize_or_zero();
+    if p.len() <= 3 || n == DVec3::ZERO || is_convex(p, n) {
+        return None;
+    }
+    let points: Vec<glam::Vec3> = p.iter().map(|v| v.as_vec3()).collect();
+    let mut pieces: Vec<Vec<usize>> = Vec::new();
+    crate::model::triangulate::ear_clip(&points, n.as_vec3(), |a, b, c| {
+        pieces.push(vec![a as usize, b as usize, c as usize])
+    });
+    // Merge two pieces that share a diagonal (i, j) when the result is convex.
+    let mut merged = true;
+    while merged {
+        merged = false;
+        'search: for x in 0..pieces.len() {
+            for y in x + 1..pieces.len() {
+                let (a, b) = (&pieces[x], &pieces[y]);
+                for s in 0..a.len() {
+                    let (i, j) = (a[s], a[(s + 1) % a.len()]);
+                    let Some(t) = (0..b.len()).find(|&t| b[t] == j && b[(t + 1) % b.len()] == i) else { continue };
+                    // a from j round to i, then b's corners strictly between i and j.
+                    let mut union: Vec<usize> = (0..a.len()).map(|k| a[(s + 1 + k) % a.len()]).collect();
+                    union.extend((2..b.len()).map(|k| b[(t + k) % b.len()]));
+                    let corners: Vec<DVec3> = union.iter().map(|&k| p[k]).collect();
+                    if is_convex(&corners, n) {
+                        pieces[x] = union;
+                        pieces.swap_remove(y);
+                        merged = true;
+                        break 'search;
                     }
                 }
             }
         }
-        polys.extend(pieces.into_iter().map(|piece| piece.into_iter().map(|k| p[k]).collect::<Poly>()));
     }
-    changed.then_some(Geometry { polys, closed: g.closed })
+    Some(pieces.into_iter().map(|piece| piece.into_iter().map(|k| p[k]).collect::<Poly>()).collect())
 }
 
 /// The geometry projected onto the scope's y = 0 plane (`footprint`): the faces that look down

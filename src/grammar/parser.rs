@@ -1134,6 +1134,19 @@ impl<'a> Parser<'a> {
                 kind: ExprKind::Lit(Lit::Str(std::sync::Arc::from(crate::model::DEFAULT_COLOR_HEX))),
                 span: call_span.clone(),
             }),
+            "union" | "subtract" | "intersect" => {
+                let op = match name.as_str() {
+                    "union" => BoolOp::Union,
+                    "subtract" => BoolOp::Subtract,
+                    _ => BoolOp::Intersect,
+                };
+                self.expect(&Tok::LBrace, "after the Boolean operation")?;
+                let a = self.seq()?;
+                self.expect(&Tok::Pipe, "between the operands `{ operationsA | operationsB }`")?;
+                let b = self.seq()?;
+                self.expect(&Tok::RBrace, "to close the operands")?;
+                Op::Boolean { op, a, b }
+            }
             "scatter" => {
                 let on_surface = match word_arg(&args[0]).as_deref() {
                     Some("surface") => true,
@@ -1836,7 +1849,7 @@ pub fn op_arity(name: &str) -> Option<std::ops::RangeInclusive<usize>> {
     Some(match name {
         "split" | "splitArea" | "comp" => 1..=3,
         "center" | "innerRectangle" => 1..=1,
-        "innerRect" | "resetGeometry" | "footprint" => 0..=0,
+        "innerRect" | "resetGeometry" | "footprint" | "union" | "subtract" | "intersect" => 0..=0,
         "convexify" => 0..=1,
         "taper" | "alignScopeToGeometryBBox" => 1..=1,
         "envelope" => 4..=10,
@@ -1968,9 +1981,6 @@ const UNSUPPORTED_OPS: &[&str] = &[
     "setbackToArea",
     "scale",
     "primitiveTorus",
-    "union",
-    "subtract",
-    "intersect",
     "inline",
     "setMaterial",
 ];
