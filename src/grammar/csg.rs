@@ -35,6 +35,10 @@ use glam::DVec3;
 /// Distance (metres) within which a point lies on a plane or an edge.
 const EPS: f64 = 1e-6;
 
+/// Distance (metres) from the line through its neighbours within which a corner of a merged
+/// polygon is dropped: tight, so that dropping one moves no edge.
+const COLLINEAR: f64 = 1e-9;
+
 /// Convex faces an operand may have: the cutting is quadratic in the worst case.
 pub const MAX_FACES: usize = 4096;
 
@@ -489,7 +493,7 @@ fn drop_collinear(poly: &mut Poly) {
             let (a, b, c) = (poly[(i + n - 1) % n], poly[i], poly[(i + 1) % n]);
             let ac = c - a;
             let straight =
-                ac.length() > EPS && (b - a).cross(ac).length() / ac.length() <= EPS && (b - a).dot(c - b) > 0.0;
+                ac.length() > EPS && (b - a).cross(ac).length() / ac.length() <= COLLINEAR && (b - a).dot(c - b) > 0.0;
             if straight {
                 poly.remove(i);
                 changed = true;
@@ -986,6 +990,71 @@ mod tests {
             assert!(vi > 0.01, "case {k}: the operands overlap");
             assert_near(vu + vi, va + vb, &format!("case {k}: union and intersection"));
             assert_near(vd, va - vi, &format!("case {k}: difference"));
+        }
+    }
+
+    /// A primitive turned and sized at random, or (half the time) axis-aligned on a half-metre
+    /// grid, where faces of two meet in common planes.
+    fn random_solid(rng: &mut rand_chacha::ChaCha8Rng) -> Operand {
+        use rand::Rng;
+        let name = ["cube", "sphere", "cylinder", "cone"][rng.gen_range(0..4)];
+        let mut r = |lo: f64, hi: f64| rng.gen_range(lo..hi);
+        let (turn, size, centre) =
+            ([r(-3., 3.), r(-3., 3.), r(-3., 3.)], r(0.5, 2.0), [r(-0.7, 0.7), r(-0.7, 0.7), r(-0.7, 0.7)]);
+        if r(0.0, 1.0) < 0.5 {
+            primitive(name, size.round().max(1.0), [0.0; 3], centre.map(|c| (c * 2.0).round() / 2.0))
+        } else {
+            primitive(name, size, turn, centre)
+        }
+    }
+
+    #[test]
+    fn random_solids_and_planes_keep_their_volume_and_area_identities() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        for k in 0..300 {
+            let (a, b) = (random_solid(&mut rng), random_solid(&mut rng));
+            let (va, vb) = (volume(&a.polys), volume(&b.polys));
+            let [u, i, d] =
+                [BoolOp::Union, BoolOp::Intersect, BoolOp::Subtract].map(|op| polys(&run(op, &a, &b).faces));
+            for p in [&u, &i, &d] {
+                // A cut within EPS of a corner leaves a gap of micrometres (a T-junction).
+                let sum: DVec3 = p.iter().map(|p| newell(p)).sum();
+                assert!(sum.length() < 1e-6, "case {k}: open by {sum}");
+            }
+            assert_near(volume(&u) + volume(&i), va + vb, &format!("case {k}: union and intersection"));
+            assert_near(volume(&d), va - volume(&i), &format!("case {k}: difference"));
+            // A plane through A: its parts inside and outside A add up to it.
+            let y = rng.gen_range(-0.9..0.9);
+            let plane = quad([-2., 2.], [-2., 2.], y);
+            let inside = area(&of(&run(BoolOp::Intersect, &plane, &a), Origin::A));
+            let outside = area(&of(&run(BoolOp::Subtract, &plane, &a), Origin::A));
+            assert_near(inside + outside, 16.0, &format!("case {k}: plane at {y}"));
+            // Two n-gons in one plane, the second sometimes a star (concave).
+            let mut gon = |star: bool| {
+                let (n, c, r0) = (
+                    rng.gen_range(3..12),
+                    [rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0)],
+                    rng.gen_range(0.3..1.5),
+                );
+                let turn = rng.gen_range(0.0..1.0);
+                let ring: Poly = (0..2 * n)
+                    .filter(|j| star || j % 2 == 0)
+                    .map(|j| {
+                        let t = std::f64::consts::PI * (j as f64 + turn) / n as f64;
+                        let r = if j % 2 == 1 { r0 * 0.4 } else { r0 };
+                        DVec3::new(c[0] + r * t.cos(), 0.0, c[1] - r * t.sin())
+                    })
+                    .collect();
+                Operand { polys: vec![ring], closed: false }
+            };
+            let (a, b) = (gon(false), gon(k % 2 == 0));
+            let [u, i, d] =
+                [BoolOp::Union, BoolOp::Intersect, BoolOp::Subtract].map(|op| polys(&run(op, &a, &b).faces));
+            let (aa, ab, ai) = (area(&a.polys), area(&b.polys), area(&i));
+            assert_near(area(&u), aa + ab - ai, &format!("case {k}: planar union"));
+            assert_near(area(&d), aa - ai, &format!("case {k}: planar difference"));
+            assert!(u.iter().all(|p| newell(p).y > 0.0), "case {k}: a face turned over");
         }
     }
 
