@@ -128,6 +128,8 @@ pub fn boolean(op: BoolOp, a: &Operand, b: &Operand, budget: &Budget) -> Result<
     // Operands that cannot meet need no cutting: their faces come out as they are.
     let apart = ua.is_empty() || ub.is_empty() || !bounds(a, &ua).touches(&bounds(b, &ub));
     if apart {
+        let vertices: usize = a.polys.iter().chain(&b.polys).map(Vec::len).sum();
+        budget.spend(1 + vertices as u64).map_err(CsgError::Budget)?;
         let (mut faces, closed) = match op {
             BoolOp::Union => {
                 let closed = (ua.is_empty() || a.closed) && (ub.is_empty() || b.closed);
