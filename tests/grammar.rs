@@ -683,6 +683,8 @@ fn assets_must_stay_in_the_rule_folder_and_exist() {
     assert!((s - Vec3::new(3.0, 6.0, 3.0)).length() < 1e-3, "{s:?}");
 }
 
+// The command line needs the `gpu` feature (its exit codes live with the renderer's).
+#[cfg(feature = "gpu")]
 #[test]
 fn derive_command_exits_2_on_bad_rules() {
     let dir = tempfile::tempdir().unwrap();

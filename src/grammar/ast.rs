@@ -1034,4 +1034,7 @@ pub struct File {
     pub notes: Vec<Diag>,
     /// Unit 0 is the rule file, the others the files it imports (see `imports.rs`).
     pub units: Vec<Unit>,
+    /// Whether a file reads component tags (`isTagged`, `geometry.tags`, `geometry.hasTags`):
+    /// only then are tags kept (nothing else can see them).
+    pub reads_tags: bool,
 }

@@ -5,6 +5,7 @@ use super::ast::*;
 use super::budget::{self, Budget};
 use super::diag::Diag;
 use super::eval::{self, parse_hex, Env, ShapeVars};
+use super::faces::Face;
 use super::geom::{self, fit, Geometry, Scope};
 use super::ops::{self, Entry, SizeSpec};
 use super::rng::{mix64, Rng};
@@ -24,6 +25,10 @@ struct Shape<'r> {
     scope: Scope,
     geom: Rc<Geometry>,
     color: [f32; 3],
+    /// Whether the shape's colour was set (`color`, `set(material.color...)`): it is then drawn
+    /// over the colours its geometry's faces carry, as CityEngine's shape material overrides
+    /// the geometry's.
+    color_set: bool,
     rng: Rng,
     children: u64,
     split: (f64, f64),
@@ -162,6 +167,7 @@ pub fn run(
         scope: start_shape.0,
         geom: start_shape.1.clone(),
         color: DEFAULT_COLOR,
+        color_set: false,
         rng: Rng::new(mix64(seed)),
         children: 0,
         split: (0.0, 1.0),
@@ -213,17 +219,17 @@ pub fn start_geometry(start: StartShape, footprint: Option<&super::Footprint>) -
         || vec![DVec3::new(0., 0., 1.), DVec3::new(1., 0., 1.), DVec3::new(1., 0., 0.), DVec3::new(0., 0., 0.)];
     match start {
         StartShape::Point => {
-            (Scope::world_aligned(DVec3::ZERO, DVec3::ZERO), Geometry { polys: vec![unit_square()], closed: false })
+            (Scope::world_aligned(DVec3::ZERO, DVec3::ZERO), Geometry::new(vec![unit_square()], false))
         }
         StartShape::LineS | StartShape::LineM | StartShape::LineL => (
             Scope::world_aligned(DVec3::ZERO, DVec3::new(side, 0.0, 0.0)),
-            Geometry { polys: vec![unit_square()], closed: false },
+            Geometry::new(vec![unit_square()], false),
         ),
         StartShape::RectS | StartShape::RectM | StartShape::RectL => (
             // First edge along +x at the origin, counter-clockwise seen from above: the lot lies
             // at z <= 0 and its first edge is the scope's +z side.
             Scope::world_aligned(DVec3::new(0.0, 0.0, -side), DVec3::new(side, 0.0, side)),
-            Geometry { polys: vec![unit_square()], closed: false },
+            Geometry::new(vec![unit_square()], false),
         ),
         StartShape::CubeS | StartShape::CubeM | StartShape::CubeL => (
             Scope::world_aligned(DVec3::new(0.0, 0.0, -side), DVec3::splat(side)),
@@ -244,6 +250,12 @@ enum AssetError {
 }
 
 impl<'a> Interp<'a> {
+    /// Whether operations give their faces auto-tags and `tag` stores tags: only where the rule
+    /// files read tags (`isTagged`, `geometry.tags`, `geometry.hasTags`), as nothing else sees them.
+    fn tagging(&self) -> bool {
+        self.rs.file.reads_tags
+    }
+
     fn err(&self, rule: usize, diag: Diag) -> RuntimeError {
         RuntimeError { diag, rule: self.rs.file.rules[rule].name.clone() }
     }
@@ -353,7 +365,7 @@ impl<'a> Interp<'a> {
     fn emit(&mut self, shape: &Shape<'a>, name: &str, rule: usize, span: &Span) -> R<()> {
         let t = self.model.terminal_id(name);
         // Line geometry (the edges `comp(e)` makes) has no area to draw.
-        for p in shape.geom.polys.iter().filter(|p| p.len() >= 3) {
+        for (i, p) in shape.geom.polys.iter().enumerate().filter(|(_, p)| p.len() >= 3) {
             let mut world = Vec::with_capacity(p.len());
             for &n in p {
                 let v = shape.scope.world_point(n);
@@ -370,7 +382,11 @@ impl<'a> Interp<'a> {
                 }
                 world.push(v.as_vec3());
             }
-            self.model.push_polygon(world, t, shape.color);
+            let color = match shape.geom.face(i).and_then(|f| f.color) {
+                Some(c) if !shape.color_set => c,
+                _ => shape.color,
+            };
+            self.model.push_polygon(world, t, color);
         }
         if self.model.faces.len() > self.limits.max_faces {
             return Err(self.at(rule, span, format!("the model exceeds the limit of {} faces", self.limits.max_faces)));
@@ -499,7 +515,8 @@ impl<'a> Interp<'a> {
                     ExtrudeAxis::Normal => None,
                     ExtrudeAxis::World(a) => Some([DVec3::X, DVec3::Y, DVec3::Z][a.index()]),
                 };
-                let (scope, g) = ops::extrude(&shape.scope, &shape.geom, dir, h).map_err(|m| fail(self, m))?;
+                let (scope, g) =
+                    ops::extrude(&shape.scope, &shape.geom, dir, h, self.tagging()).map_err(|m| fail(self, m))?;
                 shape.scope = scope;
                 shape.geom = Rc::new(g);
             }
@@ -510,8 +527,8 @@ impl<'a> Interp<'a> {
                     (RoofKind::Gable | RoofKind::Hip, Some(e)) => self.number(e, shape, frame)?,
                     _ => 0.0,
                 };
-                let (scope, g) =
-                    ops::roof(&shape.scope, &shape.geom, *kind, slope, overhang).map_err(|m| fail(self, m))?;
+                let (scope, g) = ops::roof(&shape.scope, &shape.geom, *kind, slope, overhang, self.tagging())
+                    .map_err(|m| fail(self, m))?;
                 shape.scope = scope;
                 shape.geom = Rc::new(g);
             }
@@ -560,14 +577,17 @@ impl<'a> Interp<'a> {
                 }
                 let mut seen = vec![0usize; parts.len()];
                 // Faces for `sel = ...` parts, gathered into one shape each after the loop.
-                let mut combined: Vec<Option<(Scope, Vec<geom::Poly>)>> =
+                let mut combined: Vec<Option<(Scope, Vec<geom::Poly>, Vec<Face>)>> =
                     if parts.iter().any(|p| p.combine) { vec![None; parts.len()] } else { Vec::new() };
                 for ((_, (scope, g)), k) in faces.into_iter().zip(chosen) {
                     let Some(k) = k else { continue };
                     let part = &parts[k];
                     if part.combine {
-                        let entry = combined[k].get_or_insert_with(|| (scope, Vec::new()));
+                        let entry = combined[k].get_or_insert_with(|| (scope, Vec::new(), Vec::new()));
                         entry.1.extend(g.world(&scope));
+                        if !shape.geom.faces.is_empty() {
+                            entry.2.extend((0..g.polys.len()).map(|i| g.face(i).cloned().unwrap_or_default()));
+                        }
                         continue;
                     }
                     let mut child = shape.child();
@@ -579,8 +599,9 @@ impl<'a> Interp<'a> {
                     self.part(&part.body, child, frame, span)?;
                 }
                 for (part, faces) in parts.iter().zip(combined) {
-                    let Some((first, polys)) = faces else { continue };
+                    let Some((first, polys, data)) = faces else { continue };
                     let (scope, g) = fit(polys, first.axes, false, first.origin);
+                    let g = g.with_faces(data);
                     let mut child = shape.child();
                     child.scope = scope;
                     child.geom = Rc::new(g);
@@ -638,18 +659,17 @@ impl<'a> Interp<'a> {
                     .collect();
                 let distances: Vec<f64> =
                     owner.iter().zip(&per_edge).map(|(o, &d)| if o.is_some() && d > 0.0 { d } else { 0.0 }).collect();
-                let (strips, rest) = ops::setback(&shape.scope, &shape.geom, &distances);
+                let (strips, rest) = ops::setback(&shape.scope, &shape.geom, &distances, self.tagging());
                 let axes = shape.scope.axes;
                 for (k, part) in parts.iter().enumerate() {
-                    let polys: Vec<geom::Poly> = if part.sel == CompSel::Sel(Selector::Remainder) {
-                        rest.clone()
-                    } else {
-                        strips.iter().filter(|(edge, _)| owner[*edge] == Some(k)).map(|(_, p)| p.clone()).collect()
-                    };
-                    let groups: Vec<Vec<geom::Poly>> =
-                        if part.combine { vec![polys] } else { polys.into_iter().map(|p| vec![p]).collect() };
+                    let remainder = part.sel == CompSel::Sel(Selector::Remainder);
+                    let chosen = if remainder { &rest } else { &strips };
+                    let pieces = chosen.iter().filter(|s| remainder || owner[s.edge] == Some(k));
+                    let pieces: Vec<_> = pieces.map(|s| (s.poly.clone(), s.face.clone())).collect();
+                    let groups: Vec<Vec<_>> =
+                        if part.combine { vec![pieces] } else { pieces.into_iter().map(|p| vec![p]).collect() };
                     for group in groups.into_iter().filter(|g| !g.is_empty()) {
-                        let (scope, g) = fit(group, axes, false, shape.scope.origin);
+                        let (scope, g) = geom::fit_with(group, axes, false, shape.scope.origin);
                         let mut child = shape.child();
                         child.scope = scope;
                         child.geom = Rc::new(g);
@@ -663,18 +683,19 @@ impl<'a> Interp<'a> {
                 let faces = shape.geom.world(&shape.scope);
                 let found = super::inner_rect::inner_rectangles(&shape.scope, &faces, *edge);
                 let axes = shape.scope.axes;
+                // Rectangles and rests keep the data of the face they lie in.
+                let (mut rects, mut rests) = (Vec::new(), Vec::new());
+                for (i, (r, rest)) in found.into_iter().enumerate() {
+                    let data = shape.geom.face(i).map(Face::derived);
+                    rects.extend(r.map(|r| (r, data.clone())));
+                    rests.extend(rest.into_iter().map(|p| (p, data.clone())));
+                }
                 let Some(parts) = parts else {
-                    let rects: Vec<_> = found.into_iter().filter_map(|(r, _)| r).collect();
-                    let (scope, g) = fit(rects, axes, false, shape.scope.origin);
+                    let (scope, g) = geom::fit_with(rects, axes, false, shape.scope.origin);
                     shape.scope = scope;
                     shape.geom = Rc::new(g);
                     return Ok(false);
                 };
-                let (mut rects, mut rests) = (Vec::new(), Vec::new());
-                for (r, rest) in found {
-                    rects.extend(r);
-                    rests.extend(rest);
-                }
                 for part in parts {
                     let polys = if part.remainder { &rests } else { &rects };
                     let groups: Vec<Vec<_>> = if part.combine {
@@ -683,7 +704,7 @@ impl<'a> Interp<'a> {
                         polys.iter().map(|p| vec![p.clone()]).collect()
                     };
                     for group in groups.into_iter().filter(|g| !g.is_empty()) {
-                        let (scope, g) = fit(group, axes, false, shape.scope.origin);
+                        let (scope, g) = geom::fit_with(group, axes, false, shape.scope.origin);
                         let mut child = shape.child();
                         child.scope = scope;
                         child.geom = Rc::new(g);
@@ -699,16 +720,15 @@ impl<'a> Interp<'a> {
                     None if keep.is_some() => {
                         let piece = if *keep == Some(OffsetPart::Inside) { inside } else { border };
                         let (scope, g) =
-                            piece.unwrap_or_else(|| (shape.scope, Geometry { polys: Vec::new(), closed: false }));
+                            piece.unwrap_or_else(|| (shape.scope, Geometry::new(Vec::new(), false)));
                         shape.scope = scope;
                         shape.geom = Rc::new(g);
                     }
                     None => {
-                        let mut polys = Vec::new();
-                        for (s, g) in inside.iter().chain(border.iter()) {
-                            polys.extend(g.world(s));
-                        }
+                        let pieces: Vec<_> = inside.iter().chain(border.iter()).map(|(s, g)| (s, g)).collect();
+                        let (polys, faces) = geom::gather(&pieces);
                         let (scope, g) = fit(polys, shape.scope.axes, false, shape.scope.origin);
+                        let g = g.with_faces(faces);
                         shape.scope = scope;
                         shape.geom = Rc::new(g);
                     }
@@ -813,7 +833,7 @@ impl<'a> Interp<'a> {
             }
             Op::Taper(h) => {
                 let h = self.number(h, shape, frame)?;
-                let (scope, g) = ops::taper(&shape.scope, &shape.geom, h).map_err(|m| fail(self, m))?;
+                let (scope, g) = ops::taper(&shape.scope, &shape.geom, h, self.tagging()).map_err(|m| fail(self, m))?;
                 shape.scope = scope;
                 shape.geom = Rc::new(g);
             }
@@ -844,7 +864,8 @@ impl<'a> Interp<'a> {
                     }
                     ops::envelope_sides(&edges, &mut per_edge, &pairs);
                 }
-                let (scope, g) = ops::envelope(&shape.scope, &shape.geom, h, &per_edge).map_err(|m| fail(self, m))?;
+                let (scope, g) = ops::envelope(&shape.scope, &shape.geom, h, &per_edge, self.tagging())
+                    .map_err(|m| fail(self, m))?;
                 shape.scope = scope;
                 shape.geom = Rc::new(g);
             }
@@ -890,7 +911,7 @@ impl<'a> Interp<'a> {
                 let world = shape.geom.world(&shape.scope);
                 let (scope, g) = fit(world, [x, y, x.cross(y)], shape.geom.closed, shape.scope.origin);
                 shape.scope = scope;
-                shape.geom = Rc::new(g);
+                shape.geom = Rc::new(g.with_faces(shape.geom.faces.clone()));
             }
             Op::AlignScopeToGeometry { face, edge } => {
                 let face = match face {
@@ -937,13 +958,17 @@ impl<'a> Interp<'a> {
                     }
                     SetTarget::Attr(name, _) => return Err(fail(self, format!("`set` of unknown attribute `{name}`"))),
                     SetTarget::ColorChannel(k) => match v {
-                        Value::Num(x) if (0.0..=1.0).contains(&x) => shape.color[*k] = x as f32,
+                        Value::Num(x) if (0.0..=1.0).contains(&x) => {
+                            shape.color[*k] = x as f32;
+                            shape.color_set = true;
+                        }
                         other => return Err(fail(self, format!("colour components must lie in [0, 1], got {other}"))),
                     },
                     SetTarget::ColorHex => {
                         let text = v.to_string();
                         shape.color = parse_hex(&text)
                             .ok_or_else(|| fail(self, format!("bad colour \"{text}\", expected \"#rrggbb\"")))?;
+                        shape.color_set = true;
                     }
                     SetTarget::ScopeOrigin(axis) | SetTarget::ScopeSize(axis) | SetTarget::ScopeAngle(axis) => {
                         let Value::Num(x) = v else {
@@ -1012,7 +1037,7 @@ impl<'a> Interp<'a> {
                     let world = shape.geom.world(&shape.scope);
                     let (scope, g) = fit(world, [DVec3::X, DVec3::Y, DVec3::Z], shape.geom.closed, shape.scope.origin);
                     shape.scope = scope;
-                    shape.geom = Rc::new(g);
+                    shape.geom = Rc::new(g.with_faces(shape.geom.faces.clone()));
                 }
             }
             Op::Insert(e) => {
@@ -1025,7 +1050,7 @@ impl<'a> Interp<'a> {
                         Err(AssetError::Missing(m)) => {
                             // CityEngine warns and inserts nothing; so does this engine.
                             self.rs.warn(m);
-                            shape.geom = Rc::new(Geometry { polys: Vec::new(), closed: false });
+                            shape.geom = Rc::new(Geometry::new(Vec::new(), false));
                             return Ok(false);
                         }
                     },
@@ -1047,6 +1072,7 @@ impl<'a> Interp<'a> {
                         c
                     }
                 };
+                shape.color_set = true;
             }
             Op::ColorRgb(es) => {
                 for (k, e) in es.iter().enumerate() {
@@ -1056,6 +1082,7 @@ impl<'a> Interp<'a> {
                     }
                     shape.color[k] = v as f32;
                 }
+                shape.color_set = true;
             }
         }
         Ok(false)

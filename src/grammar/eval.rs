@@ -623,8 +623,8 @@ fn builtin(b: Builtin, s: &ShapeVars) -> Value {
                 0.0
             }
         }
-        Builtin::GeometryVertices => s.geom.polys.iter().map(Vec::len).sum::<usize>() as f64,
-        Builtin::GeometryEdges => s.geom.polys.iter().map(Vec::len).sum::<usize>() as f64,
+        Builtin::GeometryVertices => ops::vertex_count(sc, s.geom) as f64,
+        Builtin::GeometryEdges => ops::edge_count(sc, s.geom) as f64,
         Builtin::GeometryFaces => s.geom.polys.len() as f64,
         Builtin::GeometryConcave => return Value::Bool(s.geom.world(sc).iter().any(|p| concave(p))),
         Builtin::GeometryHoles | Builtin::UvMin => 0.0,

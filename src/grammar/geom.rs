@@ -5,6 +5,7 @@
 //! scales the geometry with it, and the zero-size axes of `Point` and `Line` start shapes can
 //! be given extent later. All geometry work is in f64; faces become f32 only when emitted.
 
+use super::faces::{self, CornerOrigin, Face};
 use glam::{DMat3, DVec3};
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -49,9 +50,35 @@ pub struct Geometry {
     pub polys: Vec<Poly>,
     /// A closed mass: splitting it adds cap faces at the cuts.
     pub closed: bool,
+    /// What each polygon's face carries (colour, tags, piece), one per polygon; empty when no
+    /// face carries anything, the common case: every face then draws the shape's colour, has no
+    /// tags, and all faces are one piece.
+    pub faces: Vec<Face>,
 }
 
 impl Geometry {
+    pub fn new(polys: Vec<Poly>, closed: bool) -> Geometry {
+        Geometry { polys, closed, faces: Vec::new() }
+    }
+
+    /// This geometry with `faces` (one per polygon, or none); faces that all carry nothing are
+    /// kept as none.
+    pub fn with_faces(mut self, faces: Vec<Face>) -> Geometry {
+        debug_assert!(faces.is_empty() || faces.len() == self.polys.len());
+        self.faces = if faces.iter().all(|f| *f == Face::default()) { Vec::new() } else { faces };
+        self
+    }
+
+    /// What polygon `i`'s face carries, if any face carries anything.
+    pub fn face(&self, i: usize) -> Option<&Face> {
+        self.faces.get(i)
+    }
+
+    /// The piece polygon `i` belongs to (see [`Face::piece`]).
+    pub fn piece(&self, i: usize) -> u32 {
+        self.faces.get(i).map_or(0, |f| f.piece)
+    }
+
     pub fn world(&self, scope: &Scope) -> Vec<Poly> {
         self.polys.iter().map(|p| p.iter().map(|&v| scope.world_point(v)).collect()).collect()
     }
@@ -99,12 +126,36 @@ pub fn fit(mut world: Vec<Poly>, axes: [DVec3; 3], closed: bool, fallback: DVec3
         hi = hi.max(*v);
     }
     if !lo.is_finite() {
-        return (Scope { origin: fallback, axes, size: DVec3::ZERO }, Geometry { polys: Vec::new(), closed });
+        return (Scope { origin: fallback, axes, size: DVec3::ZERO }, Geometry::new(Vec::new(), closed));
     }
     let size = (hi - lo).max(DVec3::ZERO);
     normalize_from(&mut world, lo, size);
     let origin = axes[0] * lo.x + axes[1] * lo.y + axes[2] * lo.z;
-    (Scope { origin, axes, size }, Geometry { polys: world, closed })
+    (Scope { origin, axes, size }, Geometry::new(world, closed))
+}
+
+/// [`fit`] of polygons with their faces' data (`None`: the face carries nothing).
+pub fn fit_with(pieces: Vec<(Poly, Option<Face>)>, axes: [DVec3; 3], closed: bool, fallback: DVec3) -> (Scope, Geometry) {
+    let any = pieces.iter().any(|(_, f)| f.is_some());
+    let (world, faces): (Vec<Poly>, Vec<Option<Face>>) = pieces.into_iter().unzip();
+    let (scope, g) = fit(world, axes, closed, fallback);
+    let faces = if any { faces.into_iter().map(Option::unwrap_or_default).collect() } else { Vec::new() };
+    (scope, g.with_faces(faces))
+}
+
+/// The world polygons of several shapes and their faces' data: one per polygon if some shape's
+/// faces carry data, else none.
+pub fn gather(shapes: &[(&Scope, &Geometry)]) -> (Vec<Poly>, Vec<Face>) {
+    let any = shapes.iter().any(|(_, g)| !g.faces.is_empty());
+    let mut polys = Vec::new();
+    let mut faces = Vec::new();
+    for (scope, g) in shapes {
+        polys.extend(g.world(scope));
+        if any {
+            faces.extend((0..g.polys.len()).map(|i| g.face(i).cloned().unwrap_or_default()));
+        }
+    }
+    (polys, faces)
 }
 
 /// Axes for a mass grown from a planar shape with normal `n`: y along n, x along the scope's x
@@ -137,6 +188,33 @@ pub fn dedup(poly: &mut Poly) {
     while poly.len() > 1 && poly[0].distance_squared(poly[poly.len() - 1]) < 1e-18 {
         poly.pop();
     }
+}
+
+/// [`dedup`] of a polygon and its corners' tags (one per vertex, or none): a dropped vertex's
+/// corner is merged into the one it repeats ([`faces::merge_corner`]).
+pub fn dedup_with(poly: &mut Poly, corners: &mut Vec<faces::Corner>) {
+    if corners.is_empty() {
+        return dedup(poly);
+    }
+    debug_assert_eq!(poly.len(), corners.len());
+    let (mut kept_p, mut kept_c): (Poly, Vec<faces::Corner>) = (Vec::with_capacity(poly.len()), Vec::new());
+    for (v, c) in poly.drain(..).zip(corners.drain(..)) {
+        match (kept_p.last(), kept_c.last_mut()) {
+            (Some(last), Some(into)) if v.distance_squared(*last) < 1e-18 => faces::merge_corner(into, c),
+            _ => {
+                kept_p.push(v);
+                kept_c.push(c);
+            }
+        }
+    }
+    while kept_p.len() > 1 && kept_p[0].distance_squared(kept_p[kept_p.len() - 1]) < 1e-18 {
+        kept_p.pop();
+        if let Some(last) = kept_c.pop() {
+            kept_c[0].vertex = kept_c[0].vertex.union(&last.vertex);
+        }
+    }
+    *poly = kept_p;
+    *corners = kept_c;
 }
 
 /// Intersection of segment (a, b) with the plane `axis = value`, computed the same way whichever
@@ -192,11 +270,14 @@ fn inside_axis(v: DVec3, axis: usize, value: f64, keep_above: bool) -> f64 {
     }
 }
 
-/// Clips local polygons to the half-space `x[axis] >= value` (`keep_above`) or `<= value`.
-/// Polygons lying in the plane are kept iff `keep_coplanar`. With `cap`, the on-plane edges of
-/// the cut polygons are chained into cap faces that close the mass again.
+/// Clips local polygons (and their faces' data, if any) to the half-space `x[axis] >= value`
+/// (`keep_above`) or `<= value`. Polygons lying in the plane are kept iff `keep_coplanar`. With
+/// `cap`, the on-plane edges of the cut polygons are chained into cap faces that close the mass
+/// again.
+#[allow(clippy::too_many_arguments)]
 fn clip_axis(
     polys: &mut Vec<Poly>,
+    faces: &mut Vec<Face>,
     axis: usize,
     value: f64,
     keep_above: bool,
@@ -205,7 +286,7 @@ fn clip_axis(
     scratch: &mut Scratch,
 ) {
     let side = |v: &DVec3| inside_axis(*v, axis, value, keep_above);
-    clip_by(polys, side, |a, b| cut_point(a, b, axis, value), keep_coplanar, cap, scratch);
+    clip_by(polys, faces, side, |a, b| cut_point(a, b, axis, value), keep_coplanar, cap, scratch);
 }
 
 /// The part of polygons (normalized coordinates of a box of `size`) between `low` and `high`
@@ -213,20 +294,23 @@ fn clip_axis(
 /// and then at `high` (dropping it) give. Polygons the cuts drop whole are never copied and a
 /// cut that would keep every polygon unchanged is skipped: most pieces of a split see only a
 /// few of their parent's polygons.
+/// `faces` are the polygons' face data (one per polygon, or none); the pieces keep theirs.
 pub fn slab_local(
     polys: &[Poly],
+    faces: &[Face],
     size: DVec3,
     axis: usize,
     low: Option<f64>,
     high: Option<f64>,
     cap: bool,
-) -> Vec<Poly> {
+) -> (Vec<Poly>, Vec<Face>) {
     let fate = |p: &Poly, value: f64, keep_above: bool, keep_coplanar: bool| {
         fate(p.iter().map(|&v| inside_axis(v * size, axis, value, keep_above)), keep_coplanar)
     };
     let (mut cut_low, mut cut_high) = (false, false);
     let mut local: Vec<Poly> = Vec::new();
-    for p in polys {
+    let mut local_faces: Vec<Face> = Vec::new();
+    for (i, p) in polys.iter().enumerate() {
         let first = low.map_or(Fate::Keep, |a| fate(p, a, true, true));
         // A polygon the low cut keeps whole meets the high cut as it is; one it cuts, as pieces.
         let second = match first {
@@ -238,16 +322,19 @@ pub fn slab_local(
         cut_high |= second == Fate::Cut;
         if second != Fate::Drop {
             local.push(p.iter().map(|&v| v * size).collect());
+            if let Some(f) = faces.get(i) {
+                local_faces.push(f.clone());
+            }
         }
     }
     let mut scratch = Scratch::default();
     if let Some(a) = low.filter(|_| cut_low) {
-        clip_axis(&mut local, axis, a, true, true, cap, &mut scratch);
+        clip_axis(&mut local, &mut local_faces, axis, a, true, true, cap, &mut scratch);
     }
     if let Some(b) = high.filter(|_| cut_low || cut_high) {
-        clip_axis(&mut local, axis, b, false, false, cap, &mut scratch);
+        clip_axis(&mut local, &mut local_faces, axis, b, false, false, cap, &mut scratch);
     }
-    local
+    (local, local_faces)
 }
 
 /// Clips world polygons to the half-space `normal · x <= offset`, capping the cut as `clip_axis` does.
@@ -259,24 +346,28 @@ pub fn clip_to_plane(mut polys: Vec<Poly>, normal: DVec3, offset: f64, cap: bool
         let (dp, dq) = (side(&p), side(&q));
         p + (q - p) * (dp / (dp - dq))
     };
-    clip_by(&mut polys, side, cut, false, cap, &mut Scratch::default());
+    clip_by(&mut polys, &mut Vec::new(), side, cut, false, cap, &mut Scratch::default());
     polys
 }
 
 /// Buffers a clip reuses from polygon to polygon: the cut polygon, copied back into the one it
 /// replaces (a cut polygon rarely has more vertices than the original, so that buffer is
-/// reused), and, for caps, whether each of its vertices lies on the plane.
+/// reused), for caps whether each of its vertices lies on the plane, and, for faces with
+/// tagged corners, where each of its corners comes from.
 #[derive(Default)]
 struct Scratch {
     res: Poly,
     on: Vec<bool>,
+    origins: Vec<CornerOrigin>,
 }
 
 /// The clipping of `clip_axis` and `clip_to_plane`, in place and in order (caps last): `side` is how
 /// far a point lies inside the kept half-space (negative outside), `cut` where an edge crosses
-/// its plane.
+/// its plane. `faces` (one per polygon, or none) follow their polygons; a cap is a new face with
+/// the colour and piece of the face whose cut starts it.
 fn clip_by(
     polys: &mut Vec<Poly>,
+    faces: &mut Vec<Face>,
     side: impl Fn(&DVec3) -> f64,
     cut: impl Fn(DVec3, DVec3) -> DVec3,
     keep_coplanar: bool,
@@ -284,49 +375,112 @@ fn clip_by(
     scratch: &mut Scratch,
 ) {
     let mut segments: Vec<(DVec3, DVec3)> = Vec::new();
-    let Scratch { res, on } = scratch;
-    polys.retain_mut(|poly| match fate(poly.iter().map(&side), keep_coplanar) {
-        Fate::Keep => true,
-        Fate::Drop => false,
-        Fate::Cut => {
-            res.clear();
-            res.reserve(poly.len() + 2);
-            on.clear();
-            let mut da = side(&poly[0]);
-            for i in 0..poly.len() {
-                let j = (i + 1) % poly.len();
-                let (a, b) = (poly[i], poly[j]);
-                let db = side(&b);
-                if da >= -ON_PLANE {
-                    res.push(a);
-                    if cap {
-                        on.push(da <= ON_PLANE);
-                    }
-                }
-                if (da > ON_PLANE && db < -ON_PLANE) || (da < -ON_PLANE && db > ON_PLANE) {
-                    res.push(cut(a, b));
-                    if cap {
-                        on.push(true);
-                    }
-                }
-                da = db;
+    if faces.is_empty() {
+        let Scratch { res, on, .. } = scratch;
+        polys.retain_mut(|poly| match fate(poly.iter().map(&side), keep_coplanar) {
+            Fate::Keep => true,
+            Fate::Drop => false,
+            Fate::Cut => {
+                cut_polygon(poly, &side, &cut, cap, res, on, None, &mut segments);
+                dedup(res);
+                poly.clear();
+                poly.extend_from_slice(res);
+                poly.len() >= 3
             }
-            if cap {
-                for i in 0..res.len() {
-                    let j = (i + 1) % res.len();
-                    if on[i] && on[j] && res[i] != res[j] {
-                        segments.push((res[j], res[i]));
-                    }
-                }
-            }
-            dedup(res);
-            poly.clear();
-            poly.extend_from_slice(res);
-            poly.len() >= 3
+        });
+        if cap && !segments.is_empty() {
+            polys.extend(chain_loops(segments).into_iter().map(|(p, _)| p));
         }
-    });
+        return;
+    }
+    let Scratch { res, on, origins } = scratch;
+    // The face each cap segment was cut from.
+    let mut segment_faces: Vec<Face> = Vec::new();
+    let (mut kept_polys, mut kept_faces) = (Vec::with_capacity(polys.len()), Vec::with_capacity(polys.len()));
+    for (poly, face) in polys.drain(..).zip(faces.drain(..)) {
+        match fate(poly.iter().map(&side), keep_coplanar) {
+            Fate::Keep => {
+                kept_polys.push(poly);
+                kept_faces.push(face);
+            }
+            Fate::Drop => {}
+            Fate::Cut => {
+                let before = segments.len();
+                let track = (!face.corners.is_empty()).then_some(&mut *origins);
+                cut_polygon(&poly, &side, &cut, cap, res, on, track, &mut segments);
+                segment_faces.extend(std::iter::repeat_n(face.derived(), segments.len() - before));
+                let mut corners = faces::cut_corners(&face, poly.len(), origins);
+                dedup_with(res, &mut corners);
+                if res.len() >= 3 {
+                    kept_polys.push(res.clone());
+                    kept_faces.push(Face { corners, ..face });
+                }
+            }
+        }
+    }
     if cap && !segments.is_empty() {
-        polys.extend(chain_loops(segments));
+        for (p, first) in chain_loops(segments) {
+            let source = &segment_faces[first];
+            kept_polys.push(p);
+            kept_faces.push(Face { color: source.color, piece: source.piece, ..Face::default() });
+        }
+    }
+    *polys = kept_polys;
+    *faces = kept_faces;
+}
+
+/// The part of `poly` inside the half-space into `res` (not yet deduplicated); with `cap`, its
+/// edges along the plane go to `segments` (reversed, as the cap runs them); with `origins`,
+/// where each corner of `res` comes from.
+#[allow(clippy::too_many_arguments)]
+fn cut_polygon(
+    poly: &[DVec3],
+    side: &impl Fn(&DVec3) -> f64,
+    cut: &impl Fn(DVec3, DVec3) -> DVec3,
+    cap: bool,
+    res: &mut Poly,
+    on: &mut Vec<bool>,
+    mut origins: Option<&mut Vec<CornerOrigin>>,
+    segments: &mut Vec<(DVec3, DVec3)>,
+) {
+    res.clear();
+    res.reserve(poly.len() + 2);
+    on.clear();
+    if let Some(o) = origins.as_deref_mut() {
+        o.clear();
+    }
+    let mut da = side(&poly[0]);
+    for i in 0..poly.len() {
+        let j = (i + 1) % poly.len();
+        let (a, b) = (poly[i], poly[j]);
+        let db = side(&b);
+        if da >= -ON_PLANE {
+            res.push(a);
+            if cap {
+                on.push(da <= ON_PLANE);
+            }
+            if let Some(o) = origins.as_deref_mut() {
+                o.push(CornerOrigin::Vertex(i));
+            }
+        }
+        if (da > ON_PLANE && db < -ON_PLANE) || (da < -ON_PLANE && db > ON_PLANE) {
+            res.push(cut(a, b));
+            if cap {
+                on.push(true);
+            }
+            if let Some(o) = origins.as_deref_mut() {
+                o.push(CornerOrigin::OnEdge(i));
+            }
+        }
+        da = db;
+    }
+    if cap {
+        for i in 0..res.len() {
+            let j = (i + 1) % res.len();
+            if on[i] && on[j] && res[i] != res[j] {
+                segments.push((res[j], res[i]));
+            }
+        }
     }
 }
 
@@ -336,8 +490,9 @@ pub fn key(v: DVec3) -> [i64; 3] {
     [q(v.x), q(v.y), q(v.z)]
 }
 
-/// Chains directed segments into closed loops (cap polygons), in input order.
-fn chain_loops(segments: Vec<(DVec3, DVec3)>) -> Vec<Poly> {
+/// Chains directed segments into closed loops (cap polygons), in input order; each with the
+/// index of the segment it starts with.
+fn chain_loops(segments: Vec<(DVec3, DVec3)>) -> Vec<(Poly, usize)> {
     // Segments by the key of their start, in input order among equal keys: a sorted list costs
     // one allocation where a map of lists costs one per corner.
     let mut by_start: Vec<([i64; 3], usize)> = segments.iter().enumerate().map(|(i, s)| (key(s.0), i)).collect();
@@ -374,7 +529,7 @@ fn chain_loops(segments: Vec<(DVec3, DVec3)>) -> Vec<Poly> {
         }
         dedup(&mut poly);
         if closed && poly.len() >= 3 {
-            loops.push(poly);
+            loops.push((poly, first));
         }
     }
     loops
@@ -399,13 +554,50 @@ mod tests {
     #[test]
     fn clipping_a_box_keeps_it_closed() {
         for axis in 0..3 {
-            let half = slab_local(&unit_box(), DVec3::ONE, axis, Some(0.3), None, true);
+            let (half, _) = slab_local(&unit_box(), &[], DVec3::ONE, axis, Some(0.3), None, true);
             assert_eq!(half.len(), 6, "axis {axis}");
             let sum: DVec3 = half.iter().map(|p| newell(p)).sum();
             assert!(sum.length() < 1e-12, "open mass: {sum}");
             let area: f64 = half.iter().map(|p| newell(p).length() / 2.0).sum();
             assert!((area - (2.0 * 0.7 * 3.0 - 0.7 * 2.0 + 2.0)).abs() < 1e-9 || area > 0.0);
         }
+    }
+
+    #[test]
+    fn clipping_carries_each_face_its_data_and_caps_get_none_but_colour() {
+        use super::faces::{tag_name, Corner, Tags};
+        let tag = |s: &str| Tags::default().with(&tag_name(s));
+        // Every face red and tagged "box"; the front face's edges and corners tagged as well.
+        let mut faces: Vec<Face> = (0..6).map(|_| Face { color: Some([1.0, 0.0, 0.0]), tags: tag("box"), ..Face::default() }).collect();
+        faces[0].corners = (0..4).map(|i| Corner { vertex: tag(&format!("v{i}")), edge: tag(&format!("e{i}")) }).collect();
+        let (half, data) = slab_local(&unit_box(), &faces, DVec3::ONE, 0, Some(0.5), None, true);
+        assert_eq!((half.len(), data.len()), (6, 6));
+        // The left face is dropped, four faces are cut, the cap comes last.
+        assert!(data[..5].iter().all(|f| f.tags == tag("box") && f.color == Some([1.0, 0.0, 0.0])));
+        let cap = &data[5];
+        assert!(cap.tags.is_empty() && cap.corners.is_empty() && cap.color == Some([1.0, 0.0, 0.0]));
+        // The front face (z = 1) from x = 0.5 to 1: its corners (0.5,0,1) (1,0,1) (1,1,1) (0.5,1,1);
+        // the cut point on edge 0 is new, corner 1 kept, edge 1 kept, edge 2 runs on along edge 2,
+        // and the edge along the cut (3) is new.
+        let front = &half[0];
+        assert_eq!(front, &vec![DVec3::new(0.5, 0., 1.), DVec3::new(1., 0., 1.), DVec3::new(1., 1., 1.), DVec3::new(0.5, 1., 1.)]);
+        let names = |t: &Tags| t.iter().map(|x| x.to_string()).collect::<Vec<_>>().join(",");
+        let c = &data[0].corners;
+        assert_eq!(c.iter().map(|c| names(&c.vertex)).collect::<Vec<_>>(), ["", "v1", "v2", ""]);
+        assert_eq!(c.iter().map(|c| names(&c.edge)).collect::<Vec<_>>(), ["e0", "e1", "e2", ""]);
+    }
+
+    #[test]
+    fn dedup_merges_a_dropped_corner_into_the_one_it_repeats() {
+        use super::faces::{tag_name, Corner, Tags};
+        let tag = |s: &str| Tags::default().with(&tag_name(s));
+        let mut p = vec![DVec3::ZERO, DVec3::X, DVec3::X, DVec3::ONE, DVec3::ZERO];
+        let mut c: Vec<Corner> = (0..5).map(|i| Corner { vertex: tag(&format!("v{i}")), edge: tag(&format!("e{i}")) }).collect();
+        dedup_with(&mut p, &mut c);
+        assert_eq!(p, vec![DVec3::ZERO, DVec3::X, DVec3::ONE]);
+        let names = |t: &Tags| t.iter().map(|x| x.to_string()).collect::<Vec<_>>().join(",");
+        assert_eq!(c.iter().map(|c| names(&c.vertex)).collect::<Vec<_>>(), ["v0,v4", "v1,v2", "v3"]);
+        assert_eq!(c.iter().map(|c| names(&c.edge)).collect::<Vec<_>>(), ["e0", "e2", "e3"]);
     }
 
     #[test]

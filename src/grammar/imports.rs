@@ -64,8 +64,9 @@ impl Merger<'_> {
     /// Appends a parsed file's definitions as a new unit, then its imports; returns the unit.
     fn unit(&mut self, file: File, dir: &Path) -> usize {
         let id = self.out.units.len();
-        let File { decls, funcs, imports, rules, notes, .. } = file;
+        let File { decls, funcs, imports, rules, notes, reads_tags, .. } = file;
         self.out.notes.extend(notes);
+        self.out.reads_tags |= reads_tags;
         let mut unit = Unit { dir: dir.to_owned(), ..Unit::default() };
         for mut d in decls {
             d.unit = id;

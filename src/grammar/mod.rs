@@ -10,6 +10,7 @@ mod check;
 mod derive;
 mod diag;
 mod eval;
+mod faces;
 mod footprint;
 mod geom;
 mod imports;

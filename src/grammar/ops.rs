@@ -2,6 +2,7 @@
 //! the interpreter attaches the source location of the operation.
 
 use super::ast::{Primitive, RoofEdge, RoofKind, ScatterMean, Selector, SizeKind, StartSel};
+use super::faces::{self, AutoTags, Corner, Face};
 use super::geom::{
     self, axes_for_normal, dedup, fit, newell, normalize_from, plane_normal, Geometry, Poly, Scope, EPS,
 };
@@ -9,6 +10,16 @@ use super::rng::Rng;
 use glam::DVec3;
 
 pub type Shaped = (Scope, Geometry);
+
+/// A fitted shape with its faces' data (one per polygon, or none).
+fn with_faces((scope, g): Shaped, faces: Vec<Face>) -> Shaped {
+    (scope, g.with_faces(faces))
+}
+
+/// The face data of polygon `i` of `g`, or the data of a face that carries nothing.
+fn face_of(g: &Geometry, i: usize) -> Face {
+    g.face(i).cloned().unwrap_or_default()
+}
 
 fn planar_world(scope: &Scope, g: &Geometry, op: &str) -> Result<(Vec<Poly>, DVec3), String> {
     if g.closed {
@@ -28,12 +39,18 @@ fn planar_world(scope: &Scope, g: &Geometry, op: &str) -> Result<(Vec<Poly>, DVe
 /// A closed mass, or a shape whose faces share no plane (the border ring of a mass's `offset`), is
 /// extruded face by face as CityEngine does: each face along its own normal (or along `dir`), and
 /// the scope keeps its axes.
-pub fn extrude(scope: &Scope, g: &Geometry, dir: Option<DVec3>, h: f64) -> Result<Shaped, String> {
+///
+/// The faces keep their source face's data, the sides also their edge's tags; with `tagging`,
+/// they get the auto-tags `extrude.bottom`, `extrude.top` and `extrude.side.outer`.
+pub fn extrude(scope: &Scope, g: &Geometry, dir: Option<DVec3>, h: f64, tagging: bool) -> Result<Shaped, String> {
     let world = g.world(scope);
+    let auto = tagging.then(|| AutoTags::new("extrude", &["bottom", "top", "side.outer"]));
+    let carry = !g.faces.is_empty() || tagging;
+    let mut faces = Vec::new();
     let common = if g.closed { None } else { plane_normal(&world) };
     let Some(normal) = common else {
         let mut out = Vec::with_capacity(world.len() * 6);
-        for p in &world {
+        for (i, p) in world.iter().enumerate() {
             let nn = newell(p);
             if nn.length() < 1e-12 {
                 continue;
@@ -42,28 +59,40 @@ pub fn extrude(scope: &Scope, g: &Geometry, dir: Option<DVec3>, h: f64) -> Resul
             let n = dir.unwrap_or(normal);
             if n.dot(normal).abs() > 1e-9 {
                 prism(p, normal, n, h, &mut out);
+                if carry {
+                    prism_faces(&face_of(g, i), p.len(), prism_flips(normal, n, h), auto.as_ref(), &mut faces);
+                }
             }
         }
         if out.is_empty() {
             return Err("`extrude` needs a shape with an area, but this shape has none".to_owned());
         }
-        return Ok(fit(out, scope.axes, true, scope.origin));
+        return Ok(with_faces(fit(out, scope.axes, true, scope.origin), faces));
     };
     let n = dir.unwrap_or(normal);
     if n.dot(normal).abs() < 1e-9 {
         return Err("`extrude` along an axis that lies in the shape's plane makes no volume".to_owned());
     }
     let mut out = Vec::with_capacity(world.len() * 6);
-    for p in &world {
+    for (i, p) in world.iter().enumerate() {
         prism(p, normal, n, h, &mut out);
+        if carry {
+            prism_faces(&face_of(g, i), p.len(), prism_flips(normal, n, h), auto.as_ref(), &mut faces);
+        }
     }
-    Ok(fit(out, axes_for_normal(n, scope), true, scope.origin))
+    Ok(with_faces(fit(out, axes_for_normal(n, scope), true, scope.origin), faces))
 }
 
-/// The closed prism that polygon `p` (normal `normal`) sweeps moving `h` along unit `n`.
-fn prism(p: &Poly, normal: DVec3, n: DVec3, h: f64, out: &mut Vec<Poly>) {
-    // Growing against the face normal turns the mass inside out unless the winding flips.
+/// Whether a prism's faces turn round: growing against the face normal turns the mass inside
+/// out unless the winding flips.
+fn prism_flips(normal: DVec3, n: DVec3, h: f64) -> bool {
     let h_signed = if n.dot(normal) < 0.0 { -h } else { h };
+    h_signed < 0.0
+}
+
+/// The closed prism that polygon `p` (normal `normal`) sweeps moving `h` along unit `n`: its
+/// bottom, its top, and a side per edge.
+fn prism(p: &Poly, normal: DVec3, n: DVec3, h: f64, out: &mut Vec<Poly>) {
     let up = n * h;
     let first = out.len();
     out.push(p.iter().rev().copied().collect::<Poly>());
@@ -72,8 +101,25 @@ fn prism(p: &Poly, normal: DVec3, n: DVec3, h: f64, out: &mut Vec<Poly>) {
         let (a, b) = (p[i], p[(i + 1) % p.len()]);
         out.push(vec![a, b, b + up, a + up]);
     }
-    if h_signed < 0.0 {
+    if prism_flips(normal, n, h) {
         out[first..].iter_mut().for_each(|f| f.reverse());
+    }
+}
+
+/// The faces' data of the prism [`prism`] makes of a polygon of `k` corners whose face is `src`.
+fn prism_faces(src: &Face, k: usize, flipped: bool, auto: Option<&AutoTags>, out: &mut Vec<Face>) {
+    let tag = |f: Face, role: &str| match auto {
+        Some(a) => a.face(f, role),
+        None => f,
+    };
+    let first = out.len();
+    out.push(tag(src.reversed(), "bottom"));
+    out.push(tag(Face { corners: src.corners.clone(), ..src.derived() }, "top"));
+    for i in 0..k {
+        out.push(tag(Face { corners: faces::quad_corners(src, i, (i + 1) % k), ..src.from_edge(i) }, "side.outer"));
+    }
+    if flipped {
+        out[first..].iter_mut().for_each(|f| *f = f.reversed());
     }
 }
 
@@ -196,14 +242,14 @@ pub fn slab(scope: &Scope, g: &Geometry, axis: usize, a: f64, b: f64) -> Shaped 
     let len = scope.size[axis];
     let low = (a > ON_EDGE).then_some(a);
     let high = (b < len - ON_EDGE).then_some(b);
-    let mut local = geom::slab_local(&g.polys, scope.size, axis, low, high, g.closed);
+    let (mut local, faces) = geom::slab_local(&g.polys, &g.faces, scope.size, axis, low, high, g.closed);
     let mut size = scope.size;
     size[axis] = b - a;
     let mut shift = DVec3::ZERO;
     shift[axis] = a;
     normalize_from(&mut local, shift, size);
     let origin = scope.origin + scope.axes[axis] * a;
-    (Scope { origin, axes: scope.axes, size }, Geometry { polys: local, closed: g.closed })
+    (Scope { origin, axes: scope.axes, size }, Geometry::new(local, g.closed).with_faces(faces))
 }
 
 /// Cuts closer than this to the scope's ends are skipped (they would cut nothing).
@@ -246,7 +292,7 @@ pub enum FaceClass {
 pub fn comp_faces(scope: &Scope, g: &Geometry, with_border: bool) -> Vec<(FaceKind, Shaped)> {
     let up = scope.axes[1];
     let world = g.world(scope);
-    let border = if with_border { border_faces(&world) } else { Vec::new() };
+    let border = if with_border { border_faces(&world, g) } else { Vec::new() };
     world
         .into_iter()
         .enumerate()
@@ -288,7 +334,8 @@ pub fn comp_faces(scope: &Scope, g: &Geometry, with_border: bool) -> Vec<(FaceKi
                 side: vertical,
                 roof: None,
             };
-            Some((kind, fit(vec![p], [x, y, n], false, scope.origin)))
+            let face = g.face(i).cloned().into_iter().collect();
+            Some((kind, with_faces(fit(vec![p], [x, y, n], false, scope.origin), face)))
         })
         .collect()
 }
@@ -303,26 +350,62 @@ pub fn comp_faces(scope: &Scope, g: &Geometry, with_border: bool) -> Vec<(FaceKi
 pub fn comp_edges(scope: &Scope, g: &Geometry) -> Vec<(FaceKind, Shaped)> {
     let world = g.world(scope);
     let normals: Vec<DVec3> = world.iter().map(|p| newell(p).normalize_or_zero()).collect();
-    // Each edge once: its ends as the first face lists them and the faces that use it.
+    mesh_edges(&world, g)
+        .into_iter()
+        .map(|e| {
+            let (kind, shape) = edge_shape(scope, e.a, e.b, &e.faces, &world, &normals);
+            if g.faces.is_empty() {
+                return (kind, shape);
+            }
+            // The edge shape's geometry is the edge: its tags and its ends' tags.
+            let (mut edge, mut at_a, mut at_b) = (faces::Tags::default(), faces::Tags::default(), faces::Tags::default());
+            for &(f, i) in &e.uses {
+                let Some(face) = g.face(f) else { continue };
+                let j = (i + 1) % world[f].len();
+                edge = edge.union(face.edge_tags(i));
+                // The face runs the edge a→b or b→a.
+                let (ia, ib) = if key(world[f][i]) == key(e.a) { (i, j) } else { (j, i) };
+                at_a = at_a.union(face.vertex_tags(ia));
+                at_b = at_b.union(face.vertex_tags(ib));
+            }
+            let corners = vec![Corner { vertex: at_a, edge: edge.clone() }, Corner { vertex: at_b, edge }];
+            (kind, with_faces(shape, vec![Face { corners, ..Face::default() }]))
+        })
+        .collect()
+}
+
+/// One edge of a mesh: its ends as the first face lists them, the faces that use it, and each
+/// use as (face, edge index).
+pub struct MeshEdge {
+    pub a: DVec3,
+    pub b: DVec3,
+    pub faces: Vec<usize>,
+    pub uses: Vec<(usize, usize)>,
+}
+
+/// Each edge of the world polygons once (corners compared on a 0.1 mm grid; faces of different
+/// pieces share none), in the order the faces list them; zero-length edges are skipped.
+pub fn mesh_edges(world: &[Poly], g: &Geometry) -> Vec<MeshEdge> {
     let mut index: std::collections::HashMap<_, usize> = std::collections::HashMap::new();
-    let mut edges: Vec<(DVec3, DVec3, Vec<usize>)> = Vec::new();
+    let mut edges: Vec<MeshEdge> = Vec::new();
     for (f, p) in world.iter().enumerate() {
         for i in 0..p.len() {
             let (a, b) = (p[i], p[(i + 1) % p.len()]);
             if a.distance_squared(b) < EPS * EPS {
                 continue;
             }
-            let k = edge_key(a, b);
+            let k = (g.piece(f), edge_key(a, b));
             let e = *index.entry(k).or_insert_with(|| {
-                edges.push((a, b, Vec::new()));
+                edges.push(MeshEdge { a, b, faces: Vec::new(), uses: Vec::new() });
                 edges.len() - 1
             });
-            if !edges[e].2.contains(&f) {
-                edges[e].2.push(f);
+            if !edges[e].faces.contains(&f) {
+                edges[e].faces.push(f);
             }
+            edges[e].uses.push((f, i));
         }
     }
-    edges.into_iter().map(|(a, b, faces)| edge_shape(scope, a, b, &faces, &world, &normals)).collect()
+    edges
 }
 
 /// `comp(fe)`: every edge of every face, as a line shape like [`comp_edges`]' (an edge two faces
@@ -333,13 +416,53 @@ pub fn comp_face_edges(scope: &Scope, g: &Geometry) -> Vec<(FaceKind, Shaped)> {
     let mut out = Vec::new();
     for (f, p) in world.iter().enumerate() {
         for i in 0..p.len() {
-            let (a, b) = (p[i], p[(i + 1) % p.len()]);
+            let j = (i + 1) % p.len();
+            let (a, b) = (p[i], p[j]);
             if a.distance_squared(b) >= EPS * EPS {
-                out.push(edge_shape(scope, a, b, &[f], &world, &normals));
+                let (kind, shape) = edge_shape(scope, a, b, &[f], &world, &normals);
+                let face = g.face(f).map(|face| {
+                    let (vi, vj, e) = (face.vertex_tags(i), face.vertex_tags(j), face.edge_tags(i));
+                    let corners = vec![Corner { vertex: vi.clone(), edge: e.clone() }, Corner { vertex: vj.clone(), edge: e.clone() }];
+                    Face { corners, ..Face::default() }
+                });
+                out.push((kind, with_faces(shape, face.into_iter().collect())));
             }
         }
     }
     out
+}
+
+/// A point rounded to 0.1 mm, to find the corners faces share (`comp(v)`, `comp(e)`).
+fn key(v: DVec3) -> [i64; 3] {
+    (v * 1e4).round().to_array().map(|c| c as i64)
+}
+
+/// One vertex of a mesh: its position, the direction to the next corner in the first face that
+/// has it, the summed normals of its faces, and each use as (face, corner index).
+pub struct MeshVertex {
+    pub at: DVec3,
+    pub next: DVec3,
+    pub normals: DVec3,
+    pub uses: Vec<(usize, usize)>,
+}
+
+/// Each vertex of the world polygons once (on a 0.1 mm grid; faces of different pieces share
+/// none), in the order the faces list them.
+pub fn mesh_vertices(world: &[Poly], g: &Geometry) -> Vec<MeshVertex> {
+    let mut index: std::collections::HashMap<(u32, [i64; 3]), usize> = std::collections::HashMap::new();
+    let mut vertices: Vec<MeshVertex> = Vec::new();
+    for (f, p) in world.iter().enumerate() {
+        let n = newell(p).normalize_or_zero();
+        for i in 0..p.len() {
+            let k = *index.entry((g.piece(f), key(p[i]))).or_insert_with(|| {
+                vertices.push(MeshVertex { at: p[i], next: p[(i + 1) % p.len()] - p[i], normals: DVec3::ZERO, uses: Vec::new() });
+                vertices.len() - 1
+            });
+            vertices[k].normals += n;
+            vertices[k].uses.push((f, i));
+        }
+    }
+    vertices
 }
 
 /// `comp(v)`: each vertex once, as a point shape at it: y along the mean normal of the faces
@@ -348,30 +471,36 @@ pub fn comp_face_edges(scope: &Scope, g: &Geometry) -> Vec<(FaceKind, Shaped)> {
 pub fn comp_vertices(scope: &Scope, g: &Geometry) -> Vec<(FaceKind, Shaped)> {
     let up = scope.axes[1];
     let world = g.world(scope);
-    let key = |v: DVec3| (v * 1e4).round().to_array().map(|c| c as i64);
-    let mut index: std::collections::HashMap<[i64; 3], usize> = std::collections::HashMap::new();
-    // Position, the direction to the next vertex in the first face, and the summed normals.
-    let mut vertices: Vec<(DVec3, DVec3, DVec3, usize)> = Vec::new();
-    for p in &world {
-        let n = newell(p).normalize_or_zero();
-        for i in 0..p.len() {
-            let k = *index.entry(key(p[i])).or_insert_with(|| {
-                vertices.push((p[i], p[(i + 1) % p.len()] - p[i], DVec3::ZERO, 0));
-                vertices.len() - 1
-            });
-            vertices[k].2 += n;
-            vertices[k].3 += 1;
-        }
-    }
-    vertices
+    mesh_vertices(&world, g)
         .into_iter()
-        .map(|(v, next, normals, faces)| {
-            let y = normals.try_normalize().unwrap_or(up);
-            let x = (next - y * next.dot(y)).try_normalize().unwrap_or_else(|| y.any_orthonormal_vector());
-            let kind = component_kind(scope, y, faces == 1, None);
-            (kind, fit(vec![vec![v]], [x, y, x.cross(y)], false, scope.origin))
+        .map(|v| {
+            let y = v.normals.try_normalize().unwrap_or(up);
+            let x = (v.next - y * v.next.dot(y)).try_normalize().unwrap_or_else(|| y.any_orthonormal_vector());
+            let kind = component_kind(scope, y, v.uses.len() == 1, None);
+            let shape = fit(vec![vec![v.at]], [x, y, x.cross(y)], false, scope.origin);
+            if g.faces.is_empty() {
+                return (kind, shape);
+            }
+            let mut tags = faces::Tags::default();
+            for &(f, i) in &v.uses {
+                if let Some(face) = g.face(f) {
+                    tags = tags.union(face.vertex_tags(i));
+                }
+            }
+            (kind, with_faces(shape, vec![Face { corners: vec![Corner { vertex: tags, edge: Default::default() }], ..Face::default() }]))
         })
         .collect()
+}
+
+/// The number of vertices of the geometry's mesh (`geometry.nVertices`): corners that faces of
+/// one piece share count once, as [`comp_vertices`] counts them.
+pub fn vertex_count(scope: &Scope, g: &Geometry) -> usize {
+    mesh_vertices(&g.world(scope), g).len()
+}
+
+/// The number of edges of the geometry's mesh (`geometry.nEdges`), as [`comp_edges`] counts them.
+pub fn edge_count(scope: &Scope, g: &Geometry) -> usize {
+    mesh_edges(&g.world(scope), g).len()
 }
 
 /// The selector classes of an edge or vertex component whose scope y (its normal) is `y`: by
@@ -476,20 +605,23 @@ fn classify(n: DVec3, axes: [DVec3; 3]) -> FaceClass {
 
 /// For each polygon, whether one of its edges is used by no other polygon. Vertices are compared
 /// on a 0.1 mm grid, so faces that share an edge up to rounding count as neighbours.
-fn border_faces(polys: &[Poly]) -> Vec<bool> {
-    let edge = edge_key;
+fn border_faces(polys: &[Poly], g: &Geometry) -> Vec<bool> {
+    let edge = |f: usize, a: DVec3, b: DVec3| (g.piece(f), edge_key(a, b));
     let mut uses: std::collections::HashMap<_, u32> = std::collections::HashMap::new();
-    for p in polys {
+    for (f, p) in polys.iter().enumerate() {
         for i in 0..p.len() {
-            *uses.entry(edge(p[i], p[(i + 1) % p.len()])).or_default() += 1;
+            *uses.entry(edge(f, p[i], p[(i + 1) % p.len()])).or_default() += 1;
         }
     }
-    polys.iter().map(|p| (0..p.len()).any(|i| uses[&edge(p[i], p[(i + 1) % p.len()])] < 2)).collect()
+    let used = |f: usize, p: &Poly| (0..p.len()).any(|i| uses[&edge(f, p[i], p[(i + 1) % p.len()])] < 2);
+    polys.iter().enumerate().map(|(f, p)| used(f, p)).collect()
 }
 
 /// A polygon with its edges moved in its plane: edge i (from vertex i to i + 1) of `p` becomes
 /// edge i of `q`. `collapsed`: `q` turned over or an edge reversed (the move was too far).
 struct MovedPolygon {
+    /// The polygon's index in the shape.
+    face: usize,
     /// The number of the polygon's first edge among the edges of all polygons.
     first_edge: usize,
     p: Poly,
@@ -502,7 +634,7 @@ struct MovedPolygon {
 fn move_edges(scope: &Scope, g: &Geometry, d: impl Fn(usize) -> f64) -> Vec<MovedPolygon> {
     let mut edge = 0;
     let mut moved = Vec::new();
-    for p in g.world(scope) {
+    for (face, p) in g.world(scope).into_iter().enumerate() {
         let n = newell(&p);
         if n.length() < 1e-12 {
             edge += p.len();
@@ -538,20 +670,24 @@ fn move_edges(scope: &Scope, g: &Geometry, d: impl Fn(usize) -> f64) -> Vec<Move
             .collect();
         let collapsed =
             newell(&q).dot(n) <= 0.0 || (0..k).any(|i| (q[(i + 1) % k] - q[i]).dot(p[(i + 1) % k] - p[i]) <= 0.0);
-        moved.push(MovedPolygon { first_edge, p, q, collapsed });
+        moved.push(MovedPolygon { face, first_edge, p, q, collapsed });
     }
     moved
 }
 
 /// Offsets every polygon of a shape by `d` (negative shrinks), each in its own plane (a mass is
 /// offset face by face, as in CityEngine). Returns the offset polygons and the border ring as
-/// quads; a polygon that collapses leaves only border.
+/// quads; a polygon that collapses leaves only border. The offset polygons keep their faces'
+/// data; each quad of the ring is its face's, with the tags of the edge it grows from.
 pub fn offset(scope: &Scope, g: &Geometry, d: f64) -> Result<(Option<Shaped>, Option<Shaped>), String> {
-    let mut inside = Vec::new();
-    let mut border = Vec::new();
-    for MovedPolygon { p, q, collapsed, .. } in move_edges(scope, g, |_| d) {
+    let carry = !g.faces.is_empty();
+    let (mut inside, mut inside_faces) = (Vec::new(), Vec::new());
+    let (mut border, mut border_faces) = (Vec::new(), Vec::new());
+    for MovedPolygon { face, p, q, collapsed, .. } in move_edges(scope, g, |_| d) {
+        let src = g.face(face);
         if collapsed && d < 0.0 {
             border.push(p);
+            border_faces.extend(src.cloned());
             continue;
         }
         let k = p.len();
@@ -559,11 +695,18 @@ pub fn offset(scope: &Scope, g: &Geometry, d: f64) -> Result<(Option<Shaped>, Op
             let j = (i + 1) % k;
             let quad = if d < 0.0 { vec![p[i], p[j], q[j], q[i]] } else { vec![q[i], q[j], p[j], p[i]] };
             border.push(quad);
+            if let Some(src) = src {
+                border_faces.push(Face { corners: faces::quad_corners(src, i, j), ..src.from_edge(i) });
+            }
         }
         inside.push(q);
+        inside_faces.extend(src.cloned());
     }
-    let part = |polys: Vec<Poly>| (!polys.is_empty()).then(|| fit(polys, scope.axes, false, scope.origin));
-    Ok((part(inside), part(border)))
+    let part = |polys: Vec<Poly>, faces: Vec<Face>| {
+        (!polys.is_empty()).then(|| with_faces(fit(polys, scope.axes, false, scope.origin), faces))
+    };
+    debug_assert!(!carry || (inside.len() == inside_faces.len() && border.len() == border_faces.len()));
+    Ok((part(inside, inside_faces), part(border, border_faces)))
 }
 
 /// The edges `setback` selects from, one per edge of every polygon in order: classified by the
@@ -600,31 +743,77 @@ pub fn setback_edges(scope: &Scope, g: &Geometry) -> Vec<FaceKind> {
 /// of all polygons as [`setback_edges`] does). Returns each moved edge's strip (the quad between
 /// the edge and its moved copy) with the edge's number, and the remainder polygons. A polygon
 /// set back so far that it collapses is one strip, given to its first moved edge.
-pub fn setback(scope: &Scope, g: &Geometry, d: &[f64]) -> (Vec<(usize, Poly)>, Vec<Poly>) {
+///
+/// Strips and remainders keep their face's data (a strip also its edge's tags), or `None` where
+/// no face carries any. With `tagging`, their edges get the auto-tags: a strip's edge that was
+/// set back is `setback.front`, the inner edge `setback.back`, the two between `setback.side`;
+/// a remainder's edges that were set back are `setback.remainder`, its other edges
+/// `setback.side` next to one of those and `setback.back` elsewhere.
+pub fn setback(scope: &Scope, g: &Geometry, d: &[f64], tagging: bool) -> (Vec<SetbackPart>, Vec<SetbackPart>) {
     let (mut strips, mut rest) = (Vec::new(), Vec::new());
+    let auto = tagging.then(|| AutoTags::new("setback", &["front", "side", "back", "remainder"]));
+    let carry = !g.faces.is_empty() || tagging;
     let moved = move_edges(scope, g, |k| -d.get(k).copied().unwrap_or(0.0));
-    for MovedPolygon { first_edge: start, p, q, collapsed } in moved {
+    for MovedPolygon { face, first_edge: start, p, q, collapsed } in moved {
         let len = p.len();
+        let src = carry.then(|| face_of(g, face));
         let moving: Vec<usize> = (0..len).filter(|&i| d.get(start + i).is_some_and(|&x| x > 0.0)).collect();
         let Some(&first) = moving.first() else {
-            rest.push(p);
+            rest.push(SetbackPart { edge: start, poly: p, face: src });
             continue;
         };
+        // Face `src` of `n` corners with its edges auto-tagged by `role` (given each edge's number).
+        let tagged = |src: &Face, n: usize, role: &dyn Fn(usize) -> &'static str| match &auto {
+            None => src.clone(),
+            Some(a) => {
+                let mut corners = if src.corners.is_empty() { vec![Corner::default(); n] } else { src.corners.clone() };
+                for (i, c) in corners.iter_mut().enumerate() {
+                    c.edge = a.apply(&c.edge, role(i));
+                }
+                Face { corners, ..src.derived() }
+            }
+        };
         if collapsed {
-            strips.push((start + first, p));
+            let face = src.map(|f| tagged(&f, len, &|i| if moving.contains(&i) { "front" } else { "side" }));
+            strips.push(SetbackPart { edge: start + first, poly: p, face });
             continue;
         }
-        for i in moving {
+        for &i in &moving {
             let j = (i + 1) % len;
             let mut quad = vec![p[i], p[j], q[j], q[i]];
-            dedup(&mut quad);
+            let face = src.as_ref().map(|f| {
+                let strip = Face { corners: faces::quad_corners(f, i, j), ..f.from_edge(i) };
+                tagged(&strip, 4, &|e| ["front", "side", "back", "side"][e])
+            });
+            let mut corners = face.as_ref().map(|f| f.corners.clone()).unwrap_or_default();
+            geom::dedup_with(&mut quad, &mut corners);
             if quad.len() >= 3 && newell(&quad).length() > 1e-12 {
-                strips.push((start + i, quad));
+                let face = face.map(|f| Face { corners, ..f });
+                strips.push(SetbackPart { edge: start + i, poly: quad, face });
             }
         }
-        rest.push(q);
+        let beside = |e: usize| moving.contains(&((e + 1) % len)) || moving.contains(&((e + len - 1) % len));
+        let role = |e: usize| {
+            if moving.contains(&e) {
+                "remainder"
+            } else if beside(e) {
+                "side"
+            } else {
+                "back"
+            }
+        };
+        let face = src.map(|f| tagged(&f, len, &role));
+        rest.push(SetbackPart { edge: start, poly: q, face });
     }
     (strips, rest)
+}
+
+/// A strip or remainder of `setback`: the number of its edge (a remainder's first edge), its
+/// polygon in world coordinates, and its face's data (`None` where no face carries any).
+pub struct SetbackPart {
+    pub edge: usize,
+    pub poly: Poly,
+    pub face: Option<Face>,
 }
 
 /// A roof mass on a planar shape; the scope's y is the shape's normal. An overhang grows the
@@ -678,7 +867,18 @@ fn roof_run(p: &Poly, kind: RoofKind, op: &str) -> Result<f64, String> {
     Ok(a.distance(b).min(b.distance(c)) / 2.0)
 }
 
-pub fn roof(scope: &Scope, g: &Geometry, kind: RoofKind, slope: Slope, overhang: f64) -> Result<Shaped, String> {
+///
+/// The roof's faces keep the base face's data, a face rising from an edge also that edge's
+/// tags; with `tagging`, they get the auto-tags `roof.bottom`, `roof.top` (the sloped faces) and
+/// `roof.side` (vertical faces: gable ends; a shed's walls are `roof.side.outer`).
+pub fn roof(
+    scope: &Scope,
+    g: &Geometry,
+    kind: RoofKind,
+    slope: Slope,
+    overhang: f64,
+    tagging: bool,
+) -> Result<Shaped, String> {
     let op = roof_name(kind);
     let angle = match slope {
         Slope::Angle(a) => a,
@@ -700,7 +900,7 @@ pub fn roof(scope: &Scope, g: &Geometry, kind: RoofKind, slope: Slope, overhang:
         if let Some((s, grown)) = grown {
             let n = plane_normal(&grown.world(&s)).unwrap_or(scope.axes[1]);
             let lowered = Scope { origin: s.origin - n * overhang * angle.to_radians().tan(), ..s };
-            return roof(&lowered, &grown, kind, Slope::Angle(angle), 0.0);
+            return roof(&lowered, &grown, kind, Slope::Angle(angle), 0.0, tagging);
         }
     }
     if !(0.0..90.0).contains(&angle) {
@@ -747,7 +947,7 @@ pub fn roof(scope: &Scope, g: &Geometry, kind: RoofKind, slope: Slope, overhang:
             }
         }
     };
-    let faces = faces
+    let faces: Vec<Poly> = faces
         .into_iter()
         .map(|mut f| {
             dedup(&mut f);
@@ -755,7 +955,51 @@ pub fn roof(scope: &Scope, g: &Geometry, kind: RoofKind, slope: Slope, overhang:
         })
         .filter(|f| f.len() >= 3 && newell(f).length() > 1e-12)
         .collect();
-    Ok(fit(faces, axes_for_normal(n, scope), true, scope.origin))
+    let data = if !g.faces.is_empty() || tagging {
+        let auto = tagging.then(|| AutoTags::new("roof", &["bottom", "top", "side", "side.outer"]));
+        let side = if kind == RoofKind::Shed { "side.outer" } else { "side" };
+        let orig = g.world(scope).into_iter().next().unwrap_or_default();
+        let role = |i: usize, f: &Poly| match i {
+            0 => "bottom",
+            _ if newell(f).normalize_or_zero().dot(n).abs() < 1e-6 => side,
+            _ => "top",
+        };
+        built_faces(&faces, &orig, &face_of(g, 0), auto.as_ref(), role)
+    } else {
+        Vec::new()
+    };
+    Ok(with_faces(fit(faces, axes_for_normal(n, scope), true, scope.origin), data))
+}
+
+/// The faces' data of faces `out` built over a shape's face `src` (whose polygon is `orig`), as
+/// roofs and envelopes build them: each keeps `src`'s colour and tags, a face that rises from an
+/// edge of `orig` (has both its ends) also that edge's tags, and each its role's auto-tag (`role`
+/// of its index and polygon). Their corners and edges have no tags.
+fn built_faces(
+    out: &[Poly],
+    orig: &Poly,
+    src: &Face,
+    auto: Option<&AutoTags>,
+    role: impl Fn(usize, &Poly) -> &'static str,
+) -> Vec<Face> {
+    let n = orig.len();
+    let has = |f: &Poly, v: DVec3| f.iter().any(|w| w.distance_squared(v) < 1e-18);
+    out.iter()
+        .enumerate()
+        .map(|(i, f)| {
+            let role = role(i, f);
+            let rising = |e: &usize| has(f, orig[*e]) && has(f, orig[(*e + 1) % n]);
+            let edge = if role == "bottom" { None } else { (0..n).find(rising) };
+            let face = match edge {
+                Some(e) => src.from_edge(e),
+                None => src.derived(),
+            };
+            match auto {
+                Some(a) => a.face(face, role),
+                None => face,
+            }
+        })
+        .collect()
 }
 
 fn remove_collinear(p: &mut Poly) {
@@ -945,10 +1189,12 @@ fn is_convex(p: &[DVec3], n: DVec3) -> bool {
 pub fn convexify(g: &Geometry) -> Option<Geometry> {
     let mut changed = false;
     let mut polys = Vec::with_capacity(g.polys.len());
-    for p in &g.polys {
+    let mut faces = Vec::new();
+    for (f, p) in g.polys.iter().enumerate() {
         let n = newell(p).normalize_or_zero();
         if p.len() <= 3 || n == DVec3::ZERO || is_convex(p, n) {
             polys.push(p.clone());
+            faces.extend(g.face(f).cloned());
             continue;
         }
         changed = true;
@@ -981,9 +1227,24 @@ pub fn convexify(g: &Geometry) -> Option<Geometry> {
                 }
             }
         }
+        if let Some(src) = g.face(f) {
+            // A piece's corner keeps its tags; its edge those of the face's edge it runs along
+            // (a diagonal is new).
+            let m = p.len();
+            faces.extend(pieces.iter().map(|piece| {
+                let corners = if src.corners.is_empty() {
+                    Vec::new()
+                } else {
+                    let along = |k: usize| piece[(k + 1) % piece.len()] == (piece[k] + 1) % m;
+                    let edge = |k: usize| if along(k) { src.edge_tags(piece[k]).clone() } else { Default::default() };
+                    (0..piece.len()).map(|k| Corner { vertex: src.vertex_tags(piece[k]).clone(), edge: edge(k) }).collect()
+                };
+                Face { corners, ..src.derived() }
+            }));
+        }
         polys.extend(pieces.into_iter().map(|piece| piece.into_iter().map(|k| p[k]).collect::<Poly>()));
     }
-    changed.then_some(Geometry { polys, closed: g.closed })
+    changed.then(|| Geometry::new(polys, g.closed).with_faces(faces))
 }
 
 /// The geometry projected onto the scope's y = 0 plane (`footprint`): the faces that look down
@@ -1004,7 +1265,7 @@ pub fn footprint(scope: &Scope, g: &Geometry) -> Shaped {
         })
         .filter(|q| q.len() >= 3 && newell(q).length() > 1e-12)
         .collect();
-    let flat = Geometry { polys, closed: false };
+    let flat = Geometry::new(polys, false);
     let world = flat.world(scope);
     fit(world, scope.axes, false, scope.origin)
 }
@@ -1058,7 +1319,7 @@ pub fn align_to_bbox(scope: &Scope, g: &Geometry, first: usize, second: usize) -
     if axes[0].cross(axes[1]).dot(axes[2]) < 0.0 {
         axes[second] = -axes[second];
     }
-    fit(world, axes, g.closed, scope.origin)
+    with_faces(fit(world, axes, g.closed, scope.origin), g.faces.clone())
 }
 
 /// The (base height, angle) of each edge from `envelope`'s pairs, by the street side its outward
@@ -1082,11 +1343,21 @@ pub fn envelope_sides(edges: &[FaceKind], per_edge: &mut [(f64, f64)], pairs: &[
 /// The zoning envelope over a convex polygon: walls up to `max_height`, each edge's wall cut
 /// from its base height by a plane sloping inwards at its angle (90°: no slope), the volume
 /// sealed at `max_height`.
-pub fn envelope(scope: &Scope, g: &Geometry, max_height: f64, per_edge: &[(f64, f64)]) -> Result<Shaped, String> {
+///
+/// Its faces keep the base face's data as a roof's do ([`built_faces`]); with `tagging`, they get
+/// the auto-tags `envelope.bottom`, `envelope.top`, `envelope.side.base` (the vertical walls) and
+/// `envelope.side.slope`.
+pub fn envelope(
+    scope: &Scope,
+    g: &Geometry,
+    max_height: f64,
+    per_edge: &[(f64, f64)],
+    tagging: bool,
+) -> Result<Shaped, String> {
     let op = "envelope";
     // No height leaves no volume (a zoning table that gives 0, as CityEngine derives it).
     if max_height <= 0.0 {
-        return Ok((Scope { size: DVec3::ZERO, ..*scope }, Geometry { polys: Vec::new(), closed: false }));
+        return Ok((Scope { size: DVec3::ZERO, ..*scope }, Geometry::new(Vec::new(), false)));
     }
     let (p, n) = roof_base(scope, g, op)?;
     if skeleton(&p, n).is_none() {
@@ -1109,14 +1380,36 @@ pub fn envelope(scope: &Scope, g: &Geometry, max_height: f64, per_edge: &[(f64, 
         solid = geom::clip_to_plane(solid, normal, normal.dot(a) + base, true);
     }
     let faces: Vec<Poly> = solid.into_iter().filter(|f| f.len() >= 3 && newell(f).length() > 1e-12).collect();
-    Ok(fit(faces, axes_for_normal(n, scope), true, scope.origin))
+    let data = if !g.faces.is_empty() || tagging {
+        let auto = tagging.then(|| AutoTags::new("envelope", &["bottom", "top", "side.base", "side.slope"]));
+        let role = |_: usize, f: &Poly| {
+            let up = newell(f).normalize_or_zero().dot(n);
+            if up < -1.0 + 1e-6 {
+                "bottom"
+            } else if up > 1.0 - 1e-6 {
+                "top"
+            } else if up.abs() < 1e-6 {
+                "side.base"
+            } else {
+                "side.slope"
+            }
+        };
+        let orig = g.world(scope).into_iter().next().unwrap_or_default();
+        built_faces(&faces, &orig, &face_of(g, 0), auto.as_ref(), role)
+    } else {
+        Vec::new()
+    };
+    Ok(with_faces(fit(faces, axes_for_normal(n, scope), true, scope.origin), data))
 }
 
 /// A pyramid over the shape's first polygon, its apex `h` along the normal above the polygon's
 /// area centroid (`taper`); the scope keeps its x axis as far as it can, y along the normal.
-pub fn taper(scope: &Scope, g: &Geometry, h: f64) -> Result<Shaped, String> {
+///
+/// The faces keep the polygon's face data (a side also its edge's tags); with `tagging`, they
+/// get the auto-tags `taper.bottom` and `taper.side`.
+pub fn taper(scope: &Scope, g: &Geometry, h: f64, tagging: bool) -> Result<Shaped, String> {
     let world = g.world(scope);
-    let p = world.into_iter().find(|p| p.len() >= 3).ok_or("`taper` needs a polygon")?;
+    let (source, p) = world.into_iter().enumerate().find(|(_, p)| p.len() >= 3).ok_or("`taper` needs a polygon")?;
     let normal = newell(&p);
     let n = normal.try_normalize().ok_or("`taper` needs a polygon with an area")?;
     // Area centroid: fan triangles from the first corner, weighted by their signed areas.
@@ -1136,7 +1429,34 @@ pub fn taper(scope: &Scope, g: &Geometry, h: f64) -> Result<Shaped, String> {
     if h < 0.0 {
         faces.iter_mut().for_each(|f| f.reverse());
     }
-    Ok(fit(faces, axes_for_normal(n, scope), true, scope.origin))
+    let mut data = Vec::new();
+    if !g.faces.is_empty() || tagging {
+        let auto = tagging.then(|| AutoTags::new("taper", &["bottom", "side"]));
+        let tag = |f: Face, role: &str| match &auto {
+            Some(a) => a.face(f, role),
+            None => f,
+        };
+        let src = face_of(g, source);
+        data.push(tag(src.reversed(), "bottom"));
+        for i in 0..k {
+            let j = (i + 1) % k;
+            let corners = if src.corners.is_empty() {
+                Vec::new()
+            } else {
+                let (vi, vj) = (src.vertex_tags(i), src.vertex_tags(j));
+                vec![
+                    Corner { vertex: vi.clone(), edge: src.edge_tags(i).clone() },
+                    Corner { vertex: vj.clone(), edge: vj.clone() },
+                    Corner { vertex: Default::default(), edge: vi.clone() },
+                ]
+            };
+            data.push(tag(Face { corners, ..src.from_edge(i) }, "side"));
+        }
+        if h < 0.0 {
+            data.iter_mut().for_each(|f| *f = f.reversed());
+        }
+    }
+    Ok(with_faces(fit(faces, axes_for_normal(n, scope), true, scope.origin), data))
 }
 
 /// The distance from a polygon's vertex centroid to its nearest edge line: how far a pyramid's
@@ -1357,7 +1677,8 @@ pub fn mirror(g: &Geometry, flip: [bool; 3]) -> Geometry {
             q
         })
         .collect();
-    Geometry { polys, closed: g.closed }
+    let faces = if odd { g.faces.iter().map(Face::reversed).collect() } else { g.faces.clone() };
+    Geometry::new(polys, g.closed).with_faces(faces)
 }
 
 /// How `alignScopeToGeometry` picks its edge.
@@ -1398,7 +1719,7 @@ pub fn align_to_geometry(scope: &Scope, g: &Geometry, face: Option<f64>, edge: E
     if x == DVec3::ZERO {
         return Err("`alignScopeToGeometry` needs an edge with a length".to_owned());
     }
-    Ok(fit(world, [x, n, x.cross(n)], g.closed, scope.origin))
+    Ok(with_faces(fit(world, [x, n, x.cross(n)], g.closed, scope.origin), g.faces.clone()))
 }
 
 /// The geometry and scope size of `primitiveCube(w, h, d)`, `primitiveQuad(w, l)`,
@@ -1416,7 +1737,7 @@ pub fn primitive(kind: Primitive, args: &[f64], size: DVec3) -> Result<(DVec3, G
     let (given, g) = match kind {
         Primitive::Cube => (args.get(..3).map(|a| DVec3::new(a[0], a[1], a[2])), solid("cube")),
         Primitive::Quad => {
-            (args.get(..2).map(|a| DVec3::new(a[0], 0.0, a[1])), Geometry { polys: vec![unit_square()], closed: false })
+            (args.get(..2).map(|a| DVec3::new(a[0], 0.0, a[1])), Geometry::new(vec![unit_square()], false))
         }
         Primitive::Disk => {
             let sides = args.first().map_or(16, |n| (n.round() as usize).clamp(3, 256));
@@ -1426,7 +1747,7 @@ pub fn primitive(kind: Primitive, args: &[f64], size: DVec3) -> Result<(DVec3, G
                     DVec3::new(0.5 + 0.5 * a.cos(), 0.0, 0.5 + 0.5 * a.sin())
                 })
                 .collect();
-            (args.get(1).map(|r| DVec3::new(2.0 * r, 0.0, 2.0 * r)), Geometry { polys: vec![ring], closed: false })
+            (args.get(1).map(|r| DVec3::new(2.0 * r, 0.0, 2.0 * r)), Geometry::new(vec![ring], false))
         }
         Primitive::Cylinder | Primitive::Cone => {
             let name = if kind == Primitive::Cylinder { "cylinder" } else { "cone" };

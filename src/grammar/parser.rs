@@ -1758,6 +1758,9 @@ impl<'a> Parser<'a> {
                 if !matches!(name.as_str(), "case" | "else" | "attr" | "const" | "NIL" | "and" | "or" | "not") =>
             {
                 self.bump();
+                if matches!(name.as_str(), "isTagged" | "geometry.tags" | "geometry.hasTags") {
+                    self.file.reads_tags = true;
+                }
                 match name.as_str() {
                     "true" => ExprKind::Lit(Lit::Bool(true)),
                     "false" => ExprKind::Lit(Lit::Bool(false)),

@@ -36,8 +36,8 @@ pub fn get(name: &str) -> Option<&'static Geometry> {
 
 fn cube() -> Geometry {
     let p = |x: f64, y: f64, z: f64| DVec3::new(x, y, z);
-    Geometry {
-        polys: vec![
+    Geometry::new(
+        vec![
             vec![p(0., 0., 1.), p(1., 0., 1.), p(1., 1., 1.), p(0., 1., 1.)],
             vec![p(1., 0., 0.), p(0., 0., 0.), p(0., 1., 0.), p(1., 1., 0.)],
             vec![p(1., 0., 1.), p(1., 0., 0.), p(1., 1., 0.), p(1., 1., 1.)],
@@ -45,8 +45,8 @@ fn cube() -> Geometry {
             vec![p(0., 1., 1.), p(1., 1., 1.), p(1., 1., 0.), p(0., 1., 0.)],
             vec![p(0., 0., 0.), p(1., 0., 0.), p(1., 0., 1.), p(0., 0., 1.)],
         ],
-        closed: true,
-    }
+        true,
+    )
 }
 
 /// A surface of revolution about the box's vertical axis: `profile` is (radius, height) from
@@ -78,7 +78,7 @@ fn lathe(profile: &[(f64, f64)]) -> Geometry {
     if rt > 1e-9 {
         polys.push((0..SEGMENTS).map(|k| at(rt, yt, k)).collect());
     }
-    Geometry { polys, closed: true }
+    Geometry::new(polys, true)
 }
 
 #[cfg(test)]
