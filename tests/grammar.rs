@@ -1673,3 +1673,189 @@ fn convexify_splits_a_concave_lot_into_convex_faces() {
     // A convex lot stays one face.
     assert_eq!(derive("Lot --> convexify() comp(f) { all : Part }").faces.len(), 1);
 }
+
+// ---------------------------------------------------------------- component tags, materials, inline
+
+/// What the derivation's `print`s gave (start shape RectS, seed 0).
+fn prints(src: &str) -> Vec<String> {
+    let r = rules(src);
+    let (_, trace) = r.derive_traced(&r.default_values(), StartShape::RectS, 0, &Limits::default()).unwrap();
+    trace.prints
+}
+
+/// How many faces terminal `name` has.
+fn count_of(m: &Model, name: &str) -> usize {
+    faces_of(m, name).len()
+}
+
+#[test]
+fn operations_apply_the_auto_tags_of_the_reference() {
+    // cga_componentTags, "Auto-Tags": extrude, taper and the roofs.
+    let m = derive(
+        "Init --> extrude(4)\n comp(f) { isTagged(\"extrude.bottom\") : B | isTagged(\"extrude.side.outer\") : S\n\
+         | isTagged(\"extrude.side.inner\") : I | isTagged(\"extrude.top\") : T }",
+    );
+    assert_eq!((count_of(&m, "B"), count_of(&m, "S"), count_of(&m, "I"), count_of(&m, "T")), (1, 4, 0, 1));
+    assert_close!(area_of(&m, "S"), 160.0);
+    let m = derive("Init --> taper(4) comp(f) { isTagged(\"taper.bottom\") : B | isTagged(\"taper.side\") : S }");
+    assert_eq!((count_of(&m, "B"), count_of(&m, "S")), (1, 4));
+    let roof = |op: &str| {
+        derive(&format!(
+            "Init --> {op}(byHeight, 4) RoofAutoTags1\n\
+             RoofAutoTags1 --> comp(f) {{ isTagged(\"roof.bottom\") : B | isTagged(\"roof.side\") : S | isTagged(\"roof.top\") : T }}"
+        ))
+    };
+    let gable = roof("roofGable");
+    assert_eq!((count_of(&gable, "B"), count_of(&gable, "S"), count_of(&gable, "T")), (1, 2, 2));
+    let hip = roof("roofHip");
+    assert_eq!((count_of(&hip, "B"), count_of(&hip, "S"), count_of(&hip, "T")), (1, 0, 4));
+    let pyramid = roof("roofPyramid");
+    assert_eq!((count_of(&pyramid, "B"), count_of(&pyramid, "T")), (1, 4));
+    // A shed's walls are its outer sides.
+    let shed = derive("Init --> roofShed(byHeight, 4) comp(f) { isTagged(\"roof.side.outer\") : S | all : O }");
+    assert_eq!(count_of(&shed, "S"), 3);
+    // Envelope: the vertical walls below each base height, the slopes above, the top.
+    let m = derive(
+        "Init --> envelope(normal, 8, 2.5, 45, 3, 45, 2, 50, 2, 50)\n\
+         comp(f) { isTagged(\"envelope.bottom\") : B | isTagged(\"envelope.side.base\") : W\n\
+         | isTagged(\"envelope.side.slope\") : S | isTagged(\"envelope.top\") : T }",
+    );
+    assert_eq!((count_of(&m, "B"), count_of(&m, "W"), count_of(&m, "S")), (1, 4, 4));
+    assert_eq!(m.faces.len(), count_of(&m, "B") + count_of(&m, "W") + count_of(&m, "S") + count_of(&m, "T"));
+}
+
+#[test]
+fn face_tags_propagate_to_faces_built_on_them() {
+    // "Face tag propagation": the roof's faces extruded keep their roof tags and get extrude's.
+    let m = derive(
+        "Init --> roofGable(byHeight, 4) extrude(1)\n\
+         comp(f) { isTagged(\"roof.top\") && isTagged(\"extrude.top\") : RT | isTagged(\"roof\") && isTagged(\"extrude\") : R | all : X }",
+    );
+    assert_eq!(count_of(&m, "RT"), 2);
+    assert_eq!(count_of(&m, "X"), 0);
+    assert_eq!(count_of(&m, "R") + count_of(&m, "RT"), m.faces.len());
+    // A split keeps the tags of the faces it cuts; the caps it adds have none (the Twist and Taper
+    // example deletes them by their missing tag).
+    let m = derive(
+        "Init --> extrude(10) tag(\"Mass\") split(y) { 4 : Slice | ~1 : Slice }\n\
+         Slice --> comp(f) { !isTagged(\"Mass\") : Cap | all : M }",
+    );
+    assert_eq!(count_of(&m, "Cap"), 2);
+    assert_eq!(count_of(&m, "M"), 10);
+    // An extrusion's second call replaces the first one's auto-tags.
+    let p = prints("Init --> extrude(2) comp(f) { top : extrude(3) print(geometry.tags()) }");
+    assert_eq!(p, ["(3)[extrude.bottom,extrude.side.outer,extrude.top]"]);
+}
+
+#[test]
+fn tag_and_delete_tags_and_the_tag_queries() {
+    let p = prints(
+        "Init --> tag(\"Facade.Front\") tag(\"Mass\") print(geometry.tags) print(geometry.hasTags(\"Facade\"))\n\
+         print(geometry.hasTags(\"Front\")) print(geometry.hasTags(\"?.Front\")) print(geometry.tags(\"Fac*\"))\n\
+         tag(\"E\", edges) print(geometry.tags(\"\", edges)) print(geometry.hasTags(\"E\", faces))\n\
+         deleteTags(\"Facade\") print(geometry.tags) deleteTags() print(geometry.hasTags())",
+    );
+    assert_eq!(
+        p,
+        [
+            "(2)[Facade.Front,Mass]",
+            "true",
+            "false",
+            "true",
+            "(0)[]",
+            "(1)[E]",
+            "false",
+            "(2)[E,Mass]",
+            "false"
+        ]
+    );
+    // The wildcards are no part of a name.
+    assert_eq!(prints("Init --> tag(\"a*b?\") print(geometry.tags)"), ["(1)[ab]"]);
+    // `auto` tags an edge shape's edge and a point shape's vertex.
+    let p = prints("Init --> comp(e) { 0 : tag(\"x\") print(geometry.tags(\"x\", edges)) }\n");
+    assert_eq!(p, ["(1)[x]"]);
+}
+
+#[test]
+fn edge_and_vertex_tags_follow_the_edges_and_select_components() {
+    // A tagged edge's faces (extrude's sides) inherit its tags; isTagged(q, e) picks faces with
+    // an edge so tagged or next to a face so tagged.
+    let m = derive("Init --> tag(\"E\", edges) extrude(3) comp(f) { isTagged(\"E\") : W | all : O }");
+    assert_eq!((count_of(&m, "W"), count_of(&m, "O")), (4, 2));
+    let m = derive("Init --> extrude(3) comp(f) { isTagged(\"extrude.bottom\", e) : N | all : O }");
+    assert_eq!((count_of(&m, "N"), count_of(&m, "O")), (5, 1));
+    // comp(e) sees the tags of an edge's faces: the top's four edges.
+    let m = derive(
+        "Init --> extrude(3) comp(e) { isTagged(\"extrude.top\") : E | all : O }\n\
+         E --> s('1, 0.1, 0.1) primitiveCube X\nO --> s('1, 0.1, 0.1) primitiveCube Y",
+    );
+    assert_eq!((count_of(&m, "X") / 6, count_of(&m, "Y") / 6), (4, 8));
+    // Tagged vertices: the edges an extrusion grows from them inherit their tags; an edge is
+    // `isTagged(q, v)` where one of its ends is.
+    let cubes = "E --> s('1, 0.1, 0.1) primitiveCube X\nP --> s(0.1, 0.1, 0.1) primitiveCube Y";
+    let count = |sel: &str, comp: &str, rule: &str| {
+        let m = derive(&format!("Init --> tag(\"V\", vertices) extrude(3) comp({comp}) {{ {sel} : {rule} }}\n{cubes}"));
+        m.faces.len() / 6
+    };
+    assert_eq!(count("isTagged(\"V\")", "e", "E"), 4);
+    assert_eq!(count("isTagged(\"V\", v)", "e", "E"), 12);
+    assert_eq!(count("isTagged(\"V\")", "v", "P"), 8);
+    assert_eq!(count("isTagged(\"extrude.top\")", "v", "P"), 4);
+}
+
+#[test]
+fn setback_tags_the_edges_of_its_strips_and_remainder() {
+    let edge_cubes = "s('1, 0.1, 0.1) primitiveCube";
+    let m = derive(&format!(
+        "Init --> setback(4) {{ front : ShapeAutoTags }}\n\
+         ShapeAutoTags --> comp(e) {{ isTagged(\"setback.front\") : F | isTagged(\"setback.side\") : S | isTagged(\"setback.back\") : B }}\n\
+         F --> {edge_cubes} F.\nS --> {edge_cubes} S.\nB --> {edge_cubes} B."
+    ));
+    assert_eq!((count_of(&m, "F") / 6, count_of(&m, "S") / 6, count_of(&m, "B") / 6), (1, 2, 1));
+    let m = derive(&format!(
+        "Init --> setback(4) {{ front : NIL | remainder : RemainderAutoTags }}\n\
+         RemainderAutoTags --> comp(e) {{ isTagged(\"setback.side\") : S | isTagged(\"setback.back\") : B | isTagged(\"setback.remainder\") : R }}\n\
+         R --> {edge_cubes} R.\nS --> {edge_cubes} S.\nB --> {edge_cubes} B."
+    ));
+    assert_eq!((count_of(&m, "S") / 6, count_of(&m, "B") / 6, count_of(&m, "R") / 6), (2, 1, 1));
+}
+
+#[test]
+fn logical_selector_expressions_are_evaluated_on_each_component() {
+    // op_comp, "Logical selection expressions": static selectors in a logical expression.
+    let m = derive("Init --> extrude(5) comp(f) { top || front = X. | all : Y. }");
+    assert_eq!((count_of(&m, "X"), count_of(&m, "Y")), (2, 4));
+    let m = derive("Init --> extrude(5) comp(f) { geometry.area() > 60 && !top : Big. | all : Y. }");
+    assert_eq!(count_of(&m, "Big"), 1);
+    // A user function as the selector.
+    let m = derive("mySel = geometry.isOriented(top) || geometry.nVertices == 3\nInit --> extrude(5) comp(f) { mySel : X. }");
+    assert_eq!(count_of(&m, "X"), 1);
+    // An index expression still picks one face; setback's wraps around the edge count.
+    let m = derive("attr i = 1\nInit --> extrude(5) comp(f) { i + 1 : X. }");
+    assert_eq!(count_of(&m, "X"), 1);
+    let m = derive("Init --> setback(2) { 4 + 1 : S. | remainder : R. }");
+    assert_close!(area_of(&m, "S"), 20.0);
+    // isTagged is a selector: it reads nothing elsewhere.
+    let src = "Init --> extrude(1) print(isTagged(\"x\"))";
+    assert_at(&derive_err(src), src, "isTagged", "selects components");
+}
+
+#[test]
+fn the_comp_function_evaluates_its_values_on_each_component() {
+    // func_comp's examples: vertex indices; edge lengths of the border; combined face edges.
+    assert_eq!(prints("const array = comp(v) { all : comp.index }\nLot --> print(array)"), ["(4)[0,1,2,3]"]);
+    assert_eq!(prints("Lot --> print(comp(e) { border : scope.sx })"), ["(4)[10,10,10,10]"]);
+    assert_eq!(
+        prints("Lot --> print(comp(fe) { front : comp.sel + comp.index | back = str(comp.index) })"),
+        ["(4)[front0,,0,]"]
+    );
+    // The tagged area (inline's "Best of Two Alternatives").
+    let p = prints("taggedArea(name) = sum(comp(f) { isTagged(name) : geometry.area })\nLot --> extrude(2) print(taggedArea(\"extrude.side\"))");
+    assert_eq!(p, ["80"]);
+}
+
+#[test]
+fn the_mesh_counts_shared_vertices_and_edges_once() {
+    let p = prints("Lot --> print(geometry.nVertices) print(geometry.nEdges) primitiveCube print(geometry.nVertices) print(geometry.nEdges) print(geometry.nFaces)");
+    assert_eq!(p, ["4", "4", "8", "12", "6"]);
+}

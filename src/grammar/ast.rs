@@ -131,6 +131,9 @@ pub enum Builtin {
     InitialStartRule,
     /// `pivot.*`: 0.
     Pivot,
+    /// A selector word in a selector expression (`top || front`): whether the component it is
+    /// evaluated on is one it selects.
+    Selects(Selector),
     ColorR,
     ColorG,
     ColorB,
@@ -308,6 +311,13 @@ pub enum Func {
     /// `convert(x|y|z, from, to, pos|orient, x, y, z)` or `convert(from, to, pos|orient, [x, y, z])`:
     /// a position or orientation in another coordinate system.
     Convert,
+    /// `isTagged(query)`, `isTagged(query, e|v)`: whether the component a selector is evaluated on
+    /// has a tag the query matches (with `e` or `v`: one of its edges or vertices has).
+    IsTagged,
+    /// `geometry.tags(query, components)`: the geometry's tags, sorted.
+    Tags,
+    /// `geometry.hasTags(query, components)`.
+    HasTags,
 }
 
 impl Func {
@@ -395,6 +405,9 @@ impl Func {
             "readStringTable" => Func::ReadTable(false),
             "readFloatTable" => Func::ReadTable(true),
             "readTextFile" => Func::ReadTextFile,
+            "isTagged" => Func::IsTagged,
+            "geometry.tags" => Func::Tags,
+            "geometry.hasTags" => Func::HasTags,
             _ => return super::library::Util::from_name(name).map(Func::Util),
         })
     }
@@ -429,6 +442,8 @@ impl Func {
             Func::SortFiles { .. } => (2, 2),
             Func::AssetChoice { .. } => (2, 2),
             Func::IsPlanar => (0, 1),
+            Func::IsTagged => (1, 2),
+            Func::Tags | Func::HasTags => (0, 2),
             Func::IsClosed | Func::BoundaryLength | Func::IsInstanced => (0, 0),
             _ => (1, 1),
         }
@@ -446,6 +461,7 @@ impl Func {
             | Func::IsOriented => true,
             Func::UvExtent(_) => i == 1,
             Func::ImageInfo | Func::AssetInfo | Func::SortFiles { .. } => i == 1,
+            Func::IsTagged | Func::Tags | Func::HasTags => i == 1,
             Func::Convert => i + if n == 7 { 3 } else { 1 } < n,
             _ => false,
         }
@@ -515,11 +531,15 @@ pub enum CompFnKind {
     Vertices,
 }
 
-/// `sel : value` (or `sel = value`) in the comp function.
+/// `sel : value` (or, `combine`, `sel = value`: evaluated once on the selected components
+/// together) in the comp function.
 #[derive(Clone, Debug, PartialEq)]
 pub struct CompFnPart {
     pub sel: CompSel,
+    /// The selector's text, which `comp.sel` reads.
+    pub name: std::sync::Arc<str>,
     pub value: Expr,
+    pub combine: bool,
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -659,11 +679,13 @@ impl Selector {
     }
 }
 
-/// A `comp(f)` selector: a named one (or a literal index), or an expression giving the index.
+/// A `comp(f)` selector: a named one (or a literal index), or an expression evaluated on each
+/// component: a number selects the component of that index, a boolean (a logical selector
+/// expression, `isTagged(...)`) the components where it is true.
 #[derive(Clone, Debug, PartialEq)]
 pub enum CompSel {
     Sel(Selector),
-    Index(Expr),
+    Expr(Expr),
 }
 
 /// One part of `comp(f)`: `sel : body` (each selected face is a shape) or `sel = body` (all
@@ -886,12 +908,33 @@ pub enum Op {
         edge: bool,
         parts: Option<Vec<InnerPart>>,
     },
+    /// `tag(name, components)`: the components get tag `name`.
+    Tag {
+        name: Expr,
+        target: TagTarget,
+    },
+    /// `deleteTags(query, components)`: the tags `query` matches (all without one) are deleted.
+    DeleteTags {
+        query: Option<Expr>,
+        target: TagTarget,
+    },
     /// A CGA operation this engine does not implement: the file loads (its parts' successors are
     /// resolved like any others), and a derivation that reaches it stops with `message` here.
     Unsupported {
         message: String,
         parts: Vec<Seq>,
     },
+}
+
+/// The components `tag` and `deleteTags` work on: `auto` is the geometry's highest-dimensional
+/// ones (faces, or the edges of an edge shape, the vertex of a point shape).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum TagTarget {
+    Auto,
+    All,
+    Faces,
+    Edges,
+    Vertices,
 }
 
 /// Reference from a successor to the rule it invokes; filled in by the checker.

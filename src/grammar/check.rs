@@ -39,11 +39,11 @@ pub fn check(file: &mut File, diags: &mut Vec<Diag>, start: StartChoice) -> Opti
     let units = std::mem::take(&mut file.units);
     let mut decls_ok = vec![true; file.decls.len()];
     for (i, d) in file.decls.iter_mut().enumerate() {
-        decls_ok[i] = resolve_expr(&mut d.value, &Scope { params: &[], names: &units[d.unit] }, diags);
+        decls_ok[i] = resolve_expr(&mut d.value, &Scope { params: &[], names: &units[d.unit], selector: false }, diags);
     }
     for f in file.funcs.iter_mut() {
         let params = f.params.clone();
-        resolve_expr(&mut f.body, &Scope { params: &params, names: &units[f.unit] }, diags);
+        resolve_expr(&mut f.body, &Scope { params: &params, names: &units[f.unit], selector: false }, diags);
     }
 
     let order = dependency_order(file);
@@ -109,7 +109,7 @@ pub fn check(file: &mut File, diags: &mut Vec<Diag>, start: StartChoice) -> Opti
     for r in file.rules.iter_mut() {
         let names = &units[r.unit];
         let (params, _) = resolve_locals(&mut r.locals, &r.params, names, diags);
-        let scope = Scope { params: &params, names };
+        let scope = Scope { params: &params, names, selector: false };
         let mut ctx = RuleCtx { scope, rules: &names.rules, diags: &mut *diags, notes: &mut notes };
         ctx.body(&mut r.body);
     }
@@ -171,6 +171,7 @@ pub fn start_vars<'a>(start: &'a (super::geom::Scope, Geometry), shape: StartSha
         seedian: 0.0,
         start_rule: "",
         instanced: false,
+        component: None,
     }
 }
 
@@ -215,7 +216,7 @@ fn dependency_order(file: &File) -> Vec<usize> {
             }
             ExprKind::CompFn(_, parts) => {
                 for p in parts {
-                    if let CompSel::Index(x) = &p.sel {
+                    if let CompSel::Expr(x) = &p.sel {
                         collect(x, file, out, seen_funcs);
                     }
                     collect(&p.value, file, out, seen_funcs);
@@ -312,15 +313,18 @@ fn resolve_locals(
     let mut seen = params.to_vec();
     let mut ok = true;
     for (name, value) in locals.iter_mut() {
-        ok &= resolve_expr(value, &Scope { params: &seen, names }, diags);
+        ok &= resolve_expr(value, &Scope { params: &seen, names, selector: false }, diags);
         seen.push(name.clone());
     }
     (seen, ok)
 }
 
+#[derive(Clone, Copy)]
 struct Scope<'a> {
     params: &'a [String],
     names: &'a Unit,
+    /// In a component selector: the selector words (`top`, `inside`, ...) are names too.
+    selector: bool,
 }
 
 /// The expressions of an array literal's or index's item.
@@ -359,8 +363,8 @@ fn resolve_expr(e: &mut Expr, scope: &Scope, diags: &mut Vec<Diag>) -> bool {
         ExprKind::CompFn(_, parts) => {
             let mut ok = true;
             for p in parts.iter_mut() {
-                if let CompSel::Index(x) = &mut p.sel {
-                    ok &= resolve_expr(x, scope, diags);
+                if let CompSel::Expr(x) = &mut p.sel {
+                    ok &= resolve_expr(x, &Scope { selector: true, ..*scope }, diags);
                 }
                 ok &= resolve_expr(&mut p.value, scope, diags);
             }
@@ -369,7 +373,7 @@ fn resolve_expr(e: &mut Expr, scope: &Scope, diags: &mut Vec<Diag>) -> bool {
         ExprKind::Lit(_) | ExprKind::Unsupported(_) => true,
         ExprKind::With(locals, body) => {
             let (names, ok) = resolve_locals(locals, scope.params, scope.names, diags);
-            resolve_expr(body, &Scope { params: &names, names: scope.names }, diags) && ok
+            resolve_expr(body, &Scope { params: &names, ..*scope }, diags) && ok
         }
         ExprKind::Name(name, var) => {
             // The last of a name wins: a local shadows a parameter of that name.
@@ -381,8 +385,13 @@ fn resolve_expr(e: &mut Expr, scope: &Scope, diags: &mut Vec<Diag>) -> bool {
                 scope.names.funcs.get(name.as_str()).and_then(|o| o.iter().find(|(arity, _)| *arity == 0))
             {
                 *var = Var::Func(f);
+            } else if let Some(sel) = Selector::from_name(name).filter(|_| scope.selector) {
+                *var = Var::Builtin(Builtin::Selects(sel));
             } else if let Some(b) = Builtin::from_name(name) {
                 *var = Var::Builtin(b);
+            } else if let Some(f) = Func::from_name(name).filter(|f| name.starts_with("geometry.") && f.arity().0 == 0) {
+                // `geometry.tags` without parentheses is the call without arguments.
+                e.kind = ExprKind::Call(name.clone(), Callee::Builtin(f), Vec::new());
             } else {
                 diags.push(
                     Diag::new(format!("unknown attribute or name `{name}`"), e.span.clone()).expected(
@@ -538,6 +547,16 @@ impl RuleCtx<'_, '_> {
         }
     }
 
+    /// The selectors and bodies of `comp` or `setback` parts.
+    fn comp_parts(&mut self, parts: &mut [CompPart]) {
+        for part in parts {
+            if let CompSel::Expr(e) = &mut part.sel {
+                resolve_expr(e, &Scope { selector: true, ..self.scope }, self.diags);
+            }
+            self.seq(&mut part.body);
+        }
+    }
+
     fn split_items(&mut self, items: &mut [SplitItem]) {
         for it in items {
             match it {
@@ -567,18 +586,10 @@ impl RuleCtx<'_, '_> {
             }
             Op::Setback { distance, parts } => {
                 self.expr(distance);
-                for part in parts {
-                    self.seq(&mut part.body);
-                }
+                self.comp_parts(parts);
             }
-            Op::Comp { parts, .. } => {
-                for part in parts {
-                    if let CompSel::Index(e) = &mut part.sel {
-                        self.expr(e);
-                    }
-                    self.seq(&mut part.body);
-                }
-            }
+            Op::Comp { parts, .. } => self.comp_parts(parts),
+            Op::Tag { name: e, .. } | Op::DeleteTags { query: Some(e), .. } => self.expr(e),
             Op::Offset { distance, parts, .. } => {
                 self.expr(distance);
                 for (_, seq) in parts.iter_mut().flatten() {
@@ -634,6 +645,7 @@ impl RuleCtx<'_, '_> {
             | Op::ResetGeometry
             | Op::AlignScopeToBBox(..)
             | Op::Footprint
+            | Op::DeleteTags { query: None, .. }
             | Op::Convexify => {}
         }
     }

@@ -58,6 +58,7 @@ impl<'r> Shape<'r> {
             seedian: initial.seed as f64,
             instanced: self.instance.as_ref().is_some_and(|g| Rc::ptr_eq(g, &self.geom)),
             start_rule: initial.start_rule,
+            component: None,
         }
     }
 
@@ -404,13 +405,31 @@ impl<'a> Interp<'a> {
         f: fn(&Expr, &Env, &mut Rng) -> Result<T, Diag>,
     ) -> R<T> {
         let mut rng = shape.rng;
-        let calls = std::cell::Cell::new(0);
         let vars = shape.vars(&self.initial);
+        let v = self.eval_with(e, &vars, &shape.attrs, frame, &mut rng, f).map_err(|d| self.err(frame.rule, d))?;
+        if advance {
+            shape.rng = rng;
+        }
+        Ok(v)
+    }
+
+    /// Evaluates `e` on the shape `vars` describes (a shape, or a component of one), with
+    /// attribute values `attrs`.
+    fn eval_with<T>(
+        &self,
+        e: &Expr,
+        vars: &ShapeVars,
+        attrs: &[Value],
+        frame: &Frame,
+        rng: &mut Rng,
+        f: fn(&Expr, &Env, &mut Rng) -> Result<T, Diag>,
+    ) -> Result<T, Diag> {
+        let calls = std::cell::Cell::new(0);
         let env = Env {
-            decls: eval::Decls::Ready(&shape.attrs),
+            decls: eval::Decls::Ready(attrs),
             funcs: &self.rs.file.funcs,
             params: frame.params,
-            shape: &vars,
+            shape: vars,
             calls: &calls,
             budget: &self.budget,
             files: eval::Files {
@@ -419,11 +438,38 @@ impl<'a> Interp<'a> {
                 warn: &|m| self.rs.warn(m),
             },
         };
-        let v = f(e, &env, &mut rng).map_err(|d| self.err(frame.rule, d))?;
-        if advance {
-            shape.rng = rng;
-        }
-        Ok(v)
+        f(e, &env, rng)
+    }
+
+    /// For each component (`comps`, of components `which`), the part that takes it
+    /// ([`eval::choose_parts`]): expression selectors are evaluated on the component, from the
+    /// shape's stream.
+    fn choose_components(
+        &self,
+        sels: &'a [CompPart],
+        comps: &[(ops::FaceKind, ops::Shaped)],
+        which: ops::Components,
+        wrap: bool,
+        shape: &mut Shape<'a>,
+        frame: &Frame,
+    ) -> R<Vec<Option<usize>>> {
+        let exprs = sels.iter().any(|p| matches!(p.sel, CompSel::Expr(_)));
+        let tags = if exprs { ops::component_tags(which, &shape.scope, &shape.geom) } else { Vec::new() };
+        let mut rng = shape.rng;
+        let vars = shape.vars(&self.initial);
+        let n = comps.len() as f64;
+        let mut framed: Vec<Option<ops::Shaped>> = vec![None; if exprs { comps.len() } else { 0 }];
+        let chosen = eval::choose_parts(sels.iter().map(|p| &p.sel), comps, |c| &c.0, wrap, |x, i| {
+            let (class, piece) = &comps[i];
+            let (scope, geom) = framed[i].get_or_insert_with(|| ops::in_parent_frame(piece, &shape.scope));
+            let tags = eval::tags_of(&tags, i);
+            let component = Some(eval::Component { class, index: i, tags });
+            let on = ShapeVars { scope, geom, comp_index: i as f64, comp_total: n, component, ..vars };
+            self.eval_with(x, &on, &shape.attrs, frame, &mut rng, eval::eval)
+        })
+        .map_err(|d| self.err(frame.rule, d))?;
+        shape.rng = rng;
+        Ok(chosen)
     }
 
     fn value(&self, e: &Expr, shape: &mut Shape<'a>, frame: &Frame) -> R<Value> {
@@ -539,38 +585,21 @@ impl<'a> Interp<'a> {
             Op::Comp { kind, parts } => {
                 let with_border =
                     parts.iter().any(|p| matches!(p.sel, CompSel::Sel(Selector::Inside | Selector::Border)));
-                // Expression selectors give face indices (negative or fractional ones select nothing).
-                // Both lists stay unallocated for the common comp without such parts.
-                let mut indices = Vec::new();
-                if parts.iter().any(|p| matches!(p.sel, CompSel::Index(_))) {
-                    for p in parts {
-                        indices.push(match &p.sel {
-                            CompSel::Index(e) => {
-                                let i = self.number(e, shape, frame)?;
-                                (i >= 0.0 && i.fract() == 0.0).then_some(i as usize)
-                            }
-                            CompSel::Sel(_) => None,
-                        });
+                let (faces, which) = match kind {
+                    CompFnKind::Faces => {
+                        (ops::comp_faces(&shape.scope, &shape.geom, with_border), ops::Components::Faces)
                     }
-                }
-                let faces = match kind {
-                    CompFnKind::Faces => ops::comp_faces(&shape.scope, &shape.geom, with_border),
-                    CompFnKind::Edges => ops::comp_edges(&shape.scope, &shape.geom),
-                    CompFnKind::FaceEdges => ops::comp_face_edges(&shape.scope, &shape.geom),
-                    CompFnKind::Vertices => ops::comp_vertices(&shape.scope, &shape.geom),
+                    CompFnKind::Edges => (ops::comp_edges(&shape.scope, &shape.geom), ops::Components::Edges),
+                    CompFnKind::FaceEdges => (
+                        ops::comp_face_edges(&shape.scope, &shape.geom),
+                        ops::Components::FaceEdges { all: false },
+                    ),
+                    CompFnKind::Vertices => (ops::comp_vertices(&shape.scope, &shape.geom), ops::Components::Vertices),
                 };
-                // Each component goes to the first part that selects it; as in CGA, `comp.index` and
+                // Each component goes to the first part that selects it (an expression selector's
+                // index picks one, a negative or fractional one none); as in CGA, `comp.index` and
                 // `comp.total` count the components of that part (a `sel = ...` shape is 0 of 1).
-                let chosen: Vec<Option<usize>> = faces
-                    .iter()
-                    .enumerate()
-                    .map(|(index, (class, _))| {
-                        parts.iter().enumerate().position(|(k, p)| match p.sel {
-                            CompSel::Index(_) => indices[k] == Some(index),
-                            CompSel::Sel(sel) => ops::selects(sel, index, class),
-                        })
-                    })
-                    .collect();
+                let chosen = self.choose_components(parts, &faces, which, false, shape, frame)?;
                 let mut per_part = vec![0usize; parts.len()];
                 for k in chosen.iter().flatten() {
                     per_part[*k] += 1;
@@ -635,28 +664,19 @@ impl<'a> Interp<'a> {
                     }
                 };
                 // Each edge goes to the first part whose selector picks it (CGA wraps indices
-                // around the edge count); a distance of 0 or less sets nothing back.
-                let mut indices = Vec::new();
-                for p in parts {
-                    indices.push(match &p.sel {
-                        CompSel::Index(e) => {
-                            let i = self.number(e, shape, frame)?;
-                            (total > 0 && i.is_finite()).then(|| (i.floor() as i64).rem_euclid(total as i64) as usize)
-                        }
-                        CompSel::Sel(Selector::Index(i)) => (total > 0).then_some(*i % total.max(1)),
-                        CompSel::Sel(_) => None,
-                    });
-                }
-                let owner: Vec<Option<usize>> = edges
-                    .iter()
-                    .enumerate()
-                    .map(|(index, class)| {
-                        parts.iter().enumerate().position(|(k, p)| match p.sel {
-                            CompSel::Index(_) | CompSel::Sel(Selector::Index(_)) => indices[k] == Some(index),
-                            CompSel::Sel(sel) => ops::selects(sel, index, class),
-                        })
-                    })
-                    .collect();
+                // around the edge count); a distance of 0 or less sets nothing back. Expression
+                // selectors are evaluated on each edge's line shape.
+                let shapes = if parts.iter().any(|p| matches!(p.sel, CompSel::Expr(_))) {
+                    ops::setback_edge_shapes(&shape.scope, &shape.geom)
+                } else {
+                    Vec::new()
+                };
+                let comps: Vec<(ops::FaceKind, ops::Shaped)> = if shapes.is_empty() {
+                    edges.iter().map(|k| (*k, (shape.scope, Geometry::default()))).collect()
+                } else {
+                    edges.iter().copied().zip(shapes).collect()
+                };
+                let owner = self.choose_components(parts, &comps, ops::Components::FaceEdges { all: true }, true, shape, frame)?;
                 let distances: Vec<f64> =
                     owner.iter().zip(&per_edge).map(|(o, &d)| if o.is_some() && d > 0.0 { d } else { 0.0 }).collect();
                 let (strips, rest) = ops::setback(&shape.scope, &shape.geom, &distances, self.tagging());
@@ -990,6 +1010,21 @@ impl<'a> Interp<'a> {
                     }
                 }
             }
+            Op::Tag { name, target } => {
+                let name = self.string(name, shape, frame)?;
+                if self.tagging() {
+                    shape.geom = Rc::new(ops::tag(&shape.geom, &super::faces::tag_name(&name), *target));
+                }
+            }
+            Op::DeleteTags { query, target } => {
+                let query = match query {
+                    Some(q) => Some(self.string(q, shape, frame)?),
+                    None => None,
+                };
+                if !shape.geom.faces.is_empty() {
+                    shape.geom = Rc::new(ops::delete_tags(&shape.geom, query.as_deref(), *target));
+                }
+            }
             Op::Print(e) => {
                 let v = self.value(e, shape, frame)?;
                 if let Some(trace) = &mut self.trace {
@@ -1173,6 +1208,8 @@ impl<'a> Interp<'a> {
                 (a, b)
             };
             let (scope, g) = ops::slab(&shape.scope, &shape.geom, ax, a, b);
+            // As in CityEngine, `splitArea` keeps no component tags.
+            let g = if area { ops::without_tags(g) } else { g };
             let mut child = shape.child();
             child.scope = scope;
             child.geom = Rc::new(g);

@@ -3,8 +3,9 @@
 
 use super::ast::{
     ArrayItem, AttrDecl, BinOp, Builtin, Callee, CompFnKind, CompFnPart, CompSel, Expr, ExprKind, Func, FuncDecl, Lit,
-    UnOp, Var,
+    Selector, UnOp, Var,
 };
+use super::faces::{ComponentTags, Tags};
 use super::budget::Budget;
 use super::diag::Diag;
 use super::geom::{newell, Geometry, Scope};
@@ -59,6 +60,61 @@ pub struct ShapeVars<'a> {
     pub start_rule: &'a str,
     /// Whether the geometry is an inserted asset's, unchanged since (`geometry.isInstanced`).
     pub instanced: bool,
+    /// The component a selector (or a comp function's value) is evaluated on, if it is.
+    pub component: Option<Component<'a>>,
+}
+
+/// A component of a `comp`, `setback` or comp function: its class and index (what selector
+/// words read) and the tags `isTagged` sees on it.
+#[derive(Clone, Copy, Debug)]
+pub struct Component<'a> {
+    pub class: &'a ops::FaceKind,
+    pub index: usize,
+    pub tags: &'a ComponentTags,
+}
+
+/// The tags of a component of a geometry whose faces carry none.
+static UNTAGGED: ComponentTags =
+    ComponentTags { own: Tags::EMPTY, by_edges: Tags::EMPTY, by_vertices: Tags::EMPTY };
+
+/// Component `i`'s tags in `tags` ([`ops::component_tags`], empty when nothing is tagged).
+pub fn tags_of(tags: &[ComponentTags], i: usize) -> &ComponentTags {
+    tags.get(i).unwrap_or(&UNTAGGED)
+}
+
+/// For each of the components (their classes), the part that takes it: the first whose
+/// selector picks it (CGA's selectors exclude from left to right). `value(x, i)` evaluates
+/// expression selector `x` on component `i`, which only components no earlier part took are
+/// asked: a number picks the component of that index (with `wrap`, as `setback` counts, of that
+/// index modulo the count; a literal index wraps too), a boolean those where it is true.
+pub fn choose_parts<'s, T>(
+    sels: impl Iterator<Item = &'s CompSel> + Clone,
+    components: &[T],
+    class: impl Fn(&T) -> &ops::FaceKind,
+    wrap: bool,
+    mut value: impl FnMut(&Expr, usize) -> Result<Value, Diag>,
+) -> Result<Vec<Option<usize>>, Diag> {
+    let n = components.len();
+    let mut out = vec![None; n];
+    for (i, slot) in out.iter_mut().enumerate() {
+        for (k, sel) in sels.clone().enumerate() {
+            let picked = match sel {
+                CompSel::Sel(Selector::Index(j)) if wrap => j % n == i,
+                CompSel::Sel(s) => ops::selects(*s, i, class(&components[i])),
+                CompSel::Expr(x) => match value(x, i)? {
+                    Value::Num(v) if wrap => v.is_finite() && (v.floor() as i64).rem_euclid(n as i64) as usize == i,
+                    Value::Num(v) => v >= 0.0 && v.fract() == 0.0 && v as usize == i,
+                    Value::Bool(b) => b,
+                    other => return Err(type_error(x, "component index or condition", &other)),
+                },
+            };
+            if picked {
+                *slot = Some(k);
+                break;
+            }
+        }
+    }
+    Ok(out)
 }
 
 pub struct Env<'a> {
@@ -518,52 +574,92 @@ fn index_array(array: &Expr, index: &[ArrayItem], env: &Env, rng: &mut Rng) -> R
 }
 
 /// The comp function: for each component of the current shape, the value of the first part
-/// whose selector picks it (unselected components get 0, `""` or `false`).
-fn comp_fn(kind: CompFnKind, parts: &[CompFnPart], env: &Env, rng: &mut Rng) -> Result<Value, Diag> {
+/// whose selector picks it (unselected components get 0, `""` or `false`). Values are evaluated
+/// on the component (its scope and geometry; `comp.index` and `comp.total` count the part's
+/// components), a `sel = value` part's once, on its components together; expression selectors
+/// on the component in the shape's frame.
+fn comp_fn<'a>(kind: CompFnKind, parts: &'a [CompFnPart], env: &Env<'a>, rng: &mut Rng) -> Result<Value, Diag> {
     let (scope, geom) = (env.shape.scope, env.shape.geom);
-    let classes: Vec<ops::FaceKind> = match kind {
+    let comps: Vec<(ops::FaceKind, ops::Shaped)> = match kind {
         CompFnKind::Faces => {
-            let with_border = parts
-                .iter()
-                .any(|p| matches!(p.sel, CompSel::Sel(super::ast::Selector::Inside | super::ast::Selector::Border)));
-            ops::comp_faces(scope, geom, with_border).into_iter().map(|(k, _)| k).collect()
+            let with_border = parts.iter().any(|p| matches!(p.sel, CompSel::Sel(Selector::Inside | Selector::Border)));
+            ops::comp_faces(scope, geom, with_border)
         }
-        CompFnKind::FaceEdges => ops::setback_edges(scope, geom),
-        CompFnKind::Edges => ops::comp_edges(scope, geom).into_iter().map(|(k, _)| k).collect(),
-        CompFnKind::Vertices => ops::comp_vertices(scope, geom).into_iter().map(|(k, _)| k).collect(),
+        CompFnKind::FaceEdges => {
+            ops::setback_edges(scope, geom).into_iter().zip(ops::setback_edge_shapes(scope, geom)).collect()
+        }
+        CompFnKind::Edges => ops::comp_edges(scope, geom),
+        CompFnKind::Vertices => ops::comp_vertices(scope, geom),
     };
-    let mut indices = Vec::with_capacity(parts.len());
-    for p in parts {
-        indices.push(match &p.sel {
-            CompSel::Index(x) => {
-                let i = num(x, env, rng)?;
-                (i >= 0.0 && i.fract() == 0.0).then_some(i as usize)
-            }
-            CompSel::Sel(_) => None,
-        });
+    let which = match kind {
+        CompFnKind::Faces => ops::Components::Faces,
+        CompFnKind::FaceEdges => ops::Components::FaceEdges { all: true },
+        CompFnKind::Edges => ops::Components::Edges,
+        CompFnKind::Vertices => ops::Components::Vertices,
+    };
+    let tags = ops::component_tags(which, scope, geom);
+    let on = |i: usize, index: f64, total: f64, sel: &'a str| ShapeVars {
+        scope: &comps[i].1 .0,
+        geom: &comps[i].1 .1,
+        comp_index: index,
+        comp_total: total,
+        comp_sel: sel,
+        component: Some(Component { class: &comps[i].0, index: i, tags: tags_of(&tags, i) }),
+        ..*env.shape
+    };
+    let n = comps.len() as f64;
+    let sels = parts.iter().map(|p| &p.sel);
+    // Selectors see each component in the shape's frame (see `ops::in_parent_frame`).
+    let mut framed: Vec<Option<ops::Shaped>> = vec![None; comps.len()];
+    let chosen = choose_parts(sels, &comps, |c| &c.0, false, |x, i| {
+        let (s, g) = framed[i].get_or_insert_with(|| ops::in_parent_frame(&comps[i].1, scope));
+        let vars = ShapeVars { scope: s, geom: g, ..on(i, i as f64, n, "") };
+        eval(x, &Env { shape: &vars, ..*env }, rng)
+    })?;
+    let mut per_part = vec![0usize; parts.len()];
+    for k in chosen.iter().flatten() {
+        per_part[*k] += 1;
     }
-    let mut values = Vec::with_capacity(classes.len());
+    // A combined part's value, evaluated on its components together when first needed.
+    let mut combined: Vec<Option<Value>> = vec![None; parts.len()];
+    let mut seen = vec![0usize; parts.len()];
+    let mut values = Vec::with_capacity(comps.len());
     let mut elem = None;
-    for (index, class) in classes.iter().enumerate() {
-        let chosen = parts.iter().zip(&indices).find(|(p, i)| match p.sel {
-            CompSel::Index(_) => **i == Some(index),
-            CompSel::Sel(sel) => ops::selects(sel, index, class),
-        });
-        let v = match chosen {
-            Some((p, _)) => {
-                let v = eval(&p.value, env, rng)?;
-                let t = elem_type(&v).ok_or_else(|| {
-                    Diag::new("a comp function's values are numbers, strings or booleans", p.value.span.clone())
-                        .expected("a scalar value")
-                })?;
-                if *elem.get_or_insert(t) != t {
-                    return Err(type_error(&p.value, parts_type(elem), &v));
-                }
-                Some(v)
-            }
-            None => None,
+    for (i, k) in chosen.iter().enumerate() {
+        let Some(k) = *k else {
+            values.push(None);
+            continue;
         };
-        values.push(v);
+        let p = &parts[k];
+        let v = if p.combine {
+            match &combined[k] {
+                Some(v) => v.clone(),
+                None => {
+                    let members: Vec<(&Scope, &Geometry)> =
+                        chosen.iter().zip(&comps).filter(|(c, _)| **c == Some(k)).map(|(_, (_, (s, g)))| (s, g)).collect();
+                    let (polys, faces) = super::geom::gather(&members);
+                    let first = members[0].0;
+                    let (s, g) = super::geom::fit(polys, first.axes, false, first.origin);
+                    let g = g.with_faces(faces);
+                    let vars = ShapeVars { scope: &s, geom: &g, comp_index: 0.0, comp_total: 1.0, comp_sel: &p.name, component: None, ..*env.shape };
+                    let v = eval(&p.value, &Env { shape: &vars, ..*env }, rng)?;
+                    combined[k] = Some(v.clone());
+                    v
+                }
+            }
+        } else {
+            let vars = on(i, seen[k] as f64, per_part[k] as f64, &p.name);
+            seen[k] += 1;
+            eval(&p.value, &Env { shape: &vars, ..*env }, rng)?
+        };
+        let t = elem_type(&v).ok_or_else(|| {
+            Diag::new("a comp function's values are numbers, strings or booleans", p.value.span.clone())
+                .expected("a scalar value")
+        })?;
+        if *elem.get_or_insert(t) != t {
+            return Err(type_error(&p.value, parts_type(elem), &v));
+        }
+        values.push(Some(v));
     }
     let elem = elem.unwrap_or(ElemType::Num);
     let items = values.into_iter().map(|v| v.unwrap_or_else(|| zero(elem))).collect();
@@ -631,6 +727,7 @@ fn builtin(b: Builtin, s: &ShapeVars) -> Value {
         Builtin::UvMax => 1.0,
         Builtin::GeometryVolume => volume(s),
         Builtin::CompSel => return Value::Str(Arc::from(s.comp_sel)),
+        Builtin::Selects(sel) => return Value::Bool(s.component.is_some_and(|c| ops::selects(sel, c.index, c.class))),
         Builtin::InitialOriginX => s.initial_origin[0],
         Builtin::Pivot => 0.0,
         Builtin::InitialOriginY => s.initial_origin[1],
@@ -903,6 +1000,56 @@ fn call_builtin(func: Func, args: &[Expr], e: &Expr, env: &Env, rng: &mut Rng) -
             })?;
             let faces = ops::comp_faces(env.shape.scope, env.shape.geom, false);
             return Ok(Value::Bool(faces.iter().enumerate().any(|(i, (class, _))| ops::selects(sel, i, class))));
+        }
+        Func::IsTagged => {
+            let Some(c) = env.shape.component else {
+                return Err(Diag::new("`isTagged` selects components: it is evaluated in a selector of `comp`, `setback` or `modify`, or a comp function's value", e.span.clone())
+                    .expected("`comp(f) { isTagged(\"name\") : ... }`"));
+            };
+            let query = text(0, rng)?;
+            let tags = match (args.len(), word(1)) {
+                (1, _) => &c.tags.own,
+                (_, Some("e")) => &c.tags.by_edges,
+                (_, Some("v")) => &c.tags.by_vertices,
+                _ => return Err(Diag::new("bad subcomponent for `isTagged`", args[1].span.clone()).expected("`e` or `v`")),
+            };
+            return Ok(Value::Bool(tags.matches(Some(&query))));
+        }
+        Func::Tags | Func::HasTags => {
+            let query = if args.is_empty() { None } else { Some(text(0, rng)?) };
+            let (faces, edges, vertices) = match (args.len(), word(1)) {
+                (0 | 1, _) | (_, Some("all")) => (true, true, true),
+                (_, Some("faces")) => (true, false, false),
+                (_, Some("edges")) => (false, true, false),
+                (_, Some("vertices")) => (false, false, true),
+                _ => {
+                    return Err(Diag::new(format!("bad components for `{}`", fn_name(e)), args[1].span.clone())
+                        .expected("`all`, `faces`, `edges` or `vertices`"))
+                }
+            };
+            let query = query.as_deref();
+            let mut found: Vec<Arc<str>> = Vec::new();
+            for f in &env.shape.geom.faces {
+                let mut take = |t: &Tags| found.extend(t.iter().filter(|x| query.is_none_or(|q| super::faces::query_matches(q, x))).cloned());
+                if faces {
+                    take(&f.tags);
+                }
+                for c in &f.corners {
+                    if edges {
+                        take(&c.edge);
+                    }
+                    if vertices {
+                        take(&c.vertex);
+                    }
+                }
+            }
+            found.sort();
+            found.dedup();
+            if func == Func::HasTags {
+                return Ok(Value::Bool(!found.is_empty()));
+            }
+            let items = found.into_iter().map(Value::Str).collect();
+            return Ok(Value::Array(Arc::new(Array { elem: ElemType::Str, items, cols: None })));
         }
         Func::IsPlanar => {
             let tol = if args.is_empty() { 0.0 } else { number(0, rng)? };

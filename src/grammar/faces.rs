@@ -14,9 +14,11 @@ use std::sync::Arc;
 pub struct Tags(Option<Arc<[Arc<str>]>>);
 
 /// The tags of a component that has none.
-pub static NO_TAGS: Tags = Tags(None);
+pub static NO_TAGS: Tags = Tags::EMPTY;
 
 impl Tags {
+    pub const EMPTY: Tags = Tags(None);
+
     pub fn is_empty(&self) -> bool {
         self.0.is_none()
     }
@@ -108,6 +110,16 @@ pub fn query_matches(query: &str, tag: &str) -> bool {
     rest(&q, &t)
 }
 
+/// The tags `isTagged` sees on a component (cga_componentTags, op_comp): its own, which for an
+/// edge include those of its faces and for a vertex those of its edges and faces; those of its
+/// edges (`isTagged(q, e)`); and those of its vertices (`isTagged(q, v)`).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ComponentTags {
+    pub own: Tags,
+    pub by_edges: Tags,
+    pub by_vertices: Tags,
+}
+
 /// The tags of one corner of a face and of the edge from it to the next corner.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Corner {
@@ -161,15 +173,6 @@ impl Face {
             })
             .collect();
         Face { corners, ..self.derived() }
-    }
-
-    /// This face with its tags replaced by what `f` makes of them (the face's, each edge's and
-    /// each corner's).
-    pub fn map_tags(&self, mut f: impl FnMut(&Tags) -> Tags) -> Face {
-        let corners: Vec<Corner> =
-            self.corners.iter().map(|c| Corner { vertex: f(&c.vertex), edge: f(&c.edge) }).collect();
-        let corners = if corners.iter().all(|c| c.vertex.is_empty() && c.edge.is_empty()) { Vec::new() } else { corners };
-        Face { tags: f(&self.tags), corners, ..self.derived() }
     }
 }
 

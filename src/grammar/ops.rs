@@ -1,7 +1,7 @@
 //! The geometric operations (rules/README.md, "Operations"), on (scope, geometry) pairs. Errors are plain messages;
 //! the interpreter attaches the source location of the operation.
 
-use super::ast::{Primitive, RoofEdge, RoofKind, ScatterMean, Selector, SizeKind, StartSel};
+use super::ast::{Primitive, RoofEdge, RoofKind, ScatterMean, Selector, SizeKind, StartSel, TagTarget};
 use super::faces::{self, AutoTags, Corner, Face};
 use super::geom::{
     self, axes_for_normal, dedup, fit, newell, normalize_from, plane_normal, Geometry, Poly, Scope, EPS,
@@ -411,6 +411,19 @@ pub fn mesh_edges(world: &[Poly], g: &Geometry) -> Vec<MeshEdge> {
 /// `comp(fe)`: every edge of every face, as a line shape like [`comp_edges`]' (an edge two faces
 /// share comes once per face, facing outwards in that face's plane).
 pub fn comp_face_edges(scope: &Scope, g: &Geometry) -> Vec<(FaceKind, Shaped)> {
+    face_edges(scope, g, false).into_iter().filter_map(|(k, s)| Some((k?, s))).collect()
+}
+
+/// A line shape per edge of every polygon as [`setback_edges`] lists them (a zero-length edge is
+/// a point there): what `setback`'s and the `comp(fe)` function's selectors and values are
+/// evaluated on.
+pub fn setback_edge_shapes(scope: &Scope, g: &Geometry) -> Vec<Shaped> {
+    face_edges(scope, g, true).into_iter().map(|(_, s)| s).collect()
+}
+
+/// The edges of every face as line shapes with their class (`None` for a zero-length edge, kept
+/// only with `all`); each carries its edge's and ends' tags.
+fn face_edges(scope: &Scope, g: &Geometry, all: bool) -> Vec<(Option<FaceKind>, Shaped)> {
     let world = g.world(scope);
     let normals: Vec<DVec3> = world.iter().map(|p| newell(p).normalize_or_zero()).collect();
     let mut out = Vec::new();
@@ -418,15 +431,20 @@ pub fn comp_face_edges(scope: &Scope, g: &Geometry) -> Vec<(FaceKind, Shaped)> {
         for i in 0..p.len() {
             let j = (i + 1) % p.len();
             let (a, b) = (p[i], p[j]);
-            if a.distance_squared(b) >= EPS * EPS {
+            let (kind, shape) = if a.distance_squared(b) >= EPS * EPS {
                 let (kind, shape) = edge_shape(scope, a, b, &[f], &world, &normals);
-                let face = g.face(f).map(|face| {
-                    let (vi, vj, e) = (face.vertex_tags(i), face.vertex_tags(j), face.edge_tags(i));
-                    let corners = vec![Corner { vertex: vi.clone(), edge: e.clone() }, Corner { vertex: vj.clone(), edge: e.clone() }];
-                    Face { corners, ..Face::default() }
-                });
-                out.push((kind, with_faces(shape, face.into_iter().collect())));
-            }
+                (Some(kind), shape)
+            } else if all {
+                (None, fit(vec![vec![a, b]], scope.axes, false, scope.origin))
+            } else {
+                continue;
+            };
+            let face = g.face(f).map(|face| {
+                let (vi, vj, e) = (face.vertex_tags(i), face.vertex_tags(j), face.edge_tags(i));
+                let corners = vec![Corner { vertex: vi.clone(), edge: e.clone() }, Corner { vertex: vj.clone(), edge: e.clone() }];
+                Face { corners, ..Face::default() }
+            });
+            out.push((kind, with_faces(shape, face.into_iter().collect())));
         }
     }
     out
@@ -490,6 +508,183 @@ pub fn comp_vertices(scope: &Scope, g: &Geometry) -> Vec<(FaceKind, Shaped)> {
             (kind, with_faces(shape, vec![Face { corners: vec![Corner { vertex: tags, edge: Default::default() }], ..Face::default() }]))
         })
         .collect()
+}
+
+/// The components `component_tags` reads: faces, each mesh edge once, the edges of each face
+/// (`all` of them, as `setback` counts them, or those with a length, as `comp(fe)`), each vertex.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Components {
+    Faces,
+    Edges,
+    FaceEdges { all: bool },
+    Vertices,
+}
+
+/// What `isTagged` sees on each component, in the order `comp` lists them: a face's own tags,
+/// an edge's and those of the faces beside it, a vertex's and those of its edges and faces (tags
+/// on a face identify its edges and vertices, tags on an edge its ends); `by_edges` and
+/// `by_vertices` gather those of a component's edges and vertices. None at all where no face
+/// carries data (no component has tags).
+pub fn component_tags(kind: Components, scope: &Scope, g: &Geometry) -> Vec<faces::ComponentTags> {
+    if g.faces.is_empty() {
+        return Vec::new();
+    }
+    let world = g.world(scope);
+    let edges = mesh_edges(&world, g);
+    let vertices = mesh_vertices(&world, g);
+    // The mesh edge and vertex of each corner (face f, corner i).
+    let mut edge_of: Vec<Vec<Option<usize>>> = world.iter().map(|p| vec![None; p.len()]).collect();
+    let mut vertex_of: Vec<Vec<usize>> = world.iter().map(|p| vec![0; p.len()]).collect();
+    for (k, e) in edges.iter().enumerate() {
+        for &(f, i) in &e.uses {
+            edge_of[f][i] = Some(k);
+        }
+    }
+    for (k, v) in vertices.iter().enumerate() {
+        for &(f, i) in &v.uses {
+            vertex_of[f][i] = k;
+        }
+    }
+    let face = |f: usize| g.face(f).map_or(&faces::NO_TAGS, |x| &x.tags);
+    let edge_own = |f: usize, i: usize| g.face(f).map_or(&faces::NO_TAGS, |x| x.edge_tags(i));
+    // An edge's tags with its faces'; a vertex's with its edges' and faces'.
+    let edge_tags: Vec<faces::Tags> = edges
+        .iter()
+        .map(|e| e.uses.iter().fold(faces::Tags::default(), |t, &(f, i)| t.union(edge_own(f, i)).union(face(f))))
+        .collect();
+    let vertex_tags: Vec<faces::Tags> = vertices
+        .iter()
+        .map(|v| {
+            v.uses.iter().fold(faces::Tags::default(), |t, &(f, i)| {
+                let n = world[f].len();
+                let at = g.face(f).map_or(&faces::NO_TAGS, |x| x.vertex_tags(i));
+                t.union(at).union(edge_own(f, i)).union(edge_own(f, (i + n - 1) % n)).union(face(f))
+            })
+        })
+        .collect();
+    let corner_edge = |f: usize, i: usize| match edge_of[f][i] {
+        Some(k) => edge_tags[k].clone(),
+        None => edge_own(f, i).union(face(f)),
+    };
+    let corner_vertex = |f: usize, i: usize| vertex_tags[vertex_of[f][i]].clone();
+    let union_over = |items: &mut dyn Iterator<Item = faces::Tags>| items.fold(faces::Tags::default(), |t, x| t.union(&x));
+    match kind {
+        Components::Faces => (0..world.len())
+            .filter(|&f| newell(&world[f]).length() >= 1e-12)
+            .map(|f| faces::ComponentTags {
+                own: face(f).clone(),
+                by_edges: union_over(&mut (0..world[f].len()).map(|i| corner_edge(f, i))),
+                by_vertices: union_over(&mut (0..world[f].len()).map(|i| corner_vertex(f, i))),
+            })
+            .collect(),
+        Components::Edges => edges
+            .iter()
+            .enumerate()
+            .map(|(k, e)| {
+                let (f, i) = e.uses[0];
+                let ends = corner_vertex(f, i).union(&corner_vertex(f, (i + 1) % world[f].len()));
+                faces::ComponentTags { own: edge_tags[k].clone(), by_edges: edge_tags[k].clone(), by_vertices: ends }
+            })
+            .collect(),
+        Components::FaceEdges { all } => {
+            let mut out = Vec::new();
+            for (f, p) in world.iter().enumerate() {
+                for i in 0..p.len() {
+                    let j = (i + 1) % p.len();
+                    if all || p[i].distance_squared(p[j]) >= EPS * EPS {
+                        let own = corner_edge(f, i);
+                        let ends = corner_vertex(f, i).union(&corner_vertex(f, j));
+                        out.push(faces::ComponentTags { own: own.clone(), by_edges: own, by_vertices: ends });
+                    }
+                }
+            }
+            out
+        }
+        Components::Vertices => vertices
+            .iter()
+            .enumerate()
+            .map(|(k, v)| {
+                let at = |&(f, i): &(usize, usize)| {
+                    let n = world[f].len();
+                    corner_edge(f, i).union(&corner_edge(f, (i + n - 1) % n))
+                };
+                let by_edges = union_over(&mut v.uses.iter().map(at));
+                faces::ComponentTags { own: vertex_tags[k].clone(), by_edges, by_vertices: vertex_tags[k].clone() }
+            })
+            .collect(),
+    }
+}
+
+/// A component shape refitted in its parent's scope axes: what a selector expression is
+/// evaluated on (selection comes before the component gets its own frame, so `isOriented(top)`
+/// reads the parent's up).
+pub fn in_parent_frame((scope, g): &Shaped, parent: &Scope) -> Shaped {
+    with_faces(fit(g.world(scope), parent.axes, g.closed, scope.origin), g.faces.clone())
+}
+
+/// `tag(name, target)`: every face, edge or vertex (`auto`: the faces, or for an edge or point
+/// shape its edges or vertex) gets tag `name`.
+pub fn tag(g: &Geometry, name: &std::sync::Arc<str>, target: TagTarget) -> Geometry {
+    let most = g.polys.iter().map(Vec::len).max().unwrap_or(0);
+    let target = match target {
+        TagTarget::Auto if most >= 3 => TagTarget::Faces,
+        TagTarget::Auto if most == 2 => TagTarget::Edges,
+        TagTarget::Auto => TagTarget::Vertices,
+        t => t,
+    };
+    let faces = (0..g.polys.len())
+        .map(|i| {
+            let mut f = face_of(g, i);
+            match target {
+                TagTarget::Edges | TagTarget::Vertices => {
+                    f.corners.resize(g.polys[i].len(), Corner::default());
+                    for c in &mut f.corners {
+                        let t = if target == TagTarget::Edges { &mut c.edge } else { &mut c.vertex };
+                        *t = t.with(name);
+                    }
+                }
+                _ => f.tags = f.tags.with(name),
+            }
+            f
+        })
+        .collect();
+    g.clone().with_faces(faces)
+}
+
+/// `deleteTags(query, target)`: the tags `query` matches (every tag without one) are deleted
+/// from the faces, edges or vertices (`all`: from all of them).
+pub fn delete_tags(g: &Geometry, query: Option<&str>, target: TagTarget) -> Geometry {
+    let all = target == TagTarget::All;
+    let faces = g
+        .faces
+        .iter()
+        .map(|f| {
+            let mut f = f.clone();
+            if all || target == TagTarget::Faces {
+                f.tags = f.tags.without(query);
+            }
+            for c in &mut f.corners {
+                if all || target == TagTarget::Edges {
+                    c.edge = c.edge.without(query);
+                }
+                if all || target == TagTarget::Vertices {
+                    c.vertex = c.vertex.without(query);
+                }
+            }
+            if f.corners.iter().all(|c| c.edge.is_empty() && c.vertex.is_empty()) {
+                f.corners.clear();
+            }
+            f
+        })
+        .collect();
+    g.clone().with_faces(faces)
+}
+
+/// The geometry without its component tags (faces keep their colours): what operations that
+/// do not keep tags (`splitArea`) give.
+pub fn without_tags(g: Geometry) -> Geometry {
+    let faces = g.faces.iter().map(|f| Face { color: f.color, piece: f.piece, ..Face::default() }).collect();
+    g.with_faces(faces)
 }
 
 /// The number of vertices of the geometry's mesh (`geometry.nVertices`): corners that faces of

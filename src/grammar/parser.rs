@@ -938,7 +938,8 @@ impl<'a> Parser<'a> {
             "setbackPerEdge" => {
                 let d = abs(&args[0], "distance")?;
                 let span = d.span.clone();
-                let per_edge = vec![CompFnPart { sel: CompSel::Sel(Selector::All), value: d }];
+                let per_edge =
+                    vec![CompFnPart { sel: CompSel::Sel(Selector::All), name: "all".into(), value: d, combine: false }];
                 let distance = Expr { kind: ExprKind::CompFn(CompFnKind::FaceEdges, per_edge), span };
                 Op::Setback { distance, parts: self.comp_parts(true)? }
             }
@@ -1299,6 +1300,29 @@ impl<'a> Parser<'a> {
                 };
                 Op::Set(target, value)
             }
+            "tag" | "deleteTags" => {
+                let target = match args.get(1).map(word_arg) {
+                    None if name == "tag" => TagTarget::Auto,
+                    None => TagTarget::All,
+                    Some(w) => match w.as_deref() {
+                        Some("auto") if name == "tag" => TagTarget::Auto,
+                        Some("all") if name == "deleteTags" => TagTarget::All,
+                        Some("faces") => TagTarget::Faces,
+                        Some("edges") => TagTarget::Edges,
+                        Some("vertices") => TagTarget::Vertices,
+                        _ => {
+                            let first = if name == "tag" { "auto" } else { "all" };
+                            return Err(Diag::new(format!("bad components for `{name}`"), args[1].expr.span.clone())
+                                .expected(format!("`{first}`, `faces`, `edges` or `vertices`")));
+                        }
+                    },
+                };
+                match args.first() {
+                    Some(a) if name == "tag" => Op::Tag { name: abs(a, "name")?, target },
+                    Some(a) => Op::DeleteTags { query: Some(abs(a, "query")?), target },
+                    None => Op::DeleteTags { query: None, target },
+                }
+            }
             "print" => Op::Print(abs(&args[0], "value")?),
             "report" => Op::Report(abs(&args[0], "key")?, abs(&args[1], "value")?),
             _ => return Err(Diag::new(format!("unknown operation `{name}`"), call_span)),
@@ -1428,7 +1452,12 @@ impl<'a> Parser<'a> {
             "shapeU" => &[Selector::Front, Selector::Right, Selector::Left],
             _ => &[Selector::Front, Selector::Right, Selector::Back, Selector::Left],
         };
-        let widths = sides.iter().zip(widths).map(|(&sel, value)| CompFnPart { sel: CompSel::Sel(sel), value });
+        let words = ["front", "right", "back", "left"];
+        let word = |sel: Selector| words.into_iter().find(|w| Selector::from_name(w) == Some(sel)).unwrap_or_default();
+        let widths = sides
+            .iter()
+            .zip(widths)
+            .map(|(&sel, value)| CompFnPart { sel: CompSel::Sel(sel), name: word(sel).into(), value, combine: false });
         let distance = Expr { kind: ExprKind::CompFn(CompFnKind::FaceEdges, widths.collect()), span };
         self.expect(&Tok::LBrace, &format!("after `{name}(...)`"))?;
         let mut parts = Vec::new();
@@ -1467,8 +1496,9 @@ impl<'a> Parser<'a> {
                 self.bump();
                 (CompSel::Sel(s), name)
             }
-            // An expression (`i + 1`, an attribute) selects the face of that index.
-            None => (CompSel::Index(self.expr()?), String::new()),
+            // An expression selects the component of the index it gives (`i + 1`, an attribute)
+            // or those where it is true (`isTagged("A") && !top`), evaluated on each component.
+            None => (CompSel::Expr(self.expr()?), String::new()),
         })
     }
 
@@ -1477,9 +1507,12 @@ impl<'a> Parser<'a> {
         self.expect(&Tok::LBrace, "after `comp(...)`")?;
         let mut parts = Vec::new();
         loop {
-            let (sel, _) = self.comp_selector(false)?;
-            self.part_separator()?;
-            parts.push(CompFnPart { sel, value: self.expr()? });
+            let (sel, name) = self.comp_selector(false)?;
+            let combine = self.eat(&Tok::Assign);
+            if !combine {
+                self.expect(&Tok::Colon, "after the selector")?;
+            }
+            parts.push(CompFnPart { sel, name: name.into(), value: self.expr()?, combine });
             if !self.eat(&Tok::Pipe) {
                 break;
             }
@@ -1864,6 +1897,8 @@ pub fn op_arity(name: &str) -> Option<std::ops::RangeInclusive<usize>> {
         "set" => 2..=2,
         "print" => 1..=1,
         "report" => 2..=2,
+        "tag" => 1..=2,
+        "deleteTags" => 0..=2,
         "shapeL" => 2..=2,
         "shapeU" => 3..=3,
         "shapeO" => 4..=4,
@@ -1911,8 +1946,8 @@ fn ignored_op(name: &str) -> Option<IgnoredKind> {
         "copyUV",
         "offsetUV",
     ];
-    // Tags only feed selectors and functions this engine does not have; the rest change the
-    // mesh's topology or fine detail, which the gallery's attributes barely see.
+    // These change the mesh's topology or fine detail, which the gallery's attributes barely see
+    // (edge attributes, `setTagsFromEdgeAttrs`'s source, come from scene data there is none of).
     let neutral = [
         "cleanupGeometry",
         "deleteHoles",
@@ -1920,8 +1955,6 @@ fn ignored_op(name: &str) -> Option<IgnoredKind> {
         "label",
         "setPivot",
         "reverseNormals",
-        "tag",
-        "deleteTags",
         "setTagsFromEdgeAttrs",
         "rectify",
         "reduceGeometry",
