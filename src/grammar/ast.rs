@@ -318,6 +318,16 @@ pub enum Func {
     Tags,
     /// `geometry.hasTags(query, components)`.
     HasTags,
+    /// `getMaterial(used|shape|geometry, changed|all)`: a material as a table of (name, value).
+    GetMaterial,
+    /// `readMaterial(path)`: a `.cgamat` or `.mtl` file's material, as `getMaterial` gives one.
+    ReadMaterial,
+    /// `geometry.materials()`: a name per material of the geometry.
+    Materials,
+    /// `geometry.groups()`: the geometry's group names.
+    Groups,
+    /// `geometry.hasUVs(uvSet)`.
+    HasUvs,
 }
 
 impl Func {
@@ -408,6 +418,11 @@ impl Func {
             "isTagged" => Func::IsTagged,
             "geometry.tags" => Func::Tags,
             "geometry.hasTags" => Func::HasTags,
+            "getMaterial" => Func::GetMaterial,
+            "readMaterial" => Func::ReadMaterial,
+            "geometry.materials" => Func::Materials,
+            "geometry.groups" => Func::Groups,
+            "geometry.hasUVs" => Func::HasUvs,
             _ => return super::library::Util::from_name(name).map(Func::Util),
         })
     }
@@ -444,6 +459,9 @@ impl Func {
             Func::IsPlanar => (0, 1),
             Func::IsTagged => (1, 2),
             Func::Tags | Func::HasTags => (0, 2),
+            Func::GetMaterial => (2, 2),
+            Func::Materials | Func::Groups => (0, 0),
+            Func::HasUvs => (0, 1),
             Func::IsClosed | Func::BoundaryLength | Func::IsInstanced => (0, 0),
             _ => (1, 1),
         }
@@ -462,6 +480,7 @@ impl Func {
             Func::UvExtent(_) => i == 1,
             Func::ImageInfo | Func::AssetInfo | Func::SortFiles { .. } => i == 1,
             Func::IsTagged | Func::Tags | Func::HasTags => i == 1,
+            Func::GetMaterial => true,
             Func::Convert => i + if n == 7 { 3 } else { 1 } < n,
             _ => false,
         }
@@ -802,6 +821,9 @@ pub enum SetTarget {
     ScopeSize(Axis),
     /// `scope.rx|ry|rz`: one angle of the scope's rotation, as `scope.r*` reads it.
     ScopeAngle(Axis),
+    /// Another material attribute (`material.opacity`, `material.colormap`, ...), by its name
+    /// without `material.`: kept as a value, for `getMaterial`.
+    Material(String),
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -908,6 +930,11 @@ pub enum Op {
         edge: bool,
         parts: Option<Vec<InnerPart>>,
     },
+    /// `setMaterial(material)`: the shape's material attributes from a table of (name, value).
+    SetMaterial(Expr),
+    /// `resetMaterial(shape|geometry|all)`: the shape's material, the materials the geometry's
+    /// faces carry, or both, back to the default.
+    ResetMaterial(MaterialTarget),
     /// `tag(name, components)`: the components get tag `name`.
     Tag {
         name: Expr,
@@ -924,6 +951,14 @@ pub enum Op {
         message: String,
         parts: Vec<Seq>,
     },
+}
+
+/// Which material `resetMaterial` resets.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum MaterialTarget {
+    Shape,
+    Geometry,
+    All,
 }
 
 /// The components `tag` and `deleteTags` work on: `auto` is the geometry's highest-dimensional

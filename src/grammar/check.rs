@@ -172,6 +172,8 @@ pub fn start_vars<'a>(start: &'a (super::geom::Scope, Geometry), shape: StartSha
         start_rule: "",
         instanced: false,
         component: None,
+        color_set: false,
+        material: &[],
     }
 }
 
@@ -589,7 +591,7 @@ impl RuleCtx<'_, '_> {
                 self.comp_parts(parts);
             }
             Op::Comp { parts, .. } => self.comp_parts(parts),
-            Op::Tag { name: e, .. } | Op::DeleteTags { query: Some(e), .. } => self.expr(e),
+            Op::Tag { name: e, .. } | Op::DeleteTags { query: Some(e), .. } | Op::SetMaterial(e) => self.expr(e),
             Op::Offset { distance, parts, .. } => {
                 self.expr(distance);
                 for (_, seq) in parts.iter_mut().flatten() {
@@ -646,6 +648,7 @@ impl RuleCtx<'_, '_> {
             | Op::AlignScopeToBBox(..)
             | Op::Footprint
             | Op::DeleteTags { query: None, .. }
+            | Op::ResetMaterial(_)
             | Op::Convexify => {}
         }
     }

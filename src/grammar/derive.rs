@@ -29,6 +29,9 @@ struct Shape<'r> {
     /// over the colours its geometry's faces carry, as CityEngine's shape material overrides
     /// the geometry's.
     color_set: bool,
+    /// The shape's other material attributes that were set (`set(material.*)`, `setMaterial`),
+    /// by name, sorted: they change nothing drawn, and `getMaterial` reads them.
+    material: Option<Rc<Vec<(Arc<str>, Arc<str>)>>>,
     rng: Rng,
     children: u64,
     split: (f64, f64),
@@ -59,6 +62,17 @@ impl<'r> Shape<'r> {
             instanced: self.instance.as_ref().is_some_and(|g| Rc::ptr_eq(g, &self.geom)),
             start_rule: initial.start_rule,
             component: None,
+            color_set: self.color_set,
+            material: self.material.as_deref().map_or(&[], Vec::as_slice),
+        }
+    }
+
+    /// Sets material attribute `name` (not a colour channel) to `text`.
+    fn set_material(&mut self, name: &str, text: String) {
+        let attrs = Rc::make_mut(self.material.get_or_insert_with(Default::default));
+        match attrs.binary_search_by(|(n, _)| (**n).cmp(name)) {
+            Ok(i) => attrs[i].1 = Arc::from(text),
+            Err(i) => attrs.insert(i, (Arc::from(name), Arc::from(text))),
         }
     }
 
@@ -169,6 +183,7 @@ pub fn run(
         geom: start_shape.1.clone(),
         color: DEFAULT_COLOR,
         color_set: false,
+        material: None,
         rng: Rng::new(mix64(seed)),
         children: 0,
         split: (0.0, 1.0),
@@ -984,6 +999,11 @@ impl<'a> Interp<'a> {
                         }
                         other => return Err(fail(self, format!("colour components must lie in [0, 1], got {other}"))),
                     },
+                    SetTarget::Material(name) => {
+                        let kind = super::material::kind(name).unwrap_or(super::material::Kind::Text);
+                        let text = super::material::text_of(name, kind, &v).map_err(|m| fail(self, m))?;
+                        shape.set_material(name, text);
+                    }
                     SetTarget::ColorHex => {
                         let text = v.to_string();
                         shape.color = parse_hex(&text)
@@ -1008,6 +1028,39 @@ impl<'a> Interp<'a> {
                             }
                         }
                     }
+                }
+            }
+            Op::SetMaterial(e) => {
+                let Value::Array(a) = self.value(e, shape, frame)? else {
+                    return Err(fail(self, "`setMaterial` takes a string array of material attributes and values".to_owned()));
+                };
+                for (name, v) in super::material::pairs(&a).map_err(|m| fail(self, m))? {
+                    if let Some(k) = super::material::color_channel(&name) {
+                        let text = super::material::text_of(&name, super::material::Kind::Float, &v).map_err(|m| fail(self, m))?;
+                        shape.color[k] = text.parse::<f32>().unwrap_or(shape.color[k]);
+                        shape.color_set = true;
+                    } else if name == "color.rgb" || name == "color" {
+                        let text = v.to_string();
+                        shape.color = parse_hex(&text)
+                            .ok_or_else(|| fail(self, format!("bad colour \"{text}\", expected \"#rrggbb\"")))?;
+                        shape.color_set = true;
+                    } else {
+                        let kind = super::material::kind(&name)
+                            .ok_or_else(|| fail(self, format!("`setMaterial`: unknown material attribute `{name}`")))?;
+                        let text = super::material::text_of(&name, kind, &v).map_err(|m| fail(self, m))?;
+                        shape.set_material(&name, text);
+                    }
+                }
+            }
+            Op::ResetMaterial(target) => {
+                if *target != MaterialTarget::Geometry {
+                    shape.color = DEFAULT_COLOR;
+                    shape.color_set = false;
+                    shape.material = None;
+                }
+                if *target != MaterialTarget::Shape && shape.geom.faces.iter().any(|f| f.color.is_some()) {
+                    let faces = shape.geom.faces.iter().map(|f| Face { color: None, ..f.clone() }).collect();
+                    shape.geom = Rc::new(Geometry::clone(&shape.geom).with_faces(faces));
                 }
             }
             Op::Tag { name, target } => {

@@ -62,6 +62,10 @@ pub struct ShapeVars<'a> {
     pub instanced: bool,
     /// The component a selector (or a comp function's value) is evaluated on, if it is.
     pub component: Option<Component<'a>>,
+    /// Whether the shape's colour was set (it then overrides its geometry's materials).
+    pub color_set: bool,
+    /// The shape's other material attributes that were set, by name (without `material.`).
+    pub material: &'a [(Arc<str>, Arc<str>)],
 }
 
 /// A component of a `comp`, `setback` or comp function: its class and index (what selector
@@ -741,7 +745,7 @@ fn builtin(b: Builtin, s: &ShapeVars) -> Value {
             let c = |v: f32| (v.clamp(0.0, 1.0) * 255.0).round() as u8;
             return Value::Str(Arc::from(format!("#{:02x}{:02x}{:02x}", c(s.color[0]), c(s.color[1]), c(s.color[2]))));
         }
-        Builtin::Opacity => 1.0,
+        Builtin::Opacity => s.material.iter().find(|(n, _)| &**n == "opacity").map_or(1.0, |(_, v)| v.parse().unwrap_or(1.0)),
         Builtin::Seedian => s.seedian,
     })
 }
@@ -873,6 +877,18 @@ fn area(s: &ShapeVars, selector: Option<&str>) -> f64 {
             }
         })
         .sum()
+}
+
+/// A colour as material attribute rows (`color.r`, `color.g`, `color.b`).
+fn material_color(c: [f32; 3]) -> Vec<(String, String)> {
+    ["color.r", "color.g", "color.b"].iter().zip(c).map(|(n, v)| (n.to_string(), v.to_string())).collect()
+}
+
+/// Material rows `base` with those of `over` in their place, sorted by name.
+fn overlay(base: Vec<(String, String)>, over: Vec<(String, String)>) -> Vec<(String, String)> {
+    let mut rows: std::collections::BTreeMap<String, String> = base.into_iter().collect();
+    rows.extend(over);
+    rows.into_iter().collect()
 }
 
 /// Items of a CGA string list: `"a;b;c;"`.
@@ -1050,6 +1066,67 @@ fn call_builtin(func: Func, args: &[Expr], e: &Expr, env: &Env, rng: &mut Rng) -
             }
             let items = found.into_iter().map(Value::Str).collect();
             return Ok(Value::Array(Arc::new(Array { elem: ElemType::Str, items, cols: None })));
+        }
+        Func::GetMaterial => {
+            let bad = |i: usize, want: &str| Diag::new(format!("bad {} for `getMaterial`", ["source", "mode"][i]), args[i].span.clone()).expected(want);
+            let s = env.shape;
+            let shape_rows = || {
+                let colour = s.color_set.then(|| material_color(s.color)).into_iter().flatten();
+                colour.chain(s.material.iter().map(|(n, v)| (n.to_string(), v.to_string()))).collect::<Vec<_>>()
+            };
+            // The geometry's material: the first its faces carry (asset materials are not kept).
+            let geometry_rows = || s.geom.faces.iter().find_map(|f| f.color).map(material_color).unwrap_or_default();
+            let changed = match word(0) {
+                Some("shape") => shape_rows(),
+                Some("geometry") => geometry_rows(),
+                Some("used") => overlay(geometry_rows(), shape_rows()),
+                _ => return Err(bad(0, "`used`, `shape` or `geometry`")),
+            };
+            let rows = match word(1) {
+                Some("changed") => overlay(Vec::new(), changed),
+                Some("all") => {
+                    let defaults = super::material::attributes().iter().map(|(n, _, d)| (n.clone(), d.clone())).collect();
+                    overlay(defaults, changed)
+                }
+                _ => return Err(bad(1, "`changed` or `all`")),
+            };
+            return Ok(super::material::table(rows));
+        }
+        Func::ReadMaterial => {
+            let rel = text(0, rng)?;
+            let ext = std::path::Path::new(&*rel).extension().and_then(|x| x.to_str()).unwrap_or("").to_ascii_lowercase();
+            let folder = rel.rsplit_once('/').map_or("", |(d, _)| d);
+            let rows = match env.files.workspace.read_text(env.files.dir, &rel) {
+                Ok(content) => super::material::read_file(&content, &ext, folder)
+                    .map_err(|m| Diag::new(format!("\"{rel}\": {m}"), e.span.clone()))?,
+                Err(m) => {
+                    (env.files.warn)(format!("{m}; the material reads as empty"));
+                    Vec::new()
+                }
+            };
+            return Ok(super::material::table(rows));
+        }
+        Func::Materials => {
+            // One material per colour the faces carry (and one for faces without); names are not
+            // kept, and a geometry whose faces carry none has the one default material.
+            let mut colors: Vec<Option<[u32; 3]>> = Vec::new();
+            let geom = env.shape.geom;
+            for i in 0..geom.polys.len().max(1) {
+                let c = geom.face(i).and_then(|f| f.color).map(|c| c.map(f32::to_bits));
+                if !colors.contains(&c) {
+                    colors.push(c);
+                }
+            }
+            let items = colors.iter().map(|_| Value::Str(Arc::from(""))).collect();
+            return Ok(Value::Array(Arc::new(Array { elem: ElemType::Str, items, cols: None })));
+        }
+        Func::Groups => return Ok(Value::Array(Arc::new(Array { elem: ElemType::Str, items: Vec::new(), cols: None }))),
+        Func::HasUvs => {
+            if !args.is_empty() {
+                number(0, rng)?;
+            }
+            // No texture coordinates are kept.
+            return Ok(Value::Bool(false));
         }
         Func::IsPlanar => {
             let tol = if args.is_empty() { 0.0 } else { number(0, rng)? };

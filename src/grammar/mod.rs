@@ -17,6 +17,7 @@ mod imports;
 mod inner_rect;
 mod lexer;
 mod library;
+mod material;
 mod ops;
 mod parser;
 mod primitives;

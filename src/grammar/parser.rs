@@ -1131,10 +1131,19 @@ impl<'a> Parser<'a> {
                 }
                 Op::Convexify
             }
-            "resetMaterial" => Op::ColorHex(Expr {
-                kind: ExprKind::Lit(Lit::Str(std::sync::Arc::from(crate::model::DEFAULT_COLOR_HEX))),
-                span: call_span.clone(),
+            "resetMaterial" => Op::ResetMaterial(match args.first().map(word_arg) {
+                None => MaterialTarget::Shape,
+                Some(w) => match w.as_deref() {
+                    Some("shape") => MaterialTarget::Shape,
+                    Some("geometry") => MaterialTarget::Geometry,
+                    Some("all") => MaterialTarget::All,
+                    _ => {
+                        return Err(Diag::new("bad target for `resetMaterial`", args[0].expr.span.clone())
+                            .expected("`shape`, `geometry` or `all`"))
+                    }
+                },
             }),
+            "setMaterial" => Op::SetMaterial(abs(&args[0], "material")?),
             "scatter" => {
                 let on_surface = match word_arg(&args[0]).as_deref() {
                     Some("surface") => true,
@@ -1285,6 +1294,9 @@ impl<'a> Parser<'a> {
                     "scope.rx" => SetTarget::ScopeAngle(Axis::X),
                     "scope.ry" => SetTarget::ScopeAngle(Axis::Y),
                     "scope.rz" => SetTarget::ScopeAngle(Axis::Z),
+                    t if t.strip_prefix("material.").and_then(super::material::kind).is_some() => {
+                        SetTarget::Material(t["material.".len()..].to_owned())
+                    }
                     t if t.starts_with("material.") || t.starts_with("trim.") || t.starts_with("comp.") => {
                         let kind = if t.starts_with("material.") { "material" } else { "set" };
                         self.note(
@@ -1876,7 +1888,7 @@ pub fn op_arity(name: &str) -> Option<std::ops::RangeInclusive<usize>> {
         "convexify" => 0..=1,
         "taper" | "alignScopeToGeometryBBox" => 1..=1,
         "envelope" => 4..=10,
-        "resetMaterial" => 0..=1,
+        "resetMaterial" | "setMaterial" => usize::from(name == "setMaterial")..=1,
         "extrude" | "offset" | "setback" | "setbackPerEdge" => 1..=2,
         "roofGable" => 1..=6,
         "roofHip" => 1..=4,
@@ -2008,7 +2020,6 @@ const UNSUPPORTED_OPS: &[&str] = &[
     "subtract",
     "intersect",
     "inline",
-    "setMaterial",
 ];
 
 /// The bare word of an argument such as the `x` of `split(x)`.
