@@ -135,6 +135,9 @@ pub enum Builtin {
     PivotAngle(usize),
     /// `trim.horizontal` (0), `trim.vertical` (1): whether those trim planes apply.
     TrimSwitch(usize),
+    /// A selector word in a selector expression (`top || front`): whether the component it is
+    /// evaluated on is one it selects.
+    Selects(Selector),
     ColorR,
     ColorG,
     ColorB,
@@ -331,6 +334,23 @@ pub enum Func {
     /// `sel(text)`: the selector `text` names; selectors are their names here (and `set`
     /// takes `sel(...)` as its target, see [`SetTarget::Selected`]).
     Sel,
+    /// `isTagged(query)`, `isTagged(query, e|v)`: whether the component a selector is evaluated on
+    /// has a tag the query matches (with `e` or `v`: one of its edges or vertices has).
+    IsTagged,
+    /// `geometry.tags(query, components)`: the geometry's tags, sorted.
+    Tags,
+    /// `geometry.hasTags(query, components)`.
+    HasTags,
+    /// `getMaterial(used|shape|geometry, changed|all)`: a material as a table of (name, value).
+    GetMaterial,
+    /// `readMaterial(path)`: a `.cgamat` or `.mtl` file's material, as `getMaterial` gives one.
+    ReadMaterial,
+    /// `geometry.materials()`: a name per material of the geometry.
+    Materials,
+    /// `geometry.groups()`: the geometry's group names.
+    Groups,
+    /// `geometry.hasUVs(uvSet)`.
+    HasUvs,
 }
 
 impl Func {
@@ -423,6 +443,14 @@ impl Func {
             "assetNamingInfos" => Func::AssetNamingInfo(true),
             "assetMetadata" => Func::AssetMetadata,
             "sel" => Func::Sel,
+            "isTagged" => Func::IsTagged,
+            "geometry.tags" => Func::Tags,
+            "geometry.hasTags" => Func::HasTags,
+            "getMaterial" => Func::GetMaterial,
+            "readMaterial" => Func::ReadMaterial,
+            "geometry.materials" => Func::Materials,
+            "geometry.groups" => Func::Groups,
+            "geometry.hasUVs" => Func::HasUvs,
             _ => return super::library::Util::from_name(name).map(Func::Util),
         })
     }
@@ -459,6 +487,11 @@ impl Func {
             Func::SortFiles { .. } => (2, 2),
             Func::AssetChoice { .. } => (2, 2),
             Func::IsPlanar => (0, 1),
+            Func::IsTagged => (1, 2),
+            Func::Tags | Func::HasTags => (0, 2),
+            Func::GetMaterial => (2, 2),
+            Func::Materials | Func::Groups => (0, 0),
+            Func::HasUvs => (0, 1),
             Func::IsClosed | Func::BoundaryLength | Func::IsInstanced => (0, 0),
             _ => (1, 1),
         }
@@ -476,6 +509,8 @@ impl Func {
             | Func::IsOriented => true,
             Func::UvExtent(_) => i == 1,
             Func::ImageInfo | Func::AssetInfo | Func::AssetNamingInfo(_) | Func::SortFiles { .. } => i == 1,
+            Func::IsTagged | Func::Tags | Func::HasTags => i == 1,
+            Func::GetMaterial => true,
             Func::Convert => i + if n == 7 { 3 } else { 1 } < n,
             _ => false,
         }
@@ -545,11 +580,15 @@ pub enum CompFnKind {
     Vertices,
 }
 
-/// `sel : value` (or `sel = value`) in the comp function.
+/// `sel : value` (or, `combine`, `sel = value`: evaluated once on the selected components
+/// together) in the comp function.
 #[derive(Clone, Debug, PartialEq)]
 pub struct CompFnPart {
     pub sel: CompSel,
+    /// The selector's text, which `comp.sel` reads.
+    pub name: std::sync::Arc<str>,
     pub value: Expr,
+    pub combine: bool,
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -689,11 +728,13 @@ impl Selector {
     }
 }
 
-/// A `comp(f)` selector: a named one (or a literal index), or an expression giving the index.
+/// A `comp(f)` selector: a named one (or a literal index), or an expression evaluated on each
+/// component: a number selects the component of that index, a boolean (a logical selector
+/// expression, `isTagged(...)`) the components where it is true.
 #[derive(Clone, Debug, PartialEq)]
 pub enum CompSel {
     Sel(Selector),
-    Index(Expr),
+    Expr(Expr),
 }
 
 /// One part of `comp(f)`: `sel : body` (each selected face is a shape) or `sel = body` (all
@@ -828,14 +869,17 @@ pub enum SetTarget {
     ScopeAngle(Axis),
     /// `trim.horizontal` (0) or `trim.vertical` (1): whether those trim planes apply.
     Trim(usize),
+    /// Another material attribute (`material.opacity`, `material.colormap`, ...), by its name
+    /// without `material.`: kept as a value, for `getMaterial`.
+    Material(String),
     /// `set(sel(text), value)`: the target `text` names when the operation runs.
     Selected(Expr),
 }
 
 impl SetTarget {
     /// The target a `set` name gives: a shape attribute, or an attribute resolved later; `None`
-    /// for the settings that only change appearance (`material.*` other than the colour,
-    /// `comp.*`), which are skipped.
+    /// for the settings that only change appearance (`material.*` attributes
+    /// CityEngine does not have, `comp.*`), which are skipped.
     pub fn named(name: &str) -> Option<SetTarget> {
         Some(match name {
             "material.color.r" => SetTarget::ColorChannel(0),
@@ -853,6 +897,9 @@ impl SetTarget {
             "scope.rz" => SetTarget::ScopeAngle(Axis::Z),
             "trim.horizontal" => SetTarget::Trim(0),
             "trim.vertical" => SetTarget::Trim(1),
+            t if t.strip_prefix("material.").and_then(super::material::kind).is_some() => {
+                SetTarget::Material(t["material.".len()..].to_owned())
+            }
             t if t.starts_with("material.") || t.starts_with("comp.") => return None,
             _ => SetTarget::Attr(name.to_owned(), Var::Unresolved),
         })
@@ -1003,12 +1050,46 @@ pub enum Op {
         a: Seq,
         b: Seq,
     },
+    /// `setMaterial(material)`: the shape's material attributes from a table of (name, value).
+    SetMaterial(Expr),
+    /// `resetMaterial(shape|geometry|all)`: the shape's material, the materials the geometry's
+    /// faces carry, or both, back to the default.
+    ResetMaterial(MaterialTarget),
+    /// `tag(name, components)`: the components get tag `name`.
+    Tag {
+        name: Expr,
+        target: TagTarget,
+    },
+    /// `deleteTags(query, components)`: the tags `query` matches (all without one) are deleted.
+    DeleteTags {
+        query: Option<Expr>,
+        target: TagTarget,
+    },
     /// A CGA operation this engine does not implement: the file loads (its parts' successors are
     /// resolved like any others), and a derivation that reaches it stops with `message` here.
     Unsupported {
         message: String,
         parts: Vec<Seq>,
     },
+}
+
+/// Which material `resetMaterial` resets.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum MaterialTarget {
+    Shape,
+    Geometry,
+    All,
+}
+
+/// The components `tag` and `deleteTags` work on: `auto` is the geometry's highest-dimensional
+/// ones (faces, or the edges of an edge shape, the vertex of a point shape).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum TagTarget {
+    Auto,
+    All,
+    Faces,
+    Edges,
+    Vertices,
 }
 
 /// Reference from a successor to the rule it invokes; filled in by the checker.
@@ -1153,4 +1234,7 @@ pub struct File {
     pub units: Vec<Unit>,
     /// The rule file's styles other than Default (`style Name`), in declaration order.
     pub styles: Vec<String>,
+    /// Whether a file reads component tags (`isTagged`, `geometry.tags`, `geometry.hasTags`):
+    /// only then are tags kept (nothing else can see them).
+    pub reads_tags: bool,
 }

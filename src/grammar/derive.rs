@@ -6,6 +6,7 @@ use super::budget::{self, Budget};
 use super::csg;
 use super::diag::Diag;
 use super::eval::{self, parse_hex, Env, ShapeVars};
+use super::faces::Face;
 use super::geom::{self, fit, Geometry, Scope};
 use super::ops::{self, Entry, SizeSpec};
 use super::rng::{mix64, Rng};
@@ -28,6 +29,13 @@ struct Shape<'r> {
     pivot: Rc<geom::Pivot>,
     geom: Rc<Geometry>,
     color: [f32; 3],
+    /// Whether the shape's colour was set (`color`, `set(material.color...)`): it is then drawn
+    /// over the colours its geometry's faces carry, as CityEngine's shape material overrides
+    /// the geometry's.
+    color_set: bool,
+    /// The shape's other material attributes that were set (`set(material.*)`, `setMaterial`),
+    /// by name, sorted: they change nothing drawn, and `getMaterial` reads them.
+    material: Option<Rc<Vec<(Arc<str>, Arc<str>)>>>,
     rng: Rng,
     children: u64,
     split: (f64, f64),
@@ -67,6 +75,18 @@ impl<'r> Shape<'r> {
             instanced: self.instance.as_ref().is_some_and(|g| Rc::ptr_eq(g, &self.geom)),
             start_rule: initial.start_rule,
             tree_key: eval::TreeKey { nodes: tree, at: self.key },
+            component: None,
+            color_set: self.color_set,
+            material: self.material.as_deref().map_or(&[], Vec::as_slice),
+        }
+    }
+
+    /// Sets material attribute `name` (not a colour channel) to `text`.
+    fn set_material(&mut self, name: &str, text: String) {
+        let attrs = Rc::make_mut(self.material.get_or_insert_with(Default::default));
+        match attrs.binary_search_by(|(n, _)| (**n).cmp(name)) {
+            Ok(i) => attrs[i].1 = Arc::from(text),
+            Err(i) => attrs.insert(i, (Arc::from(name), Arc::from(text))),
         }
     }
 
@@ -200,6 +220,8 @@ pub fn run(
         pivot: Rc::new(geom::Pivot::initial(DVec3::from_array(initial.origin))),
         geom: start_shape.1.clone(),
         color: DEFAULT_COLOR,
+        color_set: false,
+        material: None,
         rng: Rng::new(mix64(seed)),
         children: 0,
         split: (0.0, 1.0),
@@ -273,17 +295,17 @@ pub fn start_geometry(start: StartShape, footprint: Option<&super::Footprint>) -
         || vec![DVec3::new(0., 0., 1.), DVec3::new(1., 0., 1.), DVec3::new(1., 0., 0.), DVec3::new(0., 0., 0.)];
     match start {
         StartShape::Point => {
-            (Scope::world_aligned(DVec3::ZERO, DVec3::ZERO), Geometry { polys: vec![unit_square()], closed: false })
+            (Scope::world_aligned(DVec3::ZERO, DVec3::ZERO), Geometry::new(vec![unit_square()], false))
         }
         StartShape::LineS | StartShape::LineM | StartShape::LineL => (
             Scope::world_aligned(DVec3::ZERO, DVec3::new(side, 0.0, 0.0)),
-            Geometry { polys: vec![unit_square()], closed: false },
+            Geometry::new(vec![unit_square()], false),
         ),
         StartShape::RectS | StartShape::RectM | StartShape::RectL => (
             // First edge along +x at the origin, counter-clockwise seen from above: the lot lies
             // at z <= 0 and its first edge is the scope's +z side.
             Scope::world_aligned(DVec3::new(0.0, 0.0, -side), DVec3::new(side, 0.0, side)),
-            Geometry { polys: vec![unit_square()], closed: false },
+            Geometry::new(vec![unit_square()], false),
         ),
         StartShape::CubeS | StartShape::CubeM | StartShape::CubeL => (
             Scope::world_aligned(DVec3::new(0.0, 0.0, -side), DVec3::splat(side)),
@@ -304,6 +326,12 @@ enum AssetError {
 }
 
 impl<'a> Interp<'a> {
+    /// Whether operations give their faces auto-tags and `tag` stores tags: only where the rule
+    /// files read tags (`isTagged`, `geometry.tags`, `geometry.hasTags`), as nothing else sees them.
+    fn tagging(&self) -> bool {
+        self.rs.file.reads_tags
+    }
+
     fn err(&self, rule: usize, diag: Diag) -> RuntimeError {
         RuntimeError { diag, rule: self.rs.file.rules[rule].name.clone() }
     }
@@ -418,7 +446,7 @@ impl<'a> Interp<'a> {
         }
         let t = self.model.terminal_id(name);
         // Line geometry (the edges `comp(e)` makes) has no area to draw.
-        for p in shape.geom.polys.iter().filter(|p| p.len() >= 3) {
+        for (i, p) in shape.geom.polys.iter().enumerate().filter(|(_, p)| p.len() >= 3) {
             let mut world = Vec::with_capacity(p.len());
             for &n in p {
                 let v = shape.scope.world_point(n);
@@ -435,7 +463,11 @@ impl<'a> Interp<'a> {
                 }
                 world.push(v.as_vec3());
             }
-            self.model.push_polygon(world, t, shape.color);
+            let color = match shape.geom.face(i).and_then(|f| f.color) {
+                Some(c) if !shape.color_set => c,
+                _ => shape.color,
+            };
+            self.model.push_polygon(world, t, color);
         }
         if self.model.faces.len() > self.limits.max_faces {
             return Err(self.at(rule, span, format!("the model exceeds the limit of {} faces", self.limits.max_faces)));
@@ -453,13 +485,31 @@ impl<'a> Interp<'a> {
         f: fn(&Expr, &Env, &mut Rng) -> Result<T, Diag>,
     ) -> R<T> {
         let mut rng = shape.rng;
-        let calls = std::cell::Cell::new(0);
         let vars = shape.vars(&self.initial, &self.tree);
+        let v = self.eval_with(e, &vars, &shape.attrs, frame, &mut rng, f).map_err(|d| self.err(frame.rule, d))?;
+        if advance {
+            shape.rng = rng;
+        }
+        Ok(v)
+    }
+
+    /// Evaluates `e` on the shape `vars` describes (a shape, or a component of one), with
+    /// attribute values `attrs`.
+    fn eval_with<T>(
+        &self,
+        e: &Expr,
+        vars: &ShapeVars,
+        attrs: &[Value],
+        frame: &Frame,
+        rng: &mut Rng,
+        f: fn(&Expr, &Env, &mut Rng) -> Result<T, Diag>,
+    ) -> Result<T, Diag> {
+        let calls = std::cell::Cell::new(0);
         let env = Env {
-            decls: eval::Decls::Ready(&shape.attrs),
+            decls: eval::Decls::Ready(attrs),
             funcs: &self.rs.file.funcs,
             params: frame.params,
-            shape: &vars,
+            shape: vars,
             calls: &calls,
             budget: &self.budget,
             files: eval::Files {
@@ -468,11 +518,38 @@ impl<'a> Interp<'a> {
                 warn: &|span, m| self.rs.warn_from(span, m),
             },
         };
-        let v = f(e, &env, &mut rng).map_err(|d| self.err(frame.rule, d))?;
-        if advance {
-            shape.rng = rng;
-        }
-        Ok(v)
+        f(e, &env, rng)
+    }
+
+    /// For each component (`comps`, of components `which`), the part that takes it
+    /// ([`eval::choose_parts`]): expression selectors are evaluated on the component, from the
+    /// shape's stream.
+    fn choose_components(
+        &self,
+        sels: &'a [CompPart],
+        comps: &[(ops::FaceKind, ops::Shaped)],
+        which: ops::Components,
+        wrap: bool,
+        shape: &mut Shape<'a>,
+        frame: &Frame,
+    ) -> R<Vec<Option<usize>>> {
+        let exprs = sels.iter().any(|p| matches!(p.sel, CompSel::Expr(_)));
+        let tags = if exprs { ops::component_tags(which, &shape.scope, &shape.geom) } else { Vec::new() };
+        let mut rng = shape.rng;
+        let vars = shape.vars(&self.initial, &self.tree);
+        let n = comps.len() as f64;
+        let mut framed: Vec<Option<ops::Shaped>> = vec![None; if exprs { comps.len() } else { 0 }];
+        let chosen = eval::choose_parts(sels.iter().map(|p| &p.sel), comps, |c| &c.0, wrap, |x, i| {
+            let (class, piece) = &comps[i];
+            let (scope, geom) = framed[i].get_or_insert_with(|| ops::in_parent_frame(piece, &shape.scope));
+            let tags = eval::tags_of(&tags, i);
+            let component = Some(eval::Component { class, index: i, tags });
+            let on = ShapeVars { scope, geom, comp_index: i as f64, comp_total: n, component, ..vars };
+            self.eval_with(x, &on, &shape.attrs, frame, &mut rng, eval::eval)
+        })
+        .map_err(|d| self.err(frame.rule, d))?;
+        shape.rng = rng;
+        Ok(chosen)
     }
 
     fn value(&self, e: &Expr, shape: &mut Shape<'a>, frame: &Frame) -> R<Value> {
@@ -605,7 +682,8 @@ impl<'a> Interp<'a> {
                     ExtrudeAxis::Normal => None,
                     ExtrudeAxis::World(a) => Some([DVec3::X, DVec3::Y, DVec3::Z][a.index()]),
                 };
-                let (scope, g) = ops::extrude(&shape.scope, &shape.geom, dir, h).map_err(|m| fail(self, m))?;
+                let (scope, g) =
+                    ops::extrude(&shape.scope, &shape.geom, dir, h, self.tagging()).map_err(|m| fail(self, m))?;
                 shape.scope = scope;
                 shape.geom = Rc::new(g);
             }
@@ -616,8 +694,8 @@ impl<'a> Interp<'a> {
                     (RoofKind::Gable | RoofKind::Hip, Some(e)) => self.number(e, shape, frame)?,
                     _ => 0.0,
                 };
-                let (scope, g) =
-                    ops::roof(&shape.scope, &shape.geom, *kind, slope, overhang).map_err(|m| fail(self, m))?;
+                let (scope, g) = ops::roof(&shape.scope, &shape.geom, *kind, slope, overhang, self.tagging())
+                    .map_err(|m| fail(self, m))?;
                 shape.scope = scope;
                 shape.geom = Rc::new(g);
             }
@@ -632,55 +710,41 @@ impl<'a> Interp<'a> {
             Op::Comp { kind, parts } => {
                 let with_border =
                     parts.iter().any(|p| matches!(p.sel, CompSel::Sel(Selector::Inside | Selector::Border)));
-                // Expression selectors give face indices (negative or fractional ones select nothing).
-                // Both lists stay unallocated for the common comp without such parts.
-                let mut indices = Vec::new();
-                if parts.iter().any(|p| matches!(p.sel, CompSel::Index(_))) {
-                    for p in parts {
-                        indices.push(match &p.sel {
-                            CompSel::Index(e) => {
-                                let i = self.number(e, shape, frame)?;
-                                (i >= 0.0 && i.fract() == 0.0).then_some(i as usize)
-                            }
-                            CompSel::Sel(_) => None,
-                        });
-                    }
-                }
                 // Faces that are shapes of their own (`:`) get the trim planes of their shared edges.
                 let shared = (*kind == CompFnKind::Faces && parts.iter().any(|p| !p.combine))
                     .then(|| SharedEdges::new(&shape.geom.world(&shape.scope)));
-                let faces = match kind {
-                    CompFnKind::Faces => ops::comp_faces(&shape.scope, &shape.geom, with_border),
-                    CompFnKind::Edges => ops::comp_edges(&shape.scope, &shape.geom),
-                    CompFnKind::FaceEdges => ops::comp_face_edges(&shape.scope, &shape.geom),
-                    CompFnKind::Vertices => ops::comp_vertices(&shape.scope, &shape.geom),
+                let (faces, which) = match kind {
+                    CompFnKind::Faces => {
+                        (ops::comp_faces(&shape.scope, &shape.geom, with_border), ops::Components::Faces)
+                    }
+                    CompFnKind::Edges => (ops::comp_edges(&shape.scope, &shape.geom), ops::Components::Edges),
+                    CompFnKind::FaceEdges => (
+                        ops::comp_face_edges(&shape.scope, &shape.geom),
+                        ops::Components::FaceEdges { all: false },
+                    ),
+                    CompFnKind::Vertices => (ops::comp_vertices(&shape.scope, &shape.geom), ops::Components::Vertices),
                 };
-                // Each component goes to the first part that selects it; as in CGA, `comp.index` and
+                // Each component goes to the first part that selects it (an expression selector's
+                // index picks one, a negative or fractional one none); as in CGA, `comp.index` and
                 // `comp.total` count the components of that part (a `sel = ...` shape is 0 of 1).
-                let chosen: Vec<Option<usize>> = faces
-                    .iter()
-                    .enumerate()
-                    .map(|(index, (class, _))| {
-                        parts.iter().enumerate().position(|(k, p)| match p.sel {
-                            CompSel::Index(_) => indices[k] == Some(index),
-                            CompSel::Sel(sel) => ops::selects(sel, index, class),
-                        })
-                    })
-                    .collect();
+                let chosen = self.choose_components(parts, &faces, which, false, shape, frame)?;
                 let mut per_part = vec![0usize; parts.len()];
                 for k in chosen.iter().flatten() {
                     per_part[*k] += 1;
                 }
                 let mut seen = vec![0usize; parts.len()];
                 // Faces for `sel = ...` parts, gathered into one shape each after the loop.
-                let mut combined: Vec<Option<(Scope, Vec<geom::Poly>)>> =
+                let mut combined: Vec<Option<(Scope, Vec<geom::Poly>, Vec<Face>)>> =
                     if parts.iter().any(|p| p.combine) { vec![None; parts.len()] } else { Vec::new() };
                 for ((_, (scope, g)), k) in faces.into_iter().zip(chosen) {
                     let Some(k) = k else { continue };
                     let part = &parts[k];
                     if part.combine {
-                        let entry = combined[k].get_or_insert_with(|| (scope, Vec::new()));
+                        let entry = combined[k].get_or_insert_with(|| (scope, Vec::new(), Vec::new()));
                         entry.1.extend(g.world(&scope));
+                        if !shape.geom.faces.is_empty() {
+                            entry.2.extend((0..g.polys.len()).map(|i| g.face(i).cloned().unwrap_or_default()));
+                        }
                         continue;
                     }
                     let mut child = shape.child();
@@ -697,8 +761,9 @@ impl<'a> Interp<'a> {
                     self.part(&part.body, child, frame, span)?;
                 }
                 for (part, faces) in parts.iter().zip(combined) {
-                    let Some((first, polys)) = faces else { continue };
+                    let Some((first, polys, data)) = faces else { continue };
                     let (scope, g) = fit(polys, first.axes, false, first.origin);
+                    let g = g.with_faces(data);
                     let mut child = shape.child();
                     child.pivot = Rc::new(component_pivot(&scope, &g));
                     child.trim = None;
@@ -778,18 +843,19 @@ impl<'a> Interp<'a> {
                 let faces = shape.geom.world(&shape.scope);
                 let found = super::inner_rect::inner_rectangles(&shape.scope, &faces, *edge);
                 let axes = shape.scope.axes;
+                // Rectangles and rests keep the data of the face they lie in.
+                let (mut rects, mut rests) = (Vec::new(), Vec::new());
+                for (i, (r, rest)) in found.into_iter().enumerate() {
+                    let data = shape.geom.face(i).map(Face::derived);
+                    rects.extend(r.map(|r| (r, data.clone())));
+                    rests.extend(rest.into_iter().map(|p| (p, data.clone())));
+                }
                 let Some(parts) = parts else {
-                    let rects: Vec<_> = found.into_iter().filter_map(|(r, _)| r).collect();
-                    let (scope, g) = fit(rects, axes, false, shape.scope.origin);
+                    let (scope, g) = geom::fit_with(rects, axes, false, shape.scope.origin);
                     shape.scope = scope;
                     shape.geom = Rc::new(g);
                     return Ok(false);
                 };
-                let (mut rects, mut rests) = (Vec::new(), Vec::new());
-                for (r, rest) in found {
-                    rects.extend(r);
-                    rests.extend(rest);
-                }
                 for part in parts {
                     let polys = if part.remainder { &rests } else { &rects };
                     let groups: Vec<Vec<_>> = if part.combine {
@@ -798,7 +864,7 @@ impl<'a> Interp<'a> {
                         polys.iter().map(|p| vec![p.clone()]).collect()
                     };
                     for group in groups.into_iter().filter(|g| !g.is_empty()) {
-                        let (scope, g) = fit(group, axes, false, shape.scope.origin);
+                        let (scope, g) = geom::fit_with(group, axes, false, shape.scope.origin);
                         let mut child = shape.child();
                         child.scope = scope;
                         child.geom = Rc::new(g);
@@ -814,16 +880,15 @@ impl<'a> Interp<'a> {
                     None if keep.is_some() => {
                         let piece = if *keep == Some(OffsetPart::Inside) { inside } else { border };
                         let (scope, g) =
-                            piece.unwrap_or_else(|| (shape.scope, Geometry { polys: Vec::new(), closed: false }));
+                            piece.unwrap_or_else(|| (shape.scope, Geometry::new(Vec::new(), false)));
                         shape.scope = scope;
                         shape.geom = Rc::new(g);
                     }
                     None => {
-                        let mut polys = Vec::new();
-                        for (s, g) in inside.iter().chain(border.iter()) {
-                            polys.extend(g.world(s));
-                        }
+                        let pieces: Vec<_> = inside.iter().chain(border.iter()).map(|(s, g)| (s, g)).collect();
+                        let (polys, faces) = geom::gather(&pieces);
                         let (scope, g) = fit(polys, shape.scope.axes, false, shape.scope.origin);
+                        let g = g.with_faces(faces);
                         shape.scope = scope;
                         shape.geom = Rc::new(g);
                     }
@@ -933,7 +998,7 @@ impl<'a> Interp<'a> {
             }
             Op::Taper(h) => {
                 let h = self.number(h, shape, frame)?;
-                let (scope, g) = ops::taper(&shape.scope, &shape.geom, h).map_err(|m| fail(self, m))?;
+                let (scope, g) = ops::taper(&shape.scope, &shape.geom, h, self.tagging()).map_err(|m| fail(self, m))?;
                 shape.scope = scope;
                 shape.geom = Rc::new(g);
             }
@@ -964,7 +1029,8 @@ impl<'a> Interp<'a> {
                     }
                     ops::envelope_sides(&edges, &mut per_edge, &pairs);
                 }
-                let (scope, g) = ops::envelope(&shape.scope, &shape.geom, h, &per_edge).map_err(|m| fail(self, m))?;
+                let (scope, g) = ops::envelope(&shape.scope, &shape.geom, h, &per_edge, self.tagging())
+                    .map_err(|m| fail(self, m))?;
                 shape.scope = scope;
                 shape.geom = Rc::new(g);
             }
@@ -1053,7 +1119,7 @@ impl<'a> Interp<'a> {
                 let z = x.cross(y) * shape.scope.handedness();
                 let (scope, g) = fit(world, [x, y, z], shape.geom.closed, shape.scope.origin);
                 shape.scope = scope;
-                shape.geom = Rc::new(g);
+                shape.geom = Rc::new(g.with_faces(shape.geom.faces.clone()));
             }
             Op::AlignScopeToGeometry { face, edge } => {
                 let face = match face {
@@ -1125,7 +1191,10 @@ impl<'a> Interp<'a> {
                     }
                     SetTarget::Attr(name, _) => return Err(fail(self, format!("`set` of unknown attribute `{name}`"))),
                     SetTarget::ColorChannel(k) => match v {
-                        Value::Num(x) if (0.0..=1.0).contains(&x) => shape.color[*k] = x as f32,
+                        Value::Num(x) if (0.0..=1.0).contains(&x) => {
+                            shape.color[*k] = x as f32;
+                            shape.color_set = true;
+                        }
                         other => return Err(fail(self, format!("colour components must lie in [0, 1], got {other}"))),
                     },
                     SetTarget::Trim(k) => match v {
@@ -1134,10 +1203,16 @@ impl<'a> Interp<'a> {
                             return Err(fail(self, format!("`set` of a trim switch needs a boolean, got {other}")))
                         }
                     },
+                    SetTarget::Material(name) => {
+                        let kind = super::material::kind(name).unwrap_or(super::material::Kind::Text);
+                        let text = super::material::text_of(name, kind, &v).map_err(|m| fail(self, m))?;
+                        shape.set_material(name, text);
+                    }
                     SetTarget::ColorHex => {
                         let text = v.to_string();
                         shape.color = parse_hex(&text)
                             .ok_or_else(|| fail(self, format!("bad colour \"{text}\", expected \"#rrggbb\"")))?;
+                        shape.color_set = true;
                     }
                     SetTarget::ScopeOrigin(axis) | SetTarget::ScopeSize(axis) | SetTarget::ScopeAngle(axis) => {
                         let Value::Num(x) = v else {
@@ -1157,6 +1232,54 @@ impl<'a> Interp<'a> {
                             }
                         }
                     }
+                }
+            }
+            Op::SetMaterial(e) => {
+                let Value::Array(a) = self.value(e, shape, frame)? else {
+                    return Err(fail(self, "`setMaterial` takes a string array of material attributes and values".to_owned()));
+                };
+                for (name, v) in super::material::pairs(&a).map_err(|m| fail(self, m))? {
+                    if let Some(k) = super::material::color_channel(&name) {
+                        let text = super::material::text_of(&name, super::material::Kind::Float, &v).map_err(|m| fail(self, m))?;
+                        shape.color[k] = text.parse::<f32>().unwrap_or(shape.color[k]);
+                        shape.color_set = true;
+                    } else if name == "color.rgb" || name == "color" {
+                        let text = v.to_string();
+                        shape.color = parse_hex(&text)
+                            .ok_or_else(|| fail(self, format!("bad colour \"{text}\", expected \"#rrggbb\"")))?;
+                        shape.color_set = true;
+                    } else {
+                        let kind = super::material::kind(&name)
+                            .ok_or_else(|| fail(self, format!("`setMaterial`: unknown material attribute `{name}`")))?;
+                        let text = super::material::text_of(&name, kind, &v).map_err(|m| fail(self, m))?;
+                        shape.set_material(&name, text);
+                    }
+                }
+            }
+            Op::ResetMaterial(target) => {
+                if *target != MaterialTarget::Geometry {
+                    shape.color = DEFAULT_COLOR;
+                    shape.color_set = false;
+                    shape.material = None;
+                }
+                if *target != MaterialTarget::Shape && shape.geom.faces.iter().any(|f| f.color.is_some()) {
+                    let faces = shape.geom.faces.iter().map(|f| Face { color: None, ..f.clone() }).collect();
+                    shape.geom = Rc::new(Geometry::clone(&shape.geom).with_faces(faces));
+                }
+            }
+            Op::Tag { name, target } => {
+                let name = self.string(name, shape, frame)?;
+                if self.tagging() {
+                    shape.geom = Rc::new(ops::tag(&shape.geom, &super::faces::tag_name(&name), *target));
+                }
+            }
+            Op::DeleteTags { query, target } => {
+                let query = match query {
+                    Some(q) => Some(self.string(q, shape, frame)?),
+                    None => None,
+                };
+                if !shape.geom.faces.is_empty() {
+                    shape.geom = Rc::new(ops::delete_tags(&shape.geom, query.as_deref(), *target));
                 }
             }
             Op::Print(e) => {
@@ -1229,7 +1352,7 @@ impl<'a> Interp<'a> {
                     let world = shape.geom.world(&shape.scope);
                     let (scope, g) = fit(world, [DVec3::X, DVec3::Y, DVec3::Z], shape.geom.closed, shape.scope.origin);
                     shape.scope = scope;
-                    shape.geom = Rc::new(g);
+                    shape.geom = Rc::new(g.with_faces(shape.geom.faces.clone()));
                 }
                 shape.pivot = Rc::new(geom::Pivot::of(&shape.scope));
             }
@@ -1243,7 +1366,7 @@ impl<'a> Interp<'a> {
                         Err(AssetError::Missing(m)) => {
                             // CityEngine warns and inserts nothing; so does this engine.
                             self.rs.warn_from(None, m);
-                            shape.geom = Rc::new(Geometry { polys: Vec::new(), closed: false });
+                            shape.geom = Rc::new(Geometry::new(Vec::new(), false));
                             return Ok(false);
                         }
                     },
@@ -1265,6 +1388,7 @@ impl<'a> Interp<'a> {
                         c
                     }
                 };
+                shape.color_set = true;
             }
             Op::ColorRgb(es) => {
                 for (k, e) in es.iter().enumerate() {
@@ -1274,6 +1398,7 @@ impl<'a> Interp<'a> {
                     }
                     shape.color[k] = v as f32;
                 }
+                shape.color_set = true;
             }
         }
         Ok(false)
@@ -1338,6 +1463,8 @@ impl<'a> Interp<'a> {
                 (a, b)
             };
             let (scope, g) = ops::slab(&shape.scope, &shape.geom, ax, a, b);
+            // As in CityEngine, `splitArea` keeps no component tags.
+            let g = if area { ops::without_tags(g) } else { g };
             let mut child = shape.child();
             child.scope = scope;
             child.geom = Rc::new(g);
@@ -1474,41 +1601,30 @@ impl<'a> Interp<'a> {
         Ok(())
     }
 
-    /// For each edge `setback` (or `setbackToArea`) may move, the part whose selector picks it
-    /// first (CGA wraps indices around the edge count).
+    /// Each edge's part: the first whose selector picks it (CGA wraps indices around the edge
+    /// count). Expression selectors are evaluated on each edge's line shape.
     fn edge_owners(
         &self,
-        parts: &[CompPart],
+        parts: &'a [CompPart],
         edges: &[ops::FaceKind],
         shape: &mut Shape<'a>,
         frame: &Frame,
     ) -> R<Vec<Option<usize>>> {
-        let total = edges.len();
-        let mut indices = Vec::new();
-        for p in parts {
-            indices.push(match &p.sel {
-                CompSel::Index(e) => {
-                    let i = self.number(e, shape, frame)?;
-                    (total > 0 && i.is_finite()).then(|| (i.floor() as i64).rem_euclid(total as i64) as usize)
-                }
-                CompSel::Sel(Selector::Index(i)) => (total > 0).then_some(*i % total.max(1)),
-                CompSel::Sel(_) => None,
-            });
-        }
-        Ok(edges
-            .iter()
-            .enumerate()
-            .map(|(index, class)| {
-                parts.iter().enumerate().position(|(k, p)| match p.sel {
-                    CompSel::Index(_) | CompSel::Sel(Selector::Index(_)) => indices[k] == Some(index),
-                    CompSel::Sel(sel) => ops::selects(sel, index, class),
-                })
-            })
-            .collect())
+        let shapes = if parts.iter().any(|p| matches!(p.sel, CompSel::Expr(_))) {
+            ops::setback_edge_shapes(&shape.scope, &shape.geom)
+        } else {
+            Vec::new()
+        };
+        let comps: Vec<(ops::FaceKind, ops::Shaped)> = if shapes.is_empty() {
+            edges.iter().map(|k| (*k, (shape.scope, Geometry::default()))).collect()
+        } else {
+            edges.iter().copied().zip(shapes).collect()
+        };
+        self.choose_components(parts, &comps, ops::Components::FaceEdges { all: true }, true, shape, frame)
     }
 
-    /// Sets the edges back by `distances` and runs each part on its strips (one shape each, or
-    /// one for all with `=`) or, for `remainder`, on what is left.
+    /// Sets the geometry's edges back by `distances` and runs each part on the strips of the
+    /// edges it owns (`remainder`: on what is left), one shape per strip or (`=`) one for all.
     fn setback_parts(
         &mut self,
         parts: &'a [CompPart],
@@ -1518,18 +1634,17 @@ impl<'a> Interp<'a> {
         frame: &Frame,
         span: &Span,
     ) -> R<()> {
-        let (strips, rest) = ops::setback(&shape.scope, &shape.geom, distances);
+        let (strips, rest) = ops::setback(&shape.scope, &shape.geom, distances, self.tagging());
         let axes = shape.scope.axes;
         for (k, part) in parts.iter().enumerate() {
-            let polys: Vec<geom::Poly> = if part.sel == CompSel::Sel(Selector::Remainder) {
-                rest.clone()
-            } else {
-                strips.iter().filter(|(edge, _)| owner[*edge] == Some(k)).map(|(_, p)| p.clone()).collect()
-            };
-            let groups: Vec<Vec<geom::Poly>> =
-                if part.combine { vec![polys] } else { polys.into_iter().map(|p| vec![p]).collect() };
+            let remainder = part.sel == CompSel::Sel(Selector::Remainder);
+            let chosen = if remainder { &rest } else { &strips };
+            let pieces = chosen.iter().filter(|s| remainder || owner[s.edge] == Some(k));
+            let pieces: Vec<_> = pieces.map(|s| (s.poly.clone(), s.face.clone())).collect();
+            let groups: Vec<Vec<_>> =
+                if part.combine { vec![pieces] } else { pieces.into_iter().map(|p| vec![p]).collect() };
             for group in groups.into_iter().filter(|g| !g.is_empty()) {
-                let (scope, g) = fit(group, axes, false, shape.scope.origin);
+                let (scope, g) = geom::fit_with(group, axes, false, shape.scope.origin);
                 let mut child = shape.child();
                 child.scope = scope;
                 child.geom = Rc::new(g);

@@ -1055,7 +1055,8 @@ impl<'a> Parser<'a> {
             "setbackPerEdge" => {
                 let d = abs(&args[0], "distance")?;
                 let span = d.span.clone();
-                let per_edge = vec![CompFnPart { sel: CompSel::Sel(Selector::All), value: d }];
+                let per_edge =
+                    vec![CompFnPart { sel: CompSel::Sel(Selector::All), name: "all".into(), value: d, combine: false }];
                 let distance = Expr { kind: ExprKind::CompFn(CompFnKind::FaceEdges, per_edge), span };
                 Op::Setback { distance, parts: self.comp_parts(true)? }
             }
@@ -1263,9 +1264,17 @@ impl<'a> Parser<'a> {
                 }
                 Op::Convexify
             }
-            "resetMaterial" => Op::ColorHex(Expr {
-                kind: ExprKind::Lit(Lit::Str(std::sync::Arc::from(crate::model::DEFAULT_COLOR_HEX))),
-                span: call_span.clone(),
+            "resetMaterial" => Op::ResetMaterial(match args.first().map(word_arg) {
+                None => MaterialTarget::Shape,
+                Some(w) => match w.as_deref() {
+                    Some("shape") => MaterialTarget::Shape,
+                    Some("geometry") => MaterialTarget::Geometry,
+                    Some("all") => MaterialTarget::All,
+                    _ => {
+                        return Err(Diag::new("bad target for `resetMaterial`", args[0].expr.span.clone())
+                            .expected("`shape`, `geometry` or `all`"))
+                    }
+                },
             }),
             "union" | "subtract" | "intersect" => {
                 let op = match name.as_str() {
@@ -1280,6 +1289,7 @@ impl<'a> Parser<'a> {
                 self.expect(&Tok::RBrace, "to close the operands")?;
                 Op::Boolean { op, a, b }
             }
+            "setMaterial" => Op::SetMaterial(abs(&args[0], "material")?),
             "scatter" => {
                 let on_surface = match word_arg(&args[0]).as_deref() {
                     Some("surface") => true,
@@ -1435,6 +1445,29 @@ impl<'a> Parser<'a> {
                 };
                 Op::Set(target, value)
             }
+            "tag" | "deleteTags" => {
+                let target = match args.get(1).map(word_arg) {
+                    None if name == "tag" => TagTarget::Auto,
+                    None => TagTarget::All,
+                    Some(w) => match w.as_deref() {
+                        Some("auto") if name == "tag" => TagTarget::Auto,
+                        Some("all") if name == "deleteTags" => TagTarget::All,
+                        Some("faces") => TagTarget::Faces,
+                        Some("edges") => TagTarget::Edges,
+                        Some("vertices") => TagTarget::Vertices,
+                        _ => {
+                            let first = if name == "tag" { "auto" } else { "all" };
+                            return Err(Diag::new(format!("bad components for `{name}`"), args[1].expr.span.clone())
+                                .expected(format!("`{first}`, `faces`, `edges` or `vertices`")));
+                        }
+                    },
+                };
+                match args.first() {
+                    Some(a) if name == "tag" => Op::Tag { name: abs(a, "name")?, target },
+                    Some(a) => Op::DeleteTags { query: Some(abs(a, "query")?), target },
+                    None => Op::DeleteTags { query: None, target },
+                }
+            }
             "print" => Op::Print(abs(&args[0], "value")?),
             "report" => Op::Report(abs(&args[0], "key")?, abs(&args[1], "value")?),
             _ => return Err(Diag::new(format!("unknown operation `{name}`"), call_span)),
@@ -1564,7 +1597,12 @@ impl<'a> Parser<'a> {
             "shapeU" => &[Selector::Front, Selector::Right, Selector::Left],
             _ => &[Selector::Front, Selector::Right, Selector::Back, Selector::Left],
         };
-        let widths = sides.iter().zip(widths).map(|(&sel, value)| CompFnPart { sel: CompSel::Sel(sel), value });
+        let words = ["front", "right", "back", "left"];
+        let word = |sel: Selector| words.into_iter().find(|w| Selector::from_name(w) == Some(sel)).unwrap_or_default();
+        let widths = sides
+            .iter()
+            .zip(widths)
+            .map(|(&sel, value)| CompFnPart { sel: CompSel::Sel(sel), name: word(sel).into(), value, combine: false });
         let distance = Expr { kind: ExprKind::CompFn(CompFnKind::FaceEdges, widths.collect()), span };
         self.expect(&Tok::LBrace, &format!("after `{name}(...)`"))?;
         let mut parts = Vec::new();
@@ -1603,8 +1641,9 @@ impl<'a> Parser<'a> {
                 self.bump();
                 (CompSel::Sel(s), name)
             }
-            // An expression (`i + 1`, an attribute) selects the face of that index.
-            None => (CompSel::Index(self.expr()?), String::new()),
+            // An expression selects the component of the index it gives (`i + 1`, an attribute)
+            // or those where it is true (`isTagged("A") && !top`), evaluated on each component.
+            None => (CompSel::Expr(self.expr()?), String::new()),
         })
     }
 
@@ -1613,9 +1652,12 @@ impl<'a> Parser<'a> {
         self.expect(&Tok::LBrace, "after `comp(...)`")?;
         let mut parts = Vec::new();
         loop {
-            let (sel, _) = self.comp_selector(false)?;
-            self.part_separator()?;
-            parts.push(CompFnPart { sel, value: self.expr()? });
+            let (sel, name) = self.comp_selector(false)?;
+            let combine = self.eat(&Tok::Assign);
+            if !combine {
+                self.expect(&Tok::Colon, "after the selector")?;
+            }
+            parts.push(CompFnPart { sel, name: name.into(), value: self.expr()?, combine });
             if !self.eat(&Tok::Pipe) {
                 break;
             }
@@ -1918,6 +1960,9 @@ impl<'a> Parser<'a> {
                 if !matches!(name.as_str(), "case" | "else" | "attr" | "const" | "NIL" | "and" | "or" | "not") =>
             {
                 self.bump();
+                if matches!(name.as_str(), "isTagged" | "geometry.tags" | "geometry.hasTags") {
+                    self.file.reads_tags = true;
+                }
                 match name.as_str() {
                     "true" => ExprKind::Lit(Lit::Bool(true)),
                     "false" => ExprKind::Lit(Lit::Bool(false)),
@@ -2000,7 +2045,7 @@ pub fn op_arity(name: &str) -> Option<std::ops::RangeInclusive<usize>> {
         "convexify" => 0..=1,
         "taper" | "alignScopeToGeometryBBox" | "rectify" | "reduceGeometry" => 1..=1,
         "envelope" => 4..=10,
-        "resetMaterial" => 0..=1,
+        "resetMaterial" | "setMaterial" => usize::from(name == "setMaterial")..=1,
         "extrude" | "offset" | "setback" | "setbackPerEdge" => 1..=2,
         "setbackToArea" => 1..=4,
         "roofGable" => 1..=6,
@@ -2023,6 +2068,8 @@ pub fn op_arity(name: &str) -> Option<std::ops::RangeInclusive<usize>> {
         "set" => 2..=2,
         "print" => 1..=1,
         "report" => 2..=2,
+        "tag" => 1..=2,
+        "deleteTags" => 0..=2,
         "shapeL" => 2..=2,
         "shapeU" => 3..=3,
         "shapeO" => 4..=4,
@@ -2070,10 +2117,9 @@ fn ignored_op(name: &str) -> Option<IgnoredKind> {
         "copyUV",
         "offsetUV",
     ];
-    // Tags only feed selectors and functions this engine does not have; the rest change the
-    // mesh's topology or fine detail, which the gallery's attributes barely see.
-    let neutral =
-        ["cleanupGeometry", "deleteHoles", "label", "reverseNormals", "tag", "deleteTags", "setTagsFromEdgeAttrs"];
+    // These change the mesh's topology or fine detail, which the gallery's attributes barely see
+    // (edge attributes, `setTagsFromEdgeAttrs`'s source, come from scene data there is none of).
+    let neutral = ["cleanupGeometry", "deleteHoles", "label", "reverseNormals", "setTagsFromEdgeAttrs"];
     if let Some(l) = appearance.iter().find(|n| **n == name) {
         return Some(IgnoredKind::Appearance(l));
     }
@@ -2117,7 +2163,6 @@ const UNSUPPORTED_OPS: &[&str] = &[
     "scale",
     "primitiveTorus",
     "inline",
-    "setMaterial",
 ];
 
 /// The bare word of an argument such as the `x` of `split(x)`.

@@ -101,9 +101,8 @@ pub fn apply(planes: &[TrimPlane], switches: [bool; 2], scope: &Scope, g: &Geome
     let mut local: Vec<Poly> =
         world.into_iter().map(|p| p.into_iter().map(|v| m * (v - scope.origin)).collect()).collect();
     normalize_from(&mut local, DVec3::ZERO, scope.size);
-    let mut out = g.clone();
-    out.polys = local;
-    Some(out)
+    // The cut adds and drops faces, so what the faces carried does not follow them.
+    Some(Geometry::new(local, g.closed))
 }
 
 #[cfg(test)]
