@@ -48,6 +48,27 @@ fn area_vector(faces: &[&thumbgal::model::Face]) -> Vec3 {
     faces.iter().map(|f| f.normal * f.area).sum()
 }
 
+/// The volume a closed model encloses (the divergence theorem over its faces).
+fn volume(m: &Model) -> f64 {
+    let part = |f: &thumbgal::model::Face| {
+        let c = f.polygon.iter().copied().sum::<Vec3>() / f.polygon.len() as f32;
+        f64::from(c.dot(f.normal) * f.area)
+    };
+    m.faces.iter().map(part).sum::<f64>() / 3.0
+}
+
+/// A rule file derived on a lot with corners (x, y) counter-clockwise seen from above (world
+/// z = −y).
+fn derive_on_lot(src: &str, corners: &[(f64, f64)]) -> Model {
+    let poly = corners.iter().map(|&(x, y)| glam::DVec3::new(x, 0.0, -y)).collect();
+    let options = thumbgal::grammar::LoadOptions {
+        footprint: Some(thumbgal::grammar::Footprint::from_polygons(vec![poly]).unwrap()),
+        ..Default::default()
+    };
+    let r = RuleSet::parse_with(src, "t.cga", Path::new("."), &options).unwrap_or_else(|e| panic!("{e}"));
+    derive_default(&r).unwrap_or_else(|e| panic!("{e}"))
+}
+
 // ---------------------------------------------------------------- exact geometry
 
 #[test]
@@ -993,7 +1014,6 @@ fn unsupported_cga_operations_are_located_errors_where_a_derivation_reaches_them
     for (op, what, at) in [
         ("setbackToArea(30) { front : A | remainder : B }", "`setbackToArea`", "setbackToArea"),
         ("extrude(3) comp(fv) { all : V }", "`comp(fv)`", "comp"),
-        ("roofRidge(byHeight, 2) Roof", "`roofRidge`", "roofRidge"),
         ("insertAlongUV(0, \"a.obj\") X", "`insertAlongUV`", "insertAlongUV"),
     ] {
         // Reached: the derivation stops at the operation, located in the file.
@@ -1577,16 +1597,7 @@ fn envelopes_slope_from_each_sides_base_height_and_seal_at_the_maximum() {
     assert_close!(m.aabb().max.y, 8.0);
     assert!(area_vector(&m.faces.iter().collect::<Vec<_>>()).length() < 1e-2, "closed");
     // Volume: the 10 × 10 × 8 box less the wedge in front above 3 m (5 m deep, 5 m high).
-    let volume: f64 = m
-        .faces
-        .iter()
-        .map(|f| {
-            let c = f.polygon.iter().copied().sum::<glam::Vec3>() / f.polygon.len() as f32;
-            f64::from(c.dot(f.normal) * f.area)
-        })
-        .sum::<f64>()
-        / 3.0;
-    assert_close!(volume, 800.0 - 0.5 * 5.0 * 5.0 * 10.0);
+    assert_close!(volume(&m), 800.0 - 0.5 * 5.0 * 5.0 * 10.0);
     // All four sides at 45° from 2 m: a hip-like top; per-edge arrays give the same.
     let a = derive("Lot --> envelope(world.up, 20, 2, 45, 2, 45, 2, 45) E");
     let b = derive("Lot --> envelope(world.up, 20, [2, 2, 2, 2], [45, 45, 45, 45]) E");
@@ -1594,6 +1605,113 @@ fn envelopes_slope_from_each_sides_base_height_and_seal_at_the_maximum() {
     assert_close!(a.total_area(), b.total_area());
     // No height, no volume.
     assert!(derive("Lot --> envelope(world.up, 0, 2, 45) E").faces.is_empty());
+}
+
+/// An L-shaped lot, each arm 8 m wide: the reference's examples of hip, gable and pyramid roofs.
+const L_LOT: [(f64, f64); 6] = [(0.0, 0.0), (20.0, 0.0), (20.0, 8.0), (8.0, 8.0), (8.0, 20.0), (0.0, 20.0)];
+
+#[test]
+fn hip_and_gable_roofs_on_an_l_shaped_lot_as_the_reference_builds_them() {
+    let tan30 = 30f64.to_radians().tan();
+    // Esri's roofHip example: a 30° hip roof with a 2 m overhang on the extruded L; one roof
+    // face per edge of the top. The overhang lowers the eaves as far as it widens the arms, so
+    // the ridges stay 4 m · tan 30° above the top.
+    let hip = derive_on_lot(
+        "Lot --> extrude(10) Mass\nMass --> comp(f) { top : Top | all : X }\nTop --> roofHip(30, 2) Roof",
+        &L_LOT,
+    );
+    let roof = faces_of(&hip, "Roof");
+    assert_eq!(roof.len(), 7, "six roof faces and the base");
+    assert_close!(hip.aabb().max.y, 10.0 + 4.0 * tan30);
+    assert_close!(hip.aabb().min.y, 0.0);
+    // Its base is the grown L: a 24 m square less a 12 m square.
+    assert_close!(roof.iter().filter(|f| f.normal.y < -0.99).map(|f| f.area as f64).sum::<f64>(), 24.0 * 24.0 - 144.0);
+    assert!(area_vector(&roof).length() < 1e-2, "closed");
+    // The inner corner is a valley.
+    let m = derive_on_lot("Lot --> roofHip(30) comp(e) { valley : V | ridge : R | all : E }", &L_LOT);
+    assert_eq!(m.terminals.iter().filter(|t| *t == "V").count(), 1);
+    // Esri's roofGable example: vertical gables close both arms' ends.
+    let gable = derive_on_lot(
+        "Lot --> extrude(10) Mass\nMass --> comp(f) { top : Top | all : X }\nTop --> roofGable(30, 2, 1) Roof",
+        &L_LOT,
+    );
+    let roof = faces_of(&gable, "Roof");
+    assert_eq!(roof.iter().filter(|f| f.normal.y.abs() < 1e-4).count(), 2);
+    assert_close!(gable.aabb().max.y, 10.0 + 4.0 * tan30);
+    assert!(area_vector(&roof).length() < 1e-2, "closed");
+    // byHeight on the L: the ridges reach the height given.
+    let m = derive_on_lot("Lot --> roofHip(byHeight, 3) Roof", &L_LOT);
+    assert_close!(m.aabb().max.y, 3.0);
+}
+
+#[test]
+fn pyramid_roofs_on_any_polygon_join_the_vertex_centroid_to_every_corner() {
+    // Esri's roofPyramid example is an L-shaped lot.
+    let m = derive_on_lot("Lot --> roofPyramid(30) Roof", &L_LOT);
+    assert_eq!(m.faces.len(), 7);
+    let apex = m.faces.iter().flat_map(|f| &f.polygon).copied().max_by(|a, b| a.y.total_cmp(&b.y)).unwrap();
+    let centroid = L_LOT.iter().fold((0.0, 0.0), |c, p| (c.0 + p.0 / 6.0, c.1 + p.1 / 6.0));
+    assert_close!(apex.x, centroid.0);
+    assert_close!(apex.z, -centroid.1);
+}
+
+#[test]
+fn roof_ridge_follows_the_scopes_x_axis() {
+    let tan30 = 30f64.to_radians().tan();
+    let lot = [(0.0, 0.0), (20.0, 0.0), (20.0, 10.0), (0.0, 10.0)];
+    let mass = "Lot --> extrude(10) Mass\nMass --> comp(f) { top : Top | side = Sides. }\n";
+    // Esri's first example: one ridge along the scope's x (the lot's first edge, 20 m), the two
+    // planes rising 5 m across at 30°: the faces of a gable roof, the ends as side walls.
+    let m = derive_on_lot(&format!("{mass}Top --> roofRidge(byAngle, 30) Roof"), &lot);
+    let roof = faces_of(&m, "Roof");
+    assert_eq!(roof.len(), 5);
+    assert_close!(m.aabb().max.y, 10.0 + 5.0 * tan30);
+    let gable = derive_on_lot(&format!("{mass}Top --> roofGable(30) Roof"), &lot);
+    assert_close!(area_of(&m, "Roof"), area_of(&gable, "Roof"));
+    assert!(area_vector(&roof).length() < 1e-2, "closed");
+    // Ridge orientation: along the longer side, across it, and diagonally.
+    let along = derive_on_lot(&format!("{mass}Top --> alignScopeToGeometryBBox(xy) roofRidge(byAngle, 30) R"), &lot);
+    assert_close!(along.aabb().max.y, 10.0 + 5.0 * tan30);
+    let across = derive_on_lot(&format!("{mass}Top --> alignScopeToGeometryBBox(yx) roofRidge(byAngle, 30) R"), &lot);
+    assert_close!(across.aabb().max.y, 10.0 + 10.0 * tan30);
+    let diagonal = derive_on_lot(
+        &format!("{mass}Top --> alignScopeToGeometryBBox(xy) rotateScope(0, 0, 45) roofRidge(byAngle, 30) R"),
+        &lot,
+    );
+    // Across a ridge at 45°, the rectangle's extent is (20 + 10) / √2.
+    assert_close!(diagonal.aabb().max.y, 10.0 + 15.0 / 2f64.sqrt() * tan30);
+    // On an L-shaped lot: two planes over the whole outline, walls up to them; byHeight is the
+    // ridge's height.
+    let m = derive_on_lot("Lot --> roofRidge(byHeight, 4) Roof", &L_LOT);
+    assert_close!(m.aabb().max.y, 4.0);
+    assert!(area_vector(&m.faces.iter().collect::<Vec<_>>()).length() < 1e-2, "closed");
+    let up: f64 = m.faces.iter().filter(|f| f.normal.y > 1e-3).map(|f| (f.area * f.normal.y) as f64).sum();
+    assert_close!(up, 20.0 * 8.0 + 12.0 * 8.0);
+    let src = "Lot --> roofRidge(30, 2) Roof";
+    assert_at(&parse_err(src), src, "30", "`roofRidge` needs its kind of slope first");
+}
+
+#[test]
+fn envelopes_on_concave_lots_cut_their_slopes_with_each_other() {
+    // Every side at 45° from the ground, under a high maximum: the L's hip roof.
+    let hip = derive_on_lot("Lot --> roofHip(45) R", &L_LOT);
+    let all = derive_on_lot("Lot --> envelope(world.up, 50, [0, 0, 0, 0, 0, 0], [45, 45, 45, 45, 45, 45]) E", &L_LOT);
+    assert_close!(volume(&all), volume(&hip));
+    assert_close!(all.aabb().max.y, 4.0);
+    // Sealed at 2 m: the L's prism to 2 m, less the strips the slopes take along each edge.
+    let low = derive_on_lot("Lot --> envelope(world.up, 2, [0, 0, 0, 0, 0, 0], [45, 45, 45, 45, 45, 45]) E", &L_LOT);
+    assert_close!(low.aabb().max.y, 2.0);
+    let top: f64 = low.faces.iter().filter(|f| f.normal.y > 0.999).map(|f| f.area as f64).sum();
+    // The wavefront at 2 m: the L inset by 2, arms 4 m wide.
+    assert_close!(top, 16.0 * 4.0 + 12.0 * 4.0);
+    assert!(area_vector(&low.faces.iter().collect::<Vec<_>>()).length() < 1e-2, "closed");
+    // Only the front (the L's long bottom edge faces the street) slopes, at 45° from 3 m: the
+    // plane reaches over the whole lot, the back arm's far end rising to 3 + 20 m.
+    let front = derive_on_lot("Lot --> envelope(world.up, 30, 3, 45) E", &L_LOT);
+    assert_close!(front.aabb().max.y, 23.0);
+    // Over the 20 × 8 arm the height rises from 3 to 11, over the 8 × 12 arm from 11 to 23.
+    assert_close!(volume(&front), 20.0 * 8.0 * 7.0 + 8.0 * 12.0 * 17.0);
+    assert!(area_vector(&front.faces.iter().collect::<Vec<_>>()).length() < 1e-2, "closed");
 }
 
 #[test]

@@ -682,6 +682,8 @@ pub enum RoofKind {
     Hip,
     Shed,
     Pyramid,
+    /// `roofRidge`: one ridge along the scope's x, two planes over the whole polygon.
+    Ridge,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

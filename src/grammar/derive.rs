@@ -510,6 +510,10 @@ impl<'a> Interp<'a> {
                     (RoofKind::Gable | RoofKind::Hip, Some(e)) => self.number(e, shape, frame)?,
                     _ => 0.0,
                 };
+                if matches!(kind, RoofKind::Gable | RoofKind::Hip) {
+                    let work = ops::skeleton_work(&shape.scope, &shape.geom);
+                    self.budget.spend(work).map_err(|x| self.err(frame.rule, x.at(span)))?;
+                }
                 let (scope, g) =
                     ops::roof(&shape.scope, &shape.geom, *kind, slope, overhang).map_err(|m| fail(self, m))?;
                 shape.scope = scope;
@@ -844,6 +848,8 @@ impl<'a> Interp<'a> {
                     }
                     ops::envelope_sides(&edges, &mut per_edge, &pairs);
                 }
+                let work = ops::skeleton_work(&shape.scope, &shape.geom);
+                self.budget.spend(work).map_err(|x| self.err(frame.rule, x.at(span)))?;
                 let (scope, g) = ops::envelope(&shape.scope, &shape.geom, h, &per_edge).map_err(|m| fail(self, m))?;
                 shape.scope = scope;
                 shape.geom = Rc::new(g);

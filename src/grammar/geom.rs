@@ -250,19 +250,6 @@ pub fn slab_local(
     local
 }
 
-/// Clips world polygons to the half-space `normal · x <= offset`, capping the cut as `clip_axis` does.
-pub fn clip_to_plane(mut polys: Vec<Poly>, normal: DVec3, offset: f64, cap: bool) -> Vec<Poly> {
-    let side = |v: &DVec3| offset - normal.dot(*v);
-    let cut = |a: DVec3, b: DVec3| {
-        // From the lexically smaller end, so a shared edge is cut at one point from both faces.
-        let (p, q) = if a.to_array() <= b.to_array() { (a, b) } else { (b, a) };
-        let (dp, dq) = (side(&p), side(&q));
-        p + (q - p) * (dp / (dp - dq))
-    };
-    clip_by(&mut polys, side, cut, false, cap, &mut Scratch::default());
-    polys
-}
-
 /// Buffers a clip reuses from polygon to polygon: the cut polygon, copied back into the one it
 /// replaces (a cut polygon rarely has more vertices than the original, so that buffer is
 /// reused), and, for caps, whether each of its vertices lies on the plane.
@@ -272,7 +259,7 @@ struct Scratch {
     on: Vec<bool>,
 }
 
-/// The clipping of `clip_axis` and `clip_to_plane`, in place and in order (caps last): `side` is how
+/// The clipping of `clip_axis`, in place and in order (caps last): `side` is how
 /// far a point lies inside the kept half-space (negative outside), `cut` where an edge crosses
 /// its plane.
 fn clip_by(
@@ -328,6 +315,105 @@ fn clip_by(
     if cap && !segments.is_empty() {
         polys.extend(chain_loops(segments));
     }
+}
+
+/// A simple planar polygon cut by the plane `normal · x = offset` into the simple polygons on
+/// either side, (below, above), both wound as the polygon is. Unlike the clips above, which
+/// keep one polygon, a concave polygon that the plane crosses several times gives one polygon
+/// per piece, with no bridges along the cut (also where its edges lie in the plane).
+pub fn split_by_plane(poly: &[DVec3], normal: DVec3, offset: f64) -> (Vec<Poly>, Vec<Poly>) {
+    let side: Vec<f64> = poly.iter().map(|v| normal.dot(*v) - offset).collect();
+    // Each side's pieces are the polygon's parts strictly on that side: a corner in the plane
+    // counts as being on the other one.
+    let below = side_pieces(poly, &side, normal, |s| s >= 0.0, false);
+    let above = side_pieces(poly, &side, normal, |s| s > 0.0, true);
+    (below, above)
+}
+
+/// The pieces of `poly` on one side of a plane (`above` or not), with `up` telling which of its
+/// corners (by their signed distances `side`) count as above it.
+fn side_pieces(poly: &[DVec3], side: &[f64], normal: DVec3, up: impl Fn(f64) -> bool, above: bool) -> Vec<Poly> {
+    let k = poly.len();
+    let ups: Vec<bool> = side.iter().map(|&s| up(s)).collect();
+    if ups.iter().all(|&u| u == above) {
+        return vec![poly.to_vec()];
+    }
+    if ups.iter().all(|&u| u != above) {
+        return Vec::new();
+    }
+    // The boundary with a point where each edge crosses, and the crossings: (index in `ring`,
+    // whether the boundary goes up there).
+    let mut ring: Vec<DVec3> = Vec::with_capacity(k + 4);
+    let mut crossings: Vec<(usize, bool)> = Vec::new();
+    let mut crossing_at: Vec<Option<usize>> = Vec::with_capacity(k + 4);
+    for i in 0..k {
+        let j = (i + 1) % k;
+        ring.push(poly[i]);
+        crossing_at.push(None);
+        if ups[i] != ups[j] {
+            crossing_at.push(Some(crossings.len()));
+            crossings.push((ring.len(), ups[j]));
+            ring.push(poly[i] + (poly[j] - poly[i]) * (side[i] / (side[i] - side[j])));
+        }
+    }
+    // Along the cut line (the inside on its left), the line runs inside the polygon from each
+    // crossing going up to the next one going down: sorted along it, they pair up.
+    let dir = newell(poly).cross(normal);
+    let at = |c: usize| ring[crossings[c].0].dot(dir);
+    let mut order: Vec<usize> = (0..crossings.len()).collect();
+    order.sort_by(|&a, &b| at(a).total_cmp(&at(b)));
+    let (lo, hi) = order.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &c| (lo.min(at(c)), hi.max(at(c))));
+    let tol = (hi - lo).abs().max(1.0) * 1e-9;
+    // Where a corner touches the line, its two crossings tie: order them to alternate.
+    for i in 0..order.len() {
+        let going_up = i % 2 == 0;
+        if crossings[order[i]].1 != going_up {
+            if let Some(j) = (i + 1..order.len())
+                .take_while(|&j| at(order[j]) - at(order[i]) <= tol)
+                .find(|&j| crossings[order[j]].1 == going_up)
+            {
+                order.swap(i, j);
+            }
+        }
+    }
+    let mut partner = vec![0; crossings.len()];
+    for pair in order.chunks(2) {
+        if let [a, b] = *pair {
+            partner[a] = b;
+            partner[b] = a;
+        }
+    }
+    // Each piece: runs of the boundary on this side, each from a crossing to the next, joined
+    // along the line from the crossing that ends one run to its partner, which starts the next.
+    let mut used = vec![false; crossings.len()];
+    let mut pieces = Vec::new();
+    for first in (0..crossings.len()).filter(|&c| crossings[c].1 == above) {
+        if used[first] {
+            continue;
+        }
+        let mut piece = Vec::new();
+        let mut c = first;
+        for _ in 0..crossings.len() {
+            used[c] = true;
+            let mut r = crossings[c].0;
+            piece.push(ring[r]);
+            r = (r + 1) % ring.len();
+            while crossing_at[r].is_none() {
+                piece.push(ring[r]);
+                r = (r + 1) % ring.len();
+            }
+            piece.push(ring[r]);
+            c = crossing_at[r].map_or(first, |end| partner[end]);
+            if c == first || used[c] {
+                break;
+            }
+        }
+        dedup(&mut piece);
+        if piece.len() >= 3 {
+            pieces.push(piece);
+        }
+    }
+    pieces
 }
 
 /// A point rounded to a micrometre, to find shared corners and edges.
@@ -415,5 +501,27 @@ mod tests {
         assert_eq!(s.origin, DVec3::new(2., 1., 3.));
         assert_eq!(s.size, DVec3::new(2., 0., 4.));
         assert_eq!(g.polys[0][2], DVec3::new(1., 0., 1.));
+    }
+
+    #[test]
+    fn splitting_a_u_gives_one_polygon_per_piece() {
+        let u: Poly = [(0., 0.), (30., 0.), (30., 20.), (22., 20.), (22., 8.), (8., 8.), (8., 20.), (0., 20.)]
+            .iter()
+            .map(|&(x, y)| DVec3::new(x, y, 0.0))
+            .collect();
+        let area = |p: &Poly| newell(p).z / 2.0;
+        // Across both arms: the bottom below, each arm's top above; the inner edge in the plane
+        // splits the arms apart too.
+        for (cut, below, above) in [(12.0, 304.0, 64.0), (8.0, 240.0, 96.0), (20.0, 432.0, 0.0)] {
+            let (low, high) = split_by_plane(&u, DVec3::Y, cut);
+            assert_eq!(low.len(), 1, "{cut}");
+            assert!((area(&low[0]) - below).abs() < 1e-9, "{cut}: {low:?}");
+            assert_eq!(high.len(), if above > 0.0 { 2 } else { 0 }, "{cut}: {high:?}");
+            assert!(high.iter().all(|p| (area(p) - above).abs() < 1e-9), "{cut}: {high:?}");
+        }
+        // Up the middle, through the notch: one piece each side.
+        let (low, high) = split_by_plane(&u, DVec3::X, 15.0);
+        assert_eq!((low.len(), high.len()), (1, 1));
+        assert!((area(&low[0]) - 216.0).abs() < 1e-9 && (area(&high[0]) - 216.0).abs() < 1e-9);
     }
 }

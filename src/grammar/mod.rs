@@ -20,6 +20,7 @@ mod ops;
 mod parser;
 mod primitives;
 mod rng;
+mod skeleton;
 mod workspace;
 
 pub use diag::Location;

@@ -6,7 +6,8 @@ use super::geom::{
     self, axes_for_normal, dedup, fit, newell, normalize_from, plane_normal, Geometry, Poly, Scope, EPS,
 };
 use super::rng::Rng;
-use glam::DVec3;
+use super::skeleton::{self, Motion};
+use glam::{DVec2, DVec3};
 
 pub type Shaped = (Scope, Geometry);
 
@@ -643,6 +644,7 @@ fn roof_name(kind: RoofKind) -> &'static str {
         RoofKind::Hip => "roofHip",
         RoofKind::Shed => "roofShed",
         RoofKind::Pyramid => "roofPyramid",
+        RoofKind::Ridge => "roofRidge",
     }
 }
 
@@ -659,20 +661,17 @@ fn roof_base(scope: &Scope, g: &Geometry, op: &str) -> Result<(Poly, DVec3), Str
     Ok((p, n))
 }
 
-/// The horizontal run from the eaves to the ridge (gable, hip), the far edge (shed) or the apex
-/// (pyramid): the height a slope of 45° reaches.
-fn roof_run(p: &Poly, kind: RoofKind, op: &str) -> Result<f64, String> {
-    if kind == RoofKind::Pyramid {
-        return Ok(inradius(p));
-    }
-    if kind == RoofKind::Shed {
-        return Ok(p.iter().map(|v| shed_run(p, *v)).fold(0.0, f64::max));
-    }
-    if matches!(kind, RoofKind::Hip | RoofKind::Gable) && rectangle(p, op).is_err() {
-        let n = newell(p).normalize_or_zero();
-        return skeleton(p, n)
-            .map(|sk| sk.height)
-            .ok_or_else(|| format!("`{op}` needs a convex polygon or a rectangle"));
+/// The horizontal run from the eaves to the ridge (gable, hip, ridge), the far edge (shed) or
+/// the apex (pyramid): the height a slope of 45° reaches.
+fn roof_run(scope: &Scope, p: &Poly, n: DVec3, kind: RoofKind, op: &str) -> Result<f64, String> {
+    match kind {
+        RoofKind::Pyramid => return Ok(inradius(p)),
+        RoofKind::Shed => return Ok(p.iter().map(|v| shed_run(p, *v)).fold(0.0, f64::max)),
+        RoofKind::Ridge => return Ok(RidgeFrame::new(scope, p, n).half),
+        RoofKind::Hip | RoofKind::Gable if rectangle(p, op).is_err() => {
+            return skeleton(p, n).map(|sk| sk.height).map_err(|e| format!("`{op}`: {e}"))
+        }
+        _ => {}
     }
     let [a, b, c, _] = rectangle(p, op)?;
     Ok(a.distance(b).min(b.distance(c)) / 2.0)
@@ -686,8 +685,8 @@ pub fn roof(scope: &Scope, g: &Geometry, kind: RoofKind, slope: Slope, overhang:
             if h < 0.0 {
                 return Err(format!("`{op}(byHeight, ...)` needs a height of at least 0, got {h}"));
             }
-            let (p, _) = roof_base(scope, g, op)?;
-            let run = roof_run(&p, kind, op)?;
+            let (p, n) = roof_base(scope, g, op)?;
+            let run = roof_run(scope, &p, n, kind, op)?;
             if run <= EPS {
                 0.0
             } else {
@@ -709,12 +708,13 @@ pub fn roof(scope: &Scope, g: &Geometry, kind: RoofKind, slope: Slope, overhang:
     let (p, n) = roof_base(scope, g, op)?;
     let tan = angle.to_radians().tan();
     let faces = match kind {
-        RoofKind::Pyramid => pyramid(&p, n, tan, op)?,
+        RoofKind::Pyramid => pyramid(&p, n, tan),
+        RoofKind::Ridge => RidgeFrame::new(scope, &p, n).roof(&p, n, tan),
         RoofKind::Shed if rectangle(&p, op).is_err() => shed(&p, n, tan),
         RoofKind::Hip | RoofKind::Gable if rectangle(&p, op).is_err() => {
-            let mut sk = skeleton(&p, n).ok_or_else(|| format!("`{op}` needs a convex polygon or a rectangle"))?;
+            let mut sk = skeleton(&p, n).map_err(|e| format!("`{op}`: {e}"))?;
             if kind == RoofKind::Gable {
-                sk.gable_ends();
+                sk.gable_ends(n);
             }
             sk.faces(n, tan)
         }
@@ -784,33 +784,99 @@ fn rectangle(p: &Poly, op: &str) -> Result<[DVec3; 4], String> {
     Ok([a, b, c, d])
 }
 
-/// The straight skeleton of a convex polygon: the hip roof of slope 1 over it. Each edge's line
-/// moves inwards at unit speed; an edge whose neighbours' lines meet on it vanishes there, until
-/// the last three meet. `faces[e]` is edge e's roof face (its corners with the inset distance at
-/// each), `height` the last meeting's distance.
+/// A polygon's plane in two dimensions: x along its first edge, y along `n` × x.
+struct PlaneFrame {
+    origin: DVec3,
+    u: DVec3,
+    w: DVec3,
+}
+
+impl PlaneFrame {
+    fn new(p: &Poly, n: DVec3) -> PlaneFrame {
+        let u = (p[1] - p[0]).normalize_or_zero();
+        PlaneFrame { origin: p[0], u, w: n.cross(u) }
+    }
+
+    fn flat(&self, v: DVec3) -> DVec2 {
+        DVec2::new((v - self.origin).dot(self.u), (v - self.origin).dot(self.w))
+    }
+
+    fn back(&self, v: DVec2) -> DVec3 {
+        self.origin + self.u * v.x + self.w * v.y
+    }
+
+    /// The straight skeleton of `p`, whose corners are the skeleton's first nodes: each node in
+    /// the plane (a corner of `p` exactly) with its time.
+    fn skeleton(
+        &self,
+        p: &Poly,
+        motion: &[Motion],
+        stop: Option<f64>,
+    ) -> Result<(skeleton::Skeleton, Vec<(DVec3, f64)>), String> {
+        let flat: Vec<DVec2> = p.iter().map(|v| self.flat(*v)).collect();
+        let sk = skeleton::skeleton(&flat, motion, stop)?;
+        let nodes =
+            sk.nodes.iter().enumerate().map(|(i, n)| (p.get(i).copied().unwrap_or_else(|| self.back(n.at)), n.time)).collect();
+        Ok((sk, nodes))
+    }
+}
+
+/// The hip roof of slope 1 over a polygon: `faces[e]` is edge e's roof face (its corners with
+/// the inset distance at each), `height` the last event's distance.
 struct Skeleton {
     faces: Vec<Vec<(DVec3, f64)>>,
     height: f64,
 }
 
 impl Skeleton {
-    /// Turns the hip ends (an edge's face that is a triangle up to one node) into vertical gable
-    /// ends: that node moves out onto the edge's line, at its height, in every face it is in.
-    fn gable_ends(&mut self) {
-        let ends: Vec<(DVec3, DVec3)> = self
-            .faces
-            .iter()
-            .filter(|f| f.len() == 3)
-            .map(|f| {
-                let (a, b, node) = (f[0].0, f[1].0, f[2].0);
-                let e = (b - a).normalize_or_zero();
-                (node, a + e * (node - a).dot(e))
-            })
-            .collect();
-        for (node, moved) in ends {
+    /// Turns the hip ends into vertical gable ends. A hip end is an edge's face that is a
+    /// triangle up to a node where it meets just two other faces, which go on from there along
+    /// a ridge; the node moves back along the ridge's line until it is above the edge (where
+    /// that is above the eaves and over the edge itself). Both faces along the ridge stay
+    /// planar; the ridge keeps its slope (CityEngine's uneven ridge).
+    fn gable_ends(&mut self, n: DVec3) {
+        let near = |a: DVec3, b: DVec3| (a - b).length() < 1e-9;
+        let mut moves = Vec::new();
+        for (e, f) in self.faces.iter().enumerate() {
+            let [(a, _), (b, _), node] = f[..] else { continue };
+            let others: Vec<&Vec<(DVec3, f64)>> = self
+                .faces
+                .iter()
+                .enumerate()
+                .filter(|&(g, h)| g != e && h.iter().any(|c| near(c.0, node.0)))
+                .map(|(_, h)| h)
+                .collect();
+            let [fa, fb] = others[..] else { continue };
+            // The ridge: the node's neighbour in one face, not on this edge, that the other face shares.
+            let beside = |h: &[(DVec3, f64)]| -> Vec<(DVec3, f64)> {
+                let i = h.iter().position(|c| near(c.0, node.0)).unwrap_or(0);
+                let k = h.len();
+                vec![h[(i + k - 1) % k], h[(i + 1) % k]]
+            };
+            let Some(ridge) = beside(fa)
+                .into_iter()
+                .find(|c| !near(c.0, a) && !near(c.0, b) && beside(fb).iter().any(|d| near(d.0, c.0)))
+            else {
+                continue;
+            };
+            let inward = n.cross((b - a).normalize_or_zero());
+            let (d_node, d_ridge) = ((node.0 - a).dot(inward), (ridge.0 - a).dot(inward));
+            if d_ridge - d_node <= 1e-9 {
+                continue;
+            }
+            let s = d_node / (d_ridge - d_node);
+            let moved = (node.0 + (node.0 - ridge.0) * s, node.1 + (node.1 - ridge.1) * s);
+            // A ridge that would reach the edge's wall below the eaves, or beside the edge, ends
+            // in a hip.
+            let along = (moved.0 - a).dot(b - a) / (b - a).length_squared();
+            if moved.1 > 1e-9 && (-1e-9..=1.0 + 1e-9).contains(&along) {
+                moves.push((node.0, moved));
+            }
+        }
+        for (node, moved) in moves {
             for face in &mut self.faces {
-                for corner in face.iter_mut().filter(|c| (c.0 - node).length() < 1e-9) {
-                    corner.0 = moved;
+                for corner in face.iter_mut().filter(|c| near(c.0, node)) {
+                    *corner = moved;
                 }
             }
         }
@@ -825,86 +891,33 @@ impl Skeleton {
     }
 }
 
-/// The straight skeleton of `p` (wound counter-clockwise about `n`), or `None` if `p` is not
-/// strictly convex.
-fn skeleton(p: &Poly, n: DVec3) -> Option<Skeleton> {
+/// The work units a straight skeleton over the shape's polygon costs (`roofHip` and `roofGable`
+/// off rectangles, `envelope`) beyond the one per vertex every operation pays: about 16 checks
+/// of a reflex corner against an edge per unit.
+pub fn skeleton_work(scope: &Scope, g: &Geometry) -> u64 {
+    let Some(p) = g.world(scope).into_iter().next() else { return 0 };
+    let n = newell(&p);
     let k = p.len();
-    if k < 3 || n.length_squared() < 0.5 {
-        return None;
-    }
-    // A frame in the polygon's plane.
-    let u = (p[1] - p[0]).normalize_or_zero();
-    let w = n.cross(u);
-    let to2 = |v: DVec3| glam::DVec2::new((v - p[0]).dot(u), (v - p[0]).dot(w));
-    let q: Vec<glam::DVec2> = p.iter().map(|v| to2(*v)).collect();
-    for i in 0..k {
-        let (a, b, c) = (q[i], q[(i + 1) % k], q[(i + 2) % k]);
-        if (b - a).perp_dot(c - b) <= 1e-9 * (b - a).length() * (c - b).length() {
-            return None;
-        }
-    }
-    // Edge i runs from q[i] to q[i+1]; its line moves along its inward normal: m·x = c + t.
-    let lines: Vec<(glam::DVec2, f64)> = (0..k)
-        .map(|i| {
-            let d = (q[(i + 1) % k] - q[i]).normalize();
-            let m = glam::DVec2::new(-d.y, d.x);
-            (m, m.dot(q[i]))
+    let reflex = (0..k).filter(|&i| (p[i] - p[(i + k - 1) % k]).cross(p[(i + 1) % k] - p[i]).dot(n) < 0.0).count();
+    (skeleton::cost(k, reflex) / 16.0) as u64
+}
+
+/// The straight skeleton of `p` (wound counter-clockwise about `n`, a simple polygon), every
+/// edge moving at unit speed: its hip roof of slope 1.
+fn skeleton(p: &Poly, n: DVec3) -> Result<Skeleton, String> {
+    let frame = PlaneFrame::new(p, n);
+    let unit = vec![Motion { speed: 1.0, start: 0.0 }; p.len()];
+    let (sk, nodes) = frame.skeleton(p, &unit, None)?;
+    let faces = sk
+        .faces
+        .iter()
+        .map(|f| {
+            let mut corners: Vec<(DVec3, f64)> = f.corners.iter().map(|&i| nodes[i]).collect();
+            corners.dedup_by(|x, y| (x.0 - y.0).length() < 1e-9);
+            corners
         })
         .collect();
-    // Where the lines of edges a, e, b meet, and when.
-    let meet = |a: usize, e: usize, b: usize| -> Option<(glam::DVec2, f64)> {
-        let rows = [lines[a], lines[e], lines[b]];
-        let m = glam::DMat3::from_cols(
-            glam::DVec3::new(rows[0].0.x, rows[1].0.x, rows[2].0.x),
-            glam::DVec3::new(rows[0].0.y, rows[1].0.y, rows[2].0.y),
-            glam::DVec3::splat(-1.0),
-        );
-        if m.determinant().abs() < 1e-12 {
-            return None;
-        }
-        let x = m.inverse() * glam::DVec3::new(rows[0].1, rows[1].1, rows[2].1);
-        Some((glam::DVec2::new(x.x, x.y), x.z))
-    };
-    let back = |v: glam::DVec2| p[0] + u * v.x + w * v.y;
-    // Each edge's face: its corners so far, from its start along the left, and along the right.
-    let mut left: Vec<Vec<(DVec3, f64)>> = (0..k).map(|i| vec![(p[i], 0.0)]).collect();
-    let mut right: Vec<Vec<(DVec3, f64)>> = (0..k).map(|i| vec![(p[(i + 1) % k], 0.0)]).collect();
-    let mut active: Vec<usize> = (0..k).collect();
-    let mut height = 0.0f64;
-    while active.len() > 3 {
-        let len = active.len();
-        let (j, (at, t)) = (0..len)
-            .filter_map(|j| {
-                let (a, e, b) = (active[(j + len - 1) % len], active[j], active[(j + 1) % len]);
-                meet(a, e, b).map(|m| (j, m))
-            })
-            .min_by(|x, y| x.1 .1.total_cmp(&y.1 .1))?;
-        let (a, e, b) = (active[(j + len - 1) % len], active[j], active[(j + 1) % len]);
-        let node = (back(at), t.max(height));
-        height = node.1;
-        // Edge e vanishes at the node: its neighbours become adjacent there.
-        right[a].push(node);
-        left[b].push(node);
-        left[e].push(node);
-        active.remove(j);
-    }
-    let [a, e, b] = [active[0], active[1], active[2]];
-    let (at, t) = meet(a, e, b)?;
-    let top = (back(at), t.max(height));
-    height = top.1;
-    for &i in &[a, e, b] {
-        right[i].push(top);
-    }
-    let faces = (0..k)
-        .map(|i| {
-            let mut f = right[i].clone();
-            f.insert(0, left[i][0]);
-            f.extend(left[i][1..].iter().rev().copied());
-            f.dedup_by(|x, y| (x.0 - y.0).length() < 1e-9);
-            f
-        })
-        .collect();
-    Some(Skeleton { faces, height })
+    Ok(Skeleton { faces, height: sk.height() })
 }
 
 /// How far `v` lies from the line of `p`'s first edge, across the polygon: where a shed roof's
@@ -1079,39 +1092,6 @@ pub fn envelope_sides(edges: &[FaceKind], per_edge: &mut [(f64, f64)], pairs: &[
     }
 }
 
-/// The zoning envelope over a convex polygon: walls up to `max_height`, each edge's wall cut
-/// from its base height by a plane sloping inwards at its angle (90°: no slope), the volume
-/// sealed at `max_height`.
-pub fn envelope(scope: &Scope, g: &Geometry, max_height: f64, per_edge: &[(f64, f64)]) -> Result<Shaped, String> {
-    let op = "envelope";
-    // No height leaves no volume (a zoning table that gives 0, as CityEngine derives it).
-    if max_height <= 0.0 {
-        return Ok((Scope { size: DVec3::ZERO, ..*scope }, Geometry { polys: Vec::new(), closed: false }));
-    }
-    let (p, n) = roof_base(scope, g, op)?;
-    if skeleton(&p, n).is_none() {
-        return Err(format!("`{op}` needs a convex polygon"));
-    }
-    let k = p.len();
-    let mut solid = vec![p.iter().rev().copied().collect::<Poly>(), p.iter().map(|v| *v + n * max_height).collect()];
-    for i in 0..k {
-        let (a, b) = (p[i], p[(i + 1) % k]);
-        solid.push(vec![a, b, b + n * max_height, a + n * max_height]);
-    }
-    for (i, &(base, angle)) in per_edge.iter().enumerate().take(k) {
-        if !(0.0..90.0).contains(&angle) {
-            continue;
-        }
-        let (a, b) = (p[i], p[(i + 1) % k]);
-        let inward = n.cross((b - a).normalize_or_zero());
-        // Inside: the height above the base stays below base + (distance inwards) · tan(angle).
-        let normal = n - inward * angle.to_radians().tan();
-        solid = geom::clip_to_plane(solid, normal, normal.dot(a) + base, true);
-    }
-    let faces: Vec<Poly> = solid.into_iter().filter(|f| f.len() >= 3 && newell(f).length() > 1e-12).collect();
-    Ok(fit(faces, axes_for_normal(n, scope), true, scope.origin))
-}
-
 /// A pyramid over the shape's first polygon, its apex `h` along the normal above the polygon's
 /// area centroid (`taper`); the scope keeps its x axis as far as it can, y along the normal.
 pub fn taper(scope: &Scope, g: &Geometry, h: f64) -> Result<Shaped, String> {
@@ -1139,32 +1119,129 @@ pub fn taper(scope: &Scope, g: &Geometry, h: f64) -> Result<Shaped, String> {
     Ok(fit(faces, axes_for_normal(n, scope), true, scope.origin))
 }
 
-/// The distance from a polygon's vertex centroid to its nearest edge line: how far a pyramid's
-/// apex is from its eaves.
+/// The distance from a polygon's vertex centroid to its nearest edge: how far a pyramid's apex
+/// is from its eaves.
 fn inradius(p: &Poly) -> f64 {
     let k = p.len();
     let centroid = p.iter().copied().sum::<DVec3>() / k.max(1) as f64;
-    (0..k).map(|i| distance_to_line(centroid, p[i], p[(i + 1) % k])).fold(f64::INFINITY, f64::min)
+    (0..k).map(|i| distance_to_segment(centroid, p[i], p[(i + 1) % k])).fold(f64::INFINITY, f64::min)
 }
 
-fn pyramid(p: &Poly, n: DVec3, tan: f64, op: &str) -> Result<Vec<Poly>, String> {
+/// How far `v` lies from the segment from `a` to `b`.
+fn distance_to_segment(v: DVec3, a: DVec3, b: DVec3) -> f64 {
+    let along = (v - a).dot(b - a);
+    if along < 0.0 {
+        v.distance(a)
+    } else if along > (b - a).length_squared() {
+        v.distance(b)
+    } else {
+        distance_to_line(v, a, b)
+    }
+}
+
+/// A pyramid roof (`roofPyramid`): the vertex centroid raised to the apex and joined to every
+/// corner, as CityEngine builds it on any polygon (on a concave one the triangles may overlap).
+fn pyramid(p: &Poly, n: DVec3, tan: f64) -> Vec<Poly> {
     let k = p.len();
-    if k < 3 {
-        return Err(format!("`{op}` needs a polygon"));
-    }
-    for i in 0..k {
-        let (a, b, c) = (p[i], p[(i + 1) % k], p[(i + 2) % k]);
-        if (b - a).cross(c - b).dot(n) < -1e-9 {
-            return Err(format!("`{op}` needs a convex polygon"));
-        }
-    }
     let centroid = p.iter().copied().sum::<DVec3>() / k as f64;
     let apex = centroid + n * (inradius(p) * tan);
     let mut faces = vec![p.iter().rev().copied().collect::<Poly>()];
     for i in 0..k {
         faces.push(vec![p[i], p[(i + 1) % k], apex]);
     }
-    Ok(faces)
+    faces
+}
+
+/// How `roofRidge` places its ridge on a polygon: parallel to the scope's x projected onto the
+/// polygon's plane, halfway across the polygon's extent perpendicular to it.
+struct RidgeFrame {
+    across: DVec3,
+    /// Where the ridge is along `across`, and half the polygon's extent along it.
+    middle: f64,
+    half: f64,
+}
+
+impl RidgeFrame {
+    fn new(scope: &Scope, p: &Poly, n: DVec3) -> RidgeFrame {
+        let along = axes_for_normal(n, scope)[0];
+        let across = n.cross(along);
+        let (lo, hi) = p.iter().map(|v| v.dot(across)).fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), x| {
+            (lo.min(x), hi.max(x))
+        });
+        RidgeFrame { across, middle: (lo + hi) / 2.0, half: (hi - lo) / 2.0 }
+    }
+
+    /// The roof at slope `tan`: two planes rising from the far sides of the polygon's extent to
+    /// the ridge, the polygon on each side of the ridge lifted onto its plane, vertical walls
+    /// from every edge up to the roof, and the base.
+    fn roof(&self, p: &Poly, n: DVec3, tan: f64) -> Vec<Poly> {
+        let lift = |v: DVec3| v + n * ((self.half - (v.dot(self.across) - self.middle).abs()) * tan);
+        let (low, high) = geom::split_by_plane(p, self.across, self.middle);
+        let mut faces = vec![p.iter().rev().copied().collect::<Poly>()];
+        faces.extend(low.into_iter().chain(high).map(|piece| piece.into_iter().map(lift).collect::<Poly>()));
+        let k = p.len();
+        for i in 0..k {
+            let (a, b) = (p[i], p[(i + 1) % k]);
+            let (sa, sb) = (a.dot(self.across) - self.middle, b.dot(self.across) - self.middle);
+            let mut wall = vec![a, b, lift(b)];
+            // An edge across the ridge: the wall's top bends where it passes under the ridge.
+            if (sa < 0.0) != (sb < 0.0) && sa != sb {
+                wall.push(lift(a + (b - a) * (sa / (sa - sb))));
+            }
+            wall.push(lift(a));
+            faces.push(wall);
+        }
+        faces
+    }
+}
+
+/// The zoning envelope over a simple polygon: each edge a vertical wall up to its base height,
+/// then a plane sloping inwards at its angle (90° or more, or less than 0: a wall all the way up;
+/// 0: flat at the base height), the planes cut with each other as a hip roof's are (the straight
+/// skeleton of the edges moving at the run of their slopes from their base heights), and the
+/// volume sealed at `max_height`. Base heights below 0 count as 0.
+pub fn envelope(scope: &Scope, g: &Geometry, max_height: f64, per_edge: &[(f64, f64)]) -> Result<Shaped, String> {
+    let op = "envelope";
+    let none = || Ok((Scope { size: DVec3::ZERO, ..*scope }, Geometry { polys: Vec::new(), closed: false }));
+    // No height leaves no volume (a zoning table that gives 0, as CityEngine derives it).
+    if max_height <= 0.0 {
+        return none();
+    }
+    let (p, n) = roof_base(scope, g, op)?;
+    let mut top = max_height;
+    let motion: Vec<Motion> = (0..p.len())
+        .map(|i| {
+            let (base, angle) = per_edge.get(i).copied().unwrap_or((0.0, 90.0));
+            let base = base.max(0.0);
+            let tan = angle.to_radians().tan();
+            if !(0.0..90.0).contains(&angle) {
+                Motion { speed: 0.0, start: 0.0 }
+            } else if tan <= 1e-9 {
+                top = top.min(base);
+                Motion { speed: 0.0, start: 0.0 }
+            } else {
+                Motion { speed: 1.0 / tan, start: base }
+            }
+        })
+        .collect();
+    if top <= 0.0 {
+        return none();
+    }
+    let frame = PlaneFrame::new(&p, n);
+    let (sk, nodes) = frame.skeleton(&p, &motion, Some(top)).map_err(|e| format!("`{op}`: {e}"))?;
+    let lifted: Vec<DVec3> = nodes.iter().map(|&(v, t)| v + n * t).collect();
+    let mut faces = vec![p.iter().rev().copied().collect::<Poly>()];
+    faces.extend(sk.faces.iter().map(|f| &f.corners).chain(&sk.tops).map(|c| c.iter().map(|&i| lifted[i]).collect()));
+    let faces: Vec<Poly> = faces
+        .into_iter()
+        .map(|mut f| {
+            f.dedup_by(|a, b| a.distance(*b) < 1e-9);
+            dedup(&mut f);
+            f
+        })
+        .filter(|f| f.len() >= 3 && newell(f).length() > 1e-12)
+        .collect();
+    Ok(fit(faces, axes_for_normal(n, scope), true, scope.origin))
 }
 
 /// Fits inserted geometry (normalized to its own box, natural size `natural`) into the scope:
@@ -1501,5 +1578,198 @@ mod tests {
         let (_, (s, _)) = valleys[0];
         assert!((s.size.x - 3f64.sqrt()).abs() < 1e-9, "{:?}", s.size);
         assert!(!valleys[0].0.border);
+    }
+
+    /// A flat lot on the ground from corners (x, y) counter-clockwise seen from above (world z = −y).
+    fn lot(corners: &[(f64, f64)]) -> Shaped {
+        let poly: Poly = corners.iter().map(|&(x, y)| DVec3::new(x, 0.0, -y)).collect();
+        assert!(newell(&poly).y > 0.0);
+        fit(vec![poly], [DVec3::X, DVec3::Y, DVec3::Z], false, DVec3::ZERO)
+    }
+
+    fn area_2d(corners: &[(f64, f64)]) -> f64 {
+        let k = corners.len();
+        (0..k).map(|i| corners[i].0 * corners[(i + 1) % k].1 - corners[(i + 1) % k].0 * corners[i].1).sum::<f64>() / 2.0
+    }
+
+    fn volume(faces: &[Poly]) -> f64 {
+        faces.iter().map(|f| f[0].dot(newell(f)) / 2.0).sum::<f64>() / 3.0
+    }
+
+    /// A roof over `corners`: its faces in the world. Checks that the mass is closed, every face
+    /// planar and on or above the lot, the faces that look up cover the lot's area once, and each
+    /// sloped face rises at `angle` from its eave (its first edge).
+    fn checked_roof(corners: &[(f64, f64)], kind: RoofKind, angle: f64) -> Vec<Poly> {
+        let (s, g) = lot(corners);
+        let (rs, rg) = roof(&s, &g, kind, Slope::Angle(angle), 0.0).unwrap_or_else(|e| panic!("{e}: {corners:?}"));
+        let faces = rg.world(&rs);
+        let tan = angle.to_radians().tan();
+        let size = corners.iter().fold(1.0f64, |m, c| m.max(c.0.abs()).max(c.1.abs()));
+        let tol = 1e-7 * size;
+        let (mut up, mut sum) = (0.0, DVec3::ZERO);
+        for f in &faces {
+            let normal = newell(f);
+            sum += normal;
+            let n = normal.normalize();
+            for v in f {
+                assert!((*v - f[0]).dot(n).abs() < tol, "{kind:?} face not planar: {f:?} on {corners:?}");
+                assert!(v.y > -tol, "{kind:?} below the lot: {f:?}");
+            }
+            if n.y > 1e-6 {
+                up += normal.y / 2.0;
+                let (a, b) = (f[0], f[1]);
+                assert!(a.y.abs() < tol && b.y.abs() < tol, "{kind:?} face does not start at its eave: {f:?}");
+                for v in f {
+                    let flat = DVec3::new(v.x, 0.0, v.z);
+                    assert!((v.y - tan * distance_to_line(flat, a, b)).abs() < tol, "{kind:?} slope: {f:?} on {corners:?}");
+                }
+            }
+        }
+        assert!(sum.length() < tol * size, "{kind:?} not closed ({sum}): {corners:?}");
+        assert!((up - area_2d(corners)).abs() < tol * size, "{kind:?} covers {up}, not {}: {corners:?}", area_2d(corners));
+        faces
+    }
+
+    fn vertical_faces(faces: &[Poly]) -> usize {
+        faces.iter().filter(|f| newell(f).normalize().y.abs() < 1e-9).count()
+    }
+
+    const L: [(f64, f64); 6] = [(0.0, 0.0), (20.0, 0.0), (20.0, 8.0), (8.0, 8.0), (8.0, 20.0), (0.0, 20.0)];
+    const T: [(f64, f64); 8] =
+        [(11.0, 0.0), (19.0, 0.0), (19.0, 12.0), (30.0, 12.0), (30.0, 20.0), (0.0, 20.0), (0.0, 12.0), (11.0, 12.0)];
+    const U: [(f64, f64); 8] =
+        [(0.0, 0.0), (30.0, 0.0), (30.0, 20.0), (22.0, 20.0), (22.0, 8.0), (8.0, 8.0), (8.0, 20.0), (0.0, 20.0)];
+    const PLUS: [(f64, f64); 12] = [
+        (-4.0, -16.0),
+        (4.0, -16.0),
+        (4.0, -4.0),
+        (16.0, -4.0),
+        (16.0, 4.0),
+        (4.0, 4.0),
+        (4.0, 16.0),
+        (-4.0, 16.0),
+        (-4.0, 4.0),
+        (-16.0, 4.0),
+        (-16.0, -4.0),
+        (-4.0, -4.0),
+    ];
+
+    #[test]
+    fn hip_and_gable_roofs_on_l_t_u_and_plus_lots() {
+        // Each arm is 8 m wide: the ridges are 4 m up at 45°, and a gable closes each arm's end.
+        for (corners, ends) in [(&L[..], 2), (&T[..], 3), (&U[..], 2), (&PLUS[..], 4)] {
+            let hip = checked_roof(corners, RoofKind::Hip, 45.0);
+            let top = hip.iter().flatten().map(|v| v.y).fold(0.0, f64::max);
+            assert!((top - 4.0).abs() < 1e-9, "{corners:?}");
+            // One face per edge and the base.
+            assert_eq!(hip.len(), corners.len() + 1);
+            assert_eq!(vertical_faces(&hip), 0);
+            let gable = checked_roof(corners, RoofKind::Gable, 45.0);
+            assert_eq!(vertical_faces(&gable), ends, "{corners:?}");
+            // A gable end is the hip end's triangle stood up: the mass gains half its volume back.
+            let gained = volume(&gable) - volume(&hip);
+            assert!((gained - ends as f64 * (8.0 * 4.0 / 2.0) * 4.0 / 3.0).abs() < 1e-6, "{gained}");
+        }
+    }
+
+    #[test]
+    fn hip_roofs_on_combs_and_random_polygons() {
+        let mut comb = vec![(0.0, 0.0), (40.0, 0.0), (40.0, 20.0)];
+        for x in [36.0, 24.0, 12.0, 0.0] {
+            if x < 36.0 {
+                comb.extend([(x + 4.0, 6.0), (x + 4.0, 20.0)]);
+            }
+            comb.extend([(x, 20.0)]);
+            if x > 0.0 {
+                comb.push((x, 6.0));
+            }
+        }
+        checked_roof(&comb, RoofKind::Hip, 30.0);
+        checked_roof(&comb, RoofKind::Gable, 30.0);
+        let mut rng = Rng::new(3);
+        for _ in 0..200 {
+            let k = 5 + (rng.next_u64() % 20) as usize;
+            let corners = random_star(&mut rng, k);
+            checked_roof(&corners, RoofKind::Hip, 35.0);
+            checked_roof(&corners, RoofKind::Gable, 35.0);
+        }
+    }
+
+    #[test]
+    fn gable_ends_on_a_trapezoid_keep_the_roof_planes_flat() {
+        // The ridge of a trapezoid with parallel long sides runs on to both slanted ends.
+        let corners = [(0.0, 0.0), (30.0, 0.0), (26.0, 12.0), (4.0, 12.0)];
+        let faces = checked_roof(&corners, RoofKind::Gable, 45.0);
+        assert_eq!(vertical_faces(&faces), 2);
+        let ridge: Vec<DVec3> = faces.iter().flatten().copied().filter(|v| (v.y - 6.0).abs() < 1e-9).collect();
+        assert!(ridge.iter().any(|v| (v.x - 28.0).abs() < 1e-9) && ridge.iter().any(|v| (v.x - 2.0).abs() < 1e-9));
+    }
+
+    fn random_star(rng: &mut Rng, k: usize) -> Vec<(f64, f64)> {
+        let gaps: Vec<f64> = (0..k).map(|_| 0.3 + rng.next_f64()).collect();
+        let total: f64 = gaps.iter().sum();
+        let mut a = 0.0;
+        gaps.iter()
+            .map(|g| {
+                a += g / total * std::f64::consts::TAU;
+                let r = 4.0 + 8.0 * rng.next_f64();
+                (r * a.cos(), r * a.sin())
+            })
+            .collect()
+    }
+
+    #[test]
+    fn envelopes_on_random_polygons_are_closed_planar_and_under_their_maximum() {
+        let mut rng = Rng::new(9);
+        for _ in 0..200 {
+            let k = 5 + (rng.next_u64() % 15) as usize;
+            let corners = random_star(&mut rng, k);
+            let (s, g) = lot(&corners);
+            // All sides at 45° from the ground: the hip roof.
+            let sides = vec![(0.0, 45.0); corners.len()];
+            let (es, eg) = envelope(&s, &g, 1e3, &sides).unwrap();
+            let (hs, hg) = roof(&s, &g, RoofKind::Hip, Slope::Angle(45.0), 0.0).unwrap();
+            let (ev, hv) = (volume(&eg.world(&es)), volume(&hg.world(&hs)));
+            assert!((ev - hv).abs() < 1e-6 * hv, "{ev} vs {hv}: {corners:?}");
+            // Random base heights, angles (some walls) and maximum.
+            let sides: Vec<(f64, f64)> = corners
+                .iter()
+                .map(|_| (4.0 * rng.next_f64(), if rng.next_f64() < 0.3 { 90.0 } else { 20.0 + 60.0 * rng.next_f64() }))
+                .collect();
+            let h = 2.0 + 10.0 * rng.next_f64();
+            let (es, eg) = envelope(&s, &g, h, &sides).unwrap_or_else(|e| panic!("{e}: {corners:?} {sides:?}"));
+            let faces = eg.world(&es);
+            let sum: DVec3 = faces.iter().map(|f| newell(f)).sum();
+            assert!(sum.length() < 1e-6, "not closed: {corners:?} {sides:?}");
+            for f in &faces {
+                let n = newell(f).normalize();
+                assert!(f.iter().all(|v| (*v - f[0]).dot(n).abs() < 1e-6), "not planar: {f:?}");
+                assert!(f.iter().all(|v| v.y > -1e-9 && v.y < h + 1e-9), "{f:?} not within 0..{h}");
+            }
+            assert!(volume(&faces) <= area_2d(&corners) * h + 1e-6);
+        }
+    }
+
+    #[test]
+    fn ridge_roofs_on_concave_lots_have_two_planes_and_walls() {
+        // A U whose ridge (along x, halfway up) crosses both arms: each arm's top is its own
+        // face on the far plane; the walls bend under the ridge.
+        let (s, g) = lot(&U);
+        let (rs, rg) = roof(&s, &g, RoofKind::Ridge, Slope::Angle(45.0), 0.0).unwrap();
+        let faces = rg.world(&rs);
+        let sum: DVec3 = faces.iter().map(|f| newell(f)).sum();
+        assert!(sum.length() < 1e-9);
+        let roofs: Vec<&Poly> = faces.iter().filter(|f| newell(f).y > 1e-9).collect();
+        // The U is 20 deep: the ridge at 10, 10 m up; below it the bottom part, above two arms.
+        assert_eq!(roofs.len(), 3);
+        let up: f64 = roofs.iter().map(|f| newell(f).y / 2.0).sum();
+        assert!((up - area_2d(&U)).abs() < 1e-9);
+        assert!(faces.iter().flatten().all(|v| v.y <= 10.0 + 1e-9));
+        assert!(faces.iter().flatten().any(|v| (v.y - 10.0).abs() < 1e-9));
+        // Walls on the four edges across the ridge and the inner edge; the edges on the U's far
+        // sides (0 m high) have none.
+        let walls = faces.iter().filter(|f| newell(f).normalize().y.abs() < 1e-9).count();
+        assert_eq!(walls, 5);
+        assert_eq!(faces.len(), 1 + 3 + 5);
     }
 }

@@ -1015,14 +1015,19 @@ impl<'a> Parser<'a> {
                 };
                 Op::Offset { distance, keep, parts }
             }
-            "roofGable" | "roofHip" | "roofShed" | "roofPyramid" => {
+            "roofGable" | "roofHip" | "roofShed" | "roofPyramid" | "roofRidge" => {
                 let kind = match name.as_str() {
                     "roofGable" => RoofKind::Gable,
                     "roofHip" => RoofKind::Hip,
                     "roofShed" => RoofKind::Shed,
+                    "roofRidge" => RoofKind::Ridge,
                     _ => RoofKind::Pyramid,
                 };
                 let mode = word_arg(&args[0]).filter(|w| w == "byAngle" || w == "byHeight");
+                if kind == RoofKind::Ridge && mode.is_none() {
+                    return Err(Diag::new("`roofRidge` needs its kind of slope first", args[0].expr.span.clone())
+                        .expected("`byAngle` or `byHeight`"));
+                }
                 let rest = if mode.is_some() { &args[1..] } else { &args[..] };
                 let by_height = mode.as_deref() == Some("byHeight");
                 let Some(first) = rest.first() else {
@@ -1846,6 +1851,7 @@ pub fn op_arity(name: &str) -> Option<std::ops::RangeInclusive<usize>> {
         "roofHip" => 1..=4,
         "roofShed" => 1..=3,
         "roofPyramid" => 1..=2,
+        "roofRidge" => 2..=2,
         "t" | "s" | "rotateScope" | "mirror" => 3..=3,
         "scatter" => 3..=5,
         "r" => 3..=4,
@@ -1960,7 +1966,6 @@ const INSPECTOR_HINTS: &[&str] = &[
 /// CGA operations this engine does not implement: using one is an error, never a leaf shape.
 const UNSUPPORTED_OPS: &[&str] = &[
     "insertAlongUV",
-    "roofRidge",
     "mirrorScope",
     "modify",
     "splitAndSetbackPerimeter",
