@@ -694,6 +694,10 @@ impl<'a> Interp<'a> {
                     (RoofKind::Gable | RoofKind::Hip, Some(e)) => self.number(e, shape, frame)?,
                     _ => 0.0,
                 };
+                if matches!(kind, RoofKind::Gable | RoofKind::Hip) {
+                    let work = ops::skeleton_work(&shape.scope, &shape.geom);
+                    self.budget.spend(work).map_err(|x| self.err(frame.rule, x.at(span)))?;
+                }
                 let (scope, g) = ops::roof(&shape.scope, &shape.geom, *kind, slope, overhang, self.tagging())
                     .map_err(|m| fail(self, m))?;
                 shape.scope = scope;
@@ -1029,6 +1033,8 @@ impl<'a> Interp<'a> {
                     }
                     ops::envelope_sides(&edges, &mut per_edge, &pairs);
                 }
+                let work = ops::skeleton_work(&shape.scope, &shape.geom);
+                self.budget.spend(work).map_err(|x| self.err(frame.rule, x.at(span)))?;
                 let (scope, g) = ops::envelope(&shape.scope, &shape.geom, h, &per_edge, self.tagging())
                     .map_err(|m| fail(self, m))?;
                 shape.scope = scope;

@@ -25,6 +25,7 @@ mod perimeter;
 mod primitives;
 mod reduce;
 mod rng;
+mod skeleton;
 mod trim;
 mod workspace;
 
