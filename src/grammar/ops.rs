@@ -2453,7 +2453,7 @@ mod tests {
     /// sloped face rises at `angle` from its eave (its first edge).
     fn checked_roof(corners: &[(f64, f64)], kind: RoofKind, angle: f64) -> Vec<Poly> {
         let (s, g) = lot(corners);
-        let (rs, rg) = roof(&s, &g, kind, Slope::Angle(angle), 0.0).unwrap_or_else(|e| panic!("{e}: {corners:?}"));
+        let (rs, rg) = roof(&s, &g, kind, Slope::Angle(angle), 0.0, false).unwrap_or_else(|e| panic!("{e}: {corners:?}"));
         let faces = rg.world(&rs);
         let tan = angle.to_radians().tan();
         let size = corners.iter().fold(1.0f64, |m, c| m.max(c.0.abs()).max(c.1.abs()));
@@ -2579,8 +2579,8 @@ mod tests {
             let (s, g) = lot(&corners);
             // All sides at 45° from the ground: the hip roof.
             let sides = vec![(0.0, 45.0); corners.len()];
-            let (es, eg) = envelope(&s, &g, 1e3, &sides).unwrap();
-            let (hs, hg) = roof(&s, &g, RoofKind::Hip, Slope::Angle(45.0), 0.0).unwrap();
+            let (es, eg) = envelope(&s, &g, 1e3, &sides, false).unwrap();
+            let (hs, hg) = roof(&s, &g, RoofKind::Hip, Slope::Angle(45.0), 0.0, false).unwrap();
             let (ev, hv) = (volume(&eg.world(&es)), volume(&hg.world(&hs)));
             assert!((ev - hv).abs() < 1e-6 * hv, "{ev} vs {hv}: {corners:?}");
             // Random base heights, angles (some walls) and maximum.
@@ -2589,7 +2589,7 @@ mod tests {
                 .map(|_| (4.0 * rng.next_f64(), if rng.next_f64() < 0.3 { 90.0 } else { 20.0 + 60.0 * rng.next_f64() }))
                 .collect();
             let h = 2.0 + 10.0 * rng.next_f64();
-            let (es, eg) = envelope(&s, &g, h, &sides).unwrap_or_else(|e| panic!("{e}: {corners:?} {sides:?}"));
+            let (es, eg) = envelope(&s, &g, h, &sides, false).unwrap_or_else(|e| panic!("{e}: {corners:?} {sides:?}"));
             let faces = eg.world(&es);
             let sum: DVec3 = faces.iter().map(|f| newell(f)).sum();
             assert!(sum.length() < 1e-6, "not closed: {corners:?} {sides:?}");
@@ -2607,7 +2607,7 @@ mod tests {
         // A U whose ridge (along x, halfway up) crosses both arms: each arm's top is its own
         // face on the far plane; the walls bend under the ridge.
         let (s, g) = lot(&U);
-        let (rs, rg) = roof(&s, &g, RoofKind::Ridge, Slope::Angle(45.0), 0.0).unwrap();
+        let (rs, rg) = roof(&s, &g, RoofKind::Ridge, Slope::Angle(45.0), 0.0, false).unwrap();
         let faces = rg.world(&rs);
         let sum: DVec3 = faces.iter().map(|f| newell(f)).sum();
         assert!(sum.length() < 1e-9);
