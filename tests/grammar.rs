@@ -2572,3 +2572,61 @@ fn the_mesh_counts_shared_vertices_and_edges_once() {
     let p = prints("Lot --> print(geometry.nVertices) print(geometry.nEdges) primitiveCube print(geometry.nVertices) print(geometry.nEdges) print(geometry.nFaces)");
     assert_eq!(p, ["4", "4", "8", "12", "6"]);
 }
+
+/// Esri's material examples: a `.mtl` read with `readMaterial` and set with `setMaterial` colours
+/// the shape; `set(material.*)` keeps other attributes as values; `getMaterial(shape, changed)`
+/// captures what was set so that `setMaterial` can set it again; `resetMaterial()` goes back to
+/// the default.
+#[test]
+fn materials_are_read_set_captured_and_reset() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("brick.mtl"), "newmtl brick\nKd 0.8 0.2 0.1\nd 0.5\n").unwrap();
+    let derive_in = |src: &str| {
+        let r = RuleSet::parse(src, "m.cga", dir.path()).unwrap_or_else(|e| panic!("{e}"));
+        r.derive_traced(&r.default_values(), StartShape::RectS, 0, &Limits::default()).map_err(|e| e.to_string())
+    };
+    let (m, t) = derive_in(
+        "Lot --> setMaterial(readMaterial(\"brick.mtl\")) report(\"read\", material.opacity) \
+         report(\"name\", material.name + \" \" + material.doubleSided + \" \" + material.shininess) X \
+         set(material.opacity, 0.25) report(\"set\", material.opacity) [ resetMaterial() Z ] \
+         Again(getMaterial(shape, changed))\n\
+         Again(captured) --> color(0, 0, 1) setMaterial(captured) report(\"again\", material.opacity) Y",
+    )
+    .unwrap();
+    let reports: Vec<String> = t.reports.iter().map(|(k, v)| format!("{k}={v}")).collect();
+    assert_eq!(reports, ["read=0.5", "name=brick true 1", "set=0.25", "again=0.25"]);
+    assert_eq!(faces_of(&m, "X")[0].color, [0.8, 0.2, 0.1]);
+    assert_eq!(faces_of(&m, "Y")[0].color, [0.8, 0.2, 0.1], "the captured material's colour replaces the blue");
+    assert_eq!(faces_of(&m, "Z")[0].color, thumbgal::model::DEFAULT_COLOR);
+    let e = derive_in("Lot --> setMaterial([\"bogus\", \"1\"]) X").unwrap_err();
+    assert!(e.contains("unknown material attribute `bogus`") && e.contains("m.cga:1:9"), "{e}");
+    let e = derive_in("Lot --> set(material.opacity, \"thin\") X").unwrap_err();
+    assert!(e.contains("`opacity` takes a number"), "{e}");
+}
+
+/// Esri's `inline` examples: the leaf shapes of the operations become the current shape's
+/// geometry, appended (`recompose`) or merged by union (`unify`), in one shape that rules go on
+/// with; each face keeps its leaf's colour.
+#[test]
+fn inline_gathers_the_leaf_shapes_into_the_current_shape() {
+    let src = "Lot --> inline { split(x) { 5 : color(1, 0, 0) extrude(2) A | 5 : extrude(4) B } } \
+               report(\"s\", scope.sx + \",\" + scope.sy + \",\" + geometry.nFaces) Merged";
+    assert_eq!(reports(src), ["s=10,4,12"]);
+    let m = derive(src);
+    assert_eq!(m.terminals, ["Merged"]);
+    let red = faces_of(&m, "Merged").iter().filter(|f| f.color == [1.0, 0.0, 0.0]).count();
+    assert_eq!(red, 6);
+    assert_eq!(faces_of(&m, "Merged").iter().filter(|f| f.color == thumbgal::model::DEFAULT_COLOR).count(), 6);
+    // unify: two touching boxes are one closed mass without the wall between them.
+    let src = "Lot --> inline(unify) { split(x) { 5 : extrude(2) A | 5 : extrude(2) B } } \
+               report(\"v\", geometry.volume) Merged";
+    assert_eq!(reports(src), ["v=200"]);
+    let m = derive(src);
+    assert!(m.faces.len() < 12, "{} faces", m.faces.len());
+    assert!(area_vector(&m.faces.iter().collect::<Vec<_>>()).length() < 1e-3, "closed");
+    assert!(m.faces.iter().all(|f| f.polygon.iter().all(|v| v.x.abs() < 1e-4 || (v.x - 10.0).abs() < 1e-4 || f.normal.x.abs() < 1e-4)), "no inner wall");
+    // Nothing left: an empty shape.
+    assert!(derive("Lot --> inline { NIL } X").faces.is_empty());
+    let src = "Lot --> inline(merge) { X }";
+    assert_at(&parse_err(src), src, "merge", "bad mode for `inline`");
+}

@@ -142,7 +142,8 @@ pub enum Builtin {
     ColorG,
     ColorB,
     ColorHex,
-    Opacity,
+    /// Another `material.*` attribute, by its index in [`super::material::attributes`].
+    Material(u16),
     Seedian,
     /// `getTreeKey`: the shape's path in the shape tree.
     TreeKey,
@@ -194,10 +195,9 @@ impl Builtin {
             "material.color.g" => Builtin::ColorG,
             "material.color.b" => Builtin::ColorB,
             "material.color.rgb" => Builtin::ColorHex,
-            "material.opacity" => Builtin::Opacity,
             "seedian" => Builtin::Seedian,
             "getTreeKey" => Builtin::TreeKey,
-            _ => return None,
+            _ => Builtin::Material(super::material::index(name.strip_prefix("material.")?)? as u16),
         })
     }
 }
@@ -1051,6 +1051,13 @@ pub enum Op {
         op: BoolOp,
         a: Seq,
         b: Seq,
+    },
+    /// `inline(recompose|unify) { operations }`: the operations derived from the current shape
+    /// at once, and the geometry of all their leaf shapes in the current shape (`unify`: merged
+    /// by union).
+    Inline {
+        unify: bool,
+        body: Seq,
     },
     /// `setMaterial(material)`: the shape's material attributes from a table of (name, value).
     SetMaterial(Expr),

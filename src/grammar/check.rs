@@ -692,6 +692,7 @@ impl RuleCtx<'_, '_> {
                 }
             }
             Op::Unsupported { parts, .. } => parts.iter_mut().for_each(|seq| self.seq(seq)),
+            Op::Inline { body, .. } => self.seq(body),
             Op::Boolean { a, b, .. } => {
                 self.seq(a);
                 self.seq(b);

@@ -617,6 +617,60 @@ impl<'a> Interp<'a> {
         Ok(self.inlined.pop().unwrap_or_default())
     }
 
+    /// The current shape takes the geometry of the leaf shapes of an `inline`, in its own scope
+    /// axes: appended as separate pieces (`recompose`), or merged by union (`unify`). Each face
+    /// keeps its leaf's colour where the leaves differ, and its tags; the attributes the leaves
+    /// agree on are taken, the current shape's stay where they differ.
+    fn inline(&self, leaves: &[Shape<'a>], unify: bool, shape: &mut Shape<'a>, frame: &Frame, span: &Span) -> R<()> {
+        let leaf_color = |s: &Shape, i: usize| match s.geom.face(i).and_then(|f| f.color) {
+            Some(c) if !s.color_set => c,
+            _ => s.color,
+        };
+        let first = leaves.first();
+        let colors: Vec<[f32; 3]> =
+            leaves.iter().flat_map(|s| (0..s.geom.polys.len()).map(move |i| leaf_color(s, i))).collect();
+        let one_color = colors.windows(2).all(|w| w[0] == w[1]);
+        if let Some(first) = first {
+            if leaves.iter().all(|s| Rc::ptr_eq(&s.attrs, &first.attrs) || s.attrs == first.attrs) {
+                shape.attrs = first.attrs.clone();
+            }
+            if one_color {
+                shape.color = colors.first().copied().unwrap_or(first.color);
+                shape.color_set = leaves.iter().all(|s| s.color_set);
+            } else {
+                shape.color_set = false;
+            }
+        }
+        // Each leaf face's data: its colour (where the leaves' differ), tags and piece.
+        let data = |k: usize, i: usize| {
+            let s = &leaves[k];
+            let mut f = s.geom.face(i).cloned().unwrap_or_default();
+            f.color = (!one_color).then(|| leaf_color(s, i));
+            f.piece = k as u32;
+            f
+        };
+        let (polys, faces, closed) = if unify && leaves.len() > 1 {
+            let parts: Vec<csg::Operand> =
+                leaves.iter().map(|s| csg::Operand { polys: s.geom.world(&s.scope), closed: s.geom.closed }).collect();
+            let (merged, closed) = csg::unify(&parts, &self.budget).map_err(|e| self.err(frame.rule, e.at(span)))?;
+            let faces = merged.iter().map(|f| Face { corners: Vec::new(), piece: 0, ..data(f.part, f.source) }).collect();
+            (merged.into_iter().map(|f| f.poly).collect(), faces, closed)
+        } else {
+            let mut polys = Vec::new();
+            let mut faces = Vec::new();
+            for (k, s) in leaves.iter().enumerate() {
+                polys.extend(s.geom.world(&s.scope));
+                faces.extend((0..s.geom.polys.len()).map(|i| data(k, i)));
+            }
+            (polys, faces, !leaves.is_empty() && leaves.iter().all(|s| s.geom.closed))
+        };
+        let (scope, g) = fit(polys, shape.scope.axes, closed, shape.scope.origin);
+        shape.scope = scope;
+        shape.geom = Rc::new(g.with_faces(faces));
+        shape.trim = None;
+        Ok(())
+    }
+
     /// Leaf shapes as one operand of a Boolean operation: their faces in world coordinates,
     /// unified (as `inline(unify)` does) when there are several.
     fn unified(&self, leaves: &[Shape<'a>], frame: &Frame, span: &Span) -> R<csg::Operand> {
@@ -1305,6 +1359,10 @@ impl<'a> Interp<'a> {
                 shape.trim();
             }
             Op::Ignored(_) => {}
+            Op::Inline { unify, body } => {
+                let leaves = self.derive_leaves(body, shape, frame, span)?;
+                self.inline(&leaves, *unify, shape, frame, span)?;
+            }
             Op::Boolean { op, a, b } => {
                 let a = self.derive_leaves(a, shape, frame, span)?;
                 let b = self.derive_leaves(b, shape, frame, span)?;

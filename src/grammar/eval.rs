@@ -789,7 +789,11 @@ fn builtin(b: Builtin, s: &ShapeVars) -> Value {
             let c = |v: f32| (v.clamp(0.0, 1.0) * 255.0).round() as u8;
             return Value::Str(Arc::from(format!("#{:02x}{:02x}{:02x}", c(s.color[0]), c(s.color[1]), c(s.color[2]))));
         }
-        Builtin::Opacity => s.material.iter().find(|(n, _)| &**n == "opacity").map_or(1.0, |(_, v)| v.parse().unwrap_or(1.0)),
+        Builtin::Material(i) => {
+            let (name, kind, default) = &super::material::attributes()[usize::from(i)];
+            let set = s.material.iter().find(|(n, _)| **n == **name).map(|(_, v)| &**v);
+            return super::material::value_of(*kind, set.unwrap_or(default));
+        }
         Builtin::Seedian => s.seedian,
         Builtin::TreeKey => return Value::Str(Arc::from(s.tree_key.text())),
     })

@@ -67,10 +67,24 @@ pub fn attributes() -> &'static [(String, Kind, String)] {
     })
 }
 
+/// The index in [`attributes`] of material attribute `name` (without `material.`), if there is one.
+pub fn index(name: &str) -> Option<usize> {
+    attributes().binary_search_by(|(n, _, _)| n.as_str().cmp(name)).ok()
+}
+
 /// The kind of material attribute `name` (without `material.`), if there is one.
 pub fn kind(name: &str) -> Option<Kind> {
-    let t = attributes();
-    t.binary_search_by(|(n, _, _)| n.as_str().cmp(name)).ok().map(|i| t[i].1)
+    index(name).map(|i| attributes()[i].1)
+}
+
+/// A material attribute's text (checked by [`text_of`] when it was set) as the value reading
+/// `material.<name>` gives.
+pub fn value_of(kind: Kind, text: &str) -> Value {
+    match kind {
+        Kind::Float => Value::Num(text.parse().unwrap_or(0.0)),
+        Kind::Flag => Value::Bool(text == "true"),
+        Kind::Text => Value::Str(Arc::from(text)),
+    }
 }
 
 /// The colour channel `name` sets, if it is one (`color.r` → 0).

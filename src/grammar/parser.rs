@@ -1294,6 +1294,23 @@ impl<'a> Parser<'a> {
                 self.expect(&Tok::RBrace, "to close the operands")?;
                 Op::Boolean { op, a, b }
             }
+            "inline" => {
+                let unify = match args.first().map(word_arg) {
+                    None => false,
+                    Some(w) => match w.as_deref() {
+                        Some("unify") => true,
+                        Some("recompose") => false,
+                        _ => {
+                            return Err(Diag::new("bad mode for `inline`", args[0].expr.span.clone())
+                                .expected("`recompose` or `unify`"))
+                        }
+                    },
+                };
+                self.expect(&Tok::LBrace, "after `inline`")?;
+                let body = self.seq()?;
+                self.expect(&Tok::RBrace, "to close `inline { operations }`")?;
+                Op::Inline { unify, body }
+            }
             "setMaterial" => Op::SetMaterial(abs(&args[0], "material")?),
             "scatter" => {
                 let on_surface = match word_arg(&args[0]).as_deref() {
@@ -2050,6 +2067,7 @@ pub fn op_arity(name: &str) -> Option<std::ops::RangeInclusive<usize>> {
         "convexify" => 0..=1,
         "taper" | "alignScopeToGeometryBBox" | "rectify" | "reduceGeometry" => 1..=1,
         "envelope" => 4..=10,
+        "inline" => 0..=1,
         "resetMaterial" | "setMaterial" => usize::from(name == "setMaterial")..=1,
         "extrude" | "offset" | "setback" | "setbackPerEdge" => 1..=2,
         "setbackToArea" => 1..=4,
@@ -2167,7 +2185,6 @@ const UNSUPPORTED_OPS: &[&str] = &[
     "setbackPerimeter",
     "scale",
     "primitiveTorus",
-    "inline",
 ];
 
 /// The bare word of an argument such as the `x` of `split(x)`.
