@@ -654,7 +654,9 @@ fn division_by_zero_and_nan_read_as_zero_with_a_warning_at_the_expression() {
     assert_eq!(h, 0.0);
     assert_eq!(warnings.len(), 1, "{warnings:?}");
     assert!(warnings[0].starts_with("test.cga:2:17: warning: this is not a number (NaN"), "{warnings:?}");
-    for src in ["Lot --> M(0)\nM(d) --> extrude(4 % d) X", "Lot --> extrude(sqrt(0 - 1)) M", "Lot --> extrude(exp(1000)) M"] {
+    for src in
+        ["Lot --> M(0)\nM(d) --> extrude(4 % d) X", "Lot --> extrude(sqrt(0 - 1)) M", "Lot --> extrude(exp(1000)) M"]
+    {
         assert_eq!(height(src).0, 0.0, "{src}");
     }
     let r = rules("attr a = 1 / 0\nattr nan = isnan(a)\nattr inf = isinf(a)\nLot --> X");
@@ -1874,7 +1876,8 @@ fn tree_keys_are_the_paths_of_child_indices_cityengine_prints() {
     got.sort();
     want.sort();
     assert_eq!(got, want);
-    let r = rules("ShapeA --> print(getTreeKey) split(x) { 2 : ShapeB print(getTreeKey) | 3 : ShapeC print(getTreeKey) }");
+    let r =
+        rules("ShapeA --> print(getTreeKey) split(x) { 2 : ShapeB print(getTreeKey) | 3 : ShapeC print(getTreeKey) }");
     let (_, t) = r.derive_traced(&r.default_values(), StartShape::RectS, 0, &Limits::default()).unwrap();
     assert_eq!(t.prints, ["0;", "0;", "0;"]);
 }
@@ -1942,7 +1945,10 @@ fn asset_naming_infos_and_metadata_read_the_asset_file() {
     assert_eq!(shown("mats"), "(3)[Bark,Foliage,Foliage__leafcard]");
     assert_eq!(shown("groups"), "Trunk;Crown;");
     assert_eq!([shown("bark"), shown("none")], ["0", "0"]);
-    assert_eq!([shown("floors"), shown("kind"), shown("uses"), shown("mismatched")], ["3", "tower", "(2)[office,shop]", "7"]);
+    assert_eq!(
+        [shown("floors"), shown("kind"), shown("uses"), shown("mismatched")],
+        ["3", "tower", "(2)[office,shop]", "7"]
+    );
 }
 
 /// Esri's `sel` example: `set(sel(...))` sets the target a string names when it runs, an
@@ -2470,17 +2476,7 @@ fn tag_and_delete_tags_and_the_tag_queries() {
     );
     assert_eq!(
         p,
-        [
-            "(2)[Facade.Front,Mass]",
-            "true",
-            "false",
-            "true",
-            "(0)[]",
-            "(1)[E]",
-            "false",
-            "(2)[E,Mass]",
-            "false"
-        ]
+        ["(2)[Facade.Front,Mass]", "true", "false", "true", "(0)[]", "(1)[E]", "false", "(2)[E,Mass]", "false"]
     );
     // The wildcards are no part of a name.
     assert_eq!(prints("Init --> tag(\"a*b?\") print(geometry.tags)"), ["(1)[ab]"]);
@@ -2541,7 +2537,9 @@ fn logical_selector_expressions_are_evaluated_on_each_component() {
     let m = derive("Init --> extrude(5) comp(f) { geometry.area() > 60 && !top : Big. | all : Y. }");
     assert_eq!(count_of(&m, "Big"), 1);
     // A user function as the selector.
-    let m = derive("mySel = geometry.isOriented(top) || geometry.nVertices == 3\nInit --> extrude(5) comp(f) { mySel : X. }");
+    let m = derive(
+        "mySel = geometry.isOriented(top) || geometry.nVertices == 3\nInit --> extrude(5) comp(f) { mySel : X. }",
+    );
     assert_eq!(count_of(&m, "X"), 1);
     // An index expression still picks one face; setback's wraps around the edge count.
     let m = derive("attr i = 1\nInit --> extrude(5) comp(f) { i + 1 : X. }");
@@ -2624,7 +2622,13 @@ fn inline_gathers_the_leaf_shapes_into_the_current_shape() {
     let m = derive(src);
     assert!(m.faces.len() < 12, "{} faces", m.faces.len());
     assert!(area_vector(&m.faces.iter().collect::<Vec<_>>()).length() < 1e-3, "closed");
-    assert!(m.faces.iter().all(|f| f.polygon.iter().all(|v| v.x.abs() < 1e-4 || (v.x - 10.0).abs() < 1e-4 || f.normal.x.abs() < 1e-4)), "no inner wall");
+    assert!(
+        m.faces.iter().all(|f| f
+            .polygon
+            .iter()
+            .all(|v| v.x.abs() < 1e-4 || (v.x - 10.0).abs() < 1e-4 || f.normal.x.abs() < 1e-4)),
+        "no inner wall"
+    );
     // Nothing left: an empty shape.
     assert!(derive("Lot --> inline { NIL } X").faces.is_empty());
     let src = "Lot --> inline(merge) { X }";

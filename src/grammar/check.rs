@@ -414,7 +414,8 @@ fn resolve_expr(e: &mut Expr, scope: &Scope, diags: &mut Vec<Diag>) -> bool {
                 *var = Var::Builtin(Builtin::Selects(sel));
             } else if let Some(b) = Builtin::from_name(name) {
                 *var = Var::Builtin(b);
-            } else if let Some(f) = Func::from_name(name).filter(|f| name.starts_with("geometry.") && f.arity().0 == 0) {
+            } else if let Some(f) = Func::from_name(name).filter(|f| name.starts_with("geometry.") && f.arity().0 == 0)
+            {
                 // `geometry.tags` without parentheses is the call without arguments.
                 e.kind = ExprKind::Call(name.clone(), Callee::Builtin(f), Vec::new());
             } else {

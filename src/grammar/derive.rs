@@ -22,6 +22,13 @@ pub struct RuntimeError {
     pub rule: String,
 }
 
+/// Material attributes set on a shape other than its colour: (name, value text), sorted by name.
+type MaterialAttrs = Vec<(Arc<str>, Arc<str>)>;
+
+/// The faces a `sel = ...` part of `comp` gathers: the first face's scope, the world polygons and
+/// their faces' data.
+type GatheredFaces = (Scope, Vec<geom::Poly>, Vec<Face>);
+
 #[derive(Clone)]
 struct Shape<'r> {
     scope: Scope,
@@ -35,7 +42,7 @@ struct Shape<'r> {
     color_set: bool,
     /// The shape's other material attributes that were set (`set(material.*)`, `setMaterial`),
     /// by name, sorted: they change nothing drawn, and `getMaterial` reads them.
-    material: Option<Rc<Vec<(Arc<str>, Arc<str>)>>>,
+    material: Option<Rc<MaterialAttrs>>,
     rng: Rng,
     children: u64,
     split: (f64, f64),
@@ -297,10 +304,9 @@ pub fn start_geometry(start: StartShape, footprint: Option<&super::Footprint>) -
         StartShape::Point => {
             (Scope::world_aligned(DVec3::ZERO, DVec3::ZERO), Geometry::new(vec![unit_square()], false))
         }
-        StartShape::LineS | StartShape::LineM | StartShape::LineL => (
-            Scope::world_aligned(DVec3::ZERO, DVec3::new(side, 0.0, 0.0)),
-            Geometry::new(vec![unit_square()], false),
-        ),
+        StartShape::LineS | StartShape::LineM | StartShape::LineL => {
+            (Scope::world_aligned(DVec3::ZERO, DVec3::new(side, 0.0, 0.0)), Geometry::new(vec![unit_square()], false))
+        }
         StartShape::RectS | StartShape::RectM | StartShape::RectL => (
             // First edge along +x at the origin, counter-clockwise seen from above: the lot lies
             // at z <= 0 and its first edge is the scope's +z side.
@@ -539,14 +545,20 @@ impl<'a> Interp<'a> {
         let vars = shape.vars(&self.initial, &self.tree);
         let n = comps.len() as f64;
         let mut framed: Vec<Option<ops::Shaped>> = vec![None; if exprs { comps.len() } else { 0 }];
-        let chosen = eval::choose_parts(sels.iter().map(|p| &p.sel), comps, |c| &c.0, wrap, |x, i| {
-            let (class, piece) = &comps[i];
-            let (scope, geom) = framed[i].get_or_insert_with(|| ops::in_parent_frame(piece, &shape.scope));
-            let tags = eval::tags_of(&tags, i);
-            let component = Some(eval::Component { class, index: i, tags });
-            let on = ShapeVars { scope, geom, comp_index: i as f64, comp_total: n, component, ..vars };
-            self.eval_with(x, &on, &shape.attrs, frame, &mut rng, eval::eval)
-        })
+        let chosen = eval::choose_parts(
+            sels.iter().map(|p| &p.sel),
+            comps,
+            |c| &c.0,
+            wrap,
+            |x, i| {
+                let (class, piece) = &comps[i];
+                let (scope, geom) = framed[i].get_or_insert_with(|| ops::in_parent_frame(piece, &shape.scope));
+                let tags = eval::tags_of(&tags, i);
+                let component = Some(eval::Component { class, index: i, tags });
+                let on = ShapeVars { scope, geom, comp_index: i as f64, comp_total: n, component, ..vars };
+                self.eval_with(x, &on, &shape.attrs, frame, &mut rng, eval::eval)
+            },
+        )
         .map_err(|d| self.err(frame.rule, d))?;
         shape.rng = rng;
         Ok(chosen)
@@ -653,7 +665,8 @@ impl<'a> Interp<'a> {
             let parts: Vec<csg::Operand> =
                 leaves.iter().map(|s| csg::Operand { polys: s.geom.world(&s.scope), closed: s.geom.closed }).collect();
             let (merged, closed) = csg::unify(&parts, &self.budget).map_err(|e| self.err(frame.rule, e.at(span)))?;
-            let faces = merged.iter().map(|f| Face { corners: Vec::new(), piece: 0, ..data(f.part, f.source) }).collect();
+            let faces =
+                merged.iter().map(|f| Face { corners: Vec::new(), piece: 0, ..data(f.part, f.source) }).collect();
             (merged.into_iter().map(|f| f.poly).collect(), faces, closed)
         } else {
             let mut polys = Vec::new();
@@ -776,10 +789,9 @@ impl<'a> Interp<'a> {
                         (ops::comp_faces(&shape.scope, &shape.geom, with_border), ops::Components::Faces)
                     }
                     CompFnKind::Edges => (ops::comp_edges(&shape.scope, &shape.geom), ops::Components::Edges),
-                    CompFnKind::FaceEdges => (
-                        ops::comp_face_edges(&shape.scope, &shape.geom),
-                        ops::Components::FaceEdges { all: false },
-                    ),
+                    CompFnKind::FaceEdges => {
+                        (ops::comp_face_edges(&shape.scope, &shape.geom), ops::Components::FaceEdges { all: false })
+                    }
                     CompFnKind::Vertices => (ops::comp_vertices(&shape.scope, &shape.geom), ops::Components::Vertices),
                 };
                 // Each component goes to the first part that selects it (an expression selector's
@@ -792,7 +804,7 @@ impl<'a> Interp<'a> {
                 }
                 let mut seen = vec![0usize; parts.len()];
                 // Faces for `sel = ...` parts, gathered into one shape each after the loop.
-                let mut combined: Vec<Option<(Scope, Vec<geom::Poly>, Vec<Face>)>> =
+                let mut combined: Vec<Option<GatheredFaces>> =
                     if parts.iter().any(|p| p.combine) { vec![None; parts.len()] } else { Vec::new() };
                 for ((_, (scope, g)), k) in faces.into_iter().zip(chosen) {
                     let Some(k) = k else { continue };
@@ -937,8 +949,7 @@ impl<'a> Interp<'a> {
                 match parts {
                     None if keep.is_some() => {
                         let piece = if *keep == Some(OffsetPart::Inside) { inside } else { border };
-                        let (scope, g) =
-                            piece.unwrap_or_else(|| (shape.scope, Geometry::new(Vec::new(), false)));
+                        let (scope, g) = piece.unwrap_or_else(|| (shape.scope, Geometry::new(Vec::new(), false)));
                         shape.scope = scope;
                         shape.geom = Rc::new(g);
                     }
@@ -1296,11 +1307,15 @@ impl<'a> Interp<'a> {
             }
             Op::SetMaterial(e) => {
                 let Value::Array(a) = self.value(e, shape, frame)? else {
-                    return Err(fail(self, "`setMaterial` takes a string array of material attributes and values".to_owned()));
+                    return Err(fail(
+                        self,
+                        "`setMaterial` takes a string array of material attributes and values".to_owned(),
+                    ));
                 };
                 for (name, v) in super::material::pairs(&a).map_err(|m| fail(self, m))? {
                     if let Some(k) = super::material::color_channel(&name) {
-                        let text = super::material::text_of(&name, super::material::Kind::Float, &v).map_err(|m| fail(self, m))?;
+                        let text = super::material::text_of(&name, super::material::Kind::Float, &v)
+                            .map_err(|m| fail(self, m))?;
                         shape.color[k] = text.parse::<f32>().unwrap_or(shape.color[k]);
                         shape.color_set = true;
                     } else if name == "color.rgb" || name == "color" {

@@ -7,9 +7,9 @@ use super::ast::{
     ArrayItem, AttrDecl, BinOp, Builtin, Callee, CompFnKind, CompFnPart, CompSel, Expr, ExprKind, Func, FuncDecl, Lit,
     Selector, UnOp, Var,
 };
-use super::faces::{ComponentTags, Tags};
 use super::budget::Budget;
 use super::diag::Diag;
+use super::faces::{ComponentTags, Tags};
 use super::geom::{newell, Geometry, Pivot, Scope};
 use super::ops;
 use super::rng::Rng;
@@ -117,8 +117,7 @@ pub struct Component<'a> {
 }
 
 /// The tags of a component of a geometry whose faces carry none.
-static UNTAGGED: ComponentTags =
-    ComponentTags { own: Tags::EMPTY, by_edges: Tags::EMPTY, by_vertices: Tags::EMPTY };
+static UNTAGGED: ComponentTags = ComponentTags { own: Tags::EMPTY, by_edges: Tags::EMPTY, by_vertices: Tags::EMPTY };
 
 /// Component `i`'s tags in `tags` ([`ops::component_tags`], empty when nothing is tagged).
 pub fn tags_of(tags: &[ComponentTags], i: usize) -> &ComponentTags {
@@ -657,11 +656,17 @@ fn comp_fn<'a>(kind: CompFnKind, parts: &'a [CompFnPart], env: &Env<'a>, rng: &m
     let sels = parts.iter().map(|p| &p.sel);
     // Selectors see each component in the shape's frame (see `ops::in_parent_frame`).
     let mut framed: Vec<Option<ops::Shaped>> = vec![None; comps.len()];
-    let chosen = choose_parts(sels, &comps, |c| &c.0, false, |x, i| {
-        let (s, g) = framed[i].get_or_insert_with(|| ops::in_parent_frame(&comps[i].1, scope));
-        let vars = ShapeVars { scope: s, geom: g, ..on(i, i as f64, n, "") };
-        eval(x, &Env { shape: &vars, ..*env }, rng)
-    })?;
+    let chosen = choose_parts(
+        sels,
+        &comps,
+        |c| &c.0,
+        false,
+        |x, i| {
+            let (s, g) = framed[i].get_or_insert_with(|| ops::in_parent_frame(&comps[i].1, scope));
+            let vars = ShapeVars { scope: s, geom: g, ..on(i, i as f64, n, "") };
+            eval(x, &Env { shape: &vars, ..*env }, rng)
+        },
+    )?;
     let mut per_part = vec![0usize; parts.len()];
     for k in chosen.iter().flatten() {
         per_part[*k] += 1;
@@ -681,13 +686,25 @@ fn comp_fn<'a>(kind: CompFnKind, parts: &'a [CompFnPart], env: &Env<'a>, rng: &m
             match &combined[k] {
                 Some(v) => v.clone(),
                 None => {
-                    let members: Vec<(&Scope, &Geometry)> =
-                        chosen.iter().zip(&comps).filter(|(c, _)| **c == Some(k)).map(|(_, (_, (s, g)))| (s, g)).collect();
+                    let members: Vec<(&Scope, &Geometry)> = chosen
+                        .iter()
+                        .zip(&comps)
+                        .filter(|(c, _)| **c == Some(k))
+                        .map(|(_, (_, (s, g)))| (s, g))
+                        .collect();
                     let (polys, faces) = super::geom::gather(&members);
                     let first = members[0].0;
                     let (s, g) = super::geom::fit(polys, first.axes, false, first.origin);
                     let g = g.with_faces(faces);
-                    let vars = ShapeVars { scope: &s, geom: &g, comp_index: 0.0, comp_total: 1.0, comp_sel: &p.name, component: None, ..*env.shape };
+                    let vars = ShapeVars {
+                        scope: &s,
+                        geom: &g,
+                        comp_index: 0.0,
+                        comp_total: 1.0,
+                        comp_sel: &p.name,
+                        component: None,
+                        ..*env.shape
+                    };
                     let v = eval(&p.value, &Env { shape: &vars, ..*env }, rng)?;
                     combined[k] = Some(v.clone());
                     v
@@ -1095,7 +1112,11 @@ fn call_builtin(func: Func, args: &[Expr], e: &Expr, env: &Env, rng: &mut Rng) -
                 (1, _) => &c.tags.own,
                 (_, Some("e")) => &c.tags.by_edges,
                 (_, Some("v")) => &c.tags.by_vertices,
-                _ => return Err(Diag::new("bad subcomponent for `isTagged`", args[1].span.clone()).expected("`e` or `v`")),
+                _ => {
+                    return Err(
+                        Diag::new("bad subcomponent for `isTagged`", args[1].span.clone()).expected("`e` or `v`")
+                    )
+                }
             };
             return Ok(Value::Bool(tags.matches(Some(&query))));
         }
@@ -1114,7 +1135,9 @@ fn call_builtin(func: Func, args: &[Expr], e: &Expr, env: &Env, rng: &mut Rng) -
             let query = query.as_deref();
             let mut found: Vec<Arc<str>> = Vec::new();
             for f in &env.shape.geom.faces {
-                let mut take = |t: &Tags| found.extend(t.iter().filter(|x| query.is_none_or(|q| super::faces::query_matches(q, x))).cloned());
+                let mut take = |t: &Tags| {
+                    found.extend(t.iter().filter(|x| query.is_none_or(|q| super::faces::query_matches(q, x))).cloned())
+                };
                 if faces {
                     take(&f.tags);
                 }
@@ -1136,7 +1159,10 @@ fn call_builtin(func: Func, args: &[Expr], e: &Expr, env: &Env, rng: &mut Rng) -
             return Ok(Value::Array(Arc::new(Array { elem: ElemType::Str, items, cols: None })));
         }
         Func::GetMaterial => {
-            let bad = |i: usize, want: &str| Diag::new(format!("bad {} for `getMaterial`", ["source", "mode"][i]), args[i].span.clone()).expected(want);
+            let bad = |i: usize, want: &str| {
+                Diag::new(format!("bad {} for `getMaterial`", ["source", "mode"][i]), args[i].span.clone())
+                    .expected(want)
+            };
             let s = env.shape;
             let shape_rows = || {
                 let colour = s.color_set.then(|| material_color(s.color)).into_iter().flatten();
@@ -1153,7 +1179,8 @@ fn call_builtin(func: Func, args: &[Expr], e: &Expr, env: &Env, rng: &mut Rng) -
             let rows = match word(1) {
                 Some("changed") => overlay(Vec::new(), changed),
                 Some("all") => {
-                    let defaults = super::material::attributes().iter().map(|(n, _, d)| (n.clone(), d.clone())).collect();
+                    let defaults =
+                        super::material::attributes().iter().map(|(n, _, d)| (n.clone(), d.clone())).collect();
                     overlay(defaults, changed)
                 }
                 _ => return Err(bad(1, "`changed` or `all`")),
@@ -1162,7 +1189,8 @@ fn call_builtin(func: Func, args: &[Expr], e: &Expr, env: &Env, rng: &mut Rng) -
         }
         Func::ReadMaterial => {
             let rel = text(0, rng)?;
-            let ext = std::path::Path::new(&*rel).extension().and_then(|x| x.to_str()).unwrap_or("").to_ascii_lowercase();
+            let ext =
+                std::path::Path::new(&*rel).extension().and_then(|x| x.to_str()).unwrap_or("").to_ascii_lowercase();
             let folder = rel.rsplit_once('/').map_or("", |(d, _)| d);
             let rows = match env.files.workspace.read_text(env.files.dir, &rel) {
                 Ok(content) => super::material::read_file(&content, &ext, folder)
@@ -1188,7 +1216,9 @@ fn call_builtin(func: Func, args: &[Expr], e: &Expr, env: &Env, rng: &mut Rng) -
             let items = colors.iter().map(|_| Value::Str(Arc::from(""))).collect();
             return Ok(Value::Array(Arc::new(Array { elem: ElemType::Str, items, cols: None })));
         }
-        Func::Groups => return Ok(Value::Array(Arc::new(Array { elem: ElemType::Str, items: Vec::new(), cols: None }))),
+        Func::Groups => {
+            return Ok(Value::Array(Arc::new(Array { elem: ElemType::Str, items: Vec::new(), cols: None })))
+        }
         Func::HasUvs => {
             if !args.is_empty() {
                 number(0, rng)?;

@@ -158,7 +158,7 @@ impl Face {
 
     /// A face that emanates from edge `i` of this one (an extrusion's side): this face's data
     /// and the edge's tags (cga_componentTags: edge tag propagation).
-    pub fn from_edge(&self, i: usize) -> Face {
+    pub fn risen_from_edge(&self, i: usize) -> Face {
         Face { tags: self.tags.union(self.edge_tags(i)), ..self.derived() }
     }
 
@@ -302,7 +302,11 @@ mod tests {
         let r = face.reversed();
         // Reversed corners: 3, 2, 1, 0; the edge from 3 to 2 is edge 2, from 0 to 3 edge 3.
         let names = |f: &Face, vertex: bool| -> Vec<String> {
-            f.corners.iter().map(|c| if vertex { &c.vertex } else { &c.edge }).map(|t| t.iter().next().unwrap().to_string()).collect()
+            f.corners
+                .iter()
+                .map(|c| if vertex { &c.vertex } else { &c.edge })
+                .map(|t| t.iter().next().unwrap().to_string())
+                .collect()
         };
         assert_eq!(names(&r, true), ["v3", "v2", "v1", "v0"]);
         assert_eq!(names(&r, false), ["e2", "e1", "e0", "e3"]);

@@ -181,7 +181,12 @@ pub fn fit(mut world: Vec<Poly>, axes: [DVec3; 3], closed: bool, fallback: DVec3
 }
 
 /// [`fit`] of polygons with their faces' data (`None`: the face carries nothing).
-pub fn fit_with(pieces: Vec<(Poly, Option<Face>)>, axes: [DVec3; 3], closed: bool, fallback: DVec3) -> (Scope, Geometry) {
+pub fn fit_with(
+    pieces: Vec<(Poly, Option<Face>)>,
+    axes: [DVec3; 3],
+    closed: bool,
+    fallback: DVec3,
+) -> (Scope, Geometry) {
     let any = pieces.iter().any(|(_, f)| f.is_some());
     let (world, faces): (Vec<Poly>, Vec<Option<Face>>) = pieces.into_iter().unzip();
     let (scope, g) = fit(world, axes, closed, fallback);
@@ -717,8 +722,10 @@ mod tests {
         use super::faces::{tag_name, Corner, Tags};
         let tag = |s: &str| Tags::default().with(&tag_name(s));
         // Every face red and tagged "box"; the front face's edges and corners tagged as well.
-        let mut faces: Vec<Face> = (0..6).map(|_| Face { color: Some([1.0, 0.0, 0.0]), tags: tag("box"), ..Face::default() }).collect();
-        faces[0].corners = (0..4).map(|i| Corner { vertex: tag(&format!("v{i}")), edge: tag(&format!("e{i}")) }).collect();
+        let mut faces: Vec<Face> =
+            (0..6).map(|_| Face { color: Some([1.0, 0.0, 0.0]), tags: tag("box"), ..Face::default() }).collect();
+        faces[0].corners =
+            (0..4).map(|i| Corner { vertex: tag(&format!("v{i}")), edge: tag(&format!("e{i}")) }).collect();
         let (half, data) = slab_local(&unit_box(), &faces, DVec3::ONE, 0, Some(0.5), None, true);
         assert_eq!((half.len(), data.len()), (6, 6));
         // The left face is dropped, four faces are cut, the cap comes last.
@@ -729,7 +736,10 @@ mod tests {
         // the cut point on edge 0 is new, corner 1 kept, edge 1 kept, edge 2 runs on along edge 2,
         // and the edge along the cut (3) is new.
         let front = &half[0];
-        assert_eq!(front, &vec![DVec3::new(0.5, 0., 1.), DVec3::new(1., 0., 1.), DVec3::new(1., 1., 1.), DVec3::new(0.5, 1., 1.)]);
+        assert_eq!(
+            front,
+            &vec![DVec3::new(0.5, 0., 1.), DVec3::new(1., 0., 1.), DVec3::new(1., 1., 1.), DVec3::new(0.5, 1., 1.)]
+        );
         let names = |t: &Tags| t.iter().map(|x| x.to_string()).collect::<Vec<_>>().join(",");
         let c = &data[0].corners;
         assert_eq!(c.iter().map(|c| names(&c.vertex)).collect::<Vec<_>>(), ["", "v1", "v2", ""]);
@@ -741,7 +751,8 @@ mod tests {
         use super::faces::{tag_name, Corner, Tags};
         let tag = |s: &str| Tags::default().with(&tag_name(s));
         let mut p = vec![DVec3::ZERO, DVec3::X, DVec3::X, DVec3::ONE, DVec3::ZERO];
-        let mut c: Vec<Corner> = (0..5).map(|i| Corner { vertex: tag(&format!("v{i}")), edge: tag(&format!("e{i}")) }).collect();
+        let mut c: Vec<Corner> =
+            (0..5).map(|i| Corner { vertex: tag(&format!("v{i}")), edge: tag(&format!("e{i}")) }).collect();
         dedup_with(&mut p, &mut c);
         assert_eq!(p, vec![DVec3::ZERO, DVec3::X, DVec3::ONE]);
         let names = |t: &Tags| t.iter().map(|x| x.to_string()).collect::<Vec<_>>().join(",");

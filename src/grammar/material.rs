@@ -125,7 +125,7 @@ fn float_text(name: &str, x: f64) -> Option<String> {
 /// `readMaterial` and `readStringTable` give). Names may carry the `material.` prefix.
 pub fn pairs(a: &Array) -> Result<Vec<(String, Value)>, String> {
     let two_columns = a.cols == Some(2);
-    if !(two_columns || (a.cols.is_none() && a.items.len() % 2 == 0)) {
+    if !(two_columns || (a.cols.is_none() && a.items.len().is_multiple_of(2))) {
         return Err(format!(
             "`setMaterial` takes pairs of attribute names and values (an even-length array or a table of 2 columns), found {} items{}",
             a.items.len(),

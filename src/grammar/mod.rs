@@ -419,9 +419,9 @@ impl LoadOptions {
     fn chosen_style(&self) -> Result<Option<&str>, GrammarError> {
         let from_rule = self.start_rule.as_deref().and_then(|r| r.split_once('$')).map(|(s, _)| s);
         match (self.style.as_deref(), from_rule) {
-            (Some(a), Some(b)) if a != b => Err(GrammarError::Param(format!(
-                "--style {a} and the start rule's style `{b}$` disagree"
-            ))),
+            (Some(a), Some(b)) if a != b => {
+                Err(GrammarError::Param(format!("--style {a} and the start rule's style `{b}$` disagree")))
+            }
             (a, b) => Ok(a.or(b)),
         }
     }

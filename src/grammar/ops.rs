@@ -117,7 +117,10 @@ fn prism_faces(src: &Face, k: usize, flipped: bool, auto: Option<&AutoTags>, out
     out.push(tag(src.reversed(), "bottom"));
     out.push(tag(Face { corners: src.corners.clone(), ..src.derived() }, "top"));
     for i in 0..k {
-        out.push(tag(Face { corners: faces::quad_corners(src, i, (i + 1) % k), ..src.from_edge(i) }, "side.outer"));
+        out.push(tag(
+            Face { corners: faces::quad_corners(src, i, (i + 1) % k), ..src.risen_from_edge(i) },
+            "side.outer",
+        ));
     }
     if flipped {
         out[first..].iter_mut().for_each(|f| *f = f.reversed());
@@ -359,7 +362,8 @@ pub fn comp_edges(scope: &Scope, g: &Geometry) -> Vec<(FaceKind, Shaped)> {
                 return (kind, shape);
             }
             // The edge shape's geometry is the edge: its tags and its ends' tags.
-            let (mut edge, mut at_a, mut at_b) = (faces::Tags::default(), faces::Tags::default(), faces::Tags::default());
+            let (mut edge, mut at_a, mut at_b) =
+                (faces::Tags::default(), faces::Tags::default(), faces::Tags::default());
             for &(f, i) in &e.uses {
                 let Some(face) = g.face(f) else { continue };
                 let j = (i + 1) % world[f].len();
@@ -442,7 +446,10 @@ fn face_edges(scope: &Scope, g: &Geometry, all: bool) -> Vec<(Option<FaceKind>, 
             };
             let face = g.face(f).map(|face| {
                 let (vi, vj, e) = (face.vertex_tags(i), face.vertex_tags(j), face.edge_tags(i));
-                let corners = vec![Corner { vertex: vi.clone(), edge: e.clone() }, Corner { vertex: vj.clone(), edge: e.clone() }];
+                let corners = vec![
+                    Corner { vertex: vi.clone(), edge: e.clone() },
+                    Corner { vertex: vj.clone(), edge: e.clone() },
+                ];
                 Face { corners, ..Face::default() }
             });
             out.push((kind, with_faces(shape, face.into_iter().collect())));
@@ -474,7 +481,12 @@ pub fn mesh_vertices(world: &[Poly], g: &Geometry) -> Vec<MeshVertex> {
         let n = newell(p).normalize_or_zero();
         for i in 0..p.len() {
             let k = *index.entry((g.piece(f), key(p[i]))).or_insert_with(|| {
-                vertices.push(MeshVertex { at: p[i], next: p[(i + 1) % p.len()] - p[i], normals: DVec3::ZERO, uses: Vec::new() });
+                vertices.push(MeshVertex {
+                    at: p[i],
+                    next: p[(i + 1) % p.len()] - p[i],
+                    normals: DVec3::ZERO,
+                    uses: Vec::new(),
+                });
                 vertices.len() - 1
             });
             vertices[k].normals += n;
@@ -506,7 +518,13 @@ pub fn comp_vertices(scope: &Scope, g: &Geometry) -> Vec<(FaceKind, Shaped)> {
                     tags = tags.union(face.vertex_tags(i));
                 }
             }
-            (kind, with_faces(shape, vec![Face { corners: vec![Corner { vertex: tags, edge: Default::default() }], ..Face::default() }]))
+            (
+                kind,
+                with_faces(
+                    shape,
+                    vec![Face { corners: vec![Corner { vertex: tags, edge: Default::default() }], ..Face::default() }],
+                ),
+            )
         })
         .collect()
 }
@@ -568,7 +586,8 @@ pub fn component_tags(kind: Components, scope: &Scope, g: &Geometry) -> Vec<face
         None => edge_own(f, i).union(face(f)),
     };
     let corner_vertex = |f: usize, i: usize| vertex_tags[vertex_of[f][i]].clone();
-    let union_over = |items: &mut dyn Iterator<Item = faces::Tags>| items.fold(faces::Tags::default(), |t, x| t.union(&x));
+    let union_over =
+        |items: &mut dyn Iterator<Item = faces::Tags>| items.fold(faces::Tags::default(), |t, x| t.union(&x));
     match kind {
         Components::Faces => (0..world.len())
             .filter(|&f| newell(&world[f]).length() >= 1e-12)
@@ -892,7 +911,7 @@ pub fn offset(scope: &Scope, g: &Geometry, d: f64) -> Result<(Option<Shaped>, Op
             let quad = if d < 0.0 { vec![p[i], p[j], q[j], q[i]] } else { vec![q[i], q[j], p[j], p[i]] };
             border.push(quad);
             if let Some(src) = src {
-                border_faces.push(Face { corners: faces::quad_corners(src, i, j), ..src.from_edge(i) });
+                border_faces.push(Face { corners: faces::quad_corners(src, i, j), ..src.risen_from_edge(i) });
             }
         }
         inside.push(q);
@@ -978,7 +997,7 @@ pub fn setback(scope: &Scope, g: &Geometry, d: &[f64], tagging: bool) -> (Vec<Se
             let j = (i + 1) % len;
             let mut quad = vec![p[i], p[j], q[j], q[i]];
             let face = src.as_ref().map(|f| {
-                let strip = Face { corners: faces::quad_corners(f, i, j), ..f.from_edge(i) };
+                let strip = Face { corners: faces::quad_corners(f, i, j), ..f.risen_from_edge(i) };
                 tagged(&strip, 4, &|e| ["front", "side", "back", "side"][e])
             });
             let mut corners = face.as_ref().map(|f| f.corners.clone()).unwrap_or_default();
@@ -1021,8 +1040,9 @@ pub fn setback_to_area(
     let distances = |t: f64| -> Vec<f64> {
         (0..selected.len()).map(|i| if selected[i] { (min[i] + t).min(max[i]).max(0.0) } else { 0.0 }).collect()
     };
-    let remainder =
-        |t: f64| -> f64 { setback(scope, g, &distances(t), false).1.iter().map(|p| newell(&p.poly).length() / 2.0).sum() };
+    let remainder = |t: f64| -> f64 {
+        setback(scope, g, &distances(t), false).1.iter().map(|p| newell(&p.poly).length() / 2.0).sum()
+    };
     // Past the largest span from minimum to maximum nothing changes; past the scope's diagonal
     // every polygon has collapsed.
     let span = (0..selected.len())
@@ -1230,7 +1250,7 @@ fn built_faces(
             let rising = |e: &usize| has(f, orig[*e]) && has(f, orig[(*e + 1) % n]);
             let edge = if role == "bottom" { None } else { (0..n).find(rising) };
             let face = match edge {
-                Some(e) => src.from_edge(e),
+                Some(e) => src.risen_from_edge(e),
                 None => src.derived(),
             };
             match auto {
@@ -1299,8 +1319,12 @@ impl PlaneFrame {
     ) -> Result<(skeleton::Skeleton, Vec<(DVec3, f64)>), String> {
         let flat: Vec<DVec2> = p.iter().map(|v| self.flat(*v)).collect();
         let sk = skeleton::skeleton(&flat, motion, stop)?;
-        let nodes =
-            sk.nodes.iter().enumerate().map(|(i, n)| (p.get(i).copied().unwrap_or_else(|| self.back(n.at)), n.time)).collect();
+        let nodes = sk
+            .nodes
+            .iter()
+            .enumerate()
+            .map(|(i, n)| (p.get(i).copied().unwrap_or_else(|| self.back(n.at)), n.time))
+            .collect();
         Ok((sk, nodes))
     }
 }
@@ -1458,7 +1482,9 @@ pub fn convexify(g: &Geometry) -> Option<Geometry> {
                 } else {
                     let along = |k: usize| piece[(k + 1) % piece.len()] == (piece[k] + 1) % m;
                     let edge = |k: usize| if along(k) { src.edge_tags(piece[k]).clone() } else { Default::default() };
-                    (0..piece.len()).map(|k| Corner { vertex: src.vertex_tags(piece[k]).clone(), edge: edge(k) }).collect()
+                    (0..piece.len())
+                        .map(|k| Corner { vertex: src.vertex_tags(piece[k]).clone(), edge: edge(k) })
+                        .collect()
                 };
                 Face { corners, ..src.derived() }
             }));
@@ -1656,7 +1682,7 @@ pub fn taper(scope: &Scope, g: &Geometry, h: f64, tagging: bool) -> Result<Shape
                     Corner { vertex: Default::default(), edge: vi.clone() },
                 ]
             };
-            data.push(tag(Face { corners, ..src.from_edge(i) }, "side"));
+            data.push(tag(Face { corners, ..src.risen_from_edge(i) }, "side"));
         }
         if h < 0.0 {
             data.iter_mut().for_each(|f| *f = f.reversed());
@@ -1711,9 +1737,10 @@ impl RidgeFrame {
     fn new(scope: &Scope, p: &Poly, n: DVec3) -> RidgeFrame {
         let along = axes_for_normal(n, scope)[0];
         let across = n.cross(along);
-        let (lo, hi) = p.iter().map(|v| v.dot(across)).fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), x| {
-            (lo.min(x), hi.max(x))
-        });
+        let (lo, hi) = p
+            .iter()
+            .map(|v| v.dot(across))
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), x| (lo.min(x), hi.max(x)));
         RidgeFrame { across, middle: (lo + hi) / 2.0, half: (hi - lo) / 2.0 }
     }
 
@@ -2453,7 +2480,8 @@ mod tests {
     /// sloped face rises at `angle` from its eave (its first edge).
     fn checked_roof(corners: &[(f64, f64)], kind: RoofKind, angle: f64) -> Vec<Poly> {
         let (s, g) = lot(corners);
-        let (rs, rg) = roof(&s, &g, kind, Slope::Angle(angle), 0.0, false).unwrap_or_else(|e| panic!("{e}: {corners:?}"));
+        let (rs, rg) =
+            roof(&s, &g, kind, Slope::Angle(angle), 0.0, false).unwrap_or_else(|e| panic!("{e}: {corners:?}"));
         let faces = rg.world(&rs);
         let tan = angle.to_radians().tan();
         let size = corners.iter().fold(1.0f64, |m, c| m.max(c.0.abs()).max(c.1.abs()));
@@ -2473,12 +2501,19 @@ mod tests {
                 assert!(a.y.abs() < tol && b.y.abs() < tol, "{kind:?} face does not start at its eave: {f:?}");
                 for v in f {
                     let flat = DVec3::new(v.x, 0.0, v.z);
-                    assert!((v.y - tan * distance_to_line(flat, a, b)).abs() < tol, "{kind:?} slope: {f:?} on {corners:?}");
+                    assert!(
+                        (v.y - tan * distance_to_line(flat, a, b)).abs() < tol,
+                        "{kind:?} slope: {f:?} on {corners:?}"
+                    );
                 }
             }
         }
         assert!(sum.length() < tol * size, "{kind:?} not closed ({sum}): {corners:?}");
-        assert!((up - area_2d(corners)).abs() < tol * size, "{kind:?} covers {up}, not {}: {corners:?}", area_2d(corners));
+        assert!(
+            (up - area_2d(corners)).abs() < tol * size,
+            "{kind:?} covers {up}, not {}: {corners:?}",
+            area_2d(corners)
+        );
         faces
     }
 

@@ -317,8 +317,11 @@ impl<'a> Parser<'a> {
                 Some(i) => Some(i),
                 None if base == "Default" => None,
                 None => {
-                    return Err(Diag::new(format!("style `{name}` extends `{base}`, which is not defined before it"), base_span)
-                        .expected("`Default` or a style defined earlier in the file"))
+                    return Err(Diag::new(
+                        format!("style `{name}` extends `{base}`, which is not defined before it"),
+                        base_span,
+                    )
+                    .expected("`Default` or a style defined earlier in the file"))
                 }
             }
         } else {
@@ -415,7 +418,10 @@ impl<'a> Parser<'a> {
         }
         self.pending_ui = UiInfo::default();
         if self.section.is_some() {
-            self.note("an `import` inside a style section is skipped: imports belong to the Default style".into(), kw.start..end);
+            self.note(
+                "an `import` inside a style section is skipped: imports belong to the Default style".into(),
+                kw.start..end,
+            );
         } else {
             self.file.imports.push(Import { prefix, path, attrs, span: kw.start..end });
         }
@@ -598,7 +604,12 @@ impl<'a> Parser<'a> {
             // `attr f(x) = ...`: an attribute with a parameter, which CGA compilers before 1.13
             // accepted (later ones reject it); evaluated as the function it reads as.
             if !is_const {
-                self.note(format!("attribute `{name}` takes parameters (CGA before 2019): evaluated as a function, not sampled"), name_span.clone());
+                self.note(
+                    format!(
+                        "attribute `{name}` takes parameters (CGA before 2019): evaluated as a function, not sampled"
+                    ),
+                    name_span.clone(),
+                );
             }
             return self.func(name, name_span);
         }
@@ -1621,10 +1632,12 @@ impl<'a> Parser<'a> {
         };
         let words = ["front", "right", "back", "left"];
         let word = |sel: Selector| words.into_iter().find(|w| Selector::from_name(w) == Some(sel)).unwrap_or_default();
-        let widths = sides
-            .iter()
-            .zip(widths)
-            .map(|(&sel, value)| CompFnPart { sel: CompSel::Sel(sel), name: word(sel).into(), value, combine: false });
+        let widths = sides.iter().zip(widths).map(|(&sel, value)| CompFnPart {
+            sel: CompSel::Sel(sel),
+            name: word(sel).into(),
+            value,
+            combine: false,
+        });
         let distance = Expr { kind: ExprKind::CompFn(CompFnKind::FaceEdges, widths.collect()), span };
         self.expect(&Tok::LBrace, &format!("after `{name}(...)`"))?;
         let mut parts = Vec::new();
@@ -2179,13 +2192,7 @@ const INSPECTOR_HINTS: &[&str] = &[
 ];
 
 /// CGA operations this engine does not implement: using one is an error, never a leaf shape.
-const UNSUPPORTED_OPS: &[&str] = &[
-    "insertAlongUV",
-    "modify",
-    "setbackPerimeter",
-    "scale",
-    "primitiveTorus",
-];
+const UNSUPPORTED_OPS: &[&str] = &["insertAlongUV", "modify", "setbackPerimeter", "scale", "primitiveTorus"];
 
 /// The bare word of an argument such as the `x` of `split(x)`.
 fn word_arg(a: &Arg) -> Option<String> {

@@ -88,7 +88,7 @@ pub fn split_and_setback(
     // Deeper sections claim first; the sort is stable, so the earlier of equal depths does.
     let mut order: Vec<usize> = (0..sections.len()).collect();
     order.sort_by(|&a, &b| sections[b].depth.total_cmp(&sections[a].depth));
-    let mut available: Vec<Vec<Poly>> = world.iter().map(|p| convex_pieces(p)).collect();
+    let mut available: Vec<Vec<Poly>> = world.iter().map(convex_pieces).collect();
     let mut taken: Vec<Vec<Poly>> = vec![Vec::new(); sections.len()];
     for s in order {
         for (poly, claim) in &claims[s] {

@@ -109,13 +109,24 @@ const PARALLEL: f64 = 1e-9;
 
 enum Event {
     /// Edge `j` of loop `l` (from its vertex j to j + 1) shrinks to nothing.
-    Edge { l: usize, j: usize },
+    Edge {
+        l: usize,
+        j: usize,
+    },
     /// A triangle shrinks to its last point.
-    Triangle { l: usize },
+    Triangle {
+        l: usize,
+    },
     /// Vertex `v` of loop `l` runs into edge `j` of that loop.
-    Split { l: usize, v: usize, j: usize },
+    Split {
+        l: usize,
+        v: usize,
+        j: usize,
+    },
     /// Loop `l` has no area left: it stays where it is (its edges are ridges).
-    Flat { l: usize },
+    Flat {
+        l: usize,
+    },
     /// The still lines waiting for this time start to move.
     Start,
     Stop,
@@ -160,7 +171,7 @@ pub fn skeleton(corners: &[DVec2], motion: &[Motion], stop: Option<f64>) -> Resu
     let (lo, hi) = corners.iter().fold((corners[0], corners[0]), |(lo, hi), &q| (lo.min(q), hi.max(q)));
     let size = (hi - lo).max_element();
     let twice_area: f64 = (0..k).map(|i| corners[i].perp_dot(corners[(i + 1) % k])).sum();
-    if !size.is_finite() || !(twice_area > size * size * 1e-12) {
+    if !size.is_finite() || twice_area.is_nan() || twice_area <= size * size * 1e-12 {
         return Err("a skeleton needs a counter-clockwise polygon with an area".to_owned());
     }
     let mut w = Wavefront {
@@ -549,11 +560,8 @@ mod tests {
         let size = poly.iter().fold(0.0f64, |m, p| m.max(p.abs().max_element()));
         let tol = 1e-7 * size.max(1.0);
         let mut total = 0.0;
-        let shapes: Vec<Vec<DVec2>> = sk
-            .faces
-            .iter()
-            .map(|f| f.corners.iter().map(|&i| sk.nodes[i].at).collect())
-            .collect();
+        let shapes: Vec<Vec<DVec2>> =
+            sk.faces.iter().map(|f| f.corners.iter().map(|&i| sk.nodes[i].at).collect()).collect();
         for (e, f) in sk.faces.iter().enumerate() {
             assert_eq!(f.edge, e);
             assert_eq!(f.corners[..2], [e, (e + 1) % k]);
@@ -599,9 +607,27 @@ mod tests {
 
     #[test]
     fn t_u_plus_and_comb_shapes() {
-        let t = pts(&[(11.0, 0.0), (19.0, 0.0), (19.0, 12.0), (30.0, 12.0), (30.0, 20.0), (0.0, 20.0), (0.0, 12.0), (11.0, 12.0)]);
+        let t = pts(&[
+            (11.0, 0.0),
+            (19.0, 0.0),
+            (19.0, 12.0),
+            (30.0, 12.0),
+            (30.0, 20.0),
+            (0.0, 20.0),
+            (0.0, 12.0),
+            (11.0, 12.0),
+        ]);
         assert!((check_hip(&t).height() - 4.0).abs() < 1e-9);
-        let u = pts(&[(0.0, 0.0), (30.0, 0.0), (30.0, 20.0), (22.0, 20.0), (22.0, 8.0), (8.0, 8.0), (8.0, 20.0), (0.0, 20.0)]);
+        let u = pts(&[
+            (0.0, 0.0),
+            (30.0, 0.0),
+            (30.0, 20.0),
+            (22.0, 20.0),
+            (22.0, 8.0),
+            (8.0, 8.0),
+            (8.0, 20.0),
+            (0.0, 20.0),
+        ]);
         assert!((check_hip(&u).height() - 4.0).abs() < 1e-9);
         let plus = pts(&[
             (-4.0, -16.0),
@@ -631,9 +657,33 @@ mod tests {
         let comb = pts(&comb);
         assert!((check_hip(&comb).height() - 3.0).abs() < 1e-9, "{comb:?}");
         // An H, a staircase and an L with arms of different widths.
-        let h = pts(&[(0.0, 0.0), (6.0, 0.0), (6.0, 8.0), (14.0, 8.0), (14.0, 0.0), (20.0, 0.0), (20.0, 20.0), (14.0, 20.0), (14.0, 12.0), (6.0, 12.0), (6.0, 20.0), (0.0, 20.0)]);
+        let h = pts(&[
+            (0.0, 0.0),
+            (6.0, 0.0),
+            (6.0, 8.0),
+            (14.0, 8.0),
+            (14.0, 0.0),
+            (20.0, 0.0),
+            (20.0, 20.0),
+            (14.0, 20.0),
+            (14.0, 12.0),
+            (6.0, 12.0),
+            (6.0, 20.0),
+            (0.0, 20.0),
+        ]);
         check_hip(&h);
-        let stairs = pts(&[(0.0, 0.0), (24.0, 0.0), (24.0, 6.0), (18.0, 6.0), (18.0, 12.0), (12.0, 12.0), (12.0, 18.0), (6.0, 18.0), (6.0, 24.0), (0.0, 24.0)]);
+        let stairs = pts(&[
+            (0.0, 0.0),
+            (24.0, 0.0),
+            (24.0, 6.0),
+            (18.0, 6.0),
+            (18.0, 12.0),
+            (12.0, 12.0),
+            (12.0, 18.0),
+            (6.0, 18.0),
+            (6.0, 24.0),
+            (0.0, 24.0),
+        ]);
         check_hip(&stairs);
         let l = pts(&[(0.0, 0.0), (30.0, 0.0), (30.0, 6.0), (10.0, 6.0), (10.0, 25.0), (0.0, 25.0)]);
         assert!((check_hip(&l).height() - 5.0).abs() < 1e-9);
@@ -712,8 +762,8 @@ mod tests {
             let top: Vec<f64> = (0..columns).map(|_| (3 + rng.next_u64() % 6) as f64).collect();
             let bottom: Vec<f64> = (0..columns).map(|_| (rng.next_u64() % 3) as f64).collect();
             let mut p = Vec::new();
-            for c in 0..columns {
-                p.extend([DVec2::new(c as f64 * width, bottom[c]), DVec2::new((c + 1) as f64 * width, bottom[c])]);
+            for (c, &b) in bottom.iter().enumerate() {
+                p.extend([DVec2::new(c as f64 * width, b), DVec2::new((c + 1) as f64 * width, b)]);
             }
             for c in (0..columns).rev() {
                 p.extend([DVec2::new((c + 1) as f64 * width, top[c]), DVec2::new(c as f64 * width, top[c])]);
