@@ -2631,6 +2631,50 @@ fn inline_gathers_the_leaf_shapes_into_the_current_shape() {
     );
     // Nothing left: an empty shape.
     assert!(derive("Lot --> inline { NIL } X").faces.is_empty());
+}
+
+/// Esri's `inline` mesh-topology example: a cube's faces inlined back into one shape share no
+/// vertices when appended (the default) and their eight corners when recomposed; `inline Rule`
+/// and `inline subdivision` are the other forms.
+#[test]
+fn inline_appends_or_recomposes_and_takes_a_rule_or_a_subdivision() {
+    let count = |how: &str| {
+        prints(&format!(
+            "Lot --> primitiveCube() inline{how} comp(f) {{ all : color(comp.index / comp.total, 0, 0) X }} print(geometry.nVertices)"
+        ))
+    };
+    assert_eq!(count(""), ["24"]);
+    assert_eq!(count("(append)"), ["24"]);
+    assert_eq!(count("(recompose)"), ["8"]);
+    let m = derive("Lot --> inline Volumes Colorize\nVolumes --> split(x) { '0.5 : extrude(2) A | '0.5 : extrude(4) B }\nColorize --> color(1, 1, 0) Yellow");
+    assert_eq!(m.terminals, ["Yellow"]);
+    assert!(m.faces.iter().all(|f| f.color == [1.0, 1.0, 0.0]));
+    assert_close!(m.aabb().max.y, 4.0);
     let src = "Lot --> inline(merge) { X }";
-    assert_at(&parse_err(src), src, "merge", "bad mode for `inline`");
+    assert_at(&parse_err(src), src, "merge", "bad merge strategy for `inline`");
+}
+
+/// Esri's `modify` examples: the selected components are edited in place and the geometry
+/// reconnects; the rest stays, and the shape goes on as one.
+#[test]
+fn modify_edits_faces_edges_and_vertices_in_place() {
+    // Tapered mass: the top shrinks to half around its centre, the facades slant up to it.
+    let m = derive("Lot --> extrude(5) modify(f) { top : s('0.5, '0.5, '0.5) center(xy) X. } Mass");
+    assert_eq!(m.terminals, ["Mass"]);
+    assert_eq!(m.faces.len(), 6);
+    assert_close!(volume(&m), 5.0 / 3.0 * (100.0 + 25.0 + 50.0));
+    assert!(area_vector(&m.faces.iter().collect::<Vec<_>>()).length() < 1e-3, "closed");
+    // A face replaced by nothing is gone.
+    assert_eq!(derive("Lot --> extrude(5) modify(f) { top : NIL } Mass").faces.len(), 5);
+    // Two top corners lifted by 2 m: the top slopes from 4 to 6 m across x.
+    let m = derive(
+        "Lot --> extrude(4) modify(v) { scope.ty > 3 && scope.tx > 5 : translate(rel, world, 0, 2, 0) X. } Mass",
+    );
+    assert_close!(m.aabb().max.y, 6.0);
+    assert_close!(volume(&m), 400.0 + 100.0);
+    assert!(area_vector(&m.faces.iter().collect::<Vec<_>>()).length() < 1e-3, "closed");
+    // An edge split in two gives the face a corner where the pieces meet.
+    assert_eq!(prints("Lot --> modify(e) { 0 : split(x) { ~1 : X. | ~1 : X. } } print(geometry.nVertices)"), ["5"]);
+    let src = "Lot --> modify(g) { all : X }";
+    assert_at(&parse_err(src), src, "g", "bad component type for `modify`");
 }

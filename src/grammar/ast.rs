@@ -933,6 +933,12 @@ pub enum Op {
         kind: CompFnKind,
         parts: Vec<CompPart>,
     },
+    /// `modify(f|e|fe|v) { selector : operations | ... }`: the selected components derived at
+    /// once and put back into the current shape's geometry in their place (the rest as it is).
+    Modify {
+        kind: CompFnKind,
+        parts: Vec<CompPart>,
+    },
     /// `setback(d) { selector : ... | remainder : ... }`: the edges the selectors pick move
     /// inwards by d; each selector's part gets its edges' strips.
     Setback {
@@ -1052,11 +1058,11 @@ pub enum Op {
         a: Seq,
         b: Seq,
     },
-    /// `inline(recompose|unify) { operations }`: the operations derived from the current shape
-    /// at once, and the geometry of all their leaf shapes in the current shape (`unify`: merged
-    /// by union).
+    /// `inline(append|recompose|unify) { operations }` (or one rule call or subdivision): the
+    /// operations derived from the current shape at once, and the geometry of all their leaf
+    /// shapes in the current shape.
     Inline {
-        unify: bool,
+        merge: InlineMerge,
         body: Seq,
     },
     /// `setMaterial(material)`: the shape's material attributes from a table of (name, value).
@@ -1080,6 +1086,17 @@ pub enum Op {
         message: String,
         parts: Vec<Seq>,
     },
+}
+
+/// How `inline` combines its leaf shapes' geometry.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum InlineMerge {
+    /// As they are, each leaf a piece of its own (the default).
+    Append,
+    /// Reconnected where they share vertices and edges: one piece.
+    Recompose,
+    /// Merged by Boolean union.
+    Unify,
 }
 
 /// Which material `resetMaterial` resets.

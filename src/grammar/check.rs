@@ -636,7 +636,7 @@ impl RuleCtx<'_, '_> {
                 bounds.iter_mut().for_each(|e| self.expr(e));
                 self.comp_parts(parts);
             }
-            Op::Comp { parts, .. } => self.comp_parts(parts),
+            Op::Comp { parts, .. } | Op::Modify { parts, .. } => self.comp_parts(parts),
             Op::Tag { name: e, .. } | Op::DeleteTags { query: Some(e), .. } | Op::SetMaterial(e) => self.expr(e),
             Op::Offset { distance, parts, .. } => {
                 self.expr(distance);

@@ -289,6 +289,17 @@ fn per_edge_values(a: &super::Array, total: usize, missing: f64) -> Vec<f64> {
 }
 
 /// The pivot `comp` gives a component: at its first vertex, along its scope's axes.
+/// The components of `comp` and `modify` of the shape's geometry, and what kind they are.
+fn components(kind: CompFnKind, with_border: bool, shape: &Shape) -> (Vec<(ops::FaceKind, ops::Shaped)>, ops::Components) {
+    let (scope, g) = (&shape.scope, &*shape.geom);
+    match kind {
+        CompFnKind::Faces => (ops::comp_faces(scope, g, with_border), ops::Components::Faces),
+        CompFnKind::Edges => (ops::comp_edges(scope, g), ops::Components::Edges),
+        CompFnKind::FaceEdges => (ops::comp_face_edges(scope, g), ops::Components::FaceEdges { all: false }),
+        CompFnKind::Vertices => (ops::comp_vertices(scope, g), ops::Components::Vertices),
+    }
+}
+
 fn component_pivot(scope: &Scope, g: &Geometry) -> geom::Pivot {
     let first = g.polys.iter().flatten().next().map_or(scope.origin, |&v| scope.world_point(v));
     geom::Pivot { origin: first, axes: scope.axes }
@@ -630,19 +641,36 @@ impl<'a> Interp<'a> {
     }
 
     /// The current shape takes the geometry of the leaf shapes of an `inline`, in its own scope
-    /// axes: appended as separate pieces (`recompose`), or merged by union (`unify`). Each face
-    /// keeps its leaf's colour where the leaves differ, and its tags; the attributes the leaves
-    /// agree on are taken, the current shape's stay where they differ.
-    fn inline(&self, leaves: &[Shape<'a>], unify: bool, shape: &mut Shape<'a>, frame: &Frame, span: &Span) -> R<()> {
+    /// axes: appended as pieces of their own (`append`), as one piece (`recompose`), or merged by
+    /// union (`unify`); a single leaf is taken as it is. Each face keeps its leaf's colour where
+    /// the leaves differ, and its tags; the attributes the leaves agree on are taken, the current
+    /// shape's stay where they differ.
+    fn inline(
+        &self,
+        leaves: &[Shape<'a>],
+        merge: InlineMerge,
+        shape: &mut Shape<'a>,
+        frame: &Frame,
+        span: &Span,
+    ) -> R<()> {
+        if let ([leaf], false) = (leaves, merge == InlineMerge::Unify) {
+            shape.scope = leaf.scope;
+            shape.geom = leaf.geom.clone();
+            shape.color = leaf.color;
+            shape.color_set = leaf.color_set;
+            shape.material = leaf.material.clone();
+            shape.attrs = leaf.attrs.clone();
+            shape.trim = None;
+            return Ok(());
+        }
         let leaf_color = |s: &Shape, i: usize| match s.geom.face(i).and_then(|f| f.color) {
             Some(c) if !s.color_set => c,
             _ => s.color,
         };
-        let first = leaves.first();
         let colors: Vec<[f32; 3]> =
             leaves.iter().flat_map(|s| (0..s.geom.polys.len()).map(move |i| leaf_color(s, i))).collect();
         let one_color = colors.windows(2).all(|w| w[0] == w[1]);
-        if let Some(first) = first {
+        if let Some(first) = leaves.first() {
             if leaves.iter().all(|s| Rc::ptr_eq(&s.attrs, &first.attrs) || s.attrs == first.attrs) {
                 shape.attrs = first.attrs.clone();
             }
@@ -658,15 +686,14 @@ impl<'a> Interp<'a> {
             let s = &leaves[k];
             let mut f = s.geom.face(i).cloned().unwrap_or_default();
             f.color = (!one_color).then(|| leaf_color(s, i));
-            f.piece = k as u32;
+            f.piece = if merge == InlineMerge::Append { k as u32 } else { 0 };
             f
         };
-        let (polys, faces, closed) = if unify && leaves.len() > 1 {
+        let (polys, faces, closed) = if merge == InlineMerge::Unify {
             let parts: Vec<csg::Operand> =
                 leaves.iter().map(|s| csg::Operand { polys: s.geom.world(&s.scope), closed: s.geom.closed }).collect();
             let (merged, closed) = csg::unify(&parts, &self.budget).map_err(|e| self.err(frame.rule, e.at(span)))?;
-            let faces =
-                merged.iter().map(|f| Face { corners: Vec::new(), piece: 0, ..data(f.part, f.source) }).collect();
+            let faces = merged.iter().map(|f| Face { corners: Vec::new(), ..data(f.part, f.source) }).collect();
             (merged.into_iter().map(|f| f.poly).collect(), faces, closed)
         } else {
             let mut polys = Vec::new();
@@ -678,6 +705,161 @@ impl<'a> Interp<'a> {
             (polys, faces, !leaves.is_empty() && leaves.iter().all(|s| s.geom.closed))
         };
         let (scope, g) = fit(polys, shape.scope.axes, closed, shape.scope.origin);
+        shape.scope = scope;
+        shape.geom = Rc::new(g.with_faces(faces));
+        shape.trim = None;
+        Ok(())
+    }
+
+    /// `modify`: each selected component derived at once on its own shape, then put back in its
+    /// place. A face is replaced by its leaves' faces (none: removed); a vertex moves to where its
+    /// leaf's point is; an edge's ends move with its leaves' ends, and the points where its
+    /// leaves meet (a split edge) become corners of the faces along it. The rest of the geometry
+    /// stays as it is, and the shape keeps its scope axes.
+    fn modify(
+        &mut self,
+        kind: CompFnKind,
+        parts: &'a [CompPart],
+        shape: &mut Shape<'a>,
+        frame: &Frame,
+        span: &Span,
+    ) -> R<()> {
+        let with_border = parts.iter().any(|p| matches!(p.sel, CompSel::Sel(Selector::Inside | Selector::Border)));
+        let (comps, which) = components(kind, with_border, shape);
+        let chosen = self.choose_components(parts, &comps, which, false, shape, frame)?;
+        let mut per_part = vec![0usize; parts.len()];
+        for k in chosen.iter().flatten() {
+            per_part[*k] += 1;
+        }
+        let mut seen = vec![0usize; parts.len()];
+        // For each component: its world points before, and its leaves' world polygons after.
+        let mut edited: Vec<Option<(geom::Poly, Vec<Shape<'a>>)>> = Vec::with_capacity(comps.len());
+        for ((_, (scope, g)), k) in comps.into_iter().zip(chosen) {
+            let Some(k) = k else {
+                edited.push(None);
+                continue;
+            };
+            let before = g.world(&scope).into_iter().next().unwrap_or_default();
+            let mut child = shape.child();
+            child.pivot = Rc::new(component_pivot(&scope, &g));
+            child.trim = None;
+            child.scope = scope;
+            child.geom = Rc::new(g);
+            child.comp = (seen[k] as f64, per_part[k] as f64);
+            seen[k] += 1;
+            child.comp_sel = &parts[k].name;
+            let leaves = self.derive_leaves(&parts[k].body, &mut child, frame, span)?;
+            edited.push(Some((before, leaves)));
+        }
+        let world = shape.geom.world(&shape.scope);
+        let mut polys = Vec::with_capacity(world.len());
+        let mut faces = Vec::with_capacity(world.len());
+        let face_data = |g: &Geometry, i: usize| g.face(i).cloned().unwrap_or_default();
+        if kind == CompFnKind::Faces {
+            // The components are the faces with an area, in order. A face whose one leaf is one
+            // polygon of as many corners was only moved, scaled or turned: its corners move, and
+            // the faces around it follow them (the faces reconnect, as CityEngine recomposes).
+            let mut next = edited.into_iter();
+            let mut moved: std::collections::HashMap<[i64; 3], DVec3> = std::collections::HashMap::new();
+            let mut replaced: Vec<Option<Vec<(geom::Poly, Face)>>> = Vec::with_capacity(world.len());
+            for p in &world {
+                let edit = if ops::has_area(p) { next.next().flatten() } else { None };
+                let Some((_, leaves)) = edit else {
+                    replaced.push(None);
+                    continue;
+                };
+                let mut out = Vec::new();
+                for leaf in &leaves {
+                    for (j, q) in leaf.geom.world(&leaf.scope).into_iter().enumerate() {
+                        let mut f = face_data(&leaf.geom, j);
+                        if leaf.color_set || f.color.is_some() {
+                            f.color = Some(f.color.filter(|_| !leaf.color_set).unwrap_or(leaf.color));
+                        }
+                        out.push((q, f));
+                    }
+                }
+                if let [(q, _)] = out.as_slice() {
+                    if q.len() == p.len() {
+                        moved.extend(p.iter().zip(q).map(|(v, w)| (geom::key(*v), *w)));
+                    }
+                }
+                replaced.push(Some(out));
+            }
+            for ((i, p), new) in world.into_iter().enumerate().zip(replaced) {
+                match new {
+                    None => {
+                        polys.push(p.iter().map(|v| moved.get(&geom::key(*v)).copied().unwrap_or(*v)).collect());
+                        faces.push(face_data(&shape.geom, i));
+                    }
+                    Some(out) => {
+                        for (q, f) in out {
+                            polys.push(q);
+                            faces.push(f);
+                        }
+                    }
+                }
+            }
+        } else {
+            let mut moved: std::collections::HashMap<[i64; 3], DVec3> = std::collections::HashMap::new();
+            let mut inserted: std::collections::HashMap<([i64; 3], [i64; 3]), Vec<DVec3>> =
+                std::collections::HashMap::new();
+            for (before, leaves) in edited.into_iter().flatten() {
+                let points: Vec<geom::Poly> =
+                    leaves.iter().filter_map(|s| s.geom.world(&s.scope).into_iter().next()).collect();
+                match (before.as_slice(), points.is_empty()) {
+                    (_, true) => {}
+                    ([v], false) => {
+                        moved.insert(geom::key(*v), points[0][0]);
+                    }
+                    ([a, b, ..], false) => {
+                        // The leaves' ends in order along the edge, each piece from a towards b.
+                        let along = *b - *a;
+                        let mut chain: Vec<DVec3> = Vec::new();
+                        for piece in &points {
+                            let (Some(&s), Some(&e)) = (piece.first(), piece.last()) else { continue };
+                            let (s, e) = if (e - s).dot(along) < 0.0 { (e, s) } else { (s, e) };
+                            for v in [s, e] {
+                                if chain.last().is_none_or(|l| l.distance_squared(v) > geom::EPS * geom::EPS) {
+                                    chain.push(v);
+                                }
+                            }
+                        }
+                        let (Some(&first), Some(&last)) = (chain.first(), chain.last()) else { continue };
+                        moved.insert(geom::key(*a), first);
+                        moved.insert(geom::key(*b), last);
+                        if chain.len() > 2 {
+                            inserted.insert((geom::key(*a), geom::key(*b)), chain[1..chain.len() - 1].to_vec());
+                        }
+                    }
+                    _ => {}
+                }
+            }
+            let at = |v: DVec3| moved.get(&geom::key(v)).copied().unwrap_or(v);
+            for (i, p) in world.into_iter().enumerate() {
+                let mut q = Vec::with_capacity(p.len());
+                let mut grown = false;
+                for (k, &v) in p.iter().enumerate() {
+                    q.push(at(v));
+                    let w = p[(k + 1) % p.len()];
+                    let (kv, kw) = (geom::key(v), geom::key(w));
+                    if let Some(mid) = inserted.get(&(kv, kw)) {
+                        q.extend(mid.iter().copied());
+                        grown = true;
+                    } else if let Some(mid) = inserted.get(&(kw, kv)) {
+                        q.extend(mid.iter().rev().copied());
+                        grown = true;
+                    }
+                }
+                let mut f = face_data(&shape.geom, i);
+                if grown {
+                    // New corners: the corner and edge tags no longer line up.
+                    f.corners.clear();
+                }
+                polys.push(q);
+                faces.push(f);
+            }
+        }
+        let (scope, g) = fit(polys, shape.scope.axes, shape.geom.closed, shape.scope.origin);
         shape.scope = scope;
         shape.geom = Rc::new(g.with_faces(faces));
         shape.trim = None;
@@ -784,16 +966,7 @@ impl<'a> Interp<'a> {
                 // Faces that are shapes of their own (`:`) get the trim planes of their shared edges.
                 let shared = (*kind == CompFnKind::Faces && parts.iter().any(|p| !p.combine))
                     .then(|| SharedEdges::new(&shape.geom.world(&shape.scope)));
-                let (faces, which) = match kind {
-                    CompFnKind::Faces => {
-                        (ops::comp_faces(&shape.scope, &shape.geom, with_border), ops::Components::Faces)
-                    }
-                    CompFnKind::Edges => (ops::comp_edges(&shape.scope, &shape.geom), ops::Components::Edges),
-                    CompFnKind::FaceEdges => {
-                        (ops::comp_face_edges(&shape.scope, &shape.geom), ops::Components::FaceEdges { all: false })
-                    }
-                    CompFnKind::Vertices => (ops::comp_vertices(&shape.scope, &shape.geom), ops::Components::Vertices),
-                };
+                let (faces, which) = components(*kind, with_border, shape);
                 // Each component goes to the first part that selects it (an expression selector's
                 // index picks one, a negative or fractional one none); as in CGA, `comp.index` and
                 // `comp.total` count the components of that part (a `sel = ...` shape is 0 of 1).
@@ -1374,10 +1547,11 @@ impl<'a> Interp<'a> {
                 shape.trim();
             }
             Op::Ignored(_) => {}
-            Op::Inline { unify, body } => {
+            Op::Inline { merge, body } => {
                 let leaves = self.derive_leaves(body, shape, frame, span)?;
-                self.inline(&leaves, *unify, shape, frame, span)?;
+                self.inline(&leaves, *merge, shape, frame, span)?;
             }
+            Op::Modify { kind, parts } => self.modify(*kind, parts, shape, frame, span)?,
             Op::Boolean { op, a, b } => {
                 let a = self.derive_leaves(a, shape, frame, span)?;
                 let b = self.derive_leaves(b, shape, frame, span)?;

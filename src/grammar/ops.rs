@@ -246,7 +246,11 @@ pub fn slab(scope: &Scope, g: &Geometry, axis: usize, a: f64, b: f64) -> Shaped 
     let len = scope.size[axis];
     let low = (a > ON_EDGE).then_some(a);
     let high = (b < len - ON_EDGE).then_some(b);
-    let (mut local, faces) = geom::slab_local(&g.polys, &g.faces, scope.size, axis, low, high, g.closed);
+    let (mut local, faces) = if g.polys.iter().all(|p| p.len() <= 2) {
+        segment_slab(g, scope.size, axis, a, b)
+    } else {
+        geom::slab_local(&g.polys, &g.faces, scope.size, axis, low, high, g.closed)
+    };
     let mut size = scope.size;
     size[axis] = b - a;
     let mut shift = DVec3::ZERO;
@@ -254,6 +258,35 @@ pub fn slab(scope: &Scope, g: &Geometry, axis: usize, a: f64, b: f64) -> Shaped 
     normalize_from(&mut local, shift, size);
     let origin = scope.origin + scope.axes[axis] * a;
     (Scope { origin, axes: scope.axes, size }, Geometry::new(local, g.closed).with_faces(faces))
+}
+
+/// The part of an edge or vertex shape's segments and points (normalized coordinates of a box of
+/// `size`) between `a` and `b` along `axis`, in local coordinates, with their face data: a split
+/// of an edge shape cuts the edge into pieces.
+fn segment_slab(g: &Geometry, size: DVec3, axis: usize, a: f64, b: f64) -> (Vec<Poly>, Vec<Face>) {
+    let inside = |v: DVec3| v[axis] >= a - ON_EDGE && v[axis] <= b + ON_EDGE;
+    let (mut polys, mut faces) = (Vec::new(), Vec::new());
+    for (i, p) in g.polys.iter().enumerate() {
+        let local: Vec<DVec3> = p.iter().map(|&v| v * size).collect();
+        let kept = match local.as_slice() {
+            [v] => inside(*v).then(|| vec![*v]),
+            [p0, p1] => {
+                let (t0, t1) = (p0[axis], p1[axis]);
+                let at = |t: f64| if (t1 - t0).abs() > EPS { *p0 + (*p1 - *p0) * ((t - t0) / (t1 - t0)) } else { *p0 };
+                let (lo, hi) = (t0.min(t1).max(a), t0.max(t1).min(b));
+                (lo <= hi + ON_EDGE).then(|| {
+                    let (s, e) = if t0 <= t1 { (lo, hi) } else { (hi, lo) };
+                    if (t1 - t0).abs() > EPS { vec![at(s), at(e)] } else { vec![*p0, *p1] }
+                })
+            }
+            _ => None,
+        };
+        if let Some(q) = kept {
+            polys.push(q);
+            faces.extend(g.face(i).cloned());
+        }
+    }
+    (polys, faces)
 }
 
 /// Cuts closer than this to the scope's ends are skipped (they would cut nothing).
@@ -290,6 +323,11 @@ pub enum FaceClass {
     Bottom,
 }
 
+/// Whether a polygon has an area (is a face `comp(f)` lists).
+pub fn has_area(p: &Poly) -> bool {
+    newell(p).length() >= 1e-12
+}
+
 /// One shape per face: the face's scope has z along its normal, x along its bottom edge (for
 /// horizontal faces, along its first edge) and y up the face.
 /// `border` is computed only `with_border` (it costs a pass over every edge).
@@ -302,11 +340,10 @@ pub fn comp_faces(scope: &Scope, g: &Geometry, with_border: bool) -> Vec<(FaceKi
         .enumerate()
         .filter_map(|(i, p)| {
             let border = border.get(i).copied().unwrap_or(false);
-            let nn = newell(&p);
-            if nn.length() < 1e-12 {
+            if !has_area(&p) {
                 return None;
             }
-            let n = nn.normalize();
+            let n = newell(&p).normalize();
             let ny = n.dot(up);
             let class = classify(n, scope.axes);
             let world_class = classify(n, [DVec3::X, DVec3::Y, DVec3::Z]);

@@ -1028,6 +1028,19 @@ impl<'a> Parser<'a> {
                 self.expect(&Tok::RBrace, "to close the remainder's part")?;
                 Op::SplitPerimeter { offset: args[0].clone(), edges, items, remainder }
             }
+            "modify" => {
+                let kind = match word_arg(&args[0]).as_deref() {
+                    Some("f") => CompFnKind::Faces,
+                    Some("e") => CompFnKind::Edges,
+                    Some("fe") => CompFnKind::FaceEdges,
+                    Some("v") => CompFnKind::Vertices,
+                    _ => {
+                        return Err(Diag::new("bad component type for `modify`", args[0].expr.span.clone())
+                            .expected("`f` (faces), `e` (edges), `fe` (face edges) or `v` (vertices)"))
+                    }
+                };
+                Op::Modify { kind, parts: self.comp_parts(false)? }
+            }
             "comp" => {
                 let kind = word_arg(&args[0]);
                 match kind.as_deref() {
@@ -1306,21 +1319,29 @@ impl<'a> Parser<'a> {
                 Op::Boolean { op, a, b }
             }
             "inline" => {
-                let unify = match args.first().map(word_arg) {
-                    None => false,
+                let merge = match args.first().map(word_arg) {
+                    None => InlineMerge::Append,
                     Some(w) => match w.as_deref() {
-                        Some("unify") => true,
-                        Some("recompose") => false,
+                        Some("append") => InlineMerge::Append,
+                        Some("recompose") => InlineMerge::Recompose,
+                        Some("unify") => InlineMerge::Unify,
                         _ => {
-                            return Err(Diag::new("bad mode for `inline`", args[0].expr.span.clone())
-                                .expected("`recompose` or `unify`"))
+                            return Err(Diag::new("bad merge strategy for `inline`", args[0].expr.span.clone())
+                                .expected("`append`, `recompose` or `unify`"))
                         }
                     },
                 };
-                self.expect(&Tok::LBrace, "after `inline`")?;
-                let body = self.seq()?;
-                self.expect(&Tok::RBrace, "to close `inline { operations }`")?;
-                Op::Inline { unify, body }
+                // `inline { operations }`, or one rule call or subdivision: `inline Rule`,
+                // `inline comp(f) { ... }`.
+                let body = if self.at(&Tok::LBrace) {
+                    self.bump();
+                    let body = self.seq()?;
+                    self.expect(&Tok::RBrace, "to close `inline { operations }`")?;
+                    body
+                } else {
+                    vec![self.call_item()?]
+                };
+                Op::Inline { merge, body }
             }
             "setMaterial" => Op::SetMaterial(abs(&args[0], "material")?),
             "scatter" => {
@@ -2075,6 +2096,7 @@ fn with_locals(locals: Vec<(String, Expr)>, body: Expr) -> Expr {
 pub fn op_arity(name: &str) -> Option<std::ops::RangeInclusive<usize>> {
     Some(match name {
         "split" | "splitArea" | "comp" | "splitAndSetbackPerimeter" => 1..=3,
+        "modify" => 1..=2,
         "center" | "innerRectangle" => 1..=1,
         "innerRect" | "resetGeometry" | "footprint" | "trim" | "union" | "subtract" | "intersect" => 0..=0,
         "convexify" => 0..=1,
@@ -2192,7 +2214,7 @@ const INSPECTOR_HINTS: &[&str] = &[
 ];
 
 /// CGA operations this engine does not implement: using one is an error, never a leaf shape.
-const UNSUPPORTED_OPS: &[&str] = &["insertAlongUV", "modify", "setbackPerimeter", "scale", "primitiveTorus"];
+const UNSUPPORTED_OPS: &[&str] = &["insertAlongUV", "setbackPerimeter", "scale", "primitiveTorus"];
 
 /// The bare word of an argument such as the `x` of `split(x)`.
 fn word_arg(a: &Arg) -> Option<String> {
