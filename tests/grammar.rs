@@ -1024,10 +1024,7 @@ fn shape_l_u_o_are_strips_along_the_named_edges() {
 
 #[test]
 fn unsupported_cga_operations_are_located_errors_where_a_derivation_reaches_them() {
-    for (op, what, at) in [
-        ("extrude(3) comp(fv) { all : V }", "`comp(fv)`", "comp"),
-        ("insertAlongUV(0, \"a.obj\") X", "`insertAlongUV`", "insertAlongUV"),
-    ] {
+    for (op, what, at) in [("extrude(3) comp(fv) { all : V }", "`comp(fv)`", "comp")] {
         // Reached: the derivation stops at the operation, located in the file.
         let src = format!("Lot --> case scope.sx > 1 : {op}\n  else : Plain");
         let r = RuleSet::parse(&src, "u.cga", Path::new(".")).unwrap();
@@ -1412,7 +1409,9 @@ fn older_annotation_forms_short_colours_and_street_sides() {
 #[test]
 fn file_functions_search_and_read_the_workspace() {
     let dir = tempfile::tempdir().unwrap();
-    let root = dir.path();
+    // A workspace of its own (the project's parent), whatever else the temporary folder holds.
+    let root = &dir.path().join("project");
+    std::fs::create_dir_all(root).unwrap();
     std::fs::write(root.join(".project"), "").unwrap();
     std::fs::create_dir_all(root.join("assets/doors")).unwrap();
     for name in ["door_1.obj", "door_2.obj"] {
@@ -1473,7 +1472,9 @@ fn mirror_convert_and_a_closed_primitive_cube_on_a_flat_lot() {
 #[test]
 fn asset_and_image_functions_measure_the_workspace_files() {
     let dir = tempfile::tempdir().unwrap();
-    let root = dir.path();
+    // A workspace of its own (the project's parent), whatever else the temporary folder holds.
+    let root = &dir.path().join("project");
+    std::fs::create_dir_all(root).unwrap();
     std::fs::write(root.join(".project"), "").unwrap();
     std::fs::create_dir_all(root.join("assets/trees")).unwrap();
     // Boxes' outlines as OBJ quads: small (1 × 2 × 1), tall (1 × 8 × 1), wide (6 × 2 × 1).
@@ -2677,4 +2678,47 @@ fn modify_edits_faces_edges_and_vertices_in_place() {
     assert_eq!(prints("Lot --> modify(e) { 0 : split(x) { ~1 : X. | ~1 : X. } } print(geometry.nVertices)"), ["5"]);
     let src = "Lot --> modify(g) { all : X }";
     assert_at(&parse_err(src), src, "g", "bad component type for `modify`");
+}
+
+/// `insertAlongUV` over the texture space a shape has here (its scope extent, as `split(u|v)`
+/// uses): the asset spans the lot, `height` high, cut to the lot's outline.
+#[test]
+fn insert_along_uv_lays_the_asset_over_the_shape_and_cuts_it_to_the_outline() {
+    let m = derive("Lot --> insertAlongUV(0, \"builtin:cube\", 2) X");
+    assert_eq!(m.faces.len(), 6);
+    assert_close!(m.aabb().max.y, 2.0);
+    assert_close!(volume(&m), 200.0);
+    assert!(area_vector(&m.faces.iter().collect::<Vec<_>>()).length() < 1e-3, "faces outwards, closed");
+    // On a vertical face the height runs along its normal.
+    let m = derive("Lot --> extrude(6) comp(f) { front : insertAlongUV(0, \"builtin:cube\", 1) F }");
+    let (lo, hi) = bounds_of(&m, "F");
+    assert_close!(hi.z - lo.z, 1.0);
+    assert_close!(hi.y, 6.0);
+    // A triangular lot: the cube over its box, cut at its hypotenuse.
+    let m = derive_on_lot("Lot --> insertAlongUV(0, \"builtin:cube\", 3) X", &[(0.0, 0.0), (8.0, 0.0), (0.0, 8.0)]);
+    assert!(m.faces.iter().flat_map(|f| &f.polygon).all(|v| v.x - v.z <= 8.0 + 1e-3), "inside the triangle");
+    assert_close!(m.aabb().max.y, 3.0);
+    let src = "Lot --> insertAlongUV(0, \"builtin:cube\", 1, sideways) X";
+    assert_at(&parse_err(src), src, "sideways", "bad argument for `insertAlongUV`");
+}
+
+/// Esri's Facade Wizard files turn each facade with `alignScopeToGeometry(zUp, 0, 0)` before
+/// splitting it in y: zUp puts the scope's z along the face normal (and, in files before 2012,
+/// the selectors are quoted).
+#[test]
+fn align_scope_to_geometry_z_up_puts_z_along_the_normal() {
+    let got = reports(
+        "Lot --> extrude(6) comp(f) { front : alignScopeToGeometry(zUp, 0, 0) \
+         report(\"s\", scope.sx + \",\" + scope.sy + \",\" + scope.sz) F }",
+    );
+    assert_eq!(got, ["s=10,6,0"]);
+    let y_up = reports(
+        "Lot --> extrude(6) comp(f) { front : alignScopeToGeometry(yUp, 0, 0) \
+         report(\"s\", scope.sx + \",\" + scope.sy + \",\" + scope.sz) F }",
+    );
+    assert_eq!(y_up, ["s=10,0,6"]);
+    let m = derive(
+        "Lot --> extrude(6) comp(f) { front : alignScopeToGeometry(\"zUp\", \"auto\") split(y) { 2 : Floor }* }",
+    );
+    assert_eq!(faces_of(&m, "Floor").len(), 3);
 }

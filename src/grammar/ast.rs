@@ -933,6 +933,12 @@ pub enum Op {
         kind: CompFnKind,
         parts: Vec<CompPart>,
     },
+    /// `insertAlongUV(uvSet, path, height, ...)`: the asset laid over the shape's texture space,
+    /// its x across u, its z across -v, its y `height` high.
+    InsertAlongUv {
+        path: Expr,
+        height: Expr,
+    },
     /// `modify(f|e|fe|v) { selector : operations | ... }`: the selected components derived at
     /// once and put back into the current shape's geometry in their place (the rest as it is).
     Modify {
@@ -1029,6 +1035,8 @@ pub enum Op {
     Center([bool; 3]),
     AlignScopeToAxes,
     AlignScopeToGeometry {
+        /// `zUp`: the scope's z axis along the face normal (`yUp`: its y axis).
+        z_up: bool,
         face: Option<Expr>,
         edge: EdgeChoice,
     },

@@ -665,7 +665,7 @@ impl RuleCtx<'_, '_> {
                 self.expr(key);
                 self.expr(value);
             }
-            Op::AlignScopeToGeometry { face, edge } => {
+            Op::AlignScopeToGeometry { face, edge, .. } => {
                 if let Some(f) = face {
                     self.expr(f);
                 }
@@ -694,6 +694,10 @@ impl RuleCtx<'_, '_> {
             }
             Op::Unsupported { parts, .. } => parts.iter_mut().for_each(|seq| self.seq(seq)),
             Op::Inline { body, .. } => self.seq(body),
+            Op::InsertAlongUv { path, height } => {
+                self.expr(path);
+                self.expr(height);
+            }
             Op::Boolean { a, b, .. } => {
                 self.seq(a);
                 self.seq(b);

@@ -290,7 +290,11 @@ fn per_edge_values(a: &super::Array, total: usize, missing: f64) -> Vec<f64> {
 
 /// The pivot `comp` gives a component: at its first vertex, along its scope's axes.
 /// The components of `comp` and `modify` of the shape's geometry, and what kind they are.
-fn components(kind: CompFnKind, with_border: bool, shape: &Shape) -> (Vec<(ops::FaceKind, ops::Shaped)>, ops::Components) {
+fn components(
+    kind: CompFnKind,
+    with_border: bool,
+    shape: &Shape,
+) -> (Vec<(ops::FaceKind, ops::Shaped)>, ops::Components) {
     let (scope, g) = (&shape.scope, &*shape.geom);
     match kind {
         CompFnKind::Faces => (ops::comp_faces(scope, g, with_border), ops::Components::Faces),
@@ -866,6 +870,30 @@ impl<'a> Interp<'a> {
         Ok(())
     }
 
+    /// The geometry `i()` or `insertAlongUV` inserts from `name` (a built-in primitive or an
+    /// asset file) with its natural size; `None`, with a warning and an empty shape, where the
+    /// asset is missing (CityEngine warns and inserts nothing).
+    fn inserted(
+        &self,
+        name: &str,
+        shape: &mut Shape<'a>,
+        frame: &Frame,
+        span: &Span,
+    ) -> R<Option<(Arc<Geometry>, DVec3)>> {
+        Ok(Some(match super::primitives::get(name) {
+            Some(g) => (Arc::new(g.clone()), DVec3::ONE),
+            None => match self.asset(name, frame.rule) {
+                Ok(asset) => (Arc::new(asset.0.clone()), asset.1),
+                Err(AssetError::Refused(m)) => return Err(self.at(frame.rule, span, m)),
+                Err(AssetError::Missing(m)) => {
+                    self.rs.warn_from(None, m);
+                    shape.geom = Rc::new(Geometry::new(Vec::new(), false));
+                    return Ok(None);
+                }
+            },
+        }))
+    }
+
     /// Leaf shapes as one operand of a Boolean operation: their faces in world coordinates,
     /// unified (as `inline(unify)` does) when there are several.
     fn unified(&self, leaves: &[Shape<'a>], frame: &Frame, span: &Span) -> R<csg::Operand> {
@@ -1365,7 +1393,7 @@ impl<'a> Interp<'a> {
                 shape.scope = scope;
                 shape.geom = Rc::new(g.with_faces(shape.geom.faces.clone()));
             }
-            Op::AlignScopeToGeometry { face, edge } => {
+            Op::AlignScopeToGeometry { z_up, face, edge } => {
                 let face = match face {
                     Some(e) => Some(self.number(e, shape, frame)?),
                     None => None,
@@ -1376,7 +1404,7 @@ impl<'a> Interp<'a> {
                     EdgeChoice::Shortest => ops::EdgePick::Shortest,
                 };
                 let (scope, g) =
-                    ops::align_to_geometry(&shape.scope, &shape.geom, face, edge).map_err(|m| fail(self, m))?;
+                    ops::align_to_geometry(&shape.scope, &shape.geom, *z_up, face, edge).map_err(|m| fail(self, m))?;
                 shape.scope = scope;
                 shape.pivot = Rc::new(geom::Pivot::of(&scope));
                 shape.geom = Rc::new(g);
@@ -1609,21 +1637,19 @@ impl<'a> Interp<'a> {
                 }
                 shape.pivot = Rc::new(geom::Pivot::of(&shape.scope));
             }
+            Op::InsertAlongUv { path, height } => {
+                let name = self.string(path, shape, frame)?;
+                let h = self.number(height, shape, frame)?;
+                let Some((asset, _)) = self.inserted(&name, shape, frame, span)? else { return Ok(false) };
+                let world = ops::insert_along_uv(&shape.scope, &shape.geom, &asset, h);
+                let (scope, g) = fit(world, shape.scope.axes, asset.closed, shape.scope.origin);
+                shape.scope = scope;
+                shape.geom = Rc::new(g);
+                shape.instance = None;
+            }
             Op::Insert(e) => {
                 let name = self.string(e, shape, frame)?;
-                let (g, natural) = match super::primitives::get(&name) {
-                    Some(g) => (Arc::new(g.clone()), DVec3::ONE),
-                    None => match self.asset(&name, frame.rule) {
-                        Ok(asset) => (Arc::new(asset.0.clone()), asset.1),
-                        Err(AssetError::Refused(m)) => return Err(fail(self, m)),
-                        Err(AssetError::Missing(m)) => {
-                            // CityEngine warns and inserts nothing; so does this engine.
-                            self.rs.warn_from(None, m);
-                            shape.geom = Rc::new(Geometry::new(Vec::new(), false));
-                            return Ok(false);
-                        }
-                    },
-                };
+                let Some((g, natural)) = self.inserted(&name, shape, frame, span)? else { return Ok(false) };
                 shape.scope.size = ops::insert_size(shape.scope.size, natural);
                 shape.geom = Rc::new(ops::facing_out(Arc::unwrap_or_clone(g), &shape.scope));
                 shape.instance = (!shape.trim()).then(|| shape.geom.clone());

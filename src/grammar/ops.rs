@@ -276,7 +276,11 @@ fn segment_slab(g: &Geometry, size: DVec3, axis: usize, a: f64, b: f64) -> (Vec<
                 let (lo, hi) = (t0.min(t1).max(a), t0.max(t1).min(b));
                 (lo <= hi + ON_EDGE).then(|| {
                     let (s, e) = if t0 <= t1 { (lo, hi) } else { (hi, lo) };
-                    if (t1 - t0).abs() > EPS { vec![at(s), at(e)] } else { vec![*p0, *p1] }
+                    if (t1 - t0).abs() > EPS {
+                        vec![at(s), at(e)]
+                    } else {
+                        vec![*p0, *p1]
+                    }
                 })
             }
             _ => None,
@@ -1912,6 +1916,61 @@ pub fn asset_geometry(model: &crate::model::Model) -> Option<(Geometry, DVec3)> 
     Some((g, s.size))
 }
 
+/// `insertAlongUV` on the shape's texture space, which is the scope's extent here (see
+/// [`uv_axis`]): the asset's x-span (normalized to its box) across u, its z-span across -v, its
+/// y-span `height` high along the scope axis across the uv plane (y on a lot, the normal on a
+/// face); then cut to the prism over the shape's polygons (each convex piece on its own).
+pub fn insert_along_uv(scope: &Scope, g: &Geometry, asset: &Geometry, height: f64) -> Vec<Poly> {
+    let size = scope.size;
+    let v_axis = uv_axis(size, true);
+    let h_axis = if v_axis == 2 { 1 } else { 2 };
+    let laid: Vec<Poly> = asset
+        .polys
+        .iter()
+        .map(|p| {
+            p.iter()
+                .map(|a| {
+                    scope.origin
+                        + scope.axes[0] * (a.x * size.x)
+                        + scope.axes[v_axis] * ((1.0 - a.z) * size[v_axis])
+                        + scope.axes[h_axis] * (a.y * height)
+                })
+                .collect()
+        })
+        .collect();
+    // Laid over flipped axes when v runs along z (asset z goes to -v): keep the faces outwards.
+    let laid: Vec<Poly> = if v_axis == 2 {
+        laid.into_iter()
+            .map(|mut p| {
+                p.reverse();
+                p
+            })
+            .collect()
+    } else {
+        laid
+    };
+    let mut out = Vec::new();
+    for p in g.world(scope) {
+        let Some(n) = newell(&p).try_normalize() else { continue };
+        for piece in convex_pieces(&p).unwrap_or_else(|| vec![p.clone()]) {
+            let mut cut = laid.clone();
+            let k = piece.len();
+            for i in 0..k {
+                let (a, b) = (piece[i], piece[(i + 1) % k]);
+                let Some(outward) = (b - a).cross(n).try_normalize() else { continue };
+                // Only planes something reaches beyond cut: the asset's faces that lie on the
+                // outline (a rectangle's sides) stay.
+                let offset = outward.dot(a);
+                if cut.iter().flatten().any(|v| outward.dot(*v) > offset + 1e-7) {
+                    cut = geom::clip_to_plane(cut, outward, offset, false);
+                }
+            }
+            out.extend(cut.into_iter().filter(|q| q.len() >= 3));
+        }
+    }
+    out
+}
+
 /// The scope axis a texture direction runs along: u along x; v along the other in-plane axis, y
 /// for a face (whose scope is flat in z), z for a lot (flat in y).
 pub fn uv_axis(size: DVec3, v: bool) -> usize {
@@ -2273,9 +2332,15 @@ pub enum EdgePick {
     Shortest,
 }
 
-/// Turns the scope so its x runs along an edge of a face and its y along the face's normal; the
-/// geometry stays where it is. `face` `None` picks the largest face.
-pub fn align_to_geometry(scope: &Scope, g: &Geometry, face: Option<f64>, edge: EdgePick) -> Result<Shaped, String> {
+/// Turns the scope so its x runs along an edge of a face and its y (`z_up`: its z) along the
+/// face's normal; the geometry stays where it is. `face` `None` picks the largest face.
+pub fn align_to_geometry(
+    scope: &Scope,
+    g: &Geometry,
+    z_up: bool,
+    face: Option<f64>,
+    edge: EdgePick,
+) -> Result<Shaped, String> {
     let world = g.world(scope);
     if world.is_empty() {
         return Ok((*scope, g.clone()));
@@ -2304,7 +2369,8 @@ pub fn align_to_geometry(scope: &Scope, g: &Geometry, face: Option<f64>, edge: E
     if x == DVec3::ZERO {
         return Err("`alignScopeToGeometry` needs an edge with a length".to_owned());
     }
-    Ok(with_faces(fit(world, [x, n, x.cross(n)], g.closed, scope.origin), g.faces.clone()))
+    let axes = if z_up { [x, n.cross(x), n] } else { [x, n, x.cross(n)] };
+    Ok(with_faces(fit(world, axes, g.closed, scope.origin), g.faces.clone()))
 }
 
 /// The geometry and scope size of `primitiveCube(w, h, d)`, `primitiveQuad(w, l)`,

@@ -1028,6 +1028,20 @@ impl<'a> Parser<'a> {
                 self.expect(&Tok::RBrace, "to close the remainder's part")?;
                 Op::SplitPerimeter { offset: args[0].clone(), edges, items, remainder }
             }
+            "insertAlongUV" => {
+                // The uv set selects texture coordinates, which are the scope extent here; the
+                // height direction and alignment are checked for their words.
+                abs(&args[0], "uv set")?;
+                for (i, words) in [(3, ["scope.y", "vertex.normal"]), (4, ["alignPosition", "keepPosition"])] {
+                    if let Some(a) = args.get(i) {
+                        if !word_arg(a).is_some_and(|w| words.contains(&w.as_str())) {
+                            return Err(Diag::new("bad argument for `insertAlongUV`", a.expr.span.clone())
+                                .expected(format!("`{}` or `{}`", words[0], words[1])));
+                        }
+                    }
+                }
+                Op::InsertAlongUv { path: abs(&args[1], "file path")?, height: abs(&args[2], "height")? }
+            }
             "modify" => {
                 let kind = match word_arg(&args[0]).as_deref() {
                     Some("f") => CompFnKind::Faces,
@@ -1403,7 +1417,7 @@ impl<'a> Parser<'a> {
             }
             "alignScopeToAxes" => {
                 if let Some(a) = args.first() {
-                    let word = word_arg(a);
+                    let word = word_or_text(a);
                     let axes = word.as_deref().map(|w| w.strip_prefix("world.").unwrap_or(w));
                     if !matches!(axes, Some("x" | "y" | "z" | "xyz")) {
                         return Err(Diag::new("unsupported axis for `alignScopeToAxes`", a.expr.span.clone())
@@ -1413,14 +1427,14 @@ impl<'a> Parser<'a> {
                 Op::AlignScopeToAxes
             }
             "alignScopeToGeometry" => {
-                if !matches!(word_arg(&args[0]).as_deref(), Some("yUp" | "zUp")) {
-                    return Err(Diag::new("bad up axis", args[0].expr.span.clone()).expected("`yUp` or `zUp`"));
-                }
-                if word_arg(&args[0]).as_deref() == Some("zUp") {
-                    self.note("`alignScopeToGeometry(zUp, ...)` aligns like `yUp`".to_owned(), call_span.clone());
-                }
+                // Files before CityEngine 2012 quote the selectors (`"zUp"`, `"auto"`).
+                let z_up = match word_or_text(&args[0]).as_deref() {
+                    Some("yUp") => false,
+                    Some("zUp") => true,
+                    _ => return Err(Diag::new("bad up axis", args[0].expr.span.clone()).expected("`yUp` or `zUp`")),
+                };
                 // `auto` is the deprecated two-argument form (CGA before 2012), read as `any`.
-                let face = match word_arg(&args[1]).as_deref() {
+                let face = match word_or_text(&args[1]).as_deref() {
                     Some("any" | "largest" | "world.lowest" | "auto") => None,
                     _ => Some(abs(&args[1], "face")?),
                 };
@@ -1435,7 +1449,7 @@ impl<'a> Parser<'a> {
                         _ => EdgeChoice::Index(abs(&args[2], "edge")?),
                     },
                 };
-                Op::AlignScopeToGeometry { face, edge }
+                Op::AlignScopeToGeometry { z_up, face, edge }
             }
             "i" | "insert" => {
                 if args.len() > 1 {
@@ -2097,6 +2111,7 @@ pub fn op_arity(name: &str) -> Option<std::ops::RangeInclusive<usize>> {
     Some(match name {
         "split" | "splitArea" | "comp" | "splitAndSetbackPerimeter" => 1..=3,
         "modify" => 1..=2,
+        "insertAlongUV" => 3..=5,
         "center" | "innerRectangle" => 1..=1,
         "innerRect" | "resetGeometry" | "footprint" | "trim" | "union" | "subtract" | "intersect" => 0..=0,
         "convexify" => 0..=1,
@@ -2214,7 +2229,15 @@ const INSPECTOR_HINTS: &[&str] = &[
 ];
 
 /// CGA operations this engine does not implement: using one is an error, never a leaf shape.
-const UNSUPPORTED_OPS: &[&str] = &["insertAlongUV", "setbackPerimeter", "scale", "primitiveTorus"];
+const UNSUPPORTED_OPS: &[&str] = &["setbackPerimeter", "scale", "primitiveTorus"];
+
+/// A selector given as a bare word or, as files before CityEngine 2012 write some, as a string.
+fn word_or_text(a: &Arg) -> Option<String> {
+    match (&a.kind, &a.expr.kind) {
+        (SizeKind::Abs, ExprKind::Lit(Lit::Str(s))) => Some(s.to_string()),
+        _ => word_arg(a),
+    }
+}
 
 /// The bare word of an argument such as the `x` of `split(x)`.
 fn word_arg(a: &Arg) -> Option<String> {
