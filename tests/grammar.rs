@@ -2722,3 +2722,25 @@ fn align_scope_to_geometry_z_up_puts_z_along_the_normal() {
     );
     assert_eq!(faces_of(&m, "Floor").len(), 3);
 }
+
+/// Forms older or looser files use that CityEngine's compiler accepts: `rand` without
+/// parentheses, `@Range` without values or on a constant (inspector hints), an envelope without
+/// a direction (before 2013), and `getGeoCoord` in a scene without a geographic reference.
+#[test]
+fn older_forms_rand_without_parentheses_bare_ranges_undirected_envelopes_and_geo_coordinates() {
+    let r = rules(
+        "@Range()\nattr a = 2\n@Range(1, 5)\nconst c = 3\nattr h = 5\n\
+         Lot --> report(\"r\", rand < 1) report(\"x\", getGeoCoord(X) + \",\" + getGeoCoord(Y)) \
+         envelope(h, 0, 45, 0, 45) E",
+    );
+    assert!(r.params().iter().all(|p| p.name != "a"), "not sampled");
+    assert!(r.notes().iter().any(|n| n.contains("`@Range` lists no values")), "{:?}", r.notes());
+    assert!(r.notes().iter().any(|n| n.contains("`@Range` on a `const` is ignored")), "{:?}", r.notes());
+    let (m, t) = r.derive_traced(&r.default_values(), StartShape::RectS, 0, &Limits::default()).unwrap();
+    let got: Vec<String> = t.reports.iter().map(|(k, v)| format!("{k}={v}")).collect();
+    assert_eq!(got, ["r=true", "x=0,10"]);
+    let directed = derive("attr h = 5\nLot --> envelope(world.up, h, 0, 45, 0, 45) E");
+    assert_close!(volume(&m), volume(&directed));
+    let src = "Lot --> report(\"l\", getGeoCoord(lat)) X";
+    assert!(rules(src).derive(&rules(src).default_values(), StartShape::RectS, 0, &Limits::default()).is_ok());
+}

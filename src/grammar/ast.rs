@@ -331,6 +331,8 @@ pub enum Func {
     AssetNamingInfo(bool),
     /// `assetMetadata(path, key, default)`: a value of the asset's metadata, or the default.
     AssetMetadata,
+    /// `getGeoCoord(X|Y|lon|lat)`: the scope origin's geographic coordinates.
+    GeoCoord,
     /// `sel(text)`: the selector `text` names; selectors are their names here (and `set`
     /// takes `sel(...)` as its target, see [`SetTarget::Selected`]).
     Sel,
@@ -443,6 +445,7 @@ impl Func {
             "assetNamingInfos" => Func::AssetNamingInfo(true),
             "assetMetadata" => Func::AssetMetadata,
             "sel" => Func::Sel,
+            "getGeoCoord" => Func::GeoCoord,
             "isTagged" => Func::IsTagged,
             "geometry.tags" => Func::Tags,
             "geometry.hasTags" => Func::HasTags,
@@ -480,7 +483,7 @@ impl Func {
             Func::UvExtent(_) => (0, 2),
             Func::ImageInfo | Func::AssetInfo | Func::AssetNamingInfo(_) => (2, 2),
             Func::AssetMetadata => (3, 3),
-            Func::Sel => (1, 1),
+            Func::Sel | Func::GeoCoord => (1, 1),
             Func::AssetChoice { approx: true, .. } | Func::ImageChoice { approx: true } => (3, 3),
             Func::ImageChoice { .. } => (2, 2),
             Func::SortFiles { ratio: false, .. } => (2, 3),
@@ -510,7 +513,7 @@ impl Func {
             Func::UvExtent(_) => i == 1,
             Func::ImageInfo | Func::AssetInfo | Func::AssetNamingInfo(_) | Func::SortFiles { .. } => i == 1,
             Func::IsTagged | Func::Tags | Func::HasTags => i == 1,
-            Func::GetMaterial => true,
+            Func::GetMaterial | Func::GeoCoord => true,
             Func::Convert => i + if n == 7 { 3 } else { 1 } < n,
             _ => false,
         }

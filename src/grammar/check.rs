@@ -414,9 +414,11 @@ fn resolve_expr(e: &mut Expr, scope: &Scope, diags: &mut Vec<Diag>) -> bool {
                 *var = Var::Builtin(Builtin::Selects(sel));
             } else if let Some(b) = Builtin::from_name(name) {
                 *var = Var::Builtin(b);
-            } else if let Some(f) = Func::from_name(name).filter(|f| name.starts_with("geometry.") && f.arity().0 == 0)
-            {
-                // `geometry.tags` without parentheses is the call without arguments.
+            } else if let Some(f) = Func::from_name(name).filter(|f| {
+                (name.starts_with("geometry.") || matches!(name.as_str(), "rand" | "inside" | "overlaps" | "touches"))
+                    && f.arity().0 == 0
+            }) {
+                // `geometry.tags` or `rand` without parentheses is the call without arguments.
                 e.kind = ExprKind::Call(name.clone(), Callee::Builtin(f), Vec::new());
             } else {
                 diags.push(

@@ -1289,6 +1289,24 @@ fn call_builtin(func: Func, args: &[Expr], e: &Expr, env: &Env, rng: &mut Rng) -
             return str_value(names.iter().map(|n| format!("{n};")).collect());
         }
         Func::Sel => return Ok(Value::Str(text(0, rng)?)),
+        Func::GeoCoord => {
+            // The scene's own coordinates are the world's here (x east, z south); it has no
+            // geographic reference, so longitude and latitude are NaN, as an unreferenced scene's.
+            let o = env.shape.scope.origin;
+            return match word(0) {
+                Some("X") => Ok(Value::Num(o.x)),
+                Some("Y") => Ok(Value::Num(-o.z)),
+                Some("lon" | "lat") => {
+                    (env.files.warn)(
+                        Some(&e.span),
+                        "the scene has no geographic reference: `getGeoCoord` of lon or lat is NaN".into(),
+                    );
+                    Ok(Value::Num(f64::NAN))
+                }
+                _ => Err(Diag::new("bad coordinate for `getGeoCoord`", args[0].span.clone())
+                    .expected("`X`, `Y`, `lon` or `lat`")),
+            };
+        }
         Func::AssetMetadata => {
             let rel = text(0, rng)?;
             let key = text(1, rng)?;

@@ -523,8 +523,9 @@ impl<'a> Parser<'a> {
                         );
                         return Ok(());
                     }
-                    return Err(Diag::new(format!("`@{name}` lists no values"), span)
-                        .expected("`@Range(min, max)` or a list of values"));
+                    // An inspector hint without values: CityEngine's compiler accepts it.
+                    self.note(format!("`@{name}` lists no values: the attribute is not sampled"), span);
+                    return Ok(());
                 }
                 let spec = match lits.as_slice() {
                     [Lit::Num(a), Lit::Num(b)] if !is_enum => {
@@ -616,9 +617,11 @@ impl<'a> Parser<'a> {
         let locals = self.locals()?;
         self.expect(&Tok::Assign, &format!("after `{name}`"))?;
         let value = with_locals(locals, self.expr()?);
-        let range = self.pending_range.take();
+        let mut range = self.pending_range.take();
         if let (true, Some((_, span))) = (is_const, &range) {
-            return Err(Diag::new("`@Range` cannot annotate a `const`", span.clone()).expected("`attr` after `@Range`"));
+            // CityEngine's compiler accepts it: the inspector shows no constants.
+            self.note("`@Range` on a `const` is ignored: constants are not sampled".to_owned(), span.clone());
+            range = None;
         }
         let mut ui = std::mem::take(&mut self.pending_ui);
         if !is_const && ui.group.is_none() {
@@ -1283,15 +1286,18 @@ impl<'a> Parser<'a> {
                 }
             }
             "envelope" => {
-                if !matches!(word_arg(&args[0]).as_deref(), Some("world.up" | "normal")) {
+                // Files before CityEngine 2013 give no direction: `envelope(maxHeight, base,
+                // angle, ...)` builds along the world's up axis.
+                let directed = matches!(word_arg(&args[0]).as_deref(), Some("world.up" | "normal"));
+                if !directed && args.len() % 2 == 0 {
                     return Err(Diag::new("bad envelope direction", args[0].expr.span.clone())
                         .expected("`world.up` or `normal`"));
                 }
-                if args.len() % 2 != 0 {
+                if directed && args.len() % 2 != 0 {
                     return Err(Diag::new("`envelope` takes its base heights and angles in pairs", call_span)
                         .expected("envelope(direction, maxHeight, base, angle, ...)"));
                 }
-                let rest = abs_all(&args[1..], "value")?;
+                let rest = abs_all(&args[usize::from(directed)..], "value")?;
                 let sides = rest[1..].chunks(2).map(|c| (c[0].clone(), c[1].clone())).collect();
                 Op::Envelope { max_height: rest[0].clone(), sides }
             }
@@ -2116,7 +2122,7 @@ pub fn op_arity(name: &str) -> Option<std::ops::RangeInclusive<usize>> {
         "innerRect" | "resetGeometry" | "footprint" | "trim" | "union" | "subtract" | "intersect" => 0..=0,
         "convexify" => 0..=1,
         "taper" | "alignScopeToGeometryBBox" | "rectify" | "reduceGeometry" => 1..=1,
-        "envelope" => 4..=10,
+        "envelope" => 3..=10,
         "inline" => 0..=1,
         "resetMaterial" | "setMaterial" => usize::from(name == "setMaterial")..=1,
         "extrude" | "offset" | "setback" | "setbackPerEdge" => 1..=2,
