@@ -1024,7 +1024,10 @@ fn shape_l_u_o_are_strips_along_the_named_edges() {
 
 #[test]
 fn unsupported_cga_operations_are_located_errors_where_a_derivation_reaches_them() {
-    for (op, what, at) in [("extrude(3) comp(fv) { all : V }", "`comp(fv)`", "comp")] {
+    for (op, what, at) in [
+        ("extrude(3) comp(fv) { all : V }", "`comp(fv)`", "comp"),
+        ("setbackPerimeter(2) { all : A }", "`setbackPerimeter`", "setbackPerimeter"),
+    ] {
         // Reached: the derivation stops at the operation, located in the file.
         let src = format!("Lot --> case scope.sx > 1 : {op}\n  else : Plain");
         let r = RuleSet::parse(&src, "u.cga", Path::new(".")).unwrap();
