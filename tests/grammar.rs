@@ -2747,3 +2747,15 @@ fn older_forms_rand_without_parentheses_bare_ranges_undirected_envelopes_and_geo
     let src = "Lot --> report(\"l\", getGeoCoord(lat)) X";
     assert!(rules(src).derive(&rules(src).default_values(), StartShape::RectS, 0, &Limits::default()).is_ok());
 }
+
+/// Context and edge-attribute queries need other lots and scene data that a derivation here does
+/// not have: they answer CityEngine's values for none (rank 0, and the defaults 0, "" and false).
+#[test]
+fn context_compare_and_edge_attributes_answer_the_values_for_no_context() {
+    let got = reports(
+        "Lot --> label(\"b\") report(\"rank\", contextCompare(inter, \"b\", world.highest)) \
+         report(\"e\", edgeAttr.getFloat(\"w\") + \",\" + edgeAttr.getString(\"c\") + \",\" + edgeAttr.getBool(\"f\")) \
+         setTagsFromEdgeAttrs() X",
+    );
+    assert_eq!(got, ["rank=0", "e=0,,false"]);
+}

@@ -259,6 +259,10 @@ pub enum Func {
     Occlusion,
     /// `contextCount(target, label)`: labelled shapes around; `label` is not kept, so none.
     ContextCount,
+    /// `contextCompare(target, label, comparisonType)`: the shape's rank among the labelled shapes.
+    ContextCompare,
+    /// `edgeAttr.getFloat|getString|getBool(name)`: an edge attribute of the initial shape.
+    EdgeAttr(ElemKind),
     /// `minimumDistance(target, label)`: to the nearest labelled shape; none, so CGA's infinity.
     MinimumDistance,
     /// `colorHSVToHex(h, s, v)`, `colorRGBToHex(r, g, b)`.
@@ -404,6 +408,10 @@ impl Func {
             "fileSearch" => Func::FileSearch,
             "touches" | "inside" | "overlaps" => Func::Occlusion,
             "contextCount" => Func::ContextCount,
+            "contextCompare" => Func::ContextCompare,
+            "edgeAttr.getFloat" => Func::EdgeAttr(ElemKind::Float),
+            "edgeAttr.getString" => Func::EdgeAttr(ElemKind::String),
+            "edgeAttr.getBool" => Func::EdgeAttr(ElemKind::Bool),
             "minimumDistance" => Func::MinimumDistance,
             "colorHSVToHex" => Func::HsvToHex,
             "colorHSVOToHex" => Func::HsvoToHex,
@@ -474,6 +482,8 @@ impl Func {
             Func::Find => (2, 3),
             Func::Substring | Func::ListRange | Func::HsvToHex | Func::RgbToHex => (3, 3),
             Func::ContextCount | Func::MinimumDistance => (2, 2),
+            Func::ContextCompare => (3, 3),
+            Func::EdgeAttr(_) => (1, 1),
             Func::AreaOf | Func::Occlusion => (0, 2),
             Func::IsRectangular => (0, 1),
             Func::Volume | Func::TreeKey => (0, 0),
@@ -514,6 +524,7 @@ impl Func {
             Func::ImageInfo | Func::AssetInfo | Func::AssetNamingInfo(_) | Func::SortFiles { .. } => i == 1,
             Func::IsTagged | Func::Tags | Func::HasTags => i == 1,
             Func::GetMaterial | Func::GeoCoord => true,
+            Func::ContextCompare => i != 1,
             Func::Convert => i + if n == 7 { 3 } else { 1 } < n,
             _ => false,
         }
@@ -1108,6 +1119,14 @@ pub enum InlineMerge {
     Recompose,
     /// Merged by Boolean union.
     Unify,
+}
+
+/// The type an `edgeAttr.get*` function reads.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ElemKind {
+    Float,
+    String,
+    Bool,
 }
 
 /// Which material `resetMaterial` resets.

@@ -1406,6 +1406,20 @@ fn call_builtin(func: Func, args: &[Expr], e: &Expr, env: &Env, rng: &mut Rng) -
         }
         Func::Occlusion => return Ok(Value::Bool(false)),
         Func::ContextCount => return Ok(Value::Num(0.0)),
+        // The only shape ranks first: no other labelled shapes are seen.
+        Func::ContextCompare => {
+            text(1, rng)?;
+            return Ok(Value::Num(0.0));
+        }
+        // Start shapes carry no edge attributes: CityEngine's defaults for a missing one.
+        Func::EdgeAttr(kind) => {
+            text(0, rng)?;
+            return Ok(match kind {
+                super::ast::ElemKind::Float => Value::Num(0.0),
+                super::ast::ElemKind::String => Value::Str(Arc::from("")),
+                super::ast::ElemKind::Bool => Value::Bool(false),
+            });
+        }
         // CGA answers infinity; values here stay finite, so the largest number stands for it.
         Func::MinimumDistance => return Ok(Value::Num(f64::MAX)),
         Func::PrintValue => return eval(&args[0], env, rng),
