@@ -2759,3 +2759,14 @@ fn context_compare_and_edge_attributes_answer_the_values_for_no_context() {
     );
     assert_eq!(got, ["rank=0", "e=0,,false"]);
 }
+
+/// `set(pivot.*)` moves and turns the pivot as `pivot.*` reads it, and `1.` (a float written
+/// without digits after its point, as older files do) is 1.
+#[test]
+fn set_pivot_attributes_and_floats_with_a_bare_point() {
+    let got = reports(
+        "Lot --> set(pivot.px, 2) set(pivot.oy, 90) set(pivot.ox, 0) \
+         report(\"p\", pivot.px + \",\" + rint(pivot.oy)) report(\"f\", rand(1.,1.)) X",
+    );
+    assert_eq!(got, ["p=2,90", "f=1"]);
+}

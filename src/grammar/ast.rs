@@ -888,6 +888,9 @@ pub enum SetTarget {
     /// Another material attribute (`material.opacity`, `material.colormap`, ...), by its name
     /// without `material.`: kept as a value, for `getMaterial`.
     Material(String),
+    /// `pivot.px|py|pz` (relative to the initial shape's origin) or `pivot.ox|oy|oz`.
+    PivotPosition(Axis),
+    PivotAngle(Axis),
     /// `set(sel(text), value)`: the target `text` names when the operation runs.
     Selected(Expr),
 }
@@ -911,6 +914,12 @@ impl SetTarget {
             "scope.rx" => SetTarget::ScopeAngle(Axis::X),
             "scope.ry" => SetTarget::ScopeAngle(Axis::Y),
             "scope.rz" => SetTarget::ScopeAngle(Axis::Z),
+            "pivot.px" => SetTarget::PivotPosition(Axis::X),
+            "pivot.py" => SetTarget::PivotPosition(Axis::Y),
+            "pivot.pz" => SetTarget::PivotPosition(Axis::Z),
+            "pivot.ox" => SetTarget::PivotAngle(Axis::X),
+            "pivot.oy" => SetTarget::PivotAngle(Axis::Y),
+            "pivot.oz" => SetTarget::PivotAngle(Axis::Z),
             "trim.horizontal" => SetTarget::Trim(0),
             "trim.vertical" => SetTarget::Trim(1),
             t if t.strip_prefix("material.").and_then(super::material::kind).is_some() => {

@@ -1486,6 +1486,23 @@ impl<'a> Interp<'a> {
                             .ok_or_else(|| fail(self, format!("bad colour \"{text}\", expected \"#rrggbb\"")))?;
                         shape.color_set = true;
                     }
+                    SetTarget::PivotPosition(axis) | SetTarget::PivotAngle(axis) => {
+                        let Value::Num(x) = v else {
+                            return Err(fail(self, format!("`set` of a pivot attribute needs a number, got {v}")));
+                        };
+                        let k = axis.index();
+                        let mut pivot = *shape.pivot;
+                        if matches!(target, SetTarget::PivotPosition(_)) {
+                            pivot.origin[k] = self.initial.origin[k] + x;
+                        } else {
+                            let mut angles = geom::euler_degrees(pivot.axes);
+                            angles[k] = x;
+                            let [a, b, c] = angles.map(f64::to_radians);
+                            let m = DMat3::from_rotation_x(a) * DMat3::from_rotation_y(b) * DMat3::from_rotation_z(c);
+                            pivot.axes = [m.x_axis, m.y_axis, m.z_axis];
+                        }
+                        shape.pivot = Rc::new(pivot);
+                    }
                     SetTarget::ScopeOrigin(axis) | SetTarget::ScopeSize(axis) | SetTarget::ScopeAngle(axis) => {
                         let Value::Num(x) = v else {
                             return Err(fail(self, format!("`set` of a scope attribute needs a number, got {v}")));

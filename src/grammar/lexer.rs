@@ -184,6 +184,12 @@ pub fn lex(src: &str, diags: &mut Vec<Diag>) -> Vec<Token> {
                     while j < bytes.len() && bytes[j].is_ascii_digit() {
                         j += 1;
                     }
+                } else if j > i
+                    && bytes.get(j) == Some(&b'.')
+                    && !bytes.get(j + 1).is_some_and(|b| b.is_ascii_alphanumeric() || *b == b'_' || *b == b'.')
+                {
+                    // `1.`: a float with nothing after its point, as older files write them.
+                    j += 1;
                 }
                 if j < bytes.len() && (bytes[j] == b'e' || bytes[j] == b'E') {
                     let mut k = j + 1;
