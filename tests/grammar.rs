@@ -1981,13 +1981,8 @@ fn reports(src: &str) -> Vec<String> {
 
 /// Derives `src` on a footprint of one polygon through `corners` (x, z) on the ground.
 fn derive_on(src: &str, corners: &[(f64, f64)]) -> Model {
-    let poly = corners.iter().map(|&(x, z)| glam::DVec3::new(x, 0.0, z)).collect();
-    let options = thumbgal::grammar::LoadOptions {
-        footprint: Some(thumbgal::grammar::Footprint::from_polygons(vec![poly]).unwrap()),
-        ..Default::default()
-    };
-    let r = RuleSet::parse_with(src, "t.cga", Path::new("."), &options).unwrap_or_else(|e| panic!("{e}"));
-    derive_default(&r).unwrap_or_else(|e| panic!("{e}"))
+    let lot: Vec<(f64, f64)> = corners.iter().map(|&(x, z)| (x, -z)).collect();
+    derive_on_lot(src, &lot)
 }
 
 #[test]
@@ -2769,4 +2764,19 @@ fn set_pivot_attributes_and_floats_with_a_bare_point() {
          report(\"p\", pivot.px + \",\" + rint(pivot.oy)) report(\"f\", rand(1.,1.)) X",
     );
     assert_eq!(got, ["p=2,90", "f=1"]);
+}
+
+/// A shape without an area (here a lot scaled to nothing) gets nothing from operations that
+/// build on its faces, as in CityEngine: a located warning and an empty shape the rules go on
+/// with. A shape those operations cannot take for another reason still stops the derivation.
+#[test]
+fn operations_on_a_shape_without_an_area_build_nothing_with_a_warning() {
+    let src = "Lot --> s(0, 0, 0) extrude(3) roofHip(30) X";
+    let r = rules(src);
+    let m = r.derive(&r.default_values(), StartShape::RectS, 0, &Limits::default()).unwrap();
+    assert!(m.faces.is_empty());
+    let w = r.warnings();
+    assert!(w.iter().any(|w| w.starts_with("test.cga:1:20:") && w.contains("it builds nothing")), "{w:?}");
+    let src = "Lot --> extrude(3) roofHip(30) X";
+    assert_at(&derive_err(src), src, "roofHip", "closed mass");
 }

@@ -894,6 +894,27 @@ impl<'a> Interp<'a> {
         }))
     }
 
+    /// An operation's result, unless it failed on a shape without a face with an area (a
+    /// zero-size split part, an empty insert): CityEngine builds nothing there and derives on, so
+    /// the shape is emptied with a located warning (`None`). Other failures stay errors.
+    fn unless_no_area<T>(
+        &self,
+        result: Result<T, String>,
+        shape: &mut Shape<'a>,
+        frame: &Frame,
+        span: &Span,
+    ) -> R<Option<T>> {
+        match result {
+            Ok(v) => Ok(Some(v)),
+            Err(m) if !shape.geom.world(&shape.scope).iter().any(ops::has_area) => {
+                self.rs.warn_from(Some(span), format!("{m}: it builds nothing"));
+                shape.geom = Rc::new(Geometry::new(Vec::new(), false));
+                Ok(None)
+            }
+            Err(m) => Err(self.at(frame.rule, span, m)),
+        }
+    }
+
     /// Leaf shapes as one operand of a Boolean operation: their faces in world coordinates,
     /// unified (as `inline(unify)` does) when there are several.
     fn unified(&self, leaves: &[Shape<'a>], frame: &Frame, span: &Span) -> R<csg::Operand> {
@@ -959,8 +980,8 @@ impl<'a> Interp<'a> {
                     ExtrudeAxis::Normal => None,
                     ExtrudeAxis::World(a) => Some([DVec3::X, DVec3::Y, DVec3::Z][a.index()]),
                 };
-                let (scope, g) =
-                    ops::extrude(&shape.scope, &shape.geom, dir, h, self.tagging()).map_err(|m| fail(self, m))?;
+                let built = ops::extrude(&shape.scope, &shape.geom, dir, h, self.tagging());
+                let Some((scope, g)) = self.unless_no_area(built, shape, frame, span)? else { return Ok(false) };
                 shape.scope = scope;
                 shape.geom = Rc::new(g);
             }
@@ -975,8 +996,8 @@ impl<'a> Interp<'a> {
                     let work = ops::skeleton_work(&shape.scope, &shape.geom);
                     self.budget.spend(work).map_err(|x| self.err(frame.rule, x.at(span)))?;
                 }
-                let (scope, g) = ops::roof(&shape.scope, &shape.geom, *kind, slope, overhang, self.tagging())
-                    .map_err(|m| fail(self, m))?;
+                let built = ops::roof(&shape.scope, &shape.geom, *kind, slope, overhang, self.tagging());
+                let Some((scope, g)) = self.unless_no_area(built, shape, frame, span)? else { return Ok(false) };
                 shape.scope = scope;
                 shape.geom = Rc::new(g);
             }
@@ -1268,7 +1289,8 @@ impl<'a> Interp<'a> {
             }
             Op::Taper(h) => {
                 let h = self.number(h, shape, frame)?;
-                let (scope, g) = ops::taper(&shape.scope, &shape.geom, h, self.tagging()).map_err(|m| fail(self, m))?;
+                let built = ops::taper(&shape.scope, &shape.geom, h, self.tagging());
+                let Some((scope, g)) = self.unless_no_area(built, shape, frame, span)? else { return Ok(false) };
                 shape.scope = scope;
                 shape.geom = Rc::new(g);
             }
@@ -1301,8 +1323,8 @@ impl<'a> Interp<'a> {
                 }
                 let work = ops::skeleton_work(&shape.scope, &shape.geom);
                 self.budget.spend(work).map_err(|x| self.err(frame.rule, x.at(span)))?;
-                let (scope, g) = ops::envelope(&shape.scope, &shape.geom, h, &per_edge, self.tagging())
-                    .map_err(|m| fail(self, m))?;
+                let built = ops::envelope(&shape.scope, &shape.geom, h, &per_edge, self.tagging());
+                let Some((scope, g)) = self.unless_no_area(built, shape, frame, span)? else { return Ok(false) };
                 shape.scope = scope;
                 shape.geom = Rc::new(g);
             }
@@ -1403,8 +1425,8 @@ impl<'a> Interp<'a> {
                     EdgeChoice::Longest => ops::EdgePick::Longest,
                     EdgeChoice::Shortest => ops::EdgePick::Shortest,
                 };
-                let (scope, g) =
-                    ops::align_to_geometry(&shape.scope, &shape.geom, *z_up, face, edge).map_err(|m| fail(self, m))?;
+                let aligned = ops::align_to_geometry(&shape.scope, &shape.geom, *z_up, face, edge);
+                let Some((scope, g)) = self.unless_no_area(aligned, shape, frame, span)? else { return Ok(false) };
                 shape.scope = scope;
                 shape.pivot = Rc::new(geom::Pivot::of(&scope));
                 shape.geom = Rc::new(g);
