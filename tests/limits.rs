@@ -232,6 +232,12 @@ fn repeated_costly_work_stops_at_the_work_budget() {
     let limits = Limits { max_work: 50_000, ..Limits::default() };
     let e = derive_with(&parse(src).expect("parses"), &limits).expect_err("over budget").to_string();
     assert!(e.contains("work budget of 50000 units"), "{e}");
+    // Laying an asset over an outline cuts each of its vertices at each edge: a sphere (thousands
+    // of vertices) over a lot split into many small pieces pays for every cut.
+    let src = "Lot --> split(x) { ~0.05 : insertAlongUV(0, \"builtin:sphere\", 1) S }*\n";
+    let limits = Limits { max_work: 500_000, ..Limits::default() };
+    let e = derive_with(&parse(src).expect("parses"), &limits).expect_err("over budget").to_string();
+    assert!(e.starts_with("hostile.cga:1:") && e.contains("work budget of 500000 units"), "{e}");
     // The shipped rule sets' default models spend under 1 % of the default work budget.
     for entry in std::fs::read_dir("rules").expect("rules/") {
         let path = entry.expect("entry").path();

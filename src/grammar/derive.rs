@@ -1680,6 +1680,12 @@ impl<'a> Interp<'a> {
                 let name = self.string(path, shape, frame)?;
                 let h = self.number(height, shape, frame)?;
                 let Some((asset, _)) = self.inserted(&name, shape, frame, span)? else { return Ok(false) };
+                // Every edge of the outline cuts every vertex of the asset.
+                let corners: usize = shape.geom.polys.iter().map(Vec::len).sum();
+                let vertices: usize = asset.polys.iter().map(Vec::len).sum();
+                self.budget
+                    .spend((corners.max(1) as u64).saturating_mul(vertices.max(1) as u64))
+                    .map_err(|x| self.err(frame.rule, x.at(span)))?;
                 let world = ops::insert_along_uv(&shape.scope, &shape.geom, &asset, h);
                 let (scope, g) = fit(world, shape.scope.axes, asset.closed, shape.scope.origin);
                 shape.scope = scope;
