@@ -64,6 +64,14 @@ struct Shape<'r> {
 }
 
 impl<'r> Shape<'r> {
+    /// The colour polygon `i` is drawn in: its face's material, unless the shape's colour was set.
+    fn face_color(&self, i: usize) -> [f32; 3] {
+        match self.geom.face(i).and_then(|f| f.color) {
+            Some(c) if !self.color_set => c,
+            _ => self.color,
+        }
+    }
+
     fn vars<'s>(&'s self, initial: &'s Initial<'_>, tree: &'s [(u32, u32)]) -> ShapeVars<'s> {
         ShapeVars {
             scope: &self.scope,
@@ -289,6 +297,18 @@ fn per_edge_values(a: &super::Array, total: usize, missing: f64) -> Vec<f64> {
 }
 
 /// The pivot `comp` gives a component: at its first vertex, along its scope's axes.
+/// Leaf shapes' geometry in world coordinates, as operands of the Boolean operations.
+fn world_operands(leaves: &[Shape]) -> Vec<csg::Operand> {
+    leaves.iter().map(|s| csg::Operand { polys: s.geom.world(&s.scope), closed: s.geom.closed }).collect()
+}
+
+/// The attribute values all the leaf shapes of an `inline` or a Boolean operand agree on, if
+/// they do (where they differ, the current shape keeps its own).
+fn agreed_attrs(leaves: &[Shape]) -> Option<Rc<Vec<Value>>> {
+    let first = leaves.first()?;
+    leaves.iter().all(|s| Rc::ptr_eq(&s.attrs, &first.attrs) || s.attrs == first.attrs).then(|| first.attrs.clone())
+}
+
 /// The components of `comp` and `modify` of the shape's geometry, and what kind they are.
 fn components(
     kind: CompFnKind,
@@ -484,11 +504,7 @@ impl<'a> Interp<'a> {
                 }
                 world.push(v.as_vec3());
             }
-            let color = match shape.geom.face(i).and_then(|f| f.color) {
-                Some(c) if !shape.color_set => c,
-                _ => shape.color,
-            };
-            self.model.push_polygon(world, t, color);
+            self.model.push_polygon(world, t, shape.face_color(i));
         }
         if self.model.faces.len() > self.limits.max_faces {
             return Err(self.at(rule, span, format!("the model exceeds the limit of {} faces", self.limits.max_faces)));
@@ -667,17 +683,13 @@ impl<'a> Interp<'a> {
             shape.trim = None;
             return Ok(());
         }
-        let leaf_color = |s: &Shape, i: usize| match s.geom.face(i).and_then(|f| f.color) {
-            Some(c) if !s.color_set => c,
-            _ => s.color,
-        };
         let colors: Vec<[f32; 3]> =
-            leaves.iter().flat_map(|s| (0..s.geom.polys.len()).map(move |i| leaf_color(s, i))).collect();
+            leaves.iter().flat_map(|s| (0..s.geom.polys.len()).map(move |i| s.face_color(i))).collect();
         let one_color = colors.windows(2).all(|w| w[0] == w[1]);
+        if let Some(attrs) = agreed_attrs(leaves) {
+            shape.attrs = attrs;
+        }
         if let Some(first) = leaves.first() {
-            if leaves.iter().all(|s| Rc::ptr_eq(&s.attrs, &first.attrs) || s.attrs == first.attrs) {
-                shape.attrs = first.attrs.clone();
-            }
             if one_color {
                 shape.color = colors.first().copied().unwrap_or(first.color);
                 shape.color_set = leaves.iter().all(|s| s.color_set);
@@ -689,14 +701,13 @@ impl<'a> Interp<'a> {
         let data = |k: usize, i: usize| {
             let s = &leaves[k];
             let mut f = s.geom.face(i).cloned().unwrap_or_default();
-            f.color = (!one_color).then(|| leaf_color(s, i));
+            f.color = (!one_color).then(|| s.face_color(i));
             f.piece = if merge == InlineMerge::Append { k as u32 } else { 0 };
             f
         };
         let (polys, faces, closed) = if merge == InlineMerge::Unify {
-            let parts: Vec<csg::Operand> =
-                leaves.iter().map(|s| csg::Operand { polys: s.geom.world(&s.scope), closed: s.geom.closed }).collect();
-            let (merged, closed) = csg::unify(&parts, &self.budget).map_err(|e| self.err(frame.rule, e.at(span)))?;
+            let (merged, closed) =
+                csg::unify(&world_operands(leaves), &self.budget).map_err(|e| self.err(frame.rule, e.at(span)))?;
             let faces = merged.iter().map(|f| Face { corners: Vec::new(), ..data(f.part, f.source) }).collect();
             (merged.into_iter().map(|f| f.poly).collect(), faces, closed)
         } else {
@@ -776,9 +787,7 @@ impl<'a> Interp<'a> {
                 for leaf in &leaves {
                     for (j, q) in leaf.geom.world(&leaf.scope).into_iter().enumerate() {
                         let mut f = face_data(&leaf.geom, j);
-                        if leaf.color_set || f.color.is_some() {
-                            f.color = Some(f.color.filter(|_| !leaf.color_set).unwrap_or(leaf.color));
-                        }
+                        f.color = (leaf.color_set || f.color.is_some()).then(|| leaf.face_color(j));
                         out.push((q, f));
                     }
                 }
@@ -918,9 +927,8 @@ impl<'a> Interp<'a> {
     /// Leaf shapes as one operand of a Boolean operation: their faces in world coordinates,
     /// unified (as `inline(unify)` does) when there are several.
     fn unified(&self, leaves: &[Shape<'a>], frame: &Frame, span: &Span) -> R<csg::Operand> {
-        let parts: Vec<csg::Operand> =
-            leaves.iter().map(|s| csg::Operand { polys: s.geom.world(&s.scope), closed: s.geom.closed }).collect();
-        let (faces, closed) = csg::unify(&parts, &self.budget).map_err(|e| self.err(frame.rule, e.at(span)))?;
+        let (faces, closed) =
+            csg::unify(&world_operands(leaves), &self.budget).map_err(|e| self.err(frame.rule, e.at(span)))?;
         Ok(csg::Operand { polys: faces.into_iter().map(|f| f.poly).collect(), closed })
     }
 
@@ -1629,9 +1637,9 @@ impl<'a> Interp<'a> {
                 // its shapes agree on; where they differ the current shape's stay, as for `inline`).
                 if let Some(first) = a.first() {
                     shape.color = first.color;
-                    if a.iter().all(|s| Rc::ptr_eq(&s.attrs, &first.attrs) || s.attrs == first.attrs) {
-                        shape.attrs = first.attrs.clone();
-                    }
+                }
+                if let Some(attrs) = agreed_attrs(&a) {
+                    shape.attrs = attrs;
                 }
                 let axes = a.first().map_or(shape.scope.axes, |s| s.scope.axes);
                 let polys = result.faces.into_iter().map(|f| f.poly).collect();
