@@ -63,13 +63,37 @@ struct Shape<'r> {
     trim_on: [bool; 2],
 }
 
-impl<'r> Shape<'r> {
-    /// The colour polygon `i` is drawn in: its face's material, unless the shape's colour was set.
+/// What a terminal draws: the shape's scope, geometry and colour.
+struct Drawn {
+    scope: Scope,
+    geom: Rc<Geometry>,
+    color: [f32; 3],
+    color_set: bool,
+}
+
+/// The colour polygon `i` of `geom` is drawn in: its face's material, unless the shape's colour
+/// (`color`) was set.
+fn face_color(geom: &Geometry, i: usize, color: [f32; 3], color_set: bool) -> [f32; 3] {
+    match geom.face(i).and_then(|f| f.color) {
+        Some(c) if !color_set => c,
+        _ => color,
+    }
+}
+
+impl Drawn {
     fn face_color(&self, i: usize) -> [f32; 3] {
-        match self.geom.face(i).and_then(|f| f.color) {
-            Some(c) if !self.color_set => c,
-            _ => self.color,
-        }
+        face_color(&self.geom, i, self.color, self.color_set)
+    }
+}
+
+impl<'r> Shape<'r> {
+    fn face_color(&self, i: usize) -> [f32; 3] {
+        face_color(&self.geom, i, self.color, self.color_set)
+    }
+
+    /// What the shape draws as a terminal, sharing its geometry.
+    fn drawn(&self) -> Drawn {
+        Drawn { scope: self.scope, geom: self.geom.clone(), color: self.color, color_set: self.color_set }
     }
 
     fn vars<'s>(&'s self, initial: &'s Initial<'_>, tree: &'s [(u32, u32)]) -> ShapeVars<'s> {
@@ -121,14 +145,18 @@ impl<'r> Shape<'r> {
     }
 }
 
-enum Target2<'r> {
-    Rule(usize, Vec<Value>),
-    Terminal(&'r str),
+/// What a task does.
+enum Work<'r> {
+    /// Runs rule `.1` with arguments `.2` on the shape.
+    Rule(Shape<'r>, usize, Vec<Value>),
+    /// A terminal of an inline derivation: the whole shape is a leaf of it.
+    Leaf(Shape<'r>, &'r str),
+    /// A terminal drawn into the model: only what it draws is kept, no copy of the shape.
+    Draw(Drawn, &'r str),
 }
 
 struct Task<'r> {
-    shape: Shape<'r>,
-    target: Target2<'r>,
+    work: Work<'r>,
     depth: usize,
     /// The successor that created the task (errors about the task point here).
     span: Span,
@@ -170,6 +198,8 @@ struct Interp<'a> {
     /// The leaf shapes of the inline derivations under way, innermost last ([`Interp::derive_leaves`]):
     /// `emit` gathers a shape there instead of drawing it.
     inlined: Vec<Vec<Shape<'a>>>,
+    /// Terminal names emitted so far, by their place in the rule files' text, and their ids.
+    terminal_ids: Vec<(&'a str, u32)>,
 }
 
 /// Everything a body runs with: the rule (for errors and terminal names) and its arguments.
@@ -183,6 +213,14 @@ type R<T> = Result<T, RuntimeError>;
 
 /// A part of a split pattern: its body and, in `splitAndSetbackPerimeter`, its depth.
 type SplitPart<'a> = (&'a Seq, Option<&'a Expr>);
+
+/// A number as `eval::num` reads it, but a NaN (which it reads as 0 with a warning).
+fn plain_number(v: Value) -> Option<f64> {
+    match v {
+        Value::Num(n) if !n.is_nan() => Some(n),
+        _ => None,
+    }
+}
 
 /// Distinct colours [`Interp::colors`] keeps: a linear search stays cheaper than parsing.
 const MAX_CACHED_COLORS: usize = 16;
@@ -263,10 +301,11 @@ pub fn run(
         tree: vec![(u32::MAX, 0)],
         rule_children: 0,
         inlined: Vec::new(),
+        terminal_ids: Vec::new(),
     };
     let start_rule = rs.start_rule;
     let span = rs.file.rules[start_rule].span.clone();
-    it.push_task(shape, Target2::Rule(start_rule, Vec::new()), 1, span, start_rule)?;
+    it.push_task(Work::Rule(shape, start_rule, Vec::new()), 1, span, start_rule)?;
     while let Some(task) = it.stack.pop() {
         it.budget.pop_pending(task.held);
         it.task(task)?;
@@ -397,21 +436,22 @@ impl<'a> Interp<'a> {
     }
 
     /// Queues a rule or terminal on `shape`, counting what the pending task holds.
-    fn push_task(&mut self, shape: Shape<'a>, target: Target2<'a>, depth: usize, span: Span, caller: usize) -> R<()> {
-        let args = match &target {
-            Target2::Rule(_, args) => args.as_slice(),
-            Target2::Terminal(_) => &[],
+    fn push_task(&mut self, work: Work<'a>, depth: usize, span: Span, caller: usize) -> R<()> {
+        let args = match &work {
+            Work::Rule(_, _, args) => args.as_slice(),
+            Work::Leaf(..) | Work::Draw(..) => &[],
         };
         let held = budget::task_bytes(std::mem::size_of::<Task>(), args);
         self.budget.push_pending(held).map_err(|x| self.err(caller, x.at(&span)))?;
-        self.stack.push(Task { shape, target, depth, span, caller, held });
+        self.stack.push(Task { work, depth, span, caller, held });
         Ok(())
     }
 
     fn task(&mut self, task: Task<'a>) -> R<()> {
-        match task.target {
-            Target2::Terminal(name) => self.emit(&task.shape, name, task.caller, &task.span),
-            Target2::Rule(rule_index, args) => {
+        match task.work {
+            Work::Leaf(shape, name) => self.emit(&shape, name, task.caller, &task.span),
+            Work::Draw(drawn, name) => self.draw(&drawn, name, task.caller, &task.span),
+            Work::Rule(shape, rule_index, args) => {
                 if task.depth > self.limits.max_depth {
                     return Err(self.err(
                         task.caller,
@@ -427,7 +467,7 @@ impl<'a> Interp<'a> {
                 }
                 let rs = self.rs;
                 let rule = &rs.file.rules[rule_index];
-                let mut shape = task.shape;
+                let mut shape = shape;
                 let mut args = args;
                 for (_, value) in &rule.locals {
                     let v =
@@ -480,12 +520,18 @@ impl<'a> Interp<'a> {
         }
     }
 
-    fn emit(&mut self, shape: &Shape<'a>, name: &str, rule: usize, span: &Span) -> R<()> {
+    /// Ends `shape` as terminal `name`: drawn into the model, or a leaf of the inline
+    /// derivation under way.
+    fn emit(&mut self, shape: &Shape<'a>, name: &'a str, rule: usize, span: &Span) -> R<()> {
         if let Some(leaves) = self.inlined.last_mut() {
             leaves.push(shape.clone());
             return Ok(());
         }
-        let t = self.model.terminal_id(name);
+        self.draw(&shape.drawn(), name, rule, span)
+    }
+
+    fn draw(&mut self, shape: &Drawn, name: &'a str, rule: usize, span: &Span) -> R<()> {
+        let t = self.terminal_id(name);
         // Line geometry (the edges `comp(e)` makes) has no area to draw.
         for (i, p) in shape.geom.polys.iter().enumerate().filter(|(_, p)| p.len() >= 3) {
             let mut world = Vec::with_capacity(p.len());
@@ -510,6 +556,18 @@ impl<'a> Interp<'a> {
             return Err(self.at(rule, span, format!("the model exceeds the limit of {} faces", self.limits.max_faces)));
         }
         Ok(())
+    }
+
+    /// The model's id of terminal type `name`: names come from the rule files' text, so one
+    /// seen before is found by its address, with no string compared.
+    fn terminal_id(&mut self, name: &'a str) -> u32 {
+        let same = |known: &&str| std::ptr::eq(known.as_ptr(), name.as_ptr()) && known.len() == name.len();
+        if let Some((_, id)) = self.terminal_ids.iter().find(|(known, _)| same(known)) {
+            return *id;
+        }
+        let id = self.model.terminal_id(name);
+        self.terminal_ids.push((name, id));
+        id
     }
 
     /// Evaluates `e` on `shape` with a copy of its stream (`advance` stores the stream back).
@@ -596,10 +654,16 @@ impl<'a> Interp<'a> {
     }
 
     fn value(&self, e: &Expr, shape: &mut Shape<'a>, frame: &Frame) -> R<Value> {
+        if let Some(v) = self.plain(e, shape, frame, Some)? {
+            return Ok(v);
+        }
         self.eval_on(e, shape, frame, true, eval::eval)
     }
 
     fn num(&self, e: &Expr, shape: &Shape<'a>, frame: &Frame) -> R<f64> {
+        if let Some(n) = self.plain(e, shape, frame, plain_number)? {
+            return Ok(n);
+        }
         // Branch probabilities draw (if they use `rand`) from a copy of the stream, so the
         // shape's own stream is the same whichever branch is taken.
         let mut copy = shape.clone();
@@ -607,15 +671,61 @@ impl<'a> Interp<'a> {
     }
 
     fn number(&self, e: &Expr, shape: &mut Shape<'a>, frame: &Frame) -> R<f64> {
+        if let Some(n) = self.plain(e, shape, frame, plain_number)? {
+            return Ok(n);
+        }
         self.eval_on(e, shape, frame, true, eval::num)
     }
 
     fn boolean(&self, e: &Expr, shape: &mut Shape<'a>, frame: &Frame) -> R<bool> {
+        let plain = |v| match v {
+            Value::Bool(b) => Some(b),
+            _ => None,
+        };
+        if let Some(b) = self.plain(e, shape, frame, plain)? {
+            return Ok(b);
+        }
         self.eval_on(e, shape, frame, true, eval::boolean)
     }
 
     fn string(&self, e: &Expr, shape: &mut Shape<'a>, frame: &Frame) -> R<Arc<str>> {
+        let plain = |v| match v {
+            Value::Str(s) => Some(s),
+            _ => None,
+        };
+        if let Some(s) = self.plain(e, shape, frame, plain)? {
+            return Ok(s);
+        }
         self.eval_on(e, shape, frame, true, eval::string)
+    }
+
+    /// The value of a literal or of a name of an attribute, constant or rule parameter, as
+    /// `want` takes it, read with no evaluation environment: most operands are one of these.
+    /// It is paid for as `eval::eval` pays (one work unit; what it reads is held elsewhere, so
+    /// it makes nothing). `None` where `e` is anything else or `want` refuses the value (a type
+    /// error or a NaN, which the full evaluation reports).
+    fn plain<T>(
+        &self,
+        e: &Expr,
+        shape: &Shape<'a>,
+        frame: &Frame,
+        want: impl FnOnce(Value) -> Option<T>,
+    ) -> R<Option<T>> {
+        let v = match &e.kind {
+            ExprKind::Lit(l) => eval::lit_value(l),
+            ExprKind::Name(_, Var::Attr(i) | Var::Const(i)) => match shape.attrs.get(*i) {
+                Some(v) => v.clone(),
+                None => return Ok(None),
+            },
+            ExprKind::Name(_, Var::Param(i)) => match frame.params.get(*i) {
+                Some(v) => v.clone(),
+                None => return Ok(None),
+            },
+            _ => return Ok(None),
+        };
+        let Some(t) = want(v) else { return Ok(None) };
+        self.budget.spend(1).map_err(|x| self.err(frame.rule, x.at(&e.span)))?;
+        Ok(Some(t))
     }
 
     /// Runs a part (of a split, comp or offset) on a new shape; an empty result emits the shape
@@ -625,7 +735,8 @@ impl<'a> Interp<'a> {
         self.budget.made_geometry(&shape.geom).map_err(|x| self.err(frame.rule, x.at(span)))?;
         let parent = shape.scope;
         if !self.seq(seq, &mut shape, frame, &parent)? {
-            let name = &self.rs.file.rules[frame.rule].name;
+            let rs = self.rs;
+            let name = &rs.file.rules[frame.rule].name;
             self.emit(&shape, name, frame.rule, span)?;
         }
         Ok(())
@@ -648,7 +759,8 @@ impl<'a> Interp<'a> {
         self.inlined.push(Vec::new());
         let parent = shape.scope;
         if !self.seq(seq, &mut copy, frame, &parent)? {
-            let name = &self.rs.file.rules[frame.rule].name;
+            let rs = self.rs;
+            let name = &rs.file.rules[frame.rule].name;
             self.emit(&copy, name, frame.rule, span)?;
         }
         self.stack[base..].reverse();
@@ -950,21 +1062,32 @@ impl<'a> Interp<'a> {
                 ItemKind::Successor { name, args, target } => {
                     produced = true;
                     self.count_shape(frame.rule, &item.span)?;
-                    let mut child = shape.child();
-                    child.key = self.tree.len() as u32;
+                    let key = self.tree.len() as u32;
                     self.tree.push((shape.key, self.rule_children));
                     self.rule_children += 1;
-                    let target = match target {
+                    let work = match target {
                         Target::Rule(i) => {
+                            let mut child = shape.child();
+                            child.key = key;
                             let mut values = Vec::with_capacity(args.len());
                             for a in args {
                                 values.push(self.value(a, shape, frame)?);
                             }
-                            Target2::Rule(*i, values)
+                            Work::Rule(child, *i, values)
                         }
-                        Target::Terminal | Target::Unresolved => Target2::Terminal(name),
+                        Target::Terminal | Target::Unresolved if self.inlined.is_empty() => {
+                            // A drawn terminal reads nothing but what it draws; its place among
+                            // the shape's children still counts for the streams of the next.
+                            shape.children += 1;
+                            Work::Draw(shape.drawn(), name)
+                        }
+                        Target::Terminal | Target::Unresolved => {
+                            let mut child = shape.child();
+                            child.key = key;
+                            Work::Leaf(child, name)
+                        }
                     };
-                    self.push_task(child, target, frame.depth + 1, item.span.clone(), frame.rule)?;
+                    self.push_task(work, frame.depth + 1, item.span.clone(), frame.rule)?;
                 }
                 ItemKind::Op(op) => {
                     // An operation costs one unit and one per vertex it works on.

@@ -359,8 +359,8 @@ pub fn slab_local(
         fate(p.iter().map(|&v| inside_axis(v * size, axis, value, keep_above)), keep_coplanar)
     };
     let (mut cut_low, mut cut_high) = (false, false);
-    let mut local: Vec<Poly> = Vec::new();
-    let mut local_faces: Vec<Face> = Vec::new();
+    let mut local: Vec<Poly> = Vec::with_capacity(polys.len());
+    let mut local_faces: Vec<Face> = Vec::with_capacity(faces.len());
     for (i, p) in polys.iter().enumerate() {
         let first = low.map_or(Fate::Keep, |a| fate(p, a, true, true));
         // A polygon the low cut keeps whole meets the high cut as it is; one it cuts, as pieces.
@@ -372,18 +372,24 @@ pub fn slab_local(
         cut_low |= first == Fate::Cut;
         cut_high |= second == Fate::Cut;
         if second != Fate::Drop {
-            local.push(p.iter().map(|&v| v * size).collect());
+            // Room for the corners the cuts add, so a cut polygon written back does not grow.
+            let mut scaled = Vec::with_capacity(p.len() + 2);
+            scaled.extend(p.iter().map(|&v| v * size));
+            local.push(scaled);
             if let Some(f) = faces.get(i) {
                 local_faces.push(f.clone());
             }
         }
     }
-    let mut scratch = Scratch::default();
-    if let Some(a) = low.filter(|_| cut_low) {
-        clip_axis(&mut local, &mut local_faces, axis, a, true, true, cap, &mut scratch);
-    }
-    if let Some(b) = high.filter(|_| cut_low || cut_high) {
-        clip_axis(&mut local, &mut local_faces, axis, b, false, false, cap, &mut scratch);
+    if cut_low || cut_high {
+        SCRATCH.with_borrow_mut(|scratch| {
+            if let Some(a) = low.filter(|_| cut_low) {
+                clip_axis(&mut local, &mut local_faces, axis, a, true, true, cap, scratch);
+            }
+            if let Some(b) = high {
+                clip_axis(&mut local, &mut local_faces, axis, b, false, false, cap, scratch);
+            }
+        });
     }
     (local, local_faces)
 }
@@ -410,6 +416,12 @@ struct Scratch {
     res: Poly,
     on: Vec<bool>,
     origins: Vec<CornerOrigin>,
+}
+
+thread_local! {
+    /// The scratch buffers of this thread's splits: a split makes one piece after another, each
+    /// clipped twice, so one set of buffers serves them all.
+    static SCRATCH: std::cell::RefCell<Scratch> = std::cell::RefCell::default();
 }
 
 /// The clipping of `clip_axis`, in place and in order (caps last): `side` is how

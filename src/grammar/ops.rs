@@ -177,17 +177,33 @@ pub fn layout<T: Copy>(entries: &[Entry<T>], len: f64, max_pieces: usize) -> Vec
     }
     let rest = (len - fixed_out).max(0.0);
     let total_nominal = float_out + nominals.iter().sum::<f64>();
-    let mut flat: Vec<(SizeSpec, T)> = Vec::new();
+    // How many copies each repeat gets, so the pieces are counted before they are laid out.
+    let copies: Vec<usize> = nominals
+        .iter()
+        .map(|&nominal| {
+            let share = if total_nominal > EPS { rest * nominal / total_nominal } else { 0.0 };
+            let n = if nominal > EPS { (share / nominal).round().max(1.0) } else { 1.0 };
+            n.min((max_pieces + 1) as f64) as usize
+        })
+        .collect();
+    let singles = entries.iter().filter(|e| matches!(e, Entry::Part(..))).count();
+    let repeated = entries
+        .iter()
+        .filter_map(|e| match e {
+            Entry::Repeat(parts) => Some(parts.len()),
+            Entry::Part(..) => None,
+        })
+        .zip(&copies)
+        .map(|(parts, &n)| parts.saturating_mul(n))
+        .fold(singles, usize::saturating_add);
+    let mut flat: Vec<(SizeSpec, T)> = Vec::with_capacity(repeated.min(max_pieces + 1));
     let mut g = 0;
     for e in entries {
         match e {
             Entry::Part(s, t) => flat.push((*s, *t)),
             Entry::Repeat(parts) => {
-                let nominal = nominals[g];
+                let n = copies[g];
                 g += 1;
-                let share = if total_nominal > EPS { rest * nominal / total_nominal } else { 0.0 };
-                let n = if nominal > EPS { (share / nominal).round().max(1.0) } else { 1.0 };
-                let n = n.min((max_pieces + 1) as f64) as usize;
                 for _ in 0..n {
                     flat.extend(parts.iter().copied());
                     if flat.len() > max_pieces {
@@ -200,7 +216,7 @@ pub fn layout<T: Copy>(entries: &[Entry<T>], len: f64, max_pieces: usize) -> Vec
     let fixed: f64 = flat.iter().map(|(s, _)| fixed_len(s, len)).sum();
     let floats: f64 = flat.iter().map(|(s, _)| float_weight(s)).sum();
     let unit = if floats > EPS && len - fixed > 0.0 { (len - fixed) / floats } else { 0.0 };
-    let mut out = Vec::new();
+    let mut out = Vec::with_capacity(flat.len());
     let mut pos = 0.0;
     for (s, t) in flat {
         let size = if s.kind == SizeKind::Float { s.value * unit } else { fixed_len(&s, len) };
