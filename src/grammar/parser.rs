@@ -878,35 +878,39 @@ impl<'a> Parser<'a> {
         let call_span = name_span.start..args_span.end.max(name_span.end);
         // `r.` or `split.` without arguments is a leaf named like an operation, not the operation.
         let leaf_named_like_op = args_span == name_span && self.at(&Tok::Dot);
-        let arity = if leaf_named_like_op { None } else { op_arity(&name) };
-        let Some(arity) = arity else {
-            if let Some(kind) = ignored_op(&name).filter(|_| !leaf_named_like_op) {
+        let (lo, hi) = match operation(&name).filter(|_| !leaf_named_like_op) {
+            Some((_, Treatment::Parsed(lo, hi))) => (lo, hi),
+            Some((label, Treatment::Ignored(kind))) => {
                 self.note(kind.note(&name), call_span.clone());
-                return Ok(Item { kind: ItemKind::Op(Box::new(Op::Ignored(kind.label()))), span: call_span });
+                return Ok(Item { kind: ItemKind::Op(Box::new(Op::Ignored(label))), span: call_span });
             }
-            if UNSUPPORTED_OPS.contains(&name.as_str()) && !leaf_named_like_op {
+            Some((_, Treatment::Unsupported)) => {
                 let message = format!("`{name}` is a CGA operation this engine does not implement");
                 return self.unsupported(message, call_span);
             }
-            let mut exprs = Vec::new();
-            for a in args {
-                if a.kind != SizeKind::Abs {
-                    return Err(Diag::new("relative and floating values are only allowed in operations", a.expr.span)
+            None => {
+                let mut exprs = Vec::new();
+                for a in args {
+                    if a.kind != SizeKind::Abs {
+                        return Err(Diag::new(
+                            "relative and floating values are only allowed in operations",
+                            a.expr.span,
+                        )
                         .expected("a plain expression"));
+                    }
+                    exprs.push(a.expr);
                 }
-                exprs.push(a.expr);
+                // `Name.` marks a leaf: the shape is emitted as terminal `Name`, whatever rules exist.
+                let (target, span) = if self.at(&Tok::Dot) {
+                    let dot = self.bump().span;
+                    (Target::Terminal, call_span.start..dot.end)
+                } else {
+                    (Target::Unresolved, call_span)
+                };
+                return Ok(Item { kind: ItemKind::Successor { name, args: exprs, target }, span });
             }
-            // `Name.` marks a leaf: the shape is emitted as terminal `Name`, whatever rules exist.
-            let (target, span) = if self.at(&Tok::Dot) {
-                let dot = self.bump().span;
-                (Target::Terminal, call_span.start..dot.end)
-            } else {
-                (Target::Unresolved, call_span)
-            };
-            return Ok(Item { kind: ItemKind::Successor { name, args: exprs, target }, span });
         };
-        if !arity.contains(&args.len()) {
-            let (lo, hi) = (arity.start(), arity.end());
+        if !(lo..=hi).contains(&args.len()) {
             let want = if lo == hi { format!("{lo}") } else { format!("{lo} to {hi}") };
             return Err(Diag::new(
                 format!("wrong argument count: `{name}` takes {want} argument(s), found {}", args.len()),
@@ -2112,98 +2116,130 @@ fn with_locals(locals: Vec<(String, Expr)>, body: Expr) -> Expr {
     Expr { kind: ExprKind::With(locals, Box::new(body)), span }
 }
 
-/// Argument counts of the built-in operations; `None` for anything else (a successor).
-pub fn op_arity(name: &str) -> Option<std::ops::RangeInclusive<usize>> {
-    Some(match name {
-        "split" | "splitArea" | "comp" | "splitAndSetbackPerimeter" => 1..=3,
-        "modify" => 1..=2,
-        "insertAlongUV" => 3..=5,
-        "center" | "innerRectangle" => 1..=1,
-        "innerRect" | "resetGeometry" | "footprint" | "trim" | "union" | "subtract" | "intersect" => 0..=0,
-        "convexify" => 0..=1,
-        "taper" | "alignScopeToGeometryBBox" | "rectify" | "reduceGeometry" => 1..=1,
-        "envelope" => 3..=10,
-        "inline" => 0..=1,
-        "resetMaterial" | "setMaterial" => usize::from(name == "setMaterial")..=1,
-        "extrude" | "offset" | "setback" | "setbackPerEdge" => 1..=2,
-        "setbackToArea" => 1..=4,
-        "roofGable" => 1..=6,
-        "roofHip" => 1..=4,
-        "roofShed" => 1..=3,
-        "roofPyramid" => 1..=2,
-        "t" | "s" | "rotateScope" | "mirror" | "mirrorScope" => 3..=3,
-        "setPivot" => 2..=2,
-        "roofRidge" => 2..=2,
-        "scatter" => 3..=5,
-        "r" => 3..=4,
-        "translate" | "rotate" => 5..=5,
-        "alignScopeToAxes" => 0..=1,
-        "alignScopeToGeometry" => 2..=3,
-        "i" | "insert" => 1..=3,
-        "primitiveCube" => 0..=3,
-        "primitiveQuad" => 0..=2,
-        "primitiveDisk" => 0..=2,
-        "primitiveCylinder" | "primitiveCone" | "primitiveSphere" => 0..=3,
-        "color" => 1..=4,
-        "set" => 2..=2,
-        "print" => 1..=1,
-        "report" => 2..=2,
-        "tag" => 1..=2,
-        "deleteTags" => 0..=2,
-        "shapeL" => 2..=2,
-        "shapeU" => 3..=3,
-        "shapeO" => 4..=4,
-        _ => return None,
-    })
+/// What the parser does with a CGA operation.
+#[derive(Clone, Copy)]
+enum Treatment {
+    /// Parsed into an [`Op`] by `Parser::call_item`, with at least `.0` and at most `.1` arguments.
+    Parsed(usize, usize),
+    /// Parsed and skipped, with a note.
+    Ignored(IgnoredKind),
+    /// A located error where a derivation reaches it.
+    Unsupported,
+}
+
+/// Every CGA operation the parser knows, each once: a name that is not here is a successor.
+const OPERATIONS: &[(&str, Treatment)] = &[
+    ("split", Treatment::Parsed(1, 3)),
+    ("splitArea", Treatment::Parsed(1, 3)),
+    ("comp", Treatment::Parsed(1, 3)),
+    ("splitAndSetbackPerimeter", Treatment::Parsed(1, 3)),
+    ("modify", Treatment::Parsed(1, 2)),
+    ("insertAlongUV", Treatment::Parsed(3, 5)),
+    ("center", Treatment::Parsed(1, 1)),
+    ("innerRectangle", Treatment::Parsed(1, 1)),
+    ("innerRect", Treatment::Parsed(0, 0)),
+    ("resetGeometry", Treatment::Parsed(0, 0)),
+    ("footprint", Treatment::Parsed(0, 0)),
+    ("trim", Treatment::Parsed(0, 0)),
+    ("union", Treatment::Parsed(0, 0)),
+    ("subtract", Treatment::Parsed(0, 0)),
+    ("intersect", Treatment::Parsed(0, 0)),
+    ("convexify", Treatment::Parsed(0, 1)),
+    ("taper", Treatment::Parsed(1, 1)),
+    ("alignScopeToGeometryBBox", Treatment::Parsed(1, 1)),
+    ("rectify", Treatment::Parsed(1, 1)),
+    ("reduceGeometry", Treatment::Parsed(1, 1)),
+    ("envelope", Treatment::Parsed(3, 10)),
+    ("inline", Treatment::Parsed(0, 1)),
+    ("resetMaterial", Treatment::Parsed(0, 1)),
+    ("setMaterial", Treatment::Parsed(1, 1)),
+    ("extrude", Treatment::Parsed(1, 2)),
+    ("offset", Treatment::Parsed(1, 2)),
+    ("setback", Treatment::Parsed(1, 2)),
+    ("setbackPerEdge", Treatment::Parsed(1, 2)),
+    ("setbackToArea", Treatment::Parsed(1, 4)),
+    ("roofGable", Treatment::Parsed(1, 6)),
+    ("roofHip", Treatment::Parsed(1, 4)),
+    ("roofShed", Treatment::Parsed(1, 3)),
+    ("roofPyramid", Treatment::Parsed(1, 2)),
+    ("t", Treatment::Parsed(3, 3)),
+    ("s", Treatment::Parsed(3, 3)),
+    ("rotateScope", Treatment::Parsed(3, 3)),
+    ("mirror", Treatment::Parsed(3, 3)),
+    ("mirrorScope", Treatment::Parsed(3, 3)),
+    ("setPivot", Treatment::Parsed(2, 2)),
+    ("roofRidge", Treatment::Parsed(2, 2)),
+    ("scatter", Treatment::Parsed(3, 5)),
+    ("r", Treatment::Parsed(3, 4)),
+    ("translate", Treatment::Parsed(5, 5)),
+    ("rotate", Treatment::Parsed(5, 5)),
+    ("alignScopeToAxes", Treatment::Parsed(0, 1)),
+    ("alignScopeToGeometry", Treatment::Parsed(2, 3)),
+    ("i", Treatment::Parsed(1, 3)),
+    ("insert", Treatment::Parsed(1, 3)),
+    ("primitiveCube", Treatment::Parsed(0, 3)),
+    ("primitiveQuad", Treatment::Parsed(0, 2)),
+    ("primitiveDisk", Treatment::Parsed(0, 2)),
+    ("primitiveCylinder", Treatment::Parsed(0, 3)),
+    ("primitiveCone", Treatment::Parsed(0, 3)),
+    ("primitiveSphere", Treatment::Parsed(0, 3)),
+    ("color", Treatment::Parsed(1, 4)),
+    ("set", Treatment::Parsed(2, 2)),
+    ("print", Treatment::Parsed(1, 1)),
+    ("report", Treatment::Parsed(2, 2)),
+    ("tag", Treatment::Parsed(1, 2)),
+    ("deleteTags", Treatment::Parsed(0, 2)),
+    ("shapeL", Treatment::Parsed(2, 2)),
+    ("shapeU", Treatment::Parsed(3, 3)),
+    ("shapeO", Treatment::Parsed(4, 4)),
+    // Appearance only: textures, UVs, normals.
+    ("texture", Treatment::Ignored(IgnoredKind::Appearance)),
+    ("setupProjection", Treatment::Ignored(IgnoredKind::Appearance)),
+    ("projectUV", Treatment::Ignored(IgnoredKind::Appearance)),
+    ("tileUV", Treatment::Ignored(IgnoredKind::Appearance)),
+    ("scaleUV", Treatment::Ignored(IgnoredKind::Appearance)),
+    ("translateUV", Treatment::Ignored(IgnoredKind::Appearance)),
+    ("rotateUV", Treatment::Ignored(IgnoredKind::Appearance)),
+    ("deleteUV", Treatment::Ignored(IgnoredKind::Appearance)),
+    ("normalizeUV", Treatment::Ignored(IgnoredKind::Appearance)),
+    ("setNormals", Treatment::Ignored(IgnoredKind::Appearance)),
+    ("softenNormals", Treatment::Ignored(IgnoredKind::Appearance)),
+    ("copyUV", Treatment::Ignored(IgnoredKind::Appearance)),
+    ("offsetUV", Treatment::Ignored(IgnoredKind::Appearance)),
+    // These change the mesh's topology or fine detail, which the gallery's attributes barely
+    // see (edge attributes, `setTagsFromEdgeAttrs`'s source, come from scene data there is none of).
+    ("cleanupGeometry", Treatment::Ignored(IgnoredKind::Neutral)),
+    ("deleteHoles", Treatment::Ignored(IgnoredKind::Neutral)),
+    ("label", Treatment::Ignored(IgnoredKind::Neutral)),
+    ("reverseNormals", Treatment::Ignored(IgnoredKind::Neutral)),
+    ("setTagsFromEdgeAttrs", Treatment::Ignored(IgnoredKind::Neutral)),
+    // CityEngine's, not implemented here: using one is an error, never a leaf shape.
+    ("setbackPerimeter", Treatment::Unsupported),
+    ("scale", Treatment::Unsupported),
+    ("primitiveTorus", Treatment::Unsupported),
+];
+
+/// The operation `name`, if it is one: its name as the table spells it, and its treatment.
+fn operation(name: &str) -> Option<(&'static str, Treatment)> {
+    OPERATIONS.iter().find(|(n, _)| *n == name).copied()
 }
 
 /// Why an operation is parsed and skipped.
 #[derive(Clone, Copy)]
 enum IgnoredKind {
     /// Textures, UVs, normals and materials: appearance only.
-    Appearance(&'static str),
+    Appearance,
     /// Operations that change topology or bookkeeping but not the surfaces a gallery shows.
-    Neutral(&'static str),
+    Neutral,
 }
 
 impl IgnoredKind {
-    fn label(self) -> &'static str {
-        match self {
-            IgnoredKind::Appearance(l) | IgnoredKind::Neutral(l) => l,
-        }
-    }
-
     fn note(self, name: &str) -> String {
         match self {
-            IgnoredKind::Appearance(_) => format!("`{name}` only changes appearance (textures, UVs, normals): skipped"),
-            IgnoredKind::Neutral(_) => format!("`{name}` leaves the surfaces unchanged here: skipped"),
+            IgnoredKind::Appearance => format!("`{name}` only changes appearance (textures, UVs, normals): skipped"),
+            IgnoredKind::Neutral => format!("`{name}` leaves the surfaces unchanged here: skipped"),
         }
     }
-}
-
-fn ignored_op(name: &str) -> Option<IgnoredKind> {
-    let appearance = [
-        "texture",
-        "setupProjection",
-        "projectUV",
-        "tileUV",
-        "scaleUV",
-        "translateUV",
-        "rotateUV",
-        "deleteUV",
-        "normalizeUV",
-        "setNormals",
-        "softenNormals",
-        "copyUV",
-        "offsetUV",
-    ];
-    // These change the mesh's topology or fine detail, which the gallery's attributes barely see
-    // (edge attributes, `setTagsFromEdgeAttrs`'s source, come from scene data there is none of).
-    let neutral = ["cleanupGeometry", "deleteHoles", "label", "reverseNormals", "setTagsFromEdgeAttrs"];
-    if let Some(l) = appearance.iter().find(|n| **n == name) {
-        return Some(IgnoredKind::Appearance(l));
-    }
-    neutral.iter().find(|n| **n == name).map(|l| IgnoredKind::Neutral(l))
 }
 
 /// Annotations that tell CityEngine's inspector how to edit or show a value: they change nothing
@@ -2234,9 +2270,6 @@ const INSPECTOR_HINTS: &[&str] = &[
     "Night",
 ];
 
-/// CGA operations this engine does not implement: using one is an error, never a leaf shape.
-const UNSUPPORTED_OPS: &[&str] = &["setbackPerimeter", "scale", "primitiveTorus"];
-
 /// A selector given as a bare word or, as files before CityEngine 2012 write some, as a string.
 fn word_or_text(a: &Arg) -> Option<String> {
     match (&a.kind, &a.expr.kind) {
@@ -2250,5 +2283,42 @@ fn word_arg(a: &Arg) -> Option<String> {
     match (&a.kind, &a.expr.kind) {
         (SizeKind::Abs, ExprKind::Name(n, _)) => Some(n.clone()),
         _ => None,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The diagnostics of parsing `src`.
+    fn diagnostics(src: &str) -> Vec<String> {
+        let mut diags = Vec::new();
+        let tokens = super::super::lexer::lex(src, &mut diags);
+        parse(&tokens, &mut diags, None);
+        diags.iter().map(|d| d.message.clone()).collect()
+    }
+
+    #[test]
+    fn every_operation_in_the_table_is_parsed_as_the_table_says() {
+        for (i, (name, treatment)) in OPERATIONS.iter().enumerate() {
+            assert!(OPERATIONS[..i].iter().all(|(n, _)| n != name), "`{name}` is in the table twice");
+            match *treatment {
+                Treatment::Parsed(lo, hi) => {
+                    assert!(lo <= hi, "{name}");
+                    // With its fewest arguments, an operation may still want other values or a
+                    // body, but `call_item` must know it; with one argument too many, the count
+                    // is refused.
+                    let args = |n: usize| vec!["0"; n].join(", ");
+                    let found = diagnostics(&format!("Lot --> {name}({})\n", args(lo)));
+                    assert!(!found.iter().any(|m| m.contains("unknown operation")), "{name}: {found:?}");
+                    let found = diagnostics(&format!("Lot --> {name}({})\n", args(hi + 1)));
+                    assert!(found.iter().any(|m| m.contains("wrong argument count")), "{name}: {found:?}");
+                }
+                Treatment::Ignored(_) | Treatment::Unsupported => {
+                    let found = diagnostics(&format!("Lot --> {name}(0)\n"));
+                    assert!(!found.iter().any(|m| m.contains("unknown operation")), "{name}: {found:?}");
+                }
+            }
+        }
     }
 }
