@@ -1,11 +1,8 @@
 //! The syntax tree of a rule file, after name resolution (see `check.rs`).
 
 use super::diag::Diag;
+pub use super::diag::Span;
 use std::collections::HashMap;
-use std::ops::Range;
-
-/// Byte range in the source file.
-pub type Span = Range<usize>;
 
 #[derive(Clone, Debug, PartialEq)]
 pub enum Lit {

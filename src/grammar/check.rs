@@ -5,8 +5,7 @@
 
 use super::ast::*;
 use super::diag::Diag;
-use super::eval::{self, ShapeVars};
-use super::geom::Geometry;
+use super::eval;
 use super::rng::Rng;
 use super::{ParamKind, ParamSpec, StartShape, Value};
 use std::collections::HashMap;
@@ -67,10 +66,10 @@ pub fn check(file: &mut File, diags: &mut Vec<Diag>, start: StartChoice) -> Opti
     // default is reproducible.
     let mut rng = Rng::new(0);
     let choice = start;
-    let start = super::derive::start_geometry(start_shapes[0], choice.footprint);
+    let start = super::start::start_geometry(start_shapes[0], choice.footprint);
     let mut params = Vec::new();
     let mut warnings = Vec::new();
-    let vars = start_vars(&start, start_shapes[0]);
+    let vars = super::start::start_vars(&start, start_shapes[0]);
     let values = vec![Value::Num(0.0); file.decls.len()];
     let file_warnings = std::cell::RefCell::new(Vec::new());
     let located_warnings = std::cell::RefCell::new(Vec::new());
@@ -160,31 +159,6 @@ pub fn check(file: &mut File, diags: &mut Vec<Diag>, start: StartChoice) -> Opti
         Some(Checked { params, start_shapes, defaults, order, start_rule, warnings, file_warnings })
     } else {
         None
-    }
-}
-
-/// The built-ins of a start shape, for attribute defaults and constants.
-pub fn start_vars<'a>(start: &'a (super::geom::Scope, Geometry), shape: StartShape) -> ShapeVars<'a> {
-    ShapeVars {
-        scope: &start.0,
-        pivot: None,
-        trim_on: super::trim::DEFAULT_SWITCHES,
-        geom: &start.1,
-        split_index: 0.0,
-        split_total: 1.0,
-        comp_index: 0.0,
-        comp_total: 1.0,
-        comp_sel: "",
-        color: crate::model::DEFAULT_COLOR,
-        initial_origin: start.0.origin.to_array(),
-        initial_name: shape.name(),
-        seedian: 0.0,
-        start_rule: "",
-        instanced: false,
-        tree_key: Default::default(),
-        component: None,
-        color_set: false,
-        material: &[],
     }
 }
 

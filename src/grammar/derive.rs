@@ -10,6 +10,7 @@ use super::faces::Face;
 use super::geom::{self, fit, Geometry, Scope};
 use super::ops::{self, Entry, SizeSpec};
 use super::rng::{mix64, Rng};
+use super::start::start_geometry;
 use super::trim::{SharedEdges, TrimPlane};
 use super::{Limits, ParamValues, RuleSet, StartShape, Trace, Value};
 use crate::model::{Model, DEFAULT_COLOR};
@@ -250,7 +251,7 @@ pub fn run(
     // Constants follow the actual attribute values: evaluated per derivation, in dependency order
     // (a constant read before its turn, through a cycle, is evaluated where it is read).
     let budget = Budget::new(limits);
-    let vars = super::check::start_vars(&start_geom, start);
+    let vars = super::start::start_vars(&start_geom, start);
     let file = &rs.file;
     let warn = |span: Option<&Span>, m: String| rs.warn_from(span, m);
     let files = eval::Files { workspace: &rs.workspace, dir: &file.units[0].dir, warn: &warn };
@@ -366,36 +367,6 @@ fn components(
 fn component_pivot(scope: &Scope, g: &Geometry) -> geom::Pivot {
     let first = g.polys.iter().flatten().next().map_or(scope.origin, |&v| scope.world_point(v));
     geom::Pivot { origin: first, axes: scope.axes }
-}
-
-/// The scope and geometry of a start shape (`footprint` is the file's shape for
-/// `StartShape::Footprint`).
-pub fn start_geometry(start: StartShape, footprint: Option<&super::Footprint>) -> (Scope, Geometry) {
-    let side = start.size();
-    let unit_square =
-        || vec![DVec3::new(0., 0., 1.), DVec3::new(1., 0., 1.), DVec3::new(1., 0., 0.), DVec3::new(0., 0., 0.)];
-    match start {
-        StartShape::Point => {
-            (Scope::world_aligned(DVec3::ZERO, DVec3::ZERO), Geometry::new(vec![unit_square()], false))
-        }
-        StartShape::LineS | StartShape::LineM | StartShape::LineL => {
-            (Scope::world_aligned(DVec3::ZERO, DVec3::new(side, 0.0, 0.0)), Geometry::new(vec![unit_square()], false))
-        }
-        StartShape::RectS | StartShape::RectM | StartShape::RectL => (
-            // First edge along +x at the origin, counter-clockwise seen from above: the lot lies
-            // at z <= 0 and its first edge is the scope's +z side.
-            Scope::world_aligned(DVec3::new(0.0, 0.0, -side), DVec3::new(side, 0.0, side)),
-            Geometry::new(vec![unit_square()], false),
-        ),
-        StartShape::CubeS | StartShape::CubeM | StartShape::CubeL => (
-            Scope::world_aligned(DVec3::new(0.0, 0.0, -side), DVec3::splat(side)),
-            super::primitives::get("cube").cloned().unwrap_or_default(),
-        ),
-        StartShape::Footprint => match footprint {
-            Some(f) => (f.scope, f.geom.clone()),
-            None => start_geometry(StartShape::RectM, None),
-        },
-    }
 }
 
 /// Why an asset inserts nothing: a path that would leave the workspace is refused

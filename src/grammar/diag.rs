@@ -1,10 +1,12 @@
 //! Diagnostics: a message at a source span, rendered with codespan-reporting as
 //! `file:line:column: error: message`, followed by the source line, a caret and what was expected.
 
-use super::ast::Span;
 use codespan_reporting::diagnostic::{Diagnostic, Label};
 use codespan_reporting::files::SimpleFile;
 use codespan_reporting::term::{self, termcolor::NoColor, Chars, Config};
+
+/// Byte range in the source file.
+pub type Span = std::ops::Range<usize>;
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct Diag {

@@ -26,6 +26,7 @@ mod primitives;
 mod reduce;
 mod rng;
 mod skeleton;
+mod start;
 mod trim;
 mod workspace;
 
