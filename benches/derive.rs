@@ -2,6 +2,10 @@
 //! samples (as `thumbgal gallery` draws them) on one thread and on the whole rayon pool.
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
+
+/// The binary's allocator (src/main.rs), so these times are the binary's.
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 use rayon::prelude::*;
 use thumbgal::grammar::{Limits, RuleSet};
 use thumbgal::sampling::SampleSource;

@@ -4,6 +4,12 @@
 use clap::{Parser, Subcommand};
 use thumbgal::cli;
 
+/// Derivation makes and frees millions of small vectors (a piece's polygons, a face's vertices);
+/// mimalloc serves them about 13 % faster than the system allocator on a Petronas model
+/// (BENCHMARKS.md, "Derivation speed, second step").
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 #[derive(Parser)]
 #[command(name = "thumbgal", version, about = "Thumbnail galleries for procedural models, on Vulkan")]
 struct Cli {
