@@ -6,21 +6,19 @@
 //! explorer ([`explore`]) serves and extends.
 //!
 //! The `gpu` feature (on by default) builds the Vulkan engine and everything that needs it;
-//! without it the crate is the rule language, glTF import and the device-free commands, which is
+//! without it the crate is the rule language, glTF import, the shader ABI with the CPU references
+//! of the attribute, descriptor and thumbnail kernels, and the device-free commands, which is
 //! what the fuzz targets build (no shaderc, no Vulkan).
 
-#[cfg(feature = "gpu")]
 pub mod abi;
 #[cfg(feature = "gpu")]
 pub mod adaptive;
-#[cfg(feature = "gpu")]
 pub mod attributes;
 #[cfg(feature = "gpu")]
 pub mod bestview;
 pub mod camera;
 pub mod cli;
 pub mod cluster;
-#[cfg(feature = "gpu")]
 pub mod descriptors;
 #[cfg(feature = "gpu")]
 pub mod explore;
@@ -38,5 +36,4 @@ pub mod pca;
 #[cfg(feature = "gpu")]
 pub mod sampling;
 pub mod study;
-#[cfg(feature = "gpu")]
 pub mod thumbnail;
