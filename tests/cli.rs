@@ -72,6 +72,70 @@ fn attrs_prints_both_variants_as_json() {
     }
 }
 
+/// The pipeline cache file in `cache_home`'s thumbgal folder (exactly one: one device).
+fn pipeline_cache_file(cache_home: &Path) -> std::path::PathBuf {
+    let folder = cache_home.join("thumbgal");
+    let files: Vec<_> = std::fs::read_dir(&folder)
+        .expect("the cache folder")
+        .map(|e| e.expect("entry").path())
+        .filter(|p| p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with("pipelines-")))
+        .collect();
+    assert_eq!(files.len(), 1, "{files:?}");
+    files[0].clone()
+}
+
+#[test]
+fn a_corrupt_truncated_or_foreign_pipeline_cache_is_ignored_and_rewritten() {
+    use std::hash::{Hash, Hasher};
+    use std::os::unix::fs::MetadataExt;
+    let dir = tempfile::tempdir().expect("tempdir");
+    let glb = tower_glb(dir.path());
+    let cache_home = dir.path().join("cache");
+    let attrs = |cache_home: &Path| {
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_thumbgal"))
+            .args(["attrs", glb.to_str().expect("utf-8"), "--view", "30,20", "--res", "64", "--json"])
+            .env("THUMBGAL_VALIDATION", "1")
+            .env("XDG_CACHE_HOME", cache_home)
+            .output()
+            .expect("run thumbgal");
+        assert!(o.status.success(), "{}", stderr(&o));
+        assert!(!stderr(&o).contains("vulkan:"), "validation messages:\n{}", stderr(&o));
+        o.stdout
+    };
+    let expected = attrs(&cache_home);
+    let file = pipeline_cache_file(&cache_home);
+    let good = std::fs::read(&file).expect("the cache file");
+    // thumbgal's 32-byte header, then the driver's, which starts with its own length (32).
+    assert!(good.starts_with(b"TGPIPES1") && good.len() >= 64, "{} bytes", good.len());
+    assert_eq!(good[32..36], 32u32.to_le_bytes());
+    // A run that compiles nothing new leaves the file alone.
+    let inode = std::fs::metadata(&file).expect("metadata").ino();
+    assert_eq!(attrs(&cache_home), expected);
+    assert_eq!(std::fs::metadata(&file).expect("metadata").ino(), inode, "rewritten without a change");
+
+    let mut flipped = good.clone();
+    *flipped.last_mut().expect("byte") ^= 0x40;
+    let mut other_build = good.clone();
+    other_build[8] ^= 1;
+    // Another vendor's driver data with a checksum that matches it: refused by the driver
+    // header's check, not by the checksum.
+    let mut foreign = good.clone();
+    foreign[40] ^= 0xff;
+    let mut sum = std::collections::hash_map::DefaultHasher::new();
+    foreign[32..].hash(&mut sum);
+    foreign[24..32].copy_from_slice(&sum.finish().to_le_bytes());
+    for bad in [flipped, good[..good.len() - 7].to_vec(), good[..20].to_vec(), other_build, foreign, b"GIF89a".to_vec()]
+    {
+        std::fs::write(&file, &bad).expect("spoil the cache file");
+        assert_eq!(attrs(&cache_home), expected);
+        assert_eq!(std::fs::read(&file).expect("rewritten"), good, "from {} bad bytes", bad.len());
+    }
+    // A cache folder that cannot be made is no error either.
+    let not_a_folder = dir.path().join("plain-file");
+    std::fs::write(&not_a_folder, "x").expect("file");
+    assert_eq!(attrs(&not_a_folder), expected);
+}
+
 #[test]
 fn bestview_reports_the_argmax() {
     let dir = tempfile::tempdir().expect("tempdir");

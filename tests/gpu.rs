@@ -438,23 +438,6 @@ fn a_host_byte_budget_splits_batches_of_big_models_and_changes_no_vector() {
 }
 
 #[test]
-fn shader_errors_name_the_file_and_line() {
-    let compiler = thumbgal::gpu::ShaderCompiler::new().expect("shaderc");
-    let err = compiler
-        .compile_source(
-            "broken.comp",
-            "#version 460\nlayout(local_size_x = 1) in;\nvoid main() { undefined_call(); }\n",
-            &[],
-        )
-        .expect_err("must not compile");
-    let text = err.to_string();
-    assert!(text.contains("broken.comp:3"), "{text}");
-    for shipped in ["visibility.vert", "visibility.frag", "reduce_pixels.comp", "reduce_faces.comp", "finalize.comp"] {
-        compiler.compile(shipped, &[]).unwrap_or_else(|e| panic!("{shipped}: {e}"));
-    }
-}
-
-#[test]
 fn thumbnails_match_the_cpu_reference() {
     let mut gpu = TestGpu::new();
     let mut rng = ChaCha8Rng::seed_from_u64(11);

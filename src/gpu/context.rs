@@ -1,6 +1,7 @@
 //! The Vulkan instance, optional validation layer, device choice and the one queue.
 
 use std::ffi::{c_void, CStr};
+use std::mem::ManuallyDrop;
 use std::str::FromStr;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Mutex;
@@ -10,6 +11,7 @@ use ash::vk;
 
 use super::allocator::{Allocation, BlockAllocator, BufferMemoryRequest};
 use super::memory::{place, place_buffer, BufferPlacement, MemoryModel, MemoryTable, MemoryUse, Placement};
+use super::pipeline_cache::{CacheIdentity, PipelineCache};
 use super::{GpuError, VkCall};
 
 const VALIDATION_LAYER: &CStr = c"VK_LAYER_KHRONOS_validation";
@@ -125,6 +127,9 @@ pub struct GpuContext {
     allocated: AtomicU64,
     /// The shared blocks small buffers are sub-allocated from.
     blocks: BlockAllocator,
+    /// The one pipeline cache every pipeline is created through; destroyed in Drop before the
+    /// device.
+    pipeline_cache: ManuallyDrop<PipelineCache>,
     pub info: DeviceInfo,
     debug: Option<(debug_utils::Instance, vk::DebugUtilsMessengerEXT)>,
     instance: ash::Instance,
@@ -327,7 +332,8 @@ impl GpuContext {
         };
 
         match Self::open_device(&instance, &options.device) {
-            Ok((device, candidate, info, memory)) => {
+            Ok((device, candidate, info, memory, identity)) => {
+                let pipeline_cache = ManuallyDrop::new(PipelineCache::open(&device, identity));
                 // SAFETY: the queue family was requested with one queue at device creation.
                 let queue = unsafe { device.get_device_queue(candidate.queue_family, 0) };
                 Ok(GpuContext {
@@ -338,6 +344,7 @@ impl GpuContext {
                     memory_model: options.memory,
                     allocated: AtomicU64::new(0),
                     blocks: BlockAllocator::default(),
+                    pipeline_cache,
                     info,
                     debug,
                     instance,
@@ -443,7 +450,7 @@ impl GpuContext {
     fn open_device(
         instance: &ash::Instance,
         selector: &DeviceSelector,
-    ) -> Result<(ash::Device, Candidate, DeviceInfo, MemoryTable), GpuError> {
+    ) -> Result<(ash::Device, Candidate, DeviceInfo, MemoryTable, CacheIdentity), GpuError> {
         let candidate = Self::choose(Self::survey(instance)?, selector)?;
         let physical = candidate.physical;
         let mut subgroup = vk::PhysicalDeviceSubgroupProperties::default();
@@ -537,12 +544,22 @@ impl GpuContext {
             .push_next(&mut features);
         // SAFETY: every feature enabled was checked in `missing_requirements`; pointers are locals.
         let device = unsafe { instance.create_device(physical, &create, None) }.call("vkCreateDevice")?;
-        Ok((device, candidate, info, memory))
+        Ok((device, candidate, info, memory, CacheIdentity::of(&props)))
     }
 
     /// The validation layer's warnings and errors so far (empty without validation).
     pub fn validation_messages(&self) -> Vec<String> {
         self.log.messages.lock().map(|m| m.clone()).unwrap_or_default()
+    }
+
+    /// The pipeline cache to create pipelines through (null where the driver made none).
+    pub(crate) fn pipeline_cache(&self) -> vk::PipelineCache {
+        self.pipeline_cache.handle()
+    }
+
+    /// Writes the pipeline cache to disk if pipelines were added to it (best effort).
+    pub(crate) fn save_pipeline_cache(&self) {
+        self.pipeline_cache.save();
     }
 
     /// Submits `submits` to the one queue, holding its lock.
@@ -633,10 +650,12 @@ impl GpuContext {
 impl Drop for GpuContext {
     fn drop(&mut self) {
         // SAFETY: every object created from the device holds an Arc to this context, so none is
-        // alive any more; waiting for idle makes sure no submitted work still runs.
+        // alive any more, but the pipeline cache this context owns, which is destroyed first and
+        // not used after; waiting for idle makes sure no submitted work still runs.
         unsafe {
             // A lost device cannot be waited for any more; destruction is still allowed.
             let _ = self.wait_idle();
+            ManuallyDrop::drop(&mut self.pipeline_cache);
             self.device.destroy_device(None);
             if let Some((loader, messenger)) = &self.debug {
                 loader.destroy_debug_utils_messenger(*messenger, None);

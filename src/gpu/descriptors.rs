@@ -4,19 +4,18 @@
 //! back beside the attribute vectors. Its buffers live in a descriptor set of its own
 //! (set `DESCRIPTOR_SET`), so the analysis set and the reduction strategies stay as they are.
 
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
 use std::time::Duration;
 
 use ash::vk;
 
 use super::batch::{GrowableBuffer, Readback};
-use super::engine::Defines;
 use super::memory::MemoryUse;
-use super::pipelines::{AnalysisBindings, Pipeline, SETS};
+use super::pipelines::{created, AnalysisBindings, Pipeline, SETS};
 use super::resources::Buffer;
-use super::shader::ShaderCompiler;
+use super::shader_variants::{descriptor_passes, Variant};
 use super::sync::{compute_to_compute, record_barriers, Submission};
-use super::{GpuContext, GpuError, VkCall};
+use super::{GpuContext, GpuError, ReductionStrategy, VkCall};
 use crate::abi::{
     DescriptorCounters, ReducePush, BINDING_DESCRIPTORS, BINDING_DESCRIPTOR_COUNTERS, BINDING_ZERNIKE_BASIS,
     GROUP_WIDTH, STRIP_ROWS, ZERNIKE_TERMS,
@@ -115,25 +114,23 @@ impl DescriptorBuffers {
     }
 }
 
-/// The `#define`s that select a set's families in the descriptor shaders.
-fn family_defines(set: ShapeDescriptors) -> [(&'static str, &'static str); 3] {
-    let on = |f| if set.has(f) { "1" } else { "0" };
-    [
-        ("DESCRIPTOR_ZERNIKE", on(Family::Zernike)),
-        ("DESCRIPTOR_CONTOUR", on(Family::Contour)),
-        ("DESCRIPTOR_COLOUR", on(Family::Colour)),
-    ]
+/// The descriptor pass's two pipelines: per pixel, then per layer.
+struct DescriptorPipelines {
+    accumulate: Pipeline,
+    finalize: Pipeline,
 }
 
 /// The descriptor pass of one engine: its set layout, pipeline layout (analysis set, then its
-/// own), pool with one set per batch slot, and its two pipelines.
+/// own), pool with one set per batch slot, and its two pipelines, created by the first batch
+/// that computes descriptors.
 pub struct DescriptorPass {
     /// The basis table of the latest resolution, uploaded by the first batch that needs it
     /// (made after everything else here, so dropped first).
     basis: Option<Arc<Basis>>,
     // Pipelines go before the layouts they were built with.
-    finalize: Pipeline,
-    accumulate: Pipeline,
+    pipelines: OnceLock<DescriptorPipelines>,
+    /// The shaders of the pixel and the finalize pass.
+    variants: [Variant; 2],
     layouts: Layouts,
     /// One set per batch slot.
     pub sets: Vec<vk::DescriptorSet>,
@@ -164,13 +161,12 @@ impl Drop for Layouts {
 }
 
 impl DescriptorPass {
-    /// The pass for `descriptors` (not `none`); `id_defines` are the pixel pass's, so the
-    /// descriptor pass reads the ids where the strategy keeps them.
+    /// The pass for `descriptors` (not `none`), reading the ids where `strategy`'s pixel pass
+    /// reads them.
     pub fn new(
         ctx: &Arc<GpuContext>,
-        compiler: &ShaderCompiler,
         analysis: &AnalysisBindings,
-        id_defines: Defines,
+        strategy: ReductionStrategy,
         descriptors: ShapeDescriptors,
     ) -> Result<Self, GpuError> {
         let device = &ctx.device;
@@ -221,12 +217,27 @@ impl DescriptorPass {
                 )
                 .call("vkAllocateDescriptorSets")?
         };
-        let mut defines: Vec<(&str, &str)> = id_defines.to_vec();
-        defines.extend(family_defines(descriptors));
-        let accumulate = Pipeline::compute_in(ctx, compiler, layouts.pipeline_layout, "descriptors.comp", &defines)?;
-        let finalize =
-            Pipeline::compute_in(ctx, compiler, layouts.pipeline_layout, "descriptors_finalize.comp", &defines)?;
-        Ok(DescriptorPass { finalize, accumulate, layouts, sets, basis: None, descriptors, ctx: ctx.clone() })
+        let families = [Family::Zernike, Family::Contour, Family::Colour].map(|f| descriptors.has(f));
+        Ok(DescriptorPass {
+            pipelines: OnceLock::new(),
+            variants: descriptor_passes(strategy.shaders(), families),
+            layouts,
+            sets,
+            basis: None,
+            descriptors,
+            ctx: ctx.clone(),
+        })
+    }
+
+    fn pipelines(&self) -> Result<&DescriptorPipelines, GpuError> {
+        created(&self.ctx, &self.pipelines, || {
+            let [accumulate, finalize] = &self.variants;
+            let layout = self.layouts.pipeline_layout;
+            Ok(DescriptorPipelines {
+                accumulate: Pipeline::compute_in(&self.ctx, layout, accumulate)?,
+                finalize: Pipeline::compute_in(&self.ctx, layout, finalize)?,
+            })
+        })
     }
 
     /// Sizes a slot's buffers for `layers` layers at `resolution` (uploading the engine's basis
@@ -300,7 +311,8 @@ impl DescriptorPass {
         b: &DescriptorBuffers,
         cmd: vk::CommandBuffer,
         push: &ReducePush,
-    ) {
+    ) -> Result<(), GpuError> {
+        let pipelines = self.pipelines()?;
         let d = &self.ctx.device;
         let (r, layers) = (push.resolution, push.job_count);
         // SAFETY: `cmd` is recording; both sets and the pipelines are live until the slot's
@@ -321,12 +333,13 @@ impl DescriptorPass {
                 0,
                 bytemuck::bytes_of(push),
             );
-            d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, self.accumulate.pipeline);
+            d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, pipelines.accumulate.pipeline);
             d.cmd_dispatch(cmd, r.div_ceil(GROUP_WIDTH), r.div_ceil(STRIP_ROWS), layers);
             record_barriers(d, cmd, &[compute_to_compute()], &[]);
-            d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, self.finalize.pipeline);
+            d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, pipelines.finalize.pipeline);
             d.cmd_dispatch(cmd, layers.div_ceil(GROUP_WIDTH), 1, 1);
         }
+        Ok(())
     }
 
     /// Records the readback copies of the floats (and, with [`Readback::Everything`], the

@@ -16,6 +16,7 @@ use super::batch::{BatchLimits, BatchSlot, MeshBatcher, PendingBatch, Readback};
 use super::memory::{MemoryModel, MemoryUse};
 use super::passes::Passes;
 use super::prepare::{compact_meshes, Job, PreparedMesh};
+use super::shader_variants::{self, Reduction};
 use super::{DeviceInfo, GpuContext, GpuError};
 use crate::abi::{
     layer_lane_band_rows, layer_texel_band_rows, DescriptorCounters, FaceRecord, JobRecord, LayerCounters,
@@ -139,7 +140,7 @@ impl ReductionStrategy {
     /// Whether the pixel pass reads the ids from a buffer: a linear copy made after the raster
     /// pass, or the linear image itself (see `BatchLimits::ids_in_place`).
     pub fn reads_ids_from_buffer(self) -> bool {
-        matches!(self, ReductionStrategy::FaceRunsBuffer | ReductionStrategy::LayerTexels)
+        self.shaders().ids_from_buffer
     }
 
     /// Whether the passes read through texel-buffer views.
@@ -149,7 +150,7 @@ impl ReductionStrategy {
 
     /// Whether jobs need per-face tallies.
     pub fn uses_face_tallies(self) -> bool {
-        !matches!(self, ReductionStrategy::GlobalAtomics | ReductionStrategy::Shared | ReductionStrategy::Subgroup)
+        self.shaders().face_tallies
     }
 
     /// Workgroups of the pixel pass for `layers` layers at `resolution`².
@@ -165,21 +166,17 @@ impl ReductionStrategy {
         }
     }
 
-    /// The shader and defines of the pixel pass, and the defines of the face pass.
-    pub(super) fn shaders(self) -> ((&'static str, Defines), Defines) {
+    /// The shaders of this strategy's passes.
+    pub(super) fn shaders(self) -> &'static Reduction {
         match self {
-            ReductionStrategy::GlobalAtomics => (("reduce_pixels.comp", &[("STRATEGY", "STRATEGY_GLOBAL")]), &[]),
-            ReductionStrategy::Shared => (("reduce_pixels.comp", &[("STRATEGY", "STRATEGY_SHARED")]), &[]),
-            ReductionStrategy::Subgroup => (("reduce_pixels.comp", &[("STRATEGY", "STRATEGY_SUBGROUP")]), &[]),
-            ReductionStrategy::FaceRuns => (("reduce_face_runs.comp", &[]), &[("FACE_RUNS", "1")]),
-            ReductionStrategy::FaceRunsBuffer => {
-                (("reduce_face_runs.comp", &[("IDS_FROM_BUFFER", "1")]), &[("FACE_RUNS", "1")])
-            }
-            ReductionStrategy::LayerLanes => (("reduce_layer_lanes.comp", &[]), &[("FACE_RUNS", "1")]),
+            ReductionStrategy::GlobalAtomics => &shader_variants::GLOBAL_ATOMICS,
+            ReductionStrategy::Shared => &shader_variants::SHARED,
+            ReductionStrategy::Subgroup => &shader_variants::SUBGROUP,
+            ReductionStrategy::FaceRuns => &shader_variants::FACE_RUNS_IMAGE,
+            ReductionStrategy::FaceRunsBuffer => &shader_variants::FACE_RUNS_BUFFER,
+            ReductionStrategy::LayerLanes => &shader_variants::LAYER_LANES,
             // The descriptor pass reads the ids with load_id, from the same linear ids.
-            ReductionStrategy::LayerTexels => {
-                (("reduce_layer_texels.comp", &[("IDS_FROM_BUFFER", "1")]), &[("FACE_RUNS", "1"), ("FACE_TEXELS", "1")])
-            }
+            ReductionStrategy::LayerTexels => &shader_variants::LAYER_TEXELS,
         }
     }
 }
@@ -193,9 +190,6 @@ impl std::str::FromStr for ReductionStrategy {
         })
     }
 }
-
-/// `#define`s a pass's shader is built with.
-pub(super) type Defines = &'static [(&'static str, &'static str)];
 
 #[derive(Clone, Copy, Debug)]
 pub struct EngineConfig {
@@ -632,5 +626,24 @@ mod tests {
         assert_eq!(ReductionStrategy::preferred(&device("cpu", false)), ReductionStrategy::LayerLanes);
         assert_eq!(ReductionStrategy::preferred(&device("discrete", true)), ReductionStrategy::FaceRuns);
         assert_eq!(ReductionStrategy::preferred(&device("integrated", true)), ReductionStrategy::FaceRuns);
+    }
+
+    #[test]
+    fn every_pass_any_engine_can_build_was_compiled_at_build_time() {
+        use super::super::shader::spirv;
+        use crate::descriptors::Family;
+        for strategy in ReductionStrategy::ALL {
+            for packed in [true, false] {
+                for variant in strategy.shaders().passes(packed) {
+                    spirv(&variant).unwrap_or_else(|e| panic!("{}: {e}", strategy.name()));
+                }
+            }
+            for set in ShapeDescriptors::ALL.into_iter().filter(|s| !s.is_none()) {
+                let families = [Family::Zernike, Family::Contour, Family::Colour].map(|f| set.has(f));
+                for variant in shader_variants::descriptor_passes(strategy.shaders(), families) {
+                    spirv(&variant).unwrap_or_else(|e| panic!("{}: {e}", set.name()));
+                }
+            }
+        }
     }
 }

@@ -1,5 +1,6 @@
-//! The Vulkan engine: context, shaders, resources, the layered visibility pass and the
-//! attribute reductions, behind the [`AttributeEngine`] façade.
+//! The Vulkan engine: context, shaders (SPIR-V compiled at build time), the pipeline cache on
+//! disk, resources, the layered visibility pass and the attribute reductions, behind the
+//! [`AttributeEngine`] façade.
 //!
 //! Seams: [`context`](GpuContext) (instance, device choice with reasons, the queue behind a
 //! lock, memory table), `memory` (placement: a pure function of use, size and memory table),
@@ -14,10 +15,12 @@ mod descriptors;
 mod engine;
 pub mod memory;
 mod passes;
+mod pipeline_cache;
 mod pipelines;
 mod prepare;
 mod resources;
 mod shader;
+mod shader_variants;
 mod sync;
 
 pub use batch::{MeshBatcher, Readback};
@@ -28,7 +31,6 @@ pub use engine::{
 };
 pub use memory::MemoryModel;
 pub use prepare::{compact_meshes, job_record, Job, PreparedMesh};
-pub use shader::ShaderCompiler;
 
 use ash::vk;
 

@@ -9,8 +9,8 @@ use vk::{AccessFlags2 as A, ImageLayout as L, PipelineStageFlags2 as S};
 
 use super::batch::{BatchSlot, Readback, UploadedBatch, VisibilityTarget, TIMESTAMPS};
 use super::descriptors::DescriptorPass;
-use super::pipelines::{AnalysisBindings, Pipeline};
-use super::shader::ShaderCompiler;
+use super::pipelines::{created, AnalysisBindings, Pipeline};
+use super::shader_variants::{self, FINALIZE, THUMBNAIL};
 use super::sync::{
     compute_to_compute, compute_to_copy, gpu_to_host, image_transition, memory_barrier, record_barriers,
     transfers_to_readers,
@@ -29,20 +29,21 @@ struct ReductionPipelines {
     faces: Pipeline,
 }
 
-/// The pipelines of every pass and the one descriptor layout they share. Pipelines only some
-/// commands use (thumbnails; the unpacked reduction of large resolutions) are created the first
-/// time a batch needs them: creating a pipeline is most of a small command's start-up on a CPU
-/// driver, and `attrs` or `bench` never render a thumbnail.
+/// The pipelines of every pass and the one descriptor layout they share. Each pipeline is
+/// created the first time a batch needs it ([`created`]): creating pipelines is most of a small
+/// command's start-up on a CPU driver, and no command uses them all (`attrs` never renders a
+/// thumbnail, the explorer's thumbnails reduce nothing, large resolutions need the unpacked
+/// reduction).
 pub struct Passes {
     // Pipelines go before the layout they were built with.
     thumbnail: OnceLock<Pipeline>,
-    finalize: Pipeline,
+    finalize: OnceLock<Pipeline>,
     /// The reduction (pixel and face passes); for the face-runs strategies built with packed
     /// tallies, which hold up to `PACKED_TALLY_MAX_RESOLUTION`.
-    reduce: ReductionPipelines,
+    reduce: OnceLock<ReductionPipelines>,
     /// The face-runs strategies' unpacked reduction, for larger resolutions.
     reduce_unpacked: OnceLock<ReductionPipelines>,
-    visibility: Pipeline,
+    visibility: OnceLock<Pipeline>,
     strategy: ReductionStrategy,
     /// The shape-descriptor pass, unless the engine computes none.
     pub descriptors: Option<DescriptorPass>,
@@ -56,20 +57,16 @@ impl Passes {
         strategy: ReductionStrategy,
         descriptors: ShapeDescriptors,
     ) -> Result<Self, GpuError> {
-        let compiler = ShaderCompiler::new()?;
         let bindings = AnalysisBindings::new(ctx)?;
-        let ((_, pixel_defines), _) = strategy.shaders();
-        let reduce = reduction_pipelines(ctx, &compiler, &bindings, strategy, strategy.uses_face_tallies())?;
-        let descriptors = (!descriptors.is_none())
-            .then(|| DescriptorPass::new(ctx, &compiler, &bindings, pixel_defines, descriptors))
-            .transpose()?;
+        let descriptors =
+            (!descriptors.is_none()).then(|| DescriptorPass::new(ctx, &bindings, strategy, descriptors)).transpose()?;
         Ok(Passes {
             descriptors,
             thumbnail: OnceLock::new(),
-            finalize: Pipeline::compute(ctx, &compiler, &bindings, "finalize.comp", &[])?,
-            reduce,
+            finalize: OnceLock::new(),
+            reduce: OnceLock::new(),
             reduce_unpacked: OnceLock::new(),
-            visibility: Pipeline::visibility(ctx, &compiler, &bindings)?,
+            visibility: OnceLock::new(),
             strategy,
             bindings,
             ctx: ctx.clone(),
@@ -79,22 +76,25 @@ impl Passes {
     /// The reduction for a batch at `resolution`: packed tallies hold up to
     /// `PACKED_TALLY_MAX_RESOLUTION`; above it the face-runs strategies need the unpacked one.
     fn reduction(&self, resolution: u32) -> Result<&ReductionPipelines, GpuError> {
-        if !self.strategy.uses_face_tallies() || resolution <= PACKED_TALLY_MAX_RESOLUTION {
-            return Ok(&self.reduce);
-        }
-        if let Some(unpacked) = self.reduce_unpacked.get() {
-            return Ok(unpacked);
-        }
-        let made = reduction_pipelines(&self.ctx, &ShaderCompiler::new()?, &self.bindings, self.strategy, false)?;
-        Ok(self.reduce_unpacked.get_or_init(|| made))
+        let packed = resolution <= PACKED_TALLY_MAX_RESOLUTION || !self.strategy.uses_face_tallies();
+        let cell = if packed { &self.reduce } else { &self.reduce_unpacked };
+        created(&self.ctx, cell, || {
+            let [pixels, faces] = self.strategy.shaders().passes(packed);
+            Ok(ReductionPipelines {
+                faces: Pipeline::compute(&self.ctx, &self.bindings, &faces)?,
+                pixels: Pipeline::compute(&self.ctx, &self.bindings, &pixels)?,
+            })
+        })
     }
 
-    fn thumbnail_pipeline(&self) -> Result<&Pipeline, GpuError> {
-        if let Some(p) = self.thumbnail.get() {
-            return Ok(p);
-        }
-        let made = Pipeline::compute(&self.ctx, &ShaderCompiler::new()?, &self.bindings, "thumbnail.comp", &[])?;
-        Ok(self.thumbnail.get_or_init(|| made))
+    fn compute_pipeline<'a>(&self, cell: &'a OnceLock<Pipeline>, file: &'static str) -> Result<&'a Pipeline, GpuError> {
+        created(&self.ctx, cell, || {
+            Pipeline::compute(&self.ctx, &self.bindings, &shader_variants::Variant::plain(file))
+        })
+    }
+
+    fn visibility(&self) -> Result<&Pipeline, GpuError> {
+        created(&self.ctx, &self.visibility, || Pipeline::visibility(&self.ctx, &self.bindings))
     }
 
     /// Points the slot's descriptor set at an uploaded batch.
@@ -140,9 +140,11 @@ impl Passes {
         if let Some(pass) = descriptors {
             pass.record_setup(&slot.descriptors, cmd);
         }
-        self.record_visibility(slot, target, cmd, up);
+        self.record_visibility(slot, target, cmd, up, self.visibility()?);
+        // Batches that only render (thumbnails, the CPU reference's layers) need no reduction.
         let reduce = readback.reduces_on_gpu();
-        let reduction = self.reduction(up.resolution)?;
+        let reduction = reduce.then(|| self.reduction(up.resolution)).transpose()?;
+        let finalize = reduce.then(|| self.compute_pipeline(&self.finalize, FINALIZE)).transpose()?;
         // SAFETY: as above.
         unsafe {
             d.cmd_write_timestamp2(cmd, S::COLOR_ATTACHMENT_OUTPUT, qp, 1);
@@ -166,7 +168,7 @@ impl Passes {
                 record_barriers(d, cmd, through_alias.as_slice(), &[ids_for_compute(target)]);
                 false
             };
-            if reduce {
+            if let Some(reduction) = reduction {
                 // Zeroing the tallies is part of the reduction's cost, so it is timed with it.
                 if up.zero_tally_bytes != 0 {
                     d.cmd_fill_buffer(cmd, up.tally_buffer, 0, up.zero_tally_bytes, 0);
@@ -182,16 +184,16 @@ impl Passes {
                 d.cmd_dispatch(cmd, up.layers, words.div_ceil(FACE_PASS_WORDS).max(1), 1);
             }
             d.cmd_write_timestamp2(cmd, S::COMPUTE_SHADER, qp, 2);
-            if reduce {
+            if let Some(finalize) = finalize {
                 record_barriers(d, cmd, &[compute_to_compute()], &[]);
-                d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, self.finalize.pipeline);
+                d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, finalize.pipeline);
                 d.cmd_dispatch(cmd, up.layers.div_ceil(GROUP_WIDTH), 1, 1);
             }
             d.cmd_write_timestamp2(cmd, S::COMPUTE_SHADER, qp, 3);
             // The descriptor pass reads the ids and the attribute counters, made readable to
             // compute shaders by the barriers before the reduction and before finalize.
             if let Some(pass) = descriptors {
-                pass.record(slot.set, &slot.descriptors, cmd, &push);
+                pass.record(slot.set, &slot.descriptors, cmd, &push)?;
             }
             d.cmd_write_timestamp2(cmd, S::COMPUTE_SHADER, qp, 4);
 
@@ -237,9 +239,10 @@ impl Passes {
     ) -> Result<(), GpuError> {
         let d = &self.ctx.device;
         let target = slot.target.as_ref().ok_or(GpuError::TargetMissing)?;
-        let thumbnail = self.thumbnail_pipeline()?;
+        let thumbnail = self.compute_pipeline(&self.thumbnail, THUMBNAIL)?;
+        let visibility = self.visibility()?;
         slot.record_uploads(cmd, &up.upload_bytes);
-        self.record_visibility(slot, target, cmd, up);
+        self.record_visibility(slot, target, cmd, up, visibility);
         // SAFETY: as in `record_analysis`.
         unsafe {
             record_barriers(d, cmd, &[], &[ids_for_compute(target)]);
@@ -274,6 +277,7 @@ impl Passes {
         target: &VisibilityTarget,
         cmd: vk::CommandBuffer,
         up: &UploadedBatch,
+        visibility: &Pipeline,
     ) {
         let d = &self.ctx.device;
         // The previous batch of this slot finished before its fence was waited for, so the old
@@ -329,7 +333,7 @@ impl Passes {
         // outlive the submission.
         unsafe {
             d.cmd_begin_rendering(cmd, &rendering);
-            d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::GRAPHICS, self.visibility.pipeline);
+            d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::GRAPHICS, visibility.pipeline);
             d.cmd_set_viewport(cmd, 0, &[viewport]);
             d.cmd_set_scissor(cmd, 0, &[vk::Rect2D { offset: vk::Offset2D::default(), extent }]);
             d.cmd_bind_descriptor_sets(
@@ -394,26 +398,4 @@ fn ids_for_compute(target: &VisibilityTarget) -> vk::ImageMemoryBarrier2<'static
         (S::COLOR_ATTACHMENT_OUTPUT, A::COLOR_ATTACHMENT_WRITE, target.id_layout()),
         (S::COMPUTE_SHADER, A::SHADER_STORAGE_READ, L::GENERAL),
     )
-}
-
-/// The pixel and face pipelines of `strategy`'s reduction, with packed tallies or without.
-fn reduction_pipelines(
-    ctx: &Arc<GpuContext>,
-    compiler: &ShaderCompiler,
-    bindings: &AnalysisBindings,
-    strategy: ReductionStrategy,
-    packed: bool,
-) -> Result<ReductionPipelines, GpuError> {
-    let ((pixel_shader, pixel_defines), face_defines) = strategy.shaders();
-    let with = |d: &[(&'static str, &'static str)]| {
-        let mut d = d.to_vec();
-        if packed {
-            d.push(("PACKED_TALLIES", "1"));
-        }
-        d
-    };
-    Ok(ReductionPipelines {
-        faces: Pipeline::compute(ctx, compiler, bindings, "reduce_faces.comp", &with(face_defines))?,
-        pixels: Pipeline::compute(ctx, compiler, bindings, pixel_shader, &with(pixel_defines))?,
-    })
 }

@@ -1,10 +1,11 @@
 //! Descriptor layout, pipelines and command submission of the analysis passes.
 
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
 
 use ash::vk;
 
-use super::shader::ShaderCompiler;
+use super::shader::spirv;
+use super::shader_variants::{Variant, VISIBILITY_FRAG, VISIBILITY_VERT};
 use super::{GpuContext, GpuError, VkCall};
 use crate::abi::{
     ReducePush, VisibilityVertex, BINDING_COUNTERS, BINDING_FACES, BINDING_FACE_PLANES, BINDING_FACE_TALLIES,
@@ -211,7 +212,7 @@ struct ShaderModule<'a> {
 
 impl<'a> ShaderModule<'a> {
     fn new(device: &'a ash::Device, spirv: &[u32]) -> Result<Self, GpuError> {
-        // SAFETY: shaderc produced valid SPIR-V words.
+        // SAFETY: the words are a SPIR-V module shaderc compiled at build time (magic checked).
         let module = unsafe { device.create_shader_module(&vk::ShaderModuleCreateInfo::default().code(spirv), None) }
             .call("vkCreateShaderModule")?;
         Ok(ShaderModule { device, module })
@@ -225,6 +226,22 @@ impl Drop for ShaderModule<'_> {
     }
 }
 
+/// What `cell` holds, made by `make` the first time it is asked for. Everything a pipeline
+/// cell holds is created this way, and the pipeline cache is written to disk right after, so a
+/// run that ends by a signal keeps what it compiled too.
+pub fn created<'a, T>(
+    ctx: &GpuContext,
+    cell: &'a OnceLock<T>,
+    make: impl FnOnce() -> Result<T, GpuError>,
+) -> Result<&'a T, GpuError> {
+    if let Some(made) = cell.get() {
+        return Ok(made);
+    }
+    let made = make()?;
+    ctx.save_pipeline_cache();
+    Ok(cell.get_or_init(|| made))
+}
+
 /// One graphics or compute pipeline.
 pub struct Pipeline {
     ctx: Arc<GpuContext>,
@@ -232,46 +249,29 @@ pub struct Pipeline {
 }
 
 impl Pipeline {
-    /// A compute pipeline from the shipped shader `name`, built with `defines`.
-    pub fn compute(
-        ctx: &Arc<GpuContext>,
-        compiler: &ShaderCompiler,
-        bindings: &AnalysisBindings,
-        name: &str,
-        defines: &[(&str, &str)],
-    ) -> Result<Self, GpuError> {
-        Self::compute_in(ctx, compiler, bindings.pipeline_layout, name, defines)
+    /// A compute pipeline from the shader `variant` with the analysis layout.
+    pub fn compute(ctx: &Arc<GpuContext>, bindings: &AnalysisBindings, variant: &Variant) -> Result<Self, GpuError> {
+        Self::compute_in(ctx, bindings.pipeline_layout, variant)
     }
 
-    /// A compute pipeline from the shipped shader `name` with its own pipeline `layout`.
-    pub fn compute_in(
-        ctx: &Arc<GpuContext>,
-        compiler: &ShaderCompiler,
-        layout: vk::PipelineLayout,
-        name: &str,
-        defines: &[(&str, &str)],
-    ) -> Result<Self, GpuError> {
-        let spirv = compiler.compile(name, defines)?;
-        let module = ShaderModule::new(&ctx.device, &spirv)?;
+    /// A compute pipeline from the shader `variant` with its own pipeline `layout`.
+    pub fn compute_in(ctx: &Arc<GpuContext>, layout: vk::PipelineLayout, variant: &Variant) -> Result<Self, GpuError> {
+        let module = ShaderModule::new(&ctx.device, &spirv(variant)?)?;
         let stage = vk::PipelineShaderStageCreateInfo::default()
             .stage(vk::ShaderStageFlags::COMPUTE)
             .module(module.module)
             .name(c"main");
         let info = [vk::ComputePipelineCreateInfo::default().stage(stage).layout(layout)];
-        // SAFETY: module and layout are live for the call.
-        let pipelines = unsafe { ctx.device.create_compute_pipelines(vk::PipelineCache::null(), &info, None) }
+        // SAFETY: module, layout and the pipeline cache are live for the call.
+        let pipelines = unsafe { ctx.device.create_compute_pipelines(ctx.pipeline_cache(), &info, None) }
             .map_err(|(_, e)| GpuError::from_vk("vkCreateComputePipelines", e, 0))?;
         Ok(Pipeline { ctx: ctx.clone(), pipeline: pipelines[0] })
     }
 
     /// The layered visibility pass: face id + 1 into R32_UINT, depth-tested, no culling.
-    pub fn visibility(
-        ctx: &Arc<GpuContext>,
-        compiler: &ShaderCompiler,
-        bindings: &AnalysisBindings,
-    ) -> Result<Self, GpuError> {
-        let vert = ShaderModule::new(&ctx.device, &compiler.compile("visibility.vert", &[])?)?;
-        let frag = ShaderModule::new(&ctx.device, &compiler.compile("visibility.frag", &[])?)?;
+    pub fn visibility(ctx: &Arc<GpuContext>, bindings: &AnalysisBindings) -> Result<Self, GpuError> {
+        let vert = ShaderModule::new(&ctx.device, &spirv(&Variant::plain(VISIBILITY_VERT))?)?;
+        let frag = ShaderModule::new(&ctx.device, &spirv(&Variant::plain(VISIBILITY_FRAG))?)?;
         let stages = [
             vk::PipelineShaderStageCreateInfo::default()
                 .stage(vk::ShaderStageFlags::VERTEX)
@@ -334,8 +334,9 @@ impl Pipeline {
             .dynamic_state(&dynamic)
             .layout(bindings.pipeline_layout)
             .push_next(&mut rendering)];
-        // SAFETY: all referenced state lives on this stack frame for the call.
-        let pipelines = unsafe { ctx.device.create_graphics_pipelines(vk::PipelineCache::null(), &info, None) }
+        // SAFETY: all referenced state lives on this stack frame for the call; the pipeline
+        // cache is live.
+        let pipelines = unsafe { ctx.device.create_graphics_pipelines(ctx.pipeline_cache(), &info, None) }
             .map_err(|(_, e)| GpuError::from_vk("vkCreateGraphicsPipelines", e, 0))?;
         Ok(Pipeline { ctx: ctx.clone(), pipeline: pipelines[0] })
     }
