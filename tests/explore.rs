@@ -1,7 +1,8 @@
 //! `thumbgal explore` over HTTP: every route's success and each of its errors, progress events,
-//! a new gallery cancelling the running one and a newer live render replacing a queued one, a
-//! variant folder, and the app in headless Chromium (the influence plot, click a
-//! representative, more like this, a slider's live render, brushing).
+//! the first gallery computed after the server listens, a new gallery cancelling the running
+//! one and a newer live render replacing a queued one, a variant folder, and the app in headless
+//! Chromium (the influence plot, click a representative, more like this, a slider's live
+//! render, brushing).
 
 #[path = "common/browser.rs"]
 mod browser;
@@ -364,6 +365,32 @@ fn read_events(reader: &mut impl BufRead, until: impl Fn(&Value) -> bool) -> Vec
 }
 
 #[test]
+fn the_server_listens_before_the_first_gallery_and_streams_its_progress() {
+    // A gallery that takes a few seconds, so the requests below reach it while it runs.
+    let server = Server::start(&petronas(), &["--samples", "400"]);
+    let first = {
+        let url = server.url("/api/galleries/0");
+        std::thread::spawn(move || send(ureq::get(&url), None))
+    };
+    assert_eq!(server.get("/").status, 200, "the page is served while the first gallery is computed");
+    let stream = ureq::get(&server.url("/api/events")).call().expect("events");
+    let mut reader = BufReader::new(stream.into_reader());
+    let seen = read_events(&mut reader, |e| e["ready"] == 0);
+    assert_eq!(seen[0]["task"], "connected");
+    // Next comes the step the first gallery is at (or, had it not begun, its first step), with
+    // its count: a page that connects late still shows where it is.
+    let step = &seen[1];
+    assert_eq!(step["request"], 0, "{seen:?}");
+    assert!(step["stage"].is_string() && step["total"].as_u64().is_some_and(|t| t > 0), "{seen:?}");
+    assert!(seen.iter().any(|e| e["request"] == 0 && e["stage"] == "thumbnails"), "{seen:?}");
+    // The request made before the gallery was ready waited for it.
+    let answer = first.join().expect("gallery 0");
+    assert_eq!(answer.status, 200, "{}", answer.text());
+    assert_eq!(answer.json()["samples"], 401);
+    server.stop();
+}
+
+#[test]
 fn descriptors_reach_every_gallery_of_the_session() {
     let crowns = Path::new(env!("CARGO_MANIFEST_DIR")).join("rules/crowns.cga").display().to_string();
     let server = Server::start(&crowns, &["--samples", "12", "--descriptors", "default"]);
@@ -453,16 +480,18 @@ fn a_variant_folder_is_explored_but_not_resampled() {
 #[test]
 fn the_app_in_headless_chromium() {
     let server = Server::start(&petronas(), &["--samples", "40"]);
-    let first = server.record(0);
     let dir = tempfile::tempdir().expect("tempdir");
     let limit = Duration::from_secs(60);
-    let ring = first["layout"]["ring"].as_array().expect("ring").len();
 
+    // Opened as soon as the server listens, maybe before the first gallery is ready: the page
+    // shows it when it is.
     let mut page = devtools::Devtools::start(&dir.path().join("profile"), 1400, 1000);
     page.navigate(&server.url("/"));
     let all_loaded = "(() => { const t = [...document.querySelectorAll('img.thumb')]; \
                       return t.length > 0 && t.every(i => i.complete && i.naturalWidth > 0); })()";
     page.wait_for(all_loaded, "gallery 0's thumbnails load", limit);
+    let first = server.record(0);
+    let ring = first["layout"]["ring"].as_array().expect("ring").len();
     let shown = page.eval("document.querySelectorAll('img.thumb').length").as_u64().expect("count") as usize;
     page.wait_for(
         "(() => { const p = document.getElementById('influence-plot'); \

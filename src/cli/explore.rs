@@ -1,6 +1,7 @@
 //! `thumbgal explore [RULES.cga | VARIANTS_DIR]`: the explorer web app on one warm engine.
-//! The first gallery is computed as `thumbgal gallery` computes it; then the first line on
-//! stdout is `listening on http://HOST:PORT/`.
+//! Once the engine is open and the default model derives, the first line on stdout is
+//! `listening on http://HOST:PORT/`; the first gallery is computed after that, as `thumbgal
+//! gallery` computes it, its progress on `/api/events`, and requests for it wait for it.
 
 use std::path::PathBuf;
 use std::time::Duration;
@@ -82,7 +83,6 @@ pub fn run(args: &ExploreArgs) -> anyhow::Result<()> {
             .map_err(|e| bad_input(format!("cannot listen on {}:{}: {e}", args.host, args.port)))?;
         let address = listener.local_addr()?;
         let explorer = Explorer::start(engine, source, config, args.analysis.samples as usize, forced_timeouts)
-            .await
             .map_err(explore_error)?;
         let host = if address.is_ipv6() { format!("[{}]", address.ip()) } else { address.ip().to_string() };
         println!("listening on http://{host}:{}/", address.port());

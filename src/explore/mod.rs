@@ -23,10 +23,10 @@ use std::sync::{mpsc, Arc, Mutex};
 
 use image::RgbaImage;
 use serde_json::{json, Map, Value as Json};
-use tokio::sync::{broadcast, oneshot, Semaphore};
+use tokio::sync::{broadcast, oneshot, watch, Semaphore};
 
 use crate::camera::Viewpoint;
-use crate::gallery::pipeline::{row_thumbnail_size, GalleryConfig, GalleryError};
+use crate::gallery::pipeline::{default_mesh, row_thumbnail_size, GalleryConfig, GalleryError};
 use crate::gallery::report::{gallery_json, ReportError};
 use crate::gallery::{GalleryData, SampleRecord};
 use crate::gpu::AttributeEngine;
@@ -98,6 +98,9 @@ pub enum ExploreError {
     /// Boxed as `Sample` is; a bug in the gallery pipeline.
     #[error(transparent)]
     Internal(Box<GalleryError>),
+    /// Gallery 0, which every request starts from, could not be computed.
+    #[error("the first gallery failed: {message}")]
+    FirstGallery { message: String, bad_input: bool },
 }
 
 impl From<SampleError> for ExploreError {
@@ -128,6 +131,7 @@ impl ExploreError {
     pub fn is_bad_input(&self) -> bool {
         match self {
             ExploreError::BadRequest(_) => true,
+            ExploreError::FirstGallery { bad_input, .. } => *bad_input,
             ExploreError::Sample(e) => match e.as_ref() {
                 SampleError::Gpu(g) => g.is_bad_input(),
                 SampleError::WorkerPanicked { .. } | SampleError::Io { .. } => false,
@@ -308,6 +312,15 @@ pub struct View {
     pub viewpoint: Viewpoint,
 }
 
+/// Where gallery 0 is: it is computed once the server listens, and requests that need it wait
+/// for it.
+#[derive(Clone, Debug)]
+enum FirstGallery {
+    Computing,
+    Ready,
+    Failed { message: String, bad_input: bool },
+}
+
 /// The session: the fixed source, its galleries and the engine thread's queue.
 pub struct Explorer {
     /// Gallery 0's samples; its rule set (if any) is what every later gallery samples.
@@ -315,6 +328,7 @@ pub struct Explorer {
     config: GalleryConfig,
     default_samples: usize,
     galleries: Mutex<BTreeMap<usize, Arc<Gallery>>>,
+    first: watch::Sender<FirstGallery>,
     pngs: Mutex<BytesCache<PngKey>>,
     /// Encoded `.glb` downloads by gallery and sample.
     glbs: Mutex<BytesCache<(usize, usize)>>,
@@ -329,32 +343,42 @@ pub struct Explorer {
     latest_gallery: Mutex<(usize, Option<CancelToken>)>,
     tasks: Mutex<mpsc::Sender<EngineTask>>,
     pub events: broadcast::Sender<String>,
+    /// The running gallery's latest progress step, for watchers that connect while it runs.
+    running: Arc<Mutex<Option<Json>>>,
 }
 
 impl Explorer {
-    /// Starts the engine thread and computes gallery 0 (as `thumbgal gallery` would).
+    /// Checks that the source's default model derives faces (a source without them has no
+    /// gallery, and the explorer does not start), starts the engine thread and begins gallery 0
+    /// (as `thumbgal gallery` computes it) without waiting for it: requests that need it wait,
+    /// and its progress goes to [`Self::events`] like every later gallery's.
     /// `forced_timeouts` is a test knob: that many thumbnail renders after the start wait no time
-    /// for the GPU, so that they fail with a GPU timeout (see [`worker::serve`]).
-    pub async fn start(
+    /// for the GPU, so that they fail with a GPU timeout (see [`worker::serve`]). Called inside
+    /// the server's (multi-threaded) tokio runtime, which computes gallery 0.
+    pub fn start(
         engine: AttributeEngine,
         source: SampleSource,
         config: GalleryConfig,
         default_samples: usize,
         forced_timeouts: usize,
     ) -> Result<Arc<Explorer>, ExploreError> {
+        default_mesh(&source)?;
         let (tx, rx) = mpsc::channel();
         let (events, _) = broadcast::channel(256);
+        let running = Arc::new(Mutex::new(None));
         let worker_events = events.clone();
+        let worker_running = running.clone();
         let worker_config = config.clone();
-        let engine_thread = std::thread::Builder::new()
+        std::thread::Builder::new()
             .name("thumbgal-engine".into())
-            .spawn(move || worker::serve(engine, worker_config, rx, worker_events, forced_timeouts))
+            .spawn(move || worker::serve(engine, worker_config, rx, worker_events, worker_running, forced_timeouts))
             .map_err(|e| ExploreError::Engine(format!("cannot start the engine thread: {e}")))?;
         let explorer = Arc::new(Explorer {
             origin: Arc::new(source),
             config,
             default_samples: default_samples.min(MAX_SAMPLES),
             galleries: Mutex::default(),
+            first: watch::Sender::new(FirstGallery::Computing),
             pngs: Mutex::new(BytesCache::new(PNG_CACHE_BYTES, PNG_CACHE_ENTRIES)),
             glbs: Mutex::new(BytesCache::new(GLB_CACHE_BYTES, GLB_CACHE_ENTRIES)),
             downloads: Semaphore::new(GLB_DERIVATIONS + GLB_QUEUE),
@@ -363,19 +387,29 @@ impl Explorer {
             latest_gallery: Mutex::new((0, None)),
             tasks: Mutex::new(tx),
             events,
+            running,
         });
-        let origin = explorer.origin.clone();
-        if let Err(e) = explorer.compute(origin, (None, None, None)).await {
-            // Closing the task channel ends the engine thread; it is joined so the device is
-            // destroyed before the process exits with the error (exiting while the thread
-            // tears Vulkan down crashes inside the driver).
-            drop(explorer);
-            if engine_thread.join().is_err() {
-                return Err(ExploreError::Engine("the engine thread panicked while stopping".into()));
-            }
-            return Err(e);
-        }
+        let first = explorer.clone();
+        tokio::spawn(async move {
+            let state = match first.compute(first.origin.clone(), (None, None, None)).await {
+                Ok(_) => FirstGallery::Ready,
+                Err(e) => {
+                    // The server stays up, so the page (and this terminal) can say what failed.
+                    let message = e.to_string();
+                    eprintln!("thumbgal explore: the first gallery failed: {message}");
+                    let event = json!({"task": "gallery", "request": 0, "error": message});
+                    let _ = first.events.send(event.to_string());
+                    FirstGallery::Failed { message, bad_input: e.is_bad_input() }
+                }
+            };
+            first.first.send_replace(state);
+        });
         Ok(explorer)
+    }
+
+    /// The running gallery's latest progress step as an event line, if a gallery is running.
+    pub fn running_gallery(&self) -> Option<String> {
+        self.running.lock().ok().and_then(|r| r.as_ref().map(Json::to_string))
     }
 
     fn submit(&self, task: EngineTask) -> Result<(), ExploreError> {
@@ -437,7 +471,19 @@ impl Explorer {
         Ok(gallery)
     }
 
-    pub fn gallery(&self, id: usize) -> Result<Arc<Gallery>, ExploreError> {
+    /// Gallery `id`; gallery 0 once it is computed (waiting for it while it is).
+    pub async fn gallery(&self, id: usize) -> Result<Arc<Gallery>, ExploreError> {
+        if id == 0 {
+            let mut first = self.first.subscribe();
+            let state = first
+                .wait_for(|s| !matches!(s, FirstGallery::Computing))
+                .await
+                .map_err(|_| ExploreError::EngineStopped)?
+                .clone();
+            if let FirstGallery::Failed { message, bad_input } = state {
+                return Err(ExploreError::FirstGallery { message, bad_input });
+            }
+        }
         self.galleries
             .lock()
             .ok()
@@ -457,7 +503,7 @@ impl Explorer {
     /// A new gallery around a sample of an earlier one.
     pub async fn more_like(&self, request: GalleryRequest) -> Result<Arc<Gallery>, ExploreError> {
         let rules = self.rules()?.clone();
-        let parent = self.gallery(request.parent)?;
+        let parent = self.gallery(request.parent).await?;
         let base: SampleSpec = match &*parent.source {
             SampleSource::Rules { specs, .. } => specs.get(request.around).cloned().ok_or_else(|| {
                 ExploreError::NotFound(format!("gallery {} has no sample {}", request.parent, request.around))
@@ -574,7 +620,7 @@ impl Explorer {
         view: Option<View>,
     ) -> Result<Vec<u8>, ExploreError> {
         let rules = self.rules()?.clone();
-        let first = self.gallery(0)?;
+        let first = self.gallery(0).await?;
         let mut values = rules.default_values();
         for (name, text) in params {
             rules.set_param(&mut values, name, text).map_err(|e| ExploreError::BadRequest(e.to_string()))?;

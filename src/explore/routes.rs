@@ -186,7 +186,7 @@ fn parse_id(text: &str, what: &str) -> Result<usize, ExploreError> {
 }
 
 async fn gallery_record(State(state): State<AppState>, Path(id): Path<String>) -> Result<Response, ExploreError> {
-    let gallery = state.explorer.gallery(parse_id(&id, "gallery")?)?;
+    let gallery = state.explorer.gallery(parse_id(&id, "gallery")?).await?;
     Ok(json_response(StatusCode::OK, gallery.record.clone()))
 }
 
@@ -242,7 +242,7 @@ async fn sample_file(
     Path((id, file)): Path<(String, String)>,
     RawQuery(query): RawQuery,
 ) -> Result<Response, ExploreError> {
-    let gallery = state.explorer.gallery(parse_id(&id, "gallery")?)?;
+    let gallery = state.explorer.gallery(parse_id(&id, "gallery")?).await?;
     let (index, extension) =
         file.rsplit_once('.').ok_or_else(|| ExploreError::NotFound(format!("no file `{file}`")))?;
     let index = parse_id(index, "sample")?;
@@ -285,7 +285,7 @@ async fn sample_file(
 /// The gallery's parameter influence as the report plots it; 404 where nothing was sampled
 /// from parameters (a variant folder without them).
 async fn influence_plot(State(state): State<AppState>, Path(id): Path<String>) -> Result<Response, ExploreError> {
-    let gallery = state.explorer.gallery(parse_id(&id, "gallery")?)?;
+    let gallery = state.explorer.gallery(parse_id(&id, "gallery")?).await?;
     if gallery.influence.is_empty() {
         return Err(ExploreError::NotFound(format!("gallery {} has no parameter influence", gallery.id)));
     }
@@ -299,7 +299,7 @@ fn png_response(bytes: Vec<u8>) -> Response {
 
 async fn render_png(State(state): State<AppState>, RawQuery(query): RawQuery) -> Result<Response, ExploreError> {
     let mut pairs = query_pairs(query.as_deref());
-    let first = state.explorer.gallery(0)?;
+    let first = state.explorer.gallery(0).await?;
     let view = take_view(&mut pairs, first.best_view())?;
     let start = pairs.iter().position(|(k, _)| k == "start").map(|i| pairs.remove(i).1);
     let png = state.explorer.render_params(&pairs, start.as_deref(), view).await?;
@@ -308,7 +308,10 @@ async fn render_png(State(state): State<AppState>, RawQuery(query): RawQuery) ->
 
 async fn events(State(state): State<AppState>) -> Sse<impl Stream<Item = Result<Event, Infallible>>> {
     let receiver = state.explorer.events.subscribe();
-    let hello = stream::once(async { Ok(Event::default().event("progress").data(r#"{"task":"connected"}"#)) });
+    // Subscribed first, so no step falls between the running gallery's state and the stream.
+    let running = state.explorer.running_gallery();
+    let hello = stream::iter(std::iter::once(r#"{"task":"connected"}"#.to_owned()).chain(running))
+        .map(|line| Ok(Event::default().event("progress").data(line)));
     let updates = stream::unfold(receiver, |mut receiver| async move {
         loop {
             match receiver.recv().await {

@@ -9,11 +9,11 @@
 //! has its error and the next one a free engine; while the GPU has not finished a failed batch
 //! (within the engine's timeout), requests are answered with an error instead of running.
 
-use std::sync::mpsc;
-use std::sync::Arc;
+use std::sync::{mpsc, Arc, Mutex};
 use std::time::Duration;
 
 use image::RgbaImage;
+use serde_json::{json, Value as Json};
 use tokio::sync::{broadcast, oneshot};
 
 use super::ExploreError;
@@ -84,7 +84,7 @@ impl EngineTask {
 
 /// The progress event that says gallery request `request` ended cancelled.
 fn announce_cancelled(events: &broadcast::Sender<String>, request: usize) {
-    let _ = events.send(serde_json::json!({"task": "gallery", "request": request, "cancelled": true}).to_string());
+    let _ = events.send(json!({"task": "gallery", "request": request, "cancelled": true}).to_string());
 }
 
 impl EngineTask {
@@ -104,7 +104,8 @@ fn drain(engine: &mut AttributeEngine) -> Result<(), String> {
     engine.drain().map_err(|e| format!("the GPU has not finished the work of an earlier, failed request: {e}"))
 }
 
-/// Runs tasks until every sender is dropped. `events` receives one JSON line per progress step.
+/// Runs tasks until every sender is dropped. `events` receives one JSON line per progress step;
+/// `running` holds the running gallery's stage and count so far (`None` between galleries).
 /// The first `forced_timeouts` thumbnail renders wait no time for the GPU (a test knob: their
 /// requests fail with a GPU timeout and leave a batch in flight, which the next task must
 /// survive).
@@ -113,17 +114,25 @@ pub fn serve(
     config: GalleryConfig,
     tasks: mpsc::Receiver<EngineTask>,
     events: broadcast::Sender<String>,
+    running: Arc<Mutex<Option<Json>>>,
     mut forced_timeouts: usize,
 ) {
     let gpu_timeout = engine.gpu_timeout();
     let progress = |request: usize, event: ProgressEvent| {
         let line = match event {
             ProgressEvent::Start { stage, total } => {
-                serde_json::json!({"task": "gallery", "request": request, "stage": stage, "done": 0, "total": total})
+                json!({"task": "gallery", "request": request, "stage": stage, "done": 0, "total": total})
             }
-            ProgressEvent::Advance { done } => serde_json::json!({"task": "gallery", "request": request, "done": done}),
-            ProgressEvent::Finish => serde_json::json!({"task": "gallery", "request": request, "stage_done": true}),
+            ProgressEvent::Advance { done } => json!({"task": "gallery", "request": request, "done": done}),
+            ProgressEvent::Finish => json!({"task": "gallery", "request": request, "stage_done": true}),
         };
+        if let Ok(mut state) = running.lock() {
+            match (event, state.as_mut()) {
+                (ProgressEvent::Start { .. }, _) => *state = Some(line.clone()),
+                (ProgressEvent::Advance { done }, Some(step)) => step["done"] = json!(done),
+                _ => {}
+            }
+        }
         // Progress is for whoever watches: no subscriber is not an error.
         let _ = events.send(line.to_string());
     };
@@ -172,6 +181,9 @@ pub fn serve(
                 None,
             )
             .map_err(ExploreError::from);
+            if let Ok(mut state) = running.lock() {
+                *state = None;
+            }
             if matches!(result, Err(ExploreError::Cancelled)) {
                 announce_cancelled(&events, request);
             }

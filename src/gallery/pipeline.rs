@@ -128,6 +128,16 @@ pub enum Samples<'a> {
     Adaptive(&'a mut SampleSource),
 }
 
+/// Sample 0 of `source`, the default model every gallery is laid out around; a source whose
+/// default model has no faces has no gallery.
+pub fn default_mesh(source: &SampleSource) -> Result<PreparedMesh, GalleryError> {
+    let mesh = source.prepare(&[0])?.pop().ok_or(SampleError::EmptyVariantSet(source.name().into()))?;
+    if mesh.faces.is_empty() {
+        return Err(GalleryError::NoFaces(source.name()));
+    }
+    Ok(mesh)
+}
+
 /// Runs the whole analysis on `samples` and returns the run record the report is written from.
 /// Every sample's small image goes to `sample_images` as it is rendered; without a sink they
 /// are not rendered at all. `cancel` is checked between stages, between the analysis batches and
@@ -151,10 +161,7 @@ pub fn run_gallery(
 
     progress(ProgressEvent::Start { stage: "best view", total: 1 });
     let t = Instant::now();
-    let default_mesh = source.prepare(&[0])?.pop().ok_or(SampleError::EmptyVariantSet(source.name().into()))?;
-    if default_mesh.faces.is_empty() {
-        return Err(GalleryError::NoFaces(source.name()));
-    }
+    let default_mesh = default_mesh(source)?;
     let (best_view, _) = find_best_view(engine, &default_mesh, config.views.0, config.views.1, config.resolution)?;
     let viewpoint = best_view.best().viewpoint;
     timings.push(("best_view".into(), ms(t)));

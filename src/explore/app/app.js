@@ -340,7 +340,8 @@ function highlightParcoords() {
 }
 
 // ---------------------------------------------------------------------------------------
-// Progress of the server's work.
+// Progress of the server's work. The first gallery is computed after the server starts: the
+// stream opens with its current step, and the page shows it once its record arrives.
 
 function listen() {
   const source = new EventSource('/api/events');
@@ -352,6 +353,7 @@ function listen() {
     if (e.done !== undefined) bar.value = e.done;
     if (e.ready !== undefined) { bar.value = bar.max; text.textContent = `gallery ${e.ready} ready`; }
     if (e.cancelled) { bar.value = 0; text.textContent = `gallery request ${e.request} cancelled: a newer one replaced it`; }
+    if (e.error !== undefined) { bar.value = 0; text.textContent = e.error; }
   });
 }
 
