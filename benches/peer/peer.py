@@ -602,10 +602,15 @@ def summary(args):
             rows.setdefault(int(n), {}).setdefault(int(r), {})[kind] = json.loads(f.read_text())
         except json.JSONDecodeError:  # a run still writing it
             continue
-    loads = {}
+    loads, others = {}, {}
     for f in sorted(root.glob("load-*.txt")):
         _, n, r = f.stem.rsplit("-", 2)
         loads[(int(n), int(r))] = f.read_text().split()
+    for f in sorted(root.glob("*.time")):
+        kind, n, r = f.stem.rsplit("-", 2)
+        fields = f.read_text().split()
+        if len(fields) == 4:
+            others[(kind, int(n), int(r))] = float(fields[3])
     out = []
     for n in sorted(rows):
         table = []
@@ -627,6 +632,8 @@ def summary(args):
                 "peer_all": d.get("peerall", {}).get("samples_per_s", {}).get("analysis", float("nan")),
                 "peer_all_load": d.get("peerall", {}).get("samples_per_s", {}).get("with_load", float("nan")),
                 "load": " ".join(loads.get((n, r), ["?"])[:3]),
+                "others_bench": others.get(("bench", n, r), float("nan")),
+                "others_peer": others.get(("peer", n, r), float("nan")),
             }
             e["r_total"] = e["tg_total"] / e["peer"]
             e["r_gpu"] = e["tg_gpu"] / e["peer"]
@@ -634,16 +641,27 @@ def summary(args):
             table.append(e)
         if not table:
             continue
-        med = {k: float(np.median([e[k] for e in table])) for k in table[0] if k not in ("round", "load")}
-        out.append({"samples": table[0]["samples"], "rounds": table, "median": med})
+        keys = [k for k in table[0] if k not in ("round", "load")]
+        med = {k: float(np.median([e[k] for e in table])) for k in keys}
+        # best: each figure's fastest round; the ratios between those bests
+        best = {k: float(max(e[k] for e in table)) for k in keys}
+        best["others_bench"] = best["others_peer"] = float("nan")
+        best["r_total"] = best["tg_total"] / best["peer"]
+        best["r_gpu"] = best["tg_gpu"] / best["peer"]
+        best["r_prebuilt"] = best["tg_prebuilt"] / best["peer_load"]
+        out.append({"samples": table[0]["samples"], "rounds": table, "median": med, "best": best})
         print(f"\n{table[0]['samples']} samples at 256², {len(table)} rounds (samples/s; ratio = thumbgal / peer)")
-        head = ("round", "load avg", "tg bench", "tg gpu-only", "tg .glb", "peer", "peer+load", "peer no sphere",
-                "peer all", "all+load", "bench/peer", "gpu/peer", ".glb/peer+load")
-        print("  " + " | ".join(head))
-        for e in table + [dict(med, round="median", load="")]:
-            print("  " + " | ".join([str(e["round"]), e["load"]] + [f"{e[k]:.1f}" for k in (
-                "tg_total", "tg_gpu", "tg_prebuilt", "peer", "peer_load", "peer_no_sphere", "peer_all", "peer_all_load")] +
-                [f"{e[k]:.2f}" for k in ("r_total", "r_gpu", "r_prebuilt")]))
+        head = ("round", "load avg", "others' cores (bench, peer)", "tg bench", "tg gpu-only", "tg .glb", "peer",
+                "peer+load", "peer no sphere", "peer all", "all+load", "bench/peer", "gpu/peer", ".glb/peer+load")
+        print("  | " + " | ".join(head) + " |")
+        print("  | " + " | ".join("---" for _ in head) + " |")
+        for e in table + [dict(med, round="median", load=""), dict(best, round="best", load="")]:
+            oc = "" if math.isnan(e["others_bench"]) else f"{e['others_bench']:.2f}, {e['others_peer']:.2f}"
+            cells = [str(e["round"]), e["load"], oc]
+            cells += [f"{e[k]:.1f}" for k in (
+                "tg_total", "tg_gpu", "tg_prebuilt", "peer", "peer_load", "peer_no_sphere", "peer_all", "peer_all_load")]
+            cells += [f"{e[k]:.2f}" for k in ("r_total", "r_gpu", "r_prebuilt")]
+            print("  | " + " | ".join(cells) + " |")
     if args.json_out:
         Path(args.json_out).write_text(json.dumps(out, indent=1))
 
