@@ -6,7 +6,7 @@
 use criterion::{criterion_group, criterion_main, Criterion};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use thumbgal::cluster::{cluster, KMeansConfig, Vector};
+use thumbgal::stats::cluster::{cluster, KMeansConfig, Vector};
 
 fn bench_cluster(c: &mut Criterion) {
     let mut rng = ChaCha8Rng::seed_from_u64(2024);

@@ -3,7 +3,7 @@
 //!
 //! A first round of uniform samples (samples 1..=[`uniform_count`] of the uniform sampling,
 //! identical to it, 40 % of N) is analysed; it also gives every parameter's influence
-//! (`crate::influence`). The rest follow in [`ROUNDS`] rounds of surrogate screening:
+//! (`crate::stats::influence`). The rest follow in [`ROUNDS`] rounds of surrogate screening:
 //! 1. a pool of [`POOL_FACTOR`] uniform candidates per sample still to choose is derived on the
 //!    CPU (no rendering) and each candidate is described by cheap model-space features that
 //!    predict its attributes ([`features`]: its projection from the analysis view rasterised
@@ -14,7 +14,7 @@
 //!    fit of every attribute on the standardised features, plus the inverse-distance mean of the
 //!    fit's residuals at the candidate's [`NEIGHBOURS`] nearest analysed samples in feature space
 //!    (each feature weighted by the share of the cluster vector's variance it explains, as
-//!    `crate::influence` estimates it), so predictions extrapolate where the fit is right and
+//!    `crate::stats::influence` estimates it), so predictions extrapolate where the fit is right and
 //!    follow the samples where it is not;
 //! 3. the round's samples are picked by greedy farthest-point selection (maximin) in the
 //!    cluster metric: each pick is the candidate whose predicted vector lies farthest from every
@@ -35,15 +35,15 @@ use glam::Mat4;
 use rayon::prelude::*;
 
 use crate::camera::{Camera, Viewpoint};
-use crate::cluster::{weighted_distance2, Vector, CLUSTER_WEIGHTS, DIMENSIONS};
 use crate::gpu::AttributeEngine;
 use crate::grammar::{Limits, RuleSet};
-use crate::influence::influence;
 use crate::model::Model;
 use crate::sampling::{
     analyze_range, splitmix64, uniform_spec, CancelToken, ReducePath, SampleAnalysis, SampleError, SampleSource,
     SampleSpec,
 };
+use crate::stats::cluster::{weighted_distance2, Vector, CLUSTER_WEIGHTS, DIMENSIONS};
+use crate::stats::influence::influence;
 
 /// Rounds of screening after the uniform round.
 pub const ROUNDS: usize = 4;

@@ -8,8 +8,8 @@ use crate::abi::{
     ZERNIKE_FRACTION_BITS, ZERNIKE_MOMENTS, ZERNIKE_ORDER, ZERNIKE_TERMS,
 };
 use crate::attributes::{reference_layer_counters, AttributeVector};
-use crate::cluster::{cluster, Clustering, KMeansConfig, CLUSTER_WEIGHTS, DIMENSIONS};
-use crate::pca::Pca;
+use crate::stats::cluster::{cluster, Clustering, KMeansConfig, CLUSTER_WEIGHTS, DIMENSIONS};
+use crate::stats::pca::Pca;
 
 /// One family of descriptor floats, computed together by one part of the descriptor pass.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -2,7 +2,7 @@
 //!
 //! Data flows one way, one module per step:
 //! rules ([`grammar`]) → models ([`model`]) → GPU jobs ([`camera`], [`gpu`]) → attribute vectors
-//! ([`attributes`]) → best view and clusters ([`bestview`]) → gallery ([`gallery`]), which the
+//! ([`attributes`]) → best view and clusters ([`bestview`], [`stats`]) → gallery ([`gallery`]), which the
 //! explorer ([`explore`]) serves and extends.
 //!
 //! The `gpu` feature (on by default) builds the Vulkan engine and everything that needs it;
@@ -18,7 +18,6 @@ pub mod attributes;
 pub mod bestview;
 pub mod camera;
 pub mod cli;
-pub mod cluster;
 pub mod descriptors;
 #[cfg(feature = "gpu")]
 pub mod explore;
@@ -28,12 +27,8 @@ pub mod gallery;
 #[cfg(feature = "gpu")]
 pub mod gpu;
 pub mod grammar;
-#[cfg(feature = "gpu")]
-pub mod influence;
-pub mod layout;
 pub mod model;
-pub mod pca;
 #[cfg(feature = "gpu")]
 pub mod sampling;
-pub mod study;
+pub mod stats;
 pub mod thumbnail;

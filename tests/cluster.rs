@@ -3,11 +3,11 @@
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use thumbgal::cluster::{
+use thumbgal::stats::cluster::{
     cluster, default_max_restarts, hartigan, kmeans_pp_seeds, lloyd, restart_rng, weighted_distance2, Clustering,
     KMeansConfig, Vector, CLUSTER_WEIGHTS,
 };
-use thumbgal::study::adjusted_rand_index;
+use thumbgal::stats::study::adjusted_rand_index;
 
 /// `n` vectors in [0, 1]⁸ around `blobs` random centres, so there is real cluster structure.
 fn blobs(n: usize, blobs: usize, seed: u64) -> Vec<Vector> {

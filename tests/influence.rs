@@ -8,8 +8,8 @@ use std::path::Path;
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use thumbgal::cluster::{Vector, CLUSTER_WEIGHTS};
-use thumbgal::influence::{influence, Influence};
+use thumbgal::stats::cluster::{Vector, CLUSTER_WEIGHTS};
+use thumbgal::stats::influence::{influence, Influence};
 
 mod common;
 use common::{stderr, thumbgal};

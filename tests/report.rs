@@ -19,16 +19,16 @@ use rand_chacha::ChaCha8Rng;
 use thumbgal::attributes::AttributeVector;
 use thumbgal::bestview::choose_best_view;
 use thumbgal::camera::viewpoint_grid;
-use thumbgal::cluster::{cluster, KMeansConfig, CLUSTER_WEIGHTS};
 use thumbgal::descriptors::ShapeDescriptors;
 use thumbgal::gallery::pipeline::SampleImageSink;
 use thumbgal::gallery::report::{write_report, ReportError, ReportFolder};
 use thumbgal::gallery::{GalleryData, SampleRecord, Thumbnail, Thumbnails};
-use thumbgal::influence::influence;
-use thumbgal::layout::{layout, LayoutConfig};
 use thumbgal::model::{Model, DEFAULT_COLOR};
-use thumbgal::pca::Pca;
 use thumbgal::sampling::SamplingMode;
+use thumbgal::stats::cluster::{cluster, KMeansConfig, CLUSTER_WEIGHTS};
+use thumbgal::stats::influence::influence;
+use thumbgal::stats::layout::{layout, LayoutConfig};
+use thumbgal::stats::pca::Pca;
 
 const FILES: [&str; 7] =
     ["gallery.png", "clusters.png", "pca.svg", "bestview.svg", "index.html", "samples.csv", "gallery.json"];

@@ -18,10 +18,10 @@ use super::{
 };
 use crate::attributes::{reference_vectors, Variant};
 use crate::camera::viewpoint_grid;
-use crate::cluster::KMeansConfig;
 use crate::descriptors::{cluster_and_project, reference_descriptor_vectors};
 use crate::gpu::{Job, PassTimings, PreparedMesh, Readback};
 use crate::sampling::{analyze_samples, ReducePath, SampleSource};
+use crate::stats::cluster::KMeansConfig;
 
 #[derive(clap::Args, Debug)]
 pub struct BenchArgs {

@@ -14,11 +14,11 @@ use serde_json::json;
 
 use super::{bad_input, sample_error, GpuArgs, ResolutionArgs, RestartArgs};
 use crate::bestview::find_best_view;
-use crate::cluster::{KMeansConfig, DIMENSIONS};
 use crate::descriptors::{cluster_and_project, ShapeDescriptors};
 use crate::grammar::{ParamKind, ParamSpec};
 use crate::sampling::{analyze_samples, ReducePath, SampleSource};
-use crate::study::adjusted_rand_index;
+use crate::stats::cluster::{KMeansConfig, DIMENSIONS};
+use crate::stats::study::adjusted_rand_index;
 
 #[derive(clap::Args, Debug)]
 pub struct DescriptorStudyArgs {

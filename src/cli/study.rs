@@ -25,11 +25,11 @@ use super::{bad_input, sample_error, GpuArgs, ResolutionArgs, RestartArgs};
 use crate::adaptive::sample_adaptively;
 use crate::bestview::find_best_view;
 use crate::camera::Viewpoint;
-use crate::cluster::{cluster, KMeansConfig, Vector, CLUSTER_WEIGHTS};
 use crate::gpu::AttributeEngine;
-use crate::influence::sample_influence;
 use crate::sampling::{analyze_samples, splitmix64, CancelToken, ReducePath, SampleSource};
-use crate::study::{adjusted_rand_index, assign_nearest, held_out_cost, nearest_drawn_distances, percentile};
+use crate::stats::cluster::{cluster, KMeansConfig, Vector, CLUSTER_WEIGHTS};
+use crate::stats::influence::sample_influence;
+use crate::stats::study::{adjusted_rand_index, assign_nearest, held_out_cost, nearest_drawn_distances, percentile};
 
 #[derive(clap::Args, Debug)]
 pub struct StudyArgs {

@@ -32,9 +32,9 @@ use crate::gallery::{GalleryData, SampleRecord};
 use crate::gpu::AttributeEngine;
 use crate::grammar::{parameter_space, range_decimals};
 use crate::grammar::{ParamKind, RuleSet, StartShape};
-use crate::influence::Influence;
 use crate::model::gltf::{encode_glb, GltfError};
 use crate::sampling::{CancelToken, SampleError, SampleSource, SampleSpec};
+use crate::stats::influence::Influence;
 use cache::BytesCache;
 use worker::{EngineTask, GalleryTask, Lane, ThumbnailTask};
 

@@ -12,12 +12,12 @@ use image::RgbaImage;
 
 use crate::attributes::AttributeVector;
 use crate::bestview::BestView;
-use crate::cluster::Clustering;
 use crate::descriptors::{ShapeDescriptors, WIDE_DIMENSIONS};
-use crate::influence::Influence;
-use crate::layout::GalleryLayout;
 use crate::model::Model;
 use crate::sampling::SamplingMode;
+use crate::stats::cluster::Clustering;
+use crate::stats::influence::Influence;
+use crate::stats::layout::GalleryLayout;
 
 /// One sampled model (sample 0 is the default model).
 #[derive(Clone, Debug)]

@@ -9,14 +9,14 @@ use super::report::ReportError;
 use super::{GalleryData, SampleRecord, Thumbnail, Thumbnails};
 use crate::adaptive::{sample_adaptively, uniform_count};
 use crate::bestview::find_best_view;
-use crate::cluster::KMeansConfig;
 use crate::descriptors::cluster_and_project;
 use crate::gpu::{AttributeEngine, GpuError, Job, PreparedMesh, Readback, THUMBNAIL_SUPERSAMPLE};
-use crate::influence::sample_influence;
-use crate::layout::{layout, LayoutConfig};
 use crate::sampling::{
     analyze_range, CancelToken, ReducePath, SampleError, SampleSource, SamplingMode, MAX_SAMPLE_BATCH,
 };
+use crate::stats::cluster::KMeansConfig;
+use crate::stats::influence::sample_influence;
+use crate::stats::layout::{layout, LayoutConfig};
 
 #[derive(Clone, Debug)]
 pub struct GalleryConfig {
@@ -26,7 +26,7 @@ pub struct GalleryConfig {
     pub resolution: u32,
     pub clusters: usize,
     /// k-means++ restarts per round, and the most restarts in all (`None`: scaled to the work,
-    /// `crate::cluster::default_max_restarts`).
+    /// `crate::stats::cluster::default_max_restarts`).
     pub restarts: usize,
     pub max_restarts: Option<usize>,
     pub seed: u64,

@@ -24,13 +24,13 @@ use serde::ser::{Serialize, Serializer};
 use super::pipeline::SampleImageSink;
 use super::{GalleryData, SampleRecord};
 use crate::attributes::ATTRIBUTE_NAMES;
-use crate::cluster::DIMENSIONS;
 use crate::files::{self, StagingDir};
-use crate::influence::Influence;
-use crate::layout::Rect;
 use crate::model::gltf::encode_glb;
 use crate::model::Model;
 use crate::sampling::SamplingMode;
+use crate::stats::cluster::DIMENSIONS;
+use crate::stats::influence::Influence;
+use crate::stats::layout::Rect;
 
 // One module per output; they share this module's imports, names and helpers (`use super::*`),
 // and this module sees what they export to it (`pub(super)`).

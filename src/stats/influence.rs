@@ -17,8 +17,8 @@ use std::ops::Range;
 
 use serde::Serialize;
 
-use crate::cluster::{Vector, CLUSTER_WEIGHTS, DIMENSIONS};
 use crate::sampling::SampleSource;
+use crate::stats::cluster::{Vector, CLUSTER_WEIGHTS, DIMENSIONS};
 
 /// One parameter's influence, as `gallery.json` records it.
 #[derive(Clone, Debug, PartialEq, Serialize)]

@@ -3,7 +3,7 @@
 //! index), held-out cost, and coverage (how far a held-out sample lies from the nearest drawn
 //! one). `thumbgal study` reports them; BENCHMARKS.md quotes them.
 
-use crate::cluster::{weighted_distance2, Vector, DIMENSIONS};
+use crate::stats::cluster::{weighted_distance2, Vector, DIMENSIONS};
 
 /// Nearest centre of every vector (ties to the lowest centre) and its d². No centres: every
 /// vector gets centre 0 at infinite distance.

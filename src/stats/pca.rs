@@ -10,7 +10,7 @@
 
 use nalgebra::{DMatrix, SymmetricEigen};
 
-use crate::cluster::DIMENSIONS;
+use crate::stats::cluster::DIMENSIONS;
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct Pca<const D: usize = DIMENSIONS> {
@@ -107,7 +107,7 @@ fn orient<const D: usize>(axis: [f64; D]) -> [f64; D] {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::cluster::Vector;
+    use crate::stats::cluster::Vector;
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
@@ -198,7 +198,7 @@ mod tests {
     #[test]
     fn degenerate_inputs_give_finite_projections() {
         for vectors in [Vec::new(), vec![[0.4f32; DIMENSIONS]], vec![[0.4f32; DIMENSIONS]; 5]] {
-            let pca = Pca::fit(&vectors, &crate::cluster::CLUSTER_WEIGHTS);
+            let pca = Pca::fit(&vectors, &crate::stats::cluster::CLUSTER_WEIGHTS);
             assert!(pca.variances.iter().all(|&v| (0.0..1e-20).contains(&v)), "{:?}", pca.variances);
             assert!(pca.explained_variance_ratio().iter().all(|r| r.is_finite()));
             let p = pca.project(&[0.4; DIMENSIONS]);
