@@ -5,7 +5,7 @@
 //! file and line. Without the feature nothing is compiled and shaderc is not built.
 
 #[cfg(feature = "gpu")]
-#[path = "src/abi/constants.rs"]
+#[path = "src/analysis/abi/constants.rs"]
 // Only `glsl_defines` is used here; the constants it reads are the host's too.
 #[allow(dead_code)]
 mod abi;
@@ -38,7 +38,7 @@ mod shaders {
     }
 
     pub fn build() {
-        for input in ["glsl", "src/abi/constants.rs", "src/gpu/shader_variants.rs"] {
+        for input in ["glsl", "src/analysis/abi/constants.rs", "src/gpu/shader_variants.rs"] {
             println!("cargo:rerun-if-changed={input}");
         }
         let glsl = env_path("CARGO_MANIFEST_DIR").join("glsl");

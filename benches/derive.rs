@@ -7,8 +7,8 @@ use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 #[global_allocator]
 static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 use rayon::prelude::*;
+use thumbgal::analysis::sampling::SampleSource;
 use thumbgal::grammar::{Limits, RuleSet};
-use thumbgal::sampling::SampleSource;
 
 const SAMPLES: usize = 200;
 

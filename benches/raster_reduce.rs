@@ -6,8 +6,8 @@ use std::sync::Arc;
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use glam::Vec3;
-use thumbgal::attributes::Variant;
-use thumbgal::camera::viewpoint_grid;
+use thumbgal::analysis::attributes::Variant;
+use thumbgal::analysis::camera::viewpoint_grid;
 use thumbgal::gpu::{AttributeEngine, EngineConfig, GpuContext, GpuOptions, Job, PreparedMesh, Readback};
 use thumbgal::model::{Model, DEFAULT_COLOR};
 

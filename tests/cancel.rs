@@ -5,12 +5,12 @@
 
 use std::sync::Arc;
 
-use thumbgal::camera::Viewpoint;
-use thumbgal::gpu::{AttributeEngine, EngineConfig, GpuContext, GpuOptions, MemoryModel};
-use thumbgal::grammar::RuleSet;
-use thumbgal::sampling::{
+use thumbgal::analysis::camera::Viewpoint;
+use thumbgal::analysis::sampling::{
     analyze_range, analyze_samples, CancelToken, ReducePath, SampleError, SampleSource, MAX_SAMPLE_BATCH,
 };
+use thumbgal::gpu::{AttributeEngine, EngineConfig, GpuContext, GpuOptions, MemoryModel};
+use thumbgal::grammar::RuleSet;
 
 #[test]
 fn a_cancelled_analysis_stops_between_batches_and_leaves_the_engine_usable() {

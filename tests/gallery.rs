@@ -7,7 +7,7 @@ use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 use std::process::Output;
 
-use thumbgal::sampling::splitmix64;
+use thumbgal::analysis::sampling::splitmix64;
 
 mod common;
 use common::{stderr, thumbgal};

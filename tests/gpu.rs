@@ -6,19 +6,19 @@ use std::sync::Arc;
 use glam::{Quat, Vec3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use thumbgal::abi::{LayerCounters, PACKED_TALLY_MAX_RESOLUTION};
-use thumbgal::attributes::{finalize, pixel_weights, reference_counters, AttributeVector, Variant};
-use thumbgal::camera::Viewpoint;
-use thumbgal::descriptors::{
+use thumbgal::analysis::abi::{LayerCounters, PACKED_TALLY_MAX_RESOLUTION};
+use thumbgal::analysis::attributes::{finalize, pixel_weights, reference_counters, AttributeVector, Variant};
+use thumbgal::analysis::camera::Viewpoint;
+use thumbgal::analysis::descriptors::{
     finalize_descriptors, reference_descriptor_counters, zernike_basis, Family, ShapeDescriptors,
 };
+use thumbgal::analysis::sampling::{analyze_samples, ReducePath, SampleAnalysis, SampleSource};
 use thumbgal::gpu::{
     AttributeEngine, BatchOutput, EngineConfig, GpuContext, GpuOptions, Job, MemoryModel, PreparedMesh, Readback,
     ReductionStrategy,
 };
 use thumbgal::grammar::RuleSet;
 use thumbgal::model::{Model, Sphere, DEFAULT_COLOR};
-use thumbgal::sampling::{analyze_samples, ReducePath, SampleAnalysis, SampleSource};
 
 /// Validation on, and the memory model `THUMBGAL_MEMORY` asks for (scripts/test runs this file
 /// in both).
@@ -459,7 +459,7 @@ fn thumbnails_match_the_cpu_reference() {
     std::fs::create_dir_all(&out).expect("temp dir");
     for (j, image) in images.iter().enumerate() {
         image.save(out.join(format!("thumb{j}.png"))).expect("save");
-        let cpu = thumbgal::thumbnail::reference_thumbnail(
+        let cpu = thumbgal::analysis::thumbnail::reference_thumbnail(
             &layers.visibility[j],
             size,
             ss,

@@ -265,9 +265,12 @@ fn a_range_wider_than_the_largest_float_samples_within_it() {
         assert!(w.is_finite() && (-1e308..=1e308).contains(&w), "{w}");
     }
     for spread in [0.0, 0.5, 1.0] {
-        let base =
-            thumbgal::sampling::SampleSpec { values: rules.default_values(), start: rules.start_shapes()[0], seed: 1 };
-        let source = thumbgal::sampling::SampleSource::around(
+        let base = thumbgal::analysis::sampling::SampleSpec {
+            values: rules.default_values(),
+            start: rules.start_shapes()[0],
+            seed: 1,
+        };
+        let source = thumbgal::analysis::sampling::SampleSource::around(
             std::sync::Arc::new(parse(src).expect("parses")),
             &base,
             spread,
@@ -276,7 +279,7 @@ fn a_range_wider_than_the_largest_float_samples_within_it() {
             &[],
         )
         .expect("samples");
-        let thumbgal::sampling::SampleSource::Rules { specs, .. } = source else { panic!("rules") };
+        let thumbgal::analysis::sampling::SampleSource::Rules { specs, .. } = source else { panic!("rules") };
         for s in &specs {
             let thumbgal::grammar::Value::Num(w) = s.values["w"] else { panic!("a number") };
             assert!(w.is_finite() && (-1e308..=1e308).contains(&w), "spread {spread}: {w}");

@@ -16,15 +16,15 @@ use glam::Vec3;
 use image::{Rgba, RgbaImage};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use thumbgal::attributes::AttributeVector;
-use thumbgal::bestview::choose_best_view;
-use thumbgal::camera::viewpoint_grid;
-use thumbgal::descriptors::ShapeDescriptors;
+use thumbgal::analysis::attributes::AttributeVector;
+use thumbgal::analysis::bestview::choose_best_view;
+use thumbgal::analysis::camera::viewpoint_grid;
+use thumbgal::analysis::descriptors::ShapeDescriptors;
+use thumbgal::analysis::sampling::SamplingMode;
 use thumbgal::gallery::pipeline::SampleImageSink;
 use thumbgal::gallery::report::{write_report, ReportError, ReportFolder};
 use thumbgal::gallery::{GalleryData, SampleRecord, Thumbnail, Thumbnails};
 use thumbgal::model::{Model, DEFAULT_COLOR};
-use thumbgal::sampling::SamplingMode;
 use thumbgal::stats::cluster::{cluster, KMeansConfig, CLUSTER_WEIGHTS};
 use thumbgal::stats::influence::influence;
 use thumbgal::stats::layout::{layout, LayoutConfig};
@@ -227,7 +227,7 @@ fn every_file_is_written_and_parses() {
     assert!(pca.contains("PC 1") && pca.contains("PC 2"));
     let bestview = read(&out.join("bestview.svg"));
     assert!(bestview.contains("href=\"data:image/png;base64,"), "embedded best view thumbnail");
-    for name in thumbgal::attributes::ATTRIBUTE_NAMES {
+    for name in thumbgal::analysis::attributes::ATTRIBUTE_NAMES {
         assert!(bestview.contains(name), "legend names {name}");
     }
     assert_eq!(bestview.matches("<polyline").count(), 9, "eight attributes and the score");

@@ -7,9 +7,9 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use glam::Vec3;
-use thumbgal::attributes::{finalize, pixel_weights, reference_counters, Variant};
-use thumbgal::camera::viewpoint_grid;
-use thumbgal::descriptors::ShapeDescriptors;
+use thumbgal::analysis::attributes::{finalize, pixel_weights, reference_counters, Variant};
+use thumbgal::analysis::camera::viewpoint_grid;
+use thumbgal::analysis::descriptors::ShapeDescriptors;
 use thumbgal::gpu::{
     AttributeEngine, EngineConfig, GpuContext, GpuError, GpuOptions, Job, MemoryModel, PreparedMesh, Readback,
 };
@@ -247,7 +247,8 @@ fn thumbnails_between_batches_do_not_leave_stale_face_tallies() {
     let mut engine = engine(&ctx);
     // A small analysis allocates small tallies; large thumbnails in the same slot must not
     // leave the next (larger) analysis with unzeroed tallies.
-    let small_jobs = [Job::framing(0, small.sphere, thumbgal::camera::Viewpoint { azimuth: 30.0, elevation: 20.0 })];
+    let small_jobs =
+        [Job::framing(0, small.sphere, thumbgal::analysis::camera::Viewpoint { azimuth: 30.0, elevation: 20.0 })];
     engine.evaluate(&[&small], &small_jobs, 128, Variant::Cluster).expect("small");
     engine.render_thumbnails(&[&mesh], &jobs[..3], 160).expect("thumbnails");
     assert_eq!(engine.evaluate(&[&mesh], &jobs, 128, Variant::Cluster).expect("after").0, expected);
@@ -348,15 +349,17 @@ fn a_gpu_timeout_is_a_clear_error_with_nothing_written() {
 fn sampling_splits_batches_that_outgrow_the_budget_and_gives_the_same_vectors() {
     let ctx = env_context();
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("rules/petronas.cga");
-    let source = thumbgal::sampling::SampleSource::from_rules(RuleSet::load(&path).expect("rules"), 24, 7, &[])
-        .expect("samples");
-    let view = thumbgal::camera::Viewpoint { azimuth: 11.25, elevation: 39.375 };
+    let source =
+        thumbgal::analysis::sampling::SampleSource::from_rules(RuleSet::load(&path).expect("rules"), 24, 7, &[])
+            .expect("samples");
+    let view = thumbgal::analysis::camera::Viewpoint { azimuth: 11.25, elevation: 39.375 };
     let analyse = |budget: u64| {
         let mut engine =
             AttributeEngine::new(ctx.clone(), EngineConfig { memory_budget: budget, ..Default::default() })
                 .expect("engine");
-        let path = thumbgal::sampling::ReducePath::Gpu;
-        let out = thumbgal::sampling::analyze_samples(&mut engine, &source, view, 64, path, &|_| {}).expect("analysis");
+        let path = thumbgal::analysis::sampling::ReducePath::Gpu;
+        let out = thumbgal::analysis::sampling::analyze_samples(&mut engine, &source, view, 64, path, &|_| {})
+            .expect("analysis");
         (out.vectors, out.timings.batches)
     };
     let (whole, whole_batches) = analyse(EngineConfig::default().memory_budget);

@@ -4,8 +4,8 @@
 use serde_json::json;
 
 use super::{bad_input_error, parse_view, DescriptorArgs, GpuArgs, ModelArgs, ResolutionArgs};
-use crate::attributes::{Variant, ATTRIBUTE_NAMES};
-use crate::bestview::find_best_view;
+use crate::analysis::attributes::{Variant, ATTRIBUTE_NAMES};
+use crate::analysis::bestview::find_best_view;
 use crate::gpu::{Job, PreparedMesh};
 
 #[derive(clap::Args, Debug)]

@@ -16,11 +16,11 @@ use serde_json::json;
 use super::{
     bad_input, bad_input_error, parse_views, sample_error, DescriptorArgs, GpuArgs, ModelArgs, ResolutionArgs,
 };
-use crate::attributes::{reference_vectors, Variant};
-use crate::camera::viewpoint_grid;
-use crate::descriptors::{cluster_and_project, reference_descriptor_vectors};
+use crate::analysis::attributes::{reference_vectors, Variant};
+use crate::analysis::camera::viewpoint_grid;
+use crate::analysis::descriptors::{cluster_and_project, reference_descriptor_vectors};
+use crate::analysis::sampling::{analyze_samples, ReducePath, SampleSource};
 use crate::gpu::{Job, PassTimings, PreparedMesh, Readback};
-use crate::sampling::{analyze_samples, ReducePath, SampleSource};
 use crate::stats::cluster::KMeansConfig;
 
 #[derive(clap::Args, Debug)]
@@ -104,7 +104,7 @@ fn run_sampling(args: &BenchArgs) -> anyhow::Result<()> {
     let t = Instant::now();
     let default_mesh =
         source.prepare(&[0]).map_err(sample_error)?.pop().ok_or_else(|| bad_input("no default model"))?;
-    let (best, _) = crate::bestview::find_best_view(&mut engine, &default_mesh, 32, 4, args.resolution.res)?;
+    let (best, _) = crate::analysis::bestview::find_best_view(&mut engine, &default_mesh, 32, 4, args.resolution.res)?;
     let bestview_ms = t.elapsed().as_secs_f64() * 1e3;
     let viewpoint = best.best().viewpoint;
 

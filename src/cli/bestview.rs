@@ -6,8 +6,8 @@ use std::time::Instant;
 use serde_json::json;
 
 use super::{bad_input, bad_input_error, GpuArgs, ModelArgs, ResolutionArgs};
-use crate::attributes::ATTRIBUTE_NAMES;
-use crate::bestview::find_best_view;
+use crate::analysis::attributes::ATTRIBUTE_NAMES;
+use crate::analysis::bestview::find_best_view;
 use crate::cli::parse_views;
 use crate::gpu::PreparedMesh;
 

@@ -13,10 +13,10 @@ use std::collections::BTreeSet;
 use serde_json::json;
 
 use super::{bad_input, sample_error, GpuArgs, ResolutionArgs, RestartArgs};
-use crate::bestview::find_best_view;
-use crate::descriptors::{cluster_and_project, ShapeDescriptors};
+use crate::analysis::bestview::find_best_view;
+use crate::analysis::descriptors::{cluster_and_project, ShapeDescriptors};
+use crate::analysis::sampling::{analyze_samples, ReducePath, SampleSource};
 use crate::grammar::{ParamKind, ParamSpec};
-use crate::sampling::{analyze_samples, ReducePath, SampleSource};
 use crate::stats::cluster::{KMeansConfig, DIMENSIONS};
 use crate::stats::study::adjusted_rand_index;
 

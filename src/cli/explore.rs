@@ -66,7 +66,7 @@ fn server_limits() -> anyhow::Result<ServerLimits> {
 }
 
 pub fn run(args: &ExploreArgs) -> anyhow::Result<()> {
-    if args.analysis.sampling == crate::sampling::SamplingMode::Adaptive {
+    if args.analysis.sampling == crate::analysis::sampling::SamplingMode::Adaptive {
         return Err(bad_input(
             "the explorer samples uniformly (its galleries around a sample are drawn around it); --sampling adaptive is for `thumbgal gallery`",
         ));

@@ -10,10 +10,10 @@ use indicatif::{ProgressBar, ProgressStyle};
 use super::{
     bad_input, bad_input_error, parse_views, sample_error, DescriptorArgs, GpuArgs, ResolutionArgs, RestartArgs,
 };
+use crate::analysis::sampling::{CancelToken, SampleSource, SamplingMode};
 use crate::files::output_folder;
 use crate::gallery::pipeline::{run_gallery, GalleryConfig, GalleryError, ProgressEvent, Samples};
 use crate::gallery::report::ReportFolder;
-use crate::sampling::{CancelToken, SampleSource, SamplingMode};
 
 #[derive(clap::Args, Debug)]
 pub struct GalleryArgs {
@@ -106,7 +106,7 @@ impl AnalysisArgs {
                 ));
             }
             if self.sampling == SamplingMode::Adaptive {
-                return Err(bad_input_error(crate::sampling::SampleError::AdaptiveNeedsRules));
+                return Err(bad_input_error(crate::analysis::sampling::SampleError::AdaptiveNeedsRules));
             }
             return SampleSource::from_variants(source).map_err(sample_error);
         }

@@ -28,16 +28,16 @@ pub mod study;
 use std::fmt::Display;
 use std::path::PathBuf;
 
-use crate::camera::Viewpoint;
+use crate::analysis::camera::Viewpoint;
 use crate::grammar::{Footprint, Limits, LoadOptions, ParamValues, RuleSet, StartShape};
 use crate::model::Model;
 #[cfg(feature = "gpu")]
 use crate::{
-    descriptors::ShapeDescriptors,
+    analysis::descriptors::ShapeDescriptors,
+    analysis::sampling::SampleError,
     gpu::{
         AttributeEngine, DeviceSelector, EngineConfig, GpuContext, GpuError, GpuOptions, MemoryModel, ReductionStrategy,
     },
-    sampling::SampleError,
 };
 
 /// Marks an error as caused by user input (rule files, glTF files, flags): exit code 2.

@@ -22,11 +22,11 @@ use std::time::Instant;
 use serde_json::json;
 
 use super::{bad_input, sample_error, GpuArgs, ResolutionArgs, RestartArgs};
-use crate::adaptive::sample_adaptively;
-use crate::bestview::find_best_view;
-use crate::camera::Viewpoint;
+use crate::analysis::adaptive::sample_adaptively;
+use crate::analysis::bestview::find_best_view;
+use crate::analysis::camera::Viewpoint;
+use crate::analysis::sampling::{analyze_samples, splitmix64, CancelToken, ReducePath, SampleSource};
 use crate::gpu::AttributeEngine;
-use crate::sampling::{analyze_samples, splitmix64, CancelToken, ReducePath, SampleSource};
 use crate::stats::cluster::{cluster, KMeansConfig, Vector, CLUSTER_WEIGHTS};
 use crate::stats::influence::sample_influence;
 use crate::stats::study::{adjusted_rand_index, assign_nearest, held_out_cost, nearest_drawn_distances, percentile};

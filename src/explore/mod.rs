@@ -4,7 +4,7 @@
 //! coordinates of every sample.
 //!
 //! It sits at the end of the data flow: galleries come from [`crate::gallery::pipeline`] on
-//! sources from [`crate::sampling`], images from the engine's thumbnail renderer, models from
+//! sources from [`crate::analysis::sampling`], images from the engine's thumbnail renderer, models from
 //! the glTF writer. [`worker`] owns the engine; [`routes`] is the HTTP surface and [`server`]
 //! the connections under it.
 //!
@@ -25,7 +25,8 @@ use image::RgbaImage;
 use serde_json::{json, Map, Value as Json};
 use tokio::sync::{broadcast, oneshot, watch, Semaphore};
 
-use crate::camera::Viewpoint;
+use crate::analysis::camera::Viewpoint;
+use crate::analysis::sampling::{CancelToken, SampleError, SampleSource, SampleSpec};
 use crate::gallery::pipeline::{default_mesh, row_thumbnail_size, GalleryConfig, GalleryError};
 use crate::gallery::report::{gallery_json, ReportError};
 use crate::gallery::{GalleryData, SampleRecord};
@@ -33,7 +34,6 @@ use crate::gpu::AttributeEngine;
 use crate::grammar::{parameter_space, range_decimals};
 use crate::grammar::{ParamKind, RuleSet, StartShape};
 use crate::model::gltf::{encode_glb, GltfError};
-use crate::sampling::{CancelToken, SampleError, SampleSource, SampleSpec};
 use crate::stats::influence::Influence;
 use cache::BytesCache;
 use worker::{EngineTask, GalleryTask, Lane, ThumbnailTask};

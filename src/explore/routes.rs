@@ -22,7 +22,7 @@ use futures_util::stream::{self, Stream, StreamExt};
 use tokio::sync::broadcast::error::RecvError;
 
 use super::{ExploreError, Explorer, GalleryRequest, View, DEFAULT_THUMBNAIL, THUMBNAIL_SIZES};
-use crate::camera::Viewpoint;
+use crate::analysis::camera::Viewpoint;
 use crate::gallery::report::influence_svg;
 
 /// Largest request body accepted (a `POST /api/galleries` with pins is a few hundred bytes).

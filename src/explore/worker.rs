@@ -17,11 +17,11 @@ use serde_json::{json, Value as Json};
 use tokio::sync::{broadcast, oneshot};
 
 use super::ExploreError;
-use crate::camera::Viewpoint;
+use crate::analysis::camera::Viewpoint;
+use crate::analysis::sampling::{CancelToken, SampleSource};
 use crate::gallery::pipeline::{run_gallery, GalleryConfig, ProgressEvent, Samples};
 use crate::gallery::GalleryData;
 use crate::gpu::{AttributeEngine, Job, PreparedMesh};
-use crate::sampling::{CancelToken, SampleSource};
 
 /// Which requests replace each other: a queued gallery or live render is cancelled by a newer
 /// one of its lane; thumbnails of gallery samples are independent of each other.

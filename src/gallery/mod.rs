@@ -10,11 +10,11 @@ pub mod report;
 
 use image::RgbaImage;
 
-use crate::attributes::AttributeVector;
-use crate::bestview::BestView;
-use crate::descriptors::{ShapeDescriptors, WIDE_DIMENSIONS};
+use crate::analysis::attributes::AttributeVector;
+use crate::analysis::bestview::BestView;
+use crate::analysis::descriptors::{ShapeDescriptors, WIDE_DIMENSIONS};
+use crate::analysis::sampling::SamplingMode;
 use crate::model::Model;
-use crate::sampling::SamplingMode;
 use crate::stats::cluster::Clustering;
 use crate::stats::influence::Influence;
 use crate::stats::layout::GalleryLayout;

@@ -7,13 +7,13 @@ use image::RgbaImage;
 
 use super::report::ReportError;
 use super::{GalleryData, SampleRecord, Thumbnail, Thumbnails};
-use crate::adaptive::{sample_adaptively, uniform_count};
-use crate::bestview::find_best_view;
-use crate::descriptors::cluster_and_project;
-use crate::gpu::{AttributeEngine, GpuError, Job, PreparedMesh, Readback, THUMBNAIL_SUPERSAMPLE};
-use crate::sampling::{
+use crate::analysis::adaptive::{sample_adaptively, uniform_count};
+use crate::analysis::bestview::find_best_view;
+use crate::analysis::descriptors::cluster_and_project;
+use crate::analysis::sampling::{
     analyze_range, CancelToken, ReducePath, SampleError, SampleSource, SamplingMode, MAX_SAMPLE_BATCH,
 };
+use crate::gpu::{AttributeEngine, GpuError, Job, PreparedMesh, Readback, THUMBNAIL_SUPERSAMPLE};
 use crate::stats::cluster::KMeansConfig;
 use crate::stats::influence::sample_influence;
 use crate::stats::layout::{layout, LayoutConfig};
@@ -124,7 +124,7 @@ pub enum Samples<'a> {
     /// Every sample of the source, as drawn.
     Drawn(&'a SampleSource),
     /// A uniformly drawn rule-set source whose samples after the first 40 % adaptive sampling
-    /// replaces (`crate::adaptive`); the source holds the adaptive samples afterwards.
+    /// replaces (`crate::analysis::adaptive`); the source holds the adaptive samples afterwards.
     Adaptive(&'a mut SampleSource),
 }
 

@@ -15,11 +15,11 @@ use super::prepare::{job_record, Job, PreparedMesh};
 use super::resources::{Buffer, ImageAlias, LayeredImage, TexelView};
 use super::sync::Submission;
 use super::{GpuContext, GpuError};
-use crate::abi::{
+use crate::analysis::abi::{
     face_tally_bytes, id_row_pixels, DescriptorCounters, DrawCommand, FaceRecord, FaceTally, JobRecord, LayerCounters,
     BINDING_FACE_TEXELS, BINDING_ID_QUADS, BINDING_PLANE_TEXELS, BINDING_TALLY_TEXELS, BINDING_WEIGHT_QUADS,
 };
-use crate::attributes::pixel_weights;
+use crate::analysis::attributes::pixel_weights;
 
 /// Timestamps written per batch: start, after raster, after reduce, after finalize, after the
 /// descriptor pass, after readback.
@@ -874,16 +874,16 @@ impl BatchSlot {
             layer_bytes,
             thumbnail_bytes,
             bindings: [
-                (crate::abi::BINDING_JOBS, job_buffer, job_bytes),
-                (crate::abi::BINDING_FACES, face_buffer, face_bytes),
-                (crate::abi::BINDING_COUNTERS, counter_buffer, counter_bytes),
-                (crate::abi::BINDING_VISIBLE_BITS, bits_buffer, bits_bytes),
-                (crate::abi::BINDING_PIXEL_WEIGHTS, weights_buffer, weights_bytes),
-                (crate::abi::BINDING_VECTORS, vector_buffer, vector_bytes),
-                (crate::abi::BINDING_FACE_PLANES, plane_buffer, plane_bytes),
-                (crate::abi::BINDING_THUMBNAILS, thumbnail_buffer, thumbnail_bytes),
-                (crate::abi::BINDING_FACE_TALLIES, tally_buffer, tally_bytes),
-                (crate::abi::BINDING_IDS, ids_read.0, ids_read.1),
+                (crate::analysis::abi::BINDING_JOBS, job_buffer, job_bytes),
+                (crate::analysis::abi::BINDING_FACES, face_buffer, face_bytes),
+                (crate::analysis::abi::BINDING_COUNTERS, counter_buffer, counter_bytes),
+                (crate::analysis::abi::BINDING_VISIBLE_BITS, bits_buffer, bits_bytes),
+                (crate::analysis::abi::BINDING_PIXEL_WEIGHTS, weights_buffer, weights_bytes),
+                (crate::analysis::abi::BINDING_VECTORS, vector_buffer, vector_bytes),
+                (crate::analysis::abi::BINDING_FACE_PLANES, plane_buffer, plane_bytes),
+                (crate::analysis::abi::BINDING_THUMBNAILS, thumbnail_buffer, thumbnail_bytes),
+                (crate::analysis::abi::BINDING_FACE_TALLIES, tally_buffer, tally_bytes),
+                (crate::analysis::abi::BINDING_IDS, ids_read.0, ids_read.1),
             ],
             texel_bindings,
             records,
@@ -959,7 +959,11 @@ mod tests {
         (0..n)
             .map(|i| {
                 let m = i % meshes.len();
-                Job::framing(m, meshes[m].sphere, crate::camera::Viewpoint { azimuth: i as f32, elevation: 20.0 })
+                Job::framing(
+                    m,
+                    meshes[m].sphere,
+                    crate::analysis::camera::Viewpoint { azimuth: i as f32, elevation: 20.0 },
+                )
             })
             .collect()
     }

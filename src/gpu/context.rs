@@ -236,8 +236,8 @@ fn missing_requirements(instance: &ash::Instance, physical: vk::PhysicalDevice) 
             missing.push(what.to_owned());
         }
     }
-    if limits.max_compute_work_group_invocations < crate::abi::GROUP_WIDTH {
-        missing.push(format!("{} invocations per workgroup", crate::abi::GROUP_WIDTH));
+    if limits.max_compute_work_group_invocations < crate::analysis::abi::GROUP_WIDTH {
+        missing.push(format!("{} invocations per workgroup", crate::analysis::abi::GROUP_WIDTH));
     }
     missing
 }

@@ -16,11 +16,11 @@ use super::resources::Buffer;
 use super::shader_variants::{descriptor_passes, Variant};
 use super::sync::{compute_to_compute, record_barriers, Submission};
 use super::{GpuContext, GpuError, ReductionStrategy, VkCall};
-use crate::abi::{
+use crate::analysis::abi::{
     DescriptorCounters, ReducePush, BINDING_DESCRIPTORS, BINDING_DESCRIPTOR_COUNTERS, BINDING_ZERNIKE_BASIS,
     GROUP_WIDTH, STRIP_ROWS, ZERNIKE_TERMS,
 };
-use crate::descriptors::{zernike_basis, Family, ShapeDescriptors};
+use crate::analysis::descriptors::{zernike_basis, Family, ShapeDescriptors};
 
 /// Bytes of the Zernike basis table one pixel holds (docs/limits.md).
 pub const BASIS_BYTES_PER_PIXEL: u64 = (ZERNIKE_TERMS * std::mem::size_of::<i32>()) as u64;

@@ -18,12 +18,12 @@ use super::passes::Passes;
 use super::prepare::{compact_meshes, Job, PreparedMesh};
 use super::shader_variants::{self, Reduction};
 use super::{DeviceInfo, GpuContext, GpuError};
-use crate::abi::{
+use crate::analysis::abi::{
     layer_lane_band_rows, layer_texel_band_rows, DescriptorCounters, FaceRecord, JobRecord, LayerCounters,
     ThumbnailPush, GROUP_WIDTH, LAYER_LANES, STRIP_ROWS,
 };
-use crate::attributes::{AttributeVector, Variant};
-use crate::descriptors::{Family, ShapeDescriptors};
+use crate::analysis::attributes::{AttributeVector, Variant};
+use crate::analysis::descriptors::{Family, ShapeDescriptors};
 
 /// GPU time of each pass of a batch (timestamp queries), in milliseconds.
 #[derive(Clone, Copy, Debug, Default, serde::Serialize)]
@@ -631,7 +631,7 @@ mod tests {
     #[test]
     fn every_pass_any_engine_can_build_was_compiled_at_build_time() {
         use super::super::shader::spirv;
-        use crate::descriptors::Family;
+        use crate::analysis::descriptors::Family;
         for strategy in ReductionStrategy::ALL {
             for packed in [true, false] {
                 for variant in strategy.shaders().passes(packed) {

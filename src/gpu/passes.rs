@@ -16,12 +16,12 @@ use super::sync::{
     transfers_to_readers,
 };
 use super::{GpuContext, GpuError, ReductionStrategy};
-use crate::abi::{
+use crate::analysis::abi::{
     id_row_pixels, DrawCommand, ReducePush, ThumbnailPush, FACE_PASS_WORDS, GROUP_WIDTH, PACKED_TALLY_MAX_RESOLUTION,
     THUMBNAIL_GROUP,
 };
-use crate::attributes::Variant;
-use crate::descriptors::ShapeDescriptors;
+use crate::analysis::attributes::Variant;
+use crate::analysis::descriptors::ShapeDescriptors;
 
 /// The two pipelines of a reduction: per pixel, then per face.
 struct ReductionPipelines {

@@ -5,9 +5,9 @@
 use glam::{Mat4, Vec2, Vec3};
 
 use super::GpuError;
-use crate::abi::{FaceRecord, JobRecord, VisibilityVertex, MAX_TERMINALS};
-use crate::attributes::face_records;
-use crate::camera::{Camera, Viewpoint};
+use crate::analysis::abi::{FaceRecord, JobRecord, VisibilityVertex, MAX_TERMINALS};
+use crate::analysis::attributes::face_records;
+use crate::analysis::camera::{Camera, Viewpoint};
 use crate::model::{Aabb, Model, ModelError, Sphere};
 
 /// A model prepared for the visibility pass: triangles with mesh-local face ids and its face

@@ -17,7 +17,7 @@ use std::ops::Range;
 
 use serde::Serialize;
 
-use crate::sampling::SampleSource;
+use crate::analysis::sampling::SampleSource;
 use crate::stats::cluster::{Vector, CLUSTER_WEIGHTS, DIMENSIONS};
 
 /// One parameter's influence, as `gallery.json` records it.

@@ -23,11 +23,11 @@ use serde::ser::{Serialize, Serializer};
 
 use super::pipeline::SampleImageSink;
 use super::{GalleryData, SampleRecord};
-use crate::attributes::ATTRIBUTE_NAMES;
+use crate::analysis::attributes::ATTRIBUTE_NAMES;
+use crate::analysis::sampling::SamplingMode;
 use crate::files::{self, StagingDir};
 use crate::model::gltf::encode_glb;
 use crate::model::Model;
-use crate::sampling::SamplingMode;
 use crate::stats::cluster::DIMENSIONS;
 use crate::stats::influence::Influence;
 use crate::stats::layout::Rect;

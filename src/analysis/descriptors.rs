@@ -3,11 +3,11 @@
 //! descriptor families, their clustering weights, the host-side basis table, and the CPU
 //! reference of `glsl/descriptors.comp` + `glsl/descriptors_finalize.comp`.
 
-use crate::abi::{
+use crate::analysis::abi::{
     DescriptorCounters, FaceRecord, JobRecord, LayerCounters, COLOUR_BINS, COLOUR_MIN_CHROMA, CONTOUR_BANDS,
     ZERNIKE_FRACTION_BITS, ZERNIKE_MOMENTS, ZERNIKE_ORDER, ZERNIKE_TERMS,
 };
-use crate::attributes::{reference_layer_counters, AttributeVector};
+use crate::analysis::attributes::{reference_layer_counters, AttributeVector};
 use crate::stats::cluster::{cluster, Clustering, KMeansConfig, CLUSTER_WEIGHTS, DIMENSIONS};
 use crate::stats::pca::Pca;
 

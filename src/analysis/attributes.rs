@@ -3,7 +3,7 @@
 
 use glam::{Mat3, Vec3};
 
-use crate::abi::{
+use crate::analysis::abi::{
     FaceRecord, JobRecord, LayerCounters, AREA_FRACTION_BITS, VARIANT_BESTVIEW, VARIANT_CLUSTER, WEIGHT_FRACTION_BITS,
 };
 use crate::model::Model;
@@ -320,7 +320,7 @@ mod tests {
 
     #[test]
     fn centre_pixel_weighs_most() {
-        let w = pixel_weights(64, crate::camera::focal_px(64));
+        let w = pixel_weights(64, crate::analysis::camera::focal_px(64));
         let centre = w[32 * 64 + 32];
         assert!(centre > (1 << WEIGHT_FRACTION_BITS) - 200 && centre <= 1 << WEIGHT_FRACTION_BITS);
         // The corner of a 30° view is 1/cos³ of its angle off-axis: about 0.82 of the centre.

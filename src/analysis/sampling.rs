@@ -17,9 +17,9 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
-use crate::attributes::{reference_vectors, AttributeVector, Variant};
-use crate::camera::Viewpoint;
-use crate::descriptors::{reference_descriptor_vectors, ShapeDescriptors};
+use crate::analysis::attributes::{reference_vectors, AttributeVector, Variant};
+use crate::analysis::camera::Viewpoint;
+use crate::analysis::descriptors::{reference_descriptor_vectors, ShapeDescriptors};
 use crate::gpu::{
     AttributeEngine, BatchOutput, BatchTicket, GpuError, Job, MeshBatcher, PassTimings, PreparedMesh, Readback,
 };
@@ -118,7 +118,7 @@ pub enum SamplingMode {
     #[default]
     Uniform,
     /// A uniform 40 %, then samples screened from CPU-derived candidates whose predicted
-    /// attributes lie farthest from those analysed (`crate::adaptive`).
+    /// attributes lie farthest from those analysed (`crate::analysis::adaptive`).
     Adaptive,
 }
 

@@ -34,14 +34,14 @@ use std::time::Instant;
 use glam::Mat4;
 use rayon::prelude::*;
 
-use crate::camera::{Camera, Viewpoint};
-use crate::gpu::AttributeEngine;
-use crate::grammar::{Limits, RuleSet};
-use crate::model::Model;
-use crate::sampling::{
+use crate::analysis::camera::{Camera, Viewpoint};
+use crate::analysis::sampling::{
     analyze_range, splitmix64, uniform_spec, CancelToken, ReducePath, SampleAnalysis, SampleError, SampleSource,
     SampleSpec,
 };
+use crate::gpu::AttributeEngine;
+use crate::grammar::{Limits, RuleSet};
+use crate::model::Model;
 use crate::stats::cluster::{weighted_distance2, Vector, CLUSTER_WEIGHTS, DIMENSIONS};
 use crate::stats::influence::influence;
 

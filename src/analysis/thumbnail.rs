@@ -4,8 +4,8 @@
 use glam::{Mat3, Vec3};
 use image::{Rgba, RgbaImage};
 
-use crate::abi::{FaceRecord, JobRecord};
-use crate::attributes::shade;
+use crate::analysis::abi::{FaceRecord, JobRecord};
+use crate::analysis::attributes::shade;
 
 const OUTLINE: f32 = 0.12;
 

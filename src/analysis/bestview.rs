@@ -1,8 +1,8 @@
 //! Best view selection: min–max normalise each attribute across the viewpoints and
 //! take the argmax of the weighted sum.
 
-use crate::attributes::{AttributeVector, Variant};
-use crate::camera::{viewpoint_grid, Viewpoint};
+use crate::analysis::attributes::{AttributeVector, Variant};
+use crate::analysis::camera::{viewpoint_grid, Viewpoint};
 use crate::gpu::{AttributeEngine, GpuError, Job, PassTimings, PreparedMesh};
 
 pub const BESTVIEW_WEIGHTS: [f32; 8] = [0.15, 0.20, 0.05, 0.02, 0.10, 0.03, 0.25, 0.20];
