@@ -18,10 +18,11 @@ use super::{
 };
 use crate::analysis::attributes::{reference_vectors, Variant};
 use crate::analysis::camera::viewpoint_grid;
-use crate::analysis::descriptors::{cluster_and_project, reference_descriptor_vectors};
+use crate::analysis::descriptors::reference_descriptor_vectors;
 use crate::analysis::sampling::{analyze_samples, ReducePath, SampleSource};
 use crate::gpu::{Job, PassTimings, PreparedMesh, Readback};
 use crate::stats::cluster::KMeansConfig;
+use crate::stats::space::{cluster_and_project, descriptor_weights};
 
 #[derive(clap::Args, Debug)]
 pub struct BenchArgs {
@@ -119,7 +120,9 @@ fn run_sampling(args: &BenchArgs) -> anyhow::Result<()> {
         } else {
             let set = engine.descriptors();
             let config = KMeansConfig::default();
-            Some(cluster_and_project(&analysis.vectors, &analysis.descriptors, set, &set.weights(), &config).0)
+            Some(
+                cluster_and_project(&analysis.vectors, &analysis.descriptors, set, &descriptor_weights(set), &config).0,
+            )
         };
         let cluster_ms = t.elapsed().as_secs_f64() * 1e3;
         let a = &analysis.timings;

@@ -14,10 +14,11 @@ use serde_json::json;
 
 use super::{bad_input, sample_error, GpuArgs, ResolutionArgs, RestartArgs};
 use crate::analysis::bestview::find_best_view;
-use crate::analysis::descriptors::{cluster_and_project, ShapeDescriptors};
+use crate::analysis::descriptors::ShapeDescriptors;
 use crate::analysis::sampling::{analyze_samples, ReducePath, SampleSource};
 use crate::grammar::{ParamKind, ParamSpec};
 use crate::stats::cluster::{KMeansConfig, DIMENSIONS};
+use crate::stats::space::{cluster_and_project, descriptor_weights};
 use crate::stats::study::adjusted_rand_index;
 
 #[derive(clap::Args, Debug)]
@@ -130,7 +131,7 @@ pub fn run(args: &DescriptorStudyArgs) -> anyhow::Result<()> {
             reduce_ms += analysis.timings.gpu.reduce_ms + analysis.timings.gpu.finalize_ms;
             let k = labels.iter().collect::<BTreeSet<_>>().len();
             for (scale, aris) in args.scales.iter().zip(&mut per_scale) {
-                let mut weights = set.weights();
+                let mut weights = descriptor_weights(set);
                 for w in &mut weights[DIMENSIONS..] {
                     *w *= scale;
                 }

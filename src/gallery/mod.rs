@@ -12,12 +12,13 @@ use image::RgbaImage;
 
 use crate::analysis::attributes::AttributeVector;
 use crate::analysis::bestview::BestView;
-use crate::analysis::descriptors::{ShapeDescriptors, WIDE_DIMENSIONS};
+use crate::analysis::descriptors::ShapeDescriptors;
 use crate::analysis::sampling::SamplingMode;
 use crate::model::Model;
 use crate::stats::cluster::Clustering;
 use crate::stats::influence::Influence;
 use crate::stats::layout::GalleryLayout;
+use crate::stats::space::WIDE_DIMENSIONS;
 
 /// One sampled model (sample 0 is the default model).
 #[derive(Clone, Debug)]

@@ -9,7 +9,6 @@ use super::report::ReportError;
 use super::{GalleryData, SampleRecord, Thumbnail, Thumbnails};
 use crate::analysis::adaptive::{sample_adaptively, uniform_count};
 use crate::analysis::bestview::find_best_view;
-use crate::analysis::descriptors::cluster_and_project;
 use crate::analysis::sampling::{
     analyze_range, CancelToken, ReducePath, SampleError, SampleSource, SamplingMode, MAX_SAMPLE_BATCH,
 };
@@ -17,6 +16,7 @@ use crate::gpu::{AttributeEngine, GpuError, Job, PreparedMesh, Readback, THUMBNA
 use crate::stats::cluster::KMeansConfig;
 use crate::stats::influence::sample_influence;
 use crate::stats::layout::{layout, LayoutConfig};
+use crate::stats::space::{cluster_and_project, descriptor_weights};
 
 #[derive(Clone, Debug)]
 pub struct GalleryConfig {
@@ -205,7 +205,7 @@ pub fn run_gallery(
     // Without descriptors, exactly the paper's eight dimensions; with them, the attributes and
     // the descriptor floats under the set's weights. Influence stays on the attributes.
     let descriptors = engine.descriptors();
-    let weights = descriptors.weights();
+    let weights = descriptor_weights(descriptors);
     let (clustering, pca_points) =
         cluster_and_project(&analysis.vectors, &analysis.descriptors, descriptors, &weights, &kmeans);
     let parameter_influence = sample_influence(source, &vectors, 1..uniform_end);

@@ -7,4 +7,5 @@ pub mod cluster;
 pub mod influence;
 pub mod layout;
 pub mod pca;
+pub mod space;
 pub mod study;
