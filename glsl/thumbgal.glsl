@@ -90,9 +90,9 @@ struct ReducePush {
 
 struct ThumbnailPush {
     uint size;            // output side in pixels
-    uint supersample;     // visibility samples per output pixel along each axis
+    uint samples;         // visibility samples per output pixel along each axis
     uint job_count;
-    uint reserved;
+    uint side;            // side of the visibility layers, at least `size`
 };
 
 // Lights fixed in view space: key, fill, back, then ambient.
@@ -103,8 +103,12 @@ const vec3 LIGHT_DIR[3] = vec3[3](
 const float LIGHT_INTENSITY[3] = float[3](0.8, 0.35, 0.5);
 const float AMBIENT = 0.1;
 
+vec3 view_normal(vec4 view_rows[3], vec3 n) {
+    return vec3(dot(view_rows[0].xyz, n), dot(view_rows[1].xyz, n), dot(view_rows[2].xyz, n));
+}
+
 vec3 view_normal(Job job, vec3 n) {
-    return vec3(dot(job.view_rows[0].xyz, n), dot(job.view_rows[1].xyz, n), dot(job.view_rows[2].xyz, n));
+    return view_normal(job.view_rows, n);
 }
 
 // View-space direction through the centre of pixel (x, y); the camera looks down −z, image y down.

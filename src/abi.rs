@@ -301,9 +301,28 @@ pub struct ReducePush {
 #[derive(Clone, Copy, Debug, Pod, Zeroable)]
 pub struct ThumbnailPush {
     pub size: u32,
-    pub supersample: u32,
+    pub samples: u32,
     pub job_count: u32,
-    pub reserved: u32,
+    pub side: u32,
+}
+
+/// Largest layer side thumbnails are shaded from: `sample_at`'s product
+/// side · (2·samples·x + 2·i + 1) stays below 4·side², which must fit 32 bits.
+pub const THUMBNAIL_MAX_SIDE: u32 = 32767;
+
+impl ThumbnailPush {
+    /// `job_count` images of `size`² from layers of `side`² (`side` ≥ `size`): as many samples
+    /// per pixel along each axis as the layer has pixels under it, rounded up.
+    pub fn new(size: u32, side: u32, job_count: u32) -> Self {
+        ThumbnailPush { size, samples: side.div_ceil(size.max(1)), job_count, side }
+    }
+
+    /// The layer pixel of sample `i` of output pixel `x` along one axis, as `glsl/thumbnail.comp`
+    /// finds it: the pixel under (x + (i + 0.5) / samples) · side / size.
+    pub fn sample_at(&self, x: u32, i: u32) -> u32 {
+        let n = self.samples;
+        self.side * (2 * n * x + 2 * i + 1) / (2 * n * self.size)
+    }
 }
 
 /// One vertex of the visibility pass: position and mesh-local face index.

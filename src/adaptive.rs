@@ -41,8 +41,8 @@ use crate::grammar::{Limits, RuleSet};
 use crate::influence::influence;
 use crate::model::Model;
 use crate::sampling::{
-    analyze_range, splitmix64, uniform_spec, CancelToken, ReducePath, SampleAnalysis, SampleError, SampleSource,
-    SampleSpec,
+    analyze_range, reborrow, splitmix64, uniform_spec, AnalysisImages, CancelToken, ReducePath, SampleAnalysis,
+    SampleError, SampleSource, SampleSpec,
 };
 
 /// Rounds of screening after the uniform round.
@@ -397,7 +397,8 @@ fn farthest_points(predicted: &[Vector], nearest: &mut [f64], count: usize) -> V
 /// same N: keeps the first [`uniform_count`] uniform samples, analyses them, then chooses and
 /// analyses the others round by round as described above. Returns the analysis of every
 /// sample, in index order, and the cost of the screening. `cancel` is checked between batches
-/// and rounds.
+/// and rounds; `images` receives every analysed sample's image (see [`analyze_range`]).
+#[allow(clippy::too_many_arguments)]
 pub fn sample_adaptively(
     engine: &mut AttributeEngine,
     source: &mut SampleSource,
@@ -406,6 +407,7 @@ pub fn sample_adaptively(
     resolution: u32,
     progress: &dyn Fn(usize),
     cancel: &CancelToken,
+    mut images: Option<&mut dyn AnalysisImages>,
 ) -> Result<(SampleAnalysis, ScreeningCost), SampleError> {
     let SampleSource::Rules { specs, .. } = source else {
         return Err(SampleError::AdaptiveNeedsRules);
@@ -413,8 +415,10 @@ pub fn sample_adaptively(
     let samples = specs.len().saturating_sub(1);
     let uniform_end = 1 + uniform_count(samples);
     specs.truncate(uniform_end);
+    let first = 0..uniform_end;
+    let gpu = ReducePath::Gpu;
     let mut analysis =
-        analyze_range(engine, source, 0..uniform_end, viewpoint, resolution, ReducePath::Gpu, progress, cancel)?;
+        analyze_range(engine, source, first, viewpoint, resolution, gpu, progress, cancel, reborrow(&mut images))?;
     let mut cost = ScreeningCost::default();
     let remaining = samples + 1 - uniform_end;
     if remaining == 0 {
@@ -474,7 +478,9 @@ pub fn sample_adaptively(
         cost.screening_ms += t.elapsed().as_secs_f64() * 1e3;
         let done = analysis.vectors.len();
         let advance = |d| progress(done + d);
-        let rest = analyze_range(engine, source, start..end, viewpoint, resolution, ReducePath::Gpu, &advance, cancel)?;
+        let round = start..end;
+        let rest =
+            analyze_range(engine, source, round, viewpoint, resolution, gpu, &advance, cancel, reborrow(&mut images))?;
         for (f, v) in chosen.iter().zip(&rest.vectors) {
             if let Some(f) = f {
                 known_features.push(*f);

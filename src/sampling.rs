@@ -13,6 +13,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Instant;
 
+use image::RgbaImage;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
@@ -51,6 +52,24 @@ pub enum SampleError {
     AdaptiveNeedsRules,
     #[error("cancelled: a newer request replaced this one")]
     Cancelled,
+    /// What the receiver of the analysis's images ([`AnalysisImages`]) failed with.
+    #[error("{0}")]
+    Images(Box<dyn std::error::Error + Send + Sync>),
+}
+
+/// Receives the small image an analysis shades of every sample from the sample's own
+/// visibility layer (see [`analyze_range`]), as each batch is read back.
+pub trait AnalysisImages {
+    /// Side of the images: at most the analysis resolution.
+    fn size(&self) -> u32;
+    /// Takes sample `sample`'s image; called in sample order.
+    fn put(&mut self, sample: usize, image: RgbaImage) -> Result<(), SampleError>;
+}
+
+/// `images` borrowed again for one call: the trait object's lifetime shortened to the borrow's
+/// (`Option::as_deref_mut` keeps it, and `&mut` would then hold `images` for all of it).
+pub fn reborrow<'a>(images: &'a mut Option<&mut dyn AnalysisImages>) -> Option<&'a mut dyn AnalysisImages> {
+    images.as_mut().map(|i| &mut **i as &mut dyn AnalysisImages)
 }
 
 /// What a panic said: its payload when that is a message (`panic!` with a literal or a format),
@@ -385,10 +404,30 @@ impl SampleSource {
     /// Derives and prepares the samples `indices` in parallel, in that order, on the
     /// derivation threads (see [`derivation_pool`]).
     pub fn prepare(&self, indices: &[usize]) -> Result<Vec<PreparedMesh>, SampleError> {
+        self.derive_each(indices, |mesh, _| mesh)
+    }
+
+    /// [`Self::prepare`], keeping the models too: for the samples whose models are shown
+    /// besides their images, so that none is derived twice.
+    pub fn prepare_keeping_models(&self, indices: &[usize]) -> Result<Vec<(PreparedMesh, Model)>, SampleError> {
+        self.derive_each(indices, |mesh, model| (mesh, model))
+    }
+
+    /// Derives every sample of `indices` and prepares its mesh, and makes `keep(mesh, model)` of
+    /// them, in parallel on the derivation threads, in the order of `indices`.
+    fn derive_each<T: Send>(
+        &self,
+        indices: &[usize],
+        keep: impl Fn(PreparedMesh, Model) -> T + Sync,
+    ) -> Result<Vec<T>, SampleError> {
         let derive = || {
             indices
                 .par_iter()
-                .map(|&i| PreparedMesh::new(&self.model(i)?).map_err(|source| SampleError::Model { index: i, source }))
+                .map(|&i| {
+                    let model = self.model(i)?;
+                    let mesh = PreparedMesh::new(&model).map_err(|source| SampleError::Model { index: i, source })?;
+                    Ok(keep(mesh, model))
+                })
                 .collect()
         };
         match derivation_pool() {
@@ -512,12 +551,15 @@ pub fn analyze_samples(
     reduce: ReducePath,
     progress: &dyn Fn(usize),
 ) -> Result<SampleAnalysis, SampleError> {
-    analyze_range(engine, source, 0..source.len(), viewpoint, resolution, reduce, progress, &CancelToken::default())
+    let all = 0..source.len();
+    analyze_range(engine, source, all, viewpoint, resolution, reduce, progress, &CancelToken::default(), None)
 }
 
 /// [`analyze_samples`] for the samples `range` of `source` only; `progress` counts from 0.
 /// `cancel` is checked before each batch is derived and submitted; a cancelled analysis waits
-/// for the batches in flight and returns [`SampleError::Cancelled`].
+/// for the batches in flight and returns [`SampleError::Cancelled`]. With `images`, every
+/// batch also shades each sample's image from its layer, and `images` receives them: the
+/// small images cost no derivation and no raster of their own.
 #[allow(clippy::too_many_arguments)]
 pub fn analyze_range(
     engine: &mut AttributeEngine,
@@ -528,8 +570,9 @@ pub fn analyze_range(
     reduce: ReducePath,
     progress: &dyn Fn(usize),
     cancel: &CancelToken,
+    images: Option<&mut dyn AnalysisImages>,
 ) -> Result<SampleAnalysis, SampleError> {
-    let result = analyze_in_batches(engine, source, range, viewpoint, resolution, reduce, progress, cancel);
+    let result = analyze_in_batches(engine, source, range, viewpoint, resolution, reduce, progress, cancel, images);
     match result {
         // Cancelled between batches: the engine is fine once the batches in flight are done, and
         // a failure to wait for them is the error to report.
@@ -557,6 +600,7 @@ fn analyze_in_batches(
     reduce: ReducePath,
     progress: &dyn Fn(usize),
     cancel: &CancelToken,
+    mut images: Option<&mut dyn AnalysisImages>,
 ) -> Result<SampleAnalysis, SampleError> {
     cancel.check()?;
     let start = Instant::now();
@@ -570,7 +614,8 @@ fn analyze_in_batches(
     // by the engine's capacity, of at most MAX_SAMPLE_BATCH samples (`MeshBatcher`): each is
     // one batch of the engine.
     engine.check_resolution(resolution, readback)?;
-    let mut batches = engine.mesh_batcher(samples.start..n, resolution, readback, MAX_SAMPLE_BATCH);
+    let image = images.as_ref().map(|i| i.size());
+    let mut batches = engine.mesh_batcher(samples.start..n, resolution, readback, image, MAX_SAMPLE_BATCH);
     let mut out = SampleAnalysis::default();
     let timed_batch = |batches: &mut MeshBatcher| {
         let t = Instant::now();
@@ -598,7 +643,7 @@ fn analyze_in_batches(
         out.timings.triangles += meshes.iter().map(|m| m.triangle_count() as u64).sum::<u64>();
         let face_counts: Vec<usize> = meshes.iter().map(|m| m.faces.len()).collect();
         let t = Instant::now();
-        let ticket = engine.submit_batch(&refs, &jobs, resolution, Variant::Cluster, readback)?;
+        let ticket = engine.submit_batch_with_images(&refs, &jobs, resolution, Variant::Cluster, readback, image)?;
         out.timings.gpu_wall_ms += t.elapsed().as_secs_f64() * 1e3;
         // The batch's geometry now lives in the slot's buffers.
         drop(refs);
@@ -606,9 +651,16 @@ fn analyze_in_batches(
 
         let previous = if overlap { in_flight.replace((ticket, face_counts)) } else { Some((ticket, face_counts)) };
         let descriptors = engine.descriptors();
+        let first = samples.start + out.vectors.len();
         let (collected, derived) = std::thread::scope(|s| {
             let worker = s.spawn(|| timed_batch(&mut batches));
-            let collected = previous.map(|(t, counts)| collect_timed(engine, t, counts));
+            // The images go out while the worker derives: their receiver's work (encoding,
+            // writing) overlaps the derivation.
+            let collected = previous.map(|(t, counts)| {
+                let mut c = collect_timed(engine, t, counts)?;
+                hand_out(&mut c.0, first, reborrow(&mut images))?;
+                Ok::<_, SampleError>(c)
+            });
             (collected, worker.join())
         });
         if let Some(c) = collected {
@@ -618,12 +670,24 @@ fn analyze_in_batches(
         next = derived.map_err(|payload| SampleError::WorkerPanicked { message: panic_message(payload.as_ref()) })?;
     }
     if let Some((ticket, counts)) = in_flight.take() {
-        absorb(&mut out, collect_timed(engine, ticket, counts)?, reduce, resolution, engine.descriptors());
+        let mut c = collect_timed(engine, ticket, counts)?;
+        hand_out(&mut c.0, samples.start + out.vectors.len(), images)?;
+        absorb(&mut out, c, reduce, resolution, engine.descriptors());
         progress(out.vectors.len());
     }
     out.timings.wall_ms = start.elapsed().as_secs_f64() * 1e3;
     out.timings.peak_held_bytes = batches.peak_held_bytes();
     Ok(out)
+}
+
+/// Gives `images` the images of a collected batch whose first sample is `first`.
+fn hand_out(batch: &mut BatchOutput, first: usize, images: Option<&mut dyn AnalysisImages>) -> Result<(), SampleError> {
+    if let Some(images) = images {
+        for (i, image) in std::mem::take(&mut batch.images).into_iter().enumerate() {
+            images.put(first + i, image)?;
+        }
+    }
+    Ok(())
 }
 
 /// Waits for a batch and reads it back: (output, its samples' face counts, wall ms of the wait).

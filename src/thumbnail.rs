@@ -1,10 +1,11 @@
 //! CPU reference of `glsl/thumbnail.comp`: the same shaded, supersampled, outlined thumbnail
-//! from a read-back supersampled visibility layer, for tests that compare the two.
+//! from a read-back visibility layer (a thumbnail batch's supersampled one, or an analysis
+//! layer), for tests that compare the two.
 
 use glam::{Mat3, Vec3};
 use image::{Rgba, RgbaImage};
 
-use crate::abi::{FaceRecord, JobRecord};
+use crate::abi::{FaceRecord, JobRecord, ThumbnailPush};
 use crate::attributes::shade;
 
 const OUTLINE: f32 = 0.12;
@@ -18,16 +19,16 @@ fn coplanar(faces: &[FaceRecord], planes: &[f32], a: usize, b: usize) -> bool {
         && (planes[a] - planes[b]).abs() <= tolerance
 }
 
-/// `visibility` is the (size·supersample)² layer of `job`; `faces`/`planes` the batch tables.
+/// `visibility` is the `push.side`² layer of `job`; `faces`/`planes` the batch tables.
 pub fn reference_thumbnail(
     visibility: &[u32],
-    size: u32,
-    supersample: u32,
+    push: &ThumbnailPush,
     job: &JobRecord,
     faces: &[FaceRecord],
     planes: &[f32],
 ) -> RgbaImage {
-    let side = (size * supersample) as i64;
+    let side = push.side as i64;
+    let samples = push.samples;
     let f = job.focal_px;
     let rotation = Mat3::from_cols(
         Vec3::from_slice(&job.view_rows[0][..3]),
@@ -39,11 +40,11 @@ pub fn reference_thumbnail(
         |x: i64, y: i64| if x < 0 || y < 0 || x >= side || y >= side { 0 } else { visibility[(y * side + x) as usize] };
     let outline =
         |a: u32, b: u32| a != b && (a == 0 || b == 0 || !coplanar(faces, planes, a as usize - 1, b as usize - 1));
-    RgbaImage::from_fn(size, size, |x, y| {
+    RgbaImage::from_fn(push.size, push.size, |x, y| {
         let mut sum = Vec3::ZERO;
-        for sy in 0..supersample {
-            for sx in 0..supersample {
-                let (px, py) = ((x * supersample + sx) as i64, (y * supersample + sy) as i64);
+        for sy in 0..samples {
+            for sx in 0..samples {
+                let (px, py) = (push.sample_at(x, sx) as i64, push.sample_at(y, sy) as i64);
                 let v = id(px, py);
                 let edge = [(1, 0), (-1, 0), (0, 1), (0, -1)].iter().any(|(dx, dy)| outline(v, id(px + dx, py + dy)));
                 sum += if edge {
@@ -62,7 +63,7 @@ pub fn reference_thumbnail(
                 };
             }
         }
-        let rgb = (sum / (supersample * supersample) as f32).clamp(Vec3::ZERO, Vec3::ONE) * 255.0;
+        let rgb = (sum / (samples * samples) as f32).clamp(Vec3::ZERO, Vec3::ONE) * 255.0;
         Rgba([rgb.x.round() as u8, rgb.y.round() as u8, rgb.z.round() as u8, 255])
     })
 }

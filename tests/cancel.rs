@@ -35,7 +35,7 @@ fn a_cancelled_analysis_stops_between_batches_and_leaves_the_engine_usable() {
         cancel.cancel();
     };
     let all = 0..source.len();
-    let result = analyze_range(&mut engine, &source, all.clone(), view, resolution, gpu, &progress, &cancel);
+    let result = analyze_range(&mut engine, &source, all.clone(), view, resolution, gpu, &progress, &cancel, None);
     assert!(matches!(result, Err(SampleError::Cancelled)), "{:?}", result.map(|a| a.vectors.len()));
     let reported = done.lock().expect("progress").clone();
     assert_eq!(reported.len(), 1, "one batch was reported before the run stopped: {reported:?}");
@@ -52,7 +52,7 @@ fn a_cancelled_analysis_stops_between_batches_and_leaves_the_engine_usable() {
     let count = |_| {
         calls.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
     };
-    let result = analyze_range(&mut engine, &source, all, view, resolution, gpu, &count, &cancel);
+    let result = analyze_range(&mut engine, &source, all, view, resolution, gpu, &count, &cancel, None);
     assert!(matches!(result, Err(SampleError::Cancelled)));
     assert_eq!(calls.load(std::sync::atomic::Ordering::Relaxed), 0);
     drop((engine, fresh_engine));

@@ -211,6 +211,49 @@ fn same_run_twice_gives_identical_files() {
     assert_eq!(record(&a), record(&b), "gallery.json (timings aside) differs between identical runs");
 }
 
+/// The RGB of an image file of the report.
+fn rgb(path: &Path) -> image::RgbImage {
+    image::open(path).unwrap_or_else(|e| panic!("{}: {e}", path.display())).to_rgb8()
+}
+
+/// A run whose analysis (192²) is at least twice the 96 px images and whose rows have their
+/// size (the default `--thumb-res` 480): the analysis shades every small image from its own
+/// layer, and the rows of clusters.png are the Design Explorer images themselves. With 128² the
+/// images are rendered after the clustering instead, and the rows still are those images.
+#[test]
+fn small_images_are_the_rows_and_repeat_byte_for_byte() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let flags = |res: &'static str| ["--samples", "20", "--clusters", "4", "--res", res, "--views", "8x2", "-q"];
+    for (res, shaded) in [("192", true), ("128", false)] {
+        let (a, b) = (dir.path().join(format!("a{res}")), dir.path().join(format!("b{res}")));
+        for out in [&a, &b] {
+            assert_ok(&gallery(RULES, out, &flags(res)));
+        }
+        let json = read_json(&a);
+        assert_eq!(json["timings_ms"].get("sample_images").is_some(), shaded, "--res {res}: {}", json["timings_ms"]);
+        let image = |out: &Path, sample: u64| rgb(&out.join(format!("design-explorer/sample-{sample}.png")));
+        for sample in 0..21 {
+            let first = image(&a, sample);
+            assert_eq!(first.dimensions(), (96, 96), "--res {res}: sample {sample}");
+            assert!(first == image(&b, sample), "--res {res}: sample {sample}'s image differs between identical runs");
+        }
+        for name in ["gallery.png", "clusters.png"] {
+            assert!(rgb(&a.join(name)) == rgb(&b.join(name)), "--res {res}: {name} differs between identical runs");
+        }
+        // clusters.png: 12 px gaps, a bar of up to 192 px, then the first members, 96 px apart.
+        let rows = rgb(&a.join("clusters.png"));
+        for (r, cluster) in json["clusters"].as_array().expect("clusters").iter().enumerate() {
+            let members = cluster["members"].as_array().expect("members");
+            for (c, sample) in members.iter().take(8).enumerate() {
+                let sample = sample.as_u64().expect("sample");
+                let (x, y) = (12 + 192 + 12 + c as u32 * (96 + 12), 12 + r as u32 * (96 + 12));
+                let cell = image::imageops::crop_imm(&rows, x, y, 96, 96).to_image();
+                assert!(cell == image(&a, sample), "--res {res}: row {r} shows sample {sample} as its image");
+            }
+        }
+    }
+}
+
 #[test]
 fn sample_vectors_equal_what_attrs_gives() {
     let dir = tempfile::tempdir().expect("tempdir");

@@ -6,7 +6,7 @@ use std::sync::Arc;
 use glam::{Quat, Vec3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use thumbgal::abi::{LayerCounters, PACKED_TALLY_MAX_RESOLUTION};
+use thumbgal::abi::{LayerCounters, ThumbnailPush, PACKED_TALLY_MAX_RESOLUTION};
 use thumbgal::attributes::{finalize, pixel_weights, reference_counters, AttributeVector, Variant};
 use thumbgal::camera::Viewpoint;
 use thumbgal::descriptors::{
@@ -474,22 +474,18 @@ fn thumbnails_match_the_cpu_reference() {
     let planes: Vec<f32> = meshes.iter().flat_map(|m| m.planes.iter().copied()).collect();
     let out = std::env::temp_dir().join("thumbgal-thumbnail-test");
     std::fs::create_dir_all(&out).expect("temp dir");
+    let push = ThumbnailPush::new(size, size * ss, jobs.len() as u32);
+    assert_eq!(push.samples, ss, "a whole multiple: every layer pixel once");
     for (j, image) in images.iter().enumerate() {
         image.save(out.join(format!("thumb{j}.png"))).expect("save");
         let cpu = thumbgal::thumbnail::reference_thumbnail(
             &layers.visibility[j],
-            size,
-            ss,
+            &push,
             &layers.jobs[j],
             &layers.faces,
             &planes,
         );
-        let mut off = 0;
-        for (a, b) in image.pixels().zip(cpu.pixels()) {
-            if a.0.iter().zip(b.0).any(|(x, y)| x.abs_diff(y) > 2) {
-                off += 1;
-            }
-        }
+        let off = pixels_off(image, &cpu);
         assert!(off * 1000 <= size * size, "thumbnail {j}: {off} pixels differ from the CPU reference");
         // White corners, dark outline pixels, shaded interior.
         assert_eq!(image.get_pixel(0, 0).0, [255, 255, 255, 255]);
@@ -499,6 +495,70 @@ fn thumbnails_match_the_cpu_reference() {
         assert!(distinct.len() > 10, "thumbnail {j} is nearly uniform");
     }
     gpu.check();
+}
+
+/// Pixels of `a` whose channels differ from `b`'s by more than 2.
+fn pixels_off(a: &image::RgbaImage, b: &image::RgbaImage) -> u32 {
+    a.pixels().zip(b.pixels()).filter(|(x, y)| x.0.iter().zip(y.0).any(|(p, q)| p.abs_diff(q) > 2)).count() as u32
+}
+
+#[test]
+fn analysis_batches_shade_images_from_their_layers_like_the_cpu_reference() {
+    let mut rng = ChaCha8Rng::seed_from_u64(12);
+    let models = [unit_cube(), random_boxes(&mut rng, 15), random_boxes(&mut rng, 40)];
+    let meshes: Vec<PreparedMesh> = models.iter().map(|m| PreparedMesh::new(m).expect("mesh")).collect();
+    let refs: Vec<&PreparedMesh> = meshes.iter().collect();
+    let jobs: Vec<Job> = (0..6)
+        .map(|i| {
+            Job::framing(i % 3, meshes[i % 3].sphere, Viewpoint { azimuth: 50.0 * i as f32 + 10.0, elevation: 30.0 })
+        })
+        .collect();
+    let planes: Vec<f32> = meshes.iter().flat_map(|m| m.planes.iter().copied()).collect();
+    // The preferred strategy (on lavapipe it reads the ids in place, or from their linear copy
+    // under the discrete model) and face runs (reading the image, as on a GPU).
+    for strategy in [None, Some(ReductionStrategy::FaceRuns)] {
+        let mut gpu = TestGpu::with_descriptors(strategy, ShapeDescriptors::None);
+        // 96² from 256²: the gallery's Design Explorer images, 8/3 layer pixels a pixel.
+        let (resolution, size) = (256, 96);
+        let out = gpu
+            .engine
+            .submit_batch_with_images(&refs, &jobs, resolution, Variant::Cluster, Readback::Everything, Some(size))
+            .and_then(|t| gpu.engine.collect_batch(t))
+            .expect("batch");
+        assert_eq!(out.images.len(), jobs.len());
+        let plain =
+            gpu.engine.run_batch(&refs, &jobs, resolution, Variant::Cluster, Readback::Everything).expect("plain");
+        assert_eq!(out.vectors, plain.vectors, "{strategy:?}: the images change no vector");
+        assert_eq!(out.visibility, plain.visibility);
+        let push = ThumbnailPush::new(size, resolution, jobs.len() as u32);
+        assert_eq!(push.samples, 3);
+        for (j, image) in out.images.iter().enumerate() {
+            assert_eq!(image.dimensions(), (size, size));
+            let cpu =
+                thumbgal::thumbnail::reference_thumbnail(&out.visibility[j], &push, &out.jobs[j], &out.faces, &planes);
+            let off = pixels_off(image, &cpu);
+            assert!(off * 1000 <= size * size, "{strategy:?}, image {j}: {off} pixels differ from the CPU reference");
+            assert_eq!(image.get_pixel(0, 0).0, [255, 255, 255, 255]);
+            assert!(image.pixels().any(|p| p.0[0] < 80), "image {j} has no outline");
+        }
+        // A whole multiple gives render_thumbnails' images, byte for byte: the same layer, the
+        // same samples. Vectors only, so the ids under the discrete model stay a transfer source
+        // until the images need them.
+        let (resolution, size) = (240, 80);
+        let shaded = gpu
+            .engine
+            .submit_batch_with_images(&refs, &jobs, resolution, Variant::Cluster, Readback::Vectors, Some(size))
+            .and_then(|t| gpu.engine.collect_batch(t))
+            .expect("batch");
+        let rendered = gpu.engine.render_thumbnails(&refs, &jobs, size).expect("thumbnails");
+        assert!(shaded.images == rendered, "{strategy:?}: shaded from the analysis and rendered differ");
+        let err = gpu
+            .engine
+            .submit_batch_with_images(&refs, &jobs, 64, Variant::Cluster, Readback::Vectors, Some(65))
+            .expect_err("an image larger than the layer");
+        assert!(err.is_bad_input() && err.to_string().contains("65²"), "{err}");
+        gpu.check();
+    }
 }
 
 #[test]

@@ -228,6 +228,7 @@ pub fn run(args: &StudyArgs) -> anyhow::Result<()> {
                 resolution,
                 &|_| {},
                 &CancelToken::default(),
+                None,
             )
             .map_err(sample_error)?;
             adaptive_ms.push(t.elapsed().as_secs_f64() * 1e3);

@@ -1,6 +1,7 @@
 //! The paper's Algorithm 1, whole: best view of the default model, every sample's attribute
 //! vector from that direction, weighted k-means++, PCA layout, thumbnails of the shown models.
 
+use std::collections::HashMap;
 use std::time::Instant;
 
 use image::RgbaImage;
@@ -14,8 +15,9 @@ use crate::descriptors::cluster_and_project;
 use crate::gpu::{AttributeEngine, GpuError, Job, PreparedMesh, Readback, THUMBNAIL_SUPERSAMPLE};
 use crate::influence::sample_influence;
 use crate::layout::{layout, LayoutConfig};
+use crate::model::Model;
 use crate::sampling::{
-    analyze_range, CancelToken, ReducePath, SampleError, SampleSource, SamplingMode, MAX_SAMPLE_BATCH,
+    analyze_range, AnalysisImages, CancelToken, ReducePath, SampleError, SampleSource, SamplingMode, MAX_SAMPLE_BATCH,
 };
 
 #[derive(Clone, Debug)]
@@ -53,6 +55,15 @@ pub const CLUSTER_ROW_MEMBERS: usize = 8;
 
 /// Side in pixels of the per-sample images of `design-explorer/`.
 pub const SAMPLE_IMAGE_SIZE: u32 = 96;
+
+/// The least analysis layer side, in pixels of a small image, from which the analysis shades
+/// that image (two layer pixels a pixel along each axis, at least four samples: what smooth
+/// edges need); below it the small images are rendered from their own supersampled layers.
+pub const MIN_LAYER_SUPERSAMPLE: u32 = 2;
+
+/// Bytes of small images the pipeline keeps from the analysis for the cluster rows (1,820 of
+/// 96²): rows whose images were not kept are rendered again after the clustering.
+pub const KEPT_IMAGE_BYTES: u64 = 64 << 20;
 
 /// Progress of a run, for progress bars.
 #[derive(Clone, Copy, Debug)]
@@ -128,11 +139,59 @@ pub enum Samples<'a> {
     Adaptive(&'a mut SampleSource),
 }
 
+/// The small images the analysis shades: each goes to the report's sink (if any) and, while
+/// they fit [`KEPT_IMAGE_BYTES`] and have the cluster rows' size, stays for the rows.
+struct ShadedImages<'a> {
+    size: u32,
+    sink: Option<&'a mut dyn SampleImageSink>,
+    keep: bool,
+    kept: HashMap<usize, RgbaImage>,
+    kept_bytes: u64,
+}
+
+impl AnalysisImages for ShadedImages<'_> {
+    fn size(&self) -> u32 {
+        self.size
+    }
+
+    fn put(&mut self, sample: usize, image: RgbaImage) -> Result<(), SampleError> {
+        let bytes = image.as_raw().len() as u64;
+        let keep = self.keep && self.kept_bytes + bytes <= KEPT_IMAGE_BYTES;
+        let kept = match self.sink.as_deref_mut() {
+            Some(sink) => {
+                let copy = keep.then(|| image.clone());
+                sink.put(sample, image).map_err(|e| SampleError::Images(Box::new(e)))?;
+                copy
+            }
+            None => keep.then_some(image),
+        };
+        if let Some(image) = kept {
+            self.kept_bytes += bytes;
+            self.kept.insert(sample, image);
+        }
+        Ok(())
+    }
+}
+
+/// A failed analysis as a gallery error: one its image sink failed with is the report's.
+fn analysis_error(e: SampleError) -> GalleryError {
+    match e {
+        SampleError::Images(e) => match e.downcast::<ReportError>() {
+            Ok(report) => GalleryError::Report(*report),
+            Err(e) => GalleryError::Sample(SampleError::Images(e)),
+        },
+        e => GalleryError::Sample(e),
+    }
+}
+
 /// Runs the whole analysis on `samples` and returns the run record the report is written from.
 /// Every sample's small image goes to `sample_images` as it is rendered; without a sink they
-/// are not rendered at all. `cancel` is checked between stages, between the analysis batches and
-/// between the thumbnail batches; a cancelled run returns [`SampleError::Cancelled`] with no GPU
-/// work in flight.
+/// are not rendered at all. Where the analysis resolution is at least [`MIN_LAYER_SUPERSAMPLE`]
+/// times their size, the analysis batches shade them from their own layers (and keep those of
+/// the cluster rows' size for the rows); otherwise they are derived again and rendered after
+/// it. `cancel` is checked between stages, between the analysis batches and between the
+/// thumbnail batches; a cancelled run returns [`SampleError::Cancelled`] with no GPU work in
+/// flight.
 pub fn run_gallery(
     engine: &mut AttributeEngine,
     samples: Samples<'_>,
@@ -162,17 +221,31 @@ pub fn run_gallery(
 
     progress(ProgressEvent::Start { stage: "derive + attributes", total: source.len() });
     let advance = |done| progress(ProgressEvent::Advance { done });
+    // The small images the analysis shades: Design Explorer's, or without a report only the
+    // rows', and those only while they can all be kept (otherwise they would be shaded for
+    // nothing).
+    let row_size = row_thumbnail_size(config);
+    let size = if sample_images.is_some() { SAMPLE_IMAGE_SIZE } else { row_size };
+    let all_kept = source.len() as u64 * size as u64 * size as u64 * 4 <= KEPT_IMAGE_BYTES;
+    let shade = config.resolution >= MIN_LAYER_SUPERSAMPLE * size && (sample_images.is_some() || all_kept);
+    // Without shading, the sink waits for the images rendered after the clustering.
+    let (sink, later_sink) = if shade { (sample_images, None) } else { (None, sample_images) };
+    let mut shaded = ShadedImages { size, sink, keep: size == row_size, kept: HashMap::new(), kept_bytes: 0 };
+    let images = shade.then_some(&mut shaded as &mut dyn AnalysisImages);
+    let resolution = config.resolution;
     let (source, analysis, uniform_end, sampling) = match samples {
         Samples::Drawn(source) => {
             let all = 0..source.len();
             let analysis =
-                analyze_range(engine, source, all, viewpoint, config.resolution, ReducePath::Gpu, &advance, cancel)?;
+                analyze_range(engine, source, all, viewpoint, resolution, ReducePath::Gpu, &advance, cancel, images)
+                    .map_err(analysis_error)?;
             (source, analysis, source.len(), SamplingMode::Uniform)
         }
         Samples::Adaptive(source) => {
             let uniform_end = 1 + uniform_count(source.len().saturating_sub(1));
             let (analysis, screening) =
-                sample_adaptively(engine, source, config.seed, viewpoint, config.resolution, &advance, cancel)?;
+                sample_adaptively(engine, source, config.seed, viewpoint, resolution, &advance, cancel, images)
+                    .map_err(analysis_error)?;
             timings.push(("adaptive_screening".into(), screening.screening_ms));
             (&*source, analysis, uniform_end, SamplingMode::Adaptive)
         }
@@ -181,6 +254,9 @@ pub fn run_gallery(
     timings.push(("raster".into(), analysis.timings.gpu.raster_ms));
     let gpu = &analysis.timings.gpu;
     timings.push(("reduce".into(), gpu.reduce_ms + gpu.finalize_ms + gpu.descriptors_ms));
+    if shade {
+        timings.push(("sample_images".into(), gpu.images_ms));
+    }
     timings.push(("attributes".into(), analysis.timings.wall_ms));
     progress(ProgressEvent::Finish);
 
@@ -212,17 +288,34 @@ pub fn run_gallery(
     timings.push(("cluster".into(), ms(t)));
     progress(ProgressEvent::Finish);
 
-    // Only the shown models are derived again and rendered: the centre, the ring and the first
-    // members of every cluster row.
+    // The rows take the images the analysis kept; the centre, the ring and the rows without
+    // one are derived again (the centre's and the ring's models stay for their .glb files) and
+    // rendered, each size in layered batches.
     let rows: Vec<Vec<usize>> =
         clustering.members.iter().map(|m| m.iter().take(CLUSTER_ROW_MEMBERS).copied().collect()).collect();
-    let mut shown: Vec<usize> =
-        std::iter::once(0).chain(order.iter().copied()).chain(rows.iter().flatten().copied()).collect();
+    let mut kept = shaded.kept;
+    let shown_models: Vec<usize> = std::iter::once(0).chain(order.iter().copied()).collect();
+    let mut shown: Vec<usize> = shown_models
+        .iter()
+        .copied()
+        .chain(rows.iter().flatten().copied().filter(|sample| !kept.contains_key(sample)))
+        .collect();
     shown.sort_unstable();
     shown.dedup();
     progress(ProgressEvent::Start { stage: "thumbnails", total: 3 });
     let t = Instant::now();
-    let meshes: Vec<PreparedMesh> = source.prepare(&shown)?;
+    let mut derived_models: HashMap<usize, Model> = HashMap::new();
+    let meshes: Vec<PreparedMesh> = source
+        .prepare_keeping_models(&shown)?
+        .into_iter()
+        .zip(&shown)
+        .map(|((mesh, model), &sample)| {
+            if shown_models.contains(&sample) {
+                derived_models.insert(sample, model);
+            }
+            mesh
+        })
+        .collect();
     let refs: Vec<&PreparedMesh> = meshes.iter().collect();
     let mut render = |samples: &[usize], size: u32| -> Result<Vec<Thumbnail>, GalleryError> {
         cancel.check()?;
@@ -242,14 +335,27 @@ pub fn run_gallery(
     progress(ProgressEvent::Advance { done: 1 });
     let ring = render(&order, ring_size)?;
     progress(ProgressEvent::Advance { done: 2 });
-    let row_size = row_thumbnail_size(config);
-    let flat_rows: Vec<usize> = rows.iter().flatten().copied().collect();
-    let mut row_images = render(&flat_rows, row_size)?.into_iter();
-    let cluster_rows: Vec<Vec<Thumbnail>> = rows.iter().map(|r| row_images.by_ref().take(r.len()).collect()).collect();
-    // Design Explorer shows a small image of every sample. The shown samples' meshes are still
-    // here; the others are derived again, a batch at a time, each batch bounded by its meshes'
-    // bytes as the analysis's are, so only one batch's meshes and images are held.
-    if let Some(sink) = sample_images {
+    let missing: Vec<usize> = rows.iter().flatten().copied().filter(|sample| !kept.contains_key(sample)).collect();
+    let mut rendered: HashMap<usize, RgbaImage> =
+        render(&missing, row_size)?.into_iter().map(|t| (t.sample, t.image)).collect();
+    let cluster_rows = rows
+        .iter()
+        .map(|row| {
+            row.iter()
+                .map(|&sample| {
+                    // A sample may be a member of one row only, so each image is taken once.
+                    let image = kept.remove(&sample).or_else(|| rendered.remove(&sample));
+                    image.map(|image| Thumbnail { sample, image }).ok_or(GalleryError::NotPrepared { sample })
+                })
+                .collect::<Result<Vec<_>, _>>()
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    drop(kept);
+    // Unless the analysis shaded them, Design Explorer's images are rendered here: the shown
+    // samples' from the meshes above, the others derived again a batch at a time, each batch
+    // bounded by its meshes' bytes as the analysis's are, so only one batch's meshes and images
+    // are held.
+    if let Some(sink) = later_sink {
         for (&sample, image) in shown.iter().zip(render(&shown, SAMPLE_IMAGE_SIZE)?) {
             sink.put(sample, image.image)?;
         }
@@ -257,8 +363,13 @@ pub fn run_gallery(
         drop(meshes);
         let others: Vec<usize> = (0..source.len()).filter(|i| shown.binary_search(i).is_err()).collect();
         let resolution = SAMPLE_IMAGE_SIZE * THUMBNAIL_SUPERSAMPLE;
-        let mut batches =
-            engine.mesh_batcher(others.iter().copied(), resolution, Readback::RasterOnly, MAX_SAMPLE_BATCH);
+        let mut batches = engine.mesh_batcher(
+            others.iter().copied(),
+            resolution,
+            Readback::RasterOnly,
+            Some(SAMPLE_IMAGE_SIZE),
+            MAX_SAMPLE_BATCH,
+        );
         let mut done = 0;
         while let Some(meshes) = batches.next_batch(|indices| source.prepare(indices))? {
             cancel.check()?;
@@ -271,9 +382,9 @@ pub fn run_gallery(
             done += meshes.len();
         }
     }
-    let models = std::iter::once(0)
-        .chain(order.iter().copied())
-        .map(|s| source.model(s).map(|m| (s, m)))
+    let models = shown_models
+        .iter()
+        .map(|&sample| derived_models.remove(&sample).map(|m| (sample, m)).ok_or(GalleryError::NotPrepared { sample }))
         .collect::<Result<Vec<_>, _>>()?;
     timings.push(("thumbnails".into(), ms(t)));
     progress(ProgressEvent::Finish);

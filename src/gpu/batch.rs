@@ -17,13 +17,14 @@ use super::sync::Submission;
 use super::{GpuContext, GpuError};
 use crate::abi::{
     face_tally_bytes, id_row_pixels, DescriptorCounters, DrawCommand, FaceRecord, FaceTally, JobRecord, LayerCounters,
-    BINDING_FACE_TEXELS, BINDING_ID_QUADS, BINDING_PLANE_TEXELS, BINDING_TALLY_TEXELS, BINDING_WEIGHT_QUADS,
+    ThumbnailPush, BINDING_FACE_TEXELS, BINDING_ID_QUADS, BINDING_PLANE_TEXELS, BINDING_TALLY_TEXELS,
+    BINDING_WEIGHT_QUADS,
 };
 use crate::attributes::pixel_weights;
 
 /// Timestamps written per batch: start, after raster, after reduce, after finalize, after the
-/// descriptor pass, after readback.
-pub const TIMESTAMPS: u32 = 6;
+/// descriptor pass, after the shaded images, after readback.
+pub const TIMESTAMPS: u32 = 7;
 
 /// What a batch reads back besides the vectors.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -82,8 +83,9 @@ pub struct BatchLimits {
 impl BatchLimits {
     /// Bytes one layer costs at `resolution` apart from its mesh: ids and depth, the linear id
     /// copy of the buffer strategies, the layer readback copy, counters (and their readback
-    /// copy), vector (and its staging twin), job record and draw command.
-    pub fn layer_bytes(&self, resolution: u32, readback: Readback) -> u64 {
+    /// copy), vector (and its staging twin), its shaded image of `image`² if any (and the
+    /// image's readback twin), job record and draw command.
+    pub fn layer_bytes(&self, resolution: u32, readback: Readback, image: Option<u32>) -> u64 {
         let pixels = resolution as u64 * resolution as u64;
         let ids_copy = if self.ids_in_place { 0 } else { self.ids_bytes(resolution, readback) };
         let copy = if readback.copies_layers() { pixels * 4 } else { 0 } + ids_copy;
@@ -92,6 +94,7 @@ impl BatchLimits {
             + copy
             + counters
             + self.descriptor_layer_bytes(readback)
+            + 2 * image_bytes(image)
             + 2 * 32
             + std::mem::size_of::<JobRecord>() as u64
             + std::mem::size_of::<DrawCommand>() as u64
@@ -141,7 +144,7 @@ impl BatchLimits {
             return Err(GpuError::ZernikeBasisTooLarge { resolution, needed: table, limit: self.max_binding, max });
         }
         let budget = self.slot_budget * self.slots.max(1);
-        if self.slot_budget_at(resolution, readback) < self.layer_bytes(resolution, readback) {
+        if self.slot_budget_at(resolution, readback) < self.layer_bytes(resolution, readback, None) {
             return Err(GpuError::ZernikeBasisExceedsBudget {
                 resolution,
                 needed: self.basis_bytes(resolution, readback),
@@ -172,16 +175,18 @@ impl BatchLimits {
         }
     }
 
-    /// The most jobs one batch at `resolution` holds whatever their meshes: the budget over the
-    /// layer cost, and the device's layer limit.
-    pub fn capacity(&self, resolution: u32, readback: Readback) -> usize {
-        let by_memory = (self.slot_budget_at(resolution, readback) / self.layer_bytes(resolution, readback)).max(1);
-        // The linear ids of a batch are one binding.
-        let by_binding = match self.ids_bytes(resolution, readback) {
+    /// The most jobs one batch at `resolution` (shading images of `image`², if any) holds
+    /// whatever their meshes: the budget over the layer cost, and the device's layer limit.
+    pub fn capacity(&self, resolution: u32, readback: Readback, image: Option<u32>) -> usize {
+        let layer = self.layer_bytes(resolution, readback, image);
+        let by_memory = (self.slot_budget_at(resolution, readback) / layer).max(1);
+        // The linear ids of a batch are one binding, and so are its images.
+        let by_binding = |per_layer: u64| match per_layer {
             0 => u64::MAX,
             per_layer => (self.max_binding / per_layer).max(1),
         };
-        by_memory.min(by_binding).min(self.max_layers as u64) as usize
+        let by_bindings = by_binding(self.ids_bytes(resolution, readback)).min(by_binding(image_bytes(image)));
+        by_memory.min(by_bindings).min(self.max_layers as u64) as usize
     }
 
     /// Splits `jobs` into consecutive ranges that each fit one batch: the job count, the memory
@@ -193,11 +198,12 @@ impl BatchLimits {
         jobs: &[Job],
         resolution: u32,
         readback: Readback,
+        image: Option<u32>,
     ) -> Result<Vec<Range<usize>>, GpuError> {
         self.check_descriptors(resolution, readback)?;
         let budget = self.slot_budget_at(resolution, readback);
-        let capacity = self.capacity(resolution, readback);
-        let layer = self.layer_bytes(resolution, readback);
+        let capacity = self.capacity(resolution, readback, image);
+        let layer = self.layer_bytes(resolution, readback, image);
         let mut ranges = Vec::new();
         let mut start = 0;
         let mut cost = BatchCost::default();
@@ -236,6 +242,11 @@ impl BatchLimits {
     }
 }
 
+/// Bytes of one layer's shaded image of `image`² (RGBA8), none without one.
+pub fn image_bytes(image: Option<u32>) -> u64 {
+    image.map_or(0, |side| side as u64 * side as u64 * 4)
+}
+
 /// Assembles the batches of an analysis (one job a mesh) from meshes as they are derived, so
 /// that neither what waits on the host nor what a batch uploads grows with the models: a batch
 /// closes when its next mesh would cross the host byte budget (the vertex, index, face and
@@ -265,21 +276,23 @@ pub struct MeshBatcher {
 }
 
 impl MeshBatcher {
-    /// A batcher of `samples` for jobs at `resolution` reading back `readback`, at most
-    /// `max_jobs` a batch and `host_budget` bytes of meshes held.
+    /// A batcher of `samples` for jobs at `resolution` reading back `readback` (and shading
+    /// images of `image`², if any), at most `max_jobs` a batch and `host_budget` bytes of meshes
+    /// held.
     pub fn new(
         limits: BatchLimits,
         samples: impl IntoIterator<Item = usize>,
         resolution: u32,
         readback: Readback,
+        image: Option<u32>,
         max_jobs: usize,
         host_budget: u64,
     ) -> Self {
         MeshBatcher {
             limits,
-            layer_bytes: limits.layer_bytes(resolution, readback),
+            layer_bytes: limits.layer_bytes(resolution, readback, image),
             gpu_budget: limits.slot_budget_at(resolution, readback),
-            max_jobs: max_jobs.min(limits.capacity(resolution, readback)).max(1),
+            max_jobs: max_jobs.min(limits.capacity(resolution, readback, image)).max(1),
             host_budget,
             samples: samples.into_iter().collect(),
             waiting: VecDeque::new(),
@@ -586,6 +599,8 @@ pub struct UploadedBatch {
     pub id_layer_texels: u32,
     pub vector_bytes: u64,
     pub layer_bytes: u64,
+    /// The images the batch shades from its layers, if any, and their bytes (all layers).
+    pub images: Option<ThumbnailPush>,
     pub thumbnail_bytes: u64,
     /// (binding, buffer, bytes used) of every storage buffer the passes bind.
     pub bindings: [(u32, vk::Buffer, u64); STORAGE_BUFFERS as usize],
@@ -688,7 +703,8 @@ impl BatchSlot {
 
     /// Uploads the geometry and tables of one batch (all jobs must share one focal length),
     /// makes sure every buffer and the target are large enough, and returns what the passes
-    /// bind. `capacity` sizes a new target; `thumbnail_bytes` is the thumbnail output, if any.
+    /// bind. `capacity` sizes a new target; `image` is the side of the images shaded from the
+    /// layers, if any.
     #[allow(clippy::too_many_arguments)]
     pub fn upload(
         &mut self,
@@ -699,7 +715,7 @@ impl BatchSlot {
         capacity: usize,
         readback: Readback,
         limits: &BatchLimits,
-        thumbnail_bytes: u64,
+        image: Option<u32>,
     ) -> Result<UploadedBatch, GpuError> {
         // The slot's previous batch was waited for, so its texel views are no longer in use;
         // they go before any buffer they view is reallocated below.
@@ -800,6 +816,8 @@ impl BatchSlot {
         } else {
             0
         };
+        let images = image.map(|size| ThumbnailPush::new(size, resolution, layers));
+        let thumbnail_bytes = image_bytes(image) * layers as u64;
         let thumbnail_buffer = self.thumbnail_pixels.ensure(ctx, thumbnail_bytes.max(16))?.handle();
         let in_place = self.target.as_ref().and_then(|t| t.ids_in_place.as_ref()).filter(|_| readback.reduces_on_gpu());
         let ids_bytes = if in_place.is_some() { 0 } else { limits.ids_bytes(resolution, readback) * layers as u64 };
@@ -872,6 +890,7 @@ impl BatchSlot {
             id_layer_texels,
             vector_bytes,
             layer_bytes,
+            images,
             thumbnail_bytes,
             bindings: [
                 (crate::abi::BINDING_JOBS, job_buffer, job_bytes),
@@ -970,11 +989,11 @@ mod tests {
         let meshes = [&a, &b];
         let jobs = jobs(&meshes, 300);
         let l = limits(64 << 20, 128 << 20);
-        let plan = l.plan(&meshes, &jobs, 256, Readback::Vectors).expect("plan");
+        let plan = l.plan(&meshes, &jobs, 256, Readback::Vectors, None).expect("plan");
         assert_eq!(plan.first().map(|r| r.start), Some(0));
         assert_eq!(plan.last().map(|r| r.end), Some(300));
         assert!(plan.windows(2).all(|w| w[0].end == w[1].start));
-        let capacity = l.capacity(256, Readback::Vectors);
+        let capacity = l.capacity(256, Readback::Vectors, None);
         assert!(plan.iter().all(|r| r.len() <= capacity), "{plan:?} with capacity {capacity}");
     }
 
@@ -985,14 +1004,14 @@ mod tests {
         let jobs = jobs(&meshes, 16);
         // 24,000 faces: 750 words of visible bits, 384,000 bytes of tallies a job.
         let l = limits(2 << 20, 128 << 20);
-        let plan = l.plan(&meshes, &jobs, 64, Readback::Vectors).expect("plan");
+        let plan = l.plan(&meshes, &jobs, 64, Readback::Vectors, None).expect("plan");
         assert!(plan.len() > 1 && plan.iter().all(|r| r.len() < 16), "{plan:?}");
     }
 
     /// Batches `meshes` under `l` and `host_budget`: the meshes' box counts batch by batch, and
     /// the peak bytes held. Every sample must be derived once, in order.
     fn batches_of(meshes: &[PreparedMesh], l: BatchLimits, host_budget: u64) -> (Vec<Vec<usize>>, u64) {
-        let mut batcher = MeshBatcher::new(l, 0..meshes.len(), 64, Readback::Vectors, 128, host_budget);
+        let mut batcher = MeshBatcher::new(l, 0..meshes.len(), 64, Readback::Vectors, None, 128, host_budget);
         let mut derived = Vec::new();
         let mut batches = Vec::new();
         let mut derive = |samples: &[usize]| {
@@ -1002,7 +1021,11 @@ mod tests {
         while let Some(batch) = batcher.next_batch(&mut derive).expect("batch") {
             let refs: Vec<&PreparedMesh> = batch.iter().collect();
             let jobs = jobs(&refs, refs.len());
-            assert_eq!(l.plan(&refs, &jobs, 64, Readback::Vectors).expect("plan").len(), 1, "one batch on the GPU");
+            assert_eq!(
+                l.plan(&refs, &jobs, 64, Readback::Vectors, None).expect("plan").len(),
+                1,
+                "one batch on the GPU"
+            );
             batches.push(batch.iter().map(|m| m.faces.len() / 6).collect());
         }
         assert_eq!(derived, (0..meshes.len()).collect::<Vec<_>>());
@@ -1053,8 +1076,10 @@ mod tests {
         assert_eq!(l.basis_bytes(256, Readback::Vectors), table_256, "7.3 MB at 256², once per engine");
         assert_eq!(l.slot_budget_at(256, Readback::Vectors), (192 << 20) - table_256 / 2, "each slot pays half");
         assert_eq!(
-            l.layer_bytes(256, Readback::Vectors),
-            plain.layer_bytes(256, Readback::Vectors) + 2 * std::mem::size_of::<DescriptorCounters>() as u64 + 8 * 29
+            l.layer_bytes(256, Readback::Vectors, None),
+            plain.layer_bytes(256, Readback::Vectors, None)
+                + 2 * std::mem::size_of::<DescriptorCounters>() as u64
+                + 8 * 29
         );
         let staged = BatchLimits { staged_uploads: true, ..l };
         assert_eq!(staged.basis_bytes(256, Readback::Vectors), 2 * table_256, "a staging twin holds it twice");
@@ -1065,7 +1090,7 @@ mod tests {
         // 4096²: a 1.88 GB table cannot fit 384 MiB; refused before any batch, as bad input.
         let table_4096 = 4096 * 4096 * 112;
         assert_eq!(table_4096, 1_879_048_192);
-        let err = l.plan(&meshes, &jobs, 4096, Readback::Vectors).expect_err("the basis exceeds the budget");
+        let err = l.plan(&meshes, &jobs, 4096, Readback::Vectors, None).expect_err("the basis exceeds the budget");
         assert!(
             matches!(err, GpuError::ZernikeBasisExceedsBudget { resolution: 4096, needed, budget }
                 if needed == table_4096 && budget == 384 << 20),
@@ -1082,12 +1107,12 @@ mod tests {
         let big = BatchLimits { slot_budget: 2 << 30, ..l };
         let per_slot = (2u64 << 30) - table_4096 / 2;
         assert_eq!(big.slot_budget_at(4096, Readback::Vectors), per_slot);
-        let plan = big.plan(&meshes, &jobs, 4096, Readback::Vectors).expect("plan");
-        let capacity = big.capacity(4096, Readback::Vectors);
-        assert_eq!(capacity as u64, per_slot / big.layer_bytes(4096, Readback::Vectors));
+        let plan = big.plan(&meshes, &jobs, 4096, Readback::Vectors, None).expect("plan");
+        let capacity = big.capacity(4096, Readback::Vectors, None);
+        assert_eq!(capacity as u64, per_slot / big.layer_bytes(4096, Readback::Vectors, None));
         assert!(plan.len() > 1 && plan.iter().all(|r| r.len() <= capacity), "{plan:?}");
         // Two slots' batches and the one table stay within the 4 GiB.
-        let layer = big.layer_bytes(4096, Readback::Vectors);
+        let layer = big.layer_bytes(4096, Readback::Vectors, None);
         assert!(2 * capacity as u64 * layer + table_4096 <= 4 << 30);
     }
 
@@ -1097,7 +1122,8 @@ mod tests {
         let meshes = [&big];
         let jobs = jobs(&meshes, 2);
         let l = limits(64 << 20, 256 << 10);
-        let err = l.plan(&meshes, &jobs, 64, Readback::Vectors).expect_err("24,000 faces need 768 KB of face records");
+        let err =
+            l.plan(&meshes, &jobs, 64, Readback::Vectors, None).expect_err("24,000 faces need 768 KB of face records");
         assert!(matches!(err, GpuError::ModelTooLarge { faces: 24000, .. }), "{err}");
         assert!(err.is_bad_input());
         assert!(err.to_string().contains("maxStorageBufferRange"), "{err}");

@@ -18,8 +18,8 @@ use super::passes::Passes;
 use super::prepare::{compact_meshes, Job, PreparedMesh};
 use super::{DeviceInfo, GpuContext, GpuError};
 use crate::abi::{
-    layer_lane_band_rows, layer_texel_band_rows, DescriptorCounters, FaceRecord, JobRecord, LayerCounters,
-    ThumbnailPush, GROUP_WIDTH, LAYER_LANES, STRIP_ROWS,
+    layer_lane_band_rows, layer_texel_band_rows, DescriptorCounters, FaceRecord, JobRecord, LayerCounters, GROUP_WIDTH,
+    LAYER_LANES, STRIP_ROWS, THUMBNAIL_MAX_SIDE,
 };
 use crate::attributes::{AttributeVector, Variant};
 use crate::descriptors::{Family, ShapeDescriptors};
@@ -34,6 +34,8 @@ pub struct PassTimings {
     pub finalize_ms: f64,
     /// The shape-descriptor pass (pixel pass and finalize); 0 without descriptors.
     pub descriptors_ms: f64,
+    /// Images shaded from the layers of an analysis batch; 0 without.
+    pub images_ms: f64,
     pub readback_ms: f64,
 }
 
@@ -44,6 +46,7 @@ impl std::ops::AddAssign for PassTimings {
         self.reduce_ms += o.reduce_ms;
         self.finalize_ms += o.finalize_ms;
         self.descriptors_ms += o.descriptors_ms;
+        self.images_ms += o.images_ms;
         self.readback_ms += o.readback_ms;
     }
 }
@@ -69,6 +72,8 @@ pub struct BatchOutput {
     pub counters: Vec<LayerCounters>,
     /// Per job, the descriptor pass's counters (with [`Readback::Everything`] and descriptors).
     pub descriptor_counters: Vec<DescriptorCounters>,
+    /// Per job, the image shaded from its layer (for a batch submitted with an image size).
+    pub images: Vec<RgbaImage>,
     /// The batch's job and face tables as uploaded, for the CPU reference.
     pub jobs: Vec<JobRecord>,
     pub faces: Vec<FaceRecord>,
@@ -240,6 +245,17 @@ impl Default for EngineConfig {
 /// smooth edges).
 pub const THUMBNAIL_SUPERSAMPLE: u32 = 3;
 
+/// `layers` images of `size`² from `pixels`, the layers' RGBA8 images back to back.
+fn split_images(pixels: Vec<u8>, size: u32) -> Result<Vec<RgbaImage>, GpuError> {
+    let bytes = size as usize * size as usize * 4;
+    pixels
+        .chunks(bytes)
+        .map(|layer| {
+            RgbaImage::from_raw(size, size, layer.to_vec()).ok_or(GpuError::ThumbnailSize { bytes: layer.len(), size })
+        })
+        .collect()
+}
+
 /// Batches in flight at once: one on the GPU while the next is uploaded.
 const SLOTS: usize = 2;
 
@@ -358,7 +374,7 @@ impl AttributeEngine {
     /// How many jobs fit one batch at `resolution` whatever their meshes: the memory budget
     /// (shared by the batches in flight) and the device's layer, dispatch and draw limits.
     pub fn batch_capacity(&self, resolution: u32, readback: Readback) -> usize {
-        self.limits.capacity(resolution, readback)
+        self.limits.capacity(resolution, readback, None)
     }
 
     /// Whether batches at `resolution` reading back `readback` can run at all: the descriptor
@@ -377,20 +393,22 @@ impl AttributeEngine {
         resolution: u32,
         readback: Readback,
     ) -> Result<Vec<std::ops::Range<usize>>, GpuError> {
-        self.limits.plan(meshes, jobs, resolution, readback)
+        self.limits.plan(meshes, jobs, resolution, readback, None)
     }
 
-    /// Batches of `samples`, one job a mesh, at `resolution` reading back `readback`, at most
-    /// `max_jobs` a batch: each fits one batch of this engine and the host byte budget
-    /// (`EngineConfig::host_batch_bytes`) but where a single mesh is larger.
+    /// Batches of `samples`, one job a mesh, at `resolution` reading back `readback` and
+    /// shading images of `image`² (if any), at most `max_jobs` a batch: each fits one batch of
+    /// this engine and the host byte budget (`EngineConfig::host_batch_bytes`) but where a
+    /// single mesh is larger.
     pub fn mesh_batcher(
         &self,
         samples: impl IntoIterator<Item = usize>,
         resolution: u32,
         readback: Readback,
+        image: Option<u32>,
         max_jobs: usize,
     ) -> MeshBatcher {
-        MeshBatcher::new(self.limits, samples, resolution, readback, max_jobs, self.config.host_batch_bytes)
+        MeshBatcher::new(self.limits, samples, resolution, readback, image, max_jobs, self.config.host_batch_bytes)
     }
 
     /// Evaluates any number of jobs, split into batches that fit; each batch uploads only the
@@ -435,49 +453,34 @@ impl AttributeEngine {
         size: u32,
     ) -> Result<Vec<RgbaImage>, GpuError> {
         let resolution = size.saturating_mul(THUMBNAIL_SUPERSAMPLE);
-        if size == 0 || resolution > self.ctx.info.max_image_side {
-            return Err(GpuError::BadResolution {
-                resolution: size,
-                max: self.ctx.info.max_image_side / THUMBNAIL_SUPERSAMPLE,
-            });
+        let max_side = self.ctx.info.max_image_side.min(THUMBNAIL_MAX_SIDE);
+        if size == 0 || resolution > max_side {
+            return Err(GpuError::BadResolution { resolution: size, max: max_side / THUMBNAIL_SUPERSAMPLE });
         }
-        let pixel_bytes = size as u64 * size as u64 * 4;
-        // The output images of one batch are one storage binding.
-        let by_binding = (self.limits.max_binding / pixel_bytes).max(1) as usize;
-        let capacity = self.batch_capacity(resolution, Readback::RasterOnly).min(by_binding);
+        let image = Some(size);
+        let capacity = self.limits.capacity(resolution, Readback::RasterOnly, image);
         let slot = self.free_slot()?;
         let mut images = Vec::with_capacity(jobs.len());
-        for range in self.plan_batches(meshes, jobs, resolution, Readback::RasterOnly)? {
-            for chunk in jobs[range].chunks(capacity) {
-                let (batch_meshes, batch_jobs) = compact_meshes(meshes, chunk);
-                let layers = batch_jobs.len() as u32;
-                let thumbnail_bytes = pixel_bytes * layers as u64;
-                let ctx = self.ctx.clone();
-                let s = &mut self.slots[slot];
-                let up = s.upload(
-                    &ctx,
-                    &batch_meshes,
-                    &batch_jobs,
-                    resolution,
-                    capacity,
-                    Readback::RasterOnly,
-                    &self.limits,
-                    thumbnail_bytes,
-                )?;
-                self.passes.bind(s, &up)?;
-                let push = ThumbnailPush { size, supersample: THUMBNAIL_SUPERSAMPLE, job_count: layers, reserved: 0 };
-                let cmd = s.submission.begin()?;
-                self.passes.record_thumbnails(s, cmd, &up, push)?;
-                s.submission.submit()?;
-                s.submission.wait(self.config.gpu_timeout)?;
-                let pixels: Vec<u8> = s.thumbnail_pixels.read(thumbnail_bytes as usize)?;
-                for layer in pixels.chunks(pixel_bytes as usize) {
-                    images.push(
-                        RgbaImage::from_raw(size, size, layer.to_vec())
-                            .ok_or(GpuError::ThumbnailSize { bytes: layer.len(), size })?,
-                    );
-                }
-            }
+        for range in self.limits.plan(meshes, jobs, resolution, Readback::RasterOnly, image)? {
+            let (batch_meshes, batch_jobs) = compact_meshes(meshes, &jobs[range]);
+            let ctx = self.ctx.clone();
+            let s = &mut self.slots[slot];
+            let up = s.upload(
+                &ctx,
+                &batch_meshes,
+                &batch_jobs,
+                resolution,
+                capacity,
+                Readback::RasterOnly,
+                &self.limits,
+                image,
+            )?;
+            self.passes.bind(s, &up)?;
+            let cmd = s.submission.begin()?;
+            self.passes.record_thumbnails(s, cmd, &up)?;
+            s.submission.submit()?;
+            s.submission.wait(self.config.gpu_timeout)?;
+            images.extend(split_images(s.thumbnail_pixels.read(up.thumbnail_bytes as usize)?, size)?);
         }
         Ok(images)
     }
@@ -510,6 +513,23 @@ impl AttributeEngine {
         variant: Variant,
         readback: Readback,
     ) -> Result<BatchTicket, GpuError> {
+        self.submit_batch_with_images(meshes, jobs, resolution, variant, readback, None)
+    }
+
+    /// [`Self::submit_batch`], also shading an `image`² thumbnail of every job from its layer
+    /// (if given; at most the resolution), as [`Self::render_thumbnails`] shades them from its
+    /// supersampled layers: the analysis's own raster gives the small images, and only the
+    /// images are read back besides what `readback` asks for. The batch must fit one batch
+    /// with its images ([`Self::mesh_batcher`] with the same `image`).
+    pub fn submit_batch_with_images(
+        &mut self,
+        meshes: &[&PreparedMesh],
+        jobs: &[Job],
+        resolution: u32,
+        variant: Variant,
+        readback: Readback,
+        image: Option<u32>,
+    ) -> Result<BatchTicket, GpuError> {
         let slot = self.free_slot()?;
         if jobs.is_empty() {
             return Err(GpuError::EmptyBatch);
@@ -517,15 +537,20 @@ impl AttributeEngine {
         if resolution == 0 || resolution > self.ctx.info.max_image_side {
             return Err(GpuError::BadResolution { resolution, max: self.ctx.info.max_image_side });
         }
-        let plan = self.plan_batches(meshes, jobs, resolution, readback)?;
+        if let Some(size) = image {
+            if size == 0 || size > resolution || resolution > THUMBNAIL_MAX_SIDE {
+                return Err(GpuError::BadImageSize { size, resolution, max_side: THUMBNAIL_MAX_SIDE });
+            }
+        }
+        let plan = self.limits.plan(meshes, jobs, resolution, readback, image)?;
         if plan.len() > 1 {
             return Err(GpuError::BatchTooLarge { jobs: jobs.len(), capacity: plan[0].len() });
         }
-        let capacity = self.batch_capacity(resolution, readback);
+        let capacity = self.limits.capacity(resolution, readback, image);
         let ctx = self.ctx.clone();
         let upload_start = std::time::Instant::now();
         let s = &mut self.slots[slot];
-        let up = s.upload(&ctx, meshes, jobs, resolution, capacity, readback, &self.limits, 0)?;
+        let up = s.upload(&ctx, meshes, jobs, resolution, capacity, readback, &self.limits, image)?;
         if let (Some(pass), true) = (&mut self.passes.descriptors, readback.reduces_on_gpu()) {
             pass.prepare(&ctx, &mut s.descriptors, up.layers, resolution, readback, self.config.gpu_timeout)?;
         }
@@ -555,7 +580,8 @@ impl AttributeEngine {
             reduce_ms: ms[1],
             finalize_ms: ms[2],
             descriptors_ms: ms[3],
-            readback_ms: ms[4],
+            images_ms: ms[4],
+            readback_ms: ms[5],
         };
         let jobs = up.layers as usize;
         let mut out = BatchOutput { timings, ..Default::default() };
@@ -569,6 +595,10 @@ impl AttributeEngine {
                 (out.descriptors, out.descriptor_counters) = s.descriptors.read(jobs, k, readback)?;
                 out.bytes_read_back += s.descriptors.bytes_read_back(readback);
             }
+        }
+        if let Some(images) = up.images {
+            out.images = split_images(s.thumbnail_pixels.read(up.thumbnail_bytes as usize)?, images.size)?;
+            out.bytes_read_back += up.thumbnail_bytes;
         }
         if readback == Readback::Everything {
             out.counters = s.counters_readback.read(jobs)?;

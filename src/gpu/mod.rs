@@ -67,6 +67,7 @@ impl GpuError {
                 | GpuError::ZernikeBasisTooLarge { .. }
                 | GpuError::ZernikeBasisExceedsBudget { .. }
                 | GpuError::BadResolution { .. }
+                | GpuError::BadImageSize { .. }
                 | GpuError::DeviceNotFound { .. }
                 | GpuError::NoTexelBuffers { .. }
                 | GpuError::Placement(memory::PlacementError::ExceedsHeap { .. })
@@ -108,6 +109,8 @@ pub enum GpuError {
     Shader(String),
     #[error("resolution {resolution} is outside 1..={max} for this device")]
     BadResolution { resolution: u32, max: u32 },
+    #[error("images of {size}² cannot be shaded from layers of {resolution}²: the size must be within 1..={resolution}, and the layers at most {max_side}²")]
+    BadImageSize { size: u32, resolution: u32, max_side: u32 },
     #[error("a batch of {jobs} jobs exceeds its capacity of {capacity}")]
     BatchTooLarge { jobs: usize, capacity: usize },
     #[error("the model has {faces} faces: one view of it needs a {needed}-byte buffer binding, more than this device's maxStorageBufferRange of {limit} bytes")]

@@ -105,7 +105,8 @@ impl Passes {
     }
 
     /// Records a whole analysis batch: uploads and zero fills, raster, reduction (unless the
-    /// readback skips it), finalize, the readback copies, with timestamps between the passes.
+    /// readback skips it), finalize, the descriptor pass, the images shaded from the layers (if
+    /// the batch has any), the readback copies, with timestamps between the passes.
     pub fn record_analysis(
         &self,
         slot: &BatchSlot,
@@ -146,9 +147,9 @@ impl Passes {
         // SAFETY: as above.
         unsafe {
             d.cmd_write_timestamp2(cmd, S::COLOR_ATTACHMENT_OUTPUT, qp, 1);
-            // Where the ids are when the readback copies start: in GENERAL for the compute
-            // passes, or already a transfer source after the linear copy.
-            let ids_are_transfer_source = if let Some(ids) = up.ids_buffer {
+            // Where the ids are when the images and the readback copies start: in GENERAL for
+            // the compute passes, or already a transfer source after the linear copy.
+            let mut ids_are_transfer_source = if let Some(ids) = up.ids_buffer {
                 record_ids_copy(d, cmd, target, ids, up);
                 true
             } else {
@@ -194,6 +195,21 @@ impl Passes {
                 pass.record(slot.set, &slot.descriptors, cmd, &push);
             }
             d.cmd_write_timestamp2(cmd, S::COMPUTE_SHADER, qp, 4);
+            if let Some(images) = up.images {
+                // The thumbnail shader reads the image; after the linear copy it is a transfer
+                // source, and goes back to GENERAL once the copy has read it.
+                if std::mem::take(&mut ids_are_transfer_source) {
+                    let to_compute = image_transition(
+                        target.ids.image,
+                        target.ids.range(),
+                        (S::COPY, A::TRANSFER_READ, L::TRANSFER_SRC_OPTIMAL),
+                        (S::COMPUTE_SHADER, A::SHADER_STORAGE_READ, L::GENERAL),
+                    );
+                    record_barriers(d, cmd, &[], &[to_compute]);
+                }
+                self.record_image_pass(cmd, slot.set, images)?;
+            }
+            d.cmd_write_timestamp2(cmd, S::COMPUTE_SHADER, qp, 5);
 
             let layer_copy = (readback.copies_layers() && !ids_are_transfer_source).then(|| {
                 image_transition(
@@ -220,7 +236,10 @@ impl Passes {
                 let region = [layers_region(up)];
                 d.cmd_copy_image_to_buffer(cmd, target.ids.image, L::TRANSFER_SRC_OPTIMAL, dst.handle(), &region);
             }
-            d.cmd_write_timestamp2(cmd, S::COPY, qp, 5);
+            if up.images.is_some() {
+                slot.thumbnail_pixels.record_readback(cmd, up.thumbnail_bytes);
+            }
+            d.cmd_write_timestamp2(cmd, S::COPY, qp, 6);
             record_barriers(d, cmd, &[gpu_to_host()], &[]);
         }
         Ok(())
@@ -233,22 +252,35 @@ impl Passes {
         slot: &BatchSlot,
         cmd: vk::CommandBuffer,
         up: &UploadedBatch,
-        push: ThumbnailPush,
     ) -> Result<(), GpuError> {
         let d = &self.ctx.device;
         let target = slot.target.as_ref().ok_or(GpuError::TargetMissing)?;
-        let thumbnail = self.thumbnail_pipeline()?;
+        let images = up.images.ok_or(GpuError::BufferMissing("thumbnail pixels"))?;
         slot.record_uploads(cmd, &up.upload_bytes);
         self.record_visibility(slot, target, cmd, up);
-        // SAFETY: as in `record_analysis`.
+        record_barriers(d, cmd, &[], &[ids_for_compute(target)]);
+        self.record_image_pass(cmd, slot.set, images)?;
+        record_barriers(d, cmd, &[compute_to_copy()], &[]);
+        slot.thumbnail_pixels.record_readback(cmd, up.thumbnail_bytes);
+        record_barriers(d, cmd, &[gpu_to_host()], &[]);
+        Ok(())
+    }
+
+    /// The shading pass: images of `push.size`² from the layers, into the thumbnail pixels. The
+    /// ids must be in GENERAL and readable by compute shaders.
+    fn record_image_pass(
+        &self,
+        cmd: vk::CommandBuffer,
+        set: vk::DescriptorSet,
+        push: ThumbnailPush,
+    ) -> Result<(), GpuError> {
+        let thumbnail = self.thumbnail_pipeline()?;
+        self.bind_compute(cmd, set, bytemuck::bytes_of(&push));
+        let groups = push.size.div_ceil(THUMBNAIL_GROUP);
+        // SAFETY: `cmd` is recording; the pipeline is the engine's and outlives the submission.
         unsafe {
-            record_barriers(d, cmd, &[], &[ids_for_compute(target)]);
-            self.bind_compute(cmd, slot.set, bytemuck::bytes_of(&push));
-            d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, thumbnail.pipeline);
-            d.cmd_dispatch(cmd, push.size.div_ceil(THUMBNAIL_GROUP), push.size.div_ceil(THUMBNAIL_GROUP), up.layers);
-            record_barriers(d, cmd, &[compute_to_copy()], &[]);
-            slot.thumbnail_pixels.record_readback(cmd, up.thumbnail_bytes);
-            record_barriers(d, cmd, &[gpu_to_host()], &[]);
+            self.ctx.device.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, thumbnail.pipeline);
+            self.ctx.device.cmd_dispatch(cmd, groups, groups, push.job_count);
         }
         Ok(())
     }
