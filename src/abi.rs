@@ -311,10 +311,10 @@ pub struct ThumbnailPush {
 pub const THUMBNAIL_MAX_SIDE: u32 = 32767;
 
 impl ThumbnailPush {
-    /// `job_count` images of `size`² from layers of `side`² (`side` ≥ `size`): as many samples
-    /// per pixel along each axis as the layer has pixels under it, rounded up.
-    pub fn new(size: u32, side: u32, job_count: u32) -> Self {
-        ThumbnailPush { size, samples: side.div_ceil(size.max(1)), job_count, side }
+    /// `job_count` images of `size`² from layers of `side`² (`side` ≥ `size`), `samples`²
+    /// samples a pixel.
+    pub fn new(size: u32, side: u32, samples: u32, job_count: u32) -> Self {
+        ThumbnailPush { size, samples, job_count, side }
     }
 
     /// The layer pixel of sample `i` of output pixel `x` along one axis, as `glsl/thumbnail.comp`

@@ -14,7 +14,7 @@ use thumbgal::descriptors::{
 };
 use thumbgal::gpu::{
     AttributeEngine, BatchOutput, EngineConfig, GpuContext, GpuOptions, Job, MemoryModel, PreparedMesh, Readback,
-    ReductionStrategy,
+    ReductionStrategy, LAYER_IMAGE_SAMPLES,
 };
 use thumbgal::grammar::RuleSet;
 use thumbgal::model::{Model, Sphere, DEFAULT_COLOR};
@@ -474,8 +474,7 @@ fn thumbnails_match_the_cpu_reference() {
     let planes: Vec<f32> = meshes.iter().flat_map(|m| m.planes.iter().copied()).collect();
     let out = std::env::temp_dir().join("thumbgal-thumbnail-test");
     std::fs::create_dir_all(&out).expect("temp dir");
-    let push = ThumbnailPush::new(size, size * ss, jobs.len() as u32);
-    assert_eq!(push.samples, ss, "a whole multiple: every layer pixel once");
+    let push = ThumbnailPush::new(size, size * ss, ss, jobs.len() as u32);
     for (j, image) in images.iter().enumerate() {
         image.save(out.join(format!("thumb{j}.png"))).expect("save");
         let cpu = thumbgal::thumbnail::reference_thumbnail(
@@ -518,40 +517,42 @@ fn analysis_batches_shade_images_from_their_layers_like_the_cpu_reference() {
     // under the discrete model) and face runs (reading the image, as on a GPU).
     for strategy in [None, Some(ReductionStrategy::FaceRuns)] {
         let mut gpu = TestGpu::with_descriptors(strategy, ShapeDescriptors::None);
-        // 96² from 256²: the gallery's Design Explorer images, 8/3 layer pixels a pixel.
-        let (resolution, size) = (256, 96);
-        let out = gpu
-            .engine
-            .submit_batch_with_images(&refs, &jobs, resolution, Variant::Cluster, Readback::Everything, Some(size))
-            .and_then(|t| gpu.engine.collect_batch(t))
-            .expect("batch");
-        assert_eq!(out.images.len(), jobs.len());
-        let plain =
-            gpu.engine.run_batch(&refs, &jobs, resolution, Variant::Cluster, Readback::Everything).expect("plain");
-        assert_eq!(out.vectors, plain.vectors, "{strategy:?}: the images change no vector");
-        assert_eq!(out.visibility, plain.visibility);
-        let push = ThumbnailPush::new(size, resolution, jobs.len() as u32);
-        assert_eq!(push.samples, 3);
-        for (j, image) in out.images.iter().enumerate() {
-            assert_eq!(image.dimensions(), (size, size));
-            let cpu =
-                thumbgal::thumbnail::reference_thumbnail(&out.visibility[j], &push, &out.jobs[j], &out.faces, &planes);
-            let off = pixels_off(image, &cpu);
-            assert!(off * 1000 <= size * size, "{strategy:?}, image {j}: {off} pixels differ from the CPU reference");
-            assert_eq!(image.get_pixel(0, 0).0, [255, 255, 255, 255]);
-            assert!(image.pixels().any(|p| p.0[0] < 80), "image {j} has no outline");
+        // 96² from 256², the gallery's Design Explorer images (8/3 layer pixels a pixel), with
+        // the layers read back in the same batch; 80² from 160², a whole multiple, with vectors
+        // only (so under the discrete model the ids are still a transfer source, after their
+        // linear copy, when the images need them) and the layers from a batch of their own.
+        for (resolution, size, readback) in [(256, 96, Readback::Everything), (160, 80, Readback::Vectors)] {
+            let out = gpu
+                .engine
+                .submit_batch_with_images(&refs, &jobs, resolution, Variant::Cluster, readback, Some(size))
+                .and_then(|t| gpu.engine.collect_batch(t))
+                .expect("batch");
+            assert_eq!(out.images.len(), jobs.len());
+            let plain = gpu.engine.run_batch(&refs, &jobs, resolution, Variant::Cluster, Readback::Everything);
+            let plain = plain.expect("plain");
+            assert_eq!(out.vectors, plain.vectors, "{strategy:?}: the images change no vector");
+            let push = ThumbnailPush::new(size, resolution, LAYER_IMAGE_SAMPLES, jobs.len() as u32);
+            for (j, image) in out.images.iter().enumerate() {
+                assert_eq!(image.dimensions(), (size, size));
+                let cpu = thumbgal::thumbnail::reference_thumbnail(
+                    &plain.visibility[j],
+                    &push,
+                    &plain.jobs[j],
+                    &plain.faces,
+                    &planes,
+                );
+                let off = pixels_off(image, &cpu);
+                assert!(
+                    off * 1000 <= size * size,
+                    "{strategy:?}, {size}² image {j}: {off} pixels differ from the CPU reference"
+                );
+                assert_eq!(image.get_pixel(0, 0).0, [255, 255, 255, 255]);
+                assert!(image.pixels().any(|p| p.0[0] < 80), "image {j} has no outline");
+            }
+            if readback == Readback::Everything {
+                assert_eq!(out.visibility, plain.visibility, "the images change no layer");
+            }
         }
-        // A whole multiple gives render_thumbnails' images, byte for byte: the same layer, the
-        // same samples. Vectors only, so the ids under the discrete model stay a transfer source
-        // until the images need them.
-        let (resolution, size) = (240, 80);
-        let shaded = gpu
-            .engine
-            .submit_batch_with_images(&refs, &jobs, resolution, Variant::Cluster, Readback::Vectors, Some(size))
-            .and_then(|t| gpu.engine.collect_batch(t))
-            .expect("batch");
-        let rendered = gpu.engine.render_thumbnails(&refs, &jobs, size).expect("thumbnails");
-        assert!(shaded.images == rendered, "{strategy:?}: shaded from the analysis and rendered differ");
         let err = gpu
             .engine
             .submit_batch_with_images(&refs, &jobs, 64, Variant::Cluster, Readback::Vectors, Some(65))

@@ -703,8 +703,7 @@ impl BatchSlot {
 
     /// Uploads the geometry and tables of one batch (all jobs must share one focal length),
     /// makes sure every buffer and the target are large enough, and returns what the passes
-    /// bind. `capacity` sizes a new target; `image` is the side of the images shaded from the
-    /// layers, if any.
+    /// bind. `capacity` sizes a new target; `images` shades images from the layers, if given.
     #[allow(clippy::too_many_arguments)]
     pub fn upload(
         &mut self,
@@ -715,7 +714,7 @@ impl BatchSlot {
         capacity: usize,
         readback: Readback,
         limits: &BatchLimits,
-        image: Option<u32>,
+        images: Option<ThumbnailPush>,
     ) -> Result<UploadedBatch, GpuError> {
         // The slot's previous batch was waited for, so its texel views are no longer in use;
         // they go before any buffer they view is reallocated below.
@@ -816,8 +815,7 @@ impl BatchSlot {
         } else {
             0
         };
-        let images = image.map(|size| ThumbnailPush::new(size, resolution, layers));
-        let thumbnail_bytes = image_bytes(image) * layers as u64;
+        let thumbnail_bytes = image_bytes(images.map(|push| push.size)) * layers as u64;
         let thumbnail_buffer = self.thumbnail_pixels.ensure(ctx, thumbnail_bytes.max(16))?.handle();
         let in_place = self.target.as_ref().and_then(|t| t.ids_in_place.as_ref()).filter(|_| readback.reduces_on_gpu());
         let ids_bytes = if in_place.is_some() { 0 } else { limits.ids_bytes(resolution, readback) * layers as u64 };

@@ -18,8 +18,8 @@ use super::passes::Passes;
 use super::prepare::{compact_meshes, Job, PreparedMesh};
 use super::{DeviceInfo, GpuContext, GpuError};
 use crate::abi::{
-    layer_lane_band_rows, layer_texel_band_rows, DescriptorCounters, FaceRecord, JobRecord, LayerCounters, GROUP_WIDTH,
-    LAYER_LANES, STRIP_ROWS, THUMBNAIL_MAX_SIDE,
+    layer_lane_band_rows, layer_texel_band_rows, DescriptorCounters, FaceRecord, JobRecord, LayerCounters,
+    ThumbnailPush, GROUP_WIDTH, LAYER_LANES, STRIP_ROWS, THUMBNAIL_MAX_SIDE,
 };
 use crate::attributes::{AttributeVector, Variant};
 use crate::descriptors::{Family, ShapeDescriptors};
@@ -245,6 +245,11 @@ impl Default for EngineConfig {
 /// smooth edges).
 pub const THUMBNAIL_SUPERSAMPLE: u32 = 3;
 
+/// Samples a pixel along each axis of the images an analysis batch shades from its layers
+/// (4 a pixel, spread over the 8/3 layer pixels under a 96 px image's pixel at 256²): what smooth
+/// edges need at that size, for a third less shading than 9 (BENCHMARKS.md §20).
+pub const LAYER_IMAGE_SAMPLES: u32 = 2;
+
 /// `layers` images of `size`² from `pixels`, the layers' RGBA8 images back to back.
 fn split_images(pixels: Vec<u8>, size: u32) -> Result<Vec<RgbaImage>, GpuError> {
     let bytes = size as usize * size as usize * 4;
@@ -465,16 +470,9 @@ impl AttributeEngine {
             let (batch_meshes, batch_jobs) = compact_meshes(meshes, &jobs[range]);
             let ctx = self.ctx.clone();
             let s = &mut self.slots[slot];
-            let up = s.upload(
-                &ctx,
-                &batch_meshes,
-                &batch_jobs,
-                resolution,
-                capacity,
-                Readback::RasterOnly,
-                &self.limits,
-                image,
-            )?;
+            let push = ThumbnailPush::new(size, resolution, THUMBNAIL_SUPERSAMPLE, batch_jobs.len() as u32);
+            let (readback, limits) = (Readback::RasterOnly, &self.limits);
+            let up = s.upload(&ctx, &batch_meshes, &batch_jobs, resolution, capacity, readback, limits, Some(push))?;
             self.passes.bind(s, &up)?;
             let cmd = s.submission.begin()?;
             self.passes.record_thumbnails(s, cmd, &up)?;
@@ -550,7 +548,8 @@ impl AttributeEngine {
         let ctx = self.ctx.clone();
         let upload_start = std::time::Instant::now();
         let s = &mut self.slots[slot];
-        let up = s.upload(&ctx, meshes, jobs, resolution, capacity, readback, &self.limits, image)?;
+        let images = image.map(|size| ThumbnailPush::new(size, resolution, LAYER_IMAGE_SAMPLES, jobs.len() as u32));
+        let up = s.upload(&ctx, meshes, jobs, resolution, capacity, readback, &self.limits, images)?;
         if let (Some(pass), true) = (&mut self.passes.descriptors, readback.reduces_on_gpu()) {
             pass.prepare(&ctx, &mut s.descriptors, up.layers, resolution, readback, self.config.gpu_timeout)?;
         }

@@ -24,7 +24,7 @@ pub use batch::{MeshBatcher, Readback};
 pub use context::{validation_message_count, DeviceInfo, DeviceReport, DeviceSelector, GpuContext, GpuOptions};
 pub use engine::{
     AttributeEngine, BatchOutput, BatchTicket, EngineConfig, Evaluation, PassTimings, ReductionStrategy,
-    THUMBNAIL_SUPERSAMPLE,
+    LAYER_IMAGE_SAMPLES, THUMBNAIL_SUPERSAMPLE,
 };
 pub use memory::MemoryModel;
 pub use prepare::{compact_meshes, job_record, Job, PreparedMesh};
