@@ -1,13 +1,18 @@
 //! `thumbgal gallery` end to end through the binary: every output file, determinism, agreement
 //! with `thumbgal attrs`, variant sets, bad input (exit code 2, nothing half-written) and
-//! galleries of one. Runs on lavapipe with the validation layer on; sizes are small so that each
-//! gallery run takes about a second.
+//! galleries of one, and the pipeline's image sink through the library. Runs on lavapipe with the
+//! validation layer on; sizes are small so that each gallery run takes about a second.
 
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 use std::process::Output;
+use std::sync::Arc;
 
-use thumbgal::sampling::splitmix64;
+use thumbgal::gallery::pipeline::{run_gallery, GalleryConfig, GalleryError, SampleImageSink, Samples};
+use thumbgal::gallery::report::ReportError;
+use thumbgal::gpu::{AttributeEngine, EngineConfig, GpuContext, GpuOptions, MemoryModel};
+use thumbgal::grammar::RuleSet;
+use thumbgal::sampling::{splitmix64, CancelToken, SampleSource};
 
 mod common;
 use common::{stderr, thumbgal};
@@ -252,6 +257,58 @@ fn small_images_are_the_rows_and_repeat_byte_for_byte() {
             }
         }
     }
+}
+
+/// A sink that fails on its `fail_at`-th image, and counts what it took.
+struct FailingSink {
+    fail_at: usize,
+    taken: usize,
+}
+
+impl SampleImageSink for FailingSink {
+    fn put(&mut self, _sample: usize, image: image::RgbaImage) -> Result<(), ReportError> {
+        assert_eq!(image.dimensions(), (96, 96));
+        self.taken += 1;
+        if self.taken == self.fail_at {
+            let source = std::io::Error::other("disk full");
+            return Err(ReportError::Write { path: "design-explorer/sample-x.png".into(), source });
+        }
+        Ok(())
+    }
+}
+
+/// The sink runs on a thread of its own: every image reaches it once, and its failure, during
+/// the analysis (192²: the analysis shades the images) or after it (128²), is the run's error.
+#[test]
+fn the_image_sink_takes_every_image_and_its_failure_is_the_runs() {
+    let ctx = Arc::new(
+        GpuContext::new(&GpuOptions {
+            validation: true,
+            memory: MemoryModel::from_env().expect("THUMBGAL_MEMORY is native or discrete"),
+            ..Default::default()
+        })
+        .expect("a Vulkan device with the validation layer (run ./scripts/setup)"),
+    );
+    let mut engine = AttributeEngine::new(ctx.clone(), EngineConfig::default()).expect("engine");
+    let source =
+        SampleSource::from_rules(RuleSet::load(Path::new(RULES)).expect("rules"), 20, 1, &[]).expect("samples");
+    for resolution in [192, 128] {
+        let config = GalleryConfig { views: (8, 2), resolution, clusters: 4, ..GalleryConfig::default() };
+        let run = |engine: &mut AttributeEngine, sink: &mut FailingSink| {
+            run_gallery(engine, Samples::Drawn(&source), &config, &|_| {}, &CancelToken::default(), Some(sink))
+        };
+        let mut all = FailingSink { fail_at: usize::MAX, taken: 0 };
+        let data = run(&mut engine, &mut all).expect("gallery");
+        assert_eq!(all.taken, 21, "{resolution}²: one image a sample");
+        assert!(data.timings_ms.iter().any(|(stage, _)| stage == "image_writes"));
+        let mut failing = FailingSink { fail_at: 5, taken: 0 };
+        let err = run(&mut engine, &mut failing).expect_err("the sink fails");
+        assert!(matches!(err, GalleryError::Report(ReportError::Write { .. })), "{resolution}²: {err}");
+        assert!(err.to_string().contains("disk full"), "{err}");
+    }
+    drop(engine);
+    let messages = ctx.validation_messages();
+    assert!(messages.is_empty(), "validation layer reported:\n{}", messages.join("\n"));
 }
 
 #[test]

@@ -2,6 +2,7 @@
 //! vector from that direction, weighted k-means++, PCA layout, thumbnails of the shown models.
 
 use std::collections::HashMap;
+use std::sync::mpsc::{sync_channel, SyncSender};
 use std::time::Instant;
 
 use image::RgbaImage;
@@ -91,7 +92,8 @@ fn ms(t: Instant) -> f64 {
 
 /// Takes every sample's Design-Explorer image ([`SAMPLE_IMAGE_SIZE`]) as soon as it is
 /// rendered: the pipeline keeps none of them (at 36 KB each they would add up to gigabytes).
-pub trait SampleImageSink {
+/// It runs on a thread of its own, beside the pipeline.
+pub trait SampleImageSink: Send {
     fn put(&mut self, sample: usize, image: RgbaImage) -> Result<(), ReportError>;
 }
 
@@ -139,17 +141,34 @@ pub enum Samples<'a> {
     Adaptive(&'a mut SampleSource),
 }
 
+/// Images on their way to the report's sink, which a thread of its own encodes and writes (each
+/// file waits for its fsync) while the pipeline goes on; at most [`IMAGE_QUEUE`] wait.
+type ImageQueue = SyncSender<(usize, RgbaImage)>;
+
+/// Images the sink's queue holds: one analysis batch.
+const IMAGE_QUEUE: usize = MAX_SAMPLE_BATCH;
+
+/// The sink's thread stopped (its own error is the one the run reports).
+#[derive(Debug, thiserror::Error)]
+#[error("the thread writing the sample images stopped")]
+struct ImageWriterStopped;
+
+/// Queues sample `sample`'s image for the report's sink.
+fn queue_image(queue: &ImageQueue, sample: usize, image: RgbaImage) -> Result<(), SampleError> {
+    queue.send((sample, image)).map_err(|_| SampleError::Images(Box::new(ImageWriterStopped)))
+}
+
 /// The small images the analysis shades: each goes to the report's sink (if any) and, while
 /// they fit [`KEPT_IMAGE_BYTES`] and have the cluster rows' size, stays for the rows.
-struct ShadedImages<'a> {
+struct ShadedImages {
     size: u32,
-    sink: Option<&'a mut dyn SampleImageSink>,
+    sink: Option<ImageQueue>,
     keep: bool,
     kept: HashMap<usize, RgbaImage>,
     kept_bytes: u64,
 }
 
-impl AnalysisImages for ShadedImages<'_> {
+impl AnalysisImages for ShadedImages {
     fn size(&self) -> u32 {
         self.size
     }
@@ -157,10 +176,10 @@ impl AnalysisImages for ShadedImages<'_> {
     fn put(&mut self, sample: usize, image: RgbaImage) -> Result<(), SampleError> {
         let bytes = image.as_raw().len() as u64;
         let keep = self.keep && self.kept_bytes + bytes <= KEPT_IMAGE_BYTES;
-        let kept = match self.sink.as_deref_mut() {
+        let kept = match &self.sink {
             Some(sink) => {
                 let copy = keep.then(|| image.clone());
-                sink.put(sample, image).map_err(|e| SampleError::Images(Box::new(e)))?;
+                queue_image(sink, sample, image)?;
                 copy
             }
             None => keep.then_some(image),
@@ -173,17 +192,6 @@ impl AnalysisImages for ShadedImages<'_> {
     }
 }
 
-/// A failed analysis as a gallery error: one its image sink failed with is the report's.
-fn analysis_error(e: SampleError) -> GalleryError {
-    match e {
-        SampleError::Images(e) => match e.downcast::<ReportError>() {
-            Ok(report) => GalleryError::Report(*report),
-            Err(e) => GalleryError::Sample(SampleError::Images(e)),
-        },
-        e => GalleryError::Sample(e),
-    }
-}
-
 /// Runs the whole analysis on `samples` and returns the run record the report is written from.
 /// Every sample's small image goes to `sample_images` as it is rendered; without a sink they
 /// are not rendered at all. Where the analysis resolution is at least [`MIN_LAYER_SUPERSAMPLE`]
@@ -191,7 +199,8 @@ fn analysis_error(e: SampleError) -> GalleryError {
 /// the cluster rows' size for the rows); otherwise they are derived again and rendered after
 /// it. `cancel` is checked between stages, between the analysis batches and between the
 /// thumbnail batches; a cancelled run returns [`SampleError::Cancelled`] with no GPU work in
-/// flight.
+/// flight. The sink takes the images on a thread of its own; the run returns once it took the
+/// last, and a failure of the sink is the run's error.
 pub fn run_gallery(
     engine: &mut AttributeEngine,
     samples: Samples<'_>,
@@ -202,6 +211,38 @@ pub fn run_gallery(
 ) -> Result<GalleryData, GalleryError> {
     cancel.check()?;
     let total = Instant::now();
+    let Some(sink) = sample_images else {
+        let mut data = gallery(engine, samples, config, progress, cancel, None)?;
+        data.timings_ms.push(("total".into(), ms(total)));
+        return Ok(data);
+    };
+    std::thread::scope(|s| {
+        let (queue, images) = sync_channel::<(usize, RgbaImage)>(IMAGE_QUEUE);
+        let writer = s.spawn(move || images.into_iter().try_for_each(|(sample, image)| sink.put(sample, image)));
+        // The queue closes when the run returns, so the writer ends once it wrote the last.
+        let run = gallery(engine, samples, config, progress, cancel, Some(queue));
+        let t = Instant::now();
+        let written = writer.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic));
+        let mut data = match (run, written) {
+            (_, Err(e)) => return Err(GalleryError::Report(e)),
+            (run, Ok(())) => run?,
+        };
+        data.timings_ms.push(("image_writes".into(), ms(t)));
+        data.timings_ms.push(("total".into(), ms(total)));
+        Ok(data)
+    })
+}
+
+/// The pipeline of [`run_gallery`], on the caller's thread: `sample_images` queues the images
+/// for the sink's thread.
+fn gallery(
+    engine: &mut AttributeEngine,
+    samples: Samples<'_>,
+    config: &GalleryConfig,
+    progress: &dyn Fn(ProgressEvent),
+    cancel: &CancelToken,
+    sample_images: Option<ImageQueue>,
+) -> Result<GalleryData, GalleryError> {
     let source: &SampleSource = match &samples {
         Samples::Drawn(source) => source,
         Samples::Adaptive(source) => source,
@@ -237,15 +278,13 @@ pub fn run_gallery(
         Samples::Drawn(source) => {
             let all = 0..source.len();
             let analysis =
-                analyze_range(engine, source, all, viewpoint, resolution, ReducePath::Gpu, &advance, cancel, images)
-                    .map_err(analysis_error)?;
+                analyze_range(engine, source, all, viewpoint, resolution, ReducePath::Gpu, &advance, cancel, images)?;
             (source, analysis, source.len(), SamplingMode::Uniform)
         }
         Samples::Adaptive(source) => {
             let uniform_end = 1 + uniform_count(source.len().saturating_sub(1));
             let (analysis, screening) =
-                sample_adaptively(engine, source, config.seed, viewpoint, resolution, &advance, cancel, images)
-                    .map_err(analysis_error)?;
+                sample_adaptively(engine, source, config.seed, viewpoint, resolution, &advance, cancel, images)?;
             timings.push(("adaptive_screening".into(), screening.screening_ms));
             (&*source, analysis, uniform_end, SamplingMode::Adaptive)
         }
@@ -357,7 +396,7 @@ pub fn run_gallery(
     // are held.
     if let Some(sink) = later_sink {
         for (&sample, image) in shown.iter().zip(render(&shown, SAMPLE_IMAGE_SIZE)?) {
-            sink.put(sample, image.image)?;
+            queue_image(&sink, sample, image.image)?;
         }
         drop(refs);
         drop(meshes);
@@ -377,7 +416,7 @@ pub fn run_gallery(
             let jobs: Vec<Job> = meshes.iter().enumerate().map(|(i, m)| Job::framing(i, m.sphere, viewpoint)).collect();
             let images = one_per_sample(engine.render_thumbnails(&refs, &jobs, SAMPLE_IMAGE_SIZE)?, jobs.len())?;
             for (&sample, image) in others[done..].iter().zip(images) {
-                sink.put(sample, image)?;
+                queue_image(&sink, sample, image)?;
             }
             done += meshes.len();
         }
@@ -403,7 +442,6 @@ pub fn run_gallery(
             }
         })
         .collect();
-    timings.push(("total".into(), ms(total)));
     Ok(GalleryData {
         source: source.name(),
         device: engine.context().info.name.clone(),
