@@ -251,7 +251,9 @@ fn gallery(
 
     progress(ProgressEvent::Start { stage: "best view", total: 1 });
     let t = Instant::now();
-    let default_mesh = source.prepare(&[0])?.pop().ok_or(SampleError::EmptyVariantSet(source.name().into()))?;
+    // The default model stays for the centre thumbnail and its .glb file.
+    let (default_mesh, default_model) =
+        source.prepare_keeping_models(&[0])?.pop().ok_or(SampleError::EmptyVariantSet(source.name().into()))?;
     if default_mesh.faces.is_empty() {
         return Err(GalleryError::NoFaces(source.name()));
     }
@@ -327,9 +329,9 @@ fn gallery(
     timings.push(("cluster".into(), ms(t)));
     progress(ProgressEvent::Finish);
 
-    // The rows take the images the analysis kept; the centre, the ring and the rows without
-    // one are derived again (the centre's and the ring's models stay for their .glb files) and
-    // rendered, each size in layered batches.
+    // The rows take the images the analysis kept; the ring and the rows without one are derived
+    // again (the ring's models stay for their .glb files), and rendered with the default model
+    // kept from the best view, each size in layered batches.
     let rows: Vec<Vec<usize>> =
         clustering.members.iter().map(|m| m.iter().take(CLUSTER_ROW_MEMBERS).copied().collect()).collect();
     let mut kept = shaded.kept;
@@ -343,18 +345,21 @@ fn gallery(
     shown.dedup();
     progress(ProgressEvent::Start { stage: "thumbnails", total: 3 });
     let t = Instant::now();
+    let to_derive: Vec<usize> = shown.iter().copied().filter(|&sample| sample != 0).collect();
+    let mut derived = source.prepare_keeping_models(&to_derive)?.into_iter();
+    let mut default = Some((default_mesh, default_model));
     let mut derived_models: HashMap<usize, Model> = HashMap::new();
-    let meshes: Vec<PreparedMesh> = source
-        .prepare_keeping_models(&shown)?
-        .into_iter()
-        .zip(&shown)
-        .map(|((mesh, model), &sample)| {
+    let meshes: Vec<PreparedMesh> = shown
+        .iter()
+        .map(|&sample| {
+            let next = if sample == 0 { default.take() } else { derived.next() };
+            let (mesh, model) = next.ok_or(GalleryError::NotPrepared { sample })?;
             if shown_models.contains(&sample) {
                 derived_models.insert(sample, model);
             }
-            mesh
+            Ok(mesh)
         })
-        .collect();
+        .collect::<Result<_, GalleryError>>()?;
     let refs: Vec<&PreparedMesh> = meshes.iter().collect();
     let mut render = |samples: &[usize], size: u32| -> Result<Vec<Thumbnail>, GalleryError> {
         cancel.check()?;
