@@ -6,7 +6,7 @@ use std::sync::Arc;
 use glam::{Quat, Vec3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use thumbgal::analysis::abi::{LayerCounters, PACKED_TALLY_MAX_RESOLUTION};
+use thumbgal::analysis::abi::{LayerCounters, ThumbnailPush, PACKED_TALLY_MAX_RESOLUTION};
 use thumbgal::analysis::attributes::{finalize, pixel_weights, reference_counters, AttributeVector, Variant};
 use thumbgal::analysis::camera::Viewpoint;
 use thumbgal::analysis::descriptors::{
@@ -15,7 +15,7 @@ use thumbgal::analysis::descriptors::{
 use thumbgal::analysis::sampling::{analyze_samples, ReducePath, SampleAnalysis, SampleSource};
 use thumbgal::gpu::{
     AttributeEngine, BatchOutput, EngineConfig, GpuContext, GpuOptions, Job, MemoryModel, PreparedMesh, Readback,
-    ReductionStrategy,
+    ReductionStrategy, LAYER_IMAGE_SAMPLES,
 };
 use thumbgal::grammar::RuleSet;
 use thumbgal::model::{Model, Sphere, DEFAULT_COLOR};
@@ -457,22 +457,17 @@ fn thumbnails_match_the_cpu_reference() {
     let planes: Vec<f32> = meshes.iter().flat_map(|m| m.planes.iter().copied()).collect();
     let out = std::env::temp_dir().join("thumbgal-thumbnail-test");
     std::fs::create_dir_all(&out).expect("temp dir");
+    let push = ThumbnailPush::new(size, size * ss, ss, jobs.len() as u32);
     for (j, image) in images.iter().enumerate() {
         image.save(out.join(format!("thumb{j}.png"))).expect("save");
         let cpu = thumbgal::analysis::thumbnail::reference_thumbnail(
             &layers.visibility[j],
-            size,
-            ss,
+            &push,
             &layers.jobs[j],
             &layers.faces,
             &planes,
         );
-        let mut off = 0;
-        for (a, b) in image.pixels().zip(cpu.pixels()) {
-            if a.0.iter().zip(b.0).any(|(x, y)| x.abs_diff(y) > 2) {
-                off += 1;
-            }
-        }
+        let off = pixels_off(image, &cpu);
         assert!(off * 1000 <= size * size, "thumbnail {j}: {off} pixels differ from the CPU reference");
         // White corners, dark outline pixels, shaded interior.
         assert_eq!(image.get_pixel(0, 0).0, [255, 255, 255, 255]);
@@ -482,6 +477,72 @@ fn thumbnails_match_the_cpu_reference() {
         assert!(distinct.len() > 10, "thumbnail {j} is nearly uniform");
     }
     gpu.check();
+}
+
+/// Pixels of `a` whose channels differ from `b`'s by more than 2.
+fn pixels_off(a: &image::RgbaImage, b: &image::RgbaImage) -> u32 {
+    a.pixels().zip(b.pixels()).filter(|(x, y)| x.0.iter().zip(y.0).any(|(p, q)| p.abs_diff(q) > 2)).count() as u32
+}
+
+#[test]
+fn analysis_batches_shade_images_from_their_layers_like_the_cpu_reference() {
+    let mut rng = ChaCha8Rng::seed_from_u64(12);
+    let models = [unit_cube(), random_boxes(&mut rng, 15), random_boxes(&mut rng, 40)];
+    let meshes: Vec<PreparedMesh> = models.iter().map(|m| PreparedMesh::new(m).expect("mesh")).collect();
+    let refs: Vec<&PreparedMesh> = meshes.iter().collect();
+    let jobs: Vec<Job> = (0..6)
+        .map(|i| {
+            Job::framing(i % 3, meshes[i % 3].sphere, Viewpoint { azimuth: 50.0 * i as f32 + 10.0, elevation: 30.0 })
+        })
+        .collect();
+    let planes: Vec<f32> = meshes.iter().flat_map(|m| m.planes.iter().copied()).collect();
+    // The preferred strategy (on lavapipe it reads the ids in place, or from their linear copy
+    // under the discrete model) and face runs (reading the image, as on a GPU).
+    for strategy in [None, Some(ReductionStrategy::FaceRuns)] {
+        let mut gpu = TestGpu::with_descriptors(strategy, ShapeDescriptors::None);
+        // 96² from 256², the gallery's Design Explorer images (8/3 layer pixels a pixel), with
+        // the layers read back in the same batch; 80² from 160², a whole multiple, with vectors
+        // only (so under the discrete model the ids are still a transfer source, after their
+        // linear copy, when the images need them) and the layers from a batch of their own.
+        for (resolution, size, readback) in [(256, 96, Readback::Everything), (160, 80, Readback::Vectors)] {
+            let out = gpu
+                .engine
+                .submit_batch_with_images(&refs, &jobs, resolution, Variant::Cluster, readback, Some(size))
+                .and_then(|t| gpu.engine.collect_batch(t))
+                .expect("batch");
+            assert_eq!(out.images.len(), jobs.len());
+            let plain = gpu.engine.run_batch(&refs, &jobs, resolution, Variant::Cluster, Readback::Everything);
+            let plain = plain.expect("plain");
+            assert_eq!(out.vectors, plain.vectors, "{strategy:?}: the images change no vector");
+            let push = ThumbnailPush::new(size, resolution, LAYER_IMAGE_SAMPLES, jobs.len() as u32);
+            for (j, image) in out.images.iter().enumerate() {
+                assert_eq!(image.dimensions(), (size, size));
+                let cpu = thumbgal::analysis::thumbnail::reference_thumbnail(
+                    &plain.visibility[j],
+                    &push,
+                    &plain.jobs[j],
+                    &plain.faces,
+                    &planes,
+                );
+                let off = pixels_off(image, &cpu);
+                assert!(
+                    off * 1000 <= size * size,
+                    "{strategy:?}, {size}² image {j}: {off} pixels differ from the CPU reference"
+                );
+                assert_eq!(image.get_pixel(0, 0).0, [255, 255, 255, 255]);
+                assert!(image.pixels().any(|p| p.0[0] < 80), "image {j} has no outline");
+            }
+            if readback == Readback::Everything {
+                assert_eq!(out.visibility, plain.visibility, "the images change no layer");
+            }
+        }
+        let err = gpu
+            .engine
+            .submit_batch_with_images(&refs, &jobs, 64, Variant::Cluster, Readback::Vectors, Some(65))
+            .expect_err("an image larger than the layer");
+        assert!(err.is_bad_input() && err.to_string().contains("65²"), "{err}");
+        gpu.check();
+    }
 }
 
 #[test]

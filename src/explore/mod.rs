@@ -27,7 +27,7 @@ use tokio::sync::{broadcast, oneshot, watch, Semaphore};
 
 use crate::analysis::camera::Viewpoint;
 use crate::analysis::sampling::{CancelToken, SampleError, SampleSource, SampleSpec};
-use crate::gallery::pipeline::{default_mesh, row_thumbnail_size, GalleryConfig, GalleryError};
+use crate::gallery::pipeline::{default_model, row_thumbnail_size, GalleryConfig, GalleryError};
 use crate::gallery::report::{gallery_json, ReportError};
 use crate::gallery::{GalleryData, SampleRecord};
 use crate::gpu::AttributeEngine;
@@ -362,7 +362,7 @@ impl Explorer {
         default_samples: usize,
         forced_timeouts: usize,
     ) -> Result<Arc<Explorer>, ExploreError> {
-        default_mesh(&source)?;
+        default_model(&source)?;
         let (tx, rx) = mpsc::channel();
         let (events, _) = broadcast::channel(256);
         let running = Arc::new(Mutex::new(None));

@@ -27,7 +27,7 @@ pub use batch::{MeshBatcher, Readback};
 pub use context::{validation_message_count, DeviceInfo, DeviceReport, DeviceSelector, GpuContext, GpuOptions};
 pub use engine::{
     AttributeEngine, BatchOutput, BatchTicket, EngineConfig, Evaluation, PassTimings, ReductionStrategy,
-    THUMBNAIL_SUPERSAMPLE,
+    LAYER_IMAGE_SAMPLES, THUMBNAIL_SUPERSAMPLE,
 };
 pub use memory::MemoryModel;
 pub use prepare::{compact_meshes, job_record, Job, PreparedMesh};
@@ -69,6 +69,7 @@ impl GpuError {
                 | GpuError::ZernikeBasisTooLarge { .. }
                 | GpuError::ZernikeBasisExceedsBudget { .. }
                 | GpuError::BadResolution { .. }
+                | GpuError::BadImageSize { .. }
                 | GpuError::DeviceNotFound { .. }
                 | GpuError::NoTexelBuffers { .. }
                 | GpuError::Placement(memory::PlacementError::ExceedsHeap { .. })
@@ -110,6 +111,8 @@ pub enum GpuError {
     Shader(String),
     #[error("resolution {resolution} is outside 1..={max} for this device")]
     BadResolution { resolution: u32, max: u32 },
+    #[error("images of {size}² cannot be shaded from layers of {resolution}²: the size must be within 1..={resolution}, and the layers at most {max_side}²")]
+    BadImageSize { size: u32, resolution: u32, max_side: u32 },
     #[error("a batch of {jobs} jobs exceeds its capacity of {capacity}")]
     BatchTooLarge { jobs: usize, capacity: usize },
     #[error("the model has {faces} faces: one view of it needs a {needed}-byte buffer binding, more than this device's maxStorageBufferRange of {limit} bytes")]
