@@ -20,7 +20,10 @@ void main() {
     if (layer >= pc.job_count) {
         return;
     }
-    float a[8] = float[8](0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+    float a[ATTRIBUTE_COUNT];
+    for (uint i = 0u; i < ATTRIBUTE_COUNT; ++i) {
+        a[i] = 0.0;
+    }
     uint n = counters[layer].object_pixels;
     if (n != 0u) {
         float r = float(pc.resolution);
@@ -73,7 +76,7 @@ void main() {
         }
         a[7] = entropy;
     }
-    for (uint i = 0u; i < 8u; ++i) {
-        vectors[layer * 8u + i] = clamp(a[i], 0.0, 1.0);
+    for (uint i = 0u; i < ATTRIBUTE_COUNT; ++i) {
+        vectors[layer * ATTRIBUTE_COUNT + i] = clamp(a[i], 0.0, 1.0);
     }
 }

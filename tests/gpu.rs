@@ -160,8 +160,9 @@ fn random_scenes_match(strategy: ReductionStrategy) {
             assert_eq!(out.vectors.len(), jobs.len());
             // lavapipe's linear images allow it at every size here, so a fallback to the copy
             // is a bug; the discrete-GPU model runs the copy.
-            let in_place =
-                strategy.reads_texels() && gpu.ctx.info.kind == "cpu" && gpu_options().memory == MemoryModel::Native;
+            let in_place = strategy.reads_texels()
+                && gpu.ctx.info.kind == thumbgal::gpu::DeviceKind::Cpu
+                && gpu_options().memory == MemoryModel::Native;
             assert_eq!(gpu.engine.reads_ids_in_place(), in_place, "{}: ids in place at {resolution}²", strategy.name());
             for j in 0..out.jobs.len() {
                 let what = format!("{}: round {round}, {resolution}², job {j}, {variant:?}", strategy.name());

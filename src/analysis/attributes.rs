@@ -4,7 +4,8 @@
 use glam::{Mat3, Vec3};
 
 use crate::analysis::abi::{
-    FaceRecord, JobRecord, LayerCounters, AREA_FRACTION_BITS, VARIANT_BESTVIEW, VARIANT_CLUSTER, WEIGHT_FRACTION_BITS,
+    FaceRecord, JobRecord, LayerCounters, AREA_FRACTION_BITS, ATTRIBUTE_COUNT, VARIANT_BESTVIEW, VARIANT_CLUSTER,
+    WEIGHT_FRACTION_BITS,
 };
 use crate::model::Model;
 
@@ -32,7 +33,7 @@ impl Variant {
 /// a1..a8 of one model seen from one view, each in [0, 1].
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, bytemuck::Pod, bytemuck::Zeroable)]
 #[repr(C)]
-pub struct AttributeVector(pub [f32; 8]);
+pub struct AttributeVector(pub [f32; ATTRIBUTE_COUNT]);
 
 /// The face table of one model as the reductions read it.
 pub fn face_records(model: &Model) -> Vec<FaceRecord> {

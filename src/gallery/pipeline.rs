@@ -9,6 +9,7 @@ use image::RgbaImage;
 
 use super::report::ReportError;
 use super::{GalleryData, SampleRecord, Thumbnail, Thumbnails};
+use crate::analysis::abi::ATTRIBUTE_COUNT;
 use crate::analysis::adaptive::{sample_adaptively, uniform_count};
 use crate::analysis::bestview::find_best_view;
 use crate::analysis::sampling::{
@@ -311,7 +312,7 @@ fn gallery(
     cancel.check()?;
     progress(ProgressEvent::Start { stage: "cluster", total: 1 });
     let t = Instant::now();
-    let vectors: Vec<[f32; 8]> = analysis.vectors.iter().map(|v| v.0).collect();
+    let vectors: Vec<[f32; ATTRIBUTE_COUNT]> = analysis.vectors.iter().map(|v| v.0).collect();
     let kmeans = KMeansConfig {
         k: config.clusters,
         restarts: config.restarts,

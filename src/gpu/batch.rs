@@ -12,12 +12,13 @@ use super::descriptors::{DescriptorBuffers, BASIS_BYTES_PER_PIXEL};
 use super::memory::MemoryUse;
 use super::pipelines::{TimestampPool, DEPTH_FORMAT, STORAGE_BUFFERS, VISIBILITY_FORMAT, VISIBILITY_USAGE};
 use super::prepare::{job_record, Job, PreparedMesh};
-use super::resources::{Buffer, ImageAlias, LayeredImage, TexelView};
+use super::resources::{GrowableBuffer, ImageAlias, LayeredImage, TexelView};
 use super::sync::Submission;
+use super::Readback;
 use super::{GpuContext, GpuError};
 use crate::analysis::abi::{
     face_tally_bytes, id_row_pixels, DescriptorCounters, DrawCommand, FaceRecord, FaceTally, JobRecord, LayerCounters,
-    ThumbnailPush, BINDING_FACE_TEXELS, BINDING_ID_QUADS, BINDING_PLANE_TEXELS, BINDING_TALLY_TEXELS,
+    ThumbnailPush, ATTRIBUTE_COUNT, BINDING_FACE_TEXELS, BINDING_ID_QUADS, BINDING_PLANE_TEXELS, BINDING_TALLY_TEXELS,
     BINDING_WEIGHT_QUADS,
 };
 use crate::analysis::attributes::pixel_weights;
@@ -26,29 +27,8 @@ use crate::analysis::attributes::pixel_weights;
 /// descriptor pass, after the shaded images, after readback.
 pub const TIMESTAMPS: u32 = 7;
 
-/// What a batch reads back besides the vectors.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Readback {
-    /// Only the attribute vectors (the analysis path).
-    Vectors,
-    /// Also every visibility layer and every layer's counters (CPU reference, tests).
-    Everything,
-    /// Only the visibility layers, with no GPU reduction at all: the input of the CPU
-    /// reference path that benchmarks compare against.
-    LayersOnly,
-    /// Nothing: raster only, the floor benchmarks compare whole runs against.
-    RasterOnly,
-}
-
-impl Readback {
-    pub fn copies_layers(self) -> bool {
-        matches!(self, Readback::Everything | Readback::LayersOnly)
-    }
-
-    pub fn reduces_on_gpu(self) -> bool {
-        matches!(self, Readback::Vectors | Readback::Everything)
-    }
-}
+/// Bytes of one layer's attribute vector on the device.
+const VECTOR_BYTES: u64 = (ATTRIBUTE_COUNT * std::mem::size_of::<f32>()) as u64;
 
 /// The memory one batch may take and the device limits it must respect.
 #[derive(Clone, Copy, Debug)]
@@ -95,7 +75,7 @@ impl BatchLimits {
             + counters
             + self.descriptor_layer_bytes(readback)
             + 2 * image_bytes(image)
-            + 2 * 32
+            + 2 * VECTOR_BYTES
             + std::mem::size_of::<JobRecord>() as u64
             + std::mem::size_of::<DrawCommand>() as u64
     }
@@ -399,88 +379,6 @@ impl BatchCost {
 
     fn fits_bindings(&self, max_binding: u64) -> bool {
         self.largest_binding() <= max_binding
-    }
-}
-
-/// A buffer that is reallocated only when a batch needs more room.
-pub struct GrowableBuffer {
-    usage: vk::BufferUsageFlags,
-    use_: MemoryUse,
-    pub buffer: Option<Buffer>,
-    /// Set when the buffer was (re)allocated: its contents are undefined until someone who
-    /// needs them initialised (the face tallies are zero-filled once, then kept zero).
-    pub fresh: bool,
-}
-
-impl GrowableBuffer {
-    pub fn new(usage: vk::BufferUsageFlags, use_: MemoryUse) -> Self {
-        GrowableBuffer { usage, use_, buffer: None, fresh: false }
-    }
-
-    pub fn ensure(&mut self, ctx: &Arc<GpuContext>, size: u64) -> Result<&mut Buffer, GpuError> {
-        let buffer = match self.buffer.take() {
-            Some(b) if b.size >= size => b,
-            old => {
-                // The old buffer goes first, so the two never need memory at once. Grow by half
-                // again so a slowly growing workload does not reallocate every batch.
-                drop(old);
-                let b = Buffer::new(ctx, size + size / 2, self.usage, self.use_)?;
-                self.fresh = true;
-                b
-            }
-        };
-        Ok(self.buffer.insert(buffer))
-    }
-
-    /// The buffer an earlier batch allocated (`name` says which, should none have).
-    pub fn handle(&self, name: &'static str) -> Result<vk::Buffer, GpuError> {
-        self.buffer.as_ref().map(Buffer::handle).ok_or(GpuError::BufferMissing(name))
-    }
-
-    /// Writes the parts back to back, without gathering them in host memory first; returns the
-    /// buffer and the bytes written.
-    pub fn upload_parts<'a, T: bytemuck::Pod>(
-        &mut self,
-        ctx: &Arc<GpuContext>,
-        parts: impl Iterator<Item = &'a [T]> + Clone,
-    ) -> Result<(vk::Buffer, u64), GpuError> {
-        let total: u64 = parts.clone().map(|p| std::mem::size_of_val(p) as u64).sum();
-        let b = self.ensure(ctx, total)?;
-        let mut offset = 0u64;
-        for part in parts {
-            let bytes: &[u8] = bytemuck::cast_slice(part);
-            b.write(offset, bytes)?;
-            offset += bytes.len() as u64;
-        }
-        Ok((b.handle(), total))
-    }
-
-    pub fn upload<T: bytemuck::Pod>(
-        &mut self,
-        ctx: &Arc<GpuContext>,
-        data: &[T],
-    ) -> Result<(vk::Buffer, u64), GpuError> {
-        self.upload_parts(ctx, std::iter::once(data))
-    }
-
-    /// Records the staging copy of the first `bytes` bytes, if this buffer is staged.
-    pub fn record_upload(&self, cmd: vk::CommandBuffer, bytes: u64) {
-        if let Some(b) = &self.buffer {
-            b.record_upload(cmd, bytes);
-        }
-    }
-
-    pub fn record_readback(&self, cmd: vk::CommandBuffer, bytes: u64) {
-        if let Some(b) = &self.buffer {
-            b.record_readback(cmd, bytes);
-        }
-    }
-
-    pub fn read<T: bytemuck::Pod>(&self, len: usize) -> Result<Vec<T>, GpuError> {
-        match &self.buffer {
-            Some(b) => b.read(len),
-            None => Ok(Vec::new()),
-        }
     }
 }
 
@@ -791,7 +689,7 @@ impl BatchSlot {
         // The face runs keep no visible bits: one word stays bound for the shared layout.
         let bits_bytes = if limits.face_tallies { 4 } else { visible_words.max(1) as u64 * 4 };
         let bits_buffer = self.visible_bits.ensure(ctx, bits_bytes)?.handle();
-        let vector_bytes = jobs.len() as u64 * 32;
+        let vector_bytes = jobs.len() as u64 * VECTOR_BYTES;
         let vector_buffer = self.vectors.ensure(ctx, vector_bytes)?.handle();
         let layer_bytes = resolution as u64 * resolution as u64 * 4;
         if readback.copies_layers() {

@@ -68,7 +68,7 @@ pub struct GpuOptions {
 #[derive(Clone, Debug, Default, serde::Serialize)]
 pub struct DeviceInfo {
     pub name: String,
-    pub kind: String,
+    pub kind: DeviceKind,
     pub api_version: String,
     pub driver: String,
     /// Nanoseconds per timestamp tick.
@@ -171,7 +171,7 @@ unsafe extern "system" fn record_message(
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct DeviceReport {
     pub name: String,
-    pub kind: String,
+    pub kind: DeviceKind,
     /// What thumbgal needs and the device lacks; empty when it is usable.
     pub missing: Vec<String>,
 }
@@ -259,13 +259,46 @@ fn kind_rank(kind: vk::PhysicalDeviceType) -> u32 {
     }
 }
 
-fn kind_name(kind: vk::PhysicalDeviceType) -> &'static str {
-    match kind {
-        vk::PhysicalDeviceType::DISCRETE_GPU => "discrete",
-        vk::PhysicalDeviceType::INTEGRATED_GPU => "integrated",
-        vk::PhysicalDeviceType::VIRTUAL_GPU => "virtual",
-        vk::PhysicalDeviceType::CPU => "cpu",
-        _ => "other",
+/// What kind of device a physical device is (`VkPhysicalDeviceType`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum DeviceKind {
+    Discrete,
+    Integrated,
+    Virtual,
+    /// A driver that runs on the CPU, such as lavapipe.
+    Cpu,
+    #[default]
+    Other,
+}
+
+impl DeviceKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            DeviceKind::Discrete => "discrete",
+            DeviceKind::Integrated => "integrated",
+            DeviceKind::Virtual => "virtual",
+            DeviceKind::Cpu => "cpu",
+            DeviceKind::Other => "other",
+        }
+    }
+}
+
+impl From<vk::PhysicalDeviceType> for DeviceKind {
+    fn from(kind: vk::PhysicalDeviceType) -> Self {
+        match kind {
+            vk::PhysicalDeviceType::DISCRETE_GPU => DeviceKind::Discrete,
+            vk::PhysicalDeviceType::INTEGRATED_GPU => DeviceKind::Integrated,
+            vk::PhysicalDeviceType::VIRTUAL_GPU => DeviceKind::Virtual,
+            vk::PhysicalDeviceType::CPU => DeviceKind::Cpu,
+            _ => DeviceKind::Other,
+        }
+    }
+}
+
+impl std::fmt::Display for DeviceKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        f.write_str(self.name())
     }
 }
 
@@ -379,7 +412,7 @@ impl GpuContext {
                 .call("vkCreateInstance")?;
         let result = Self::survey(&instance).map(|all| {
             all.into_iter()
-                .map(|(c, missing)| DeviceReport { name: c.name, kind: kind_name(c.kind).to_owned(), missing })
+                .map(|(c, missing)| DeviceReport { name: c.name, kind: DeviceKind::from(c.kind), missing })
                 .collect()
         });
         // SAFETY: no child objects were created.
@@ -423,9 +456,9 @@ impl GpuContext {
     fn choose(survey: Vec<(Candidate, Vec<String>)>, selector: &DeviceSelector) -> Result<Candidate, GpuError> {
         let describe = |c: &Candidate, missing: &[String]| {
             if missing.is_empty() {
-                format!("{} ({})", c.name, kind_name(c.kind))
+                format!("{} ({})", c.name, DeviceKind::from(c.kind))
             } else {
-                format!("{} ({}; passed over: lacks {})", c.name, kind_name(c.kind), missing.join(", "))
+                format!("{} ({}; passed over: lacks {})", c.name, DeviceKind::from(c.kind), missing.join(", "))
             }
         };
         let available = survey.iter().map(|(c, m)| describe(c, m)).collect::<Vec<_>>().join("; ");
@@ -482,7 +515,7 @@ impl GpuContext {
         };
         let info = DeviceInfo {
             name: candidate.name.clone(),
-            kind: kind_name(candidate.kind).to_owned(),
+            kind: DeviceKind::from(candidate.kind),
             api_version: format!(
                 "{}.{}.{}",
                 vk::api_version_major(api),

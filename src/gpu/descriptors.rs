@@ -9,12 +9,13 @@ use std::time::Duration;
 
 use ash::vk;
 
-use super::batch::{GrowableBuffer, Readback};
 use super::memory::MemoryUse;
 use super::pipelines::{created, AnalysisBindings, Pipeline, SETS};
 use super::resources::Buffer;
+use super::resources::GrowableBuffer;
 use super::shader_variants::{descriptor_passes, Variant};
 use super::sync::{compute_to_compute, record_barriers, Submission};
+use super::Readback;
 use super::{GpuContext, GpuError, ReductionStrategy, VkCall};
 use crate::analysis::abi::{
     DescriptorCounters, ReducePush, BINDING_DESCRIPTORS, BINDING_DESCRIPTOR_COUNTERS, BINDING_ZERNIKE_BASIS,

@@ -12,12 +12,13 @@ use std::time::Duration;
 
 use image::RgbaImage;
 
-use super::batch::{BatchLimits, BatchSlot, MeshBatcher, PendingBatch, Readback};
+use super::batch::{BatchLimits, BatchSlot, MeshBatcher, PendingBatch};
 use super::memory::{MemoryModel, MemoryUse};
 use super::passes::Passes;
 use super::prepare::{compact_meshes, Job, PreparedMesh};
 use super::shader_variants::{self, Reduction};
-use super::{DeviceInfo, GpuContext, GpuError};
+use super::Readback;
+use super::{DeviceInfo, DeviceKind, GpuContext, GpuError};
 use crate::analysis::abi::{
     layer_lane_band_rows, layer_texel_band_rows, DescriptorCounters, FaceRecord, JobRecord, LayerCounters,
     ThumbnailPush, GROUP_WIDTH, LAYER_LANES, STRIP_ROWS, THUMBNAIL_MAX_SIDE,
@@ -123,9 +124,9 @@ impl ReductionStrategy {
     /// The fastest strategy for this device, as measured in BENCHMARKS.md: layer texels on a
     /// CPU device (layer lanes where it lacks the texel-buffer formats), face runs on a GPU.
     pub fn preferred(device: &DeviceInfo) -> Self {
-        match (device.kind.as_str(), device.texel_buffers) {
-            ("cpu", true) => ReductionStrategy::LayerTexels,
-            ("cpu", false) => ReductionStrategy::LayerLanes,
+        match (device.kind, device.texel_buffers) {
+            (DeviceKind::Cpu, true) => ReductionStrategy::LayerTexels,
+            (DeviceKind::Cpu, false) => ReductionStrategy::LayerLanes,
             _ => ReductionStrategy::FaceRuns,
         }
     }
@@ -255,8 +256,8 @@ fn split_images(pixels: Vec<u8>, size: u32) -> Result<Vec<RgbaImage>, GpuError> 
         .collect()
 }
 
-/// Batches in flight at once: one on the GPU while the next is uploaded.
-const SLOTS: usize = 2;
+/// Batch slots: one per descriptor set, so one per batch in flight.
+const SLOTS: usize = super::BATCHES_IN_FLIGHT;
 
 /// A submitted batch; [`AttributeEngine::collect_batch`] waits for it and reads it back.
 #[must_use = "a submitted batch holds its slot until it is collected"]
@@ -312,7 +313,7 @@ impl AttributeEngine {
             // into linear images slowly, if at all, so the discrete-GPU model (which the tests
             // also run on lavapipe) keeps the copy.
             ids_in_place: strategy.reads_texels()
-                && info.kind == "cpu"
+                && info.kind == DeviceKind::Cpu
                 && info.linear_id_layers > 0
                 && ctx.memory_model == MemoryModel::Native,
             texel_reads: strategy.reads_texels(),
@@ -362,7 +363,7 @@ impl AttributeEngine {
     /// the upload and the derivation, and the overlap measured slower (243 against 274 samples/s
     /// on lavapipe, BENCHMARKS.md §3).
     pub fn overlaps_batches(&self) -> bool {
-        self.ctx.info.kind != "cpu"
+        self.ctx.info.kind != DeviceKind::Cpu
     }
 
     /// The lowest slot with no batch in flight, so a caller that never overlaps uses one slot.
@@ -649,12 +650,11 @@ mod tests {
 
     #[test]
     fn the_preferred_strategy_follows_the_device_kind_and_its_texel_formats() {
-        let device =
-            |kind: &str, texel_buffers| DeviceInfo { kind: kind.to_owned(), texel_buffers, ..Default::default() };
-        assert_eq!(ReductionStrategy::preferred(&device("cpu", true)), ReductionStrategy::LayerTexels);
-        assert_eq!(ReductionStrategy::preferred(&device("cpu", false)), ReductionStrategy::LayerLanes);
-        assert_eq!(ReductionStrategy::preferred(&device("discrete", true)), ReductionStrategy::FaceRuns);
-        assert_eq!(ReductionStrategy::preferred(&device("integrated", true)), ReductionStrategy::FaceRuns);
+        let device = |kind: DeviceKind, texel_buffers| DeviceInfo { kind, texel_buffers, ..Default::default() };
+        assert_eq!(ReductionStrategy::preferred(&device(DeviceKind::Cpu, true)), ReductionStrategy::LayerTexels);
+        assert_eq!(ReductionStrategy::preferred(&device(DeviceKind::Cpu, false)), ReductionStrategy::LayerLanes);
+        assert_eq!(ReductionStrategy::preferred(&device(DeviceKind::Discrete, true)), ReductionStrategy::FaceRuns);
+        assert_eq!(ReductionStrategy::preferred(&device(DeviceKind::Integrated, true)), ReductionStrategy::FaceRuns);
     }
 
     #[test]

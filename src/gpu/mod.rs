@@ -23,8 +23,38 @@ mod shader;
 mod shader_variants;
 mod sync;
 
-pub use batch::{MeshBatcher, Readback};
-pub use context::{validation_message_count, DeviceInfo, DeviceReport, DeviceSelector, GpuContext, GpuOptions};
+pub use batch::MeshBatcher;
+/// What a batch reads back besides the vectors.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Readback {
+    /// Only the attribute vectors (the analysis path).
+    Vectors,
+    /// Also every visibility layer and every layer's counters (CPU reference, tests).
+    Everything,
+    /// Only the visibility layers, with no GPU reduction at all: the input of the CPU
+    /// reference path that benchmarks compare against.
+    LayersOnly,
+    /// Nothing: raster only, the floor benchmarks compare whole runs against.
+    RasterOnly,
+}
+
+impl Readback {
+    pub fn copies_layers(self) -> bool {
+        matches!(self, Readback::Everything | Readback::LayersOnly)
+    }
+
+    pub fn reduces_on_gpu(self) -> bool {
+        matches!(self, Readback::Vectors | Readback::Everything)
+    }
+}
+
+/// Batches in flight at once: one on the GPU while the next is uploaded. The engine has a slot,
+/// and the passes a descriptor set, for each.
+pub const BATCHES_IN_FLIGHT: usize = 2;
+
+pub use context::{
+    validation_message_count, DeviceInfo, DeviceKind, DeviceReport, DeviceSelector, GpuContext, GpuOptions,
+};
 pub use engine::{
     AttributeEngine, BatchOutput, BatchTicket, EngineConfig, Evaluation, PassTimings, ReductionStrategy,
     LAYER_IMAGE_SAMPLES, THUMBNAIL_SUPERSAMPLE,

@@ -7,7 +7,7 @@ use std::sync::{Arc, OnceLock};
 use ash::vk;
 use vk::{AccessFlags2 as A, ImageLayout as L, PipelineStageFlags2 as S};
 
-use super::batch::{BatchSlot, Readback, UploadedBatch, VisibilityTarget, TIMESTAMPS};
+use super::batch::{BatchSlot, UploadedBatch, VisibilityTarget, TIMESTAMPS};
 use super::descriptors::DescriptorPass;
 use super::pipelines::{created, AnalysisBindings, Pipeline};
 use super::shader_variants::{self, FINALIZE, THUMBNAIL};
@@ -15,6 +15,7 @@ use super::sync::{
     compute_to_compute, compute_to_copy, gpu_to_host, image_transition, memory_barrier, record_barriers,
     transfers_to_readers,
 };
+use super::Readback;
 use super::{GpuContext, GpuError, ReductionStrategy};
 use crate::analysis::abi::{
     id_row_pixels, DrawCommand, ReducePush, ThumbnailPush, FACE_PASS_WORDS, GROUP_WIDTH, PACKED_TALLY_MAX_RESOLUTION,

@@ -25,7 +25,7 @@ pub const VISIBILITY_USAGE: vk::ImageUsageFlags = vk::ImageUsageFlags::from_raw(
 pub const DEPTH_FORMAT: vk::Format = vk::Format::D32_SFLOAT;
 
 /// Descriptor sets allocated: one per batch in flight.
-pub const SETS: usize = 2;
+pub const SETS: usize = super::BATCHES_IN_FLIGHT;
 
 /// Storage-buffer bindings of the analysis set.
 pub const STORAGE_BUFFERS: u32 = 10;

@@ -438,3 +438,85 @@ impl Drop for LayeredImage {
         self.ctx.free(self.memory, self.allocation_size);
     }
 }
+
+/// A buffer that is reallocated only when a batch needs more room.
+pub struct GrowableBuffer {
+    usage: vk::BufferUsageFlags,
+    use_: MemoryUse,
+    pub buffer: Option<Buffer>,
+    /// Set when the buffer was (re)allocated: its contents are undefined until someone who
+    /// needs them initialised (the face tallies are zero-filled once, then kept zero).
+    pub fresh: bool,
+}
+
+impl GrowableBuffer {
+    pub fn new(usage: vk::BufferUsageFlags, use_: MemoryUse) -> Self {
+        GrowableBuffer { usage, use_, buffer: None, fresh: false }
+    }
+
+    pub fn ensure(&mut self, ctx: &Arc<GpuContext>, size: u64) -> Result<&mut Buffer, GpuError> {
+        let buffer = match self.buffer.take() {
+            Some(b) if b.size >= size => b,
+            old => {
+                // The old buffer goes first, so the two never need memory at once. Grow by half
+                // again so a slowly growing workload does not reallocate every batch.
+                drop(old);
+                let b = Buffer::new(ctx, size + size / 2, self.usage, self.use_)?;
+                self.fresh = true;
+                b
+            }
+        };
+        Ok(self.buffer.insert(buffer))
+    }
+
+    /// The buffer an earlier batch allocated (`name` says which, should none have).
+    pub fn handle(&self, name: &'static str) -> Result<vk::Buffer, GpuError> {
+        self.buffer.as_ref().map(Buffer::handle).ok_or(GpuError::BufferMissing(name))
+    }
+
+    /// Writes the parts back to back, without gathering them in host memory first; returns the
+    /// buffer and the bytes written.
+    pub fn upload_parts<'a, T: bytemuck::Pod>(
+        &mut self,
+        ctx: &Arc<GpuContext>,
+        parts: impl Iterator<Item = &'a [T]> + Clone,
+    ) -> Result<(vk::Buffer, u64), GpuError> {
+        let total: u64 = parts.clone().map(|p| std::mem::size_of_val(p) as u64).sum();
+        let b = self.ensure(ctx, total)?;
+        let mut offset = 0u64;
+        for part in parts {
+            let bytes: &[u8] = bytemuck::cast_slice(part);
+            b.write(offset, bytes)?;
+            offset += bytes.len() as u64;
+        }
+        Ok((b.handle(), total))
+    }
+
+    pub fn upload<T: bytemuck::Pod>(
+        &mut self,
+        ctx: &Arc<GpuContext>,
+        data: &[T],
+    ) -> Result<(vk::Buffer, u64), GpuError> {
+        self.upload_parts(ctx, std::iter::once(data))
+    }
+
+    /// Records the staging copy of the first `bytes` bytes, if this buffer is staged.
+    pub fn record_upload(&self, cmd: vk::CommandBuffer, bytes: u64) {
+        if let Some(b) = &self.buffer {
+            b.record_upload(cmd, bytes);
+        }
+    }
+
+    pub fn record_readback(&self, cmd: vk::CommandBuffer, bytes: u64) {
+        if let Some(b) = &self.buffer {
+            b.record_readback(cmd, bytes);
+        }
+    }
+
+    pub fn read<T: bytemuck::Pod>(&self, len: usize) -> Result<Vec<T>, GpuError> {
+        match &self.buffer {
+            Some(b) => b.read(len),
+            None => Ok(Vec::new()),
+        }
+    }
+}

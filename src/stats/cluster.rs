@@ -22,7 +22,7 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
 /// Number of attributes per vector (a1, a2, a3, a4, a5', a6', a7, a8).
-pub const DIMENSIONS: usize = 8;
+pub const DIMENSIONS: usize = crate::analysis::abi::ATTRIBUTE_COUNT;
 
 /// An attribute vector, cluster variant.
 pub type Vector = [f32; DIMENSIONS];

@@ -2,6 +2,9 @@
 //! (`#[path]`) to compile the shaders with the same values the host sizes its buffers and
 //! dispatches from, so it uses nothing but `std`.
 
+/// Floats in an attribute vector: the paper's eight view attributes (docs/attributes.md).
+pub const ATTRIBUTE_COUNT: usize = 8;
+
 pub const MAX_TERMINALS: usize = 64;
 pub const LUMINANCE_BINS: usize = 256;
 pub const WEIGHT_FRACTION_BITS: u32 = 19;
@@ -114,6 +117,7 @@ pub const LAYER_TEXEL_BAND_QUADS: u32 = 16384;
 pub fn glsl_defines() -> Vec<(&'static str, String)> {
     let u = |v: u32| format!("{v}u");
     vec![
+        ("ATTRIBUTE_COUNT", u(ATTRIBUTE_COUNT as u32)),
         ("MAX_TERMINALS", MAX_TERMINALS.to_string()),
         ("LUMINANCE_BINS", LUMINANCE_BINS.to_string()),
         ("WEIGHT_FRACTION_BITS", WEIGHT_FRACTION_BITS.to_string()),
