@@ -515,10 +515,11 @@ impl AttributeEngine {
     }
 
     /// [`Self::submit_batch`], also shading an `image`² thumbnail of every job from its layer
-    /// (if given; at most the resolution), as [`Self::render_thumbnails`] shades them from its
-    /// supersampled layers: the analysis's own raster gives the small images, and only the
-    /// images are read back besides what `readback` asks for. The batch must fit one batch
-    /// with its images ([`Self::mesh_batcher`] with the same `image`).
+    /// (if given; at most the resolution) with [`LAYER_IMAGE_SAMPLES`]² samples a pixel, as
+    /// [`Self::render_thumbnails`] shades them from its supersampled layers: the analysis's own
+    /// raster gives the small images, and only the images are read back besides what
+    /// `readback` asks for. The batch must fit one batch with its images
+    /// ([`Self::mesh_batcher`] with the same `image`).
     pub fn submit_batch_with_images(
         &mut self,
         meshes: &[&PreparedMesh],
