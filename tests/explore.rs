@@ -236,7 +236,9 @@ fn every_route_answers() {
     assert_eq!(near["samples"], json!(13));
     let base = &entries[5];
     let samples = near["sample_params"].as_array().expect("sample_params");
-    assert_eq!(samples[0]["params"], base["params"], "sample 0 is the sample asked about");
+    let mut asked = base["params"].clone();
+    asked["floors"] = json!(33.0);
+    assert_eq!(samples[0]["params"], asked, "sample 0 is the sample asked about, with the pins");
     assert_eq!(samples[0]["start_shape"], base["start_shape"]);
     let widths = BTreeMap::from([("setback", 0.25), ("spire_h", 40.0), ("mullion", 3.5), ("tiers", 5.0)]);
     for s in &samples[1..] {

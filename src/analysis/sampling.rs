@@ -199,11 +199,11 @@ impl SampleSource {
         Ok(SampleSource::Rules { rules, specs, limits: Limits::default(), pinned })
     }
 
-    /// `base` itself (sample 0) and `samples` models near it: every numeric `@Range` attribute
+    /// `base` (sample 0, with the pins) and `samples` models near it: every numeric `@Range` attribute
     /// is drawn uniformly within ± `spread` × its range width of `base`'s value (clamped to the
-    /// range; integers rounded), enums and the start shape keep `base`'s value with probability
-    /// 1 − `spread` (else one is drawn uniformly), and `pins` (NAME=VALUE) are fixed in samples
-    /// 1..=N. Sample i's stream and derivation seed are splitmix64(seed ⊕ i), as in [`Self::from_rules`].
+    /// range; an integer uniformly among the integers there, at least its neighbours), enums and
+    /// the start shape keep `base`'s value with probability 1 − `spread` (else one is drawn
+    /// uniformly), and `pins` (NAME=VALUE) are fixed in every sample, `base` included. Sample i's stream and derivation seed are splitmix64(seed ⊕ i), as in [`Self::from_rules`].
     pub fn around(
         rules: Arc<RuleSet>,
         base: &SampleSpec,
@@ -218,7 +218,7 @@ impl SampleSource {
         }
         let spread = spread.clamp(0.0, 1.0);
         let starts = rules.start_shapes().to_vec();
-        let mut specs = vec![base.clone()];
+        let mut specs = vec![SampleSpec { values: pinned.clone(), ..base.clone() }];
         for i in 1..=samples as u64 {
             let sample_seed = splitmix64(seed ^ i);
             let mut rng = ChaCha8Rng::seed_from_u64(sample_seed);
@@ -231,9 +231,21 @@ impl SampleSource {
                         // reach is taken end by end, so a spread of 0 reaches 0, not 0·∞.
                         let width = max - min;
                         let reach = if width.is_finite() { spread * width } else { spread * max - spread * min };
-                        let (lo, hi) = ((x - reach).max(*min), (x + reach).min(*max));
-                        let drawn = uniform_between(&mut rng, lo, hi);
-                        Value::Num(if *integer { drawn.round().clamp(*min, *max) } else { drawn })
+                        if *integer {
+                            // A reach below one step would round back to the base value every
+                            // time (a 2–4 parameter at spread 0.25 never moved): any spread
+                            // reaches the neighbouring integers.
+                            let reach = if spread > 0.0 { reach.max(1.0) } else { 0.0 };
+                            let (lo, hi) = ((x - reach).max(*min).ceil(), (x + reach).min(*max).floor());
+                            Value::Num(if lo < hi {
+                                uniform_integer(&mut rng, lo, hi)
+                            } else {
+                                x.round().clamp(*min, *max)
+                            })
+                        } else {
+                            let (lo, hi) = ((x - reach).max(*min), (x + reach).min(*max));
+                            Value::Num(uniform_between(&mut rng, lo, hi))
+                        }
                     }
                     (ParamKind::Enum { values: choices }, _) if !choices.is_empty() && rng.gen_bool(spread) => {
                         choices[rng.gen_range(0..choices.len())].clone()
@@ -729,9 +741,41 @@ fn absorb(
     out.face_counts.extend(face_counts);
 }
 
+/// An integer drawn uniformly from [lo, hi] (integers, lo < hi); past ±2⁵³, where floats are no
+/// longer every integer, a uniform real rounded.
+fn uniform_integer(rng: &mut impl rand::Rng, lo: f64, hi: f64) -> f64 {
+    const EXACT: f64 = 9_007_199_254_740_992.0;
+    if lo >= -EXACT && hi <= EXACT {
+        rng.gen_range(lo as i64..=hi as i64) as f64
+    } else {
+        uniform_between(rng, lo, hi).round().clamp(lo, hi)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn samples_around_vary_small_integers_and_keep_the_pins_in_every_sample() {
+        let src = "@Range(2, 4)\nattr levels = 3\n@Range(0, 10)\nattr height = 5\nLot --> extrude(height) X\n";
+        let rules = Arc::new(RuleSet::parse(src, "a.cga", std::path::Path::new(".")).expect("parses"));
+        let base = SampleSpec { values: rules.default_values(), start: rules.start_shapes()[0], seed: 1 };
+        let specs = |pins: &[(String, String)]| match SampleSource::around(rules.clone(), &base, 0.25, 60, 7, pins) {
+            Ok(SampleSource::Rules { specs, .. }) => specs,
+            _ => panic!("samples around the base"),
+        };
+        let levels = |s: &SampleSpec| match s.values["levels"] {
+            Value::Num(n) => n,
+            _ => panic!("a number"),
+        };
+        let drawn = specs(&[]);
+        assert_eq!(drawn[0].values, base.values, "no pins: sample 0 is the base");
+        assert!(drawn.iter().all(|s| [2.0, 3.0, 4.0].contains(&levels(s))), "integers within the range");
+        assert!(drawn[1..].iter().any(|s| levels(s) != 3.0), "a 2–4 parameter moves at spread 0.25");
+        let pinned = specs(&[("levels".into(), "4".into())]);
+        assert!(pinned.iter().all(|s| levels(s) == 4.0), "the pin holds in every sample, the centre included");
+    }
 
     #[cfg(target_os = "linux")]
     #[test]
