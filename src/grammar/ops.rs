@@ -177,33 +177,19 @@ pub fn layout<T: Copy>(entries: &[Entry<T>], len: f64, max_pieces: usize) -> Vec
     }
     let rest = (len - fixed_out).max(0.0);
     let total_nominal = float_out + nominals.iter().sum::<f64>();
-    // How many copies each repeat gets, so the pieces are counted before they are laid out.
-    let copies: Vec<usize> = nominals
-        .iter()
-        .map(|&nominal| {
-            let share = if total_nominal > EPS { rest * nominal / total_nominal } else { 0.0 };
-            let n = if nominal > EPS { (share / nominal).round().max(1.0) } else { 1.0 };
-            n.min((max_pieces + 1) as f64) as usize
-        })
-        .collect();
-    let singles = entries.iter().filter(|e| matches!(e, Entry::Part(..))).count();
-    let repeated = entries
-        .iter()
-        .filter_map(|e| match e {
-            Entry::Repeat(parts) => Some(parts.len()),
-            Entry::Part(..) => None,
-        })
-        .zip(&copies)
-        .map(|(parts, &n)| parts.saturating_mul(n))
-        .fold(singles, usize::saturating_add);
-    let mut flat: Vec<(SizeSpec, T)> = Vec::with_capacity(repeated.min(max_pieces + 1));
+    let mut flat: Vec<(SizeSpec, T)> = Vec::with_capacity(entries.len());
     let mut g = 0;
     for e in entries {
         match e {
             Entry::Part(s, t) => flat.push((*s, *t)),
             Entry::Repeat(parts) => {
-                let n = copies[g];
+                let nominal = nominals[g];
                 g += 1;
+                let share = if total_nominal > EPS { rest * nominal / total_nominal } else { 0.0 };
+                let n = if nominal > EPS { (share / nominal).round().max(1.0) } else { 1.0 };
+                let n = n.min((max_pieces + 1) as f64) as usize;
+                // The copies at once, so a repeat of hundreds of pieces does not grow step by step.
+                flat.reserve(parts.len().saturating_mul(n).min(max_pieces + 1));
                 for _ in 0..n {
                     flat.extend(parts.iter().copied());
                     if flat.len() > max_pieces {
